@@ -1,0 +1,37 @@
+"""salnet: Structured Apprenticeship Learning (Boularias, Kroemer & Peters, 2012) in PyTorch.
+
+Example:
+    >>> import numpy as np, salnet
+    >>> T = np.full((2, 2, 2), 0.5)                    # T[s, a, s']
+    >>> phi = np.eye(2)[None].repeat(2, 0)            # phi[s, a, k] = [a == k]
+    >>> mdp = salnet.StructuredMDP(T, phi, [[0, 1]], [0.5, 0.5], 0.9)
+    >>> lp = salnet.policy_log_prob(mdp, [1, 1], [0.0, 1.0], [0.5], policy_set="one_state")
+    >>> round(lp, 3)
+    -0.038
+"""
+
+from salnet.model import (
+    KERNELS,
+    KernelEdgeWeights,
+    KernelReward,
+    LinearEdgeWeights,
+    LinearReward,
+    PolicyNeighbourhood,
+    StructuredMDP,
+    log_partition_all,
+    policy_log_prob,
+    weakly_connected_components,
+)
+
+__all__ = [
+    "KERNELS",
+    "KernelEdgeWeights",
+    "KernelReward",
+    "LinearEdgeWeights",
+    "LinearReward",
+    "PolicyNeighbourhood",
+    "StructuredMDP",
+    "log_partition_all",
+    "policy_log_prob",
+    "weakly_connected_components",
+]

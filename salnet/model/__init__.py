@@ -1,0 +1,24 @@
+"""The model: structured MDPs, kernel modules and the exact SAL likelihood (paper sections 2-3.5)."""
+
+from salnet.model.kernels import (
+    KERNELS,
+    KernelEdgeWeights,
+    KernelReward,
+    LinearEdgeWeights,
+    LinearReward,
+)
+from salnet.model.likelihood import PolicyNeighbourhood, log_partition_all, policy_log_prob
+from salnet.model.mdp import StructuredMDP, weakly_connected_components
+
+__all__ = [
+    "KERNELS",
+    "KernelEdgeWeights",
+    "KernelReward",
+    "LinearEdgeWeights",
+    "LinearReward",
+    "PolicyNeighbourhood",
+    "StructuredMDP",
+    "log_partition_all",
+    "policy_log_prob",
+    "weakly_connected_components",
+]

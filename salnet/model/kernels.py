@@ -1,0 +1,233 @@
+"""Reward and edge kernels of Structured Apprenticeship Learning (paper Eq. 5).
+
+By the representer theorem (paper section 3.5) the reward and the structure reward are
+
+    R_alpha(s, a)   = sum_{s' in S^E} alpha_{s'} k(<s, a>, <s', pi^E(s')>)
+    w_beta(e)       = sum_{e' in E^E, pi^E agrees on e'} beta_{e'} k_e(<e>, <e'>)
+    R_beta(E, pi)   = sum_{e in E, pi agrees on e} w_beta(e)
+
+with ``k`` a kernel on state-action feature vectors ``phi(s, a)`` and ``k_e`` a kernel on edge
+feature vectors ``psi(e)``. Each model here is a ``torch.nn.Module`` whose learnable parameters
+are the representer weights (``alpha`` or ``beta``); kernel hyperparameters are fixed. All models
+are linear in their parameters: ``forward(x) = design_matrix(x) @ weights``, which lets the learner
+precompute the design matrix once.
+
+Kernels (``x`` of shape (N, K), ``y`` of shape (M, K), result (N, M)):
+
+* ``linear``:    ``k(x, y) = x . y`` (the paper's choice; primal weights ``theta = Y^T alpha``)
+* ``quadratic``: ``k(x, y) = (x . y + c)^2``
+* ``hamming``:   ``k(x, y) = sum_k [x_k == y_k]`` = K - Hamming distance, for binary features.
+  The paper uses "the Hamming distance as a kernel"; a distance is not positive definite, the
+  number of agreeing coordinates is (a sum of indicator kernels), so that is what we use.
+* ``rbf``:       ``k(x, y) = exp(-||x - y||^2 / (2 sigma^2))``
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping
+
+import torch
+from torch import nn
+
+__all__ = [
+    "KERNELS",
+    "linear_kernel",
+    "quadratic_kernel",
+    "hamming_kernel",
+    "rbf_kernel",
+    "LinearReward",
+    "KernelReward",
+    "LinearEdgeWeights",
+    "KernelEdgeWeights",
+    "unique_rows",
+]
+
+
+def _check_pair(x: torch.Tensor, y: torch.Tensor) -> None:
+    if x.dim() != 2 or y.dim() != 2 or x.shape[1] != y.shape[1]:
+        raise ValueError(
+            f"kernel: expected x (N, K) and y (M, K) with the same K, got {tuple(x.shape)} and "
+            f"{tuple(y.shape)}"
+        )
+
+
+def linear_kernel(x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
+    """``k(x, y) = x . y``; x (N, K), y (M, K) -> (N, M)."""
+    _check_pair(x, y)
+    return x @ y.T
+
+
+def quadratic_kernel(x: torch.Tensor, y: torch.Tensor, c: float = 1.0) -> torch.Tensor:
+    """``k(x, y) = (x . y + c)^2``; x (N, K), y (M, K) -> (N, M)."""
+    _check_pair(x, y)
+    return (x @ y.T + c) ** 2
+
+
+def hamming_kernel(x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
+    """``k(x, y) = sum_k [x_k == y_k]`` (K minus the Hamming distance) for binary x, y."""
+    _check_pair(x, y)
+    # For 0/1 entries [x == y] = x y + (1 - x)(1 - y): a sum of two linear kernels.
+    return x @ y.T + (1 - x) @ (1 - y).T
+
+
+def rbf_kernel(x: torch.Tensor, y: torch.Tensor, sigma: float = 1.0) -> torch.Tensor:
+    """``k(x, y) = exp(-||x - y||^2 / (2 sigma^2))``; x (N, K), y (M, K) -> (N, M)."""
+    _check_pair(x, y)
+    if sigma <= 0:
+        raise ValueError(f"rbf_kernel: sigma must be positive, got {sigma}")
+    return torch.exp(-torch.cdist(x, y).pow(2) / (2 * sigma**2))
+
+
+KERNELS: Mapping[str, Callable[..., torch.Tensor]] = {
+    "linear": linear_kernel,
+    "quadratic": quadratic_kernel,
+    "hamming": hamming_kernel,
+    "rbf": rbf_kernel,
+}
+
+
+def unique_rows(x: torch.Tensor) -> torch.Tensor:
+    """Distinct rows of ``x`` (M, K), in sorted order.
+
+    Representer terms with identical feature vectors have identical kernel columns, so merging
+    them (adding their weights) spans the same functions with the same RKHS norm: an exact
+    reparametrisation that keeps L-BFGS well conditioned.
+    """
+    return torch.unique(x, dim=0)
+
+
+def _kernel_fn(name: str, params: Mapping[str, float] | None) -> Callable:
+    if name not in KERNELS:
+        raise ValueError(f"kernel: unknown kernel {name!r}; expected one of {sorted(KERNELS)}")
+    fn, kw = KERNELS[name], dict(params or {})
+    return lambda x, y: fn(x, y, **kw)
+
+
+class _LinearInParameters(nn.Module):
+    """A model ``f(x) = design_matrix(x) @ weights`` with an RKHS-norm prior."""
+
+    weights: nn.Parameter
+
+    def design_matrix(self, x: torch.Tensor) -> torch.Tensor:  # pragma: no cover - abstract
+        raise NotImplementedError
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        """Evaluates the model on feature rows ``x`` (N, K) -> (N,)."""
+        return self.design_matrix(x) @ self.weights
+
+    def squared_norm(self) -> torch.Tensor:
+        """Squared RKHS norm of the function (``||theta||^2`` for the primal linear model)."""
+        raise NotImplementedError  # pragma: no cover
+
+
+class LinearReward(_LinearInParameters):
+    """Primal linear reward ``R(s, a) = theta . phi(s, a)`` (paper section 2.1).
+
+    Args:
+        num_features: K.
+        init: initial theta (K,), default zeros.
+        fixed: ``{index: value}`` coordinates of theta held fixed (e.g. ``{0: 1.0}`` pins the goal
+            weight, a normalisation); they are excluded from the prior.
+    """
+
+    def __init__(
+        self,
+        num_features: int,
+        init: torch.Tensor | None = None,
+        fixed: Mapping[int, float] | None = None,
+        dtype: torch.dtype = torch.float64,
+    ) -> None:
+        super().__init__()
+        w = torch.zeros(num_features, dtype=dtype) if init is None else torch.as_tensor(init, dtype=dtype).clone()
+        if w.shape != (num_features,):
+            raise ValueError(f"init: expected shape ({num_features},), got {tuple(w.shape)}")
+        self.weights = nn.Parameter(w)
+        mask = torch.zeros(num_features, dtype=torch.bool)
+        values = torch.zeros(num_features, dtype=dtype)
+        for k, v in (fixed or {}).items():
+            if not 0 <= int(k) < num_features:
+                raise ValueError(f"fixed: index {k} outside [0, {num_features})")
+            mask[int(k)], values[int(k)] = True, float(v)
+        self.register_buffer("fixed_mask", mask)
+        self.register_buffer("fixed_values", values)
+
+    @property
+    def theta(self) -> torch.Tensor:
+        """Primal weights theta (K,), fixed coordinates included."""
+        return torch.where(self.fixed_mask, self.fixed_values, self.weights)
+
+    def design_matrix(self, x: torch.Tensor) -> torch.Tensor:
+        return x
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return x @ self.theta
+
+    def squared_norm(self) -> torch.Tensor:
+        return (self.weights * ~self.fixed_mask).pow(2).sum()
+
+
+class KernelReward(_LinearInParameters):
+    """Representer reward ``R_alpha(s, a) = sum_j alpha_j k(phi(s, a), phi_j)`` (paper Eq. 5).
+
+    Args:
+        support: (M, K) feature vectors ``phi(s', pi^E(s'))`` of the expert's state-action pairs
+            (pass them through :func:`unique_rows` to merge duplicates).
+        kernel: one of :data:`KERNELS`.
+        kernel_params: keyword arguments of the kernel (``c`` for quadratic, ``sigma`` for rbf).
+    """
+
+    def __init__(
+        self,
+        support: torch.Tensor,
+        kernel: str = "linear",
+        kernel_params: Mapping[str, float] | None = None,
+    ) -> None:
+        super().__init__()
+        support = torch.as_tensor(support)
+        if support.dim() != 2 or support.shape[0] == 0:
+            raise ValueError(f"support: expected a non-empty (M, K) array, got {tuple(support.shape)}")
+        self.kernel_name = kernel
+        self._k = _kernel_fn(kernel, kernel_params)
+        self.register_buffer("support", support.to(torch.float64))
+        self.weights = nn.Parameter(torch.zeros(support.shape[0], dtype=torch.float64))
+
+    @property
+    def alpha(self) -> torch.Tensor:
+        return self.weights
+
+    @property
+    def theta(self) -> torch.Tensor:
+        """Primal weights ``theta = sum_j alpha_j phi_j`` (linear kernel only)."""
+        if self.kernel_name != "linear":
+            raise ValueError(f"theta: primal weights exist for the linear kernel only, not {self.kernel_name!r}")
+        return self.support.T @ self.weights
+
+    def design_matrix(self, x: torch.Tensor) -> torch.Tensor:
+        return self._k(x.to(self.support.dtype), self.support)
+
+    def squared_norm(self) -> torch.Tensor:
+        return self.weights @ self._k(self.support, self.support) @ self.weights
+
+
+class LinearEdgeWeights(LinearReward):
+    """Primal edge weights ``w(e) = lambda . psi(e)`` (paper Eq. 3); ``lambda`` = ``theta``."""
+
+    @property
+    def lam(self) -> torch.Tensor:
+        return self.theta
+
+
+class KernelEdgeWeights(KernelReward):
+    """Representer edge weights ``w_beta(e) = sum_j beta_j k_e(psi(e), psi_j)`` (paper Eq. 5).
+
+    ``support`` holds the edge features of the expert's agreeing edges ``E^E``.
+    """
+
+    @property
+    def beta(self) -> torch.Tensor:
+        return self.weights
+
+    @property
+    def lam(self) -> torch.Tensor:
+        """Primal weights ``lambda = sum_j beta_j psi_j`` (linear kernel only)."""
+        return self.theta

@@ -1,0 +1,451 @@
+"""The exact SAL policy log-likelihood (paper Eq. 3 / 5) over a policy neighbourhood.
+
+For a deterministic policy ``pi`` with per-pair reward ``R`` and per-edge structure weights
+``w`` (from the kernel modules of :mod:`salnet.model.kernels`) the score is
+
+    score(pi) = R_beta(E, pi) + sum_s mu^pi(s) R(s, pi(s)),     R_beta(E, pi) = sum_{e agrees} w_e
+
+with ``mu^pi`` the (discounted) state occupancy. The paper writes the occupancy recursion as
+``mu(s) = mu0(s) + gamma sum_s' T(s, pi(s), s') mu(s')``; the occupancy proper, used here, is the
+forward recursion ``mu^pi = mu0 + gamma P_pi^T mu^pi`` (for a finite horizon H,
+``mu^pi = sum_{t<H} gamma^t (P_pi^T)^t mu0``). Then ``log P(pi) = score(pi) - log Z`` with ``Z``
+(Eq. 6) summed over a policy set:
+
+* ``"all"``: every deterministic policy (exact enumeration; refused above ``max_policies``),
+  optionally factorised over the weakly connected components of Algorithm 1;
+* ``"one_state"``: ``pi`` and its ``sum_s (|A_s| - 1)`` one-state deviations (the paper's choice),
+  evaluated exactly *without* re-solving per neighbour: with ``M = (I - gamma P_pi)^-1``,
+  ``d = M^T mu0`` and advantage ``A^pi(s, a') = Q^pi(s, a') - V^pi(s)``, the deviation playing
+  ``a'`` at ``s`` has return ``J(pi) + d'(s) A^pi(s, a')`` where
+  ``d'(s) = d(s) / (1 - gamma (T(s, a') - T(s, pi(s))) . M[:, s])`` (performance-difference lemma
+  plus Sherman-Morrison). In a layered finite-horizon MDP ``d'(s) = d(s)``. Its structure term
+  changes only on the edges at ``s``;
+* ``"sampled"``: ``pi`` plus seeded random k-state deviations, each evaluated exactly.
+
+Everything is differentiable in ``R`` and ``w`` (hence in the kernel parameters); the occupancies
+of fixed policies are constants, computed once when the neighbourhood is built.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+import torch
+
+from salnet.model.mdp import ArrayLike, StructuredMDP, weakly_connected_components
+
+logger = logging.getLogger(__name__)
+
+PolicySet = Literal["all", "one_state", "sampled"]
+POLICY_SETS = ("all", "one_state", "sampled")
+
+__all__ = [
+    "PolicyNeighbourhood",
+    "occupancy",
+    "policy_values",
+    "policy_scores",
+    "enumerate_policies",
+    "log_partition_all",
+    "policy_log_prob",
+    "POLICY_SETS",
+]
+
+
+# ---------------------------------------------------------------------------- policy evaluation
+def occupancy(mdp: StructuredMDP, pairs: torch.Tensor) -> torch.Tensor:
+    """State occupancy ``mu^pi`` (S,) of the policy playing ``pairs[s]`` at each state.
+
+    Discounted: solves ``(I - gamma P_pi^T) mu = mu0`` (sparse LU). Finite horizon H:
+    ``sum_{t<H} gamma^t mu_t`` with ``mu_{t+1} = P_pi^T mu_t``.
+    """
+    P = mdp.policy_sparse(pairs)
+    mu0 = mdp.initial.cpu().numpy()
+    if mdp.horizon is None:
+        A = sp.identity(mdp.num_states, format="csc") - mdp.discount * P.T.tocsc()
+        d = spla.spsolve(A, mu0)
+    else:
+        d, mu, PT = np.zeros_like(mu0), mu0.copy(), P.T.tocsr()
+        for t in range(mdp.horizon):
+            d += mdp.discount**t * mu
+            mu = PT @ mu
+    return torch.as_tensor(np.atleast_1d(d), dtype=torch.float64, device=mdp.device)
+
+
+def policy_values(mdp: StructuredMDP, pairs: torch.Tensor, reward: torch.Tensor) -> torch.Tensor:
+    """Values ``V^pi`` (S,) of a stationary policy under per-pair ``reward`` (P,).
+
+    Discounted: ``V = (I - gamma P_pi)^-1 r_pi`` (dense solve; differentiable). Finite horizon:
+    the value at time 0, ``V^0`` of the recursion ``V^H = 0``,
+    ``V^t = r_pi + gamma P_pi V^{t+1}``.
+    """
+    r_pi = reward[pairs]
+    if mdp.horizon is None:
+        A = torch.eye(mdp.num_states, dtype=reward.dtype, device=reward.device)
+        A = A - mdp.discount * mdp.policy_matrix(pairs).to(reward.dtype)
+        return torch.linalg.solve(A, r_pi)
+    V = torch.zeros_like(r_pi)
+    for _ in range(mdp.horizon):
+        V = r_pi + mdp.discount * mdp.expected_next(V)[pairs]
+    return V
+
+
+def _agreement(mdp: StructuredMDP, actions: torch.Tensor) -> torch.Tensor:
+    """``[pi(i) == pi(j)]`` for every edge; actions (..., S) -> (..., E) float."""
+    e = mdp.edges
+    return (actions[..., e[:, 0]] == actions[..., e[:, 1]]).to(torch.float64)
+
+
+def _batched_occupancy(mdp: StructuredMDP, pair_batch: torch.Tensor, chunk_bytes: float = 2e8) -> torch.Tensor:
+    """Exact occupancies (B, S) of B policies given as pair indices (B, S), by re-solving each."""
+    S, out = mdp.num_states, []
+    chunk = max(1, int(chunk_bytes // (8 * S * S)))
+    mu0 = mdp.initial
+    for start in range(0, pair_batch.shape[0], chunk):
+        pb = pair_batch[start : start + chunk]
+        B = pb.shape[0]
+        row_of_pair = torch.full((B, mdp.num_pairs), -1, dtype=torch.long, device=mdp.device)
+        row_of_pair.scatter_(1, pb, torch.arange(S, device=mdp.device).expand(B, S).contiguous())
+        rows = row_of_pair[:, mdp.trans_pair]  # (B, nnz)
+        b_idx, i_idx = (rows >= 0).nonzero(as_tuple=True)
+        Pm = torch.zeros(B, S, S, dtype=torch.float64, device=mdp.device)
+        Pm.index_put_(
+            (b_idx, rows[b_idx, i_idx], mdp.trans_next[i_idx]), mdp.trans_prob[i_idx], accumulate=True
+        )
+        if mdp.horizon is None:
+            A = torch.eye(S, dtype=torch.float64, device=mdp.device) - mdp.discount * Pm.transpose(1, 2)
+            out.append(torch.linalg.solve(A, mu0.expand(B, S)))
+        else:
+            d, mu = torch.zeros(B, S, dtype=torch.float64, device=mdp.device), mu0.expand(B, S)
+            for t in range(mdp.horizon):
+                d = d + mdp.discount**t * mu
+                mu = torch.einsum("bs,bst->bt", mu, Pm)
+            out.append(d)
+    return torch.cat(out) if out else torch.zeros(0, S, dtype=torch.float64)
+
+
+@dataclass(frozen=True)
+class _Explicit:
+    """Policies with precomputed occupancies: score_b = sum_s occ[b,s] R[pairs[b,s]] + agree[b].w."""
+
+    pairs: torch.Tensor  # (B, S)
+    occ: torch.Tensor  # (B, S)
+    agree: torch.Tensor  # (B, E)
+
+    @classmethod
+    def build(cls, mdp: StructuredMDP, pairs: torch.Tensor) -> _Explicit:
+        return cls(pairs, _batched_occupancy(mdp, pairs), _agreement(mdp, mdp.pair_action[pairs]))
+
+    def scores(self, reward: torch.Tensor, w: torch.Tensor) -> torch.Tensor:
+        return (self.occ * reward[self.pairs]).sum(-1) + self.agree @ w
+
+
+def policy_scores(
+    mdp: StructuredMDP, policies: torch.Tensor, reward: torch.Tensor, edge_weights: torch.Tensor
+) -> torch.Tensor:
+    """Unnormalised log-probabilities (Eq. 4) of B policies given as actions (B, S) -> (B,)."""
+    policies = torch.as_tensor(policies)
+    if policies.dim() == 1:
+        policies = policies[None]
+    pairs = torch.stack([mdp.policy_pairs(p) for p in policies])
+    return _Explicit.build(mdp, pairs).scores(reward, edge_weights)
+
+
+# ---------------------------------------------------------------------------- enumeration
+def enumerate_policies(
+    mdp: StructuredMDP, base_pairs: torch.Tensor, states: np.ndarray, max_policies: int
+) -> torch.Tensor:
+    """All policies that agree with ``base_pairs`` outside ``states``, as pair indices (B, S)."""
+    counts = mdp.num_valid_actions.cpu().numpy()[states]
+    total = math.prod(int(c) for c in counts)
+    if total > max_policies:
+        raise ValueError(
+            f"policy_set='all': {total:.3g} policies on {len(states)} states exceed "
+            f"max_policies={max_policies}; use policy_set='one_state' or 'sampled', or raise the limit"
+        )
+    grids = np.meshgrid(*[np.arange(c) for c in counts], indexing="ij")
+    offsets = np.stack([g.ravel() for g in grids], axis=1) if len(states) else np.zeros((1, 0), int)
+    out = base_pairs.expand(total, -1).clone()
+    ptr = mdp.state_ptr.cpu().numpy()[states]
+    out[:, torch.as_tensor(states, dtype=torch.long)] = torch.as_tensor(ptr + offsets, dtype=torch.long)
+    return out
+
+
+def log_partition_all(
+    mdp: StructuredMDP,
+    reward: torch.Tensor,
+    edge_weights: torch.Tensor,
+    *,
+    factorise: bool = True,
+    max_policies: int = 2**16,
+) -> torch.Tensor:
+    """``log Z`` of Eq. 6 over *all* deterministic policies, by exact enumeration.
+
+    With ``factorise=True`` the state space is first split into the weakly connected components
+    of Algorithm 1; since neither transitions nor edges cross components, scores add over them and
+    ``log Z = sum_C log Z_C``. Enumerating the policies that vary on ``C`` only (the others fixed
+    to a base policy ``pi0``) gives ``logsumexp_C = log Z_C + score_{-C}(pi0)``, hence
+    ``log Z = sum_C logsumexp_C - (n_C - 1) score(pi0)``; the cost drops from
+    ``prod_s |A_s|`` to ``sum_C prod_{s in C} |A_s|`` policies.
+    """
+    base = mdp.state_ptr[:-1].clone()  # pi0: each state's first valid action
+    if not factorise:
+        pairs = enumerate_policies(mdp, base, np.arange(mdp.num_states), max_policies)
+        return torch.logsumexp(_Explicit.build(mdp, pairs).scores(reward, edge_weights), 0)
+    n, labels = weakly_connected_components(mdp)
+    total = reward.new_zeros(())
+    for c in range(n):
+        pairs = enumerate_policies(mdp, base, np.nonzero(labels == c)[0], max_policies)
+        total = total + torch.logsumexp(_Explicit.build(mdp, pairs).scores(reward, edge_weights), 0)
+    score0 = _Explicit.build(mdp, base[None]).scores(reward, edge_weights)[0]
+    return total - (n - 1) * score0
+
+
+# ---------------------------------------------------------------------------- neighbourhood
+class PolicyNeighbourhood:
+    """Everything about ``log P(pi)`` that does not depend on the parameters, built once.
+
+    Args:
+        mdp: the structured MDP.
+        policy: (S,) actions of the demonstrated (or completed) deterministic policy.
+        policy_set: ``"one_state"`` (default), ``"all"`` or ``"sampled"``.
+        states: states at which deviations are taken (the demonstrated states ``S^E``); default all.
+        num_samples: number of sampled policies for ``"sampled"``.
+        deviations: k, states changed per sampled policy.
+        generator: ``torch.Generator`` for ``"sampled"`` (seeded; default seed 0).
+        max_policies: enumeration limit for ``"all"``.
+        dense_limit: largest S for the dense ``M = (I - gamma P_pi)^-1`` of the discounted
+            one-state set.
+
+    Calling the object with per-pair rewards (P,) and per-edge weights (E,) returns the scalar
+    ``log P(pi)`` (differentiable). :meth:`deviation_scores` returns ``score(pi') - score(pi)``
+    for each policy ``pi'`` of the set other than ``pi``.
+    """
+
+    def __init__(
+        self,
+        mdp: StructuredMDP,
+        policy: ArrayLike,
+        policy_set: PolicySet = "one_state",
+        *,
+        states: ArrayLike | None = None,
+        num_samples: int = 256,
+        deviations: int = 1,
+        generator: torch.Generator | None = None,
+        max_policies: int = 2**16,
+        dense_limit: int = 6000,
+    ) -> None:
+        if policy_set not in POLICY_SETS:
+            raise ValueError(f"policy_set: expected one of {POLICY_SETS}, got {policy_set!r}")
+        self.mdp, self.policy_set = mdp, policy_set
+        self.pairs = mdp.policy_pairs(policy)
+        self.actions = mdp.pair_action[self.pairs]
+        if states is None:
+            dev_states = np.arange(mdp.num_states)
+        else:
+            dev_states = np.unique(np.asarray(states, dtype=np.int64))
+            if dev_states.size and (dev_states.min() < 0 or dev_states.max() >= mdp.num_states):
+                raise ValueError(f"states: indices must lie in [0, {mdp.num_states})")
+        self.states = dev_states
+        self.agree = _agreement(mdp, self.actions)
+        self._explicit: _Explicit | None = None
+        if policy_set == "all":
+            pairs = enumerate_policies(mdp, self.pairs, dev_states, max_policies)
+            keep = (pairs != self.pairs).any(1)
+            self._explicit = _Explicit.build(mdp, pairs[keep])
+        elif policy_set == "sampled":
+            self._explicit = _Explicit.build(
+                mdp, self._sample(num_samples, deviations, generator or torch.Generator().manual_seed(0))
+            )
+        else:
+            self._build_one_state(dense_limit)
+        self.num_policies = 1 + self.num_deviations
+        self.occupancy = occupancy(mdp, self.pairs)
+
+    @property
+    def num_deviations(self) -> int:
+        if self._explicit is not None:
+            return int(self._explicit.pairs.shape[0])
+        return int(self.nb_pair.numel())
+
+    # -------------------------------------------------------------- sampled
+    def _sample(self, n: int, k: int, gen: torch.Generator) -> torch.Tensor:
+        mdp = self.mdp
+        counts = mdp.num_valid_actions[self.states].cpu()
+        cand = torch.as_tensor(self.states)[counts > 1]
+        if len(cand) == 0 or n < 1:
+            return self.pairs[None][:0]
+        if not 1 <= k <= len(cand):
+            raise ValueError(f"deviations: expected 1 <= k <= {len(cand)} (states with a choice), got {k}")
+        out = self.pairs.expand(n, -1).clone().cpu()
+        for b in range(n):
+            s = cand[torch.randperm(len(cand), generator=gen)[:k]]
+            nval = mdp.num_valid_actions[s].cpu()
+            own = self.pairs[s].cpu() - mdp.state_ptr[s].cpu()
+            shift = 1 + (torch.rand(len(s), generator=gen, dtype=torch.float64) * (nval - 1)).long()
+            out[b, s] = mdp.state_ptr[s].cpu() + (own + shift) % nval
+        return torch.unique(out.to(mdp.device), dim=0)
+
+    # -------------------------------------------------------------- one-state (fast, exact)
+    def _build_one_state(self, dense_limit: int) -> None:
+        mdp, S = self.mdp, self.mdp.num_states
+        in_dev = torch.zeros(S, dtype=torch.bool, device=mdp.device)
+        in_dev[torch.as_tensor(self.states, dtype=torch.long, device=mdp.device)] = True
+        own = torch.zeros(mdp.num_pairs, dtype=torch.bool, device=mdp.device)
+        own[self.pairs] = True
+        nb = (in_dev[mdp.pair_state] & ~own).nonzero(as_tuple=True)[0]
+        self.nb_pair, self.nb_state = nb, mdp.pair_state[nb]
+        self._layered = False
+        if mdp.horizon is not None:
+            try:
+                self._time = torch.as_tensor(mdp.layers(), device=mdp.device)
+                self._layered = True
+            except ValueError as exc:
+                logger.info("one_state set on a non-layered finite-horizon MDP: re-solving (%s)", exc)
+                pairs = self.pairs.expand(len(nb), -1).clone()
+                pairs[torch.arange(len(nb)), self.nb_state] = nb
+                self._explicit = _Explicit.build(mdp, pairs)
+                return
+            d = occupancy(mdp, self.pairs)
+            self.nb_occ = d[self.nb_state]
+        else:
+            if S > dense_limit:
+                raise ValueError(
+                    f"policy_set='one_state': the discounted fast path needs a dense S x S inverse, "
+                    f"S={S} exceeds dense_limit={dense_limit}; use a finite horizon (layered MDP), "
+                    f"policy_set='sampled', or raise dense_limit"
+                )
+            A = torch.eye(S, dtype=torch.float64, device=mdp.device)
+            A = A - mdp.discount * mdp.policy_matrix(self.pairs)
+            M = torch.linalg.inv(A)
+            self._M = M
+            d = M.T @ mdp.initial
+            # tm[p] = T(p, :) . M[:, state(p)]
+            tm = torch.zeros(mdp.num_pairs, dtype=torch.float64, device=mdp.device).index_add(
+                0, mdp.trans_pair, mdp.trans_prob * M[mdp.trans_next, mdp.pair_state[mdp.trans_pair]]
+            )
+            u = mdp.discount * (tm[nb] - tm[self.pairs[self.nb_state]])
+            denom = 1.0 - u
+            assert bool((denom > 0).all()), "Sherman-Morrison denominator must be positive"
+            self.nb_occ = d[self.nb_state] / denom
+        # structure: delta_n = sum_{e at s_n} w_e ([a' == pi(o)] - [pi(s) == pi(o)])
+        node, other, edge = mdp.edges_at()
+        order = torch.argsort(node, stable=True)
+        node, other, edge = node[order], other[order], edge[order]
+        deg = torch.bincount(node, minlength=S)
+        ptr = torch.cat([deg.new_zeros(1), deg.cumsum(0)])
+        reps = deg[self.nb_state]
+        rep = torch.repeat_interleave(torch.arange(len(nb), device=mdp.device), reps)
+        start = torch.repeat_interleave(ptr[self.nb_state] - torch.cumsum(reps, 0) + reps, reps)
+        pos = start + torch.arange(len(rep), device=mdp.device)
+        a_new = mdp.pair_action[nb][rep]
+        a_old = self.actions[self.nb_state][rep]
+        a_o = self.actions[other[pos]]
+        self._rep, self._edge = rep, edge[pos]
+        self._coef = (a_new == a_o).to(torch.float64) - (a_old == a_o).to(torch.float64)
+
+    def _values(self, reward: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """(V at each neighbour's state, Q of each neighbour pair) under ``reward``."""
+        mdp = self.mdp
+        if not self._layered:
+            V = self._M @ reward[self.pairs]
+            Q = reward[self.nb_pair] + mdp.discount * mdp.expected_next(V)[self.nb_pair]
+            return V[self.nb_state], Q
+        # layered finite horizon: V^t for t = H..0, read at each state's own time step
+        r_pi = reward[self.pairs]
+        Vs = [torch.zeros_like(r_pi)]
+        for _ in range(mdp.horizon):
+            Vs.append(r_pi + mdp.discount * mdp.expected_next(Vs[-1])[self.pairs])
+        Vs = torch.stack(Vs[::-1])  # Vs[t] = V^t, t = 0..H
+        t = self._time[self.nb_state].clamp(min=0)
+        nxt = torch.stack([mdp.expected_next(Vs[i])[self.nb_pair] for i in range(1, mdp.horizon + 1)])
+        Q = reward[self.nb_pair] + mdp.discount * nxt[t, torch.arange(len(t))]
+        return Vs[t, self.nb_state], Q
+
+    def deviation_scores(self, reward: torch.Tensor, edge_weights: torch.Tensor) -> torch.Tensor:
+        """``score(pi') - score(pi)`` (N,) for every other policy ``pi'`` of the set."""
+        self._check(reward, edge_weights)
+        if self._explicit is not None:
+            base = (self.occupancy * reward[self.pairs]).sum() + self.agree @ edge_weights
+            return self._explicit.scores(reward, edge_weights) - base
+        V, Q = self._values(reward)
+        delta_return = self.nb_occ * (Q - V)
+        delta_struct = torch.zeros_like(delta_return).index_add(
+            0, self._rep, self._coef * edge_weights[self._edge]
+        )
+        return delta_return + delta_struct
+
+    def __call__(self, reward: torch.Tensor, edge_weights: torch.Tensor) -> torch.Tensor:
+        """``log P(pi)`` (scalar tensor) of Eq. 3 with Z over the policy set."""
+        dev = self.deviation_scores(reward, edge_weights)
+        return -torch.logsumexp(torch.cat([dev.new_zeros(1), dev]), 0)
+
+    def _check(self, reward: torch.Tensor, edge_weights: torch.Tensor) -> None:
+        if reward.shape != (self.mdp.num_pairs,):
+            raise ValueError(
+                f"reward: expected one value per state-action pair, shape ({self.mdp.num_pairs},), "
+                f"got {tuple(reward.shape)}"
+            )
+        if edge_weights.shape != (self.mdp.num_edges,):
+            raise ValueError(
+                f"edge_weights: expected one weight per edge, shape ({self.mdp.num_edges},), got "
+                f"{tuple(edge_weights.shape)}"
+            )
+
+
+def policy_log_prob(
+    mdp: StructuredMDP,
+    policy: ArrayLike,
+    reward_weights: ArrayLike,
+    edge_weights: ArrayLike,
+    policy_set: PolicySet = "one_state",
+    **kwargs,
+) -> float:
+    """Exact ``log P(policy)`` of Eq. 3 for linear kernels.
+
+    Args:
+        mdp: the structured MDP.
+        policy: (S,) integer actions.
+        reward_weights: primal ``theta`` (K,): ``R(s, a) = theta . phi(s, a)``.
+        edge_weights: primal ``lambda`` (L,): edge ``e`` earns ``lambda . psi(e)`` when its ends agree.
+        policy_set: the set Z sums over: ``"all"`` (every policy, enumerated and factorised over
+            the components of Algorithm 1), ``"one_state"`` (the policy and its one-state
+            deviations) or ``"sampled"``.
+        **kwargs: passed to :class:`PolicyNeighbourhood`.
+
+    Returns:
+        ``log P(policy)`` as a float.
+
+    Example:
+        >>> import numpy as np, salnet
+        >>> T = np.full((2, 2, 2), 0.5)
+        >>> phi = np.eye(2)[None].repeat(2, 0)              # phi[s, a] = e_a
+        >>> mdp = salnet.StructuredMDP(T, phi, [[0, 1]], [0.5, 0.5], 0.9)
+        >>> round(salnet.policy_log_prob(mdp, [0, 0], [0.0, 0.0], [0.0], "all"), 4)  # uniform
+        -1.3863
+    """
+    theta = _as_weights("reward_weights", reward_weights, mdp.num_features, mdp.device)
+    lam = _as_weights("edge_weights", edge_weights, mdp.num_edge_features, mdp.device)
+    reward = mdp.features @ theta
+    w = mdp.edge_features @ lam
+    if policy_set == "all" and kwargs.get("states") is None:
+        pairs = mdp.policy_pairs(policy)
+        score = _Explicit.build(mdp, pairs[None]).scores(reward, w)[0]
+        log_z = log_partition_all(mdp, reward, w, max_policies=kwargs.get("max_policies", 2**16))
+        return float(score - log_z)
+    return float(PolicyNeighbourhood(mdp, policy, policy_set, **kwargs)(reward, w))
+
+
+def _as_weights(name: str, value: ArrayLike, size: int, device) -> torch.Tensor:
+    t = torch.as_tensor(np.asarray(value, dtype=np.float64) if not isinstance(value, torch.Tensor) else value)
+    t = t.to(device, torch.float64).reshape(-1) if t.dim() == 0 else t.to(device, torch.float64)
+    if t.shape != (size,):
+        raise ValueError(f"{name}: expected shape ({size},), got {tuple(t.shape)}")
+    if not bool(torch.isfinite(t).all()):
+        raise ValueError(f"{name}: contains NaN or inf: {t.tolist()}")
+    return t
