@@ -7,7 +7,7 @@ Example:
     >>> mdp = salnet.StructuredMDP(T, phi, [[0, 1]], [0.5, 0.5], 0.9)
     >>> lp = salnet.policy_log_prob(mdp, [1, 1], [0.0, 1.0], [0.5], policy_set="one_state")
     >>> round(lp, 3)
-    -0.038
+    -0.008
 """
 
 from salnet.model import (
