@@ -1,0 +1,743 @@
+"""MAP inference in Potts Markov random fields on general graphs.
+
+Algorithm 2 of Boularias, Kroemer & Peters (2012), "Structured Apprenticeship
+Learning", reduces planning to one MRF inference problem per time step: nodes are
+states, labels are actions, node potentials are ``Q_alpha^t(s, a)`` and edge
+potentials ``R_beta`` reward neighbouring states that pick the same action
+(the associative Markov network of section 2.3). This module solves that problem,
+
+    maximise  F(y) = sum_s scores[s, y_s] + sum_{e=(i, j)} w_e * [y_i == y_j],   (1)
+
+with ``scores`` of shape (S, L) (``-inf`` marks a label that is not allowed at a
+node) and one non-negative weight per undirected edge. Everything here speaks in
+terms of scores to *maximise*; the min-cut code converts to costs internally.
+
+Functions:
+    potts_energy: evaluate (1); pure, so tests can check optimisers against it.
+    alpha_expansion: alpha-expansion (Boykov, Veksler & Zabih 2001, "Fast
+        approximate energy minimization via graph cuts", PAMI 23(11)), the method
+        the paper adopts (section 3.6).
+    expansion_move: one optimal alpha-expansion move (BVZ section 4).
+    icm: iterated conditional modes (Besag 1986), a baseline.
+    exact_map: enumeration of all labellings, ground truth for tests.
+    solve_binary_pymaxflow / solve_binary_scipy: the min-cut backends.
+    grid_edges: the 4-neighbour edge list of an H x W grid.
+
+Index conventions: node ``s`` of an H x W grid is ``s = r * W + c`` (row-major);
+``edges[e] = (i, j)`` lists each undirected edge once, ``i != j``; labels are
+``int64`` in ``[0, L)``.
+
+Binary sub-problem (the interface every backend implements): for ``x`` in
+{0, 1}^n minimise
+
+    B(x) = sum_i cost0[i] * (1 - x_i) + cost1[i] * x_i
+           + sum_k pair_w[k] * [x_{pair_i[k]} != x_{pair_j[k]}],   pair_w >= 0.  (2)
+
+For the Potts model every expansion move reduces to (2) with only symmetric
+pairwise terms (see :func:`_expansion_binary_problem`), so one undirected
+capacity per pair suffices.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+import scipy.sparse as sp
+from scipy.sparse.csgraph import breadth_first_order, maximum_flow
+
+logger = logging.getLogger(__name__)
+
+__all__ = [
+    "BACKENDS",
+    "SCIPY_CAPACITY_BITS",
+    "alpha_expansion",
+    "exact_map",
+    "expansion_move",
+    "grid_edges",
+    "icm",
+    "potts_energy",
+    "scipy_cut_error_bound",
+    "solve_binary_pymaxflow",
+    "solve_binary_scipy",
+]
+
+SCIPY_CAPACITY_BITS = 30
+"""The scipy backend maps capacities to integers no larger than ``2**30``."""
+
+# A move is accepted only if it raises (1) by more than this fraction of the
+# problem's magnitude, so that float round-off on ties cannot make the cycle loop.
+_ENERGY_RTOL = 1e-12
+
+BinarySolver = Callable[[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray], np.ndarray]
+
+
+# --------------------------------------------------------------------------- #
+# Validation helpers                                                          #
+# --------------------------------------------------------------------------- #
+def _to_numpy(x: Any) -> np.ndarray:
+    """Converts a numpy array, torch tensor or nested sequence to numpy."""
+    if hasattr(x, "detach") and hasattr(x, "cpu"):  # torch.Tensor, without importing torch
+        x = x.detach().cpu().numpy()
+    return np.asarray(x)
+
+
+def _check_scores(scores: Any, *, need_finite_row: bool) -> np.ndarray:
+    arr = _to_numpy(scores)
+    if arr.ndim != 2 or arr.shape[0] < 1 or arr.shape[1] < 1:
+        raise ValueError(
+            f"scores must have shape (S, L) with S >= 1 and L >= 1, got shape {arr.shape}"
+        )
+    if arr.dtype == np.bool_ or not (
+        np.issubdtype(arr.dtype, np.floating) or np.issubdtype(arr.dtype, np.integer)
+    ):
+        raise ValueError(f"scores must be a real float array, got dtype {arr.dtype}")
+    arr = arr.astype(np.float64, copy=False)
+    nan = np.argwhere(np.isnan(arr))
+    if len(nan):
+        s, a = nan[0]
+        raise ValueError(f"scores must not contain NaN, got NaN at scores[{s}, {a}]")
+    pos_inf = np.argwhere(np.isposinf(arr))
+    if len(pos_inf):
+        s, a = pos_inf[0]
+        raise ValueError(
+            f"scores must be finite or -inf (label not allowed), got +inf at scores[{s}, {a}]"
+        )
+    if need_finite_row:
+        empty = np.flatnonzero(~np.isfinite(arr).any(axis=1))
+        if len(empty):
+            raise ValueError(
+                f"scores must allow at least one label per node, but row {empty[0]} "
+                f"(node {empty[0]}) is all -inf"
+            )
+    return arr
+
+
+def _check_edges(edges: Any, edge_weights: Any, n_nodes: int, *, allow_negative: bool):
+    e = _to_numpy(edges)
+    if e.size == 0:
+        e = e.reshape(0, 2)
+    if e.ndim != 2 or e.shape[1] != 2:
+        raise ValueError(f"edges must have shape (E, 2), got shape {e.shape}")
+    if len(e) and (e.dtype == np.bool_ or not np.issubdtype(e.dtype, np.integer)):
+        raise ValueError(f"edges must be an integer array, got dtype {e.dtype}")
+    e = e.astype(np.int64, copy=False)
+    bad = np.flatnonzero(((e < 0) | (e >= n_nodes)).any(axis=1))
+    if len(bad):
+        raise ValueError(
+            f"edges must index nodes in [0, {n_nodes}), got edges[{bad[0]}] = "
+            f"{e[bad[0]].tolist()}"
+        )
+    loops = np.flatnonzero(e[:, 0] == e[:, 1])
+    if len(loops):
+        raise ValueError(
+            f"edges must not contain self-loops, got edges[{loops[0]}] = {e[loops[0]].tolist()}"
+        )
+    if len(e):
+        key = np.minimum(e[:, 0], e[:, 1]) * n_nodes + np.maximum(e[:, 0], e[:, 1])
+        _, first = np.unique(key, return_index=True)
+        if len(first) < len(key):
+            is_first = np.zeros(len(key), dtype=bool)
+            is_first[first] = True
+            k = np.flatnonzero(~is_first)[0]
+            raise ValueError(
+                f"edges must list each undirected edge once, got edges[{k}] = "
+                f"{e[k].tolist()} repeating an earlier edge"
+            )
+
+    w = _to_numpy(edge_weights)
+    if w.ndim == 0:
+        raise ValueError(f"edge_weights must have shape (E,) = ({len(e)},), got a scalar")
+    if w.shape != (len(e),):
+        raise ValueError(f"edge_weights must have shape (E,) = ({len(e)},), got shape {w.shape}")
+    if len(w) and (
+        w.dtype == np.bool_
+        or not (np.issubdtype(w.dtype, np.floating) or np.issubdtype(w.dtype, np.integer))
+    ):
+        raise ValueError(f"edge_weights must be a real float array, got dtype {w.dtype}")
+    w = w.astype(np.float64, copy=False)
+    nonfinite = np.flatnonzero(~np.isfinite(w))
+    if len(nonfinite):
+        k = nonfinite[0]
+        raise ValueError(f"edge_weights must be finite, got edge_weights[{k}] = {w[k]}")
+    if not allow_negative:
+        neg = np.flatnonzero(w < 0)
+        if len(neg):
+            k = neg[0]
+            raise ValueError(
+                f"edge_weights must be non-negative (a negative Potts weight makes the "
+                f"energy non-submodular), got edge_weights[{k}] = {w[k]} on edge "
+                f"{e[k].tolist()}"
+            )
+    return e, w
+
+
+def _check_labels(labels: Any, scores: np.ndarray, name: str, *, require_valid: bool):
+    y = _to_numpy(labels)
+    n_nodes, n_labels = scores.shape
+    if y.shape != (n_nodes,):
+        raise ValueError(f"{name} must have shape (S,) = ({n_nodes},), got shape {y.shape}")
+    if y.dtype == np.bool_ or not np.issubdtype(y.dtype, np.integer):
+        raise ValueError(f"{name} must be an integer array, got dtype {y.dtype}")
+    y = y.astype(np.int64)  # always a copy: callers mutate it
+    bad = np.flatnonzero((y < 0) | (y >= n_labels))
+    if len(bad):
+        s = bad[0]
+        raise ValueError(f"{name} must be labels in [0, {n_labels}), got {name}[{s}] = {y[s]}")
+    if require_valid:
+        invalid = np.flatnonzero(np.isneginf(scores[np.arange(n_nodes), y]))
+        if len(invalid):
+            s = invalid[0]
+            raise ValueError(
+                f"{name} must use allowed labels only, got {name}[{s}] = {y[s]} but "
+                f"scores[{s}, {y[s]}] = -inf"
+            )
+    return y
+
+
+def _check_positive_int(value: Any, name: str) -> int:
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
+        raise ValueError(f"{name} must be a positive integer, got {value!r}")
+    return int(value)
+
+
+def _check_backend(backend: Any) -> BinarySolver:
+    if backend not in BACKENDS:
+        raise ValueError(f"backend must be one of {sorted(BACKENDS)}, got {backend!r}")
+    return BACKENDS[backend]
+
+
+# --------------------------------------------------------------------------- #
+# Objective                                                                   #
+# --------------------------------------------------------------------------- #
+def _energy(scores: np.ndarray, edges: np.ndarray, w: np.ndarray, y: np.ndarray) -> float:
+    unary = scores[np.arange(len(y)), y].sum()
+    pair = w[y[edges[:, 0]] == y[edges[:, 1]]].sum()
+    return float(unary + pair)
+
+
+def potts_energy(scores: Any, edges: Any, edge_weights: Any, labels: Any) -> float:
+    """Evaluates the Potts objective (1), a score to maximise.
+
+    ``F(y) = sum_s scores[s, y_s] + sum_e edge_weights[e] * [y_i == y_j]``.
+
+    Args:
+        scores: (S, L) float array or tensor; ``-inf`` marks a forbidden label.
+        edges: (E, 2) integer array, each undirected edge once, no self-loops.
+        edge_weights: (E,) finite weights (any sign is accepted here).
+        labels: (S,) integer labels in ``[0, L)``.
+
+    Returns:
+        The objective value; ``-inf`` if some node takes a forbidden label.
+
+    Raises:
+        ValueError: on a malformed shape, dtype or value of any argument.
+    """
+    s = _check_scores(scores, need_finite_row=False)
+    e, w = _check_edges(edges, edge_weights, s.shape[0], allow_negative=True)
+    y = _check_labels(labels, s, "labels", require_valid=False)
+    return _energy(s, e, w, y)
+
+
+def grid_edges(height: int, width: int) -> np.ndarray:
+    """Returns the 4-neighbour edges of an H x W grid in row-major node order.
+
+    Args:
+        height: number of rows H >= 1.
+        width: number of columns W >= 1.
+
+    Returns:
+        (E, 2) int64 array, ``E = H (W - 1) + (H - 1) W``: first all horizontal
+        edges ``(r W + c, r W + c + 1)``, then all vertical ``(r W + c, (r + 1) W + c)``.
+
+    Raises:
+        ValueError: if height or width is not a positive integer.
+    """
+    height = _check_positive_int(height, "height")
+    width = _check_positive_int(width, "width")
+    ids = np.arange(height * width, dtype=np.int64).reshape(height, width)
+    horizontal = np.stack([ids[:, :-1].ravel(), ids[:, 1:].ravel()], axis=1)
+    vertical = np.stack([ids[:-1, :].ravel(), ids[1:, :].ravel()], axis=1)
+    return np.concatenate([horizontal, vertical], axis=0)
+
+
+# --------------------------------------------------------------------------- #
+# Min-cut backends for the binary problem (2)                                 #
+# --------------------------------------------------------------------------- #
+def _terminal_caps(cost0: np.ndarray, cost1: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Source/sink capacities of (2) up to a constant.
+
+    A node on the sink side has ``x = 1`` and cuts its source edge, so the source
+    capacity carries the extra cost of ``x = 1``; the sink capacity that of ``x = 0``.
+    """
+    diff = cost1 - cost0
+    return np.maximum(diff, 0.0), np.maximum(-diff, 0.0)
+
+
+def solve_binary_pymaxflow(
+    cost0: np.ndarray,
+    cost1: np.ndarray,
+    pair_i: np.ndarray,
+    pair_j: np.ndarray,
+    pair_w: np.ndarray,
+) -> np.ndarray:
+    """Minimises the binary energy (2) exactly with PyMaxflow (Boykov-Kolmogorov).
+
+    Capacities are doubles, so the cut is optimal up to float round-off. Note:
+    PyMaxflow wraps Kolmogorov's maxflow code and is licensed under the GPL
+    (version 3 or later); a project that distributes this backend must respect
+    that licence. The ``"scipy"`` backend is a BSD-licensed alternative.
+
+    Args:
+        cost0: (n,) finite cost of ``x_i = 0``.
+        cost1: (n,) finite cost of ``x_i = 1``.
+        pair_i: (m,) int64 node indices in ``[0, n)``.
+        pair_j: (m,) int64 node indices in ``[0, n)``, ``pair_i != pair_j``.
+        pair_w: (m,) non-negative cost of ``x_{pair_i} != x_{pair_j}``.
+
+    Returns:
+        (n,) bool array ``x`` minimising (2).
+    """
+    import maxflow  # GPL; imported only when this backend is used
+
+    n = len(cost0)
+    src, snk = _terminal_caps(cost0, cost1)
+    graph = maxflow.Graph[float](n, len(pair_w))
+    nodes = graph.add_nodes(n)
+    if len(pair_w):
+        graph.add_edges(
+            np.ascontiguousarray(nodes[pair_i]),
+            np.ascontiguousarray(nodes[pair_j]),
+            np.ascontiguousarray(pair_w, dtype=np.float64),
+            np.ascontiguousarray(pair_w, dtype=np.float64),
+        )
+    graph.add_grid_tedges(nodes, src, snk)
+    graph.maxflow()
+    return np.asarray(graph.get_grid_segments(nodes), dtype=bool)
+
+
+def _scipy_scale(
+    src: np.ndarray, snk: np.ndarray, pair_w: np.ndarray, caps: sp.csr_array
+) -> float:
+    """Largest capacity-sized quantity C of the flow network, see solve_binary_scipy."""
+    sym = caps + caps.T
+    biggest_pair = float(sym.max()) if sym.nnz else 0.0
+    return max(min(float(src.sum()), float(snk.sum())), biggest_pair)
+
+
+def scipy_cut_error_bound(
+    cost0: np.ndarray,
+    cost1: np.ndarray,
+    pair_i: np.ndarray,
+    pair_j: np.ndarray,
+    pair_w: np.ndarray,
+) -> float:
+    """Upper bound on ``B(x_scipy) - min_x B(x)`` for the scipy backend.
+
+    See :func:`solve_binary_scipy` for the derivation: ``(n + m) * C / 2**30``.
+
+    Args:
+        cost0, cost1, pair_i, pair_j, pair_w: as in :func:`solve_binary_scipy`.
+
+    Returns:
+        The bound, in the units of (2).
+    """
+    n = len(cost0)
+    src, snk = _terminal_caps(cost0, cost1)
+    caps = sp.csr_array((pair_w, (pair_i, pair_j)), shape=(n, n))
+    return (n + len(pair_w)) * _scipy_scale(src, snk, pair_w, caps) / 2.0**SCIPY_CAPACITY_BITS
+
+
+def solve_binary_scipy(
+    cost0: np.ndarray,
+    cost1: np.ndarray,
+    pair_i: np.ndarray,
+    pair_j: np.ndarray,
+    pair_w: np.ndarray,
+) -> np.ndarray:
+    """Minimises the binary energy (2) with ``scipy.sparse.csgraph.maximum_flow``.
+
+    scipy's max-flow needs int32 capacities, so every capacity ``c`` becomes
+    ``round(c / q)`` with quantum ``q = C / 2**30``, where
+    ``C = max(min(total source capacity, total sink capacity),
+    max_{u,v} c(u, v) + c(v, u))``; this keeps every capacity, residual and the flow
+    value below ``2**31``. Each capacity moves by at most ``q / 2`` and a cut
+    crosses at most ``n + m`` of them (one terminal edge per node, one direction
+    per pair), so the returned ``x`` satisfies
+
+        B(x) - min B <= (n + m) * q = (n + m) * C * 2**-30,
+
+    i.e. about 1e-9 * C per thousand nodes and edges (see
+    :func:`scipy_cut_error_bound`). The cut is read off the residual graph: nodes
+    reachable from the source by a breadth-first search keep ``x = 0``.
+
+    Args:
+        cost0: (n,) finite cost of ``x_i = 0``.
+        cost1: (n,) finite cost of ``x_i = 1``.
+        pair_i: (m,) int64 node indices in ``[0, n)``.
+        pair_j: (m,) int64 node indices in ``[0, n)``, ``pair_i != pair_j``.
+        pair_w: (m,) non-negative cost of ``x_{pair_i} != x_{pair_j}``.
+
+    Returns:
+        (n,) bool array ``x`` minimising (2) within the bound above.
+    """
+    n = len(cost0)
+    src, snk = _terminal_caps(cost0, cost1)
+    source, sink = n, n + 1
+    pair_caps = sp.csr_array((pair_w, (pair_i, pair_j)), shape=(n, n))
+    scale = _scipy_scale(src, snk, pair_w, pair_caps)
+    if scale <= 0.0:
+        return np.zeros(n, dtype=bool)
+    quantum = scale / 2.0**SCIPY_CAPACITY_BITS
+    nodes = np.arange(n, dtype=np.int64)
+    rows = np.concatenate([pair_i, pair_j, np.full(n, source), nodes])
+    cols = np.concatenate([pair_j, pair_i, nodes, np.full(n, sink)])
+    vals = np.concatenate([pair_w, pair_w, src, snk])
+    ints = np.rint(vals / quantum).astype(np.int64)
+    keep = ints > 0
+    caps = sp.csr_array(
+        (ints[keep].astype(np.int32), (rows[keep], cols[keep])), shape=(n + 2, n + 2)
+    )
+    caps.sum_duplicates()
+    flow = maximum_flow(caps, source, sink).flow
+    residual = sp.csr_array(caps - flow)
+    residual.eliminate_zeros()
+    assert residual.nnz == 0 or residual.data.min() > 0, "negative residual capacity"
+    reachable = breadth_first_order(residual, source, directed=True, return_predecessors=False)
+    x = np.ones(n + 2, dtype=bool)
+    x[reachable] = False
+    return x[:n]
+
+
+BACKENDS: dict[str, BinarySolver] = {
+    "pymaxflow": solve_binary_pymaxflow,
+    "scipy": solve_binary_scipy,
+}
+"""Min-cut backends by name; each solves the binary problem (2)."""
+
+
+# --------------------------------------------------------------------------- #
+# Alpha-expansion                                                             #
+# --------------------------------------------------------------------------- #
+def _expansion_binary_problem(
+    scores: np.ndarray, edges: np.ndarray, w: np.ndarray, labels: np.ndarray, alpha: int
+):
+    """Builds the binary problem (2) of the alpha-expansion move from ``labels``.
+
+    ``x_s = 1`` means node s switches to ``alpha``. Only *active* nodes -- alpha
+    allowed and ``labels[s] != alpha`` -- are variables; nodes where alpha is
+    forbidden keep their label, and nodes already at alpha are unchanged either way.
+    In cost form (cost = -score) an edge (i, j) between two active nodes costs:
+
+        same current label (y_i == y_j):  E00 = E11 = -w, E01 = E10 = 0,
+            i.e. -w + w [x_i != x_j]                 -> pair weight w;
+        different labels (y_i != y_j):    E00 = E01 = E10 = 0, E11 = -w,
+            i.e. -w x_i x_j = -(w/2) x_i - (w/2) x_j + (w/2) [x_i != x_j]
+                                             -> pair weight w/2, cost1 -= w/2 at both.
+
+    Both are submodular for w >= 0 (E00 + E11 <= E01 + E10) and the second is the
+    pairwise equivalent of BVZ's auxiliary-node construction. An edge from active i
+    to fixed j (label y_j) is unary: cost0_i -= w [y_i == y_j], cost1_i -= w [alpha == y_j].
+
+    Returns:
+        ``(active_nodes, cost0, cost1, pair_i, pair_j, pair_w)`` with pair indices
+        local to ``active_nodes``.
+    """
+    n_nodes = len(labels)
+    active = np.isfinite(scores[:, alpha]) & (labels != alpha)
+    active_nodes = np.flatnonzero(active)
+    n = len(active_nodes)
+    local = np.full(n_nodes, -1, dtype=np.int64)
+    local[active_nodes] = np.arange(n)
+
+    cost0 = -scores[active_nodes, labels[active_nodes]]
+    cost1 = -scores[active_nodes, alpha]
+
+    ei, ej = edges[:, 0], edges[:, 1]
+    yi, yj = labels[ei], labels[ej]
+    ai, aj = active[ei], active[ej]
+    same = yi == yj
+
+    both = ai & aj
+    both_diff = both & ~same
+    pair_i, pair_j = local[ei[both]], local[ej[both]]
+    pair_w = np.where(same[both], w[both], 0.5 * w[both])
+    half = 0.5 * w[both_diff]
+    cost1 = cost1 - np.bincount(local[ei[both_diff]], half, minlength=n)
+    cost1 = cost1 - np.bincount(local[ej[both_diff]], half, minlength=n)
+
+    for own, own_active, other_label, other_active in ((ei, ai, yj, aj), (ej, aj, yi, ai)):
+        mask = own_active & ~other_active
+        idx = local[own[mask]]
+        cost0 = cost0 - np.bincount(idx, w[mask] * same[mask], minlength=n)
+        cost1 = cost1 - np.bincount(idx, w[mask] * (other_label[mask] == alpha), minlength=n)
+    return active_nodes, cost0, cost1, pair_i, pair_j, pair_w
+
+
+def _expansion_move(
+    scores: np.ndarray,
+    edges: np.ndarray,
+    w: np.ndarray,
+    labels: np.ndarray,
+    alpha: int,
+    solver: BinarySolver,
+) -> np.ndarray:
+    active_nodes, cost0, cost1, pi, pj, pw = _expansion_binary_problem(
+        scores, edges, w, labels, alpha
+    )
+    new = labels.copy()
+    if len(active_nodes):
+        switch = solver(cost0, cost1, pi, pj, pw)
+        new[active_nodes[switch]] = alpha
+    return new
+
+
+def expansion_move(
+    scores: Any,
+    edges: Any,
+    edge_weights: Any,
+    labels: Any,
+    alpha: int,
+    backend: str = "pymaxflow",
+) -> np.ndarray:
+    """Computes one optimal alpha-expansion move (BVZ 2001, section 4).
+
+    Among all labellings ``z`` with ``z_s in {labels[s], alpha}`` and ``z_s = labels[s]``
+    wherever alpha is forbidden, returns one maximising (1) (exactly for
+    ``"pymaxflow"``, within the bound of :func:`solve_binary_scipy` for ``"scipy"``).
+    The move is not filtered: it may equal ``labels`` or tie with it.
+
+    Args:
+        scores: (S, L) float array or tensor; ``-inf`` marks a forbidden label.
+        edges: (E, 2) integer array, each undirected edge once, no self-loops.
+        edge_weights: (E,) non-negative finite weights.
+        labels: (S,) current labels, all allowed.
+        alpha: the expanding label in ``[0, L)``.
+        backend: ``"pymaxflow"`` or ``"scipy"``.
+
+    Returns:
+        (S,) int64 labels after the move.
+
+    Raises:
+        ValueError: on malformed arguments or negative edge weights.
+    """
+    s = _check_scores(scores, need_finite_row=True)
+    e, w = _check_edges(edges, edge_weights, s.shape[0], allow_negative=False)
+    y = _check_labels(labels, s, "labels", require_valid=True)
+    solver = _check_backend(backend)
+    if isinstance(alpha, bool) or not isinstance(alpha, (int, np.integer)):
+        raise ValueError(f"alpha must be an integer label, got {alpha!r}")
+    if not 0 <= alpha < s.shape[1]:
+        raise ValueError(f"alpha must be a label in [0, {s.shape[1]}), got {alpha}")
+    return _expansion_move(s, e, w, y, int(alpha), solver)
+
+
+def _problem_magnitude(scores: np.ndarray, w: np.ndarray) -> float:
+    finite = np.where(np.isfinite(scores), np.abs(scores), 0.0)
+    return float(finite.max(axis=1).sum() + np.abs(w).sum())
+
+
+def alpha_expansion(
+    scores: Any,
+    edges: Any,
+    edge_weights: Any,
+    init: Any = None,
+    backend: str = "pymaxflow",
+    max_cycles: int = 100,
+) -> np.ndarray:
+    """Maximises the Potts objective (1) by alpha-expansion (BVZ 2001, Fig. 1).
+
+    Starting from ``init``, cycles over the labels ``alpha = 0, ..., L - 1`` and
+    applies the optimal expansion move of each (see :func:`expansion_move`) when it
+    strictly raises (1). Stops when L consecutive moves -- a full cycle -- bring no
+    improvement, or after ``max_cycles`` cycles. Forbidden (``-inf``) labels are
+    never taken. At convergence the result is within the Potts factor 2 of the
+    optimum: with the non-negative cost ``D_s(l) = max_l' scores[s, l'] - scores[s, l]``
+    and ``V(y) = sum_e w_e [y_i != y_j]``, ``D(y) + V(y) <= D(y*) + 2 V(y*)``
+    (BVZ Theorem 6.1); with two labels it is exactly optimal.
+
+    Args:
+        scores: (S, L) float array or tensor, ``scores[s, l]`` the node potential
+            (in SAL: ``Q^t(s, a)``); ``-inf`` forbids label l at node s; every row
+            needs a finite entry.
+        edges: (E, 2) integer array of a general graph, each undirected edge once,
+            no self-loops.
+        edge_weights: (E,) non-negative finite weights (in SAL: ``R_beta`` of the edge).
+        init: optional (S,) allowed labels; default the per-node argmax of scores.
+        backend: min-cut backend, ``"pymaxflow"`` (float, exact; GPL) or
+            ``"scipy"`` (integer capacities, see :func:`solve_binary_scipy`).
+        max_cycles: maximum number of passes over all labels.
+
+    Returns:
+        (S,) int64 labels.
+
+    Raises:
+        ValueError: on malformed shapes or values (NaN or +inf scores, a row with
+            no allowed label, out-of-range edges, self-loops, repeated edges,
+            negative weights, forbidden init labels, unknown backend, ...).
+    """
+    s = _check_scores(scores, need_finite_row=True)
+    e, w = _check_edges(edges, edge_weights, s.shape[0], allow_negative=False)
+    solver = _check_backend(backend)
+    max_cycles = _check_positive_int(max_cycles, "max_cycles")
+    if init is None:
+        y = np.argmax(s, axis=1).astype(np.int64)
+    else:
+        y = _check_labels(init, s, "init", require_valid=True)
+
+    n_labels = s.shape[1]
+    tol = _ENERGY_RTOL * _problem_magnitude(s, w)
+    energy = _energy(s, e, w, y)
+    stale = 0  # consecutive moves without improvement
+    for cycle in range(max_cycles):
+        for alpha in range(n_labels):
+            candidate = _expansion_move(s, e, w, y, alpha, solver)
+            cand_energy = _energy(s, e, w, candidate)
+            if cand_energy > energy + tol:
+                logger.debug("cycle %d alpha %d: energy %.9g -> %.9g", cycle, alpha, energy,
+                             cand_energy)
+                y, energy = candidate, cand_energy
+                stale = 1  # re-expanding alpha right away cannot help
+            else:
+                stale += 1
+            if stale >= n_labels:
+                logger.debug("alpha-expansion converged after %d cycle(s), energy %.9g",
+                             cycle + 1, energy)
+                return y
+    logger.info("alpha-expansion stopped at max_cycles=%d, energy %.9g", max_cycles, energy)
+    return y
+
+
+# --------------------------------------------------------------------------- #
+# Baselines and ground truth                                                  #
+# --------------------------------------------------------------------------- #
+def _greedy_colouring(n_nodes: int, edges: np.ndarray) -> list[np.ndarray]:
+    """Splits the nodes into independent sets by first-fit colouring in index order."""
+    ends = np.concatenate([edges[:, 0], edges[:, 1]])
+    order = np.argsort(ends, kind="stable")
+    neighbours = np.concatenate([edges[:, 1], edges[:, 0]])[order]
+    indptr = np.concatenate([[0], np.cumsum(np.bincount(ends, minlength=n_nodes))])
+    colour = np.full(n_nodes, -1, dtype=np.int64)
+    for node in range(n_nodes):
+        used = set(colour[neighbours[indptr[node] : indptr[node + 1]]].tolist())
+        c = 0
+        while c in used:
+            c += 1
+        colour[node] = c
+    return [np.flatnonzero(colour == c) for c in range(colour.max() + 1)]
+
+
+def icm(
+    scores: Any,
+    edges: Any,
+    edge_weights: Any,
+    init: Any = None,
+    max_iters: int = 100,
+) -> np.ndarray:
+    """Maximises (1) by iterated conditional modes (Besag 1986).
+
+    Each node in turn takes the label maximising its local score
+    ``scores[s, l] + sum_{e = (s, t)} w_e [y_t == l]`` given its neighbours, moving
+    only on a strict improvement, so (1) never decreases. A sweep updates one
+    independent set of a greedy graph colouring at a time (vectorised, and equal
+    to a sequential sweep in colour order); the result is deterministic. Stops
+    after a sweep without change or after ``max_iters`` sweeps.
+
+    Args:
+        scores: (S, L) float array or tensor; ``-inf`` forbids a label.
+        edges: (E, 2) integer array, each undirected edge once, no self-loops.
+        edge_weights: (E,) non-negative finite weights.
+        init: optional (S,) allowed labels; default the per-node argmax.
+        max_iters: maximum number of sweeps.
+
+    Returns:
+        (S,) int64 labels, a local optimum w.r.t. single-node changes unless
+        ``max_iters`` was reached.
+
+    Raises:
+        ValueError: on malformed arguments.
+    """
+    s = _check_scores(scores, need_finite_row=True)
+    e, w = _check_edges(edges, edge_weights, s.shape[0], allow_negative=False)
+    max_iters = _check_positive_int(max_iters, "max_iters")
+    y = np.argmax(s, axis=1).astype(np.int64) if init is None else _check_labels(
+        init, s, "init", require_valid=True
+    )
+    n_nodes, n_labels = s.shape
+    classes = []
+    for members in _greedy_colouring(n_nodes, e):
+        in_class = np.zeros(n_nodes, dtype=bool)
+        in_class[members] = True
+        local = np.full(n_nodes, -1, dtype=np.int64)
+        local[members] = np.arange(len(members))
+        first, second = in_class[e[:, 0]], in_class[e[:, 1]]
+        owner = np.concatenate([local[e[first, 0]], local[e[second, 1]]])
+        neighbour = np.concatenate([e[first, 1], e[second, 0]])
+        weight = np.concatenate([w[first], w[second]])
+        classes.append((members, owner, neighbour, weight))
+
+    for sweep in range(max_iters):
+        changed = 0
+        for members, owner, neighbour, weight in classes:
+            k = len(members)
+            agree = np.bincount(owner * n_labels + y[neighbour], weight, minlength=k * n_labels)
+            local_scores = s[members] + agree.reshape(k, n_labels)
+            best = np.argmax(local_scores, axis=1)
+            rows = np.arange(k)
+            move = local_scores[rows, best] > local_scores[rows, y[members]]
+            y[members[move]] = best[move]
+            changed += int(move.sum())
+        logger.debug("icm sweep %d: %d node(s) changed", sweep, changed)
+        if changed == 0:
+            break
+    return y
+
+
+def exact_map(
+    scores: Any,
+    edges: Any,
+    edge_weights: Any,
+    max_labellings: int = 2**16,
+) -> np.ndarray:
+    """Finds a global maximiser of (1) by enumerating every allowed labelling.
+
+    Only labels with finite scores are enumerated, so the cost is
+    ``prod_s #{allowed labels at s}``; ties go to the first labelling in mixed-radix
+    order (node 0 the slowest digit). Edge weights of any sign are accepted, since
+    enumeration does not need submodularity. Meant as ground truth for tests.
+
+    Args:
+        scores: (S, L) float array or tensor; ``-inf`` forbids a label.
+        edges: (E, 2) integer array, each undirected edge once, no self-loops.
+        edge_weights: (E,) finite weights.
+        max_labellings: refuse problems with more allowed labellings than this.
+
+    Returns:
+        (S,) int64 labels of a global maximum.
+
+    Raises:
+        ValueError: on malformed arguments, or if the problem has more than
+            ``max_labellings`` allowed labellings.
+    """
+    s = _check_scores(scores, need_finite_row=True)
+    e, w = _check_edges(edges, edge_weights, s.shape[0], allow_negative=True)
+    max_labellings = _check_positive_int(max_labellings, "max_labellings")
+    allowed = [np.flatnonzero(np.isfinite(row)) for row in s]
+    count = math.prod(len(a) for a in allowed)
+    if count > max_labellings:
+        raise ValueError(
+            f"exact_map would enumerate {count} labellings of {s.shape[0]} nodes, more "
+            f"than max_labellings={max_labellings}"
+        )
+    codes = np.arange(count, dtype=np.int64)
+    ys = np.empty((count, s.shape[0]), dtype=np.int64)
+    stride = count
+    for node, a in enumerate(allowed):
+        stride //= len(a)
+        ys[:, node] = a[(codes // stride) % len(a)]
+    values = s[np.arange(s.shape[0]), ys].sum(axis=1)
+    values = values + (ys[:, e[:, 0]] == ys[:, e[:, 1]]).astype(np.float64) @ w
+    return ys[int(np.argmax(values))]
