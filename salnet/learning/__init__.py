@@ -1,0 +1,16 @@
+"""Learning: demonstrations, the L-BFGS learner and the Table 1 methods (paper section 3.5)."""
+
+from salnet.learning.demonstrations import Demonstration
+from salnet.learning.lbfgs import FitResult, fit, separating_direction
+from salnet.learning.sal import METHODS, LearnedModel, learn, with_discount
+
+__all__ = [
+    "Demonstration",
+    "FitResult",
+    "LearnedModel",
+    "METHODS",
+    "fit",
+    "learn",
+    "separating_direction",
+    "with_discount",
+]

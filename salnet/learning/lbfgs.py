@@ -1,0 +1,175 @@
+"""L-BFGS maximisation of the SAL log-likelihood plus an L2 prior (paper section 3.5).
+
+The paper maximises the concave log-likelihood of Eq. 5 with BFGS. We use
+``torch.optim.LBFGS`` with a strong-Wolfe line search, one iteration per ``step`` so that every
+iteration can be logged, and stop on a gradient tolerance (max-norm) or an objective tolerance
+(relative change).
+
+Why the prior is not optional: when the expert is exactly optimal for the features, every
+deviation can be made less likely than the expert at once (the neighbourhood is *separable*), the
+likelihood increases without bound along a ray of parameters, and the maximum-likelihood
+estimate does not exist. :func:`separating_direction` detects this exactly with a linear
+programme, since every deviation score is linear in the parameters.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+import torch
+from scipy.optimize import linprog
+from tqdm.auto import tqdm
+
+logger = logging.getLogger(__name__)
+
+__all__ = ["FitResult", "fit", "separating_direction"]
+
+
+@dataclass
+class FitResult:
+    """What an L-BFGS run did.
+
+    Attributes:
+        iterations: L-BFGS iterations taken.
+        objective: final objective (negative log-likelihood plus prior), to be minimised.
+        grad_norm: final gradient max-norm.
+        seconds: wall time of the optimisation.
+        converged: whether a tolerance (not ``max_iter``) stopped it.
+        stop_reason: ``"grad_tol"``, ``"objective_tol"`` or ``"max_iter"``.
+        history: per-iteration ``{"iteration", "objective", "grad_norm", "seconds"}``.
+    """
+
+    iterations: int
+    objective: float
+    grad_norm: float
+    seconds: float
+    converged: bool
+    stop_reason: str
+    history: list[dict] = field(default_factory=list)
+
+
+def _flat_grad(params: Sequence[torch.Tensor]) -> torch.Tensor:
+    return torch.cat([
+        (p.grad if p.grad is not None else torch.zeros_like(p)).reshape(-1) for p in params
+    ])
+
+
+def fit(
+    objective: Callable[[], torch.Tensor],
+    params: Sequence[torch.nn.Parameter],
+    *,
+    max_iter: int = 200,
+    tol_grad: float = 1e-7,
+    tol_change: float = 1e-12,
+    history_size: int = 20,
+    writer=None,
+    tag: str = "train",
+    progress: bool = False,
+    log_every: int = 1,
+    on_iteration: Callable[[int], None] | None = None,
+) -> FitResult:
+    """Minimises ``objective()`` over ``params`` with L-BFGS (strong-Wolfe line search).
+
+    Args:
+        objective: closure returning the scalar loss (negative log posterior).
+        params: the leaf parameters to optimise.
+        max_iter: iteration limit.
+        tol_grad: stop when ``max |grad| <= tol_grad``.
+        tol_change: stop when ``|f_k - f_{k-1}| <= tol_change * max(1, |f_k|)``.
+        writer: optional ``torch.utils.tensorboard.SummaryWriter``; logs ``{tag}/objective``,
+            ``{tag}/grad_norm`` and ``{tag}/seconds`` per iteration.
+        progress: show a tqdm progress bar.
+        on_iteration: called with the iteration number after each iteration (for extra logging).
+    """
+    params = list(params)
+    if max_iter < 1:
+        raise ValueError(f"max_iter: expected >= 1, got {max_iter}")
+    opt = torch.optim.LBFGS(
+        params, lr=1.0, max_iter=1, history_size=history_size, line_search_fn="strong_wolfe",
+        tolerance_grad=0.0, tolerance_change=0.0,
+    )
+
+    def closure() -> torch.Tensor:
+        opt.zero_grad()
+        loss = objective()
+        if not torch.isfinite(loss):
+            raise FloatingPointError(f"objective became {float(loss)}; check features and weights")
+        loss.backward()
+        return loss
+
+    start = time.perf_counter()
+    f_prev = float(closure().detach())
+    g = float(_flat_grad(params).abs().max()) if params else 0.0
+    history = [{"iteration": 0, "objective": f_prev, "grad_norm": g, "seconds": 0.0}]
+    reason, it = ("grad_tol" if g <= tol_grad else "max_iter"), 0
+    bar = tqdm(total=max_iter, desc="L-BFGS", disable=not progress, leave=False)
+    while reason == "max_iter" and it < max_iter:
+        opt.step(closure)
+        it += 1
+        with torch.no_grad():
+            f = float(objective())
+        closure()  # gradient at the new point (the optimiser's last evaluation may be a trial)
+        g = float(_flat_grad(params).abs().max())
+        seconds = time.perf_counter() - start
+        history.append({"iteration": it, "objective": f, "grad_norm": g, "seconds": seconds})
+        if writer is not None and it % log_every == 0:
+            writer.add_scalar(f"{tag}/objective", f, it)
+            writer.add_scalar(f"{tag}/grad_norm", g, it)
+            writer.add_scalar(f"{tag}/seconds", seconds, it)
+        if on_iteration is not None:
+            on_iteration(it)
+        bar.update(1)
+        bar.set_postfix(objective=f"{f:.6g}", grad=f"{g:.2e}")
+        if g <= tol_grad:
+            reason = "grad_tol"
+        elif abs(f - f_prev) <= tol_change * max(1.0, abs(f)):
+            reason = "objective_tol"
+        f_prev = f
+    bar.close()
+    seconds = time.perf_counter() - start
+    result = FitResult(it, f_prev, g, seconds, reason != "max_iter", reason, history)
+    logger.info(
+        "L-BFGS: %d iterations, objective %.6g, grad %.2e, %.3fs (%s)",
+        it, f_prev, g, seconds, reason,
+    )
+    return result
+
+
+def separating_direction(
+    scores: Callable[[torch.Tensor], torch.Tensor], num_params: int, *, tol: float = 1e-7
+) -> np.ndarray | None:
+    """A parameter direction along which the likelihood increases without bound, if one exists.
+
+    Every deviation score ``score(pi') - score(pi)`` is affine in the parameters ``x``:
+    ``G x + c``. The log-likelihood ``-log(1 + sum_n exp(G_n x + c_n))`` has no maximiser iff some
+    ``x`` has ``G x <= 0`` with ``G x != 0`` (moving along ``x`` never hurts and strictly helps).
+    We solve ``min 1^T G x`` s.t. ``G x <= 0``, ``-1 <= x <= 1`` (HiGHS); a negative optimum gives
+    such a direction.
+
+    Args:
+        scores: maps a flat parameter vector (num_params,) to the deviation scores (N,).
+        num_params: D.
+
+    Returns:
+        The direction (D,) or ``None`` when the maximum-likelihood estimate exists.
+    """
+    with torch.no_grad():
+        zero = torch.zeros(num_params, dtype=torch.float64)
+        c = scores(zero)
+        G = torch.stack(
+            [scores(torch.nn.functional.one_hot(torch.tensor(j), num_params).double()) - c
+             for j in range(num_params)], 1
+        ).cpu().numpy()
+    if G.size == 0:
+        return None
+    scale = max(1.0, float(np.abs(G).max()))
+    res = linprog(G.sum(0) / scale, A_ub=G / scale, b_ub=np.zeros(len(G)),
+                  bounds=[(-1, 1)] * num_params, method="highs")
+    if res.status != 0 or res.fun > -tol * math.sqrt(len(G)):
+        return None
+    return res.x

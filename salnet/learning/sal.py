@@ -1,0 +1,303 @@
+"""Learning reward and edge kernels from demonstrations: SAL and its Table 1 special cases.
+
+Paper Table 1: one model covers four methods.
+
+==========  ==================  ==========================
+method      discount            structure graph
+==========  ==================  ==========================
+``sal``     the MDP's gamma     on  (Structured Apprenticeship Learning)
+``maxent``  the MDP's gamma     off (lambda = 0: MaxEnt IRL, policy form)
+``amn``     0                   on  (Associative Markov Network)
+``logreg``  0                   off (logistic regression)
+==========  ==================  ==========================
+
+With ``gamma = 0`` the occupancy is ``mu0``, "a constant factor that can be included in the
+features" (section 3.4), so AMN and logistic regression see ``mu0(s) R(s, a)``.
+
+The objective minimised by :func:`learn` is
+
+    - sum_demos log P(pi^E)  +  (l2 / 2) (||R||_H^2 + ||w||_H^2)
+
+(Eq. 5 with an isotropic Gaussian prior in the RKHS; for linear kernels ``||theta||^2 +
+||lambda||^2``).
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+import torch
+from torch import nn
+
+from salnet.learning.demonstrations import Demonstration
+from salnet.learning.lbfgs import FitResult, fit, separating_direction
+from salnet.model.kernels import (
+    KERNELS,
+    KernelEdgeWeights,
+    KernelReward,
+    LinearEdgeWeights,
+    LinearReward,
+    unique_rows,
+)
+from salnet.model.likelihood import POLICY_SETS, PolicyNeighbourhood
+from salnet.model.mdp import StructuredMDP
+
+logger = logging.getLogger(__name__)
+
+__all__ = ["METHODS", "MethodSpec", "LearnedModel", "learn", "with_discount"]
+
+
+@dataclass(frozen=True)
+class MethodSpec:
+    """A row of Table 1: whether the structure graph is used and whether gamma is forced to 0."""
+
+    edges: bool
+    myopic: bool
+
+
+METHODS: Mapping[str, MethodSpec] = {
+    "sal": MethodSpec(edges=True, myopic=False),
+    "maxent": MethodSpec(edges=False, myopic=False),
+    "amn": MethodSpec(edges=True, myopic=True),
+    "logreg": MethodSpec(edges=False, myopic=True),
+}
+
+
+def with_discount(mdp: StructuredMDP, discount: float) -> StructuredMDP:
+    """A shallow copy of ``mdp`` with another discount (e.g. 0 for AMN / logistic regression)."""
+    new = mdp.to(mdp.device)
+    gamma = float(discount)
+    hi_ok = gamma <= 1.0 if mdp.horizon is not None else gamma < 1.0
+    if not (0.0 <= gamma and hi_ok):
+        raise ValueError(f"discount: {gamma} is out of range for {mdp!r}")
+    new.discount = gamma
+    return new
+
+
+class LearnedModel(nn.Module):
+    """A reward model and an optional edge model, with what the learner reported.
+
+    Attributes:
+        reward: ``R(s, a)`` model (:class:`LinearReward` or :class:`KernelReward`).
+        edge: edge-weight model or ``None`` (no structure term: MaxEnt, logistic regression).
+        method: the Table 1 row it was learned as.
+        result: the :class:`FitResult` of the L-BFGS run (``None`` if not trained).
+        separable: whether the neighbourhood was separable (the plain MLE does not exist).
+    """
+
+    def __init__(self, reward: nn.Module, edge: nn.Module | None, method: str = "sal") -> None:
+        super().__init__()
+        self.reward, self.edge, self.method = reward, edge, method
+        self.result: FitResult | None = None
+        self.separable: bool | None = None
+
+    def reward_of(self, mdp: StructuredMDP) -> torch.Tensor:
+        """Per-pair reward (P,) on any MDP with the same feature layout."""
+        return self.reward(mdp.features)
+
+    def edge_weights_of(self, mdp: StructuredMDP) -> torch.Tensor:
+        """Per-edge structure weight (E,) (zeros when the method has no structure term)."""
+        if self.edge is None:
+            return torch.zeros(mdp.num_edges, dtype=torch.float64, device=mdp.device)
+        return self.edge(mdp.edge_features)
+
+    @property
+    def theta(self) -> torch.Tensor:
+        """Primal reward weights (linear kernels)."""
+        return self.reward.theta
+
+    @property
+    def lam(self) -> torch.Tensor:
+        """Primal edge weights (linear kernels); zeros of unknown length if there is no edge model."""
+        return self.edge.theta if self.edge is not None else torch.zeros(0, dtype=torch.float64)
+
+    def summary(self) -> dict:
+        """JSON-friendly description: method, primal weights where they exist, fit statistics."""
+        out: dict = {"method": self.method}
+        try:
+            out["reward_weights"] = self.theta.detach().cpu().tolist()
+        except (AttributeError, ValueError):
+            out["reward_weights"] = None
+        try:
+            out["edge_weights"] = self.lam.detach().cpu().tolist() if self.edge is not None else []
+        except (AttributeError, ValueError):
+            out["edge_weights"] = None
+        if self.result is not None:
+            r = self.result
+            out.update(objective=r.objective, iterations=r.iterations, grad_norm=r.grad_norm,
+                       train_seconds=r.seconds, converged=r.converged, stop_reason=r.stop_reason)
+        out["separable"] = self.separable
+        return out
+
+
+def _make_reward(kernel: str, params: Mapping | None, mdp: StructuredMDP, demos, fixed) -> nn.Module:
+    if kernel == "linear" and params is None:
+        return LinearReward(mdp.num_features, fixed=fixed)
+    if fixed:
+        raise ValueError("fixed_reward: fixed coordinates need the primal linear reward (kernel='linear')")
+    pairs = torch.cat([mdp.pair_index(d.states, d.policy[d.states]) for d in demos])
+    return KernelReward(unique_rows(mdp.features[pairs]), kernel, (params or {}).get("kernel_params"))
+
+
+def _make_edge(kernel: str, mdp: StructuredMDP, demos) -> nn.Module:
+    if kernel == "linear":
+        return LinearEdgeWeights(mdp.num_edge_features)
+    e = mdp.edges.cpu().numpy()
+    rows = []
+    for d in demos:
+        demo = np.zeros(mdp.num_states, bool)
+        demo[d.states] = True
+        agree = demo[e[:, 0]] & demo[e[:, 1]] & (d.policy[e[:, 0]] == d.policy[e[:, 1]])
+        rows.append(mdp.edge_features[torch.as_tensor(np.nonzero(agree)[0])])
+    support = unique_rows(torch.cat(rows))
+    if len(support) == 0:
+        raise ValueError("edge_kernel: the expert agrees on no demonstrated edge, so E^E is empty")
+    return KernelEdgeWeights(support, kernel)
+
+
+def learn(
+    mdp: StructuredMDP,
+    demonstrations: Demonstration | Sequence[Demonstration],
+    *,
+    method: str = "sal",
+    reward_kernel: str = "linear",
+    reward_kernel_params: Mapping[str, float] | None = None,
+    edge_kernel: str = "linear",
+    policy_set: str = "one_state",
+    l2: float = 1e-2,
+    fixed_reward: Mapping[int, float] | None = None,
+    num_samples: int = 256,
+    deviations: int = 1,
+    seed: int = 0,
+    max_iter: int = 200,
+    tol_grad: float = 1e-7,
+    tol_change: float = 1e-12,
+    check_separable: bool = True,
+    writer=None,
+    progress: bool = False,
+) -> LearnedModel:
+    """Maximises the expert's log-likelihood (Eq. 5) plus an L2 prior with L-BFGS.
+
+    Args:
+        mdp: the training MDP.
+        demonstrations: one or more :class:`Demonstration` s; their log-likelihoods add.
+        method: a row of Table 1: ``"sal"``, ``"maxent"``, ``"amn"`` or ``"logreg"``.
+        reward_kernel: kernel of R (``"linear"`` uses the primal weights theta directly;
+            ``"quadratic"``, ``"hamming"``, ``"rbf"`` use representer weights alpha over the
+            expert's distinct state-action feature vectors).
+        reward_kernel_params: e.g. ``{"c": 1.0}`` or ``{"sigma": 0.5}``.
+        edge_kernel: kernel of the edge weights (``"linear"``: primal lambda).
+        policy_set: ``"one_state"`` (the paper's), ``"all"`` or ``"sampled"``.
+        l2: prior strength; must be >= 0. With 0 and a separable neighbourhood the weights grow
+            until a tolerance stops them (a warning says so).
+        fixed_reward: ``{index: value}`` coordinates of theta held fixed (normalisation, e.g.
+            ``{0: 1.0}`` pins the goal weight).
+        num_samples, deviations, seed: the ``"sampled"`` policy set.
+        max_iter, tol_grad, tol_change: L-BFGS stopping rules.
+        check_separable: run the exact separability LP and warn if the MLE does not exist.
+        writer: optional SummaryWriter (tags ``train/*``).
+        progress: tqdm progress bar.
+
+    Returns:
+        The :class:`LearnedModel`, with ``result`` and ``separable`` filled in.
+    """
+    if method not in METHODS:
+        raise ValueError(f"method: expected one of {sorted(METHODS)}, got {method!r}")
+    if reward_kernel not in KERNELS:
+        raise ValueError(f"reward_kernel: expected one of {sorted(KERNELS)}, got {reward_kernel!r}")
+    if edge_kernel not in KERNELS:
+        raise ValueError(f"edge_kernel: expected one of {sorted(KERNELS)}, got {edge_kernel!r}")
+    if policy_set not in POLICY_SETS:
+        raise ValueError(f"policy_set: expected one of {POLICY_SETS}, got {policy_set!r}")
+    if not (l2 >= 0 and np.isfinite(l2)):
+        raise ValueError(f"l2: expected a finite number >= 0, got {l2}")
+    demos = [demonstrations] if isinstance(demonstrations, Demonstration) else list(demonstrations)
+    if not demos:
+        raise ValueError("demonstrations: expected at least one Demonstration")
+    spec = METHODS[method]
+    train_mdp = with_discount(mdp, 0.0) if spec.myopic else mdp
+    params = None if reward_kernel == "linear" and not reward_kernel_params else {
+        "kernel_params": reward_kernel_params}
+    reward = _make_reward(reward_kernel, params, mdp, demos, fixed_reward)
+    edge = _make_edge(edge_kernel, mdp, demos) if spec.edges and mdp.num_edges else None
+    model = LearnedModel(reward, edge, method).to(mdp.device)
+
+    gen = torch.Generator().manual_seed(seed)
+    hoods = [
+        PolicyNeighbourhood(train_mdp, d.policy, policy_set, states=d.states,
+                            num_samples=num_samples, deviations=deviations, generator=gen)
+        for d in demos
+    ]
+    reward_design = reward.design_matrix(mdp.features).detach()
+    edge_design = edge.design_matrix(mdp.edge_features).detach() if edge is not None else None
+    zeros_w = torch.zeros(mdp.num_edges, dtype=torch.float64, device=mdp.device)
+
+    def parts() -> tuple[torch.Tensor, torch.Tensor]:
+        r = reward_design @ reward.theta if isinstance(reward, LinearReward) else reward_design @ reward.weights
+        w = edge_design @ edge.weights if edge is not None else zeros_w
+        return r, w
+
+    def objective() -> torch.Tensor:
+        r, w = parts()
+        nll = -sum(h(r, w) for h in hoods)
+        prior = reward.squared_norm() + (edge.squared_norm() if edge is not None else 0.0)
+        return nll + 0.5 * l2 * prior
+
+    free = [p for p in model.parameters() if p.requires_grad]
+    if check_separable:
+        model.separable = _check_separable(model, hoods, parts, l2)
+    model.result = fit(objective, free, max_iter=max_iter, tol_grad=tol_grad,
+                       tol_change=tol_change, writer=writer, progress=progress,
+                       on_iteration=(lambda it: _log_weights(writer, model, it)) if writer else None)
+    return model
+
+
+def _check_separable(model: LearnedModel, hoods, parts, l2: float) -> bool:
+    params = list(model.parameters())
+    sizes = [p.numel() for p in params]
+    D = sum(sizes)
+    if D > 2000 or sum(h.num_deviations for h in hoods) > 200_000:
+        logger.info("separability check skipped (%d parameters)", D)
+        return False
+    saved = [p.detach().clone() for p in params]
+
+    def scores(x: torch.Tensor) -> torch.Tensor:
+        for p, chunk in zip(params, torch.split(x, sizes)):
+            p.data.copy_(chunk.reshape(p.shape))
+        r, w = parts()
+        return torch.cat([h.deviation_scores(r, w) for h in hoods])
+
+    try:
+        direction = separating_direction(scores, D)
+    finally:
+        for p, s in zip(params, saved):
+            p.data.copy_(s)
+    if direction is None:
+        return False
+    msg = (
+        "the expert is separable from its policy neighbourhood: the maximum-likelihood weights do "
+        "not exist (the likelihood keeps increasing along parameter direction "
+        f"{np.round(direction, 3).tolist()[:8]}); "
+    )
+    if l2 == 0:
+        logger.warning(msg + "with l2 = 0 the weights grow until a tolerance stops L-BFGS; set l2 > 0")
+    else:
+        logger.warning(msg + "the L2 prior (l2 = %g) sets the scale of the learned weights", l2)
+    return True
+
+
+def _log_weights(writer, model: LearnedModel, it: int) -> None:
+    try:
+        for k, v in enumerate(model.theta.detach().cpu().tolist()):
+            writer.add_scalar(f"train/theta_{k}", v, it)
+    except (AttributeError, ValueError):
+        pass
+    if model.edge is not None:
+        try:
+            for k, v in enumerate(model.lam.detach().cpu().tolist()):
+                writer.add_scalar(f"train/lambda_{k}", v, it)
+        except (AttributeError, ValueError):
+            pass
