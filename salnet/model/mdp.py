@@ -391,10 +391,10 @@ class StructuredMDP:
             raise ValueError(f"edges: expected shape (E, 2), got {e.shape}")
         if len(e) and (e.min() < 0 or e.max() >= S):
             bad = int(np.argmax((e < 0).any(1) | (e >= S).any(1)))
-            raise ValueError(f"edges: edge {bad} = {tuple(e[bad])} has a state outside [0, {S})")
+            raise ValueError(f"edges: edge {bad} = {tuple(e[bad].tolist())} has a state outside [0, {S})")
         loops = np.nonzero(e[:, 0] == e[:, 1])[0]
         if len(loops):
-            raise ValueError(f"edges: edge {loops[0]} = {tuple(e[loops[0]])} is a self-loop")
+            raise ValueError(f"edges: edge {loops[0]} = {tuple(e[loops[0]].tolist())} is a self-loop")
         canon = np.sort(e, axis=1)
         _, first, cnt = np.unique(canon, axis=0, return_index=True, return_counts=True)
         if np.any(cnt > 1):

@@ -1,0 +1,201 @@
+"""The fast SAL likelihood against brute-force enumeration and re-solving (paper Eq. 3-6)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from scipy.special import logsumexp
+
+from conftest import all_policies, brute_score, random_tabular
+from salnet import PolicyNeighbourhood, StructuredMDP, log_partition_all, policy_log_prob
+from salnet.model.likelihood import occupancy, policy_values
+
+
+def _one_state_set(pi, A):
+    out = [pi]
+    for s in range(len(pi)):
+        for a in range(A):
+            if a != pi[s]:
+                q = pi.copy()
+                q[s] = a
+                out.append(q)
+    return out
+
+
+@settings(max_examples=25, deadline=None)
+@given(
+    seed=st.integers(0, 10_000),
+    S=st.integers(2, 4),
+    A=st.integers(2, 3),
+    gamma=st.sampled_from([0.0, 0.5, 0.9, 0.99]),
+    sparse=st.booleans(),
+)
+def test_policy_log_prob_matches_brute_force(seed, S, A, gamma, sparse):
+    rng = np.random.default_rng(seed)
+    T, phi, edges, mu0 = random_tabular(rng, S, A, 2, sparse=sparse)
+    mdp = StructuredMDP(T, phi, edges, mu0, gamma)
+    theta, lam = rng.normal(size=2) * 2, rng.normal(size=1)
+    pi = rng.integers(0, A, size=S)
+    score = brute_score(T, phi, edges, mu0, gamma, theta, lam, pi)
+    every = [brute_score(T, phi, edges, mu0, gamma, theta, lam, p) for p in all_policies(S, A)]
+    nbrs = [brute_score(T, phi, edges, mu0, gamma, theta, lam, p) for p in _one_state_set(pi, A)]
+    assert policy_log_prob(mdp, pi, theta, lam, "all") == pytest.approx(score - logsumexp(every), abs=1e-9)
+    assert policy_log_prob(mdp, pi, theta, lam, "one_state") == pytest.approx(score - logsumexp(nbrs), abs=1e-9)
+
+
+def test_one_state_deviation_returns_match_resolving(rng):
+    """Sherman-Morrison + performance difference vs. solving each neighbour from scratch."""
+    S, A, gamma = 7, 3, 0.95
+    T, phi, edges, mu0 = random_tabular(rng, S, A, 3, sparse=True)
+    mdp = StructuredMDP(T, phi, edges, mu0, gamma)
+    theta, lam = rng.normal(size=3), rng.normal(size=1)
+    pi = rng.integers(0, A, size=S)
+    hood = PolicyNeighbourhood(mdp, pi, "one_state")
+    reward = mdp.features @ torch.tensor(theta)
+    w = mdp.edge_features @ torch.tensor(lam)
+    fast = hood.deviation_scores(reward, w).numpy()
+    base = brute_score(T, phi, edges, mu0, gamma, theta, lam, pi)
+    states = mdp.pair_state[hood.nb_pair].numpy()
+    actions = mdp.pair_action[hood.nb_pair].numpy()
+    for n, (s, a) in enumerate(zip(states, actions)):
+        q = pi.copy()
+        q[s] = a
+        assert fast[n] == pytest.approx(brute_score(T, phi, edges, mu0, gamma, theta, lam, q) - base, abs=1e-9)
+    assert len(fast) == S * (A - 1)
+
+
+def test_layered_finite_horizon_one_state_is_exact(rng):
+    """Layered episodic MDP (s0 -> layer 1 -> layer 2 -> absorbing): d'(s) = d(s)."""
+    # states: 0 = start; 1..3 = layer 1; 4..6 = layer 2; 7 = absorbing end
+    S, A = 8, 3
+    T = np.zeros((S, A, S))
+    for a in range(A):
+        T[0, a, 1 + a] = 1.0
+        for s in range(1, 4):
+            T[s, a] = rng.dirichlet(np.ones(3)) @ np.eye(S)[4:7]
+        T[4:8, a, 7] = 1.0
+    mask = np.ones((S, A), bool)
+    mask[7, 1:] = False
+    mask[4:7, 2] = False  # layer 2 has two actions (close / restart)
+    phi = rng.normal(size=(S, A, 2))
+    edges = np.array([[1, 2], [2, 3], [4, 5], [5, 6]])
+    mu0 = np.eye(S)[0]
+    mdp = StructuredMDP(T, phi, edges, mu0, 1.0, action_mask=mask, horizon=3)
+    np.testing.assert_array_equal(mdp.layers(), [0, 1, 1, 1, 2, 2, 2, -1])
+    theta, lam = rng.normal(size=2), rng.normal(size=1)
+    pi = np.array([1, 0, 2, 1, 0, 1, 1, 0])
+    base = brute_score(T, phi, edges, mu0, 1.0, theta, lam, pi, horizon=3)
+    nbrs = [base]
+    for s in range(S):
+        for a in np.nonzero(mask[s])[0]:
+            if a != pi[s]:
+                q = pi.copy()
+                q[s] = a
+                nbrs.append(brute_score(T, phi, edges, mu0, 1.0, theta, lam, q, horizon=3))
+    expected = base - logsumexp(nbrs)
+    assert policy_log_prob(mdp, pi, theta, lam, "one_state") == pytest.approx(expected, abs=1e-10)
+
+
+def test_non_layered_finite_horizon_falls_back_to_resolving(rng):
+    S, A, H = 4, 2, 5
+    T, phi, edges, mu0 = random_tabular(rng, S, A, 2)
+    mdp = StructuredMDP(T, phi, edges, mu0, 0.9, horizon=H)
+    with pytest.raises(ValueError, match="layered"):
+        mdp.layers()
+    theta, lam = rng.normal(size=2), rng.normal(size=1)
+    pi = rng.integers(0, A, size=S)
+    nbrs = [brute_score(T, phi, edges, mu0, 0.9, theta, lam, p, horizon=H) for p in _one_state_set(pi, A)]
+    assert policy_log_prob(mdp, pi, theta, lam, "one_state") == pytest.approx(nbrs[0] - logsumexp(nbrs), abs=1e-10)
+
+
+def test_sampled_set_matches_brute_force_over_its_members(rng):
+    S, A = 5, 3
+    T, phi, edges, mu0 = random_tabular(rng, S, A, 2)
+    mdp = StructuredMDP(T, phi, edges, mu0, 0.8)
+    theta, lam = rng.normal(size=2), rng.normal(size=1)
+    pi = rng.integers(0, A, size=S)
+    hood = PolicyNeighbourhood(mdp, pi, "sampled", num_samples=30, deviations=2,
+                               generator=torch.Generator().manual_seed(3))
+    members = mdp.pair_action[hood._explicit.pairs].numpy()
+    assert all((m != pi).sum() == 2 for m in members)
+    scores = [brute_score(T, phi, edges, mu0, 0.8, theta, lam, p) for p in [pi, *members]]
+    got = hood(mdp.features @ torch.tensor(theta), mdp.edge_features @ torch.tensor(lam))
+    assert float(got) == pytest.approx(scores[0] - logsumexp(scores), abs=1e-10)
+    again = PolicyNeighbourhood(mdp, pi, "sampled", num_samples=30, deviations=2,
+                                generator=torch.Generator().manual_seed(3))
+    assert torch.equal(again._explicit.pairs, hood._explicit.pairs)
+
+
+def test_component_factorisation_agrees_with_joint(rng):
+    """Algorithm 1: two disconnected blocks; log Z factorises over components."""
+    S1, A = 3, 2
+    T1, phi1, e1, _ = random_tabular(rng, S1, A, 2)
+    T = np.zeros((2 * S1, A, 2 * S1))
+    T[:S1, :, :S1] = T1
+    T[S1:, :, S1:] = random_tabular(rng, S1, A, 2)[0]
+    phi = np.concatenate([phi1, rng.normal(size=(S1, A, 2))])
+    edges = np.concatenate([e1, e1 + S1])
+    mdp = StructuredMDP(T, phi, edges, np.ones(2 * S1) / (2 * S1), 0.9)
+    from salnet import weakly_connected_components
+
+    n, labels = weakly_connected_components(mdp)
+    assert n == 2 and len(set(labels[:S1])) == 1 and labels[0] != labels[S1]
+    reward = mdp.features @ torch.tensor([0.5, -1.0], dtype=torch.float64)
+    w = torch.full((mdp.num_edges,), 0.3, dtype=torch.float64)
+    joint = log_partition_all(mdp, reward, w, factorise=False)
+    fact = log_partition_all(mdp, reward, w, factorise=True)
+    assert float(fact) == pytest.approx(float(joint), abs=1e-10)
+    # a transition across the blocks merges them
+    T[0, 0] = 0.5 * T[0, 0] + 0.5 * np.eye(2 * S1)[S1]
+    merged = StructuredMDP(T, phi, edges, np.ones(2 * S1) / (2 * S1), 0.9)
+    assert weakly_connected_components(merged)[0] == 1
+
+
+def test_all_policy_limit_is_enforced(rng):
+    T, phi, edges, mu0 = random_tabular(rng, 6, 3, 2)
+    mdp = StructuredMDP(T, phi, edges, mu0, 0.5)
+    with pytest.raises(ValueError, match="max_policies"):
+        policy_log_prob(mdp, np.zeros(6, int), [0, 0], [0], "all", max_policies=100)
+
+
+def test_gradcheck_of_the_likelihood(rng):
+    S, A = 5, 3
+    T, phi, edges, mu0 = random_tabular(rng, S, A, 2)
+    for horizon, gamma in [(None, 0.9), (4, 1.0)]:
+        mdp = StructuredMDP(T, phi, edges, mu0, gamma, horizon=horizon)
+        pi = rng.integers(0, A, size=S)
+        for policy_set in ["one_state", "all", "sampled"]:
+            hood = PolicyNeighbourhood(mdp, pi, policy_set, num_samples=10)
+            reward = torch.tensor(rng.normal(size=mdp.num_pairs), requires_grad=True)
+            w = torch.tensor(rng.normal(size=mdp.num_edges), requires_grad=True)
+            assert torch.autograd.gradcheck(hood, (reward, w))
+
+
+def test_occupancy_and_values_are_consistent(rng):
+    """J(pi) = mu0 . V = d . r_pi (two independent computations)."""
+    T, phi, edges, mu0 = random_tabular(rng, 6, 3, 2)
+    for horizon in [None, 7]:
+        mdp = StructuredMDP(T, phi, edges, mu0, 0.9, horizon=horizon)
+        pairs = mdp.policy_pairs(rng.integers(0, 3, size=6))
+        reward = torch.tensor(rng.normal(size=mdp.num_pairs))
+        d = occupancy(mdp, pairs)
+        V = policy_values(mdp, pairs, reward)
+        assert float(d @ reward[pairs]) == pytest.approx(float(mdp.initial @ V), abs=1e-10)
+
+
+def test_policy_log_prob_rejects_bad_weights_and_policies(rng):
+    T, phi, edges, mu0 = random_tabular(rng, 3, 2, 2)
+    mdp = StructuredMDP(T, phi, edges, mu0, 0.5)
+    with pytest.raises(ValueError, match="reward_weights"):
+        policy_log_prob(mdp, [0, 0, 0], [1.0], [0.0])
+    with pytest.raises(ValueError, match="edge_weights"):
+        policy_log_prob(mdp, [0, 0, 0], [1.0, 0.0], [np.nan])
+    with pytest.raises(ValueError, match="action 2"):
+        policy_log_prob(mdp, [0, 2, 0], [1.0, 0.0], [0.0])
+    with pytest.raises(ValueError, match="shape"):
+        policy_log_prob(mdp, [0, 0], [1.0, 0.0], [0.0])
+    with pytest.raises(ValueError, match="policy_set"):
+        policy_log_prob(mdp, [0, 0, 0], [1.0, 0.0], [0.0], "every")
