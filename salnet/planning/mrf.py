@@ -319,13 +319,41 @@ def solve_binary_pymaxflow(
     return np.asarray(graph.get_grid_segments(nodes), dtype=bool)
 
 
-def _scipy_scale(
-    src: np.ndarray, snk: np.ndarray, pair_w: np.ndarray, caps: sp.csr_array
-) -> float:
-    """Largest capacity-sized quantity C of the flow network, see solve_binary_scipy."""
+def _scipy_network(
+    cost0: np.ndarray,
+    cost1: np.ndarray,
+    pair_i: np.ndarray,
+    pair_j: np.ndarray,
+    pair_w: np.ndarray,
+) -> tuple[sp.csr_array | None, float, bool]:
+    """Builds the clipped float flow network of (2) for the scipy backend.
+
+    Nodes ``0..n-1`` are the variables, ``n`` the source, ``n + 1`` the sink. With
+    ``U = min(total source capacity, total sink capacity)`` -- the value of one of
+    the two trivial cuts, hence at least the minimum cut -- every capacity is
+    clipped to ``2 U``: an edge above ``U`` is in no minimum cut, before or after
+    clipping, so the optimum is unchanged.
+
+    Returns:
+        ``(caps, C, trivial_x)``: the (n + 2, n + 2) float capacity matrix with
+        duplicates summed, the scale ``C = max(U, max_u,v c(u, v) + c(v, u))`` and,
+        when ``U == 0`` (``caps`` is None then), the constant optimal ``x``.
+    """
+    n = len(cost0)
+    src, snk = _terminal_caps(cost0, cost1)
+    total_src, total_snk = float(src.sum()), float(snk.sum())
+    bound = min(total_src, total_snk)
+    if bound <= 0.0:
+        # all-keep cuts only sink edges (value total_snk), all-switch only source edges
+        return None, 0.0, total_snk > 0.0
+    nodes = np.arange(n, dtype=np.int64)
+    rows = np.concatenate([pair_i, pair_j, np.full(n, n), nodes])
+    cols = np.concatenate([pair_j, pair_i, nodes, np.full(n, n + 1)])
+    vals = np.minimum(np.concatenate([pair_w, pair_w, src, snk]), 2.0 * bound)
+    caps = sp.csr_array((vals, (rows, cols)), shape=(n + 2, n + 2))
+    caps.sum_duplicates()
     sym = caps + caps.T
-    biggest_pair = float(sym.max()) if sym.nnz else 0.0
-    return max(min(float(src.sum()), float(snk.sum())), biggest_pair)
+    return caps, max(bound, float(sym.max())), False
 
 
 def scipy_cut_error_bound(
@@ -343,12 +371,10 @@ def scipy_cut_error_bound(
         cost0, cost1, pair_i, pair_j, pair_w: as in :func:`solve_binary_scipy`.
 
     Returns:
-        The bound, in the units of (2).
+        The bound, in the units of (2); 0 when the problem is solved without a flow.
     """
-    n = len(cost0)
-    src, snk = _terminal_caps(cost0, cost1)
-    caps = sp.csr_array((pair_w, (pair_i, pair_j)), shape=(n, n))
-    return (n + len(pair_w)) * _scipy_scale(src, snk, pair_w, caps) / 2.0**SCIPY_CAPACITY_BITS
+    _, scale, _ = _scipy_network(cost0, cost1, pair_i, pair_j, pair_w)
+    return (len(cost0) + len(pair_w)) * scale / 2.0**SCIPY_CAPACITY_BITS
 
 
 def solve_binary_scipy(
@@ -360,17 +386,18 @@ def solve_binary_scipy(
 ) -> np.ndarray:
     """Minimises the binary energy (2) with ``scipy.sparse.csgraph.maximum_flow``.
 
-    scipy's max-flow needs int32 capacities, so every capacity ``c`` becomes
-    ``round(c / q)`` with quantum ``q = C / 2**30``, where
-    ``C = max(min(total source capacity, total sink capacity),
-    max_{u,v} c(u, v) + c(v, u))``; this keeps every capacity, residual and the flow
-    value below ``2**31``. Each capacity moves by at most ``q / 2`` and a cut
-    crosses at most ``n + m`` of them (one terminal edge per node, one direction
-    per pair), so the returned ``x`` satisfies
+    scipy's max-flow needs int32 capacities. Let ``U`` be the smaller of the total
+    source and total sink capacity (the value of a trivial cut, so ``U >= min B``
+    up to a constant); capacities are first clipped to ``2 U``, which changes no
+    minimum cut, and then each capacity ``c`` becomes ``round(c / q)`` with quantum
+    ``q = C / 2**30``, ``C = max(U, max_{u,v} c(u, v) + c(v, u)) <= 4 U``. This keeps
+    every capacity, residual and the flow value below ``2**31``. Each capacity moves
+    by at most ``q / 2`` and a cut crosses at most ``n + m`` of them (one terminal
+    edge per node, one direction per pair), so the returned ``x`` satisfies
 
-        B(x) - min B <= (n + m) * q = (n + m) * C * 2**-30,
+        B(x) - min B <= (n + m) * q = (n + m) * C * 2**-30 <= (n + m) * U * 2**-28,
 
-    i.e. about 1e-9 * C per thousand nodes and edges (see
+    i.e. roughly a 1e-9 relative error per variable or pair (see
     :func:`scipy_cut_error_bound`). The cut is read off the residual graph: nodes
     reachable from the source by a breadth-first search keep ``x = 0``.
 
@@ -385,25 +412,18 @@ def solve_binary_scipy(
         (n,) bool array ``x`` minimising (2) within the bound above.
     """
     n = len(cost0)
-    src, snk = _terminal_caps(cost0, cost1)
+    caps, scale, trivial_x = _scipy_network(cost0, cost1, pair_i, pair_j, pair_w)
+    if caps is None:
+        return np.full(n, trivial_x, dtype=bool)
     source, sink = n, n + 1
-    pair_caps = sp.csr_array((pair_w, (pair_i, pair_j)), shape=(n, n))
-    scale = _scipy_scale(src, snk, pair_w, pair_caps)
-    if scale <= 0.0:
-        return np.zeros(n, dtype=bool)
     quantum = scale / 2.0**SCIPY_CAPACITY_BITS
-    nodes = np.arange(n, dtype=np.int64)
-    rows = np.concatenate([pair_i, pair_j, np.full(n, source), nodes])
-    cols = np.concatenate([pair_j, pair_i, nodes, np.full(n, sink)])
-    vals = np.concatenate([pair_w, pair_w, src, snk])
-    ints = np.rint(vals / quantum).astype(np.int64)
-    keep = ints > 0
-    caps = sp.csr_array(
-        (ints[keep].astype(np.int32), (rows[keep], cols[keep])), shape=(n + 2, n + 2)
+    ints = sp.csr_array(
+        (np.rint(caps.data / quantum).astype(np.int32), caps.indices, caps.indptr),
+        shape=caps.shape,
     )
-    caps.sum_duplicates()
-    flow = maximum_flow(caps, source, sink).flow
-    residual = sp.csr_array(caps - flow)
+    ints.eliminate_zeros()
+    flow = maximum_flow(ints, source, sink).flow
+    residual = sp.csr_array(ints - flow)
     residual.eliminate_zeros()
     assert residual.nnz == 0 or residual.data.min() > 0, "negative residual capacity"
     reachable = breadth_first_order(residual, source, directed=True, return_predecessors=False)

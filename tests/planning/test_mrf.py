@@ -1,0 +1,573 @@
+"""Tests for salnet.planning.mrf against independent ground truth.
+
+Ground truths used: enumeration of all 2^n binary labellings (min-cut backends),
+of all keep/switch choices of a move (expansion optimality), of all labellings
+(``exact_map``, itself checked against ``itertools.product``), PyMaxflow's own
+``fastmin.aexpansion_grid``, and a 3x3 grid solved by hand.
+"""
+
+from __future__ import annotations
+
+import itertools
+
+import maxflow.fastmin
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from hypothesis.extra.numpy import arrays
+
+from salnet.planning import mrf
+from salnet.planning.mrf import (
+    alpha_expansion,
+    exact_map,
+    expansion_move,
+    grid_edges,
+    icm,
+    potts_energy,
+    scipy_cut_error_bound,
+    solve_binary_pymaxflow,
+    solve_binary_scipy,
+)
+
+BACKENDS = ["pymaxflow", "scipy"]
+SOLVERS = {"pymaxflow": solve_binary_pymaxflow, "scipy": solve_binary_scipy}
+HYP = settings(max_examples=60, deadline=None)
+
+
+@pytest.fixture
+def rng() -> np.random.Generator:
+    return np.random.default_rng(20120601)
+
+
+# --------------------------------------------------------------------------- #
+# Problem generators and brute-force references                               #
+# --------------------------------------------------------------------------- #
+@st.composite
+def potts_problems(draw, max_nodes=7, min_labels=1, max_labels=4, forbid=True):
+    """Random (scores, edges, weights) on a random general graph, -inf masks included."""
+    n = draw(st.integers(1, max_nodes))
+    n_labels = draw(st.integers(min_labels, max_labels))
+    scores = draw(
+        arrays(np.float64, (n, n_labels), elements=st.floats(-4, 4, allow_nan=False))
+    )
+    if forbid:
+        mask = draw(arrays(np.bool_, (n, n_labels)))
+        keep = draw(arrays(np.int64, (n,), elements=st.integers(0, n_labels - 1)))
+        mask[np.arange(n), keep] = False
+        scores[mask] = -np.inf
+    pairs = list(itertools.combinations(range(n), 2))
+    chosen = draw(st.lists(st.sampled_from(pairs), unique=True)) if pairs else []
+    edges = np.array(chosen, dtype=np.int64).reshape(-1, 2)
+    weights = draw(arrays(np.float64, (len(edges),), elements=st.floats(0, 4)))
+    return scores, edges, weights
+
+
+def random_problem(rng, n, n_labels, *, k=3, forbid=0.2, w_scale=1.0):
+    """A kNN graph on random 2-D points with random scores, weights and -inf masks."""
+    points = rng.uniform(size=(n, 2))
+    dist = np.linalg.norm(points[:, None] - points[None], axis=-1)
+    np.fill_diagonal(dist, np.inf)
+    nearest = np.argsort(dist, axis=1)[:, :k]
+    pairs = {(min(i, j), max(i, j)) for i in range(n) for j in nearest[i]}
+    edges = np.array(sorted(pairs), dtype=np.int64)
+    scores = rng.normal(size=(n, n_labels))
+    mask = rng.uniform(size=scores.shape) < forbid
+    mask[np.arange(n), rng.integers(n_labels, size=n)] = False
+    scores[mask] = -np.inf
+    weights = rng.uniform(0, w_scale, size=len(edges))
+    return scores, edges, weights
+
+
+def magnitude(scores, weights):
+    finite = np.where(np.isfinite(scores), np.abs(scores), 0.0)
+    return float(finite.max(axis=1).sum() + weights.sum()) + 1.0
+
+
+def binary_energy(cost0, cost1, pi, pj, pw, x):
+    x = np.asarray(x, dtype=bool)
+    return float(np.where(x, cost1, cost0).sum() + pw[x[pi] != x[pj]].sum())
+
+
+def best_binary_bruteforce(cost0, cost1, pi, pj, pw):
+    return min(
+        binary_energy(cost0, cost1, pi, pj, pw, x)
+        for x in itertools.product([False, True], repeat=len(cost0))
+    )
+
+
+def expansion_candidates(scores, labels, alpha):
+    """Every labelling one alpha-expansion away from labels (alpha-allowed nodes only)."""
+    free = np.flatnonzero(np.isfinite(scores[:, alpha]) & (labels != alpha))
+    for choice in itertools.product([False, True], repeat=len(free)):
+        z = labels.copy()
+        z[free[np.array(choice, dtype=bool)]] = alpha
+        yield z
+
+
+def best_expansion_bruteforce(scores, edges, weights, labels, alpha):
+    return max(
+        potts_energy(scores, edges, weights, z)
+        for z in expansion_candidates(scores, labels, alpha)
+    )
+
+
+def exact_optimum_itertools(scores, edges, weights):
+    """Independent enumeration with itertools, over all L^S labellings."""
+    n, n_labels = scores.shape
+    return max(
+        potts_energy(scores, edges, weights, np.array(y))
+        for y in itertools.product(range(n_labels), repeat=n)
+    )
+
+
+def potts_costs(scores, edges, weights, labels):
+    """BVZ's non-negative form: D(y) with D_s(l) = max_l' s[s, l'] - s[s, l], V(y)."""
+    data = (scores.max(axis=1) - scores[np.arange(len(labels)), labels]).sum()
+    smooth = weights[labels[edges[:, 0]] != labels[edges[:, 1]]].sum()
+    return float(data), float(smooth)
+
+
+def argmax_init(scores):
+    return np.argmax(scores, axis=1).astype(np.int64)
+
+
+# --------------------------------------------------------------------------- #
+# potts_energy                                                                #
+# --------------------------------------------------------------------------- #
+def test_potts_energy_by_hand():
+    scores = np.array([[1.0, 2.0], [0.5, -np.inf], [3.0, 0.0]])
+    edges = np.array([[0, 1], [1, 2], [0, 2]])
+    weights = np.array([10.0, 20.0, 40.0])
+    # y = (0, 0, 0): 1 + 0.5 + 3 + 10 + 20 + 40
+    assert potts_energy(scores, edges, weights, np.array([0, 0, 0])) == pytest.approx(74.5)
+    # y = (1, 0, 1): 2 + 0.5 + 0 + [only (0, 2) agrees] 40
+    assert potts_energy(scores, edges, weights, np.array([1, 0, 1])) == pytest.approx(42.5)
+    assert potts_energy(scores, edges, weights, np.array([0, 1, 0])) == -np.inf
+
+
+def test_potts_energy_accepts_torch():
+    torch = pytest.importorskip("torch")
+    scores = torch.tensor([[1.0, 2.0], [0.5, 0.0]], dtype=torch.float32)
+    edges = torch.tensor([[0, 1]])
+    weights = torch.tensor([3.0])
+    assert potts_energy(scores, edges, weights, torch.tensor([1, 1])) == pytest.approx(5.0)
+    y = alpha_expansion(scores, edges, weights)
+    assert y.dtype == np.int64 and y.tolist() == [1, 1]
+
+
+def test_grid_edges():
+    e = grid_edges(2, 3)
+    assert sorted(map(tuple, e.tolist())) == [(0, 1), (0, 3), (1, 2), (1, 4), (2, 5), (3, 4),
+                                              (4, 5)]
+
+
+# --------------------------------------------------------------------------- #
+# Min-cut backends                                                            #
+# --------------------------------------------------------------------------- #
+@st.composite
+def binary_problems(draw, max_nodes=8):
+    n = draw(st.integers(1, max_nodes))
+    cost0 = draw(arrays(np.float64, (n,), elements=st.floats(-5, 5)))
+    cost1 = draw(arrays(np.float64, (n,), elements=st.floats(-5, 5)))
+    pairs = list(itertools.combinations(range(n), 2))
+    chosen = draw(st.lists(st.sampled_from(pairs), unique=True)) if pairs else []
+    pi = np.array([p[0] for p in chosen], dtype=np.int64)
+    pj = np.array([p[1] for p in chosen], dtype=np.int64)
+    pw = draw(arrays(np.float64, (len(chosen),), elements=st.floats(0, 5)))
+    return cost0, cost1, pi, pj, pw
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+@HYP
+@given(problem=binary_problems())
+def test_binary_solver_is_optimal(backend, problem):
+    x = SOLVERS[backend](*problem)
+    assert x.shape == (len(problem[0]),) and x.dtype == bool
+    tol = 1e-9 if backend == "pymaxflow" else scipy_cut_error_bound(*problem) + 1e-12
+    assert binary_energy(*problem, x) <= best_binary_bruteforce(*problem) + tol
+
+
+def test_scipy_bound_is_small_and_tight_capacities_are_solved(rng):
+    # A 1e-7 difference survives the 2**30 quantisation of a tiny problem.
+    cost0 = np.array([1.0, 0.0])
+    cost1 = np.array([0.0, 1.0 - 1e-7])
+    pi, pj, pw = np.array([0]), np.array([1]), np.array([2.0])
+    assert scipy_cut_error_bound(cost0, cost1, pi, pj, pw) < 2e-8  # (2 + 1) * 4 / 2**30
+    # both switch: 0 + (1 - 1e-7) beats both keep (1 + 0) and any split (>= 2)
+    assert solve_binary_scipy(cost0, cost1, pi, pj, pw).tolist() == [True, True]
+
+
+# --------------------------------------------------------------------------- #
+# Expansion move                                                              #
+# --------------------------------------------------------------------------- #
+@HYP
+@given(problem=potts_problems(max_nodes=6), data=st.data())
+def test_expansion_construction_matches_potts_energy(problem, data):
+    """B(x) - B(0) of the built binary problem equals -(F(z(x)) - F(y)) for every x."""
+    scores, edges, weights = problem
+    n, n_labels = scores.shape
+    labels = np.array(
+        [data.draw(st.sampled_from(np.flatnonzero(np.isfinite(r)).tolist())) for r in scores]
+    )
+    alpha = data.draw(st.integers(0, n_labels - 1))
+    active, cost0, cost1, pi, pj, pw = mrf._expansion_binary_problem(
+        scores, edges, weights, labels, alpha
+    )
+    assert (pw >= 0).all()
+    assert set(active.tolist()) == set(
+        np.flatnonzero(np.isfinite(scores[:, alpha]) & (labels != alpha)).tolist()
+    )
+    base_b = binary_energy(cost0, cost1, pi, pj, pw, np.zeros(len(active), dtype=bool))
+    base_f = potts_energy(scores, edges, weights, labels)
+    for x in itertools.product([False, True], repeat=len(active)):
+        x = np.array(x, dtype=bool)
+        z = labels.copy()
+        z[active[x]] = alpha
+        delta_b = binary_energy(cost0, cost1, pi, pj, pw, x) - base_b
+        delta_f = potts_energy(scores, edges, weights, z) - base_f
+        assert delta_b == pytest.approx(-delta_f, abs=1e-9)
+
+
+def test_expansion_move_needs_pairwise_term_between_two_other_labels():
+    # Nodes 0 (label 1) and 1 (label 2), alpha = 0, w = 3. Scores to maximise:
+    #   keep both: 1 + 1 = 2; switch one: 1 + 0 (no agreement) = 1; switch both:
+    #   0 + 0 + 3 = 3.  Only the joint switch pays -> a correct y_i != y_j edge.
+    scores = np.array([[0.0, 1.0, -np.inf], [0.0, -np.inf, 1.0]])
+    edges, weights = np.array([[0, 1]]), np.array([3.0])
+    for backend in BACKENDS:
+        assert expansion_move(scores, edges, weights, np.array([1, 2]), 0, backend).tolist() == [0, 0]
+    # With w = 0.5 the joint switch (0.5) loses to keeping both (2).
+    for backend in BACKENDS:
+        got = expansion_move(scores, edges, np.array([0.5]), np.array([1, 2]), 0, backend)
+        assert got.tolist() == [1, 2]
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+@HYP
+@given(problem=potts_problems(max_nodes=8), data=st.data())
+def test_expansion_move_is_optimal_among_binary_moves(backend, problem, data):
+    scores, edges, weights = problem
+    labels = np.array(
+        [data.draw(st.sampled_from(np.flatnonzero(np.isfinite(r)).tolist())) for r in scores]
+    )
+    alpha = data.draw(st.integers(0, scores.shape[1] - 1))
+    moved = expansion_move(scores, edges, weights, labels, alpha, backend)
+    # it is an expansion of labels
+    assert np.all((moved == labels) | (moved == alpha))
+    assert np.all(np.isfinite(scores[np.arange(len(moved)), moved]))
+    got = potts_energy(scores, edges, weights, moved)
+    best = best_expansion_bruteforce(scores, edges, weights, labels, alpha)
+    assert got >= best - 1e-9 - 4e-9 * magnitude(scores, weights)
+    assert got >= potts_energy(scores, edges, weights, labels) - 1e-9  # moves never hurt
+
+
+@HYP
+@given(problem=potts_problems(max_nodes=8), data=st.data())
+def test_backends_agree_on_each_move(problem, data):
+    scores, edges, weights = problem
+    labels = np.array(
+        [data.draw(st.sampled_from(np.flatnonzero(np.isfinite(r)).tolist())) for r in scores]
+    )
+    alpha = data.draw(st.integers(0, scores.shape[1] - 1))
+    binary = mrf._expansion_binary_problem(scores, edges, weights, labels, alpha)[1:]
+    bound = scipy_cut_error_bound(*binary) if len(binary[0]) else 0.0
+    e_pm = potts_energy(scores, edges, weights,
+                        expansion_move(scores, edges, weights, labels, alpha, "pymaxflow"))
+    e_sc = potts_energy(scores, edges, weights,
+                        expansion_move(scores, edges, weights, labels, alpha, "scipy"))
+    assert abs(e_pm - e_sc) <= bound + 1e-9
+
+
+# --------------------------------------------------------------------------- #
+# alpha_expansion                                                             #
+# --------------------------------------------------------------------------- #
+def test_hand_built_3x3_grid():
+    # Nodes row-major 0..8, 4-neighbour grid, w = 1 on all 12 edges, labels {0, 1, 2}.
+    #   left column (0, 3, 6): scores (0, 10, 0)    right column (2, 5, 8): (0, 0, 10)
+    #   middle nodes 1, 7: (1.1, 0.2, 0.1)          middle node 4: (1.1, 0.2, 0.6)
+    # Outer columns: the claimed optimum scores 60 (outer unaries) + 4 (outer vertical
+    # edges) + 5.8 (middle, below) = 69.8, while any labelling with an outer node off
+    # its preferred label scores at most 50 + 3.3 + 12 < 69.8. So outer = 1 | 2.
+    # Middle column m = (m1, m4, m7): each middle node earns its unary plus 1 from the
+    # horizontal edge to the outer neighbour sharing its label (0 for label 0), plus
+    # the two vertical middle edges. Per-node terms (label 0/1/2):
+    #   nodes 1, 7: 1.1 / 1.2 / 1.1        node 4: 1.1 / 1.2 / 1.6
+    # All equal: l=0 -> 3.3 + 2 = 5.3, l=1 -> 3.6 + 2 = 5.6, l=2 -> 3.8 + 2 = 5.8;
+    # one vertical agreement -> <= 4.0 + 1 = 5.0; none -> <= 4.0. Optimum: m = (2, 2, 2),
+    # energy 69.8. The argmax init has m = (0, 0, 0) (5.3), a fixed point of ICM
+    # (node 4: 1.1 + 2 vertical > 1.6); expansion goes 0 -> alpha=1 (5.6) -> alpha=2 (5.8).
+    outer_left, outer_right = [0.0, 10.0, 0.0], [0.0, 0.0, 10.0]
+    mid, centre = [1.1, 0.2, 0.1], [1.1, 0.2, 0.6]
+    scores = np.array([outer_left, mid, outer_right,
+                       outer_left, centre, outer_right,
+                       outer_left, mid, outer_right])
+    edges = grid_edges(3, 3)
+    weights = np.ones(len(edges))
+    expected = np.array([[1, 2, 2], [1, 2, 2], [1, 2, 2]]).ravel()
+    for backend in BACKENDS:
+        y = alpha_expansion(scores, edges, weights, backend=backend)
+        np.testing.assert_array_equal(y, expected)
+    assert potts_energy(scores, edges, weights, expected) == pytest.approx(69.8)
+    np.testing.assert_array_equal(exact_map(scores, edges, weights), expected)
+    icm_y = icm(scores, edges, weights)
+    np.testing.assert_array_equal(icm_y.reshape(3, 3)[:, 1], [0, 0, 0])
+    # after one alpha=1 move from the argmax init the middle column is all 1
+    after_one = expansion_move(scores, edges, weights, argmax_init(scores), 1)
+    np.testing.assert_array_equal(after_one.reshape(3, 3)[:, 1], [1, 1, 1])
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+@HYP
+@given(problem=potts_problems(max_nodes=7))
+def test_within_factor_two_of_exact_optimum(backend, problem):
+    scores, edges, weights = problem
+    y = alpha_expansion(scores, edges, weights, backend=backend)
+    y_star = exact_map(scores, edges, weights)
+    tol = 1e-9 + 4e-9 * magnitude(scores, weights)
+    # BVZ Theorem 6.1 in its strong form: D(y) + V(y) <= D(y*) + 2 V(y*)
+    data, smooth = potts_costs(scores, edges, weights, y)
+    data_star, smooth_star = potts_costs(scores, edges, weights, y_star)
+    assert data + smooth <= data_star + 2 * smooth_star + tol
+    assert potts_energy(scores, edges, weights, y) <= potts_energy(
+        scores, edges, weights, y_star) + tol
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+@HYP
+@given(problem=potts_problems(max_nodes=8, min_labels=2, max_labels=2))
+def test_two_labels_is_exact(backend, problem):
+    scores, edges, weights = problem
+    y = alpha_expansion(scores, edges, weights, backend=backend)
+    best = potts_energy(scores, edges, weights, exact_map(scores, edges, weights))
+    assert potts_energy(scores, edges, weights, y) >= best - 1e-9 - 4e-9 * magnitude(
+        scores, weights)
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+@HYP
+@given(problem=potts_problems(max_nodes=6), data=st.data())
+def test_converged_labelling_admits_no_improving_expansion(backend, problem, data):
+    scores, edges, weights = problem
+    init = np.array(
+        [data.draw(st.sampled_from(np.flatnonzero(np.isfinite(r)).tolist())) for r in scores]
+    )
+    y = alpha_expansion(scores, edges, weights, init=init, backend=backend)
+    value = potts_energy(scores, edges, weights, y)
+    assert value >= potts_energy(scores, edges, weights, init) - 1e-9
+    tol = 1e-9 + 4e-9 * magnitude(scores, weights)
+    for alpha in range(scores.shape[1]):
+        assert best_expansion_bruteforce(scores, edges, weights, y, alpha) <= value + tol
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_energy_is_monotone_over_cycles(backend, rng):
+    for _ in range(5):
+        scores, edges, weights = random_problem(rng, 40, 5, w_scale=2.0)
+        init = np.array([rng.choice(np.flatnonzero(np.isfinite(r))) for r in scores])
+        values = [potts_energy(scores, edges, weights, init)]
+        for cycles in range(1, 6):
+            y = alpha_expansion(scores, edges, weights, init=init, backend=backend,
+                                max_cycles=cycles)
+            values.append(potts_energy(scores, edges, weights, y))
+        assert np.all(np.diff(values) >= -1e-12), values
+        assert values[-1] > values[0]  # a random init is never a local optimum here
+
+
+def test_backends_agree_on_random_graphs(rng):
+    for n, n_labels in [(30, 3), (60, 5), (120, 4)]:
+        scores, edges, weights = random_problem(rng, n, n_labels, k=4)
+        e_pm = potts_energy(scores, edges, weights,
+                            alpha_expansion(scores, edges, weights, backend="pymaxflow"))
+        e_sc = potts_energy(scores, edges, weights,
+                            alpha_expansion(scores, edges, weights, backend="scipy"))
+        # per-move bound of solve_binary_scipy, (n + m) * C / 2**30 with C <= 2 magnitude,
+        # for one cycle of moves
+        bound = n_labels * (n + len(edges)) * 2 * magnitude(scores, weights) / 2.0**30
+        assert abs(e_pm - e_sc) <= bound
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_zero_weights_give_argmax(backend, rng):
+    scores, edges, _ = random_problem(rng, 50, 4)
+    scores[3] = [1.0, 1.0, -np.inf, 0.0]  # a tie: argmax takes the first
+    y = alpha_expansion(scores, edges, np.zeros(len(edges)), backend=backend)
+    np.testing.assert_array_equal(y, np.argmax(scores, axis=1))
+    np.testing.assert_array_equal(icm(scores, edges, np.zeros(len(edges))),
+                                  np.argmax(scores, axis=1))
+
+
+@pytest.mark.parametrize("shape,n_labels,w", [((6, 7), 3, 0.7), ((12, 12), 4, 1.0),
+                                               ((9, 15), 5, 0.4)])
+def test_no_worse_than_pymaxflow_fastmin(shape, n_labels, w, rng):
+    height, width = shape
+    edges = grid_edges(height, width)
+    weights = np.full(len(edges), w)
+    for _ in range(3):
+        scores = rng.normal(size=(height * width, n_labels))
+        # fastmin minimises sum D + sum V; ours maximises scores + w [equal]:
+        # D = -scores, V = w (1 - I) differ from ours by the constant w E.
+        theirs = maxflow.fastmin.aexpansion_grid(
+            -scores.reshape(height, width, n_labels), w * (1 - np.eye(n_labels))
+        ).ravel().astype(np.int64)
+        for backend in BACKENDS:
+            ours = alpha_expansion(scores, edges, weights, backend=backend)
+            assert potts_energy(scores, edges, weights, ours) >= potts_energy(
+                scores, edges, weights, theirs) - 1e-6
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+@HYP
+@given(problem=potts_problems(max_nodes=8))
+def test_forbidden_labels_never_chosen(backend, problem):
+    scores, edges, weights = problem
+    rows = np.arange(len(scores))
+    for y in (alpha_expansion(scores, edges, weights, backend=backend),
+              icm(scores, edges, weights), exact_map(scores, edges, weights)):
+        assert np.all(np.isfinite(scores[rows, y]))
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_forbidden_label_resists_strong_neighbours(backend):
+    # A star: the centre forbids label 1, its 5 leaves strongly want 1 and pull hard.
+    scores = np.array([[0.0, -np.inf]] + [[0.0, 5.0]] * 5)
+    edges = np.array([[0, k] for k in range(1, 6)])
+    weights = np.full(5, 1e6)
+    y = alpha_expansion(scores, edges, weights, init=np.zeros(6, dtype=np.int64),
+                        backend=backend)
+    assert y[0] == 0
+    assert y.tolist() == exact_map(scores, edges, weights).tolist()
+
+
+# --------------------------------------------------------------------------- #
+# ICM and exact_map                                                           #
+# --------------------------------------------------------------------------- #
+@HYP
+@given(problem=potts_problems(max_nodes=8))
+def test_icm_is_a_monotone_deterministic_local_optimum(problem):
+    scores, edges, weights = problem
+    y = icm(scores, edges, weights)
+    np.testing.assert_array_equal(y, icm(scores, edges, weights))
+    value = potts_energy(scores, edges, weights, y)
+    assert value >= potts_energy(scores, edges, weights, argmax_init(scores)) - 1e-9
+    for s in range(len(y)):
+        for label in np.flatnonzero(np.isfinite(scores[s])):
+            z = y.copy()
+            z[s] = label
+            assert potts_energy(scores, edges, weights, z) <= value + 1e-9
+
+
+@settings(max_examples=40, deadline=None)
+@given(problem=potts_problems(max_nodes=5, max_labels=3))
+def test_exact_map_matches_itertools(problem):
+    scores, edges, weights = problem
+    y = exact_map(scores, edges, weights)
+    assert potts_energy(scores, edges, weights, y) == pytest.approx(
+        exact_optimum_itertools(scores, edges, weights))
+
+
+def test_exact_map_counts_only_allowed_labels():
+    scores = np.zeros((17, 2))
+    scores[:, 1] = -np.inf
+    scores[0, 1] = 1.0  # 2 allowed labellings despite 2**17 total
+    assert exact_map(scores, np.zeros((0, 2), dtype=np.int64), np.zeros(0)).tolist() == (
+        [1] + [0] * 16)
+
+
+# --------------------------------------------------------------------------- #
+# Validation                                                                  #
+# --------------------------------------------------------------------------- #
+S3 = np.array([[0.0, 1.0], [2.0, 0.0], [0.5, 0.5]])
+E3 = np.array([[0, 1], [1, 2]])
+W3 = np.array([1.0, 1.0])
+
+
+def _with(**kwargs):
+    args = {"scores": S3, "edges": E3, "edge_weights": W3}
+    args.update(kwargs)
+    return args
+
+
+@pytest.mark.parametrize(
+    "kwargs,match",
+    [
+        (_with(scores=np.zeros(3)), r"scores must have shape \(S, L\).*got shape \(3,\)"),
+        (_with(scores=np.zeros((3, 0))), r"scores must have shape.*got shape \(3, 0\)"),
+        (_with(scores=S3.astype(complex)), r"scores must be a real float array.*complex"),
+        (_with(scores=np.where(np.eye(3, 2) > 0, np.nan, S3)),
+         r"scores must not contain NaN.*scores\[0, 0\]"),
+        (_with(scores=np.where(np.eye(3, 2) > 0, np.inf, S3)), r"\+inf at scores\[0, 0\]"),
+        (_with(scores=np.array([[0.0, 1.0], [-np.inf, -np.inf], [0.0, 0.0]])),
+         r"row 1 \(node 1\) is all -inf"),
+        (_with(edges=np.array([0, 1])), r"edges must have shape \(E, 2\), got shape \(2,\)"),
+        (_with(edges=E3.astype(float)), r"edges must be an integer array.*float64"),
+        (_with(edges=np.array([[0, 1], [1, 3]])), r"edges must index nodes in \[0, 3\).*"
+                                                  r"edges\[1\] = \[1, 3\]"),
+        (_with(edges=np.array([[0, 1], [-1, 2]])), r"edges\[1\] = \[-1, 2\]"),
+        (_with(edges=np.array([[0, 1], [2, 2]])), r"self-loops.*edges\[1\] = \[2, 2\]"),
+        (_with(edges=np.array([[0, 1], [1, 0]])), r"each undirected edge once.*"
+                                                  r"edges\[1\] = \[1, 0\]"),
+        (_with(edge_weights=np.ones(3)), r"edge_weights must have shape \(E,\) = \(2,\), "
+                                         r"got shape \(3,\)"),
+        (_with(edge_weights=1.0), r"edge_weights must have shape.*scalar"),
+        (_with(edge_weights=np.array([1.0, np.inf])), r"edge_weights\[1\] = inf"),
+        (_with(edge_weights=np.array([1.0, -0.5])), r"non-submodular.*edge_weights\[1\] = "
+                                                    r"-0.5 on edge \[1, 2\]"),
+        (_with(init=np.array([0, 1])), r"init must have shape \(S,\) = \(3,\), got shape"),
+        (_with(init=np.array([0.0, 1.0, 0.0])), r"init must be an integer array"),
+        (_with(init=np.array([0, 2, 0])), r"init must be labels in \[0, 2\), got init\[1\] = 2"),
+        (_with(scores=np.array([[0.0, -np.inf], [0.0, 0.0], [0.0, 0.0]]),
+               init=np.array([1, 0, 0])), r"allowed labels only.*init\[0\] = 1.*= -inf"),
+        (_with(backend="networkx"), r"backend must be one of \['pymaxflow', 'scipy'\], "
+                                    r"got 'networkx'"),
+        (_with(max_cycles=0), r"max_cycles must be a positive integer, got 0"),
+    ],
+)
+def test_alpha_expansion_rejects(kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        alpha_expansion(**kwargs)
+
+
+def test_expansion_move_rejects_bad_alpha():
+    with pytest.raises(ValueError, match=r"alpha must be a label in \[0, 2\), got 5"):
+        expansion_move(S3, E3, W3, np.array([0, 0, 0]), 5)
+
+
+def test_potts_energy_rejects_bad_labels():
+    with pytest.raises(ValueError, match=r"labels must be labels in \[0, 2\), got labels\[2\]"):
+        potts_energy(S3, E3, W3, np.array([0, 0, 7]))
+
+
+def test_icm_rejects_bad_max_iters():
+    with pytest.raises(ValueError, match=r"max_iters must be a positive integer, got -1"):
+        icm(S3, E3, W3, max_iters=-1)
+
+
+def test_icm_rejects_negative_weights():
+    with pytest.raises(ValueError, match=r"edge_weights must be non-negative"):
+        icm(S3, E3, np.array([-1.0, 0.0]))
+
+
+def test_exact_map_refuses_large_problems():
+    with pytest.raises(ValueError, match=r"would enumerate 1024 labellings of 10 nodes.*"
+                                         r"max_labellings=1000"):
+        exact_map(np.zeros((10, 2)), np.zeros((0, 2), dtype=np.int64), np.zeros(0),
+                  max_labellings=1000)
+
+
+# --------------------------------------------------------------------------- #
+# Size                                                                        #
+# --------------------------------------------------------------------------- #
+@pytest.mark.slow
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_large_grid_matches_fastmin(backend, rng):
+    height, width, n_labels = 100, 100, 4
+    edges = grid_edges(height, width)
+    weights = np.full(len(edges), 0.8)
+    scores = rng.normal(size=(height * width, n_labels))
+    theirs = maxflow.fastmin.aexpansion_grid(
+        -scores.reshape(height, width, n_labels), 0.8 * (1 - np.eye(n_labels))
+    ).ravel().astype(np.int64)
+    ours = alpha_expansion(scores, edges, weights, backend=backend)
+    assert potts_energy(scores, edges, weights, ours) >= potts_energy(
+        scores, edges, weights, theirs) - 1e-6
