@@ -1,0 +1,1 @@
+"""Environments for salnet experiments (grid world navigation, grasp simulation)."""
