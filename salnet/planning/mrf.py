@@ -549,7 +549,7 @@ def expansion_move(
     y = _check_labels(labels, s, "labels", require_valid=True)
     solver = _check_backend(backend)
     if isinstance(alpha, bool) or not isinstance(alpha, (int, np.integer)):
-        raise ValueError(f"alpha must be an integer label, got {alpha!r}")
+        raise ValueError(f"alpha must be an integer label, got {alpha!r}")  # noqa: TRY004
     if not 0 <= alpha < s.shape[1]:
         raise ValueError(f"alpha must be a label in [0, {s.shape[1]}), got {alpha}")
     return _expansion_move(s, e, w, y, int(alpha), solver)

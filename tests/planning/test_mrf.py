@@ -206,7 +206,7 @@ def test_scipy_bound_is_small_and_tight_capacities_are_solved(rng):
 def test_expansion_construction_matches_potts_energy(problem, data):
     """B(x) - B(0) of the built binary problem equals -(F(z(x)) - F(y)) for every x."""
     scores, edges, weights = problem
-    n, n_labels = scores.shape
+    n_labels = scores.shape[1]
     labels = np.array(
         [data.draw(st.sampled_from(np.flatnonzero(np.isfinite(r)).tolist())) for r in scores]
     )
@@ -501,25 +501,25 @@ def _with(**kwargs):
          r"row 1 \(node 1\) is all -inf"),
         (_with(edges=np.array([0, 1])), r"edges must have shape \(E, 2\), got shape \(2,\)"),
         (_with(edges=E3.astype(float)), r"edges must be an integer array.*float64"),
-        (_with(edges=np.array([[0, 1], [1, 3]])), r"edges must index nodes in \[0, 3\).*"
-                                                  r"edges\[1\] = \[1, 3\]"),
+        (_with(edges=np.array([[0, 1], [1, 3]])), (r"edges must index nodes in \[0, 3\).*"
+                                                  r"edges\[1\] = \[1, 3\]")),
         (_with(edges=np.array([[0, 1], [-1, 2]])), r"edges\[1\] = \[-1, 2\]"),
         (_with(edges=np.array([[0, 1], [2, 2]])), r"self-loops.*edges\[1\] = \[2, 2\]"),
-        (_with(edges=np.array([[0, 1], [1, 0]])), r"each undirected edge once.*"
-                                                  r"edges\[1\] = \[1, 0\]"),
-        (_with(edge_weights=np.ones(3)), r"edge_weights must have shape \(E,\) = \(2,\), "
-                                         r"got shape \(3,\)"),
+        (_with(edges=np.array([[0, 1], [1, 0]])), (r"each undirected edge once.*"
+                                                  r"edges\[1\] = \[1, 0\]")),
+        (_with(edge_weights=np.ones(3)), (r"edge_weights must have shape \(E,\) = \(2,\), "
+                                         r"got shape \(3,\)")),
         (_with(edge_weights=1.0), r"edge_weights must have shape.*scalar"),
         (_with(edge_weights=np.array([1.0, np.inf])), r"edge_weights\[1\] = inf"),
-        (_with(edge_weights=np.array([1.0, -0.5])), r"non-submodular.*edge_weights\[1\] = "
-                                                    r"-0.5 on edge \[1, 2\]"),
+        (_with(edge_weights=np.array([1.0, -0.5])), (r"non-submodular.*edge_weights\[1\] = "
+                                                    r"-0.5 on edge \[1, 2\]")),
         (_with(init=np.array([0, 1])), r"init must have shape \(S,\) = \(3,\), got shape"),
         (_with(init=np.array([0.0, 1.0, 0.0])), r"init must be an integer array"),
         (_with(init=np.array([0, 2, 0])), r"init must be labels in \[0, 2\), got init\[1\] = 2"),
         (_with(scores=np.array([[0.0, -np.inf], [0.0, 0.0], [0.0, 0.0]]),
                init=np.array([1, 0, 0])), r"allowed labels only.*init\[0\] = 1.*= -inf"),
-        (_with(backend="networkx"), r"backend must be one of \['pymaxflow', 'scipy'\], "
-                                    r"got 'networkx'"),
+        (_with(backend="networkx"), (r"backend must be one of \['pymaxflow', 'scipy'\], "
+                                    r"got 'networkx'")),
         (_with(max_cycles=0), r"max_cycles must be a positive integer, got 0"),
     ],
 )
