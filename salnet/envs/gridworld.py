@@ -291,9 +291,9 @@ def _blob_region(
 
 
 def random_layout(
-    height: int = 10,
-    width: int = 25,
-    rng: np.random.Generator | None = None,
+    height: int,
+    width: int,
+    rng: np.random.Generator,
     n_regions: int = 2,
     *,
     region_fraction: float | tuple[float, float] = (0.08, 0.16),
@@ -314,7 +314,7 @@ def random_layout(
 
     Args:
         height, width: grid size.
-        rng: the only source of randomness (required).
+        rng: the only source of randomness.
         n_regions: number of bad regions (>= 0).
 
     Returns:
@@ -324,8 +324,6 @@ def random_layout(
         ValueError: for invalid sizes or fractions, or if no placement was found in ``max_tries``
             attempts (the regions or goal do not fit).
     """
-    if rng is None:
-        raise ValueError("random_layout: pass an explicit rng=np.random.default_rng(seed)")
     if height < 1 or width < 1 or n_regions < 0 or goal_size < 1:
         raise ValueError(
             f"random_layout: expected height, width, goal_size >= 1 and n_regions >= 0, got "

@@ -146,8 +146,6 @@ def test_random_layout_options_and_errors(rng):
     assert ndimage.label(lay.bad)[1] == 3 and lay.goal.sum() == 4
     with pytest.raises(ValueError, match="could not place bad region"):
         gw.random_layout(10, 25, rng, region_fraction=0.8, max_tries=20)
-    with pytest.raises(ValueError, match="explicit rng"):
-        gw.random_layout(10, 25)
     with pytest.raises(ValueError, match="shape must be"):
         gw.random_layout(10, 25, rng, shape="star")  # type: ignore[arg-type]
 
