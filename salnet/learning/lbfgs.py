@@ -90,7 +90,8 @@ def fit(
     if max_iter < 1:
         raise ValueError(f"max_iter: expected >= 1, got {max_iter}")
     opt = torch.optim.LBFGS(
-        params, lr=1.0, max_iter=1, history_size=history_size, line_search_fn="strong_wolfe",
+        params, lr=1.0, max_iter=1, max_eval=25, history_size=history_size,
+        line_search_fn="strong_wolfe",
         tolerance_grad=0.0, tolerance_change=0.0,
     )
 

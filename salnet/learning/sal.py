@@ -106,13 +106,15 @@ class LearnedModel(nn.Module):
 
     @property
     def theta(self) -> torch.Tensor:
-        """Primal reward weights (linear kernels)."""
-        return self.reward.theta
+        """Primal reward weights (linear kernels), detached."""
+        return self.reward.theta.detach()
 
     @property
     def lam(self) -> torch.Tensor:
         """Primal edge weights (linear kernels); zeros of unknown length if there is no edge model."""
-        return self.edge.theta if self.edge is not None else torch.zeros(0, dtype=torch.float64)
+        if self.edge is None:
+            return torch.zeros(0, dtype=torch.float64)
+        return self.edge.theta.detach()
 
     def summary(self) -> dict:
         """JSON-friendly description: method, primal weights where they exist, fit statistics."""
@@ -133,13 +135,17 @@ class LearnedModel(nn.Module):
         return out
 
 
-def _make_reward(kernel: str, params: Mapping | None, mdp: StructuredMDP, demos, fixed) -> nn.Module:
-    if kernel == "linear" and params is None:
+def _make_reward(kernel: str, params: Mapping | None, mdp: StructuredMDP, demos, fixed,
+                 representer: bool) -> nn.Module:
+    if kernel == "linear" and not representer:
         return LinearReward(mdp.num_features, fixed=fixed)
     if fixed:
-        raise ValueError("fixed_reward: fixed coordinates need the primal linear reward (kernel='linear')")
+        raise ValueError(
+            "fixed_reward: fixed coordinates need the primal linear reward (reward_kernel='linear', "
+            "representer=False)"
+        )
     pairs = torch.cat([mdp.pair_index(d.states, d.policy[d.states]) for d in demos])
-    return KernelReward(unique_rows(mdp.features[pairs]), kernel, (params or {}).get("kernel_params"))
+    return KernelReward(unique_rows(mdp.features[pairs]), kernel, params)
 
 
 def _make_edge(kernel: str, mdp: StructuredMDP, demos) -> nn.Module:
@@ -169,6 +175,7 @@ def learn(
     policy_set: str = "one_state",
     l2: float = 1e-2,
     fixed_reward: Mapping[int, float] | None = None,
+    representer: bool = False,
     num_samples: int = 256,
     deviations: int = 1,
     seed: int = 0,
@@ -185,7 +192,8 @@ def learn(
         mdp: the training MDP.
         demonstrations: one or more :class:`Demonstration` s; their log-likelihoods add.
         method: a row of Table 1: ``"sal"``, ``"maxent"``, ``"amn"`` or ``"logreg"``.
-        reward_kernel: kernel of R (``"linear"`` uses the primal weights theta directly;
+        reward_kernel: kernel of R (``"linear"`` uses the primal weights theta directly unless
+            ``representer``;
             ``"quadratic"``, ``"hamming"``, ``"rbf"`` use representer weights alpha over the
             expert's distinct state-action feature vectors).
         reward_kernel_params: e.g. ``{"c": 1.0}`` or ``{"sigma": 0.5}``.
@@ -195,6 +203,8 @@ def learn(
             until a tolerance stops them (a warning says so).
         fixed_reward: ``{index: value}`` coordinates of theta held fixed (normalisation, e.g.
             ``{0: 1.0}`` pins the goal weight).
+        representer: use representer weights alpha for the linear kernel too (the same model as
+            the primal theta when the expert's features span the feature space).
         num_samples, deviations, seed: the ``"sampled"`` policy set.
         max_iter, tol_grad, tol_change: L-BFGS stopping rules.
         check_separable: run the exact separability LP and warn if the MLE does not exist.
@@ -219,9 +229,7 @@ def learn(
         raise ValueError("demonstrations: expected at least one Demonstration")
     spec = METHODS[method]
     train_mdp = with_discount(mdp, 0.0) if spec.myopic else mdp
-    params = None if reward_kernel == "linear" and not reward_kernel_params else {
-        "kernel_params": reward_kernel_params}
-    reward = _make_reward(reward_kernel, params, mdp, demos, fixed_reward)
+    reward = _make_reward(reward_kernel, reward_kernel_params, mdp, demos, fixed_reward, representer)
     edge = _make_edge(edge_kernel, mdp, demos) if spec.edges and mdp.num_edges else None
     model = LearnedModel(reward, edge, method).to(mdp.device)
 

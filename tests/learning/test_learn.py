@@ -1,0 +1,205 @@
+"""The L-BFGS learner: recovery, separability, the prior, methods and demonstrations."""
+
+from __future__ import annotations
+
+import logging
+
+import numpy as np
+import pytest
+import torch
+
+from conftest import random_tabular
+from salnet import StructuredMDP
+from salnet.learning import Demonstration, learn, separating_direction
+from salnet.model.graphs import grid_edges
+
+
+def small_grid(H=6, W=9, slip=0.05):
+    """A gridworld with a bad block and a goal (independent of salnet.envs)."""
+    S = H * W
+    bad = np.zeros((H, W), bool)
+    bad[1:4, 3:5] = True
+    bad[3:6, 6] = True
+    goal = np.zeros((H, W), bool)
+    goal[0, W - 1] = True
+    moves = [(-1, 0), (1, 0), (0, 1), (0, -1)]
+    T = np.zeros((S, 4, S))
+    for r in range(H):
+        for c in range(W):
+            nxt = [min(max(r + dr, 0), H - 1) * W + min(max(c + dc, 0), W - 1) for dr, dc in moves]
+            for a in range(4):
+                T[r * W + c, a, nxt[a]] += 1 - slip
+                for b in range(4):
+                    T[r * W + c, a, nxt[b]] += slip / 4
+    phi = np.stack([goal.ravel(), bad.ravel()], 1).astype(float)[:, None, :].repeat(4, 1)
+    return T, phi, grid_edges(H, W)
+
+
+def optimal_policy(T, reward, gamma):
+    Q = np.zeros(reward.shape)
+    for _ in range(5000):
+        Q_new = reward + gamma * T @ Q.max(1)
+        if np.abs(Q_new - Q).max() < 1e-12:
+            break
+        Q = Q_new
+    return Q.argmax(1)
+
+
+@pytest.fixture(scope="module")
+def grid():
+    T, phi, edges = small_grid()
+    S = T.shape[0]
+    expert = optimal_policy(T, phi @ np.array([1.0, -20.0]), 0.95)
+    mdp = StructuredMDP(T, phi, edges, np.ones(S), 0.95, initial_scale=S)
+    return T, phi, mdp, expert
+
+
+@pytest.mark.parametrize("method", ["sal", "maxent"])
+def test_recovery_on_a_small_gridworld(grid, method):
+    """With a weak prior both methods recover the expert (>= 95 % of states).
+
+    The expert is exactly optimal for the features, so the prior decides the learned bad/goal
+    ratio; a strong prior (l2 >= 0.01 on this map) shrinks it and MaxEnt then recovers only ~89 %.
+    """
+    T, phi, mdp, expert = grid
+    model = learn(mdp, Demonstration.full(mdp, expert), method=method, l2=1e-5)
+    assert model.result.converged
+    theta = model.theta.detach().numpy()
+    learned = optimal_policy(T, phi @ theta, 0.95)
+    assert np.mean(learned == expert) >= 0.95
+    assert theta[1] < 0 < theta[0]
+
+
+def test_separability_is_detected_and_the_prior_bounds_the_weights(grid, caplog):
+    _, _, mdp, expert = grid
+    demo = Demonstration.full(mdp, expert)
+    with caplog.at_level(logging.WARNING):
+        weak = learn(mdp, demo, method="maxent", l2=1e-3)
+        free = learn(mdp, demo, method="maxent", l2=0.0, max_iter=300)
+    assert weak.separable and free.separable
+    assert "do not exist" in caplog.text and "l2 = 0" in caplog.text
+    strong = learn(mdp, demo, method="maxent", l2=1.0)
+    norms = [float(m.theta.detach().norm()) for m in (strong, weak, free)]
+    assert norms[0] < norms[1] < norms[2]  # weaker prior, larger weights; none -> unbounded growth
+
+
+def test_separating_direction_is_a_real_direction_of_ascent(rng):
+    # non-separable: a random expert in a random MDP (some deviations always beat it)
+    T, phi, edges, mu0 = random_tabular(rng, 5, 3, 2)
+    mdp = StructuredMDP(T, phi, edges, mu0, 0.9)
+    model = learn(mdp, Demonstration.full(mdp, rng.integers(0, 3, size=5)), l2=0.0)
+    assert model.separable is False and model.result.converged
+    # separable by construction: deviation scores G x with G = -I
+    G = -torch.eye(3, dtype=torch.float64)
+    x = separating_direction(lambda v: G @ v, 3)
+    assert x is not None and np.all(G.numpy() @ x <= 1e-9) and np.any(G.numpy() @ x < -1e-6)
+    assert separating_direction(lambda v: torch.cat([G @ v, -G @ v]), 3) is None
+
+
+def test_logistic_regression_optimum_satisfies_its_own_stationarity(rng):
+    """method='logreg' with policy_set='all': gradient of the independent softmax likelihood."""
+    S, A, K, l2 = 6, 3, 2, 0.1
+    T, phi, edges, mu0 = random_tabular(rng, S, A, K)
+    mdp = StructuredMDP(T, phi, edges, mu0, 0.9)
+    pi = rng.integers(0, A, size=S)
+    theta = learn(mdp, Demonstration.full(mdp, pi), method="logreg", policy_set="all",
+                  l2=l2).theta.detach().numpy()
+    logits = mu0[:, None] * (phi @ theta)
+    p = np.exp(logits - logits.max(1, keepdims=True))
+    p /= p.sum(1, keepdims=True)
+    x = mu0[:, None, None] * phi
+    grad = sum(x[s, pi[s]] - p[s] @ x[s] for s in range(S)) - l2 * theta
+    np.testing.assert_allclose(grad, 0, atol=1e-6)
+
+
+def test_representer_linear_kernel_equals_primal(rng):
+    T, phi, edges, mu0 = random_tabular(rng, 5, 3, 2)
+    mdp = StructuredMDP(T, phi, edges, mu0, 0.9)
+    demo = Demonstration.full(mdp, rng.integers(0, 3, size=5))
+    primal = learn(mdp, demo, l2=0.5, tol_grad=1e-10)
+    dual = learn(mdp, demo, l2=0.5, representer=True, tol_grad=1e-10)
+    np.testing.assert_allclose(dual.theta.detach().numpy(), primal.theta.detach().numpy(), atol=1e-6)
+    np.testing.assert_allclose(dual.lam.detach().numpy(), primal.lam.detach().numpy(), atol=1e-6)
+
+
+@pytest.mark.parametrize("kernel", ["quadratic", "rbf", "hamming"])
+def test_nonlinear_kernels_learn_and_improve_the_likelihood(rng, kernel):
+    T, phi, edges, mu0 = random_tabular(rng, 5, 3, 4)
+    phi = (phi > 0).astype(float) if kernel == "hamming" else phi
+    mdp = StructuredMDP(T, phi, edges, mu0, 0.9)
+    demo = Demonstration.full(mdp, rng.integers(0, 3, size=5))
+    model = learn(mdp, demo, reward_kernel=kernel, l2=0.1)
+    assert model.result.history[-1]["objective"] < model.result.history[0]["objective"]
+    with pytest.raises(ValueError, match="primal weights exist for the linear kernel only"):
+        _ = model.theta
+
+
+def test_fixed_goal_weight(grid):
+    _, _, mdp, expert = grid
+    model = learn(mdp, Demonstration.full(mdp, expert), fixed_reward={0: 1.0}, l2=1e-2)
+    assert float(model.theta[0]) == 1.0 and float(model.theta[1]) < 0
+
+
+def test_amn_and_logreg_ignore_future_rewards(grid):
+    _, _, mdp, expert = grid
+    demo = Demonstration.full(mdp, expert)
+    amn = learn(mdp, demo, method="amn")
+    assert amn.edge is not None and float(amn.lam[0]) > 0
+    # action-independent features carry no information when gamma = 0: theta stays 0
+    np.testing.assert_allclose(learn(mdp, demo, method="logreg").theta.detach().numpy(), 0, atol=1e-8)
+
+
+def test_learn_validates_its_arguments(grid):
+    _, _, mdp, expert = grid
+    demo = Demonstration.full(mdp, expert)
+    for kwargs, match in [
+        ({"method": "gail"}, "method"),
+        ({"reward_kernel": "cosine"}, "reward_kernel"),
+        ({"policy_set": "every"}, "policy_set"),
+        ({"l2": -1.0}, "l2"),
+        ({"l2": float("nan")}, "l2"),
+        ({"reward_kernel": "rbf", "fixed_reward": {0: 1.0}}, "fixed_reward"),
+    ]:
+        with pytest.raises(ValueError, match=match):
+            learn(mdp, demo, **kwargs)
+    with pytest.raises(ValueError, match="demonstrations"):
+        learn(mdp, [])
+
+
+def test_trajectory_demonstrations_and_completion():
+    # a path 0 - 1 - 2 - 3 - 4; demonstrated: state 1 plays 1, state 4 plays 0
+    S, A = 5, 2
+    T = np.full((S, A, S), 1 / S)
+    mask = np.ones((S, A), bool)
+    mask[3, 0] = False  # state 3 cannot play 0: falls back to its first valid action (1)
+    mdp = StructuredMDP(T, np.zeros((S, A, 1)), [[i, i + 1] for i in range(S - 1)], np.ones(S) / S,
+                        0.5, action_mask=mask)
+    demo = Demonstration.from_trajectories(mdp, [[(1, 1), (4, 0)]])
+    np.testing.assert_array_equal(demo.states, [1, 4])
+    np.testing.assert_array_equal(demo.policy, [1, 1, 1, 1, 0])
+    first = Demonstration.from_trajectories(mdp, [np.array([[1, 1], [4, 0]])], completion="first")
+    np.testing.assert_array_equal(first.policy, [0, 1, 0, 1, 0])
+    with pytest.raises(ValueError, match="state 1 is demonstrated with actions 1 and 0"):
+        Demonstration.from_trajectories(mdp, [[(1, 1)], [(1, 0)]])
+    with pytest.raises(ValueError, match="not a valid action of state 3"):
+        Demonstration.from_trajectories(mdp, [[(3, 0)]])
+    with pytest.raises(ValueError, match=r"\(T, 2\)"):
+        Demonstration.from_trajectories(mdp, [[1, 2, 3]])
+    with pytest.raises(ValueError, match="completion"):
+        Demonstration.from_trajectories(mdp, [[(1, 1)]], completion="greedy")
+    # deviations only at S^E: 2 states x 1 alternative action
+    model = learn(mdp, demo, l2=1.0)
+    assert model.result is not None
+
+
+def test_summary_writer_receives_scalars(grid, tmp_path):
+    from torch.utils.tensorboard import SummaryWriter
+
+    _, _, mdp, expert = grid
+    with SummaryWriter(tmp_path) as w:
+        learn(mdp, Demonstration.full(mdp, expert), writer=w, max_iter=3)
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    acc = EventAccumulator(str(tmp_path))
+    acc.Reload()
+    assert {"train/objective", "train/grad_norm", "train/theta_0", "train/lambda_0"} <= set(acc.Tags()["scalars"])
