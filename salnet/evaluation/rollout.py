@@ -1,0 +1,277 @@
+"""Policy evaluation by Monte Carlo rollouts and by exact forward propagation.
+
+The paper (Boularias, Kroemer & Peters 2012, section 4.1, Fig. 2 e-f) reports the average true
+reward of learned policies over ``10^5`` trials of length 50 with ``gamma = 1``. A trial starts in
+``s_0 ~ start`` and plays ``a_t = policy[t, s_t]`` for ``t = 0..H-1`` (a stationary (S,) policy is
+repeated), with ``s_{t+1} ~ T(s_t, a_t, .)``; its return is ``sum_{t<H} gamma^t R(s_t, a_t)``.
+
+:func:`simulate` runs N trials at once in torch. Sampling uses inverse CDFs: the start state from
+the cumulative start distribution, the next state from the flattened keys
+``key[i] = trans_pair[i] + cumprob[i]`` (the within-pair cumulative probability shifted by the
+pair index), so one ``torch.searchsorted`` over all transitions serves every pair: pair ``p`` with
+uniform ``u`` picks the first transition with ``key > p + u``.
+
+Common random numbers: all uniforms are drawn up front from the generator as one (N, H + 1)
+array, column 0 for the start state and column ``t + 1`` for the transition taken at step ``t``.
+Two policies evaluated with generators seeded alike therefore share their start states and the
+uniforms behind every transition, which makes differences between policies far less noisy.
+
+:func:`exact_expected_return` propagates the state distribution ``d_{t+1} = P_{pi_t}^T d_t``
+sparsely and returns ``sum_t gamma^t d_t . r_{pi_t}`` exactly.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import torch
+
+from salnet.model.mdp import StructuredMDP
+
+logger = logging.getLogger(__name__)
+
+__all__ = ["RolloutResult", "exact_expected_return", "simulate"]
+
+_DIST_ATOL = 1e-6
+# Largest number of next states per pair for the padded inverse-CDF table.
+_DENSE_DEGREE = 32
+
+
+@dataclass(frozen=True)
+class RolloutResult:
+    """Monte Carlo estimate of a policy's expected return.
+
+    Attributes:
+        mean: average return over the trials.
+        stderr: standard error of ``mean`` (sample std with ``ddof=1`` over ``sqrt(N)``;
+            0 for a single trial).
+        returns: (N,) float64 return of each trial.
+        start_states: (N,) int64 start state of each trial.
+    """
+
+    mean: float
+    stderr: float
+    returns: torch.Tensor
+    start_states: torch.Tensor
+
+
+def _policy_pairs(
+    mdp: StructuredMDP, policy: Any, horizon: int | None, device: torch.device
+) -> torch.Tensor:
+    """(H, S) pair indices of a (H, S) or stationary (S,) policy of actions."""
+    pol = torch.as_tensor(policy if isinstance(policy, torch.Tensor) else np.asarray(policy))
+    S = mdp.num_states
+    if pol.dim() == 1:
+        if pol.shape[0] != S:
+            raise ValueError(f"policy: expected shape (H, {S}) or ({S},), got {tuple(pol.shape)}")
+        H = mdp.horizon if horizon is None else horizon
+        if H is None:
+            raise ValueError(
+                "horizon: a stationary (S,) policy on an MDP without a horizon needs horizon=H"
+            )
+        pol = pol.expand(int(H), S)
+    elif pol.dim() == 2:
+        if pol.shape[1] != S:
+            raise ValueError(f"policy: expected shape (H, {S}) or ({S},), got {tuple(pol.shape)}")
+        if horizon is not None and horizon != pol.shape[0]:
+            raise ValueError(
+                f"horizon: got horizon={horizon} but the policy has {pol.shape[0]} time steps"
+            )
+    else:
+        raise ValueError(f"policy: expected shape (H, {S}) or ({S},), got {tuple(pol.shape)}")
+    H = pol.shape[0]
+    if isinstance(H, bool) or H < 1:
+        raise ValueError(f"horizon: expected an integer >= 1, got {H!r}")
+    states = torch.arange(S).expand(H, S).reshape(-1)
+    pairs = mdp.to("cpu").pair_index(states, pol.reshape(-1).cpu(), name="policy")
+    return pairs.reshape(H, S).to(device)
+
+
+def _vector(name: str, value: Any, n: int, device: torch.device) -> torch.Tensor:
+    v = torch.as_tensor(
+        value.detach() if isinstance(value, torch.Tensor) else np.asarray(value, dtype=np.float64)
+    ).to(device=device, dtype=torch.float64)
+    if v.shape != (n,):
+        raise ValueError(f"{name}: expected shape ({n},), got {tuple(v.shape)}")
+    if not bool(torch.isfinite(v).all()):
+        i = int((~torch.isfinite(v)).nonzero()[0, 0])
+        raise ValueError(f"{name}: entry {i} is {float(v[i])}; all entries must be finite")
+    return v
+
+
+def _start_distribution(mdp: StructuredMDP, start: Any, device: torch.device) -> torch.Tensor:
+    if start is None:
+        mu0 = mdp.initial.to(device=device, dtype=torch.float64)
+        return mu0 / mu0.sum()
+    d = _vector("start", start, mdp.num_states, device)
+    if bool((d < 0).any()):
+        s = int((d < 0).nonzero()[0, 0])
+        raise ValueError(f"start: negative probability {float(d[s])} at state {s}")
+    if abs(float(d.sum()) - 1.0) > _DIST_ATOL:
+        raise ValueError(f"start: expected a distribution summing to 1, got sum {float(d.sum()):.6g}")
+    return d
+
+
+def _check_discount(discount: float) -> float:
+    if isinstance(discount, bool) or not isinstance(discount, (int, float)) or not (
+        0.0 <= discount <= 1.0
+    ):
+        raise ValueError(f"discount: expected a number in [0, 1], got {discount!r}")
+    return float(discount)
+
+
+def simulate(
+    mdp: StructuredMDP,
+    policy: torch.Tensor | np.ndarray,
+    reward_true: torch.Tensor | np.ndarray,
+    *,
+    num_trials: int,
+    generator: torch.Generator,
+    start: torch.Tensor | np.ndarray | None = None,
+    horizon: int | None = None,
+    discount: float = 1.0,
+    device: str | torch.device | None = None,
+) -> RolloutResult:
+    """Monte Carlo estimate of ``E[sum_{t<H} gamma^t R(s_t, a_t)]`` from N vectorised trials.
+
+    Args:
+        mdp: the MDP whose transitions are simulated.
+        policy: (H, S) actions, ``policy[t, s]`` played at time t; or a stationary (S,) policy,
+            repeated for ``horizon`` steps (default ``mdp.horizon``).
+        reward_true: (P,) per-pair reward scored along the trajectories.
+        num_trials: N >= 1.
+        generator: source of all randomness; N x (H + 1) uniforms are drawn from it up front in
+            a fixed layout (common random numbers across policies, see the module docstring).
+        start: (S,) start distribution; default ``mdp.initial`` normalised.
+        horizon: H for a stationary policy; must match ``policy.shape[0]`` if given with a
+            (H, S) policy.
+        discount: ``gamma`` in [0, 1] of the return (default 1, as in the paper's evaluation).
+        device: where to simulate; default the generator's device, which must match it.
+
+    Returns:
+        :class:`RolloutResult` with the mean, its standard error and the (N,) returns.
+
+    Raises:
+        ValueError: on malformed shapes, invalid actions, a non-distribution ``start``, a bad
+            ``num_trials`` / ``discount``, or a device that differs from the generator's.
+    """
+    if not isinstance(generator, torch.Generator):
+        raise ValueError(f"generator: expected a torch.Generator, got {type(generator).__name__}")
+    dev = torch.device(generator.device if device is None else device)
+    if dev.type != torch.device(generator.device).type:
+        raise ValueError(f"device: {dev} differs from the generator's device {generator.device}")
+    if isinstance(num_trials, bool) or not isinstance(num_trials, (int, np.integer)) or num_trials < 1:
+        raise ValueError(f"num_trials: expected an integer >= 1, got {num_trials!r}")
+    gamma = _check_discount(discount)
+    N = int(num_trials)
+    pairs = _policy_pairs(mdp, policy, horizon, dev)  # (H, S)
+    H = pairs.shape[0]
+    r = _vector("reward_true", reward_true, mdp.num_pairs, dev)
+    mu0 = _start_distribution(mdp, start, dev)
+
+    # inverse-CDF tables
+    start_cdf = torch.cumsum(mu0, 0)
+    start_cdf[int(mu0.nonzero().max()) :] = 1.0
+    sampler = _TransitionSampler(mdp, dev)
+
+    u = torch.rand(N, H + 1, generator=generator, device=dev, dtype=torch.float64)
+    u = u.T.contiguous()  # (H + 1, N): same draws, one contiguous row per step
+    s = torch.searchsorted(start_cdf, u[0], right=True).clamp_(max=mdp.num_states - 1)
+    start_states = s
+    returns = torch.zeros(N, dtype=torch.float64, device=dev)
+    for t in range(H):
+        p = torch.index_select(pairs[t], 0, s)
+        returns.add_(torch.index_select(r, 0, p), alpha=gamma**t)
+        if t + 1 < H:
+            s = sampler(p, u[t + 1])
+    mean = float(returns.mean())
+    stderr = float(returns.std(correction=1)) / math.sqrt(N) if N > 1 else 0.0
+    logger.debug("simulate: N=%d H=%d mean %.6g +- %.3g", N, H, mean, stderr)
+    return RolloutResult(mean=mean, stderr=stderr, returns=returns, start_states=start_states)
+
+
+class _TransitionSampler:
+    """Inverse-CDF sampling of ``s' ~ T(p, .)``: the first transition of pair ``p`` (in the MDP's
+    sorted ``trans_next`` order) whose within-pair cumulative probability exceeds ``u``.
+
+    Pairs with at most ``_DENSE_DEGREE`` next states use a padded (P, K) table of cumulative
+    probabilities (one gather and K comparisons per trial); otherwise one ``torch.searchsorted``
+    over the flattened keys ``pair + cumprob``. Each pair's last cumulative probability is set to
+    exactly 1, so ``u < 1`` always lands inside the pair.
+    """
+
+    def __init__(self, mdp: StructuredMDP, device: torch.device) -> None:
+        tp = mdp.trans_pair.to(device)
+        prob = mdp.trans_prob.to(device, torch.float64)
+        P = mdp.num_pairs
+        counts = torch.bincount(tp, minlength=P)
+        ptr = torch.zeros(P + 1, dtype=torch.long, device=device)
+        ptr[1:] = torch.cumsum(counts, 0)
+        csum = torch.cumsum(prob, 0)
+        before = torch.cat([csum.new_zeros(1), csum])[ptr[:-1]]  # mass before each pair
+        within = csum - before[tp]
+        within[ptr[1:] - 1] = 1.0
+        self.next = mdp.trans_next.to(device)
+        self.start = ptr[:-1]
+        self.last = ptr[1:] - 1
+        self.degree = int(counts.max())
+        if self.degree <= _DENSE_DEGREE:
+            rank = torch.arange(len(tp), device=device) - self.start[tp]
+            table = torch.full((P, self.degree), 2.0, dtype=torch.float64, device=device)
+            table[tp, rank] = within
+            self.table: torch.Tensor | None = table
+        else:
+            self.table = None
+            self.keys = tp.to(torch.float64) + within
+
+    def __call__(self, p: torch.Tensor, u: torch.Tensor) -> torch.Tensor:
+        """Next states (N,) of pairs ``p`` (N,) for uniforms ``u`` (N,) in [0, 1)."""
+        if self.table is not None:
+            rows = torch.index_select(self.table, 0, p)
+            k = torch.index_select(self.start, 0, p) + (rows <= u[:, None]).sum(1)
+        else:
+            k = torch.searchsorted(self.keys, p.to(torch.float64) + u, right=True)
+            k = torch.minimum(k, torch.index_select(self.last, 0, p))
+        return torch.index_select(self.next, 0, k)
+
+
+def exact_expected_return(
+    mdp: StructuredMDP,
+    policy: torch.Tensor | np.ndarray,
+    reward_true: torch.Tensor | np.ndarray,
+    start: torch.Tensor | np.ndarray | None = None,
+    discount: float = 1.0,
+    *,
+    horizon: int | None = None,
+) -> float:
+    """Exact ``E[sum_{t<H} gamma^t R(s_t, a_t)]`` by forward propagation of the state distribution.
+
+    ``d_0 = start``, ``J = sum_t gamma^t sum_s d_t(s) R(s, pi_t(s))``,
+    ``d_{t+1}(s') = sum_s d_t(s) T(s, pi_t(s), s')`` (sparse, O(H nnz(T))).
+
+    Args:
+        mdp, policy, reward_true, start, discount, horizon: as in :func:`simulate`.
+
+    Returns:
+        The expected return.
+
+    Raises:
+        ValueError: as in :func:`simulate`.
+    """
+    dev = mdp.device
+    gamma = _check_discount(discount)
+    pairs = _policy_pairs(mdp, policy, horizon, dev)
+    r = _vector("reward_true", reward_true, mdp.num_pairs, dev)
+    d = _start_distribution(mdp, start, dev)
+    prob = mdp.trans_prob.to(torch.float64)
+    total = 0.0
+    for t in range(pairs.shape[0]):
+        total += gamma**t * float((d * r[pairs[t]]).sum())
+        mass = torch.zeros(mdp.num_pairs, dtype=torch.float64, device=dev)
+        mass[pairs[t]] = d
+        d = torch.zeros_like(d).index_add_(0, mdp.trans_next, mass[mdp.trans_pair] * prob)
+    return total

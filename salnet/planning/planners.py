@@ -1,0 +1,564 @@
+"""Planners for structured MDPs (Boularias, Kroemer & Peters 2012, section 3.6, Algorithm 2).
+
+Algorithm 2 turns finite-horizon planning into one Potts MRF inference problem per time step.
+With ``V^H = 0`` and, for ``t = H-1, ..., 0``,
+
+    Q^t(s, a) = R(s, a) + gamma sum_s' T(s, a, s') V^{t+1}(s'),                        (A2.1)
+    pi_t = argmax_y  sum_s Q^t(s, y_s) + sum_{e=(i,j)} w_e [y_i == y_j],                 (A2.2)
+    V^t(s) = Q^t(s, pi_t(s)),
+
+so ``V^{t+1}(s') = Q^{t+1}(s', pi_{t+1}(s'))`` as in the paper. ``policy[t, s]`` is the action at
+time ``t``; labels at each state are restricted to its valid actions. (A2.2) is solved by the
+planner's inference method:
+
+* :class:`AlphaExpansionPlanner`: alpha-expansion from the per-state argmax (the paper's choice);
+* :class:`ICMPlanner`: iterated conditional modes from the argmax;
+* :class:`ExactPlanner`: enumeration (tiny graphs only, refused beyond ``max_labellings``);
+* :class:`GreedyPlanner`: the per-state argmax of ``Q^t``, ignoring the edges (the MaxEnt IRL /
+  ``lambda = 0`` planner).
+
+Every planner works on the pair layout of :class:`~salnet.model.mdp.StructuredMDP` and never builds
+a dense ``S x A`` array for the whole MDP. (A2.2) is decomposed exactly before inference:
+zero-weight edges are dropped; an edge to a single-action ("fixed") state becomes a unary bonus
+on the other end; the remaining edges split the multi-action states into connected components,
+each an independent MRF over its own label set (the union of its states' valid actions; a dense
+``(n_c, L_c)`` score matrix with ``-inf`` for invalid labels). Components whose argmax labelling
+already agrees on all their edges are optimal and skip inference. Ties go to the first valid
+action (the lowest action index), deterministically.
+
+:meth:`Planner.plan_stationary` is the infinite-horizon discounted variant: MRF policy iteration,
+alternating exact evaluation ``V = (I - gamma P_pi)^-1 r_pi`` (sparse LU) with (A2.2) on
+``Q = R + gamma T V`` started from the current policy, until the policy is a fixed point.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+from abc import ABC, abstractmethod
+from dataclasses import dataclass
+from typing import Any, ClassVar
+
+import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+import torch
+from scipy.sparse.csgraph import connected_components
+
+from salnet.model.mdp import StructuredMDP
+from salnet.planning.mrf import alpha_expansion, exact_map, icm
+
+logger = logging.getLogger(__name__)
+
+__all__ = [
+    "PLANNERS",
+    "AlphaExpansionPlanner",
+    "ExactPlanner",
+    "GreedyPlanner",
+    "ICMPlanner",
+    "PlanResult",
+    "Planner",
+    "StationaryPlanResult",
+    "make_planner",
+]
+
+# Largest dense (states x labels) score matrix built for one MRF component.
+_MAX_COMPONENT_ENTRIES = 2**26
+# Relative tolerance under which a stationary greedy step keeps the current action.
+_KEEP_RTOL = 1e-12
+
+
+# --------------------------------------------------------------------------- results
+@dataclass(frozen=True)
+class PlanResult:
+    """A non-stationary policy from Algorithm 2 with per-step diagnostics.
+
+    Attributes:
+        policy: (H, S) int64 actions, ``policy[t, s]`` the action at time ``t`` in state ``s``.
+        values: (H + 1, S) float64 ``V^t(s) = Q^t(s, policy[t, s])``, ``values[H] = 0``.
+        energies: (H,) float64 objective (A2.2) of ``policy[t]`` under ``Q^t``.
+        seconds: wall-clock planning time.
+    """
+
+    policy: torch.Tensor
+    values: torch.Tensor
+    energies: torch.Tensor
+    seconds: float
+
+    @property
+    def horizon(self) -> int:
+        return self.policy.shape[0]
+
+
+@dataclass(frozen=True)
+class StationaryPlanResult:
+    """A stationary policy from MRF policy iteration (:meth:`Planner.plan_stationary`).
+
+    Attributes:
+        policy: (S,) int64 actions.
+        values: (S,) float64 ``V^pi = (I - gamma P_pi)^-1 r_pi``.
+        energies: (iterations,) objective (A2.2) of each iterate under the ``Q`` it was chosen
+            for.
+        iterations: number of improvement steps taken.
+        converged: whether the last step returned its input policy (a fixed point).
+        seconds: wall-clock planning time.
+    """
+
+    policy: torch.Tensor
+    values: torch.Tensor
+    energies: torch.Tensor
+    iterations: int
+    converged: bool
+    seconds: float
+
+
+# --------------------------------------------------------------------------- problem layout
+@dataclass(frozen=True)
+class _Component:
+    """One connected MRF component: local states, labels and edges."""
+
+    states: np.ndarray  # (n,) global state indices
+    pairs: np.ndarray  # (m,) pairs of those states
+    rows: np.ndarray  # (m,) local state of each pair
+    cols: np.ndarray  # (m,) local label of each pair
+    labels: np.ndarray  # (L,) sorted actions: local label l is action labels[l]
+    pair_of: np.ndarray  # (n, L) pair index of (local state, local label), -1 if invalid
+    edges: np.ndarray  # (k, 2) local edges
+    weights: np.ndarray  # (k,) positive weights
+
+
+@dataclass(frozen=True)
+class _Problem:
+    """Everything about (A2.1)-(A2.2) that does not change with t."""
+
+    trans: sp.csr_matrix  # (P, S) T[p, s']
+    reward: np.ndarray  # (P,)
+    pair_state: np.ndarray  # (P,)
+    pair_action: np.ndarray  # (P,)
+    state_ptr: np.ndarray  # (S + 1,)
+    edges: np.ndarray  # (E, 2) all edges, for the energy
+    weights: np.ndarray  # (E,)
+    bonus: np.ndarray  # (P,) unary gain from positive edges to single-action states
+    components: list[_Component]
+
+
+def _to_numpy(name: str, value: Any, shape: tuple[int, ...]) -> np.ndarray:
+    if isinstance(value, torch.Tensor):
+        value = value.detach().cpu().numpy()
+    try:
+        arr = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"{name}: could not convert to a float array ({exc})") from None
+    if arr.shape != shape:
+        raise ValueError(f"{name}: expected shape {shape}, got {arr.shape}")
+    bad = np.flatnonzero(~np.isfinite(arr))
+    if len(bad):
+        raise ValueError(f"{name}: entry {bad[0]} is {arr[bad[0]]}; all entries must be finite")
+    return arr
+
+
+def _check_edge_weights(mdp: StructuredMDP, edge_weights: Any) -> np.ndarray:
+    w = _to_numpy("edge_weights", edge_weights, (mdp.num_edges,))
+    neg = np.flatnonzero(w < 0)
+    if len(neg):
+        e = mdp.edges[neg[0]].tolist()
+        raise ValueError(
+            f"edge_weights: must be non-negative (a Potts model with negative weights is not "
+            f"submodular and graph cuts would return a wrong labelling), got "
+            f"edge_weights[{neg[0]}] = {w[neg[0]]} on edge {tuple(e)}"
+        )
+    return w
+
+
+def _segment_argmax(values: np.ndarray, state_ptr: np.ndarray, pair_state: np.ndarray) -> np.ndarray:
+    """(S,) pair of each state's first (lowest-action) maximum of the per-pair ``values`` (P,)."""
+    best = np.maximum.reduceat(values, state_ptr[:-1])
+    hit = np.flatnonzero(values >= best[pair_state])
+    hs = pair_state[hit]
+    first = np.ones(len(hit), dtype=bool)
+    first[1:] = hs[1:] != hs[:-1]
+    return hit[first]
+
+
+def _build_problem(
+    mdp: StructuredMDP, reward: np.ndarray, w: np.ndarray, *, use_edges: bool
+) -> _Problem:
+    S, A, P = mdp.num_states, mdp.num_actions, mdp.num_pairs
+    pair_state = mdp.pair_state.cpu().numpy()
+    pair_action = mdp.pair_action.cpu().numpy()
+    state_ptr = mdp.state_ptr.cpu().numpy()
+    trans = sp.csr_matrix(
+        (
+            mdp.trans_prob.cpu().numpy(),
+            (mdp.trans_pair.cpu().numpy(), mdp.trans_next.cpu().numpy()),
+        ),
+        shape=(P, S),
+    )
+    edges = mdp.edges.cpu().numpy().reshape(-1, 2)
+    bonus = np.zeros(P)
+    components: list[_Component] = []
+    if use_edges and len(edges):
+        keep = w > 0
+        e, ew = edges[keep], w[keep]
+        multi = (state_ptr[1:] - state_ptr[:-1]) > 1
+        only_action = pair_action[state_ptr[:-1]]  # the action of single-action states
+        keys = mdp.pair_keys.cpu().numpy()
+        for own, other in ((0, 1), (1, 0)):
+            sel = multi[e[:, own]] & ~multi[e[:, other]]
+            key = e[sel, own] * A + only_action[e[sel, other]]
+            idx = np.minimum(np.searchsorted(keys, key), P - 1)
+            hit = keys[idx] == key
+            np.add.at(bonus, idx[hit], ew[sel][hit])
+        both = multi[e[:, 0]] & multi[e[:, 1]]
+        me, mw = e[both], ew[both]
+        if len(me):
+            graph = sp.csr_matrix((np.ones(len(me)), (me[:, 0], me[:, 1])), shape=(S, S))
+            _, comp = connected_components(graph, directed=False)
+            sizes = np.bincount(comp)
+            comp_of_edge = comp[me[:, 0]]
+            edge_order = np.argsort(comp_of_edge, kind="stable")
+            edge_ptr = np.searchsorted(comp_of_edge[edge_order], np.arange(len(sizes) + 1))
+            state_order = np.argsort(comp, kind="stable")
+            state_ptr_c = np.concatenate([[0], np.cumsum(sizes)])
+            local = np.full(S, -1, dtype=np.int64)
+            for c in np.flatnonzero(sizes >= 2):
+                states = state_order[state_ptr_c[c] : state_ptr_c[c + 1]]
+                local[states] = np.arange(len(states))
+                pairs = np.concatenate([np.arange(state_ptr[s], state_ptr[s + 1]) for s in states])
+                labels, cols = np.unique(pair_action[pairs], return_inverse=True)
+                n, L = len(states), len(labels)
+                if n * L > _MAX_COMPONENT_ENTRIES:
+                    raise ValueError(
+                        f"planner: an MRF component of {n} states with {L} distinct actions needs "
+                        f"a {n} x {L} score matrix (> {_MAX_COMPONENT_ENTRIES} entries); "
+                        f"sparsify the structure graph or the action sets"
+                    )
+                rows = local[pair_state[pairs]]
+                pair_of = np.full((n, L), -1, dtype=np.int64)
+                pair_of[rows, cols] = pairs
+                ce = edge_order[edge_ptr[c] : edge_ptr[c + 1]]
+                components.append(
+                    _Component(states, pairs, rows, cols, labels, pair_of, local[me[ce]], mw[ce])
+                )
+    return _Problem(
+        trans, reward, pair_state, pair_action, state_ptr, edges, w, bonus, components
+    )
+
+
+def _energy(prob: _Problem, q: np.ndarray, pi: np.ndarray) -> float:
+    """Objective (A2.2) of the policy playing pair ``pi[s]`` under per-pair scores ``q``."""
+    a = prob.pair_action[pi]
+    agree = a[prob.edges[:, 0]] == a[prob.edges[:, 1]]
+    return float(q[pi].sum() + prob.weights[agree].sum())
+
+
+# --------------------------------------------------------------------------- planners
+class Planner(ABC):
+    """Interface of every planner: Algorithm 2 with a pluggable MRF inference step.
+
+    Args:
+        discount: the ``gamma`` of (A2.1); default the MDP's own ``mdp.discount``. (The gridworld
+            experiment plans with ``gamma = 1`` on an MDP learned with 0.95.)
+    """
+
+    name: ClassVar[str]
+    uses_edges: ClassVar[bool] = True
+
+    def __init__(self, *, discount: float | None = None) -> None:
+        if discount is not None and not (
+            isinstance(discount, (int, float)) and 0.0 <= float(discount) <= 1.0
+        ):
+            raise ValueError(f"discount: expected a number in [0, 1] or None, got {discount!r}")
+        self.discount = None if discount is None else float(discount)
+
+    def __repr__(self) -> str:
+        return f"{type(self).__name__}(discount={self.discount})"
+
+    # ---------------------------------------------------------------- inference hook
+    @abstractmethod
+    def _solve(
+        self, scores: np.ndarray, edges: np.ndarray, weights: np.ndarray, init: np.ndarray
+    ) -> np.ndarray:
+        """Maximises (A2.2) on one component: scores (n, L), local edges (k, 2) -> labels (n,)."""
+
+    def _check_problem(self, prob: _Problem) -> None:
+        """Hook to refuse problems the inference method cannot handle (before any work)."""
+
+    # ---------------------------------------------------------------- one step of (A2.2)
+    def _label(self, prob: _Problem, q: np.ndarray, current: np.ndarray | None) -> np.ndarray:
+        """(S,) pair per state maximising (A2.2) for per-pair scores ``q`` (P,).
+
+        ``current`` (S,) pairs: start inference there and keep it on ties (stationary
+        iteration); ``None``: start from the argmax (Algorithm 2).
+        """
+        qb = q + prob.bonus
+        pi = _segment_argmax(qb, prob.state_ptr, prob.pair_state)
+        if current is not None:
+            tol = _KEEP_RTOL * max(1.0, float(np.abs(qb).max()))
+            keep = qb[current] >= qb[pi] - tol
+            pi[keep] = current[keep]
+        for c in prob.components:
+            scores = np.full(c.pair_of.shape, -np.inf)
+            scores[c.rows, c.cols] = qb[c.pairs]
+            start = pi if current is None else current
+            y0 = np.searchsorted(c.labels, prob.pair_action[start[c.states]])
+            if np.all(y0[c.edges[:, 0]] == y0[c.edges[:, 1]]):
+                rowmax = scores.max(axis=1)
+                if np.all(scores[np.arange(len(y0)), y0] >= rowmax):
+                    continue  # the upper bound sum_s max + sum_e w_e is attained: optimal
+            y = self._solve(scores, c.edges, c.weights, y0)
+            pi[c.states] = c.pair_of[np.arange(len(y)), y]
+        assert np.all(prob.pair_state[pi] == np.arange(len(pi))), "labelling left a state"
+        return pi
+
+    # ---------------------------------------------------------------- public API
+    def _setup(
+        self, mdp: StructuredMDP, reward: Any, edge_weights: Any
+    ) -> tuple[_Problem, float]:
+        if not isinstance(mdp, StructuredMDP):
+            raise ValueError(f"mdp: expected a StructuredMDP, got {type(mdp).__name__}")
+        r = _to_numpy("reward", reward, (mdp.num_pairs,))
+        w = _check_edge_weights(mdp, edge_weights)
+        gamma = mdp.discount if self.discount is None else self.discount
+        prob = _build_problem(mdp, r, w, use_edges=self.uses_edges)
+        self._check_problem(prob)
+        return prob, gamma
+
+    def plan(
+        self,
+        mdp: StructuredMDP,
+        reward: torch.Tensor | np.ndarray,
+        edge_weights: torch.Tensor | np.ndarray,
+        horizon: int | None = None,
+    ) -> PlanResult:
+        """Runs Algorithm 2 (equations A2.1-A2.2) for ``horizon`` steps.
+
+        Args:
+            mdp: the structured MDP (its transitions, valid actions and edges).
+            reward: (P,) per-pair reward ``R(s, a)``, e.g. ``mdp.features @ theta``.
+            edge_weights: (E,) non-negative structure weights ``R_beta`` of ``mdp.edges``.
+            horizon: H >= 1; default ``mdp.horizon``.
+
+        Returns:
+            :class:`PlanResult` with ``policy`` (H, S), ``values`` (H + 1, S), ``energies`` (H,).
+
+        Raises:
+            ValueError: on shape mismatches, non-finite inputs, negative edge weights, a missing
+                horizon, or a problem the inference method refuses (:class:`ExactPlanner`).
+        """
+        start = time.perf_counter()
+        if horizon is None:
+            horizon = mdp.horizon
+        if horizon is None:
+            raise ValueError(
+                "horizon: the MDP has no horizon (discounted objective); pass horizon=H or use "
+                "plan_stationary"
+            )
+        if isinstance(horizon, bool) or not isinstance(horizon, (int, np.integer)) or horizon < 1:
+            raise ValueError(f"horizon: expected an integer >= 1, got {horizon!r}")
+        prob, gamma = self._setup(mdp, reward, edge_weights)
+        S, H = mdp.num_states, int(horizon)
+        pairs = np.empty((H, S), dtype=np.int64)
+        values = np.zeros((H + 1, S))
+        energies = np.empty(H)
+        for t in range(H - 1, -1, -1):
+            q = prob.reward + gamma * (prob.trans @ values[t + 1])  # (A2.1)
+            pi = self._label(prob, q, None)  # (A2.2)
+            pairs[t], values[t], energies[t] = pi, q[pi], _energy(prob, q, pi)
+            logger.debug("%s t=%d energy %.9g", self.name, t, energies[t])
+        seconds = time.perf_counter() - start
+        logger.info("%s planned H=%d, S=%d in %.3f s", self.name, H, S, seconds)
+        device = mdp.device
+        return PlanResult(
+            policy=torch.as_tensor(prob.pair_action[pairs], device=device),
+            values=torch.as_tensor(values, device=device),
+            energies=torch.as_tensor(energies, device=device),
+            seconds=seconds,
+        )
+
+    def plan_stationary(
+        self,
+        mdp: StructuredMDP,
+        reward: torch.Tensor | np.ndarray,
+        edge_weights: torch.Tensor | np.ndarray,
+        *,
+        max_iters: int = 100,
+    ) -> StationaryPlanResult:
+        """MRF policy iteration for the infinite-horizon discounted objective.
+
+        ``pi_0`` labels ``Q = R``; then ``V = (I - gamma P_pi)^-1 r_pi``, ``Q = R + gamma T V`` and
+        ``pi <- (A2.2)`` started from (and kept on ties at) the current ``pi``, until ``pi`` is
+        unchanged (``converged``), a policy repeats (a cycle; not converged) or ``max_iters``
+        steps. With zero edge weights this is policy iteration.
+
+        Args:
+            mdp, reward, edge_weights: as in :meth:`plan`.
+            max_iters: maximum number of improvement steps.
+
+        Returns:
+            :class:`StationaryPlanResult`.
+
+        Raises:
+            ValueError: as in :meth:`plan`, or if the planning discount is not below 1.
+        """
+        start = time.perf_counter()
+        if isinstance(max_iters, bool) or not isinstance(max_iters, (int, np.integer)) or max_iters < 1:
+            raise ValueError(f"max_iters: expected an integer >= 1, got {max_iters!r}")
+        prob, gamma = self._setup(mdp, reward, edge_weights)
+        if not gamma < 1.0:
+            raise ValueError(f"discount: plan_stationary needs gamma < 1, got {gamma}")
+        S = mdp.num_states
+        eye = sp.identity(S, format="csc")
+        pi = self._label(prob, prob.reward, None)
+        seen = {pi.tobytes()}
+        energies: list[float] = []
+        converged = False
+        it = 0
+        for it in range(1, max_iters + 1):
+            p_pi = prob.trans[pi]  # (S, S) rows of the chosen pairs
+            v = np.atleast_1d(spla.spsolve((eye - gamma * p_pi).tocsc(), prob.reward[pi]))
+            q = prob.reward + gamma * (prob.trans @ v)
+            new = self._label(prob, q, pi)
+            energies.append(_energy(prob, q, new))
+            if np.array_equal(new, pi):
+                converged = True
+                break
+            if new.tobytes() in seen:
+                logger.warning("%s: stationary iteration cycles at step %d", self.name, it)
+                pi = new
+                break
+            seen.add(new.tobytes())
+            pi = new
+        p_pi = prob.trans[pi]
+        v = np.atleast_1d(spla.spsolve((eye - gamma * p_pi).tocsc(), prob.reward[pi]))
+        seconds = time.perf_counter() - start
+        device = mdp.device
+        return StationaryPlanResult(
+            policy=torch.as_tensor(prob.pair_action[pi], device=device),
+            values=torch.as_tensor(v, device=device),
+            energies=torch.as_tensor(np.asarray(energies), device=device),
+            iterations=it,
+            converged=converged,
+            seconds=seconds,
+        )
+
+
+class GreedyPlanner(Planner):
+    """Per-state argmax of ``Q^t`` (ignores the structure graph): the MaxEnt / ``lambda = 0`` planner.
+
+    ``energies`` still report (A2.2) with the given edge weights, for comparison.
+    """
+
+    name = "greedy"
+    uses_edges = False
+
+    def _solve(self, scores, edges, weights, init):  # pragma: no cover - never called
+        raise AssertionError("GreedyPlanner has no MRF components")
+
+
+class AlphaExpansionPlanner(Planner):
+    """Algorithm 2 with alpha-expansion (BVZ 2001) from the argmax labelling, the paper's choice.
+
+    Each step is within the Potts factor 2 of the optimum of (A2.2) (exact with two actions).
+
+    Args:
+        backend: min-cut backend of :func:`salnet.planning.mrf.alpha_expansion`
+            (``"pymaxflow"`` or ``"scipy"``).
+        max_cycles: maximum passes over the labels per step.
+        discount: see :class:`Planner`.
+    """
+
+    name = "alpha_expansion"
+
+    def __init__(
+        self, backend: str = "pymaxflow", max_cycles: int = 100, *, discount: float | None = None
+    ) -> None:
+        super().__init__(discount=discount)
+        self.backend, self.max_cycles = backend, max_cycles
+
+    def __repr__(self) -> str:
+        return (
+            f"AlphaExpansionPlanner(backend={self.backend!r}, max_cycles={self.max_cycles}, "
+            f"discount={self.discount})"
+        )
+
+    def _solve(self, scores, edges, weights, init):
+        return alpha_expansion(
+            scores, edges, weights, init=init, backend=self.backend, max_cycles=self.max_cycles
+        )
+
+
+class ICMPlanner(Planner):
+    """Algorithm 2 with iterated conditional modes (Besag 1986) from the argmax labelling.
+
+    Args:
+        max_iters: maximum ICM sweeps per step.
+        discount: see :class:`Planner`.
+    """
+
+    name = "icm"
+
+    def __init__(self, max_iters: int = 100, *, discount: float | None = None) -> None:
+        super().__init__(discount=discount)
+        self.max_iters = max_iters
+
+    def _solve(self, scores, edges, weights, init):
+        return icm(scores, edges, weights, init=init, max_iters=self.max_iters)
+
+
+class ExactPlanner(Planner):
+    """Algorithm 2 with exact MAP by enumeration: ground truth for tiny graphs only.
+
+    Args:
+        max_labellings: largest number of labellings of one MRF component to enumerate; larger
+            problems are refused with a ``ValueError`` before planning starts.
+        discount: see :class:`Planner`.
+    """
+
+    name = "exact"
+
+    def __init__(self, max_labellings: int = 2**16, *, discount: float | None = None) -> None:
+        super().__init__(discount=discount)
+        self.max_labellings = max_labellings
+
+    def _check_problem(self, prob: _Problem) -> None:
+        counts = prob.state_ptr[1:] - prob.state_ptr[:-1]
+        for c in prob.components:
+            log_count = float(np.log(counts[c.states]).sum())
+            if log_count > math.log(self.max_labellings) + 1e-9:
+                raise ValueError(
+                    f"ExactPlanner: an MRF component of {len(c.states)} states has "
+                    f"~10^{log_count / math.log(10):.1f} labellings, more than max_labellings="
+                    f"{self.max_labellings}; use the 'alpha_expansion' or 'icm' planner"
+                )
+
+    def _solve(self, scores, edges, weights, init):
+        return exact_map(scores, edges, weights, max_labellings=self.max_labellings)
+
+
+PLANNERS: dict[str, type[Planner]] = {
+    "alpha_expansion": AlphaExpansionPlanner,
+    "greedy": GreedyPlanner,
+    "icm": ICMPlanner,
+    "exact": ExactPlanner,
+}
+"""Planner classes by name (the ``planner`` config group)."""
+
+
+def make_planner(name: str, **kwargs: Any) -> Planner:
+    """Builds the planner registered as ``name`` in :data:`PLANNERS` with ``kwargs``.
+
+    Raises:
+        ValueError: for an unknown name (listing the known ones) or bad keyword arguments.
+    """
+    try:
+        cls = PLANNERS[name]
+    except (KeyError, TypeError):
+        raise ValueError(
+            f"make_planner: unknown planner {name!r}; expected one of {sorted(PLANNERS)}"
+        ) from None
+    try:
+        return cls(**kwargs)
+    except TypeError as exc:
+        raise ValueError(f"make_planner: bad arguments for {name!r}: {exc}") from None

@@ -1,0 +1,181 @@
+"""Tests of salnet.evaluation.rollout: Monte Carlo against exact expectations and enumeration."""
+
+from __future__ import annotations
+
+import itertools
+
+import numpy as np
+import pytest
+import torch
+
+import salnet.evaluation.rollout as rollout
+from salnet.evaluation import exact_expected_return, simulate
+from salnet.model.mdp import StructuredMDP
+
+
+@pytest.fixture
+def rng() -> np.random.Generator:
+    return np.random.default_rng(4242)
+
+
+def gen(seed: int) -> torch.Generator:
+    return torch.Generator().manual_seed(seed)
+
+
+def random_mdp(rng, S=6, A=3, sparsity=0.5):
+    T = rng.random((S, A, S)) * (rng.random((S, A, S)) < sparsity)
+    T[np.arange(S), :, rng.integers(S, size=S)] += 0.1  # every row non-empty
+    T /= T.sum(-1, keepdims=True)
+    mask = rng.random((S, A)) < 0.7
+    mask[np.arange(S), rng.integers(A, size=S)] = True
+    mdp = StructuredMDP(T, rng.normal(size=(S, A, 2)), np.zeros((0, 2)), np.full(S, 1 / S), 0.9,
+                        action_mask=mask)
+    return mdp, T, mask
+
+
+def random_policy(rng, mask, H):
+    S = mask.shape[0]
+    return np.array([[rng.choice(np.flatnonzero(mask[s])) for s in range(S)] for _ in range(H)])
+
+
+def leaky_state_mdp() -> StructuredMDP:
+    """State 0 (reward 1) stays w.p. 0.5 else falls into absorbing state 1 (reward 0)."""
+    T = np.array([[[0.5, 0.5]], [[0.0, 1.0]]])
+    phi = np.array([[[1.0]], [[0.0]]])
+    return StructuredMDP(T, phi, np.zeros((0, 2)), [1.0, 0.0], 0.9)
+
+
+def test_hand_solved_leaky_state():
+    mdp = leaky_state_mdp()
+    r = mdp.features[:, 0]
+    policy = torch.zeros(3, 2, dtype=torch.long)
+    # E = 1 + 0.5 + 0.25; discounted by 0.5: 1 + 0.5 * 0.5 + 0.25 * 0.25
+    assert exact_expected_return(mdp, policy, r) == 1.75
+    assert exact_expected_return(mdp, policy, r, discount=0.5) == 1.3125
+    res = simulate(mdp, policy, r, num_trials=40000, generator=gen(0))
+    assert abs(res.mean - 1.75) < 4 * res.stderr
+    # the return counts the steps spent in state 0: 1, 2, 3 w.p. 0.5, 0.25, 0.25
+    assert set(res.returns.unique().tolist()) <= {1.0, 2.0, 3.0}
+    freq = torch.bincount(res.returns.long(), minlength=4)[1:].double() / 40000
+    np.testing.assert_allclose(freq.numpy(), [0.5, 0.25, 0.25], atol=0.01)
+
+
+def test_exact_return_matches_trajectory_enumeration(rng):
+    mdp, T, mask = random_mdp(rng, S=4, A=2)
+    H, gamma = 3, 0.7
+    policy = random_policy(rng, mask, H)
+    R = np.zeros(mask.shape)
+    R[mdp.pair_state.numpy(), mdp.pair_action.numpy()] = rng.normal(size=mdp.num_pairs)
+    r = torch.as_tensor(R[mdp.pair_state.numpy(), mdp.pair_action.numpy()])
+    start = rng.dirichlet(np.ones(4))
+    total = 0.0
+    for traj in itertools.product(range(4), repeat=H):
+        p = start[traj[0]]
+        ret = 0.0
+        for t, s in enumerate(traj):
+            a = policy[t, s]
+            ret += gamma**t * R[s, a]
+            if t + 1 < H:
+                p *= T[s, a, traj[t + 1]]
+        total += p * ret
+    got = exact_expected_return(mdp, policy, r, start, discount=gamma)
+    assert got == pytest.approx(total, abs=1e-12)
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_monte_carlo_within_four_standard_errors(seed):
+    rng = np.random.default_rng(seed)
+    mdp, _, mask = random_mdp(rng, S=8, A=3)
+    policy = random_policy(rng, mask, 12)
+    r = torch.as_tensor(rng.normal(size=mdp.num_pairs))
+    start = torch.as_tensor(rng.dirichlet(np.ones(8)))
+    for gamma in (1.0, 0.8):
+        exact = exact_expected_return(mdp, policy, r, start, discount=gamma)
+        res = simulate(mdp, policy, r, num_trials=20000, generator=gen(seed), start=start,
+                       discount=gamma)
+        assert res.returns.shape == (20000,) and res.stderr > 0
+        assert abs(res.mean - exact) < 4 * res.stderr
+
+
+def test_same_seed_same_returns(rng):
+    mdp, _, mask = random_mdp(rng)
+    policy = random_policy(rng, mask, 10)
+    r = torch.as_tensor(rng.normal(size=mdp.num_pairs))
+    a = simulate(mdp, policy, r, num_trials=500, generator=gen(7))
+    b = simulate(mdp, policy, r, num_trials=500, generator=gen(7))
+    c = simulate(mdp, policy, r, num_trials=500, generator=gen(8))
+    assert torch.equal(a.returns, b.returns) and a.mean == b.mean
+    assert not torch.equal(a.returns, c.returns)
+
+
+def test_common_random_numbers(rng):
+    mdp, _, mask = random_mdp(rng)
+    r = torch.as_tensor(rng.normal(size=mdp.num_pairs))
+    p1, p2 = random_policy(rng, mask, 10), random_policy(rng, mask, 10)
+    a = simulate(mdp, p1, r, num_trials=500, generator=gen(3))
+    b = simulate(mdp, p2, r, num_trials=500, generator=gen(3))
+    assert torch.equal(a.start_states, b.start_states)
+    # the uniforms are laid out (N, H + 1) up front: trial i uses row i whatever N is
+    small = simulate(mdp, p1, r, num_trials=1, generator=gen(3))
+    assert small.start_states.item() == a.start_states[0].item()
+    # a policy change at time t only affects trials from the step after it is played
+    p3 = p1.copy()
+    p3[9] = p2[9]
+    c = simulate(mdp, p3, r, num_trials=500, generator=gen(3))
+    rp1 = r[torch.as_tensor(mdp.policy_pairs(p1[9]))]
+    rp3 = r[torch.as_tensor(mdp.policy_pairs(p3[9]))]
+    # trajectories coincide up to s_9, so each return differs by r(s_9, p3) - r(s_9, p1)
+    diff = (c.returns - a.returns).numpy()
+    candidates = (rp3 - rp1).numpy()
+    assert np.all(np.min(np.abs(diff[:, None] - candidates[None, :]), axis=1) < 1e-12)
+
+
+def test_stationary_policy_is_repeated(rng):
+    mdp, _, mask = random_mdp(rng)
+    pol = random_policy(rng, mask, 1)[0]
+    r = torch.as_tensor(rng.normal(size=mdp.num_pairs))
+    a = simulate(mdp, pol, r, num_trials=300, generator=gen(1), horizon=7)
+    b = simulate(mdp, np.tile(pol, (7, 1)), r, num_trials=300, generator=gen(1))
+    assert torch.equal(a.returns, b.returns)
+    assert exact_expected_return(mdp, pol, r, horizon=7) == pytest.approx(
+        exact_expected_return(mdp, np.tile(pol, (7, 1)), r)
+    )
+
+
+def test_dense_and_searchsorted_samplers_agree(rng, monkeypatch):
+    mdp, _, mask = random_mdp(rng, S=10, A=3, sparsity=0.8)
+    policy = random_policy(rng, mask, 15)
+    r = torch.as_tensor(rng.normal(size=mdp.num_pairs))
+    dense = simulate(mdp, policy, r, num_trials=2000, generator=gen(5))
+    monkeypatch.setattr(rollout, "_DENSE_DEGREE", 0)
+    sorted_ = simulate(mdp, policy, r, num_trials=2000, generator=gen(5))
+    assert torch.equal(dense.returns, sorted_.returns)
+
+
+def test_bad_inputs_rejected(rng):
+    mdp, _, mask = random_mdp(rng, S=4, A=2)
+    r = torch.zeros(mdp.num_pairs)
+    pol = random_policy(rng, mask, 3)
+    invalid = np.argwhere(~mask)
+    if len(invalid):
+        s, a = invalid[0]
+        bad = pol.copy()
+        bad[1, s] = a
+        with pytest.raises(ValueError, match="not a valid action"):
+            simulate(mdp, bad, r, num_trials=5, generator=gen(0))
+    with pytest.raises(ValueError, match="policy: expected shape"):
+        simulate(mdp, pol[:, :3], r, num_trials=5, generator=gen(0))
+    with pytest.raises(ValueError, match="needs horizon"):
+        simulate(mdp, pol[0], r, num_trials=5, generator=gen(0))
+    with pytest.raises(ValueError, match="horizon=4"):
+        simulate(mdp, pol, r, num_trials=5, generator=gen(0), horizon=4)
+    with pytest.raises(ValueError, match="num_trials"):
+        simulate(mdp, pol, r, num_trials=0, generator=gen(0))
+    with pytest.raises(ValueError, match="start: expected a distribution"):
+        simulate(mdp, pol, r, num_trials=5, generator=gen(0), start=torch.ones(4))
+    with pytest.raises(ValueError, match="reward_true: expected shape"):
+        exact_expected_return(mdp, pol, r[:-1])
+    with pytest.raises(ValueError, match="discount"):
+        exact_expected_return(mdp, pol, r, discount=1.5)
+    with pytest.raises(ValueError, match="generator"):
+        simulate(mdp, pol, r, num_trials=5, generator=np.random.default_rng(0))
