@@ -20,7 +20,8 @@ from collections.abc import Callable
 import maxflow.fastmin
 import numpy as np
 
-from salnet.planning.mrf import alpha_expansion, grid_edges, icm, potts_energy
+from salnet.model.graphs import grid_edges
+from salnet.planning.mrf import alpha_expansion, icm, potts_energy
 
 
 def median_time(fn: Callable[[], np.ndarray], repeats: int) -> tuple[float, np.ndarray]:

@@ -21,7 +21,6 @@ Functions:
     icm: iterated conditional modes (Besag 1986), a baseline.
     exact_map: enumeration of all labellings, ground truth for tests.
     solve_binary_pymaxflow / solve_binary_scipy: the min-cut backends.
-    grid_edges: the 4-neighbour edge list of an H x W grid.
 
 Index conventions: node ``s`` of an H x W grid is ``s = r * W + c`` (row-major);
 ``edges[e] = (i, j)`` lists each undirected edge once, ``i != j``; labels are
@@ -57,7 +56,6 @@ __all__ = [
     "alpha_expansion",
     "exact_map",
     "expansion_move",
-    "grid_edges",
     "icm",
     "potts_energy",
     "scipy_cut_error_bound",
@@ -240,28 +238,6 @@ def potts_energy(scores: Any, edges: Any, edge_weights: Any, labels: Any) -> flo
     e, w = _check_edges(edges, edge_weights, s.shape[0], allow_negative=True)
     y = _check_labels(labels, s, "labels", require_valid=False)
     return _energy(s, e, w, y)
-
-
-def grid_edges(height: int, width: int) -> np.ndarray:
-    """Returns the 4-neighbour edges of an H x W grid in row-major node order.
-
-    Args:
-        height: number of rows H >= 1.
-        width: number of columns W >= 1.
-
-    Returns:
-        (E, 2) int64 array, ``E = H (W - 1) + (H - 1) W``: first all horizontal
-        edges ``(r W + c, r W + c + 1)``, then all vertical ``(r W + c, (r + 1) W + c)``.
-
-    Raises:
-        ValueError: if height or width is not a positive integer.
-    """
-    height = _check_positive_int(height, "height")
-    width = _check_positive_int(width, "width")
-    ids = np.arange(height * width, dtype=np.int64).reshape(height, width)
-    horizontal = np.stack([ids[:, :-1].ravel(), ids[:, 1:].ravel()], axis=1)
-    vertical = np.stack([ids[:-1, :].ravel(), ids[1:, :].ravel()], axis=1)
-    return np.concatenate([horizontal, vertical], axis=0)
 
 
 # --------------------------------------------------------------------------- #

@@ -17,12 +17,12 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
+from salnet.model.graphs import grid_edges
 from salnet.planning import mrf
 from salnet.planning.mrf import (
     alpha_expansion,
     exact_map,
     expansion_move,
-    grid_edges,
     icm,
     potts_energy,
     scipy_cut_error_bound,
