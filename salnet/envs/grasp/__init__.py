@@ -1,0 +1,46 @@
+"""Grasp simulation geometry for section 4.2 of Boularias, Kroemer & Peters (2012).
+
+Pipeline: procedural object with handles (:mod:`objects`) -> single-view noisy point
+cloud by ray casting (:mod:`sensor`) -> per-point normals and scatter-matrix eigenvalues,
+the R1 features (:mod:`features`) -> simplified Barrett hand collision bits, the R2
+features (:mod:`hand`) -> ground-truth grasp success (:mod:`truth`), bundled by
+:func:`make_scene` (:mod:`scene`).
+
+Units are metres and radians; all randomness comes from an explicit
+``np.random.Generator``.
+"""
+
+from salnet.envs.grasp.features import eigen_features, estimate_normals, local_pca
+from salnet.envs.grasp.hand import (
+    HandGeometry,
+    closing_direction,
+    collision_bits,
+    finger_trajectories,
+    roll_angles,
+)
+from salnet.envs.grasp.objects import FAMILIES, GraspObject, load_object, make_object
+from salnet.envs.grasp.scene import GraspScene, make_scene
+from salnet.envs.grasp.sensor import PointCloud, render_point_cloud, subsample
+from salnet.envs.grasp.truth import grasp_success, nearest_handle
+
+__all__ = [
+    "FAMILIES",
+    "GraspObject",
+    "GraspScene",
+    "HandGeometry",
+    "PointCloud",
+    "closing_direction",
+    "collision_bits",
+    "eigen_features",
+    "estimate_normals",
+    "finger_trajectories",
+    "grasp_success",
+    "load_object",
+    "local_pca",
+    "make_object",
+    "make_scene",
+    "nearest_handle",
+    "render_point_cloud",
+    "roll_angles",
+    "subsample",
+]
