@@ -112,7 +112,9 @@ def _start_distribution(mdp: StructuredMDP, start: Any, device: torch.device) ->
         s = int((d < 0).nonzero()[0, 0])
         raise ValueError(f"start: negative probability {float(d[s])} at state {s}")
     if abs(float(d.sum()) - 1.0) > _DIST_ATOL:
-        raise ValueError(f"start: expected a distribution summing to 1, got sum {float(d.sum()):.6g}")
+        raise ValueError(
+            f"start: expected a distribution summing to 1, got sum {float(d.sum()):.6g}"
+        )
     return d
 
 
@@ -158,13 +160,18 @@ def simulate(
     Raises:
         ValueError: on malformed shapes, invalid actions, a non-distribution ``start``, a bad
             ``num_trials`` / ``discount``, or a device that differs from the generator's.
+        TypeError: if ``generator`` is not a ``torch.Generator``.
     """
     if not isinstance(generator, torch.Generator):
-        raise ValueError(f"generator: expected a torch.Generator, got {type(generator).__name__}")
+        raise TypeError(f"generator: expected a torch.Generator, got {type(generator).__name__}")
     dev = torch.device(generator.device if device is None else device)
     if dev.type != torch.device(generator.device).type:
         raise ValueError(f"device: {dev} differs from the generator's device {generator.device}")
-    if isinstance(num_trials, bool) or not isinstance(num_trials, (int, np.integer)) or num_trials < 1:
+    if (
+        isinstance(num_trials, bool)
+        or not isinstance(num_trials, (int, np.integer))
+        or num_trials < 1
+    ):
         raise ValueError(f"num_trials: expected an integer >= 1, got {num_trials!r}")
     gamma = _check_discount(discount)
     N = int(num_trials)

@@ -171,7 +171,9 @@ def _check_edge_weights(mdp: StructuredMDP, edge_weights: Any) -> np.ndarray:
     return w
 
 
-def _segment_argmax(values: np.ndarray, state_ptr: np.ndarray, pair_state: np.ndarray) -> np.ndarray:
+def _segment_argmax(
+    values: np.ndarray, state_ptr: np.ndarray, pair_state: np.ndarray
+) -> np.ndarray:
     """(S,) pair of each state's first (lowest-action) maximum of the per-pair ``values`` (P,)."""
     best = np.maximum.reduceat(values, state_ptr[:-1])
     hit = np.flatnonzero(values >= best[pair_state])
@@ -179,6 +181,12 @@ def _segment_argmax(values: np.ndarray, state_ptr: np.ndarray, pair_state: np.nd
     first = np.ones(len(hit), dtype=bool)
     first[1:] = hs[1:] != hs[:-1]
     return hit[first]
+
+
+def _ranges(starts: np.ndarray, counts: np.ndarray) -> np.ndarray:
+    """Concatenation of ``arange(starts[i], starts[i] + counts[i])`` over i, vectorised."""
+    offsets = np.cumsum(counts) - counts
+    return np.repeat(starts - offsets, counts) + np.arange(int(counts.sum()))
 
 
 def _build_problem(
@@ -225,7 +233,7 @@ def _build_problem(
             for c in np.flatnonzero(sizes >= 2):
                 states = state_order[state_ptr_c[c] : state_ptr_c[c + 1]]
                 local[states] = np.arange(len(states))
-                pairs = np.concatenate([np.arange(state_ptr[s], state_ptr[s + 1]) for s in states])
+                pairs = _ranges(state_ptr[states], state_ptr[states + 1] - state_ptr[states])
                 labels, cols = np.unique(pair_action[pairs], return_inverse=True)
                 n, L = len(states), len(labels)
                 if n * L > _MAX_COMPONENT_ENTRIES:
@@ -284,6 +292,7 @@ class Planner(ABC):
 
     def _check_problem(self, prob: _Problem) -> None:
         """Hook to refuse problems the inference method cannot handle (before any work)."""
+        del prob  # every problem is accepted by default
 
     # ---------------------------------------------------------------- one step of (A2.2)
     def _label(self, prob: _Problem, q: np.ndarray, current: np.ndarray | None) -> np.ndarray:
@@ -317,7 +326,7 @@ class Planner(ABC):
         self, mdp: StructuredMDP, reward: Any, edge_weights: Any
     ) -> tuple[_Problem, float]:
         if not isinstance(mdp, StructuredMDP):
-            raise ValueError(f"mdp: expected a StructuredMDP, got {type(mdp).__name__}")
+            raise TypeError(f"mdp: expected a StructuredMDP, got {type(mdp).__name__}")
         r = _to_numpy("reward", reward, (mdp.num_pairs,))
         w = _check_edge_weights(mdp, edge_weights)
         gamma = mdp.discount if self.discount is None else self.discount
@@ -403,7 +412,11 @@ class Planner(ABC):
             ValueError: as in :meth:`plan`, or if the planning discount is not below 1.
         """
         start = time.perf_counter()
-        if isinstance(max_iters, bool) or not isinstance(max_iters, (int, np.integer)) or max_iters < 1:
+        if (
+            isinstance(max_iters, bool)
+            or not isinstance(max_iters, (int, np.integer))
+            or max_iters < 1
+        ):
             raise ValueError(f"max_iters: expected an integer >= 1, got {max_iters!r}")
         prob, gamma = self._setup(mdp, reward, edge_weights)
         if not gamma < 1.0:
@@ -445,7 +458,7 @@ class Planner(ABC):
 
 
 class GreedyPlanner(Planner):
-    """Per-state argmax of ``Q^t`` (ignores the structure graph): the MaxEnt / ``lambda = 0`` planner.
+    """Per-state argmax of ``Q^t``, ignoring the structure graph (MaxEnt / ``lambda = 0``).
 
     ``energies`` still report (A2.2) with the given edge weights, for comparison.
     """

@@ -8,8 +8,7 @@ import numpy as np
 import pytest
 import torch
 
-import salnet.evaluation.rollout as rollout
-from salnet.evaluation import exact_expected_return, simulate
+from salnet.evaluation import exact_expected_return, rollout, simulate
 from salnet.model.mdp import StructuredMDP
 
 
@@ -177,5 +176,5 @@ def test_bad_inputs_rejected(rng):
         exact_expected_return(mdp, pol, r[:-1])
     with pytest.raises(ValueError, match="discount"):
         exact_expected_return(mdp, pol, r, discount=1.5)
-    with pytest.raises(ValueError, match="generator"):
+    with pytest.raises(TypeError, match="generator"):
         simulate(mdp, pol, r, num_trials=5, generator=np.random.default_rng(0))
