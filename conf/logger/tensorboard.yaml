@@ -1,0 +1,3 @@
+# TensorBoard event files in <run dir>/tensorboard (tensorboard --logdir outputs).
+name: tensorboard
+subdir: tensorboard

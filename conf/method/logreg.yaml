@@ -1,0 +1,5 @@
+# Table 1 row "logreg" (salnet.learning.learn).
+name: logreg
+l2: 0.01                  # isotropic Gaussian prior
+fixed_goal_weight: 1.0    # theta_1 pinned (normalisation); null learns it
+policy_set: one_state     # policies differing from the expert in at most one state (paper)

@@ -1,0 +1,4 @@
+# No weights: evaluate.py reads checkpoint=...
+method: weights
+reward: null
+edge: []
