@@ -178,7 +178,9 @@ class _DistanceField:
             h = float((np.prod(extent) / max_nodes) ** (1.0 / 3.0)) * 1.01
         self.h, self.lo = h, lo
         self.shape = np.ceil(extent / h).astype(np.int64) + 1
-        self.strides = np.array([self.shape[1] * self.shape[2], self.shape[2], 1], dtype=np.float64)
+        self.strides = np.array([self.shape[1] * self.shape[2], self.shape[2], 1], dtype=np.int64)
+        if np.prod(self.shape) >= 2**31:
+            raise ValueError(f"cloud extent too large for the collision grid: {self.shape}")
         r_cell = h * np.sqrt(3.0) / 2.0
         # every node with d(node) < threshold + r_cell is within this many cells of the
         # nearest node of some cloud point
@@ -191,11 +193,11 @@ class _DistanceField:
         mask = np.zeros(int(np.prod(self.shape)), dtype=bool)
         for o in off:
             cell = base + o
-            mask[cell @ self.strides.astype(np.int64)] = True
+            mask[cell[:, 0] * self.strides[0] + cell[:, 1] * self.strides[1] + cell[:, 2]] = True
         nodes = np.flatnonzero(mask)
         ijk = np.stack(np.unravel_index(nodes, tuple(self.shape)), axis=1)
         d, _ = self.tree.query(lo + ijk * h, distance_upper_bound=threshold + r_cell)
-        self.dist = np.full(mask.size, np.inf, dtype=np.float64)
+        self.dist = np.full(mask.size, np.inf, dtype=np.float32)
         self.dist[nodes] = d
         self.code = np.full(mask.size, self.FREE, dtype=np.uint8)
         self.code[nodes[d < threshold + r_cell]] = self.UNSURE
@@ -207,27 +209,51 @@ class _DistanceField:
 
     def within(self, x: np.ndarray) -> np.ndarray:
         """(M,) bool: distance from each of (M, 3) world ``x`` to the cloud < threshold."""
-        return self.within_grid(self.to_grid(x))
+        x = np.asarray(x, dtype=np.float64)
+        g = self.to_grid(x).astype(np.float32)
+        hit, open_ = self.classify(g[:, 0].copy(), g[:, 1].copy(), g[:, 2].copy())
+        hit[open_] = self.exact(x[open_])
+        return hit
 
-    def within_grid(self, g: np.ndarray) -> np.ndarray:
-        """Like :meth:`within` for grid coordinates ``g`` (M, 3)."""
-        node = np.rint(g)
-        np.clip(node, 0.0, (self.shape - 1).astype(np.float64), out=node)
-        flat = (node @ self.strides).astype(np.intp)
+    def exact(self, x: np.ndarray) -> np.ndarray:
+        """(M,) bool by KD-tree for float64 world points (M, 3)."""
+        if len(x) == 0:
+            return np.zeros(0, dtype=bool)
+        d, _ = self.tree.query(x, distance_upper_bound=self.threshold)
+        return d < self.threshold
+
+    def classify(
+        self, gx: np.ndarray, gy: np.ndarray, gz: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Decide queries from the grid alone where possible.
+
+        Args:
+            gx, gy, gz: Planar (M,) float32 grid coordinates (contiguous passes, no BLAS).
+
+        Returns:
+            ``(hit (M,) bool, open (K,) int)``: ``hit`` is final except at ``open``,
+            which must be decided by :meth:`exact` on float64 positions.
+        """
+        # conservative slack for float32 rounding of the grid coordinates (in metres)
+        eps = 1e-4 * self.h
+        flat = np.zeros(gx.shape, dtype=np.int32)
+        nodes = []
+        for g, n, stride in zip((gx, gy, gz), self.shape, self.strides):
+            node = (g + np.float32(0.5)).astype(np.int32)  # = rint inside the grid
+            np.clip(node, 0, int(n) - 1, out=node)
+            flat += node * np.int32(stride)
+            nodes.append(node)
         code = self.code[flat]
         hit = code == self.HIT
         unsure = np.flatnonzero(code == self.UNSURE)
-        if len(unsure):
-            dn = self.dist[flat[unsure]]
-            r = np.linalg.norm(g[unsure] - node[unsure], axis=1) * self.h
-            sure_hit = dn + r < self.threshold
-            open_ = unsure[~sure_hit & (dn - r < self.threshold)]
-            hit[unsure[sure_hit]] = True
-            if len(open_):
-                x = self.lo + g[open_] * self.h
-                d, _ = self.tree.query(x, distance_upper_bound=self.threshold)
-                hit[open_] = d < self.threshold
-        return hit
+        if len(unsure) == 0:
+            return hit, unsure
+        dn = self.dist[flat[unsure]].astype(np.float64)
+        off = np.stack([g[unsure] - node[unsure] for g, node in zip((gx, gy, gz), nodes)], axis=1)
+        r = np.sqrt(np.einsum("ij,ij->i", off, off, dtype=np.float64)) * self.h
+        sure_hit = dn + r + eps < self.threshold
+        hit[unsure[sure_hit]] = True
+        return hit, unsure[~sure_hit & (dn - r - eps < self.threshold)]
 
 
 def collision_bits(
@@ -237,7 +263,7 @@ def collision_bits(
     *,
     n_orient: int = 8,
     geometry: HandGeometry = HandGeometry(),
-    chunk: int = 128,
+    chunk: int = 64,
 ) -> np.ndarray:
     """Collision bits for every candidate point x roll, all at once.
 
@@ -247,7 +273,7 @@ def collision_bits(
         cloud: (S, 3) observed point cloud the fingers may collide with.
         n_orient: Number of rolls, see :func:`roll_angles`.
         geometry: Hand model.
-        chunk: Candidates processed per batch (memory ~ chunk * O * 3 * P * T * 24 B).
+        chunk: Candidates processed per batch (memory ~ chunk * O * 3 * P * T * 16 B).
 
     Returns:
         (N, O, 3 * P) bool; bit ``f * P + k`` is point k of finger f (F1, F2, thumb).
@@ -260,27 +286,36 @@ def collision_bits(
     local = traj.reshape(-1, 3)
     psi = roll_angles(n_orient)
     c, s = np.cos(psi)[:, None], np.sin(psi)[:, None]
+    # hand-frame point -> coefficients on the per-candidate axes (e0, e1, a):
+    # x = cos(psi) e0 + sin(psi) e1 and y = a x x = -sin(psi) e0 + cos(psi) e1
     coeff = np.stack(
         [c * local[None, :, 0] - s * local[None, :, 1],
          s * local[None, :, 0] + c * local[None, :, 1],
          np.broadcast_to(local[None, :, 2], (n_orient, len(local)))],
-        axis=-1,
-    ).reshape(-1, 3)
+        axis=0,
+    ).reshape(3, -1)  # (3, O * 3 * P * T)
     a = -normals
     e0 = reference_axis(a)
-    frames = np.stack([e0, np.cross(a, e0), a], axis=1)
+    frames = np.stack([e0, np.cross(a, e0), a], axis=1)  # (N, 3 axes, 3 coords)
     field = _DistanceField(cloud, geometry.threshold)
-    coeff_g = coeff / field.h
-    palms_g = field.to_grid(points + geometry.standoff * normals)
+    coeff_g = (coeff / field.h).astype(np.float32)
+    palms = points + geometry.standoff * normals
+    palms_g = field.to_grid(palms).astype(np.float32)
+    frames_g = frames.astype(np.float32)
     out = np.empty((len(points), n_orient, geometry.n_bits), dtype=bool)
-    n_steps = geometry.n_steps
+    n_samples = coeff.shape[1]
     for start in range(0, len(points), chunk):
         stop = min(start + chunk, len(points))
-        fr = frames[start:stop]
-        g = (coeff_g @ fr.transpose(1, 0, 2).reshape(3, -1)).reshape(len(coeff), -1, 3)
-        g = g.transpose(1, 0, 2) + palms_g[start:stop, None, :]
-        hit = field.within_grid(g.reshape(-1, 3))
-        out[start:stop] = hit.reshape(stop - start, n_orient, -1, n_steps).any(axis=-1)
+        fr, pg = frames_g[start:stop], palms_g[start:stop]
+        g = [pg[:, None, d] + fr[:, None, 0, d] * coeff_g[0] + fr[:, None, 1, d] * coeff_g[1]
+             + fr[:, None, 2, d] * coeff_g[2] for d in range(3)]  # 3 x (n, O * 3 * P * T)
+        hit, open_ = field.classify(*(gd.ravel() for gd in g))
+        if len(open_):
+            cand, sample = np.divmod(open_, n_samples)
+            cand += start
+            world = palms[cand] + np.einsum("mk,mkd->md", coeff[:, sample].T, frames[cand])
+            hit[open_] = field.exact(world)
+        out[start:stop] = hit.reshape(stop - start, n_orient, -1, geometry.n_steps).any(axis=-1)
     logger.debug("collision bits: %d candidates x %d rolls, %.1f%% set", len(points),
                  n_orient, 100.0 * out.mean())
     return out

@@ -262,19 +262,20 @@ def subsample(
 def farthest_point_indices(points: np.ndarray, k: int, start: int) -> np.ndarray:
     """Greedy farthest-point sampling: (k,) indices into (N, 3) ``points``.
 
-    Squared distances use ``|p|^2 - 2 p.q + |q|^2`` (one matrix-vector product per
-    step); points are centred first, which keeps the cancellation error negligible.
+    Squared distances use ``|p|^2 - 2 p.q + |q|^2`` on planar coordinate arrays
+    (no BLAS call per step); points are centred first, which keeps the cancellation error negligible.
     """
     pts = np.asarray(points, dtype=np.float64)
-    pts = pts - pts.mean(axis=0)
-    sq = np.einsum("ij,ij->i", pts, pts)
+    x, y, z = (np.ascontiguousarray(c) for c in (pts - pts.mean(axis=0)).T)
+    sq = x * x + y * y + z * z
     index = np.empty(k, dtype=np.int64)
     index[0] = start
-    d2 = sq - 2.0 * (pts @ pts[start]) + sq[start]
+    d2 = sq - 2.0 * (x * x[start] + y * y[start] + z * z[start]) + sq[start]
     for i in range(1, k):
         nxt = int(np.argmax(d2))
         index[i] = nxt
-        np.minimum(d2, sq - 2.0 * (pts @ pts[nxt]) + sq[nxt], out=d2)
+        cand = sq - 2.0 * (x * x[nxt] + y * y[nxt] + z * z[nxt]) + sq[nxt]
+        np.minimum(d2, cand, out=d2)
     return index
 
 
