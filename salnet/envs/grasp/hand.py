@@ -130,12 +130,13 @@ def closing_direction(normal: np.ndarray, roll: np.ndarray | float) -> np.ndarra
     return np.cos(psi) * e0 + np.sin(psi) * e1
 
 
-def finger_trajectories(geometry: HandGeometry = HandGeometry()) -> np.ndarray:
+def finger_trajectories(geometry: HandGeometry | None = None) -> np.ndarray:
     """Swept finger points in the hand frame: (3, P, T, 3) as (x, y, z=approach).
 
-    Fingers ordered F1 (+d, +w), F2 (+d, -w), F3 thumb (-d, 0).
+    Fingers ordered F1 (+d, +w), F2 (+d, -w), F3 thumb (-d, 0); ``None`` means the
+    default :class:`HandGeometry`.
     """
-    g = geometry
+    g = HandGeometry() if geometry is None else geometry
     l1, l2 = g.link_lengths
     tau = np.linspace(0.0, 1.0, g.n_steps)
     th1 = np.deg2rad(g.proximal_deg[0] + tau * (g.proximal_deg[1] - g.proximal_deg[0]))
@@ -262,7 +263,7 @@ def collision_bits(
     cloud: np.ndarray,
     *,
     n_orient: int = 8,
-    geometry: HandGeometry = HandGeometry(),
+    geometry: HandGeometry | None = None,
     chunk: int = 64,
 ) -> np.ndarray:
     """Collision bits for every candidate point x roll, all at once.
@@ -272,7 +273,7 @@ def collision_bits(
         normals: (N, 3) outward unit normals at the candidates.
         cloud: (S, 3) observed point cloud the fingers may collide with.
         n_orient: Number of rolls, see :func:`roll_angles`.
-        geometry: Hand model.
+        geometry: Hand model (default :class:`HandGeometry`).
         chunk: Candidates processed per batch (memory ~ chunk * O * 3 * P * T * 16 B).
 
     Returns:
@@ -282,6 +283,7 @@ def collision_bits(
         ValueError: On bad shapes, non-finite values, empty inputs or zero normals.
     """
     points, normals, cloud = _check_inputs(points, normals, cloud)
+    geometry = HandGeometry() if geometry is None else geometry
     traj = finger_trajectories(geometry)
     local = traj.reshape(-1, 3)
     psi = roll_angles(n_orient)
@@ -327,14 +329,14 @@ def collision_bits_reference(
     cloud: np.ndarray,
     *,
     n_orient: int = 8,
-    geometry: HandGeometry = HandGeometry(),
+    geometry: HandGeometry | None = None,
 ) -> np.ndarray:
     """Slow reference for :func:`collision_bits`: explicit loops and brute-force distances.
 
     Finger kinematics are recomputed by chaining 2D link rotations and the hand frame by
     a Rodrigues rotation of e0 about the approach axis.
     """
-    g = geometry
+    g = HandGeometry() if geometry is None else geometry
     cloud = np.asarray(cloud, dtype=np.float64)
     out = np.zeros((len(points), n_orient, g.n_bits), dtype=bool)
     total = sum(g.link_lengths)

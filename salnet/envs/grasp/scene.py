@@ -64,7 +64,7 @@ def make_scene(
     feature_radius: float = 0.015,
     normalise: str = "radius",
     subsample_method: str = "fps",
-    geometry: HandGeometry = HandGeometry(),
+    geometry: HandGeometry | None = None,
     sensor_options: dict | None = None,
     handle_tolerance: float = 0.003,
     min_angle_deg: float = 60.0,
@@ -83,7 +83,7 @@ def make_scene(
         feature_radius: Scatter-matrix ball radius for the eigenvalue features (m).
         normalise: Eigenvalue normalisation, see :func:`eigen_features`.
         subsample_method: ``"fps"`` or ``"random"``.
-        geometry: Hand model.
+        geometry: Hand model (default :class:`HandGeometry`).
         sensor_options: Extra keyword arguments for :func:`render_point_cloud`.
         handle_tolerance: See :func:`grasp_success`.
         min_angle_deg: See :func:`grasp_success`.
