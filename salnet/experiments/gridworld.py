@@ -261,10 +261,19 @@ def training_policy(
 
 
 def _plan(model, mdp, planner, planner_options, plan_horizon, plan_discount):
+    """Algorithm 2 with the model's reward and edge weights; negative edge weights (a learned
+    preference for *disagreeing* neighbours, outside the Potts model the planners solve) are
+    clipped to 0 with a warning."""
     pl = make_planner(planner, discount=plan_discount, **dict(planner_options or {}))
     with torch.no_grad():
         reward = model.reward_of(mdp).detach()
         edge_w = model.edge_weights_of(mdp).detach()
+    if bool((edge_w < 0).any()):
+        logger.warning(
+            "%s: negative edge weights (min %.3g) clipped to 0 for planning: the Potts planners "
+            "need w >= 0", model.method, float(edge_w.min()),
+        )
+        edge_w = edge_w.clamp(min=0.0)
     return pl.plan(mdp, reward, edge_w, plan_horizon)
 
 
@@ -299,7 +308,7 @@ class GridworldEvaluation:
 
 
 def _draw_key(seed: int, map_label: str, noise: float, draw: int) -> list[int]:
-    return [int(seed), zlib.crc32(map_label.encode()), int(round(noise * 1e6)), int(draw)]
+    return [int(seed), zlib.crc32(map_label.encode()), round(noise * 1e6), int(draw)]
 
 
 def _se(x: np.ndarray) -> float:
@@ -425,14 +434,14 @@ def evaluate_gridworld(
                 "exact": float(np.mean(exacts)),
                 "exact_stderr_draws": _se(np.asarray(exacts)),
                 "plan_seconds": float(np.mean(plan_secs)),
-                "num_trials": int(len(pooled)),
+                "num_trials": len(pooled),
                 "noise_draws": noise_draws,
             }
             out.records.append(rec)
             logger.info("%s %s noise %.0f%%: %.4f +- %.4f (exact %.4f)", label, name,
                         100 * p, rec["mean"], rec["stderr"], rec["exact"])
             if writer is not None:
-                step = int(round(100 * p))
+                step = round(100 * p)
                 writer.add_scalar(f"eval/{name}/mean", rec["mean"], step)
                 writer.add_scalar(f"eval/{name}/exact", rec["exact"], step)
                 writer.add_scalar(f"eval/{name}/stderr", rec["stderr"], step)

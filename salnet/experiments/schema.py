@@ -23,7 +23,7 @@ weights     :class:`WeightsConfig` weights given directly to ``evaluate.py``
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any, Optional
+from typing import Any
 
 __all__ = [
     "EnvConfig",
@@ -39,7 +39,6 @@ __all__ = [
     "register_configs",
 ]
 
-# OmegaConf resolves annotations at runtime: keep ``Optional[...]`` / ``list[...]`` forms it reads.
 
 
 @dataclass
@@ -65,7 +64,7 @@ class EnvConfig:
     expert_discount: float = 0.95
     true_weights: list[float] = field(default_factory=lambda: [1.0, -20.0])
     learning_discount: float = 0.95
-    learning_horizon: Optional[int] = None
+    learning_horizon: int | None = None
     mu0_scale: str = "states"
     learning_start: str = "uniform"
 
@@ -84,7 +83,7 @@ class MethodConfig:
 
     name: str = "sal"
     l2: float = 1e-2
-    fixed_goal_weight: Optional[float] = 1.0
+    fixed_goal_weight: float | None = 1.0
     policy_set: str = "one_state"
 
 
@@ -101,7 +100,7 @@ class PlannerConfig:
 
     name: str = "alpha_expansion"
     horizon: int = 50
-    discount: Optional[float] = 1.0
+    discount: float | None = 1.0
     options: dict[str, Any] = field(default_factory=dict)
 
 
@@ -191,7 +190,7 @@ class WeightsConfig:
     """
 
     method: str = "weights"
-    reward: Optional[list[float]] = None
+    reward: list[float] | None = None
     edge: list[float] = field(default_factory=list)
 
 
@@ -224,7 +223,7 @@ class EvaluateConfig:
         seed: noise draws and trial randomness (common random numbers across methods).
     """
 
-    checkpoint: Optional[str] = "???"  # OmegaConf's "missing" marker
+    checkpoint: str | None = "???"  # OmegaConf's "missing" marker
     weights: WeightsConfig = field(default_factory=WeightsConfig)
     env: EnvConfig = field(default_factory=EnvConfig)
     planner: PlannerConfig = field(default_factory=PlannerConfig)
