@@ -10,6 +10,8 @@ Example:
     -0.008
 """
 
+from salnet.evaluation import exact_expected_return, simulate
+from salnet.learning import Demonstration, LearnedModel, learn, learn_mce_irl
 from salnet.model import (
     KERNELS,
     KernelEdgeWeights,
@@ -22,8 +24,17 @@ from salnet.model import (
     policy_log_prob,
     weakly_connected_components,
 )
+from salnet.planning import alpha_expansion, make_planner
 
 __all__ = [
+    "Demonstration",
+    "LearnedModel",
+    "learn",
+    "learn_mce_irl",
+    "alpha_expansion",
+    "make_planner",
+    "simulate",
+    "exact_expected_return",
     "KERNELS",
     "KernelEdgeWeights",
     "KernelReward",

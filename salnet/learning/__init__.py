@@ -2,6 +2,7 @@
 
 from salnet.learning.demonstrations import Demonstration
 from salnet.learning.lbfgs import FitResult, fit, separating_direction
+from salnet.learning.mce_irl import learn_mce_irl, mce_occupancy, soft_value_iteration
 from salnet.learning.sal import METHODS, LearnedModel, learn, with_discount
 
 __all__ = [
@@ -11,6 +12,9 @@ __all__ = [
     "METHODS",
     "fit",
     "learn",
+    "learn_mce_irl",
+    "mce_occupancy",
+    "soft_value_iteration",
     "separating_direction",
     "with_discount",
 ]

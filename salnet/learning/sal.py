@@ -176,6 +176,7 @@ def learn(
     l2: float = 1e-2,
     fixed_reward: Mapping[int, float] | None = None,
     representer: bool = False,
+    reward_model: nn.Module | None = None,
     num_samples: int = 256,
     deviations: int = 1,
     seed: int = 0,
@@ -205,6 +206,9 @@ def learn(
             ``{0: 1.0}`` pins the goal weight).
         representer: use representer weights alpha for the linear kernel too (the same model as
             the primal theta when the expert's features span the feature space).
+        reward_model: a ready-made reward module (e.g. a :class:`FeatureBlockReward` with one
+            kernel per MDP stage) instead of one built from ``reward_kernel``; it must have
+            ``design_matrix(x)``, ``weights`` and ``squared_norm()``.
         num_samples, deviations, seed: the ``"sampled"`` policy set.
         max_iter, tol_grad, tol_change: L-BFGS stopping rules.
         check_separable: run the exact separability LP and warn if the MLE does not exist.
@@ -229,7 +233,14 @@ def learn(
         raise ValueError("demonstrations: expected at least one Demonstration")
     spec = METHODS[method]
     train_mdp = with_discount(mdp, 0.0) if spec.myopic else mdp
-    reward = _make_reward(reward_kernel, reward_kernel_params, mdp, demos, fixed_reward, representer)
+    if reward_model is not None:
+        missing = [a for a in ("design_matrix", "weights", "squared_norm") if not hasattr(reward_model, a)]
+        if missing:
+            raise ValueError(f"reward_model: missing {missing}; see salnet.model.kernels")
+        reward = reward_model
+    else:
+        reward = _make_reward(reward_kernel, reward_kernel_params, mdp, demos, fixed_reward,
+                              representer)
     edge = _make_edge(edge_kernel, mdp, demos) if spec.edges and mdp.num_edges else None
     model = LearnedModel(reward, edge, method).to(mdp.device)
 
@@ -244,7 +255,7 @@ def learn(
     zeros_w = torch.zeros(mdp.num_edges, dtype=torch.float64, device=mdp.device)
 
     def parts() -> tuple[torch.Tensor, torch.Tensor]:
-        r = reward_design @ reward.theta if isinstance(reward, LinearReward) else reward_design @ reward.weights
+        r = reward_design @ (reward.theta if isinstance(reward, LinearReward) else reward.weights)
         w = edge_design @ edge.weights if edge is not None else zeros_w
         return r, w
 

@@ -231,3 +231,44 @@ class KernelEdgeWeights(KernelReward):
     def lam(self) -> torch.Tensor:
         """Primal weights ``lambda = sum_j beta_j psi_j`` (linear kernel only)."""
         return self.theta
+
+
+class FeatureBlockReward(_LinearInParameters):
+    """A sum of kernel models, each on its own block of feature columns, gated by an indicator.
+
+    ``R(x) = sum_j x[g_j] * f_j(x[cols_j])``: component ``j`` sees only columns ``cols_j`` and is
+    switched on by the 0/1 indicator column ``g_j`` (``None``: always on). This is how a layered
+    MDP gives each stage its own reward, e.g. the grasp MDP's ``R1`` (quadratic kernel on the
+    eigenvalue features, at t = 1) plus ``R2`` (Hamming kernel on the collision bits, at t = 2).
+
+    Args:
+        components: ``(model, cols, gate)`` triples; ``model`` a :class:`LinearReward` or
+            :class:`KernelReward` over ``len(cols)`` features.
+    """
+
+    def __init__(self, components: list[tuple[_LinearInParameters, list[int], int | None]]) -> None:
+        super().__init__()
+        if not components:
+            raise ValueError("components: expected at least one (model, cols, gate) triple")
+        self.parts = nn.ModuleList([m for m, _, _ in components])
+        self.cols = [list(map(int, c)) for _, c, _ in components]
+        self.gates = [None if g is None else int(g) for _, _, g in components]
+
+    @property
+    def weights(self) -> torch.Tensor:  # type: ignore[override]
+        return torch.cat([
+            m.theta if isinstance(m, LinearReward) else m.weights for m in self.parts
+        ])
+
+    def design_matrix(self, x: torch.Tensor) -> torch.Tensor:
+        blocks = []
+        for m, cols, gate in zip(self.parts, self.cols, self.gates):
+            d = m.design_matrix(x[:, cols])
+            blocks.append(d if gate is None else x[:, gate : gate + 1] * d)
+        return torch.cat(blocks, 1)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return self.design_matrix(x) @ self.weights
+
+    def squared_norm(self) -> torch.Tensor:
+        return sum(m.squared_norm() for m in self.parts)

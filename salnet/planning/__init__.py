@@ -4,3 +4,32 @@ Algorithm 2 of the paper reduces finite-horizon planning to a sequence of MAP
 inference problems in a Potts Markov random field; :mod:`salnet.planning.mrf`
 holds that inference layer.
 """
+
+from salnet.planning.mrf import alpha_expansion, exact_map, icm, potts_energy
+from salnet.planning.planners import (
+    PLANNERS,
+    AlphaExpansionPlanner,
+    ExactPlanner,
+    GreedyPlanner,
+    ICMPlanner,
+    Planner,
+    PlanResult,
+    StationaryPlanResult,
+    make_planner,
+)
+
+__all__ = [
+    "PLANNERS",
+    "AlphaExpansionPlanner",
+    "ExactPlanner",
+    "GreedyPlanner",
+    "ICMPlanner",
+    "PlanResult",
+    "Planner",
+    "StationaryPlanResult",
+    "alpha_expansion",
+    "exact_map",
+    "icm",
+    "make_planner",
+    "potts_energy",
+]

@@ -63,3 +63,24 @@ def test_fixed_coordinates_and_unique_rows():
         LinearReward(2, fixed={3: 1.0})
     u = unique_rows(torch.tensor([[1.0, 0], [0, 1], [1, 0]]))
     assert u.shape == (2, 2)
+
+
+def test_feature_block_reward_gates_each_block(rng):
+    from salnet.model.kernels import FeatureBlockReward
+
+    # columns: [gate1, a, b, gate2, c0, c1, c2]
+    x = torch.tensor(rng.normal(size=(8, 7)))
+    x[:, 0] = torch.tensor([1, 1, 0, 0, 1, 0, 0, 0.0])
+    x[:, 3] = torch.tensor([0, 0, 1, 1, 0, 1, 0, 0.0])
+    x[:, 4:] = (x[:, 4:] > 0).double()
+    quad = KernelReward(x[:2, 1:3], "quadratic")
+    ham = KernelReward(x[2:4, 4:7], "hamming")
+    with torch.no_grad():
+        quad.weights.copy_(torch.tensor([0.5, -1.0]))
+        ham.weights.copy_(torch.tensor([2.0, 0.3]))
+    model = FeatureBlockReward([(quad, [1, 2], 0), (ham, [4, 5, 6], 3)])
+    expected = x[:, 0] * quad(x[:, 1:3]) + x[:, 3] * ham(x[:, 4:7])
+    torch.testing.assert_close(model(x), expected)
+    assert float(model(x)[6]) == 0.0 and float(model(x)[7]) == 0.0  # both gates off
+    assert float(model.squared_norm().detach()) == pytest.approx(
+        float(quad.squared_norm().detach() + ham.squared_norm().detach()))
