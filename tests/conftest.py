@@ -1,8 +1,6 @@
-"""Shared fixtures: a seeded generator and small random MDPs with brute-force helpers."""
+"""Shared fixtures (brute-force helpers live in tests/tabular.py)."""
 
 from __future__ import annotations
-
-import itertools
 
 import numpy as np
 import pytest
@@ -11,40 +9,3 @@ import pytest
 @pytest.fixture
 def rng() -> np.random.Generator:
     return np.random.default_rng(12345)
-
-
-def random_tabular(rng: np.random.Generator, S: int, A: int, K: int, *, sparse: bool = False):
-    """Random T (S, A, S), phi (S, A, K), a path-plus-chords edge list and mu0."""
-    T = rng.random((S, A, S))
-    if sparse:
-        T *= rng.random((S, A, S)) < 0.5
-        T[np.arange(S), :, rng.integers(0, S, size=S)] += 0.1
-    T /= T.sum(-1, keepdims=True)
-    phi = rng.normal(size=(S, A, K))
-    edges = [(i, i + 1) for i in range(S - 1)]
-    if S > 3:
-        edges.append((0, S - 1))
-    mu0 = rng.random(S) + 0.1
-    return T, phi, np.array(edges), mu0 / mu0.sum()
-
-
-def brute_score(T, phi, edges, mu0, gamma, theta, lam, pi, horizon=None, psi=None):
-    """Eq. 4 score of one policy by re-solving its occupancy from scratch (numpy)."""
-    S = T.shape[0]
-    P = T[np.arange(S), pi]
-    if horizon is None:
-        d = np.linalg.solve(np.eye(S) - gamma * P.T, mu0)
-    else:
-        d, mu = np.zeros(S), mu0.copy()
-        for t in range(horizon):
-            d += gamma**t * mu
-            mu = P.T @ mu
-    r = phi[np.arange(S), pi] @ theta
-    psi = np.ones((len(edges), 1)) if psi is None else psi
-    w = psi @ np.atleast_1d(lam)
-    structure = sum(w[e] for e, (i, j) in enumerate(edges) if pi[i] == pi[j])
-    return d @ r + structure
-
-
-def all_policies(S: int, A: int):
-    return [np.array(p) for p in itertools.product(range(A), repeat=S)]

@@ -95,6 +95,24 @@ def policy_values(mdp: StructuredMDP, pairs: torch.Tensor, reward: torch.Tensor)
     return V
 
 
+def _dense_solve(A: torch.Tensor, B: torch.Tensor) -> torch.Tensor:
+    """``A^-1 B`` for constant (non-differentiable) dense systems, batched over leading dims.
+
+    On the CPU this goes through numpy's LAPACK: torch 2.13's bundled MKL ``getrf``/``getri``
+    intermittently reports "Parameter 6 was incorrect on entry to DLASWP" and stalls for minutes
+    with two OpenMP threads on a loaded two-core machine. On other devices it is
+    ``torch.linalg.solve``.
+    """
+    if A.device.type != "cpu":
+        return torch.linalg.solve(A, B)
+    A_np, B_np = A.detach().numpy(), B.detach().numpy()
+    if B_np.ndim == A_np.ndim - 1:
+        out = np.linalg.solve(A_np, B_np[..., None])[..., 0]
+    else:
+        out = np.linalg.solve(A_np, B_np)
+    return torch.from_numpy(np.ascontiguousarray(out))
+
+
 def _agreement(mdp: StructuredMDP, actions: torch.Tensor) -> torch.Tensor:
     """``[pi(i) == pi(j)]`` for every edge; actions (..., S) -> (..., E) float."""
     e = mdp.edges
@@ -119,7 +137,7 @@ def _batched_occupancy(mdp: StructuredMDP, pair_batch: torch.Tensor, chunk_bytes
         )
         if mdp.horizon is None:
             A = torch.eye(S, dtype=torch.float64, device=mdp.device) - mdp.discount * Pm.transpose(1, 2)
-            out.append(torch.linalg.solve(A, mu0.expand(B, S)))
+            out.append(_dense_solve(A, mu0.expand(B, S)))
         else:
             d, mu = torch.zeros(B, S, dtype=torch.float64, device=mdp.device), mu0.expand(B, S)
             for t in range(mdp.horizon):
@@ -322,7 +340,7 @@ class PolicyNeighbourhood:
                 )
             A = torch.eye(S, dtype=torch.float64, device=mdp.device)
             A = A - mdp.discount * mdp.policy_matrix(self.pairs)
-            M = torch.linalg.inv(A)
+            M = _dense_solve(A, torch.eye(S, dtype=torch.float64, device=mdp.device))
             self._M = M
             d = M.T @ mdp.initial
             # tm[p] = T(p, :) . M[:, state(p)]

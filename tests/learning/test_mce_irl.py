@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import torch
-from conftest import random_tabular
+from tabular import random_tabular
 from hypothesis import given, settings
 from hypothesis import strategies as st
 

@@ -52,7 +52,7 @@ def test_linear_representer_equals_primal(rng):
     x = torch.tensor(rng.normal(size=(10, 3)))
     primal = LinearReward(3, init=model.theta.detach())
     torch.testing.assert_close(model(x), primal(x))
-    assert float(model.squared_norm()) == pytest.approx(float(primal.squared_norm()))
+    assert float(model.squared_norm().detach()) == pytest.approx(float(primal.squared_norm().detach()))
 
 
 def test_fixed_coordinates_and_unique_rows():

@@ -9,7 +9,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.special import logsumexp
 
-from conftest import all_policies, brute_score, random_tabular
+from tabular import all_policies, brute_score, random_tabular
 from salnet import PolicyNeighbourhood, StructuredMDP, log_partition_all, policy_log_prob
 from salnet.model.likelihood import occupancy, policy_values
 

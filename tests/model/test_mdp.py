@@ -8,7 +8,7 @@ import pytest
 import scipy.sparse as sp
 import torch
 
-from conftest import random_tabular
+from tabular import random_tabular
 from salnet import StructuredMDP
 
 

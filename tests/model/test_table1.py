@@ -9,7 +9,7 @@ import pytest
 import torch
 from scipy.special import logsumexp
 
-from conftest import all_policies, random_tabular
+from tabular import all_policies, random_tabular
 from salnet import PolicyNeighbourhood, StructuredMDP, policy_log_prob
 
 
