@@ -21,6 +21,7 @@ from pathlib import Path
 from typing import Any
 
 import hydra
+import torch
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, OmegaConf
 
@@ -143,7 +144,9 @@ def to_evaluate_config(cfg: DictConfig) -> EvaluateConfig:
 
 @hydra.main(version_base="1.3", config_path="conf", config_name="evaluate")
 def main(cfg: DictConfig) -> None:
-    evaluate(to_evaluate_config(cfg), HydraConfig.get().runtime.output_dir)
+    typed = to_evaluate_config(cfg)
+    torch.set_num_threads(typed.threads)
+    evaluate(typed, HydraConfig.get().runtime.output_dir)
 
 
 if __name__ == "__main__":

@@ -24,6 +24,7 @@ from pathlib import Path
 from typing import Any
 
 import hydra
+import torch
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, OmegaConf
 
@@ -100,6 +101,7 @@ def train(cfg: TrainConfig, output_dir: str | Path) -> dict[str, Any]:
 @hydra.main(version_base="1.3", config_path="conf", config_name="train")
 def main(cfg: DictConfig) -> float | None:
     typed: TrainConfig = OmegaConf.to_object(cfg)  # type: ignore[assignment]
+    torch.set_num_threads(typed.threads)
     metrics = train(typed, HydraConfig.get().runtime.output_dir)
     return metrics.get("objective")
 

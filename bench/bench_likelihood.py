@@ -7,7 +7,7 @@ Compares, in one process (medians over repeats):
   evaluation (batched ``torch.linalg.solve``; the paper re-ran value iteration per neighbour);
 * L-BFGS learning time of SAL and MaxEnt (the paper: 173 s and 4 s).
 
-Run: ``python bench/bench_likelihood.py [--repeats 7]``
+Run: ``python bench/bench_likelihood.py [--repeats 7] [--threads 1]``
 """
 
 from __future__ import annotations
@@ -37,9 +37,11 @@ def median_time(fn, repeats: int) -> float:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeats", type=int, default=7)
+    ap.add_argument("--threads", type=int, default=1,
+                    help="torch threads (1: small ops lose to OpenMP overhead on a busy 2-core box)")
     args = ap.parse_args()
     logging.disable(logging.WARNING)
-    torch.set_num_threads(2)
+    torch.set_num_threads(args.threads)
     layout = gw.load_shipped_map("train")
     expert = gw.expert_policy(layout)
     mdp = gw.make_gridworld_mdp(layout)
@@ -77,7 +79,7 @@ def main() -> None:
     learn_sal = median_time(lambda: learn(mdp, demo, method="sal", check_separable=False), args.repeats)
     learn_me = median_time(lambda: learn(mdp, demo, method="maxent", check_separable=False), args.repeats)
     learn_sal_lp = median_time(lambda: learn(mdp, demo, method="sal"), args.repeats)
-    print(f"10x25 gridworld: S={mdp.num_states}, neighbours={hood.num_deviations}, torch threads=2")
+    print(f"10x25 gridworld: S={mdp.num_states}, neighbours={hood.num_deviations}, torch threads={args.threads}")
     print(f"{'what':48s} {'median s':>10s} {'ratio':>10s}")
     print(f"{'likelihood+grad, naive re-solve (baseline)':48s} {t_naive:10.5f} {1.0:10.1f}")
     print(f"{'likelihood+grad, fast path':48s} {t_fast:10.6f} {t_naive / t_fast:10.1f}x faster")

@@ -14,6 +14,7 @@ defaults:
 
 checkpoint: ???           # a train.py checkpoint.pt, unless weights.reward is given
 seed: 0                   # common random numbers: same seed, same noise maps and trials
+threads: 1                # torch intra-op threads (1 is fastest for these small problems)
 progress: true
 tags: []
 

@@ -13,6 +13,7 @@ defaults:
   - experiment: null
 
 seed: 0
+threads: 1                # torch intra-op threads (1 is fastest for these small problems)
 evaluate_after: false     # true: evaluate in this run's directory (results.json, PNGs)
 tags: []
 

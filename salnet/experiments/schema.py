@@ -201,6 +201,9 @@ class TrainConfig:
     Attributes:
         seed: seeds the sampled policy set and, with ``evaluate_after``, the evaluation.
         evaluate_after: run the evaluation in the training run directory (used by sweeps).
+        threads: torch intra-op threads. The tabular problems here are small (a 250 x 250
+            matrix-vector product per likelihood evaluation), and OpenMP threads that fight for
+            two busy cores cost far more than they give: 1 is fastest on a loaded machine.
     """
 
     env: EnvConfig = field(default_factory=EnvConfig)
@@ -210,6 +213,7 @@ class TrainConfig:
     logger: LoggerConfig = field(default_factory=LoggerConfig)
     eval: EvalConfig = field(default_factory=EvalConfig)
     seed: int = 0
+    threads: int = 1
     evaluate_after: bool = False
     tags: list[str] = field(default_factory=list)
 
@@ -221,6 +225,7 @@ class EvaluateConfig:
     Attributes:
         checkpoint: a ``checkpoint.pt`` of ``train.py``; required unless ``weights.reward`` is set.
         seed: noise draws and trial randomness (common random numbers across methods).
+        threads: torch intra-op threads (see :class:`TrainConfig`).
     """
 
     checkpoint: str | None = "???"  # OmegaConf's "missing" marker
@@ -230,6 +235,7 @@ class EvaluateConfig:
     logger: LoggerConfig = field(default_factory=LoggerConfig)
     eval: EvalConfig = field(default_factory=EvalConfig)
     seed: int = 0
+    threads: int = 1
     progress: bool = True
     tags: list[str] = field(default_factory=list)
 

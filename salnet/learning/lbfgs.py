@@ -95,12 +95,20 @@ def fit(
         tolerance_grad=0.0, tolerance_change=0.0,
     )
 
+    cache: dict[str, torch.Tensor | None] = {"x": None, "loss": None}
+
     def closure() -> torch.Tensor:
+        # Memoised on the parameter values: L-BFGS re-evaluates the point it accepted at the
+        # start of the next step, and we read the loss and gradient there too.
+        x = torch.cat([p.detach().reshape(-1) for p in params])
+        if cache["x"] is not None and torch.equal(x, cache["x"]):
+            return cache["loss"]
         opt.zero_grad()
         loss = objective()
         if not torch.isfinite(loss):
             raise FloatingPointError(f"objective became {float(loss)}; check features and weights")
         loss.backward()
+        cache["x"], cache["loss"] = x, loss.detach()
         return loss
 
     start = time.perf_counter()
@@ -112,9 +120,7 @@ def fit(
     while reason == "max_iter" and it < max_iter:
         opt.step(closure)
         it += 1
-        with torch.no_grad():
-            f = float(objective())
-        closure()  # gradient at the new point (the optimiser's last evaluation may be a trial)
+        f = float(closure())  # loss and gradient at the accepted point (usually cached)
         g = float(_flat_grad(params).abs().max())
         seconds = time.perf_counter() - start
         history.append({"iteration": it, "objective": f, "grad_norm": g, "seconds": seconds})
