@@ -336,6 +336,7 @@ def run_grasp_experiment(
     n_demos: int = 6,
     roll_heuristic_rule: str = "fewest_collisions",
     plots: bool = True,
+    max_iter: int = 200,
 ) -> dict:
     """Trains every method on one object and tests on novel clouds (Table 2, Fig. 4).
 
@@ -357,6 +358,7 @@ def run_grasp_experiment(
         n_demos: demonstrated trajectories (paper: 6).
         roll_heuristic_rule: roll heuristic of ``amn`` / ``logreg``.
         plots: write the PNGs.
+        max_iter: L-BFGS iterations per method.
 
     Returns:
         ``{"config", "train", "summary" (list of rows), "episodes" (list of records),
@@ -381,7 +383,7 @@ def run_grasp_experiment(
     train_rng = np.random.default_rng(train_seed)
     train_scene = make_scene(train_family, train_rng, n_points=n_points)
     grasps = select_demo_grasps(train_scene, n_demos, train_rng)
-    models = {m: train_grasp_method(m, train_scene, grasps, l2=l2,
+    models = {m: train_grasp_method(m, train_scene, grasps, l2=l2, max_iter=max_iter,
                                     roll_heuristic=roll_heuristic_rule) for m in methods}
     train_info = {"grasps": grasps, **{m: {**gm.model.summary(), "seconds": gm.train_seconds}
                                        for m, gm in models.items()}}

@@ -1,0 +1,111 @@
+"""Tests of the grasp experiment: statistics, training of each method, a small end-to-end run."""
+
+from __future__ import annotations
+
+import json
+import time
+
+import numpy as np
+import pytest
+
+from salnet.envs.grasp.experiment import (
+    GRASP_METHODS,
+    evaluate_scene,
+    roll_heuristic,
+    run_grasp_experiment,
+    summarise,
+    train_grasp_method,
+    wilson_interval,
+)
+from salnet.envs.grasp.mdp import select_demo_grasps
+from salnet.envs.grasp.scene import make_scene
+
+
+def test_wilson_interval_known_values():
+    lo, hi = wilson_interval(0, 10)
+    assert lo == 0.0 and hi == pytest.approx(0.27753, abs=1e-4)
+    lo, hi = wilson_interval(5, 10)
+    assert (lo, hi) == pytest.approx((0.23659, 0.76341), abs=1e-4)
+    lo, hi = wilson_interval(100, 100)
+    assert hi == 1.0 and lo == pytest.approx(0.96301, abs=1e-4)
+    with pytest.raises(ValueError, match="successes <= n"):
+        wilson_interval(3, 2)
+
+
+def test_summarise_rows():
+    recs = [{"method": "sal", "family": f, "success": s, "roll": 0, "on_handle": s}
+            for f, s in [("mug", True), ("mug", False), ("pot", True)]]
+    rows = {(r["method"], r["family"]): r for r in summarise(recs, ["sal"])}
+    assert rows["sal", "all"]["n"] == 3 and rows["sal", "all"]["successes"] == 2
+    assert rows["sal", "mug"]["rate"] == 0.5 and rows["sal", "pot"]["ci_high"] == 1.0
+
+
+@pytest.fixture(scope="module")
+def small():
+    rng = np.random.default_rng(0)
+    scene = make_scene("mug", rng, n_points=150)
+    return scene, select_demo_grasps(scene, 6, rng)
+
+
+@pytest.mark.parametrize("method", GRASP_METHODS)
+def test_each_method_trains_and_plans(small, method):
+    scene, grasps = small
+    gm = train_grasp_method(method, scene, grasps, max_iter=15)
+    test = make_scene("pot", np.random.default_rng(11), n_points=150)
+    ev = evaluate_scene(gm, test)
+    assert ev["q0"].shape == (test.n_points,) and np.all(np.isfinite(ev["q0"]))
+    if ev["roll"] is not None:
+        assert 0 <= ev["point"] < test.n_points and 0 <= ev["roll"] < test.n_orient
+        assert ev["success"] == bool(test.success[ev["point"], ev["roll"]])
+    else:
+        assert ev["success"] is False
+    if method == "logreg":
+        assert np.all(ev["q0"] >= 0)  # no edges: max(R1, 0), grasp or restart
+
+
+def test_roll_heuristics(small):
+    scene, _ = small
+    for rule in ("fewest_collisions", "pca"):
+        o = roll_heuristic(scene, 3, rule)
+        assert 0 <= o < scene.n_orient
+    assert roll_heuristic(scene, 3) == int(np.argmin(scene.collision[3].sum(1)))
+
+
+def test_bad_method_and_counts(small, tmp_path):
+    scene, grasps = small
+    with pytest.raises(ValueError, match="method"):
+        train_grasp_method("svm", scene, grasps)
+    with pytest.raises(ValueError, match="methods"):
+        run_grasp_experiment(methods=["svm"], out_dir=tmp_path)
+    with pytest.raises(ValueError, match="n_test_objects"):
+        run_grasp_experiment(n_test_objects=0, out_dir=tmp_path)
+
+
+def test_end_to_end_small_run_is_fast_and_reproducible(tmp_path):
+    kw = dict(train_family="mug", train_seed=1, test_families=["mug", "bucket"],
+              n_test_objects=1, views_per_object=1, methods=list(GRASP_METHODS), l2=1e-2,
+              seed=3, progress=False, n_points=150, plots=True, max_iter=15)
+    start = time.perf_counter()
+    res = run_grasp_experiment(out_dir=tmp_path / "a", **kw)
+    assert time.perf_counter() - start < 20.0
+    rows = [r for r in res["summary"] if r["family"] == "all"]
+    assert {r["method"] for r in rows} == set(GRASP_METHODS)
+    for r in rows:
+        assert r["n"] == 2 and 0.0 <= r["rate"] <= 1.0
+        assert 0.0 <= r["ci_low"] <= r["rate"] <= r["ci_high"] <= 1.0
+    for name in ("results.json", "results.csv", "episodes.csv", "fig4.png", "q0_sal_mug.png"):
+        assert (tmp_path / "a" / name).stat().st_size > 0
+    saved = json.loads((tmp_path / "a" / "results.json").read_text())
+    assert saved["config"]["n_points"] == 150
+    res2 = run_grasp_experiment(out_dir=tmp_path / "b", **{**kw, "plots": False})  # seeded
+    key = ("method", "family", "object", "view", "point", "roll", "success")
+    assert [tuple(e[k] for k in key) for e in res["episodes"]] == \
+        [tuple(e[k] for k in key) for e in res2["episodes"]]
+
+
+@pytest.mark.slow
+def test_medium_run(tmp_path):
+    res = run_grasp_experiment(test_families=["mug", "pot"], n_test_objects=3,
+                               views_per_object=2, out_dir=tmp_path, progress=False,
+                               n_points=400, plots=False)
+    assert all(r["n"] == 6 for r in res["summary"] if r["family"] != "all")
