@@ -190,7 +190,8 @@ def enumerate_policies(
     offsets = np.stack([g.ravel() for g in grids], axis=1) if len(states) else np.zeros((1, 0), int)
     out = base_pairs.expand(total, -1).clone()
     ptr = mdp.state_ptr.cpu().numpy()[states]
-    out[:, torch.as_tensor(states, dtype=torch.long)] = torch.as_tensor(ptr + offsets, dtype=torch.long)
+    cols = torch.as_tensor(states, dtype=torch.long, device=out.device)
+    out[:, cols] = torch.as_tensor(ptr + offsets, dtype=torch.long, device=out.device)
     return out
 
 

@@ -58,7 +58,7 @@ def test_linear_representer_equals_primal(rng):
 def test_fixed_coordinates_and_unique_rows():
     m = LinearReward(2, init=torch.tensor([5.0, -2.0]), fixed={0: 1.0})
     assert m.theta.tolist() == [1.0, -2.0]
-    assert float(m.squared_norm()) == pytest.approx(4.0)
+    assert float(m.squared_norm().detach()) == pytest.approx(4.0)
     with pytest.raises(ValueError, match="fixed: index 3"):
         LinearReward(2, fixed={3: 1.0})
     u = unique_rows(torch.tensor([[1.0, 0], [0, 1], [1, 0]]))
