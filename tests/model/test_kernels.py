@@ -81,6 +81,7 @@ def test_feature_block_reward_gates_each_block(rng):
     model = FeatureBlockReward([(quad, [1, 2], 0), (ham, [4, 5, 6], 3)])
     expected = x[:, 0] * quad(x[:, 1:3]) + x[:, 3] * ham(x[:, 4:7])
     torch.testing.assert_close(model(x), expected)
-    assert float(model(x)[6]) == 0.0 and float(model(x)[7]) == 0.0  # both gates off
+    out = model(x).detach()
+    assert float(out[6]) == 0.0 and float(out[7]) == 0.0  # both gates off
     assert float(model.squared_norm().detach()) == pytest.approx(
         float(quad.squared_norm().detach() + ham.squared_norm().detach()))
