@@ -82,9 +82,9 @@ def test_bad_method_and_counts(small, tmp_path):
 
 
 def test_end_to_end_small_run_is_fast_and_reproducible(tmp_path):
-    kw = dict(train_family="mug", train_seed=1, test_families=["mug", "bucket"],
-              n_test_objects=1, views_per_object=1, methods=list(GRASP_METHODS), l2=1e-2,
-              seed=3, progress=False, n_points=150, plots=True, max_iter=15)
+    kw = {"train_family": "mug", "train_seed": 1, "test_families": ["mug", "bucket"],
+              "n_test_objects": 1, "views_per_object": 1, "methods": list(GRASP_METHODS), "l2": 1e-2,
+              "seed": 3, "progress": False, "n_points": 150, "plots": True, "max_iter": 15}
     start = time.perf_counter()
     res = run_grasp_experiment(out_dir=tmp_path / "a", **kw)
     assert time.perf_counter() - start < 20.0
