@@ -5,12 +5,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import torch
+from tabular import random_tabular
 
 from salnet import PolicyNeighbourhood, StructuredMDP
 from salnet.evaluation import exact_expected_return, simulate
 from salnet.learning import Demonstration, learn
 from salnet.planning import make_planner
-from tabular import random_tabular
 
 cuda = pytest.mark.skipif(not torch.cuda.is_available(), reason="no CUDA device")
 

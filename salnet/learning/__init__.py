@@ -6,15 +6,15 @@ from salnet.learning.mce_irl import learn_mce_irl, mce_occupancy, soft_value_ite
 from salnet.learning.sal import METHODS, LearnedModel, learn, with_discount
 
 __all__ = [
+    "METHODS",
     "Demonstration",
     "FitResult",
     "LearnedModel",
-    "METHODS",
     "fit",
     "learn",
     "learn_mce_irl",
     "mce_occupancy",
-    "soft_value_iteration",
     "separating_direction",
+    "soft_value_iteration",
     "with_discount",
 ]

@@ -22,7 +22,7 @@ import numpy as np
 
 from salnet.model.mdp import StructuredMDP
 
-__all__ = ["Demonstration", "COMPLETIONS"]
+__all__ = ["COMPLETIONS", "Demonstration"]
 
 COMPLETIONS = ("nearest", "first")
 

@@ -26,7 +26,7 @@ from __future__ import annotations
 
 import logging
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 import torch
@@ -47,7 +47,7 @@ from salnet.model.mdp import StructuredMDP
 
 logger = logging.getLogger(__name__)
 
-__all__ = ["METHODS", "MethodSpec", "LearnedModel", "learn", "with_discount"]
+__all__ = ["METHODS", "LearnedModel", "MethodSpec", "learn", "with_discount"]
 
 
 @dataclass(frozen=True)

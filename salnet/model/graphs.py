@@ -17,7 +17,7 @@ import networkx as nx
 import numpy as np
 from scipy.spatial import cKDTree
 
-__all__ = ["grid_edges", "knn_edges", "angular_knn_edges", "edges_to_graph"]
+__all__ = ["angular_knn_edges", "edges_to_graph", "grid_edges", "knn_edges"]
 
 
 def _canonical(pairs: np.ndarray) -> np.ndarray:

@@ -31,14 +31,14 @@ from torch import nn
 
 __all__ = [
     "KERNELS",
-    "linear_kernel",
-    "quadratic_kernel",
-    "hamming_kernel",
-    "rbf_kernel",
-    "LinearReward",
+    "KernelEdgeWeights",
     "KernelReward",
     "LinearEdgeWeights",
-    "KernelEdgeWeights",
+    "LinearReward",
+    "hamming_kernel",
+    "linear_kernel",
+    "quadratic_kernel",
+    "rbf_kernel",
     "unique_rows",
 ]
 

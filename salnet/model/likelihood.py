@@ -46,14 +46,14 @@ PolicySet = Literal["all", "one_state", "sampled"]
 POLICY_SETS = ("all", "one_state", "sampled")
 
 __all__ = [
+    "POLICY_SETS",
     "PolicyNeighbourhood",
-    "occupancy",
-    "policy_values",
-    "policy_scores",
     "enumerate_policies",
     "log_partition_all",
+    "occupancy",
     "policy_log_prob",
-    "POLICY_SETS",
+    "policy_scores",
+    "policy_values",
 ]
 
 

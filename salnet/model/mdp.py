@@ -57,6 +57,17 @@ def _to_numpy(name: str, value: ArrayLike, dtype=np.float64) -> np.ndarray:
     return arr
 
 
+def _raw(value: ArrayLike) -> np.ndarray:
+    """A numpy view of a tensor or array-like, dtype untouched."""
+    if isinstance(value, torch.Tensor):
+        return value.detach().cpu().numpy()
+    return np.asarray(value)
+
+
+def _as_long_tensor(value: ArrayLike) -> torch.Tensor:
+    return value if isinstance(value, torch.Tensor) else torch.as_tensor(np.asarray(value))
+
+
 def _to_index(name: str, value: ArrayLike) -> np.ndarray:
     if isinstance(value, torch.Tensor):
         value = value.detach().cpu().numpy()
@@ -124,10 +135,7 @@ class StructuredMDP:
         if action_mask is None:
             mask = np.ones((S, A), dtype=bool)
         else:
-            mask = np.asarray(
-                action_mask.detach().cpu().numpy() if isinstance(action_mask, torch.Tensor)
-                else action_mask
-            )
+            mask = _raw(action_mask)
             if mask.shape != (S, A) or mask.dtype != bool:
                 raise ValueError(
                     f"action_mask: expected a bool array of shape ({S}, {A}), "
@@ -149,10 +157,7 @@ class StructuredMDP:
             keep = p >= 0
             tp, tn, tv = p[keep], idx[2][keep], val[keep]
         else:
-            raw = np.asarray(
-                transitions.detach().cpu().numpy() if isinstance(transitions, torch.Tensor)
-                else transitions
-            )
+            raw = _raw(transitions)
             if raw.ndim == 2 and raw.dtype.kind in "iu":
                 if raw.shape != (S, A):
                     raise ValueError(
@@ -252,10 +257,7 @@ class StructuredMDP:
             tp, tn = coo.row.astype(np.int64), coo.col.astype(np.int64)
             tv = _to_numpy("transitions", coo.data)
         else:
-            raw = np.asarray(
-                transitions.detach().cpu().numpy() if isinstance(transitions, torch.Tensor)
-                else transitions
-            )
+            raw = _raw(transitions)
             if raw.ndim == 1 and raw.dtype.kind in "iu":
                 if raw.shape != (P,):
                     raise ValueError(
@@ -510,8 +512,7 @@ class StructuredMDP:
         Raises:
             ValueError: if a state is out of range or an action is not valid in its state.
         """
-        s = torch.as_tensor(np.asarray(states) if not isinstance(states, torch.Tensor) else states)
-        a = torch.as_tensor(np.asarray(actions) if not isinstance(actions, torch.Tensor) else actions)
+        s, a = _as_long_tensor(states), _as_long_tensor(actions)
         if s.dtype.is_floating_point or a.dtype.is_floating_point:
             raise ValueError(f"{name}: expected integer states and actions, got {s.dtype}, {a.dtype}")
         s, a = s.to(self.device, torch.long), a.to(self.device, torch.long)
@@ -537,7 +538,7 @@ class StructuredMDP:
 
     def policy_pairs(self, policy: ArrayLike) -> torch.Tensor:
         """(S,) pair index of each state's action under a deterministic policy of shape (S,)."""
-        pol = torch.as_tensor(np.asarray(policy) if not isinstance(policy, torch.Tensor) else policy)
+        pol = _as_long_tensor(policy)
         if pol.shape != (self.num_states,):
             raise ValueError(
                 f"policy: expected shape ({self.num_states},) (one action per state), "

@@ -7,8 +7,8 @@ import logging
 import numpy as np
 import pytest
 import torch
-
 from tabular import random_tabular
+
 from salnet import StructuredMDP
 from salnet.learning import Demonstration, learn, separating_direction
 from salnet.model.graphs import grid_edges

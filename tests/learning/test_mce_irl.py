@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import torch
-from tabular import random_tabular
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from tabular import random_tabular
 
 from salnet import StructuredMDP
 from salnet.envs import gridworld as gw

@@ -8,8 +8,8 @@ import torch
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.special import logsumexp
-
 from tabular import all_policies, brute_score, random_tabular
+
 from salnet import PolicyNeighbourhood, StructuredMDP, log_partition_all, policy_log_prob
 from salnet.model.likelihood import occupancy, policy_values
 

@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 import scipy.sparse as sp
 import torch
-
 from tabular import random_tabular
+
 from salnet import StructuredMDP
 
 
@@ -38,7 +38,7 @@ def test_dense_sparse_pairs_and_graph_constructors_agree(tiny):
     g.add_nodes_from(range(S))
     g.add_edges_from(map(tuple, edges[::-1]))
     from_graph = StructuredMDP.from_graph(T, phi, g, mu0, 0.9)
-    as_set = lambda m: sorted(map(tuple, m.edges.tolist()))  # noqa: E731
+    as_set = lambda m: sorted(map(tuple, m.edges.tolist()))
     assert as_set(from_graph) == as_set(dense)
 
 

@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 import torch
 from scipy.special import logsumexp
-
 from tabular import all_policies, random_tabular
+
 from salnet import PolicyNeighbourhood, StructuredMDP, policy_log_prob
 
 
