@@ -332,7 +332,7 @@ def run_grasp_experiment(
     out_dir: str | Path = "grasp_results",
     writer=None,
     progress: bool = True,
-    n_points: int = 1000,
+    n_points: int = 2000,
     n_demos: int = 6,
     roll_heuristic_rule: str = "fewest_collisions",
     plots: bool = True,
@@ -354,7 +354,8 @@ def run_grasp_experiment(
             ``fig4.png`` and ``q0_<method>_<object>.png`` are written.
         writer: optional SummaryWriter (tags ``grasp/success/<method>``, ``grasp/train_s``).
         progress: tqdm progress bar over test clouds.
-        n_points: candidate points per cloud.
+        n_points: candidate points per cloud (2000, the scene default; an episode with all
+            four methods takes about 0.8 s on 2 CPU cores, see bench/bench_grasp_episode.py).
         n_demos: demonstrated trajectories (paper: 6).
         roll_heuristic_rule: roll heuristic of ``amn`` / ``logreg``.
         plots: write the PNGs.
