@@ -40,7 +40,10 @@ class FitResult:
         grad_norm: final gradient max-norm.
         seconds: wall time of the optimisation.
         converged: whether a tolerance (not ``max_iter``) stopped it.
-        stop_reason: ``"grad_tol"``, ``"objective_tol"`` or ``"max_iter"``.
+        stop_reason: ``"grad_tol"``, ``"objective_tol"``, ``"precision_limit"`` (no step
+            improves f any more and ``max|grad| <= 1e-6 max(1, |f|)``: converged to float64
+            precision), ``"line_search_stalled"`` (no step improves f although the gradient is
+            not small: not converged) or ``"max_iter"``.
         history: per-iteration ``{"iteration", "objective", "grad_norm", "seconds"}``.
     """
 
@@ -118,9 +121,11 @@ def fit(
     reason, it = ("grad_tol" if g <= tol_grad else "max_iter"), 0
     bar = tqdm(total=max_iter, desc="L-BFGS", disable=not progress, leave=False)
     while reason == "max_iter" and it < max_iter:
+        before = torch.cat([p.detach().reshape(-1) for p in params])
         opt.step(closure)
         it += 1
-        f = float(closure())  # loss and gradient at the accepted point (usually cached)
+        moved = not torch.equal(before, torch.cat([p.detach().reshape(-1) for p in params]))
+        f = float(closure().detach())  # loss and gradient at the accepted point (usually cached)
         g = float(_flat_grad(params).abs().max())
         seconds = time.perf_counter() - start
         history.append({"iteration": it, "objective": f, "grad_norm": g, "seconds": seconds})
@@ -134,12 +139,20 @@ def fit(
         bar.set_postfix(objective=f"{f:.6g}", grad=f"{g:.2e}")
         if g <= tol_grad:
             reason = "grad_tol"
+        elif not moved:
+            # No step improved f: at the float64 precision limit if the gradient is tiny relative
+            # to the objective's scale, otherwise a genuine stall.
+            small = g <= 1e-6 * max(1.0, abs(f))
+            reason = "precision_limit" if small else "line_search_stalled"
         elif abs(f - f_prev) <= tol_change * max(1.0, abs(f)):
             reason = "objective_tol"
         f_prev = f
     bar.close()
     seconds = time.perf_counter() - start
-    result = FitResult(it, f_prev, g, seconds, reason != "max_iter", reason, history)
+    converged = reason in ("grad_tol", "objective_tol", "precision_limit")
+    if reason == "line_search_stalled":
+        logger.warning("L-BFGS line search made no progress at iteration %d (grad %.2e)", it, g)
+    result = FitResult(it, f_prev, g, seconds, converged, reason, history)
     logger.info(
         "L-BFGS: %d iterations, objective %.6g, grad %.2e, %.3fs (%s)",
         it, f_prev, g, seconds, reason,
@@ -164,6 +177,9 @@ def separating_direction(
 
     Returns:
         The direction (D,) or ``None`` when the maximum-likelihood estimate exists.
+
+    Raises:
+        RuntimeError: the LP solver failed (so the answer is unknown).
     """
     with torch.no_grad():
         zero = torch.zeros(num_params, dtype=torch.float64)
@@ -177,6 +193,8 @@ def separating_direction(
     scale = max(1.0, float(np.abs(G).max()))
     res = linprog(G.sum(0) / scale, A_ub=G / scale, b_ub=np.zeros(len(G)),
                   bounds=[(-1, 1)] * num_params, method="highs")
-    if res.status != 0 or res.fun > -tol * math.sqrt(len(G)):
+    if res.status != 0:
+        raise RuntimeError(f"HiGHS could not solve the separability LP: {res.message}")
+    if res.fun > -tol * math.sqrt(len(G)):
         return None
     return res.x

@@ -85,7 +85,8 @@ class LearnedModel(nn.Module):
         edge: edge-weight model or ``None`` (no structure term: MaxEnt, logistic regression).
         method: the Table 1 row it was learned as.
         result: the :class:`FitResult` of the L-BFGS run (``None`` if not trained).
-        separable: whether the neighbourhood was separable (the plain MLE does not exist).
+        separable: whether the neighbourhood was separable (the plain MLE does not exist);
+            ``None`` when not checked (skipped, too large, or the LP failed).
     """
 
     def __init__(self, reward: nn.Module, edge: nn.Module | None, method: str = "sal") -> None:
@@ -226,11 +227,18 @@ def learn(
         raise ValueError(f"edge_kernel: expected one of {sorted(KERNELS)}, got {edge_kernel!r}")
     if policy_set not in POLICY_SETS:
         raise ValueError(f"policy_set: expected one of {POLICY_SETS}, got {policy_set!r}")
-    if not (l2 >= 0 and np.isfinite(l2)):
-        raise ValueError(f"l2: expected a finite number >= 0, got {l2}")
+    if isinstance(l2, bool) or not isinstance(l2, (int, float, np.number)) or not (
+            l2 >= 0 and np.isfinite(l2)):
+        raise ValueError(f"l2: expected a finite number >= 0, got {l2!r}")
     demos = [demonstrations] if isinstance(demonstrations, Demonstration) else list(demonstrations)
     if not demos:
         raise ValueError("demonstrations: expected at least one Demonstration")
+    for i, d in enumerate(demos):
+        if not isinstance(d, Demonstration):
+            raise TypeError(
+                f"demonstrations[{i}]: expected a salnet.Demonstration (Demonstration.full or "
+                f".from_trajectories), got {type(d).__name__}"
+            )
     spec = METHODS[method]
     train_mdp = with_discount(mdp, 0.0) if spec.myopic else mdp
     if reward_model is not None:
@@ -274,13 +282,15 @@ def learn(
     return model
 
 
-def _check_separable(model: LearnedModel, hoods, parts, l2: float) -> bool:
+def _check_separable(model: LearnedModel, hoods, parts, l2: float) -> bool | None:
+    """True / False from the exact LP; ``None`` when the check was skipped or the LP failed."""
     params = list(model.parameters())
     sizes = [p.numel() for p in params]
     D = sum(sizes)
-    if D > 2000 or sum(h.num_deviations for h in hoods) > 200_000:
-        logger.info("separability check skipped (%d parameters)", D)
-        return False
+    N = sum(h.num_deviations for h in hoods)
+    if D > 2000 or N > 200_000:
+        logger.warning("separability check skipped (%d parameters, %d deviations): unknown", D, N)
+        return None
     saved = [p.detach().clone() for p in params]
 
     def scores(x: torch.Tensor) -> torch.Tensor:
@@ -291,6 +301,9 @@ def _check_separable(model: LearnedModel, hoods, parts, l2: float) -> bool:
 
     try:
         direction = separating_direction(scores, D)
+    except RuntimeError as exc:
+        logger.warning("separability LP failed (%s): unknown", exc)
+        return None
     finally:
         for p, s in zip(params, saved):
             p.data.copy_(s)

@@ -66,6 +66,10 @@ def quadratic_kernel(x: torch.Tensor, y: torch.Tensor, c: float = 1.0) -> torch.
 def hamming_kernel(x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
     """``k(x, y) = sum_k [x_k == y_k]`` (K minus the Hamming distance) for binary x, y."""
     _check_pair(x, y)
+    for name, v in (("x", x), ("y", y)):
+        if not bool(((v == 0) | (v == 1)).all()):
+            raise ValueError(f"hamming_kernel: {name} must be binary (0/1), got values such as "
+                             f"{float(v[(v != 0) & (v != 1)][0])}")
     # For 0/1 entries [x == y] = x y + (1 - x)(1 - y): a sum of two linear kernels.
     return x @ y.T + (1 - x) @ (1 - y).T
 
@@ -157,10 +161,14 @@ class LinearReward(_LinearInParameters):
         return torch.where(self.fixed_mask, self.fixed_values, self.weights)
 
     def design_matrix(self, x: torch.Tensor) -> torch.Tensor:
+        if x.dim() != 2 or x.shape[1] != self.weights.shape[0]:
+            raise ValueError(
+                f"features: expected shape (N, {self.weights.shape[0]}), got {tuple(x.shape)}"
+            )
         return x
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return x @ self.theta
+        return self.design_matrix(x) @ self.theta
 
     def squared_norm(self) -> torch.Tensor:
         return (self.weights * ~self.fixed_mask).pow(2).sum()
@@ -188,6 +196,11 @@ class KernelReward(_LinearInParameters):
             raise ValueError(f"support: expected a non-empty (M, K) array, got {tuple(support.shape)}")
         self.kernel_name = kernel
         self._k = _kernel_fn(kernel, kernel_params)
+        try:
+            self._k(support[:1].to(torch.float64), support[:1].to(torch.float64))
+        except TypeError as exc:
+            raise ValueError(f"kernel_params: {dict(kernel_params or {})} do not fit the {kernel!r} "
+                             f"kernel ({exc})") from None
         self.register_buffer("support", support.to(torch.float64))
         self.weights = nn.Parameter(torch.zeros(support.shape[0], dtype=torch.float64))
 

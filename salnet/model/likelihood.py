@@ -57,6 +57,38 @@ __all__ = [
 ]
 
 
+# ---------------------------------------------------------------------------- validation
+def _per_item(name: str, value: ArrayLike, size: int, what: str, device) -> torch.Tensor:
+    """A finite float64 tensor of shape (size,) on ``device``, or a ValueError naming ``name``.
+
+    Tensors keep their autograd graph (only dtype and device are converted).
+    """
+    t = value if isinstance(value, torch.Tensor) else torch.as_tensor(np.asarray(value, dtype=np.float64))
+    if t.dtype.is_complex or t.dtype == torch.bool:
+        raise ValueError(f"{name}: expected real numbers, got dtype {t.dtype}")
+    t = t.to(device=device, dtype=torch.float64)
+    if t.shape != (size,):
+        raise ValueError(f"{name}: expected one value per {what}, shape ({size},), got {tuple(t.shape)}")
+    if not bool(torch.isfinite(t.detach()).all()):
+        bad = int((~torch.isfinite(t.detach())).nonzero()[0, 0])
+        raise ValueError(f"{name}: entry {bad} is {float(t[bad])}; all entries must be finite")
+    return t
+
+
+def _check_pairs(mdp: StructuredMDP, pairs: torch.Tensor) -> torch.Tensor:
+    pairs = torch.as_tensor(pairs)
+    if pairs.shape != (mdp.num_states,) or pairs.dtype.is_floating_point:
+        raise ValueError(
+            f"pairs: expected integer pair indices of shape ({mdp.num_states},) (one per state; see "
+            f"StructuredMDP.policy_pairs), got {pairs.dtype} {tuple(pairs.shape)}"
+        )
+    if pairs.numel() and (pairs.min() < 0 or pairs.max() >= mdp.num_pairs):
+        raise ValueError(f"pairs: indices must lie in [0, {mdp.num_pairs})")
+    if not bool((mdp.pair_state[pairs.to(mdp.device)] == torch.arange(mdp.num_states, device=mdp.device)).all()):
+        raise ValueError("pairs: pairs[s] must be a pair of state s (see StructuredMDP.policy_pairs)")
+    return pairs.to(mdp.device)
+
+
 # ---------------------------------------------------------------------------- policy evaluation
 def occupancy(mdp: StructuredMDP, pairs: torch.Tensor) -> torch.Tensor:
     """State occupancy ``mu^pi`` (S,) of the policy playing ``pairs[s]`` at each state.
@@ -64,7 +96,7 @@ def occupancy(mdp: StructuredMDP, pairs: torch.Tensor) -> torch.Tensor:
     Discounted: solves ``(I - gamma P_pi^T) mu = mu0`` (sparse LU). Finite horizon H:
     ``sum_{t<H} gamma^t mu_t`` with ``mu_{t+1} = P_pi^T mu_t``.
     """
-    P = mdp.policy_sparse(pairs)
+    P = mdp.policy_sparse(_check_pairs(mdp, pairs))
     mu0 = mdp.initial.cpu().numpy()
     if mdp.horizon is None:
         A = sp.identity(mdp.num_states, format="csc") - mdp.discount * P.T.tocsc()
@@ -84,6 +116,8 @@ def policy_values(mdp: StructuredMDP, pairs: torch.Tensor, reward: torch.Tensor)
     the value at time 0, ``V^0`` of the recursion ``V^H = 0``,
     ``V^t = r_pi + gamma P_pi V^{t+1}``.
     """
+    pairs = _check_pairs(mdp, pairs)
+    reward = _per_item("reward", reward, mdp.num_pairs, "state-action pair", mdp.device)
     r_pi = reward[pairs]
     if mdp.horizon is None:
         A = torch.eye(mdp.num_states, dtype=reward.dtype, device=reward.device)
@@ -144,7 +178,7 @@ def _batched_occupancy(mdp: StructuredMDP, pair_batch: torch.Tensor, chunk_bytes
                 d = d + mdp.discount**t * mu
                 mu = torch.einsum("bs,bst->bt", mu, Pm)
             out.append(d)
-    return torch.cat(out) if out else torch.zeros(0, S, dtype=torch.float64)
+    return torch.cat(out) if out else torch.zeros(0, S, dtype=torch.float64, device=mdp.device)
 
 
 @dataclass(frozen=True)
@@ -171,7 +205,9 @@ def policy_scores(
     if policies.dim() == 1:
         policies = policies[None]
     pairs = torch.stack([mdp.policy_pairs(p) for p in policies])
-    return _Explicit.build(mdp, pairs).scores(reward, edge_weights)
+    reward = _per_item("reward", reward, mdp.num_pairs, "state-action pair", mdp.device)
+    w = _per_item("edge_weights", edge_weights, mdp.num_edges, "edge", mdp.device)
+    return _Explicit.build(mdp, pairs).scores(reward, w)
 
 
 # ---------------------------------------------------------------------------- enumeration
@@ -261,13 +297,21 @@ class PolicyNeighbourhood:
     ) -> None:
         if policy_set not in POLICY_SETS:
             raise ValueError(f"policy_set: expected one of {POLICY_SETS}, got {policy_set!r}")
+        if policy_set == "sampled":
+            if isinstance(num_samples, bool) or int(num_samples) != num_samples or num_samples < 1:
+                raise ValueError(f"num_samples: expected an integer >= 1, got {num_samples!r}")
+            if isinstance(deviations, bool) or int(deviations) != deviations or deviations < 1:
+                raise ValueError(f"deviations: expected an integer >= 1, got {deviations!r}")
         self.mdp, self.policy_set = mdp, policy_set
         self.pairs = mdp.policy_pairs(policy)
         self.actions = mdp.pair_action[self.pairs]
         if states is None:
             dev_states = np.arange(mdp.num_states)
         else:
-            dev_states = np.unique(np.asarray(states, dtype=np.int64))
+            raw = np.asarray(states.detach().cpu() if isinstance(states, torch.Tensor) else states)
+            if raw.ndim != 1 or (raw.size and raw.dtype.kind not in "iu"):
+                raise ValueError(f"states: expected a 1-D array of integer states, got {raw.dtype} {raw.shape}")
+            dev_states = np.unique(raw.astype(np.int64))
             if dev_states.size and (dev_states.min() < 0 or dev_states.max() >= mdp.num_states):
                 raise ValueError(f"states: indices must lie in [0, {mdp.num_states})")
         self.states = dev_states
@@ -387,8 +431,12 @@ class PolicyNeighbourhood:
         return Vs[t, self.nb_state], Q
 
     def deviation_scores(self, reward: torch.Tensor, edge_weights: torch.Tensor) -> torch.Tensor:
-        """``score(pi') - score(pi)`` (N,) for every other policy ``pi'`` of the set."""
-        self._check(reward, edge_weights)
+        """``score(pi') - score(pi)`` (N,) for every other policy ``pi'`` of the set.
+
+        Raises:
+            ValueError: ``reward`` is not a finite (P,) vector or ``edge_weights`` a finite (E,) one.
+        """
+        reward, edge_weights = self._check(reward, edge_weights)
         if self._explicit is not None:
             base = (self.occupancy * reward[self.pairs]).sum() + self.agree @ edge_weights
             return self._explicit.scores(reward, edge_weights) - base
@@ -404,17 +452,10 @@ class PolicyNeighbourhood:
         dev = self.deviation_scores(reward, edge_weights)
         return -torch.logsumexp(torch.cat([dev.new_zeros(1), dev]), 0)
 
-    def _check(self, reward: torch.Tensor, edge_weights: torch.Tensor) -> None:
-        if reward.shape != (self.mdp.num_pairs,):
-            raise ValueError(
-                f"reward: expected one value per state-action pair, shape ({self.mdp.num_pairs},), "
-                f"got {tuple(reward.shape)}"
-            )
-        if edge_weights.shape != (self.mdp.num_edges,):
-            raise ValueError(
-                f"edge_weights: expected one weight per edge, shape ({self.mdp.num_edges},), got "
-                f"{tuple(edge_weights.shape)}"
-            )
+    def _check(self, reward: ArrayLike, edge_weights: ArrayLike) -> tuple[torch.Tensor, torch.Tensor]:
+        mdp = self.mdp
+        return (_per_item("reward", reward, mdp.num_pairs, "state-action pair", mdp.device),
+                _per_item("edge_weights", edge_weights, mdp.num_edges, "edge", mdp.device))
 
 
 def policy_log_prob(
@@ -453,11 +494,22 @@ def policy_log_prob(
     reward = mdp.features @ theta
     w = mdp.edge_features @ lam
     if policy_set == "all" and kwargs.get("states") is None:
+        unknown = set(kwargs) - {"states", "max_policies", "factorise"}
+        if unknown:
+            raise ValueError(f"policy_log_prob: unknown options {sorted(unknown)} for policy_set='all'")
         pairs = mdp.policy_pairs(policy)
         score = _Explicit.build(mdp, pairs[None]).scores(reward, w)[0]
-        log_z = log_partition_all(mdp, reward, w, max_policies=kwargs.get("max_policies", 2**16))
-        return float(score - log_z)
-    return float(PolicyNeighbourhood(mdp, policy, policy_set, **kwargs)(reward, w))
+        log_z = log_partition_all(mdp, reward, w, factorise=kwargs.get("factorise", True),
+                                  max_policies=kwargs.get("max_policies", 2**16))
+        out = float(score - log_z)
+    else:
+        out = float(PolicyNeighbourhood(mdp, policy, policy_set, **kwargs)(reward, w))
+    if not math.isfinite(out):
+        raise ValueError(
+            f"policy_log_prob: log P = {out} overflowed; reward_weights {theta.tolist()} and "
+            f"edge_weights {lam.tolist()} are too large for float64 scores"
+        )
+    return out
 
 
 def _as_weights(name: str, value: ArrayLike, size: int, device) -> torch.Tensor:

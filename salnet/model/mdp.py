@@ -71,7 +71,10 @@ def _as_long_tensor(value: ArrayLike) -> torch.Tensor:
 def _to_index(name: str, value: ArrayLike) -> np.ndarray:
     if isinstance(value, torch.Tensor):
         value = value.detach().cpu().numpy()
-    arr = np.asarray(value)
+    try:
+        arr = np.asarray(value)
+    except ValueError as exc:  # ragged nested lists
+        raise ValueError(f"{name}: expected a rectangular integer array ({exc})") from None
     if arr.size and arr.dtype.kind not in "iu":
         if arr.dtype.kind == "f" and np.all(np.isfinite(arr)) and np.all(arr == np.round(arr)):
             arr = arr.astype(np.int64)
@@ -241,6 +244,8 @@ class StructuredMDP:
                 f"pair_state/pair_action: expected two (P,) arrays, got {ps.shape} and {pa.shape}"
             )
         P = len(ps)
+        if P == 0:
+            raise ValueError("pair_state: expected at least one state-action pair, got none")
         S = int(ps.max()) + 1 if num_states is None else int(num_states)
         A = int(pa.max()) + 1 if num_actions is None else int(num_actions)
         if P and (ps.min() < 0 or ps.max() >= S):
@@ -421,7 +426,8 @@ class StructuredMDP:
         if np.any(mu0 < 0):
             s = int(np.argmin(mu0))
             raise ValueError(f"initial: negative mass {mu0[s]} at state {s}")
-        if not np.isfinite(initial_scale) or initial_scale <= 0:
+        if not isinstance(initial_scale, (int, float, np.number)) or not np.isfinite(initial_scale) \
+                or initial_scale <= 0:
             raise ValueError(f"initial_scale: expected a positive number, got {initial_scale}")
         if abs(mu0.sum() - initial_scale) > 1e-6 * max(1.0, initial_scale):
             raise ValueError(
@@ -440,7 +446,8 @@ class StructuredMDP:
                     f"{gamma}; pass horizon=H for an undiscounted finite-horizon objective"
                 )
         else:
-            if isinstance(horizon, bool) or int(horizon) != horizon or horizon < 1:
+            if isinstance(horizon, bool) or not isinstance(horizon, (int, np.integer, float)) \
+                    or not np.isfinite(horizon) or int(horizon) != horizon or horizon < 1:
                 raise ValueError(f"horizon: expected an integer >= 1 or None, got {horizon!r}")
             horizon = int(horizon)
             if not 0.0 <= gamma <= 1.0:

@@ -7,7 +7,8 @@ import logging
 import numpy as np
 import pytest
 import torch
-from tabular import random_tabular
+from scipy.special import logsumexp
+from tabular import all_policies, brute_score, random_tabular
 
 from salnet import StructuredMDP
 from salnet.learning import Demonstration, learn, separating_direction
@@ -83,17 +84,27 @@ def test_separability_is_detected_and_the_prior_bounds_the_weights(grid, caplog)
     assert norms[0] < norms[1] < norms[2]  # weaker prior, larger weights; none -> unbounded growth
 
 
-def test_separating_direction_is_a_real_direction_of_ascent(rng):
-    # non-separable: a random expert in a random MDP (some deviations always beat it)
-    T, phi, edges, mu0 = random_tabular(rng, 5, 3, 2)
-    mdp = StructuredMDP(T, phi, edges, mu0, 0.9)
-    model = learn(mdp, Demonstration.full(mdp, rng.integers(0, 3, size=5)), l2=0.0)
+def test_separating_direction_is_a_real_direction_of_ascent():
+    # Not separable by construction: one state whose expert action has features (0, 0) strictly
+    # inside the hull of the alternatives' (+-1, 0), (0, +-1): every direction makes some
+    # deviation more likely, so the MLE exists (theta = 0 by symmetry).
+    phi = np.array([[[0.0, 0.0], [1, 0], [-1, 0], [0, 1], [0, -1]]])
+    mdp = StructuredMDP(np.ones((1, 5, 1)), phi, np.zeros((0, 2), int), [1.0], 0.5)
+    model = learn(mdp, Demonstration.full(mdp, [0]), l2=0.0, tol_grad=1e-10)
     assert model.separable is False and model.result.converged
+    np.testing.assert_allclose(model.theta.numpy(), 0, atol=1e-6)
     # separable by construction: deviation scores G x with G = -I
     G = -torch.eye(3, dtype=torch.float64)
     x = separating_direction(lambda v: G @ v, 3)
     assert x is not None and np.all(G.numpy() @ x <= 1e-9) and np.any(G.numpy() @ x < -1e-6)
     assert separating_direction(lambda v: torch.cat([G @ v, -G @ v]), 3) is None
+
+
+def test_separability_is_unknown_when_the_check_is_skipped(grid, caplog):
+    _, _, mdp, expert = grid
+    with caplog.at_level(logging.WARNING):
+        model = learn(mdp, Demonstration.full(mdp, expert), check_separable=False)
+    assert model.separable is None and model.summary()["separable"] is None
 
 
 def test_logistic_regression_optimum_satisfies_its_own_stationarity(rng):
@@ -122,14 +133,74 @@ def test_representer_linear_kernel_equals_primal(rng):
     np.testing.assert_allclose(dual.lam.detach().numpy(), primal.lam.detach().numpy(), atol=1e-6)
 
 
+def _np_kernel(kind, x, y):
+    if kind == "quadratic":
+        return (x @ y.T + 1.0) ** 2
+    if kind == "rbf":
+        return np.exp(-((x[:, None] - y[None]) ** 2).sum(-1) / 2.0)
+    return (x[:, None] == y[None]).sum(-1).astype(float)  # hamming: agreeing coordinates
+
+
+def _brute_nll(T, phi, edges, mu0, gamma, pi, reward_table, lam, policy_set):
+    """-log P(pi) by re-solving every policy of the set (numpy), reward given per (s, a)."""
+    S, A = reward_table.shape
+    score = lambda p: brute_score(T, reward_table[..., None], edges, mu0, gamma, [1.0], lam, p)
+    if policy_set == "all":
+        members = all_policies(S, A)
+    else:
+        members = [pi]
+        for s in range(S):
+            for a in range(A):
+                if a != pi[s]:
+                    q = pi.copy()
+                    q[s] = a
+                    members.append(q)
+    return -(score(pi) - logsumexp([score(p) for p in members]))
+
+
+def _fd_grad(f, x, h=1e-6):
+    return np.array([(f(x + h * e) - f(x - h * e)) / (2 * h) for e in np.eye(len(x))])
+
+
+@pytest.mark.parametrize("policy_set", ["one_state", "all"])
+def test_sal_optimum_is_stationary_for_the_brute_force_posterior(rng, policy_set):
+    """At the learned (theta, lambda), the gradient of an independently computed Eq. 3 negative
+    log-posterior (every policy of the set re-solved in numpy) vanishes."""
+    S, A, K, gamma, l2 = 4, 2, 2, 0.8, 0.3
+    T, phi, edges, mu0 = random_tabular(rng, S, A, K)
+    mdp = StructuredMDP(T, phi, edges, mu0, gamma)
+    pi = rng.integers(0, A, size=S)
+    model = learn(mdp, Demonstration.full(mdp, pi), policy_set=policy_set, l2=l2, tol_grad=1e-10)
+    x = np.concatenate([model.theta.numpy(), model.lam.numpy()])
+
+    def posterior(v):
+        return _brute_nll(T, phi, edges, mu0, gamma, pi, phi @ v[:K], v[K:], policy_set) + 0.5 * l2 * v @ v
+
+    np.testing.assert_allclose(_fd_grad(posterior, x), 0, atol=1e-5)
+
+
 @pytest.mark.parametrize("kernel", ["quadratic", "rbf", "hamming"])
-def test_nonlinear_kernels_learn_and_improve_the_likelihood(rng, kernel):
-    T, phi, edges, mu0 = random_tabular(rng, 5, 3, 4)
+def test_kernel_reward_optimum_is_stationary_for_the_brute_force_posterior(rng, kernel):
+    """Representer weights alpha: gradient of the numpy posterior with R = K(phi, support) alpha
+    and prior l2/2 alpha^T K_ss alpha vanishes at the learned alpha."""
+    S, A, K, gamma, l2 = 4, 2, 3, 0.8, 0.2
+    T, phi, edges, mu0 = random_tabular(rng, S, A, K)
     phi = (phi > 0).astype(float) if kernel == "hamming" else phi
-    mdp = StructuredMDP(T, phi, edges, mu0, 0.9)
-    demo = Demonstration.full(mdp, rng.integers(0, 3, size=5))
-    model = learn(mdp, demo, reward_kernel=kernel, l2=0.1)
-    assert model.result.history[-1]["objective"] < model.result.history[0]["objective"]
+    mdp = StructuredMDP(T, phi, edges, mu0, gamma)
+    pi = rng.integers(0, A, size=S)
+    model = learn(mdp, Demonstration.full(mdp, pi), method="maxent", reward_kernel=kernel,
+                  l2=l2, tol_grad=1e-10)
+    support = model.reward.support.numpy()
+    Kx = _np_kernel(kernel, phi.reshape(S * A, K), support)
+    Kss = _np_kernel(kernel, support, support)
+    alpha = model.reward.weights.detach().numpy()
+
+    def posterior(a):
+        table = (Kx @ a).reshape(S, A)
+        return _brute_nll(T, phi, np.zeros((0, 2), int), mu0, gamma, pi, table, [0.0], "one_state") \
+            + 0.5 * l2 * a @ Kss @ a
+
+    np.testing.assert_allclose(_fd_grad(posterior, alpha), 0, atol=1e-5)
     with pytest.raises(ValueError, match="primal weights exist for the linear kernel only"):
         _ = model.theta
 

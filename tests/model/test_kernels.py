@@ -42,6 +42,12 @@ def test_kernel_errors():
         KernelReward(torch.zeros(2, 3), "cosine")
     with pytest.raises(ValueError, match="non-empty"):
         KernelReward(torch.zeros(0, 3))
+    with pytest.raises(ValueError, match="binary"):
+        hamming_kernel(torch.tensor([[2.0, 0.0]]), torch.tensor([[1.0, 0.0]]))
+    with pytest.raises(ValueError, match="kernel_params"):
+        KernelReward(torch.zeros(2, 3), "rbf", {"sgima": 1.0})
+    with pytest.raises(ValueError, match=r"features: expected shape \(N, 3\)"):
+        LinearReward(3)(torch.zeros(4, 2))
 
 
 def test_linear_representer_equals_primal(rng):

@@ -152,6 +152,8 @@ def test_component_factorisation_agrees_with_joint(rng):
     T[0, 0] = 0.5 * T[0, 0] + 0.5 * np.eye(2 * S1)[S1]
     merged = StructuredMDP(T, phi, edges, np.ones(2 * S1) / (2 * S1), 0.9)
     assert weakly_connected_components(merged)[0] == 1
+    np.testing.assert_allclose(float(log_partition_all(merged, reward, w, factorise=True)),
+                               float(log_partition_all(merged, reward, w, factorise=False)), atol=1e-10)
 
 
 def test_all_policy_limit_is_enforced(rng):
@@ -199,3 +201,37 @@ def test_policy_log_prob_rejects_bad_weights_and_policies(rng):
         policy_log_prob(mdp, [0, 0], [1.0, 0.0], [0.0])
     with pytest.raises(ValueError, match="policy_set"):
         policy_log_prob(mdp, [0, 0, 0], [1.0, 0.0], [0.0], "every")
+
+
+def test_neighbourhood_inputs_are_validated(rng):
+    T, phi, edges, mu0 = random_tabular(rng, 4, 2, 2)
+    mdp = StructuredMDP(T, phi, edges, mu0, 0.9)
+    hood = PolicyNeighbourhood(mdp, [0, 1, 0, 1])
+    w = torch.zeros(mdp.num_edges, dtype=torch.float64)
+    r = torch.zeros(mdp.num_pairs, dtype=torch.float64)
+    # float32 and numpy inputs are converted, not crashed on
+    assert float(hood(r.float(), w)) == pytest.approx(float(hood(r.numpy(), w.numpy())))
+    with pytest.raises(ValueError, match="reward: entry 3 is nan"):
+        hood(torch.where(torch.arange(mdp.num_pairs) == 3, torch.nan, r), w)
+    with pytest.raises(ValueError, match=r"reward: expected one value per state-action pair, shape \(8,\)"):
+        hood(r[:5], w)
+    with pytest.raises(ValueError, match="edge_weights"):
+        hood(r, w[:1])
+    with pytest.raises(ValueError, match="reward"):
+        policy_values(mdp, mdp.policy_pairs([0, 1, 0, 1]), r[:5])
+    with pytest.raises(ValueError, match="pairs"):
+        occupancy(mdp, torch.tensor([0, 1]))
+    with pytest.raises(ValueError, match="pairs\\[s\\] must be a pair of state s"):
+        occupancy(mdp, torch.tensor([0, 0, 4, 6]))
+    with pytest.raises(ValueError, match="num_samples"):
+        PolicyNeighbourhood(mdp, [0, 1, 0, 1], "sampled", num_samples=0)
+    with pytest.raises(ValueError, match="deviations"):
+        PolicyNeighbourhood(mdp, [0, 1, 0, 1], "sampled", deviations=0)
+    with pytest.raises(ValueError, match="states: expected a 1-D array of integer"):
+        PolicyNeighbourhood(mdp, [0, 1, 0, 1], states=[0.7, 1.2])
+    with pytest.raises(ValueError, match="unknown options"):
+        policy_log_prob(mdp, [0, 1, 0, 1], [1, 1], [1], "all", bogus_typo=3)
+    with pytest.raises(ValueError, match="overflowed"):
+        policy_log_prob(mdp, [0, 1, 0, 1], [1e308, 1e308], [0.0], "all")
+    assert policy_log_prob(mdp, [0, 1, 0, 1], [1, 1], [1], "all", factorise=False) == pytest.approx(
+        policy_log_prob(mdp, [0, 1, 0, 1], [1, 1], [1], "all"))

@@ -107,6 +107,14 @@ def test_more_validation_errors(tiny):
         StructuredMDP(np.full((4, 3), 9), phi, e, mu, 0.9)
     with pytest.raises(ValueError, match="initial_scale"):
         StructuredMDP(T, phi, e, mu, 0.9, initial_scale=0)
+    with pytest.raises(ValueError, match="initial_scale"):
+        StructuredMDP(T, phi, e, mu, 0.9, initial_scale="a")
+    with pytest.raises(ValueError, match="horizon"):
+        StructuredMDP(T, phi, e, mu, 1.0, horizon=float("inf"))
+    with pytest.raises(ValueError, match="edges: expected a rectangular"):
+        StructuredMDP(T, phi, [[0, 1], [2]], mu, 0.9)
+    with pytest.raises(ValueError, match="at least one state-action pair"):
+        StructuredMDP.from_pairs([], [], np.zeros(0, int), np.zeros((0, 1)), [], [1.0], 0.5)
     assert StructuredMDP(T, phi, e, mu * 4, 0.9, initial_scale=4).initial.sum() == pytest.approx(4)
     mdp = StructuredMDP(T, phi, e, mu, 0.9)
     with pytest.raises(ValueError, match="outside"):
