@@ -401,12 +401,17 @@ def evaluate_gridworld(
         name = _map_label(layout, map_ref)
         for p in levels:
             means, exacts, plan_secs, returns = [], [], [], []
+            min_edge_weight = float("inf")
             for d in range(noise_draws):
                 key = _draw_key(seed, name, p, d)
                 rng = np.random.default_rng(key)
                 phi2 = gw.add_noise(layout, p, rng, amplitude=amplitude, mode=mode, pool=pool)
                 mdp = gw.make_gridworld_mdp(layout, phi2=phi2, slip=slip, start=start)
                 plan = _plan(model, mdp, planner, planner_options, plan_horizon, plan_discount)
+                if mdp.num_edges:
+                    with torch.no_grad():
+                        min_edge_weight = min(min_edge_weight,
+                                              float(model.edge_weights_of(mdp).min()))
                 policy = plan.policy[:trial_length]
                 r_true = gw.true_reward(layout, mdp, true_weights=true_weights)
                 gen = torch.Generator().manual_seed(
@@ -436,6 +441,8 @@ def evaluate_gridworld(
                 "plan_seconds": float(np.mean(plan_secs)),
                 "num_trials": len(pooled),
                 "noise_draws": noise_draws,
+                # negative learned edge weights are planned as 0 (Potts planners need w >= 0)
+                "edge_weights_clipped": bool(min_edge_weight < 0),
             }
             out.records.append(rec)
             logger.info("%s %s noise %.0f%%: %.4f +- %.4f (exact %.4f)", label, name,
