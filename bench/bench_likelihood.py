@@ -14,24 +14,13 @@ from __future__ import annotations
 
 import argparse
 import logging
-import statistics
-import time
 
 import torch
+from _timing import median_time
 
 from salnet.envs import gridworld as gw
 from salnet.learning import Demonstration, learn
 from salnet.model.likelihood import PolicyNeighbourhood, _batched_occupancy
-
-
-def median_time(fn, repeats: int) -> float:
-    fn()  # warm-up
-    times = []
-    for _ in range(repeats):
-        t = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t)
-    return statistics.median(times)
 
 
 def main() -> None:
@@ -48,7 +37,7 @@ def main() -> None:
     theta = torch.tensor([1.2, -18.0], dtype=torch.float64, requires_grad=True)
     lam = torch.tensor([0.28], dtype=torch.float64, requires_grad=True)
 
-    build = median_time(lambda: PolicyNeighbourhood(mdp, expert, "one_state"), args.repeats)
+    build = median_time(lambda: PolicyNeighbourhood(mdp, expert, "one_state"), args.repeats)[0]
     hood = PolicyNeighbourhood(mdp, expert, "one_state")
 
     def fast():
@@ -73,12 +62,12 @@ def main() -> None:
 
     assert abs(float(fast().detach()) - float(naive().detach())) < 1e-8, "fast and naive disagree"
     print("checked fast == naive", flush=True)
-    t_fast = median_time(fast, args.repeats * 10)
-    t_naive = median_time(naive, max(3, args.repeats // 2))
+    t_fast = median_time(fast, args.repeats * 10)[0]
+    t_naive = median_time(naive, max(3, args.repeats // 2))[0]
     demo = Demonstration.full(mdp, expert)
-    learn_sal = median_time(lambda: learn(mdp, demo, method="sal", check_separable=False), args.repeats)
-    learn_me = median_time(lambda: learn(mdp, demo, method="maxent", check_separable=False), args.repeats)
-    learn_sal_lp = median_time(lambda: learn(mdp, demo, method="sal"), args.repeats)
+    learn_sal = median_time(lambda: learn(mdp, demo, method="sal", check_separable=False), args.repeats)[0]
+    learn_me = median_time(lambda: learn(mdp, demo, method="maxent", check_separable=False), args.repeats)[0]
+    learn_sal_lp = median_time(lambda: learn(mdp, demo, method="sal"), args.repeats)[0]
     print(f"10x25 gridworld: S={mdp.num_states}, neighbours={hood.num_deviations}, torch threads={args.threads}")
     print(f"{'what':48s} {'median s':>10s} {'ratio':>10s}")
     print(f"{'likelihood+grad, naive re-solve (baseline)':48s} {t_naive:10.5f} {1.0:10.1f}")

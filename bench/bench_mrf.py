@@ -13,25 +13,13 @@ with standard-normal scores and a uniform edge weight, next to icm and
 from __future__ import annotations
 
 import argparse
-import statistics
-import time
-from collections.abc import Callable
 
 import maxflow.fastmin
 import numpy as np
+from _timing import median_time
 
 from salnet.model.graphs import grid_edges
 from salnet.planning.mrf import alpha_expansion, icm, potts_energy
-
-
-def median_time(fn: Callable[[], np.ndarray], repeats: int) -> tuple[float, np.ndarray]:
-    """Returns the median wall time of ``fn()`` over ``repeats`` runs and its last result."""
-    times, result = [], None
-    for _ in range(repeats):
-        start = time.perf_counter()
-        result = fn()
-        times.append(time.perf_counter() - start)
-    return statistics.median(times), result
 
 
 def bench_grid(height: int, width: int, n_labels: int, weight: float, repeats: int,

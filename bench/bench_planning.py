@@ -12,12 +12,11 @@ intended move w.p. 0.95, else one of the 4 moves uniformly (clipped at the borde
 from __future__ import annotations
 
 import argparse
-import statistics
-import time
 
 import numpy as np
 import scipy.sparse as sp
 import torch
+from _timing import median_time
 
 from salnet.evaluation import simulate
 from salnet.model.graphs import grid_edges
@@ -62,15 +61,6 @@ def slip_gridworld(height: int, width: int, rng: np.random.Generator, slip: floa
     return mdp, reward, torch.full((mdp.num_edges,), 0.28)
 
 
-def median_time(fn, repeats: int) -> float:
-    times = []
-    for _ in range(repeats):
-        t = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t)
-    return statistics.median(times)
-
-
 def bench_planning(height: int, width: int, horizon: int, repeats: int, planners: list[str]):
     mdp, reward, w = slip_gridworld(height, width, np.random.default_rng(0))
     print(f"\n{height}x{width} grid: {mdp}, H={horizon}")
@@ -78,7 +68,7 @@ def bench_planning(height: int, width: int, horizon: int, repeats: int, planners
     for name in planners:
         planner = make_planner(name, discount=1.0)
         planner.plan(mdp, reward, w, horizon)  # warm-up
-        times[name] = median_time(lambda p=planner: p.plan(mdp, reward, w, horizon), repeats)
+        times[name] = median_time(lambda p=planner: p.plan(mdp, reward, w, horizon), repeats)[0]
         res = planner.plan(mdp, reward, w, horizon)
         print(f"  {name:16s} median {times[name] * 1e3:9.2f} ms   "
               f"x{times[name] / times['greedy']:7.1f} greedy   "
@@ -95,7 +85,7 @@ def bench_rollout(mdp, reward, horizon: int, trials: int, repeats: int) -> None:
                         generator=torch.Generator().manual_seed(0))
 
     fn()
-    t = median_time(fn, repeats)
+    t = median_time(fn, repeats)[0]
     res = fn()
     print(f"\nrollout: {trials} trials x {horizon} steps on S={mdp.num_states}: median "
           f"{t * 1e3:.1f} ms, mean return {res.mean:.4f} +- {res.stderr:.4f}")
