@@ -377,7 +377,7 @@ class Planner(ABC):
             pairs[t], values[t], energies[t] = pi, q[pi], _energy(prob, q, pi)
             logger.debug("%s t=%d energy %.9g", self.name, t, energies[t])
         seconds = time.perf_counter() - start
-        logger.info("%s planned H=%d, S=%d in %.3f s", self.name, H, S, seconds)
+        logger.debug("%s planned H=%d, S=%d in %.3f s", self.name, H, S, seconds)
         device = mdp.device
         return PlanResult(
             policy=torch.as_tensor(prob.pair_action[pairs], device=device),
