@@ -1,4 +1,5 @@
-"""Train a reward (and edge) model on the gridworld of sec. 4.1 (Boularias et al. 2012).
+"""Train a reward (and edge) model on the gridworld of sec. 4.1 or, with ``env=grasp``, on the
+training object of the grasping experiment of sec. 4.2 (Boularias et al. 2012).
 
 Thin Hydra wrapper around :func:`train`: ``conf/train.yaml`` is validated against
 :class:`salnet.experiments.schema.TrainConfig`, then :func:`train` builds the objects, calls the
@@ -10,8 +11,15 @@ library and writes, under Hydra's run directory,
   figure over the training map);
 * with ``evaluate_after=true`` the outputs of ``evaluate.py`` (``results.json``, ...).
 
+With ``env=grasp`` (methods ``sal``, ``maxent``, ``amn``, ``logreg``): ``checkpoint.pt``
+(:func:`salnet.experiments.grasp.save_grasp_checkpoint`), ``metrics.json``, the Table 2 picture
+``q0_<method>_train_<family>.png`` (training points coloured by the learned t = 0 Q-value) and
+TensorBoard ``train/objective``, ``train/grad_norm``, ``train/iterations``, ``train/seconds``,
+``train/q0``; ``evaluate_after=true`` then runs Fig. 4 on this one model.
+
 Examples:
     python train.py method=maxent trainer.max_iter=50
+    python train.py env=grasp method=amn
     python train.py -m experiment=fig2 hydra/launcher=joblib
 """
 
@@ -31,6 +39,14 @@ from omegaconf import DictConfig, OmegaConf
 from evaluate import make_writer, run_evaluation
 from salnet.experiments.checkpoint import save_checkpoint
 from salnet.experiments.gridworld import train_gridworld, training_policy
+from salnet.experiments.grasp import (
+    evaluate_grasp,
+    log_image,
+    save_grasp_checkpoint,
+    table2_picture,
+    train_grasp,
+    training_scene,
+)
 from salnet.experiments.schema import TrainConfig, register_configs
 
 logger = logging.getLogger(__name__)
@@ -40,6 +56,8 @@ register_configs()
 
 def train(cfg: TrainConfig, output_dir: str | Path) -> dict[str, Any]:
     """Trains, logs and saves one model into ``output_dir``; returns the metrics."""
+    if cfg.env.name not in ("gridworld", "grasp"):
+        raise ValueError(f"env.name: expected 'gridworld' or 'grasp', got {cfg.env.name!r}")
     out = Path(output_dir)
     out.mkdir(parents=True, exist_ok=True)
     writer = make_writer(cfg.logger, out)
@@ -48,6 +66,8 @@ def train(cfg: TrainConfig, output_dir: str | Path) -> dict[str, Any]:
         writer.add_text("config", "```\n" + OmegaConf.to_yaml(config) + "\n```")
     env, m, t = cfg.env, cfg.method, cfg.trainer
     try:
+        if env.name == "grasp":
+            return train_grasp_run(cfg, out, writer=writer, config=config)
         model, metrics = train_gridworld(
             map_name=env.train_map, method=m.name, l2=m.l2,
             fixed_goal_weight=m.fixed_goal_weight, policy_set=m.policy_set,
@@ -95,6 +115,53 @@ def train(cfg: TrainConfig, output_dir: str | Path) -> dict[str, Any]:
     finally:
         if writer is not None:
             writer.close()
+    return metrics
+
+
+def train_grasp_run(cfg: TrainConfig, out: Path, *, writer=None,
+                    config: dict[str, Any] | None = None) -> dict[str, Any]:
+    """``env=grasp``: trains ``cfg.method`` on the training object and writes its outputs.
+
+    ``method.fixed_goal_weight`` / ``policy_set`` and ``planner`` do not apply (the grasp
+    rewards are kernel models; planning is alpha-expansion over the horizon-3 MDP).
+    """
+    g, m, t = cfg.env.grasp, cfg.method, cfg.trainer
+    if g is None:
+        raise ValueError("env=grasp needs the env.grasp settings (conf/env/grasp.yaml)")
+    scene, grasps = training_scene(train_family=g.train_family, train_seed=g.train_seed,
+                                   n_points=g.n_points, n_orient=g.n_orient, n_demos=g.n_demos)
+    gm, metrics = train_grasp(m.name, scene, grasps, l2=m.l2, k_points=g.k_points,
+                              k_orient=g.k_orient, kernel_c=g.kernel_c,
+                              roll_heuristic=g.roll_heuristic, max_iter=t.max_iter)
+    metrics["demo_grasps"] = [list(x) for x in grasps]
+    save_grasp_checkpoint(out / "checkpoint.pt", gm, kernel_c=g.kernel_c, config=config)
+    picture = out / f"q0_{m.name}_train_{g.train_family}.png"
+    ev = table2_picture(gm, scene, picture, f"{m.name} (training {g.train_family})")
+    metrics["train_grasp"] = None if ev["roll"] is None else [ev["point"], ev["roll"]]
+    metrics["train_grasp_success"] = ev["success"]
+    (out / "metrics.json").write_text(json.dumps(metrics, indent=2))
+    if writer is not None:
+        for key in ("objective", "grad_norm", "iterations"):
+            if metrics[key] is not None:
+                writer.add_scalar(f"train/{key}", metrics[key], 0)
+        writer.add_scalar("train/seconds", metrics["train_seconds"], 0)
+        log_image(writer, "train/q0", picture)
+        writer.add_hparams(
+            {"env": "grasp", "method": m.name, "l2": m.l2, "train_family": g.train_family,
+             "train_seed": g.train_seed, "n_points": g.n_points},
+            {"hparam/objective": metrics["objective"] or 0.0,
+             "hparam/train_grasp_success": float(ev["success"])},
+            run_name=".",
+        )
+    logger.info("metrics: %s", metrics)
+    if cfg.evaluate_after:
+        res = evaluate_grasp(
+            {m.name: gm}, test_families=g.test_families, n_test_objects=g.n_test_objects,
+            views_per_object=g.views_per_object, n_points=g.n_points, n_orient=g.n_orient,
+            seed=cfg.seed, out_dir=out, writer=writer, progress=t.progress, plots=g.plots,
+        )
+        metrics["eval_success"] = {r["family"]: r["rate"] for r in res["summary"]}
+        (out / "metrics.json").write_text(json.dumps(metrics, indent=2))
     return metrics
 
 

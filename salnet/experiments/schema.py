@@ -10,7 +10,8 @@ Groups (``conf/<group>/<option>.yaml``) and the field they fill:
 ==========  =====================  ======================================================
 group       dataclass              what it holds
 ==========  =====================  ======================================================
-env         :class:`EnvConfig`     training map, dynamics, expert, learning MDP
+env         :class:`EnvConfig`     training map, dynamics, expert, learning MDP; with
+                                   ``env=grasp`` the :class:`GraspEnvConfig` in ``env.grasp``
 method      :class:`MethodConfig`  Table 1 row (or MCE IRL), prior, normalisation
 planner     :class:`PlannerConfig` Algorithm 2 inference, planning horizon and discount
 trainer     :class:`TrainerConfig` L-BFGS stopping rules, separability check
@@ -29,6 +30,7 @@ __all__ = [
     "EnvConfig",
     "EvalConfig",
     "EvaluateConfig",
+    "GraspEnvConfig",
     "LoggerConfig",
     "MethodConfig",
     "NoiseConfig",
@@ -40,13 +42,66 @@ __all__ = [
 ]
 
 
+@dataclass
+class GraspEnvConfig:
+    """The grasping experiment of sec. 4.2 (``env=grasp`` fills ``env.grasp``).
+
+    ``train.py env=grasp`` trains ``method`` on the training object; ``evaluate.py env=grasp``
+    runs the Fig. 4 protocol (retraining ``eval_methods`` unless ``checkpoints`` are given).
+
+    Attributes:
+        train_family: family of the single training object (``mug``, ``pitcher``, ``pot``,
+            ``bucket``).
+        train_seed: seed of the training object, its view and the demonstrated grasps.
+        n_points: candidate points per cloud (training and test).
+        n_orient: hand rolls per point (training and test).
+        k_points: Euclidean kNN over points of the structure graph (paper: 6).
+        k_orient: angular kNN over rolls (paper: 2; the only value the library supports).
+        n_demos: demonstrated successful grasps (paper: 6).
+        roll_heuristic: roll rule of ``amn`` / ``logreg``: ``fewest_collisions`` or ``pca``.
+        kernel_c: offset of the quadratic kernel of R1.
+        test_families: families of the novel test objects (Fig. 4).
+        n_test_objects: objects per test family.
+        views_per_object: clouds (camera poses) per test object.
+        eval_methods: methods ``evaluate.py`` retrains and compares when no ``checkpoints``
+            are given.
+        eval_l2: prior strength of that retraining (``train.py`` uses ``method.l2``).
+        eval_max_iter: L-BFGS iterations of that retraining (``train.py``: ``trainer.max_iter``).
+        plots: write Fig. 4 and the Table 2 pictures.
+    """
+
+    train_family: str = "mug"
+    train_seed: int = 0
+    n_points: int = 2000
+    n_orient: int = 8
+    k_points: int = 6
+    k_orient: int = 2
+    n_demos: int = 6
+    roll_heuristic: str = "fewest_collisions"
+    kernel_c: float = 1.0
+    test_families: list[str] = field(
+        default_factory=lambda: ["mug", "pitcher", "pot", "bucket"]
+    )
+    n_test_objects: int = 9
+    views_per_object: int = 3
+    eval_methods: list[str] = field(
+        default_factory=lambda: ["sal", "maxent", "amn", "logreg"]
+    )
+    eval_l2: float = 1e-2
+    eval_max_iter: int = 200
+    plots: bool = True
+
 
 @dataclass
 class EnvConfig:
     """The training environment (``env`` group; paper sec. 4.1).
 
+    The gridworld fields below are used by ``env=gridworld`` only; ``env=grasp`` sets
+    ``name: grasp`` and fills :attr:`grasp` (the gridworld fields then keep their defaults and
+    are ignored).
+
     Attributes:
-        name: environment family (``"gridworld"``).
+        name: environment family, ``"gridworld"`` (sec. 4.1) or ``"grasp"`` (sec. 4.2).
         train_map: a shipped map name (``train``, ``test1``, ``test2``) or a path to an ASCII map.
         slip: probability of a uniformly random move (paper: 5%).
         expert_discount: discount of the value-iteration expert.
@@ -56,6 +111,7 @@ class EnvConfig:
         mu0_scale: ``"states"`` (``mu0 = 1`` on each start state, the paper's) or a number, the
             total initial mass.
         learning_start: training start states, ``"uniform"`` (every state) or ``"free"``.
+        grasp: the grasp experiment's settings (``None`` for the gridworld).
     """
 
     name: str = "gridworld"
@@ -67,6 +123,7 @@ class EnvConfig:
     learning_horizon: int | None = None
     mu0_scale: str = "states"
     learning_start: str = "uniform"
+    grasp: GraspEnvConfig | None = None
 
 
 @dataclass
@@ -223,12 +280,16 @@ class EvaluateConfig:
     """Schema of ``conf/evaluate.yaml``.
 
     Attributes:
-        checkpoint: a ``checkpoint.pt`` of ``train.py``; required unless ``weights.reward`` is set.
+        checkpoint: a ``checkpoint.pt`` of ``train.py``; required unless ``weights.reward`` is set
+            or ``env=grasp``.
+        checkpoints: ``env=grasp`` only: ``checkpoint.pt`` files of ``train.py env=grasp`` (one
+            per method) to compare; empty retrains ``env.grasp.eval_methods`` deterministically.
         seed: noise draws and trial randomness (common random numbers across methods).
         threads: torch intra-op threads (see :class:`TrainConfig`).
     """
 
     checkpoint: str | None = "???"  # OmegaConf's "missing" marker
+    checkpoints: list[str] = field(default_factory=list)
     weights: WeightsConfig = field(default_factory=WeightsConfig)
     env: EnvConfig = field(default_factory=EnvConfig)
     planner: PlannerConfig = field(default_factory=PlannerConfig)

@@ -4,12 +4,26 @@ Pipeline: procedural object with handles (:mod:`objects`) -> single-view noisy p
 cloud by ray casting (:mod:`sensor`) -> per-point normals and scatter-matrix eigenvalues,
 the R1 features (:mod:`features`) -> simplified Barrett hand collision bits, the R2
 features (:mod:`hand`) -> ground-truth grasp success (:mod:`truth`), bundled by
-:func:`make_scene` (:mod:`scene`).
+:func:`make_scene` (:mod:`scene`); the three-step grasp MDP of Fig. 3 and the label MDP of the
+classification baselines (:mod:`mdp`); training, testing, Table 2 and Fig. 4 (:mod:`experiment`).
 
 Units are metres and radians; all randomness comes from an explicit
 ``np.random.Generator``.
 """
 
+from salnet.envs.grasp.experiment import (
+    GRASP_METHODS,
+    GraspModel,
+    evaluate_scene,
+    plot_fig4,
+    plot_q0,
+    roll_heuristic,
+    run_grasp_experiment,
+    stage_reward_model,
+    summarise,
+    train_grasp_method,
+    wilson_interval,
+)
 from salnet.envs.grasp.features import eigen_features, estimate_normals, local_pca
 from salnet.envs.grasp.hand import (
     HandGeometry,
@@ -18,6 +32,14 @@ from salnet.envs.grasp.hand import (
     finger_trajectories,
     roll_angles,
 )
+from salnet.envs.grasp.mdp import (
+    GraspMDP,
+    LabelMDP,
+    build_grasp_mdp,
+    build_label_mdp,
+    grasp_demonstrations,
+    select_demo_grasps,
+)
 from salnet.envs.grasp.objects import FAMILIES, GraspObject, load_object, make_object
 from salnet.envs.grasp.scene import GraspScene, make_scene
 from salnet.envs.grasp.sensor import PointCloud, render_point_cloud, subsample
@@ -25,22 +47,39 @@ from salnet.envs.grasp.truth import grasp_success, nearest_handle
 
 __all__ = [
     "FAMILIES",
+    "GRASP_METHODS",
+    "GraspMDP",
+    "GraspModel",
     "GraspObject",
     "GraspScene",
     "HandGeometry",
+    "LabelMDP",
     "PointCloud",
+    "build_grasp_mdp",
+    "build_label_mdp",
     "closing_direction",
     "collision_bits",
     "eigen_features",
     "estimate_normals",
+    "evaluate_scene",
     "finger_trajectories",
+    "grasp_demonstrations",
     "grasp_success",
     "load_object",
     "local_pca",
     "make_object",
     "make_scene",
     "nearest_handle",
+    "plot_fig4",
+    "plot_q0",
     "render_point_cloud",
     "roll_angles",
+    "roll_heuristic",
+    "run_grasp_experiment",
+    "select_demo_grasps",
+    "stage_reward_model",
     "subsample",
+    "summarise",
+    "train_grasp_method",
+    "wilson_interval",
 ]
