@@ -392,9 +392,12 @@ def solve_binary_scipy(
     if caps is None:
         return np.full(n, trivial_x, dtype=bool)
     source, sink = n, n + 1
-    quantum = scale / 2.0**SCIPY_CAPACITY_BITS
+    # c / q computed as (c / C) * 2**30: dividing by q = C / 2**30 directly underflows to a zero
+    # quantum (and garbage capacities) when C is subnormal.
+    units = np.rint(caps.data / scale * 2.0**SCIPY_CAPACITY_BITS)
+    assert np.all(np.isfinite(units)) and units.max(initial=0) < 2.0**31, "capacity overflow"
     ints = sp.csr_array(
-        (np.rint(caps.data / quantum).astype(np.int32), caps.indices, caps.indptr),
+        (units.astype(np.int32), caps.indices, caps.indptr),
         shape=caps.shape,
     )
     ints.eliminate_zeros()

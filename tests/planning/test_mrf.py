@@ -571,3 +571,11 @@ def test_large_grid_matches_fastmin(backend, rng):
     ours = alpha_expansion(scores, edges, weights, backend=backend)
     assert potts_energy(scores, edges, weights, ours) >= potts_energy(
         scores, edges, weights, theirs) - 1e-6
+
+
+def test_scipy_backend_handles_subnormal_costs():
+    """Found by Hypothesis: a subnormal cost made the quantum q = C / 2**30 underflow to 0."""
+    problem = (np.array([0.0, 0.0]), np.array([-5e-324, 1.0]), np.array([], dtype=np.int64),
+               np.array([], dtype=np.int64), np.array([], dtype=np.float64))
+    x = solve_binary_scipy(*problem)
+    assert binary_energy(*problem, x) <= best_binary_bruteforce(*problem)
