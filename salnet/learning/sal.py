@@ -240,6 +240,12 @@ def learn(
                 f".from_trajectories), got {type(d).__name__}"
             )
     spec = METHODS[method]
+    if spec.myopic and mdp.horizon is not None:
+        logger.warning(
+            "method=%r sets gamma = 0: on this finite-horizon MDP only the t = 0 reward is "
+            "learned (a classifier of the first decision); see the grasp experiment for a label "
+            "problem built for AMN / logistic regression instead", method,
+        )
     train_mdp = with_discount(mdp, 0.0) if spec.myopic else mdp
     if reward_model is not None:
         missing = [a for a in ("design_matrix", "weights", "squared_norm") if not hasattr(reward_model, a)]
