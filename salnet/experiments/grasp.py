@@ -21,7 +21,6 @@ the figures) come from :mod:`salnet.envs.grasp.experiment`; this module adds
 
 from __future__ import annotations
 
-import csv
 import json
 import logging
 import pickle
@@ -37,10 +36,12 @@ from salnet.envs.grasp.experiment import (
     GRASP_METHODS,
     GraspModel,
     evaluate_scene,
+    json_default,
     plot_fig4,
     plot_q0,
     summarise,
     train_grasp_method,
+    write_csv,
 )
 from salnet.envs.grasp.mdp import select_demo_grasps
 from salnet.envs.grasp.objects import make_object
@@ -345,9 +346,9 @@ def evaluate_grasp(
     train_info = {m: {**gm.model.summary(), "seconds": gm.train_seconds} for m, gm in models.items()}
     result = {"config": config, "train": train_info, "summary": summary, "episodes": records,
               "timing": timing}
-    (out / "results.json").write_text(json.dumps(result, indent=1, default=_json_default))
-    _write_rows(out / "results.csv", summary)
-    _write_rows(out / "episodes.csv", records)
+    (out / "results.json").write_text(json.dumps(result, indent=1, default=json_default))
+    write_csv(out / "results.csv", summary)
+    write_csv(out / "episodes.csv", records)
     if plots:
         ordered = [r for r in summary if r["family"] != "all"] + [r for r in summary
                                                                   if r["family"] == "all"]
@@ -374,19 +375,3 @@ def format_summary(summary: Sequence[dict]) -> str:
 
 def _masked_mean(x: np.ndarray, mask: np.ndarray | None) -> float:
     return float(x[mask].mean()) if mask is not None and mask.any() else float("nan")
-
-
-def _json_default(x):
-    if isinstance(x, np.generic):
-        return x.item()
-    if isinstance(x, np.ndarray):
-        return x.tolist()
-    raise TypeError(f"not JSON serialisable: {type(x).__name__}")
-
-
-def _write_rows(path: Path, rows: Sequence[dict]) -> None:
-    with path.open("w", newline="") as fh:
-        if rows:
-            w = csv.DictWriter(fh, fieldnames=list(rows[0]))
-            w.writeheader()
-            w.writerows(rows)

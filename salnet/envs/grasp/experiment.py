@@ -440,9 +440,9 @@ def run_grasp_experiment(
                  for m in methods}}
     result = {"config": config, "train": train_info, "summary": summary, "episodes": records,
               "timing": timing}
-    (out / "results.json").write_text(json.dumps(result, indent=1, default=_json_default))
-    _write_csv(out / "results.csv", summary)
-    _write_csv(out / "episodes.csv", records)
+    (out / "results.json").write_text(json.dumps(result, indent=1, default=json_default))
+    write_csv(out / "results.csv", summary)
+    write_csv(out / "episodes.csv", records)
     if plots:
         plot_fig4([r for r in summary if r["family"] != "all"] + [r for r in summary if r["family"] == "all"],
                   out / "fig4.png", list(methods))
@@ -459,7 +459,8 @@ def run_grasp_experiment(
     return result
 
 
-def _json_default(x):
+def json_default(x):
+    """``json.dumps(default=...)`` for numpy scalars and arrays."""
     if isinstance(x, np.generic):
         return x.item()
     if isinstance(x, np.ndarray):
@@ -467,7 +468,8 @@ def _json_default(x):
     raise TypeError(f"not JSON serialisable: {type(x).__name__}")
 
 
-def _write_csv(path: Path, rows: Sequence[dict]) -> None:
+def write_csv(path: Path, rows: Sequence[dict]) -> None:
+    """Writes dict rows (keys of the first row as the header); an empty file for no rows."""
     if not rows:
         path.write_text("")
         return
