@@ -14,8 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
-from hydra import compose, initialize
-from hydra.core.global_hydra import GlobalHydra
+from hydra_helpers import ROOT, compose_config
 from omegaconf import OmegaConf
 
 from salnet.experiments import (
@@ -26,28 +25,9 @@ from salnet.experiments import (
 )
 from salnet.experiments.compare import compare
 
-ROOT = Path(__file__).resolve().parents[2]
 TINY_TRAIN = ["trainer.max_iter=2", "trainer.check_separable=false", "trainer.progress=false"]
 TINY_EVAL = ["eval.noise_levels=[0.0,0.5]", "eval.noise_draws=2", "eval.num_trials=400",
              "eval.maps=[test1]", "eval.figure_noise_levels=[0.5]"]
-
-
-@pytest.fixture
-def entry(monkeypatch):
-    """The train.py and evaluate.py modules (imported from the repository root)."""
-    monkeypatch.syspath_prepend(str(ROOT))
-    import evaluate
-    import train
-
-    GlobalHydra.instance().clear()
-    yield train, evaluate
-    GlobalHydra.instance().clear()
-
-
-def _compose(name: str, overrides: list[str]):
-    GlobalHydra.instance().clear()
-    with initialize(config_path="../../conf", version_base="1.3"):
-        return compose(config_name=name, overrides=overrides)
 
 
 def _run(*args: str, timeout: float = 120) -> subprocess.CompletedProcess:
@@ -76,7 +56,7 @@ def _check_results(run_dir: Path, method: str, n_records: int) -> list[dict]:
 
 def test_train_then_evaluate_in_process(entry, tmp_path):
     train, evaluate = entry
-    cfg = _compose("train", [*TINY_TRAIN, *TINY_EVAL, "evaluate_after=true"])
+    cfg = compose_config("train", [*TINY_TRAIN, *TINY_EVAL, "evaluate_after=true"])
     metrics = train.train(OmegaConf.to_object(cfg), tmp_path / "train")
     run = tmp_path / "train"
     saved = json.loads((run / "metrics.json").read_text())
@@ -95,7 +75,7 @@ def test_train_then_evaluate_in_process(entry, tmp_path):
     np.testing.assert_allclose(model.theta.numpy(), saved["reward_weights"])
     np.testing.assert_allclose(model.lam.numpy(), saved["edge_weights"])
 
-    ecfg = _compose("evaluate", [f"checkpoint={run / 'checkpoint.pt'}", "logger=none",
+    ecfg = compose_config("evaluate", [f"checkpoint={run / 'checkpoint.pt'}", "logger=none",
                                  "progress=false", *TINY_EVAL])
     recs = evaluate.evaluate(evaluate.to_evaluate_config(ecfg), tmp_path / "eval")
     # the same seed gives the same noise maps and trials: identical numbers (but for timings)
@@ -109,7 +89,7 @@ def test_train_then_evaluate_in_process(entry, tmp_path):
 def test_evaluate_rejects_no_model(entry):
     _, evaluate = entry
     with pytest.raises(ValueError, match="checkpoint=PATH"):
-        evaluate.to_evaluate_config(_compose("evaluate", []))
+        evaluate.to_evaluate_config(compose_config("evaluate", []))
 
 
 def test_common_random_numbers_across_methods():

@@ -10,9 +10,8 @@ from pathlib import Path
 
 import pytest
 import torch
-from hydra import compose, initialize
-from hydra.core.global_hydra import GlobalHydra
 from hydra.errors import ConfigCompositionException
+from hydra_helpers import compose_config
 from omegaconf import OmegaConf
 
 from salnet.envs.grasp import GRASP_METHODS, run_grasp_experiment
@@ -24,35 +23,13 @@ from salnet.experiments.grasp import (
 )
 from salnet.experiments.schema import EvaluateConfig, GraspEnvConfig, TrainConfig
 
-ROOT = Path(__file__).resolve().parents[2]
 TINY = ["env=grasp", "env.grasp.n_points=150", "env.grasp.n_test_objects=1",
         "env.grasp.views_per_object=1", "env.grasp.test_families=[mug,pot]"]
 
 
-@pytest.fixture
-def entry(monkeypatch):
-    """The train.py and evaluate.py modules (imported from the repository root)."""
-    monkeypatch.syspath_prepend(str(ROOT))
-    import evaluate
-    import train
-
-    GlobalHydra.instance().clear()
-    yield train, evaluate
-    GlobalHydra.instance().clear()
-
-
-def _compose(name: str, overrides: list[str]):
-    GlobalHydra.instance().clear()
-    try:
-        with initialize(config_path="../../conf", version_base="1.3"):
-            return compose(config_name=name, overrides=overrides)
-    finally:
-        GlobalHydra.instance().clear()
-
-
 @pytest.mark.parametrize("method", GRASP_METHODS)
 def test_train_config_with_env_grasp(entry, method):
-    typed = OmegaConf.to_object(_compose("train", ["env=grasp", f"method={method}"]))
+    typed = OmegaConf.to_object(compose_config("train", ["env=grasp", f"method={method}"]))
     assert isinstance(typed, TrainConfig) and typed.method.name == method
     assert typed.env.name == "grasp" and isinstance(typed.env.grasp, GraspEnvConfig)
     g = typed.env.grasp
@@ -63,30 +40,30 @@ def test_train_config_with_env_grasp(entry, method):
 
 def test_evaluate_config_with_env_grasp_needs_no_checkpoint(entry):
     _, evaluate = entry
-    cfg = _compose("evaluate", ["env=grasp"])
+    cfg = compose_config("evaluate", ["env=grasp"])
     typed = evaluate.to_evaluate_config(cfg)
     assert isinstance(typed, EvaluateConfig) and typed.checkpoint is None
     assert typed.checkpoints == [] and typed.env.grasp.eval_methods == list(GRASP_METHODS)
 
 
 def test_gridworld_env_has_no_grasp_node():
-    assert OmegaConf.to_object(_compose("train", [])).env.grasp is None
+    assert OmegaConf.to_object(compose_config("train", [])).env.grasp is None
 
 
 @pytest.mark.parametrize("override", ["env.grasp.bogus=1", "env.grasp.n_points=many",
                                       "env.grasp.test_families=mug", "env.grasp.plots=maybe"])
 def test_bad_grasp_key_or_type_fails(override):
     with pytest.raises(ConfigCompositionException):
-        _compose("train", ["env=grasp", override])
+        compose_config("train", ["env=grasp", override])
 
 
 def test_unsupported_grasp_options_fail_clearly(entry, tmp_path):
     train, evaluate = entry
-    cfg = OmegaConf.to_object(_compose("train", [*TINY, "method=mce_irl", "logger=none"]))
+    cfg = OmegaConf.to_object(compose_config("train", [*TINY, "method=mce_irl", "logger=none"]))
     with pytest.raises(ValueError, match="mce_irl.*not supported"):
         train.train(cfg, tmp_path / "mce")
     cfg = evaluate.to_evaluate_config(
-        _compose("evaluate", [*TINY, "env.grasp.k_orient=3", "logger=none"]))
+        compose_config("evaluate", [*TINY, "env.grasp.k_orient=3", "logger=none"]))
     with pytest.raises(ValueError, match="k_orient"):
         evaluate.evaluate(cfg, tmp_path / "k")
 
@@ -132,7 +109,7 @@ def _check_summary(run_dir: Path, methods: set[str]) -> list[dict]:
 def test_train_and_evaluate_smoke(entry, tmp_path):
     train, evaluate = entry
     for method in ("sal", "logreg"):
-        cfg = OmegaConf.to_object(_compose("train", [*TINY, f"method={method}",
+        cfg = OmegaConf.to_object(compose_config("train", [*TINY, f"method={method}",
                                                      "trainer.progress=false"]))
         metrics = train.train(cfg, tmp_path / method)
         saved = json.loads((tmp_path / method / "metrics.json").read_text())
@@ -143,11 +120,11 @@ def test_train_and_evaluate_smoke(entry, tmp_path):
         assert (tmp_path / method / f"q0_{method}_train_mug.png").stat().st_size > 1000
         assert any((tmp_path / method / "tensorboard").iterdir())
     # retrain route (no checkpoint) versus the two checkpoints: the same models, the same rates
-    cfg = evaluate.to_evaluate_config(_compose("evaluate", [
+    cfg = evaluate.to_evaluate_config(compose_config("evaluate", [
         *TINY, "env.grasp.eval_methods=[sal,logreg]", "progress=false"]))
     retrained = evaluate.evaluate(cfg, tmp_path / "eval")
     assert _check_summary(tmp_path / "eval", {"sal", "logreg"}) == retrained
-    cfg = evaluate.to_evaluate_config(_compose("evaluate", [
+    cfg = evaluate.to_evaluate_config(compose_config("evaluate", [
         *TINY, "progress=false", "logger=none",
         f"checkpoints=[{tmp_path / 'sal' / 'checkpoint.pt'},{tmp_path / 'logreg' / 'checkpoint.pt'}]"]))
     loaded = evaluate.evaluate(cfg, tmp_path / "eval_ckpt")
