@@ -12,7 +12,10 @@ start states and transition uniforms for every model at a given (map, level, dra
    alpha-expansion; MaxEnt (1.2, -20.7) greedy;
 2. ``l2_free``: learned with a shared L2 prior and theta_1 free (``--l2-free``, default the
    method configs' 0.01 and the fig2_paper_protocol's 0.001);
-3. ``fixed``: learned with theta_1 = 1 and l2 = 0.01 (the default ``conf/method/*.yaml``);
+3. ``fixed``: learned with theta_1 = 1 and l2 = 0.01 (the default ``conf/method/*.yaml``),
+   with the discounted learning objective (gamma = 0.95) and, as ``..._H50``, with the planning
+   objective itself (finite horizon 50, gamma = 1: the one-state set is then re-solved exactly,
+   since the grid is not layered);
 4. ablations for every variant: ``sal_greedy`` (SAL's weights, lambda ignored, greedy) and
    ``maxent_mrf`` (MaxEnt's weights with SAL's ``lambda / theta_1`` rescaled to MaxEnt's
    ``theta_1``, alpha-expansion);
@@ -130,16 +133,21 @@ def variant_specs(variant: str, sal_theta, sal_lam, me_theta) -> list[Spec]:
 def build_specs(l2_free: list[float], l2_fixed: float, max_iter: int) -> tuple[list[Spec], list[dict]]:
     specs = variant_specs("paper", (1.2, -18.0), (0.28,), (1.2, -20.7))
     trained: list[dict] = []
-    settings = [(f"l2_free_{l2:g}", l2, None) for l2 in l2_free]
-    settings.append((f"fixed_theta1_l2_{l2_fixed:g}", l2_fixed, 1.0))
-    for variant, l2, fixed in settings:
+    # (variant, l2, fixed theta1, learning objective): the default learns with the discounted
+    # likelihood (gamma = 0.95); "H50" learns with the planning objective (H = 50, gamma = 1).
+    discounted = {"learning_discount": 0.95, "horizon": None}
+    settings = [(f"l2_free_{l2:g}", l2, None, discounted) for l2 in l2_free]
+    settings.append((f"fixed_theta1_l2_{l2_fixed:g}", l2_fixed, 1.0, discounted))
+    settings.append((f"fixed_theta1_l2_{l2_fixed:g}_H50", l2_fixed, 1.0,
+                     {"learning_discount": 1.0, "horizon": 50}))
+    for variant, l2, fixed, objective in settings:
         got = {}
         for method in ("sal", "maxent"):
             _model, met = train_gridworld(method=method, l2=l2, fixed_goal_weight=fixed,
-                                         max_iter=max_iter, progress=False)
+                                         max_iter=max_iter, progress=False, **objective)
             got[method] = (tuple(met["reward_weights"]), tuple(met["edge_weights"] or ()))
             trained.append({"variant": variant, "method": method, "l2": l2,
-                            "fixed_goal_weight": fixed, **{k: met[k] for k in (
+                            "fixed_goal_weight": fixed, **objective, **{k: met[k] for k in (
                                 "reward_weights", "edge_weights", "objective", "iterations",
                                 "converged", "stop_reason", "separable", "wall_seconds")}})
             logger.info("%s %s: theta %s lambda %s (%s, separable=%s)", variant, method,
