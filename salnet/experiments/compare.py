@@ -29,7 +29,7 @@ __all__ = ["CSV_FIELDS", "collect_results", "compare", "markdown_table", "write_
 
 CSV_FIELDS = (
     "method", "map", "noise", "mean", "stderr", "stderr_draws", "exact", "exact_stderr_draws",
-    "plan_seconds", "num_trials", "noise_draws",
+    "plan_seconds", "num_trials", "noise_draws", "edge_weights_clipped",
 )
 
 
