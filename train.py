@@ -38,7 +38,6 @@ from omegaconf import DictConfig, OmegaConf
 
 from evaluate import make_writer, run_evaluation
 from salnet.experiments.checkpoint import save_checkpoint
-from salnet.experiments.gridworld import train_gridworld, training_policy
 from salnet.experiments.grasp import (
     evaluate_grasp,
     log_image,
@@ -47,6 +46,7 @@ from salnet.experiments.grasp import (
     train_grasp,
     training_scene,
 )
+from salnet.experiments.gridworld import train_gridworld, training_policy
 from salnet.experiments.schema import TrainConfig, register_configs
 
 logger = logging.getLogger(__name__)
@@ -134,7 +134,7 @@ def train_grasp_run(cfg: TrainConfig, out: Path, *, writer=None,
                               k_orient=g.k_orient, kernel_c=g.kernel_c,
                               roll_heuristic=g.roll_heuristic, max_iter=t.max_iter)
     metrics["demo_grasps"] = [list(x) for x in grasps]
-    save_grasp_checkpoint(out / "checkpoint.pt", gm, kernel_c=g.kernel_c, config=config)
+    save_grasp_checkpoint(out / "checkpoint.pt", gm, config=config)
     picture = out / f"q0_{m.name}_train_{g.train_family}.png"
     ev = table2_picture(gm, scene, picture, f"{m.name} (training {g.train_family})")
     metrics["train_grasp"] = None if ev["roll"] is None else [ev["point"], ev["roll"]]

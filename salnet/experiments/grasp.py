@@ -140,8 +140,7 @@ def train_grasp(
 
 # --------------------------------------------------------------------------- checkpoints
 def save_grasp_checkpoint(
-    path: str | Path, gm: GraspModel, *, kernel_c: float = 1.0,
-    config: Mapping[str, Any] | None = None,
+    path: str | Path, gm: GraspModel, *, config: Mapping[str, Any] | None = None,
 ) -> Path:
     """Writes ``gm`` to ``path`` as plain data (see the module docstring); returns the path.
 
@@ -163,7 +162,9 @@ def save_grasp_checkpoint(
         "method": gm.method,
         "parts": [{"kernel": p.kernel_name, "support_shape": list(p.support.shape), "cols": c,
                    "gate": g} for p, c, g in zip(reward.parts, reward.cols, reward.gates)],
-        "kernel_c": float(kernel_c),
+        # the quadratic kernel's c as the model was trained with (not a caller's guess)
+        "kernel_c": float(next((p.kernel_params.get("c", 1.0) for p in reward.parts
+                                if p.kernel_name == "quadratic"), 1.0)),
         "num_edge_features": None if edge is None else int(edge.weights.numel()),
         "state_dict": {k: v.detach().cpu() for k, v in gm.model.state_dict().items()},
         "eig_transform": [np.asarray(v, dtype=np.float64).tolist() for v in gm.eig_transform],

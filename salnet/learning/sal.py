@@ -240,7 +240,7 @@ def learn(
                 f".from_trajectories), got {type(d).__name__}"
             )
     spec = METHODS[method]
-    if spec.myopic and mdp.horizon is not None:
+    if spec.myopic and mdp.horizon is not None and mdp.horizon > 1:
         logger.warning(
             "method=%r sets gamma = 0: on this finite-horizon MDP only the t = 0 reward is "
             "learned (a classifier of the first decision); see the grasp experiment for a label "

@@ -195,6 +195,7 @@ class KernelReward(_LinearInParameters):
         if support.dim() != 2 or support.shape[0] == 0:
             raise ValueError(f"support: expected a non-empty (M, K) array, got {tuple(support.shape)}")
         self.kernel_name = kernel
+        self.kernel_params = dict(kernel_params or {})
         self._k = _kernel_fn(kernel, kernel_params)
         try:
             self._k(support[:1].to(torch.float64), support[:1].to(torch.float64))

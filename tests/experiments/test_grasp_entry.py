@@ -68,10 +68,11 @@ def test_unsupported_grasp_options_fail_clearly(entry, tmp_path):
         evaluate.evaluate(cfg, tmp_path / "k")
 
 
-def test_grasp_checkpoint_round_trip(tmp_path):
+@pytest.mark.parametrize("kernel_c", [1.0, 3.0])
+def test_grasp_checkpoint_round_trip(tmp_path, kernel_c):
     scene, grasps = training_scene(train_family="mug", train_seed=0, n_points=150, n_orient=8,
                                    n_demos=6)
-    gm, metrics = train_grasp("sal", scene, grasps, max_iter=20)
+    gm, metrics = train_grasp("sal", scene, grasps, max_iter=20, kernel_c=kernel_c)
     assert metrics["iterations"] >= 1 and metrics["objective"] is not None
     back = load_grasp_checkpoint(save_grasp_checkpoint(tmp_path / "c.pt", gm))
     assert back.method == "sal" and back.k_points == gm.k_points

@@ -197,6 +197,11 @@ def roll_heuristic(scene: GraspScene, point: int, rule: str = "fewest_collisions
     ``"pca"``: the roll whose closing axis is most orthogonal to the largest-variance direction
     of the cloud within ``radius`` of the point.
     """
+    if rule not in ("fewest_collisions", "pca"):
+        raise ValueError(f"roll_heuristic: unknown rule {rule!r}; expected 'fewest_collisions' or 'pca'")
+    n = len(scene.points)
+    if isinstance(point, bool) or not 0 <= int(point) < n:
+        raise ValueError(f"roll_heuristic: point {point!r} outside the scene's [0, {n})")
     if rule == "fewest_collisions":
         return int(np.argmin(np.asarray(scene.collision[point]).sum(1)))
     _, vecs, _ = local_pca(np.asarray(scene.points[point : point + 1]), radius,
@@ -224,7 +229,9 @@ def evaluate_scene(gm: GraspModel, scene: GraspScene, planner=None) -> dict:
     t1 = time.perf_counter()
     with torch.no_grad():
         reward = gm.model.reward_of(mdp)
-        w = gm.model.edge_weights_of(mdp).clamp(min=0.0)
+        w = gm.model.edge_weights_of(mdp)
+        clipped = bool(mdp.num_edges and float(w.min()) < 0)
+        w = w.clamp(min=0.0)  # the Potts planners need w >= 0; flagged in the record
     plan = planner.plan(mdp, reward, w, horizon=mdp.horizon)
     values, policy = plan.values.cpu().numpy(), plan.policy.cpu().numpy()
     if gm.method in _SEQUENTIAL:
@@ -242,12 +249,13 @@ def evaluate_scene(gm: GraspModel, scene: GraspScene, planner=None) -> dict:
             grasp = None
     t2 = time.perf_counter()
     point, roll = (None, None) if grasp is None else grasp
-    success = bool(grasp is not None and scene.success is not None and scene.success[point, roll])
+    # unknown ground truth (a user mesh without labels): None, excluded from success rates
+    success = None if scene.success is None else bool(grasp is not None and scene.success[point, roll])
     handle = None
     if grasp is not None and scene.on_handle is not None:
         handle = bool(scene.on_handle[point])
     return {"point": point, "roll": roll, "success": success, "on_handle": handle, "q0": q0,
-            "build_seconds": t1 - t0, "plan_seconds": t2 - t1}
+            "build_seconds": t1 - t0, "plan_seconds": t2 - t1, "edge_weights_clipped": clipped}
 
 
 def summarise(records: Sequence[dict], methods: Sequence[str]) -> list[dict]:
@@ -256,7 +264,8 @@ def summarise(records: Sequence[dict], methods: Sequence[str]) -> list[dict]:
     families = sorted({r["family"] for r in records})
     for m in methods:
         for fam in [*families, "all"]:
-            rs = [r for r in records if r["method"] == m and (fam == "all" or r["family"] == fam)]
+            rs = [r for r in records if r["method"] == m and (fam == "all" or r["family"] == fam)
+                  and r["success"] is not None]  # unlabelled objects carry no ground truth
             if not rs:
                 continue
             k, n = sum(r["success"] for r in rs), len(rs)

@@ -315,27 +315,46 @@ def select_demo_grasps(
 
 
 def grasp_demonstrations(
-    gmdp: GraspMDP, grasps: list[tuple[int, int]], *, completion: str = "nearest"
+    gmdp: GraspMDP,
+    grasps: list[tuple[int, int]],
+    *,
+    completion: str = "nearest",
+    close_completion: bool = True,
 ) -> list[Demonstration]:
     """One :class:`Demonstration` per grasp trajectory [(s0, i), (point i, o), ((i, o), close)].
 
     All trajectories start at s0 with different first actions, so a single deterministic policy
     cannot explain them together: each is its own demonstration, and :func:`salnet.learn` sums
-    their log-likelihoods. Undemonstrated states are completed by ``completion`` (default
-    ``"nearest"``: the action of the nearest demonstrated state in the structure graph, so kNN
-    points of the demonstrated point play its roll and the neighbouring rolls of the
-    demonstrated roll close; states no demonstrated state reaches play their first valid action,
-    the lowest roll at t = 1 and ``RESTART`` at t = 2).
+    their log-likelihoods. Deviations are taken at the three demonstrated states only; the
+    policy elsewhere is completed as follows:
+
+    * point-roll states (t = 2): ``CLOSE`` when ``close_completion`` (default) — the expert closes
+      the hand whenever it reaches t = 2, so a deviation "pick point j at s0" is scored with the
+      grasp it would lead to, ``R1(j) + R2(j, o)``. (Without it the generic rule below leaves
+      them at their first valid action, ``RESTART``, and R2 is never compared across points.)
+    * point states (t = 1) and, without ``close_completion``, point-roll states: ``completion``
+      (default ``"nearest"``: the action of the nearest demonstrated state in the structure graph
+      by breadth-first search. The kNN graph over points is connected, so *every* point state
+      plays the demonstrated roll; states no demonstrated state reaches play their first valid
+      action).
 
     Raises:
         ValueError: if a grasp refers to a point or roll the scene does not have.
     """
     if len(grasps) == 0:
         raise ValueError("grasp_demonstrations: expected at least one (point, roll) grasp")
-    return [
-        Demonstration.from_trajectories(gmdp.mdp, [gmdp.trajectory(i, o)], completion=completion)
-        for i, o in grasps
-    ]
+    out = []
+    t2 = np.asarray(gmdp.point_roll_state(np.repeat(np.arange(gmdp.n_points), gmdp.n_orient),
+                                          np.tile(np.arange(gmdp.n_orient), gmdp.n_points)))
+    for i, o in grasps:
+        demo = Demonstration.from_trajectories(gmdp.mdp, [gmdp.trajectory(i, o)],
+                                               completion=completion)
+        if close_completion:
+            policy = demo.policy.copy()
+            policy[t2] = gmdp.CLOSE
+            demo = Demonstration(policy, demo.states)
+        out.append(demo)
+    return out
 
 
 @dataclass(frozen=True)

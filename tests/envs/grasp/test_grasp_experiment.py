@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import time
 
 import numpy as np
 import pytest
@@ -81,13 +80,12 @@ def test_bad_method_and_counts(small, tmp_path):
         run_grasp_experiment(n_test_objects=0, out_dir=tmp_path)
 
 
-def test_end_to_end_small_run_is_fast_and_reproducible(tmp_path):
+def test_end_to_end_small_run_is_reproducible(tmp_path):
+    """Timing lives in bench/bench_grasp_episode.py, not here (CI machines may be loaded)."""
     kw = {"train_family": "mug", "train_seed": 1, "test_families": ["mug", "bucket"],
               "n_test_objects": 1, "views_per_object": 1, "methods": list(GRASP_METHODS), "l2": 1e-2,
               "seed": 3, "progress": False, "n_points": 150, "plots": True, "max_iter": 15}
-    start = time.perf_counter()
     res = run_grasp_experiment(out_dir=tmp_path / "a", **kw)
-    assert time.perf_counter() - start < 20.0
     rows = [r for r in res["summary"] if r["family"] == "all"]
     assert {r["method"] for r in rows} == set(GRASP_METHODS)
     for r in rows:
@@ -109,3 +107,15 @@ def test_medium_run(tmp_path):
                                views_per_object=2, out_dir=tmp_path, progress=False,
                                n_points=400, plots=False)
     assert all(r["n"] == 6 for r in res["summary"] if r["family"] != "all")
+
+
+def test_sal_reproduces_a_demonstrated_grasp_on_its_training_scene():
+    """Regression (review): with the t = 2 completion "close", SAL's plan on the training cloud
+    executes one of the six demonstrated grasps, which succeeds by ground truth."""
+    from salnet.experiments.grasp import train_grasp, training_scene
+
+    scene, grasps = training_scene(train_family="mug", train_seed=0, n_points=150, n_orient=8,
+                                   n_demos=6)
+    gm, _ = train_grasp("sal", scene, grasps)
+    ev = evaluate_scene(gm, scene)
+    assert (ev["point"], ev["roll"]) in grasps and ev["success"] is True
