@@ -9,7 +9,6 @@ import pytest
 import torch
 from hypothesis import settings
 
-
 # The tests run many tiny tensor ops; OpenMP worker threads only add contention (on a busy
 # two-core machine they made the suite 5x slower).
 torch.set_num_threads(1)
