@@ -83,6 +83,31 @@ def _to_index(name: str, value: ArrayLike) -> np.ndarray:
     return arr.astype(np.int64)
 
 
+def _pair_transitions(transitions, P: int, S: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """COO triplets ``(pair, next_state, prob)`` from per-pair transitions.
+
+    ``transitions`` is a scipy sparse or dense (P, S) matrix of next-state distributions, or an
+    integer (P,) array of deterministic next states.
+    """
+    if sp.issparse(transitions):
+        coo = sp.coo_matrix(transitions)
+        if coo.shape != (P, S):
+            raise ValueError(f"transitions: expected sparse shape ({P}, {S}), got {coo.shape}")
+        return coo.row.astype(np.int64), coo.col.astype(np.int64), _to_numpy("transitions", coo.data)
+    raw = _raw(transitions)
+    if raw.ndim == 1 and raw.dtype.kind in "iu":
+        if raw.shape != (P,):
+            raise ValueError(
+                f"transitions: deterministic next states must have shape ({P},), got {raw.shape}"
+            )
+        return np.arange(P), raw.astype(np.int64), np.ones(P)
+    dense = _to_numpy("transitions", raw)
+    if dense.shape != (P, S):
+        raise ValueError(f"transitions: expected shape ({P}, {S}), got {dense.shape}")
+    tp, tn = np.nonzero(dense)
+    return tp, tn, dense[tp, tn]
+
+
 @dataclass(frozen=True)
 class _Layers:
     """Time step of each state in a layered finite-horizon MDP (``-1``: never reached)."""
@@ -148,6 +173,8 @@ class StructuredMDP:
         p_of = -np.ones((S, A), dtype=np.int64)
         p_of[pair_state, pair_action] = np.arange(len(pair_state))
 
+        P = len(pair_state)
+        # Reduce every accepted layout to one per pair, then share from_pairs' conversion.
         if isinstance(transitions, torch.Tensor) and transitions.is_sparse:
             t = transitions.coalesce()
             if tuple(t.shape) != (S, A, S):
@@ -155,10 +182,11 @@ class StructuredMDP:
                     f"transitions: expected sparse shape ({S}, {A}, {S}), got {tuple(t.shape)}"
                 )
             idx = t.indices().cpu().numpy()
-            val = _to_numpy("transitions", t.values())
             p = p_of[idx[0], idx[1]]
             keep = p >= 0
-            tp, tn, tv = p[keep], idx[2][keep], val[keep]
+            per_pair = sp.coo_matrix(
+                (_to_numpy("transitions", t.values())[keep], (p[keep], idx[2][keep])), shape=(P, S)
+            )
         else:
             raw = _raw(transitions)
             if raw.ndim == 2 and raw.dtype.kind in "iu":
@@ -167,25 +195,15 @@ class StructuredMDP:
                         f"transitions: deterministic next states must have shape ({S}, {A}), "
                         f"got {raw.shape}"
                     )
-                tp = np.arange(len(pair_state))
-                tn = raw[pair_state, pair_action].astype(np.int64)
-                tv = np.ones(len(tp))
             else:
-                dense = _to_numpy("transitions", raw)
-                if dense.shape != (S, A, S):
+                raw = _to_numpy("transitions", raw)
+                if raw.shape != (S, A, S):
                     raise ValueError(
                         f"transitions: expected shape (S, A, S) = ({S}, {A}, {S}) to match "
-                        f"features (S, A, K) = {phi.shape}, got {dense.shape}"
+                        f"features (S, A, K) = {phi.shape}, got {raw.shape}"
                     )
-                sub = dense[pair_state, pair_action]  # (P, S)
-                tp, tn = np.nonzero(sub)
-                tv = sub[tp, tn]
-                neg = np.argwhere(dense < 0)
-                if len(neg):
-                    s, a, s2 = neg[0]
-                    raise ValueError(
-                        f"transitions: negative probability T[{s}, {a}, {s2}] = {dense[s, a, s2]}"
-                    )
+            per_pair = raw[pair_state, pair_action]  # (P,) next states or (P, S) rows
+        tp, tn, tv = _pair_transitions(per_pair, P, S)
         self._build(
             pair_state=pair_state,
             pair_action=pair_action,
@@ -255,27 +273,7 @@ class StructuredMDP:
         phi = _to_numpy("features", features)
         if phi.ndim != 2 or phi.shape[0] != P:
             raise ValueError(f"features: expected shape (P, K) = ({P}, K), got {phi.shape}")
-        if sp.issparse(transitions):
-            coo = sp.coo_matrix(transitions)
-            if coo.shape != (P, S):
-                raise ValueError(f"transitions: expected sparse shape ({P}, {S}), got {coo.shape}")
-            tp, tn = coo.row.astype(np.int64), coo.col.astype(np.int64)
-            tv = _to_numpy("transitions", coo.data)
-        else:
-            raw = _raw(transitions)
-            if raw.ndim == 1 and raw.dtype.kind in "iu":
-                if raw.shape != (P,):
-                    raise ValueError(
-                        f"transitions: deterministic next states must have shape ({P},), "
-                        f"got {raw.shape}"
-                    )
-                tp, tn, tv = np.arange(P), raw.astype(np.int64), np.ones(P)
-            else:
-                dense = _to_numpy("transitions", raw)
-                if dense.shape != (P, S):
-                    raise ValueError(f"transitions: expected shape ({P}, {S}), got {dense.shape}")
-                tp, tn = np.nonzero(dense)
-                tv = dense[tp, tn]
+        tp, tn, tv = _pair_transitions(transitions, P, S)
         order = np.lexsort((pa, ps))
         inverse = np.empty(P, dtype=np.int64)
         inverse[order] = np.arange(P)
