@@ -119,3 +119,25 @@ def test_sal_reproduces_a_demonstrated_grasp_on_its_training_scene():
     gm, _ = train_grasp("sal", scene, grasps)
     ev = evaluate_scene(gm, scene)
     assert (ev["point"], ev["roll"]) in grasps and ev["success"] is True
+
+
+def test_pca_roll_heuristic_closes_across_a_straight_bar():
+    """A bar along x seen from +z: the PCA rule must pick a roll whose closing axis is (nearly)
+    along y, i.e. across the bar (hand-checked: with 8 rolls the best axis is within 22.5° of y)."""
+    from types import SimpleNamespace
+
+    from salnet.envs.grasp.hand import closing_direction, roll_angles
+
+    xs = np.linspace(-0.05, 0.05, 101)
+    cloud = np.stack([xs, np.zeros_like(xs), np.zeros_like(xs)], 1)
+    cloud = np.concatenate([cloud, cloud + [0, 0.002, 0], cloud - [0, 0.002, 0]])  # 4 mm wide
+    rolls = roll_angles(8)
+    scene = SimpleNamespace(points=np.array([[0.0, 0.0, 0.0]]), normals=np.array([[0.0, 0.0, 1.0]]),
+                            cloud=cloud, rolls=rolls, collision=np.zeros((1, 8, 30), bool))
+    roll = roll_heuristic(scene, 0, "pca")
+    axis = closing_direction(np.array([0.0, 0.0, 1.0]), rolls[roll])
+    assert abs(axis[0]) <= np.sin(np.deg2rad(22.5)) + 1e-9 and abs(axis[1]) >= np.cos(np.deg2rad(22.5)) - 1e-9
+    with pytest.raises(ValueError, match="unknown rule"):
+        roll_heuristic(scene, 0, "bogus")
+    with pytest.raises(ValueError, match="outside"):
+        roll_heuristic(scene, 5, "pca")
