@@ -66,18 +66,16 @@ __all__ = [
 ]
 
 GRASP_CHECKPOINT_FORMAT = "salnet.grasp_checkpoint/1"
-#: Angular kNN over rolls used by :mod:`salnet.envs.grasp.experiment` (paper: k = 2).
-LIBRARY_K_ORIENT = 2
 _KERNEL_PARAMS = {"quadratic": ("c",), "hamming": ()}
 
 
-def check_grasp_options(*, method: str | None = None, k_orient: int = LIBRARY_K_ORIENT,
+def check_grasp_options(*, method: str | None = None, k_orient: int = 2,
                         roll_heuristic: str = "fewest_collisions") -> None:
     """Validates the options the grasp experiment supports.
 
     Raises:
         ValueError: for ``mce_irl`` (or any method outside :data:`GRASP_METHODS`), a
-            ``k_orient`` other than the library's 2, or an unknown roll heuristic.
+            ``k_orient`` below 1, or an unknown roll heuristic.
     """
     if method is not None and method not in GRASP_METHODS:
         hint = (" MCE IRL needs trajectories through a stationary MDP; the grasp MDP is layered "
@@ -85,9 +83,8 @@ def check_grasp_options(*, method: str | None = None, k_orient: int = LIBRARY_K_
                 if method == "mce_irl" else "")
         raise ValueError(f"env=grasp: method {method!r} is not supported; expected one of "
                          f"{GRASP_METHODS}.{hint}")
-    if k_orient != LIBRARY_K_ORIENT:
-        raise ValueError(f"env.grasp.k_orient: only {LIBRARY_K_ORIENT} (the paper's angular kNN, "
-                         f"fixed in salnet.envs.grasp.experiment) is supported, got {k_orient}")
+    if isinstance(k_orient, bool) or int(k_orient) != k_orient or k_orient < 1:
+        raise ValueError(f"env.grasp.k_orient: expected an integer >= 1, got {k_orient!r}")
     if roll_heuristic not in ("fewest_collisions", "pca"):
         raise ValueError(f"env.grasp.roll_heuristic: expected 'fewest_collisions' or 'pca', got "
                          f"{roll_heuristic!r}")
@@ -113,7 +110,7 @@ def train_grasp(
     *,
     l2: float = 1e-2,
     k_points: int = 6,
-    k_orient: int = LIBRARY_K_ORIENT,
+    k_orient: int = 2,
     kernel_c: float = 1.0,
     roll_heuristic: str = "fewest_collisions",
     max_iter: int = 200,
@@ -128,7 +125,8 @@ def train_grasp(
             :func:`~salnet.envs.grasp.experiment.train_grasp_method`.
     """
     check_grasp_options(method=method, k_orient=k_orient, roll_heuristic=roll_heuristic)
-    gm = train_grasp_method(method, scene, grasps, l2=l2, k_points=k_points, kernel_c=kernel_c,
+    gm = train_grasp_method(method, scene, grasps, l2=l2, k_points=k_points, k_orient=k_orient,
+                            kernel_c=kernel_c,
                             roll_heuristic=roll_heuristic, max_iter=max_iter)
     s = gm.model.summary()
     metrics = {"method": method, "iterations": s.get("iterations"), "objective": s.get("objective"),
@@ -169,6 +167,7 @@ def save_grasp_checkpoint(
         "state_dict": {k: v.detach().cpu() for k, v in gm.model.state_dict().items()},
         "eig_transform": [np.asarray(v, dtype=np.float64).tolist() for v in gm.eig_transform],
         "k_points": int(gm.k_points),
+        "k_orient": int(gm.k_orient),
         "roll_heuristic": gm.roll_heuristic,
         "train_seconds": float(gm.train_seconds),
         "summary": gm.model.summary(),
@@ -216,7 +215,7 @@ def load_grasp_checkpoint(path: str | Path) -> GraspModel:
         raise ValueError(f"grasp checkpoint {str(path)!r}: parameters do not fit ({exc})") from None
     transform = tuple(np.asarray(v, dtype=np.float64) for v in p["eig_transform"])
     return GraspModel(p["method"], model, transform, p["train_seconds"], p["k_points"],
-                      p["roll_heuristic"])
+                      p["roll_heuristic"], p.get("k_orient", 2))
 
 
 # --------------------------------------------------------------------------- evaluation

@@ -56,7 +56,7 @@ class GraspEnvConfig:
         n_points: candidate points per cloud (training and test).
         n_orient: hand rolls per point (training and test).
         k_points: Euclidean kNN over points of the structure graph (paper: 6).
-        k_orient: angular kNN over rolls (paper: 2; the only value the library supports).
+        k_orient: angular kNN over rolls (paper: 2).
         n_demos: demonstrated successful grasps (paper: 6).
         roll_heuristic: roll rule of ``amn`` / ``logreg``: ``fewest_collisions`` or ``pca``.
         kernel_c: offset of the quadratic kernel of R1.

@@ -63,7 +63,7 @@ def test_unsupported_grasp_options_fail_clearly(entry, tmp_path):
     with pytest.raises(ValueError, match="mce_irl.*not supported"):
         train.train(cfg, tmp_path / "mce")
     cfg = evaluate.to_evaluate_config(
-        compose_config("evaluate", [*TINY, "env.grasp.k_orient=3", "logger=none"]))
+        compose_config("evaluate", [*TINY, "env.grasp.k_orient=0", "logger=none"]))
     with pytest.raises(ValueError, match="k_orient"):
         evaluate.evaluate(cfg, tmp_path / "k")
 

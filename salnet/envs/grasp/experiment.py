@@ -134,6 +134,7 @@ class GraspModel:
     train_seconds: float
     k_points: int = 6
     roll_heuristic: str = "fewest_collisions"
+    k_orient: int = 2
 
 
 def train_grasp_method(
@@ -146,6 +147,7 @@ def train_grasp_method(
     kernel_c: float = 1.0,
     roll_heuristic: str = "fewest_collisions",
     max_iter: int = 200,
+    k_orient: int = 2,
 ) -> GraspModel:
     """Trains one method on the training scene (see the module docstring).
 
@@ -155,6 +157,7 @@ def train_grasp_method(
         grasps: the demonstrated (point, roll) grasps (``sal`` / ``maxent``).
         l2: prior strength of :func:`salnet.learn`.
         k_points: kNN of the structure graph.
+        k_orient: angular kNN over rolls (paper: 2).
         kernel_c: offset of the quadratic kernel.
         roll_heuristic: roll choice of the classifiers at test time.
         max_iter: L-BFGS iterations.
@@ -170,7 +173,7 @@ def train_grasp_method(
     transform = (eig.mean(0), np.maximum(eig.std(0), 1e-9))
     start = time.perf_counter()
     if method in _SEQUENTIAL:
-        g = build_grasp_mdp(scene, k_points=k_points, eig_transform=transform)
+        g = build_grasp_mdp(scene, k_points=k_points, k_orient=k_orient, eig_transform=transform)
         demos = grasp_demonstrations(g, grasps)
         reward = stage_reward_model(g.mdp, demos, c=kernel_c)
         model = learn(g.mdp, demos, method=method, reward_model=reward, l2=l2,
@@ -186,7 +189,7 @@ def train_grasp_method(
                       max_iter=max_iter, check_separable=False)
     seconds = time.perf_counter() - start
     logger.info("%s trained in %.2f s: %s", method, seconds, model.summary())
-    return GraspModel(method, model, transform, seconds, k_points, roll_heuristic)
+    return GraspModel(method, model, transform, seconds, k_points, roll_heuristic, k_orient)
 
 
 def roll_heuristic(scene: GraspScene, point: int, rule: str = "fewest_collisions",
@@ -221,7 +224,8 @@ def evaluate_scene(gm: GraspModel, scene: GraspScene, planner=None) -> dict:
     planner = planner or make_planner("alpha_expansion")
     t0 = time.perf_counter()
     if gm.method in _SEQUENTIAL:
-        g = build_grasp_mdp(scene, k_points=gm.k_points, eig_transform=gm.eig_transform)
+        g = build_grasp_mdp(scene, k_points=gm.k_points, k_orient=gm.k_orient,
+                            eig_transform=gm.eig_transform)
         mdp = g.mdp
     else:
         lab = build_label_mdp(scene, k_points=gm.k_points, eig_transform=gm.eig_transform)

@@ -276,7 +276,9 @@ def build_grasp_mdp(
     edges = [pts_state[pk]]
     if O >= 2:
         ang = np.stack([np.cos(scene.rolls), np.sin(scene.rolls)], 1)
-        rk = angular_knn_edges(ang, min(k_orient, O - 1))
+        if isinstance(k_orient, bool) or int(k_orient) != k_orient or k_orient < 1:
+            raise ValueError(f"k_orient: expected an integer >= 1 (neighbouring rolls), got {k_orient!r}")
+        rk = angular_knn_edges(ang, min(int(k_orient), O - 1))
         # roll edges (o, o') replicated at every point
         edges.append(np.stack([pr_state[:, rk[:, 0]].ravel(), pr_state[:, rk[:, 1]].ravel()], 1))
     if point_roll_edges:

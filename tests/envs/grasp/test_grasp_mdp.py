@@ -86,6 +86,15 @@ def test_edges_point_knn_and_roll_cycle(mug):
     g2 = build_grasp_mdp(mug, point_roll_edges=True)
     assert g2.mdp.num_edges == len(e) + pt.sum() * O
     del b
+    # k_orient = 4 on 8 rolls: the symmetrised angular kNN joins rolls up to 2 steps apart
+    # (hand-checked: each roll's 4 nearest on the circle are +-1 and +-2)
+    e4 = build_grasp_mdp(mug, k_orient=4).mdp.edges.numpy()
+    a4 = e4[(e4 >= 1 + N).all(1)] - 1 - N
+    i4, o4 = np.divmod(a4, O)
+    assert np.all(i4[:, 0] == i4[:, 1]) and len(a4) == 2 * N * O
+    assert set(((o4[:, 1] - o4[:, 0]) % O).tolist()) == {1, 2, O - 2, O - 1}
+    with pytest.raises(ValueError, match="k_orient"):
+        build_grasp_mdp(mug, k_orient=0)
 
 
 def hand_scene():
