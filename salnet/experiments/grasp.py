@@ -37,6 +37,7 @@ from salnet.envs.grasp.experiment import (
     GraspModel,
     evaluate_scene,
     json_default,
+    paired_comparisons,
     plot_fig4,
     plot_q0,
     summarise,
@@ -344,10 +345,12 @@ def evaluate_grasp(
               "views_per_object": views_per_object, "n_points": n_points, "n_orient": n_orient,
               "methods": methods, "seed": seed}
     train_info = {m: {**gm.model.summary(), "seconds": gm.train_seconds} for m, gm in models.items()}
-    result = {"config": config, "train": train_info, "summary": summary, "episodes": records,
-              "timing": timing}
+    paired = paired_comparisons(records, methods)
+    result = {"config": config, "train": train_info, "summary": summary, "paired": paired,
+              "episodes": records, "timing": timing}
     (out / "results.json").write_text(json.dumps(result, indent=1, default=json_default))
     write_csv(out / "results.csv", summary)
+    write_csv(out / "paired.csv", paired)
     write_csv(out / "episodes.csv", records)
     if plots:
         ordered = [r for r in summary if r["family"] != "all"] + [r for r in summary

@@ -68,6 +68,7 @@ __all__ = [
     "GRASP_METHODS",
     "GraspModel",
     "evaluate_scene",
+    "paired_comparisons",
     "plot_fig4",
     "plot_q0",
     "roll_heuristic",
@@ -262,6 +263,43 @@ def evaluate_scene(gm: GraspModel, scene: GraspScene, planner=None) -> dict:
             "build_seconds": t1 - t0, "plan_seconds": t2 - t1, "edge_weights_clipped": clipped}
 
 
+def paired_comparisons(records: Sequence[dict], methods: Sequence[str], reference: str = "sal"
+                       ) -> list[dict]:
+    """``reference`` against every other method on the *same* test clouds (exact McNemar test).
+
+    Every method is evaluated on identical clouds, so per-cloud pairs are far more informative
+    than two overlapping Wilson intervals. With ``b`` the clouds only ``reference`` solves and
+    ``c`` those only the other method solves, the two-sided exact McNemar p-value is the binomial
+    test of ``b`` successes in ``b + c`` trials at 1/2. Clouds without ground truth are skipped.
+
+    Returns:
+        One row per other method: ``reference``, ``method``, ``n`` paired clouds, ``only_ref``
+        (b), ``only_other`` (c), ``rate_difference`` ((b - c) / n) and ``p_value``.
+    """
+    from scipy.stats import binomtest
+
+    def by_cloud(m):
+        return {(r["family"], r["object"], r["view"]): r["success"] for r in records
+                if r["method"] == m and r["success"] is not None}
+
+    if reference not in methods:
+        return []
+    ref = by_cloud(reference)
+    rows = []
+    for m in methods:
+        if m == reference:
+            continue
+        other = by_cloud(m)
+        keys = sorted(set(ref) & set(other))
+        b = sum(ref[k] and not other[k] for k in keys)
+        c = sum(other[k] and not ref[k] for k in keys)
+        p = binomtest(b, b + c, 0.5).pvalue if b + c else 1.0
+        rows.append({"reference": reference, "method": m, "n": len(keys), "only_ref": b,
+                     "only_other": c, "rate_difference": (b - c) / len(keys) if keys else float("nan"),
+                     "p_value": float(p)})
+    return rows
+
+
 def summarise(records: Sequence[dict], methods: Sequence[str]) -> list[dict]:
     """Success rate per method and family (plus ``"all"``) with Wilson 95 % intervals."""
     out = []
@@ -451,10 +489,12 @@ def run_grasp_experiment(
               **{f"{m}_plan_seconds_mean": float(np.mean([r["plan_seconds"] + r["build_seconds"]
                                                           for r in records if r["method"] == m]))
                  for m in methods}}
-    result = {"config": config, "train": train_info, "summary": summary, "episodes": records,
-              "timing": timing}
+    paired = paired_comparisons(records, methods)
+    result = {"config": config, "train": train_info, "summary": summary, "paired": paired,
+              "episodes": records, "timing": timing}
     (out / "results.json").write_text(json.dumps(result, indent=1, default=json_default))
     write_csv(out / "results.csv", summary)
+    write_csv(out / "paired.csv", paired)
     write_csv(out / "episodes.csv", records)
     if plots:
         plot_fig4([r for r in summary if r["family"] != "all"] + [r for r in summary if r["family"] == "all"],

@@ -10,6 +10,7 @@ import pytest
 from salnet.envs.grasp.experiment import (
     GRASP_METHODS,
     evaluate_scene,
+    paired_comparisons,
     roll_heuristic,
     run_grasp_experiment,
     summarise,
@@ -141,3 +142,20 @@ def test_pca_roll_heuristic_closes_across_a_straight_bar():
         roll_heuristic(scene, 0, "bogus")
     with pytest.raises(ValueError, match="outside"):
         roll_heuristic(scene, 5, "pca")
+
+
+def test_paired_comparisons_hand_counted():
+    """Five clouds only SAL solves, none only MaxEnt: b = 5, c = 0, exact two-sided McNemar
+    p = 2 * 0.5**5 = 0.0625 (hand-computed); logreg ties SAL everywhere: p = 1."""
+    recs = []
+    for k in range(8):
+        key = {"family": "mug", "object": k, "view": 0}
+        recs.append({"method": "sal", "success": k < 6, **key})
+        recs.append({"method": "maxent", "success": k == 0, **key})
+        recs.append({"method": "logreg", "success": k < 6, **key})
+    recs.append({"method": "sal", "success": None, "family": "pot", "object": 0, "view": 0})
+    rows = {r["method"]: r for r in paired_comparisons(recs, ["sal", "maxent", "logreg"])}
+    me = rows["maxent"]
+    assert (me["n"], me["only_ref"], me["only_other"]) == (8, 5, 0)
+    assert me["p_value"] == pytest.approx(0.0625) and me["rate_difference"] == pytest.approx(5 / 8)
+    assert rows["logreg"]["p_value"] == 1.0 and rows["logreg"]["rate_difference"] == 0.0
