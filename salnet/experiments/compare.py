@@ -8,7 +8,7 @@ and writes to ``OUT`` (default: the first folder):
   :func:`salnet.experiments.gridworld.error_bar`;
 * ``comparison.csv``: one row per (method, map, noise) with every statistic;
 * ``comparison.md``: a markdown table, rows noise levels, columns map x method,
-  ``mean ± error bar``.
+  ``mean ± error bar``, followed by the paired differences of :func:`paired_differences`.
 """
 
 from __future__ import annotations
@@ -25,7 +25,10 @@ from salnet.experiments.gridworld import error_bar, noise_curve_figure
 
 logger = logging.getLogger(__name__)
 
-__all__ = ["CSV_FIELDS", "collect_results", "compare", "markdown_table", "write_csv"]
+__all__ = [
+    "CSV_FIELDS", "collect_results", "compare", "markdown_table", "paired_differences",
+    "paired_table", "write_csv",
+]
 
 CSV_FIELDS = (
     "method", "map", "noise", "mean", "stderr", "stderr_draws", "exact", "exact_stderr_draws",
@@ -83,6 +86,61 @@ def markdown_table(records: Sequence[dict[str, Any]], *, value: str = "mean") ->
     return "\n".join(lines) + "\n"
 
 
+def paired_differences(records: Sequence[dict[str, Any]], reference: str = "sal"
+                       ) -> list[dict[str, Any]]:
+    """``reference`` minus each other method, paired over the common noise draws.
+
+    With one seed every method sees the same noise map and trials at draw ``d`` of a
+    (map, level), so ``diff_d = mean_ref,d - mean_other,d`` removes the between-draw spread that
+    dominates unpaired error bars. Returns one row per (method, map, noise) with ``diff`` (mean
+    of ``diff_d``) and ``se`` (``std(diff_d, ddof=1) / sqrt(D)``; ``nan`` for one draw). Records
+    without ``draw_means`` (older results) or with different draw counts are skipped.
+    """
+    import numpy as np
+
+    cell = {(r["method"], r["map"], r["noise"]): r for r in records if r.get("draw_means")}
+    out = []
+    for (meth, m, p), r in sorted(cell.items(), key=lambda kv: (kv[0][1], kv[0][0], kv[0][2])):
+        ref = cell.get((reference, m, p))
+        if meth == reference or ref is None or len(ref["draw_means"]) != len(r["draw_means"]):
+            continue
+        d = np.asarray(ref["draw_means"]) - np.asarray(r["draw_means"])
+        se = float(d.std(ddof=1) / np.sqrt(len(d))) if len(d) > 1 else float("nan")
+        out.append({"reference": reference, "method": meth, "map": m, "noise": p,
+                    "diff": float(d.mean()), "se": se, "draws": len(d)})
+    return out
+
+
+def paired_table(diffs: Sequence[dict[str, Any]], *, high_noise: float = 0.6) -> str:
+    """Markdown: per (map, method) the paired difference at every level and averaged over the
+    levels ``>= high_noise`` (independent draws per level, so SEs add in quadrature)."""
+    import math
+
+    if not diffs:
+        return ""
+    ref = diffs[0]["reference"]
+    levels = sorted({d["noise"] for d in diffs})
+    keys = list(dict.fromkeys((d["map"], d["method"]) for d in diffs))
+    cell = {(d["map"], d["method"], d["noise"]): d for d in diffs}
+    head = (f"| map | {ref} minus | " + " | ".join(f"{100 * p:.0f}%" for p in levels)
+            + f" | mean over >= {100 * high_noise:.0f}% |")
+    lines = [head, "|---|---|" + "---:|" * (len(levels) + 1)]
+    for m, meth in keys:
+        row = [m, meth]
+        for p in levels:
+            d = cell.get((m, meth, p))
+            row.append("" if d is None else f"{d['diff']:+.3f} ± {d['se']:.3f}")
+        hi = [cell[(m, meth, p)] for p in levels if p >= high_noise - 1e-12 and (m, meth, p) in cell]
+        if hi:
+            mean = sum(d["diff"] for d in hi) / len(hi)
+            se = math.sqrt(sum(d["se"] ** 2 for d in hi)) / len(hi)
+            row.append(f"**{mean:+.3f} ± {se:.3f}**")
+        else:
+            row.append("")
+        lines.append("| " + " | ".join(row) + " |")
+    return "\n".join(lines) + "\n"
+
+
 def compare(folders: Sequence[str | Path], out: str | Path | None = None) -> dict[str, Path]:
     """Writes ``comparison.{png,csv,md}`` for the results under ``folders``; returns the paths."""
     records = collect_results(folders)
@@ -96,9 +154,13 @@ def compare(folders: Sequence[str | Path], out: str | Path | None = None) -> dic
         "md": out_dir / "comparison.md",
     }
     noise_curve_figure(records).savefig(paths["png"], dpi=120)
+    diffs = paired_differences(records)
+    paired = paired_table(diffs)
     paths["md"].write_text(
         "Average true reward (mean ± SE; between-draw SE when there are several noise draws)\n\n"
         + markdown_table(records)
+        + ("\nPaired differences over the common noise draws (mean ± paired SE)\n\n" + paired
+           if paired else "")
     )
     return paths
 

@@ -443,6 +443,9 @@ def evaluate_gridworld(
                 "noise_draws": noise_draws,
                 # negative learned edge weights are planned as 0 (Potts planners need w >= 0)
                 "edge_weights_clipped": bool(min_edge_weight < 0),
+                # per-draw Monte Carlo means, for paired comparisons across methods (common
+                # random numbers: draw d is the same noise map and trials for every method)
+                "draw_means": [float(x) for x in means],
             }
             out.records.append(rec)
             logger.info("%s %s noise %.0f%%: %.4f +- %.4f (exact %.4f)", label, name,
