@@ -53,8 +53,8 @@ def local_pca(
     Raises:
         ValueError: On bad shapes, non-finite values or a non-positive radius.
     """
-    points = _check_points(points, "points")
-    support = points if support is None else _check_points(support, "support")
+    points = check_points(points, "points")
+    support = points if support is None else check_points(support, "support")
     if not radius > 0.0:
         raise ValueError(f"radius must be > 0, got {radius}")
     if tree is None:
@@ -187,7 +187,8 @@ def local_pca_reference(
     return evals, normals
 
 
-def _check_points(points: np.ndarray, name: str) -> np.ndarray:
+def check_points(points: np.ndarray, name: str) -> np.ndarray:
+    """``points`` as a finite, non-empty float64 (N, 3) array, or a ValueError naming ``name``."""
     arr = np.asarray(points, dtype=np.float64)
     if arr.ndim != 2 or arr.shape[1] != 3:
         raise ValueError(f"{name} must have shape (N, 3), got {arr.shape}")

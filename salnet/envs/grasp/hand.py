@@ -39,6 +39,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
+from salnet.envs.grasp.features import check_points
+
 logger = logging.getLogger(__name__)
 
 N_FINGERS = 3
@@ -377,16 +379,8 @@ def collision_bits_reference(
 def _check_inputs(
     points: np.ndarray, normals: np.ndarray, cloud: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    pts = np.asarray(points, dtype=np.float64)
-    nrm = np.asarray(normals, dtype=np.float64)
-    cl = np.asarray(cloud, dtype=np.float64)
-    for name, arr in (("points", pts), ("normals", nrm), ("cloud", cl)):
-        if arr.ndim != 2 or arr.shape[1] != 3:
-            raise ValueError(f"{name} must have shape (N, 3), got {arr.shape}")
-        if arr.shape[0] == 0:
-            raise ValueError(f"{name} must be non-empty, got shape {arr.shape}")
-        if not np.all(np.isfinite(arr)):
-            raise ValueError(f"{name} must be finite (no NaN/inf)")
+    pts, nrm, cl = (check_points(a, n) for a, n in
+                    ((points, "points"), (normals, "normals"), (cloud, "cloud")))
     if nrm.shape != pts.shape:
         raise ValueError(f"normals must match points: expected {pts.shape}, got {nrm.shape}")
     norm = np.linalg.norm(nrm, axis=1, keepdims=True)

@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from salnet.envs.grasp.features import check_points
 from salnet.envs.grasp.hand import closing_direction, roll_angles
 from salnet.envs.grasp.objects import HANDLE, GraspObject
 
@@ -41,7 +42,7 @@ def nearest_handle(
     Raises:
         ValueError: If ``centrelines`` is empty or ``points`` has the wrong shape.
     """
-    pts = _check(points, "points")
+    pts = check_points(points, "points")
     if len(centrelines) == 0:
         raise ValueError("centrelines must be non-empty, got 0 handles")
     best_d = np.full(len(pts), np.inf)
@@ -71,7 +72,7 @@ def on_handle(
     tolerance: float = 0.003,
 ) -> np.ndarray:
     """(N,) bool handle membership: ``part == 1`` if given, else the distance test."""
-    pts = _check(points, "points")
+    pts = check_points(points, "points")
     if part is not None:
         part = np.asarray(part)
         if part.shape != (len(pts),):
@@ -114,8 +115,8 @@ def grasp_success(
     """
     if not obj.handle_centrelines:
         return None
-    pts = _check(points, "points")
-    nrm = _check(normals, "normals")
+    pts = check_points(points, "points")
+    nrm = check_points(normals, "normals")
     if nrm.shape != pts.shape:
         raise ValueError(f"normals must match points: expected {pts.shape}, got {nrm.shape}")
     if not 0.0 <= min_angle_deg <= 90.0:
@@ -135,14 +136,3 @@ def grasp_success(
         raise ValueError(f"roll_index must be in [0, {n_orient}), got range "
                          f"[{idx.min()}, {idx.max()}]")
     return table[np.arange(len(pts)), idx]
-
-
-def _check(arr: np.ndarray, name: str) -> np.ndarray:
-    out = np.asarray(arr, dtype=np.float64)
-    if out.ndim != 2 or out.shape[1] != 3:
-        raise ValueError(f"{name} must have shape (N, 3), got {out.shape}")
-    if out.shape[0] == 0:
-        raise ValueError(f"{name} must be non-empty, got shape {out.shape}")
-    if not np.all(np.isfinite(out)):
-        raise ValueError(f"{name} must be finite (no NaN/inf)")
-    return out
