@@ -19,6 +19,7 @@ from salnet.envs.grasp.experiment import (
 )
 from salnet.envs.grasp.mdp import select_demo_grasps
 from salnet.envs.grasp.scene import make_scene
+from salnet.envs.grasp.truth import grasp_success
 
 
 def test_wilson_interval_known_values():
@@ -56,7 +57,12 @@ def test_each_method_trains_and_plans(small, method):
     assert ev["q0"].shape == (test.n_points,) and np.all(np.isfinite(ev["q0"]))
     if ev["roll"] is not None:
         assert 0 <= ev["point"] < test.n_points and 0 <= ev["roll"] < test.n_orient
-        assert ev["success"] == bool(test.success[ev["point"], ev["roll"]])
+        # the executed grasp is scored by the ground-truth geometry at that point and roll
+        i, o = ev["point"], ev["roll"]
+        part = None if test.part is None else test.part[[i]]
+        truth = grasp_success(test.obj, test.points[[i]], test.normals[[i]], np.array([o]),
+                              n_orient=test.n_orient, part=part)
+        assert ev["success"] == bool(truth[0])
     else:
         assert ev["success"] is False
     if method == "logreg":
@@ -68,7 +74,14 @@ def test_roll_heuristics(small):
     for rule in ("fewest_collisions", "pca"):
         o = roll_heuristic(scene, 3, rule)
         assert 0 <= o < scene.n_orient
-    assert roll_heuristic(scene, 3) == int(np.argmin(scene.collision[3].sum(1)))
+    # hand-built bits: roll 5 has the fewest set bits (2), rolls 1 and 6 tie at 3
+    from types import SimpleNamespace
+
+    bits = np.zeros((1, 8, 30), bool)
+    for roll, count in enumerate([9, 3, 8, 7, 10, 2, 3, 12]):
+        bits[0, roll, :count] = True
+    fake = SimpleNamespace(points=np.zeros((1, 3)), collision=bits)
+    assert roll_heuristic(fake, 0) == 5
 
 
 def test_bad_method_and_counts(small, tmp_path):
