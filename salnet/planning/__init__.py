@@ -5,6 +5,7 @@ inference problems in a Potts Markov random field; :mod:`salnet.planning.mrf`
 holds that inference layer.
 """
 
+from salnet.planning.map_planner import MAP_STARTS, MAPPlanner, model_score
 from salnet.planning.mrf import alpha_expansion, exact_map, icm, potts_energy
 from salnet.planning.planners import (
     PLANNERS,
@@ -19,11 +20,13 @@ from salnet.planning.planners import (
 )
 
 __all__ = [
+    "MAP_STARTS",
     "PLANNERS",
     "AlphaExpansionPlanner",
     "ExactPlanner",
     "GreedyPlanner",
     "ICMPlanner",
+    "MAPPlanner",
     "PlanResult",
     "Planner",
     "StationaryPlanResult",
@@ -31,5 +34,6 @@ __all__ = [
     "exact_map",
     "icm",
     "make_planner",
+    "model_score",
     "potts_energy",
 ]

@@ -37,7 +37,7 @@ import logging
 import math
 import time
 from abc import ABC, abstractmethod
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any, ClassVar
 
 import numpy as np
@@ -79,12 +79,19 @@ class PlanResult:
         values: (H + 1, S) float64 ``V^t(s) = Q^t(s, policy[t, s])``, ``values[H] = 0``.
         energies: (H,) float64 objective (A2.2) of ``policy[t]`` under ``Q^t``.
         seconds: wall-clock planning time.
+        score: the model score (M1) of the returned policy, for planners that maximise it
+            (:class:`~salnet.planning.map_planner.MAPPlanner`); ``None`` otherwise.
+        replaced_score: (M1) of the start policy the returned one was improved from.
+        start_scores: (M1) of every start policy by start name.
     """
 
     policy: torch.Tensor
     values: torch.Tensor
     energies: torch.Tensor
     seconds: float
+    score: float | None = None
+    replaced_score: float | None = None
+    start_scores: dict[str, float] = field(default_factory=dict)
 
     @property
     def horizon(self) -> int:
@@ -103,6 +110,9 @@ class StationaryPlanResult:
         iterations: number of improvement steps taken.
         converged: whether the last step returned its input policy (a fixed point).
         seconds: wall-clock planning time.
+        cycle_length: 0, or the length of the cycle the iteration entered; the policy returned
+            is then the best of the cycle by the exact score (M1) (``score``).
+        score, replaced_score, start_scores: as in :class:`PlanResult`.
     """
 
     policy: torch.Tensor
@@ -111,6 +121,10 @@ class StationaryPlanResult:
     iterations: int
     converged: bool
     seconds: float
+    cycle_length: int = 0
+    score: float | None = None
+    replaced_score: float | None = None
+    start_scores: dict[str, float] = field(default_factory=dict)
 
 
 # --------------------------------------------------------------------------- problem layout
@@ -334,6 +348,19 @@ class Planner(ABC):
         self._check_problem(prob)
         return prob, gamma
 
+    @staticmethod
+    def _check_horizon(mdp: StructuredMDP, horizon: Any) -> int:
+        if horizon is None:
+            horizon = mdp.horizon
+        if horizon is None:
+            raise ValueError(
+                "horizon: the MDP has no horizon (discounted objective); pass horizon=H or use "
+                "plan_stationary"
+            )
+        if isinstance(horizon, bool) or not isinstance(horizon, (int, np.integer)) or horizon < 1:
+            raise ValueError(f"horizon: expected an integer >= 1, got {horizon!r}")
+        return int(horizon)
+
     def plan(
         self,
         mdp: StructuredMDP,
@@ -357,17 +384,9 @@ class Planner(ABC):
                 horizon, or a problem the inference method refuses (:class:`ExactPlanner`).
         """
         start = time.perf_counter()
-        if horizon is None:
-            horizon = mdp.horizon
-        if horizon is None:
-            raise ValueError(
-                "horizon: the MDP has no horizon (discounted objective); pass horizon=H or use "
-                "plan_stationary"
-            )
-        if isinstance(horizon, bool) or not isinstance(horizon, (int, np.integer)) or horizon < 1:
-            raise ValueError(f"horizon: expected an integer >= 1, got {horizon!r}")
+        H = self._check_horizon(mdp, horizon)
         prob, gamma = self._setup(mdp, reward, edge_weights)
-        S, H = mdp.num_states, int(horizon)
+        S = mdp.num_states
         pairs = np.empty((H, S), dtype=np.int64)
         values = np.zeros((H + 1, S))
         energies = np.empty(H)
@@ -399,7 +418,12 @@ class Planner(ABC):
         ``pi_0`` labels ``Q = R``; then ``V = (I - gamma P_pi)^-1 r_pi``, ``Q = R + gamma T V`` and
         ``pi <- (A2.2)`` started from (and kept on ties at) the current ``pi``, until ``pi`` is
         unchanged (``converged``), a policy repeats (a cycle; not converged) or ``max_iters``
-        steps. With zero edge weights this is policy iteration.
+        steps. With zero edge weights this is policy iteration. With edge weights the labelling
+        step is not an ascent step of any fixed objective and can cycle (issue 10: slippery
+        FrozenLake-like MDPs); a cycle is detected exactly (a repeated policy), and the policy of
+        the cycle with the highest exact score (M1) ``sum_s mu0(s) V^pi(s) + sum_e w_e [pi(i) ==
+        pi(j)]`` is returned (the first in iteration order on ties), with ``cycle_length`` set and
+        ``converged=False``. ``score`` is (M1) of the returned policy.
 
         Args:
             mdp, reward, edge_weights: as in :meth:`plan`.
@@ -423,14 +447,24 @@ class Planner(ABC):
             raise ValueError(f"discount: plan_stationary needs gamma < 1, got {gamma}")
         S = mdp.num_states
         eye = sp.identity(S, format="csc")
+        mu0 = mdp.initial.detach().cpu().numpy().astype(np.float64)
+
+        def evaluate(pairs: np.ndarray) -> np.ndarray:
+            p_pi = prob.trans[pairs]  # (S, S) rows of the chosen pairs
+            return np.atleast_1d(spla.spsolve((eye - gamma * p_pi).tocsc(), prob.reward[pairs]))
+
+        def score(pairs: np.ndarray, v: np.ndarray) -> float:  # (M1): mu0 . V + structure
+            return float(mu0 @ v) + _energy(prob, np.zeros(len(prob.reward)), pairs)
+
         pi = self._label(prob, prob.reward, None)
-        seen = {pi.tobytes()}
+        history = [pi]
+        seen = {pi.tobytes(): 0}
         energies: list[float] = []
         converged = False
+        cycle_length = 0
         it = 0
         for it in range(1, max_iters + 1):
-            p_pi = prob.trans[pi]  # (S, S) rows of the chosen pairs
-            v = np.atleast_1d(spla.spsolve((eye - gamma * p_pi).tocsc(), prob.reward[pi]))
+            v = evaluate(pi)
             q = prob.reward + gamma * (prob.trans @ v)
             new = self._label(prob, q, pi)
             energies.append(_energy(prob, q, new))
@@ -438,13 +472,20 @@ class Planner(ABC):
                 converged = True
                 break
             if new.tobytes() in seen:
-                logger.warning("%s: stationary iteration cycles at step %d", self.name, it)
-                pi = new
+                cycle = history[seen[new.tobytes()]:]
+                scores = [score(c, evaluate(c)) for c in cycle]
+                pi = cycle[int(np.argmax(scores))]  # first best: deterministic
+                cycle_length = len(cycle)
+                logger.info(
+                    "%s: stationary iteration entered a cycle of %d policies at step %d; "
+                    "returning the cycle's best policy by the exact score (M1)",
+                    self.name, cycle_length, it,
+                )
                 break
-            seen.add(new.tobytes())
+            seen[new.tobytes()] = len(history)
+            history.append(new)
             pi = new
-        p_pi = prob.trans[pi]
-        v = np.atleast_1d(spla.spsolve((eye - gamma * p_pi).tocsc(), prob.reward[pi]))
+        v = evaluate(pi)
         seconds = time.perf_counter() - start
         device = mdp.device
         return StationaryPlanResult(
@@ -454,6 +495,8 @@ class Planner(ABC):
             iterations=it,
             converged=converged,
             seconds=seconds,
+            cycle_length=cycle_length,
+            score=score(pi, v),
         )
 
 

@@ -216,7 +216,11 @@ def chain_mdp(n: int, edge_weight: float = 0.0) -> tuple[StructuredMDP, torch.Te
     return mdp, mdp.features[:, 0].clone(), torch.full((n - 1,), edge_weight)
 
 
-@pytest.mark.parametrize("name", sorted(PLANNERS))
+# Algorithm 2's planners (the MAP planner is stationary; tests/planning/test_map_planner.py)
+ALGORITHM2 = sorted(n for n in PLANNERS if n != "map")
+
+
+@pytest.mark.parametrize("name", ALGORITHM2)
 def test_hand_solved_chain(name):
     """From s < 4 with k = H - t steps left, right is strictly better iff k > 4 - s; at the goal
     staying (right) is strictly better iff k >= 2; ties go to the first action (left)."""
@@ -342,7 +346,7 @@ def test_stationary_needs_discount_below_one(rng):
 
 # --------------------------------------------------------------------------- registry
 def test_registry():
-    assert set(PLANNERS) == {"alpha_expansion", "greedy", "icm", "exact"}
+    assert set(PLANNERS) == {"alpha_expansion", "greedy", "icm", "exact", "map"}
     for name, cls in PLANNERS.items():
         p = make_planner(name, discount=0.5)
         assert isinstance(p, cls) and isinstance(p, Planner) and p.name == name
@@ -351,3 +355,56 @@ def test_registry():
         make_planner("dijkstra")
     with pytest.raises(ValueError, match="bad arguments"):
         make_planner("greedy", max_cycles=3)
+
+
+# --------------------------------------------------------------------------- stationary cycles
+def slippery_grid(rng, n=3, gamma=0.95):
+    """A FrozenLake-like n x n grid: the intended move or either perpendicular one, 1/3 each."""
+    S, moves = n * n, [(0, -1), (1, 0), (0, 1), (-1, 0)]  # left, down, right, up
+    T = np.zeros((S, 4, S))
+    for s in range(S):
+        r, c = divmod(s, n)
+        for a in range(4):
+            for b in (a - 1, a, a + 1):
+                dr, dc = moves[b % 4]
+                rr, cc = min(max(r + dr, 0), n - 1), min(max(c + dc, 0), n - 1)
+                T[s, a, rr * n + cc] += 1.0 / 3.0
+    phi = rng.normal(size=(S, 4, 2))
+    return StructuredMDP(T, phi, grid_edges(n, n), np.full(S, 1.0 / S), gamma), T, phi
+
+
+def dense_score(T, reward, w, edges, pi, gamma=0.95) -> float:
+    """(M1) with uniform mu0 by a dense re-solve, independent of the planner's layout."""
+    S = T.shape[0]
+    v = np.linalg.solve(np.eye(S) - gamma * T[np.arange(S), pi],
+                        reward.numpy().reshape(S, -1)[np.arange(S), pi])
+    return float(np.full(S, 1.0 / S) @ v + w.numpy()[pi[edges[:, 0]] == pi[edges[:, 1]]].sum())
+
+
+def test_plan_stationary_returns_the_best_policy_of_a_cycle(rng):
+    cycles = 0
+    for _ in range(40):
+        mdp, T, _ = slippery_grid(rng)
+        theta = torch.as_tensor(rng.normal(size=2))
+        reward = mdp.features @ theta
+        w = torch.full((mdp.num_edges,), float(abs(rng.normal()) * 2), dtype=torch.float64)
+        planner = AlphaExpansionPlanner()
+        res = planner.plan_stationary(mdp, reward, w)
+        if not res.cycle_length:
+            continue
+        cycles += 1
+        assert not res.converged
+        # recover the iterates independently: pi_0 labels Q = R (one step of Algorithm 2),
+        # and max_iters=k stops at the k-th iterate
+        iterates = [planner.plan(mdp, reward, w, 1).policy[0].numpy()]
+        iterates += [planner.plan_stationary(mdp, reward, w, max_iters=k).policy.numpy()
+                     for k in range(1, res.iterations)]
+        cycle = iterates[-res.cycle_length:]
+        assert not any(np.array_equal(cycle[0], c) for c in cycle[1:])
+        scores = [dense_score(T, reward, w, mdp.edges.numpy(), c) for c in cycle]
+        assert res.score == pytest.approx(max(scores), abs=1e-9)
+        got = dense_score(T, reward, w, mdp.edges.numpy(), res.policy.numpy())
+        assert got == pytest.approx(max(scores), abs=1e-9)
+        again = planner.plan_stationary(mdp, reward, w)
+        assert torch.equal(again.policy, res.policy)
+    assert cycles >= 1, "no instance cycled: the test lost its premise"

@@ -1,0 +1,121 @@
+"""Tests of the model-consistent MAP planner against brute-force enumeration of policies.
+
+Ground truth: :func:`tests.tabular.brute_score` re-solves the occupancy of every deterministic
+policy of a tiny dense MDP from scratch (numpy), independent of the planner's pair layout.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+from tabular import all_policies, brute_score, random_tabular
+
+from salnet.model.mdp import StructuredMDP
+from salnet.planning import PLANNERS, MAPPlanner, make_planner, model_score
+
+
+@pytest.fixture
+def rng() -> np.random.Generator:
+    return np.random.default_rng(20120924)
+
+
+def _case(rng, S=5, A=3, horizon=None, lam_scale=2.0, gamma=0.9):
+    T, phi, edges, mu0 = random_tabular(rng, S, A, 2)
+    mdp = StructuredMDP(T, phi, edges, mu0, gamma, horizon=horizon)
+    theta = rng.normal(size=2)
+    lam = abs(rng.normal()) * lam_scale
+    reward = mdp.features @ torch.as_tensor(theta)
+    w = torch.full((mdp.num_edges,), lam, dtype=torch.float64)
+    brute = lambda pi: brute_score(T, phi, edges, mu0, gamma, theta, lam, pi, horizon=horizon)
+    return mdp, reward, w, brute
+
+
+def _plan(planner, mdp, reward, w, horizon):
+    if horizon is None:
+        res = planner.plan_stationary(mdp, reward, w)
+        return res, res.policy.numpy()
+    res = planner.plan(mdp, reward, w)
+    return res, res.policy[0].numpy()
+
+
+@pytest.mark.parametrize("horizon", [None, 4])
+def test_map_equals_brute_force_maximum_in_most_cases(rng, horizon):
+    n, hits = 25, 0
+    for _ in range(n):
+        mdp, reward, w, brute = _case(rng, horizon=horizon)
+        res, pi = _plan(make_planner("map"), mdp, reward, w, horizon)
+        scores = {tuple(p): brute(p) for p in all_policies(mdp.num_states, mdp.num_actions)}
+        best = max(scores.values())
+        assert res.score == pytest.approx(brute(pi), abs=1e-9)  # reported score is exact
+        assert res.score <= best + 1e-9
+        # never below the lambda = 0 optimum (the best policy for the return alone, the
+        # "expert" of this reward) nor below the greedy start
+        expert = max(scores, key=lambda p: scores[p] - _structure(mdp, w, p))
+        assert res.score >= brute(np.array(expert)) - 1e-9
+        assert res.score >= res.start_scores["greedy"] - 1e-12
+        assert res.score >= res.replaced_score - 1e-12
+        if horizon is not None:
+            assert torch.equal(res.policy, res.policy[:1].expand_as(res.policy))
+        hits += res.score >= best - 1e-9
+    assert hits >= 0.8 * n, f"MAP reached the brute-force maximum in only {hits} of {n} cases"
+
+
+def _structure(mdp, w, policy) -> float:
+    e = mdp.edges.numpy()
+    p = np.asarray(policy)
+    return float(w.numpy()[p[e[:, 0]] == p[e[:, 1]]].sum())
+
+
+def test_map_with_zero_edge_weights_is_the_optimal_policy(rng):
+    for _ in range(5):
+        mdp, reward, w, brute = _case(rng, lam_scale=0.0)
+        res = make_planner("map").plan_stationary(mdp, reward, w)
+        best = max(brute(p) for p in all_policies(mdp.num_states, mdp.num_actions))
+        assert res.score == pytest.approx(best, abs=1e-9)
+
+
+@pytest.mark.parametrize("start", ["greedy", "algorithm2", "reward"])
+def test_score_is_monotone_in_the_number_of_steps(rng, start):
+    mdp, reward, w, brute = _case(rng, S=6, lam_scale=4.0)
+    previous = -np.inf
+    for k in range(1, 8):
+        res = MAPPlanner(starts=[start], max_iters=k).plan_stationary(mdp, reward, w)
+        pi = res.policy.numpy()
+        assert res.score == pytest.approx(brute(pi), abs=1e-9)
+        assert res.score >= previous - 1e-12
+        assert res.score >= res.start_scores[start] - 1e-12
+        previous = res.score
+
+
+def test_deterministic_and_model_score_matches_brute_force(rng):
+    mdp, reward, w, brute = _case(rng, S=6, horizon=5, lam_scale=3.0)
+    a = make_planner("map").plan(mdp, reward, w)
+    b = make_planner("map").plan(mdp, reward, w)
+    assert torch.equal(a.policy, b.policy) and a.score == b.score
+    for p in all_policies(6, 3)[::37]:
+        assert model_score(mdp, p, reward, w) == pytest.approx(brute(p), abs=1e-9)
+
+
+def test_finite_horizon_values_and_energies(rng):
+    mdp, reward, w, _ = _case(rng, horizon=3)
+    res = make_planner("map").plan(mdp, reward, w)
+    pi = res.policy[0]
+    assert res.values.shape == (4, mdp.num_states) and res.energies.shape == (3,)
+    assert float(mdp.initial @ res.values[0]) + _structure(mdp, w, pi.numpy()) == pytest.approx(
+        res.score, abs=1e-9)
+
+
+def test_registered_and_validates(rng):
+    assert PLANNERS["map"] is MAPPlanner
+    mdp, reward, w, _ = _case(rng)
+    with pytest.raises(ValueError, match="starts"):
+        MAPPlanner(starts=["expert"])
+    with pytest.raises(ValueError, match="max_iters"):
+        MAPPlanner(max_iters=0)
+    with pytest.raises(ValueError, match="edge_weights"):
+        make_planner("map").plan_stationary(mdp, reward, -w)
+    with pytest.raises(ValueError, match="gamma < 1"):
+        make_planner("map", discount=1.0).plan_stationary(mdp, reward, w)
+    with pytest.raises(ValueError, match="horizon"):
+        make_planner("map").plan(mdp, reward, w)
