@@ -5,7 +5,13 @@ inference problems in a Potts Markov random field; :mod:`salnet.planning.mrf`
 holds that inference layer.
 """
 
-from salnet.planning.map_planner import MAP_STARTS, MAPPlanner, model_score
+from salnet.planning.map_planner import (
+    MAP_STARTS,
+    MAPPlanner,
+    RescaledAlphaExpansionPlanner,
+    model_score,
+    per_step_edge_weights,
+)
 from salnet.planning.mrf import alpha_expansion, exact_map, icm, potts_energy
 from salnet.planning.planners import (
     PLANNERS,
@@ -29,11 +35,13 @@ __all__ = [
     "MAPPlanner",
     "PlanResult",
     "Planner",
+    "RescaledAlphaExpansionPlanner",
     "StationaryPlanResult",
     "alpha_expansion",
     "exact_map",
     "icm",
     "make_planner",
     "model_score",
+    "per_step_edge_weights",
     "potts_energy",
 ]

@@ -67,7 +67,13 @@ from salnet.planning.planners import (
 
 logger = logging.getLogger(__name__)
 
-__all__ = ["MAP_STARTS", "MAPPlanner", "model_score"]
+__all__ = [
+    "MAP_STARTS",
+    "MAPPlanner",
+    "RescaledAlphaExpansionPlanner",
+    "model_score",
+    "per_step_edge_weights",
+]
 
 MAP_STARTS = ("greedy", "algorithm2", "reward")
 # An accepted step must raise the exact score by more than this, relative to its magnitude.
@@ -381,4 +387,105 @@ def model_score(
     return _Scorer(mdp, prob, gamma, H).evaluate(pi).score
 
 
+# --------------------------------------------------------------------------- lambda rescaling
+def _stationary_occupancy(mdp: StructuredMDP, pi: np.ndarray, prob: _Problem, gamma: float,
+                          horizon: int | None) -> np.ndarray:
+    mu0 = mdp.initial.detach().cpu().numpy().astype(np.float64)
+    p_pi = prob.trans[pi]
+    if horizon is None:
+        A = (sp.identity(mdp.num_states, format="csc") - gamma * p_pi).T.tocsc()
+        return np.atleast_1d(spla.spsolve(A, mu0))
+    d, mu, p_t = np.zeros_like(mu0), mu0.copy(), p_pi.T.tocsr()
+    for t in range(horizon):
+        d += gamma**t * mu
+        mu = p_t @ mu
+    return d
+
+
+def per_step_edge_weights(
+    mdp: StructuredMDP,
+    edge_weights: Any,
+    policy: Any,
+    *,
+    discount: float | None = None,
+    horizon: int | None = None,
+    min_occupancy: float = 1e-3,
+) -> torch.Tensor:
+    """Learned edge weights converted to Algorithm 2's per-step scale.
+
+    In the model (M1) a change of action at ``s`` moves the return by ``d(s) A(s, a)``
+    (occupancy times advantage) and the structure term by the weights of the edges at ``s``;
+    Algorithm 2 (A2.2) trades the same weights against per-step Q-values, i.e. against ``A``
+    alone. Dividing each weight by the occupancy of its endpoints puts it on Algorithm 2's scale:
+
+        w'_e = w_e / max((d(i) + d(j)) / 2, min_occupancy * mean_s d(s)),      e = (i, j),
+
+    with ``d = sum_t gamma^t mu_t`` the occupancy of ``policy`` under ``mdp.initial`` (the
+    discounted occupancy when ``horizon`` is ``None``). The floor keeps edges between rarely
+    visited states finite.
+
+    Args:
+        mdp: the MDP; edge_weights: (E,) non-negative learned weights.
+        policy: (S,) actions whose occupancy is used (the expert's, or a planned policy's).
+        discount, horizon: the objective of the occupancy (default the MDP's own).
+        min_occupancy: floor, relative to the mean occupancy (> 0).
+
+    Returns:
+        (E,) float64 tensor of per-step weights.
+    """
+    if not (isinstance(min_occupancy, (int, float)) and min_occupancy > 0):
+        raise ValueError(f"min_occupancy: expected a number > 0, got {min_occupancy!r}")
+    planner = AlphaExpansionPlanner(discount=discount)
+    prob, gamma = planner._setup(mdp, torch.zeros(mdp.num_pairs, dtype=torch.float64),
+                                 edge_weights)
+    H = mdp.horizon if horizon is None else horizon
+    if H is None and not gamma < 1.0:
+        raise ValueError(f"discount: a discounted occupancy needs gamma < 1, got {gamma}")
+    pi = mdp.policy_pairs(policy).cpu().numpy()
+    d = _stationary_occupancy(mdp, pi, prob, gamma, H)
+    e = prob.edges
+    d_e = np.maximum(0.5 * (d[e[:, 0]] + d[e[:, 1]]), min_occupancy * max(float(d.mean()), 1e-300))
+    return torch.as_tensor(prob.weights / d_e, device=mdp.device)
+
+
+class RescaledAlphaExpansionPlanner(AlphaExpansionPlanner):
+    """Algorithm 2 with the learned edge weights put on its per-step scale first.
+
+    The weights are divided by the occupancy of their endpoints (:func:`per_step_edge_weights`)
+    under the greedy (``lambda = 0``) policy of the MDP's own objective (``mdp.discount``,
+    ``mdp.horizon``: for the gridworld test MDPs the discounted occupancy at 0.95), then
+    Algorithm 2 plans as :class:`~salnet.planning.planners.AlphaExpansionPlanner`.
+
+    Args:
+        min_occupancy: see :func:`per_step_edge_weights`.
+        backend, max_cycles, discount: see :class:`AlphaExpansionPlanner`.
+    """
+
+    name = "alpha_expansion_rescaled"
+
+    def __init__(self, backend: str = "pymaxflow", max_cycles: int = 100,
+                 min_occupancy: float = 1e-3, *, discount: float | None = None) -> None:
+        super().__init__(backend=backend, max_cycles=max_cycles, discount=discount)
+        if not (isinstance(min_occupancy, (int, float)) and min_occupancy > 0):
+            raise ValueError(f"min_occupancy: expected a number > 0, got {min_occupancy!r}")
+        self.min_occupancy = float(min_occupancy)
+
+    def rescale(self, mdp: StructuredMDP, reward: Any, edge_weights: Any) -> torch.Tensor:
+        """The per-step weights this planner plans with (E,)."""
+        greedy = GreedyPlanner()  # the MDP's own objective
+        if mdp.horizon is None:
+            policy = greedy.plan_stationary(mdp, reward, edge_weights).policy
+        else:
+            policy = greedy.plan(mdp, reward, edge_weights).policy[0]
+        return per_step_edge_weights(mdp, edge_weights, policy, min_occupancy=self.min_occupancy)
+
+    def plan(self, mdp, reward, edge_weights, horizon=None) -> PlanResult:
+        return super().plan(mdp, reward, self.rescale(mdp, reward, edge_weights), horizon)
+
+    def plan_stationary(self, mdp, reward, edge_weights, *, max_iters: int = 100):
+        return super().plan_stationary(mdp, reward, self.rescale(mdp, reward, edge_weights),
+                                       max_iters=max_iters)
+
+
 PLANNERS["map"] = MAPPlanner
+PLANNERS["alpha_expansion_rescaled"] = RescaledAlphaExpansionPlanner

@@ -12,7 +12,15 @@ import torch
 from tabular import all_policies, brute_score, random_tabular
 
 from salnet.model.mdp import StructuredMDP
-from salnet.planning import PLANNERS, MAPPlanner, make_planner, model_score
+from salnet.planning import (
+    PLANNERS,
+    AlphaExpansionPlanner,
+    MAPPlanner,
+    RescaledAlphaExpansionPlanner,
+    make_planner,
+    model_score,
+    per_step_edge_weights,
+)
 
 
 @pytest.fixture
@@ -119,3 +127,35 @@ def test_registered_and_validates(rng):
         make_planner("map", discount=1.0).plan_stationary(mdp, reward, w)
     with pytest.raises(ValueError, match="horizon"):
         make_planner("map").plan(mdp, reward, w)
+
+
+# --------------------------------------------------------------------------- per-step lambda
+@pytest.mark.parametrize("horizon", [None, 4])
+def test_per_step_edge_weights_divide_by_endpoint_occupancy(rng, horizon):
+    T, phi, edges, mu0 = random_tabular(rng, 6, 3, 2)
+    mdp = StructuredMDP(T, phi, edges, mu0 * 6, 0.9, horizon=horizon, initial_scale=6.0)
+    w = torch.as_tensor(rng.uniform(0.1, 2.0, size=mdp.num_edges))
+    pi = rng.integers(0, 3, size=6)
+    P = T[np.arange(6), pi]
+    if horizon is None:
+        d = np.linalg.solve(np.eye(6) - 0.9 * P.T, mu0 * 6)
+    else:
+        d = sum(0.9**t * np.linalg.matrix_power(P.T, t) @ (mu0 * 6) for t in range(horizon))
+    expected = w.numpy() / np.maximum((d[edges[:, 0]] + d[edges[:, 1]]) / 2, 1e-3 * d.mean())
+    np.testing.assert_allclose(per_step_edge_weights(mdp, w, pi).numpy(), expected, rtol=1e-12)
+    # the floor binds for an unreachable endpoint
+    floor = per_step_edge_weights(mdp, w, pi, min_occupancy=1e3)
+    np.testing.assert_allclose(floor.numpy(), w.numpy() / (1e3 * d.mean()), rtol=1e-12)
+    with pytest.raises(ValueError, match="min_occupancy"):
+        per_step_edge_weights(mdp, w, pi, min_occupancy=0.0)
+
+
+def test_rescaled_planner_is_algorithm2_on_the_rescaled_weights(rng):
+    mdp, reward, w, _ = _case(rng, S=6, lam_scale=3.0)
+    planner = make_planner("alpha_expansion_rescaled", discount=1.0)
+    assert isinstance(planner, RescaledAlphaExpansionPlanner)
+    greedy = make_planner("greedy").plan_stationary(mdp, reward, w).policy
+    w_step = per_step_edge_weights(mdp, w, greedy)
+    a = planner.plan(mdp, reward, w, 5)
+    b = AlphaExpansionPlanner(discount=1.0).plan(mdp, reward, w_step, 5)
+    assert torch.equal(a.policy, b.policy) and torch.allclose(a.values, b.values)

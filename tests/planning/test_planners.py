@@ -346,7 +346,8 @@ def test_stationary_needs_discount_below_one(rng):
 
 # --------------------------------------------------------------------------- registry
 def test_registry():
-    assert set(PLANNERS) == {"alpha_expansion", "greedy", "icm", "exact", "map"}
+    assert set(PLANNERS) == {
+        "alpha_expansion", "alpha_expansion_rescaled", "greedy", "icm", "exact", "map"}
     for name, cls in PLANNERS.items():
         p = make_planner(name, discount=0.5)
         assert isinstance(p, cls) and isinstance(p, Planner) and p.name == name
