@@ -187,6 +187,8 @@ def learn(
     check_separable: bool = True,
     writer=None,
     progress: bool = False,
+    neighbourhoods: Sequence | None = None,
+    init_model: LearnedModel | None = None,
 ) -> LearnedModel:
     """Maximises the expert's log-likelihood (Eq. 5) plus an L2 prior with L-BFGS.
 
@@ -200,7 +202,9 @@ def learn(
             expert's distinct state-action feature vectors).
         reward_kernel_params: e.g. ``{"c": 1.0}`` or ``{"sigma": 0.5}``.
         edge_kernel: kernel of the edge weights (``"linear"``: primal lambda).
-        policy_set: ``"one_state"`` (the paper's), ``"all"`` or ``"sampled"``.
+        policy_set: ``"one_state"`` (the paper's), ``"all"`` or ``"sampled"``; or
+            ``"planned"`` / ``"one_state+planned"``: the planner-in-the-loop neighbourhood of
+            :func:`salnet.learning.planned.learn_planned` (default budget and planner).
         l2: prior strength; must be >= 0. With 0 and a separable neighbourhood the weights grow
             until a tolerance stops them (a warning says so).
         fixed_reward: ``{index: value}`` coordinates of theta held fixed (normalisation, e.g.
@@ -215,10 +219,19 @@ def learn(
         check_separable: run the exact separability LP and warn if the MLE does not exist.
         writer: optional SummaryWriter (tags ``train/*``).
         progress: tqdm progress bar.
+        neighbourhoods: one ready-made neighbourhood per demonstration (callable on
+            ``(reward, edge_weights)``, with ``deviation_scores`` and ``num_deviations``, e.g.
+            :class:`~salnet.learning.planned.PlannedNeighbourhood`) instead of ``policy_set``'s.
+        init_model: a model of the same layout whose parameters start L-BFGS (warm start).
 
     Returns:
         The :class:`LearnedModel`, with ``result`` and ``separable`` filled in.
     """
+    if isinstance(policy_set, str) and policy_set.endswith("planned"):
+        options = {k: v for k, v in locals().items() if k not in ("mdp", "demonstrations")}
+        from salnet.learning.planned import learn_planned
+
+        return learn_planned(mdp, demonstrations, **options)
     if method not in METHODS:
         raise ValueError(f"method: expected one of {sorted(METHODS)}, got {method!r}")
     if reward_kernel not in KERNELS:
@@ -257,9 +270,11 @@ def learn(
                               representer)
     edge = _make_edge(edge_kernel, mdp, demos) if spec.edges and mdp.num_edges else None
     model = LearnedModel(reward, edge, method).to(mdp.device)
+    if init_model is not None:
+        model.load_state_dict(init_model.state_dict())
 
     gen = torch.Generator().manual_seed(seed)
-    hoods = [
+    hoods = list(neighbourhoods) if neighbourhoods is not None else [
         PolicyNeighbourhood(train_mdp, d.policy, policy_set, states=d.states,
                             num_samples=num_samples, deviations=deviations, generator=gen)
         for d in demos
