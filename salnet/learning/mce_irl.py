@@ -34,7 +34,8 @@ horizon H the arrays gain a leading time index, ``Q[t, p]``, ``V[t, s]``, ``log_
 Solvers. Discounted (``horizon=None``): soft *policy* iteration, i.e. Newton's method on the soft
 Bellman equation: given the current soft policy, solve ``(I - gamma P_pi) V = sum_a pi (R -
 log pi)`` exactly (sparse LU), re-derive the policy, and stop when the Bellman residual
-``max_s |(B V)(s) - V(s)| <= tol``. Gradients through the fixed point are exact by implicit
+``max_s |(B V)(s) - V(s)| <= tol * max(1, max_s |(B V)(s)|)`` (relative to the values' scale:
+float64 cannot resolve an absolute residual below ``~eps |V| / (1 - gamma)``). Gradients through the fixed point are exact by implicit
 differentiation: ``dQ/dR = (I - gamma T Pi)^-1``, whose vector-Jacobian product is one more sparse
 solve with the same matrix (see :class:`_SoftQ`). Finite horizon: the backward recursion
 ``V[H] = 0``, ``Q[t] = R + gamma T V[t+1]``, ``V[t] = logsumexp Q[t]`` with plain autograd.
@@ -137,11 +138,14 @@ def _newton_soft_q(
         return Q, m + np.log(np.bincount(ps, weights=np.exp(Q - m[ps]), minlength=S))
 
     V = np.zeros(S)
-    resid = np.inf
+    resid, bound = np.inf, tol
     for it in range(1, max_iter + 1):
         Q, BV = backup(V)
         resid = float(np.abs(BV - V).max())
-        if resid <= tol:
+        # relative (scale-aware) tolerance: float64 cannot resolve a residual much below
+        # eps * |V| / (1 - gamma), so an absolute 1e-10 fails once values reach ~1e3
+        bound = tol * max(1.0, float(np.abs(BV).max()))
+        if resid <= bound:
             logger.debug("soft policy iteration: residual %.2e after %d iterations", resid, it)
             return Q, np.exp(Q - BV[ps])
         log_pi = Q - BV[ps]
@@ -152,8 +156,8 @@ def _newton_soft_q(
             V_new = BV
         V = V_new
     raise RuntimeError(
-        f"soft_value_iteration: Bellman residual {resid:.3g} > tol {tol:g} after {max_iter} "
-        f"soft policy iterations"
+        f"soft_value_iteration: Bellman residual {resid:.3g} > tol * max(1, max|V|) = {bound:.3g} "
+        f"after {max_iter} soft policy iterations"
     )
 
 
@@ -203,7 +207,8 @@ def soft_value_iteration(
         Q[p] = R[p] + gamma sum_s' T(p, s') V[s'],     V[s] = log sum_{p in pairs(s)} exp Q[p],
 
     found by soft policy iteration (Newton's method; see the module docstring) until the Bellman
-    residual ``max_s |logsumexp(Q)[s] - V[s]| <= tol``, so ``|V - V*| <= tol / (1 - gamma)``.
+    residual ``max_s |logsumexp(Q)[s] - V[s]| <= tol * max(1, max_s |logsumexp(Q)[s]|)``
+    (relative to the values' scale), so ``|V - V*| <= tol max(1, |V|_inf) / (1 - gamma)``.
 
     Finite horizon H: time-indexed ``V[H] = 0``, ``Q[t] = R + gamma T V[t+1]``,
     ``V[t] = logsumexp Q[t]`` for ``t = H-1, ..., 0`` (exact; ``tol`` and ``max_iter`` unused).
@@ -215,7 +220,8 @@ def soft_value_iteration(
         reward: per-pair reward ``R[p]``, shape (P,).
         discount: ``gamma``; ``None`` for ``mdp.discount``.
         horizon: ``None`` for ``mdp.horizon`` (``None`` there means discounted).
-        tol: Bellman-residual tolerance of the discounted solver.
+        tol: relative Bellman-residual tolerance of the discounted solver (scaled by
+            ``max(1, max |V|)``).
         max_iter: soft policy iterations allowed (Newton converges in a handful).
 
     Returns:
@@ -361,7 +367,8 @@ def learn_mce_irl(
         l2: prior strength, >= 0 (0 is fine when the expert is not exactly soft-optimal).
         fixed_reward: ``{index: value}`` coordinates of theta held fixed (excluded from the prior).
         max_iter, tol_grad, tol_change: L-BFGS stopping rules (:func:`salnet.learning.lbfgs.fit`).
-        svi_tol, svi_max_iter: tolerance and iteration limit of :func:`soft_value_iteration`.
+        svi_tol, svi_max_iter: relative tolerance and iteration limit of
+            :func:`soft_value_iteration`.
         writer: optional SummaryWriter (tags ``train/*``).
         progress: tqdm progress bar.
 

@@ -241,3 +241,70 @@ def test_bad_inputs_raise_clear_value_errors(tiny):
         mce_occupancy(mdp, torch.zeros(12, dtype=torch.float64))
     with pytest.raises(ValueError, match=r"log_policy: expected shape \(12,\)"):
         mce_occupancy(mdp, torch.zeros(3, dtype=torch.float64))
+
+
+# ---------------------------------------------------------------------------- scale (issue 10.6)
+FROZEN_LAKE_8X8 = ["SFFFFFFF", "FFFFFFFF", "FFFHFFFF", "FFFFFHFF",
+                   "FFFHFFFF", "FHHFFFHF", "FHFFHFHF", "FFFHFFFG"]
+
+
+def frozen_lake_transitions(rows: list[str]) -> np.ndarray:
+    """Slippery FrozenLake T[s, a, s'] (gymnasium's rules: 1/3 intended, 1/3 each side; holes
+    and the goal absorbing), actions left, down, right, up."""
+    n, m = len(rows), len(rows[0])
+    cells = "".join(rows)
+    moves = [(0, -1), (1, 0), (0, 1), (-1, 0)]
+    T = np.zeros((n * m, 4, n * m))
+    for s in range(n * m):
+        r, c = divmod(s, m)
+        for a in range(4):
+            if cells[s] in "HG":
+                T[s, a, s] = 1.0
+                continue
+            for b in ((a - 1) % 4, a, (a + 1) % 4):
+                rr, cc = min(max(r + moves[b][0], 0), n - 1), min(max(c + moves[b][1], 0), m - 1)
+                T[s, a, rr * m + cc] += 1.0 / 3.0
+    return T
+
+
+def test_hand_built_frozen_lake_matches_gymnasium():
+    gym = pytest.importorskip("gymnasium")
+    env = gym.make("FrozenLake-v1", map_name="8x8", is_slippery=True).unwrapped
+    T = np.zeros((64, 4, 64))
+    for s in range(64):
+        for a in range(4):
+            for p, s2, _, _ in env.P[s][a]:
+                T[s, a, s2] += p
+    assert ["".join(ch.decode() for ch in row) for row in env.desc] == FROZEN_LAKE_8X8
+    np.testing.assert_allclose(T, frozen_lake_transitions(FROZEN_LAKE_8X8), atol=1e-15)
+
+
+def test_unregularised_mce_irl_on_frozen_lake_8x8_reaches_moment_matching():
+    """l2 = 0 with values ~1e4 (issue 10.6: the absolute tolerance crashed at ~1e3)."""
+    T = frozen_lake_transitions(FROZEN_LAKE_8X8)
+    cells = "".join(FROZEN_LAKE_8X8)
+    feats = np.stack([[ch == "G" for ch in cells], [ch == "H" for ch in cells]], -1).astype(float)
+    phi = np.repeat(feats[:, None, :], 4, 1)
+    mu0 = np.zeros(64)
+    mu0[0] = 1.0
+    gamma = 0.99
+    mdp = StructuredMDP(T, phi, np.zeros((0, 2), np.int64), mu0, gamma)
+    V = np.zeros(64)  # expert: optimal for goal +1, hole -1 (plain value iteration)
+    for _ in range(5000):
+        Q = phi @ np.array([1.0, -1.0]) + gamma * T @ V
+        V = Q.max(1)
+    policy = Q.argmax(1)
+    model = learn_mce_irl(mdp, Demonstration.full(mdp, policy), l2=0.0)
+    assert model.result.converged
+    theta = model.theta.numpy()
+    R = phi @ theta
+    Vs = np.zeros(64)  # independent vectorised soft value iteration to convergence
+    for _ in range(20000):
+        Qs = R + gamma * T @ Vs
+        m = Qs.max(1)
+        Vs = m + np.log(np.exp(Qs - m[:, None]).sum(1))
+    assert np.abs(Vs).max() > 1e3  # the regime that used to fail
+    pi = np.exp(Qs - Vs[:, None])
+    f_e, _ = expert_feature_expectation(T, phi, mu0, policy, gamma)
+    f_soft = soft_feature_expectation(T, phi, mu0, pi, gamma)
+    np.testing.assert_allclose(f_soft, f_e, rtol=1e-5, atol=1e-7)
