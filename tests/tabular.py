@@ -42,3 +42,24 @@ def brute_score(T, phi, edges, mu0, gamma, theta, lam, pi, horizon=None, psi=Non
 
 def all_policies(S: int, A: int):
     return [np.array(p) for p in itertools.product(range(A), repeat=S)]
+
+
+def layered_tabular(rng: np.random.Generator):
+    """Layered episodic MDP, horizon 3: start 0 -> layer 1 (1..3) -> layer 2 (4..6) -> end 7.
+
+    Returns T (8, 3, 8), phi (8, 3, 2), edges, mu0 and the valid-action mask (layer 2 has two
+    actions, the end state one).
+    """
+    S, A = 8, 3
+    T = np.zeros((S, A, S))
+    for a in range(A):
+        T[0, a, 1 + a] = 1.0
+        for s in range(1, 4):
+            T[s, a] = rng.dirichlet(np.ones(3)) @ np.eye(S)[4:7]
+        T[4:8, a, 7] = 1.0
+    mask = np.ones((S, A), bool)
+    mask[7, 1:] = False
+    mask[4:7, 2] = False
+    phi = rng.normal(size=(S, A, 2))
+    edges = np.array([[1, 2], [2, 3], [4, 5], [5, 6]])
+    return T, phi, edges, np.eye(S)[0], mask

@@ -22,12 +22,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import torch
-from scipy.optimize import linprog
+from scipy.optimize import linprog, minimize
 from tqdm.auto import tqdm
 
 logger = logging.getLogger(__name__)
 
-__all__ = ["FitResult", "fit", "separating_direction"]
+__all__ = ["FitResult", "fit", "fit_arrays", "separating_direction"]
 
 
 @dataclass
@@ -158,6 +158,102 @@ def fit(
         it, f_prev, g, seconds, reason,
     )
     return result
+
+
+def fit_arrays(
+    fun: Callable[[np.ndarray], tuple[float, np.ndarray]],
+    x0: np.ndarray,
+    *,
+    max_iter: int = 200,
+    tol_grad: float = 1e-7,
+    tol_change: float = 1e-12,
+    history_size: int = 20,
+    writer=None,
+    tag: str = "train",
+    progress: bool = False,
+    on_iteration: Callable[[int, np.ndarray], None] | None = None,
+) -> tuple[np.ndarray, FitResult]:
+    """Minimises a numpy objective with a closed-form gradient by L-BFGS (scipy's L-BFGS-B).
+
+    The array twin of :func:`fit` for objectives that need no autograd graph (the learner's
+    fixed-design fast path): the same stopping rules (``max |grad| <= tol_grad``, relative
+    objective change ``<= tol_change``, ``max_iter``), the same :class:`FitResult` and TensorBoard
+    tags.
+
+    Args:
+        fun: ``x -> (f, grad)``, float and (D,) array.
+        x0: (D,) starting point.
+        on_iteration: called with ``(iteration, x)`` after each iteration.
+
+    Returns:
+        ``(x, result)``: the minimiser found and the :class:`FitResult`.
+    """
+    if max_iter < 1:
+        raise ValueError(f"max_iter: expected >= 1, got {max_iter}")
+    cache: dict = {}
+
+    def wrapped(x: np.ndarray) -> tuple[float, np.ndarray]:
+        f, g = fun(x)
+        if not np.isfinite(f):
+            raise FloatingPointError(f"objective became {f}; check features and weights")
+        cache["x"], cache["f"], cache["g"] = x.copy(), float(f), g
+        return float(f), g
+
+    start = time.perf_counter()
+    f0, g0 = wrapped(np.asarray(x0, dtype=np.float64))
+    history = [{"iteration": 0, "objective": f0, "grad_norm": float(np.abs(g0).max(initial=0.0)),
+                "seconds": 0.0}]
+    bar = tqdm(total=max_iter, desc="L-BFGS", disable=not progress, leave=False)
+
+    def callback(intermediate_result) -> None:  # scipy passes an OptimizeResult by this name
+        x = intermediate_result.x
+        if not np.array_equal(x, cache["x"]):
+            wrapped(x)
+        it = len(history)
+        f, g = cache["f"], float(np.abs(cache["g"]).max(initial=0.0))
+        seconds = time.perf_counter() - start
+        history.append({"iteration": it, "objective": f, "grad_norm": g, "seconds": seconds})
+        if writer is not None:
+            writer.add_scalar(f"{tag}/objective", f, it)
+            writer.add_scalar(f"{tag}/grad_norm", g, it)
+            writer.add_scalar(f"{tag}/seconds", seconds, it)
+        if on_iteration is not None:
+            on_iteration(it, x)
+        bar.update(1)
+
+    if history[0]["grad_norm"] <= tol_grad:
+        x, reason = np.array(x0, dtype=np.float64), "grad_tol"
+    else:
+        res = minimize(wrapped, np.asarray(x0, dtype=np.float64), jac=True, method="L-BFGS-B",
+                       callback=callback,
+                       options={"maxiter": max_iter, "gtol": tol_grad, "ftol": tol_change,
+                                "maxcor": history_size, "maxls": 25})
+        x = res.x
+        msg = str(res.message).upper()
+        if not np.array_equal(x, cache["x"]):
+            wrapped(x)
+        g = float(np.abs(cache["g"]).max(initial=0.0))
+        if g <= tol_grad or "PROJECTED GRADIENT" in msg:
+            reason = "grad_tol"
+        elif "REDUCTION OF F" in msg:
+            reason = "objective_tol"
+        elif res.status == 1:
+            reason = "max_iter"
+        else:  # abnormal line search termination: no step improves f
+            reason = "precision_limit" if g <= 1e-6 * max(1.0, abs(float(res.fun))) else "line_search_stalled"
+    bar.close()
+    if not np.array_equal(x, cache["x"]):
+        wrapped(x)
+    f, g = cache["f"], cache["g"]
+    seconds = time.perf_counter() - start
+    result = FitResult(len(history) - 1, f, float(np.abs(g).max(initial=0.0)), seconds,
+                       reason in ("grad_tol", "objective_tol", "precision_limit"), reason, history)
+    if reason == "line_search_stalled":
+        logger.warning("L-BFGS line search made no progress at iteration %d (grad %.2e)",
+                       result.iterations, result.grad_norm)
+    logger.info("L-BFGS (fixed design): %d iterations, objective %.6g, grad %.2e, %.3fs (%s)",
+                result.iterations, result.objective, result.grad_norm, seconds, reason)
+    return x, result
 
 
 def separating_direction(

@@ -25,6 +25,7 @@ The objective minimised by :func:`learn` is
 from __future__ import annotations
 
 import logging
+import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
@@ -33,7 +34,7 @@ import torch
 from torch import nn
 
 from salnet.learning.demonstrations import Demonstration
-from salnet.learning.lbfgs import FitResult, fit, separating_direction
+from salnet.learning.lbfgs import FitResult, fit, fit_arrays, separating_direction
 from salnet.model.kernels import (
     KERNELS,
     KernelEdgeWeights,
@@ -185,6 +186,7 @@ def learn(
     tol_grad: float = 1e-7,
     tol_change: float = 1e-12,
     check_separable: bool = True,
+    fixed_design: bool | None = None,
     writer=None,
     progress: bool = False,
 ) -> LearnedModel:
@@ -213,6 +215,15 @@ def learn(
         num_samples, deviations, seed: the ``"sampled"`` policy set.
         max_iter, tol_grad, tol_change: L-BFGS stopping rules.
         check_separable: run the exact separability LP and warn if the MLE does not exist.
+        fixed_design: the fast path. Every deviation score is linear in ``(R, w)``, so when the
+            reward and edge models are affine in their parameters ``x`` (every kernel of
+            :mod:`salnet.model.kernels`) the scores are ``G x + c`` with a design ``G`` computed
+            once (:meth:`PolicyNeighbourhood.deviation_design`), and L-BFGS runs on the
+            closed-form objective ``sum_demos logsumexp(0, G x + c) + (l2 / 2) x^T H x`` and its
+            gradient, without an autograd graph per evaluation (:func:`fit_arrays`). ``None``
+            (default): used when the models are verified affine (a probe at a random point),
+            otherwise autograd; ``True``: required (ValueError if not affine); ``False``: always
+            the autograd path (:func:`fit`).
         writer: optional SummaryWriter (tags ``train/*``).
         progress: tqdm progress bar.
 
@@ -280,19 +291,154 @@ def learn(
         return nll + 0.5 * l2 * prior
 
     free = [p for p in model.parameters() if p.requires_grad]
+    design = None
+    if fixed_design is not False:
+        design = _FixedDesign.build(free, hoods, parts, lambda: _prior(reward, edge))
+        if design is None and fixed_design:
+            raise ValueError("fixed_design=True: the reward or edge model is not affine in its "
+                             "parameters; use fixed_design=None or False")
     if check_separable:
-        model.separable = _check_separable(model, hoods, parts, l2)
-    model.result = fit(objective, free, max_iter=max_iter, tol_grad=tol_grad,
-                       tol_change=tol_change, writer=writer, progress=progress,
-                       on_iteration=(lambda it: _log_weights(writer, model, it)) if writer else None)
+        model.separable = _check_separable(model, hoods, parts, l2, design)
+    if design is not None:
+        x, model.result = fit_arrays(
+            design.objective(l2), design.x0, max_iter=max_iter, tol_grad=tol_grad,
+            tol_change=tol_change, writer=writer, progress=progress,
+            on_iteration=(lambda it, x: (design.assign(x), _log_weights(writer, model, it)))
+            if writer else None)
+        design.assign(x)
+    else:
+        model.result = fit(objective, free, max_iter=max_iter, tol_grad=tol_grad,
+                           tol_change=tol_change, writer=writer, progress=progress,
+                           on_iteration=(lambda it: _log_weights(writer, model, it)) if writer else None)
     return model
 
 
-def _check_separable(model: LearnedModel, hoods, parts, l2: float) -> bool | None:
-    """True / False from the exact LP; ``None`` when the check was skipped or the LP failed."""
-    params = list(model.parameters())
+def _prior(reward: nn.Module, edge: nn.Module | None) -> torch.Tensor:
+    return reward.squared_norm() + (edge.squared_norm() if edge is not None else 0.0)
+
+
+class _FixedDesign:
+    """The learner's objective for models affine in their parameters ``x`` (D,), in closed form.
+
+    ``R = R0 + J_R x`` and ``w = w0 + J_w x`` make each demonstration's deviation scores
+    ``G_h x + c_h`` (``G_h`` from :meth:`PolicyNeighbourhood.deviation_design`), and the prior a
+    quadratic ``q(x) = q0 + b . x + x^T H x``. The objective and its gradient are then
+
+        f(x)  = sum_h logsumexp(0, G_h x + c_h) + (l2 / 2) q(x)
+        df/dx = sum_h G_h^T softmax(G_h x + c_h) + (l2 / 2) (b + 2 H x),
+
+    i.e. minus Eq. 5's log-likelihood plus the prior, with no autograd graph per evaluation.
+    """
+
+    def __init__(self, params, G, c, segments, b, H, x0) -> None:
+        self.params, self.G, self.c, self.segments = params, G, c, segments
+        self.b, self.H, self.x0 = b, H, x0
+
+    @classmethod
+    def build(cls, params, hoods, parts, prior) -> _FixedDesign | None:
+        """Probes ``parts`` and ``prior`` at ``0`` and the unit vectors (exact for affine /
+        quadratic maps), then checks both at a seeded random point; ``None`` if they are not."""
+        sizes = [p.numel() for p in params]
+        D = sum(sizes)
+        saved = torch.cat([p.detach().reshape(-1) for p in params]) if params else torch.zeros(0)
+
+        def put(x: torch.Tensor) -> None:
+            for p, chunk in zip(params, torch.split(x, sizes)):
+                p.data.copy_(chunk.reshape(p.shape))
+
+        def prior_and_grad(x: torch.Tensor) -> tuple[float, torch.Tensor]:
+            put(x)
+            q = prior()
+            if not isinstance(q, torch.Tensor) or not q.requires_grad:
+                return float(q), torch.zeros(D, dtype=torch.float64)
+            grads = torch.autograd.grad(q, params, allow_unused=True)
+            return float(q.detach()), torch.cat([
+                (g if g is not None else torch.zeros_like(p)).reshape(-1).detach().cpu()
+                for g, p in zip(grads, params)])
+
+        probes = torch.cat([saved.new_zeros(1, D), torch.eye(D, dtype=saved.dtype,
+                                                             device=saved.device)])
+        try:
+            with torch.no_grad():
+                cols = []
+                for x in probes:
+                    put(x)
+                    cols.append(parts())
+            r = torch.stack([c[0].detach() for c in cols], 1)  # (P, D + 1)
+            w = torch.stack([c[1].detach() for c in cols], 1)
+            r0, J_r, w0, J_w = r[:, 0], r[:, 1:] - r[:, :1], w[:, 0], w[:, 1:] - w[:, :1]
+            q0, b = prior_and_grad(probes[0])
+            H = torch.stack([prior_and_grad(x)[1] - b for x in probes[1:]], 1) / 2 \
+                if D else torch.zeros(0, 0, dtype=torch.float64)
+            H = (H + H.T) / 2
+            # affine / quadratic? one check at a seeded random point
+            x = torch.randn(D, generator=torch.Generator().manual_seed(0), dtype=torch.float64)
+            xd = x.to(saved.device)
+            with torch.no_grad():
+                put(xd)
+                r_x, w_x = (t.detach() for t in parts())
+            q_x = prior_and_grad(xd)[0]
+        finally:
+            put(saved)
+        scale = 1e-9 * (1.0 + max((float(t.abs().max()) for t in (r_x, w_x) if t.numel()),
+                                  default=0.0))
+        q_lin = q0 + float(b @ x) + float(x @ H @ x)
+        if (not torch.allclose(r0 + J_r @ xd, r_x, rtol=0, atol=scale)
+                or not torch.allclose(w0 + J_w @ xd, w_x, rtol=0, atol=scale)
+                or abs(q_lin - q_x) > 1e-9 * (1.0 + abs(q_x))):
+            logger.info("fixed design: the models are not affine in their parameters; autograd")
+            return None
+        Gs, cs, segments, start = [], [], [], 0
+        for h in hoods:
+            Gs.append(h.deviation_design(J_r, J_w).cpu().numpy())
+            cs.append(h.deviation_scores(r0, w0).detach().cpu().numpy())
+            segments.append((start, start + len(cs[-1])))
+            start += len(cs[-1])
+        G = np.concatenate(Gs) if Gs else np.zeros((0, D))
+        return cls(params, G, np.concatenate(cs), segments, b.numpy(), H.numpy(),
+                   saved.cpu().numpy().astype(np.float64))
+
+    def scores(self, x: np.ndarray) -> np.ndarray:
+        """All deviation scores (N,) at ``x``."""
+        return self.G @ x + self.c
+
+    def objective(self, l2: float):
+        """``x -> (f(x), df/dx)`` (see the class docstring)."""
+        G, b, H = self.G, self.b, self.H
+
+        def fun(x: np.ndarray) -> tuple[float, np.ndarray]:
+            z = G @ x + self.c
+            weights = np.empty_like(z)
+            f = 0.0
+            for lo, hi in self.segments:
+                zs = z[lo:hi]
+                m = max(0.0, float(zs.max(initial=0.0)))
+                e = np.exp(zs - m)
+                total = math.exp(-m) + float(e.sum())
+                f += m + math.log(total)
+                weights[lo:hi] = e / total
+            Hx = H @ x
+            f += 0.5 * l2 * (float(b @ x) + float(x @ Hx))
+            return f, G.T @ weights + 0.5 * l2 * (b + 2.0 * Hx)
+
+        return fun
+
+    def assign(self, x: np.ndarray) -> None:
+        """Writes ``x`` into the model's parameters."""
+        xt = torch.as_tensor(x, dtype=torch.float64)
+        for p, chunk in zip(self.params, torch.split(xt, [p.numel() for p in self.params])):
+            p.data.copy_(chunk.reshape(p.shape).to(p.device, p.dtype))
+
+
+def _check_separable(model: LearnedModel, hoods, parts, l2: float,
+                     design: _FixedDesign | None = None) -> bool | None:
+    """True / False from the exact LP; ``None`` when the check was skipped or the LP failed.
+
+    With a fixed ``design`` the scores come from it (no re-evaluation of the neighbourhoods).
+    """
+    params = list(model.parameters()) if design is None else []
     sizes = [p.numel() for p in params]
-    D = sum(sizes)
+    D = sum(sizes) if design is None else design.G.shape[1]
     N = sum(h.num_deviations for h in hoods)
     if D > 2000 or N > 200_000:
         logger.warning("separability check skipped (%d parameters, %d deviations): unknown", D, N)
@@ -300,6 +446,8 @@ def _check_separable(model: LearnedModel, hoods, parts, l2: float) -> bool | Non
     saved = [p.detach().clone() for p in params]
 
     def scores(x: torch.Tensor) -> torch.Tensor:
+        if design is not None:
+            return torch.from_numpy(design.scores(x.cpu().numpy()))
         for p, chunk in zip(params, torch.split(x, sizes)):
             p.data.copy_(chunk.reshape(p.shape))
         r, w = parts()

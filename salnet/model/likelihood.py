@@ -194,6 +194,9 @@ class _Explicit:
         return cls(pairs, _batched_occupancy(mdp, pairs), _agreement(mdp, mdp.pair_action[pairs]))
 
     def scores(self, reward: torch.Tensor, w: torch.Tensor) -> torch.Tensor:
+        """Scores (B,) for reward (P,) and w (E,), or (B, D) for D columns (P, D) and (E, D)."""
+        if reward.dim() == 2:
+            return torch.einsum("bs,bsd->bd", self.occ, reward[self.pairs]) + self.agree @ w
         return (self.occ * reward[self.pairs]).sum(-1) + self.agree @ w
 
 
@@ -413,7 +416,10 @@ class PolicyNeighbourhood:
         self._coef = (a_new == a_o).to(torch.float64) - (a_old == a_o).to(torch.float64)
 
     def _values(self, reward: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """(V at each neighbour's state, Q of each neighbour pair) under ``reward``."""
+        """(V at each neighbour's state, Q of each neighbour pair) under ``reward``.
+
+        ``reward`` is (P,) or (P, D) (D reward columns at once; both are linear in it).
+        """
         mdp = self.mdp
         if not self._layered:
             V = self._M @ reward[self.pairs]
@@ -437,13 +443,50 @@ class PolicyNeighbourhood:
             ValueError: ``reward`` is not a finite (P,) vector or ``edge_weights`` a finite (E,) one.
         """
         reward, edge_weights = self._check(reward, edge_weights)
+        return self._linear_scores(reward[:, None], edge_weights[:, None])[:, 0]
+
+    def deviation_design(self, reward_design: torch.Tensor, edge_design: torch.Tensor) -> torch.Tensor:
+        """The deviation scores as a linear map: ``G`` (N, D) with column ``j`` the scores of
+        reward ``reward_design[:, j]`` and edge weights ``edge_design[:, j]``.
+
+        Every deviation score is linear in ``(R, w)`` (the occupancies of the fixed policies are
+        constants), so for rewards and edge weights that are affine in parameters ``x``,
+        ``R = R0 + J_R x`` and ``w = w0 + J_w x``, the scores are
+        ``deviation_scores(R0, w0) + deviation_design(J_R, J_w) @ x`` (what the learner's
+        fixed-design fast path optimises).
+
+        Args:
+            reward_design: (P, D) float64.
+            edge_design: (E, D) float64.
+
+        Returns:
+            (N, D) float64, not differentiable (a constant of the neighbourhood).
+
+        Raises:
+            ValueError: for wrong shapes or non-finite entries.
+        """
+        mdp = self.mdp
+        R = torch.as_tensor(reward_design, dtype=torch.float64, device=mdp.device).detach()
+        W = torch.as_tensor(edge_design, dtype=torch.float64, device=mdp.device).detach()
+        if R.dim() != 2 or W.dim() != 2 or R.shape[0] != mdp.num_pairs or W.shape[0] != mdp.num_edges \
+                or R.shape[1] != W.shape[1]:
+            raise ValueError(
+                f"deviation_design: expected reward_design ({mdp.num_pairs}, D) and edge_design "
+                f"({mdp.num_edges}, D), got {tuple(R.shape)} and {tuple(W.shape)}"
+            )
+        if not (bool(torch.isfinite(R).all()) and bool(torch.isfinite(W).all())):
+            raise ValueError("deviation_design: reward_design and edge_design must be finite")
+        return self._linear_scores(R, W)
+
+    def _linear_scores(self, reward: torch.Tensor, edge_weights: torch.Tensor) -> torch.Tensor:
+        """Deviation scores (N, D) for D columns of rewards (P, D) and edge weights (E, D)."""
         if self._explicit is not None:
-            base = (self.occupancy * reward[self.pairs]).sum() + self.agree @ edge_weights
+            base = self.occupancy @ reward[self.pairs] + self.agree @ edge_weights
             return self._explicit.scores(reward, edge_weights) - base
         V, Q = self._values(reward)
-        delta_return = self.nb_occ * (Q - V)
+        delta_return = self.nb_occ[:, None] * (Q - V)
         delta_struct = torch.zeros_like(delta_return).index_add(
-            0, self._rep, self._coef * edge_weights[self._edge]
+            0, self._rep, self._coef[:, None] * edge_weights[self._edge]
         )
         return delta_return + delta_struct
 

@@ -8,11 +8,12 @@ import numpy as np
 import pytest
 import torch
 from scipy.special import logsumexp
-from tabular import all_policies, brute_score, random_tabular
+from tabular import all_policies, brute_score, layered_tabular, random_tabular
 
 from salnet import StructuredMDP
 from salnet.learning import Demonstration, learn, separating_direction
 from salnet.model.graphs import grid_edges
+from salnet.model.likelihood import PolicyNeighbourhood
 
 
 def small_grid(H=6, W=9, slip=0.05):
@@ -274,3 +275,124 @@ def test_summary_writer_receives_scalars(grid, tmp_path):
     acc = EventAccumulator(str(tmp_path))
     acc.Reload()
     assert {"train/objective", "train/grad_norm", "train/theta_0", "train/lambda_0"} <= set(acc.Tags()["scalars"])
+
+
+# ---------------------------------------------------------------------------- fixed-design fast path
+def _layered(rng):
+    T, phi, edges, mu0, mask = layered_tabular(rng)
+    mdp = StructuredMDP(T, phi, edges, mu0, 1.0, action_mask=mask, horizon=3)
+    return mdp, [np.array([1, 0, 2, 1, 0, 1, 1, 0])]
+
+
+def _tabular(rng, S=6, A=3, gamma=0.9, demos=2):
+    T, phi, edges, mu0 = random_tabular(rng, S, A, 2)
+    mdp = StructuredMDP(T, phi, edges, mu0, gamma)
+    return mdp, [rng.integers(0, A, size=S) for _ in range(demos)]
+
+
+FAST_CASES = {
+    "sal_one_state_fixed_coordinate": (_tabular, {"fixed_reward": {1: -0.7}}),
+    "sal_all": (_tabular, {"policy_set": "all"}),
+    "sal_sampled": (_tabular, {"policy_set": "sampled", "num_samples": 40, "deviations": 2}),
+    "maxent_quadratic_kernel": (_tabular, {"method": "maxent", "reward_kernel": "quadratic"}),
+    "sal_rbf_edge_kernel": (_tabular, {"reward_kernel": "rbf", "edge_kernel": "rbf"}),
+    "amn": (_tabular, {"method": "amn"}),
+    "layered": (_layered, {}),
+}
+
+
+@pytest.mark.parametrize("case", sorted(FAST_CASES))
+def test_fixed_design_objective_and_gradient_equal_the_autograd_path(rng, case):
+    """The closed-form objective/gradient against autograd through PolicyNeighbourhood."""
+    from salnet.learning.sal import _FixedDesign, _prior
+
+    build, kwargs = FAST_CASES[case]
+    mdp, policies = build(rng)
+    l2 = 0.3
+    demos = [Demonstration.full(mdp, p) for p in policies]
+    model = learn(mdp, demos, l2=l2, max_iter=1, check_separable=False, fixed_design=False,
+                  **kwargs)
+    from salnet.learning.sal import METHODS, with_discount
+    train_mdp = with_discount(mdp, 0.0) if METHODS[model.method].myopic else mdp
+    hoods = [PolicyNeighbourhood(train_mdp, d.policy, kwargs.get("policy_set", "one_state"),
+                                 num_samples=kwargs.get("num_samples", 256),
+                                 deviations=kwargs.get("deviations", 1),
+                                 generator=torch.Generator().manual_seed(0)) for d in demos]
+    params = [p for p in model.parameters() if p.requires_grad]
+
+    def parts():
+        return model.reward_of(mdp), model.edge_weights_of(mdp)
+
+    design = _FixedDesign.build(params, hoods, parts, lambda: _prior(model.reward, model.edge))
+    assert design is not None
+    fun = design.objective(l2)
+    sizes = [p.numel() for p in params]
+    for _ in range(3):
+        x = rng.normal(size=sum(sizes))
+        for p, chunk in zip(params, np.split(x, np.cumsum(sizes)[:-1])):
+            p.data.copy_(torch.tensor(chunk).reshape(p.shape))
+            p.grad = None
+        r, w = parts()
+        loss = -sum(h(r, w) for h in hoods) + 0.5 * l2 * _prior(model.reward, model.edge)
+        loss.backward()
+        grad = torch.cat([p.grad.reshape(-1) for p in params]).numpy()
+        f, g = fun(x)
+        assert f == pytest.approx(float(loss.detach()), rel=1e-12, abs=1e-12)
+        np.testing.assert_allclose(g, grad, rtol=1e-9, atol=1e-11)
+
+
+@pytest.mark.parametrize("case", sorted(FAST_CASES))
+def test_fixed_design_and_autograd_learn_the_same_weights(rng, case):
+    build, kwargs = FAST_CASES[case]
+    mdp, policies = build(rng)
+    demos = [Demonstration.full(mdp, p) for p in policies]
+    fast = learn(mdp, demos, l2=0.3, tol_grad=1e-9, tol_change=0.0, fixed_design=True, **kwargs)
+    slow = learn(mdp, demos, l2=0.3, tol_grad=1e-9, tol_change=0.0, fixed_design=False, **kwargs)
+    assert fast.result.converged and slow.result.converged
+    assert fast.result.objective == pytest.approx(slow.result.objective, rel=1e-10)
+    assert fast.separable == slow.separable
+    # the learned functions (parameters may differ along near-flat directions of a kernel's Gram)
+    np.testing.assert_allclose(fast.reward_of(mdp).detach(), slow.reward_of(mdp).detach(), atol=1e-7)
+    np.testing.assert_allclose(fast.edge_weights_of(mdp).detach(),
+                               slow.edge_weights_of(mdp).detach(), atol=1e-7)
+    if kwargs.get("reward_kernel", "linear") == "linear":
+        np.testing.assert_allclose(fast.theta, slow.theta, atol=1e-7)
+
+
+class _ExpReward(torch.nn.Module):
+    """R = phi . exp(v): not affine in its parameter v."""
+
+    def __init__(self, k):
+        super().__init__()
+        self.v = torch.nn.Parameter(torch.zeros(k, dtype=torch.float64))
+
+    @property
+    def weights(self):
+        return torch.exp(self.v)
+
+    @property
+    def theta(self):
+        return self.weights.detach()
+
+    def design_matrix(self, x):
+        return x
+
+    def squared_norm(self):
+        return (self.v ** 2).sum()
+
+
+def test_a_model_not_affine_in_its_parameters_uses_autograd(rng):
+    mdp, policies = _tabular(rng, demos=1)
+    demo = Demonstration.full(mdp, policies[0])
+    with pytest.raises(ValueError, match="fixed_design=True: the reward or edge model is not affine"):
+        learn(mdp, demo, reward_model=_ExpReward(2), fixed_design=True)
+    model = learn(mdp, demo, reward_model=_ExpReward(2), l2=0.3, tol_grad=1e-10, check_separable=False)
+    v = model.reward.v.detach().numpy()
+    h = PolicyNeighbourhood(mdp, policies[0])
+
+    def post(u):
+        r = mdp.features @ torch.tensor(np.exp(u))
+        return float(-h(r, model.edge_weights_of(mdp).detach()) + 0.15 * (u @ u)) \
+            + 0.15 * float(model.lam @ model.lam)
+
+    np.testing.assert_allclose(_fd_grad(post, v), 0, atol=1e-5)

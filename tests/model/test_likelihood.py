@@ -8,7 +8,7 @@ import torch
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.special import logsumexp
-from tabular import all_policies, brute_score, random_tabular
+from tabular import all_policies, brute_score, layered_tabular, random_tabular
 
 from salnet import PolicyNeighbourhood, StructuredMDP, log_partition_all, policy_log_prob
 from salnet.model.likelihood import occupancy, policy_values
@@ -69,20 +69,9 @@ def test_one_state_deviation_returns_match_resolving(rng):
 
 def test_layered_finite_horizon_one_state_is_exact(rng):
     """Layered episodic MDP (s0 -> layer 1 -> layer 2 -> absorbing): d'(s) = d(s)."""
-    # states: 0 = start; 1..3 = layer 1; 4..6 = layer 2; 7 = absorbing end
-    S, A = 8, 3
-    T = np.zeros((S, A, S))
-    for a in range(A):
-        T[0, a, 1 + a] = 1.0
-        for s in range(1, 4):
-            T[s, a] = rng.dirichlet(np.ones(3)) @ np.eye(S)[4:7]
-        T[4:8, a, 7] = 1.0
-    mask = np.ones((S, A), bool)
-    mask[7, 1:] = False
-    mask[4:7, 2] = False  # layer 2 has two actions (close / restart)
-    phi = rng.normal(size=(S, A, 2))
-    edges = np.array([[1, 2], [2, 3], [4, 5], [5, 6]])
-    mu0 = np.eye(S)[0]
+    # states: 0 = start; 1..3 = layer 1; 4..6 = layer 2 (two actions); 7 = absorbing end
+    S = 8
+    T, phi, edges, mu0, mask = layered_tabular(rng)
     mdp = StructuredMDP(T, phi, edges, mu0, 1.0, action_mask=mask, horizon=3)
     np.testing.assert_array_equal(mdp.layers(), [0, 1, 1, 1, 2, 2, 2, -1])
     theta, lam = rng.normal(size=2), rng.normal(size=1)
@@ -235,3 +224,24 @@ def test_neighbourhood_inputs_are_validated(rng):
         policy_log_prob(mdp, [0, 1, 0, 1], [1e308, 1e308], [0.0], "all")
     assert policy_log_prob(mdp, [0, 1, 0, 1], [1, 1], [1], "all", factorise=False) == pytest.approx(
         policy_log_prob(mdp, [0, 1, 0, 1], [1, 1], [1], "all"))
+
+
+@pytest.mark.parametrize("policy_set", ["one_state", "all", "sampled"])
+def test_deviation_design_is_the_linear_map_of_the_deviation_scores(rng, policy_set):
+    """Column j of the design are the scores of (R[:, j], w[:, j]); G x = scores(R x, w x)."""
+    S, A, D = 5, 3, 4
+    T, phi, edges, mu0 = random_tabular(rng, S, A, 2)
+    mdp = StructuredMDP(T, phi, edges, mu0, 0.9)
+    hood = PolicyNeighbourhood(mdp, rng.integers(0, A, size=S), policy_set, num_samples=20)
+    R = torch.tensor(rng.normal(size=(mdp.num_pairs, D)))
+    W = torch.tensor(rng.normal(size=(mdp.num_edges, D)))
+    G = hood.deviation_design(R, W)
+    assert G.shape == (hood.num_deviations, D)
+    x = torch.tensor(rng.normal(size=D))
+    np.testing.assert_allclose(G @ x, hood.deviation_scores(R @ x, W @ x).detach(), atol=1e-12)
+    for j in range(D):
+        np.testing.assert_allclose(G[:, j], hood.deviation_scores(R[:, j], W[:, j]), atol=1e-12)
+    with pytest.raises(ValueError, match="deviation_design: expected reward_design"):
+        hood.deviation_design(R[:-1], W)
+    with pytest.raises(ValueError, match="must be finite"):
+        hood.deviation_design(R * float("nan"), W)
