@@ -6,7 +6,8 @@ keyword argument:
 * **Grid.** ``height x width`` cells (the paper: 10 x 25); state ``s = r * width + c``
   (row-major, row 0 at the top). Actions ``0..3`` are N, S, E, W (:data:`ACTIONS`); N is
   ``row - 1``.
-* **Transitions** ``T[s, a, s']`` (dense, (S, 4, S)): with probability ``1 - slip`` the intended
+* **Transitions** ``T[s, a, s']`` (:func:`transition_pairs`: sparse per pair, (S * 4, S);
+  :func:`transition_matrix`: dense (S, 4, S), for small grids): with probability ``1 - slip`` the intended
   move, otherwise a move in one of the four directions chosen uniformly (so the intended one has
   total probability ``1 - slip + slip / 4``). The paper's "randomly moved to one of the four
   adjacent states with probability 5%" gives ``slip = 0.05``. Moves into the border leave the
@@ -36,6 +37,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Literal
 
 import numpy as np
+import scipy.sparse as sp
 import torch
 
 from salnet.model.graphs import grid_edges
@@ -68,6 +70,7 @@ __all__ = [
     "state_features",
     "state_reward",
     "transition_matrix",
+    "transition_pairs",
     "true_reward",
 ]
 
@@ -372,6 +375,18 @@ def random_layout(
 
 
 # ---------------------------------------------------------------------------- dynamics, reward
+def _grid_successors(name: str, height: int, width: int, slip: float) -> np.ndarray:
+    """(S, 4) neighbour of each state in each direction (clipped at the border), validated."""
+    if height < 1 or width < 1:
+        raise ValueError(f"{name}: expected a positive size, got {height}x{width}")
+    if not 0.0 <= slip <= 1.0:
+        raise ValueError(f"{name}: slip must lie in [0, 1], got {slip}")
+    r, c = np.divmod(np.arange(height * width), width)
+    nr = np.clip(r[:, None] + MOVES[:, 0], 0, height - 1)
+    nc = np.clip(c[:, None] + MOVES[:, 1], 0, width - 1)
+    return nr * width + nc
+
+
 def transition_matrix(height: int, width: int, *, slip: float = 0.05) -> np.ndarray:
     """Dense slippery-grid transitions ``T[s, a, s']``, shape (S, 4, S), ``S = height * width``.
 
@@ -381,19 +396,34 @@ def transition_matrix(height: int, width: int, *, slip: float = 0.05) -> np.ndar
     Raises:
         ValueError: for a non-positive size or ``slip`` outside [0, 1].
     """
-    if height < 1 or width < 1:
-        raise ValueError(f"transition_matrix: expected a positive size, got {height}x{width}")
-    if not 0.0 <= slip <= 1.0:
-        raise ValueError(f"transition_matrix: slip must lie in [0, 1], got {slip}")
-    S, A = height * width, len(ACTIONS)
-    r, c = np.divmod(np.arange(S), width)
-    nr = np.clip(r[:, None] + MOVES[:, 0], 0, height - 1)
-    nc = np.clip(c[:, None] + MOVES[:, 1], 0, width - 1)
-    nxt = nr * width + nc  # (S, A): deterministic successor per direction
+    nxt = _grid_successors("transition_matrix", height, width, slip)
+    S, A = nxt.shape
     s_idx, a_idx = np.arange(S)[:, None, None], np.arange(A)[None, :, None]
     T = np.zeros((S, A, S))
     np.add.at(T, (s_idx[..., 0], a_idx[..., 0], nxt), 1.0 - slip)
     np.add.at(T, (s_idx, a_idx, nxt[:, None, :]), slip / A)
+    return T
+
+
+def transition_pairs(height: int, width: int, *, slip: float = 0.05) -> sp.csr_matrix:
+    """The same slippery-grid transitions per state-action pair, sparse: (S * 4, S).
+
+    Row ``s * 4 + a`` is ``T[s, a, :]`` of :func:`transition_matrix` (at most five non-zeros),
+    built from the pairs directly, so nothing of size ``S x 4 x S`` is formed (300 x 300: 1.8e6
+    stored entries instead of 3.2e10). This is what :func:`make_gridworld_mdp` and
+    :func:`expert_policy` use.
+
+    Raises:
+        ValueError: for a non-positive size or ``slip`` outside [0, 1].
+    """
+    nxt = _grid_successors("transition_pairs", height, width, slip)
+    S, A = nxt.shape
+    pair = np.arange(S * A).reshape(S, A)
+    rows = np.concatenate([pair.ravel(), np.repeat(pair.ravel(), A)])
+    cols = np.concatenate([nxt.ravel(), np.repeat(nxt, A, axis=0).ravel()])
+    vals = np.concatenate([np.full(S * A, 1.0 - slip), np.full(S * A * A, slip / A)])
+    T = sp.csr_matrix((vals, (rows, cols)), shape=(S * A, S))  # duplicates are summed
+    T.eliminate_zeros()
     return T
 
 
@@ -439,7 +469,9 @@ def optimal_q(
     ``max |Q_{k+1} - Q_k| <= tol * max(1, max |Q_{k+1}|)``.
 
     Args:
-        transitions: ``T[s, a, s']``, (S, A, S).
+        transitions: ``T[s, a, s']``, (S, A, S), or a scipy sparse (S * A, S) matrix with row
+            ``s * A + a`` the distribution ``T[s, a, :]`` (:func:`transition_pairs`); then ``A``
+            is taken from ``reward`` (S, A) or defaults to the four grid actions.
         reward: (S,) state reward, or (S, A).
         discount: ``gamma`` in [0, 1).
 
@@ -449,18 +481,28 @@ def optimal_q(
     Raises:
         ValueError: for bad shapes or ``gamma``; RuntimeError if not converged in ``max_iter``.
     """
-    T = np.asarray(transitions, dtype=np.float64)
-    if T.ndim != 3 or T.shape[2] != T.shape[0]:
-        raise ValueError(f"optimal_q: transitions must have shape (S, A, S), got {T.shape}")
-    S, A, _ = T.shape
     R = np.asarray(reward, dtype=np.float64)
+    if sp.issparse(transitions):
+        T2 = sp.csr_matrix(transitions, dtype=np.float64)
+        S = T2.shape[1]
+        A = R.shape[1] if R.ndim == 2 else len(ACTIONS)
+        if T2.shape != (S * A, S):
+            raise ValueError(
+                f"optimal_q: sparse transitions must have shape (S * A, S) = ({S * A}, {S}), got "
+                f"{T2.shape}"
+            )
+    else:
+        T = np.asarray(transitions, dtype=np.float64)
+        if T.ndim != 3 or T.shape[2] != T.shape[0]:
+            raise ValueError(f"optimal_q: transitions must have shape (S, A, S), got {T.shape}")
+        S, A, _ = T.shape
+        T2 = T.reshape(S * A, S)
     if R.shape == (S,):
         R = np.repeat(R[:, None], A, axis=1)
     if R.shape != (S, A):
         raise ValueError(f"optimal_q: reward must have shape ({S},) or ({S}, {A}), got {R.shape}")
     if not 0.0 <= discount < 1.0:
         raise ValueError(f"optimal_q: discount must lie in [0, 1), got {discount}")
-    T2 = T.reshape(S * A, S)
     Q = np.zeros((S, A))
     for it in range(1, max_iter + 1):
         Q_new = R + discount * (T2 @ Q.max(axis=1)).reshape(S, A)
@@ -499,13 +541,15 @@ def expert_policy(
 ) -> np.ndarray:
     """The demonstration: the optimal stationary policy under the noise-free true reward.
 
-    Value iteration (:func:`optimal_q`) on :func:`transition_matrix` with ``R(s, a) = R(s)``
-    (:func:`state_reward`), then :func:`greedy_actions` (ties to N, then S, E, W).
+    Value iteration (:func:`optimal_q`) on the sparse per-pair transitions
+    (:func:`transition_pairs`, the same numbers as :func:`transition_matrix`) with
+    ``R(s, a) = R(s)`` (:func:`state_reward`), then :func:`greedy_actions` (ties to N, then S, E,
+    W).
 
     Returns:
         (S,) int64 action per state (row-major).
     """
-    T = transition_matrix(layout.height, layout.width, slip=slip)
+    T = transition_pairs(layout.height, layout.width, slip=slip)
     q = optimal_q(T, state_reward(layout, true_weights=true_weights), discount, tol=tol)
     return greedy_actions(q, tie_rtol=tie_rtol)
 
@@ -581,7 +625,9 @@ def make_gridworld_mdp(
 
     Features ``phi[s, a] = (phi1(s), phi2(s))`` for every action, ``phi2`` the noisy override if
     given; the structure graph is the 4-neighbour grid (:func:`salnet.model.graphs.grid_edges`)
-    with one constant edge feature; transitions :func:`transition_matrix`.
+    with one constant edge feature; transitions :func:`transition_pairs` (the numbers of
+    :func:`transition_matrix`, built per pair through
+    :meth:`~salnet.model.mdp.StructuredMDP.from_pairs`, never ``S x 4 x S``).
 
     Args:
         layout: the grid.
@@ -617,14 +663,17 @@ def make_gridworld_mdp(
     else:
         mass = float(initial_scale)
     initial = starts * (mass / n_start)
-    T = transition_matrix(layout.height, layout.width, slip=slip)
-    phi = np.repeat(feats[:, None, :], len(ACTIONS), axis=1)
-    return StructuredMDP(
-        T,
-        phi,
+    A = len(ACTIONS)
+    return StructuredMDP.from_pairs(
+        np.repeat(np.arange(S), A),
+        np.tile(np.arange(A), S),
+        transition_pairs(layout.height, layout.width, slip=slip),
+        np.repeat(feats, A, axis=0),
         grid_edges(layout.height, layout.width),
         initial,
         discount,
+        num_states=S,
+        num_actions=A,
         horizon=horizon,
         initial_scale=mass,
     )
