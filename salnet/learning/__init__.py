@@ -3,13 +3,17 @@
 from salnet.learning.demonstrations import Demonstration
 from salnet.learning.lbfgs import FitResult, fit, separating_direction
 from salnet.learning.mce_irl import learn_mce_irl, mce_occupancy, soft_value_iteration
+from salnet.learning.options import LEARNERS, OptimizerOptions, PriorOptions
 from salnet.learning.sal import METHODS, LearnedModel, learn, with_discount
 
 __all__ = [
+    "LEARNERS",
     "METHODS",
     "Demonstration",
     "FitResult",
     "LearnedModel",
+    "OptimizerOptions",
+    "PriorOptions",
     "fit",
     "learn",
     "learn_mce_irl",

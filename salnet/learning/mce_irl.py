@@ -52,6 +52,7 @@ import torch
 
 from salnet.learning.demonstrations import Demonstration
 from salnet.learning.lbfgs import fit
+from salnet.learning.options import OptimizerOptions, check_demonstrations, check_l2
 from salnet.learning.sal import LearnedModel
 from salnet.model.kernels import LinearReward
 from salnet.model.likelihood import occupancy
@@ -374,16 +375,9 @@ def learn_mce_irl(
             does not fit the MDP.
         TypeError: for something in ``demonstrations`` that is not a :class:`Demonstration`.
     """
-    if not (isinstance(l2, (int, float)) and np.isfinite(l2) and l2 >= 0):
-        raise ValueError(f"l2: expected a finite number >= 0, got {l2!r}")
-    demos = [demonstrations] if isinstance(demonstrations, Demonstration) else list(demonstrations)
-    if not demos:
-        raise ValueError("demonstrations: expected at least one Demonstration, got none")
-    for i, d in enumerate(demos):
-        if not isinstance(d, Demonstration):
-            raise TypeError(f"demonstrations[{i}]: expected a Demonstration, got {type(d).__name__}")
-        if len(d.states) == 0:
-            raise ValueError(f"demonstrations[{i}]: no demonstrated states")
+    check_l2(l2)
+    OptimizerOptions(max_iter=max_iter, tol_grad=tol_grad, tol_change=tol_change)
+    demos = check_demonstrations(demonstrations)
     gamma, H = _resolve(mdp, None, None)
     expert = [_expert_weights(mdp, d, gamma, H) for d in demos]
     reward = LinearReward(mdp.num_features, fixed=fixed_reward).to(mdp.device)

@@ -34,6 +34,13 @@ from torch import nn
 
 from salnet.learning.demonstrations import Demonstration
 from salnet.learning.lbfgs import FitResult, fit, separating_direction
+from salnet.learning.options import (
+    LEARNERS,
+    OptimizerOptions,
+    check_choice,
+    check_demonstrations,
+    check_l2,
+)
 from salnet.model.kernels import (
     KERNELS,
     KernelEdgeWeights,
@@ -193,7 +200,9 @@ def learn(
     Args:
         mdp: the training MDP.
         demonstrations: one or more :class:`Demonstration` s; their log-likelihoods add.
-        method: a row of Table 1: ``"sal"``, ``"maxent"``, ``"amn"`` or ``"logreg"``.
+        method: a row of Table 1: ``"sal"``, ``"maxent"``, ``"amn"`` or ``"logreg"``; or
+            ``"mce_irl"`` (:func:`salnet.learning.learn_mce_irl`, linear reward only: the kernel,
+            edge and policy-set options must keep their defaults).
         reward_kernel: kernel of R (``"linear"`` uses the primal weights theta directly unless
             ``representer``;
             ``"quadratic"``, ``"hamming"``, ``"rbf"`` use representer weights alpha over the
@@ -219,26 +228,19 @@ def learn(
     Returns:
         The :class:`LearnedModel`, with ``result`` and ``separable`` filled in.
     """
-    if method not in METHODS:
-        raise ValueError(f"method: expected one of {sorted(METHODS)}, got {method!r}")
-    if reward_kernel not in KERNELS:
-        raise ValueError(f"reward_kernel: expected one of {sorted(KERNELS)}, got {reward_kernel!r}")
-    if edge_kernel not in KERNELS:
-        raise ValueError(f"edge_kernel: expected one of {sorted(KERNELS)}, got {edge_kernel!r}")
-    if policy_set not in POLICY_SETS:
-        raise ValueError(f"policy_set: expected one of {POLICY_SETS}, got {policy_set!r}")
-    if isinstance(l2, bool) or not isinstance(l2, (int, float, np.number)) or not (
-            l2 >= 0 and np.isfinite(l2)):
-        raise ValueError(f"l2: expected a finite number >= 0, got {l2!r}")
-    demos = [demonstrations] if isinstance(demonstrations, Demonstration) else list(demonstrations)
-    if not demos:
-        raise ValueError("demonstrations: expected at least one Demonstration")
-    for i, d in enumerate(demos):
-        if not isinstance(d, Demonstration):
-            raise TypeError(
-                f"demonstrations[{i}]: expected a salnet.Demonstration (Demonstration.full or "
-                f".from_trajectories), got {type(d).__name__}"
-            )
+    if method == "mce_irl":
+        return _learn_mce_irl(mdp, demonstrations, reward_kernel=reward_kernel,
+                              reward_model=reward_model, representer=representer,
+                              edge_kernel=edge_kernel, policy_set=policy_set, l2=l2,
+                              fixed_reward=fixed_reward, max_iter=max_iter, tol_grad=tol_grad,
+                              tol_change=tol_change, writer=writer, progress=progress)
+    check_choice("method", method, LEARNERS)
+    check_choice("reward_kernel", reward_kernel, KERNELS)
+    check_choice("edge_kernel", edge_kernel, KERNELS)
+    check_choice("policy_set", policy_set, POLICY_SETS)
+    check_l2(l2)
+    OptimizerOptions(max_iter=max_iter, tol_grad=tol_grad, tol_change=tol_change)
+    demos = check_demonstrations(demonstrations)
     spec = METHODS[method]
     if spec.myopic and mdp.horizon is not None and mdp.horizon > 1:
         logger.warning(
@@ -286,6 +288,21 @@ def learn(
                        tol_change=tol_change, writer=writer, progress=progress,
                        on_iteration=(lambda it: _log_weights(writer, model, it)) if writer else None)
     return model
+
+
+def _learn_mce_irl(mdp, demonstrations, *, reward_kernel, reward_model, representer, edge_kernel,
+                   policy_set, **options) -> LearnedModel:
+    """``learn(method="mce_irl")``: the options MCE IRL has, the others refused by name."""
+    from salnet.learning.mce_irl import learn_mce_irl
+
+    given = {"reward_kernel": reward_kernel != "linear", "reward_model": reward_model is not None,
+             "representer": bool(representer), "edge_kernel": edge_kernel != "linear",
+             "policy_set": policy_set != "one_state"}
+    bad = [k for k, v in given.items() if v]
+    if bad:
+        raise ValueError(f"method='mce_irl': {bad} do not apply (MCE IRL learns a primal linear "
+                         "reward over trajectories); leave them at their defaults")
+    return learn_mce_irl(mdp, demonstrations, **options)
 
 
 def _check_separable(model: LearnedModel, hoods, parts, l2: float) -> bool | None:
