@@ -22,6 +22,7 @@ from salnet.model import (
     StructuredMDP,
     log_partition_all,
     policy_log_prob,
+    solve,
     weakly_connected_components,
 )
 from salnet.planning import alpha_expansion, make_planner
@@ -44,5 +45,6 @@ __all__ = [
     "make_planner",
     "policy_log_prob",
     "simulate",
+    "solve",
     "weakly_connected_components",
 ]

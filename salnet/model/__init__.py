@@ -9,6 +9,7 @@ from salnet.model.kernels import (
 )
 from salnet.model.likelihood import PolicyNeighbourhood, log_partition_all, policy_log_prob
 from salnet.model.mdp import StructuredMDP, weakly_connected_components
+from salnet.model.solve import Solution, solve
 
 __all__ = [
     "KERNELS",
@@ -17,8 +18,10 @@ __all__ = [
     "LinearEdgeWeights",
     "LinearReward",
     "PolicyNeighbourhood",
+    "Solution",
     "StructuredMDP",
     "log_partition_all",
     "policy_log_prob",
+    "solve",
     "weakly_connected_components",
 ]

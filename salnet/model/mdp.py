@@ -541,6 +541,57 @@ class StructuredMDP:
             )
         return idx
 
+    # ------------------------------------------------------------------ dense <-> per-pair
+    def pair_vector(self, value: ArrayLike, *, name: str = "reward") -> torch.Tensor:
+        """A per-pair float64 vector (P,) from any of the layouts users hold.
+
+        Accepts ``(P,)`` (one value per state-action pair, returned as is), ``(S, A)`` (dense,
+        e.g. a Gymnasium/seals reward table ``R[s, a]``; entries of invalid actions are ignored)
+        or ``(S,)`` (a state reward ``R[s]``, repeated over the state's actions). When
+        ``P == S`` (every state has one action) the two 1-D layouts coincide.
+
+        Raises:
+            ValueError: for any other shape or a non-finite entry, naming ``name``.
+        """
+        arr = _to_numpy(name, value)
+        S, A, P = self.num_states, self.num_actions, self.num_pairs
+        ps, pa = self.pair_state.cpu().numpy(), self.pair_action.cpu().numpy()
+        if arr.shape == (P,):
+            out = arr
+        elif arr.shape == (S, A):
+            out = arr[ps, pa]
+        elif arr.shape == (S,):
+            out = arr[ps]
+        else:
+            raise ValueError(
+                f"{name}: expected one value per state-action pair ({P},), a dense table "
+                f"({S}, {A}) or a state vector ({S},), got {arr.shape}"
+            )
+        return torch.as_tensor(out, dtype=torch.float64, device=self.device)
+
+    def to_dense(self, values: ArrayLike, *, fill: float = 0.0, name: str = "values") -> torch.Tensor:
+        """Dense ``(S, A, ...)`` table of per-pair ``values`` (P, ...); invalid actions get ``fill``.
+
+        The inverse of :meth:`pair_vector` on valid actions; only for MDPs where S*A is small.
+        """
+        v = values if isinstance(values, torch.Tensor) else torch.as_tensor(_to_numpy(name, values))
+        if v.dim() < 1 or v.shape[0] != self.num_pairs:
+            raise ValueError(
+                f"{name}: expected shape ({self.num_pairs}, ...) (one row per pair), "
+                f"got {tuple(v.shape)}"
+            )
+        v = v.to(self.device)
+        out = torch.full((self.num_states, self.num_actions) + tuple(v.shape[1:]), fill,
+                         dtype=v.dtype, device=self.device)
+        out[self.pair_state, self.pair_action] = v
+        return out
+
+    def dense_transitions(self) -> torch.Tensor:
+        """Dense ``T[s, a, s']`` (S, A, S); rows of invalid actions are zero. Small MDPs only."""
+        T = torch.zeros(self.num_pairs, self.num_states, dtype=torch.float64, device=self.device)
+        T.index_put_((self.trans_pair, self.trans_next), self.trans_prob, accumulate=True)
+        return self.to_dense(T, name="transitions")
+
     def policy_pairs(self, policy: ArrayLike) -> torch.Tensor:
         """(S,) pair index of each state's action under a deterministic policy of shape (S,)."""
         pol = _as_long_tensor(policy)

@@ -127,3 +127,28 @@ def test_more_validation_errors(tiny):
         StructuredMDP.from_graph(T, phi, nx.DiGraph([(0, 1)]), mu, 0.9)
     with pytest.raises(ValueError, match="duplicate state-action pair"):
         StructuredMDP.from_pairs([0, 0], [1, 1], np.array([0, 0]), np.zeros((2, 1)), [], [1.0], 0.5)
+
+
+def test_dense_and_per_pair_layouts_round_trip(rng):
+    S, A = 4, 3
+    T, phi, e, mu = random_tabular(rng, S, A, 2)
+    mask = np.ones((S, A), bool)
+    mask[1, 0] = mask[3, 2] = False
+    mdp = StructuredMDP(T, phi, e, mu, 0.9, action_mask=mask)
+    R = rng.normal(size=(S, A))
+    r = mdp.pair_vector(R)
+    ps, pa = mdp.pair_state.numpy(), mdp.pair_action.numpy()
+    np.testing.assert_array_equal(r.numpy(), [R[s, a] for s, a in zip(ps, pa)])
+    assert torch.equal(mdp.pair_vector(r), r)  # (P,) passes through
+    np.testing.assert_array_equal(mdp.pair_vector(R[:, 0]).numpy(), R[ps, 0])  # state reward
+    dense = mdp.to_dense(r, fill=np.nan).numpy()
+    np.testing.assert_array_equal(dense[mask], R[mask])
+    assert np.isnan(dense[~mask]).all()
+    np.testing.assert_allclose(mdp.dense_transitions().numpy()[mask], T[mask])
+    assert (mdp.dense_transitions().numpy()[~mask] == 0).all()
+    with pytest.raises(ValueError, match=r"reward: expected one value per state-action pair \(10,\)"):
+        mdp.pair_vector(np.zeros((S, A + 1)))
+    with pytest.raises(ValueError, match="reward: contains NaN"):
+        mdp.pair_vector(np.full((S, A), np.nan))
+    with pytest.raises(ValueError, match=r"values: expected shape \(10, ...\)"):
+        mdp.to_dense(np.zeros(3))
