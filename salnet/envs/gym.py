@@ -198,21 +198,33 @@ def _resolve_graph(env: Any, graph: Any, S: int) -> np.ndarray:
     return graph  # validated by StructuredMDP
 
 
-def _features(spec: FeatureSpec, S: int, A: int, name: str = "features") -> np.ndarray:
-    if callable(spec) and not isinstance(spec, (str, np.ndarray)):
+def _features(
+    spec: FeatureSpec, S: int, A: int, named: tuple[str, ...]
+) -> tuple[np.ndarray, tuple[str, ...]]:
+    """(S, A, K) features and their names from ``"state"``, an array or a callable."""
+    if isinstance(spec, str):
+        if spec != "state":
+            raise ValueError(
+                f"features: expected {' or '.join(map(repr, named))}, an (S, A, K) array or a "
+                f"callable f(state, action), got {spec!r}"
+            )
+        return np.repeat(np.eye(S)[:, None, :], A, axis=1), tuple(f"state={s}" for s in range(S))
+    if callable(spec):
         rows = [[np.asarray(spec(s, a), dtype=np.float64) for a in range(A)] for s in range(S)]
         shapes = {r.shape for row in rows for r in row}
         if len(shapes) != 1 or len(next(iter(shapes))) != 1:
             raise ValueError(
-                f"{name}: the callable must return one (K,) vector per (state, action), "
+                f"features: the callable must return one (K,) vector per (state, action), "
                 f"got shapes {sorted(shapes)}"
             )
-        return np.array(rows)
-    arr = np.asarray(spec, dtype=np.float64) if not isinstance(spec, torch.Tensor) \
-        else spec.detach().cpu().numpy().astype(np.float64)
+        arr = np.array(rows)
+    elif isinstance(spec, torch.Tensor):
+        arr = spec.detach().cpu().numpy().astype(np.float64)
+    else:
+        arr = np.asarray(spec, dtype=np.float64)
     if arr.ndim != 3 or arr.shape[:2] != (S, A):
-        raise ValueError(f"{name}: expected an array of shape ({S}, {A}, K), got {arr.shape}")
-    return arr
+        raise ValueError(f"features: expected an array of shape ({S}, {A}, K), got {arr.shape}")
+    return arr, tuple(f"f{k}" for k in range(arr.shape[2]))
 
 
 # ---------------------------------------------------------------------------- gymnasium
@@ -289,27 +301,16 @@ def from_gymnasium(
     cols.append(term)
     probs.append(1.0)
     trans = sp.csr_matrix((probs, (rows, cols)), shape=(P, S + 1))  # sums duplicates
-    names: tuple[str, ...]
     true_w = None
-    if isinstance(features, str):
-        if features == "outcome":
-            order = sorted(kinds, key=kinds.get)
-            phi = sp.csr_matrix(
-                (kind_probs, (kind_rows, kind_cols)), shape=(S * A, len(kinds))
-            ).toarray().reshape(S, A, -1)
-            names = tuple(f"reward={r:g}{', terminal' if d else ''}" for r, d in order)
-            true_w = np.array([r for r, _ in order])
-        elif features == "state":
-            phi = np.repeat(np.eye(S)[:, None, :], A, axis=1)
-            names = tuple(f"state={s}" for s in range(S))
-        else:
-            raise ValueError(
-                f"features: expected 'outcome', 'state', an (S, A, K) array or a callable, "
-                f"got {features!r}"
-            )
+    if isinstance(features, str) and features == "outcome":
+        order = sorted(kinds, key=kinds.get)
+        phi = sp.csr_matrix(
+            (kind_probs, (kind_rows, kind_cols)), shape=(S * A, len(kinds))
+        ).toarray().reshape(S, A, -1)
+        names = tuple(f"reward={r:g}{', terminal' if d else ''}" for r, d in order)
+        true_w = np.array([r for r, _ in order])
     else:
-        phi = _features(features, S, A)
-        names = tuple(f"f{k}" for k in range(phi.shape[2]))
+        phi, names = _features(features, S, A, ("outcome", "state"))
     K = phi.shape[2]
     feats = np.vstack([phi.reshape(S * A, K), np.zeros((1, K))])
     if initial is None:
@@ -377,21 +378,11 @@ def from_seals(
                          f"got {Rm.shape}")
     obs = getattr(u, "observation_matrix", None)
     obs = np.eye(S) if obs is None else np.asarray(obs)
-    if isinstance(features, str):
-        if features == "observation":
-            phi = np.repeat(obs[:, None, :].astype(np.float64), A, axis=1)
-            names = tuple(f"obs{k}" for k in range(obs.shape[1]))
-        elif features == "state":
-            phi = np.repeat(np.eye(S)[:, None, :], A, axis=1)
-            names = tuple(f"state={s}" for s in range(S))
-        else:
-            raise ValueError(
-                f"features: expected 'observation', 'state', an (S, A, K) array or a callable, "
-                f"got {features!r}"
-            )
+    if isinstance(features, str) and features == "observation":
+        phi = np.repeat(obs[:, None, :].astype(np.float64), A, axis=1)
+        names = tuple(f"obs{k}" for k in range(obs.shape[1]))
     else:
-        phi = _features(features, S, A)
-        names = tuple(f"f{k}" for k in range(phi.shape[2]))
+        phi, names = _features(features, S, A, ("observation", "state"))
     mu0 = getattr(u, "initial_state_dist", None)
     mu0 = np.eye(S)[0] if mu0 is None else np.asarray(mu0, dtype=np.float64)
     edges = np.zeros((0, 2), dtype=np.int64) if graph is None else graph
