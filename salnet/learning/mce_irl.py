@@ -337,6 +337,7 @@ def learn_mce_irl(
     svi_max_iter: int = 200,
     writer=None,
     progress: bool = False,
+    state_weighting: str = "occupancy",
 ) -> LearnedModel:
     """Maximum causal entropy IRL with a linear reward (the ``mce_irl`` baseline).
 
@@ -364,6 +365,10 @@ def learn_mce_irl(
         svi_tol, svi_max_iter: tolerance and iteration limit of :func:`soft_value_iteration`.
         writer: optional SummaryWriter (tags ``train/*``).
         progress: tqdm progress bar.
+        state_weighting: ``"occupancy"`` (the weights above) or ``"empirical"``: every observed
+            ``(s_t, a_t)`` weighted by ``gamma^t / N`` over the N trajectories
+            (:meth:`Demonstration.empirical_weights`), so noisy or stochastic demonstrations
+            enter with their own action counts.
 
     Returns:
         ``LearnedModel(LinearReward, None, method="mce_irl")`` with ``result`` set
@@ -385,7 +390,12 @@ def learn_mce_irl(
         if len(d.states) == 0:
             raise ValueError(f"demonstrations[{i}]: no demonstrated states")
     gamma, H = _resolve(mdp, None, None)
-    expert = [_expert_weights(mdp, d, gamma, H) for d in demos]
+    if state_weighting not in ("occupancy", "empirical"):
+        raise ValueError(
+            f"state_weighting: expected 'occupancy' or 'empirical', got {state_weighting!r}"
+        )
+    expert = [d.empirical_weights(mdp, gamma, H) if state_weighting == "empirical"
+              else _expert_weights(mdp, d, gamma, H) for d in demos]
     reward = LinearReward(mdp.num_features, fixed=fixed_reward).to(mdp.device)
     model = LearnedModel(reward, None, method="mce_irl").to(mdp.device)
     phi = mdp.features

@@ -1,5 +1,6 @@
 """The model: structured MDPs, kernel modules and the exact SAL likelihood (paper sections 2-3.5)."""
 
+from salnet.model.demonstrations import Demonstration
 from salnet.model.kernels import (
     KERNELS,
     KernelEdgeWeights,
@@ -13,6 +14,7 @@ from salnet.model.solve import Solution, solve
 
 __all__ = [
     "KERNELS",
+    "Demonstration",
     "KernelEdgeWeights",
     "KernelReward",
     "LinearEdgeWeights",

@@ -141,3 +141,27 @@ def test_seals_tabular_model_round_trips_and_matches_its_rollouts():
     assert b.expected_return(sol.policy) == pytest.approx(float(mu0 @ sol.values[0].numpy()))
     with pytest.raises(TypeError, match="seals tabular model"):
         from_seals(gym.make("FrozenLake-v1"))
+
+
+def test_noisy_epsilon_greedy_episode_from_env_step_is_accepted_and_reduced():
+    env = gym.make("FrozenLake-v1", is_slippery=True)
+    b = from_gymnasium(env)
+    expert = salnet.solve(b.mdp, b.reward).policy.numpy()
+    gen = np.random.default_rng(0)
+    obs_list, acts = [], []
+    obs, _ = env.reset(seed=0)
+    for _ in range(200):  # one long epsilon-greedy stream of episodes, recorded as one trajectory
+        a = int(gen.integers(4)) if gen.random() < 0.3 else int(expert[obs])
+        obs_list.append(obs)
+        acts.append(a)
+        obs, _, term, trunc, _ = env.step(a)
+        if term or trunc:
+            obs, _ = env.reset()
+    demo = salnet.Demonstration.from_episodes(b.mdp, [(obs_list, acts)])
+    counts = np.zeros((17, 4), int)
+    np.add.at(counts, (obs_list, acts), 1)
+    assert (counts > 0).sum(1).max() > 1  # the data really is noisy
+    np.testing.assert_array_equal(demo.counts, counts[demo.states])
+    np.testing.assert_array_equal(demo.policy[demo.states], counts[demo.states].argmax(1))
+    agree = (demo.policy[demo.states] == expert[demo.states]).mean()
+    assert agree >= 0.8  # majority vote recovers the expert at most visited states

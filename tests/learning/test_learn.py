@@ -250,8 +250,8 @@ def test_trajectory_demonstrations_and_completion():
     np.testing.assert_array_equal(demo.policy, [1, 1, 1, 1, 0])
     first = Demonstration.from_trajectories(mdp, [np.array([[1, 1], [4, 0]])], completion="first")
     np.testing.assert_array_equal(first.policy, [0, 1, 0, 1, 0])
-    with pytest.raises(ValueError, match="state 1 is demonstrated with actions 1 and 0"):
-        Demonstration.from_trajectories(mdp, [[(1, 1)], [(1, 0)]])
+    with pytest.raises(ValueError, match=r"state 1 is demonstrated with actions \[0, 1\]"):
+        Demonstration.from_trajectories(mdp, [[(1, 1)], [(1, 0)]], reduce="unanimous")
     with pytest.raises(ValueError, match="not a valid action of state 3"):
         Demonstration.from_trajectories(mdp, [[(3, 0)]])
     with pytest.raises(ValueError, match=r"\(T, 2\)"):

@@ -52,7 +52,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from salnet.envs.grasp.scene import GraspScene
-from salnet.learning.demonstrations import Demonstration
+from salnet.model.demonstrations import Demonstration
 from salnet.model.graphs import angular_knn_edges, knn_edges
 from salnet.model.mdp import StructuredMDP
 
