@@ -121,6 +121,24 @@ class PlannedNeighbourhood:
             return reward.new_zeros(0)
         return torch.cat(parts)
 
+    def deviation_design(self, reward_design: torch.Tensor,
+                         edge_design: torch.Tensor) -> torch.Tensor:
+        """The deviation scores as a linear map (N, D), as
+        :meth:`PolicyNeighbourhood.deviation_design`: every score is linear in ``(R, w)``, so
+        ``deviation_scores(R0 + J_R x, w0 + J_w x) = deviation_scores(R0, w0) + G x``."""
+        R = torch.as_tensor(reward_design, dtype=torch.float64, device=self.mdp.device).detach()
+        W = torch.as_tensor(edge_design, dtype=torch.float64, device=self.mdp.device).detach()
+        parts = []
+        if self.base is not None:
+            parts.append(self.base.deviation_design(R, W))
+        if self._added:
+            own = self._occ @ R[self.pairs] + self._agree @ W  # (D,)
+            for pairs, occ, agree in zip(self._added, self._added_occ, self._added_agree):
+                parts.append((occ @ R[pairs] + agree @ W - own)[None])
+        if not parts:
+            return R.new_zeros(0, R.shape[1])
+        return torch.cat(parts)
+
     def __call__(self, reward: torch.Tensor, edge_weights: torch.Tensor) -> torch.Tensor:
         """``log P(pi^E)`` (scalar) with ``Z`` over the expert, the base set and the added ones."""
         dev = self.deviation_scores(reward, edge_weights)

@@ -1,5 +1,6 @@
 """The model: structured MDPs, kernel modules and the exact SAL likelihood (paper sections 2-3.5)."""
 
+from salnet.model.demonstrations import Demonstration
 from salnet.model.kernels import (
     KERNELS,
     KernelEdgeWeights,
@@ -9,16 +10,20 @@ from salnet.model.kernels import (
 )
 from salnet.model.likelihood import PolicyNeighbourhood, log_partition_all, policy_log_prob
 from salnet.model.mdp import StructuredMDP, weakly_connected_components
+from salnet.model.solve import Solution, solve
 
 __all__ = [
     "KERNELS",
+    "Demonstration",
     "KernelEdgeWeights",
     "KernelReward",
     "LinearEdgeWeights",
     "LinearReward",
     "PolicyNeighbourhood",
+    "Solution",
     "StructuredMDP",
     "log_partition_all",
     "policy_log_prob",
+    "solve",
     "weakly_connected_components",
 ]
