@@ -409,7 +409,7 @@ def per_step_edge_weights(
     *,
     discount: float | None = None,
     horizon: int | None = None,
-    min_occupancy: float = 1e-3,
+    min_occupancy: float = 1.0,
 ) -> torch.Tensor:
     """Learned edge weights converted to Algorithm 2's per-step scale.
 
@@ -418,11 +418,16 @@ def per_step_edge_weights(
     Algorithm 2 (A2.2) trades the same weights against per-step Q-values, i.e. against ``A``
     alone. Dividing each weight by the occupancy of its endpoints puts it on Algorithm 2's scale:
 
-        w'_e = w_e / max((d(i) + d(j)) / 2, min_occupancy * mean_s d(s)),      e = (i, j),
+        w'_e = w_e / max(d(i), d(j), min_occupancy * mean_s d(s)),      e = (i, j),
 
     with ``d = sum_t gamma^t mu_t`` the occupancy of ``policy`` under ``mdp.initial`` (the
-    discounted occupancy when ``horizon`` is ``None``). The floor keeps edges between rarely
-    visited states finite.
+    discounted occupancy when ``horizon`` is ``None``). The larger endpoint occupancy is used
+    because the endpoint whose return the edge can cost most is the more visited one (the other
+    endpoint simply follows it in the model). The floor (default: the mean occupancy) keeps
+    edges between rarely visited states from dominating: Algorithm 2 labels *every* state at
+    every step, and dividing by near-zero occupancies chains whole regions into one action
+    (measured once on slippery FrozenLake 4x4 with SAL's learned weights, horizon 100: a floor
+    of 1e-3 or 0.1 x the mean gave an expected return of 0, the mean 0.652).
 
     Args:
         mdp: the MDP; edge_weights: (E,) non-negative learned weights.
@@ -444,7 +449,8 @@ def per_step_edge_weights(
     pi = mdp.policy_pairs(policy).cpu().numpy()
     d = _stationary_occupancy(mdp, pi, prob, gamma, H)
     e = prob.edges
-    d_e = np.maximum(0.5 * (d[e[:, 0]] + d[e[:, 1]]), min_occupancy * max(float(d.mean()), 1e-300))
+    floor = min_occupancy * max(float(d.mean()), 1e-300)
+    d_e = np.maximum(np.maximum(d[e[:, 0]], d[e[:, 1]]), floor)
     return torch.as_tensor(prob.weights / d_e, device=mdp.device)
 
 
@@ -464,7 +470,7 @@ class RescaledAlphaExpansionPlanner(AlphaExpansionPlanner):
     name = "alpha_expansion_rescaled"
 
     def __init__(self, backend: str = "pymaxflow", max_cycles: int = 100,
-                 min_occupancy: float = 1e-3, *, discount: float | None = None) -> None:
+                 min_occupancy: float = 1.0, *, discount: float | None = None) -> None:
         super().__init__(backend=backend, max_cycles=max_cycles, discount=discount)
         if not (isinstance(min_occupancy, (int, float)) and min_occupancy > 0):
             raise ValueError(f"min_occupancy: expected a number > 0, got {min_occupancy!r}")

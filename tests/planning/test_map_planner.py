@@ -141,9 +141,12 @@ def test_per_step_edge_weights_divide_by_endpoint_occupancy(rng, horizon):
         d = np.linalg.solve(np.eye(6) - 0.9 * P.T, mu0 * 6)
     else:
         d = sum(0.9**t * np.linalg.matrix_power(P.T, t) @ (mu0 * 6) for t in range(horizon))
-    expected = w.numpy() / np.maximum((d[edges[:, 0]] + d[edges[:, 1]]) / 2, 1e-3 * d.mean())
-    np.testing.assert_allclose(per_step_edge_weights(mdp, w, pi).numpy(), expected, rtol=1e-12)
-    # the floor binds for an unreachable endpoint
+    expected = w.numpy() / np.maximum(np.maximum(d[edges[:, 0]], d[edges[:, 1]]), 1e-3 * d.mean())
+    got = per_step_edge_weights(mdp, w, pi, min_occupancy=1e-3)
+    np.testing.assert_allclose(got.numpy(), expected, rtol=1e-12)
+    default = w.numpy() / np.maximum(np.maximum(d[edges[:, 0]], d[edges[:, 1]]), d.mean())
+    np.testing.assert_allclose(per_step_edge_weights(mdp, w, pi).numpy(), default, rtol=1e-12)
+    # a high floor binds everywhere
     floor = per_step_edge_weights(mdp, w, pi, min_occupancy=1e3)
     np.testing.assert_allclose(floor.numpy(), w.numpy() / (1e3 * d.mean()), rtol=1e-12)
     with pytest.raises(ValueError, match="min_occupancy"):
