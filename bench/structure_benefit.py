@@ -309,11 +309,12 @@ def write_markdown(path: Path, results: dict, args, command: str) -> None:
          f"differences over {args.draws} noise draws per (test, p) (± s.e. over the draws)."), ""]
     for env_name, res in results["envs"].items():
         L += [f"## {env_name}", ""]
-        L += [("| model | learn s | lambda/‖theta‖ | theta | planned rounds/added/stop | "
+        L += [("| model | learn s | lambda/‖theta‖ | theta | planned rounds/added/stop, MAP plan - expert score | "
               "noised collapsed (range ratio) |"), "|---|---:|---:|---|---|---|"]
         for m, inf in res["models"].items():
             pl = inf["planned"]
-            pls = f"{pl['rounds']}/{pl['added']}/{pl['stop_reason']}" if pl else ""
+            pls = (f"{pl['rounds']}/{pl['added']}/{pl['stop_reason']}, "
+                   f"{pl['plan_minus_expert']:+.3g}" if pl else "")
             nz = inf["noised"]
             nzs = f"{nz['collapsed']} ({nz['range_ratio']:.3f})" if nz else ""
             L.append(f"| {m} | {inf['learn_seconds']:.2f} | {inf['lambda_over_theta']:.4f} | "

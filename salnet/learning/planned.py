@@ -176,14 +176,17 @@ def learn_planned(
         The :class:`~salnet.learning.LearnedModel` of the last fit, with ``model.planned`` a
         JSON-friendly report: ``rounds`` (planner calls), ``added`` (policies added to Z),
         ``stop_reason`` (``"expert"``: every plan is the expert, ``"in_z"``: a plan already in
-        Z, ``"budget"``), ``seconds`` and ``policies`` (the added policies, actions per demo).
+        Z, ``"budget"``), ``plan_minus_expert`` (the largest exact score (M1) by which the final
+        model's MAP plan, projected on each demonstration, beats the expert: > 0 means the model
+        still prefers its own plan, which the one-state likelihood cannot see), ``seconds`` and
+        ``policies`` (the added policies, actions per demo).
 
     Raises:
         ValueError: for an unknown ``policy_set``, a bad ``max_rounds`` or any
             :func:`~salnet.learning.learn` error.
     """
     from salnet.learning.sal import METHODS, learn, with_discount
-    from salnet.planning.map_planner import MAPPlanner
+    from salnet.planning.map_planner import MAPPlanner, model_score
 
     if policy_set not in PLANNED_POLICY_SETS:
         raise ValueError(f"policy_set: expected one of {PLANNED_POLICY_SETS}, got {policy_set!r}")
@@ -225,11 +228,23 @@ def learn_planned(
         added += new
         model = learn(mdp, demos, policy_set="one_state", neighbourhoods=hoods, init_model=model,
                       **learn_kwargs)
+    # does the final model still prefer its own plan to the expert? (score (M1), exact)
+    with torch.no_grad():
+        reward = model.reward_of(train_mdp).detach()
+        w = model.edge_weights_of(train_mdp).detach().clamp(min=0.0)  # as planned
+    plan = _plan_policy(planner, train_mdp, reward, w)
+    gaps = []
+    for d in demos:
+        proj = d.policy.copy()
+        proj[d.states] = plan[d.states]
+        gaps.append(model_score(train_mdp, proj, reward, w) - model_score(train_mdp, d.policy,
+                                                                           reward, w))
     model.planned = {
         "policy_set": policy_set,
         "rounds": rounds,
         "added": added,
         "stop_reason": stop,
+        "plan_minus_expert": max(gaps),
         "seconds": time.perf_counter() - begin,
         "policies": [[p.cpu().tolist() for p in h.added] for h in hoods],
     }

@@ -111,6 +111,12 @@ def test_learn_planned_loop(rng, policy_set):
     assert 1 <= rep["added"] == len(rep["policies"][0]) <= rep["rounds"] <= 10
     for p in rep["policies"][0]:
         assert not np.array_equal(p, expert)
+    # the reported gap is the exact score difference of the final model's plan and the expert
+    from salnet.planning import make_planner, model_score
+    r, w = model.reward_of(mdp).detach(), model.edge_weights_of(mdp).detach().clamp(min=0)
+    plan = make_planner("map").plan_stationary(mdp, r, w).policy
+    gap = model_score(mdp, plan, r, w) - model_score(mdp, expert, r, w)
+    assert rep["plan_minus_expert"] == pytest.approx(gap, abs=1e-9)
     direct = learn_planned(mdp, demo, policy_set=policy_set, l2=0.1, check_separable=False)
     assert torch.equal(direct.theta, model.theta)  # deterministic
     zero = learn_planned(mdp, demo, policy_set=policy_set, max_rounds=0, l2=0.1,
