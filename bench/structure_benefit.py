@@ -31,7 +31,9 @@ with the per-step lambda (``a2_rescaled``), the MAP planner (``map``) and lambda
 Reported per (env, p, row): mean exact return over the draws, the paired difference to MaxEnt
 and to SAL-greedy with its s.e. over the draws; per (env, model): lambda / ||theta||, training
 consistency (share of demonstrated states where the model's plan on the training MDP plays the
-expert's action, per planner), learning seconds; per row: mean planning seconds.
+expert's action, per planner), the model's own score (M1, under the learning objective) of
+that training plan minus the expert's (> 0: the model prefers the plan), learning seconds; per
+row: mean planning seconds.
 
     .venv/bin/python bench/structure_benefit.py            # ~10 min on 2 cores
     .venv/bin/python bench/structure_benefit.py --quick    # ~2-3 min
@@ -62,7 +64,7 @@ from salnet.envs import gridworld as gw
 from salnet.evaluation import exact_expected_return
 from salnet.learning.planned import training_consistency
 from salnet.learning.planned_copies import learn_noised
-from salnet.planning import make_planner
+from salnet.planning import make_planner, model_score
 
 logger = logging.getLogger("structure_benefit")
 
@@ -255,13 +257,21 @@ def evaluate(env: Env, models: dict, levels, draws: int, seed: int) -> tuple[dic
                     ret = exact_expected_return(mdp, res.policy, r_true)
                     returns.setdefault((tname, p, label), []).append(ret)
             logger.info("%s %s p=%.2f done", env.name, tname, p)
-    consistency = {}
+    consistency, gap = {}, {}
+    tm = env.train_plan_mdp
     for label, mname, planner in ROWS:
-        res = plan(models[mname], env.train_plan_mdp, planner, env.horizon,
-                   env.plan_discount)
+        res = plan(models[mname], tm, planner, env.horizon, env.plan_discount)
         consistency[label] = training_consistency(res.policy, env.demo)
+        # the model's own score (M1) under the learning objective (the training MDP, its mu0 and
+        # discount: the likelihood's score) of the plan's first decision minus the expert's
+        # (> 0: the model prefers the plan)
+        with torch.no_grad():
+            r = models[mname].reward_of(env.train).detach()
+            w = models[mname].edge_weights_of(env.train).detach().clamp(min=0.0)
+        gap[label] = (model_score(env.train, res.policy[0], r, w)
+                      - model_score(env.train, env.demo.policy, r, w))
     return returns, {"plan_seconds": {k: float(np.mean(v)) for k, v in plan_secs.items()},
-                     "consistency": consistency}
+                     "consistency": consistency, "score_gap": gap}
 
 
 def _paired(a, b) -> tuple[float, float]:
@@ -319,12 +329,14 @@ def write_markdown(path: Path, results: dict, args, command: str) -> None:
             nzs = f"{nz['collapsed']} ({nz['range_ratio']:.3f})" if nz else ""
             L.append(f"| {m} | {inf['learn_seconds']:.2f} | {inf['lambda_over_theta']:.4f} | "
                      f"{np.round(inf['theta'], 3).tolist()} | {pls} | {nzs} |")
-        L += ["", ("| row | plan s | training consistency | never below SAL greedy by > 2 s.e. | "
-              f"vs SAL greedy, p >= {res['high']} |"), "|---|---:|---:|---|---:|"]
+        L += ["", ("| row | plan s | training consistency | F(plan) - F(expert), learning objective | "
+                   "never below SAL greedy by > 2 s.e. | "
+                   f"vs SAL greedy, p >= {res['high']} |"), "|---|---:|---:|---:|---|---:|"]
         for label, _, _ in ROWS:
             g = res["goal"][label]
             L.append(f"| {label} | {res['extra']['plan_seconds'][label]:.3f} | "
-                     f"{res['extra']['consistency'][label]:.3f} | {g['never_below_2se']} | "
+                     f"{res['extra']['consistency'][label]:.3f} | "
+                     f"{res['extra']['score_gap'][label]:+.4g} | {g['never_below_2se']} | "
                      f"{_fmt(g['high_noise_vs_greedy'], g['high_noise_vs_greedy_se'])} |")
         tests = sorted({r["test"] for r in res["rows"]})
         levels = sorted({r["noise"] for r in res["rows"]})
