@@ -38,6 +38,7 @@ row: mean planning seconds.
     .venv/bin/python bench/structure_benefit.py            # ~10 min on 2 cores
     .venv/bin/python bench/structure_benefit.py --quick    # ~2-3 min
     .venv/bin/python bench/structure_benefit.py --no-gym   # gridworld only
+    .venv/bin/python bench/structure_benefit.py --timing-only   # 10x25 timing medians
 
 Writes bench/results/structure_benefit{,_quick}.{json,md,png}.
 """
@@ -380,6 +381,34 @@ def write_figure(path: Path, results: dict) -> None:
     plt.close(fig)
 
 
+def timing(repeats: int = 7) -> dict:
+    """Medians on the 10x25 grid, each against its baseline in the same process."""
+    env = grid_env()
+    common = {"l2": 1e-2, "fixed_reward": env.fixed, "check_separable": False}
+    mdp, r_true = env.tests[0][1](0.5, np.random.default_rng(0))
+    del r_true
+    sal = salnet.learn(env.train, env.demo, method="sal", **common)
+
+    def med(f) -> float:
+        out = []
+        for _ in range(repeats):
+            t = time.perf_counter()
+            f()
+            out.append(time.perf_counter() - t)
+        return float(np.median(out))
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        learn_one = med(lambda: salnet.learn(env.train, env.demo, method="sal", **common))
+        learn_planned = med(lambda: salnet.learn(env.train, env.demo, method="sal",
+                                                 policy_set="one_state+planned", **common))
+    plan_a2 = med(lambda: plan(sal, mdp, "alpha_expansion", 50, 1.0))
+    plan_map = med(lambda: plan(sal, mdp, "map", 50, 1.0))
+    return {"repeats": repeats, "learn_one_state_s": learn_one, "learn_planned_s": learn_planned,
+            "learn_ratio": learn_planned / learn_one, "plan_alpha_expansion_s": plan_a2,
+            "plan_map_s": plan_map, "plan_ratio": plan_map / plan_a2}
+
+
 def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--quick", action="store_true", help="3 noise levels, 4 draws, 4x4 FrozenLake "
@@ -388,10 +417,27 @@ def main(argv=None) -> None:
     ap.add_argument("--draws", type=int, default=None)
     ap.add_argument("--l2", type=float, default=1e-2)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--timing-only", action="store_true", help="only the 10x25 timing medians "
+                    "(bench/results/structure_benefit_timing.{json,md})")
     args = ap.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(message)s")
     logging.getLogger("salnet").setLevel(logging.ERROR)
     torch.set_num_threads(1)
+    out = Path(__file__).parent / "results"
+    out.mkdir(exist_ok=True)
+    if args.timing_only:
+        t = timing()
+        (out / "structure_benefit_timing.json").write_text(json.dumps(t, indent=1))
+        (out / "structure_benefit_timing.md").write_text(
+            f"10x25 gridworld, medians of {t['repeats']} (`python bench/structure_benefit.py "
+            "--timing-only`, one thread)\n\n| what | median s | ratio |\n|---|---:|---:|\n"
+            f"| learn SAL, one-state set (baseline) | {t['learn_one_state_s']:.3f} | 1 |\n"
+            f"| learn SAL, one-state + planned | {t['learn_planned_s']:.3f} | "
+            f"{t['learn_ratio']:.1f} |\n"
+            f"| plan H = 50, Algorithm 2 (baseline) | {t['plan_alpha_expansion_s']:.3f} | 1 |\n"
+            f"| plan H = 50, MAP (3 starts) | {t['plan_map_s']:.3f} | {t['plan_ratio']:.1f} |\n")
+        logger.info("timing: %s", t)
+        return
     args.draws = args.draws or (4 if args.quick else 10)
     grid_levels = [0.0, 0.5, 1.0] if args.quick else [0.0, 0.2, 0.4, 0.6, 0.8, 1.0]
     gym_levels = [0.0, 0.5, 1.0]
@@ -417,8 +463,6 @@ def main(argv=None) -> None:
         results["envs"][env.name] = {"models": info, "rows": rows, "extra": extra, "high": high,
                                      "goal": goal_check(rows, high)}
     results["seconds"] = time.perf_counter() - begin
-    out = Path(__file__).parent / "results"
-    out.mkdir(exist_ok=True)
     stem = "structure_benefit_quick" if args.quick else "structure_benefit"
     (out / f"{stem}.json").write_text(json.dumps(results, indent=1, default=float))
     write_markdown(out / f"{stem}.md", results, args, results["command"])
