@@ -187,6 +187,7 @@ def learn(
     tol_change: float = 1e-12,
     check_separable: bool = True,
     fixed_design: bool | None = None,
+    dense_limit: int | None = None,
     writer=None,
     progress: bool = False,
 ) -> LearnedModel:
@@ -224,6 +225,9 @@ def learn(
             (default): used when the models are verified affine (a probe at a random point),
             otherwise autograd; ``True``: required (ValueError if not affine); ``False``: always
             the autograd path (:func:`fit`).
+        dense_limit: largest S for the dense inverse of the discounted one-state set (``None``:
+            :data:`salnet.model.likelihood.DENSE_LIMIT`); larger MDPs take the exact sparse path
+            (see :class:`PolicyNeighbourhood`), never refused.
         writer: optional SummaryWriter (tags ``train/*``).
         progress: tqdm progress bar.
 
@@ -272,7 +276,8 @@ def learn(
     gen = torch.Generator().manual_seed(seed)
     hoods = [
         PolicyNeighbourhood(train_mdp, d.policy, policy_set, states=d.states,
-                            num_samples=num_samples, deviations=deviations, generator=gen)
+                            num_samples=num_samples, deviations=deviations, generator=gen,
+                            **({} if dense_limit is None else {"dense_limit": dense_limit}))
         for d in demos
     ]
     reward_design = reward.design_matrix(mdp.features).detach()

@@ -39,8 +39,13 @@ import scipy.sparse.linalg as spla
 import torch
 
 from salnet.model.mdp import ArrayLike, StructuredMDP, weakly_connected_components
+from salnet.model.selected_inverse import inverse_entries
 
 logger = logging.getLogger(__name__)
+
+#: Default largest S for the dense inverse of the discounted one-state set (see
+#: ``bench/speed.py`` for the crossover with the sparse path).
+DENSE_LIMIT = 300
 
 PolicySet = Literal["all", "one_state", "sampled"]
 POLICY_SETS = ("all", "one_state", "sampled")
@@ -112,13 +117,17 @@ def occupancy(mdp: StructuredMDP, pairs: torch.Tensor) -> torch.Tensor:
 def policy_values(mdp: StructuredMDP, pairs: torch.Tensor, reward: torch.Tensor) -> torch.Tensor:
     """Values ``V^pi`` (S,) of a stationary policy under per-pair ``reward`` (P,).
 
-    Discounted: ``V = (I - gamma P_pi)^-1 r_pi`` (dense solve; differentiable). Finite horizon:
+    Discounted: ``V = (I - gamma P_pi)^-1 r_pi`` (sparse LU on the CPU, a dense solve on other
+    devices; differentiable). Finite horizon:
     the value at time 0, ``V^0`` of the recursion ``V^H = 0``,
     ``V^t = r_pi + gamma P_pi V^{t+1}``.
     """
     pairs = _check_pairs(mdp, pairs)
     reward = _per_item("reward", reward, mdp.num_pairs, "state-action pair", mdp.device)
     r_pi = reward[pairs]
+    if mdp.horizon is None and mdp.device.type == "cpu":
+        A = sp.identity(mdp.num_states, format="csr") - mdp.discount * mdp.policy_sparse(pairs)
+        return _SparseSolve.apply(r_pi, spla.splu(A.tocsc()))
     if mdp.horizon is None:
         A = torch.eye(mdp.num_states, dtype=reward.dtype, device=reward.device)
         A = A - mdp.discount * mdp.policy_matrix(pairs).to(reward.dtype)
@@ -127,6 +136,22 @@ def policy_values(mdp: StructuredMDP, pairs: torch.Tensor, reward: torch.Tensor)
     for _ in range(mdp.horizon):
         V = r_pi + mdp.discount * mdp.expected_next(V)[pairs]
     return V
+
+
+class _SparseSolve(torch.autograd.Function):
+    """``x = A^-1 b`` with a scipy ``splu`` factor of a constant ``A``; differentiable in ``b``
+    (``grad_b = A^-T grad_x``, the transposed solve with the same factor). ``b``: (S,) or (S, D)."""
+
+    @staticmethod
+    def forward(ctx, b, lu):  # type: ignore[override]
+        ctx.lu = lu
+        x = lu.solve(np.ascontiguousarray(b.detach().cpu().numpy()))
+        return torch.as_tensor(x, dtype=b.dtype, device=b.device)
+
+    @staticmethod
+    def backward(ctx, g):  # type: ignore[override]
+        y = ctx.lu.solve(np.ascontiguousarray(g.detach().cpu().numpy()), trans="T")
+        return torch.as_tensor(y, dtype=g.dtype, device=g.device), None
 
 
 def _dense_solve(A: torch.Tensor, B: torch.Tensor) -> torch.Tensor:
@@ -277,8 +302,12 @@ class PolicyNeighbourhood:
         deviations: k, states changed per sampled policy.
         generator: ``torch.Generator`` for ``"sampled"`` (seeded; default seed 0).
         max_policies: enumeration limit for ``"all"``.
-        dense_limit: largest S for the dense ``M = (I - gamma P_pi)^-1`` of the discounted
-            one-state set.
+        dense_limit: largest S for which the discounted one-state set forms the dense
+            ``M = (I - gamma P_pi)^-1``; above it (never refused) ``M`` is not formed: one sparse
+            LU of ``I - gamma P_pi`` gives the occupancy and the values, and the entries
+            ``M[s'', s]`` the Sherman-Morrison denominators need (``s''`` a successor of ``s``)
+            come exactly from :func:`salnet.model.selected_inverse.inverse_entries`.
+        sparse_inverse: its ``method`` (``"auto"``, ``"levels"``, ``"columns"``).
 
     Calling the object with per-pair rewards (P,) and per-edge weights (E,) returns the scalar
     ``log P(pi)`` (differentiable). :meth:`deviation_scores` returns ``score(pi') - score(pi)``
@@ -296,7 +325,8 @@ class PolicyNeighbourhood:
         deviations: int = 1,
         generator: torch.Generator | None = None,
         max_policies: int = 2**16,
-        dense_limit: int = 6000,
+        dense_limit: int = DENSE_LIMIT,
+        sparse_inverse: str = "auto",
     ) -> None:
         if policy_set not in POLICY_SETS:
             raise ValueError(f"policy_set: expected one of {POLICY_SETS}, got {policy_set!r}")
@@ -320,6 +350,7 @@ class PolicyNeighbourhood:
         self.states = dev_states
         self.agree = _agreement(mdp, self.actions)
         self._explicit: _Explicit | None = None
+        self._occupancy: torch.Tensor | None = None
         if policy_set == "all":
             pairs = enumerate_policies(mdp, self.pairs, dev_states, max_policies)
             keep = (pairs != self.pairs).any(1)
@@ -329,9 +360,11 @@ class PolicyNeighbourhood:
                 mdp, self._sample(num_samples, deviations, generator or torch.Generator().manual_seed(0))
             )
         else:
-            self._build_one_state(dense_limit)
+            self._build_one_state(dense_limit, sparse_inverse)
         self.num_policies = 1 + self.num_deviations
-        self.occupancy = occupancy(mdp, self.pairs)
+        if self._occupancy is None:
+            self._occupancy = occupancy(mdp, self.pairs)
+        self.occupancy = self._occupancy
 
     @property
     def num_deviations(self) -> int:
@@ -358,8 +391,9 @@ class PolicyNeighbourhood:
         return torch.unique(out.to(mdp.device), dim=0)
 
     # -------------------------------------------------------------- one-state (fast, exact)
-    def _build_one_state(self, dense_limit: int) -> None:
+    def _build_one_state(self, dense_limit: int, sparse_inverse: str) -> None:
         mdp, S = self.mdp, self.mdp.num_states
+        self._lu = None
         in_dev = torch.zeros(S, dtype=torch.bool, device=mdp.device)
         in_dev[torch.as_tensor(self.states, dtype=torch.long, device=mdp.device)] = True
         own = torch.zeros(mdp.num_pairs, dtype=torch.bool, device=mdp.device)
@@ -378,14 +412,9 @@ class PolicyNeighbourhood:
                 self._explicit = _Explicit.build(mdp, pairs)
                 return
             d = occupancy(mdp, self.pairs)
+            self._occupancy = d
             self.nb_occ = d[self.nb_state]
-        else:
-            if S > dense_limit:
-                raise ValueError(
-                    f"policy_set='one_state': the discounted fast path needs a dense S x S inverse, "
-                    f"S={S} exceeds dense_limit={dense_limit}; use a finite horizon (layered MDP), "
-                    f"policy_set='sampled', or raise dense_limit"
-                )
+        elif S <= dense_limit:
             A = torch.eye(S, dtype=torch.float64, device=mdp.device)
             A = A - mdp.discount * mdp.policy_matrix(self.pairs)
             M = _dense_solve(A, torch.eye(S, dtype=torch.float64, device=mdp.device))
@@ -395,6 +424,10 @@ class PolicyNeighbourhood:
             tm = torch.zeros(mdp.num_pairs, dtype=torch.float64, device=mdp.device).index_add(
                 0, mdp.trans_pair, mdp.trans_prob * M[mdp.trans_next, mdp.pair_state[mdp.trans_pair]]
             )
+        else:
+            d, tm = self._sparse_one_state(nb, sparse_inverse)
+        if mdp.horizon is None:
+            self._occupancy = d
             u = mdp.discount * (tm[nb] - tm[self.pairs[self.nb_state]])
             denom = 1.0 - u
             assert bool((denom > 0).all()), "Sherman-Morrison denominator must be positive"
@@ -415,6 +448,28 @@ class PolicyNeighbourhood:
         self._rep, self._edge = rep, edge[pos]
         self._coef = (a_new == a_o).to(torch.float64) - (a_old == a_o).to(torch.float64)
 
+    def _sparse_one_state(self, nb: torch.Tensor, method: str) -> tuple[torch.Tensor, torch.Tensor]:
+        """Occupancy ``d`` (S,) and ``tm[p] = T(p, :) . M[:, state(p)]`` for the pairs of the
+        one-state set, without forming ``M``: a sparse LU of ``A = I - gamma P_pi`` (kept for the
+        values) and the entries ``M[s'', s]`` at the successors ``s''`` of those pairs."""
+        mdp = self.mdp
+        A = (sp.identity(mdp.num_states, format="csr")
+             - mdp.discount * mdp.policy_sparse(self.pairs)).tocsc()
+        self._lu = spla.splu(A)
+        d = self._lu.solve(mdp.initial.cpu().numpy(), trans="T")
+        wanted = np.zeros(mdp.num_pairs, dtype=bool)
+        wanted[nb.cpu().numpy()] = True
+        wanted[self.pairs[self.nb_state].cpu().numpy()] = True
+        tp = mdp.trans_pair.cpu().numpy()
+        k = np.flatnonzero(wanted[tp])
+        rows = mdp.trans_next.cpu().numpy()[k]
+        cols = mdp.pair_state.cpu().numpy()[tp[k]]
+        vals = inverse_entries(A, rows, cols, method=method, dense_limit=0)
+        tm = np.bincount(tp[k], weights=mdp.trans_prob.cpu().numpy()[k] * vals,
+                         minlength=mdp.num_pairs)
+        as_t = lambda x: torch.as_tensor(x, dtype=torch.float64, device=mdp.device)
+        return as_t(d), as_t(tm)
+
     def _values(self, reward: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """(V at each neighbour's state, Q of each neighbour pair) under ``reward``.
 
@@ -422,7 +477,8 @@ class PolicyNeighbourhood:
         """
         mdp = self.mdp
         if not self._layered:
-            V = self._M @ reward[self.pairs]
+            V = self._M @ reward[self.pairs] if self._lu is None else \
+                _SparseSolve.apply(reward[self.pairs], self._lu)
             Q = reward[self.nb_pair] + mdp.discount * mdp.expected_next(V)[self.nb_pair]
             return V[self.nb_state], Q
         # layered finite horizon: V^t for t = H..0, read at each state's own time step

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+import scipy.sparse as sp
 import torch
 from hypothesis import given, settings
 from hypothesis import strategies as st
@@ -245,3 +246,77 @@ def test_deviation_design_is_the_linear_map_of_the_deviation_scores(rng, policy_
         hood.deviation_design(R[:-1], W)
     with pytest.raises(ValueError, match="must be finite"):
         hood.deviation_design(R * float("nan"), W)
+
+
+# ---------------------------------------------------------------------------- sparse discounted path
+@settings(max_examples=20, deadline=None)
+@given(seed=st.integers(0, 10_000), S=st.integers(2, 9), A=st.integers(2, 3),
+       gamma=st.sampled_from([0.5, 0.9, 0.99]), sparse=st.booleans(),
+       method=st.sampled_from(["levels", "columns"]), partial=st.booleans())
+def test_sparse_one_state_path_equals_the_dense_inverse(seed, S, A, gamma, sparse, method, partial):
+    """No dense M: sparse LU + selected entries of M give the dense path's scores to 1e-9."""
+    rng = np.random.default_rng(seed)
+    T, phi, edges, mu0 = random_tabular(rng, S, A, 2, sparse=sparse)
+    mask = np.ones((S, A), bool)
+    mask[rng.integers(0, S), 1:] = False  # a state with a single action
+    mdp = StructuredMDP(T, phi, edges, mu0, gamma, action_mask=mask)
+    pi = np.array([rng.choice(np.flatnonzero(m)) for m in mask])
+    states = np.sort(rng.choice(S, size=max(1, S // 2), replace=False)) if partial else None
+    dense = PolicyNeighbourhood(mdp, pi, states=states, dense_limit=10**6)
+    sparse_hood = PolicyNeighbourhood(mdp, pi, states=states, dense_limit=0, sparse_inverse=method)
+    assert sparse_hood._lu is not None and dense._lu is None
+    theta = torch.tensor(rng.normal(size=2) * 3, requires_grad=True)
+    lam = torch.tensor(rng.normal(size=1), requires_grad=True)
+    outs = []
+    for hood in (dense, sparse_hood):
+        r, w = mdp.features @ theta, mdp.edge_features @ lam
+        lp = hood(r, w)
+        g = torch.autograd.grad(lp, (theta, lam))
+        outs.append((float(lp.detach()), hood.deviation_scores(r, w).detach().numpy(),
+                     torch.cat(g).numpy(), hood.occupancy.numpy()))
+    for a, b in zip(*outs):
+        np.testing.assert_allclose(a, b, rtol=1e-9, atol=1e-9)
+    # and both equal re-solving every neighbour (brute force)
+    if states is None:
+        nbrs = [brute_score(T, phi, edges, mu0, gamma, theta.detach().numpy(),
+                            lam.detach().numpy(), p)
+                for p in _one_state_set(pi, A) if all(mask[s, p[s]] for s in range(S))]
+        assert outs[1][0] == pytest.approx(nbrs[0] - logsumexp(nbrs), abs=1e-9)
+
+
+def test_inverse_entries_equal_the_dense_inverse(rng):
+    from salnet.model.selected_inverse import bfs_levels, inverse_entries
+
+    # three components of different shapes, one isolated node; diagonally dominant
+    blocks = [sp.random(n, n, density=d, random_state=int(rng.integers(1000))) for n, d in
+              [(40, 0.08), (1, 1.0), (25, 0.3)]]
+    A = (sp.block_diag(blocks) + 4 * sp.identity(66)).tocsr()
+    rows, cols = rng.integers(0, 66, 300), rng.integers(0, 66, 300)
+    ref = np.linalg.inv(A.toarray())[rows, cols]
+    for method in ("levels", "columns", "dense", "auto"):
+        np.testing.assert_allclose(inverse_entries(A, rows, cols, method=method), ref,
+                                   rtol=1e-12, atol=1e-14)
+    level = bfs_levels(abs(A) + abs(A.T))
+    coo = A.tocoo()
+    assert np.abs(level[coo.row] - level[coo.col]).max() <= 1
+    with pytest.raises(ValueError, match="method: expected one of"):
+        inverse_entries(A, rows, cols, method="magic")
+    with pytest.raises(ValueError, match="square"):
+        inverse_entries(A[:5], rows, cols)
+    with pytest.raises(ValueError, match=r"indices must lie in \[0, 66\)"):
+        inverse_entries(A, [66], [0])
+
+
+def test_policy_values_sparse_solve_is_differentiable(rng):
+    S, A = 6, 3
+    T, phi, edges, mu0 = random_tabular(rng, S, A, 2, sparse=True)
+    mdp = StructuredMDP(T, phi, edges, mu0, 0.9)
+    pi = rng.integers(0, A, size=S)
+    theta = torch.tensor(rng.normal(size=2), requires_grad=True)
+    V = policy_values(mdp, mdp.policy_pairs(pi), mdp.features @ theta)
+    P = T[np.arange(S), pi]
+    r = phi[np.arange(S), pi]
+    M = np.linalg.inv(np.eye(S) - 0.9 * P)
+    np.testing.assert_allclose(V.detach().numpy(), M @ r @ theta.detach().numpy(), atol=1e-12)
+    (g,) = torch.autograd.grad(V.sum(), theta)
+    np.testing.assert_allclose(g.numpy(), (M @ r).sum(0), atol=1e-12)
