@@ -35,6 +35,13 @@ from torch import nn
 
 from salnet.learning.demonstrations import Demonstration
 from salnet.learning.lbfgs import FitResult, fit, fit_arrays, separating_direction
+from salnet.learning.options import (
+    LEARNERS,
+    OptimizerOptions,
+    check_choice,
+    check_demonstrations,
+    check_l2,
+)
 from salnet.model.kernels import (
     KERNELS,
     KernelEdgeWeights,
@@ -190,20 +197,26 @@ def learn(
     dense_limit: int | None = None,
     writer=None,
     progress: bool = False,
+    neighbourhoods: Sequence | None = None,
+    init_model: LearnedModel | None = None,
 ) -> LearnedModel:
     """Maximises the expert's log-likelihood (Eq. 5) plus an L2 prior with L-BFGS.
 
     Args:
         mdp: the training MDP.
         demonstrations: one or more :class:`Demonstration` s; their log-likelihoods add.
-        method: a row of Table 1: ``"sal"``, ``"maxent"``, ``"amn"`` or ``"logreg"``.
+        method: a row of Table 1: ``"sal"``, ``"maxent"``, ``"amn"`` or ``"logreg"``; or
+            ``"mce_irl"`` (:func:`salnet.learning.learn_mce_irl`, linear reward only: the kernel,
+            edge and policy-set options must keep their defaults).
         reward_kernel: kernel of R (``"linear"`` uses the primal weights theta directly unless
             ``representer``;
             ``"quadratic"``, ``"hamming"``, ``"rbf"`` use representer weights alpha over the
             expert's distinct state-action feature vectors).
         reward_kernel_params: e.g. ``{"c": 1.0}`` or ``{"sigma": 0.5}``.
         edge_kernel: kernel of the edge weights (``"linear"``: primal lambda).
-        policy_set: ``"one_state"`` (the paper's), ``"all"`` or ``"sampled"``.
+        policy_set: ``"one_state"`` (the paper's), ``"all"`` or ``"sampled"``; or
+            ``"planned"`` / ``"one_state+planned"``: the planner-in-the-loop neighbourhood of
+            :func:`salnet.learning.planned.learn_planned` (default budget and planner).
         l2: prior strength; must be >= 0. With 0 and a separable neighbourhood the weights grow
             until a tolerance stops them (a warning says so).
         fixed_reward: ``{index: value}`` coordinates of theta held fixed (normalisation, e.g.
@@ -230,30 +243,32 @@ def learn(
             (see :class:`PolicyNeighbourhood`), never refused.
         writer: optional SummaryWriter (tags ``train/*``).
         progress: tqdm progress bar.
+        neighbourhoods: one ready-made neighbourhood per demonstration (callable on
+            ``(reward, edge_weights)``, with ``deviation_scores`` and ``num_deviations``, e.g.
+            :class:`~salnet.learning.planned.PlannedNeighbourhood`) instead of ``policy_set``'s.
+        init_model: a model of the same layout whose parameters start L-BFGS (warm start).
 
     Returns:
         The :class:`LearnedModel`, with ``result`` and ``separable`` filled in.
     """
-    if method not in METHODS:
-        raise ValueError(f"method: expected one of {sorted(METHODS)}, got {method!r}")
-    if reward_kernel not in KERNELS:
-        raise ValueError(f"reward_kernel: expected one of {sorted(KERNELS)}, got {reward_kernel!r}")
-    if edge_kernel not in KERNELS:
-        raise ValueError(f"edge_kernel: expected one of {sorted(KERNELS)}, got {edge_kernel!r}")
-    if policy_set not in POLICY_SETS:
-        raise ValueError(f"policy_set: expected one of {POLICY_SETS}, got {policy_set!r}")
-    if isinstance(l2, bool) or not isinstance(l2, (int, float, np.number)) or not (
-            l2 >= 0 and np.isfinite(l2)):
-        raise ValueError(f"l2: expected a finite number >= 0, got {l2!r}")
-    demos = [demonstrations] if isinstance(demonstrations, Demonstration) else list(demonstrations)
-    if not demos:
-        raise ValueError("demonstrations: expected at least one Demonstration")
-    for i, d in enumerate(demos):
-        if not isinstance(d, Demonstration):
-            raise TypeError(
-                f"demonstrations[{i}]: expected a salnet.Demonstration (Demonstration.full or "
-                f".from_trajectories), got {type(d).__name__}"
-            )
+    if isinstance(policy_set, str) and policy_set.endswith("planned"):
+        options = {k: v for k, v in locals().items() if k not in ("mdp", "demonstrations")}
+        from salnet.learning.planned import learn_planned
+
+        return learn_planned(mdp, demonstrations, **options)
+    if method == "mce_irl":
+        return _learn_mce_irl(mdp, demonstrations, reward_kernel=reward_kernel,
+                              reward_model=reward_model, representer=representer,
+                              edge_kernel=edge_kernel, policy_set=policy_set, l2=l2,
+                              fixed_reward=fixed_reward, max_iter=max_iter, tol_grad=tol_grad,
+                              tol_change=tol_change, writer=writer, progress=progress)
+    check_choice("method", method, LEARNERS)
+    check_choice("reward_kernel", reward_kernel, KERNELS)
+    check_choice("edge_kernel", edge_kernel, KERNELS)
+    check_choice("policy_set", policy_set, POLICY_SETS)
+    check_l2(l2)
+    OptimizerOptions(max_iter=max_iter, tol_grad=tol_grad, tol_change=tol_change)
+    demos = check_demonstrations(demonstrations)
     spec = METHODS[method]
     if spec.myopic and mdp.horizon is not None and mdp.horizon > 1:
         logger.warning(
@@ -272,9 +287,11 @@ def learn(
                               representer)
     edge = _make_edge(edge_kernel, mdp, demos) if spec.edges and mdp.num_edges else None
     model = LearnedModel(reward, edge, method).to(mdp.device)
+    if init_model is not None:
+        model.load_state_dict(init_model.state_dict())
 
     gen = torch.Generator().manual_seed(seed)
-    hoods = [
+    hoods = list(neighbourhoods) if neighbourhoods is not None else [
         PolicyNeighbourhood(train_mdp, d.policy, policy_set, states=d.states,
                             num_samples=num_samples, deviations=deviations, generator=gen,
                             **({} if dense_limit is None else {"dense_limit": dense_limit}))
@@ -316,6 +333,21 @@ def learn(
                            tol_change=tol_change, writer=writer, progress=progress,
                            on_iteration=(lambda it: _log_weights(writer, model, it)) if writer else None)
     return model
+
+
+def _learn_mce_irl(mdp, demonstrations, *, reward_kernel, reward_model, representer, edge_kernel,
+                   policy_set, **options) -> LearnedModel:
+    """``learn(method="mce_irl")``: the options MCE IRL has, the others refused by name."""
+    from salnet.learning.mce_irl import learn_mce_irl
+
+    given = {"reward_kernel": reward_kernel != "linear", "reward_model": reward_model is not None,
+             "representer": bool(representer), "edge_kernel": edge_kernel != "linear",
+             "policy_set": policy_set != "one_state"}
+    bad = [k for k, v in given.items() if v]
+    if bad:
+        raise ValueError(f"method='mce_irl': {bad} do not apply (MCE IRL learns a primal linear "
+                         "reward over trajectories); leave them at their defaults")
+    return learn_mce_irl(mdp, demonstrations, **options)
 
 
 def _prior(reward: nn.Module, edge: nn.Module | None) -> torch.Tensor:
