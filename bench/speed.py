@@ -60,7 +60,7 @@ def numpy_sal(T, phi, edges, mu0, gamma, pi, l2, *, structure=True):
     scores ``d(s) / (1 - gamma (T[s,a] - T[s,pi(s)]) . M[:, s]) (Q(s,a) - V(s))`` plus the change
     of agreeing edges at ``s``, each linear in (theta, lambda); returns the learned weights.
     """
-    S, A, K = phi.shape
+    S, A, _ = phi.shape
     ar = np.arange(S)
     M = np.linalg.inv(np.eye(S) - gamma * T[ar, pi])
     d = M.T @ mu0
@@ -137,8 +137,10 @@ def dense_vs_sparse(repeats: int, sizes) -> list[dict]:
         mdp = gw.make_gridworld_mdp(layout)
         pi = gw.expert_policy(layout)
         reps = repeats if H * W <= 1000 else max(1, repeats // 3)
-        t_dense, hd = median_time(lambda: PolicyNeighbourhood(mdp, pi, dense_limit=10**9), reps)
-        t_sparse, hs = median_time(lambda: PolicyNeighbourhood(mdp, pi, dense_limit=0), reps)
+        t_dense, hd = median_time(
+            lambda m=mdp, p=pi: PolicyNeighbourhood(m, p, dense_limit=10**9), reps)
+        t_sparse, hs = median_time(lambda m=mdp, p=pi: PolicyNeighbourhood(m, p, dense_limit=0),
+                                   reps)
         theta, lam = torch.tensor([1.2, -18.0], dtype=torch.float64), torch.tensor([0.28],
                                                                                   dtype=torch.float64)
         r, w = mdp.features @ theta, mdp.edge_features @ lam
@@ -233,10 +235,10 @@ def markdown(report: dict) -> str:
     lines = [
         "# salnet speed (issue 11)",
         "",
-        f"`python bench/speed.py{' --quick' if report['quick'] else ''}` on {m['processor']}, "
-        f"{m['cpu_count']} cores, torch threads {m['torch_threads']}, BLAS threads "
-        f"{m['blas_threads']}, load average {', '.join(f'{x:.1f}' for x in m['load_average'])} "
-        f"at the start; medians, baselines in the same process.",
+        (f"`python bench/speed.py{' --quick' if report['quick'] else ''}` on {m['processor']}, "
+         f"{m['cpu_count']} cores, torch threads {m['torch_threads']}, BLAS threads "
+         f"{m['blas_threads']}, load average {', '.join(f'{x:.1f}' for x in m['load_average'])} "
+         f"at the start; medians, baselines in the same process."),
         "",
         "| what | seconds | baseline | baseline s | ratio | target | notes |",
         "|---|---:|---|---:|---:|---|---|",
