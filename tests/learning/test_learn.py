@@ -396,3 +396,19 @@ def test_a_model_not_affine_in_its_parameters_uses_autograd(rng):
             + 0.15 * float(model.lam @ model.lam)
 
     np.testing.assert_allclose(_fd_grad(post, v), 0, atol=1e-5)
+
+
+def test_sparse_and_dense_one_state_paths_learn_the_same_weights():
+    """A 20x20 gridworld (400 states): the sparse path (selected inversion, no dense M) and the
+    dense inverse give the same objective and weights."""
+    from salnet.envs import gridworld as gw
+
+    layout = gw.random_layout(20, 20, np.random.default_rng(3))
+    mdp = gw.make_gridworld_mdp(layout)
+    demo = Demonstration.full(mdp, gw.expert_policy(layout))
+    kw = {"l2": 1e-2, "tol_grad": 1e-9, "tol_change": 0.0, "check_separable": False}
+    sparse = learn(mdp, demo, dense_limit=0, **kw)
+    dense = learn(mdp, demo, dense_limit=10**6, **kw)
+    assert sparse.result.objective == pytest.approx(dense.result.objective, rel=1e-11)
+    np.testing.assert_allclose(sparse.theta, dense.theta, rtol=1e-7)
+    np.testing.assert_allclose(sparse.lam, dense.lam, rtol=1e-7)
