@@ -179,8 +179,16 @@ def _agreement(mdp: StructuredMDP, actions: torch.Tensor) -> torch.Tensor:
 
 
 def _batched_occupancy(mdp: StructuredMDP, pair_batch: torch.Tensor, chunk_bytes: float = 2e8) -> torch.Tensor:
-    """Exact occupancies (B, S) of B policies given as pair indices (B, S), by re-solving each."""
+    """Exact occupancies (B, S) of B policies given as pair indices (B, S), by re-solving each.
+
+    Batched dense solves up to :data:`DENSE_LIMIT` states; above it one sparse solve per policy
+    (:func:`occupancy`), so no ``S x S`` array is formed.
+    """
     S, out = mdp.num_states, []
+    if S > DENSE_LIMIT:
+        rows = [occupancy(mdp, p) for p in pair_batch]
+        return torch.stack(rows) if rows else torch.zeros(0, S, dtype=torch.float64,
+                                                          device=mdp.device)
     chunk = max(1, int(chunk_bytes // (8 * S * S)))
     mu0 = mdp.initial
     for start in range(0, pair_batch.shape[0], chunk):

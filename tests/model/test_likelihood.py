@@ -320,3 +320,19 @@ def test_policy_values_sparse_solve_is_differentiable(rng):
     np.testing.assert_allclose(V.detach().numpy(), M @ r @ theta.detach().numpy(), atol=1e-12)
     (g,) = torch.autograd.grad(V.sum(), theta)
     np.testing.assert_allclose(g.numpy(), (M @ r).sum(0), atol=1e-12)
+
+
+def test_sampled_set_above_the_dense_limit_solves_sparsely(rng, monkeypatch):
+    """Explicit policy sets above DENSE_LIMIT re-solve each policy sparsely: same scores."""
+    import salnet.model.likelihood as lik
+
+    T, phi, edges, mu0 = random_tabular(rng, 7, 3, 2, sparse=True)
+    mdp = StructuredMDP(T, phi, edges, mu0, 0.9)
+    pi = rng.integers(0, 3, size=7)
+    r, w = mdp.features @ torch.tensor(rng.normal(size=2)), mdp.edge_features @ torch.ones(1, dtype=torch.float64)
+    dense = PolicyNeighbourhood(mdp, pi, "sampled", num_samples=30, deviations=2)
+    monkeypatch.setattr(lik, "DENSE_LIMIT", 3)
+    sparse_hood = PolicyNeighbourhood(mdp, pi, "sampled", num_samples=30, deviations=2)
+    assert torch.equal(dense._explicit.pairs, sparse_hood._explicit.pairs)
+    np.testing.assert_allclose(sparse_hood.deviation_scores(r, w), dense.deviation_scores(r, w),
+                               atol=1e-12)
