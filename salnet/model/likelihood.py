@@ -46,6 +46,9 @@ logger = logging.getLogger(__name__)
 #: Default largest S for the dense inverse of the discounted one-state set (see
 #: ``bench/speed.py`` for the crossover with the sparse path).
 DENSE_LIMIT = 300
+#: Above this fraction of non-zeros in ``P_pi`` the dense inverse is used at any size (a sparse
+#: factorisation of a nearly dense matrix only adds overhead).
+DENSE_DENSITY = 0.1
 
 PolicySet = Literal["all", "one_state", "sampled"]
 POLICY_SETS = ("all", "one_state", "sampled")
@@ -311,7 +314,8 @@ class PolicyNeighbourhood:
         generator: ``torch.Generator`` for ``"sampled"`` (seeded; default seed 0).
         max_policies: enumeration limit for ``"all"``.
         dense_limit: largest S for which the discounted one-state set forms the dense
-            ``M = (I - gamma P_pi)^-1``; above it (never refused) ``M`` is not formed: one sparse
+            ``M = (I - gamma P_pi)^-1`` (at any S when more than :data:`DENSE_DENSITY` of
+            ``P_pi`` is non-zero); above it (never refused) ``M`` is not formed: one sparse
             LU of ``I - gamma P_pi`` gives the occupancy and the values, and the entries
             ``M[s'', s]`` the Sherman-Morrison denominators need (``s''`` a successor of ``s``)
             come exactly from :func:`salnet.model.selected_inverse.inverse_entries`.
@@ -422,7 +426,7 @@ class PolicyNeighbourhood:
             d = occupancy(mdp, self.pairs)
             self._occupancy = d
             self.nb_occ = d[self.nb_state]
-        elif S <= dense_limit:
+        elif S <= dense_limit or int(own[mdp.trans_pair].sum()) > DENSE_DENSITY * S * S:
             A = torch.eye(S, dtype=torch.float64, device=mdp.device)
             A = A - mdp.discount * mdp.policy_matrix(self.pairs)
             M = _dense_solve(A, torch.eye(S, dtype=torch.float64, device=mdp.device))

@@ -11,6 +11,7 @@ from hypothesis import strategies as st
 from scipy.special import logsumexp
 from tabular import all_policies, brute_score, layered_tabular, random_tabular
 
+import salnet.model.likelihood as lik
 from salnet import PolicyNeighbourhood, StructuredMDP, log_partition_all, policy_log_prob
 from salnet.model.likelihood import occupancy, policy_values
 
@@ -263,8 +264,13 @@ def test_sparse_one_state_path_equals_the_dense_inverse(seed, S, A, gamma, spars
     pi = np.array([rng.choice(np.flatnonzero(m)) for m in mask])
     states = np.sort(rng.choice(S, size=max(1, S // 2), replace=False)) if partial else None
     dense = PolicyNeighbourhood(mdp, pi, states=states, dense_limit=10**6)
-    sparse_hood = PolicyNeighbourhood(mdp, pi, states=states, dense_limit=0, sparse_inverse=method)
+    with pytest.MonkeyPatch.context() as mp:  # these tiny random MDPs are dense: force sparse
+        mp.setattr(lik, "DENSE_DENSITY", 2.0)
+        sparse_hood = PolicyNeighbourhood(mdp, pi, states=states, dense_limit=0,
+                                          sparse_inverse=method)
     assert sparse_hood._lu is not None and dense._lu is None
+    if not sparse:  # dense transitions take the dense inverse at any size by default
+        assert PolicyNeighbourhood(mdp, pi, states=states, dense_limit=0)._lu is None
     theta = torch.tensor(rng.normal(size=2) * 3, requires_grad=True)
     lam = torch.tensor(rng.normal(size=1), requires_grad=True)
     outs = []
@@ -324,8 +330,6 @@ def test_policy_values_sparse_solve_is_differentiable(rng):
 
 def test_sampled_set_above_the_dense_limit_solves_sparsely(rng, monkeypatch):
     """Explicit policy sets above DENSE_LIMIT re-solve each policy sparsely: same scores."""
-    import salnet.model.likelihood as lik
-
     T, phi, edges, mu0 = random_tabular(rng, 7, 3, 2, sparse=True)
     mdp = StructuredMDP(T, phi, edges, mu0, 0.9)
     pi = rng.integers(0, 3, size=7)
