@@ -327,6 +327,8 @@ def learn(
             tol_change=tol_change, writer=writer, progress=progress,
             on_iteration=(lambda it, x: (design.assign(x), _log_weights(writer, model, it)))
             if writer else None)
+        if model.result.converged:
+            x = design.polish(x, l2, model.result)
         design.assign(x)
     else:
         model.result = fit(objective, free, max_iter=max_iter, tol_grad=tol_grad,
@@ -459,6 +461,43 @@ class _FixedDesign:
             return f, G.T @ weights + 0.5 * l2 * (b + 2.0 * Hx)
 
         return fun
+
+    def hessian(self, x: np.ndarray, l2: float) -> np.ndarray:
+        """``d^2 f / dx^2`` (D, D): ``sum_h G_h^T (diag(p_h) - p_h p_h^T) G_h + l2 H``."""
+        z = self.G @ x + self.c
+        out = l2 * self.H
+        for lo, hi in self.segments:
+            zs, Gs = z[lo:hi], self.G[lo:hi]
+            m = max(0.0, float(zs.max(initial=0.0)))
+            e = np.exp(zs - m)
+            p = e / (math.exp(-m) + float(e.sum()))
+            gp = Gs.T @ p
+            out = out + (Gs * p[:, None]).T @ Gs - np.outer(gp, gp)
+        return out
+
+    def polish(self, x: np.ndarray, l2: float, result: FitResult, steps: int = 8) -> np.ndarray:
+        """Newton steps from L-BFGS's converged ``x`` to the optimum at float64 precision.
+
+        The objective is smooth and concave-negated, its Hessian D x D and cheap, so a few
+        (least-squares, for coordinates the objective does not see) Newton steps, each kept only
+        if it lowers the objective or the gradient without raising the objective beyond
+        rounding, make the learned weights the optimum itself rather than wherever a tolerance
+        stopped L-BFGS (so they do not depend on its path, thread count or tolerances).
+        ``result.objective`` / ``grad_norm`` are updated.
+        """
+        fun = self.objective(l2)
+        f, g = fun(x)
+        for _ in range(steps):
+            step = np.linalg.lstsq(self.hessian(x, l2), g, rcond=1e-12)[0]
+            x_new = x - step
+            f_new, g_new = fun(x_new)
+            gn, gn_new = float(np.abs(g).max(initial=0.0)), float(np.abs(g_new).max(initial=0.0))
+            if not (np.isfinite(f_new) and f_new <= f + 4 * np.finfo(float).eps * max(1.0, abs(f))
+                    and gn_new < gn):
+                break
+            x, f, g = x_new, f_new, g_new
+        result.objective, result.grad_norm = float(f), float(np.abs(g).max(initial=0.0))
+        return x
 
     def assign(self, x: np.ndarray) -> None:
         """Writes ``x`` into the model's parameters."""

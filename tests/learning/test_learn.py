@@ -412,3 +412,19 @@ def test_sparse_and_dense_one_state_paths_learn_the_same_weights():
     assert sparse.result.objective == pytest.approx(dense.result.objective, rel=1e-11)
     np.testing.assert_allclose(sparse.theta, dense.theta, rtol=1e-7)
     np.testing.assert_allclose(sparse.lam, dense.lam, rtol=1e-7)
+
+
+def test_fixed_design_polishes_to_the_optimum_at_float64_precision(grid):
+    """Newton polish: the autograd gradient (independent of the design) vanishes at the
+    learned weights far below L-BFGS's tol_grad."""
+    _, _, mdp, expert = grid
+    model = learn(mdp, Demonstration.full(mdp, expert), l2=1e-2, fixed_reward={0: 1.0},
+                  check_separable=False)
+    assert model.result.grad_norm < 1e-12
+    theta = model.theta.clone().requires_grad_(True)
+    lam = model.lam.clone().requires_grad_(True)
+    hood = PolicyNeighbourhood(mdp, expert)
+    loss = -hood(mdp.features @ theta, mdp.edge_features @ lam) \
+        + 0.5e-2 * (theta[1] ** 2 + lam @ lam)
+    g_theta, g_lam = torch.autograd.grad(loss, (theta, lam))
+    assert abs(float(g_theta[1])) < 1e-11 and float(g_lam.abs().max()) < 1e-11
