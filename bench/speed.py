@@ -7,7 +7,8 @@ thread count. Rows:
 * **SAL / MaxEnt learning on the paper's 10x25 gridworld** against an independent plain-numpy
   implementation of the same exact one-state likelihood (dense inverse, deviation design matrix)
   optimised by scipy's L-BFGS-B (the target: salnet <= 1.5x it), with the relative difference
-  of the learned weights;
+  of the learned weights (the baseline stops at its L-BFGS tolerance, salnet polishes to the
+  optimum: differences of ~1e-8 are the baseline's tolerance);
 * **dense vs sparse one-state neighbourhood** build times (the crossover behind
   ``salnet.model.likelihood.DENSE_LIMIT``) and the sparse path's exactness against the dense one;
 * **discounted SAL learning at scale**: 100x100 (10^4 states) and 316x316 (10^5, not with
@@ -31,6 +32,7 @@ import logging
 import os
 import platform
 import resource
+import statistics
 import subprocess
 import sys
 import time
@@ -39,7 +41,6 @@ from pathlib import Path
 import numpy as np
 import scipy
 import torch
-from _timing import median_time
 from scipy.optimize import minimize
 from scipy.special import logsumexp
 from threadpoolctl import threadpool_info, threadpool_limits
@@ -89,6 +90,19 @@ def numpy_sal(T, phi, edges, mu0, gamma, pi, l2, *, structure=True):
     return res.x
 
 
+def interleaved(fns, repeats: int) -> list[tuple[float, object]]:
+    """``(median seconds, last result)`` of each function, the calls interleaved round by round
+    (after one warm-up round) so that a change in the machine's load hits all of them alike."""
+    results = [fn() for fn in fns]
+    times = [[] for _ in fns]
+    for _ in range(max(1, repeats)):
+        for i, fn in enumerate(fns):
+            t = time.perf_counter()
+            results[i] = fn()
+            times[i].append(time.perf_counter() - t)
+    return [(statistics.median(t), r) for t, r in zip(times, results)]
+
+
 def rel_diff(a, b) -> float:
     a, b = np.asarray(a, float), np.asarray(b, float)
     return float(np.abs(a - b).max() / max(1e-300, np.abs(b).max()))
@@ -106,26 +120,28 @@ def learning_10x25(repeats: int) -> list[dict]:
     edges = mdp.edges.numpy()
     rows = []
     for method, structure in (("sal", True), ("maxent", False)):
-        t_base, x = median_time(lambda s=structure: numpy_sal(T, phi, edges, mu0, 0.95, expert,
-                                                              1e-2, structure=s), repeats)
-        t_ours, model = median_time(lambda m=method: learn(mdp, demo, method=m, l2=1e-2,
-                                                           check_separable=False), repeats)
-        t_auto, _ = median_time(lambda m=method: learn(mdp, demo, method=m, l2=1e-2,
-                                                       check_separable=False,
-                                                       fixed_design=False), max(3, repeats // 3))
+        (t_base, x), (t_ours, model), (t_auto, _) = interleaved([
+            lambda s=structure: numpy_sal(T, phi, edges, mu0, 0.95, expert, 1e-2, structure=s),
+            lambda m=method: learn(mdp, demo, method=m, l2=1e-2, check_separable=False),
+            lambda m=method: learn(mdp, demo, method=m, l2=1e-2, check_separable=False,
+                                   fixed_design=False),
+        ], repeats)
         ours = np.concatenate([model.theta.numpy(), model.lam.numpy()])
         rows.append({"what": f"{method} learning, 10x25 grid (l2 1e-2)", "seconds": t_ours,
                      "baseline": "numpy design + scipy L-BFGS-B", "baseline_seconds": t_base,
                      "ratio": t_ours / t_base, "target": "<= 1.5",
-                     "weights_rel_diff": rel_diff(ours, x)})
+                     "weights_rel_diff": rel_diff(ours, x),
+                     "grad_norm": model.result.grad_norm})
         rows.append({"what": f"{method} learning, 10x25, autograd path (fixed_design=False)",
                      "seconds": t_auto, "baseline": f"salnet {method} fast path",
                      "baseline_seconds": t_ours, "ratio": t_auto / t_ours})
-    t_lp, _ = median_time(lambda: learn(mdp, demo, method="sal", l2=1e-2), repeats)
+    (t_lp, _), (t_base, _) = interleaved([
+        lambda: learn(mdp, demo, method="sal", l2=1e-2),
+        lambda: numpy_sal(T, phi, edges, mu0, 0.95, expert, 1e-2),
+    ], repeats)
     rows.append({"what": "sal learning, 10x25, with the separability LP", "seconds": t_lp,
-                 "baseline": "numpy design + scipy L-BFGS-B",
-                 "baseline_seconds": rows[0]["baseline_seconds"],
-                 "ratio": t_lp / rows[0]["baseline_seconds"]})
+                 "baseline": "numpy design + scipy L-BFGS-B (no LP)", "baseline_seconds": t_base,
+                 "ratio": t_lp / t_base})
     return rows
 
 
@@ -137,10 +153,10 @@ def dense_vs_sparse(repeats: int, sizes) -> list[dict]:
         mdp = gw.make_gridworld_mdp(layout)
         pi = gw.expert_policy(layout)
         reps = repeats if H * W <= 1000 else max(1, repeats // 3)
-        t_dense, hd = median_time(
-            lambda m=mdp, p=pi: PolicyNeighbourhood(m, p, dense_limit=10**9), reps)
-        t_sparse, hs = median_time(lambda m=mdp, p=pi: PolicyNeighbourhood(m, p, dense_limit=0),
-                                   reps)
+        (t_dense, hd), (t_sparse, hs) = interleaved([
+            lambda m=mdp, p=pi: PolicyNeighbourhood(m, p, dense_limit=10**9),
+            lambda m=mdp, p=pi: PolicyNeighbourhood(m, p, dense_limit=0),
+        ], reps)
         theta, lam = torch.tensor([1.2, -18.0], dtype=torch.float64), torch.tensor([0.28],
                                                                                   dtype=torch.float64)
         r, w = mdp.features @ theta, mdp.edge_features @ lam
