@@ -301,10 +301,13 @@ def learn(
     edge_design = edge.design_matrix(mdp.edge_features).detach() if edge is not None else None
     zeros_w = torch.zeros(mdp.num_edges, dtype=torch.float64, device=mdp.device)
 
+    def coefficients() -> tuple[torch.Tensor, torch.Tensor | None]:
+        a = reward.theta if isinstance(reward, LinearReward) else reward.weights
+        return a, (edge.weights if edge is not None else None)
+
     def parts() -> tuple[torch.Tensor, torch.Tensor]:
-        r = reward_design @ (reward.theta if isinstance(reward, LinearReward) else reward.weights)
-        w = edge_design @ edge.weights if edge is not None else zeros_w
-        return r, w
+        a, b = coefficients()
+        return reward_design @ a, (edge_design @ b if edge is not None else zeros_w)
 
     def objective() -> torch.Tensor:
         r, w = parts()
@@ -315,7 +318,11 @@ def learn(
     free = [p for p in model.parameters() if p.requires_grad]
     design = None
     if fixed_design is not False:
-        design = _FixedDesign.build(free, hoods, parts, lambda: _prior(reward, edge))
+        no_edges = torch.zeros(mdp.num_edges, 0, dtype=torch.float64, device=mdp.device)
+        design = _FixedDesign.build(
+            free, hoods, coefficients,
+            (reward_design, edge_design if edge_design is not None else no_edges),
+            lambda: _prior(reward, edge))
         if design is None and fixed_design:
             raise ValueError("fixed_design=True: the reward or edge model is not affine in its "
                              "parameters; use fixed_design=None or False")
@@ -374,16 +381,31 @@ class _FixedDesign:
         self.b, self.H, self.x0 = b, H, x0
 
     @classmethod
-    def build(cls, params, hoods, parts, prior) -> _FixedDesign | None:
-        """Probes ``parts`` and ``prior`` at ``0`` and the unit vectors (exact for affine /
-        quadratic maps), then checks both at a seeded random point; ``None`` if they are not."""
+    def build(cls, params, hoods, coefficients, designs, prior) -> _FixedDesign | None:
+        """The design of ``R = X_R a(x)``, ``w = X_w b(x)``.
+
+        ``coefficients()`` returns the current ``(a, b)`` (``b`` is ``None`` without an edge
+        model), ``designs`` is ``(X_R (P, D_R), X_w (E, D_w))`` (``D_w = 0`` without an edge
+        model) and ``prior()`` the
+        squared norm. ``a``, ``b`` and ``prior`` are probed at ``0`` and the unit vectors of the
+        flat parameters (exact for affine / quadratic maps; only the short coefficient vectors
+        are evaluated, so this costs ``O(D (D_R + D_w))`` plus one backward pass of the prior
+        per probe) and checked at a seeded random point; ``None`` if they are not affine /
+        quadratic.
+        """
         sizes = [p.numel() for p in params]
         D = sum(sizes)
         saved = torch.cat([p.detach().reshape(-1) for p in params]) if params else torch.zeros(0)
+        X_r, X_w = designs
 
         def put(x: torch.Tensor) -> None:
             for p, chunk in zip(params, torch.split(x, sizes)):
                 p.data.copy_(chunk.reshape(p.shape))
+
+        def coef() -> torch.Tensor:
+            a, b = coefficients()
+            return torch.cat([a.detach().reshape(-1)] + ([] if b is None else
+                                                         [b.detach().reshape(-1)]))
 
         def prior_and_grad(x: torch.Tensor) -> tuple[float, torch.Tensor]:
             put(x)
@@ -402,10 +424,9 @@ class _FixedDesign:
                 cols = []
                 for x in probes:
                     put(x)
-                    cols.append(parts())
-            r = torch.stack([c[0].detach() for c in cols], 1)  # (P, D + 1)
-            w = torch.stack([c[1].detach() for c in cols], 1)
-            r0, J_r, w0, J_w = r[:, 0], r[:, 1:] - r[:, :1], w[:, 0], w[:, 1:] - w[:, :1]
+                    cols.append(coef())
+            C = torch.stack(cols, 1)  # (D_R + D_w, D + 1)
+            c0, J = C[:, 0], C[:, 1:] - C[:, :1]
             q0, b = prior_and_grad(probes[0])
             H = torch.stack([prior_and_grad(x)[1] - b for x in probes[1:]], 1) / 2 \
                 if D else torch.zeros(0, 0, dtype=torch.float64)
@@ -415,18 +436,19 @@ class _FixedDesign:
             xd = x.to(saved.device)
             with torch.no_grad():
                 put(xd)
-                r_x, w_x = (t.detach() for t in parts())
+                c_x = coef()
             q_x = prior_and_grad(xd)[0]
         finally:
             put(saved)
-        scale = 1e-9 * (1.0 + max((float(t.abs().max()) for t in (r_x, w_x) if t.numel()),
-                                  default=0.0))
+        scale = 1e-9 * (1.0 + (float(c_x.abs().max()) if c_x.numel() else 0.0))
         q_lin = q0 + float(b @ x) + float(x @ H @ x)
-        if (not torch.allclose(r0 + J_r @ xd, r_x, rtol=0, atol=scale)
-                or not torch.allclose(w0 + J_w @ xd, w_x, rtol=0, atol=scale)
+        if (not torch.allclose(c0 + J @ xd, c_x, rtol=0, atol=scale)
                 or abs(q_lin - q_x) > 1e-9 * (1.0 + abs(q_x))):
             logger.info("fixed design: the models are not affine in their parameters; autograd")
             return None
+        d_r = X_r.shape[1]
+        r0, J_r = X_r @ c0[:d_r], X_r @ J[:d_r]
+        w0, J_w = X_w @ c0[d_r:], X_w @ J[d_r:]  # X_w (E, 0) without an edge model: zeros
         Gs, cs, segments, start = [], [], [], 0
         for h in hoods:
             Gs.append(h.deviation_design(J_r, J_w).cpu().numpy())

@@ -13,6 +13,7 @@ from tabular import all_policies, brute_score, layered_tabular, random_tabular
 from salnet import StructuredMDP
 from salnet.learning import Demonstration, learn, separating_direction
 from salnet.model.graphs import grid_edges
+from salnet.model.kernels import LinearReward
 from salnet.model.likelihood import PolicyNeighbourhood
 
 
@@ -323,7 +324,16 @@ def test_fixed_design_objective_and_gradient_equal_the_autograd_path(rng, case):
     def parts():
         return model.reward_of(mdp), model.edge_weights_of(mdp)
 
-    design = _FixedDesign.build(params, hoods, parts, lambda: _prior(model.reward, model.edge))
+    def coefficients():
+        lin = isinstance(model.reward, LinearReward)
+        return (model.reward.theta if lin else model.reward.weights,
+                model.edge.weights if model.edge is not None else None)
+
+    designs = (model.reward.design_matrix(mdp.features).detach(),
+               model.edge.design_matrix(mdp.edge_features).detach()
+               if model.edge is not None else torch.zeros(mdp.num_edges, 0, dtype=torch.float64))
+    design = _FixedDesign.build(params, hoods, coefficients, designs,
+                                lambda: _prior(model.reward, model.edge))
     assert design is not None
     fun = design.objective(l2)
     sizes = [p.numel() for p in params]
