@@ -19,7 +19,10 @@ forward recursion ``mu^pi = mu0 + gamma P_pi^T mu^pi`` (for a finite horizon H,
   ``a'`` at ``s`` has return ``J(pi) + d'(s) A^pi(s, a')`` where
   ``d'(s) = d(s) / (1 - gamma (T(s, a') - T(s, pi(s))) . M[:, s])`` (performance-difference lemma
   plus Sherman-Morrison). In a layered finite-horizon MDP ``d'(s) = d(s)``. Its structure term
-  changes only on the edges at ``s``;
+  changes only on the edges at ``s``. Up to :data:`DENSE_LIMIT` states ``M`` is formed densely;
+  above it only a sparse LU of ``I - gamma P_pi`` (occupancy, values) and the entries
+  ``M[s'', s]`` at the successors ``s''`` of ``s`` (exact selected inversion,
+  :mod:`salnet.model.selected_inverse`), so no ``S x S`` array exists;
 * ``"sampled"``: ``pi`` plus seeded random k-state deviations, each evaluated exactly.
 
 Everything is differentiable in ``R`` and ``w`` (hence in the kernel parameters); the occupancies
