@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import inspect
 import json
 import logging
 import os
@@ -227,7 +228,13 @@ def other_benchmarks(quick: bool) -> dict:
             out[name] = {"skipped": f"import failed: {exc}"}
             continue
         run = getattr(mod, "run", None)
-        out[name] = run(quick=quick) if callable(run) else {"skipped": "no run(quick) function"}
+        if not callable(run):
+            out[name] = {"skipped": "no run(quick) function"}
+            continue
+        kwargs = {"quick": quick}
+        if "write" in inspect.signature(run).parameters:
+            kwargs["write"] = False  # their own results files stay theirs
+        out[name] = run(**kwargs)
     return out
 
 
