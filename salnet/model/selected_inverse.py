@@ -182,6 +182,8 @@ def inverse_entries(
         raise ValueError(f"rows/cols: expected equal shapes, got {rows.shape} and {cols.shape}")
     if len(rows) and (min(rows.min(), cols.min()) < 0 or max(rows.max(), cols.max()) >= n):
         raise ValueError(f"rows/cols: indices must lie in [0, {n})")
+    if len(rows) == 0:
+        return np.zeros(0)
     if method == "auto":
         method = "dense" if n <= dense_limit else "levels"
     if method == "dense":

@@ -305,6 +305,7 @@ def test_inverse_entries_equal_the_dense_inverse(rng):
     level = bfs_levels(abs(A) + abs(A.T))
     coo = A.tocoo()
     assert np.abs(level[coo.row] - level[coo.col]).max() <= 1
+    assert inverse_entries(A, [], [], method="levels").shape == (0,)
     with pytest.raises(ValueError, match="method: expected one of"):
         inverse_entries(A, rows, cols, method="magic")
     with pytest.raises(ValueError, match="square"):
