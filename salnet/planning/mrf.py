@@ -42,6 +42,7 @@ from __future__ import annotations
 import logging
 import math
 from collections.abc import Callable
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -52,6 +53,7 @@ logger = logging.getLogger(__name__)
 
 __all__ = [
     "BACKENDS",
+    "DEFAULT_TIE_RTOL",
     "SCIPY_CAPACITY_BITS",
     "alpha_expansion",
     "exact_map",
@@ -66,9 +68,8 @@ __all__ = [
 SCIPY_CAPACITY_BITS = 30
 """The scipy backend maps capacities to integers no larger than ``2**30``."""
 
-# A move is accepted only if it raises (1) by more than this fraction of the
-# problem's magnitude, so that float round-off on ties cannot make the cycle loop.
-_ENERGY_RTOL = 1e-12
+DEFAULT_TIE_RTOL = 1e-11
+"""Default relative tie-breaking charge of :func:`alpha_expansion` and :func:`expansion_move`."""
 
 BinarySolver = Callable[[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray], np.ndarray]
 
@@ -316,8 +317,16 @@ def _scipy_network(
         when ``U == 0`` (``caps`` is None then), the constant optimal ``x``.
     """
     n = len(cost0)
-    src, snk = _terminal_caps(cost0, cost1)
-    total_src, total_snk = float(src.sum()), float(snk.sum())
+    with np.errstate(over="ignore", invalid="ignore"):
+        src, snk = _terminal_caps(cost0, cost1)
+        total_src, total_snk = float(src.sum()), float(snk.sum())
+        top = float(2.0 * pair_w.max(initial=0.0))
+    if not (math.isfinite(total_src) and math.isfinite(total_snk) and math.isfinite(top)):
+        raise ValueError(
+            f"scipy backend: capacities beyond the float64 range (total source capacity "
+            f"{total_src:.3g}, total sink capacity {total_snk:.3g}, largest pair capacity in "
+            f"both directions {top:.3g}); rescale the problem below ~1e307"
+        )
     bound = min(total_src, total_snk)
     if bound <= 0.0:
         # all-keep cuts only sink edges (value total_snk), all-switch only source edges
@@ -421,77 +430,156 @@ BACKENDS: dict[str, BinarySolver] = {
 # --------------------------------------------------------------------------- #
 # Alpha-expansion                                                             #
 # --------------------------------------------------------------------------- #
-def _expansion_binary_problem(
-    scores: np.ndarray, edges: np.ndarray, w: np.ndarray, labels: np.ndarray, alpha: int
-):
-    """Builds the binary problem (2) of the alpha-expansion move from ``labels``.
+@dataclass(frozen=True)
+class _Graph:
+    """Edge arrays of one problem, built once per call and shared by all its moves."""
 
-    ``x_s = 1`` means node s switches to ``alpha``. Only *active* nodes -- alpha
-    allowed and ``labels[s] != alpha`` -- are variables; nodes where alpha is
-    forbidden keep their label, and nodes already at alpha are unchanged either way.
-    In cost form (cost = -score) an edge (i, j) between two active nodes costs:
+    ei: np.ndarray  # (E,) first end of each edge
+    ej: np.ndarray  # (E,) second end
+    w: np.ndarray  # (E,) weights
+    half_w: np.ndarray  # (E,) w / 2
+    deg_w: np.ndarray  # (S,) sum of the weights at each node
+
+    @classmethod
+    def of(cls, n_nodes: int, edges: np.ndarray, w: np.ndarray) -> _Graph:
+        ei = np.ascontiguousarray(edges[:, 0])
+        ej = np.ascontiguousarray(edges[:, 1])
+        deg = np.bincount(ei, w, minlength=n_nodes) + np.bincount(ej, w, minlength=n_nodes)
+        return cls(ei, ej, w, 0.5 * w, deg)
+
+
+def _move_terms(scores: np.ndarray, g: _Graph, labels: np.ndarray, alpha: int):
+    """Binary problem (2) of the alpha-expansion move from ``labels``, vectorised over edges.
+
+    ``x_s = 1`` means node s switches to ``alpha``. Only *active* nodes -- alpha allowed and
+    ``labels[s] != alpha`` -- are variables; nodes where alpha is forbidden keep their label,
+    and nodes already at alpha are unchanged either way. In cost form (cost = -score) an edge
+    (i, j) between two active nodes costs:
 
         same current label (y_i == y_j):  E00 = E11 = -w, E01 = E10 = 0,
             i.e. -w + w [x_i != x_j]                 -> pair weight w;
         different labels (y_i != y_j):    E00 = E01 = E10 = 0, E11 = -w,
             i.e. -w x_i x_j = -(w/2) x_i - (w/2) x_j + (w/2) [x_i != x_j]
-                                             -> pair weight w/2, cost1 -= w/2 at both.
+                                             -> pair weight w/2, cost of x = 1 -= w/2 at both.
 
-    Both are submodular for w >= 0 (E00 + E11 <= E01 + E10) and the second is the
-    pairwise equivalent of BVZ's auxiliary-node construction. An edge from active i
-    to fixed j (label y_j) is unary: cost0_i -= w [y_i == y_j], cost1_i -= w [alpha == y_j].
+    Both are submodular for w >= 0 (E00 + E11 <= E01 + E10) and the second is the pairwise
+    equivalent of BVZ's auxiliary-node construction. An edge from active i to fixed j (label
+    y_j) is unary: it adds ``-w ([alpha == y_j] - [y_i == y_j])`` to the cost of ``x_i = 1``.
+    Only the difference ``d = cost1 - cost0`` matters, so the constant is dropped.
 
     Returns:
-        ``(active_nodes, cost0, cost1, pair_i, pair_j, pair_w)`` with pair indices
-        local to ``active_nodes``.
+        ``(active_nodes, d, pair_i, pair_j, pair_w, scale)``: ``d`` (n,) the extra cost of
+        switching each active node, pair indices local to ``active_nodes``, and ``scale`` (n,)
+        the magnitude of the terms of each node (``|s_y| + |s_alpha| + sum of its weights``).
     """
-    n_nodes = len(labels)
-    active = np.isfinite(scores[:, alpha]) & (labels != alpha)
+    ei, ej, w = g.ei, g.ej, g.w
+    s_alpha = scores[:, alpha]
+    active = (labels != alpha) & (s_alpha > -np.inf)
     active_nodes = np.flatnonzero(active)
-    n = len(active_nodes)
-    local = np.full(n_nodes, -1, dtype=np.int64)
-    local[active_nodes] = np.arange(n)
-
-    cost0 = -scores[active_nodes, labels[active_nodes]]
-    cost1 = -scores[active_nodes, alpha]
-
-    ei, ej = edges[:, 0], edges[:, 1]
     yi, yj = labels[ei], labels[ej]
     ai, aj = active[ei], active[ej]
     same = yi == yj
-
     both = ai & aj
-    both_diff = both & ~same
+    split = both & ~same
+    # extra cost of x_i = 1 from the edges: -w/2 at both ends of an active pair with different
+    # labels; w ([y_i == y_j] - [alpha == y_j]) at the active end of an edge to a fixed node
+    # (the two indicators exclude each other there, as y_i != alpha)
+    fixed_i = ai & ~aj
+    fixed_j = aj & ~ai
+    cost_i = np.where(split, -g.half_w, np.where(fixed_i, w * (same.astype(np.float64)
+                                                             - (yj == alpha)), 0.0))
+    cost_j = np.where(split, -g.half_w, np.where(fixed_j, w * (same.astype(np.float64)
+                                                             - (yi == alpha)), 0.0))
+    n_nodes = len(labels)
+    edge_cost = np.bincount(ei, cost_i, minlength=n_nodes) + np.bincount(
+        ej, cost_j, minlength=n_nodes
+    )
+    s_cur = scores[active_nodes, labels[active_nodes]]
+    s_new = s_alpha[active_nodes]
+    d = (s_cur - s_new) + edge_cost[active_nodes]
+    local = np.cumsum(active) - 1
     pair_i, pair_j = local[ei[both]], local[ej[both]]
-    pair_w = np.where(same[both], w[both], 0.5 * w[both])
-    half = 0.5 * w[both_diff]
-    cost1 = cost1 - np.bincount(local[ei[both_diff]], half, minlength=n)
-    cost1 = cost1 - np.bincount(local[ej[both_diff]], half, minlength=n)
+    pair_w = np.where(same, w, g.half_w)[both]
+    scale = np.abs(s_cur) + np.abs(s_new) + g.deg_w[active_nodes]
+    return active_nodes, d, pair_i, pair_j, pair_w, scale
 
-    for own, own_active, other_label, other_active in ((ei, ai, yj, aj), (ej, aj, yi, ai)):
-        mask = own_active & ~other_active
-        idx = local[own[mask]]
-        cost0 = cost0 - np.bincount(idx, w[mask] * same[mask], minlength=n)
-        cost1 = cost1 - np.bincount(idx, w[mask] * (other_label[mask] == alpha), minlength=n)
-    return active_nodes, cost0, cost1, pair_i, pair_j, pair_w
+
+def _expansion_binary_problem(
+    scores: np.ndarray, edges: np.ndarray, w: np.ndarray, labels: np.ndarray, alpha: int
+):
+    """The binary problem (2) of one expansion move, see :func:`_move_terms`.
+
+    Returns:
+        ``(active_nodes, cost0, cost1, pair_i, pair_j, pair_w)`` with ``cost0 = 0`` and pair
+        indices local to ``active_nodes``.
+    """
+    active_nodes, d, pi, pj, pw, _ = _move_terms(
+        scores, _Graph.of(len(labels), edges, w), labels, alpha
+    )
+    return active_nodes, np.zeros(len(d)), d, pi, pj, pw
 
 
 def _expansion_move(
     scores: np.ndarray,
-    edges: np.ndarray,
-    w: np.ndarray,
+    g: _Graph,
     labels: np.ndarray,
     alpha: int,
     solver: BinarySolver,
-) -> np.ndarray:
-    active_nodes, cost0, cost1, pi, pj, pw = _expansion_binary_problem(
-        scores, edges, w, labels, alpha
-    )
-    new = labels.copy()
-    if len(active_nodes):
-        switch = solver(cost0, cost1, pi, pj, pw)
-        new[active_nodes[switch]] = alpha
-    return new
+    tie_rtol: float,
+) -> tuple[np.ndarray, float, float]:
+    """One tie-broken expansion move: ``(switching nodes, gain in (1), tie tolerance)``.
+
+    Switching node i is charged an extra ``tie_rtol * scale_i`` (its own terms, see
+    :func:`_move_terms`), so that of several (near-)optimal cuts -- whose order is decided by
+    round-off when the scores tie in exact arithmetic -- the one that switches only nodes with
+    a clear gain is returned, deterministically. ``gain`` is the exact change of (1) (without
+    the charge), ``tolerance`` the total charge of the switched nodes.
+    """
+    active_nodes, d, pi, pj, pw, scale = _move_terms(scores, g, labels, alpha)
+    if not len(active_nodes):
+        return active_nodes, 0.0, 0.0
+    charge = tie_rtol * scale
+    x = solver(np.zeros(len(d)), d + charge, pi, pj, pw)
+    if not x.any():
+        return active_nodes[x], 0.0, 0.0
+    gain = -float(d[x].sum() + pw[x[pi] != x[pj]].sum())
+    return active_nodes[x], gain, float(charge[x].sum())
+
+
+def _tied_argmax(scores: np.ndarray, tie_rtol: float) -> np.ndarray:
+    """(S,) the lowest label within ``tie_rtol * (|max| + |score|)`` of each row's maximum."""
+    top = scores.max(axis=1, keepdims=True)
+    finite = np.isfinite(scores)
+    mag = np.where(finite, np.abs(scores), 0.0)
+    near = finite & (scores >= top - tie_rtol * (np.abs(top) + mag))
+    return np.argmax(near, axis=1).astype(np.int64)
+
+
+def _check_tie_rtol(tie_rtol: Any) -> float:
+    if (
+        isinstance(tie_rtol, bool)
+        or not isinstance(tie_rtol, (int, float, np.floating, np.integer))
+        or not 0.0 <= float(tie_rtol) < 1e-3
+    ):
+        raise ValueError(f"tie_rtol must be a float in [0, 1e-3), got {tie_rtol!r}")
+    return float(tie_rtol)
+
+
+# Largest problem magnitude (sum of per-node max |score| plus the weights) the moves accept:
+# every partial sum of a move's terms then stays below the float64 maximum.
+_MAX_MAGNITUDE = np.finfo(np.float64).max / 16
+
+
+def _check_magnitude(scores: np.ndarray, w: np.ndarray) -> None:
+    with np.errstate(over="ignore"):
+        finite = np.where(np.isfinite(scores), np.abs(scores), 0.0)
+        mag = float(finite.max(axis=1).sum() + w.sum())
+    if not mag <= _MAX_MAGNITUDE:
+        raise ValueError(
+            f"scores and edge_weights must be within the float64 range: the sum of each node's "
+            f"largest |score| plus all edge weights is {mag:.3g}, above {_MAX_MAGNITUDE:.3g}; "
+            f"rescale the problem"
+        )
 
 
 def expansion_move(
@@ -501,13 +589,16 @@ def expansion_move(
     labels: Any,
     alpha: int,
     backend: str = "pymaxflow",
+    tie_rtol: float = DEFAULT_TIE_RTOL,
 ) -> np.ndarray:
     """Computes one optimal alpha-expansion move (BVZ 2001, section 4).
 
     Among all labellings ``z`` with ``z_s in {labels[s], alpha}`` and ``z_s = labels[s]``
     wherever alpha is forbidden, returns one maximising (1) (exactly for
-    ``"pymaxflow"``, within the bound of :func:`solve_binary_scipy` for ``"scipy"``).
-    The move is not filtered: it may equal ``labels`` or tie with it.
+    ``"pymaxflow"``, within the bound of :func:`solve_binary_scipy` for ``"scipy"``) up to the
+    tie-breaking charge: switching node s costs ``tie_rtol * (|scores[s, labels[s]]| +
+    |scores[s, alpha]| + sum of its edge weights)``, so near-ties keep the current label.
+    The move is not filtered: it may equal ``labels``.
 
     Args:
         scores: (S, L) float array or tensor; ``-inf`` marks a forbidden label.
@@ -516,27 +607,28 @@ def expansion_move(
         labels: (S,) current labels, all allowed.
         alpha: the expanding label in ``[0, L)``.
         backend: ``"pymaxflow"`` or ``"scipy"``.
+        tie_rtol: relative tie-breaking charge in ``[0, 1e-3)``; 0 disables it.
 
     Returns:
         (S,) int64 labels after the move.
 
     Raises:
-        ValueError: on malformed arguments or negative edge weights.
+        ValueError: on malformed arguments, negative edge weights or magnitudes beyond
+            the float64 range.
     """
     s = _check_scores(scores, need_finite_row=True)
     e, w = _check_edges(edges, edge_weights, s.shape[0], allow_negative=False)
     y = _check_labels(labels, s, "labels", require_valid=True)
     solver = _check_backend(backend)
+    tie_rtol = _check_tie_rtol(tie_rtol)
     if isinstance(alpha, bool) or not isinstance(alpha, (int, np.integer)):
         raise ValueError(f"alpha must be an integer label, got {alpha!r}")  # noqa: TRY004
     if not 0 <= alpha < s.shape[1]:
         raise ValueError(f"alpha must be a label in [0, {s.shape[1]}), got {alpha}")
-    return _expansion_move(s, e, w, y, int(alpha), solver)
-
-
-def _problem_magnitude(scores: np.ndarray, w: np.ndarray) -> float:
-    finite = np.where(np.isfinite(scores), np.abs(scores), 0.0)
-    return float(finite.max(axis=1).sum() + np.abs(w).sum())
+    _check_magnitude(s, w)
+    switch, _, _ = _expansion_move(s, _Graph.of(len(y), e, w), y, int(alpha), solver, tie_rtol)
+    y[switch] = alpha
+    return y
 
 
 def alpha_expansion(
@@ -546,6 +638,7 @@ def alpha_expansion(
     init: Any = None,
     backend: str = "pymaxflow",
     max_cycles: int = 100,
+    tie_rtol: float = DEFAULT_TIE_RTOL,
 ) -> np.ndarray:
     """Maximises the Potts objective (1) by alpha-expansion (BVZ 2001, Fig. 1).
 
@@ -558,6 +651,15 @@ def alpha_expansion(
     and ``V(y) = sum_e w_e [y_i != y_j]``, ``D(y) + V(y) <= D(y*) + 2 V(y*)``
     (BVZ Theorem 6.1); with two labels it is exactly optimal.
 
+    Ties and round-off: a move is accepted only if its exact gain -- summed over the nodes and
+    edges it changes, not as a difference of two totals -- exceeds the tie-breaking charge of
+    the nodes it switches (``tie_rtol`` times their own terms, see :func:`expansion_move`).
+    The tolerance is therefore scaled to each move's own terms: one huge score elsewhere does
+    not hide an O(1) improvement, and labellings that tie in exact arithmetic (but differ by
+    round-off) are resolved the same way whatever the round-off, so the result does not jump
+    when the inputs move by a few ulps. The optimality statements above hold up to these
+    charges (at most ``tie_rtol`` of the magnitude of the switched nodes' terms per move).
+
     Args:
         scores: (S, L) float array or tensor, ``scores[s, l]`` the node potential
             (in SAL: ``Q^t(s, a)``); ``-inf`` forbids label l at node s; every row
@@ -565,10 +667,12 @@ def alpha_expansion(
         edges: (E, 2) integer array of a general graph, each undirected edge once,
             no self-loops.
         edge_weights: (E,) non-negative finite weights (in SAL: ``R_beta`` of the edge).
-        init: optional (S,) allowed labels; default the per-node argmax of scores.
+        init: optional (S,) allowed labels; default the per-node argmax of scores (the lowest
+            label within the tie tolerance of the maximum).
         backend: min-cut backend, ``"pymaxflow"`` (float, exact; GPL) or
             ``"scipy"`` (integer capacities, see :func:`solve_binary_scipy`).
         max_cycles: maximum number of passes over all labels.
+        tie_rtol: relative tie-breaking charge in ``[0, 1e-3)``; 0 disables it.
 
     Returns:
         (S,) int64 labels.
@@ -576,37 +680,37 @@ def alpha_expansion(
     Raises:
         ValueError: on malformed shapes or values (NaN or +inf scores, a row with
             no allowed label, out-of-range edges, self-loops, repeated edges,
-            negative weights, forbidden init labels, unknown backend, ...).
+            negative weights, forbidden init labels, unknown backend, magnitudes
+            beyond the float64 range, ...).
     """
     s = _check_scores(scores, need_finite_row=True)
     e, w = _check_edges(edges, edge_weights, s.shape[0], allow_negative=False)
     solver = _check_backend(backend)
     max_cycles = _check_positive_int(max_cycles, "max_cycles")
+    tie_rtol = _check_tie_rtol(tie_rtol)
+    _check_magnitude(s, w)
     if init is None:
-        y = np.argmax(s, axis=1).astype(np.int64)
+        y = _tied_argmax(s, tie_rtol)
     else:
         y = _check_labels(init, s, "init", require_valid=True)
 
+    g = _Graph.of(len(y), e, w)
     n_labels = s.shape[1]
-    tol = _ENERGY_RTOL * _problem_magnitude(s, w)
-    energy = _energy(s, e, w, y)
     stale = 0  # consecutive moves without improvement
     for cycle in range(max_cycles):
         for alpha in range(n_labels):
-            candidate = _expansion_move(s, e, w, y, alpha, solver)
-            cand_energy = _energy(s, e, w, candidate)
-            if cand_energy > energy + tol:
-                logger.debug("cycle %d alpha %d: energy %.9g -> %.9g", cycle, alpha, energy,
-                             cand_energy)
-                y, energy = candidate, cand_energy
+            switch, gain, tol = _expansion_move(s, g, y, alpha, solver, tie_rtol)
+            if len(switch) and gain > tol:
+                logger.debug("cycle %d alpha %d: %d node(s) switch, gain %.9g", cycle, alpha,
+                             len(switch), gain)
+                y[switch] = alpha
                 stale = 1  # re-expanding alpha right away cannot help
             else:
                 stale += 1
             if stale >= n_labels:
-                logger.debug("alpha-expansion converged after %d cycle(s), energy %.9g",
-                             cycle + 1, energy)
+                logger.debug("alpha-expansion converged after %d cycle(s)", cycle + 1)
                 return y
-    logger.info("alpha-expansion stopped at max_cycles=%d, energy %.9g", max_cycles, energy)
+    logger.info("alpha-expansion stopped at max_cycles=%d", max_cycles)
     return y
 
 

@@ -67,6 +67,9 @@ __all__ = [
 _MAX_COMPONENT_ENTRIES = 2**26
 # Relative tolerance under which a stationary greedy step keeps the current action.
 _KEEP_RTOL = 1e-12
+# Algorithm 2: two actions of one state whose Q^t differ by less than this fraction of the
+# magnitude of the terms they are computed from (see _merge_ties) are an exact tie.
+_TIE_RTOL = 1e-11
 
 
 # --------------------------------------------------------------------------- results
@@ -183,6 +186,30 @@ def _segment_argmax(
     return hit[first]
 
 
+def _merge_ties(
+    values: np.ndarray, tol: np.ndarray, state_ptr: np.ndarray, pair_state: np.ndarray
+) -> np.ndarray:
+    """Makes near-ties within each state exact: the per-pair ``values`` (P,) of one state are
+    sorted, split where consecutive values differ by more than the larger of their ``tol`` (P,),
+    and every group takes its maximum.
+
+    ``Q^t`` is computed in floating point, so actions that tie in exact arithmetic (common on
+    grids: equal values of the cells they lead to) differ by a few ulps, and which one wins --
+    in the argmax, and in every later alpha-expansion move -- depends on round-off, e.g. on the
+    last bits of the learned weights. Merging them first makes (A2.2) see exact ties, which the
+    argmax (lowest action) and the min cut (keep the current label) break deterministically.
+    """
+    del state_ptr  # pairs are grouped by state; pair_state alone orders them
+    order = np.argsort(-values, kind="stable")
+    v, t = values[order], tol[order]
+    start = np.ones(len(v), dtype=bool)
+    start[1:] = v[:-1] - v[1:] > np.maximum(t[:-1], t[1:])
+    head = np.flatnonzero(start)
+    out = np.empty_like(values)
+    out[order] = v[head][np.cumsum(start) - 1]
+    return out
+
+
 def _ranges(starts: np.ndarray, counts: np.ndarray) -> np.ndarray:
     """Concatenation of ``arange(starts[i], starts[i] + counts[i])`` over i, vectorised."""
     offsets = np.cumsum(counts) - counts
@@ -295,13 +322,22 @@ class Planner(ABC):
         del prob  # every problem is accepted by default
 
     # ---------------------------------------------------------------- one step of (A2.2)
-    def _label(self, prob: _Problem, q: np.ndarray, current: np.ndarray | None) -> np.ndarray:
+    def _label(
+        self,
+        prob: _Problem,
+        q: np.ndarray,
+        current: np.ndarray | None,
+        tie_tol: np.ndarray | None = None,
+    ) -> np.ndarray:
         """(S,) pair per state maximising (A2.2) for per-pair scores ``q`` (P,).
 
         ``current`` (S,) pairs: start inference there and keep it on ties (stationary
-        iteration); ``None``: start from the argmax (Algorithm 2).
+        iteration); ``None``: start from the argmax (Algorithm 2). ``tie_tol`` (P,): scores of
+        one state closer than this are merged into exact ties first (:func:`_merge_ties`).
         """
         qb = q + prob.bonus
+        if tie_tol is not None:
+            qb = _merge_ties(qb, tie_tol, prob.state_ptr, prob.pair_state)
         pi = _segment_argmax(qb, prob.state_ptr, prob.pair_state)
         if current is not None:
             tol = _KEEP_RTOL * max(1.0, float(np.abs(qb).max()))
@@ -371,10 +407,15 @@ class Planner(ABC):
         pairs = np.empty((H, S), dtype=np.int64)
         values = np.zeros((H + 1, S))
         energies = np.empty(H)
+        # magnitude of the terms V^t is summed from, the scale of its round-off (_merge_ties)
+        v_mag = np.zeros(S)
+        r_mag = np.abs(prob.reward) + np.abs(prob.bonus)
         for t in range(H - 1, -1, -1):
             q = prob.reward + gamma * (prob.trans @ values[t + 1])  # (A2.1)
-            pi = self._label(prob, q, None)  # (A2.2)
+            q_mag = r_mag + gamma * (prob.trans @ v_mag)
+            pi = self._label(prob, q, None, _TIE_RTOL * q_mag)  # (A2.2)
             pairs[t], values[t], energies[t] = pi, q[pi], _energy(prob, q, pi)
+            v_mag = q_mag[pi]
             logger.debug("%s t=%d energy %.9g", self.name, t, energies[t])
         seconds = time.perf_counter() - start
         logger.debug("%s planned H=%d, S=%d in %.3f s", self.name, H, S, seconds)

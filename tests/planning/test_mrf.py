@@ -9,6 +9,7 @@ of all keep/switch choices of a move (expansion optimality), of all labellings
 from __future__ import annotations
 
 import itertools
+import math
 
 import maxflow.fastmin
 import numpy as np
@@ -579,3 +580,120 @@ def test_scipy_backend_handles_subnormal_costs():
                np.array([], dtype=np.int64), np.array([], dtype=np.float64))
     x = solve_binary_scipy(*problem)
     assert binary_energy(*problem, x) <= best_binary_bruteforce(*problem)
+
+
+# --------------------------------------------------------------------------- #
+# Numerics: wide score ranges, ties, range limits, fuzzing                    #
+# --------------------------------------------------------------------------- #
+def gain_fsum(scores, edges, weights, y_from, y_to):
+    """F(y_to) - F(y_from) summed exactly (math.fsum) over the nodes and edges that differ."""
+    nodes = np.flatnonzero(y_from != y_to)
+    terms = [scores[s, y_to[s]] for s in nodes] + [-scores[s, y_from[s]] for s in nodes]
+    for (i, j), w in zip(edges.tolist(), weights.tolist()):
+        terms.append(w * (float(y_to[i] == y_to[j]) - float(y_from[i] == y_from[j])))
+    return math.fsum(terms)
+
+
+def test_one_huge_score_does_not_hide_small_improvements():
+    """Issue 10: a tolerance relative to the whole problem (1e13) swallowed O(1) moves."""
+    # a 3x3 grid, 2 labels: every node prefers label 0 by 0.3 except node 4 (1e13 on label 1);
+    # w = 1 smooths label 1 (which node 4 must keep) over the grid: all-1 scores 12 (edges)
+    # - 8 * 0.3 more than the argmax labelling's 8 * 0.3 + 8 (the edges among the 0 nodes).
+    edges = grid_edges(3, 3)
+    weights = np.ones(len(edges))
+    scores = np.tile([0.3, 0.0], (9, 1))
+    scores[4] = [0.0, 1e13]
+    y_star = exact_map(scores, edges, weights)
+    assert y_star.tolist() == [1] * 9
+    assert gain_fsum(scores, edges, weights, argmax_init(scores), y_star) == pytest.approx(1.6)
+    for backend in BACKENDS:
+        y = alpha_expansion(scores, edges, weights, backend=backend)
+        assert y.tolist() == y_star.tolist()
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+@HYP
+@given(problem=potts_problems(max_nodes=7, min_labels=2, max_labels=2, forbid=False),
+       exponents=arrays(np.float64, (7, 2), elements=st.floats(-3, 13)))
+def test_two_labels_exact_with_scores_spanning_1e_minus3_to_1e13(backend, problem, exponents):
+    """Two labels: exact optimum up to the tie charges of the nodes that differ from it."""
+    scores, edges, weights = problem
+    n = len(scores)
+    scores = np.sign(scores) * 10.0 ** exponents[:n]
+    y = alpha_expansion(scores, edges, weights, backend=backend)
+    y_star = exact_map(scores, edges, weights)
+    deg = np.bincount(edges.ravel(), np.repeat(weights, 2), minlength=n)
+    differ = y != y_star
+    slack = 2 * mrf.DEFAULT_TIE_RTOL * float(
+        (np.abs(scores).sum(axis=1) + deg)[differ].sum())
+    if backend == "scipy":  # integer capacities: the cut bound, per move, relative to U
+        slack += 1e-8 * float((np.abs(scores).sum(axis=1) + deg)[differ].sum())
+    assert gain_fsum(scores, edges, weights, y, y_star) <= slack + 1e-12
+
+
+def test_ulp_ties_are_broken_the_same_way():
+    """Exact-arithmetic ties perturbed by a few ulps give the same labelling (issue 10)."""
+    rng = np.random.default_rng(7)
+    edges = grid_edges(6, 6)
+    weights = np.full(len(edges), 0.5)
+    # plateaus of equal scores: 4 labels, values from a small set, so many exact ties
+    base = rng.choice([-1.0, -0.5, 0.1, 0.25], size=(36, 4)) * 3.1
+    for backend in BACKENDS:
+        ref = alpha_expansion(base, edges, weights, backend=backend)
+        for k in range(20):
+            noise = rng.integers(-4, 5, size=base.shape) * np.spacing(np.abs(base))
+            got = alpha_expansion(base + noise, edges, weights, backend=backend)
+            assert got.tolist() == ref.tolist(), (backend, k)
+
+
+def test_scipy_backend_range_limit_is_a_value_error():
+    problem = (np.zeros(2), np.array([1.7e308, -1.7e308]), np.array([0]), np.array([1]),
+               np.array([1.7e308]))
+    with pytest.raises(ValueError, match=r"scipy backend: capacities beyond the float64 range"):
+        solve_binary_scipy(*problem)
+    scores = np.array([[1e308, 0.0], [0.0, 1e308]])
+    for backend in BACKENDS:
+        with pytest.raises(ValueError, match=r"within the float64 range.*rescale"):
+            alpha_expansion(scores, np.array([[0, 1]]), np.array([1e308]), backend=backend)
+
+
+def test_alpha_expansion_rejects_bad_tie_rtol():
+    with pytest.raises(ValueError, match=r"tie_rtol must be a float in \[0, 1e-3\), got -1"):
+        alpha_expansion(S3, E3, W3, tie_rtol=-1)
+
+
+any_floats = st.floats(allow_nan=True, allow_infinity=True, width=64)
+
+
+@settings(max_examples=300, deadline=None)
+@given(
+    scores=st.one_of(
+        arrays(np.float64, st.tuples(st.integers(0, 5), st.integers(0, 4)), elements=any_floats),
+        arrays(np.int64, st.tuples(st.integers(1, 4), st.integers(1, 3))),
+        st.lists(any_floats, max_size=4),
+        st.none(), st.text(max_size=3),
+    ),
+    edges=st.one_of(
+        arrays(np.int64, st.tuples(st.integers(0, 6), st.integers(1, 3)),
+               elements=st.integers(-2, 6)),
+        arrays(np.float64, (2, 2), elements=any_floats), st.lists(st.integers(), max_size=3),
+    ),
+    weights=st.one_of(arrays(np.float64, st.integers(0, 6), elements=any_floats),
+                      any_floats, st.none()),
+    init=st.one_of(st.none(), arrays(np.int64, st.integers(0, 5), elements=st.integers(-1, 4))),
+    backend=st.sampled_from(["pymaxflow", "scipy", "bogus"]),
+    max_cycles=st.one_of(st.integers(-1, 3), st.floats(allow_nan=True)),
+    tie_rtol=st.one_of(st.just(mrf.DEFAULT_TIE_RTOL), any_floats),
+)
+def test_fuzzed_alpha_expansion_raises_only_value_or_type_errors(
+    scores, edges, weights, init, backend, max_cycles, tie_rtol
+):
+    try:
+        y = alpha_expansion(scores, edges, weights, init=init, backend=backend,
+                            max_cycles=max_cycles, tie_rtol=tie_rtol)
+    except (ValueError, TypeError) as exc:
+        assert str(exc)  # a message, not a bare exception
+        return
+    s = np.asarray(scores, dtype=np.float64)
+    assert y.shape == (s.shape[0],)
+    assert np.all(np.isfinite(s[np.arange(len(y)), y]))  # only allowed labels
