@@ -55,6 +55,7 @@ __all__ = [
     "BACKENDS",
     "DEFAULT_TIE_RTOL",
     "SCIPY_CAPACITY_BITS",
+    "PottsGraph",
     "alpha_expansion",
     "exact_map",
     "expansion_move",
@@ -432,28 +433,43 @@ BACKENDS: dict[str, BinarySolver] = {
 # --------------------------------------------------------------------------- #
 @dataclass(frozen=True)
 class _Graph:
-    """Edge arrays of one problem, built once per call and shared by all its moves."""
+    """Edge arrays of one problem, built once per call and shared by all its moves.
 
-    ei: np.ndarray  # (E,) first end of each edge
+    Each undirected edge (i, j) appears twice in the directed lists ``u -> v``: first as
+    ``i -> j`` (the first E entries), then as ``j -> i``, so that the terms an edge adds to
+    either end are computed by one vectorised expression and one ``bincount``.
+    """
+
+    n_nodes: int
+    ei: np.ndarray  # (E,) first end of each edge, contiguous
     ej: np.ndarray  # (E,) second end
     w: np.ndarray  # (E,) weights
     half_w: np.ndarray  # (E,) w / 2
+    u: np.ndarray  # (2E,) directed edge sources: ei then ej
+    v: np.ndarray  # (2E,) directed edge targets: ej then ei
+    w2: np.ndarray  # (2E,) weights of the directed edges
     deg_w: np.ndarray  # (S,) sum of the weights at each node
+    ei32: np.ndarray  # (E,) ei as uint32, for PyMaxflow
+    ej32: np.ndarray  # (E,) ej as uint32
 
     @classmethod
     def of(cls, n_nodes: int, edges: np.ndarray, w: np.ndarray) -> _Graph:
-        ei = np.ascontiguousarray(edges[:, 0])
-        ej = np.ascontiguousarray(edges[:, 1])
-        deg = np.bincount(ei, w, minlength=n_nodes) + np.bincount(ej, w, minlength=n_nodes)
-        return cls(ei, ej, w, 0.5 * w, deg)
+        ei = np.ascontiguousarray(edges[:, 0], dtype=np.int64)
+        ej = np.ascontiguousarray(edges[:, 1], dtype=np.int64)
+        w = np.ascontiguousarray(w, dtype=np.float64)
+        u, v = np.concatenate([ei, ej]), np.concatenate([ej, ei])
+        w2 = np.concatenate([w, w])
+        deg = np.bincount(u, w2, minlength=n_nodes)
+        return cls(n_nodes, ei, ej, w, 0.5 * w, u, v, w2, deg, ei.astype(np.uint32),
+                   ej.astype(np.uint32))
 
 
-def _move_terms(scores: np.ndarray, g: _Graph, labels: np.ndarray, alpha: int):
-    """Binary problem (2) of the alpha-expansion move from ``labels``, vectorised over edges.
+class _Expansion:
+    """One alpha-expansion run: the binary problem (2) of every move, vectorised over edges.
 
     ``x_s = 1`` means node s switches to ``alpha``. Only *active* nodes -- alpha allowed and
-    ``labels[s] != alpha`` -- are variables; nodes where alpha is forbidden keep their label,
-    and nodes already at alpha are unchanged either way. In cost form (cost = -score) an edge
+    ``labels[s] != alpha`` -- can switch; nodes where alpha is forbidden keep their label, and
+    nodes already at alpha are unchanged either way. In cost form (cost = -score) an edge
     (i, j) between two active nodes costs:
 
         same current label (y_i == y_j):  E00 = E11 = -w, E01 = E10 = 0,
@@ -464,86 +480,124 @@ def _move_terms(scores: np.ndarray, g: _Graph, labels: np.ndarray, alpha: int):
 
     Both are submodular for w >= 0 (E00 + E11 <= E01 + E10) and the second is the pairwise
     equivalent of BVZ's auxiliary-node construction. An edge from active i to fixed j (label
-    y_j) is unary: it adds ``-w ([alpha == y_j] - [y_i == y_j])`` to the cost of ``x_i = 1``.
-    Only the difference ``d = cost1 - cost0`` matters, so the constant is dropped.
+    y_j) is unary: it adds ``w ([y_i == y_j] - [alpha == y_j])`` to the cost of ``x_i = 1``.
+    Only the difference ``d = cost1 - cost0`` matters, so constants are dropped.
 
-    Returns:
-        ``(active_nodes, d, pair_i, pair_j, pair_w, scale)``: ``d`` (n,) the extra cost of
-        switching each active node, pair indices local to ``active_nodes``, and ``scale`` (n,)
-        the magnitude of the terms of each node (``|s_y| + |s_alpha| + sum of its weights``).
+    The problem is posed on all S nodes with all E edges (pair weight 0 and ``d = 0`` where a
+    node is not active), so the edge index arrays are fixed for the whole run; the arrays that
+    depend on the current labelling alone are refreshed only when a move is accepted.
     """
-    ei, ej, w = g.ei, g.ej, g.w
-    s_alpha = scores[:, alpha]
-    active = (labels != alpha) & (s_alpha > -np.inf)
-    active_nodes = np.flatnonzero(active)
-    yi, yj = labels[ei], labels[ej]
-    ai, aj = active[ei], active[ej]
-    same = yi == yj
-    both = ai & aj
-    split = both & ~same
-    # extra cost of x_i = 1 from the edges: -w/2 at both ends of an active pair with different
-    # labels; w ([y_i == y_j] - [alpha == y_j]) at the active end of an edge to a fixed node
-    # (the two indicators exclude each other there, as y_i != alpha)
-    fixed_i = ai & ~aj
-    fixed_j = aj & ~ai
-    cost_i = np.where(split, -g.half_w, np.where(fixed_i, w * (same.astype(np.float64)
-                                                             - (yj == alpha)), 0.0))
-    cost_j = np.where(split, -g.half_w, np.where(fixed_j, w * (same.astype(np.float64)
-                                                             - (yi == alpha)), 0.0))
-    n_nodes = len(labels)
-    edge_cost = np.bincount(ei, cost_i, minlength=n_nodes) + np.bincount(
-        ej, cost_j, minlength=n_nodes
-    )
-    s_cur = scores[active_nodes, labels[active_nodes]]
-    s_new = s_alpha[active_nodes]
-    d = (s_cur - s_new) + edge_cost[active_nodes]
-    local = np.cumsum(active) - 1
-    pair_i, pair_j = local[ei[both]], local[ej[both]]
-    pair_w = np.where(same, w, g.half_w)[both]
-    scale = np.abs(s_cur) + np.abs(s_new) + g.deg_w[active_nodes]
-    return active_nodes, d, pair_i, pair_j, pair_w, scale
+
+    def __init__(
+        self, scores: np.ndarray, g: _Graph, labels: np.ndarray, solver: BinarySolver,
+        tie_rtol: float,
+    ) -> None:
+        self.g = g
+        self.s_t = np.ascontiguousarray(scores.T)  # (L, S)
+        self.allowed_t = self.s_t > -np.inf
+        self.charge_t = tie_rtol * np.where(self.allowed_t, np.abs(self.s_t), 0.0)
+        self.tie_rtol = tie_rtol
+        self.solver = solver
+        self.nodes = np.arange(g.n_nodes)
+        self.set_labels(labels)
+
+    def set_labels(self, labels: np.ndarray) -> None:
+        """Caches everything that depends on the labelling but not on alpha."""
+        g = self.g
+        self.y = labels
+        y_u, self.y_v = labels[g.u], labels[g.v]
+        same = y_u == self.y_v
+        self.w_same = g.w2 * same
+        self.pair_cost = np.where(same, 0.0, -0.5 * g.w2)  # at both ends of an active pair
+        self.pair_w = np.where(same[: len(g.ei)], g.w, g.half_w)
+        self.s_cur = self.s_t[labels, self.nodes]
+        self.charge_cur = self.tie_rtol * (np.abs(self.s_cur) + g.deg_w)
+
+    def problem(self, alpha: int):
+        """``(active (S,), d (S,), pair_w (E,), charge (S,))`` of the move ``alpha``.
+
+        ``d[s]`` is the extra cost of switching s (0 where not active), ``pair_w[e]`` the cost
+        of cutting edge e (0 unless both ends are active), ``charge[s]`` the tie charge.
+        """
+        g = self.g
+        active = self.allowed_t[alpha] & (self.y != alpha)
+        a_u, a_v = active[g.u], active[g.v]
+        # extra cost of x_u = 1 from edge u -> v: -w/2 if both are active with different
+        # labels; w ([y_u == y_v] - [y_v == alpha]) if v is fixed; 0 if u is not active
+        cost = np.where(a_v, self.pair_cost, self.w_same - g.w2 * (self.y_v == alpha))
+        cost *= a_u
+        d = self.s_cur - self.s_t[alpha]  # +inf where alpha is forbidden, masked just below
+        d = np.where(active, d + np.bincount(g.u, cost, minlength=g.n_nodes), 0.0)
+        n_e = len(g.ei)
+        pair_w = self.pair_w * (a_u[:n_e] & a_v[:n_e])
+        return active, d, pair_w, self.charge_cur + self.charge_t[alpha]
+
+    def move(self, alpha: int) -> tuple[np.ndarray, float, float] | None:
+        """The tie-broken move: ``(switch (S,) bool, gain, tolerance)``, or None if no node
+        switches.
+
+        Switching node i is charged an extra ``tie_rtol * (|s_y| + |s_alpha| + its weights)``,
+        so that of several (near-)optimal cuts -- whose order round-off decides when scores
+        tie in exact arithmetic -- the one switching only nodes with a clear gain is
+        returned, deterministically. ``gain`` is the exact change of (1) (without the
+        charge), ``tolerance`` the total charge of the switched nodes.
+        """
+        active, d, pair_w, charge = self.problem(alpha)
+        cost1 = np.where(active, d + charge, 0.0)
+        g = self.g
+        if self.solver is solve_binary_pymaxflow:
+            x = _pymaxflow_cut(cost1, g.ei32, g.ej32, pair_w)
+        else:
+            x = self.solver(np.zeros(len(cost1)), cost1, g.ei, g.ej, pair_w)
+        x &= active
+        if not x.any():
+            return None
+        gain = -float(d @ x + pair_w @ (x[g.ei] ^ x[g.ej]))
+        return x, gain, float(charge @ x)
+
+
+def _pymaxflow_cut(
+    cost1: np.ndarray, pair_i: np.ndarray, pair_j: np.ndarray, pair_w: np.ndarray
+) -> np.ndarray:
+    """:func:`solve_binary_pymaxflow` with ``cost0 = 0`` on validated contiguous input.
+
+    ``pair_i``, ``pair_j`` are uint32 node indices in ``[0, n)``: PyMaxflow's unchecked
+    ``_add_edges`` (the loop behind ``add_edges``, without its per-call bounds checks) is used
+    when present, the public ``add_edges`` otherwise.
+    """
+    import maxflow  # GPL; imported only when this backend is used
+
+    n = len(cost1)
+    graph = maxflow.Graph[float](n, len(pair_w))
+    nodes = graph.add_nodes(n)
+    if len(pair_w):
+        add = getattr(graph, "_add_edges", None)
+        if add is None:  # pragma: no cover - older/newer PyMaxflow without the private loop
+            graph.add_edges(pair_i.astype(np.int64), pair_j.astype(np.int64), pair_w, pair_w)
+        else:
+            add(pair_i, pair_j, pair_w, pair_w)
+    graph.add_grid_tedges(nodes, np.maximum(cost1, 0.0), np.maximum(-cost1, 0.0))
+    graph.maxflow()
+    return np.asarray(graph.get_grid_segments(nodes), dtype=bool)
 
 
 def _expansion_binary_problem(
     scores: np.ndarray, edges: np.ndarray, w: np.ndarray, labels: np.ndarray, alpha: int
 ):
-    """The binary problem (2) of one expansion move, see :func:`_move_terms`.
+    """The binary problem (2) that :class:`_Expansion` solves for one move, compacted.
 
     Returns:
-        ``(active_nodes, cost0, cost1, pair_i, pair_j, pair_w)`` with ``cost0 = 0`` and pair
-        indices local to ``active_nodes``.
+        ``(active_nodes, cost0, cost1, pair_i, pair_j, pair_w)`` with ``cost0 = 0``, without
+        the tie charge, pair indices local to ``active_nodes``.
     """
-    active_nodes, d, pi, pj, pw, _ = _move_terms(
-        scores, _Graph.of(len(labels), edges, w), labels, alpha
-    )
-    return active_nodes, np.zeros(len(d)), d, pi, pj, pw
-
-
-def _expansion_move(
-    scores: np.ndarray,
-    g: _Graph,
-    labels: np.ndarray,
-    alpha: int,
-    solver: BinarySolver,
-    tie_rtol: float,
-) -> tuple[np.ndarray, float, float]:
-    """One tie-broken expansion move: ``(switching nodes, gain in (1), tie tolerance)``.
-
-    Switching node i is charged an extra ``tie_rtol * scale_i`` (its own terms, see
-    :func:`_move_terms`), so that of several (near-)optimal cuts -- whose order is decided by
-    round-off when the scores tie in exact arithmetic -- the one that switches only nodes with
-    a clear gain is returned, deterministically. ``gain`` is the exact change of (1) (without
-    the charge), ``tolerance`` the total charge of the switched nodes.
-    """
-    active_nodes, d, pi, pj, pw, scale = _move_terms(scores, g, labels, alpha)
-    if not len(active_nodes):
-        return active_nodes, 0.0, 0.0
-    charge = tie_rtol * scale
-    x = solver(np.zeros(len(d)), d + charge, pi, pj, pw)
-    if not x.any():
-        return active_nodes[x], 0.0, 0.0
-    gain = -float(d[x].sum() + pw[x[pi] != x[pj]].sum())
-    return active_nodes[x], gain, float(charge[x].sum())
+    g = _Graph.of(len(labels), edges, w)
+    ex = _Expansion(scores, g, labels, solve_binary_pymaxflow, 0.0)
+    active, d, pair_w, _ = ex.problem(alpha)
+    local = np.cumsum(active) - 1
+    both = active[g.ei] & active[g.ej]
+    nodes = np.flatnonzero(active)
+    return (nodes, np.zeros(len(nodes)), d[nodes], local[g.ei[both]], local[g.ej[both]],
+            pair_w[both])
 
 
 def _tied_argmax(scores: np.ndarray, tie_rtol: float) -> np.ndarray:
@@ -626,8 +680,9 @@ def expansion_move(
     if not 0 <= alpha < s.shape[1]:
         raise ValueError(f"alpha must be a label in [0, {s.shape[1]}), got {alpha}")
     _check_magnitude(s, w)
-    switch, _, _ = _expansion_move(s, _Graph.of(len(y), e, w), y, int(alpha), solver, tie_rtol)
-    y[switch] = alpha
+    moved = _Expansion(s, _Graph.of(len(y), e, w), y.copy(), solver, tie_rtol).move(int(alpha))
+    if moved is not None:
+        y[moved[0]] = alpha
     return y
 
 
@@ -684,26 +739,81 @@ def alpha_expansion(
             beyond the float64 range, ...).
     """
     s = _check_scores(scores, need_finite_row=True)
-    e, w = _check_edges(edges, edge_weights, s.shape[0], allow_negative=False)
-    solver = _check_backend(backend)
-    max_cycles = _check_positive_int(max_cycles, "max_cycles")
-    tie_rtol = _check_tie_rtol(tie_rtol)
-    _check_magnitude(s, w)
-    if init is None:
-        y = _tied_argmax(s, tie_rtol)
-    else:
-        y = _check_labels(init, s, "init", require_valid=True)
+    graph = PottsGraph(s.shape[0], edges, edge_weights)
+    return graph._alpha_expansion(s, init, backend, max_cycles, tie_rtol)
 
-    g = _Graph.of(len(y), e, w)
+
+class PottsGraph:
+    """The edges and weights of a Potts problem (1), validated once for many score matrices.
+
+    Algorithm 2 solves one problem (1) per time step on the same graph; preparing it once
+    keeps the edge validation and the edge index arrays out of the per-step work.
+
+    Args:
+        n_nodes: S >= 1.
+        edges: (E, 2) integer array, each undirected edge once, no self-loops.
+        edge_weights: (E,) non-negative finite weights.
+
+    Raises:
+        ValueError: as :func:`alpha_expansion` for malformed edges or weights.
+    """
+
+    def __init__(self, n_nodes: int, edges: Any, edge_weights: Any) -> None:
+        self.n_nodes = _check_positive_int(n_nodes, "n_nodes")
+        self.edges, self.edge_weights = _check_edges(
+            edges, edge_weights, self.n_nodes, allow_negative=False
+        )
+        self._graph = _Graph.of(self.n_nodes, self.edges, self.edge_weights)
+
+    def __repr__(self) -> str:
+        return f"PottsGraph(n_nodes={self.n_nodes}, num_edges={len(self.edges)})"
+
+    def alpha_expansion(
+        self,
+        scores: Any,
+        init: Any = None,
+        backend: str = "pymaxflow",
+        max_cycles: int = 100,
+        tie_rtol: float = DEFAULT_TIE_RTOL,
+    ) -> np.ndarray:
+        """:func:`alpha_expansion` of ``scores`` (S, L) on this graph (same arguments)."""
+        s = _check_scores(scores, need_finite_row=True)
+        if s.shape[0] != self.n_nodes:
+            raise ValueError(
+                f"scores must have shape (S, L) with S = {self.n_nodes} (the graph's nodes), "
+                f"got shape {s.shape}"
+            )
+        return self._alpha_expansion(s, init, backend, max_cycles, tie_rtol)
+
+    def _alpha_expansion(self, s, init, backend, max_cycles, tie_rtol) -> np.ndarray:
+        solver = _check_backend(backend)
+        max_cycles = _check_positive_int(max_cycles, "max_cycles")
+        tie_rtol = _check_tie_rtol(tie_rtol)
+        _check_magnitude(s, self.edge_weights)
+        if init is None:
+            y = _tied_argmax(s, tie_rtol)
+        else:
+            y = _check_labels(init, s, "init", require_valid=True)
+        return _run_expansion(s, self._graph, y, solver, max_cycles, tie_rtol)
+
+
+def _run_expansion(
+    s: np.ndarray, g: _Graph, y: np.ndarray, solver: BinarySolver, max_cycles: int,
+    tie_rtol: float,
+) -> np.ndarray:
+    """The cycle of :func:`alpha_expansion` on validated input; ``y`` is updated in place."""
+    ex = _Expansion(s, g, y, solver, tie_rtol)
     n_labels = s.shape[1]
     stale = 0  # consecutive moves without improvement
     for cycle in range(max_cycles):
         for alpha in range(n_labels):
-            switch, gain, tol = _expansion_move(s, g, y, alpha, solver, tie_rtol)
-            if len(switch) and gain > tol:
+            moved = ex.move(alpha)
+            if moved is not None and moved[1] > moved[2]:
+                switch, gain, _ = moved
                 logger.debug("cycle %d alpha %d: %d node(s) switch, gain %.9g", cycle, alpha,
-                             len(switch), gain)
+                             int(switch.sum()), gain)
                 y[switch] = alpha
+                ex.set_labels(y)
                 stale = 1  # re-expanding alpha right away cannot help
             else:
                 stale += 1

@@ -47,7 +47,7 @@ import torch
 from scipy.sparse.csgraph import connected_components
 
 from salnet.model.mdp import StructuredMDP
-from salnet.planning.mrf import alpha_expansion, exact_map, icm
+from salnet.planning.mrf import PottsGraph, exact_map, icm
 
 logger = logging.getLogger(__name__)
 
@@ -530,6 +530,7 @@ class AlphaExpansionPlanner(Planner):
     ) -> None:
         super().__init__(discount=discount)
         self.backend, self.max_cycles = backend, max_cycles
+        self._graphs: dict[tuple[int, int], tuple[np.ndarray, np.ndarray, PottsGraph]] = {}
 
     def __repr__(self) -> str:
         return (
@@ -538,8 +539,16 @@ class AlphaExpansionPlanner(Planner):
         )
 
     def _solve(self, scores, edges, weights, init):
-        return alpha_expansion(
-            scores, edges, weights, init=init, backend=self.backend, max_cycles=self.max_cycles
+        # one validated PottsGraph per component, reused over the H steps of a plan
+        key = (id(edges), id(weights))
+        entry = self._graphs.get(key)
+        if entry is None or entry[0] is not edges or entry[1] is not weights:
+            if len(self._graphs) >= 64:
+                self._graphs.clear()
+            entry = (edges, weights, PottsGraph(len(scores), edges, weights))
+            self._graphs[key] = entry
+        return entry[2].alpha_expansion(
+            scores, init=init, backend=self.backend, max_cycles=self.max_cycles
         )
 
 
