@@ -47,7 +47,7 @@ import torch
 from scipy.sparse.csgraph import connected_components
 
 from salnet.model.mdp import StructuredMDP
-from salnet.planning.mrf import alpha_expansion, exact_map, icm
+from salnet.planning.mrf import PottsGraph, exact_map, icm
 
 logger = logging.getLogger(__name__)
 
@@ -67,6 +67,9 @@ __all__ = [
 _MAX_COMPONENT_ENTRIES = 2**26
 # Relative tolerance under which a stationary greedy step keeps the current action.
 _KEEP_RTOL = 1e-12
+# Algorithm 2: two actions of one state whose Q^t differ by less than this fraction of the
+# magnitude of the terms they are computed from (see _merge_ties) are an exact tie.
+_TIE_RTOL = 1e-11
 
 
 # --------------------------------------------------------------------------- results
@@ -197,6 +200,30 @@ def _segment_argmax(
     return hit[first]
 
 
+def _merge_ties(
+    values: np.ndarray, tol: np.ndarray, state_ptr: np.ndarray, pair_state: np.ndarray
+) -> np.ndarray:
+    """Makes near-ties within each state exact: the per-pair ``values`` (P,) of one state are
+    sorted, split where consecutive values differ by more than the larger of their ``tol`` (P,),
+    and every group takes its maximum.
+
+    ``Q^t`` is computed in floating point, so actions that tie in exact arithmetic (common on
+    grids: equal values of the cells they lead to) differ by a few ulps, and which one wins --
+    in the argmax, and in every later alpha-expansion move -- depends on round-off, e.g. on the
+    last bits of the learned weights. Merging them first makes (A2.2) see exact ties, which the
+    argmax (lowest action) and the min cut (keep the current label) break deterministically.
+    """
+    del state_ptr  # pairs are grouped by state; pair_state alone orders them
+    order = np.argsort(-values, kind="stable")
+    v, t = values[order], tol[order]
+    start = np.ones(len(v), dtype=bool)
+    start[1:] = v[:-1] - v[1:] > np.maximum(t[:-1], t[1:])
+    head = np.flatnonzero(start)
+    out = np.empty_like(values)
+    out[order] = v[head][np.cumsum(start) - 1]
+    return out
+
+
 def _ranges(starts: np.ndarray, counts: np.ndarray) -> np.ndarray:
     """Concatenation of ``arange(starts[i], starts[i] + counts[i])`` over i, vectorised."""
     offsets = np.cumsum(counts) - counts
@@ -309,13 +336,22 @@ class Planner(ABC):
         del prob  # every problem is accepted by default
 
     # ---------------------------------------------------------------- one step of (A2.2)
-    def _label(self, prob: _Problem, q: np.ndarray, current: np.ndarray | None) -> np.ndarray:
+    def _label(
+        self,
+        prob: _Problem,
+        q: np.ndarray,
+        current: np.ndarray | None,
+        tie_tol: np.ndarray | None = None,
+    ) -> np.ndarray:
         """(S,) pair per state maximising (A2.2) for per-pair scores ``q`` (P,).
 
         ``current`` (S,) pairs: start inference there and keep it on ties (stationary
-        iteration); ``None``: start from the argmax (Algorithm 2).
+        iteration); ``None``: start from the argmax (Algorithm 2). ``tie_tol`` (P,): scores of
+        one state closer than this are merged into exact ties first (:func:`_merge_ties`).
         """
         qb = q + prob.bonus
+        if tie_tol is not None:
+            qb = _merge_ties(qb, tie_tol, prob.state_ptr, prob.pair_state)
         pi = _segment_argmax(qb, prob.state_ptr, prob.pair_state)
         if current is not None:
             tol = _KEEP_RTOL * max(1.0, float(np.abs(qb).max()))
@@ -390,10 +426,15 @@ class Planner(ABC):
         pairs = np.empty((H, S), dtype=np.int64)
         values = np.zeros((H + 1, S))
         energies = np.empty(H)
+        # magnitude of the terms V^t is summed from, the scale of its round-off (_merge_ties)
+        v_mag = np.zeros(S)
+        r_mag = np.abs(prob.reward) + np.abs(prob.bonus)
         for t in range(H - 1, -1, -1):
             q = prob.reward + gamma * (prob.trans @ values[t + 1])  # (A2.1)
-            pi = self._label(prob, q, None)  # (A2.2)
+            q_mag = r_mag + gamma * (prob.trans @ v_mag)
+            pi = self._label(prob, q, None, _TIE_RTOL * q_mag)  # (A2.2)
             pairs[t], values[t], energies[t] = pi, q[pi], _energy(prob, q, pi)
+            v_mag = q_mag[pi]
             logger.debug("%s t=%d energy %.9g", self.name, t, energies[t])
         seconds = time.perf_counter() - start
         logger.debug("%s planned H=%d, S=%d in %.3f s", self.name, H, S, seconds)
@@ -532,6 +573,7 @@ class AlphaExpansionPlanner(Planner):
     ) -> None:
         super().__init__(discount=discount)
         self.backend, self.max_cycles = backend, max_cycles
+        self._graphs: dict[tuple[int, int], tuple[np.ndarray, np.ndarray, PottsGraph]] = {}
 
     def __repr__(self) -> str:
         return (
@@ -540,8 +582,16 @@ class AlphaExpansionPlanner(Planner):
         )
 
     def _solve(self, scores, edges, weights, init):
-        return alpha_expansion(
-            scores, edges, weights, init=init, backend=self.backend, max_cycles=self.max_cycles
+        # one validated PottsGraph per component, reused over the H steps of a plan
+        key = (id(edges), id(weights))
+        entry = self._graphs.get(key)
+        if entry is None or entry[0] is not edges or entry[1] is not weights:
+            if len(self._graphs) >= 64:
+                self._graphs.clear()
+            entry = (edges, weights, PottsGraph(len(scores), edges, weights))
+            self._graphs[key] = entry
+        return entry[2].alpha_expansion(
+            scores, init=init, backend=self.backend, max_cycles=self.max_cycles
         )
 
 
