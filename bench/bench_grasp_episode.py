@@ -12,9 +12,9 @@ import time
 
 import numpy as np
 
-from salnet.envs.grasp.experiment import GRASP_METHODS, evaluate_scene, train_grasp_method
 from salnet.envs.grasp.mdp import select_demo_grasps
 from salnet.envs.grasp.scene import make_scene
+from salnet.experiments.grasp import GRASP_METHODS, evaluate_scene, train_grasp_method
 from salnet.planning import make_planner
 
 

@@ -31,10 +31,12 @@ and ``se`` = SE over the D noise draws (the library's ``stderr_draws``). Paired 
 High-noise summaries average the paired differences over the levels >= 0.6 (levels are
 independent draws, so their SEs add in quadrature).
 
-The evaluation loop mirrors :func:`salnet.experiments.gridworld.evaluate_gridworld` (same draw
-keys, planner wrapper, simulator and exact expectation) but keeps per-draw means so that paired
-differences can be formed; a self-check at start-up asserts that it reproduces
-``evaluate_gridworld`` bit for bit on a small case.
+The evaluation loop is built from the public pieces of
+:func:`salnet.experiments.gridworld.evaluate_gridworld` (one noise draw:
+:func:`~salnet.experiments.gridworld.noise_draw`; one model scored on it:
+:func:`~salnet.experiments.gridworld.score_on_draw`), scoring every model on each draw so that
+paired differences can be formed; a self-check at start-up asserts that it reproduces
+``evaluate_gridworld`` on a small case.
 
 Usage (from the repository root):
 
@@ -60,13 +62,12 @@ import numpy as np
 import torch
 
 from salnet.envs import gridworld as gw
-from salnet.evaluation.rollout import exact_expected_return, simulate
 from salnet.experiments.gridworld import (
-    _draw_key,
-    _plan,
     evaluate_gridworld,
     model_from_weights,
+    noise_draw,
     resolve_map,
+    score_on_draw,
     train_gridworld,
 )
 from salnet.learning import LearnedModel
@@ -135,11 +136,11 @@ def build_specs(l2_free: list[float], l2_fixed: float, max_iter: int) -> tuple[l
     trained: list[dict] = []
     # (variant, l2, fixed theta1, learning objective): the default learns with the discounted
     # likelihood (gamma = 0.95); "H50" learns with the planning objective (H = 50, gamma = 1).
-    discounted = {"learning_discount": 0.95, "horizon": None}
+    discounted = {"learning_discount": 0.95, "learning_horizon": None}
     settings = [(f"l2_free_{l2:g}", l2, None, discounted) for l2 in l2_free]
     settings.append((f"fixed_theta1_l2_{l2_fixed:g}", l2_fixed, 1.0, discounted))
     settings.append((f"fixed_theta1_l2_{l2_fixed:g}_H50", l2_fixed, 1.0,
-                     {"learning_discount": 1.0, "horizon": 50}))
+                     {"learning_discount": 1.0, "learning_horizon": 50}))
     for variant, l2, fixed, objective in settings:
         got = {}
         for method in ("sal", "maxent"):
@@ -166,8 +167,11 @@ def run_draws(specs, *, maps, levels, draws, num_trials, seed, plan_horizon=50,
     Mirrors evaluate_gridworld's loop body for each (map, level, draw) and re-seeds the trial
     generator from the same key for every spec.
     """
+    from salnet.planning import make_planner
+
     opts = planner_options or {"alpha_expansion": {"backend": "pymaxflow", "max_cycles": 100},
                                "greedy": {}}
+    planners = {name: make_planner(name, discount=plan_discount, **kw) for name, kw in opts.items()}
     per_draw = num_trials // draws
     rows = []
     total = len(maps) * len(levels) * draws
@@ -177,24 +181,17 @@ def run_draws(specs, *, maps, levels, draws, num_trials, seed, plan_horizon=50,
         name = str(map_ref)
         for p in levels:
             for d in range(draws):
-                key = _draw_key(seed, name, p, d)
-                rng = np.random.default_rng(key)
-                phi2 = gw.add_noise(layout, p, rng, amplitude=amplitude, mode=mode, pool=pool)
-                mdp = gw.make_gridworld_mdp(layout, phi2=phi2, slip=slip, start=start)
-                r_true = gw.true_reward(layout, mdp, true_weights=gw.TRUE_WEIGHTS)
-                gen_seed = int(np.random.SeedSequence(key).generate_state(1, np.uint64)[0] >> 1)
+                nd = noise_draw(layout, map_label=name, noise=p, draw=d, seed=seed,
+                                noise_amplitude=amplitude, noise_mode=mode, noise_pool=pool,
+                                start=start, slip=slip, true_weights=gw.TRUE_WEIGHTS)
                 for s in specs:
-                    plan = _plan(s.model, mdp, s.planner, opts[s.planner], plan_horizon,
-                                 plan_discount)
-                    policy = plan.policy[:trial_length]
-                    gen = torch.Generator().manual_seed(gen_seed)
-                    sim = simulate(mdp, policy, r_true, num_trials=per_draw, generator=gen)
-                    ret = sim.returns.cpu().numpy()
+                    sc = score_on_draw(s.model, nd, planner=planners[s.planner],
+                                       plan_horizon=plan_horizon, trial_length=trial_length,
+                                       num_trials=per_draw)
                     rows.append({
-                        "key": s.key, "map": name, "noise": p, "draw": d, "mean": float(sim.mean),
-                        "sumsq": float(np.sum((ret - ret.mean()) ** 2)), "n": len(ret),
-                        "exact": float(exact_expected_return(mdp, policy, r_true)),
-                        "plan_seconds": plan.seconds,
+                        "key": s.key, "map": name, "noise": p, "draw": d, "mean": sc.mean,
+                        "sumsq": float(np.sum((sc.returns - sc.returns.mean()) ** 2)),
+                        "n": len(sc.returns), "exact": sc.exact, "plan_seconds": sc.plan_seconds,
                     })
                 done += 1
                 if progress and (done % 10 == 0 or done == total):

@@ -1,6 +1,9 @@
-# Train a reward (and edge) model on the gridworld of sec. 4.1; see README "Experiments".
+# Train a reward (and edge) model; see README "Configs and entry points".
 #   python train.py method=maxent
+#   python train.py env=grasp method=sal
 #   python train.py -m experiment=fig2            # SAL, MaxEnt, MCE IRL + evaluation
+# Defaults live in the dataclasses (salnet/experiments/schema.py and each env plug-in's Config);
+# this file only selects the group options.
 defaults:
   - train_schema          # structured-config schema (salnet.experiments.schema.TrainConfig)
   - _self_
@@ -9,19 +12,13 @@ defaults:
   - planner: alpha_expansion
   - trainer: lbfgs
   - logger: tensorboard
-  - eval: fig2
   - experiment: null
 
-seed: 0
-threads: 1                # torch intra-op threads (1 is fastest for these small problems)
-evaluate_after: false     # true: evaluate in this run's directory (results.json, PNGs)
-tags: []
-
 hydra:
-  run:
-    dir: outputs/train/${now:%Y-%m-%d_%H-%M-%S}
+  run:    # unique per run: microseconds + a random id of the process
+    dir: outputs/train/${now:%Y-%m-%d_%H-%M-%S.%f}_${salnet_id:}
   sweep:
-    dir: outputs/train_multirun/${now:%Y-%m-%d_%H-%M-%S}
+    dir: outputs/train_multirun/${now:%Y-%m-%d_%H-%M-%S.%f}_${salnet_id:}
     subdir: ${hydra.job.num}_${method.name}
   job:
     chdir: false

@@ -5,15 +5,15 @@
 #   python -m salnet.experiments.compare outputs/fig2/<time>
 # Parallel: add hydra/launcher=joblib (or submitit_local / submitit_slurm).
 defaults:
+  - override /env: gridworld
   - override /planner: alpha_expansion
-  - override /eval: fig2
 
 evaluate_after: true
 tags: [fig2]
 
 hydra:
   sweep:
-    dir: outputs/fig2/${now:%Y-%m-%d_%H-%M-%S}
+    dir: outputs/fig2/${now:%Y-%m-%d_%H-%M-%S.%f}_${salnet_id:}
   sweeper:
     params:
       method: sal,maxent,mce_irl

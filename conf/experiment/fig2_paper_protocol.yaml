@@ -7,12 +7,13 @@ defaults:
   - fig2
 
 method:
-  fixed_goal_weight: null
   l2: 0.001
-eval:
-  noise_draws: 1
+env:
+  fixed_goal_weight: null
+  eval:
+    noise_draws: 1
 tags: [fig2, paper_protocol]
 
 hydra:
   sweep:
-    dir: outputs/fig2_paper_protocol/${now:%Y-%m-%d_%H-%M-%S}
+    dir: outputs/fig2_paper_protocol/${now:%Y-%m-%d_%H-%M-%S.%f}_${salnet_id:}

@@ -14,4 +14,4 @@ tags: [fig2, planning_objective]
 
 hydra:
   sweep:
-    dir: outputs/fig2_planning_objective/${now:%Y-%m-%d_%H-%M-%S}
+    dir: outputs/fig2_planning_objective/${now:%Y-%m-%d_%H-%M-%S.%f}_${salnet_id:}

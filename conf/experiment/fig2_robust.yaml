@@ -5,14 +5,14 @@
 defaults:
   - fig2
 
-eval:
-  noise_draws: 30
-  num_trials: 90000
-  noise:
-    pool: all
-  start: uniform
+env:
+  eval:
+    noise_draws: 30
+    num_trials: 90000
+    noise_pool: all
+    start: uniform
 tags: [fig2, robust]
 
 hydra:
   sweep:
-    dir: outputs/fig2_robust/${now:%Y-%m-%d_%H-%M-%S}
+    dir: outputs/fig2_robust/${now:%Y-%m-%d_%H-%M-%S.%f}_${salnet_id:}

@@ -1,5 +1,2 @@
-# Table 1 row "sal" (salnet.learning.learn).
+# Table 1 row "sal" (salnet.learn(method="sal")); l2 and policy_set: MethodConfig defaults.
 name: sal
-l2: 0.01                  # isotropic Gaussian prior
-fixed_goal_weight: 1.0    # theta_1 pinned (normalisation); null learns it
-policy_set: one_state     # policies differing from the expert in at most one state (paper)

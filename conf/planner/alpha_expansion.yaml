@@ -1,7 +1,6 @@
-# Algorithm 2 with alpha-expansion (the paper's choice for SAL).
-name: alpha_expansion
-horizon: 50               # planning horizon H (paper: trials of length 50)
-discount: 1.0             # planning gamma (paper: 1); null: the test MDP's
-options:
-  backend: pymaxflow      # or scipy
-  max_cycles: 100
+# Algorithm 2 with alpha-expansion (the paper's choice for SAL); planning gamma 1 (paper).
+# options: keywords of AlphaExpansionPlanner (backend: pymaxflow | scipy, max_cycles), defaults the class's.
+# Options and their defaults come from the planner class (planner/<name>_schema).
+defaults:
+  - alpha_expansion_schema
+  - _self_

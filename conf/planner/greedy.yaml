@@ -1,5 +1,5 @@
 # Per-state argmax of Q^t, ignoring the structure graph (the MaxEnt / lambda = 0 planner).
-name: greedy
-horizon: 50
-discount: 1.0
-options: {}
+# Options and their defaults come from the planner class (planner/<name>_schema).
+defaults:
+  - greedy_schema
+  - _self_

@@ -1,6 +1,5 @@
-# Algorithm 2 with iterated conditional modes.
-name: icm
-horizon: 50
-discount: 1.0
-options:
-  max_iters: 100
+# Algorithm 2 with iterated conditional modes (options: max_iters).
+# Options and their defaults come from the planner class (planner/<name>_schema).
+defaults:
+  - icm_schema
+  - _self_

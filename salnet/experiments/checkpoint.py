@@ -1,121 +1,207 @@
-"""Saving and loading learned gridworld / grasp models (``checkpoint.pt`` of ``train.py``).
+"""The one checkpoint format of salnet (``checkpoint.pt`` of ``train.py``, every env).
 
-A checkpoint is a ``torch.save`` of a plain dict (loadable with ``weights_only=True``):
+A checkpoint is a ``torch.save`` of plain data (loadable with ``weights_only=True``, so a
+malicious pickle is refused):
 
-* ``format``: ``"salnet.checkpoint/1"``;
+* ``format``: ``"salnet.checkpoint/2"``; ``env``: the env plug-in that trained it;
 * ``method``: the learner (``sal``, ``maxent``, ..., ``mce_irl``);
-* ``kernels``: ``{"reward": "linear", "num_features": K, "fixed": {index: value},
-  "edge": "linear" | None, "num_edge_features": L}``, enough to rebuild the modules;
+* ``reward`` / ``edge``: :func:`module_spec` of the reward and edge modules (``edge``: ``None``
+  without a structure term), enough to rebuild them (:func:`module_from_spec`): linear
+  rewards / edge weights, kernel rewards / edge weights (kernel name, parameters, support shape)
+  and :class:`~salnet.model.kernels.FeatureBlockReward` of those;
 * ``state_dict``: the :class:`~salnet.learning.LearnedModel` state dict;
-* ``summary``: :meth:`LearnedModel.summary`; ``config``: the run's configuration as a dict.
+* ``extras``: what the env needs beyond the model (plain data, e.g. the grasp feature
+  transform); ``summary``: :meth:`LearnedModel.summary`; ``config``: the run's config as a dict.
 
-Only primal linear models (:class:`~salnet.model.kernels.LinearReward` /
-:class:`~salnet.model.kernels.LinearEdgeWeights`) are supported, which is what the gridworld
-experiment learns.
+Version 1 gridworld checkpoints (``salnet.checkpoint/1``) are read too.
 """
 
 from __future__ import annotations
 
 import logging
-import pickle
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
 import torch
+from torch import nn
 
+from salnet.experiments.runs import atomic_path
 from salnet.learning import LearnedModel
-from salnet.model.kernels import LinearEdgeWeights, LinearReward
+from salnet.model.kernels import (
+    FeatureBlockReward,
+    KernelEdgeWeights,
+    KernelReward,
+    LinearEdgeWeights,
+    LinearReward,
+)
 
 logger = logging.getLogger(__name__)
 
-__all__ = ["FORMAT", "load_checkpoint", "read_checkpoint", "save_checkpoint"]
+__all__ = [
+    "FORMAT",
+    "load_checkpoint",
+    "module_from_spec",
+    "module_spec",
+    "read_checkpoint",
+    "save_checkpoint",
+]
 
-FORMAT = "salnet.checkpoint/1"
+FORMAT = "salnet.checkpoint/2"
+_V1 = "salnet.checkpoint/1"
+_LINEAR = {"linear_reward": LinearReward, "linear_edge": LinearEdgeWeights}
+_KERNEL = {"kernel_reward": KernelReward, "kernel_edge": KernelEdgeWeights}
 
 
-def _kernel_info(model: LearnedModel) -> dict[str, Any]:
-    reward, edge = model.reward, model.edge
-    if type(reward) is not LinearReward or (edge is not None and type(edge) is not LinearEdgeWeights):
-        raise ValueError(
-            f"save_checkpoint: only primal linear models are supported, got reward "
-            f"{type(reward).__name__} and edge {type(edge).__name__}"
-        )
-    mask, values = reward.fixed_mask.cpu(), reward.fixed_values.cpu()
-    return {
-        "reward": "linear",
-        "num_features": int(reward.weights.numel()),
-        "fixed": {int(k): float(values[k]) for k in torch.nonzero(mask).flatten().tolist()},
-        "edge": None if edge is None else "linear",
-        "num_edge_features": 0 if edge is None else int(edge.weights.numel()),
-    }
+def module_spec(module: nn.Module) -> dict[str, Any]:
+    """Plain-data description of a reward / edge module (no parameter values).
+
+    Raises:
+        ValueError: for a module type the format does not know.
+    """
+    kind = {LinearReward: "linear_reward", LinearEdgeWeights: "linear_edge",
+            KernelReward: "kernel_reward", KernelEdgeWeights: "kernel_edge",
+            FeatureBlockReward: "feature_block"}.get(type(module))
+    if kind in _LINEAR:
+        mask, values = module.fixed_mask.cpu(), module.fixed_values.cpu()
+        return {"type": kind, "num_features": int(module.weights.numel()),
+                "fixed": {int(k): float(values[k]) for k in torch.nonzero(mask).flatten().tolist()}}
+    if kind in _KERNEL:
+        return {"type": kind, "kernel": module.kernel_name,
+                "params": {k: float(v) for k, v in module.kernel_params.items()},
+                "support_shape": list(module.support.shape)}
+    if kind == "feature_block":
+        return {"type": kind, "parts": [{"module": module_spec(p), "cols": list(c), "gate": g}
+                                        for p, c, g in zip(module.parts, module.cols, module.gates)]}
+    raise ValueError(f"save_checkpoint: unsupported module {type(module).__name__}; supported: "
+                     "LinearReward, LinearEdgeWeights, KernelReward, KernelEdgeWeights, "
+                     "FeatureBlockReward")
+
+
+def module_from_spec(spec: Mapping[str, Any]) -> nn.Module:
+    """Rebuilds a module of :func:`module_spec` (parameters zero until a state dict is loaded).
+
+    Raises:
+        ValueError: for an unknown or malformed spec.
+    """
+    try:
+        kind = spec["type"]
+        if kind in _LINEAR:
+            fixed = {int(i): float(v) for i, v in dict(spec.get("fixed") or {}).items()}
+            return _LINEAR[kind](int(spec["num_features"]), fixed=fixed)
+        if kind in _KERNEL:
+            support = torch.zeros(*[int(n) for n in spec["support_shape"]], dtype=torch.float64)
+            return _KERNEL[kind](support, spec["kernel"], dict(spec.get("params") or {}) or None)
+        if kind == "feature_block":
+            return FeatureBlockReward([(module_from_spec(p["module"]), p["cols"], p["gate"])
+                                       for p in spec["parts"]])
+    except (KeyError, TypeError, AttributeError) as exc:
+        raise ValueError(f"malformed module spec {spec!r} ({type(exc).__name__}: {exc})") from None
+    raise ValueError(f"unknown module type {spec.get('type')!r}")
 
 
 def save_checkpoint(
-    path: str | Path, model: LearnedModel, *, config: Mapping[str, Any] | None = None
+    path: str | Path, model: LearnedModel, *, env: str = "gridworld",
+    extras: Mapping[str, Any] | None = None, config: Mapping[str, Any] | None = None,
 ) -> Path:
-    """Writes ``model`` (and the run's ``config``) to ``path``; returns the path."""
+    """Writes ``model`` (trained on ``env``) with ``extras`` and the run's ``config`` to ``path``
+    atomically (a temporary file renamed over ``path``); returns the path.
+
+    Raises:
+        ValueError: for modules the format does not support (:func:`module_spec`).
+    """
     path = Path(path)
     payload = {
         "format": FORMAT,
+        "env": env,
         "method": model.method,
-        "kernels": _kernel_info(model),
+        "reward": module_spec(model.reward),
+        "edge": None if model.edge is None else module_spec(model.edge),
         "state_dict": {k: v.detach().cpu() for k, v in model.state_dict().items()},
+        "extras": dict(extras or {}),
         "summary": model.summary(),
         "config": dict(config or {}),
     }
     path.parent.mkdir(parents=True, exist_ok=True)
-    torch.save(payload, path)
+    with atomic_path(path) as tmp:
+        torch.save(payload, tmp)
     return path
 
 
+def _upgrade_v1(payload: dict[str, Any]) -> dict[str, Any]:
+    k = payload["kernels"]
+    if k.get("reward") != "linear" or k.get("edge") not in (None, "linear"):
+        raise ValueError(f"unsupported kernels {k}")
+    return {**payload, "format": FORMAT, "env": "gridworld", "extras": {},
+            "reward": {"type": "linear_reward", "num_features": k["num_features"],
+                       "fixed": k.get("fixed", {})},
+            "edge": None if k["edge"] is None else {"type": "linear_edge",
+                                                    "num_features": k["num_edge_features"],
+                                                    "fixed": {}}}
+
+
 def read_checkpoint(path: str | Path) -> dict[str, Any]:
-    """The raw checkpoint dict, validated.
+    """The raw checkpoint dict, validated (version 1 upgraded).
 
     Raises:
         FileNotFoundError: if ``path`` does not exist (the message names it).
-        ValueError: if the file is not a readable salnet checkpoint.
+        ValueError: naming the file, for anything that is not a salnet checkpoint (a text file
+            renamed ``.pt``, a truncated file, another format).
     """
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"checkpoint not found: {str(path)!r}")
     try:
         payload = torch.load(path, map_location="cpu", weights_only=True)
-    except (pickle.UnpicklingError, RuntimeError, EOFError, OSError, ValueError, TypeError) as exc:
+    except Exception as exc:  # noqa: BLE001 - torch raises KeyError, IndexError, ... for junk
         raise ValueError(
             f"checkpoint {str(path)!r} could not be read ({type(exc).__name__}: {exc}); "
             "is it a checkpoint.pt written by train.py?"
         ) from None
-    missing = [k for k in ("format", "method", "kernels", "state_dict") if k not in payload] \
-        if isinstance(payload, dict) else ["format"]
-    if missing or payload.get("format") != FORMAT:
-        raise ValueError(
-            f"checkpoint {str(path)!r} is not a {FORMAT} file (missing {missing} or format "
-            f"{payload.get('format') if isinstance(payload, dict) else type(payload).__name__!r})"
-        )
+    fmt = payload.get("format") if isinstance(payload, dict) else type(payload).__name__
+    if fmt not in (FORMAT, _V1):
+        raise ValueError(f"checkpoint {str(path)!r} is not a {FORMAT} file (format {fmt!r}); "
+                         "is it a checkpoint.pt written by train.py?")
+    need = ("method", "state_dict", "kernels") if fmt == _V1 else (
+        "env", "method", "reward", "edge", "state_dict")
+    missing = [k for k in need if k not in payload]
+    if missing:
+        raise ValueError(f"checkpoint {str(path)!r}: missing {missing}")
+    if fmt == _V1:
+        try:
+            payload = _upgrade_v1(payload)
+        except (KeyError, TypeError, AttributeError, ValueError) as exc:
+            raise ValueError(f"checkpoint {str(path)!r}: {exc}") from None
     return payload
 
 
-def load_checkpoint(path: str | Path) -> LearnedModel:
+def load_checkpoint(path: str | Path, *, env: str | None = None,
+                    with_payload: bool = False) -> Any:
     """Rebuilds the :class:`LearnedModel` saved by :func:`save_checkpoint`.
 
-    The fit statistics are not restored (``result`` is ``None``); they are in
-    ``read_checkpoint(path)["summary"]``.
+    The fit statistics are not restored (``result`` is ``None``); they are in the payload's
+    ``summary``.
+
+    Args:
+        path: the checkpoint.
+        env: if given, the env the checkpoint must come from.
+        with_payload: return ``(model, payload)`` (for the env's ``extras``).
 
     Raises:
         FileNotFoundError: for a missing file.
-        ValueError: for a corrupt file, an unknown format or mismatching parameters.
+        ValueError: naming the file, for a corrupt file, an unknown format, another env or
+            mismatching parameters.
     """
     payload = read_checkpoint(path)
-    k = payload["kernels"]
-    if k.get("reward") != "linear" or k.get("edge") not in (None, "linear"):
-        raise ValueError(f"checkpoint {str(path)!r}: unsupported kernels {k}")
-    reward = LinearReward(int(k["num_features"]), fixed={int(i): v for i, v in k["fixed"].items()})
-    edge = LinearEdgeWeights(int(k["num_edge_features"])) if k["edge"] == "linear" else None
-    model = LearnedModel(reward, edge, payload["method"])
+    if env is not None and payload["env"] != env:
+        raise ValueError(f"checkpoint {str(path)!r} was trained on env={payload['env']}, not "
+                         f"env={env}")
     try:
+        reward = module_from_spec(payload["reward"])
+        edge = None if payload["edge"] is None else module_from_spec(payload["edge"])
+        model = LearnedModel(reward, edge, payload["method"])
         model.load_state_dict(payload["state_dict"])
-    except RuntimeError as exc:
+    except (RuntimeError, ValueError) as exc:
         raise ValueError(f"checkpoint {str(path)!r}: parameters do not fit ({exc})") from None
-    model.separable = payload.get("summary", {}).get("separable")
-    return model
+    model.separable = (payload.get("summary") or {}).get("separable")
+    return (model, payload) if with_payload else model

@@ -36,7 +36,7 @@ import math
 import time
 import zlib
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -46,10 +46,12 @@ from tqdm.auto import tqdm
 
 from salnet.envs import gridworld as gw
 from salnet.evaluation.rollout import exact_expected_return, simulate
+from salnet.experiments.registry import ExperimentEnv, register_env
+from salnet.experiments.runs import save_figure, write_json
 from salnet.learning import Demonstration, LearnedModel, learn
-from salnet.learning.sal import METHODS
+from salnet.learning.options import LEARNERS, check_choice, check_discount, check_positive_int
 from salnet.model.kernels import LinearEdgeWeights, LinearReward
-from salnet.planning.planners import PLANNERS, make_planner
+from salnet.planning.planners import Planner, make_planner
 
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
@@ -57,20 +59,27 @@ if TYPE_CHECKING:
 logger = logging.getLogger(__name__)
 
 __all__ = [
-    "ALL_METHODS",
+    "DrawScore",
+    "GridworldConfig",
+    "GridworldEnv",
+    "GridworldEvalConfig",
     "GridworldEvaluation",
+    "NoiseDraw",
     "PolicySnapshot",
+    "check_gridworld_eval",
+    "draw_record",
     "error_bar",
     "evaluate_gridworld",
     "model_from_weights",
     "noise_curve_figure",
+    "noise_draw",
+    "plan_with_model",
     "resolve_map",
+    "score_on_draw",
     "snapshot_figure",
     "train_gridworld",
     "training_policy",
 ]
-
-ALL_METHODS: tuple[str, ...] = (*METHODS, "mce_irl")
 
 
 # ---------------------------------------------------------------------------- helpers
@@ -130,15 +139,15 @@ def model_from_weights(
 # ---------------------------------------------------------------------------- training
 def train_gridworld(
     *,
-    map_name: str | Path = "train",
+    train_map: str | Path = "train",
     method: str = "sal",
     l2: float = 1e-2,
     fixed_goal_weight: float | None = 1.0,
     policy_set: str = "one_state",
     learning_discount: float = 0.95,
-    horizon: int | None = None,
+    learning_horizon: int | None = None,
     mu0_scale: str | float = "states",
-    start: str = "uniform",
+    learning_start: str = "uniform",
     slip: float = 0.05,
     expert_discount: float = 0.95,
     true_weights: Sequence[float] = gw.TRUE_WEIGHTS,
@@ -153,15 +162,15 @@ def train_gridworld(
     """Learns reward (and edge) weights from the expert of one gridworld map (paper sec. 4.1).
 
     Args:
-        map_name: a shipped map name or an ASCII map path (paper: Fig. 2(a), ``"train"``).
+        train_map: a shipped map name or an ASCII map path (paper: Fig. 2(a), ``"train"``).
         method: ``sal``, ``maxent``, ``amn``, ``logreg`` (Table 1) or ``mce_irl``.
         l2: prior strength.
         fixed_goal_weight: pins ``theta_1`` (goal) to this value; ``None`` learns it.
         policy_set: likelihood normaliser (``one_state``: the paper's); ignored by ``mce_irl``.
         learning_discount: ``gamma`` of the training MDP (paper: 0.95).
-        horizon: ``None`` (discounted) or a finite learning horizon.
+        learning_horizon: ``None`` (discounted) or a finite learning horizon.
         mu0_scale: ``"states"`` (``mu0 = 1`` per start state, the paper's) or a total mass.
-        start: training start states, ``"uniform"`` or ``"free"``.
+        learning_start: training start states, ``"uniform"`` or ``"free"``.
         slip, expert_discount, true_weights: dynamics and expert (paper: 0.05, 0.95, (1, -20)).
         max_iter, tol_grad, tol_change: L-BFGS stopping rules.
         check_separable: run the separability LP (not for ``mce_irl``).
@@ -176,18 +185,16 @@ def train_gridworld(
 
     Raises:
         ValueError: for an unknown method or invalid learner settings.
-        ModuleNotFoundError: for ``mce_irl`` when :mod:`salnet.learning.mce_irl` is absent.
     """
-    if method not in ALL_METHODS:
-        raise ValueError(f"method: expected one of {list(ALL_METHODS)}, got {method!r}")
-    layout = resolve_map(map_name)
+    check_choice("method", method, LEARNERS)
+    layout = resolve_map(train_map)
     mdp = gw.make_gridworld_mdp(
         layout,
         discount=learning_discount,
         slip=slip,
         initial_scale=_mu0_scale(mu0_scale),
-        start=start,
-        horizon=horizon,
+        start=learning_start,
+        horizon=learning_horizon,
     )
     expert = gw.expert_policy(
         layout, discount=expert_discount, slip=slip, true_weights=true_weights
@@ -195,28 +202,18 @@ def train_gridworld(
     demo = Demonstration.full(mdp, expert)
     fixed = None if fixed_goal_weight is None else {0: float(fixed_goal_weight)}
     start_time = time.perf_counter()
-    if method == "mce_irl":
-        try:
-            from salnet.learning.mce_irl import learn_mce_irl
-        except ModuleNotFoundError as exc:  # the module is developed separately
-            raise ModuleNotFoundError(
-                f"method 'mce_irl' needs salnet.learning.mce_irl, which is not installed ({exc})"
-            ) from exc
-        model = learn_mce_irl(
-            mdp, demo, l2=l2, fixed_reward=fixed, max_iter=max_iter, tol_grad=tol_grad,
-            tol_change=tol_change, writer=writer, progress=progress,
-        )
-    else:
-        model = learn(
-            mdp, demo, method=method, l2=l2, fixed_reward=fixed, policy_set=policy_set,
-            max_iter=max_iter, tol_grad=tol_grad, tol_change=tol_change,
-            check_separable=check_separable, seed=seed, writer=writer, progress=progress,
-        )
+    model = learn(
+        mdp, demo, method=method, l2=l2, fixed_reward=fixed,
+        **({} if method == "mce_irl" else {"policy_set": policy_set, "seed": seed,
+                                          "check_separable": check_separable}),
+        max_iter=max_iter, tol_grad=tol_grad, tol_change=tol_change, writer=writer,
+        progress=progress,
+    )
     wall = time.perf_counter() - start_time
     summary = model.summary()
     metrics: dict[str, Any] = {
         "method": method,
-        "map": str(map_name),
+        "map": str(train_map),
         "reward_weights": summary.get("reward_weights"),
         "edge_weights": summary.get("edge_weights"),
         "objective": summary.get("objective"),
@@ -235,11 +232,9 @@ def train_gridworld(
 def training_policy(
     model: LearnedModel,
     *,
-    map_name: str | Path = "train",
-    planner: str = "alpha_expansion",
-    planner_options: Mapping[str, Any] | None = None,
+    train_map: str | Path = "train",
+    planner: str | Planner = "alpha_expansion",
     plan_horizon: int = 50,
-    plan_discount: float | None = 1.0,
     slip: float = 0.05,
     expert_discount: float = 0.95,
     true_weights: Sequence[float] = gw.TRUE_WEIGHTS,
@@ -250,9 +245,9 @@ def training_policy(
         ``(layout, policy (S,), expert (S,), agreement)``, ``agreement`` the fraction of states
         where ``policy[0]`` of Algorithm 2 equals the expert's action.
     """
-    layout = resolve_map(map_name)
+    layout = resolve_map(train_map)
     mdp = gw.make_gridworld_mdp(layout, slip=slip, start="free")
-    plan = _plan(model, mdp, planner, planner_options, plan_horizon, plan_discount)
+    plan = plan_with_model(model, mdp, _planner(planner), plan_horizon)
     policy = plan.policy[0].cpu().numpy()
     expert = gw.expert_policy(
         layout, discount=expert_discount, slip=slip, true_weights=true_weights
@@ -260,11 +255,19 @@ def training_policy(
     return layout, policy, expert, float(np.mean(policy == expert))
 
 
-def _plan(model, mdp, planner, planner_options, plan_horizon, plan_discount):
-    """Algorithm 2 with the model's reward and edge weights; negative edge weights (a learned
-    preference for *disagreeing* neighbours, outside the Potts model the planners solve) are
-    clipped to 0 with a warning."""
-    pl = make_planner(planner, discount=plan_discount, **dict(planner_options or {}))
+def _planner(planner: str | Planner, options: Mapping[str, Any] | None = None,
+             discount: float | None = 1.0) -> Planner:
+    if isinstance(planner, Planner):
+        return planner
+    return make_planner(planner, discount=discount, **dict(options or {}))
+
+
+def plan_with_model(model: LearnedModel, mdp, planner: Planner, horizon: int):
+    """Algorithm 2 with the model's reward and edge weights on ``mdp``.
+
+    Negative edge weights (a learned preference for *disagreeing* neighbours, outside the Potts
+    model the planners solve) are clipped to 0 with a warning.
+    """
     with torch.no_grad():
         reward = model.reward_of(mdp).detach()
         edge_w = model.edge_weights_of(mdp).detach()
@@ -274,7 +277,7 @@ def _plan(model, mdp, planner, planner_options, plan_horizon, plan_discount):
             "need w >= 0", model.method, float(edge_w.min()),
         )
         edge_w = edge_w.clamp(min=0.0)
-    return pl.plan(mdp, reward, edge_w, plan_horizon)
+    return planner.plan(mdp, reward, edge_w, horizon)
 
 
 # ---------------------------------------------------------------------------- evaluation
@@ -307,8 +310,81 @@ class GridworldEvaluation:
     snapshots: list[PolicySnapshot] = field(default_factory=list)
 
 
-def _draw_key(seed: int, map_label: str, noise: float, draw: int) -> list[int]:
-    return [int(seed), zlib.crc32(map_label.encode()), round(noise * 1e6), int(draw)]
+@dataclass(frozen=True)
+class NoiseDraw:
+    """One noise draw of the Fig. 2 protocol: the noisy test MDP and its trial seed.
+
+    Attributes:
+        map, noise, draw: map label, level and draw index; phi2: (H, W) noisy feature;
+        layout: the map; mdp: the test MDP over the noisy features; true_reward: (P,) noise-free
+        true reward; trial_seed: seed of the trials' ``torch.Generator`` (common random numbers).
+    """
+
+    map: str
+    noise: float
+    draw: int
+    layout: gw.GridLayout
+    phi2: np.ndarray
+    mdp: Any
+    true_reward: torch.Tensor
+    trial_seed: int
+
+
+@dataclass(frozen=True)
+class DrawScore:
+    """A plan scored on one :class:`NoiseDraw`: Monte Carlo returns, exact expectation, timing,
+    the plan's first-step policy and the smallest edge weight (``inf`` without edges)."""
+
+    mean: float
+    returns: np.ndarray
+    exact: float
+    plan_seconds: float
+    first_policy: np.ndarray
+    min_edge_weight: float
+
+
+def noise_draw(
+    layout: gw.GridLayout,
+    *,
+    map_label: str,
+    noise: float,
+    draw: int,
+    seed: int = 0,
+    noise_amplitude: float = 0.2,
+    noise_mode: str = "uniform",
+    noise_pool: str = "free",
+    start: str = "free",
+    slip: float = 0.05,
+    true_weights: Sequence[float] = gw.TRUE_WEIGHTS,
+) -> NoiseDraw:
+    """Draw ``draw`` of level ``noise`` on one map, seeded from ``(seed, map, level, draw)``
+    (module docstring), exactly as :func:`evaluate_gridworld` draws it."""
+    key = [int(seed), zlib.crc32(map_label.encode()), round(noise * 1e6), int(draw)]
+    rng = np.random.default_rng(key)
+    phi2 = gw.add_noise(layout, noise, rng, amplitude=noise_amplitude, mode=noise_mode,
+                        pool=noise_pool)
+    mdp = gw.make_gridworld_mdp(layout, phi2=phi2, slip=slip, start=start)
+    r_true = gw.true_reward(layout, mdp, true_weights=true_weights)
+    trial_seed = int(np.random.SeedSequence(key).generate_state(1, np.uint64)[0] >> 1)
+    return NoiseDraw(map_label, float(noise), int(draw), layout, phi2, mdp, r_true, trial_seed)
+
+
+def score_on_draw(model: LearnedModel, nd: NoiseDraw, *, planner: Planner, plan_horizon: int = 50,
+                  trial_length: int = 50, num_trials: int = 10_000) -> DrawScore:
+    """Plans with ``model`` on the noisy MDP of ``nd`` and scores the first ``trial_length``
+    steps with the noise-free true reward: ``num_trials`` Monte Carlo trials from
+    ``nd.trial_seed`` and the exact expectation."""
+    plan = plan_with_model(model, nd.mdp, planner, plan_horizon)
+    min_w = float("inf")
+    if nd.mdp.num_edges:
+        with torch.no_grad():
+            min_w = float(model.edge_weights_of(nd.mdp).min())
+    policy = plan.policy[:trial_length]
+    gen = torch.Generator().manual_seed(nd.trial_seed)
+    sim = simulate(nd.mdp, policy, nd.true_reward, num_trials=num_trials, generator=gen)
+    exact = exact_expected_return(nd.mdp, policy, nd.true_reward)
+    return DrawScore(float(sim.mean), sim.returns.cpu().numpy(), float(exact), plan.seconds,
+                     plan.policy[0].cpu().numpy(), min_w)
 
 
 def _se(x: np.ndarray) -> float:
@@ -321,10 +397,10 @@ def evaluate_gridworld(
     maps: Sequence[str | Path] = ("test1", "test2"),
     noise_levels: Sequence[float] = tuple(round(0.1 * k, 1) for k in range(11)),
     noise_draws: int = 10,
-    amplitude: float = 0.2,
-    mode: str = "uniform",
-    pool: str = "free",
-    planner: str = "alpha_expansion",
+    noise_amplitude: float = 0.2,
+    noise_mode: str = "uniform",
+    noise_pool: str = "free",
+    planner: str | Planner = "alpha_expansion",
     planner_options: Mapping[str, Any] | None = None,
     plan_horizon: int = 50,
     plan_discount: float | None = 1.0,
@@ -346,10 +422,12 @@ def evaluate_gridworld(
         maps: test maps (shipped names or paths).
         noise_levels: fractions ``p`` in [0, 1] of noised cells.
         noise_draws: D noise maps per (map, level).
-        amplitude, mode, pool: see :func:`~salnet.envs.gridworld.add_noise`.
-        planner, planner_options: :func:`~salnet.planning.planners.make_planner` name and kwargs.
+        noise_amplitude, noise_mode, noise_pool: ``amplitude``, ``mode`` and ``pool`` of
+            :func:`~salnet.envs.gridworld.add_noise`.
+        planner: a :class:`~salnet.planning.planners.Planner`, or a
+            :func:`~salnet.planning.planners.make_planner` name built with ``planner_options``
+            and ``discount=plan_discount`` (paper: 1).
         plan_horizon: H of Algorithm 2 (paper: 50).
-        plan_discount: planning ``gamma`` (paper: 1).
         num_trials: trials per (map, level), split evenly over the draws (paper: 10^5).
         trial_length: steps per trial (paper: 50); the first ``trial_length`` steps of the plan.
         start: trial start states, ``"free"`` or ``"uniform"``.
@@ -372,25 +450,11 @@ def evaluate_gridworld(
         theta, lam = model
         model = model_from_weights(theta, lam, method=method or "weights")
     label = method or model.method
+    check_gridworld_eval(maps=maps, noise_levels=noise_levels, noise_draws=noise_draws,
+                         num_trials=num_trials, trial_length=trial_length,
+                         plan_horizon=plan_horizon)
     levels = [float(p) for p in noise_levels]
-    if not levels or any(not 0.0 <= p <= 1.0 for p in levels):
-        raise ValueError(f"noise_levels: expected a non-empty list in [0, 1], got {levels}")
-    if not maps:
-        raise ValueError("maps: expected at least one test map")
-    if noise_draws < 1:
-        raise ValueError(f"noise_draws: expected >= 1, got {noise_draws}")
-    if num_trials < noise_draws:
-        raise ValueError(
-            f"num_trials: expected at least one trial per draw, got {num_trials} trials for "
-            f"{noise_draws} draws"
-        )
-    if not 1 <= trial_length <= plan_horizon:
-        raise ValueError(
-            f"trial_length: expected 1 <= trial_length <= plan_horizon ({plan_horizon}), got "
-            f"{trial_length}"
-        )
-    if planner not in PLANNERS:
-        raise ValueError(f"planner: expected one of {sorted(PLANNERS)}, got {planner!r}")
+    pl = _planner(planner, planner_options, plan_discount)
     per_draw = num_trials // noise_draws
     figure_levels = {round(float(p), 9) for p in figure_noise_levels}
     out = GridworldEvaluation()
@@ -400,53 +464,20 @@ def evaluate_gridworld(
         layout = resolve_map(map_ref)
         name = _map_label(layout, map_ref)
         for p in levels:
-            means, exacts, plan_secs, returns = [], [], [], []
-            min_edge_weight = float("inf")
+            scores = []
             for d in range(noise_draws):
-                key = _draw_key(seed, name, p, d)
-                rng = np.random.default_rng(key)
-                phi2 = gw.add_noise(layout, p, rng, amplitude=amplitude, mode=mode, pool=pool)
-                mdp = gw.make_gridworld_mdp(layout, phi2=phi2, slip=slip, start=start)
-                plan = _plan(model, mdp, planner, planner_options, plan_horizon, plan_discount)
-                if mdp.num_edges:
-                    with torch.no_grad():
-                        min_edge_weight = min(min_edge_weight,
-                                              float(model.edge_weights_of(mdp).min()))
-                policy = plan.policy[:trial_length]
-                r_true = gw.true_reward(layout, mdp, true_weights=true_weights)
-                gen = torch.Generator().manual_seed(
-                    int(np.random.SeedSequence(key).generate_state(1, np.uint64)[0] >> 1)
-                )
-                sim = simulate(mdp, policy, r_true, num_trials=per_draw, generator=gen)
-                exact = exact_expected_return(mdp, policy, r_true)
-                means.append(sim.mean)
-                exacts.append(exact)
-                plan_secs.append(plan.seconds)
-                returns.append(sim.returns.cpu().numpy())
+                nd = noise_draw(layout, map_label=name, noise=p, draw=d, seed=seed,
+                                noise_amplitude=noise_amplitude, noise_mode=noise_mode,
+                                noise_pool=noise_pool, start=start, slip=slip,
+                                true_weights=true_weights)
+                sc = score_on_draw(model, nd, planner=pl, plan_horizon=plan_horizon,
+                                   trial_length=trial_length, num_trials=per_draw)
+                scores.append(sc)
                 if d == 0 and round(p, 9) in figure_levels:
                     out.snapshots.append(PolicySnapshot(
-                        name, p, phi2, layout.goal.copy(), plan.policy[0].cpu().numpy()))
+                        name, p, nd.phi2, layout.goal.copy(), sc.first_policy))
                 bar.update(1)
-            pooled = np.concatenate(returns)
-            rec = {
-                "method": label,
-                "map": name,
-                "noise": p,
-                "mean": float(pooled.mean()),
-                "stderr": float(pooled.std(ddof=1) / math.sqrt(len(pooled))) if len(pooled) > 1
-                else float("nan"),
-                "stderr_draws": _se(np.asarray(means)),
-                "exact": float(np.mean(exacts)),
-                "exact_stderr_draws": _se(np.asarray(exacts)),
-                "plan_seconds": float(np.mean(plan_secs)),
-                "num_trials": len(pooled),
-                "noise_draws": noise_draws,
-                # negative learned edge weights are planned as 0 (Potts planners need w >= 0)
-                "edge_weights_clipped": bool(min_edge_weight < 0),
-                # per-draw Monte Carlo means, for paired comparisons across methods (common
-                # random numbers: draw d is the same noise map and trials for every method)
-                "draw_means": [float(x) for x in means],
-            }
+            rec = draw_record(scores, method=label, map_label=name, noise=p)
             out.records.append(rec)
             logger.info("%s %s noise %.0f%%: %.4f +- %.4f (exact %.4f)", label, name,
                         100 * p, rec["mean"], rec["stderr"], rec["exact"])
@@ -459,6 +490,62 @@ def evaluate_gridworld(
                 writer.add_scalar("plan/seconds", rec["plan_seconds"], step)
     bar.close()
     return out
+
+
+def draw_record(scores: Sequence[DrawScore], *, method: str, map_label: str, noise: float
+                ) -> dict[str, Any]:
+    """The JSON record of one (map, level) from its per-draw scores (module docstring)."""
+    pooled = np.concatenate([s.returns for s in scores])
+    means = np.asarray([s.mean for s in scores])
+    exacts = np.asarray([s.exact for s in scores])
+    return {
+        "method": method,
+        "map": map_label,
+        "noise": float(noise),
+        "mean": float(pooled.mean()),
+        "stderr": float(pooled.std(ddof=1) / math.sqrt(len(pooled))) if len(pooled) > 1
+        else float("nan"),
+        "stderr_draws": _se(means),
+        "exact": float(np.mean(exacts)),
+        "exact_stderr_draws": _se(exacts),
+        "plan_seconds": float(np.mean([s.plan_seconds for s in scores])),
+        "num_trials": len(pooled),
+        "noise_draws": len(scores),
+        # negative learned edge weights are planned as 0 (Potts planners need w >= 0)
+        "edge_weights_clipped": bool(min(s.min_edge_weight for s in scores) < 0),
+        # per-draw Monte Carlo means, for paired comparisons across methods (common random
+        # numbers: draw d is the same noise map and trials for every method)
+        "draw_means": [float(x) for x in means],
+    }
+
+
+def check_gridworld_eval(*, maps: Sequence[Any], noise_levels: Sequence[float], noise_draws: int,
+                         num_trials: int, trial_length: int, plan_horizon: int,
+                         prefix: str = "") -> None:
+    """Start-up checks of the Fig. 2 protocol (every map resolves; sizes and levels valid).
+
+    Raises:
+        ValueError / FileNotFoundError: naming the setting (with ``prefix``, e.g. ``env.eval.``).
+    """
+    levels = [float(p) for p in noise_levels]
+    if not levels or any(not 0.0 <= p <= 1.0 for p in levels):
+        raise ValueError(f"{prefix}noise_levels: expected a non-empty list in [0, 1], got {levels}")
+    if not maps:
+        raise ValueError(f"{prefix}maps: expected at least one test map")
+    for m in maps:
+        resolve_map(m)
+    check_positive_int(f"{prefix}noise_draws", noise_draws)
+    check_positive_int(f"{prefix}plan_horizon", plan_horizon)
+    if check_positive_int(f"{prefix}num_trials", num_trials) < noise_draws:
+        raise ValueError(
+            f"{prefix}num_trials: expected at least one trial per draw, got {num_trials} trials "
+            f"for {noise_draws} draws"
+        )
+    if not 1 <= check_positive_int(f"{prefix}trial_length", trial_length) <= plan_horizon:
+        raise ValueError(
+            f"{prefix}trial_length: expected 1 <= trial_length <= plan_horizon ({plan_horizon}), "
+            f"got {trial_length}"
+        )
 
 
 # ---------------------------------------------------------------------------- figures
@@ -512,3 +599,187 @@ def snapshot_figure(snap: PolicySnapshot, *, method: str) -> Figure:
         snap.phi2, snap.policy, goal=snap.goal,
         title=f"{method} on {snap.map}, {100 * snap.noise:.0f}% noisy states",
     )
+
+
+# ---------------------------------------------------------------------------- plug-in
+@dataclass
+class GridworldEvalConfig:
+    """The Fig. 2(e, f) protocol (``env.eval``; keywords of :func:`evaluate_gridworld`).
+
+    Attributes:
+        maps: test maps, shipped names or paths.
+        noise_levels: fractions of noised cells in [0, 1].
+        noise_draws: independent noise maps per (map, level).
+        noise_amplitude, noise_mode, noise_pool: noised cells get ``U[0, noise_amplitude]``
+            (paper: 0.2), replacing (``uniform``) or added to (``additive``) ``phi2``; the cells
+            that may be noised: ``free`` (non-bad) or ``all``.
+        num_trials: Monte Carlo trials per (map, level), split evenly over the draws
+            (paper: 10^5).
+        trial_length: steps per trial (paper: 50); at most ``plan_horizon``.
+        plan_horizon: planning horizon H of Algorithm 2 (paper: 50).
+        start: trial start states, ``free`` (non-bad cells) or ``uniform`` (every cell).
+        figure_noise_levels: levels at which policy-arrow figures are drawn (first draw).
+    """
+
+    maps: list[str] = field(default_factory=lambda: ["test1", "test2"])
+    noise_levels: list[float] = field(
+        default_factory=lambda: [round(0.1 * k, 1) for k in range(11)]
+    )
+    noise_draws: int = 10
+    noise_amplitude: float = 0.2
+    noise_mode: str = "uniform"
+    noise_pool: str = "free"
+    num_trials: int = 100_000
+    trial_length: int = 50
+    plan_horizon: int = 50
+    start: str = "free"
+    figure_noise_levels: list[float] = field(default_factory=lambda: [0.0, 0.5, 1.0])
+
+
+@dataclass
+class GridworldConfig:
+    """The 10 x 25 slippery gridworld of sec. 4.1 (``env=gridworld``; keywords of
+    :func:`train_gridworld`).
+
+    Attributes:
+        name: ``gridworld``.
+        train_map: a shipped map name (``train``, ``test1``, ``test2``) or a path to an ASCII map.
+        slip: probability of a uniformly random move (paper: 5%).
+        expert_discount: discount of the value-iteration expert.
+        true_weights: ``(goal, bad)`` weights of the true reward (paper: 1, -20).
+        learning_discount: ``gamma`` of the training MDP (AMN / logreg force 0).
+        learning_horizon: ``None`` (discounted) or a finite horizon for learning.
+        mu0_scale: ``"states"`` (``mu0 = 1`` on each start state, the paper's) or a number, the
+            total initial mass.
+        learning_start: training start states, ``"uniform"`` (every state) or ``"free"``.
+        fixed_goal_weight: pin ``theta_1`` (goal) to this value, a normalisation; ``None`` learns
+            it (the scale is then set by ``method.l2`` when the expert is separable).
+        eval: the Fig. 2 protocol.
+    """
+
+    name: str = "gridworld"
+    train_map: str = "train"
+    slip: float = 0.05
+    expert_discount: float = 0.95
+    true_weights: list[float] = field(default_factory=lambda: list(gw.TRUE_WEIGHTS))
+    learning_discount: float = 0.95
+    learning_horizon: int | None = None
+    mu0_scale: str = "states"
+    learning_start: str = "uniform"
+    fixed_goal_weight: float | None = 1.0
+    eval: GridworldEvalConfig = field(default_factory=GridworldEvalConfig)
+
+
+class GridworldEnv(ExperimentEnv):
+    """The gridworld plug-in: learns from the expert of ``train_map``, evaluates Fig. 2."""
+
+    name = "gridworld"
+    Config = GridworldConfig
+    num_features = 2
+
+    def _train_settings(self) -> dict[str, Any]:
+        return {k: v for k, v in asdict(self.config).items() if k not in ("name", "eval")}
+
+    def validate(self, *, method: str | None = None) -> None:
+        super().validate(method=method)
+        c, e = self.config, self.config.eval
+        resolve_map(c.train_map)
+        if len(c.true_weights) != self.num_features:
+            raise ValueError(f"env.true_weights: needs {self.num_features} entries (goal, bad), "
+                             f"got {list(c.true_weights)}")
+        _mu0_scale(c.mu0_scale)
+        check_discount("env.expert_discount", c.expert_discount)
+        check_discount("env.learning_discount", c.learning_discount,
+                       allow_one=c.learning_horizon is not None)
+        if c.learning_horizon is not None:
+            check_positive_int("env.learning_horizon", c.learning_horizon)
+        if not 0.0 <= c.slip <= 1.0:
+            raise ValueError(f"env.slip: expected a probability in [0, 1], got {c.slip!r}")
+        check_choice("env.learning_start", c.learning_start, ("uniform", "free"))
+        check_gridworld_eval(maps=e.maps, noise_levels=e.noise_levels, noise_draws=e.noise_draws,
+                             num_trials=e.num_trials, trial_length=e.trial_length,
+                             plan_horizon=e.plan_horizon, prefix="env.eval.")
+        check_choice("env.eval.noise_mode", e.noise_mode, ("uniform", "additive"))
+        check_choice("env.eval.noise_pool", e.noise_pool, ("free", "all"))
+        check_choice("env.eval.start", e.start, ("free", "uniform"))
+
+    def train(self, *, method, trainer, planner, seed, out_dir, writer=None):
+        t = trainer
+        model, metrics = train_gridworld(
+            **self._train_settings(), method=method.name, l2=method.l2,
+            policy_set=method.policy_set, max_iter=t.max_iter, tol_grad=t.tol_grad,
+            tol_change=t.tol_change, check_separable=t.check_separable, seed=seed,
+            writer=writer, progress=t.progress,
+        )
+        c = self.config
+        layout, policy, expert, agreement = training_policy(
+            model, train_map=c.train_map, planner=planner, plan_horizon=c.eval.plan_horizon,
+            slip=c.slip, expert_discount=c.expert_discount, true_weights=c.true_weights,
+        )
+        metrics["train_expert_agreement"] = agreement
+        if writer is not None:
+            fig = gw.policy_arrows_figure(
+                layout, policy, title=f"{method.name} on {c.train_map} (agreement {agreement:.2f})")
+            writer.add_figure("train/policy", fig)
+            writer.add_figure("train/expert", gw.policy_arrows_figure(layout, expert,
+                                                                      title="expert"))
+            writer.add_hparams(
+                {"method": method.name, "l2": method.l2, "policy_set": method.policy_set,
+                 "fixed_goal_weight": str(c.fixed_goal_weight),
+                 "learning_discount": c.learning_discount, "seed": seed},
+                {"hparam/objective": metrics["objective"] or 0.0,
+                 "hparam/train_expert_agreement": agreement},
+                run_name=".",
+            )
+        return model, metrics
+
+    def untrained_models(self, weights) -> dict[str, Any]:
+        if weights.reward is None:
+            raise ValueError("env=gridworld: give checkpoint=PATH (a train.py checkpoint.pt) or "
+                             "weights (weights=sal_paper, or weights.reward=[1.2,-18.0] "
+                             "weights.edge=[0.28])")
+        if len(weights.reward) != self.num_features:
+            raise ValueError(f"weights.reward: needs {self.num_features} entries (goal, bad), "
+                             f"got {len(weights.reward)}: {list(weights.reward)}")
+        if len(weights.edge) > 1:
+            raise ValueError(f"weights.edge: needs 0 or 1 entries (one constant edge feature), "
+                             f"got {len(weights.edge)}: {list(weights.edge)}")
+        return {weights.method: model_from_weights(weights.reward, weights.edge,
+                                                   method=weights.method)}
+
+    def evaluate(self, models, *, planner, seed, out_dir, writer=None, progress=True):
+        out = Path(out_dir)
+        settings = asdict(self.config.eval)
+        records, summaries = [], {}
+        for label, model in models.items():
+            res = evaluate_gridworld(model, **settings, planner=planner, slip=self.config.slip,
+                                     true_weights=self.config.true_weights, method=label,
+                                     seed=seed, writer=writer, progress=progress)
+            records += res.records
+            summaries[label] = model.summary()
+            for snap in res.snapshots:
+                fig = snapshot_figure(snap, method=label)
+                save_figure(fig, out / f"policy_{label}_{snap.map}_{round(100 * snap.noise)}.png"
+                            if len(models) > 1 else
+                            out / f"policy_{snap.map}_{round(100 * snap.noise)}.png", dpi=100)
+                if writer is not None:
+                    writer.add_figure(f"eval/{snap.map}/policy", fig, round(100 * snap.noise))
+        payload = {
+            "method": next(iter(models)) if len(models) == 1 else sorted(models),
+            "weights": summaries[next(iter(models))] if len(models) == 1 else summaries,
+            "stderr_note": "stderr: pooled SE over all trials; stderr_draws: SE over noise draws",
+            "records": records,
+        }
+        write_json(out / "results.json", payload)
+        from salnet.experiments.compare import write_csv
+
+        write_csv(out / "results.csv", records)
+        curve = noise_curve_figure(records, title=None if len(models) > 1 else next(iter(models)))
+        save_figure(curve, out / "noise_curve.png", dpi=120)
+        if writer is not None:
+            writer.add_figure("eval/noise_curve", curve)
+        return {"eval_mean": {f"{r['method']}/{r['map']}@{r['noise']:g}": r["mean"]
+                              for r in records}}
+
+
+register_env(GridworldEnv)

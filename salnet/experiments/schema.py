@@ -1,24 +1,31 @@
-"""Typed configuration of the experiments: one dataclass per Hydra config group.
+"""Typed configuration of the entry points: one dataclass per Hydra config group.
 
 The dataclasses are plain (no Hydra import), so library code and tests can build them directly;
 :func:`register_configs` stores them in Hydra's ``ConfigStore`` as the schema of ``train.yaml``
-and ``evaluate.yaml``. Only the entry scripts (and tests) call it, so an unknown key or a value of
-the wrong type fails at start-up with Hydra's own message.
+and ``evaluate.yaml`` (and imports the env plug-ins, which store their own schemas), so an
+unknown key or a value of the wrong type fails at start-up with Hydra's own message. Defaults
+live here (and in the plug-ins' config dataclasses) only; the yaml files of ``conf/`` select
+options and document them.
 
 Groups (``conf/<group>/<option>.yaml``) and the field they fill:
 
-==========  =====================  ======================================================
-group       dataclass              what it holds
-==========  =====================  ======================================================
-env         :class:`EnvConfig`     training map, dynamics, expert, learning MDP; with
-                                   ``env=grasp`` the :class:`GraspEnvConfig` in ``env.grasp``
-method      :class:`MethodConfig`  Table 1 row (or MCE IRL), prior, normalisation
-planner     :class:`PlannerConfig` Algorithm 2 inference, planning horizon and discount
-trainer     :class:`TrainerConfig` L-BFGS stopping rules, separability check
-logger      :class:`LoggerConfig`  TensorBoard on / off
-eval        :class:`EvalConfig`    test maps, noise protocol, rollouts, figures
-weights     :class:`WeightsConfig` weights given directly to ``evaluate.py``
-==========  =====================  ======================================================
+==========  ======================  =====================================================
+group       dataclass               what it holds
+==========  ======================  =====================================================
+env         the plug-in's Config    training MDP, expert, demonstrations; the env's own
+                                    evaluation protocol under ``env.eval``
+                                    (:mod:`salnet.experiments.registry`)
+method      :class:`MethodConfig`   Table 1 row or MCE IRL, prior, policy set
+planner     :class:`PlannerConfig`  Algorithm 2 inference (:func:`salnet.make_planner`)
+trainer     :class:`TrainerConfig`  L-BFGS stopping rules, separability check
+logger      :class:`LoggerConfig`   TensorBoard on / off
+weights     :class:`WeightsConfig`  weights given directly to ``evaluate.py``
+==========  ======================  =====================================================
+
+Names are checked against the library at start-up (methods against
+:data:`salnet.learning.LEARNERS` and the env's ``methods``, planners against
+:data:`salnet.planning.PLANNERS`, policy sets against
+:data:`salnet.model.likelihood.POLICY_SETS`), so a new planner or policy set needs no schema edit.
 """
 
 from __future__ import annotations
@@ -27,143 +34,55 @@ from dataclasses import dataclass, field
 from typing import Any
 
 __all__ = [
-    "EnvConfig",
-    "EvalConfig",
     "EvaluateConfig",
-    "GraspEnvConfig",
     "LoggerConfig",
     "MethodConfig",
-    "NoiseConfig",
     "PlannerConfig",
+    "RunConfig",
     "TrainConfig",
     "TrainerConfig",
     "WeightsConfig",
+    "planner_options",
     "register_configs",
 ]
 
 
 @dataclass
-class GraspEnvConfig:
-    """The grasping experiment of sec. 4.2 (``env=grasp`` fills ``env.grasp``).
-
-    ``train.py env=grasp`` trains ``method`` on the training object; ``evaluate.py env=grasp``
-    runs the Fig. 4 protocol (retraining ``eval_methods`` unless ``checkpoints`` are given).
-
-    Attributes:
-        train_family: family of the single training object (``mug``, ``pitcher``, ``pot``,
-            ``bucket``).
-        train_seed: seed of the training object, its view and the demonstrated grasps.
-        n_points: candidate points per cloud (training and test).
-        n_orient: hand rolls per point (training and test).
-        k_points: Euclidean kNN over points of the structure graph (paper: 6).
-        k_orient: angular kNN over rolls (paper: 2).
-        n_demos: demonstrated successful grasps (paper: 6).
-        roll_heuristic: roll rule of ``amn`` / ``logreg``: ``fewest_collisions`` or ``pca``.
-        kernel_c: offset of the quadratic kernel of R1.
-        test_families: families of the novel test objects (Fig. 4).
-        n_test_objects: objects per test family.
-        views_per_object: clouds (camera poses) per test object.
-        eval_methods: methods ``evaluate.py`` retrains and compares when no ``checkpoints``
-            are given.
-        eval_l2: prior strength of that retraining (``train.py`` uses ``method.l2``).
-        eval_max_iter: L-BFGS iterations of that retraining (``train.py``: ``trainer.max_iter``).
-        plots: write Fig. 4 and the Table 2 pictures.
-    """
-
-    train_family: str = "mug"
-    train_seed: int = 0
-    n_points: int = 2000
-    n_orient: int = 8
-    k_points: int = 6
-    k_orient: int = 2
-    n_demos: int = 6
-    roll_heuristic: str = "fewest_collisions"
-    kernel_c: float = 1.0
-    test_families: list[str] = field(
-        default_factory=lambda: ["mug", "pitcher", "pot", "bucket"]
-    )
-    n_test_objects: int = 9
-    views_per_object: int = 3
-    eval_methods: list[str] = field(
-        default_factory=lambda: ["sal", "maxent", "amn", "logreg"]
-    )
-    eval_l2: float = 1e-2
-    eval_max_iter: int = 200
-    plots: bool = True
-
-
-@dataclass
-class EnvConfig:
-    """The training environment (``env`` group; paper sec. 4.1).
-
-    The gridworld fields below are used by ``env=gridworld`` only; ``env=grasp`` sets
-    ``name: grasp`` and fills :attr:`grasp` (the gridworld fields then keep their defaults and
-    are ignored).
-
-    Attributes:
-        name: environment family, ``"gridworld"`` (sec. 4.1) or ``"grasp"`` (sec. 4.2).
-        train_map: a shipped map name (``train``, ``test1``, ``test2``) or a path to an ASCII map.
-        slip: probability of a uniformly random move (paper: 5%).
-        expert_discount: discount of the value-iteration expert.
-        true_weights: ``(goal, bad)`` weights of the true reward (paper: 1, -20).
-        learning_discount: ``gamma`` of the training MDP (AMN / logreg force 0).
-        learning_horizon: ``None`` (discounted) or a finite horizon for learning.
-        mu0_scale: ``"states"`` (``mu0 = 1`` on each start state, the paper's) or a number, the
-            total initial mass.
-        learning_start: training start states, ``"uniform"`` (every state) or ``"free"``.
-        grasp: the grasp experiment's settings (``None`` for the gridworld).
-    """
-
-    name: str = "gridworld"
-    train_map: str = "train"
-    slip: float = 0.05
-    expert_discount: float = 0.95
-    true_weights: list[float] = field(default_factory=lambda: [1.0, -20.0])
-    learning_discount: float = 0.95
-    learning_horizon: int | None = None
-    mu0_scale: str = "states"
-    learning_start: str = "uniform"
-    grasp: GraspEnvConfig | None = None
-
-
-@dataclass
 class MethodConfig:
-    """The learner (``method`` group).
+    """The learner (``method`` group; keys are keywords of :func:`salnet.learning.learn`).
 
     Attributes:
-        name: ``sal``, ``maxent``, ``amn``, ``logreg`` (paper Table 1) or ``mce_irl``.
+        name: ``sal``, ``maxent``, ``amn``, ``logreg`` (paper Table 1) or ``mce_irl``
+            (``method=`` of :func:`salnet.learn`).
         l2: strength of the isotropic Gaussian prior.
-        fixed_goal_weight: pin ``theta_1`` (goal) to this value, a normalisation; ``None`` learns
-            it (the scale is then set by ``l2`` when the expert is separable).
-        policy_set: likelihood normaliser, ``one_state`` (the paper's), ``all`` or ``sampled``.
+        policy_set: likelihood normaliser (:data:`salnet.model.likelihood.POLICY_SETS`;
+            ``one_state`` is the paper's); unused by ``mce_irl``.
     """
 
     name: str = "sal"
     l2: float = 1e-2
-    fixed_goal_weight: float | None = 1.0
     policy_set: str = "one_state"
 
 
 @dataclass
 class PlannerConfig:
-    """Test-time planner (``planner`` group; paper Algorithm 2).
+    """Test-time planner (``planner`` group): ``make_planner(name, discount=discount, **options)``.
 
     Attributes:
-        name: ``alpha_expansion`` (the paper's), ``greedy``, ``icm`` or ``exact``.
-        horizon: planning horizon H of Algorithm 2.
+        name: a key of :data:`salnet.planning.PLANNERS` (``alpha_expansion``: the paper's).
         discount: planning ``gamma`` (paper: 1); ``None`` uses the test MDP's.
-        options: keyword arguments of the planner class (e.g. ``backend``, ``max_cycles``).
+        options: further keyword arguments of the planner class (e.g. ``backend``,
+            ``max_cycles``); their defaults are the class's.
     """
 
     name: str = "alpha_expansion"
-    horizon: int = 50
     discount: float | None = 1.0
     options: dict[str, Any] = field(default_factory=dict)
 
 
 @dataclass
 class TrainerConfig:
-    """L-BFGS settings (``trainer`` group).
+    """L-BFGS settings (``trainer`` group; keywords of :func:`salnet.learning.learn`).
 
     Attributes:
         name: ``lbfgs``.
@@ -194,56 +113,14 @@ class LoggerConfig:
 
 
 @dataclass
-class NoiseConfig:
-    """Test-time noise on ``phi2`` (:func:`salnet.envs.gridworld.add_noise`).
-
-    Attributes:
-        amplitude: noisy values ``U[0, amplitude]`` (paper: 0.2).
-        mode: ``uniform`` (replace) or ``additive``.
-        pool: cells that may be noised, ``free`` (non-bad) or ``all``.
-    """
-
-    amplitude: float = 0.2
-    mode: str = "uniform"
-    pool: str = "free"
-
-
-@dataclass
-class EvalConfig:
-    """Evaluation protocol of Fig. 2(e, f) (``eval`` group).
-
-    Attributes:
-        maps: test maps, shipped names or paths.
-        noise_levels: fractions of noised cells in [0, 1].
-        noise_draws: independent noise maps per (map, level).
-        noise: how cells are noised.
-        num_trials: Monte Carlo trials per (map, level), split evenly over the draws
-            (paper: 10^5).
-        trial_length: steps per trial (paper: 50); at most ``planner.horizon``.
-        start: trial start states, ``free`` (non-bad cells) or ``uniform`` (every cell).
-        figure_noise_levels: levels at which policy-arrow figures are drawn (first draw).
-    """
-
-    maps: list[str] = field(default_factory=lambda: ["test1", "test2"])
-    noise_levels: list[float] = field(
-        default_factory=lambda: [round(0.1 * k, 1) for k in range(11)]
-    )
-    noise_draws: int = 10
-    noise: NoiseConfig = field(default_factory=NoiseConfig)
-    num_trials: int = 100_000
-    trial_length: int = 50
-    start: str = "free"
-    figure_noise_levels: list[float] = field(default_factory=lambda: [0.0, 0.5, 1.0])
-
-
-@dataclass
 class WeightsConfig:
     """Weights given directly to ``evaluate.py`` instead of a checkpoint (``weights`` group).
 
     Attributes:
-        method: label of the curve (and whether the model has a structure term).
-        reward: ``theta`` (goal, bad), e.g. the paper's SAL ``[1.2, -18.0]``; ``None``: unused.
-        edge: ``lambda``, e.g. ``[0.28]``; empty for methods without the structure graph.
+        method: label of the curve only (``edge`` decides whether there is a structure term).
+        reward: ``theta``, one entry per reward feature (gridworld: goal, bad), e.g. the paper's
+            SAL ``[1.2, -18.0]``; ``None``: unused.
+        edge: ``lambda``, e.g. ``[0.28]``; empty: no structure term.
     """
 
     method: str = "weights"
@@ -252,63 +129,100 @@ class WeightsConfig:
 
 
 @dataclass
-class TrainConfig:
-    """Schema of ``conf/train.yaml``.
+class RunConfig:
+    """Fields shared by both entry points.
 
     Attributes:
-        seed: seeds the sampled policy set and, with ``evaluate_after``, the evaluation.
-        evaluate_after: run the evaluation in the training run directory (used by sweeps).
-        threads: torch intra-op threads. The tabular problems here are small (a 250 x 250
-            matrix-vector product per likelihood evaluation), and OpenMP threads that fight for
-            two busy cores cost far more than they give: 1 is fastest on a loaded machine.
+        env: the env plug-in's config (``env=<name>``), typed by the plug-in's dataclass.
+        seed: seeds the sampled policy set and the evaluation (common random numbers).
+        threads: BLAS / OpenMP threads of torch, numpy and scipy (threadpoolctl). The tabular
+            problems here are small and threads fighting for busy cores cost far more than they
+            give; a fixed count also keeps the numbers identical across launchers.
+        overwrite: reuse a run directory that already holds outputs (they are removed first);
+            otherwise such a directory is refused.
+        resume: in a re-run sweep, skip a job whose directory holds a finished manifest with
+            the same config hash (other jobs run again).
+        tags: free labels, stored in the manifest.
     """
 
-    env: EnvConfig = field(default_factory=EnvConfig)
-    method: MethodConfig = field(default_factory=MethodConfig)
+    env: Any = None
     planner: PlannerConfig = field(default_factory=PlannerConfig)
-    trainer: TrainerConfig = field(default_factory=TrainerConfig)
     logger: LoggerConfig = field(default_factory=LoggerConfig)
-    eval: EvalConfig = field(default_factory=EvalConfig)
     seed: int = 0
     threads: int = 1
-    evaluate_after: bool = False
+    overwrite: bool = False
+    resume: bool = False
     tags: list[str] = field(default_factory=list)
 
 
 @dataclass
-class EvaluateConfig:
+class TrainConfig(RunConfig):
+    """Schema of ``conf/train.yaml``.
+
+    Attributes:
+        evaluate_after: run the env's evaluation in the training run directory (sweeps).
+    """
+
+    method: MethodConfig = field(default_factory=MethodConfig)
+    trainer: TrainerConfig = field(default_factory=TrainerConfig)
+    evaluate_after: bool = False
+
+
+@dataclass
+class EvaluateConfig(RunConfig):
     """Schema of ``conf/evaluate.yaml``.
 
     Attributes:
-        checkpoint: a ``checkpoint.pt`` of ``train.py``; required unless ``weights.reward`` is set
-            or ``env=grasp``.
-        checkpoints: ``env=grasp`` only: ``checkpoint.pt`` files of ``train.py env=grasp`` (one
-            per method) to compare; empty retrains ``env.grasp.eval_methods`` deterministically.
-        seed: noise draws and trial randomness (common random numbers across methods).
-        threads: torch intra-op threads (see :class:`TrainConfig`).
+        checkpoint: one ``checkpoint.pt`` of ``train.py``.
+        checkpoints: several (one per method) evaluated on the same draws.
+        weights: weights instead of a checkpoint (envs with linear features).
+        progress: progress bars.
+
+    Without checkpoint and weights the env decides (the grasp env retrains its
+    ``env.eval.methods``; the gridworld refuses).
     """
 
-    checkpoint: str | None = "???"  # OmegaConf's "missing" marker
+    checkpoint: str | None = None
     checkpoints: list[str] = field(default_factory=list)
     weights: WeightsConfig = field(default_factory=WeightsConfig)
-    env: EnvConfig = field(default_factory=EnvConfig)
-    planner: PlannerConfig = field(default_factory=PlannerConfig)
-    logger: LoggerConfig = field(default_factory=LoggerConfig)
-    eval: EvalConfig = field(default_factory=EvalConfig)
-    seed: int = 0
-    threads: int = 1
     progress: bool = True
-    tags: list[str] = field(default_factory=list)
+
+
+def planner_options() -> dict[str, dict[str, Any]]:
+    """Planner name -> its keyword options with their defaults (``discount`` aside), read from
+    the classes of :data:`salnet.planning.PLANNERS`: the schema of each ``planner`` option."""
+    import inspect
+
+    from salnet.planning import PLANNERS
+
+    out = {}
+    for name, cls in PLANNERS.items():
+        params = inspect.signature(cls).parameters.values()
+        out[name] = {p.name: p.default for p in params if p.name != "discount"
+                     and p.default is not inspect.Parameter.empty
+                     and isinstance(p.default, (bool, int, float, str, type(None)))}
+    return out
 
 
 def register_configs() -> None:
-    """Stores :class:`TrainConfig` and :class:`EvaluateConfig` as ``train_schema`` /
-    ``evaluate_schema`` in Hydra's ``ConfigStore`` (the first entry of each defaults list).
+    """Imports the env plug-ins (:func:`~salnet.experiments.registry.load_plugins`) and stores
+    :class:`TrainConfig` / :class:`EvaluateConfig` as ``train_schema`` / ``evaluate_schema`` in
+    Hydra's ``ConfigStore`` (the first entry of each defaults list).
 
     Imports Hydra lazily: only the entry scripts and tests call this.
     """
     from hydra.core.config_store import ConfigStore
+    from omegaconf import OmegaConf
 
+    from salnet.experiments.registry import load_plugins
+    from salnet.experiments.runs import run_id
+
+    load_plugins()
+    if not OmegaConf.has_resolver("salnet_id"):  # ${salnet_id:} in the run directories
+        OmegaConf.register_new_resolver("salnet_id", run_id)
     cs = ConfigStore.instance()
+    for name, options in planner_options().items():  # planner/<name>_schema, from the library
+        cs.store(group="planner", name=f"{name}_schema",
+                 node=PlannerConfig(name=name, options=options))
     cs.store(name="train_schema", node=TrainConfig)
     cs.store(name="evaluate_schema", node=EvaluateConfig)

@@ -13,14 +13,17 @@ from hydra.core.global_hydra import GlobalHydra
 from hydra.errors import ConfigCompositionException
 from omegaconf import OmegaConf
 
-from salnet.envs.gridworld import make_gridworld_mdp
-from salnet.experiments.gridworld import ALL_METHODS, model_from_weights, resolve_map
+from salnet.experiments.gridworld import GridworldConfig
+from salnet.experiments.registry import ENVS
+from salnet.experiments.runner import _planner, check_config
 from salnet.experiments.schema import (
     EvaluateConfig,
     TrainConfig,
     register_configs,
 )
-from salnet.planning.planners import Planner, make_planner
+from salnet.learning import LEARNERS
+from salnet.planning import PLANNERS
+from salnet.planning.planners import Planner
 
 CONF = Path(__file__).resolve().parents[2] / "conf"
 register_configs()
@@ -48,37 +51,44 @@ def compose_evaluate(*overrides: str):
 
 
 def build(cfg: TrainConfig | EvaluateConfig) -> None:
-    """Instantiates what each group configures."""
-    env = cfg.env
-    layout = resolve_map(env.train_map)
-    mdp = make_gridworld_mdp(layout, discount=env.learning_discount, slip=env.slip,
-                             start=env.learning_start, horizon=env.learning_horizon)
-    assert mdp.num_states == layout.num_states
-    p = cfg.planner
-    assert isinstance(make_planner(p.name, discount=p.discount, **p.options), Planner)
-    assert p.horizon >= cfg.eval.trial_length
-    for m in cfg.eval.maps:
-        resolve_map(m)
-    assert all(0 <= x <= 1 for x in cfg.eval.noise_levels)
+    """Instantiates what each group configures: the start-up validation of the runner (env
+    plug-in, method, trainer, every value) and the planner, built and tried."""
+    env = check_config(cfg)
+    assert type(env) is ENVS[cfg.env.name]
+    assert isinstance(_planner(env, cfg), Planner)
     assert cfg.logger.name in ("tensorboard", "none")
     if isinstance(cfg, TrainConfig):
-        assert cfg.method.name in ALL_METHODS
-        assert cfg.trainer.max_iter >= 1
+        assert cfg.method.name in LEARNERS and cfg.trainer.max_iter >= 1
     elif cfg.weights.reward is not None:
-        model = model_from_weights(cfg.weights.reward, cfg.weights.edge)
+        (model,) = env.untrained_models(cfg.weights).values()
         assert model.theta.shape == (2,)
 
 
 @pytest.mark.parametrize(
     "group, option",
-    [(g, o) for g in ("env", "method", "planner", "trainer", "logger", "eval") for o in options(g)],
+    [(g, o) for g in ("env", "method", "planner", "trainer", "logger") for o in options(g)
+     if not (g == "env" and o == "grasp")],
 )
 def test_train_groups_compose_and_build(group, option):
     cfg = OmegaConf.to_object(compose_train(f"{group}={option}"))
     assert isinstance(cfg, TrainConfig)
-    if group != "eval":
-        assert getattr(cfg, group).name == option
+    assert getattr(cfg, group).name == option
     build(cfg)
+
+
+def test_grasp_env_composes_and_builds():
+    cfg = OmegaConf.to_object(compose_train("env=grasp", "method=amn"))
+    assert cfg.env.name == "grasp" and cfg.env.eval.methods == ["sal", "maxent", "amn", "logreg"]
+    build(cfg)
+
+
+def test_every_library_planner_has_a_schema_with_the_class_defaults():
+    for name in PLANNERS:
+        cfg = OmegaConf.to_object(compose_train(f"planner={name}_schema"))
+        assert cfg.planner.name == name
+        build(cfg)
+    cfg = OmegaConf.to_object(compose_train())
+    assert cfg.planner.options == {"backend": "pymaxflow", "max_cycles": 100}
 
 
 @pytest.mark.parametrize("option", options("weights"))
@@ -93,14 +103,14 @@ def test_weights_group(option):
 def test_train_experiments(option):
     cfg = compose_train(f"experiment={option}")
     typed = OmegaConf.to_object(cfg)
-    assert typed.evaluate_after and "fig2" in typed.tags
+    assert typed.evaluate_after and "fig2" in typed.tags and typed.env.name == "gridworld"
     build(typed)
 
 
 def test_fig2_paper_protocol_frees_the_goal_weight():
     typed = OmegaConf.to_object(compose_train("experiment=fig2_paper_protocol", "method=maxent"))
-    assert typed.method.name == "maxent" and typed.method.fixed_goal_weight is None
-    assert typed.eval.noise_draws == 1
+    assert typed.method.name == "maxent" and typed.env.fixed_goal_weight is None
+    assert typed.env.eval.noise_draws == 1
 
 
 def test_evaluate_experiment_and_paper_weights():
@@ -111,17 +121,19 @@ def test_evaluate_experiment_and_paper_weights():
     build(typed)
 
 
-def test_defaults_match_the_paper():
+def test_defaults_match_the_paper_and_live_in_the_dataclasses():
     cfg = OmegaConf.to_object(compose_train())
+    assert isinstance(cfg.env, GridworldConfig) and cfg.env == GridworldConfig()
     assert cfg.env.slip == 0.05 and cfg.env.true_weights == [1.0, -20.0]
     assert cfg.planner.name == "alpha_expansion" and cfg.planner.discount == 1.0
-    assert cfg.eval.num_trials == 100_000 and cfg.eval.trial_length == 50
-    assert cfg.eval.noise.amplitude == 0.2
-    assert np.allclose(cfg.eval.noise_levels, np.linspace(0, 1, 11))
+    assert cfg.env.eval.num_trials == 100_000 and cfg.env.eval.trial_length == 50
+    assert cfg.env.eval.plan_horizon == 50 and cfg.env.eval.noise_amplitude == 0.2
+    assert np.allclose(cfg.env.eval.noise_levels, np.linspace(0, 1, 11))
 
 
 @pytest.mark.parametrize(
-    "override", ["env.bogus=1", "method.l2x=0.1", "eval.noise.colour=red", "bogus=1"]
+    "override", ["env.bogus=1", "method.l2x=0.1", "env.eval.colour=red", "bogus=1",
+                 "method.fixed_goal_weight=1"]
 )
 def test_unknown_key_fails(override):
     with pytest.raises(ConfigCompositionException, match="not in|Could not override"):
@@ -129,7 +141,7 @@ def test_unknown_key_fails(override):
 
 
 @pytest.mark.parametrize(
-    "override", ["trainer.max_iter=abc", "method.l2=big", "eval.noise_draws=[1,2]",
+    "override", ["trainer.max_iter=abc", "method.l2=big", "env.eval.noise_draws=[1,2]",
                  "evaluate_after=maybe"]
 )
 def test_wrong_type_fails(override):
@@ -139,7 +151,8 @@ def test_wrong_type_fails(override):
 
 @pytest.mark.parametrize(
     "text, match",
-    [("name: gridworld\nbogus: 1\n", "bogus"), ("name: gridworld\nslip: very\n", "slip")],
+    [("defaults: [gridworld_schema, _self_]\nbogus: 1\n", "bogus"),
+     ("defaults: [gridworld_schema, _self_]\nslip: very\n", "slip")],
 )
 def test_bad_group_file_fails(tmp_path, text, match):
     conf = tmp_path / "conf"
@@ -150,6 +163,8 @@ def test_bad_group_file_fails(tmp_path, text, match):
         compose(config_name="train", overrides=["env=broken"])
 
 
-def test_checkpoint_is_required():
-    cfg = compose_evaluate()
-    assert OmegaConf.is_missing(cfg, "checkpoint")
+def test_gridworld_evaluation_needs_a_model():
+    cfg = OmegaConf.to_object(compose_evaluate())
+    env = check_config(cfg)
+    with pytest.raises(ValueError, match="checkpoint=PATH"):
+        env.untrained_models(cfg.weights)

@@ -26,8 +26,8 @@ from salnet.experiments import (
 from salnet.experiments.compare import compare
 
 TINY_TRAIN = ["trainer.max_iter=2", "trainer.check_separable=false", "trainer.progress=false"]
-TINY_EVAL = ["eval.noise_levels=[0.0,0.5]", "eval.noise_draws=2", "eval.num_trials=400",
-             "eval.maps=[test1]", "eval.figure_noise_levels=[0.5]"]
+TINY_EVAL = ["env.eval.noise_levels=[0.0,0.5]", "env.eval.noise_draws=2",
+             "env.eval.num_trials=400", "env.eval.maps=[test1]", "env.eval.figure_noise_levels=[0.5]"]
 
 
 def _run(*args: str, timeout: float = 120) -> subprocess.CompletedProcess:
@@ -77,7 +77,9 @@ def test_train_then_evaluate_in_process(entry, tmp_path):
 
     ecfg = compose_config("evaluate", [f"checkpoint={run / 'checkpoint.pt'}", "logger=none",
                                  "progress=false", *TINY_EVAL])
-    recs = evaluate.evaluate(evaluate.to_evaluate_config(ecfg), tmp_path / "eval")
+    summary = evaluate.evaluate(OmegaConf.to_object(ecfg), tmp_path / "eval")
+    recs = json.loads((tmp_path / "eval" / "results.json").read_text())["records"]
+    assert summary["eval_mean"] == {f"sal/test1@{p:g}": r["mean"] for p, r in zip((0, 0.5), recs)}
     # the same seed gives the same noise maps and trials: identical numbers (but for timings)
     def strip(rs):
         return [{k: v for k, v in r.items() if k != "plan_seconds"} for r in rs]
@@ -86,10 +88,11 @@ def test_train_then_evaluate_in_process(entry, tmp_path):
     assert strip(recs) == strip(_check_results(run, "sal", 2))
 
 
-def test_evaluate_rejects_no_model(entry):
+def test_evaluate_rejects_no_model(entry, tmp_path):
     _, evaluate = entry
     with pytest.raises(ValueError, match="checkpoint=PATH"):
-        evaluate.to_evaluate_config(compose_config("evaluate", []))
+        evaluate.evaluate(OmegaConf.to_object(compose_config("evaluate", [])), tmp_path / "e")
+    assert not (tmp_path / "e").exists()  # refused at start-up: no run folder
 
 
 def test_common_random_numbers_across_methods():
@@ -113,6 +116,9 @@ def test_checkpoint_errors(tmp_path):
     torch.save({"hello": 1}, tmp_path / "other.pt")
     with pytest.raises(ValueError, match="not a salnet.checkpoint"):
         load_checkpoint(tmp_path / "other.pt")
+    (tmp_path / "text.pt").write_text("hello, I am a text file\n" * 20)  # issue 10 point 5
+    with pytest.raises(ValueError, match="text.pt.*could not be read"):
+        load_checkpoint(tmp_path / "text.pt")
     model = model_from_weights([1.0, -3.0], [], method="maxent")
     save_checkpoint(tmp_path / "ok.pt", model, config={"a": 1})
     back = load_checkpoint(tmp_path / "ok.pt")

@@ -1,6 +1,7 @@
 """``env=grasp`` through Hydra: composition and validation of the grasp config, a tiny
 train.py + evaluate.py smoke run, the grasp checkpoint round trip, and agreement of the entry
-points' Fig. 4 protocol with :func:`salnet.envs.grasp.run_grasp_experiment`."""
+points' Fig. 4 protocol with :func:`salnet.experiments.grasp.run_grasp_experiment`; start-up
+validation of test objects (family names or mesh files)."""
 
 from __future__ import annotations
 
@@ -14,58 +15,91 @@ from hydra.errors import ConfigCompositionException
 from hydra_helpers import compose_config
 from omegaconf import OmegaConf
 
-from salnet.envs.grasp import GRASP_METHODS, run_grasp_experiment
 from salnet.experiments.grasp import (
-    load_grasp_checkpoint,
-    save_grasp_checkpoint,
+    GRASP_METHODS,
+    GraspConfig,
+    GraspEnv,
+    run_grasp_experiment,
     train_grasp,
     training_scene,
 )
-from salnet.experiments.schema import EvaluateConfig, GraspEnvConfig, TrainConfig
+from salnet.experiments.schema import EvaluateConfig, TrainConfig
 
-TINY = ["env=grasp", "env.grasp.n_points=150", "env.grasp.n_test_objects=1",
-        "env.grasp.views_per_object=1", "env.grasp.test_families=[mug,pot]"]
+TINY = ["env=grasp", "env.n_points=150", "env.eval.n_test_objects=1",
+        "env.eval.views_per_object=1", "env.eval.test_objects=[mug,pot]"]
 
 
 @pytest.mark.parametrize("method", GRASP_METHODS)
 def test_train_config_with_env_grasp(entry, method):
     typed = OmegaConf.to_object(compose_config("train", ["env=grasp", f"method={method}"]))
     assert isinstance(typed, TrainConfig) and typed.method.name == method
-    assert typed.env.name == "grasp" and isinstance(typed.env.grasp, GraspEnvConfig)
-    g = typed.env.grasp
+    assert typed.env.name == "grasp" and isinstance(typed.env, GraspConfig)
+    g, e = typed.env, typed.env.eval
     assert (g.train_family, g.n_points, g.n_demos, g.k_points, g.k_orient) == ("mug", 2000, 6, 6, 2)
-    assert g.test_families == ["mug", "pitcher", "pot", "bucket"]
-    assert g.n_test_objects * g.views_per_object * len(g.test_families) == 108
+    assert e.test_objects == ["mug", "pitcher", "pot", "bucket"]
+    assert e.n_test_objects * e.views_per_object * len(e.test_objects) == 108
 
 
 def test_evaluate_config_with_env_grasp_needs_no_checkpoint(entry):
-    _, evaluate = entry
-    cfg = compose_config("evaluate", ["env=grasp"])
-    typed = evaluate.to_evaluate_config(cfg)
+    typed = OmegaConf.to_object(compose_config("evaluate", ["env=grasp"]))
     assert isinstance(typed, EvaluateConfig) and typed.checkpoint is None
-    assert typed.checkpoints == [] and typed.env.grasp.eval_methods == list(GRASP_METHODS)
+    assert typed.checkpoints == [] and typed.env.eval.methods == list(GRASP_METHODS)
 
 
-def test_gridworld_env_has_no_grasp_node():
-    assert OmegaConf.to_object(compose_config("train", [])).env.grasp is None
+def test_gridworld_env_has_no_grasp_keys():
+    env = OmegaConf.to_object(compose_config("train", [])).env
+    assert not hasattr(env, "n_points") and not hasattr(env.eval, "test_objects")
 
 
-@pytest.mark.parametrize("override", ["env.grasp.bogus=1", "env.grasp.n_points=many",
-                                      "env.grasp.test_families=mug", "env.grasp.plots=maybe"])
+@pytest.mark.parametrize("override", ["env.bogus=1", "env.n_points=many", "env.train_map=x",
+                                      "env.eval.test_objects=mug", "env.eval.plots=maybe"])
 def test_bad_grasp_key_or_type_fails(override):
     with pytest.raises(ConfigCompositionException):
         compose_config("train", ["env=grasp", override])
 
 
-def test_unsupported_grasp_options_fail_clearly(entry, tmp_path):
+@pytest.mark.parametrize("override, match", [
+    ("method=mce_irl", "mce_irl.*not supported"),
+    ("env.k_orient=0", "k_orient"),
+    ("env.eval.test_objects=[mug,pitchr]", "'pitchr' is neither a known family"),
+    ("env.eval.test_objects=[/no/such/mesh.obj]", "mesh.obj' is neither"),
+    ("env.eval.methods=[sal,svm]", "env.eval.methods"),
+    ("env.train_family=cup", "env.train_family"),
+    ("env.kernel_c=nan", "env.kernel_c: expected a finite number"),
+])
+def test_bad_grasp_settings_fail_at_start_up(entry, tmp_path, override, match):
+    """Validation happens before any training: no run folder is even created."""
     train, evaluate = entry
-    cfg = OmegaConf.to_object(compose_config("train", [*TINY, "method=mce_irl", "logger=none"]))
-    with pytest.raises(ValueError, match="mce_irl.*not supported"):
-        train.train(cfg, tmp_path / "mce")
-    cfg = evaluate.to_evaluate_config(
-        compose_config("evaluate", [*TINY, "env.grasp.k_orient=0", "logger=none"]))
-    with pytest.raises(ValueError, match="k_orient"):
-        evaluate.evaluate(cfg, tmp_path / "k")
+    cfg = OmegaConf.to_object(compose_config("train", [*TINY, override, "logger=none"]))
+    with pytest.raises(ValueError, match=match):
+        train.train(cfg, tmp_path / "t")
+    if not override.startswith("method"):
+        cfg = OmegaConf.to_object(compose_config("evaluate", [*TINY, override, "logger=none"]))
+        with pytest.raises(ValueError, match=match):
+            evaluate.evaluate(cfg, tmp_path / "e")
+    assert not (tmp_path / "t").exists() and not (tmp_path / "e").exists()
+
+
+def test_mesh_file_as_test_object(entry, tmp_path):
+    """A user's mesh (here: a generated mug exported to OBJ) is a test object by path; without
+    face labels it is planned on but not scored (success unknown)."""
+    import numpy as np
+    import trimesh
+
+    from salnet.envs.grasp import make_object
+
+    obj = make_object("mug", np.random.default_rng(5))
+    path = tmp_path / "my_mug.obj"
+    trimesh.Trimesh(obj.mesh.vertices, obj.mesh.faces).export(path)
+    _, evaluate = entry
+    cfg = OmegaConf.to_object(compose_config("evaluate", [
+        *TINY, f"env.eval.test_objects=[mug,{path}]", "env.eval.methods=[logreg]",
+        "env.eval.plots=false", "logger=none", "progress=false"]))
+    evaluate.evaluate(cfg, tmp_path / "e")
+    data = json.loads((tmp_path / "e" / "results.json").read_text())
+    fams = {(r["family"], r["success"] is None) for r in data["episodes"]}
+    assert fams == {("mug", False), ("my_mug", True)}
+    assert {r["family"] for r in data["summary"]} == {"mug", "all"}
 
 
 @pytest.mark.parametrize("kernel_c", [1.0, 3.0])
@@ -74,7 +108,8 @@ def test_grasp_checkpoint_round_trip(tmp_path, kernel_c):
                                    n_demos=6)
     gm, metrics = train_grasp("sal", scene, grasps, max_iter=20, kernel_c=kernel_c)
     assert metrics["iterations"] >= 1 and metrics["objective"] is not None
-    back = load_grasp_checkpoint(save_grasp_checkpoint(tmp_path / "c.pt", gm))
+    env = GraspEnv(GraspConfig())
+    back = env.load(env.save(tmp_path / "c.pt", gm))
     assert back.method == "sal" and back.k_points == gm.k_points
     from salnet.envs.grasp import build_grasp_mdp
 
@@ -83,10 +118,16 @@ def test_grasp_checkpoint_round_trip(tmp_path, kernel_c):
         assert torch.allclose(back.model.reward_of(mdp), gm.model.reward_of(mdp))
         assert torch.allclose(back.model.edge_weights_of(mdp), gm.model.edge_weights_of(mdp))
     (tmp_path / "bad.pt").write_bytes(b"nope")
-    with pytest.raises(ValueError, match="could not be read"):
-        load_grasp_checkpoint(tmp_path / "bad.pt")
+    with pytest.raises(ValueError, match="bad.pt.*could not be read"):
+        env.load(tmp_path / "bad.pt")
     with pytest.raises(FileNotFoundError):
-        load_grasp_checkpoint(tmp_path / "missing.pt")
+        env.load(tmp_path / "missing.pt")
+    from salnet.experiments.checkpoint import save_checkpoint
+    from salnet.experiments.gridworld import model_from_weights
+
+    save_checkpoint(tmp_path / "grid.pt", model_from_weights([1.0, -2.0]), env="gridworld")
+    with pytest.raises(ValueError, match="grid.pt' was trained on env=gridworld, not env=grasp"):
+        env.load(tmp_path / "grid.pt")
 
 
 def _check_summary(run_dir: Path, methods: set[str]) -> list[dict]:
@@ -121,18 +162,19 @@ def test_train_and_evaluate_smoke(entry, tmp_path):
         assert (tmp_path / method / f"q0_{method}_train_mug.png").stat().st_size > 1000
         assert any((tmp_path / method / "tensorboard").iterdir())
     # retrain route (no checkpoint) versus the two checkpoints: the same models, the same rates
-    cfg = evaluate.to_evaluate_config(compose_config("evaluate", [
-        *TINY, "env.grasp.eval_methods=[sal,logreg]", "progress=false"]))
-    retrained = evaluate.evaluate(cfg, tmp_path / "eval")
-    assert _check_summary(tmp_path / "eval", {"sal", "logreg"}) == retrained
-    cfg = evaluate.to_evaluate_config(compose_config("evaluate", [
+    cfg = OmegaConf.to_object(compose_config("evaluate", [
+        *TINY, "env.eval.methods=[sal,logreg]", "progress=false"]))
+    evaluate.evaluate(cfg, tmp_path / "eval")
+    retrained = _check_summary(tmp_path / "eval", {"sal", "logreg"})
+    cfg = OmegaConf.to_object(compose_config("evaluate", [
         *TINY, "progress=false", "logger=none",
         f"checkpoints=[{tmp_path / 'sal' / 'checkpoint.pt'},{tmp_path / 'logreg' / 'checkpoint.pt'}]"]))
-    loaded = evaluate.evaluate(cfg, tmp_path / "eval_ckpt")
+    evaluate.evaluate(cfg, tmp_path / "eval_ckpt")
+    loaded = json.loads((tmp_path / "eval_ckpt" / "results.json").read_text())["summary"]
     key = [(r["method"], r["family"], r["successes"]) for r in retrained]
     assert [(r["method"], r["family"], r["successes"]) for r in loaded] == key
     # the same protocol as the library's one-call experiment
-    ref = run_grasp_experiment(test_families=("mug", "pot"), n_test_objects=1, views_per_object=1,
+    ref = run_grasp_experiment(test_objects=("mug", "pot"), n_test_objects=1, views_per_object=1,
                                methods=("sal", "logreg"), n_points=150, out_dir=tmp_path / "ref",
                                progress=False, plots=False)
     assert [(r["method"], r["family"], r["successes"]) for r in ref["summary"]] == key

@@ -5,25 +5,13 @@ cloud by ray casting (:mod:`sensor`) -> per-point normals and scatter-matrix eig
 the R1 features (:mod:`features`) -> simplified Barrett hand collision bits, the R2
 features (:mod:`hand`) -> ground-truth grasp success (:mod:`truth`), bundled by
 :func:`make_scene` (:mod:`scene`); the three-step grasp MDP of Fig. 3 and the label MDP of the
-classification baselines (:mod:`mdp`); training, testing, Table 2 and Fig. 4 (:mod:`experiment`).
+classification baselines (:mod:`mdp`). Simulation only: nothing here learns or plans; training,
+the Fig. 4 protocol and Table 2 live in :mod:`salnet.experiments.grasp`.
 
 Units are metres and radians; all randomness comes from an explicit
 ``np.random.Generator``.
 """
 
-from salnet.envs.grasp.experiment import (
-    GRASP_METHODS,
-    GraspModel,
-    evaluate_scene,
-    plot_fig4,
-    plot_q0,
-    roll_heuristic,
-    run_grasp_experiment,
-    stage_reward_model,
-    summarise,
-    train_grasp_method,
-    wilson_interval,
-)
 from salnet.envs.grasp.features import eigen_features, estimate_normals, local_pca
 from salnet.envs.grasp.hand import (
     HandGeometry,
@@ -47,9 +35,7 @@ from salnet.envs.grasp.truth import grasp_success, nearest_handle
 
 __all__ = [
     "FAMILIES",
-    "GRASP_METHODS",
     "GraspMDP",
-    "GraspModel",
     "GraspObject",
     "GraspScene",
     "HandGeometry",
@@ -61,7 +47,6 @@ __all__ = [
     "collision_bits",
     "eigen_features",
     "estimate_normals",
-    "evaluate_scene",
     "finger_trajectories",
     "grasp_demonstrations",
     "grasp_success",
@@ -70,16 +55,8 @@ __all__ = [
     "make_object",
     "make_scene",
     "nearest_handle",
-    "plot_fig4",
-    "plot_q0",
     "render_point_cloud",
     "roll_angles",
-    "roll_heuristic",
-    "run_grasp_experiment",
     "select_demo_grasps",
-    "stage_reward_model",
     "subsample",
-    "summarise",
-    "train_grasp_method",
-    "wilson_interval",
 ]

@@ -7,7 +7,10 @@ import json
 import numpy as np
 import pytest
 
-from salnet.envs.grasp.experiment import (
+from salnet.envs.grasp.mdp import select_demo_grasps
+from salnet.envs.grasp.scene import make_scene
+from salnet.envs.grasp.truth import grasp_success
+from salnet.experiments.grasp import (
     GRASP_METHODS,
     evaluate_scene,
     paired_comparisons,
@@ -17,9 +20,6 @@ from salnet.envs.grasp.experiment import (
     train_grasp_method,
     wilson_interval,
 )
-from salnet.envs.grasp.mdp import select_demo_grasps
-from salnet.envs.grasp.scene import make_scene
-from salnet.envs.grasp.truth import grasp_success
 
 
 def test_wilson_interval_known_values():
@@ -96,7 +96,7 @@ def test_bad_method_and_counts(small, tmp_path):
 
 def test_end_to_end_small_run_is_reproducible(tmp_path):
     """Timing lives in bench/bench_grasp_episode.py, not here (CI machines may be loaded)."""
-    kw = {"train_family": "mug", "train_seed": 1, "test_families": ["mug", "bucket"],
+    kw = {"train_family": "mug", "train_seed": 1, "test_objects": ["mug", "bucket"],
               "n_test_objects": 1, "views_per_object": 1, "methods": list(GRASP_METHODS), "l2": 1e-2,
               "seed": 3, "progress": False, "n_points": 150, "plots": True, "max_iter": 15}
     res = run_grasp_experiment(out_dir=tmp_path / "a", **kw)
@@ -117,7 +117,7 @@ def test_end_to_end_small_run_is_reproducible(tmp_path):
 
 @pytest.mark.slow
 def test_medium_run(tmp_path):
-    res = run_grasp_experiment(test_families=["mug", "pot"], n_test_objects=3,
+    res = run_grasp_experiment(test_objects=["mug", "pot"], n_test_objects=3,
                                views_per_object=2, out_dir=tmp_path, progress=False,
                                n_points=400, plots=False)
     assert all(r["n"] == 6 for r in res["summary"] if r["family"] != "all")

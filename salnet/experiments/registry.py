@@ -1,0 +1,198 @@
+"""The registry of experiment environments (plug-ins) behind ``train.py`` / ``evaluate.py``.
+
+An environment plug-in is one class deriving from :class:`ExperimentEnv` plus its config
+dataclass (``Config``, with the env's own evaluation settings under ``eval``), registered by
+name with :func:`register_env`. The entry points compose ``env=<name>``, look the class up here
+and call only the methods below, so they have no env-specific branch and a new environment
+touches no core file:
+
+* :meth:`ExperimentEnv.validate`: every setting checked at start-up (before any training);
+* :meth:`ExperimentEnv.make_planner`: the planner of the ``planner`` group, built before training;
+* :meth:`ExperimentEnv.train`: builds the training MDP and the demonstrations, learns;
+* :meth:`ExperimentEnv.evaluate`: evaluates trained models with the planner, writes its files;
+* :meth:`ExperimentEnv.save` / :meth:`ExperimentEnv.load`: the one checkpoint format
+  (:mod:`salnet.experiments.checkpoint`).
+
+Why a small registry and not Hydra ``_target_`` instantiation: the config schema of an env must
+be in Hydra's ``ConfigStore`` *before* composition (so a typo in ``env.*`` fails at start-up),
+which needs the plug-in's module imported anyway; a name -> class table is then the simplest
+lookup, keeps library code free of Hydra, and lets a test register a toy env in two lines.
+
+Where plug-ins come from (:func:`load_plugins`): the built-in modules in :data:`BUILTIN`, every
+module named in the ``SALNET_PLUGINS`` environment variable (comma-separated) and every Python
+entry point of the group ``salnet.envs``.
+"""
+
+from __future__ import annotations
+
+import importlib
+import os
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, ClassVar
+
+from salnet.learning.options import LEARNERS, check_choice
+
+__all__ = [
+    "BUILTIN",
+    "ENVS",
+    "ExperimentEnv",
+    "get_env",
+    "load_plugins",
+    "register_env",
+]
+
+#: modules of the environments shipped with salnet (imported by :func:`load_plugins`).
+BUILTIN: tuple[str, ...] = ("salnet.experiments.gridworld", "salnet.experiments.grasp")
+
+#: name -> plug-in class.
+ENVS: dict[str, type[ExperimentEnv]] = {}
+
+
+@dataclass
+class EnvConfigBase:
+    """Fields every env config has (its plug-in name)."""
+
+    name: str = "???"
+
+
+class ExperimentEnv:
+    """Base class of an environment plug-in (see the module docstring).
+
+    Class attributes:
+        name: the ``env=<name>`` option.
+        Config: the env's config dataclass (a ``name`` field and an ``eval`` sub-config).
+        methods: the learners this env supports (default: every one of
+            :data:`salnet.learning.LEARNERS`).
+        trains_untrained_models: whether :meth:`untrained_models` trains (then it runs inside
+            the run, after the start-up checks); otherwise it is called at start-up.
+
+    The constructor takes an instance of ``Config``; library code never sees a ``DictConfig``.
+    """
+
+    name: ClassVar[str] = ""
+    Config: ClassVar[type] = EnvConfigBase
+    methods: ClassVar[tuple[str, ...]] = LEARNERS
+    trains_untrained_models: ClassVar[bool] = False
+
+    def __init__(self, config: Any) -> None:
+        if not isinstance(config, self.Config):
+            raise TypeError(f"{type(self).__name__}: expected a {self.Config.__name__}, got "
+                            f"{type(config).__name__}")
+        self.config = config
+
+    # -- start-up ------------------------------------------------------------------------------
+    def validate(self, *, method: str | None = None) -> None:
+        """Checks every env setting (and ``method`` if given) before any learning starts.
+
+        Raises:
+            ValueError: naming the setting (``env.<key>`` / ``method.name``).
+        """
+        if method is not None:
+            check_choice(f"method.name (env={self.name})", method, self.methods)
+
+    def make_planner(self, planner: Any):
+        """The planner of the ``planner`` group (:class:`~salnet.experiments.schema.PlannerConfig`),
+        built with :func:`~salnet.planning.planners.make_planner` (bad options fail here)."""
+        from salnet.planning.planners import make_planner
+
+        return make_planner(planner.name, discount=planner.discount, **dict(planner.options))
+
+    # -- work ----------------------------------------------------------------------------------
+    def train(self, *, method: Any, trainer: Any, planner: Any, seed: int, out_dir: Path,
+              writer: Any = None) -> tuple[Any, dict[str, Any]]:
+        """Learns ``method`` (a :class:`~salnet.experiments.schema.MethodConfig`) with the
+        ``trainer`` settings; returns ``(model, JSON-friendly metrics)``. May write extra files
+        (figures) into ``out_dir``."""
+        raise NotImplementedError
+
+    def untrained_models(self, weights: Any) -> dict[str, Any]:
+        """Models for ``evaluate.py`` without a checkpoint (e.g. from ``weights.reward``).
+
+        Raises:
+            ValueError: if this env needs a checkpoint.
+        """
+        raise ValueError(f"env={self.name}: give checkpoint=PATH (a train.py checkpoint.pt)")
+
+    def evaluate(self, models: Mapping[str, Any], *, planner: Any, seed: int, out_dir: Path,
+                 writer: Any = None, progress: bool = True) -> dict[str, Any]:
+        """Evaluates every model with ``planner``, writes the result files into ``out_dir``
+        (``results.json`` at least) and returns a JSON-friendly summary."""
+        raise NotImplementedError
+
+    # -- checkpoints ---------------------------------------------------------------------------
+    def save(self, path: Path, model: Any, *, config: Mapping[str, Any] | None = None) -> Path:
+        """Writes ``model`` in the one checkpoint format (default: a
+        :class:`~salnet.learning.LearnedModel` without extras)."""
+        from salnet.experiments.checkpoint import save_checkpoint
+
+        return save_checkpoint(path, model, env=self.name, config=config)
+
+    def load(self, path: str | Path) -> Any:
+        """Reads a checkpoint written by :meth:`save` (ValueError naming the file otherwise)."""
+        from salnet.experiments.checkpoint import load_checkpoint
+
+        return load_checkpoint(path, env=self.name)
+
+    @staticmethod
+    def model_method(model: Any) -> str:
+        """The method label of a model (its ``method`` attribute)."""
+        return str(model.method)
+
+
+def register_env(cls: type[ExperimentEnv] | None = None, *, store_config: bool = False):
+    """Registers an :class:`ExperimentEnv` subclass under ``cls.name`` (usable as a decorator).
+
+    Its ``Config`` is stored in Hydra's ``ConfigStore`` (when Hydra is installed) as
+    ``env/<name>_schema``, the schema its ``conf/env/<name>.yaml`` extends
+    (``defaults: [<name>_schema, _self_]``). With ``store_config=True`` it is also stored as the
+    option ``env/<name>`` itself, for plug-ins without a yaml file (e.g. a test's toy env).
+
+    Raises:
+        TypeError / ValueError: for a non-plug-in class or a missing name.
+    """
+
+    def _register(c: type[ExperimentEnv]) -> type[ExperimentEnv]:
+        if not (isinstance(c, type) and issubclass(c, ExperimentEnv)):
+            raise TypeError(f"register_env: expected an ExperimentEnv subclass, got {c!r}")
+        if not c.name:
+            raise ValueError(f"register_env: {c.__name__}.name is empty")
+        ENVS[c.name] = c
+        try:
+            from hydra.core.config_store import ConfigStore
+        except ModuleNotFoundError:  # library use without Hydra
+            return c
+        cs = ConfigStore.instance()
+        cs.store(group="env", name=f"{c.name}_schema", node=c.Config(name=c.name))
+        if store_config:
+            cs.store(group="env", name=c.name, node=c.Config(name=c.name))
+        return c
+
+    return _register if cls is None else _register(cls)
+
+
+def load_plugins() -> None:
+    """Imports :data:`BUILTIN`, the modules in ``$SALNET_PLUGINS`` and the ``salnet.envs`` entry
+    points (each registers its env on import)."""
+    names = [*BUILTIN, *(m.strip() for m in os.environ.get("SALNET_PLUGINS", "").split(",")
+                         if m.strip())]
+    for name in names:
+        importlib.import_module(name)
+    from importlib.metadata import entry_points
+
+    for ep in entry_points(group="salnet.envs"):
+        ep.load()
+
+
+def get_env(config: Any) -> ExperimentEnv:
+    """The plug-in instance for an env config (looked up by ``config.name``).
+
+    Raises:
+        ValueError: for an unregistered name (listing the registered ones).
+    """
+    name = getattr(config, "name", None)
+    if name not in ENVS:
+        raise ValueError(f"env.name: expected one of {sorted(ENVS)} (registered env plug-ins), "
+                         f"got {name!r}")
+    return ENVS[name](config)

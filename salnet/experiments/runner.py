@@ -1,0 +1,225 @@
+"""What ``train.py`` and ``evaluate.py`` do, on typed configs (no Hydra, no ``DictConfig``).
+
+:func:`run_train` and :func:`run_evaluate` are the same for every env: look the env plug-in up
+(:mod:`salnet.experiments.registry`), validate *everything* at start-up (config values, env
+settings, method, planner built with ``make_planner``, checkpoints readable), then train /
+evaluate through the plug-in, writing every output atomically and the manifest last
+(:mod:`salnet.experiments.runs`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+import math
+import time
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+from salnet.experiments.registry import ExperimentEnv, get_env
+from salnet.experiments.runs import (
+    Manifest,
+    config_hash,
+    finished_with_hash,
+    pinned_threads,
+    prepare_run_dir,
+    read_manifest,
+    sigterm_as_exception,
+    write_json,
+)
+from salnet.experiments.schema import EvaluateConfig, LoggerConfig, RunConfig, TrainConfig
+from salnet.learning.options import check_choice, check_l2, check_positive_int
+
+logger = logging.getLogger(__name__)
+
+__all__ = ["check_config", "make_writer", "run_evaluate", "run_train"]
+
+
+def make_writer(cfg: LoggerConfig, output_dir: Path):
+    """A SummaryWriter in ``output_dir / cfg.subdir`` (``None`` for ``logger=none``)."""
+    check_choice("logger.name", cfg.name, ("tensorboard", "none"))
+    if cfg.name == "none":
+        return None
+    from torch.utils.tensorboard import SummaryWriter
+
+    return SummaryWriter(log_dir=str(Path(output_dir) / cfg.subdir))
+
+
+def _walk(obj: Any, prefix: str = ""):
+    if dataclasses.is_dataclass(obj):
+        for f in dataclasses.fields(obj):
+            yield from _walk(getattr(obj, f.name), f"{prefix}{f.name}.")
+    elif isinstance(obj, Mapping):
+        for k, v in obj.items():
+            yield from _walk(v, f"{prefix}{k}.")
+    elif isinstance(obj, (list, tuple)):
+        for i, v in enumerate(obj):
+            yield from _walk(v, f"{prefix[:-1]}[{i}].")
+    else:
+        yield prefix[:-1], obj
+
+
+def check_config(cfg: RunConfig) -> ExperimentEnv:
+    """Start-up validation of a whole run config; returns the env plug-in.
+
+    Every number must be finite (the message names its key), counts positive, the method
+    supported by the env and the planner constructible; then the env checks its own settings.
+
+    Raises:
+        ValueError: naming the first bad setting.
+    """
+    for key, value in _walk(cfg):
+        if isinstance(value, float) and not math.isfinite(value):
+            raise ValueError(f"{key}: expected a finite number, got {value!r}")
+    check_positive_int("threads", cfg.threads)
+    env = get_env(cfg.env)
+    method = None
+    if isinstance(cfg, TrainConfig):
+        from salnet.learning.options import OptimizerOptions
+        from salnet.model.likelihood import POLICY_SETS
+
+        method = cfg.method.name
+        check_l2(cfg.method.l2, "method.l2")
+        check_choice("method.policy_set", cfg.method.policy_set, POLICY_SETS)
+        check_choice("trainer.name", cfg.trainer.name, ("lbfgs",))
+        t = cfg.trainer
+        try:
+            OptimizerOptions(max_iter=t.max_iter, tol_grad=t.tol_grad, tol_change=t.tol_change)
+        except ValueError as exc:
+            raise ValueError(f"trainer.{exc}") from None
+    env.validate(method=method)
+    return env
+
+
+def _planner(env: ExperimentEnv, cfg: RunConfig):
+    """The env's planner, built and tried on a 2-state MDP so that options the constructor
+    accepts but planning refuses (e.g. an unknown backend) fail at start-up."""
+    import numpy as np
+
+    from salnet.model.mdp import StructuredMDP
+
+    try:
+        planner = env.make_planner(cfg.planner)
+        T = np.full((2, 2, 2), 0.5)
+        tiny = StructuredMDP(T, np.eye(2)[None].repeat(2, 0), [[0, 1]], [0.5, 0.5], 0.9)
+        planner.plan(tiny, np.array([0.0, 1.0, 1.0, 0.0]), np.array([0.5]), 2)
+        return planner
+    except (ValueError, TypeError, KeyError) as exc:
+        raise ValueError(f"planner (planner.name={cfg.planner.name!r}, planner.options="
+                         f"{dict(cfg.planner.options)}): {exc}") from None
+
+
+def _divergence_hint(cfg: TrainConfig) -> str:
+    """The settings most likely responsible for a diverged fit (extreme magnitudes first)."""
+    suspects = [(k, v) for k, v in _walk(cfg) if isinstance(v, (int, float))
+                and not isinstance(v, bool) and (abs(v) > 1e6 or 0 < abs(v) < 1e-9)
+                and not k.startswith(("trainer.tol", "seed", "env.eval."))]
+    if suspects:
+        return ", ".join(f"{k}={v!r}" for k, v in suspects)
+    return f"method.l2={cfg.method.l2!r} (try a larger prior) or trainer.max_iter"
+
+
+def _skip(cfg: RunConfig, out: Path, digest: str) -> dict[str, Any] | None:
+    if cfg.resume and finished_with_hash(out, digest):
+        logger.info("resume=true: %s is finished with the same config hash, skipped", out)
+        return dict((read_manifest(out) or {}).get("summary") or {})
+    return None
+
+
+def _run(kind: str, cfg: RunConfig, output_dir: str | Path, body) -> dict[str, Any]:
+    out = Path(output_dir)
+    config = dataclasses.asdict(cfg)
+    digest = config_hash(config)
+    skipped = _skip(cfg, out, digest)
+    if skipped is not None:
+        return skipped
+    env = check_config(cfg)
+    planner = _planner(env, cfg)
+    prepare_run_dir(out, overwrite=cfg.overwrite or cfg.resume)
+    manifest = Manifest(kind=kind, config_hash=digest)
+    manifest.write(out)
+    writer = None
+    try:
+        with sigterm_as_exception(), pinned_threads(cfg.threads):
+            writer = make_writer(cfg.logger, out)
+            if writer is not None:
+                from omegaconf import OmegaConf
+
+                writer.add_text("config", "```\n" + OmegaConf.to_yaml(config) + "\n```")
+            summary = body(env, planner, out, writer, config)
+    except BaseException as exc:
+        manifest.fail(out, exc)
+        raise
+    finally:
+        if writer is not None:
+            writer.close()
+    manifest.finish(out, summary=summary)
+    logger.info("%s outputs: %s", kind, out.resolve())
+    return summary
+
+
+def run_train(cfg: TrainConfig, output_dir: str | Path) -> dict[str, Any]:
+    """Validates, trains, saves ``checkpoint.pt`` and ``metrics.json`` into ``output_dir`` (and
+    evaluates there with ``evaluate_after``); returns the metrics."""
+
+    def body(env, planner, out, writer, config):
+        t0 = time.perf_counter()
+        try:
+            model, metrics = env.train(method=cfg.method, trainer=cfg.trainer, planner=planner,
+                                       seed=cfg.seed, out_dir=out, writer=writer)
+        except (ValueError, RuntimeError) as exc:
+            text = str(exc)
+            if "nan" in text.lower() or "inf" in text.lower() or "finite" in text.lower():
+                raise ValueError(f"training diverged ({text}); likely setting: "
+                                 f"{_divergence_hint(cfg)}") from exc
+            raise
+        _check_finite_model(model, cfg)
+        metrics["run_seconds"] = time.perf_counter() - t0
+        env.save(out / "checkpoint.pt", model, config=config)
+        if cfg.evaluate_after:
+            metrics.update(env.evaluate({cfg.method.name: model}, planner=planner, seed=cfg.seed,
+                                        out_dir=out, writer=writer,
+                                        progress=cfg.trainer.progress))
+        write_json(out / "metrics.json", metrics)
+        logger.info("metrics: %s", metrics)
+        return metrics
+
+    return _run("train", cfg, output_dir, body)
+
+
+def _check_finite_model(model: Any, cfg: TrainConfig) -> None:
+    import torch
+
+    inner = getattr(model, "model", model)  # grasp models wrap a LearnedModel
+    params = list(inner.parameters()) if hasattr(inner, "parameters") else []
+    if any(not bool(torch.isfinite(p).all()) for p in params):
+        raise ValueError(f"training diverged (non-finite weights); likely setting: "
+                         f"{_divergence_hint(cfg)}")
+
+
+def run_evaluate(cfg: EvaluateConfig, output_dir: str | Path) -> dict[str, Any]:
+    """Validates, loads ``checkpoint`` / ``checkpoints`` (or the env's untrained models, e.g.
+    ``weights.reward``), evaluates them with the env's protocol into ``output_dir``."""
+    paths = [*cfg.checkpoints, *([cfg.checkpoint] if cfg.checkpoint else [])]
+    if paths and cfg.weights.reward is not None:
+        raise ValueError("give either checkpoint(s) or weights.reward=[...], not both")
+    env = check_config(cfg)
+    models: dict[str, Any] = {}
+    for path in paths:  # readable and of this env, before any work
+        model = env.load(path)
+        label = env.model_method(model)
+        if label in models:
+            raise ValueError(f"checkpoints: two checkpoints of method {label!r} ({path})")
+        models[label] = model
+
+    def body(env, planner, out, writer, config):
+        todo = models or env.untrained_models(cfg.weights)
+        summary = env.evaluate(todo, planner=planner, seed=cfg.seed, out_dir=out, writer=writer,
+                               progress=cfg.progress)
+        write_json(out / "evaluation.json", {"models": sorted(todo), **summary})
+        return summary
+
+    if not models and not env.trains_untrained_models:
+        models = env.untrained_models(cfg.weights)  # e.g. wrong-length weights fail here
+    return _run("evaluate", cfg, output_dir, body)
