@@ -1,14 +1,21 @@
 """Aggregates evaluation results of several methods into one plot and one table (Fig. 2(e, f)).
 
-``python -m salnet.experiments.compare DIR [DIR ...] [--out OUT]`` finds every ``results.json``
-under the given folders (e.g. the multirun folder of ``python train.py -m experiment=fig2``),
-and writes to ``OUT`` (default: the first folder):
+``python -m salnet.experiments.compare DIR [DIR ...] [--out OUT] [--allow-incomplete]`` finds
+every job folder under the given folders (e.g. the multirun folder of
+``python train.py -m experiment=fig2``) and writes to ``OUT`` (default: the first folder):
 
 * ``comparison.png``: one axes per test map, one line per method, error bars as in
   :func:`salnet.experiments.gridworld.error_bar`;
 * ``comparison.csv``: one row per (method, map, noise) with every statistic;
 * ``comparison.md``: a markdown table, rows noise levels, columns map x method,
   ``mean ± error bar``, followed by the paired differences of :func:`paired_differences`.
+
+It refuses (``ValueError`` listing every problem) to build tables from a sweep that is not
+whole: a job folder (one with Hydra's ``.hydra/``, a ``manifest.json`` or a ``results.json``)
+without a finished manifest or without ``results.json`` (missing / interrupted job), two jobs
+giving the same (method, map, noise) cell (duplicated or mixed runs), and any unreadable
+``results.json`` / ``manifest.json`` (named). ``--allow-incomplete`` turns the refusal into a
+loud warning and uses the complete, unique jobs only.
 """
 
 from __future__ import annotations
@@ -22,6 +29,7 @@ from pathlib import Path
 from typing import Any
 
 from salnet.experiments.gridworld import error_bar, noise_curve_figure
+from salnet.experiments.runs import atomic_path, save_figure, write_text
 
 logger = logging.getLogger(__name__)
 
@@ -36,32 +44,81 @@ CSV_FIELDS = (
 )
 
 
-def collect_results(folders: Iterable[str | Path]) -> list[dict[str, Any]]:
-    """All records of every ``results.json`` under ``folders`` (recursively), in path order.
+def _job_folders(folder: Path) -> list[Path]:
+    if folder.is_file():
+        return [folder.parent]
+    marks = {p.parent for name in ("results.json", "manifest.json")
+             for p in folder.rglob(name)}
+    marks |= {p.parent for p in folder.rglob(".hydra") if p.is_dir()}
+    return sorted(marks)
+
+
+def collect_results(folders: Iterable[str | Path], *, allow_incomplete: bool = False
+                    ) -> list[dict[str, Any]]:
+    """All records of every complete job under ``folders`` (recursively), in path order.
 
     Raises:
-        FileNotFoundError: if a folder does not exist or none holds a ``results.json``.
+        FileNotFoundError: if a folder does not exist or none holds a job.
+        ValueError: listing missing / incomplete / duplicated jobs and unreadable files (unless
+            ``allow_incomplete``, which logs them as a warning and skips those jobs).
     """
-    records: list[dict[str, Any]] = []
-    files: list[Path] = []
+    from salnet.experiments.runs import read_manifest
+
+    folders = [Path(f) for f in folders]
+    jobs: list[Path] = []
     for folder in folders:
-        folder = Path(folder)
         if not folder.exists():
             raise FileNotFoundError(f"compare: no such folder {str(folder)!r}")
-        files += sorted(folder.rglob("results.json")) if folder.is_dir() else [folder]
-    if not files:
-        raise FileNotFoundError(f"compare: no results.json under {[str(f) for f in folders]}")
-    for f in files:
-        data = json.loads(f.read_text())
-        records += data["records"] if isinstance(data, dict) else data
-        logger.info("compare: read %s", f)
+        jobs += _job_folders(folder)
+    if not jobs:
+        raise FileNotFoundError(f"compare: no job folders (results.json) under "
+                                f"{[str(f) for f in folders]}")
+    problems: list[str] = []
+    records: list[dict[str, Any]] = []
+    owner: dict[tuple, Path] = {}
+    for job in jobs:
+        try:
+            manifest = read_manifest(job)
+        except ValueError as exc:
+            problems.append(f"unreadable: {exc}")
+            continue
+        result = job / "results.json"
+        if not result.is_file():
+            problems.append(f"missing: {job} has no results.json (interrupted or failed job)")
+            continue
+        if manifest is not None and manifest.get("status") != "finished":
+            problems.append(f"incomplete: {job} (manifest status {manifest.get('status')!r})")
+            continue
+        try:
+            data = json.loads(result.read_text())
+            recs = data["records"] if isinstance(data, dict) else data
+            keys = [(r["method"], r["map"], r["noise"]) for r in recs]
+        except (json.JSONDecodeError, UnicodeDecodeError, KeyError, TypeError) as exc:
+            problems.append(f"unreadable: {result} ({type(exc).__name__}: {exc})")
+            continue
+        clash = sorted({str(owner[k]) for k in keys if k in owner})
+        if clash:
+            problems.append(f"duplicated: {job} repeats cells of {clash} (same method, map and "
+                            "noise level; pass one run per method)")
+            continue
+        owner.update(dict.fromkeys(keys, job))
+        records += recs
+        logger.info("compare: read %s", result)
+    if problems:
+        text = "compare: the sweep is not whole:\n  " + "\n  ".join(problems)
+        if not allow_incomplete:
+            raise ValueError(text + "\n(re-run the missing jobs, e.g. with resume=true, or pass "
+                             "--allow-incomplete to compare the complete ones only)")
+        logger.warning("%s\nusing the %d complete jobs only", text, len({*owner.values()}))
+    if not records:
+        raise ValueError("compare: no complete job to compare")
     return records
 
 
 def write_csv(path: str | Path, records: Sequence[dict[str, Any]]) -> Path:
     """Writes records with :data:`CSV_FIELDS` columns (missing values left empty)."""
     path = Path(path)
-    with path.open("w", newline="") as fh:
+    with atomic_path(path) as tmp, tmp.open("w", newline="") as fh:
         w = csv.DictWriter(fh, fieldnames=CSV_FIELDS, extrasaction="ignore")
         w.writeheader()
         for r in records:
@@ -141,9 +198,14 @@ def paired_table(diffs: Sequence[dict[str, Any]], *, high_noise: float = 0.6) ->
     return "\n".join(lines) + "\n"
 
 
-def compare(folders: Sequence[str | Path], out: str | Path | None = None) -> dict[str, Path]:
-    """Writes ``comparison.{png,csv,md}`` for the results under ``folders``; returns the paths."""
-    records = collect_results(folders)
+def compare(folders: Sequence[str | Path], out: str | Path | None = None, *,
+            allow_incomplete: bool = False) -> dict[str, Path]:
+    """Writes ``comparison.{png,csv,md}`` for the results under ``folders``; returns the paths.
+
+    Raises:
+        ValueError: for a sweep that is not whole (see :func:`collect_results`).
+    """
+    records = collect_results(folders, allow_incomplete=allow_incomplete)
     out_dir = Path(out if out is not None else folders[0])
     if out_dir.is_file():
         out_dir = out_dir.parent
@@ -153,10 +215,10 @@ def compare(folders: Sequence[str | Path], out: str | Path | None = None) -> dic
         "csv": write_csv(out_dir / "comparison.csv", records),
         "md": out_dir / "comparison.md",
     }
-    noise_curve_figure(records).savefig(paths["png"], dpi=120)
+    save_figure(noise_curve_figure(records), paths["png"], dpi=120)
     diffs = paired_differences(records)
     paired = paired_table(diffs)
-    paths["md"].write_text(
+    write_text(paths["md"],
         "Average true reward (mean ± SE; between-draw SE when there are several noise draws)\n\n"
         + markdown_table(records)
         + ("\nPaired differences over the common noise draws (mean ± paired SE)\n\n" + paired
@@ -169,9 +231,15 @@ def main(argv: Sequence[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("folders", nargs="+", help="folders searched for results.json")
     parser.add_argument("--out", default=None, help="output folder (default: the first folder)")
+    parser.add_argument("--allow-incomplete", action="store_true",
+                        help="warn about missing / incomplete / duplicated jobs instead of failing")
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(message)s")
-    for kind, path in compare(args.folders, args.out).items():
+    try:
+        paths = compare(args.folders, args.out, allow_incomplete=args.allow_incomplete)
+    except (ValueError, FileNotFoundError) as exc:
+        raise SystemExit(str(exc)) from None
+    for kind, path in paths.items():
         print(f"{kind}: {path}")
 
 

@@ -32,3 +32,48 @@ def test_paired_differences_by_hand():
 def test_records_without_draw_means_are_skipped():
     assert paired_differences([{"method": "sal", "map": "m", "noise": 0.0, "mean": 1.0}]) == []
     assert paired_table([]) == ""
+
+
+def _job(root, name, method, *, status="finished", results=True, text=None):
+    import json
+
+    from salnet.experiments.runs import Manifest
+
+    job = root / name
+    (job / ".hydra").mkdir(parents=True)
+    if results:
+        recs = [_rec(method, p, [1.0, 2.0]) for p in (0.0, 1.0)]
+        for r in recs:
+            r.update(stderr=0.1, stderr_draws=0.5)
+        (job / "results.json").write_text(text if text is not None else
+                                          json.dumps({"records": recs}))
+    if status is not None:
+        m = Manifest(kind="train", config_hash="x")
+        if status == "finished":
+            m.finish(job)
+        else:
+            m.write(job)
+    return job
+
+
+def test_compare_refuses_a_sweep_that_is_not_whole(tmp_path):
+    from salnet.experiments.compare import collect_results, compare
+
+    _job(tmp_path, "0_sal", "sal")
+    _job(tmp_path, "1_maxent", "maxent")
+    assert len(collect_results([tmp_path])) == 4
+    _job(tmp_path, "2_mce_irl", "mce_irl", results=False, status="running")  # interrupted
+    _job(tmp_path, "3_amn", "amn", status="running")                      # results, unfinished
+    _job(tmp_path, "4_sal", "sal")                                         # a second SAL run
+    _job(tmp_path, "5_logreg", "logreg", text='{"records": [{"meth')       # truncated
+    with pytest.raises(ValueError) as err:
+        compare([tmp_path])
+    msg = str(err.value)
+    assert "missing: " in msg and "2_mce_irl has no results.json" in msg
+    assert "incomplete: " in msg and "3_amn (manifest status 'running')" in msg
+    assert "duplicated: " in msg and "4_sal repeats cells of" in msg and "0_sal" in msg
+    assert "unreadable: " in msg and "5_logreg/results.json (JSONDecodeError" in msg
+    assert not (tmp_path / "comparison.md").exists()
+    paths = compare([tmp_path], allow_incomplete=True)  # loud warning, complete jobs only
+    table = paths["md"].read_text()
+    assert "test1 / sal" in table and "test1 / maxent" in table and "amn" not in table

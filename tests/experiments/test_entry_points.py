@@ -141,7 +141,14 @@ def test_evaluate_script_needs_a_model(tmp_path):
     assert res.returncode != 0 and "checkpoint=PATH" in res.stderr
 
 
-def test_joblib_multirun_and_compare(tmp_path):
+def _untimed(obj):
+    """``obj`` without its timings (keys ending in ``seconds``)."""
+    if isinstance(obj, dict):
+        return {k: _untimed(v) for k, v in obj.items() if not k.endswith("seconds")}
+    return [_untimed(v) for v in obj] if isinstance(obj, list) else obj
+
+
+def test_joblib_multirun_and_compare(entry, tmp_path):
     sweep = tmp_path / "sweep"
     res = _run("train.py", "-m", "hydra/launcher=joblib", "hydra.launcher.n_jobs=2",
                "method=sal,maxent", "evaluate_after=true", "logger=none", *TINY_TRAIN,
@@ -150,6 +157,15 @@ def test_joblib_multirun_and_compare(tmp_path):
     runs = sorted(p.name for p in sweep.iterdir() if p.is_dir())
     assert runs == ["0_sal", "1_maxent"]
     assert json.loads((sweep / "1_maxent" / "metrics.json").read_text())["edge_weights"] == []
+    # the joblib workers give exactly the numbers of a plain in-process (basic-launcher) run
+    train, _ = entry
+    for job, method in (("0_sal", "sal"), ("1_maxent", "maxent")):
+        cfg = compose_config("train", [f"method={method}", "evaluate_after=true", "logger=none",
+                                       *TINY_TRAIN, *TINY_EVAL])
+        train.train(OmegaConf.to_object(cfg), tmp_path / method)
+        for name in ("metrics.json", "results.json"):
+            here = _untimed(json.loads((tmp_path / method / name).read_text()))
+            assert here == _untimed(json.loads((sweep / job / name).read_text())), (job, name)
     paths = compare([sweep])
     table = paths["md"].read_text()
     assert "test1 / sal" in table and "test1 / maxent" in table

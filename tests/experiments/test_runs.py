@@ -1,0 +1,145 @@
+"""Runs that cannot collide or lie (issue 10): unique run folders, refusal of used folders,
+atomic outputs with a manifest written last, SIGTERM mid-run, resumable sweeps and identical
+numbers from the basic and joblib launchers."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+from hydra_helpers import ROOT, compose_config
+from omegaconf import OmegaConf
+
+from salnet.experiments.runs import (
+    atomic_path,
+    config_hash,
+    finished_with_hash,
+    read_manifest,
+)
+
+TINY = ["trainer.max_iter=3", "trainer.check_separable=false", "trainer.progress=false",
+        "logger=none"]
+TINY_EVAL = ["env.eval.noise_levels=[0.0,0.5]", "env.eval.noise_draws=2",
+             "env.eval.num_trials=400", "env.eval.maps=[test1]", "env.eval.figure_noise_levels=[]"]
+ENV = {**os.environ, "HYDRA_FULL_ERROR": "1", "PYTHONWARNINGS": "ignore"}
+
+
+def _popen(*args: str, cwd: Path = ROOT) -> subprocess.Popen:
+    return subprocess.Popen([sys.executable, *args], cwd=cwd, env=ENV, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+
+
+def _run(*args: str, cwd: Path = ROOT) -> subprocess.CompletedProcess:
+    res = subprocess.run([sys.executable, *args], cwd=cwd, env=ENV, capture_output=True,
+                         text=True, timeout=300, check=False)
+    assert res.returncode == 0, res.stderr[-3000:]
+    return res
+
+
+def _strip(records):
+    return [{k: v for k, v in r.items() if k != "plan_seconds"} for r in records]
+
+
+def test_atomic_path_leaves_the_old_file_on_failure(tmp_path):
+    target = tmp_path / "a.json"
+    target.write_text("old")
+    with pytest.raises(RuntimeError), atomic_path(target) as tmp:
+        tmp.write_text("half")
+        raise RuntimeError("crash")
+    assert target.read_text() == "old" and list(tmp_path.iterdir()) == [target]
+
+
+def test_used_run_dir_is_refused_unless_overwrite(entry, tmp_path):
+    train, _ = entry
+    cfg = OmegaConf.to_object(compose_config("train", TINY))
+    train.train(cfg, tmp_path)
+    first = read_manifest(tmp_path)
+    assert first["status"] == "finished" and "checkpoint.pt" in first["outputs"]
+    assert first["config_hash"] == config_hash(OmegaConf.to_container(
+        compose_config("train", TINY), resolve=True))
+    with pytest.raises(FileExistsError, match="already holds outputs.*overwrite=true"):
+        train.train(cfg, tmp_path)
+    cfg = OmegaConf.to_object(compose_config("train", [*TINY, "overwrite=true", "method=maxent"]))
+    train.train(cfg, tmp_path)
+    again = read_manifest(tmp_path)
+    assert again["status"] == "finished" and again["config_hash"] != first["config_hash"]
+    assert json.loads((tmp_path / "metrics.json").read_text())["method"] == "maxent"
+
+
+def test_two_runs_started_together_keep_both_models(tmp_path):
+    """The default run folder (microseconds + a per-process id) cannot be shared."""
+    procs = [_popen(str(ROOT / "train.py"), *TINY, cwd=tmp_path) for _ in range(2)]
+    for p in procs:
+        _, err = p.communicate(timeout=300)
+        assert p.returncode == 0, err[-3000:]
+    runs = sorted((tmp_path / "outputs" / "train").iterdir())
+    assert len(runs) == 2
+    for run in runs:
+        assert read_manifest(run)["status"] == "finished" and (run / "checkpoint.pt").is_file()
+
+
+def _terminate_when_running(proc: subprocess.Popen, run_dir: Path, delay: float) -> dict:
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and proc.poll() is None:
+        try:
+            m = read_manifest(run_dir)
+        except ValueError:  # being replaced right now
+            m = None
+        if m is not None and m["status"] == "running":
+            time.sleep(delay)
+            proc.send_signal(signal.SIGTERM)
+            break
+        time.sleep(0.05)
+    proc.communicate(timeout=120)
+    assert proc.returncode != 0
+    return read_manifest(run_dir)
+
+
+@pytest.mark.slow
+def test_sigterm_mid_training_and_mid_evaluation_leaves_no_complete_looking_folder(tmp_path):
+    # learning with the planning objective (finite horizon 50) takes seconds per fit
+    run = tmp_path / "train"
+    proc = _popen("train.py", "trainer.progress=false", "logger=none", "env.learning_horizon=50",
+                  "env.learning_discount=1.0", f"hydra.run.dir={run}")
+    m = _terminate_when_running(proc, run, 0.5)
+    assert m["status"] == "failed" and "Terminated" in m["error"]
+    assert not (run / "checkpoint.pt").exists() and not (run / "metrics.json").exists()
+    assert not finished_with_hash(run, m["config_hash"])
+    run = tmp_path / "eval"
+    proc = _popen("evaluate.py", "weights=sal_paper", "logger=none", "progress=false",
+                  f"hydra.run.dir={run}")  # the full Fig. 2 protocol: minutes
+    m = _terminate_when_running(proc, run, 1.0)
+    assert m["status"] == "failed" and "Terminated" in m["error"]
+    assert not (run / "results.json").exists()
+
+
+@pytest.mark.slow
+def test_resumed_sweep_reproduces_the_uninterrupted_one_and_launchers_agree(tmp_path):
+    """basic launcher (A) vs joblib (C): identical numbers (threads pinned for torch, numpy and
+    scipy); sweep B interrupted in its second job, then resumed: job 0 is skipped, job 1 re-runs
+    and B equals A."""
+    common = ["-m", "method=sal,maxent", "evaluate_after=true", *TINY, *TINY_EVAL]
+    a, b, c = tmp_path / "a", tmp_path / "b", tmp_path / "c"
+    _run("train.py", *common, f"hydra.sweep.dir={a}")
+    _run("train.py", *common, "hydra/launcher=joblib", "hydra.launcher.n_jobs=2",
+         f"hydra.sweep.dir={c}")
+    _run("train.py", *common, f"hydra.sweep.dir={b}")
+    (b / "1_maxent" / "manifest.json").unlink()  # as if interrupted before the end
+    (b / "1_maxent" / "results.json").unlink()
+    stamp = (b / "0_sal" / "checkpoint.pt").stat().st_mtime_ns
+    _run("train.py", *common, "resume=true", f"hydra.sweep.dir={b}")
+    assert (b / "0_sal" / "checkpoint.pt").stat().st_mtime_ns == stamp  # skipped
+    for job in ("0_sal", "1_maxent"):
+        ref = json.loads((a / job / "results.json").read_text())["records"]
+        for other in (b, c):
+            assert read_manifest(other / job)["status"] == "finished"
+            assert _strip(json.loads((other / job / "results.json").read_text())["records"]) \
+                == _strip(ref)
+            assert json.loads((other / job / "metrics.json").read_text())["reward_weights"] == \
+                json.loads((a / job / "metrics.json").read_text())["reward_weights"]
