@@ -20,3 +20,18 @@ hydra:
     subdir: ${hydra.job.num}_${weights.method}
   job:
     chdir: false
+  help:   # the groups evaluate.py uses (Hydra's default lists every folder of conf/)
+    app_name: evaluate.py
+    template: |-
+      evaluate.py (salnet); README "Configs and entry points".
+
+      Groups (env, planner, logger, weights, experiment): pick an option with group=option, e.g. planner=greedy;
+      the options are the files conf/<group>/<option>.yaml (env: also registered plug-ins).
+      Examples:
+        python evaluate.py checkpoint=outputs/train/<run>/checkpoint.pt
+        python evaluate.py weights=sal_paper env.eval.noise_levels=[0,0.5,1]
+        python evaluate.py env=grasp
+      Flags: overwrite=true (reuse a run folder), resume=true (skip finished sweep jobs).
+
+      == Config (override anything: key=value) ==
+      $CONFIG

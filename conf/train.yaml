@@ -22,3 +22,18 @@ hydra:
     subdir: ${hydra.job.num}_${method.name}
   job:
     chdir: false
+  help:   # the groups train.py uses (Hydra's default lists every folder of conf/)
+    app_name: train.py
+    template: |-
+      train.py (salnet); README "Configs and entry points".
+
+      Groups (env, method, planner, trainer, logger, experiment): pick an option with group=option, e.g. method=maxent;
+      the options are the files conf/<group>/<option>.yaml (env: also registered plug-ins).
+      Examples:
+        python train.py method=maxent trainer.max_iter=50
+        python train.py env=grasp method=sal
+        python train.py -m experiment=fig2 hydra/launcher=joblib
+      Flags: overwrite=true (reuse a run folder), resume=true (skip finished sweep jobs).
+
+      == Config (override anything: key=value) ==
+      $CONFIG

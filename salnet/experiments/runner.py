@@ -73,6 +73,7 @@ def check_config(cfg: RunConfig) -> ExperimentEnv:
         if isinstance(value, float) and not math.isfinite(value):
             raise ValueError(f"{key}: expected a finite number, got {value!r}")
     check_positive_int("threads", cfg.threads)
+    check_choice("logger.name", cfg.logger.name, ("tensorboard", "none"))
     env = get_env(cfg.env)
     method = None
     if isinstance(cfg, TrainConfig):
