@@ -50,8 +50,13 @@ class GraspObject:
 
     @property
     def has_labels(self) -> bool:
-        """Whether ground truth (part labels and handle centrelines) is available."""
-        return self.face_part is not None and len(self.handle_centrelines) > 0
+        """Whether grasp ground truth is available: handle centrelines, or faces labelled handle."""
+        return len(self.handle_centrelines) > 0 or self.has_face_labels
+
+    @property
+    def has_face_labels(self) -> bool:
+        """Whether some face is labelled handle (the centreline-free ground-truth route)."""
+        return self.face_part is not None and bool(np.any(self.face_part == HANDLE))
 
     @property
     def centre(self) -> np.ndarray:
@@ -181,33 +186,145 @@ def make_object(family: str, rng: np.random.Generator) -> GraspObject:
     return FAMILIES[family](rng)
 
 
+# Plausible size of a graspable household object: largest bounding-box side in metres.
+MIN_EXTENT_M, MAX_EXTENT_M = 0.01, 1.0
+_UNITS = {"millimetres": 0.001, "centimetres": 0.01, "inches": 0.0254}
+_UP_AXES = {
+    "z": np.eye(3),
+    "-z": np.diag([1.0, -1.0, -1.0]),
+    "y": np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]]),
+    "-y": np.array([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, -1.0, 0.0]]),
+    "x": np.array([[0.0, 0.0, -1.0], [0.0, 1.0, 0.0], [1.0, 0.0, 0.0]]),
+    "-x": np.array([[0.0, 0.0, 1.0], [0.0, 1.0, 0.0], [-1.0, 0.0, 0.0]]),
+}
+"""Rotation taking each named up axis of a mesh file to +z (the simulator's up)."""
+
+
+def mesh_placement(
+    scale: float = 1.0, up_axis: str = "z", transform: np.ndarray | None = None
+) -> np.ndarray:
+    """The 4 x 4 map from file coordinates to the simulator's metres, z up.
+
+    ``v -> transform @ R_up @ (scale * v)``: first ``scale`` (file units to metres, e.g.
+    0.001 for millimetres), then the rotation taking ``up_axis`` to +z, then ``transform``.
+
+    Raises:
+        ValueError: for a non-positive or non-finite scale, an unknown up axis, or a transform
+            that is not a finite (4, 4) affine map with positive determinant (a mirror would
+            turn the mesh inside out).
+    """
+    if isinstance(scale, bool) or not isinstance(scale, (int, float, np.number)) \
+            or not np.isfinite(scale) or scale <= 0:
+        raise ValueError(f"scale: expected a positive number (file units to metres), got {scale!r}")
+    if up_axis not in _UP_AXES:
+        raise ValueError(f"up_axis: expected one of {sorted(_UP_AXES)}, got {up_axis!r}")
+    m = np.eye(4)
+    m[:3, :3] = _UP_AXES[up_axis] * float(scale)
+    if transform is not None:
+        t = np.asarray(transform, dtype=np.float64)
+        if t.shape != (4, 4) or not np.all(np.isfinite(t)) or not np.allclose(t[3], [0, 0, 0, 1]):
+            raise ValueError(
+                f"transform: expected a finite (4, 4) affine matrix with last row [0, 0, 0, 1], "
+                f"got shape {t.shape}"
+            )
+        if np.linalg.det(t[:3, :3]) <= 0:
+            raise ValueError("transform: its 3 x 3 part must have a positive determinant "
+                             "(no mirroring, no collapse)")
+        m = t @ m
+    return m
+
+
+def check_mesh_units(mesh: trimesh.Trimesh, scale: float = 1.0) -> None:
+    """Refuses a mesh whose size is implausible for a graspable object.
+
+    Raises:
+        ValueError: if the largest bounding-box side lies outside [1 cm, 1 m], saying which
+            unit the mesh seems to be in and which ``scale`` fixes it.
+    """
+    extent = float(np.max(mesh.extents))
+    if MIN_EXTENT_M <= extent <= MAX_EXTENT_M:
+        return
+    if extent > MAX_EXTENT_M:
+        fits = {u: f for u, f in _UNITS.items() if MIN_EXTENT_M <= extent * f <= MAX_EXTENT_M}
+        if fits:  # the unit that brings the object closest to a typical 15 cm
+            unit = min(fits, key=lambda u: abs(np.log(extent * fits[u] / 0.15)))
+            hint = (f"it seems to be in {unit}: pass scale={scale * fits[unit]:g} "
+                    f"(= {scale:g} x {fits[unit]:g})")
+        else:
+            hint = f"pass scale={scale * 0.15 / extent:.3g} to make it 15 cm"
+        raise ValueError(
+            f"mesh: largest bounding-box side is {extent:.4g} m after scale={scale:g}, over "
+            f"{MAX_EXTENT_M:g} m; {hint} (or check_units=False for a truly large object)"
+        )
+    # the power of ten that brings it closest to a typical 15 cm
+    factor = 10 ** max(np.round(np.log10(0.15 / extent)), np.ceil(np.log10(MIN_EXTENT_M / extent))) \
+        if extent > 0 else float("inf")
+    raise ValueError(
+        f"mesh: largest bounding-box side is {extent:.4g} m after scale={scale:g}, under "
+        f"{MIN_EXTENT_M:g} m; it seems to be scaled down already (metres given a unit scale, "
+        f"or a scale applied twice): pass scale={scale * factor:g} "
+        f"(or check_units=False for a truly tiny object)"
+    )
+
+
 def load_object(
-    path: str | Path,
+    path: str | Path | trimesh.Trimesh,
     face_part: np.ndarray | None = None,
     handle_centrelines: Sequence[np.ndarray] | None = None,
     handle_radii: Sequence[float] | None = None,
+    *,
+    scale: float = 1.0,
+    up_axis: str = "z",
+    transform: np.ndarray | None = None,
+    check_units: bool = True,
 ) -> GraspObject:
-    """Load a user mesh (OBJ/PLY/STL, anything trimesh reads) as a :class:`GraspObject`.
+    """Load a user mesh (a file trimesh reads, or a ``trimesh.Trimesh``) as a :class:`GraspObject`.
 
-    Without ``face_part`` and ``handle_centrelines`` ground truth is unknown (the scene's
-    success table is None) but sensing, features and collision bits all work.
+    Ground truth, optional, comes two ways: ``face_part`` alone (handle faces labelled 1; the
+    handle axis is then derived locally from the labelled faces, see
+    :func:`salnet.envs.grasp.truth.handle_axes`), or ``face_part`` / radii with handle
+    centrelines. Without either, the scene's success table is None but sensing, features and
+    collision bits all work.
 
     Args:
-        path: Mesh file.
+        path: mesh file (OBJ/PLY/STL/GLB, ...) or a ``trimesh.Trimesh`` (copied, never changed).
         face_part: Optional (F,) int part ids (0 body, 1 handle), one per face.
-        handle_centrelines: Optional list of (M, 3) handle centrelines.
-        handle_radii: Tube radius per centreline; if omitted it is estimated as the
-            median distance of handle-labelled vertices to their nearest centreline.
+        handle_centrelines: Optional list of (M, 3) handle centrelines, in the file's
+            coordinates (they are placed with the mesh).
+        handle_radii: Tube radius per centreline, in the file's units; if omitted it is
+            estimated as the median distance of handle-labelled vertices to their nearest
+            centreline.
+        scale: file units to metres (0.001 for a millimetre mesh, 0.01 for centimetres).
+        up_axis: the file's up axis (``"z"``, ``"y"`` for most OBJ/glTF exports, ``"-y"``, ...).
+        transform: an extra (4, 4) affine map applied last (e.g. to seat the object).
+        check_units: refuse a largest bounding-box side outside [1 cm, 1 m] after placement
+            (:func:`check_mesh_units`).
 
     Returns:
-        The loaded object (family ``"loaded"``).
+        The loaded object (family ``"loaded"``), in metres with z up.
 
     Raises:
-        ValueError: If the file holds no triangles or a label has the wrong length/shape.
+        ValueError: If the source holds no triangles, a label has the wrong length/shape, the
+            placement options are invalid, or the size is implausible (naming the unit the
+            mesh seems to be in and the ``scale`` that fixes it).
+        TypeError: If ``path`` is neither a path nor a ``trimesh.Trimesh``.
     """
-    loaded = trimesh.load(str(path), process=False, force="mesh")
+    if isinstance(path, trimesh.Trimesh):
+        loaded = trimesh.Trimesh(np.array(path.vertices), np.array(path.faces), process=False)
+        name = "the given trimesh.Trimesh"
+    elif isinstance(path, (str, Path)):
+        loaded = trimesh.load(str(path), process=False, force="mesh")
+        name = f"path {str(path)!r}"
+    else:
+        raise TypeError(f"path: expected a mesh file path or a trimesh.Trimesh, got "
+                        f"{type(path).__name__}")
     if not isinstance(loaded, trimesh.Trimesh) or len(loaded.faces) == 0:
-        raise ValueError(f"path {str(path)!r} holds no triangle mesh")
+        raise ValueError(f"{name} holds no triangle mesh")
+    placement = mesh_placement(scale, up_axis, transform)
+    loaded.apply_transform(placement)
+    if check_units:
+        check_mesh_units(loaded, scale)
+    length_scale = float(np.cbrt(np.linalg.det(placement[:3, :3])))
     n_faces = len(loaded.faces)
     part = None
     if face_part is not None:
@@ -226,8 +343,9 @@ def load_object(
             raise ValueError(
                 f"handle_centrelines[{i}] must be a finite (M>=2, 3) array, got {c.shape}"
             )
+    lines = [c @ placement[:3, :3].T + placement[:3, 3] for c in lines]
     if handle_radii is not None:
-        radii = [float(r) for r in handle_radii]
+        radii = [float(r) * length_scale for r in handle_radii]
         if len(radii) != len(lines):
             raise ValueError(
                 f"handle_radii must have one entry per centreline: expected {len(lines)}, "
