@@ -46,7 +46,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from salnet.model.mdp import StructuredMDP
+from salnet.model.mdp import StructuredMDP, _to_index
 
 __all__ = ["COMPLETIONS", "REDUCTIONS", "Demonstration"]
 
@@ -199,18 +199,16 @@ def _int_column(name: str, value: Any, state_of: Callable[[Any], int] | None) ->
             value = [state_of(o) for o in value]
         except (TypeError, ValueError, KeyError, IndexError) as exc:
             raise ValueError(f"{name}: state_of failed on an observation ({exc})") from None
-    if isinstance(value, torch.Tensor):
-        value = value.detach().cpu().numpy()
+    hint = "; pass state_of=obs -> state for non-integer observations" if "obs" in name else ""
     try:
-        arr = np.asarray(value)
+        arr = _to_index(name, value)
     except ValueError as exc:
-        raise ValueError(f"{name}: expected a sequence of integers ({exc})") from None
+        raise ValueError(f"{exc}{hint}") from None
     if arr.ndim == 2 and arr.shape[1] == 1:
         arr = arr[:, 0]
-    if arr.ndim != 1 or (arr.size and arr.dtype.kind not in "iu"):
-        hint = "; pass state_of=obs -> state for non-integer observations" if "obs" in name else ""
-        raise ValueError(f"{name}: expected a (T,) integer sequence, got {arr.dtype} {arr.shape}{hint}")
-    return arr.astype(np.int64)
+    if arr.ndim != 1:
+        raise ValueError(f"{name}: expected a (T,) integer sequence, got shape {arr.shape}{hint}")
+    return arr
 
 
 def _steps(i: int, traj: Any, state_of: Callable[[Any], int] | None, episode: bool) -> np.ndarray:
@@ -236,18 +234,18 @@ def _steps(i: int, traj: Any, state_of: Callable[[Any], int] | None, episode: bo
             ) from None
     if obs is None:
         try:
-            arr = np.asarray(traj)
+            arr = _to_index(f"trajectories[{i}]", traj)
         except ValueError as exc:
-            raise ValueError(f"trajectories[{i}]: expected integer (T, 2) rows ({exc})") from None
-        if arr.ndim != 2 or arr.shape[1] != 2 or (arr.size and arr.dtype.kind not in "iu"):
+            raise ValueError(f"{exc}; expected integer (T, 2) rows of (state, action)") from None
+        if arr.ndim != 2 or arr.shape[1] != 2:
             raise ValueError(
                 f"trajectories[{i}]: expected integer (T, 2) rows of (state, action), an "
                 f"(observations, actions) episode or an object with .obs and .acts, got "
-                f"{arr.dtype} {arr.shape}"
+                f"shape {arr.shape}"
             )
         if state_of is not None:
             raise ValueError(f"trajectories[{i}]: state_of applies to observations, not (T, 2) rows")
-        return arr.astype(np.int64).reshape(-1, 2)
+        return arr
     s = _int_column(f"trajectories[{i}].observations", obs, state_of)
     a = _int_column(f"trajectories[{i}].actions", acts, None)
     if len(s) not in (len(a), len(a) + 1):

@@ -44,6 +44,8 @@ def _to_numpy(name: str, value: ArrayLike, dtype=np.float64) -> np.ndarray:
         if value.is_sparse:
             value = value.to_dense()
         value = value.detach().cpu().numpy()
+    if np.iscomplexobj(value):
+        raise ValueError(f"{name}: expected real numbers, got a complex array")
     try:
         arr = np.asarray(value, dtype=dtype)
     except (TypeError, ValueError) as exc:
@@ -55,6 +57,27 @@ def _to_numpy(name: str, value: ArrayLike, dtype=np.float64) -> np.ndarray:
             f"(value {arr[tuple(bad)]}); all entries must be finite"
         )
     return arr
+
+
+def _real(name: str, value) -> float:
+    """A real scalar (Python/numpy number or 0-d real array/tensor) as float, else ValueError."""
+    arr = value.detach().cpu().numpy() if isinstance(value, torch.Tensor) else value
+    if isinstance(arr, np.ndarray):
+        if arr.shape != () or arr.dtype.kind not in "iuf":
+            raise ValueError(f"{name}: expected a real number, got an array {arr.dtype} {arr.shape}")
+        arr = arr.item()
+    if isinstance(arr, bool) or not isinstance(arr, (int, float, np.integer, np.floating)):
+        # one error type for every bad field value, as everywhere in this module
+        raise ValueError(f"{name}: expected a real number, got {value!r}")  # noqa: TRY004
+    return float(arr)
+
+
+def _count(name: str, value) -> int:
+    """A positive integer (integral floats accepted), else ValueError naming ``name``."""
+    x = _real(name, value)
+    if not np.isfinite(x) or x != int(x) or x < 1:
+        raise ValueError(f"{name}: expected an integer >= 1, got {value!r}")
+    return int(x)
 
 
 def _raw(value: ArrayLike) -> np.ndarray:
@@ -75,11 +98,14 @@ def _to_index(name: str, value: ArrayLike) -> np.ndarray:
         arr = np.asarray(value)
     except ValueError as exc:  # ragged nested lists
         raise ValueError(f"{name}: expected a rectangular integer array ({exc})") from None
-    if arr.size and arr.dtype.kind not in "iu":
-        if arr.dtype.kind == "f" and np.all(np.isfinite(arr)) and np.all(arr == np.round(arr)):
+    if arr.dtype.kind not in "iub" and (arr.size or arr.dtype.kind not in "f"):
+        if arr.dtype.kind == "f" and np.all(np.isfinite(arr)) and np.all(arr == np.round(arr)) \
+                and np.all(np.abs(arr) < 2.0**62):
             arr = arr.astype(np.int64)
         else:
             raise ValueError(f"{name}: expected integer indices, got dtype {arr.dtype}")
+    if arr.dtype.kind == "u" and arr.size and arr.max() >= 2**63:
+        raise ValueError(f"{name}: index {arr.max()} is out of the int64 range")
     return arr.astype(np.int64)
 
 
@@ -264,8 +290,15 @@ class StructuredMDP:
         P = len(ps)
         if P == 0:
             raise ValueError("pair_state: expected at least one state-action pair, got none")
-        S = int(ps.max()) + 1 if num_states is None else int(num_states)
-        A = int(pa.max()) + 1 if num_actions is None else int(num_actions)
+        S = int(ps.max()) + 1 if num_states is None else _count("num_states", num_states)
+        A = int(pa.max()) + 1 if num_actions is None else _count("num_actions", num_actions)
+        if S > P:
+            raise ValueError(
+                f"num_states: {S} states cannot all have a valid action with {P} pairs "
+                f"(every state needs one)"
+            )
+        if A > 2**62 // max(S, 1):
+            raise ValueError(f"num_actions: {A} x {S} states overflows the int64 pair keys")
         if P and (ps.min() < 0 or ps.max() >= S):
             raise ValueError(f"pair_state: values must lie in [0, {S}), got [{ps.min()}, {ps.max()}]")
         if P and (pa.min() < 0 or pa.max() >= A):
@@ -433,10 +466,7 @@ class StructuredMDP:
                 f"(a distribution{' scaled by initial_scale' if initial_scale != 1 else ''})"
             )
         # discount / horizon
-        try:
-            gamma = float(discount)
-        except (TypeError, ValueError):
-            raise ValueError(f"discount: expected a number, got {discount!r}") from None
+        gamma = _real("discount", discount)
         if horizon is None:
             if not 0.0 <= gamma < 1.0:
                 raise ValueError(
@@ -518,7 +548,8 @@ class StructuredMDP:
             ValueError: if a state is out of range or an action is not valid in its state.
         """
         s, a = _as_long_tensor(states), _as_long_tensor(actions)
-        if s.dtype.is_floating_point or a.dtype.is_floating_point:
+        if s.dtype.is_floating_point or a.dtype.is_floating_point or s.dtype.is_complex \
+                or a.dtype.is_complex:
             raise ValueError(f"{name}: expected integer states and actions, got {s.dtype}, {a.dtype}")
         s, a = s.to(self.device, torch.long), a.to(self.device, torch.long)
         if s.shape != a.shape:
