@@ -25,6 +25,7 @@ The objective minimised by :func:`learn` is
 from __future__ import annotations
 
 import logging
+import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
@@ -33,7 +34,14 @@ import torch
 from torch import nn
 
 from salnet.learning.demonstrations import Demonstration
-from salnet.learning.lbfgs import FitResult, fit, separating_direction
+from salnet.learning.lbfgs import FitResult, fit, fit_arrays, separating_direction
+from salnet.learning.options import (
+    LEARNERS,
+    OptimizerOptions,
+    check_choice,
+    check_demonstrations,
+    check_l2,
+)
 from salnet.model.kernels import (
     KERNELS,
     KernelEdgeWeights,
@@ -185,22 +193,29 @@ def learn(
     tol_grad: float = 1e-7,
     tol_change: float = 1e-12,
     check_separable: bool = True,
+    fixed_design: bool | None = None,
     writer=None,
     progress: bool = False,
+    neighbourhoods: Sequence | None = None,
+    init_model: LearnedModel | None = None,
 ) -> LearnedModel:
     """Maximises the expert's log-likelihood (Eq. 5) plus an L2 prior with L-BFGS.
 
     Args:
         mdp: the training MDP.
         demonstrations: one or more :class:`Demonstration` s; their log-likelihoods add.
-        method: a row of Table 1: ``"sal"``, ``"maxent"``, ``"amn"`` or ``"logreg"``.
+        method: a row of Table 1: ``"sal"``, ``"maxent"``, ``"amn"`` or ``"logreg"``; or
+            ``"mce_irl"`` (:func:`salnet.learning.learn_mce_irl`, linear reward only: the kernel,
+            edge and policy-set options must keep their defaults).
         reward_kernel: kernel of R (``"linear"`` uses the primal weights theta directly unless
             ``representer``;
             ``"quadratic"``, ``"hamming"``, ``"rbf"`` use representer weights alpha over the
             expert's distinct state-action feature vectors).
         reward_kernel_params: e.g. ``{"c": 1.0}`` or ``{"sigma": 0.5}``.
         edge_kernel: kernel of the edge weights (``"linear"``: primal lambda).
-        policy_set: ``"one_state"`` (the paper's), ``"all"`` or ``"sampled"``.
+        policy_set: ``"one_state"`` (the paper's), ``"all"`` or ``"sampled"``; or
+            ``"planned"`` / ``"one_state+planned"``: the planner-in-the-loop neighbourhood of
+            :func:`salnet.learning.planned.learn_planned` (default budget and planner).
         l2: prior strength; must be >= 0. With 0 and a separable neighbourhood the weights grow
             until a tolerance stops them (a warning says so).
         fixed_reward: ``{index: value}`` coordinates of theta held fixed (normalisation, e.g.
@@ -213,32 +228,43 @@ def learn(
         num_samples, deviations, seed: the ``"sampled"`` policy set.
         max_iter, tol_grad, tol_change: L-BFGS stopping rules.
         check_separable: run the exact separability LP and warn if the MLE does not exist.
+        fixed_design: the fast path. Every deviation score is linear in ``(R, w)``, so when the
+            reward and edge models are affine in their parameters ``x`` (every kernel of
+            :mod:`salnet.model.kernels`) the scores are ``G x + c`` with a design ``G`` computed
+            once (:meth:`PolicyNeighbourhood.deviation_design`), and L-BFGS runs on the
+            closed-form objective ``sum_demos logsumexp(0, G x + c) + (l2 / 2) x^T H x`` and its
+            gradient, without an autograd graph per evaluation (:func:`fit_arrays`). ``None``
+            (default): used when the models are verified affine (a probe at a random point),
+            otherwise autograd; ``True``: required (ValueError if not affine); ``False``: always
+            the autograd path (:func:`fit`).
         writer: optional SummaryWriter (tags ``train/*``).
         progress: tqdm progress bar.
+        neighbourhoods: one ready-made neighbourhood per demonstration (callable on
+            ``(reward, edge_weights)``, with ``deviation_scores`` and ``num_deviations``, e.g.
+            :class:`~salnet.learning.planned.PlannedNeighbourhood`) instead of ``policy_set``'s.
+        init_model: a model of the same layout whose parameters start L-BFGS (warm start).
 
     Returns:
         The :class:`LearnedModel`, with ``result`` and ``separable`` filled in.
     """
-    if method not in METHODS:
-        raise ValueError(f"method: expected one of {sorted(METHODS)}, got {method!r}")
-    if reward_kernel not in KERNELS:
-        raise ValueError(f"reward_kernel: expected one of {sorted(KERNELS)}, got {reward_kernel!r}")
-    if edge_kernel not in KERNELS:
-        raise ValueError(f"edge_kernel: expected one of {sorted(KERNELS)}, got {edge_kernel!r}")
-    if policy_set not in POLICY_SETS:
-        raise ValueError(f"policy_set: expected one of {POLICY_SETS}, got {policy_set!r}")
-    if isinstance(l2, bool) or not isinstance(l2, (int, float, np.number)) or not (
-            l2 >= 0 and np.isfinite(l2)):
-        raise ValueError(f"l2: expected a finite number >= 0, got {l2!r}")
-    demos = [demonstrations] if isinstance(demonstrations, Demonstration) else list(demonstrations)
-    if not demos:
-        raise ValueError("demonstrations: expected at least one Demonstration")
-    for i, d in enumerate(demos):
-        if not isinstance(d, Demonstration):
-            raise TypeError(
-                f"demonstrations[{i}]: expected a salnet.Demonstration (Demonstration.full or "
-                f".from_trajectories), got {type(d).__name__}"
-            )
+    if isinstance(policy_set, str) and policy_set.endswith("planned"):
+        options = {k: v for k, v in locals().items() if k not in ("mdp", "demonstrations")}
+        from salnet.learning.planned import learn_planned
+
+        return learn_planned(mdp, demonstrations, **options)
+    if method == "mce_irl":
+        return _learn_mce_irl(mdp, demonstrations, reward_kernel=reward_kernel,
+                              reward_model=reward_model, representer=representer,
+                              edge_kernel=edge_kernel, policy_set=policy_set, l2=l2,
+                              fixed_reward=fixed_reward, max_iter=max_iter, tol_grad=tol_grad,
+                              tol_change=tol_change, writer=writer, progress=progress)
+    check_choice("method", method, LEARNERS)
+    check_choice("reward_kernel", reward_kernel, KERNELS)
+    check_choice("edge_kernel", edge_kernel, KERNELS)
+    check_choice("policy_set", policy_set, POLICY_SETS)
+    check_l2(l2)
+    OptimizerOptions(max_iter=max_iter, tol_grad=tol_grad, tol_change=tol_change)
+    demos = check_demonstrations(demonstrations)
     spec = METHODS[method]
     if spec.myopic and mdp.horizon is not None and mdp.horizon > 1:
         logger.warning(
@@ -257,9 +283,11 @@ def learn(
                               representer)
     edge = _make_edge(edge_kernel, mdp, demos) if spec.edges and mdp.num_edges else None
     model = LearnedModel(reward, edge, method).to(mdp.device)
+    if init_model is not None:
+        model.load_state_dict(init_model.state_dict())
 
     gen = torch.Generator().manual_seed(seed)
-    hoods = [
+    hoods = list(neighbourhoods) if neighbourhoods is not None else [
         PolicyNeighbourhood(train_mdp, d.policy, policy_set, states=d.states,
                             num_samples=num_samples, deviations=deviations, generator=gen)
         for d in demos
@@ -280,19 +308,169 @@ def learn(
         return nll + 0.5 * l2 * prior
 
     free = [p for p in model.parameters() if p.requires_grad]
+    design = None
+    if fixed_design is not False:
+        design = _FixedDesign.build(free, hoods, parts, lambda: _prior(reward, edge))
+        if design is None and fixed_design:
+            raise ValueError("fixed_design=True: the reward or edge model is not affine in its "
+                             "parameters; use fixed_design=None or False")
     if check_separable:
-        model.separable = _check_separable(model, hoods, parts, l2)
-    model.result = fit(objective, free, max_iter=max_iter, tol_grad=tol_grad,
-                       tol_change=tol_change, writer=writer, progress=progress,
-                       on_iteration=(lambda it: _log_weights(writer, model, it)) if writer else None)
+        model.separable = _check_separable(model, hoods, parts, l2, design)
+    if design is not None:
+        x, model.result = fit_arrays(
+            design.objective(l2), design.x0, max_iter=max_iter, tol_grad=tol_grad,
+            tol_change=tol_change, writer=writer, progress=progress,
+            on_iteration=(lambda it, x: (design.assign(x), _log_weights(writer, model, it)))
+            if writer else None)
+        design.assign(x)
+    else:
+        model.result = fit(objective, free, max_iter=max_iter, tol_grad=tol_grad,
+                           tol_change=tol_change, writer=writer, progress=progress,
+                           on_iteration=(lambda it: _log_weights(writer, model, it)) if writer else None)
     return model
 
 
-def _check_separable(model: LearnedModel, hoods, parts, l2: float) -> bool | None:
-    """True / False from the exact LP; ``None`` when the check was skipped or the LP failed."""
-    params = list(model.parameters())
+def _learn_mce_irl(mdp, demonstrations, *, reward_kernel, reward_model, representer, edge_kernel,
+                   policy_set, **options) -> LearnedModel:
+    """``learn(method="mce_irl")``: the options MCE IRL has, the others refused by name."""
+    from salnet.learning.mce_irl import learn_mce_irl
+
+    given = {"reward_kernel": reward_kernel != "linear", "reward_model": reward_model is not None,
+             "representer": bool(representer), "edge_kernel": edge_kernel != "linear",
+             "policy_set": policy_set != "one_state"}
+    bad = [k for k, v in given.items() if v]
+    if bad:
+        raise ValueError(f"method='mce_irl': {bad} do not apply (MCE IRL learns a primal linear "
+                         "reward over trajectories); leave them at their defaults")
+    return learn_mce_irl(mdp, demonstrations, **options)
+
+
+def _prior(reward: nn.Module, edge: nn.Module | None) -> torch.Tensor:
+    return reward.squared_norm() + (edge.squared_norm() if edge is not None else 0.0)
+
+
+class _FixedDesign:
+    """The learner's objective for models affine in their parameters ``x`` (D,), in closed form.
+
+    ``R = R0 + J_R x`` and ``w = w0 + J_w x`` make each demonstration's deviation scores
+    ``G_h x + c_h`` (``G_h`` from :meth:`PolicyNeighbourhood.deviation_design`), and the prior a
+    quadratic ``q(x) = q0 + b . x + x^T H x``. The objective and its gradient are then
+
+        f(x)  = sum_h logsumexp(0, G_h x + c_h) + (l2 / 2) q(x)
+        df/dx = sum_h G_h^T softmax(G_h x + c_h) + (l2 / 2) (b + 2 H x),
+
+    i.e. minus Eq. 5's log-likelihood plus the prior, with no autograd graph per evaluation.
+    """
+
+    def __init__(self, params, G, c, segments, b, H, x0) -> None:
+        self.params, self.G, self.c, self.segments = params, G, c, segments
+        self.b, self.H, self.x0 = b, H, x0
+
+    @classmethod
+    def build(cls, params, hoods, parts, prior) -> _FixedDesign | None:
+        """Probes ``parts`` and ``prior`` at ``0`` and the unit vectors (exact for affine /
+        quadratic maps), then checks both at a seeded random point; ``None`` if they are not."""
+        sizes = [p.numel() for p in params]
+        D = sum(sizes)
+        saved = torch.cat([p.detach().reshape(-1) for p in params]) if params else torch.zeros(0)
+
+        def put(x: torch.Tensor) -> None:
+            for p, chunk in zip(params, torch.split(x, sizes)):
+                p.data.copy_(chunk.reshape(p.shape))
+
+        def prior_and_grad(x: torch.Tensor) -> tuple[float, torch.Tensor]:
+            put(x)
+            q = prior()
+            if not isinstance(q, torch.Tensor) or not q.requires_grad:
+                return float(q), torch.zeros(D, dtype=torch.float64)
+            grads = torch.autograd.grad(q, params, allow_unused=True)
+            return float(q.detach()), torch.cat([
+                (g if g is not None else torch.zeros_like(p)).reshape(-1).detach().cpu()
+                for g, p in zip(grads, params)])
+
+        probes = torch.cat([saved.new_zeros(1, D), torch.eye(D, dtype=saved.dtype,
+                                                             device=saved.device)])
+        try:
+            with torch.no_grad():
+                cols = []
+                for x in probes:
+                    put(x)
+                    cols.append(parts())
+            r = torch.stack([c[0].detach() for c in cols], 1)  # (P, D + 1)
+            w = torch.stack([c[1].detach() for c in cols], 1)
+            r0, J_r, w0, J_w = r[:, 0], r[:, 1:] - r[:, :1], w[:, 0], w[:, 1:] - w[:, :1]
+            q0, b = prior_and_grad(probes[0])
+            H = torch.stack([prior_and_grad(x)[1] - b for x in probes[1:]], 1) / 2 \
+                if D else torch.zeros(0, 0, dtype=torch.float64)
+            H = (H + H.T) / 2
+            # affine / quadratic? one check at a seeded random point
+            x = torch.randn(D, generator=torch.Generator().manual_seed(0), dtype=torch.float64)
+            xd = x.to(saved.device)
+            with torch.no_grad():
+                put(xd)
+                r_x, w_x = (t.detach() for t in parts())
+            q_x = prior_and_grad(xd)[0]
+        finally:
+            put(saved)
+        scale = 1e-9 * (1.0 + max((float(t.abs().max()) for t in (r_x, w_x) if t.numel()),
+                                  default=0.0))
+        q_lin = q0 + float(b @ x) + float(x @ H @ x)
+        if (not torch.allclose(r0 + J_r @ xd, r_x, rtol=0, atol=scale)
+                or not torch.allclose(w0 + J_w @ xd, w_x, rtol=0, atol=scale)
+                or abs(q_lin - q_x) > 1e-9 * (1.0 + abs(q_x))):
+            logger.info("fixed design: the models are not affine in their parameters; autograd")
+            return None
+        Gs, cs, segments, start = [], [], [], 0
+        for h in hoods:
+            Gs.append(h.deviation_design(J_r, J_w).cpu().numpy())
+            cs.append(h.deviation_scores(r0, w0).detach().cpu().numpy())
+            segments.append((start, start + len(cs[-1])))
+            start += len(cs[-1])
+        G = np.concatenate(Gs) if Gs else np.zeros((0, D))
+        return cls(params, G, np.concatenate(cs), segments, b.numpy(), H.numpy(),
+                   saved.cpu().numpy().astype(np.float64))
+
+    def scores(self, x: np.ndarray) -> np.ndarray:
+        """All deviation scores (N,) at ``x``."""
+        return self.G @ x + self.c
+
+    def objective(self, l2: float):
+        """``x -> (f(x), df/dx)`` (see the class docstring)."""
+        G, b, H = self.G, self.b, self.H
+
+        def fun(x: np.ndarray) -> tuple[float, np.ndarray]:
+            z = G @ x + self.c
+            weights = np.empty_like(z)
+            f = 0.0
+            for lo, hi in self.segments:
+                zs = z[lo:hi]
+                m = max(0.0, float(zs.max(initial=0.0)))
+                e = np.exp(zs - m)
+                total = math.exp(-m) + float(e.sum())
+                f += m + math.log(total)
+                weights[lo:hi] = e / total
+            Hx = H @ x
+            f += 0.5 * l2 * (float(b @ x) + float(x @ Hx))
+            return f, G.T @ weights + 0.5 * l2 * (b + 2.0 * Hx)
+
+        return fun
+
+    def assign(self, x: np.ndarray) -> None:
+        """Writes ``x`` into the model's parameters."""
+        xt = torch.as_tensor(x, dtype=torch.float64)
+        for p, chunk in zip(self.params, torch.split(xt, [p.numel() for p in self.params])):
+            p.data.copy_(chunk.reshape(p.shape).to(p.device, p.dtype))
+
+
+def _check_separable(model: LearnedModel, hoods, parts, l2: float,
+                     design: _FixedDesign | None = None) -> bool | None:
+    """True / False from the exact LP; ``None`` when the check was skipped or the LP failed.
+
+    With a fixed ``design`` the scores come from it (no re-evaluation of the neighbourhoods).
+    """
+    params = list(model.parameters()) if design is None else []
     sizes = [p.numel() for p in params]
-    D = sum(sizes)
+    D = sum(sizes) if design is None else design.G.shape[1]
     N = sum(h.num_deviations for h in hoods)
     if D > 2000 or N > 200_000:
         logger.warning("separability check skipped (%d parameters, %d deviations): unknown", D, N)
@@ -300,6 +478,8 @@ def _check_separable(model: LearnedModel, hoods, parts, l2: float) -> bool | Non
     saved = [p.detach().clone() for p in params]
 
     def scores(x: torch.Tensor) -> torch.Tensor:
+        if design is not None:
+            return torch.from_numpy(design.scores(x.cpu().numpy()))
         for p, chunk in zip(params, torch.split(x, sizes)):
             p.data.copy_(chunk.reshape(p.shape))
         r, w = parts()
