@@ -341,3 +341,21 @@ def test_sampled_set_above_the_dense_limit_solves_sparsely(rng, monkeypatch):
     assert torch.equal(dense._explicit.pairs, sparse_hood._explicit.pairs)
     np.testing.assert_allclose(sparse_hood.deviation_scores(r, w), dense.deviation_scores(r, w),
                                atol=1e-12)
+
+
+def test_selected_inversion_on_a_gridworld_policy_matrix():
+    """The Sherman-Morrison entries of a 30x40 gridworld expert's M by the three methods."""
+    from salnet.envs import gridworld as gw
+    from salnet.model.selected_inverse import inverse_entries
+
+    layout = gw.random_layout(30, 40, np.random.default_rng(1))
+    S = layout.num_states
+    pi = gw.expert_policy(layout)
+    Tp = gw.transition_pairs(30, 40).tocoo()
+    A = sp.identity(S, format="csr") - 0.95 * gw.transition_pairs(30, 40).tocsr()[4 * np.arange(S) + pi]
+    rows, cols = Tp.col, Tp.row // 4  # M[s'', s] for every successor s'' of every pair of s
+    dense = inverse_entries(A, rows, cols, method="dense")
+    np.testing.assert_allclose(inverse_entries(A, rows, cols, method="levels"), dense,
+                               rtol=1e-11, atol=1e-13)
+    np.testing.assert_allclose(inverse_entries(A, rows, cols, method="columns", memory_limit=4e6),
+                               dense, rtol=1e-11, atol=1e-13)
