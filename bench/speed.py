@@ -9,6 +9,7 @@ thread count. Rows:
   optimised by scipy's L-BFGS-B (the target: salnet <= 1.5x it), with the relative difference
   of the learned weights (the baseline stops at its L-BFGS tolerance, salnet polishes to the
   optimum: differences of ~1e-8 are the baseline's tolerance);
+* **one exact one-state likelihood + gradient** against re-solving all 750 neighbours;
 * **dense vs sparse one-state neighbourhood** build times (the crossover behind
   ``salnet.model.likelihood.DENSE_LIMIT``) and the sparse path's exactness against the dense one;
 * **discounted SAL learning at scale**: 100x100 (10^4 states) and 316x316 (10^5, not with
@@ -48,7 +49,7 @@ from threadpoolctl import threadpool_info, threadpool_limits
 
 from salnet.envs import gridworld as gw
 from salnet.learning import Demonstration, learn
-from salnet.model.likelihood import DENSE_LIMIT, PolicyNeighbourhood
+from salnet.model.likelihood import DENSE_LIMIT, PolicyNeighbourhood, _batched_occupancy
 
 HERE = Path(__file__).resolve().parent
 RESULTS = HERE / "results"
@@ -144,6 +145,41 @@ def learning_10x25(repeats: int) -> list[dict]:
                  "baseline": "numpy design + scipy L-BFGS-B (no LP)", "baseline_seconds": t_base,
                  "ratio": t_lp / t_base})
     return rows
+
+
+def likelihood_eval(repeats: int) -> list[dict]:
+    """One exact one-state log-likelihood + gradient on the 10x25 grid: the fast path against
+    re-solving the occupancy of all 750 neighbours (batched dense solves) at every evaluation."""
+    layout = gw.load_shipped_map("train")
+    mdp = gw.make_gridworld_mdp(layout)
+    hood = PolicyNeighbourhood(mdp, gw.expert_policy(layout))
+    theta = torch.tensor([1.2, -18.0], dtype=torch.float64, requires_grad=True)
+    lam = torch.tensor([0.28], dtype=torch.float64, requires_grad=True)
+    nb = hood.nb_pair
+    pairs = hood.pairs.expand(len(nb), -1).clone()
+    pairs[torch.arange(len(nb)), hood.nb_state] = nb
+    e = mdp.edges
+    acts = mdp.pair_action[pairs]
+    agree_nb = (acts[:, e[:, 0]] == acts[:, e[:, 1]]).double()
+    agree_pi = (hood.actions[e[:, 0]] == hood.actions[e[:, 1]]).double()
+
+    def fast():
+        lp = hood(mdp.features @ theta, mdp.edge_features @ lam)
+        return float(lp.detach()), torch.autograd.grad(lp, (theta, lam))
+
+    def naive():
+        r, w = mdp.features @ theta, mdp.edge_features @ lam
+        occ = _batched_occupancy(mdp, pairs)
+        occ_pi = _batched_occupancy(mdp, hood.pairs[None])[0]
+        dev = (occ * r[pairs]).sum(1) + agree_nb @ w - (occ_pi @ r[hood.pairs] + agree_pi @ w)
+        lp = -torch.logsumexp(torch.cat([dev.new_zeros(1), dev]), 0)
+        return float(lp.detach()), torch.autograd.grad(lp, (theta, lam))
+
+    (t_fast, (lf, gf)), (t_naive, (ln, gn)) = interleaved([fast, naive], max(3, repeats // 2))
+    return [{"what": "one-state log-likelihood + gradient, 10x25 (750 neighbours)",
+             "seconds": t_fast, "baseline": "re-solve every neighbour", "baseline_seconds": t_naive,
+             "ratio": t_fast / t_naive, "loglik_abs_diff": abs(lf - ln),
+             "grad_max_abs_diff": max(float((a - b).abs().max()) for a, b in zip(gf, gn))}]
 
 
 def dense_vs_sparse(repeats: int, sizes) -> list[dict]:
@@ -296,6 +332,7 @@ def main(argv=None) -> None:
         report = {"quick": args.quick, "machine": machine(args.threads),
                   "dense_limit": DENSE_LIMIT, "rows": []}
         report["rows"] += learning_10x25(repeats)
+        report["rows"] += likelihood_eval(repeats)
         report["rows"] += dense_vs_sparse(repeats, [(10, 25), (20, 20), (30, 30)]
                                           + ([] if args.quick else [(40, 40)]))
         report["rows"] += scale_rows(args.quick, args.threads)

@@ -514,7 +514,7 @@ class PolicyNeighbourhood:
             ValueError: ``reward`` is not a finite (P,) vector or ``edge_weights`` a finite (E,) one.
         """
         reward, edge_weights = self._check(reward, edge_weights)
-        return self._linear_scores(reward[:, None], edge_weights[:, None])[:, 0]
+        return self._linear_scores(reward, edge_weights)
 
     def deviation_design(self, reward_design: torch.Tensor, edge_design: torch.Tensor) -> torch.Tensor:
         """The deviation scores as a linear map: ``G`` (N, D) with column ``j`` the scores of
@@ -550,14 +550,16 @@ class PolicyNeighbourhood:
         return self._linear_scores(R, W)
 
     def _linear_scores(self, reward: torch.Tensor, edge_weights: torch.Tensor) -> torch.Tensor:
-        """Deviation scores (N, D) for D columns of rewards (P, D) and edge weights (E, D)."""
+        """Deviation scores (N,) for rewards (P,) and edge weights (E,), or (N, D) for D columns
+        (P, D) and (E, D)."""
         if self._explicit is not None:
             base = self.occupancy @ reward[self.pairs] + self.agree @ edge_weights
             return self._explicit.scores(reward, edge_weights) - base
+        col = (slice(None),) + (None,) * (reward.dim() - 1)  # broadcast (N,) over columns
         V, Q = self._values(reward)
-        delta_return = self.nb_occ[:, None] * (Q - V)
+        delta_return = self.nb_occ[col] * (Q - V)
         delta_struct = torch.zeros_like(delta_return).index_add(
-            0, self._rep, self._coef[:, None] * edge_weights[self._edge]
+            0, self._rep, self._coef[col] * edge_weights[self._edge]
         )
         return delta_return + delta_struct
 
