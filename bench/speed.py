@@ -222,8 +222,21 @@ def _child(kind: str, n: int) -> dict:
         out.update(learn_seconds=time.perf_counter() - t2, iterations=model.result.iterations,
                    stop_reason=model.result.stop_reason, theta=model.theta.tolist(),
                    lam=model.lam.tolist())
-    out["peak_rss_gb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1e6
+    out["peak_rss_gb"] = peak_rss_gb()
     return out
+
+
+def peak_rss_gb() -> float:
+    """This process's peak resident memory: ``VmHWM`` of ``/proc/self/status`` (the high-water
+    mark of its own address space; ``ru_maxrss`` would include the parent's memory at fork on
+    Linux), else ``ru_maxrss``."""
+    try:
+        for line in Path("/proc/self/status").read_text().splitlines():
+            if line.startswith("VmHWM:"):
+                return int(line.split()[1]) / 1e6  # kB
+    except OSError:
+        pass
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1e6
 
 
 def subprocess_row(kind: str, n: int, threads: int) -> dict:
