@@ -11,10 +11,14 @@ the cumulative start distribution, the next state from the flattened keys
 pair index), so one ``torch.searchsorted`` over all transitions serves every pair: pair ``p`` with
 uniform ``u`` picks the first transition with ``key > p + u``.
 
-Common random numbers: all uniforms are drawn up front from the generator as one (N, H + 1)
-array, column 0 for the start state and column ``t + 1`` for the transition taken at step ``t``.
-Two policies evaluated with generators seeded alike therefore share their start states and the
-uniforms behind every transition, which makes differences between policies far less noisy.
+Common random numbers: the uniforms form one (N, H + 1) array, row i for trial i (whatever N),
+column 0 for the start state and column ``t + 1`` for the transition taken at step ``t``. Two
+policies evaluated with generators seeded alike therefore share their start states and the
+uniforms behind every transition, which makes differences between policies far less noisy. On
+the CPU the rollout runs in numpy (at the speed of a plain vectorised numpy inverse-CDF rollout):
+the torch generator supplies one 62-bit seed of a numpy PCG64 stream that fills the array row by
+row; on other devices it runs in torch with ``torch.rand`` on the generator's device. Both map a
+uniform to a next state the same way.
 
 :func:`exact_expected_return` propagates the state distribution ``d_{t+1} = P_{pi_t}^T d_t``
 sparsely and returns ``sum_t gamma^t d_t . r_{pi_t}`` exactly.
@@ -146,8 +150,9 @@ def simulate(
             repeated for ``horizon`` steps (default ``mdp.horizon``).
         reward_true: (P,) per-pair reward scored along the trajectories.
         num_trials: N >= 1.
-        generator: source of all randomness; N x (H + 1) uniforms are drawn from it up front in
-            a fixed layout (common random numbers across policies, see the module docstring).
+        generator: source of all randomness: N x (H + 1) uniforms in a fixed layout (common
+            random numbers across policies; on the CPU from a numpy stream seeded by one draw
+            of this generator, see the module docstring).
         start: (S,) start distribution; default ``mdp.initial`` normalised.
         horizon: H for a stationary policy; must match ``policy.shape[0]`` if given with a
             (H, S) policy.
@@ -183,8 +188,21 @@ def simulate(
     # inverse-CDF tables
     start_cdf = torch.cumsum(mu0, 0)
     start_cdf[int(mu0.nonzero().max()) :] = 1.0
-    sampler = _TransitionSampler(mdp, dev)
+    if dev.type == "cpu":
+        returns, start_states = _simulate_numpy(mdp, pairs, r, start_cdf, N, gamma, generator)
+    else:
+        returns, start_states = _simulate_torch(mdp, pairs, r, start_cdf, N, gamma, generator)
+    mean = float(returns.mean())
+    stderr = float(returns.std(correction=1)) / math.sqrt(N) if N > 1 else 0.0
+    logger.debug("simulate: N=%d H=%d mean %.6g +- %.3g", N, H, mean, stderr)
+    return RolloutResult(mean=mean, stderr=stderr, returns=returns, start_states=start_states)
 
+
+def _simulate_torch(mdp, pairs, r, start_cdf, N, gamma, generator):
+    """The rollout in torch (any device): uniforms from ``torch.rand`` on the generator."""
+    dev = pairs.device
+    H = pairs.shape[0]
+    sampler = _TransitionSampler(mdp, dev)
     u = torch.rand(N, H + 1, generator=generator, device=dev, dtype=torch.float64)
     u = u.T.contiguous()  # (H + 1, N): same draws, one contiguous row per step
     s = torch.searchsorted(start_cdf, u[0], right=True).clamp_(max=mdp.num_states - 1)
@@ -195,10 +213,100 @@ def simulate(
         returns.add_(torch.index_select(r, 0, p), alpha=gamma**t)
         if t + 1 < H:
             s = sampler(p, u[t + 1])
-    mean = float(returns.mean())
-    stderr = float(returns.std(correction=1)) / math.sqrt(N) if N > 1 else 0.0
-    logger.debug("simulate: N=%d H=%d mean %.6g +- %.3g", N, H, mean, stderr)
-    return RolloutResult(mean=mean, stderr=stderr, returns=returns, start_states=start_states)
+    return returns, start_states
+
+
+# Trials simulated together by the numpy rollout: the working set of one step stays in cache.
+_CHUNK = 1 << 14
+
+
+def _simulate_numpy(mdp, pairs, r, start_cdf, N, gamma, generator):
+    """The rollout in numpy (CPU), the same inverse-CDF sampling as :class:`_TransitionSampler`.
+
+    Uniforms: a 62-bit seed drawn from the torch ``generator`` seeds a numpy PCG64 stream read
+    row by row as an (N, H + 1) array -- trial i always uses row i, whatever N (common random
+    numbers) -- in chunks of ``_CHUNK`` trials. Per step, the policy's tables are gathered per
+    state once (``(K - 1, S)`` thresholds, ``(S, K)`` next states), so each trial costs K - 1
+    gathers and comparisons, one gather for the next state and one for the reward.
+    """
+    H, S = pairs.shape
+    seed = int(torch.randint(0, 2**62, (1,), generator=generator))
+    rng = np.random.default_rng(seed)
+    pairs_np = pairs.numpy()
+    r_np = r.numpy()
+    cdf = start_cdf.numpy()
+    table = _NumpySampler(mdp)
+    steps = [table.step(pairs_np[t]) for t in range(H)]
+    rewards = [r_np[pairs_np[t]] * (gamma**t) for t in range(H)]
+    returns = np.zeros(N)
+    start_states = np.empty(N, dtype=np.int64)
+    for lo in range(0, N, _CHUNK):
+        hi = min(N, lo + _CHUNK)
+        u = np.ascontiguousarray(rng.random((hi - lo, H + 1)).T)  # (H + 1, n), row-major draws
+        s = np.minimum(np.searchsorted(cdf, u[0], side="right"), S - 1)
+        start_states[lo:hi] = s
+        ret = returns[lo:hi]
+        for t in range(H):
+            ret += rewards[t][s]
+            if t + 1 < H:
+                s = table.sample(steps[t], s, u[t + 1])
+    return torch.from_numpy(returns), torch.from_numpy(start_states)
+
+
+class _NumpySampler:
+    """Numpy inverse-CDF sampling, identical draw for draw to :class:`_TransitionSampler`.
+
+    With ``K`` the largest number of next states of a pair and ``c[p, k]`` the within-pair
+    cumulative probabilities (last one exactly 1, padded with 2), the next state of pair p for
+    uniform u is transition ``start[p] + #{k < K - 1: c[p, k] <= u}`` -- the first transition
+    whose cumulative probability exceeds u. Pairs of more than ``_DENSE_DEGREE`` next states use
+    one ``searchsorted`` over the flattened keys ``pair + cumprob`` instead.
+    """
+
+    def __init__(self, mdp: StructuredMDP) -> None:
+        tp = mdp.trans_pair.cpu().numpy()
+        prob = mdp.trans_prob.cpu().numpy().astype(np.float64)
+        nxt = mdp.trans_next.cpu().numpy()
+        P = mdp.num_pairs
+        counts = np.bincount(tp, minlength=P)
+        ptr = np.concatenate([[0], np.cumsum(counts)])
+        csum = np.cumsum(prob)
+        before = np.concatenate([[0.0], csum])[ptr[:-1]]
+        within = csum - before[tp]
+        within[ptr[1:] - 1] = 1.0
+        self.K = int(counts.max())
+        self.dense = self.K <= _DENSE_DEGREE
+        if self.dense:
+            rank = np.arange(len(tp)) - ptr[tp]
+            thresholds = np.full((self.K, P), 2.0)
+            thresholds[rank, tp] = within
+            self.thresholds = thresholds[: self.K - 1]  # the last column never counts (>= 1)
+            table = np.repeat(nxt[ptr[1:] - 1][:, None], self.K, axis=1)  # pad: last next
+            table[tp, rank] = nxt
+            self.next = table
+        else:
+            self.keys = tp + within
+            self.next_flat = nxt
+            self.last = ptr[1:] - 1
+
+    def step(self, pair_of_state: np.ndarray):
+        """Per-state tables of one time step: the pairs (S,) the policy plays."""
+        if self.dense:
+            return (np.ascontiguousarray(self.thresholds[:, pair_of_state]),
+                    self.next[pair_of_state].ravel())
+        return pair_of_state
+
+    def sample(self, tables, s: np.ndarray, u: np.ndarray) -> np.ndarray:
+        """Next states (n,) from states ``s`` (n,) and uniforms ``u`` (n,) in [0, 1)."""
+        if self.dense:
+            thresholds, nxt = tables
+            k = s * self.K
+            for row in thresholds:
+                k += row[s] <= u
+            return nxt[k]
+        p = tables[s]
+        k = np.minimum(np.searchsorted(self.keys, p + u, side="right"), self.last[p])
+        return self.next_flat[k]
 
 
 class _TransitionSampler:

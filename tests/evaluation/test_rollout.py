@@ -178,3 +178,55 @@ def test_bad_inputs_rejected(rng):
         exact_expected_return(mdp, pol, r, discount=1.5)
     with pytest.raises(TypeError, match="generator"):
         simulate(mdp, pol, r, num_trials=5, generator=np.random.default_rng(0))
+
+
+@pytest.mark.parametrize("dense", [True, False])
+def test_numpy_and_torch_samplers_map_uniforms_identically(rng, monkeypatch, dense):
+    """The CPU (numpy) rollout and the device (torch) rollout share one inverse-CDF mapping."""
+    if not dense:
+        monkeypatch.setattr(rollout, "_DENSE_DEGREE", 0)
+    mdp, T, _ = random_mdp(rng, S=9, A=3, sparsity=0.6)
+    n = 5000
+    pairs = torch.as_tensor(rng.integers(mdp.num_pairs, size=n))
+    u = torch.as_tensor(rng.random(n))
+    theirs = rollout._TransitionSampler(mdp, torch.device("cpu"))(pairs, u).numpy()
+    sampler = rollout._NumpySampler(mdp)
+    # one "time step" whose policy plays pair p at state p's slot: states index the pairs
+    state_of = np.arange(mdp.num_pairs)
+    ours = sampler.sample(sampler.step(state_of), pairs.numpy(), u.numpy())
+    np.testing.assert_array_equal(ours, theirs)
+    # and the mapping is the inverse CDF of T: empirical frequencies of one pair match
+    p0 = 0
+    s0, a0 = int(mdp.pair_state[p0]), int(mdp.pair_action[p0])
+    draws = sampler.sample(sampler.step(state_of), np.zeros(40000, dtype=np.int64) + p0,
+                           rng.random(40000))
+    freq = np.bincount(draws, minlength=mdp.num_states) / 40000
+    np.testing.assert_allclose(freq, T[s0, a0], atol=0.015)
+
+
+def test_torch_rollout_path_within_four_standard_errors(rng):
+    """The path used on non-CPU devices, run on the CPU, against the exact expectation."""
+    mdp, _, mask = random_mdp(rng, S=8, A=3)
+    policy = random_policy(rng, mask, 12)
+    r = torch.as_tensor(rng.normal(size=mdp.num_pairs))
+    exact = exact_expected_return(mdp, policy, r)
+    pairs = rollout._policy_pairs(mdp, policy, None, torch.device("cpu"))
+    mu0 = mdp.initial / mdp.initial.sum()
+    returns, starts = rollout._simulate_torch(mdp, pairs, r, torch.cumsum(mu0, 0), 20000, 1.0,
+                                              gen(11))
+    se = float(returns.std()) / np.sqrt(20000)
+    assert abs(float(returns.mean()) - exact) < 4 * se
+    assert starts.shape == (20000,)
+
+
+def test_trials_do_not_depend_on_the_chunking_or_on_n(rng, monkeypatch):
+    mdp, _, mask = random_mdp(rng)
+    policy = random_policy(rng, mask, 10)
+    r = torch.as_tensor(rng.normal(size=mdp.num_pairs))
+    whole = simulate(mdp, policy, r, num_trials=1000, generator=gen(9))
+    monkeypatch.setattr(rollout, "_CHUNK", 7)
+    chunked = simulate(mdp, policy, r, num_trials=1000, generator=gen(9))
+    fewer = simulate(mdp, policy, r, num_trials=300, generator=gen(9))
+    assert torch.equal(whole.returns, chunked.returns)
+    assert torch.equal(whole.returns[:300], fewer.returns)
+    assert torch.equal(whole.start_states[:300], fewer.start_states)
