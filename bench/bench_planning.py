@@ -1,29 +1,47 @@
-"""Benchmark: Algorithm 2 planning time and Monte Carlo evaluation on slip gridworlds.
+"""Benchmark: Algorithm 2 planning and Monte Carlo evaluation against plain baselines.
 
 Gridworld as in section 4.1 of Boularias, Kroemer & Peters (2012): 4 compass actions, the
 intended move w.p. 0.95, else one of the 4 moves uniformly (clipped at the border); reward
 ``phi_1 - 20 phi_2`` with sparse goal states and a random bad region; structure graph the
-4-neighbour grid with edge weight 0.28. Prints medians over repeats and ratios to greedy.
+4-neighbour grid with edge weight 0.28.
 
-    .venv/bin/python bench/bench_planning.py            # 10x25 and 100x100, 1e5 x 50 trials
-    .venv/bin/python bench/bench_planning.py --threads 2 --repeats 5
+* Planning: salnet's Algorithm 2 (``AlphaExpansionPlanner``, H = 50, gamma = 1) against the same
+  recursion written directly in numpy with PyMaxflow's ``fastmin.aexpansion_grid`` as the MRF
+  step (one call per time step, from its own argmax init), on 10x25 and 100x100; greedy and
+  ICM for reference.
+* Evaluation: ``salnet.evaluation.simulate`` (1e5 trials x 50 steps) against a plain vectorised
+  numpy inverse-CDF rollout of the same policy (numpy PCG64 uniforms, per-step per-state
+  cumulative tables, K - 1 column comparisons per trial).
+
+All methods run in this process, timed in turn (interleaved) and reported as medians and as
+ratios to the baseline. Writes bench/results/bench_planning.{json,md}.
+
+    PYTHONPATH=. OMP_NUM_THREADS=1 python bench/bench_planning.py            # full
+    PYTHONPATH=. OMP_NUM_THREADS=1 python bench/bench_planning.py --quick    # 10x25 only, fewer
 """
 
 from __future__ import annotations
 
 import argparse
+import sys
+from pathlib import Path
+from typing import Any
 
+import maxflow.fastmin
 import numpy as np
 import scipy.sparse as sp
 import torch
-from _timing import median_time
 
-from salnet.evaluation import simulate
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _report import interleaved_medians, machine_info, machine_line, write_results
+
+from salnet.evaluation import exact_expected_return, simulate
 from salnet.model.graphs import grid_edges
 from salnet.model.mdp import StructuredMDP
 from salnet.planning.planners import make_planner
 
 MOVES = np.array([[-1, 0], [1, 0], [0, -1], [0, 1]])  # N, S, W, E
+EDGE_WEIGHT = 0.28
 
 
 def slip_gridworld(height: int, width: int, rng: np.random.Generator, slip: float = 0.05):
@@ -58,55 +76,162 @@ def slip_gridworld(height: int, width: int, rng: np.random.Generator, slip: floa
         num_states=S, num_actions=4,
     )
     reward = mdp.features @ torch.tensor([1.0, -20.0], dtype=torch.float64)
-    return mdp, reward, torch.full((mdp.num_edges,), 0.28)
+    return mdp, reward, torch.full((mdp.num_edges,), EDGE_WEIGHT)
 
 
-def bench_planning(height: int, width: int, horizon: int, repeats: int, planners: list[str]):
+def _trans(mdp: StructuredMDP) -> sp.csr_matrix:
+    return sp.csr_matrix(
+        (mdp.trans_prob.numpy(), (mdp.trans_pair.numpy(), mdp.trans_next.numpy())),
+        shape=(mdp.num_pairs, mdp.num_states),
+    )
+
+
+def fastmin_plan(trans: sp.csr_matrix, reward: np.ndarray, height: int, width: int,
+                 horizon: int) -> np.ndarray:
+    """Baseline Algorithm 2: numpy backups + PyMaxflow aexpansion_grid per step; (H, S) policy."""
+    S = height * width
+    pairwise = EDGE_WEIGHT * (1.0 - np.eye(4))
+    v = np.zeros(S)
+    policy = np.empty((horizon, S), dtype=np.int64)
+    rows = np.arange(S)
+    for t in range(horizon - 1, -1, -1):
+        q = (reward + trans @ v).reshape(S, 4)
+        labels = maxflow.fastmin.aexpansion_grid(-q.reshape(height, width, 4), pairwise)
+        policy[t] = labels.ravel()
+        v = q[rows, policy[t]]
+    return policy
+
+
+def bench_planning(height: int, width: int, horizon: int, repeats: int) -> dict[str, Any]:
     mdp, reward, w = slip_gridworld(height, width, np.random.default_rng(0))
-    print(f"\n{height}x{width} grid: {mdp}, H={horizon}")
-    times = {}
-    for name in planners:
-        planner = make_planner(name, discount=1.0)
-        planner.plan(mdp, reward, w, horizon)  # warm-up
-        times[name] = median_time(lambda p=planner: p.plan(mdp, reward, w, horizon), repeats)[0]
-        res = planner.plan(mdp, reward, w, horizon)
-        print(f"  {name:16s} median {times[name] * 1e3:9.2f} ms   "
-              f"x{times[name] / times['greedy']:7.1f} greedy   "
-              f"V0 mean {res.values[0].mean().item():9.4f}")
-    return mdp, reward, w
+    trans, r = _trans(mdp), reward.numpy()
+    planners = {name: make_planner(name, discount=1.0)
+                for name in ("alpha_expansion", "greedy", "icm")}
+    fns = {"fastmin_loop": lambda: fastmin_plan(trans, r, height, width, horizon)}
+    fns.update({name: (lambda p=p: p.plan(mdp, reward, w, horizon))
+                for name, p in planners.items()})
+    med = interleaved_medians(fns, repeats)
+    # quality: exact expected return over H steps from the uniform start, for both plans
+    ours = planners["alpha_expansion"].plan(mdp, reward, w, horizon).policy
+    theirs = torch.as_tensor(fastmin_plan(trans, r, height, width, horizon))
+    return {
+        "grid": f"{height}x{width}", "states": mdp.num_states, "horizon": horizon,
+        "repeats": repeats,
+        "seconds": med,
+        "ratio_to_fastmin_loop": {k: v / med["fastmin_loop"] for k, v in med.items()},
+        "exact_return": {
+            "alpha_expansion": exact_expected_return(mdp, ours, reward),
+            "fastmin_loop": exact_expected_return(mdp, theirs, reward),
+        },
+    }
 
 
-def bench_rollout(mdp, reward, horizon: int, trials: int, repeats: int) -> None:
-    policy = make_planner("alpha_expansion", discount=1.0).plan(
-        mdp, reward, torch.full((mdp.num_edges,), 0.28), horizon
-    ).policy
-    def fn():
+def numpy_rollout(mdp: StructuredMDP, pairs: np.ndarray, reward: np.ndarray, num_trials: int,
+                  seed: int) -> float:
+    """Baseline: plain vectorised numpy inverse-CDF rollout; mean return of ``num_trials``."""
+    H = pairs.shape[0]
+    tp, nxt = mdp.trans_pair.numpy(), mdp.trans_next.numpy()
+    prob = mdp.trans_prob.numpy()
+    P = mdp.num_pairs
+    counts = np.bincount(tp, minlength=P)
+    K = int(counts.max())
+    ptr = np.concatenate([[0], np.cumsum(counts)])
+    rank = np.arange(len(tp)) - ptr[tp]
+    cum = np.cumsum(prob) - np.concatenate([[0.0], np.cumsum(prob)])[ptr[:-1]][tp]
+    cum[ptr[1:] - 1] = 1.0
+    cdf = np.full((K, P), 2.0)
+    cdf[rank, tp] = cum
+    table = np.repeat(nxt[ptr[1:] - 1][:, None], K, axis=1)
+    table[tp, rank] = nxt
+    mu0 = mdp.initial.numpy() / float(mdp.initial.sum())
+    start_cdf = np.cumsum(mu0)
+    start_cdf[-1] = 1.0
+    u = np.random.default_rng(seed).random((H + 1, num_trials))
+    s = np.searchsorted(start_cdf, u[0], side="right")
+    ret = np.zeros(num_trials)
+    for t in range(H):
+        pt = pairs[t]
+        ret += reward[pt][s]
+        if t + 1 < H:
+            c = cdf[:, pt]
+            k = s * K
+            for col in range(K - 1):
+                k += c[col][s] <= u[t + 1]
+            s = table[pt].ravel()[k]
+    return float(ret.mean())
+
+
+def bench_rollout(horizon: int, trials: int, repeats: int) -> dict[str, Any]:
+    mdp, reward, w = slip_gridworld(10, 25, np.random.default_rng(0))
+    policy = make_planner("alpha_expansion", discount=1.0).plan(mdp, reward, w, horizon).policy
+    S = mdp.num_states
+    pairs = mdp.pair_index(torch.arange(S).repeat(horizon), policy.reshape(-1)).reshape(
+        horizon, S).numpy()
+    r = reward.numpy()
+
+    def ours():
         return simulate(mdp, policy, reward, num_trials=trials,
                         generator=torch.Generator().manual_seed(0))
 
-    fn()
-    t = median_time(fn, repeats)[0]
-    res = fn()
-    print(f"\nrollout: {trials} trials x {horizon} steps on S={mdp.num_states}: median "
-          f"{t * 1e3:.1f} ms, mean return {res.mean:.4f} +- {res.stderr:.4f}")
+    med = interleaved_medians({
+        "numpy_inverse_cdf": lambda: numpy_rollout(mdp, pairs, r, trials, 0),
+        "salnet_simulate": ours,
+    }, repeats)
+    res = ours()
+    exact = exact_expected_return(mdp, policy, reward)
+    return {
+        "grid": "10x25", "trials": trials, "horizon": horizon, "repeats": repeats,
+        "seconds": med,
+        "ratio_to_numpy_inverse_cdf": med["salnet_simulate"] / med["numpy_inverse_cdf"],
+        "mean": res.mean, "stderr": res.stderr, "exact": exact,
+        "baseline_mean": numpy_rollout(mdp, pairs, r, trials, 0),
+    }
+
+
+def markdown(out: dict[str, Any]) -> str:
+    lines = ["# Algorithm 2 and Monte Carlo evaluation vs plain baselines", "",
+             f"Machine: {machine_line(out['machine'])}", "",
+             "Written by `PYTHONPATH=. OMP_NUM_THREADS=1 python bench/bench_planning.py"
+             + (" --quick" if out["quick"] else "") + "`; medians of interleaved repeats in "
+             "one process.", "",
+             "| grid | H | method | median ms | / fastmin loop | exact return |",
+             "|---|---|---|---|---|---|"]
+    for row in out["planning"]:
+        for name, sec in row["seconds"].items():
+            ret = row["exact_return"].get(name)
+            lines.append(f"| {row['grid']} | {row['horizon']} | {name} | {sec * 1e3:.1f} | "
+                         f"{row['ratio_to_fastmin_loop'][name]:.2f} | "
+                         f"{'' if ret is None else f'{ret:.4f}'} |")
+    ro = out["rollout"]
+    lines += ["", f"Monte Carlo, {ro['trials']} trials x {ro['horizon']} steps on {ro['grid']}:",
+              "", "| method | median ms | / numpy inverse-CDF |", "|---|---|---|"]
+    for name, sec in ro["seconds"].items():
+        lines.append(f"| {name} | {sec * 1e3:.1f} | "
+                     f"{sec / ro['seconds']['numpy_inverse_cdf']:.2f} |")
+    lines += ["", (f"salnet mean {ro['mean']:.4f} +- {ro['stderr']:.4f}, baseline mean "
+                   f"{ro['baseline_mean']:.4f}, exact {ro['exact']:.4f}."), ""]
+    return "\n".join(lines)
+
+
+def run(quick: bool = False, write: bool = True) -> dict[str, Any]:
+    """Runs the benchmark; returns (and by default writes) the results dict."""
+    horizon = 50
+    grids = [(10, 25, 3 if quick else 9)] + ([] if quick else [(100, 100, 3)])
+    out: dict[str, Any] = {"quick": quick, "machine": machine_info()}
+    out["planning"] = [bench_planning(h, w, horizon, rep) for h, w, rep in grids]
+    out["rollout"] = bench_rollout(horizon, 20_000 if quick else 100_000, 3 if quick else 7)
+    if write:
+        write_results("bench_planning", out, markdown(out))
+    return out
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true", help="10x25 only, fewer trials")
     parser.add_argument("--threads", type=int, default=1, help="torch intra-op threads")
-    parser.add_argument("--repeats", type=int, default=5)
-    parser.add_argument("--horizon", type=int, default=50)
-    parser.add_argument("--trials", type=int, default=100_000)
-    parser.add_argument("--skip-large", action="store_true", help="skip the 100x100 grid")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
-    print(f"torch {torch.__version__}, {torch.get_num_threads()} thread(s)")
-    mdp, reward, _ = bench_planning(10, 25, args.horizon, args.repeats,
-                                    ["greedy", "alpha_expansion", "icm"])
-    bench_rollout(mdp, reward, args.horizon, args.trials, args.repeats)
-    if not args.skip_large:
-        bench_planning(100, 100, args.horizon, max(1, args.repeats // 2),
-                       ["greedy", "alpha_expansion", "icm"])
+    print(markdown(run(quick=args.quick)))
 
 
 if __name__ == "__main__":

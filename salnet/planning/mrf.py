@@ -96,18 +96,19 @@ def _check_scores(scores: Any, *, need_finite_row: bool) -> np.ndarray:
     ):
         raise ValueError(f"scores must be a real float array, got dtype {arr.dtype}")
     arr = arr.astype(np.float64, copy=False)
-    nan = np.argwhere(np.isnan(arr))
-    if len(nan):
-        s, a = nan[0]
+    finite = np.isfinite(arr)
+    if finite.all():
+        return arr
+    if np.isnan(arr).any():
+        s, a = np.argwhere(np.isnan(arr))[0]
         raise ValueError(f"scores must not contain NaN, got NaN at scores[{s}, {a}]")
-    pos_inf = np.argwhere(np.isposinf(arr))
-    if len(pos_inf):
-        s, a = pos_inf[0]
+    if np.isposinf(arr).any():
+        s, a = np.argwhere(np.isposinf(arr))[0]
         raise ValueError(
             f"scores must be finite or -inf (label not allowed), got +inf at scores[{s}, {a}]"
         )
     if need_finite_row:
-        empty = np.flatnonzero(~np.isfinite(arr).any(axis=1))
+        empty = np.flatnonzero(~finite.any(axis=1))
         if len(empty):
             raise ValueError(
                 f"scores must allow at least one label per node, but row {empty[0]} "
@@ -183,9 +184,8 @@ def _check_labels(labels: Any, scores: np.ndarray, name: str, *, require_valid: 
     if y.dtype == np.bool_ or not np.issubdtype(y.dtype, np.integer):
         raise ValueError(f"{name} must be an integer array, got dtype {y.dtype}")
     y = y.astype(np.int64)  # always a copy: callers mutate it
-    bad = np.flatnonzero((y < 0) | (y >= n_labels))
-    if len(bad):
-        s = bad[0]
+    if y.min(initial=0) < 0 or y.max(initial=0) >= n_labels:
+        s = np.flatnonzero((y < 0) | (y >= n_labels))[0]
         raise ValueError(f"{name} must be labels in [0, {n_labels}), got {name}[{s}] = {y[s]}")
     if require_valid:
         invalid = np.flatnonzero(np.isneginf(scores[np.arange(n_nodes), y]))

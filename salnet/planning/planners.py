@@ -68,7 +68,12 @@ _MAX_COMPONENT_ENTRIES = 2**26
 # Relative tolerance under which a stationary greedy step keeps the current action.
 _KEEP_RTOL = 1e-12
 # Algorithm 2: two actions of one state whose Q^t differ by less than this fraction of the
-# magnitude of the terms they are computed from (see _merge_ties) are an exact tie.
+# magnitude of the terms they are computed from tie in the argmax start of (A2.2). Q^t is
+# computed in floating point, so actions that tie in exact arithmetic (common on grids: equal
+# values of the cells they lead to) differ by a few ulps, and which one won -- and, through the
+# start labelling, which local optimum alpha-expansion reached -- depended on round-off, e.g. on
+# the last bits of the learned weights (issue 10). Inside the moves, the tie charge of
+# salnet.planning.mrf.alpha_expansion resolves the remaining near-ties the same way.
 _TIE_RTOL = 1e-11
 
 
@@ -175,39 +180,16 @@ def _check_edge_weights(mdp: StructuredMDP, edge_weights: Any) -> np.ndarray:
 
 
 def _segment_argmax(
-    values: np.ndarray, state_ptr: np.ndarray, pair_state: np.ndarray
+    values: np.ndarray, state_ptr: np.ndarray, pair_state: np.ndarray, tol: Any = 0.0
 ) -> np.ndarray:
-    """(S,) pair of each state's first (lowest-action) maximum of the per-pair ``values`` (P,)."""
+    """(S,) pair of each state's first (lowest-action) maximum of the per-pair ``values`` (P,);
+    values within ``tol`` (scalar or (P,)) of the maximum count as ties."""
     best = np.maximum.reduceat(values, state_ptr[:-1])
-    hit = np.flatnonzero(values >= best[pair_state])
+    hit = np.flatnonzero(values >= best[pair_state] - tol)
     hs = pair_state[hit]
     first = np.ones(len(hit), dtype=bool)
     first[1:] = hs[1:] != hs[:-1]
     return hit[first]
-
-
-def _merge_ties(
-    values: np.ndarray, tol: np.ndarray, state_ptr: np.ndarray, pair_state: np.ndarray
-) -> np.ndarray:
-    """Makes near-ties within each state exact: the per-pair ``values`` (P,) of one state are
-    sorted, split where consecutive values differ by more than the larger of their ``tol`` (P,),
-    and every group takes its maximum.
-
-    ``Q^t`` is computed in floating point, so actions that tie in exact arithmetic (common on
-    grids: equal values of the cells they lead to) differ by a few ulps, and which one wins --
-    in the argmax, and in every later alpha-expansion move -- depends on round-off, e.g. on the
-    last bits of the learned weights. Merging them first makes (A2.2) see exact ties, which the
-    argmax (lowest action) and the min cut (keep the current label) break deterministically.
-    """
-    del state_ptr  # pairs are grouped by state; pair_state alone orders them
-    order = np.argsort(-values, kind="stable")
-    v, t = values[order], tol[order]
-    start = np.ones(len(v), dtype=bool)
-    start[1:] = v[:-1] - v[1:] > np.maximum(t[:-1], t[1:])
-    head = np.flatnonzero(start)
-    out = np.empty_like(values)
-    out[order] = v[head][np.cumsum(start) - 1]
-    return out
 
 
 def _ranges(starts: np.ndarray, counts: np.ndarray) -> np.ndarray:
@@ -332,13 +314,12 @@ class Planner(ABC):
         """(S,) pair per state maximising (A2.2) for per-pair scores ``q`` (P,).
 
         ``current`` (S,) pairs: start inference there and keep it on ties (stationary
-        iteration); ``None``: start from the argmax (Algorithm 2). ``tie_tol`` (P,): scores of
-        one state closer than this are merged into exact ties first (:func:`_merge_ties`).
+        iteration); ``None``: start from the argmax (Algorithm 2). ``tie_tol`` (P,): a pair
+        within this of its state's best score ties with it in the argmax (lowest action wins).
         """
         qb = q + prob.bonus
-        if tie_tol is not None:
-            qb = _merge_ties(qb, tie_tol, prob.state_ptr, prob.pair_state)
-        pi = _segment_argmax(qb, prob.state_ptr, prob.pair_state)
+        pi = _segment_argmax(qb, prob.state_ptr, prob.pair_state,
+                             0.0 if tie_tol is None else tie_tol)
         if current is not None:
             tol = _KEEP_RTOL * max(1.0, float(np.abs(qb).max()))
             keep = qb[current] >= qb[pi] - tol
