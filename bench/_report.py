@@ -42,19 +42,25 @@ def machine_info() -> dict[str, Any]:
     }
 
 
-def interleaved_medians(fns: dict[str, Callable[[], Any]], repeats: int) -> dict[str, float]:
+def interleaved_medians(
+    fns: dict[str, Callable[[], Any]], repeats: int, *, clock: str = "cpu"
+) -> dict[str, float]:
     """Median seconds of each function, timed in turn ``repeats`` times after one warm-up each.
 
     Alternating the methods makes a load change on a shared machine hit all of them alike.
+    ``clock="cpu"`` (default) measures this process's CPU time (``time.process_time``), which
+    other processes competing for the cores disturb far less than wall time; ``"wall"`` uses
+    ``time.perf_counter``. Everything here is single-threaded, so the two agree when idle.
     """
+    timer = {"cpu": time.process_time, "wall": time.perf_counter}[clock]
     for fn in fns.values():
         fn()
     times: dict[str, list[float]] = {name: [] for name in fns}
     for _ in range(max(1, repeats)):
         for name, fn in fns.items():
-            t = time.perf_counter()
+            t = timer()
             fn()
-            times[name].append(time.perf_counter() - t)
+            times[name].append(timer() - t)
     return {name: statistics.median(ts) for name, ts in times.items()}
 
 

@@ -60,7 +60,7 @@ def markdown(out: dict[str, Any]) -> str:
              f"Machine: {machine_line(out['machine'])}", "",
              "Written by `PYTHONPATH=. OMP_NUM_THREADS=1 python bench/bench_mrf.py"
              + (" --quick" if out["quick"] else "") + "`; 4 labels, N(0, 1) scores, uniform "
-             f"weight {out['weight']}, medians of interleaved repeats in one process.", "",
+             f"weight {out['weight']}, medians of interleaved repeats in one process, CPU time.", "",
              "| grid | method | median ms | / fastmin | objective (1) |", "|---|---|---|---|---|"]
     for row in out["grids"]:
         for name, sec in row["seconds"].items():

@@ -193,7 +193,7 @@ def markdown(out: dict[str, Any]) -> str:
              f"Machine: {machine_line(out['machine'])}", "",
              "Written by `PYTHONPATH=. OMP_NUM_THREADS=1 python bench/bench_planning.py"
              + (" --quick" if out["quick"] else "") + "`; medians of interleaved repeats in "
-             "one process.", "",
+             "one process, CPU time of this process (single-threaded).", "",
              "| grid | H | method | median ms | / fastmin loop | exact return |",
              "|---|---|---|---|---|---|"]
     for row in out["planning"]:

@@ -247,7 +247,7 @@ def _simulate_numpy(mdp, pairs, r, start_cdf, N, gamma, generator):
         start_states[lo:hi] = s
         ret = returns[lo:hi]
         for t in range(H):
-            ret += rewards[t][s]
+            ret += np.take(rewards[t], s)
             if t + 1 < H:
                 s = table.sample(steps[t], s, u[t + 1])
     return torch.from_numpy(returns), torch.from_numpy(start_states)
@@ -302,8 +302,8 @@ class _NumpySampler:
             thresholds, nxt = tables
             k = s * self.K
             for row in thresholds:
-                k += row[s] <= u
-            return nxt[k]
+                k += np.take(row, s) <= u
+            return np.take(nxt, k)
         p = tables[s]
         k = np.minimum(np.searchsorted(self.keys, p + u, side="right"), self.last[p])
         return self.next_flat[k]

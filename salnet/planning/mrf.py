@@ -499,6 +499,7 @@ class _Expansion:
         self.tie_rtol = tie_rtol
         self.solver = solver
         self.nodes = np.arange(g.n_nodes)
+        self.zeros = np.zeros(g.n_nodes)
         self.set_labels(labels)
 
     def set_labels(self, labels: np.ndarray) -> None:
@@ -543,12 +544,18 @@ class _Expansion:
         charge), ``tolerance`` the total charge of the switched nodes.
         """
         active, d, pair_w, charge = self.problem(alpha)
-        cost1 = np.where(active, d + charge, 0.0)
+        cost1 = d + charge  # > 0 where not active: such a node (no pair weights) keeps x = 0
         g = self.g
         if self.solver is solve_binary_pymaxflow:
-            x = _pymaxflow_cut(cost1, g.ei32, g.ej32, pair_w)
-        else:
-            x = self.solver(np.zeros(len(cost1)), cost1, g.ei, g.ej, pair_w)
+            x, value = _pymaxflow_cut(cost1, self.zeros, g.ei32, g.ej32, pair_w)
+            x &= active
+            if not x.any():
+                return None
+            # the flow value is the charged optimum min_x B(x) + charge(x) (B(0) = 0): report
+            # the move as gain = charge(x) - value against tolerance charge(x)
+            tol = float(charge @ x)
+            return x, tol - value, tol
+        x = self.solver(self.zeros, cost1, g.ei, g.ej, pair_w)
         x &= active
         if not x.any():
             return None
@@ -557,13 +564,17 @@ class _Expansion:
 
 
 def _pymaxflow_cut(
-    cost1: np.ndarray, pair_i: np.ndarray, pair_j: np.ndarray, pair_w: np.ndarray
-) -> np.ndarray:
+    cost1: np.ndarray, zeros: np.ndarray, pair_i: np.ndarray, pair_j: np.ndarray,
+    pair_w: np.ndarray,
+) -> tuple[np.ndarray, float]:
     """:func:`solve_binary_pymaxflow` with ``cost0 = 0`` on validated contiguous input.
 
-    ``pair_i``, ``pair_j`` are uint32 node indices in ``[0, n)``: PyMaxflow's unchecked
-    ``_add_edges`` (the loop behind ``add_edges``, without its per-call bounds checks) is used
-    when present, the public ``add_edges`` otherwise.
+    Returns ``(x, min_x B(x))``. The terminal weights are passed signed (source ``cost1``, sink
+    0; Kolmogorov's ``add_tweights`` accepts negative weights and counts their minimum in the
+    flow), so the flow value is the optimum of (2) itself. ``pair_i``, ``pair_j`` are uint32
+    node indices in ``[0, n)``: PyMaxflow's unchecked ``_add_edges`` (the loop behind
+    ``add_edges``, without its per-call bounds checks) is used when present, the public
+    ``add_edges`` otherwise.
     """
     import maxflow  # GPL; imported only when this backend is used
 
@@ -576,9 +587,9 @@ def _pymaxflow_cut(
             graph.add_edges(pair_i.astype(np.int64), pair_j.astype(np.int64), pair_w, pair_w)
         else:
             add(pair_i, pair_j, pair_w, pair_w)
-    graph.add_grid_tedges(nodes, np.maximum(cost1, 0.0), np.maximum(-cost1, 0.0))
-    graph.maxflow()
-    return np.asarray(graph.get_grid_segments(nodes), dtype=bool)
+    graph.add_grid_tedges(nodes, cost1, zeros)
+    value = float(graph.maxflow())
+    return np.asarray(graph.get_grid_segments(nodes), dtype=bool), value
 
 
 def _expansion_binary_problem(
