@@ -451,6 +451,8 @@ class _Graph:
     deg_w: np.ndarray  # (S,) sum of the weights at each node
     ei32: np.ndarray  # (E,) ei as uint32, for PyMaxflow
     ej32: np.ndarray  # (E,) ej as uint32
+    nodes: np.ndarray  # (S,) arange
+    zeros: np.ndarray  # (S,) zeros (read-only use)
 
     @classmethod
     def of(cls, n_nodes: int, edges: np.ndarray, w: np.ndarray) -> _Graph:
@@ -461,7 +463,7 @@ class _Graph:
         w2 = np.concatenate([w, w])
         deg = np.bincount(u, w2, minlength=n_nodes)
         return cls(n_nodes, ei, ej, w, 0.5 * w, u, v, w2, deg, ei.astype(np.uint32),
-                   ej.astype(np.uint32))
+                   ej.astype(np.uint32), np.arange(n_nodes), np.zeros(n_nodes))
 
 
 class _Expansion:
@@ -498,8 +500,7 @@ class _Expansion:
         self.charge_t = tie_rtol * np.where(self.allowed_t, np.abs(self.s_t), 0.0)
         self.tie_rtol = tie_rtol
         self.solver = solver
-        self.nodes = np.arange(g.n_nodes)
-        self.zeros = np.zeros(g.n_nodes)
+        self.nodes, self.zeros = g.nodes, g.zeros
         self.set_labels(labels)
 
     def set_labels(self, labels: np.ndarray) -> None:
@@ -637,6 +638,10 @@ _MAX_MAGNITUDE = np.finfo(np.float64).max / 16
 
 def _check_magnitude(scores: np.ndarray, w: np.ndarray) -> None:
     with np.errstate(over="ignore"):
+        # cheap bound first: S * max |finite score| + sum(w)
+        top = max(float(scores.max()), -float(scores.min(initial=0.0, where=scores > -np.inf)))
+        if len(scores) * top + float(w.sum()) <= _MAX_MAGNITUDE:
+            return
         finite = np.where(np.isfinite(scores), np.abs(scores), 0.0)
         mag = float(finite.max(axis=1).sum() + w.sum())
     if not mag <= _MAX_MAGNITUDE:
