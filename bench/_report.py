@@ -1,4 +1,4 @@
-"""Shared by bench_planning.py and bench_mrf.py: machine record, interleaved timing, result files."""
+"""Shared by bench_planning.py and bench_mrf.py: machine record, interleaved timing, results."""
 
 from __future__ import annotations
 

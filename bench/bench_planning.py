@@ -13,8 +13,11 @@ intended move w.p. 0.95, else one of the 4 moves uniformly (clipped at the borde
   numpy inverse-CDF rollout of the same policy (numpy PCG64 uniforms, per-step per-state
   cumulative tables, K - 1 column comparisons per trial).
 
-All methods run in this process, timed in turn (interleaved) and reported as medians and as
-ratios to the baseline. Writes bench/results/bench_planning.{json,md}.
+* Stability (issue 10): the Fig. 2 protocol with the weights ``python train.py`` learns, and the
+  same weights moved by 2 ulps / 1e-12 relative; the change of each exact expected return.
+
+All methods run in this process, timed in turn (interleaved) and reported as medians (CPU time)
+and as ratios to the baseline. Writes bench/results/bench_planning.{json,md}.
 
     PYTHONPATH=. OMP_NUM_THREADS=1 python bench/bench_planning.py            # full
     PYTHONPATH=. OMP_NUM_THREADS=1 python bench/bench_planning.py --quick    # 10x25 only, fewer
@@ -188,6 +191,38 @@ def bench_rollout(horizon: int, trials: int, repeats: int) -> dict[str, Any]:
     }
 
 
+# the weights `python train.py` learns (method=sal, l2=1e-2, theta_1 = 1), see issue 10
+LEARNED_THETA2 = -16.071301566141408
+LEARNED_LAMBDA = 0.8994620854229426
+
+
+def bench_stability(maps: tuple[str, ...], levels: tuple[float, ...]) -> dict[str, Any]:
+    """Fig. 2 protocol (evaluate_gridworld, 10 noise draws per level): how far the exact expected
+    return of each (map, level) moves when the learned weights move by 2 ulps / 1e-12."""
+    from salnet.experiments.gridworld import evaluate_gridworld
+
+    def exact(theta2: float, lam: float) -> list[float]:
+        ev = evaluate_gridworld(((1.0, theta2), (lam,)), maps=maps, noise_levels=levels,
+                                noise_draws=10, num_trials=10, progress=False)
+        return [rec["exact"] for rec in ev.records]
+
+    ref = exact(LEARNED_THETA2, LEARNED_LAMBDA)
+    variants = {
+        "theta2 2 ulps (-16.0713015661412)": (-16.0713015661412, LEARNED_LAMBDA),
+        "theta2 x (1 + 1e-12)": (LEARNED_THETA2 * (1 + 1e-12), LEARNED_LAMBDA),
+        "theta2 x (1 - 1e-12)": (LEARNED_THETA2 * (1 - 1e-12), LEARNED_LAMBDA),
+        "lambda x (1 + 1e-12)": (LEARNED_THETA2, LEARNED_LAMBDA * (1 + 1e-12)),
+        "lambda x (1 - 1e-12)": (LEARNED_THETA2, LEARNED_LAMBDA * (1 - 1e-12)),
+    }
+    moved = {}
+    for name, (theta2, lam) in variants.items():
+        got = exact(theta2, lam)
+        moved[name] = max(abs(a - b) for a, b in zip(got, ref))
+    return {"maps": list(maps), "levels": list(levels), "draws": 10,
+            "records": len(ref), "plans_per_variant": len(ref) * 10,
+            "max_abs_change_of_exact_return": moved}
+
+
 def markdown(out: dict[str, Any]) -> str:
     lines = ["# Algorithm 2 and Monte Carlo evaluation vs plain baselines", "",
              f"Machine: {machine_line(out['machine'])}", "",
@@ -210,6 +245,15 @@ def markdown(out: dict[str, Any]) -> str:
                      f"{sec / ro['seconds']['numpy_inverse_cdf']:.2f} |")
     lines += ["", (f"salnet mean {ro['mean']:.4f} +- {ro['stderr']:.4f}, baseline mean "
                    f"{ro['baseline_mean']:.4f}, exact {ro['exact']:.4f}."), ""]
+    st = out["stability"]
+    lines += [(f"Stability of Algorithm 2 (alpha-expansion) on the Fig. 2 protocol: maps "
+               f"{', '.join(st['maps'])}, {len(st['levels'])} noise level(s) x {st['draws']} "
+               f"draws ({st['plans_per_variant']} plans per variant); largest change of a "
+               "(map, level) exact expected return:"), "",
+              "| weights perturbation | max abs change |", "|---|---|"]
+    for name, val in st["max_abs_change_of_exact_return"].items():
+        lines.append(f"| {name} | {val:.3g} |")
+    lines.append("")
     return "\n".join(lines)
 
 
@@ -220,6 +264,10 @@ def run(quick: bool = False, write: bool = True) -> dict[str, Any]:
     out: dict[str, Any] = {"quick": quick, "machine": machine_info()}
     out["planning"] = [bench_planning(h, w, horizon, rep) for h, w, rep in grids]
     out["rollout"] = bench_rollout(horizon, 20_000 if quick else 100_000, 3 if quick else 7)
+    out["stability"] = bench_stability(
+        ("test1",) if quick else ("test1", "test2"),
+        (0.2,) if quick else tuple(round(0.1 * k, 1) for k in range(11)),
+    )
     if write:
         write_results("bench_planning", out, markdown(out))
     return out
