@@ -86,6 +86,7 @@ SHORT = [c for c in COMMANDS if c.startswith(PY + "train.py") and "-m" not in c.
          and "env=grasp" not in c]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("command", SHORT)
 def test_short_readme_commands_run(command, tmp_path):
     args = [sys.executable, *shlex.split(command)[1:], f"hydra.run.dir={tmp_path / 'run'}",

@@ -51,6 +51,7 @@ def test_toy_env_settings_are_validated_by_the_plugin(entry, tmp_path):
         train.train(cfg, tmp_path / "t")
 
 
+@pytest.mark.slow
 def test_toy_env_as_scripts(tmp_path):
     env = {**os.environ, "SALNET_PLUGINS": "toy_env", "HYDRA_FULL_ERROR": "1",
            "PYTHONPATH": os.pathsep.join([str(HERE), str(ROOT), os.environ.get("PYTHONPATH", "")])}

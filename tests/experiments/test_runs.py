@@ -72,6 +72,7 @@ def test_used_run_dir_is_refused_unless_overwrite(entry, tmp_path):
     assert json.loads((tmp_path / "metrics.json").read_text())["method"] == "maxent"
 
 
+@pytest.mark.slow
 def test_two_runs_started_together_keep_both_models(tmp_path):
     """The default run folder (microseconds + a per-process id) cannot be shared."""
     procs = [_popen(str(ROOT / "train.py"), *TINY, cwd=tmp_path) for _ in range(2)]
