@@ -73,6 +73,7 @@ def check_config(cfg: RunConfig) -> ExperimentEnv:
         if isinstance(value, float) and not math.isfinite(value):
             raise ValueError(f"{key}: expected a finite number, got {value!r}")
     check_positive_int("threads", cfg.threads)
+    check_positive_int("seed", cfg.seed, minimum=0)
     check_choice("logger.name", cfg.logger.name, ("tensorboard", "none"))
     env = get_env(cfg.env)
     method = None
@@ -122,9 +123,21 @@ def _divergence_hint(cfg: TrainConfig) -> str:
 
 
 def _skip(cfg: RunConfig, out: Path, digest: str) -> dict[str, Any] | None:
-    if cfg.resume and finished_with_hash(out, digest):
+    """With ``resume``: the stored summary of a job finished with the same config hash (skip
+    it); a job finished with *another* config is refused unless ``overwrite``."""
+    if not cfg.resume:
+        return None
+    if finished_with_hash(out, digest):
         logger.info("resume=true: %s is finished with the same config hash, skipped", out)
         return dict((read_manifest(out) or {}).get("summary") or {})
+    try:
+        old = read_manifest(out)
+    except ValueError:
+        old = None
+    if old and old.get("status") == "finished" and not cfg.overwrite:
+        raise FileExistsError(f"resume=true: {str(out)!r} holds a finished run of another config "
+                              f"(hash {old.get('config_hash')} != {digest}); pass overwrite=true "
+                              "to replace it")
     return None
 
 

@@ -219,7 +219,7 @@ def register_configs() -> None:
 
     load_plugins()
     if not OmegaConf.has_resolver("salnet_id"):  # ${salnet_id:} in the run directories
-        OmegaConf.register_new_resolver("salnet_id", run_id)
+        OmegaConf.register_new_resolver("salnet_id", run_id, use_cache=True)
     cs = ConfigStore.instance()
     for name, options in planner_options().items():  # planner/<name>_schema, from the library
         cs.store(group="planner", name=f"{name}_schema",

@@ -70,6 +70,14 @@ def test_used_run_dir_is_refused_unless_overwrite(entry, tmp_path):
     again = read_manifest(tmp_path)
     assert again["status"] == "finished" and again["config_hash"] != first["config_hash"]
     assert json.loads((tmp_path / "metrics.json").read_text())["method"] == "maxent"
+    # resume: the same config is skipped (returns the stored summary), another one is refused
+    stamp = (tmp_path / "checkpoint.pt").stat().st_mtime_ns
+    cfg = OmegaConf.to_object(compose_config("train", [*TINY, "resume=true", "method=maxent"]))
+    assert train.train(cfg, tmp_path)["method"] == "maxent"
+    assert (tmp_path / "checkpoint.pt").stat().st_mtime_ns == stamp
+    cfg = OmegaConf.to_object(compose_config("train", [*TINY, "resume=true", "method=sal"]))
+    with pytest.raises(FileExistsError, match="finished run of another config"):
+        train.train(cfg, tmp_path)
 
 
 @pytest.mark.slow
