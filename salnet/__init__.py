@@ -8,10 +8,13 @@ Example:
     >>> lp = salnet.policy_log_prob(mdp, [1, 1], [0.0, 1.0], [0.5], policy_set="one_state")
     >>> round(lp, 3)
     -0.008
+    >>> model = salnet.learn(mdp, salnet.Demonstration.full(mdp, [1, 1]), method="mce_irl")
+    >>> sorted(salnet.LEARNERS) == sorted(["sal", "maxent", "amn", "logreg", "mce_irl"])
+    True
 """
 
 from salnet.evaluation import exact_expected_return, simulate
-from salnet.learning import Demonstration, LearnedModel, learn, learn_mce_irl
+from salnet.learning import LEARNERS, Demonstration, LearnedModel, learn, learn_mce_irl
 from salnet.model import (
     KERNELS,
     KernelEdgeWeights,
@@ -28,6 +31,7 @@ from salnet.planning import alpha_expansion, make_planner
 
 __all__ = [
     "KERNELS",
+    "LEARNERS",
     "Demonstration",
     "KernelEdgeWeights",
     "KernelReward",

@@ -152,3 +152,44 @@ def test_resumed_sweep_reproduces_the_uninterrupted_one_and_launchers_agree(tmp_
                 == _strip(ref)
             assert json.loads((other / job / "metrics.json").read_text())["reward_weights"] == \
                 json.loads((a / job / "metrics.json").read_text())["reward_weights"]
+
+
+@pytest.mark.parametrize("override, match", [
+    ("planner.options.backend=bogus", r"planner \(planner.name='alpha_expansion'.*backend"),
+    ("planner=icm", None),
+    ("env.true_weights=[1.0,nan]", r"env.true_weights\[1\]: expected a finite number"),
+    ("env.fixed_goal_weight=nan", r"env.fixed_goal_weight: expected a finite number"),
+    ("env.true_weights=[1.0]", "env.true_weights: needs 2 entries"),
+    ("env.eval.maps=[test1,nosuchmap]", "nosuchmap"),
+    ("env.eval.trial_length=60", "trial_length"),
+    ("method.policy_set=most", "method.policy_set: expected one of"),
+    ("trainer.max_iter=0", "trainer.max_iter: expected an integer >= 1"),
+    ("logger.name=wandb", "logger.name: expected one of"),
+    ("seed=-1", "seed: expected an integer >= 0"),
+])
+def test_every_setting_is_validated_before_training(entry, tmp_path, override, match):
+    train, _ = entry
+    cfg = OmegaConf.to_object(compose_config("train", [*TINY, override]))
+    if match is None:  # a valid option: runs
+        train.train(cfg, tmp_path / "ok")
+        return
+    with pytest.raises((ValueError, FileNotFoundError), match=match):
+        train.train(cfg, tmp_path / "t")
+    assert not (tmp_path / "t").exists()  # nothing was started
+
+
+def test_divergence_names_the_setting(entry, tmp_path):
+    train, _ = entry
+    cfg = OmegaConf.to_object(compose_config("train", [*TINY, "method.l2=1e300"]))
+    with pytest.raises(ValueError, match=r"training diverged .*likely setting: method.l2=1e\+300"):
+        train.train(cfg, tmp_path)
+    m = read_manifest(tmp_path)
+    assert m["status"] == "failed" and "diverged" in m["error"]
+
+
+def test_wrong_length_weights_say_how_many_entries(entry, tmp_path):
+    _, evaluate = entry
+    cfg = OmegaConf.to_object(compose_config("evaluate", ["weights.reward=[1.0]", "logger=none"]))
+    with pytest.raises(ValueError, match=r"weights.reward: needs 2 entries \(goal, bad\), got 1"):
+        evaluate.evaluate(cfg, tmp_path / "e")
+    assert not (tmp_path / "e").exists()
