@@ -20,7 +20,9 @@ lookup, keeps library code free of Hydra, and lets a test register a toy env in 
 
 Where plug-ins come from (:func:`load_plugins`): the built-in modules in :data:`BUILTIN`, every
 module named in the ``SALNET_PLUGINS`` environment variable (comma-separated) and every Python
-entry point of the group ``salnet.envs``.
+entry point of the group ``salnet.envs``. Every entry script imports them all at start-up, so a
+plug-in module must import its optional dependencies (gymnasium, seals, ...) inside its methods,
+not at module level: registering then costs nothing and never fails where they are absent.
 """
 
 from __future__ import annotations
