@@ -53,6 +53,40 @@ def _job_folders(folder: Path) -> list[Path]:
     return sorted(marks)
 
 
+def expected_jobs(sweep_dir: str | Path) -> int | None:
+    """How many jobs the Hydra multirun in ``sweep_dir`` launched (from its ``multirun.yaml``:
+    the product of the choice counts of the sweep overrides); ``None`` if it cannot be told."""
+    path = Path(sweep_dir) / "multirun.yaml"
+    if not path.is_file():
+        return None
+    try:
+        from hydra.core.override_parser.overrides_parser import OverridesParser
+        from omegaconf import OmegaConf
+
+        cfg = OmegaConf.load(path)
+        merged = {k: f"{k}={v}" for k, v in (OmegaConf.select(cfg, "hydra.sweeper.params")
+                                             or {}).items()}
+        for text in OmegaConf.select(cfg, "hydra.overrides.task") or []:
+            merged[text.split("=", 1)[0]] = text
+        count = 1
+        for o in OverridesParser.create().parse_overrides(list(merged.values())):
+            if o.is_sweep_override():
+                count *= len(list(o.sweep_string_iterator()))
+        return count
+    except Exception:  # noqa: BLE001 - an unusual sweeper: no count, no check
+        return None
+
+
+def _job_num(job: Path) -> int | None:
+    try:
+        from omegaconf import OmegaConf
+
+        return int(OmegaConf.select(OmegaConf.load(job / ".hydra" / "hydra.yaml"),
+                                    "hydra.job.num"))
+    except Exception:  # noqa: BLE001 - not a Hydra job folder
+        return None
+
+
 def collect_results(folders: Iterable[str | Path], *, allow_incomplete: bool = False
                     ) -> list[dict[str, Any]]:
     """All records of every complete job under ``folders`` (recursively), in path order.
@@ -74,6 +108,14 @@ def collect_results(folders: Iterable[str | Path], *, allow_incomplete: bool = F
         raise FileNotFoundError(f"compare: no job folders (results.json) under "
                                 f"{[str(f) for f in folders]}")
     problems: list[str] = []
+    for folder in folders:  # jobs that never started leave no folder at all
+        n = expected_jobs(folder)
+        if n is not None:
+            seen = {_job_num(j) for j in jobs if j.parent == folder}
+            absent = sorted(set(range(n)) - seen)
+            if absent:
+                problems.append(f"missing: jobs {absent} of the {n} in {folder} have no folder "
+                                "(never started)")
     records: list[dict[str, Any]] = []
     owner: dict[tuple, Path] = {}
     for job in jobs:

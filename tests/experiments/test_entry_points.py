@@ -172,6 +172,11 @@ def test_joblib_multirun_and_compare(entry, tmp_path):
     with paths["csv"].open() as fh:
         assert len(list(csv.DictReader(fh))) == 4
     assert paths["png"].stat().st_size > 1000
+    import shutil
+
+    shutil.rmtree(sweep / "1_maxent")  # a job that never started: no folder at all
+    with pytest.raises(ValueError, match=r"missing: jobs \[1\] of the 2 in"):
+        compare([sweep])
 
 
 @pytest.mark.slow
