@@ -1,4 +1,6 @@
-"""The gridworld experiment of Boularias, Kroemer & Peters (2012), section 4.1 and Fig. 2.
+"""The gridworld experiment of Boularias, Kroemer & Peters (2012), section 4.1 and Fig. 2, and
+its ``env=gridworld`` plug-in (:class:`GridworldEnv`, config :class:`GridworldConfig` with the
+Fig. 2 protocol :class:`GridworldEvalConfig` under ``env.eval``).
 
 Protocol (every choice the paper leaves open is a keyword argument):
 
@@ -11,7 +13,9 @@ Protocol (every choice the paper leaves open is a keyword argument):
    Algorithm 2 (alpha-expansion for SAL) on the learned reward over the *noisy* features, and
    score the plan with the *noise-free* true reward: Monte Carlo trials of length 50 with
    ``gamma = 1`` (:func:`~salnet.evaluation.rollout.simulate`) and the exact expectation
-   (:func:`~salnet.evaluation.rollout.exact_expected_return`).
+   (:func:`~salnet.evaluation.rollout.exact_expected_return`). One draw is public:
+   :func:`noise_draw` builds it, :func:`score_on_draw` scores a model on it (what the
+   benchmarks reuse to score several models on the same draws).
 
 Statistics of one (map, level) record, with ``D`` draws of ``n = num_trials // D`` trials:
 
