@@ -25,6 +25,7 @@ from salnet.model import (
     StructuredMDP,
     log_partition_all,
     policy_log_prob,
+    solve,
     weakly_connected_components,
 )
 from salnet.planning import alpha_expansion, make_planner
@@ -48,5 +49,6 @@ __all__ = [
     "make_planner",
     "policy_log_prob",
     "simulate",
+    "solve",
     "weakly_connected_components",
 ]

@@ -44,6 +44,8 @@ def _to_numpy(name: str, value: ArrayLike, dtype=np.float64) -> np.ndarray:
         if value.is_sparse:
             value = value.to_dense()
         value = value.detach().cpu().numpy()
+    if np.iscomplexobj(value):
+        raise ValueError(f"{name}: expected real numbers, got a complex array")
     try:
         arr = np.asarray(value, dtype=dtype)
     except (TypeError, ValueError) as exc:
@@ -55,6 +57,27 @@ def _to_numpy(name: str, value: ArrayLike, dtype=np.float64) -> np.ndarray:
             f"(value {arr[tuple(bad)]}); all entries must be finite"
         )
     return arr
+
+
+def _real(name: str, value) -> float:
+    """A real scalar (Python/numpy number or 0-d real array/tensor) as float, else ValueError."""
+    arr = value.detach().cpu().numpy() if isinstance(value, torch.Tensor) else value
+    if isinstance(arr, np.ndarray):
+        if arr.shape != () or arr.dtype.kind not in "iuf":
+            raise ValueError(f"{name}: expected a real number, got an array {arr.dtype} {arr.shape}")
+        arr = arr.item()
+    if isinstance(arr, bool) or not isinstance(arr, (int, float, np.integer, np.floating)):
+        # one error type for every bad field value, as everywhere in this module
+        raise ValueError(f"{name}: expected a real number, got {value!r}")  # noqa: TRY004
+    return float(arr)
+
+
+def _count(name: str, value) -> int:
+    """A positive integer (integral floats accepted), else ValueError naming ``name``."""
+    x = _real(name, value)
+    if not np.isfinite(x) or x != int(x) or x < 1:
+        raise ValueError(f"{name}: expected an integer >= 1, got {value!r}")
+    return int(x)
 
 
 def _raw(value: ArrayLike) -> np.ndarray:
@@ -75,11 +98,14 @@ def _to_index(name: str, value: ArrayLike) -> np.ndarray:
         arr = np.asarray(value)
     except ValueError as exc:  # ragged nested lists
         raise ValueError(f"{name}: expected a rectangular integer array ({exc})") from None
-    if arr.size and arr.dtype.kind not in "iu":
-        if arr.dtype.kind == "f" and np.all(np.isfinite(arr)) and np.all(arr == np.round(arr)):
+    if arr.dtype.kind not in "iub" and (arr.size or arr.dtype.kind not in "f"):
+        if arr.dtype.kind == "f" and np.all(np.isfinite(arr)) and np.all(arr == np.round(arr)) \
+                and np.all(np.abs(arr) < 2.0**62):
             arr = arr.astype(np.int64)
         else:
             raise ValueError(f"{name}: expected integer indices, got dtype {arr.dtype}")
+    if arr.dtype.kind == "u" and arr.size and arr.max() >= 2**63:
+        raise ValueError(f"{name}: index {arr.max()} is out of the int64 range")
     return arr.astype(np.int64)
 
 
@@ -264,8 +290,15 @@ class StructuredMDP:
         P = len(ps)
         if P == 0:
             raise ValueError("pair_state: expected at least one state-action pair, got none")
-        S = int(ps.max()) + 1 if num_states is None else int(num_states)
-        A = int(pa.max()) + 1 if num_actions is None else int(num_actions)
+        S = int(ps.max()) + 1 if num_states is None else _count("num_states", num_states)
+        A = int(pa.max()) + 1 if num_actions is None else _count("num_actions", num_actions)
+        if S > P:
+            raise ValueError(
+                f"num_states: {S} states cannot all have a valid action with {P} pairs "
+                f"(every state needs one)"
+            )
+        if A > 2**62 // max(S, 1):
+            raise ValueError(f"num_actions: {A} x {S} states overflows the int64 pair keys")
         if P and (ps.min() < 0 or ps.max() >= S):
             raise ValueError(f"pair_state: values must lie in [0, {S}), got [{ps.min()}, {ps.max()}]")
         if P and (pa.min() < 0 or pa.max() >= A):
@@ -433,10 +466,7 @@ class StructuredMDP:
                 f"(a distribution{' scaled by initial_scale' if initial_scale != 1 else ''})"
             )
         # discount / horizon
-        try:
-            gamma = float(discount)
-        except (TypeError, ValueError):
-            raise ValueError(f"discount: expected a number, got {discount!r}") from None
+        gamma = _real("discount", discount)
         if horizon is None:
             if not 0.0 <= gamma < 1.0:
                 raise ValueError(
@@ -518,7 +548,8 @@ class StructuredMDP:
             ValueError: if a state is out of range or an action is not valid in its state.
         """
         s, a = _as_long_tensor(states), _as_long_tensor(actions)
-        if s.dtype.is_floating_point or a.dtype.is_floating_point:
+        if s.dtype.is_floating_point or a.dtype.is_floating_point or s.dtype.is_complex \
+                or a.dtype.is_complex:
             raise ValueError(f"{name}: expected integer states and actions, got {s.dtype}, {a.dtype}")
         s, a = s.to(self.device, torch.long), a.to(self.device, torch.long)
         if s.shape != a.shape:
@@ -540,6 +571,57 @@ class StructuredMDP:
                 f"{name}: action {int(a[i])} is not a valid action of state {int(s[i])}"
             )
         return idx
+
+    # ------------------------------------------------------------------ dense <-> per-pair
+    def pair_vector(self, value: ArrayLike, *, name: str = "reward") -> torch.Tensor:
+        """A per-pair float64 vector (P,) from any of the layouts users hold.
+
+        Accepts ``(P,)`` (one value per state-action pair, returned as is), ``(S, A)`` (dense,
+        e.g. a Gymnasium/seals reward table ``R[s, a]``; entries of invalid actions are ignored)
+        or ``(S,)`` (a state reward ``R[s]``, repeated over the state's actions). When
+        ``P == S`` (every state has one action) the two 1-D layouts coincide.
+
+        Raises:
+            ValueError: for any other shape or a non-finite entry, naming ``name``.
+        """
+        arr = _to_numpy(name, value)
+        S, A, P = self.num_states, self.num_actions, self.num_pairs
+        ps, pa = self.pair_state.cpu().numpy(), self.pair_action.cpu().numpy()
+        if arr.shape == (P,):
+            out = arr
+        elif arr.shape == (S, A):
+            out = arr[ps, pa]
+        elif arr.shape == (S,):
+            out = arr[ps]
+        else:
+            raise ValueError(
+                f"{name}: expected one value per state-action pair ({P},), a dense table "
+                f"({S}, {A}) or a state vector ({S},), got {arr.shape}"
+            )
+        return torch.as_tensor(out, dtype=torch.float64, device=self.device)
+
+    def to_dense(self, values: ArrayLike, *, fill: float = 0.0, name: str = "values") -> torch.Tensor:
+        """Dense ``(S, A, ...)`` table of per-pair ``values`` (P, ...); invalid actions get ``fill``.
+
+        The inverse of :meth:`pair_vector` on valid actions; only for MDPs where S*A is small.
+        """
+        v = values if isinstance(values, torch.Tensor) else torch.as_tensor(_to_numpy(name, values))
+        if v.dim() < 1 or v.shape[0] != self.num_pairs:
+            raise ValueError(
+                f"{name}: expected shape ({self.num_pairs}, ...) (one row per pair), "
+                f"got {tuple(v.shape)}"
+            )
+        v = v.to(self.device)
+        out = torch.full((self.num_states, self.num_actions) + tuple(v.shape[1:]), fill,
+                         dtype=v.dtype, device=self.device)
+        out[self.pair_state, self.pair_action] = v
+        return out
+
+    def dense_transitions(self) -> torch.Tensor:
+        """Dense ``T[s, a, s']`` (S, A, S); rows of invalid actions are zero. Small MDPs only."""
+        T = torch.zeros(self.num_pairs, self.num_states, dtype=torch.float64, device=self.device)
+        T.index_put_((self.trans_pair, self.trans_next), self.trans_prob, accumulate=True)
+        return self.to_dense(T, name="transitions")
 
     def policy_pairs(self, policy: ArrayLike) -> torch.Tensor:
         """(S,) pair index of each state's action under a deterministic policy of shape (S,)."""

@@ -37,7 +37,7 @@ import logging
 import math
 import time
 from abc import ABC, abstractmethod
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any, ClassVar
 
 import numpy as np
@@ -47,7 +47,7 @@ import torch
 from scipy.sparse.csgraph import connected_components
 
 from salnet.model.mdp import StructuredMDP
-from salnet.planning.mrf import alpha_expansion, exact_map, icm
+from salnet.planning.mrf import PottsGraph, exact_map, icm
 
 logger = logging.getLogger(__name__)
 
@@ -67,6 +67,9 @@ __all__ = [
 _MAX_COMPONENT_ENTRIES = 2**26
 # Relative tolerance under which a stationary greedy step keeps the current action.
 _KEEP_RTOL = 1e-12
+# Algorithm 2: two actions of one state whose Q^t differ by less than this fraction of the
+# magnitude of the terms they are computed from (see _merge_ties) are an exact tie.
+_TIE_RTOL = 1e-11
 
 
 # --------------------------------------------------------------------------- results
@@ -79,12 +82,19 @@ class PlanResult:
         values: (H + 1, S) float64 ``V^t(s) = Q^t(s, policy[t, s])``, ``values[H] = 0``.
         energies: (H,) float64 objective (A2.2) of ``policy[t]`` under ``Q^t``.
         seconds: wall-clock planning time.
+        score: the model score (M1) of the returned policy, for planners that maximise it
+            (:class:`~salnet.planning.map_planner.MAPPlanner`); ``None`` otherwise.
+        replaced_score: (M1) of the start policy the returned one was improved from.
+        start_scores: (M1) of every start policy by start name.
     """
 
     policy: torch.Tensor
     values: torch.Tensor
     energies: torch.Tensor
     seconds: float
+    score: float | None = None
+    replaced_score: float | None = None
+    start_scores: dict[str, float] = field(default_factory=dict)
 
     @property
     def horizon(self) -> int:
@@ -103,6 +113,9 @@ class StationaryPlanResult:
         iterations: number of improvement steps taken.
         converged: whether the last step returned its input policy (a fixed point).
         seconds: wall-clock planning time.
+        cycle_length: 0, or the length of the cycle the iteration entered; the policy returned
+            is then the best of the cycle by the exact score (M1) (``score``).
+        score, replaced_score, start_scores: as in :class:`PlanResult`.
     """
 
     policy: torch.Tensor
@@ -111,6 +124,10 @@ class StationaryPlanResult:
     iterations: int
     converged: bool
     seconds: float
+    cycle_length: int = 0
+    score: float | None = None
+    replaced_score: float | None = None
+    start_scores: dict[str, float] = field(default_factory=dict)
 
 
 # --------------------------------------------------------------------------- problem layout
@@ -181,6 +198,30 @@ def _segment_argmax(
     first = np.ones(len(hit), dtype=bool)
     first[1:] = hs[1:] != hs[:-1]
     return hit[first]
+
+
+def _merge_ties(
+    values: np.ndarray, tol: np.ndarray, state_ptr: np.ndarray, pair_state: np.ndarray
+) -> np.ndarray:
+    """Makes near-ties within each state exact: the per-pair ``values`` (P,) of one state are
+    sorted, split where consecutive values differ by more than the larger of their ``tol`` (P,),
+    and every group takes its maximum.
+
+    ``Q^t`` is computed in floating point, so actions that tie in exact arithmetic (common on
+    grids: equal values of the cells they lead to) differ by a few ulps, and which one wins --
+    in the argmax, and in every later alpha-expansion move -- depends on round-off, e.g. on the
+    last bits of the learned weights. Merging them first makes (A2.2) see exact ties, which the
+    argmax (lowest action) and the min cut (keep the current label) break deterministically.
+    """
+    del state_ptr  # pairs are grouped by state; pair_state alone orders them
+    order = np.argsort(-values, kind="stable")
+    v, t = values[order], tol[order]
+    start = np.ones(len(v), dtype=bool)
+    start[1:] = v[:-1] - v[1:] > np.maximum(t[:-1], t[1:])
+    head = np.flatnonzero(start)
+    out = np.empty_like(values)
+    out[order] = v[head][np.cumsum(start) - 1]
+    return out
 
 
 def _ranges(starts: np.ndarray, counts: np.ndarray) -> np.ndarray:
@@ -295,13 +336,22 @@ class Planner(ABC):
         del prob  # every problem is accepted by default
 
     # ---------------------------------------------------------------- one step of (A2.2)
-    def _label(self, prob: _Problem, q: np.ndarray, current: np.ndarray | None) -> np.ndarray:
+    def _label(
+        self,
+        prob: _Problem,
+        q: np.ndarray,
+        current: np.ndarray | None,
+        tie_tol: np.ndarray | None = None,
+    ) -> np.ndarray:
         """(S,) pair per state maximising (A2.2) for per-pair scores ``q`` (P,).
 
         ``current`` (S,) pairs: start inference there and keep it on ties (stationary
-        iteration); ``None``: start from the argmax (Algorithm 2).
+        iteration); ``None``: start from the argmax (Algorithm 2). ``tie_tol`` (P,): scores of
+        one state closer than this are merged into exact ties first (:func:`_merge_ties`).
         """
         qb = q + prob.bonus
+        if tie_tol is not None:
+            qb = _merge_ties(qb, tie_tol, prob.state_ptr, prob.pair_state)
         pi = _segment_argmax(qb, prob.state_ptr, prob.pair_state)
         if current is not None:
             tol = _KEEP_RTOL * max(1.0, float(np.abs(qb).max()))
@@ -334,6 +384,19 @@ class Planner(ABC):
         self._check_problem(prob)
         return prob, gamma
 
+    @staticmethod
+    def _check_horizon(mdp: StructuredMDP, horizon: Any) -> int:
+        if horizon is None:
+            horizon = mdp.horizon
+        if horizon is None:
+            raise ValueError(
+                "horizon: the MDP has no horizon (discounted objective); pass horizon=H or use "
+                "plan_stationary"
+            )
+        if isinstance(horizon, bool) or not isinstance(horizon, (int, np.integer)) or horizon < 1:
+            raise ValueError(f"horizon: expected an integer >= 1, got {horizon!r}")
+        return int(horizon)
+
     def plan(
         self,
         mdp: StructuredMDP,
@@ -357,24 +420,21 @@ class Planner(ABC):
                 horizon, or a problem the inference method refuses (:class:`ExactPlanner`).
         """
         start = time.perf_counter()
-        if horizon is None:
-            horizon = mdp.horizon
-        if horizon is None:
-            raise ValueError(
-                "horizon: the MDP has no horizon (discounted objective); pass horizon=H or use "
-                "plan_stationary"
-            )
-        if isinstance(horizon, bool) or not isinstance(horizon, (int, np.integer)) or horizon < 1:
-            raise ValueError(f"horizon: expected an integer >= 1, got {horizon!r}")
+        H = self._check_horizon(mdp, horizon)
         prob, gamma = self._setup(mdp, reward, edge_weights)
-        S, H = mdp.num_states, int(horizon)
+        S = mdp.num_states
         pairs = np.empty((H, S), dtype=np.int64)
         values = np.zeros((H + 1, S))
         energies = np.empty(H)
+        # magnitude of the terms V^t is summed from, the scale of its round-off (_merge_ties)
+        v_mag = np.zeros(S)
+        r_mag = np.abs(prob.reward) + np.abs(prob.bonus)
         for t in range(H - 1, -1, -1):
             q = prob.reward + gamma * (prob.trans @ values[t + 1])  # (A2.1)
-            pi = self._label(prob, q, None)  # (A2.2)
+            q_mag = r_mag + gamma * (prob.trans @ v_mag)
+            pi = self._label(prob, q, None, _TIE_RTOL * q_mag)  # (A2.2)
             pairs[t], values[t], energies[t] = pi, q[pi], _energy(prob, q, pi)
+            v_mag = q_mag[pi]
             logger.debug("%s t=%d energy %.9g", self.name, t, energies[t])
         seconds = time.perf_counter() - start
         logger.debug("%s planned H=%d, S=%d in %.3f s", self.name, H, S, seconds)
@@ -399,7 +459,12 @@ class Planner(ABC):
         ``pi_0`` labels ``Q = R``; then ``V = (I - gamma P_pi)^-1 r_pi``, ``Q = R + gamma T V`` and
         ``pi <- (A2.2)`` started from (and kept on ties at) the current ``pi``, until ``pi`` is
         unchanged (``converged``), a policy repeats (a cycle; not converged) or ``max_iters``
-        steps. With zero edge weights this is policy iteration.
+        steps. With zero edge weights this is policy iteration. With edge weights the labelling
+        step is not an ascent step of any fixed objective and can cycle (issue 10: slippery
+        FrozenLake-like MDPs); a cycle is detected exactly (a repeated policy), and the policy of
+        the cycle with the highest exact score (M1) ``sum_s mu0(s) V^pi(s) + sum_e w_e [pi(i) ==
+        pi(j)]`` is returned (the first in iteration order on ties), with ``cycle_length`` set and
+        ``converged=False``. ``score`` is (M1) of the returned policy.
 
         Args:
             mdp, reward, edge_weights: as in :meth:`plan`.
@@ -423,14 +488,24 @@ class Planner(ABC):
             raise ValueError(f"discount: plan_stationary needs gamma < 1, got {gamma}")
         S = mdp.num_states
         eye = sp.identity(S, format="csc")
+        mu0 = mdp.initial.detach().cpu().numpy().astype(np.float64)
+
+        def evaluate(pairs: np.ndarray) -> np.ndarray:
+            p_pi = prob.trans[pairs]  # (S, S) rows of the chosen pairs
+            return np.atleast_1d(spla.spsolve((eye - gamma * p_pi).tocsc(), prob.reward[pairs]))
+
+        def score(pairs: np.ndarray, v: np.ndarray) -> float:  # (M1): mu0 . V + structure
+            return float(mu0 @ v) + _energy(prob, np.zeros(len(prob.reward)), pairs)
+
         pi = self._label(prob, prob.reward, None)
-        seen = {pi.tobytes()}
+        history = [pi]
+        seen = {pi.tobytes(): 0}
         energies: list[float] = []
         converged = False
+        cycle_length = 0
         it = 0
         for it in range(1, max_iters + 1):
-            p_pi = prob.trans[pi]  # (S, S) rows of the chosen pairs
-            v = np.atleast_1d(spla.spsolve((eye - gamma * p_pi).tocsc(), prob.reward[pi]))
+            v = evaluate(pi)
             q = prob.reward + gamma * (prob.trans @ v)
             new = self._label(prob, q, pi)
             energies.append(_energy(prob, q, new))
@@ -438,13 +513,20 @@ class Planner(ABC):
                 converged = True
                 break
             if new.tobytes() in seen:
-                logger.warning("%s: stationary iteration cycles at step %d", self.name, it)
-                pi = new
+                cycle = history[seen[new.tobytes()]:]
+                scores = [score(c, evaluate(c)) for c in cycle]
+                pi = cycle[int(np.argmax(scores))]  # first best: deterministic
+                cycle_length = len(cycle)
+                logger.info(
+                    "%s: stationary iteration entered a cycle of %d policies at step %d; "
+                    "returning the cycle's best policy by the exact score (M1)",
+                    self.name, cycle_length, it,
+                )
                 break
-            seen.add(new.tobytes())
+            seen[new.tobytes()] = len(history)
+            history.append(new)
             pi = new
-        p_pi = prob.trans[pi]
-        v = np.atleast_1d(spla.spsolve((eye - gamma * p_pi).tocsc(), prob.reward[pi]))
+        v = evaluate(pi)
         seconds = time.perf_counter() - start
         device = mdp.device
         return StationaryPlanResult(
@@ -454,6 +536,8 @@ class Planner(ABC):
             iterations=it,
             converged=converged,
             seconds=seconds,
+            cycle_length=cycle_length,
+            score=score(pi, v),
         )
 
 
@@ -489,6 +573,7 @@ class AlphaExpansionPlanner(Planner):
     ) -> None:
         super().__init__(discount=discount)
         self.backend, self.max_cycles = backend, max_cycles
+        self._graphs: dict[tuple[int, int], tuple[np.ndarray, np.ndarray, PottsGraph]] = {}
 
     def __repr__(self) -> str:
         return (
@@ -497,8 +582,16 @@ class AlphaExpansionPlanner(Planner):
         )
 
     def _solve(self, scores, edges, weights, init):
-        return alpha_expansion(
-            scores, edges, weights, init=init, backend=self.backend, max_cycles=self.max_cycles
+        # one validated PottsGraph per component, reused over the H steps of a plan
+        key = (id(edges), id(weights))
+        entry = self._graphs.get(key)
+        if entry is None or entry[0] is not edges or entry[1] is not weights:
+            if len(self._graphs) >= 64:
+                self._graphs.clear()
+            entry = (edges, weights, PottsGraph(len(scores), edges, weights))
+            self._graphs[key] = entry
+        return entry[2].alpha_expansion(
+            scores, init=init, backend=self.backend, max_cycles=self.max_cycles
         )
 
 
