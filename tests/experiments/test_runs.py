@@ -70,8 +70,17 @@ def test_used_run_dir_is_refused_unless_overwrite(entry, tmp_path):
     again = read_manifest(tmp_path)
     assert again["status"] == "finished" and again["config_hash"] != first["config_hash"]
     assert json.loads((tmp_path / "metrics.json").read_text())["method"] == "maxent"
+    # resume: the same config is skipped (returns the stored summary), another one is refused
+    stamp = (tmp_path / "checkpoint.pt").stat().st_mtime_ns
+    cfg = OmegaConf.to_object(compose_config("train", [*TINY, "resume=true", "method=maxent"]))
+    assert train.train(cfg, tmp_path)["method"] == "maxent"
+    assert (tmp_path / "checkpoint.pt").stat().st_mtime_ns == stamp
+    cfg = OmegaConf.to_object(compose_config("train", [*TINY, "resume=true", "method=sal"]))
+    with pytest.raises(FileExistsError, match="finished run of another config"):
+        train.train(cfg, tmp_path)
 
 
+@pytest.mark.slow
 def test_two_runs_started_together_keep_both_models(tmp_path):
     """The default run folder (microseconds + a per-process id) cannot be shared."""
     procs = [_popen(str(ROOT / "train.py"), *TINY, cwd=tmp_path) for _ in range(2)]
@@ -143,3 +152,44 @@ def test_resumed_sweep_reproduces_the_uninterrupted_one_and_launchers_agree(tmp_
                 == _strip(ref)
             assert json.loads((other / job / "metrics.json").read_text())["reward_weights"] == \
                 json.loads((a / job / "metrics.json").read_text())["reward_weights"]
+
+
+@pytest.mark.parametrize("override, match", [
+    ("planner.options.backend=bogus", r"planner \(planner.name='alpha_expansion'.*backend"),
+    ("planner=icm", None),
+    ("env.true_weights=[1.0,nan]", r"env.true_weights\[1\]: expected a finite number"),
+    ("env.fixed_goal_weight=nan", r"env.fixed_goal_weight: expected a finite number"),
+    ("env.true_weights=[1.0]", "env.true_weights: needs 2 entries"),
+    ("env.eval.maps=[test1,nosuchmap]", "nosuchmap"),
+    ("env.eval.trial_length=60", "trial_length"),
+    ("method.policy_set=most", "method.policy_set: expected one of"),
+    ("trainer.max_iter=0", "trainer.max_iter: expected an integer >= 1"),
+    ("logger.name=wandb", "logger.name: expected one of"),
+    ("seed=-1", "seed: expected an integer >= 0"),
+])
+def test_every_setting_is_validated_before_training(entry, tmp_path, override, match):
+    train, _ = entry
+    cfg = OmegaConf.to_object(compose_config("train", [*TINY, override]))
+    if match is None:  # a valid option: runs
+        train.train(cfg, tmp_path / "ok")
+        return
+    with pytest.raises((ValueError, FileNotFoundError), match=match):
+        train.train(cfg, tmp_path / "t")
+    assert not (tmp_path / "t").exists()  # nothing was started
+
+
+def test_divergence_names_the_setting(entry, tmp_path):
+    train, _ = entry
+    cfg = OmegaConf.to_object(compose_config("train", [*TINY, "method.l2=1e300"]))
+    with pytest.raises(ValueError, match=r"training diverged .*likely setting: method.l2=1e\+300"):
+        train.train(cfg, tmp_path)
+    m = read_manifest(tmp_path)
+    assert m["status"] == "failed" and "diverged" in m["error"]
+
+
+def test_wrong_length_weights_say_how_many_entries(entry, tmp_path):
+    _, evaluate = entry
+    cfg = OmegaConf.to_object(compose_config("evaluate", ["weights.reward=[1.0]", "logger=none"]))
+    with pytest.raises(ValueError, match=r"weights.reward: needs 2 entries \(goal, bad\), got 1"):
+        evaluate.evaluate(cfg, tmp_path / "e")
+    assert not (tmp_path / "e").exists()
