@@ -452,6 +452,25 @@ class TabularPolicy:
 
     __call__ = predict
 
+    def as_imitation_policy(self) -> Callable[..., tuple[np.ndarray, tuple[np.ndarray]]]:
+        """The policy as imitation / stable-baselines3 expect it for a vectorised environment.
+
+        ``policy(obs, state, episode_start) -> (actions, state)`` with ``obs`` (n_envs,) state
+        indices; the recurrent ``state`` is the tuple ``(t,)`` of each environment's time step
+        (reset where ``episode_start`` is true), so (H, S) plans play their step ``t``. Use
+        with ``imitation.data.rollout.generate_trajectories`` to record ``Trajectory`` objects.
+        """
+
+        def policy(obs, state=None, episode_start=None):
+            s = np.asarray(obs).reshape(-1)
+            t = np.zeros(len(s), dtype=np.int64) if state is None else np.array(state[0])
+            if episode_start is not None:
+                t[np.asarray(episode_start, dtype=bool).reshape(-1)] = 0
+            acts = np.array([self.predict(int(si), int(ti)) for si, ti in zip(s, t)])
+            return acts, (t + 1,)
+
+        return policy
+
 
 @dataclass(frozen=True)
 class RolloutStats:

@@ -165,3 +165,28 @@ def test_noisy_epsilon_greedy_episode_from_env_step_is_accepted_and_reduced():
     np.testing.assert_array_equal(demo.policy[demo.states], counts[demo.states].argmax(1))
     agree = (demo.policy[demo.states] == expert[demo.states]).mean()
     assert agree >= 0.8  # majority vote recovers the expert at most visited states
+
+
+def test_imitation_rollouts_of_a_salnet_policy_become_a_demonstration():
+    pytest.importorskip("imitation")
+    from imitation.data import rollout as il_rollout
+    from imitation.data.wrappers import RolloutInfoWrapper
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    b = from_gymnasium(gym.make("FrozenLake-v1", is_slippery=True))
+    expert = salnet.solve(b.mdp, b.reward).policy.numpy()
+    venv = DummyVecEnv([lambda: RolloutInfoWrapper(gym.make("FrozenLake-v1"))] * 2)
+    venv.seed(0)
+    trajs = il_rollout.generate_trajectories(
+        b.policy(expert).as_imitation_policy(), venv,
+        il_rollout.make_sample_until(min_episodes=10), rng=np.random.default_rng(0))
+    demo = salnet.Demonstration.from_trajectories(b.mdp, trajs)
+    assert demo.episodes == len(trajs) >= 10
+    np.testing.assert_array_equal(demo.policy[demo.states], expert[demo.states])
+    # the recurrent state counts time steps per environment and restarts with each episode
+    plan = TabularPolicy(np.array([[1, 1], [0, 0]])).as_imitation_policy()
+    acts, state = plan(np.array([0, 1]), None, np.array([False, False]))
+    np.testing.assert_array_equal(acts, [1, 1])
+    acts, state = plan(np.array([0, 1]), state, np.array([False, True]))
+    np.testing.assert_array_equal(acts, [0, 1])
+    np.testing.assert_array_equal(state[0], [2, 1])
