@@ -42,6 +42,7 @@ from __future__ import annotations
 import logging
 import math
 from collections.abc import Callable
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -52,7 +53,9 @@ logger = logging.getLogger(__name__)
 
 __all__ = [
     "BACKENDS",
+    "DEFAULT_TIE_RTOL",
     "SCIPY_CAPACITY_BITS",
+    "PottsGraph",
     "alpha_expansion",
     "exact_map",
     "expansion_move",
@@ -66,9 +69,8 @@ __all__ = [
 SCIPY_CAPACITY_BITS = 30
 """The scipy backend maps capacities to integers no larger than ``2**30``."""
 
-# A move is accepted only if it raises (1) by more than this fraction of the
-# problem's magnitude, so that float round-off on ties cannot make the cycle loop.
-_ENERGY_RTOL = 1e-12
+DEFAULT_TIE_RTOL = 1e-11
+"""Default relative tie-breaking charge of :func:`alpha_expansion` and :func:`expansion_move`."""
 
 BinarySolver = Callable[[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray], np.ndarray]
 
@@ -316,8 +318,16 @@ def _scipy_network(
         when ``U == 0`` (``caps`` is None then), the constant optimal ``x``.
     """
     n = len(cost0)
-    src, snk = _terminal_caps(cost0, cost1)
-    total_src, total_snk = float(src.sum()), float(snk.sum())
+    with np.errstate(over="ignore", invalid="ignore"):
+        src, snk = _terminal_caps(cost0, cost1)
+        total_src, total_snk = float(src.sum()), float(snk.sum())
+        top = float(2.0 * pair_w.max(initial=0.0))
+    if not (math.isfinite(total_src) and math.isfinite(total_snk) and math.isfinite(top)):
+        raise ValueError(
+            f"scipy backend: capacities beyond the float64 range (total source capacity "
+            f"{total_src:.3g}, total sink capacity {total_snk:.3g}, largest pair capacity in "
+            f"both directions {top:.3g}); rescale the problem below ~1e307"
+        )
     bound = min(total_src, total_snk)
     if bound <= 0.0:
         # all-keep cuts only sink edges (value total_snk), all-switch only source edges
@@ -421,77 +431,209 @@ BACKENDS: dict[str, BinarySolver] = {
 # --------------------------------------------------------------------------- #
 # Alpha-expansion                                                             #
 # --------------------------------------------------------------------------- #
-def _expansion_binary_problem(
-    scores: np.ndarray, edges: np.ndarray, w: np.ndarray, labels: np.ndarray, alpha: int
-):
-    """Builds the binary problem (2) of the alpha-expansion move from ``labels``.
+@dataclass(frozen=True)
+class _Graph:
+    """Edge arrays of one problem, built once per call and shared by all its moves.
 
-    ``x_s = 1`` means node s switches to ``alpha``. Only *active* nodes -- alpha
-    allowed and ``labels[s] != alpha`` -- are variables; nodes where alpha is
-    forbidden keep their label, and nodes already at alpha are unchanged either way.
-    In cost form (cost = -score) an edge (i, j) between two active nodes costs:
+    Each undirected edge (i, j) appears twice in the directed lists ``u -> v``: first as
+    ``i -> j`` (the first E entries), then as ``j -> i``, so that the terms an edge adds to
+    either end are computed by one vectorised expression and one ``bincount``.
+    """
+
+    n_nodes: int
+    ei: np.ndarray  # (E,) first end of each edge, contiguous
+    ej: np.ndarray  # (E,) second end
+    w: np.ndarray  # (E,) weights
+    half_w: np.ndarray  # (E,) w / 2
+    u: np.ndarray  # (2E,) directed edge sources: ei then ej
+    v: np.ndarray  # (2E,) directed edge targets: ej then ei
+    w2: np.ndarray  # (2E,) weights of the directed edges
+    deg_w: np.ndarray  # (S,) sum of the weights at each node
+    ei32: np.ndarray  # (E,) ei as uint32, for PyMaxflow
+    ej32: np.ndarray  # (E,) ej as uint32
+
+    @classmethod
+    def of(cls, n_nodes: int, edges: np.ndarray, w: np.ndarray) -> _Graph:
+        ei = np.ascontiguousarray(edges[:, 0], dtype=np.int64)
+        ej = np.ascontiguousarray(edges[:, 1], dtype=np.int64)
+        w = np.ascontiguousarray(w, dtype=np.float64)
+        u, v = np.concatenate([ei, ej]), np.concatenate([ej, ei])
+        w2 = np.concatenate([w, w])
+        deg = np.bincount(u, w2, minlength=n_nodes)
+        return cls(n_nodes, ei, ej, w, 0.5 * w, u, v, w2, deg, ei.astype(np.uint32),
+                   ej.astype(np.uint32))
+
+
+class _Expansion:
+    """One alpha-expansion run: the binary problem (2) of every move, vectorised over edges.
+
+    ``x_s = 1`` means node s switches to ``alpha``. Only *active* nodes -- alpha allowed and
+    ``labels[s] != alpha`` -- can switch; nodes where alpha is forbidden keep their label, and
+    nodes already at alpha are unchanged either way. In cost form (cost = -score) an edge
+    (i, j) between two active nodes costs:
 
         same current label (y_i == y_j):  E00 = E11 = -w, E01 = E10 = 0,
             i.e. -w + w [x_i != x_j]                 -> pair weight w;
         different labels (y_i != y_j):    E00 = E01 = E10 = 0, E11 = -w,
             i.e. -w x_i x_j = -(w/2) x_i - (w/2) x_j + (w/2) [x_i != x_j]
-                                             -> pair weight w/2, cost1 -= w/2 at both.
+                                             -> pair weight w/2, cost of x = 1 -= w/2 at both.
 
-    Both are submodular for w >= 0 (E00 + E11 <= E01 + E10) and the second is the
-    pairwise equivalent of BVZ's auxiliary-node construction. An edge from active i
-    to fixed j (label y_j) is unary: cost0_i -= w [y_i == y_j], cost1_i -= w [alpha == y_j].
+    Both are submodular for w >= 0 (E00 + E11 <= E01 + E10) and the second is the pairwise
+    equivalent of BVZ's auxiliary-node construction. An edge from active i to fixed j (label
+    y_j) is unary: it adds ``w ([y_i == y_j] - [alpha == y_j])`` to the cost of ``x_i = 1``.
+    Only the difference ``d = cost1 - cost0`` matters, so constants are dropped.
+
+    The problem is posed on all S nodes with all E edges (pair weight 0 and ``d = 0`` where a
+    node is not active), so the edge index arrays are fixed for the whole run; the arrays that
+    depend on the current labelling alone are refreshed only when a move is accepted.
+    """
+
+    def __init__(
+        self, scores: np.ndarray, g: _Graph, labels: np.ndarray, solver: BinarySolver,
+        tie_rtol: float,
+    ) -> None:
+        self.g = g
+        self.s_t = np.ascontiguousarray(scores.T)  # (L, S)
+        self.allowed_t = self.s_t > -np.inf
+        self.charge_t = tie_rtol * np.where(self.allowed_t, np.abs(self.s_t), 0.0)
+        self.tie_rtol = tie_rtol
+        self.solver = solver
+        self.nodes = np.arange(g.n_nodes)
+        self.set_labels(labels)
+
+    def set_labels(self, labels: np.ndarray) -> None:
+        """Caches everything that depends on the labelling but not on alpha."""
+        g = self.g
+        self.y = labels
+        y_u, self.y_v = labels[g.u], labels[g.v]
+        same = y_u == self.y_v
+        self.w_same = g.w2 * same
+        self.pair_cost = np.where(same, 0.0, -0.5 * g.w2)  # at both ends of an active pair
+        self.pair_w = np.where(same[: len(g.ei)], g.w, g.half_w)
+        self.s_cur = self.s_t[labels, self.nodes]
+        self.charge_cur = self.tie_rtol * (np.abs(self.s_cur) + g.deg_w)
+
+    def problem(self, alpha: int):
+        """``(active (S,), d (S,), pair_w (E,), charge (S,))`` of the move ``alpha``.
+
+        ``d[s]`` is the extra cost of switching s (0 where not active), ``pair_w[e]`` the cost
+        of cutting edge e (0 unless both ends are active), ``charge[s]`` the tie charge.
+        """
+        g = self.g
+        active = self.allowed_t[alpha] & (self.y != alpha)
+        a_u, a_v = active[g.u], active[g.v]
+        # extra cost of x_u = 1 from edge u -> v: -w/2 if both are active with different
+        # labels; w ([y_u == y_v] - [y_v == alpha]) if v is fixed; 0 if u is not active
+        cost = np.where(a_v, self.pair_cost, self.w_same - g.w2 * (self.y_v == alpha))
+        cost *= a_u
+        d = self.s_cur - self.s_t[alpha]  # +inf where alpha is forbidden, masked just below
+        d = np.where(active, d + np.bincount(g.u, cost, minlength=g.n_nodes), 0.0)
+        n_e = len(g.ei)
+        pair_w = self.pair_w * (a_u[:n_e] & a_v[:n_e])
+        return active, d, pair_w, self.charge_cur + self.charge_t[alpha]
+
+    def move(self, alpha: int) -> tuple[np.ndarray, float, float] | None:
+        """The tie-broken move: ``(switch (S,) bool, gain, tolerance)``, or None if no node
+        switches.
+
+        Switching node i is charged an extra ``tie_rtol * (|s_y| + |s_alpha| + its weights)``,
+        so that of several (near-)optimal cuts -- whose order round-off decides when scores
+        tie in exact arithmetic -- the one switching only nodes with a clear gain is
+        returned, deterministically. ``gain`` is the exact change of (1) (without the
+        charge), ``tolerance`` the total charge of the switched nodes.
+        """
+        active, d, pair_w, charge = self.problem(alpha)
+        cost1 = np.where(active, d + charge, 0.0)
+        g = self.g
+        if self.solver is solve_binary_pymaxflow:
+            x = _pymaxflow_cut(cost1, g.ei32, g.ej32, pair_w)
+        else:
+            x = self.solver(np.zeros(len(cost1)), cost1, g.ei, g.ej, pair_w)
+        x &= active
+        if not x.any():
+            return None
+        gain = -float(d @ x + pair_w @ (x[g.ei] ^ x[g.ej]))
+        return x, gain, float(charge @ x)
+
+
+def _pymaxflow_cut(
+    cost1: np.ndarray, pair_i: np.ndarray, pair_j: np.ndarray, pair_w: np.ndarray
+) -> np.ndarray:
+    """:func:`solve_binary_pymaxflow` with ``cost0 = 0`` on validated contiguous input.
+
+    ``pair_i``, ``pair_j`` are uint32 node indices in ``[0, n)``: PyMaxflow's unchecked
+    ``_add_edges`` (the loop behind ``add_edges``, without its per-call bounds checks) is used
+    when present, the public ``add_edges`` otherwise.
+    """
+    import maxflow  # GPL; imported only when this backend is used
+
+    n = len(cost1)
+    graph = maxflow.Graph[float](n, len(pair_w))
+    nodes = graph.add_nodes(n)
+    if len(pair_w):
+        add = getattr(graph, "_add_edges", None)
+        if add is None:  # pragma: no cover - older/newer PyMaxflow without the private loop
+            graph.add_edges(pair_i.astype(np.int64), pair_j.astype(np.int64), pair_w, pair_w)
+        else:
+            add(pair_i, pair_j, pair_w, pair_w)
+    graph.add_grid_tedges(nodes, np.maximum(cost1, 0.0), np.maximum(-cost1, 0.0))
+    graph.maxflow()
+    return np.asarray(graph.get_grid_segments(nodes), dtype=bool)
+
+
+def _expansion_binary_problem(
+    scores: np.ndarray, edges: np.ndarray, w: np.ndarray, labels: np.ndarray, alpha: int
+):
+    """The binary problem (2) that :class:`_Expansion` solves for one move, compacted.
 
     Returns:
-        ``(active_nodes, cost0, cost1, pair_i, pair_j, pair_w)`` with pair indices
-        local to ``active_nodes``.
+        ``(active_nodes, cost0, cost1, pair_i, pair_j, pair_w)`` with ``cost0 = 0``, without
+        the tie charge, pair indices local to ``active_nodes``.
     """
-    n_nodes = len(labels)
-    active = np.isfinite(scores[:, alpha]) & (labels != alpha)
-    active_nodes = np.flatnonzero(active)
-    n = len(active_nodes)
-    local = np.full(n_nodes, -1, dtype=np.int64)
-    local[active_nodes] = np.arange(n)
-
-    cost0 = -scores[active_nodes, labels[active_nodes]]
-    cost1 = -scores[active_nodes, alpha]
-
-    ei, ej = edges[:, 0], edges[:, 1]
-    yi, yj = labels[ei], labels[ej]
-    ai, aj = active[ei], active[ej]
-    same = yi == yj
-
-    both = ai & aj
-    both_diff = both & ~same
-    pair_i, pair_j = local[ei[both]], local[ej[both]]
-    pair_w = np.where(same[both], w[both], 0.5 * w[both])
-    half = 0.5 * w[both_diff]
-    cost1 = cost1 - np.bincount(local[ei[both_diff]], half, minlength=n)
-    cost1 = cost1 - np.bincount(local[ej[both_diff]], half, minlength=n)
-
-    for own, own_active, other_label, other_active in ((ei, ai, yj, aj), (ej, aj, yi, ai)):
-        mask = own_active & ~other_active
-        idx = local[own[mask]]
-        cost0 = cost0 - np.bincount(idx, w[mask] * same[mask], minlength=n)
-        cost1 = cost1 - np.bincount(idx, w[mask] * (other_label[mask] == alpha), minlength=n)
-    return active_nodes, cost0, cost1, pair_i, pair_j, pair_w
+    g = _Graph.of(len(labels), edges, w)
+    ex = _Expansion(scores, g, labels, solve_binary_pymaxflow, 0.0)
+    active, d, pair_w, _ = ex.problem(alpha)
+    local = np.cumsum(active) - 1
+    both = active[g.ei] & active[g.ej]
+    nodes = np.flatnonzero(active)
+    return (nodes, np.zeros(len(nodes)), d[nodes], local[g.ei[both]], local[g.ej[both]],
+            pair_w[both])
 
 
-def _expansion_move(
-    scores: np.ndarray,
-    edges: np.ndarray,
-    w: np.ndarray,
-    labels: np.ndarray,
-    alpha: int,
-    solver: BinarySolver,
-) -> np.ndarray:
-    active_nodes, cost0, cost1, pi, pj, pw = _expansion_binary_problem(
-        scores, edges, w, labels, alpha
-    )
-    new = labels.copy()
-    if len(active_nodes):
-        switch = solver(cost0, cost1, pi, pj, pw)
-        new[active_nodes[switch]] = alpha
-    return new
+def _tied_argmax(scores: np.ndarray, tie_rtol: float) -> np.ndarray:
+    """(S,) the lowest label within ``tie_rtol * (|max| + |score|)`` of each row's maximum."""
+    top = scores.max(axis=1, keepdims=True)
+    finite = np.isfinite(scores)
+    mag = np.where(finite, np.abs(scores), 0.0)
+    near = finite & (scores >= top - tie_rtol * (np.abs(top) + mag))
+    return np.argmax(near, axis=1).astype(np.int64)
+
+
+def _check_tie_rtol(tie_rtol: Any) -> float:
+    if (
+        isinstance(tie_rtol, bool)
+        or not isinstance(tie_rtol, (int, float, np.floating, np.integer))
+        or not 0.0 <= float(tie_rtol) < 1e-3
+    ):
+        raise ValueError(f"tie_rtol must be a float in [0, 1e-3), got {tie_rtol!r}")
+    return float(tie_rtol)
+
+
+# Largest problem magnitude (sum of per-node max |score| plus the weights) the moves accept:
+# every partial sum of a move's terms then stays below the float64 maximum.
+_MAX_MAGNITUDE = np.finfo(np.float64).max / 16
+
+
+def _check_magnitude(scores: np.ndarray, w: np.ndarray) -> None:
+    with np.errstate(over="ignore"):
+        finite = np.where(np.isfinite(scores), np.abs(scores), 0.0)
+        mag = float(finite.max(axis=1).sum() + w.sum())
+    if not mag <= _MAX_MAGNITUDE:
+        raise ValueError(
+            f"scores and edge_weights must be within the float64 range: the sum of each node's "
+            f"largest |score| plus all edge weights is {mag:.3g}, above {_MAX_MAGNITUDE:.3g}; "
+            f"rescale the problem"
+        )
 
 
 def expansion_move(
@@ -501,13 +643,16 @@ def expansion_move(
     labels: Any,
     alpha: int,
     backend: str = "pymaxflow",
+    tie_rtol: float = DEFAULT_TIE_RTOL,
 ) -> np.ndarray:
     """Computes one optimal alpha-expansion move (BVZ 2001, section 4).
 
     Among all labellings ``z`` with ``z_s in {labels[s], alpha}`` and ``z_s = labels[s]``
     wherever alpha is forbidden, returns one maximising (1) (exactly for
-    ``"pymaxflow"``, within the bound of :func:`solve_binary_scipy` for ``"scipy"``).
-    The move is not filtered: it may equal ``labels`` or tie with it.
+    ``"pymaxflow"``, within the bound of :func:`solve_binary_scipy` for ``"scipy"``) up to the
+    tie-breaking charge: switching node s costs ``tie_rtol * (|scores[s, labels[s]]| +
+    |scores[s, alpha]| + sum of its edge weights)``, so near-ties keep the current label.
+    The move is not filtered: it may equal ``labels``.
 
     Args:
         scores: (S, L) float array or tensor; ``-inf`` marks a forbidden label.
@@ -516,27 +661,29 @@ def expansion_move(
         labels: (S,) current labels, all allowed.
         alpha: the expanding label in ``[0, L)``.
         backend: ``"pymaxflow"`` or ``"scipy"``.
+        tie_rtol: relative tie-breaking charge in ``[0, 1e-3)``; 0 disables it.
 
     Returns:
         (S,) int64 labels after the move.
 
     Raises:
-        ValueError: on malformed arguments or negative edge weights.
+        ValueError: on malformed arguments, negative edge weights or magnitudes beyond
+            the float64 range.
     """
     s = _check_scores(scores, need_finite_row=True)
     e, w = _check_edges(edges, edge_weights, s.shape[0], allow_negative=False)
     y = _check_labels(labels, s, "labels", require_valid=True)
     solver = _check_backend(backend)
+    tie_rtol = _check_tie_rtol(tie_rtol)
     if isinstance(alpha, bool) or not isinstance(alpha, (int, np.integer)):
         raise ValueError(f"alpha must be an integer label, got {alpha!r}")  # noqa: TRY004
     if not 0 <= alpha < s.shape[1]:
         raise ValueError(f"alpha must be a label in [0, {s.shape[1]}), got {alpha}")
-    return _expansion_move(s, e, w, y, int(alpha), solver)
-
-
-def _problem_magnitude(scores: np.ndarray, w: np.ndarray) -> float:
-    finite = np.where(np.isfinite(scores), np.abs(scores), 0.0)
-    return float(finite.max(axis=1).sum() + np.abs(w).sum())
+    _check_magnitude(s, w)
+    moved = _Expansion(s, _Graph.of(len(y), e, w), y.copy(), solver, tie_rtol).move(int(alpha))
+    if moved is not None:
+        y[moved[0]] = alpha
+    return y
 
 
 def alpha_expansion(
@@ -546,6 +693,7 @@ def alpha_expansion(
     init: Any = None,
     backend: str = "pymaxflow",
     max_cycles: int = 100,
+    tie_rtol: float = DEFAULT_TIE_RTOL,
 ) -> np.ndarray:
     """Maximises the Potts objective (1) by alpha-expansion (BVZ 2001, Fig. 1).
 
@@ -558,6 +706,15 @@ def alpha_expansion(
     and ``V(y) = sum_e w_e [y_i != y_j]``, ``D(y) + V(y) <= D(y*) + 2 V(y*)``
     (BVZ Theorem 6.1); with two labels it is exactly optimal.
 
+    Ties and round-off: a move is accepted only if its exact gain -- summed over the nodes and
+    edges it changes, not as a difference of two totals -- exceeds the tie-breaking charge of
+    the nodes it switches (``tie_rtol`` times their own terms, see :func:`expansion_move`).
+    The tolerance is therefore scaled to each move's own terms: one huge score elsewhere does
+    not hide an O(1) improvement, and labellings that tie in exact arithmetic (but differ by
+    round-off) are resolved the same way whatever the round-off, so the result does not jump
+    when the inputs move by a few ulps. The optimality statements above hold up to these
+    charges (at most ``tie_rtol`` of the magnitude of the switched nodes' terms per move).
+
     Args:
         scores: (S, L) float array or tensor, ``scores[s, l]`` the node potential
             (in SAL: ``Q^t(s, a)``); ``-inf`` forbids label l at node s; every row
@@ -565,10 +722,12 @@ def alpha_expansion(
         edges: (E, 2) integer array of a general graph, each undirected edge once,
             no self-loops.
         edge_weights: (E,) non-negative finite weights (in SAL: ``R_beta`` of the edge).
-        init: optional (S,) allowed labels; default the per-node argmax of scores.
+        init: optional (S,) allowed labels; default the per-node argmax of scores (the lowest
+            label within the tie tolerance of the maximum).
         backend: min-cut backend, ``"pymaxflow"`` (float, exact; GPL) or
             ``"scipy"`` (integer capacities, see :func:`solve_binary_scipy`).
         max_cycles: maximum number of passes over all labels.
+        tie_rtol: relative tie-breaking charge in ``[0, 1e-3)``; 0 disables it.
 
     Returns:
         (S,) int64 labels.
@@ -576,37 +735,92 @@ def alpha_expansion(
     Raises:
         ValueError: on malformed shapes or values (NaN or +inf scores, a row with
             no allowed label, out-of-range edges, self-loops, repeated edges,
-            negative weights, forbidden init labels, unknown backend, ...).
+            negative weights, forbidden init labels, unknown backend, magnitudes
+            beyond the float64 range, ...).
     """
     s = _check_scores(scores, need_finite_row=True)
-    e, w = _check_edges(edges, edge_weights, s.shape[0], allow_negative=False)
-    solver = _check_backend(backend)
-    max_cycles = _check_positive_int(max_cycles, "max_cycles")
-    if init is None:
-        y = np.argmax(s, axis=1).astype(np.int64)
-    else:
-        y = _check_labels(init, s, "init", require_valid=True)
+    graph = PottsGraph(s.shape[0], edges, edge_weights)
+    return graph._alpha_expansion(s, init, backend, max_cycles, tie_rtol)
 
+
+class PottsGraph:
+    """The edges and weights of a Potts problem (1), validated once for many score matrices.
+
+    Algorithm 2 solves one problem (1) per time step on the same graph; preparing it once
+    keeps the edge validation and the edge index arrays out of the per-step work.
+
+    Args:
+        n_nodes: S >= 1.
+        edges: (E, 2) integer array, each undirected edge once, no self-loops.
+        edge_weights: (E,) non-negative finite weights.
+
+    Raises:
+        ValueError: as :func:`alpha_expansion` for malformed edges or weights.
+    """
+
+    def __init__(self, n_nodes: int, edges: Any, edge_weights: Any) -> None:
+        self.n_nodes = _check_positive_int(n_nodes, "n_nodes")
+        self.edges, self.edge_weights = _check_edges(
+            edges, edge_weights, self.n_nodes, allow_negative=False
+        )
+        self._graph = _Graph.of(self.n_nodes, self.edges, self.edge_weights)
+
+    def __repr__(self) -> str:
+        return f"PottsGraph(n_nodes={self.n_nodes}, num_edges={len(self.edges)})"
+
+    def alpha_expansion(
+        self,
+        scores: Any,
+        init: Any = None,
+        backend: str = "pymaxflow",
+        max_cycles: int = 100,
+        tie_rtol: float = DEFAULT_TIE_RTOL,
+    ) -> np.ndarray:
+        """:func:`alpha_expansion` of ``scores`` (S, L) on this graph (same arguments)."""
+        s = _check_scores(scores, need_finite_row=True)
+        if s.shape[0] != self.n_nodes:
+            raise ValueError(
+                f"scores must have shape (S, L) with S = {self.n_nodes} (the graph's nodes), "
+                f"got shape {s.shape}"
+            )
+        return self._alpha_expansion(s, init, backend, max_cycles, tie_rtol)
+
+    def _alpha_expansion(self, s, init, backend, max_cycles, tie_rtol) -> np.ndarray:
+        solver = _check_backend(backend)
+        max_cycles = _check_positive_int(max_cycles, "max_cycles")
+        tie_rtol = _check_tie_rtol(tie_rtol)
+        _check_magnitude(s, self.edge_weights)
+        if init is None:
+            y = _tied_argmax(s, tie_rtol)
+        else:
+            y = _check_labels(init, s, "init", require_valid=True)
+        return _run_expansion(s, self._graph, y, solver, max_cycles, tie_rtol)
+
+
+def _run_expansion(
+    s: np.ndarray, g: _Graph, y: np.ndarray, solver: BinarySolver, max_cycles: int,
+    tie_rtol: float,
+) -> np.ndarray:
+    """The cycle of :func:`alpha_expansion` on validated input; ``y`` is updated in place."""
+    ex = _Expansion(s, g, y, solver, tie_rtol)
     n_labels = s.shape[1]
-    tol = _ENERGY_RTOL * _problem_magnitude(s, w)
-    energy = _energy(s, e, w, y)
     stale = 0  # consecutive moves without improvement
     for cycle in range(max_cycles):
         for alpha in range(n_labels):
-            candidate = _expansion_move(s, e, w, y, alpha, solver)
-            cand_energy = _energy(s, e, w, candidate)
-            if cand_energy > energy + tol:
-                logger.debug("cycle %d alpha %d: energy %.9g -> %.9g", cycle, alpha, energy,
-                             cand_energy)
-                y, energy = candidate, cand_energy
+            moved = ex.move(alpha)
+            if moved is not None and moved[1] > moved[2]:
+                switch, gain, _ = moved
+                logger.debug("cycle %d alpha %d: %d node(s) switch, gain %.9g", cycle, alpha,
+                             int(switch.sum()), gain)
+                y[switch] = alpha
+                ex.set_labels(y)
                 stale = 1  # re-expanding alpha right away cannot help
             else:
                 stale += 1
             if stale >= n_labels:
-                logger.debug("alpha-expansion converged after %d cycle(s), energy %.9g",
-                             cycle + 1, energy)
+                logger.debug("alpha-expansion converged after %d cycle(s)", cycle + 1)
                 return y
-    logger.info("alpha-expansion stopped at max_cycles=%d, energy %.9g", max_cycles, energy)
+    logger.info("alpha-expansion stopped at max_cycles=%d", max_cycles)
     return y
 
 
