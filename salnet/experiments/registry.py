@@ -44,7 +44,8 @@ __all__ = [
 ]
 
 #: modules of the environments shipped with salnet (imported by :func:`load_plugins`).
-BUILTIN: tuple[str, ...] = ("salnet.experiments.gridworld", "salnet.experiments.grasp")
+BUILTIN: tuple[str, ...] = ("salnet.experiments.gridworld", "salnet.experiments.grasp",
+                           "salnet.experiments.gym")
 
 #: name -> plug-in class.
 ENVS: dict[str, type[ExperimentEnv]] = {}

@@ -1,0 +1,246 @@
+"""The Gymnasium environment plug-in: ``python train.py env=gym env.id=FrozenLake-v1``.
+
+Any discrete Gymnasium environment with a tabular model ``env.unwrapped.P`` (FrozenLake,
+CliffWalking, Taxi, ...) becomes a structured MDP through :func:`salnet.envs.gym.from_gymnasium`
+(terminal transitions lead to one absorbing state; outcome / state features; the 4-neighbour
+grid graph where the environment is a grid). The expert is the optimal policy of the true
+reward (:func:`salnet.solve`); it is demonstrated in full (``demonstrations=full``) or by
+``episodes`` episodes recorded with ``env.step`` with epsilon-greedy noise
+(``demonstrations=episodes``, reduced by :meth:`salnet.Demonstration.from_episodes`). Every
+learner (``method=...``) and planner (``planner=...``) of the other envs applies. Evaluation
+plans with the ``planner`` group for ``env.eval.horizon`` steps and scores the plan twice: the
+exact expected return (:meth:`salnet.envs.gym.BridgedMDP.expected_return`) and the mean return
+of ``env.eval.episodes`` seeded ``env.step`` episodes (:func:`salnet.envs.gym.rollout`); the
+expert is scored the same way as a reference.
+
+gymnasium is imported only when this env is used (the ``gym`` extra, ``pip install salnet[gym]``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from salnet.experiments.registry import ExperimentEnv, register_env
+from salnet.experiments.runs import write_json
+from salnet.learning.options import (
+    check_choice,
+    check_discount,
+    check_finite,
+    check_fixed_reward,
+    check_positive_int,
+)
+
+__all__ = ["GymConfig", "GymEnv", "GymEvalConfig"]
+
+
+@dataclass
+class GymEvalConfig:
+    """Evaluation of a learned model (``env.eval``).
+
+    Attributes:
+        horizon: planning and episode length; ``None``: the environment's ``TimeLimit``
+            (an environment without one needs a number).
+        episodes: seeded ``env.step`` episodes per policy.
+    """
+
+    horizon: int | None = None
+    episodes: int = 1000
+
+
+@dataclass
+class GymConfig:
+    """A discrete Gymnasium environment (``env=gym``).
+
+    Attributes:
+        name: ``gym``.
+        id: the Gymnasium id (``FrozenLake-v1``, ``CliffWalking-v0``, ``Taxi-v3``, ...).
+        make_kwargs: keywords of ``gymnasium.make`` (e.g. ``{is_slippery: false}``).
+        features: ``outcome`` (distribution of the transition's (reward, terminated) kind; the
+            true reward is linear in them) or ``state`` (one-hot).
+        graph: ``auto`` (grid where known), ``grid`` or ``null`` (no structure edges).
+        discount: ``gamma`` of the learning MDP.
+        expert_discount: ``gamma`` of the optimal expert (``null``: ``discount``).
+        demonstrations: ``full`` (the whole expert policy) or ``episodes`` (recorded).
+        episodes: expert episodes recorded with ``env.step`` (``demonstrations=episodes``).
+        epsilon: probability of a uniformly random action in the recorded episodes.
+        pin_first_outcome: with ``outcome`` features, hold the weight of the first outcome kind
+            (the plain step of FrozenLake / CliffWalking / Taxi) at its true reward, a
+            normalisation like the gridworld's ``fixed_goal_weight`` (without one, a constant
+            living reward is free and one optimal demonstration does not pin it; see the README).
+        fixed_reward: explicit ``{index: value}`` weights held fixed instead of the pin above
+            (empty: only the pin), e.g. ``+env.fixed_reward.2=1.0``.
+        eval: evaluation settings.
+    """
+
+    name: str = "gym"
+    id: str = "FrozenLake-v1"
+    make_kwargs: dict[str, Any] = field(default_factory=dict)
+    features: str = "outcome"
+    graph: str | None = "auto"
+    discount: float = 0.95
+    expert_discount: float | None = None
+    demonstrations: str = "full"
+    episodes: int = 20
+    epsilon: float = 0.0
+    pin_first_outcome: bool = True
+    fixed_reward: dict[str, float] = field(default_factory=dict)
+    eval: GymEvalConfig = field(default_factory=GymEvalConfig)
+
+
+class GymEnv(ExperimentEnv):
+    """The Gymnasium plug-in (see the module docstring)."""
+
+    name = "gym"
+    Config = GymConfig
+
+    # -- helpers -----------------------------------------------------------------------------
+    def make(self):
+        """``(env, task)``: the Gymnasium environment and its :class:`BridgedMDP`."""
+        try:
+            import gymnasium
+        except ModuleNotFoundError:
+            raise ValueError("env=gym needs gymnasium: pip install 'salnet[gym]'") from None
+        from salnet.envs.gym import from_gymnasium
+
+        c = self.config
+        try:
+            env = gymnasium.make(c.id, **dict(c.make_kwargs))
+        except gymnasium.error.Error as exc:
+            raise ValueError(f"env.id: gymnasium cannot make {c.id!r} ({exc})") from None
+        except TypeError as exc:
+            raise ValueError(f"env.make_kwargs: {dict(c.make_kwargs)} rejected by {c.id} "
+                             f"({exc})") from None
+        try:
+            task = from_gymnasium(env, features=c.features, discount=c.discount, graph=c.graph)
+        except TypeError as exc:
+            raise ValueError(f"env.id: {c.id} is not a tabular environment ({exc})") from None
+        return env, task
+
+    def _horizon(self, task) -> int:
+        h = self.config.eval.horizon
+        if h is None:
+            if task.episode_steps is None:
+                raise ValueError(f"env.eval.horizon: {self.config.id} has no TimeLimit; give "
+                                 f"env.eval.horizon=H")
+            return int(task.episode_steps)
+        return check_positive_int("env.eval.horizon", h)
+
+    def _expert(self, task):
+        import salnet
+
+        c = self.config
+        gamma = c.discount if c.expert_discount is None else c.expert_discount
+        return salnet.solve(task.mdp, task.reward, discount=gamma).policy.numpy()
+
+    def _fixed_reward(self, task) -> dict[int, float] | None:
+        c = self.config
+        if c.fixed_reward:
+            out = {}
+            for k, v in dict(c.fixed_reward).items():
+                try:
+                    out[int(k)] = v
+                except ValueError:
+                    raise ValueError(f"env.fixed_reward: index {k!r} is not an integer") from None
+            return check_fixed_reward(out, task.mdp.num_features, name="env.fixed_reward")
+        if c.pin_first_outcome and task.true_weights is not None:
+            return {0: float(task.true_weights[0])}
+        return None
+
+    # -- plug-in interface -------------------------------------------------------------------
+    def validate(self, *, method: str | None = None) -> None:
+        super().validate(method=method)
+        c = self.config
+        check_choice("env.features", c.features, ("outcome", "state"))
+        if c.graph is not None:
+            check_choice("env.graph", c.graph, ("auto", "grid"))
+        check_discount("env.discount", c.discount)
+        if c.expert_discount is not None:
+            check_discount("env.expert_discount", c.expert_discount)
+        check_choice("env.demonstrations", c.demonstrations, ("full", "episodes"))
+        check_positive_int("env.episodes", c.episodes)
+        eps = check_finite("env.epsilon", c.epsilon)
+        if not 0.0 <= eps <= 1.0:
+            raise ValueError(f"env.epsilon: expected a probability in [0, 1], got {c.epsilon!r}")
+        check_positive_int("env.eval.episodes", c.eval.episodes)
+        _, task = self.make()  # the id, make_kwargs and graph, before any training
+        self._fixed_reward(task)
+        self._horizon(task)
+
+    def demonstrations(self, env, task, seed: int):
+        """The expert's demonstration (``full``) or its recorded ``env.step`` episodes."""
+        import salnet
+
+        c, expert = self.config, self._expert(task)
+        if c.demonstrations == "full":
+            return salnet.Demonstration.full(task.mdp, expert)
+        gen = np.random.default_rng(seed)
+        limit = task.episode_steps or self._horizon(task)
+        episodes = []
+        for i in range(c.episodes):
+            obs, _ = env.reset(seed=seed) if i == 0 else env.reset()
+            observations, actions = [obs], []
+            for _ in range(limit):
+                a = int(gen.integers(env.action_space.n)) if gen.random() < c.epsilon \
+                    else int(expert[obs])
+                obs, _, terminated, truncated, _ = env.step(a)
+                observations.append(obs)
+                actions.append(a)
+                if terminated or truncated:
+                    break
+            episodes.append((observations, actions))
+        return salnet.Demonstration.from_episodes(task.mdp, episodes)
+
+    def train(self, *, method, trainer, planner, seed, out_dir, writer=None):
+        import salnet
+
+        env, task = self.make()
+        demo = self.demonstrations(env, task, seed)
+        fixed = self._fixed_reward(task)
+        model = salnet.learn(task.mdp, demo, method=method.name, l2=method.l2,
+                             policy_set=method.policy_set, fixed_reward=fixed,
+                             max_iter=trainer.max_iter, tol_grad=trainer.tol_grad,
+                             tol_change=trainer.tol_change, check_separable=trainer.check_separable,
+                             seed=seed, writer=writer, progress=trainer.progress)
+        learned = salnet.solve(task.mdp, model.reward_of(task.mdp).detach()).policy.numpy()
+        states = demo.states
+        agreement = float((learned[states] == demo.policy[states]).mean())
+        return model, {"method": method.name, "env": self.config.id,
+                       "objective": None if model.result is None else model.result.objective,
+                       "reward_weights": model.theta.tolist(),
+                       "feature_names": list(task.feature_names),
+                       "demonstrated_states": len(states),
+                       "train_expert_agreement": agreement}
+
+    def evaluate(self, models, *, planner, seed, out_dir, writer=None, progress=True):
+        from salnet.envs.gym import rollout
+
+        env, task = self.make()
+        H = self._horizon(task)
+        E = self.config.eval.episodes
+
+        def score(policy) -> dict[str, float]:
+            stats = rollout(env, task.policy(policy), episodes=E, seed=seed, max_steps=H)
+            return {"exact": task.expected_return(policy, horizon=H),
+                    "rollout_mean": stats.mean, "rollout_stderr": stats.stderr}
+
+        returns = {}
+        for label, model in models.items():
+            reward = model.reward_of(task.mdp).detach()
+            edge = model.edge_weights_of(task.mdp).detach()
+            plan = planner.plan(task.mdp, reward, edge, horizon=H)
+            returns[label] = score(plan.policy)
+            if writer is not None:
+                writer.add_scalar(f"eval/{label}/exact_return", returns[label]["exact"])
+        expert = score(self._expert(task))
+        payload = {"env": self.config.id, "horizon": H, "episodes": E, "seed": seed,
+                   "returns": returns, "expert": expert}
+        write_json(Path(out_dir) / "results.json", payload)
+        return {"returns": {k: v["exact"] for k, v in returns.items()},
+                "expert_return": expert["exact"]}
+
+
+register_env(GymEnv)
