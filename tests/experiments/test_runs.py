@@ -10,12 +10,15 @@ import signal
 import subprocess
 import sys
 import time
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import pytest
 from hydra_helpers import ROOT, compose_config
 from omegaconf import OmegaConf
 
+from salnet.experiments.gridworld import model_from_weights
+from salnet.experiments.registry import ExperimentEnv, register_env
 from salnet.experiments.runs import (
     atomic_path,
     config_hash,
@@ -178,13 +181,33 @@ def test_every_setting_is_validated_before_training(entry, tmp_path, override, m
     assert not (tmp_path / "t").exists()  # nothing was started
 
 
+@dataclass
+class _DivergingConfig:
+    name: str = "diverging"
+    eval: dict = field(default_factory=dict)
+
+
+@register_env(store_config=True)
+class _DivergingEnv(ExperimentEnv):
+    """A plug-in whose fit ends in non-finite weights (whatever the learner: the runner's check)."""
+
+    name = "diverging"
+    Config = _DivergingConfig
+
+    def train(self, *, method, trainer, planner, seed, out_dir, writer=None):
+        model = model_from_weights([float("nan"), 1.0], method=method.name)
+        return model, {}
+
+
 def test_divergence_names_the_setting(entry, tmp_path):
     train, _ = entry
-    cfg = OmegaConf.to_object(compose_config("train", [*TINY, "method.l2=1e300"]))
+    cfg = OmegaConf.to_object(compose_config("train", [*TINY, "env=diverging",
+                                                       "method.l2=1e300"]))
     with pytest.raises(ValueError, match=r"training diverged .*likely setting: method.l2=1e\+300"):
         train.train(cfg, tmp_path)
     m = read_manifest(tmp_path)
     assert m["status"] == "failed" and "diverged" in m["error"]
+    assert not (tmp_path / "checkpoint.pt").exists()
 
 
 def test_wrong_length_weights_say_how_many_entries(entry, tmp_path):
