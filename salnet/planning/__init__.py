@@ -5,7 +5,7 @@ inference problems in a Potts Markov random field; :mod:`salnet.planning.mrf`
 holds that inference layer.
 """
 
-from salnet.planning.mrf import alpha_expansion, exact_map, icm, potts_energy
+from salnet.planning.mrf import PottsGraph, alpha_expansion, exact_map, icm, potts_energy
 from salnet.planning.planners import (
     PLANNERS,
     AlphaExpansionPlanner,
@@ -26,6 +26,7 @@ __all__ = [
     "ICMPlanner",
     "PlanResult",
     "Planner",
+    "PottsGraph",
     "StationaryPlanResult",
     "alpha_expansion",
     "exact_map",
