@@ -519,13 +519,26 @@ class AlphaExpansionPlanner(Planner):
             f"discount={self.discount})"
         )
 
+    def plan(self, *args: Any, **kwargs: Any) -> PlanResult:
+        try:
+            return super().plan(*args, **kwargs)
+        finally:
+            self._graphs.clear()  # the PottsGraphs of this plan's components
+
+    def plan_stationary(self, *args: Any, **kwargs: Any) -> StationaryPlanResult:
+        try:
+            return super().plan_stationary(*args, **kwargs)
+        finally:
+            self._graphs.clear()
+
+    plan.__doc__ = Planner.plan.__doc__
+    plan_stationary.__doc__ = Planner.plan_stationary.__doc__
+
     def _solve(self, scores, edges, weights, init):
-        # one validated PottsGraph per component, reused over the H steps of a plan
+        # one validated PottsGraph per component, reused over the steps of one plan
         key = (id(edges), id(weights))
         entry = self._graphs.get(key)
         if entry is None or entry[0] is not edges or entry[1] is not weights:
-            if len(self._graphs) >= 64:
-                self._graphs.clear()
             entry = (edges, weights, PottsGraph(len(scores), edges, weights))
             self._graphs[key] = entry
         return entry[2].alpha_expansion(
