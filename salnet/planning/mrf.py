@@ -541,8 +541,11 @@ class _Expansion:
         Switching node i is charged an extra ``tie_rtol * (|s_y| + |s_alpha| + its weights)``,
         so that of several (near-)optimal cuts -- whose order round-off decides when scores
         tie in exact arithmetic -- the one switching only nodes with a clear gain is
-        returned, deterministically. ``gain`` is the exact change of (1) (without the
-        charge), ``tolerance`` the total charge of the switched nodes.
+        returned, deterministically. ``gain`` is the change of (1) (without the charge) and
+        ``tolerance`` the total charge of the switched nodes; ``gain > tolerance`` iff the
+        charged binary optimum is negative. With PyMaxflow the gain is read off the flow value
+        (the optimum of the move's own binary problem), otherwise summed over the switched
+        nodes and the edges they cut.
         """
         active, d, pair_w, charge = self.problem(alpha)
         cost1 = d + charge  # > 0 where not active: such a node (no pair weights) keeps x = 0
@@ -722,8 +725,9 @@ def alpha_expansion(
     and ``V(y) = sum_e w_e [y_i != y_j]``, ``D(y) + V(y) <= D(y*) + 2 V(y*)``
     (BVZ Theorem 6.1); with two labels it is exactly optimal.
 
-    Ties and round-off: a move is accepted only if its exact gain -- summed over the nodes and
-    edges it changes, not as a difference of two totals -- exceeds the tie-breaking charge of
+    Ties and round-off: a move is accepted only if its gain -- the optimum of the move's own
+    binary problem (the flow value with PyMaxflow; a sum over the nodes and edges it changes
+    with scipy), never a difference of two totals of (1) -- exceeds the tie-breaking charge of
     the nodes it switches (``tie_rtol`` times their own terms, see :func:`expansion_move`).
     The tolerance is therefore scaled to each move's own terms: one huge score elsewhere does
     not hide an O(1) improvement, and labellings that tie in exact arithmetic (but differ by
