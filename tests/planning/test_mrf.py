@@ -697,3 +697,27 @@ def test_fuzzed_alpha_expansion_raises_only_value_or_type_errors(
     s = np.asarray(scores, dtype=np.float64)
     assert y.shape == (s.shape[0],)
     assert np.all(np.isfinite(s[np.arange(len(y)), y]))  # only allowed labels
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+@settings(max_examples=40, deadline=None)
+@given(problem=potts_problems(max_nodes=6, min_labels=3, max_labels=3, forbid=False),
+       exponents=arrays(np.float64, (6, 3), elements=st.floats(-3, 13)))
+def test_no_improving_expansion_with_scores_spanning_1e_minus3_to_1e13(
+    backend, problem, exponents
+):
+    """The converged labelling admits no expansion improving (1) beyond its tie charges (the
+    premise of the factor-2 bound), with gains summed exactly (math.fsum)."""
+    scores, edges, weights = problem
+    n = len(scores)
+    scores = np.sign(scores) * 10.0 ** exponents[:n]
+    y = alpha_expansion(scores, edges, weights, backend=backend)
+    deg = np.bincount(edges.ravel(), np.repeat(weights, 2), minlength=n)
+    for alpha in range(3):
+        for z in expansion_candidates(scores, y, alpha):
+            switched = z != y
+            slack = mrf.DEFAULT_TIE_RTOL * float(
+                (np.abs(scores[np.arange(n), y]) + np.abs(scores[:, alpha]) + deg)[switched].sum())
+            if backend == "scipy":
+                slack += 1e-8 * float((np.abs(scores).sum(axis=1) + deg)[switched].sum())
+            assert gain_fsum(scores, edges, weights, y, z) <= slack + 1e-12
