@@ -175,7 +175,9 @@ def likelihood_eval(repeats: int) -> list[dict]:
         lp = -torch.logsumexp(torch.cat([dev.new_zeros(1), dev]), 0)
         return float(lp.detach()), torch.autograd.grad(lp, (theta, lam))
 
-    (t_fast, (lf, gf)), (t_naive, (ln, gn)) = interleaved([fast, naive], max(3, repeats // 2))
+    # 1000x apart: interleaving would only put every fast call behind a cache-flushing slow one
+    t_fast, (lf, gf) = interleaved([fast], 20 * repeats)[0]
+    t_naive, (ln, gn) = interleaved([naive], 3)[0]
     return [{"what": "one-state log-likelihood + gradient, 10x25 (750 neighbours)",
              "seconds": t_fast, "baseline": "re-solve every neighbour", "baseline_seconds": t_naive,
              "ratio": t_fast / t_naive, "loglik_abs_diff": abs(lf - ln),
