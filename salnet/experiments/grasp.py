@@ -646,6 +646,16 @@ def resolve_test_objects(test_objects: Sequence[str | Path],
 
 
 # --------------------------------------------------------------------------- plug-in
+def _mesh_defaults() -> dict[str, Any]:
+    """The scalar keyword-only options of :func:`~salnet.envs.grasp.load_object` with their
+    defaults (their one home), so ``env.eval.mesh_options.scale=0.01`` is a plain override."""
+    import inspect
+
+    return {p.name: p.default for p in inspect.signature(load_object).parameters.values()
+            if p.kind is inspect.Parameter.KEYWORD_ONLY
+            and isinstance(p.default, (bool, int, float, str))}
+
+
 @dataclass
 class GraspEvalConfig:
     """The Fig. 4 protocol (``env.eval`` of ``env=grasp``; keywords of :func:`evaluate_grasp`
@@ -655,8 +665,7 @@ class GraspEvalConfig:
         test_objects: family names (``mug``, ``pitcher``, ``pot``, ``bucket``) or mesh file
             paths (your own objects; see :func:`resolve_test_objects`).
         mesh_options: keyword arguments of :func:`~salnet.envs.grasp.load_object` for the mesh
-            paths (e.g. ``face_part``-free loading options such as scale / up axis where the
-            loader has them).
+            paths (``scale``, ``up_axis``, ``check_units``; defaults: the loader's).
         n_test_objects: objects per entry.
         views_per_object: clouds (camera poses) per test object.
         methods: methods ``evaluate.py`` retrains and compares when no checkpoints are given.
@@ -666,7 +675,7 @@ class GraspEvalConfig:
     """
 
     test_objects: list[str] = field(default_factory=lambda: ["mug", "pitcher", "pot", "bucket"])
-    mesh_options: dict[str, Any] = field(default_factory=dict)
+    mesh_options: dict[str, Any] = field(default_factory=_mesh_defaults)
     n_test_objects: int = 9
     views_per_object: int = 3
     methods: list[str] = field(default_factory=lambda: list(GRASP_METHODS))

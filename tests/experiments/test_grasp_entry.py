@@ -102,6 +102,31 @@ def test_mesh_file_as_test_object(entry, tmp_path):
     assert {r["family"] for r in data["summary"]} == {"mug", "all"}
 
 
+def test_mesh_units_are_checked_at_start_up_and_mesh_options_fix_them(entry, tmp_path):
+    """The same mug exported in centimetres is refused before any training (the loader says
+    which unit it seems to be in); ``env.eval.mesh_options.scale=0.01`` makes it usable."""
+    import numpy as np
+    import trimesh
+
+    from salnet.envs.grasp import make_object
+
+    obj = make_object("mug", np.random.default_rng(5))
+    path = tmp_path / "mug_cm.obj"
+    trimesh.Trimesh(obj.mesh.vertices * 100, obj.mesh.faces).export(path)
+    train, evaluate = entry
+    base = [*TINY, f"env.eval.test_objects=[{path}]", "env.eval.methods=[logreg]",
+            "env.eval.plots=false", "logger=none", "progress=false"]
+    cfg = OmegaConf.to_object(compose_config("evaluate", base))
+    with pytest.raises(ValueError, match=r"mug_cm.obj' could not be used .*centimetres"):
+        evaluate.evaluate(cfg, tmp_path / "refused")
+    assert not (tmp_path / "refused").exists()
+    cfg = OmegaConf.to_object(compose_config("evaluate", [*base,
+                                                          "env.eval.mesh_options.scale=0.01"]))
+    evaluate.evaluate(cfg, tmp_path / "e")
+    data = json.loads((tmp_path / "e" / "results.json").read_text())
+    assert {r["family"] for r in data["episodes"]} == {"mug_cm"}
+
+
 @pytest.mark.parametrize("kernel_c", [1.0, 3.0])
 def test_grasp_checkpoint_round_trip(tmp_path, kernel_c):
     scene, grasps = training_scene(train_family="mug", train_seed=0, n_points=150, n_orient=8,

@@ -66,6 +66,23 @@ def test_readme_commands_are_found():
     assert not re.search(r"^python (train|evaluate)\.py", README, flags=re.MULTILINE)  # venv everywhere
 
 
+def _export_mug(path, overrides) -> None:
+    """A generated mug written in the units the command's ``mesh_options`` expect."""
+    import numpy as np
+    import trimesh
+
+    from salnet.envs.grasp import make_object
+
+    scale = next((float(w.split("=", 1)[1]) for w in overrides
+                  if w.startswith("env.eval.mesh_options.scale=")), 1.0)
+    up = next((w.split("=", 1)[1] for w in overrides
+               if w.startswith("env.eval.mesh_options.up_axis=")), "z")
+    mesh = make_object("mug", np.random.default_rng(0)).mesh.copy()
+    if up == "y":  # file y up: rotate the z-up mug so that its +z becomes +y
+        mesh.apply_transform(trimesh.transformations.rotation_matrix(-np.pi / 2, [1, 0, 0]))
+    trimesh.Trimesh(mesh.vertices / scale, mesh.faces).export(path)
+
+
 @pytest.mark.parametrize("command", COMMANDS)
 def test_readme_command_composes_and_validates(command, tmp_path):
     words = shlex.split(re.sub(r"<[^>]+>", "PLACEHOLDER", command))[1:]  # <time>_<id>: yours
@@ -76,8 +93,9 @@ def test_readme_command_composes_and_validates(command, tmp_path):
         if "my_map.txt" in w:
             (tmp_path / "my_map.txt").write_text((ROOT / "salnet/envs/maps/test1.txt").read_text())
             overrides[i] = w.replace("my_map.txt", str(tmp_path / "my_map.txt"))
-        if "/path/to/my_mug.obj" in w:
-            pytest.skip("mesh path placeholder (a real mesh is tested in test_grasp_entry.py)")
+        for mesh in re.findall(r"/path/to/([\w.]+\.obj)", w):  # your mesh: a mug, in its units
+            overrides[i] = overrides[i].replace(f"/path/to/{mesh}", str(tmp_path / mesh))
+            _export_mug(tmp_path / mesh, overrides)
     cfg = OmegaConf.to_object(compose_config(script, overrides))
     check_config(cfg)
 
