@@ -13,7 +13,8 @@ every job folder under the given folders (e.g. the multirun folder of
 It refuses (``ValueError`` listing every problem) to build tables from a sweep that is not
 whole: a job folder (one with Hydra's ``.hydra/``, a ``manifest.json`` or a ``results.json``)
 without a finished manifest or without ``results.json`` (missing / interrupted job), two jobs
-giving the same (method, map, noise) cell (duplicated or mixed runs), and any unreadable
+giving the same (method, map, noise) cell (duplicated runs), jobs evaluated with different
+protocols (``protocol`` of ``results.json``: noise, trials, seed, ...), and any unreadable
 ``results.json`` / ``manifest.json`` (named). ``--allow-incomplete`` turns the refusal into a
 loud warning and uses the complete, unique jobs only.
 """
@@ -118,6 +119,7 @@ def collect_results(folders: Iterable[str | Path], *, allow_incomplete: bool = F
                                 "(never started)")
     records: list[dict[str, Any]] = []
     owner: dict[tuple, Path] = {}
+    first_protocol: tuple[Path, dict] | None = None
     for job in jobs:
         try:
             manifest = read_manifest(job)
@@ -138,6 +140,16 @@ def collect_results(folders: Iterable[str | Path], *, allow_incomplete: bool = F
         except (json.JSONDecodeError, UnicodeDecodeError, KeyError, TypeError) as exc:
             problems.append(f"unreadable: {result} ({type(exc).__name__}: {exc})")
             continue
+        protocol = data.get("protocol") if isinstance(data, dict) else None
+        if protocol is not None:
+            if first_protocol is None:
+                first_protocol = (job, protocol)
+            elif protocol != first_protocol[1]:
+                diff = sorted(k for k in {*protocol, *first_protocol[1]}
+                              if protocol.get(k) != first_protocol[1].get(k))
+                problems.append(f"mixed: {job} was evaluated with another protocol than "
+                                f"{first_protocol[0]} (differs in {diff})")
+                continue
         clash = sorted({str(owner[k]) for k in keys if k in owner})
         if clash:
             problems.append(f"duplicated: {job} repeats cells of {clash} (same method, map and "
@@ -240,6 +252,14 @@ def paired_table(diffs: Sequence[dict[str, Any]], *, high_noise: float = 0.6) ->
     return "\n".join(lines) + "\n"
 
 
+def _reference(records: Sequence[dict[str, Any]]) -> str:
+    """The method the paired differences are taken against: ``sal``, else the first method whose
+    name starts with ``sal`` (e.g. ``sal_paper``), else the first method."""
+    methods = list(dict.fromkeys(r["method"] for r in records))
+    return next((m for m in methods if m == "sal"),
+                next((m for m in methods if m.startswith("sal")), methods[0]))
+
+
 def compare(folders: Sequence[str | Path], out: str | Path | None = None, *,
             allow_incomplete: bool = False) -> dict[str, Path]:
     """Writes ``comparison.{png,csv,md}`` for the results under ``folders``; returns the paths.
@@ -258,7 +278,7 @@ def compare(folders: Sequence[str | Path], out: str | Path | None = None, *,
         "md": out_dir / "comparison.md",
     }
     save_figure(noise_curve_figure(records), paths["png"], dpi=120)
-    diffs = paired_differences(records)
+    diffs = paired_differences(records, reference=_reference(records))
     paired = paired_table(diffs)
     write_text(paths["md"],
         "Average true reward (mean ± SE; between-draw SE when there are several noise draws)\n\n"

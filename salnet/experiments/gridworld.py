@@ -772,6 +772,10 @@ class GridworldEnv(ExperimentEnv):
             "method": next(iter(models)) if len(models) == 1 else sorted(models),
             "weights": summaries[next(iter(models))] if len(models) == 1 else summaries,
             "stderr_note": "stderr: pooled SE over all trials; stderr_draws: SE over noise draws",
+            # what compare checks before it puts runs side by side (same draws, same rules)
+            "protocol": {**settings, "slip": self.config.slip,
+                         "true_weights": list(self.config.true_weights), "seed": seed,
+                         "planner_discount": getattr(planner, "discount", None)},
             "records": records,
         }
         write_json(out / "results.json", payload)

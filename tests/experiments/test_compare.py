@@ -34,7 +34,7 @@ def test_records_without_draw_means_are_skipped():
     assert paired_table([]) == ""
 
 
-def _job(root, name, method, *, status="finished", results=True, text=None):
+def _job(root, name, method, *, status="finished", results=True, text=None, protocol=None):
     import json
 
     from salnet.experiments.runs import Manifest
@@ -45,8 +45,8 @@ def _job(root, name, method, *, status="finished", results=True, text=None):
         recs = [_rec(method, p, [1.0, 2.0]) for p in (0.0, 1.0)]
         for r in recs:
             r.update(stderr=0.1, stderr_draws=0.5)
-        (job / "results.json").write_text(text if text is not None else
-                                          json.dumps({"records": recs}))
+        payload = {"records": recs, **({"protocol": protocol} if protocol else {})}
+        (job / "results.json").write_text(text if text is not None else json.dumps(payload))
     if status is not None:
         m = Manifest(kind="train", config_hash="x")
         if status == "finished":
@@ -77,3 +77,15 @@ def test_compare_refuses_a_sweep_that_is_not_whole(tmp_path):
     paths = compare([tmp_path], allow_incomplete=True)  # loud warning, complete jobs only
     table = paths["md"].read_text()
     assert "test1 / sal" in table and "test1 / maxent" in table and "amn" not in table
+
+
+def test_compare_refuses_runs_of_different_protocols(tmp_path):
+    from salnet.experiments.compare import collect_results
+
+    _job(tmp_path, "0_sal", "sal", protocol={"num_trials": 1000, "seed": 0})
+    _job(tmp_path, "1_maxent", "maxent", protocol={"num_trials": 1000, "seed": 0})
+    assert len(collect_results([tmp_path])) == 4
+    _job(tmp_path, "2_amn", "amn", protocol={"num_trials": 50, "seed": 0})
+    with pytest.raises(ValueError, match=r"mixed: .*2_amn was evaluated with another protocol "
+                                         r"than .*0_sal \(differs in \['num_trials'\]\)"):
+        collect_results([tmp_path])
