@@ -113,7 +113,7 @@ def test_mesh_units_are_checked_at_start_up_and_mesh_options_fix_them(entry, tmp
     obj = make_object("mug", np.random.default_rng(5))
     path = tmp_path / "mug_cm.obj"
     trimesh.Trimesh(obj.mesh.vertices * 100, obj.mesh.faces).export(path)
-    train, evaluate = entry
+    _, evaluate = entry
     base = [*TINY, f"env.eval.test_objects=[{path}]", "env.eval.methods=[logreg]",
             "env.eval.plots=false", "logger=none", "progress=false"]
     cfg = OmegaConf.to_object(compose_config("evaluate", base))
