@@ -172,3 +172,21 @@ def test_paired_comparisons_hand_counted():
     assert (me["n"], me["only_ref"], me["only_other"]) == (8, 5, 0)
     assert me["p_value"] == pytest.approx(0.0625) and me["rate_difference"] == pytest.approx(5 / 8)
     assert rows["logreg"]["p_value"] == 1.0 and rows["logreg"]["rate_difference"] == 0.0
+
+
+def test_grasp_simulation_imports_no_learning_planning_or_experiments():
+    """envs/grasp is simulation only: the Fig. 4 protocol lives once, in salnet.experiments."""
+    import ast
+    from pathlib import Path
+
+    import salnet.envs.grasp as sim
+
+    bad = []
+    for path in Path(sim.__file__).parent.glob("*.py"):
+        for node in ast.walk(ast.parse(path.read_text())):
+            names = ([a.name for a in node.names] if isinstance(node, ast.Import)
+                     else [node.module or ""] if isinstance(node, ast.ImportFrom) else [])
+            bad += [(path.name, n) for n in names
+                    if n.startswith(("salnet.learning", "salnet.planning", "salnet.experiments"))]
+    assert bad == []
+    assert not hasattr(sim, "run_grasp_experiment") and not hasattr(sim, "evaluate_scene")
