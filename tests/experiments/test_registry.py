@@ -82,3 +82,18 @@ def test_registry_errors():
     with pytest.raises(ValueError, match="name is empty"):
         register_env(Nameless)
     assert _walk_right_return(3, 2) == 1.0  # (0 + 1 + 2) / 3
+
+
+@pytest.mark.parametrize("script", ["train.py", "evaluate.py"])
+def test_entry_scripts_are_thin_and_env_agnostic(script):
+    import ast
+
+    tree = ast.parse((ROOT / script).read_text())
+    imports = {n.module for n in ast.walk(tree) if isinstance(n, ast.ImportFrom)}
+    imports |= {a.name for n in ast.walk(tree) if isinstance(n, ast.Import) for a in n.names}
+    assert not imports & {"train", "evaluate"}  # neither imports the other
+    docstring = ast.get_docstring(tree)
+    strings = {n.value for n in ast.walk(tree) if isinstance(n, ast.Constant)
+               and isinstance(n.value, str) and n.value != docstring}
+    assert not any(env in s for s in strings for env in ("gridworld", "grasp"))
+    assert len((ROOT / script).read_text().splitlines()) <= 45
