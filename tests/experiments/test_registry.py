@@ -92,8 +92,8 @@ def test_entry_scripts_are_thin_and_env_agnostic(script):
     imports = {n.module for n in ast.walk(tree) if isinstance(n, ast.ImportFrom)}
     imports |= {a.name for n in ast.walk(tree) if isinstance(n, ast.Import) for a in n.names}
     assert not imports & {"train", "evaluate"}  # neither imports the other
-    docstring = ast.get_docstring(tree)
+    docstring = tree.body[0].value  # the module docstring may name the envs; code may not
     strings = {n.value for n in ast.walk(tree) if isinstance(n, ast.Constant)
-               and isinstance(n.value, str) and n.value != docstring}
+               and isinstance(n.value, str) and n is not docstring}
     assert not any(env in s for s in strings for env in ("gridworld", "grasp"))
     assert len((ROOT / script).read_text().splitlines()) <= 45
