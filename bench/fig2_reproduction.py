@@ -59,7 +59,6 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-import torch
 
 from salnet.envs import gridworld as gw
 from salnet.experiments.gridworld import (
@@ -70,6 +69,7 @@ from salnet.experiments.gridworld import (
     score_on_draw,
     train_gridworld,
 )
+from salnet.experiments.runs import pinned_threads
 from salnet.learning import LearnedModel
 
 logger = logging.getLogger("fig2_reproduction")
@@ -440,7 +440,12 @@ def main(argv=None) -> None:
     ap.add_argument("--out", default="bench/results/fig2_reproduction")
     ap.add_argument("--no-self-check", action="store_true")
     args = ap.parse_args(argv)
-    torch.set_num_threads(1)
+    with pinned_threads(1):  # torch and the numpy / scipy BLAS pools (issue 10)
+        run(args)
+
+
+def run(args) -> None:
+    """The benchmark for parsed ``args`` (see :func:`main`)."""
     logging.basicConfig(level=logging.INFO, format="%(message)s")
     logging.getLogger("salnet").setLevel(logging.ERROR)  # separability warnings: expected
     command = "python " + " ".join(["bench/fig2_reproduction.py", *sys.argv[1:]])
