@@ -265,7 +265,13 @@ def from_gymnasium(
             f"(Gymnasium toy-text: FrozenLake, CliffWalking, Taxi), got {type(u).__name__}"
         )
     S = _num_states(u)
-    A = int(getattr(getattr(u, "action_space", None), "n", 0) or len(model[0]))
+    A = getattr(getattr(u, "action_space", None), "n", None)
+    if not isinstance(A, (int, np.integer)) or isinstance(A, bool) or A < 1 or S < 1:
+        raise TypeError(
+            f"env: expected Discrete(n >= 1) observation and action spaces, got {S} states "
+            f"and {A!r} actions"
+        )
+    A = int(A)
     term = S
     rows, cols, probs = [], [], []
     reward = np.zeros((S, A))
@@ -274,8 +280,8 @@ def from_gymnasium(
     for s in range(S):
         for a in range(A):
             try:
-                outcomes = model[s][a]
-            except (KeyError, IndexError):
+                outcomes = list(model[s][a])
+            except (KeyError, IndexError, TypeError):
                 raise ValueError(f"env.P: no entry for state {s}, action {a}") from None
             for entry in outcomes:
                 try:
@@ -285,13 +291,24 @@ def from_gymnasium(
                         f"env.P[{s}][{a}]: expected (prob, next_state, reward, terminated) tuples, "
                         f"got {entry!r}"
                     ) from None
+                try:
+                    p, r, nxt = float(p), float(r), int(nxt)
+                except (TypeError, ValueError):
+                    raise ValueError(
+                        f"env.P[{s}][{a}]: expected (prob, next_state, reward, terminated) "
+                        f"numbers, got {entry!r}"
+                    ) from None
+                if not (np.isfinite(p) and np.isfinite(r)) or p < 0:
+                    raise ValueError(f"env.P[{s}][{a}]: probability {p} and reward {r} must be "
+                                     f"finite, the probability >= 0")
                 if p == 0:
                     continue
-                p = float(p)
+                if not 0 <= nxt < S:
+                    raise ValueError(f"env.P[{s}][{a}]: next state {nxt} outside [0, {S})")
                 rows.append(s * A + a)
-                cols.append(term if done else int(nxt))
+                cols.append(term if done else nxt)
                 probs.append(p)
-                reward[s, a] += p * float(r)
+                reward[s, a] += p * r
                 k = kinds.setdefault((float(r), bool(done)), len(kinds))
                 kind_rows.append(s * A + a)
                 kind_cols.append(k)

@@ -2,9 +2,13 @@
 
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 import pytest
 import torch
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 import salnet
 
@@ -190,3 +194,48 @@ def test_imitation_rollouts_of_a_salnet_policy_become_a_demonstration():
     acts, state = plan(np.array([0, 1]), state, np.array([False, True]))
     np.testing.assert_array_equal(acts, [0, 1])
     np.testing.assert_array_equal(state[0], [2, 1])
+
+
+def _fake_env(P, n_states, n_actions, initial=None):
+    from types import SimpleNamespace
+
+    return SimpleNamespace(
+        P=P, observation_space=SimpleNamespace(n=n_states),
+        action_space=SimpleNamespace(n=n_actions),
+        initial_state_distrib=np.full(n_states, 1 / n_states) if initial is None else initial)
+
+
+def test_malformed_tabular_models_are_named():
+    good = {0: {0: [(1.0, 1, 0.0, False)]}, 1: {0: [(1.0, 1, 1.0, True)]}}
+    assert from_gymnasium(_fake_env(good, 2, 1)).mdp.num_states == 3
+    cases = [
+        ({0: {0: [(1.0, 5, 0.0, False)]}, 1: {0: [(1.0, 1, 0.0, True)]}}, "next state 5"),
+        ({0: {0: [(1.0, 1, 0.0)]}, 1: {0: [(1.0, 1, 0.0, True)]}}, r"env.P\[0\]\[0\]: expected"),
+        ({0: {0: [(0.5, 1, 0.0, False)]}, 1: {0: [(1.0, 1, 0.0, True)]}}, "sums to 0.5"),
+        ({0: {0: [(1.0, 1, float("nan"), False)]}, 1: {0: [(1.0, 1, 0, True)]}}, "reward"),
+        ({0: {}, 1: {0: [(1.0, 1, 0.0, True)]}}, r"no entry for state 0, action 0"),
+        ({0: {0: [("a", 1, 0.0, False)]}, 1: {0: [(1.0, 1, 0.0, True)]}}, r"env.P\[0\]\[0\]"),
+    ]
+    for P, match in cases:
+        with pytest.raises(ValueError, match=match):
+            from_gymnasium(_fake_env(P, 2, 1))
+
+
+_entries = st.lists(st.tuples(
+    st.one_of(st.floats(allow_nan=True), st.integers(-1, 2), st.none(), st.text(max_size=1)),
+    st.one_of(st.integers(-2, 4), st.floats(allow_nan=True), st.none()),
+    st.one_of(st.floats(allow_nan=True), st.integers(-3, 3), st.text(max_size=1)),
+    st.one_of(st.booleans(), st.none(), st.integers(0, 1))), max_size=3)
+
+
+@settings(max_examples=200, deadline=None)
+@given(P=st.dictionaries(st.integers(-1, 3), st.dictionaries(st.integers(-1, 2), _entries,
+                                                                max_size=3), max_size=4),
+       n_states=st.integers(0, 3), n_actions=st.integers(0, 2))
+def test_fuzzed_tabular_models_fail_cleanly(P, n_states, n_actions):
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        try:
+            from_gymnasium(_fake_env(P, n_states, n_actions, initial=np.ones(max(n_states, 1))))
+        except (ValueError, TypeError) as exc:
+            assert str(exc).strip()
