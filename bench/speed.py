@@ -7,7 +7,9 @@ thread count. Rows:
 * **SAL / MaxEnt learning on the paper's 10x25 gridworld** against an independent plain-numpy
   implementation of the same exact one-state likelihood (dense inverse, deviation design matrix)
   optimised by scipy's L-BFGS-B (the target: salnet <= 1.5x it), with the relative difference
-  of the learned weights;
+  of the learned weights (the baseline stops at its L-BFGS tolerance, salnet polishes to the
+  optimum: differences of ~1e-8 are the baseline's tolerance);
+* **one exact one-state likelihood + gradient** against re-solving all 750 neighbours;
 * **dense vs sparse one-state neighbourhood** build times (the crossover behind
   ``salnet.model.likelihood.DENSE_LIMIT``) and the sparse path's exactness against the dense one;
 * **discounted SAL learning at scale**: 100x100 (10^4 states) and 316x316 (10^5, not with
@@ -26,11 +28,13 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import inspect
 import json
 import logging
 import os
 import platform
 import resource
+import statistics
 import subprocess
 import sys
 import time
@@ -39,14 +43,13 @@ from pathlib import Path
 import numpy as np
 import scipy
 import torch
-from _timing import median_time
 from scipy.optimize import minimize
 from scipy.special import logsumexp
 from threadpoolctl import threadpool_info, threadpool_limits
 
 from salnet.envs import gridworld as gw
 from salnet.learning import Demonstration, learn
-from salnet.model.likelihood import DENSE_LIMIT, PolicyNeighbourhood
+from salnet.model.likelihood import DENSE_LIMIT, PolicyNeighbourhood, _batched_occupancy
 
 HERE = Path(__file__).resolve().parent
 RESULTS = HERE / "results"
@@ -89,6 +92,19 @@ def numpy_sal(T, phi, edges, mu0, gamma, pi, l2, *, structure=True):
     return res.x
 
 
+def interleaved(fns, repeats: int) -> list[tuple[float, object]]:
+    """``(median seconds, last result)`` of each function, the calls interleaved round by round
+    (after one warm-up round) so that a change in the machine's load hits all of them alike."""
+    results = [fn() for fn in fns]
+    times = [[] for _ in fns]
+    for _ in range(max(1, repeats)):
+        for i, fn in enumerate(fns):
+            t = time.perf_counter()
+            results[i] = fn()
+            times[i].append(time.perf_counter() - t)
+    return [(statistics.median(t), r) for t, r in zip(times, results)]
+
+
 def rel_diff(a, b) -> float:
     a, b = np.asarray(a, float), np.asarray(b, float)
     return float(np.abs(a - b).max() / max(1e-300, np.abs(b).max()))
@@ -106,27 +122,64 @@ def learning_10x25(repeats: int) -> list[dict]:
     edges = mdp.edges.numpy()
     rows = []
     for method, structure in (("sal", True), ("maxent", False)):
-        t_base, x = median_time(lambda s=structure: numpy_sal(T, phi, edges, mu0, 0.95, expert,
-                                                              1e-2, structure=s), repeats)
-        t_ours, model = median_time(lambda m=method: learn(mdp, demo, method=m, l2=1e-2,
-                                                           check_separable=False), repeats)
-        t_auto, _ = median_time(lambda m=method: learn(mdp, demo, method=m, l2=1e-2,
-                                                       check_separable=False,
-                                                       fixed_design=False), max(3, repeats // 3))
+        (t_base, x), (t_ours, model), (t_auto, _) = interleaved([
+            lambda s=structure: numpy_sal(T, phi, edges, mu0, 0.95, expert, 1e-2, structure=s),
+            lambda m=method: learn(mdp, demo, method=m, l2=1e-2, check_separable=False),
+            lambda m=method: learn(mdp, demo, method=m, l2=1e-2, check_separable=False,
+                                   fixed_design=False),
+        ], repeats)
         ours = np.concatenate([model.theta.numpy(), model.lam.numpy()])
         rows.append({"what": f"{method} learning, 10x25 grid (l2 1e-2)", "seconds": t_ours,
                      "baseline": "numpy design + scipy L-BFGS-B", "baseline_seconds": t_base,
                      "ratio": t_ours / t_base, "target": "<= 1.5",
-                     "weights_rel_diff": rel_diff(ours, x)})
+                     "weights_rel_diff": rel_diff(ours, x),
+                     "grad_norm": model.result.grad_norm})
         rows.append({"what": f"{method} learning, 10x25, autograd path (fixed_design=False)",
                      "seconds": t_auto, "baseline": f"salnet {method} fast path",
                      "baseline_seconds": t_ours, "ratio": t_auto / t_ours})
-    t_lp, _ = median_time(lambda: learn(mdp, demo, method="sal", l2=1e-2), repeats)
+    (t_lp, _), (t_base, _) = interleaved([
+        lambda: learn(mdp, demo, method="sal", l2=1e-2),
+        lambda: numpy_sal(T, phi, edges, mu0, 0.95, expert, 1e-2),
+    ], repeats)
     rows.append({"what": "sal learning, 10x25, with the separability LP", "seconds": t_lp,
-                 "baseline": "numpy design + scipy L-BFGS-B",
-                 "baseline_seconds": rows[0]["baseline_seconds"],
-                 "ratio": t_lp / rows[0]["baseline_seconds"]})
+                 "baseline": "numpy design + scipy L-BFGS-B (no LP)", "baseline_seconds": t_base,
+                 "ratio": t_lp / t_base})
     return rows
+
+
+def likelihood_eval(repeats: int) -> list[dict]:
+    """One exact one-state log-likelihood + gradient on the 10x25 grid: the fast path against
+    re-solving the occupancy of all 750 neighbours (batched dense solves) at every evaluation."""
+    layout = gw.load_shipped_map("train")
+    mdp = gw.make_gridworld_mdp(layout)
+    hood = PolicyNeighbourhood(mdp, gw.expert_policy(layout))
+    theta = torch.tensor([1.2, -18.0], dtype=torch.float64, requires_grad=True)
+    lam = torch.tensor([0.28], dtype=torch.float64, requires_grad=True)
+    nb = hood.nb_pair
+    pairs = hood.pairs.expand(len(nb), -1).clone()
+    pairs[torch.arange(len(nb)), hood.nb_state] = nb
+    e = mdp.edges
+    acts = mdp.pair_action[pairs]
+    agree_nb = (acts[:, e[:, 0]] == acts[:, e[:, 1]]).double()
+    agree_pi = (hood.actions[e[:, 0]] == hood.actions[e[:, 1]]).double()
+
+    def fast():
+        lp = hood(mdp.features @ theta, mdp.edge_features @ lam)
+        return float(lp.detach()), torch.autograd.grad(lp, (theta, lam))
+
+    def naive():
+        r, w = mdp.features @ theta, mdp.edge_features @ lam
+        occ = _batched_occupancy(mdp, pairs)
+        occ_pi = _batched_occupancy(mdp, hood.pairs[None])[0]
+        dev = (occ * r[pairs]).sum(1) + agree_nb @ w - (occ_pi @ r[hood.pairs] + agree_pi @ w)
+        lp = -torch.logsumexp(torch.cat([dev.new_zeros(1), dev]), 0)
+        return float(lp.detach()), torch.autograd.grad(lp, (theta, lam))
+
+    (t_fast, (lf, gf)), (t_naive, (ln, gn)) = interleaved([fast, naive], max(3, repeats // 2))
+    return [{"what": "one-state log-likelihood + gradient, 10x25 (750 neighbours)",
+             "seconds": t_fast, "baseline": "re-solve every neighbour", "baseline_seconds": t_naive,
+             "ratio": t_fast / t_naive, "loglik_abs_diff": abs(lf - ln),
+             "grad_max_abs_diff": max(float((a - b).abs().max()) for a, b in zip(gf, gn))}]
 
 
 def dense_vs_sparse(repeats: int, sizes) -> list[dict]:
@@ -137,10 +190,10 @@ def dense_vs_sparse(repeats: int, sizes) -> list[dict]:
         mdp = gw.make_gridworld_mdp(layout)
         pi = gw.expert_policy(layout)
         reps = repeats if H * W <= 1000 else max(1, repeats // 3)
-        t_dense, hd = median_time(
-            lambda m=mdp, p=pi: PolicyNeighbourhood(m, p, dense_limit=10**9), reps)
-        t_sparse, hs = median_time(lambda m=mdp, p=pi: PolicyNeighbourhood(m, p, dense_limit=0),
-                                   reps)
+        (t_dense, hd), (t_sparse, hs) = interleaved([
+            lambda m=mdp, p=pi: PolicyNeighbourhood(m, p, dense_limit=10**9),
+            lambda m=mdp, p=pi: PolicyNeighbourhood(m, p, dense_limit=0),
+        ], reps)
         theta, lam = torch.tensor([1.2, -18.0], dtype=torch.float64), torch.tensor([0.28],
                                                                                   dtype=torch.float64)
         r, w = mdp.features @ theta, mdp.edge_features @ lam
@@ -169,8 +222,21 @@ def _child(kind: str, n: int) -> dict:
         out.update(learn_seconds=time.perf_counter() - t2, iterations=model.result.iterations,
                    stop_reason=model.result.stop_reason, theta=model.theta.tolist(),
                    lam=model.lam.tolist())
-    out["peak_rss_gb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1e6
+    out["peak_rss_gb"] = peak_rss_gb()
     return out
+
+
+def peak_rss_gb() -> float:
+    """This process's peak resident memory: ``VmHWM`` of ``/proc/self/status`` (the high-water
+    mark of its own address space; ``ru_maxrss`` would include the parent's memory at fork on
+    Linux), else ``ru_maxrss``."""
+    try:
+        for line in Path("/proc/self/status").read_text().splitlines():
+            if line.startswith("VmHWM:"):
+                return int(line.split()[1]) / 1e6  # kB
+    except OSError:
+        pass
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1e6
 
 
 def subprocess_row(kind: str, n: int, threads: int) -> dict:
@@ -211,7 +277,13 @@ def other_benchmarks(quick: bool) -> dict:
             out[name] = {"skipped": f"import failed: {exc}"}
             continue
         run = getattr(mod, "run", None)
-        out[name] = run(quick=quick) if callable(run) else {"skipped": "no run(quick) function"}
+        if not callable(run):
+            out[name] = {"skipped": "no run(quick) function"}
+            continue
+        kwargs = {"quick": quick}
+        if "write" in inspect.signature(run).parameters:
+            kwargs["write"] = False  # their own results files stay theirs
+        out[name] = run(**kwargs)
     return out
 
 
@@ -273,6 +345,7 @@ def main(argv=None) -> None:
         report = {"quick": args.quick, "machine": machine(args.threads),
                   "dense_limit": DENSE_LIMIT, "rows": []}
         report["rows"] += learning_10x25(repeats)
+        report["rows"] += likelihood_eval(repeats)
         report["rows"] += dense_vs_sparse(repeats, [(10, 25), (20, 20), (30, 30)]
                                           + ([] if args.quick else [(40, 40)]))
         report["rows"] += scale_rows(args.quick, args.threads)

@@ -96,18 +96,19 @@ def _check_scores(scores: Any, *, need_finite_row: bool) -> np.ndarray:
     ):
         raise ValueError(f"scores must be a real float array, got dtype {arr.dtype}")
     arr = arr.astype(np.float64, copy=False)
-    nan = np.argwhere(np.isnan(arr))
-    if len(nan):
-        s, a = nan[0]
+    finite = np.isfinite(arr)
+    if finite.all():
+        return arr
+    if np.isnan(arr).any():
+        s, a = np.argwhere(np.isnan(arr))[0]
         raise ValueError(f"scores must not contain NaN, got NaN at scores[{s}, {a}]")
-    pos_inf = np.argwhere(np.isposinf(arr))
-    if len(pos_inf):
-        s, a = pos_inf[0]
+    if np.isposinf(arr).any():
+        s, a = np.argwhere(np.isposinf(arr))[0]
         raise ValueError(
             f"scores must be finite or -inf (label not allowed), got +inf at scores[{s}, {a}]"
         )
     if need_finite_row:
-        empty = np.flatnonzero(~np.isfinite(arr).any(axis=1))
+        empty = np.flatnonzero(~finite.any(axis=1))
         if len(empty):
             raise ValueError(
                 f"scores must allow at least one label per node, but row {empty[0]} "
@@ -183,9 +184,8 @@ def _check_labels(labels: Any, scores: np.ndarray, name: str, *, require_valid: 
     if y.dtype == np.bool_ or not np.issubdtype(y.dtype, np.integer):
         raise ValueError(f"{name} must be an integer array, got dtype {y.dtype}")
     y = y.astype(np.int64)  # always a copy: callers mutate it
-    bad = np.flatnonzero((y < 0) | (y >= n_labels))
-    if len(bad):
-        s = bad[0]
+    if y.min(initial=0) < 0 or y.max(initial=0) >= n_labels:
+        s = np.flatnonzero((y < 0) | (y >= n_labels))[0]
         raise ValueError(f"{name} must be labels in [0, {n_labels}), got {name}[{s}] = {y[s]}")
     if require_valid:
         invalid = np.flatnonzero(np.isneginf(scores[np.arange(n_nodes), y]))
@@ -451,6 +451,8 @@ class _Graph:
     deg_w: np.ndarray  # (S,) sum of the weights at each node
     ei32: np.ndarray  # (E,) ei as uint32, for PyMaxflow
     ej32: np.ndarray  # (E,) ej as uint32
+    nodes: np.ndarray  # (S,) arange
+    zeros: np.ndarray  # (S,) zeros (read-only use)
 
     @classmethod
     def of(cls, n_nodes: int, edges: np.ndarray, w: np.ndarray) -> _Graph:
@@ -461,7 +463,7 @@ class _Graph:
         w2 = np.concatenate([w, w])
         deg = np.bincount(u, w2, minlength=n_nodes)
         return cls(n_nodes, ei, ej, w, 0.5 * w, u, v, w2, deg, ei.astype(np.uint32),
-                   ej.astype(np.uint32))
+                   ej.astype(np.uint32), np.arange(n_nodes), np.zeros(n_nodes))
 
 
 class _Expansion:
@@ -498,7 +500,7 @@ class _Expansion:
         self.charge_t = tie_rtol * np.where(self.allowed_t, np.abs(self.s_t), 0.0)
         self.tie_rtol = tie_rtol
         self.solver = solver
-        self.nodes = np.arange(g.n_nodes)
+        self.nodes, self.zeros = g.nodes, g.zeros
         self.set_labels(labels)
 
     def set_labels(self, labels: np.ndarray) -> None:
@@ -543,12 +545,18 @@ class _Expansion:
         charge), ``tolerance`` the total charge of the switched nodes.
         """
         active, d, pair_w, charge = self.problem(alpha)
-        cost1 = np.where(active, d + charge, 0.0)
+        cost1 = d + charge  # > 0 where not active: such a node (no pair weights) keeps x = 0
         g = self.g
         if self.solver is solve_binary_pymaxflow:
-            x = _pymaxflow_cut(cost1, g.ei32, g.ej32, pair_w)
-        else:
-            x = self.solver(np.zeros(len(cost1)), cost1, g.ei, g.ej, pair_w)
+            x, value = _pymaxflow_cut(cost1, self.zeros, g.ei32, g.ej32, pair_w)
+            x &= active
+            if not x.any():
+                return None
+            # the flow value is the charged optimum min_x B(x) + charge(x) (B(0) = 0): report
+            # the move as gain = charge(x) - value against tolerance charge(x)
+            tol = float(charge @ x)
+            return x, tol - value, tol
+        x = self.solver(self.zeros, cost1, g.ei, g.ej, pair_w)
         x &= active
         if not x.any():
             return None
@@ -557,13 +565,17 @@ class _Expansion:
 
 
 def _pymaxflow_cut(
-    cost1: np.ndarray, pair_i: np.ndarray, pair_j: np.ndarray, pair_w: np.ndarray
-) -> np.ndarray:
+    cost1: np.ndarray, zeros: np.ndarray, pair_i: np.ndarray, pair_j: np.ndarray,
+    pair_w: np.ndarray,
+) -> tuple[np.ndarray, float]:
     """:func:`solve_binary_pymaxflow` with ``cost0 = 0`` on validated contiguous input.
 
-    ``pair_i``, ``pair_j`` are uint32 node indices in ``[0, n)``: PyMaxflow's unchecked
-    ``_add_edges`` (the loop behind ``add_edges``, without its per-call bounds checks) is used
-    when present, the public ``add_edges`` otherwise.
+    Returns ``(x, min_x B(x))``. The terminal weights are passed signed (source ``cost1``, sink
+    0; Kolmogorov's ``add_tweights`` accepts negative weights and counts their minimum in the
+    flow), so the flow value is the optimum of (2) itself. ``pair_i``, ``pair_j`` are uint32
+    node indices in ``[0, n)``: PyMaxflow's unchecked ``_add_edges`` (the loop behind
+    ``add_edges``, without its per-call bounds checks) is used when present, the public
+    ``add_edges`` otherwise.
     """
     import maxflow  # GPL; imported only when this backend is used
 
@@ -576,9 +588,9 @@ def _pymaxflow_cut(
             graph.add_edges(pair_i.astype(np.int64), pair_j.astype(np.int64), pair_w, pair_w)
         else:
             add(pair_i, pair_j, pair_w, pair_w)
-    graph.add_grid_tedges(nodes, np.maximum(cost1, 0.0), np.maximum(-cost1, 0.0))
-    graph.maxflow()
-    return np.asarray(graph.get_grid_segments(nodes), dtype=bool)
+    graph.add_grid_tedges(nodes, cost1, zeros)
+    value = float(graph.maxflow())
+    return np.asarray(graph.get_grid_segments(nodes), dtype=bool), value
 
 
 def _expansion_binary_problem(
@@ -626,6 +638,10 @@ _MAX_MAGNITUDE = np.finfo(np.float64).max / 16
 
 def _check_magnitude(scores: np.ndarray, w: np.ndarray) -> None:
     with np.errstate(over="ignore"):
+        # cheap bound first: S * max |finite score| + sum(w)
+        top = max(float(scores.max()), -float(scores.min(initial=0.0, where=scores > -np.inf)))
+        if len(scores) * top + float(w.sum()) <= _MAX_MAGNITUDE:
+            return
         finite = np.where(np.isfinite(scores), np.abs(scores), 0.0)
         mag = float(finite.max(axis=1).sum() + w.sum())
     if not mag <= _MAX_MAGNITUDE:
