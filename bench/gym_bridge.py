@@ -3,9 +3,12 @@
 For FrozenLake 4x4 (slippery), CliffWalking 4x12 and Taxi built by
 :func:`salnet.envs.gym.from_gymnasium` (outcome features, gamma = 0.95), the optimal expert of
 ``salnet.solve`` is demonstrated in full; each method learns a linear reward on the outcome
-features (the step weight pinned to 0, see the README) and is executed two ways: the Algorithm 2
-plan (alpha-expansion, horizon 100, the learned edge weights) and the optimal policy of the
-learned reward (``solve``). Every policy is scored by its exact expected return over 100 steps
+features (the weight of the first outcome kind, the plain step, pinned at its true reward as
+the env=gym plug-in does by default, see the README; SAL also without the pin). Each learned
+reward is executed as the Algorithm 2 plan (alpha-expansion, horizon 100, the learned edge
+weights, planning discount the MDP's 0.95), SAL's also by the greedy planner (the same reward
+without the structure term), and as the optimal policy of the learned reward (``solve``).
+Every policy is scored by its exact expected return over 100 steps
 and by 2000 seeded ``env.step`` episodes of 100 steps. Writes bench/results/gym_bridge.{json,md}.
 
     .venv/bin/python bench/gym_bridge.py
@@ -34,22 +37,27 @@ def main() -> None:
         expert = salnet.solve(task.mdp, task.reward).policy
         demo = salnet.Demonstration.full(task.mdp, expert)
         policies = {("expert", "solve"): expert}
-        for method in ["sal", "maxent"]:
+        true_step = {0: float(task.true_weights[0])}  # the env=gym plug-in's default pin
+        for method, pin in [("sal", true_step), ("maxent", true_step), ("sal", None)]:
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")  # the separability warning (full optimal expert)
-                model = salnet.learn(task.mdp, demo, method=method, fixed_reward={0: 0.0})
+                model = salnet.learn(task.mdp, demo, method=method, fixed_reward=pin)
             r = model.reward_of(task.mdp).detach()
             plan = salnet.make_planner("alpha_expansion").plan(
                 task.mdp, r, model.edge_weights_of(task.mdp).detach(), horizon=H)
-            policies[(method, "alpha_expansion")] = plan.policy
-            policies[(method, "solve")] = salnet.solve(task.mdp, r).policy
+            label = method if pin else f"{method} (no pin)"
+            policies[(label, "alpha_expansion")] = plan.policy
+            if method == "sal":  # the same reward planned without the structure term
+                policies[(label, "greedy")] = salnet.make_planner("greedy").plan(
+                    task.mdp, r, model.edge_weights_of(task.mdp).detach(), horizon=H).policy
+            policies[(label, "solve")] = salnet.solve(task.mdp, r).policy
         for (method, how), pol in policies.items():
             stats = rollout(env, task.policy(pol), episodes=EPISODES, seed=0, max_steps=H)
             exact = task.expected_return(pol, horizon=H)
             rows.append({"env": env_id, "method": method, "policy": how, "exact": exact,
                          "rollout_mean": stats.mean, "rollout_stderr": stats.stderr,
                          "z": (stats.mean - exact) / stats.stderr if stats.stderr else 0.0})
-            print(f"{env_id:16s} {method:7s} {how:16s} exact {exact:9.4f}  env.step "
+            print(f"{env_id:16s} {method:15s} {how:16s} exact {exact:9.4f}  env.step "
                   f"{stats.mean:9.4f} +- {stats.stderr:.4f}")
     out = Path(__file__).parent / "results"
     out.mkdir(exist_ok=True)
