@@ -133,6 +133,16 @@ def solve(
         ValueError: for a reward of the wrong shape or non-finite entries, gamma outside
             [0, 1] (or gamma = 1 without a horizon), a bad horizon or tolerance.
         RuntimeError: if policy iteration does not stabilise within ``max_iter`` sweeps.
+
+    Example:
+        >>> import numpy as np, salnet
+        >>> T = np.zeros((2, 2, 2)); T[:, 0, 0] = 1; T[:, 1, 1] = 1  # action a moves to state a
+        >>> mdp = salnet.StructuredMDP(T, np.zeros((2, 2, 1)), [], [1.0, 0.0], 0.9)
+        >>> sol = salnet.solve(mdp, [0.0, 1.0])  # a state reward: being in state 1 pays 1
+        >>> sol.policy.tolist(), [round(v, 6) for v in sol.values.tolist()]
+        ([1, 1], [9.0, 10.0])
+        >>> salnet.solve(mdp, [0.0, 1.0], horizon=2, discount=1.0).values.tolist()
+        [[1.0, 2.0], [0.0, 1.0], [0.0, 0.0]]
     """
     gamma, H = _check_options(mdp, discount, horizon, tie_rtol)
     r = mdp.pair_vector(reward, name="reward").cpu().numpy()
