@@ -12,7 +12,7 @@ from salnet.planning.map_planner import (
     model_score,
     per_step_edge_weights,
 )
-from salnet.planning.mrf import alpha_expansion, exact_map, icm, potts_energy
+from salnet.planning.mrf import PottsGraph, alpha_expansion, exact_map, icm, potts_energy
 from salnet.planning.planners import (
     PLANNERS,
     AlphaExpansionPlanner,
@@ -35,6 +35,7 @@ __all__ = [
     "MAPPlanner",
     "PlanResult",
     "Planner",
+    "PottsGraph",
     "RescaledAlphaExpansionPlanner",
     "StationaryPlanResult",
     "alpha_expansion",

@@ -47,7 +47,7 @@ import torch
 from scipy.sparse.csgraph import connected_components
 
 from salnet.model.mdp import StructuredMDP
-from salnet.planning.mrf import alpha_expansion, exact_map, icm
+from salnet.planning.mrf import PottsGraph, exact_map, icm
 
 logger = logging.getLogger(__name__)
 
@@ -67,6 +67,14 @@ __all__ = [
 _MAX_COMPONENT_ENTRIES = 2**26
 # Relative tolerance under which a stationary greedy step keeps the current action.
 _KEEP_RTOL = 1e-12
+# Algorithm 2: two actions of one state whose Q^t differ by less than this fraction of the
+# magnitude of the terms they are computed from tie in the argmax start of (A2.2). Q^t is
+# computed in floating point, so actions that tie in exact arithmetic (common on grids: equal
+# values of the cells they lead to) differ by a few ulps, and which one won -- and, through the
+# start labelling, which local optimum alpha-expansion reached -- depended on round-off, e.g. on
+# the last bits of the learned weights (issue 10). Inside the moves, the tie charge of
+# salnet.planning.mrf.alpha_expansion resolves the remaining near-ties the same way.
+_TIE_RTOL = 1e-11
 
 
 # --------------------------------------------------------------------------- results
@@ -186,11 +194,12 @@ def _check_edge_weights(mdp: StructuredMDP, edge_weights: Any) -> np.ndarray:
 
 
 def _segment_argmax(
-    values: np.ndarray, state_ptr: np.ndarray, pair_state: np.ndarray
+    values: np.ndarray, state_ptr: np.ndarray, pair_state: np.ndarray, tol: Any = 0.0
 ) -> np.ndarray:
-    """(S,) pair of each state's first (lowest-action) maximum of the per-pair ``values`` (P,)."""
+    """(S,) pair of each state's first (lowest-action) maximum of the per-pair ``values`` (P,);
+    values within ``tol`` (scalar or (P,)) of the maximum count as ties."""
     best = np.maximum.reduceat(values, state_ptr[:-1])
-    hit = np.flatnonzero(values >= best[pair_state])
+    hit = np.flatnonzero(values >= best[pair_state] - tol)
     hs = pair_state[hit]
     first = np.ones(len(hit), dtype=bool)
     first[1:] = hs[1:] != hs[:-1]
@@ -309,14 +318,22 @@ class Planner(ABC):
         del prob  # every problem is accepted by default
 
     # ---------------------------------------------------------------- one step of (A2.2)
-    def _label(self, prob: _Problem, q: np.ndarray, current: np.ndarray | None) -> np.ndarray:
+    def _label(
+        self,
+        prob: _Problem,
+        q: np.ndarray,
+        current: np.ndarray | None,
+        tie_tol: np.ndarray | None = None,
+    ) -> np.ndarray:
         """(S,) pair per state maximising (A2.2) for per-pair scores ``q`` (P,).
 
         ``current`` (S,) pairs: start inference there and keep it on ties (stationary
-        iteration); ``None``: start from the argmax (Algorithm 2).
+        iteration); ``None``: start from the argmax (Algorithm 2). ``tie_tol`` (P,): a pair
+        within this of its state's best score ties with it in the argmax (lowest action wins).
         """
         qb = q + prob.bonus
-        pi = _segment_argmax(qb, prob.state_ptr, prob.pair_state)
+        pi = _segment_argmax(qb, prob.state_ptr, prob.pair_state,
+                             0.0 if tie_tol is None else tie_tol)
         if current is not None:
             tol = _KEEP_RTOL * max(1.0, float(np.abs(qb).max()))
             keep = qb[current] >= qb[pi] - tol
@@ -390,10 +407,15 @@ class Planner(ABC):
         pairs = np.empty((H, S), dtype=np.int64)
         values = np.zeros((H + 1, S))
         energies = np.empty(H)
+        # magnitude of the terms V^t is summed from, the scale of its round-off (_merge_ties)
+        v_mag = np.zeros(S)
+        r_mag = np.abs(prob.reward) + np.abs(prob.bonus)
         for t in range(H - 1, -1, -1):
             q = prob.reward + gamma * (prob.trans @ values[t + 1])  # (A2.1)
-            pi = self._label(prob, q, None)  # (A2.2)
+            q_mag = r_mag + gamma * (prob.trans @ v_mag)
+            pi = self._label(prob, q, None, _TIE_RTOL * q_mag)  # (A2.2)
             pairs[t], values[t], energies[t] = pi, q[pi], _energy(prob, q, pi)
+            v_mag = q_mag[pi]
             logger.debug("%s t=%d energy %.9g", self.name, t, energies[t])
         seconds = time.perf_counter() - start
         logger.debug("%s planned H=%d, S=%d in %.3f s", self.name, H, S, seconds)
@@ -532,6 +554,7 @@ class AlphaExpansionPlanner(Planner):
     ) -> None:
         super().__init__(discount=discount)
         self.backend, self.max_cycles = backend, max_cycles
+        self._graphs: dict[tuple[int, int], tuple[np.ndarray, np.ndarray, PottsGraph]] = {}
 
     def __repr__(self) -> str:
         return (
@@ -539,9 +562,30 @@ class AlphaExpansionPlanner(Planner):
             f"discount={self.discount})"
         )
 
+    def plan(self, *args: Any, **kwargs: Any) -> PlanResult:
+        try:
+            return super().plan(*args, **kwargs)
+        finally:
+            self._graphs.clear()  # the PottsGraphs of this plan's components
+
+    def plan_stationary(self, *args: Any, **kwargs: Any) -> StationaryPlanResult:
+        try:
+            return super().plan_stationary(*args, **kwargs)
+        finally:
+            self._graphs.clear()
+
+    plan.__doc__ = Planner.plan.__doc__
+    plan_stationary.__doc__ = Planner.plan_stationary.__doc__
+
     def _solve(self, scores, edges, weights, init):
-        return alpha_expansion(
-            scores, edges, weights, init=init, backend=self.backend, max_cycles=self.max_cycles
+        # one validated PottsGraph per component, reused over the steps of one plan
+        key = (id(edges), id(weights))
+        entry = self._graphs.get(key)
+        if entry is None or entry[0] is not edges or entry[1] is not weights:
+            entry = (edges, weights, PottsGraph(len(scores), edges, weights))
+            self._graphs[key] = entry
+        return entry[2].alpha_expansion(
+            scores, init=init, backend=self.backend, max_cycles=self.max_cycles
         )
 
 
