@@ -79,7 +79,7 @@ def check_config(cfg: RunConfig) -> ExperimentEnv:
     method = None
     if isinstance(cfg, TrainConfig):
         from salnet.learning.options import OptimizerOptions
-        from salnet.model.likelihood import POLICY_SETS
+        from salnet.learning.planned import LEARN_POLICY_SETS as POLICY_SETS
 
         method = cfg.method.name
         check_l2(cfg.method.l2, "method.l2")

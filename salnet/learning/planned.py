@@ -32,12 +32,13 @@ import numpy as np
 import torch
 
 from salnet.learning.demonstrations import Demonstration
-from salnet.model.likelihood import PolicyNeighbourhood, occupancy
+from salnet.model.likelihood import POLICY_SETS, PolicyNeighbourhood, occupancy
 from salnet.model.mdp import ArrayLike, StructuredMDP
 
 logger = logging.getLogger(__name__)
 
 __all__ = [
+    "LEARN_POLICY_SETS",
     "PLANNED_POLICY_SETS",
     "PlannedNeighbourhood",
     "learn_planned",
@@ -45,6 +46,8 @@ __all__ = [
 ]
 
 PLANNED_POLICY_SETS = ("planned", "one_state+planned")
+LEARN_POLICY_SETS = (*POLICY_SETS, *PLANNED_POLICY_SETS)
+"""Every ``policy_set`` :func:`salnet.learning.learn` accepts."""
 
 
 class PlannedNeighbourhood:
