@@ -35,8 +35,8 @@ expert's action, per planner), the model's own score (M1, under the learning obj
 that training plan minus the expert's (> 0: the model prefers the plan), learning seconds; per
 row: mean planning seconds.
 
-    .venv/bin/python bench/structure_benefit.py            # ~10 min on 2 cores
-    .venv/bin/python bench/structure_benefit.py --quick    # ~2-3 min
+    .venv/bin/python bench/structure_benefit.py            # ~13 min on one core
+    .venv/bin/python bench/structure_benefit.py --quick    # ~0.5-1 min
     .venv/bin/python bench/structure_benefit.py --no-gym   # gridworld only
     .venv/bin/python bench/structure_benefit.py --timing-only   # 10x25 timing medians
 
