@@ -618,9 +618,17 @@ def resolve_test_objects(test_objects: Sequence[str | Path],
     instance per test object); anything else must be an existing mesh file, loaded once with
     :func:`~salnet.envs.grasp.load_object` and ``mesh_options`` (its label: the file stem).
 
+    Ground truth for a mesh file comes from a sibling **face-label file**
+    ``<mesh stem>.labels.npy`` (see :func:`mesh_labels_path`; e.g. ``cup.labels.npy`` beside
+    ``cup.obj``): an integer array with one entry per face of the file, 0 body and 1 handle,
+    passed to ``load_object(face_part=...)``, which derives the handle axes locally from the
+    labelled faces (no centrelines needed). Without it the mesh is planned on but not scored
+    (a warning says so).
+
     Raises:
         ValueError: for an empty list, an unknown family / missing file (naming it and the
-            known families), a mesh that does not load, or two entries with the same label.
+            known families), a mesh that does not load, an unreadable or wrong-length label
+            file (naming it), or two entries with the same label.
     """
     if not test_objects:
         raise ValueError(f"{name}: expected at least one family name or mesh path")
@@ -634,15 +642,44 @@ def resolve_test_objects(test_objects: Sequence[str | Path],
             if not path.is_file():
                 raise ValueError(f"{name}: {text!r} is neither a known family {sorted(FAMILIES)} "
                                  "nor an existing mesh file")
+            labels_path = mesh_labels_path(path)
+            face_part = _read_face_labels(labels_path, name) if labels_path.is_file() else None
             try:
-                obj = load_object(path, **dict(mesh_options or {}))
+                obj = load_object(path, face_part, **dict(mesh_options or {}))
             except (TypeError, ValueError) as exc:
-                raise ValueError(f"{name}: mesh {text!r} could not be used ({exc})") from None
+                source = f" with labels {str(labels_path)!r}" if face_part is not None else ""
+                raise ValueError(f"{name}: mesh {text!r}{source} could not be used ({exc})"
+                                 ) from None
+            if not obj.has_labels:
+                logger.warning("%s: mesh %r has no handle labels (no %s), so it is planned on "
+                               "but not scored", name, text, labels_path.name)
             label = path.stem
         if label in out:
             raise ValueError(f"{name}: two entries named {label!r}")
         out[label] = obj
     return out
+
+
+def mesh_labels_path(mesh_path: str | Path) -> Path:
+    """The face-label file of a mesh file: ``<dir>/<stem>.labels.npy`` (``cup.obj`` ->
+    ``cup.labels.npy``), read by :func:`resolve_test_objects`."""
+    path = Path(mesh_path)
+    return path.with_name(f"{path.stem}.labels.npy")
+
+
+def _read_face_labels(path: Path, name: str) -> np.ndarray:
+    """A face-label file as a 1-D integer array (values are checked by ``load_object``)."""
+    try:
+        labels = np.load(path, allow_pickle=False)
+    except (OSError, ValueError) as exc:
+        raise ValueError(f"{name}: face-label file {str(path)!r} is not a readable .npy array "
+                         f"({exc})") from None
+    if labels.ndim != 1 or not (np.issubdtype(labels.dtype, np.integer)
+                                or np.issubdtype(labels.dtype, np.bool_)):
+        raise ValueError(f"{name}: face-label file {str(path)!r}: expected a 1-D integer array "
+                         f"(0 body, 1 handle per face), got dtype {labels.dtype} shape "
+                         f"{labels.shape}")
+    return labels.astype(np.int64)
 
 
 # --------------------------------------------------------------------------- plug-in

@@ -203,3 +203,69 @@ def test_train_and_evaluate_smoke(entry, tmp_path):
                                methods=("sal", "logreg"), n_points=150, out_dir=tmp_path / "ref",
                                progress=False, plots=False)
     assert [(r["method"], r["family"], r["successes"]) for r in ref["summary"]] == key
+
+
+def _export_mug(tmp_path, name):
+    """A generated mug written as OBJ (faces kept in order) and its true face labels."""
+    import numpy as np
+    import trimesh
+
+    from salnet.envs.grasp import make_object
+
+    obj = make_object("mug", np.random.default_rng(5))
+    path = tmp_path / f"{name}.obj"
+    trimesh.Trimesh(obj.mesh.vertices, obj.mesh.faces, process=False).export(path)
+    return path, obj.face_part
+
+
+def test_mesh_file_with_sibling_face_labels_is_scored(entry, tmp_path):
+    """``<stem>.labels.npy`` beside a mesh gives its ground truth (face labels alone, no
+    centrelines): the mesh is then scored, and its episodes agree with the success table of the
+    same object loaded through the API with those labels."""
+    import numpy as np
+
+    from salnet.envs.grasp import load_object
+    from salnet.experiments.grasp import mesh_labels_path, resolve_test_objects
+
+    path, face_part = _export_mug(tmp_path, "my_mug")
+    assert mesh_labels_path(path) == tmp_path / "my_mug.labels.npy"
+    np.save(tmp_path / "my_mug.labels.npy", face_part)
+    resolved = resolve_test_objects([str(path)])["my_mug"]
+    reference = load_object(path, face_part)
+    np.testing.assert_array_equal(resolved.face_part, reference.face_part)
+    assert resolved.has_face_labels and not resolved.handle_centrelines
+    _, evaluate = entry
+    cfg = OmegaConf.to_object(compose_config("evaluate", [
+        *TINY, f"env.eval.test_objects=[{path}]", "env.eval.methods=[logreg]",
+        "env.eval.plots=false", "logger=none", "progress=false"]))
+    evaluate.evaluate(cfg, tmp_path / "e")
+    data = json.loads((tmp_path / "e" / "results.json").read_text())
+    assert all(r["success"] is not None for r in data["episodes"])
+    assert {r["family"] for r in data["summary"]} == {"my_mug", "all"}
+
+
+@pytest.mark.parametrize("content, match", [
+    ("wrong_length", r"my_mug.labels.npy' could not be used .*one entry per face"),
+    ("floats", r"my_mug.labels.npy': expected a 1-D integer array"),
+    ("text", r"my_mug.labels.npy' is not a readable .npy array"),
+    ("values", r"face_part values must be 0 or 1"),
+])
+def test_bad_face_label_file_fails_at_start_up(entry, tmp_path, content, match):
+    import numpy as np
+
+    path, face_part = _export_mug(tmp_path, "my_mug")
+    labels = tmp_path / "my_mug.labels.npy"
+    if content == "wrong_length":
+        np.save(labels, face_part[:-1])
+    elif content == "floats":
+        np.save(labels, face_part.astype(float))
+    elif content == "values":
+        np.save(labels, face_part * 2)
+    else:
+        labels.write_text("0 1 0\n")
+    train, _ = entry
+    cfg = OmegaConf.to_object(compose_config("train", [
+        *TINY, f"env.eval.test_objects=[{path}]", "logger=none"]))
+    with pytest.raises(ValueError, match=match):
+        train.train(cfg, tmp_path / "t")
+    assert not (tmp_path / "t").exists()
