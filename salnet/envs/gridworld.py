@@ -40,6 +40,7 @@ import numpy as np
 import scipy.sparse as sp
 import torch
 
+from salnet.checks import check_discount
 from salnet.model.graphs import grid_edges
 from salnet.model.mdp import StructuredMDP
 
@@ -501,8 +502,7 @@ def optimal_q(
         R = np.repeat(R[:, None], A, axis=1)
     if R.shape != (S, A):
         raise ValueError(f"optimal_q: reward must have shape ({S},) or ({S}, {A}), got {R.shape}")
-    if not 0.0 <= discount < 1.0:
-        raise ValueError(f"optimal_q: discount must lie in [0, 1), got {discount}")
+    discount = check_discount("optimal_q: discount", discount)
     Q = np.zeros((S, A))
     for it in range(1, max_iter + 1):
         Q_new = R + discount * (T2 @ Q.max(axis=1)).reshape(S, A)

@@ -34,6 +34,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from salnet.checks import check_discount, check_positive_int
 from salnet.model.mdp import StructuredMDP
 
 logger = logging.getLogger(__name__)
@@ -122,14 +123,6 @@ def _start_distribution(mdp: StructuredMDP, start: Any, device: torch.device) ->
     return d
 
 
-def _check_discount(discount: float) -> float:
-    if isinstance(discount, bool) or not isinstance(discount, (int, float)) or not (
-        0.0 <= discount <= 1.0
-    ):
-        raise ValueError(f"discount: expected a number in [0, 1], got {discount!r}")
-    return float(discount)
-
-
 def simulate(
     mdp: StructuredMDP,
     policy: torch.Tensor | np.ndarray,
@@ -172,14 +165,8 @@ def simulate(
     dev = torch.device(generator.device if device is None else device)
     if dev.type != torch.device(generator.device).type:
         raise ValueError(f"device: {dev} differs from the generator's device {generator.device}")
-    if (
-        isinstance(num_trials, bool)
-        or not isinstance(num_trials, (int, np.integer))
-        or num_trials < 1
-    ):
-        raise ValueError(f"num_trials: expected an integer >= 1, got {num_trials!r}")
-    gamma = _check_discount(discount)
-    N = int(num_trials)
+    N = check_positive_int("num_trials", num_trials)
+    gamma = check_discount("discount", discount, allow_one=True)
     pairs = _policy_pairs(mdp, policy, horizon, dev)  # (H, S)
     H = pairs.shape[0]
     r = _vector("reward_true", reward_true, mdp.num_pairs, dev)
@@ -378,7 +365,7 @@ def exact_expected_return(
         ValueError: as in :func:`simulate`.
     """
     dev = mdp.device
-    gamma = _check_discount(discount)
+    gamma = check_discount("discount", discount, allow_one=True)
     pairs = _policy_pairs(mdp, policy, horizon, dev)
     r = _vector("reward_true", reward_true, mdp.num_pairs, dev)
     d = _start_distribution(mdp, start, dev)

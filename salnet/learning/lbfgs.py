@@ -25,6 +25,8 @@ import torch
 from scipy.optimize import linprog, minimize
 from tqdm.auto import tqdm
 
+from salnet.checks import check_positive_int
+
 logger = logging.getLogger(__name__)
 
 __all__ = ["FitResult", "fit", "fit_arrays", "separating_direction"]
@@ -90,8 +92,7 @@ def fit(
         on_iteration: called with the iteration number after each iteration (for extra logging).
     """
     params = list(params)
-    if max_iter < 1:
-        raise ValueError(f"max_iter: expected >= 1, got {max_iter}")
+    max_iter = check_positive_int("max_iter", max_iter)
     opt = torch.optim.LBFGS(
         params, lr=1.0, max_iter=1, max_eval=25, history_size=history_size,
         line_search_fn="strong_wolfe",
@@ -188,8 +189,7 @@ def fit_arrays(
     Returns:
         ``(x, result)``: the minimiser found and the :class:`FitResult`.
     """
-    if max_iter < 1:
-        raise ValueError(f"max_iter: expected >= 1, got {max_iter}")
+    max_iter = check_positive_int("max_iter", max_iter)
     cache: dict = {}
 
     def wrapped(x: np.ndarray) -> tuple[float, np.ndarray]:

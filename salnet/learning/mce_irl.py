@@ -51,6 +51,7 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 import torch
 
+from salnet.checks import check_positive_int
 from salnet.learning.demonstrations import Demonstration
 from salnet.learning.lbfgs import fit
 from salnet.learning.options import OptimizerOptions, check_demonstrations, check_l2
@@ -238,8 +239,7 @@ def soft_value_iteration(
     gamma, H = _resolve(mdp, discount, horizon)
     if not (tol > 0 and np.isfinite(tol)):
         raise ValueError(f"tol: expected a positive number, got {tol}")
-    if max_iter < 1:
-        raise ValueError(f"max_iter: expected >= 1, got {max_iter}")
+    max_iter = check_positive_int("max_iter", max_iter)
     ps = mdp.pair_state
     if H is None:
         Q = _SoftQ.apply(r, mdp, gamma, float(tol), int(max_iter))

@@ -1,7 +1,9 @@
 """Shared, validated options of the learners (SAL / Table 1 rows and MCE IRL, paper sec. 3.5).
 
 Every learner (:func:`salnet.learning.learn`, :func:`salnet.learning.learn_mce_irl`) and every
-experiment checks its settings through the functions and option classes below, so one setting
+experiment checks its settings through the functions and option classes below (the scalar checks
+``check_finite`` / ``check_positive_int`` / ``check_l2`` / ``check_discount`` live in
+:mod:`salnet.checks`, shared with the model, planning and evaluation layers), so one setting
 obeys one rule everywhere (e.g. ``l2=True`` is refused by every learner: a bool is not a prior
 strength). Each check raises a ``ValueError`` (``TypeError`` for a wrong kind of object) that
 names the field, the value found and what was expected.
@@ -18,11 +20,11 @@ Example:
 
 from __future__ import annotations
 
-import math
-import numbers
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
+
+from salnet.checks import check_discount, check_finite, check_l2, check_positive_int
 
 __all__ = [
     "LEARNERS",
@@ -39,43 +41,6 @@ __all__ = [
 
 #: every method :func:`salnet.learning.learn` accepts: the four rows of Table 1 and MCE IRL.
 LEARNERS: tuple[str, ...] = ("sal", "maxent", "amn", "logreg", "mce_irl")
-
-
-def _is_real(value: Any) -> bool:
-    return isinstance(value, numbers.Real) and not isinstance(value, bool)
-
-
-def check_finite(name: str, value: Any) -> float:
-    """``value`` as a float; raises unless it is a finite real number (bools refused)."""
-    if not _is_real(value) or not math.isfinite(float(value)):
-        raise ValueError(f"{name}: expected a finite number, got {value!r}")
-    return float(value)
-
-
-def check_positive_int(name: str, value: Any, *, minimum: int = 1) -> int:
-    """``value`` as an int; raises unless it is an integer ``>= minimum`` (bools refused)."""
-    ok = isinstance(value, numbers.Integral) and not isinstance(value, bool)
-    if not ok and _is_real(value) and math.isfinite(float(value)) and float(value).is_integer():
-        ok = True
-    if not ok or int(value) < minimum:
-        raise ValueError(f"{name}: expected an integer >= {minimum}, got {value!r}")
-    return int(value)
-
-
-def check_l2(value: Any, name: str = "l2") -> float:
-    """The prior strength: a finite real number ``>= 0`` (``True`` is not one)."""
-    if not _is_real(value) or not math.isfinite(float(value)) or float(value) < 0:
-        raise ValueError(f"{name}: expected a finite number >= 0, got {value!r}")
-    return float(value)
-
-
-def check_discount(name: str, value: Any, *, allow_one: bool = False) -> float:
-    """A discount in ``[0, 1)`` (``[0, 1]`` with ``allow_one``, e.g. finite horizons)."""
-    hi = "1]" if allow_one else "1)"
-    if not _is_real(value) or not (0.0 <= float(value) <= 1.0) or (
-            float(value) == 1.0 and not allow_one):
-        raise ValueError(f"{name}: expected a number in [0, {hi}, got {value!r}")
-    return float(value)
 
 
 def check_choice(name: str, value: Any, choices: Sequence[str] | Mapping[str, Any]) -> str:

@@ -41,6 +41,7 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 import torch
 
+from salnet.checks import check_positive_int
 from salnet.model.mdp import ArrayLike, StructuredMDP, weakly_connected_components
 from salnet.model.selected_inverse import inverse_entries
 
@@ -346,10 +347,8 @@ class PolicyNeighbourhood:
         if policy_set not in POLICY_SETS:
             raise ValueError(f"policy_set: expected one of {POLICY_SETS}, got {policy_set!r}")
         if policy_set == "sampled":
-            if isinstance(num_samples, bool) or int(num_samples) != num_samples or num_samples < 1:
-                raise ValueError(f"num_samples: expected an integer >= 1, got {num_samples!r}")
-            if isinstance(deviations, bool) or int(deviations) != deviations or deviations < 1:
-                raise ValueError(f"deviations: expected an integer >= 1, got {deviations!r}")
+            num_samples = check_positive_int("num_samples", num_samples)
+            deviations = check_positive_int("deviations", deviations)
         self.mdp, self.policy_set = mdp, policy_set
         self.pairs = mdp.policy_pairs(policy)
         self.actions = mdp.pair_action[self.pairs]

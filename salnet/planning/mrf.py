@@ -49,6 +49,8 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.csgraph import breadth_first_order, maximum_flow
 
+from salnet.checks import check_positive_int
+
 logger = logging.getLogger(__name__)
 
 __all__ = [
@@ -196,12 +198,6 @@ def _check_labels(labels: Any, scores: np.ndarray, name: str, *, require_valid: 
                 f"scores[{s}, {y[s]}] = -inf"
             )
     return y
-
-
-def _check_positive_int(value: Any, name: str) -> int:
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
-        raise ValueError(f"{name} must be a positive integer, got {value!r}")
-    return int(value)
 
 
 def _check_backend(backend: Any) -> BinarySolver:
@@ -779,7 +775,7 @@ class PottsGraph:
     """
 
     def __init__(self, n_nodes: int, edges: Any, edge_weights: Any) -> None:
-        self.n_nodes = _check_positive_int(n_nodes, "n_nodes")
+        self.n_nodes = check_positive_int("n_nodes", n_nodes)
         self.edges, self.edge_weights = _check_edges(
             edges, edge_weights, self.n_nodes, allow_negative=False
         )
@@ -807,7 +803,7 @@ class PottsGraph:
 
     def _alpha_expansion(self, s, init, backend, max_cycles, tie_rtol) -> np.ndarray:
         solver = _check_backend(backend)
-        max_cycles = _check_positive_int(max_cycles, "max_cycles")
+        max_cycles = check_positive_int("max_cycles", max_cycles)
         tie_rtol = _check_tie_rtol(tie_rtol)
         _check_magnitude(s, self.edge_weights)
         if init is None:
@@ -895,7 +891,7 @@ def icm(
     """
     s = _check_scores(scores, need_finite_row=True)
     e, w = _check_edges(edges, edge_weights, s.shape[0], allow_negative=False)
-    max_iters = _check_positive_int(max_iters, "max_iters")
+    max_iters = check_positive_int("max_iters", max_iters)
     y = np.argmax(s, axis=1).astype(np.int64) if init is None else _check_labels(
         init, s, "init", require_valid=True
     )
@@ -957,7 +953,7 @@ def exact_map(
     """
     s = _check_scores(scores, need_finite_row=True)
     e, w = _check_edges(edges, edge_weights, s.shape[0], allow_negative=True)
-    max_labellings = _check_positive_int(max_labellings, "max_labellings")
+    max_labellings = check_positive_int("max_labellings", max_labellings)
     allowed = [np.flatnonzero(np.isfinite(row)) for row in s]
     count = math.prod(len(a) for a in allowed)
     if count > max_labellings:

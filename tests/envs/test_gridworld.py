@@ -253,7 +253,7 @@ def test_optimal_q_validation():
     T = gw.transition_matrix(1, 2)
     with pytest.raises(ValueError, match=r"reward must have shape \(2,\) or \(2, 4\)"):
         gw.optimal_q(T, np.zeros(3), 0.9)
-    with pytest.raises(ValueError, match="discount must lie in"):
+    with pytest.raises(ValueError, match=r"optimal_q: discount: expected a number in \[0, 1\)"):
         gw.optimal_q(T, np.zeros(2), 1.0)
     with pytest.raises(RuntimeError, match="no convergence"):
         gw.optimal_q(T, np.ones(2), 0.9, max_iter=3)

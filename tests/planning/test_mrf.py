@@ -521,7 +521,7 @@ def _with(**kwargs):
                init=np.array([1, 0, 0])), r"allowed labels only.*init\[0\] = 1.*= -inf"),
         (_with(backend="networkx"), (r"backend must be one of \['pymaxflow', 'scipy'\], "
                                     r"got 'networkx'")),
-        (_with(max_cycles=0), r"max_cycles must be a positive integer, got 0"),
+        (_with(max_cycles=0), r"max_cycles: expected an integer >= 1, got 0"),
     ],
 )
 def test_alpha_expansion_rejects(kwargs, match):
@@ -540,7 +540,7 @@ def test_potts_energy_rejects_bad_labels():
 
 
 def test_icm_rejects_bad_max_iters():
-    with pytest.raises(ValueError, match=r"max_iters must be a positive integer, got -1"):
+    with pytest.raises(ValueError, match=r"max_iters: expected an integer >= 1, got -1"):
         icm(S3, E3, W3, max_iters=-1)
 
 
