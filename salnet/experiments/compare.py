@@ -22,15 +22,15 @@ loud warning and uses the complete, unique jobs only.
 from __future__ import annotations
 
 import argparse
-import csv
 import json
 import logging
 from collections.abc import Iterable, Sequence
 from pathlib import Path
 from typing import Any
 
+from salnet.experiments import runs
 from salnet.experiments.gridworld import error_bar, noise_curve_figure
-from salnet.experiments.runs import atomic_path, save_figure, write_text
+from salnet.experiments.runs import save_figure, write_text
 
 logger = logging.getLogger(__name__)
 
@@ -171,13 +171,7 @@ def collect_results(folders: Iterable[str | Path], *, allow_incomplete: bool = F
 
 def write_csv(path: str | Path, records: Sequence[dict[str, Any]]) -> Path:
     """Writes records with :data:`CSV_FIELDS` columns (missing values left empty)."""
-    path = Path(path)
-    with atomic_path(path) as tmp, tmp.open("w", newline="") as fh:
-        w = csv.DictWriter(fh, fieldnames=CSV_FIELDS, extrasaction="ignore")
-        w.writeheader()
-        for r in records:
-            w.writerow(r)
-    return path
+    return runs.write_csv(path, records, CSV_FIELDS)
 
 
 def markdown_table(records: Sequence[dict[str, Any]], *, value: str = "mean") -> str:

@@ -36,7 +36,6 @@ grasp"); otherwise success is read from the scene's ground-truth table. Rates co
 
 from __future__ import annotations
 
-import csv
 import logging
 import math
 import time
@@ -65,7 +64,7 @@ from salnet.envs.grasp.objects import FAMILIES, GraspObject, load_object, make_o
 from salnet.envs.grasp.scene import GraspScene, make_scene
 from salnet.experiments.checkpoint import load_checkpoint, save_checkpoint
 from salnet.experiments.registry import ExperimentEnv, register_env
-from salnet.experiments.runs import atomic_path, write_json
+from salnet.experiments.runs import atomic_path, write_csv, write_json
 from salnet.learning import Demonstration, LearnedModel, learn
 from salnet.learning.options import check_choice, check_positive_int
 from salnet.model.kernels import FeatureBlockReward, KernelReward, unique_rows
@@ -598,15 +597,6 @@ def format_summary(summary: Sequence[dict]) -> str:
 
 def _masked_mean(x: np.ndarray, mask: np.ndarray | None) -> float:
     return float(x[mask].mean()) if mask is not None and mask.any() else float("nan")
-
-
-def write_csv(path: Path, rows: Sequence[dict]) -> None:
-    """Writes dict rows atomically (keys of the first row as the header); empty for no rows."""
-    with atomic_path(path) as tmp, tmp.open("w", newline="") as fh:
-        if rows:
-            w = csv.DictWriter(fh, fieldnames=list(rows[0]))
-            w.writeheader()
-            w.writerows(rows)
 
 
 def resolve_test_objects(test_objects: Sequence[str | Path],

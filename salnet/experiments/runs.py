@@ -18,6 +18,7 @@ pinning and resumable jobs (used by ``train.py`` / ``evaluate.py``).
 from __future__ import annotations
 
 import contextlib
+import csv
 import hashlib
 import json
 import logging
@@ -29,7 +30,7 @@ import sys
 import tempfile
 import time
 import uuid
-from collections.abc import Iterator, Mapping
+from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from datetime import datetime, timezone
 from pathlib import Path
@@ -50,6 +51,7 @@ __all__ = [
     "run_id",
     "save_figure",
     "sigterm_as_exception",
+    "write_csv",
     "write_json",
     "write_text",
 ]
@@ -106,6 +108,20 @@ def write_text(path: str | Path, text: str) -> Path:
 def write_json(path: str | Path, obj: Any, *, indent: int = 2) -> Path:
     """Writes ``obj`` as JSON atomically (numpy values converted)."""
     return write_text(path, json.dumps(obj, indent=indent, default=json_default))
+
+
+def write_csv(path: str | Path, rows: Sequence[Mapping[str, Any]],
+              fieldnames: Sequence[str] | None = None) -> Path:
+    """Writes dict rows as CSV atomically: columns ``fieldnames`` (default: the first row's keys;
+    other keys ignored, missing values left empty); a header-less empty file for no rows without
+    ``fieldnames``."""
+    names = list(fieldnames) if fieldnames is not None else (list(rows[0]) if rows else [])
+    with atomic_path(path) as tmp, tmp.open("w", newline="") as fh:
+        if names:
+            w = csv.DictWriter(fh, fieldnames=names, extrasaction="ignore")
+            w.writeheader()
+            w.writerows(rows)
+    return Path(path)
 
 
 def save_figure(fig: Any, path: str | Path, **kwargs: Any) -> Path:

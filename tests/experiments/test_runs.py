@@ -216,3 +216,21 @@ def test_wrong_length_weights_say_how_many_entries(entry, tmp_path):
     with pytest.raises(ValueError, match=r"weights.reward: needs 2 entries \(goal, bad\), got 1"):
         evaluate.evaluate(cfg, tmp_path / "e")
     assert not (tmp_path / "e").exists()
+
+
+def test_write_csv_columns_missing_values_and_empty(tmp_path):
+    """The one CSV writer of the experiments (grasp results, compare tables)."""
+    import csv
+
+    from salnet.experiments.runs import write_csv
+
+    rows = [{"a": 1, "b": 2.5}, {"a": 3, "c": "x"}]
+    path = write_csv(tmp_path / "t.csv", rows)
+    with path.open() as fh:
+        assert list(csv.reader(fh)) == [["a", "b"], ["1", "2.5"], ["3", ""]]
+    write_csv(tmp_path / "f.csv", rows, ["c", "a"])
+    with (tmp_path / "f.csv").open() as fh:
+        assert list(csv.reader(fh)) == [["c", "a"], ["", "1"], ["x", "3"]]
+    write_csv(tmp_path / "e.csv", [])
+    assert (tmp_path / "e.csv").read_text() == ""
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["e.csv", "f.csv", "t.csv"]
