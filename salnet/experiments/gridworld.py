@@ -78,6 +78,7 @@ __all__ = [
     "noise_curve_figure",
     "noise_draw",
     "plan_with_model",
+    "check_map",
     "resolve_map",
     "score_on_draw",
     "snapshot_figure",
@@ -98,6 +99,18 @@ def resolve_map(map_ref: str | Path) -> gw.GridLayout:
     if ref in gw.SHIPPED_MAPS:
         return gw.load_shipped_map(ref)
     return gw.load_map(ref)
+
+
+def check_map(key: str, map_ref: str | Path) -> gw.GridLayout:
+    """:func:`resolve_map` for a config value: any failure is a ``ValueError`` naming ``key``
+    (an unknown name lists the shipped maps; a malformed file keeps the loader's line/column)."""
+    try:
+        return resolve_map(map_ref)
+    except FileNotFoundError:
+        raise ValueError(f"{key}: {str(map_ref)!r} is neither a shipped map "
+                         f"{sorted(gw.SHIPPED_MAPS)} nor an existing map file") from None
+    except ValueError as exc:
+        raise ValueError(f"{key}: {exc}") from None
 
 
 def _map_label(layout: gw.GridLayout, ref: str | Path) -> str:
@@ -529,7 +542,7 @@ def check_gridworld_eval(*, maps: Sequence[Any], noise_levels: Sequence[float], 
     """Start-up checks of the Fig. 2 protocol (every map resolves; sizes and levels valid).
 
     Raises:
-        ValueError / FileNotFoundError: naming the setting (with ``prefix``, e.g. ``env.eval.``).
+        ValueError: naming the setting (with ``prefix``, e.g. ``env.eval.``).
     """
     levels = [float(p) for p in noise_levels]
     if not levels or any(not 0.0 <= p <= 1.0 for p in levels):
@@ -537,7 +550,7 @@ def check_gridworld_eval(*, maps: Sequence[Any], noise_levels: Sequence[float], 
     if not maps:
         raise ValueError(f"{prefix}maps: expected at least one test map")
     for m in maps:
-        resolve_map(m)
+        check_map(f"{prefix}maps", m)
     check_positive_int(f"{prefix}noise_draws", noise_draws)
     check_positive_int(f"{prefix}plan_horizon", plan_horizon)
     if check_positive_int(f"{prefix}num_trials", num_trials) < noise_draws:
@@ -687,7 +700,7 @@ class GridworldEnv(ExperimentEnv):
     def validate(self, *, method: str | None = None) -> None:
         super().validate(method=method)
         c, e = self.config, self.config.eval
-        resolve_map(c.train_map)
+        check_map("env.train_map", c.train_map)
         if len(c.true_weights) != self.num_features:
             raise ValueError(f"env.true_weights: needs {self.num_features} entries (goal, bad), "
                              f"got {list(c.true_weights)}")

@@ -163,7 +163,9 @@ def test_resumed_sweep_reproduces_the_uninterrupted_one_and_launchers_agree(tmp_
     ("env.true_weights=[1.0,nan]", r"env.true_weights\[1\]: expected a finite number"),
     ("env.fixed_goal_weight=nan", r"env.fixed_goal_weight: expected a finite number"),
     ("env.true_weights=[1.0]", "env.true_weights: needs 2 entries"),
-    ("env.eval.maps=[test1,nosuchmap]", "nosuchmap"),
+    ("env.eval.maps=[test1,nosuchmap]",
+     r"env.eval.maps: 'nosuchmap' is neither a shipped map \['test1', 'test2', 'train'\]"),
+    ("env.train_map=trian", r"env.train_map: 'trian' is neither a shipped map"),
     ("env.eval.trial_length=60", "trial_length"),
     ("method.policy_set=most", "method.policy_set: expected one of"),
     ("trainer.max_iter=0", "trainer.max_iter: expected an integer >= 1"),
@@ -176,7 +178,7 @@ def test_every_setting_is_validated_before_training(entry, tmp_path, override, m
     if match is None:  # a valid option: runs
         train.train(cfg, tmp_path / "ok")
         return
-    with pytest.raises((ValueError, FileNotFoundError), match=match):
+    with pytest.raises(ValueError, match=match):
         train.train(cfg, tmp_path / "t")
     assert not (tmp_path / "t").exists()  # nothing was started
 
