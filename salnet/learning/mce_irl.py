@@ -51,7 +51,7 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 import torch
 
-from salnet.checks import check_positive_int
+from salnet.checks import check_discount, check_positive_int
 from salnet.learning.demonstrations import Demonstration
 from salnet.learning.lbfgs import fit
 from salnet.learning.options import OptimizerOptions, check_demonstrations, check_l2
@@ -79,20 +79,12 @@ def segment_logsumexp(mdp: StructuredMDP, values: torch.Tensor) -> torch.Tensor:
 
 
 def _resolve(mdp: StructuredMDP, discount: float | None, horizon: int | None) -> tuple[float, int | None]:
-    gamma = mdp.discount if discount is None else float(discount)
+    gamma = mdp.discount if discount is None else discount
     H = mdp.horizon if horizon is None else horizon
     if H is None:
-        if not 0.0 <= gamma < 1.0:
-            raise ValueError(
-                f"discount: expected gamma in [0, 1) without a horizon, got {gamma}"
-            )
-    else:
-        if isinstance(H, bool) or int(H) != H or H < 1:
-            raise ValueError(f"horizon: expected an integer >= 1 or None, got {H!r}")
-        H = int(H)
-        if not 0.0 <= gamma <= 1.0:
-            raise ValueError(f"discount: expected gamma in [0, 1] with a horizon, got {gamma}")
-    return gamma, H
+        return check_discount("discount (without a horizon)", gamma), None
+    return (check_discount("discount (with a horizon)", gamma, allow_one=True),
+            check_positive_int("horizon", H))
 
 
 def _soft_transition(mdp: StructuredMDP, policy: np.ndarray) -> sp.csc_matrix:

@@ -233,7 +233,7 @@ def test_bad_inputs_raise_clear_value_errors(tiny):
         soft_value_iteration(mdp, torch.zeros(15, dtype=torch.float64))
     with pytest.raises(ValueError, match="NaN or inf"):
         soft_value_iteration(mdp, torch.full((12,), float("nan"), dtype=torch.float64))
-    with pytest.raises(ValueError, match=r"gamma in \[0, 1\) without a horizon"):
+    with pytest.raises(ValueError, match=r"discount \(without a horizon\): expected a number in \[0, 1\)"):
         soft_value_iteration(mdp, torch.zeros(12, dtype=torch.float64), discount=1.0)
     with pytest.raises(ValueError, match="tol: expected a positive number"):
         soft_value_iteration(mdp, torch.zeros(12, dtype=torch.float64), tol=0.0)
