@@ -289,6 +289,39 @@ def other_benchmarks(quick: bool) -> dict:
     return out
 
 
+def planning_rows(other: dict) -> list[dict]:
+    """Rows of the one table from the planning / Monte Carlo / MRF benchmarks' results."""
+    rows = []
+    plan = other.get("bench_planning", {})
+    for p in plan.get("planning", []):
+        sec = p["seconds"]
+        rows.append({"what": f"Algorithm 2 (AlphaExpansionPlanner), {p['grid']}, H = {p['horizon']}",
+                     "seconds": sec["alpha_expansion"],
+                     "baseline": "numpy backups + PyMaxflow aexpansion_grid per step",
+                     "baseline_seconds": sec["fastmin_loop"],
+                     "ratio": sec["alpha_expansion"] / sec["fastmin_loop"], "target": "<= 1.2",
+                     **{f"exact_return_{k}": v for k, v in p.get("exact_return", {}).items()}})
+    ro = plan.get("rollout")
+    if ro:
+        sec = ro["seconds"]
+        rows.append({"what": f"Monte Carlo, {ro['trials']} trials x {ro['horizon']} steps, "
+                             f"{ro['grid']}", "seconds": sec["salnet_simulate"],
+                     "baseline": "numpy inverse-CDF rollout",
+                     "baseline_seconds": sec["numpy_inverse_cdf"],
+                     "ratio": sec["salnet_simulate"] / sec["numpy_inverse_cdf"], "target": "<= 1.2",
+                     "mean": ro["mean"], "stderr": ro["stderr"], "exact": ro["exact"]})
+    for g in other.get("bench_mrf", {}).get("grids", []):
+        sec = g["seconds"]
+        rows.append({"what": f"one alpha-expansion (PottsGraph), {g['grid']}, {g['labels']} labels",
+                     "seconds": sec["PottsGraph.alpha_expansion[pymaxflow]"],
+                     "baseline": "PyMaxflow fastmin.aexpansion_grid",
+                     "baseline_seconds": sec["fastmin.aexpansion_grid"],
+                     "ratio": (sec["PottsGraph.alpha_expansion[pymaxflow]"]
+                               / sec["fastmin.aexpansion_grid"]),
+                     "scipy_backend_seconds": sec["alpha_expansion[scipy]"]})
+    return rows
+
+
 def machine(threads: int) -> dict:
     return {"platform": platform.platform(), "processor": platform.processor() or platform.machine(),
             "cpu_count": os.cpu_count(), "python": platform.python_version(),
@@ -309,7 +342,7 @@ def markdown(report: dict) -> str:
     lines = [
         "# salnet speed (issue 11)",
         "",
-        (f"`python bench/speed.py{' --quick' if report['quick'] else ''}` on {m['processor']}, "
+        (f"`.venv/bin/python bench/speed.py{' --quick' if report['quick'] else ''}` on {m['processor']}, "
          f"{m['cpu_count']} cores, torch threads {m['torch_threads']}, BLAS threads "
          f"{m['blas_threads']}, load average {', '.join(f'{x:.1f}' for x in m['load_average'])} "
          f"at the start; medians, baselines in the same process."),
@@ -352,6 +385,7 @@ def main(argv=None) -> None:
                                           + ([] if args.quick else [(40, 40)]))
         report["rows"] += scale_rows(args.quick, args.threads)
         report["other"] = other_benchmarks(args.quick)
+        report["rows"] += planning_rows(report["other"])
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "speed.json").write_text(json.dumps(report, indent=1, default=str) + "\n")
     (args.out / "speed.md").write_text(markdown(report))
