@@ -59,6 +59,7 @@ __all__ = [
     "SCIPY_CAPACITY_BITS",
     "PottsGraph",
     "alpha_expansion",
+    "check_alpha_expansion_options",
     "exact_map",
     "expansion_move",
     "icm",
@@ -630,6 +631,29 @@ def _check_tie_rtol(tie_rtol: Any) -> float:
     return float(tie_rtol)
 
 
+def check_alpha_expansion_options(
+    backend: Any = "pymaxflow", max_cycles: Any = 100, tie_rtol: Any = DEFAULT_TIE_RTOL
+) -> tuple[str, int, float]:
+    """Validates the options of :func:`alpha_expansion` without solving anything, so a caller
+    that stores them (a planner's constructor, a config) can fail at once rather than at its
+    first solve.
+
+    Returns:
+        ``(backend, max_cycles, tie_rtol)`` normalised (``max_cycles`` an int, ``tie_rtol`` a
+        float).
+
+    Raises:
+        ValueError: naming the option: an unknown backend (listing :data:`BACKENDS`), a
+            ``max_cycles`` that is not an integer >= 1, a ``tie_rtol`` outside ``[0, 1e-3)``.
+
+    Example:
+        >>> check_alpha_expansion_options("scipy", 5.0)
+        ('scipy', 5, 1e-11)
+    """
+    _check_backend(backend)
+    return backend, check_positive_int("max_cycles", max_cycles), _check_tie_rtol(tie_rtol)
+
+
 # Largest problem magnitude (sum of per-node max |score| plus the weights) the moves accept:
 # every partial sum of a move's terms then stays below the float64 maximum.
 _MAX_MAGNITUDE = np.finfo(np.float64).max / 16
@@ -803,8 +827,8 @@ class PottsGraph:
 
     def _alpha_expansion(self, s, init, backend, max_cycles, tie_rtol) -> np.ndarray:
         solver = _check_backend(backend)
-        max_cycles = check_positive_int("max_cycles", max_cycles)
-        tie_rtol = _check_tie_rtol(tie_rtol)
+        max_cycles, tie_rtol = check_alpha_expansion_options(max_cycles=max_cycles,
+                                                             tie_rtol=tie_rtol)[1:]
         _check_magnitude(s, self.edge_weights)
         if init is None:
             y = _tied_argmax(s, tie_rtol)

@@ -721,3 +721,20 @@ def test_no_improving_expansion_with_scores_spanning_1e_minus3_to_1e13(
             if backend == "scipy":
                 slack += 1e-8 * float((np.abs(scores).sum(axis=1) + deg)[switched].sum())
             assert gain_fsum(scores, edges, weights, y, z) <= slack + 1e-12
+
+
+@pytest.mark.parametrize("kwargs, match", [
+    ({"backend": "bogus"}, r"backend must be one of \['pymaxflow', 'scipy'\], got 'bogus'"),
+    ({"max_cycles": 0}, r"max_cycles: expected an integer >= 1, got 0"),
+    ({"max_cycles": True}, r"max_cycles: expected an integer >= 1, got True"),
+    ({"tie_rtol": 0.1}, r"tie_rtol must be a float in \[0, 1e-3\)"),
+])
+def test_alpha_expansion_options_are_checked_without_solving(kwargs, match):
+    """The same checks (and messages) as a solve, available before one (for constructors)."""
+    from salnet.planning.mrf import check_alpha_expansion_options
+
+    with pytest.raises(ValueError, match=match):
+        check_alpha_expansion_options(**kwargs)
+    with pytest.raises(ValueError, match=match):
+        alpha_expansion(np.zeros((2, 2)), [(0, 1)], [1.0], **kwargs)
+    assert check_alpha_expansion_options("scipy", 3.0, 0.0) == ("scipy", 3, 0.0)
