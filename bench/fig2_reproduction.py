@@ -49,7 +49,6 @@ Writes ``bench/results/fig2_reproduction.{md,csv,png}``.
 from __future__ import annotations
 
 import argparse
-import csv
 import logging
 import math
 import platform
@@ -69,7 +68,7 @@ from salnet.experiments.gridworld import (
     score_on_draw,
     train_gridworld,
 )
-from salnet.experiments.runs import pinned_threads
+from salnet.experiments.runs import pinned_threads, write_csv
 from salnet.learning import LearnedModel
 
 logger = logging.getLogger("fig2_reproduction")
@@ -460,11 +459,7 @@ def run(args) -> None:
     runtime = time.perf_counter() - t0
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    with out.with_suffix(".csv").open("w", newline="") as fh:
-        w = csv.DictWriter(fh, fieldnames=CSV_FIELDS, extrasaction="ignore")
-        w.writeheader()
-        for r in recs + diffs:
-            w.writerow(r)
+    write_csv(out.with_suffix(".csv"), recs + diffs, CSV_FIELDS)
     write_markdown(out.with_suffix(".md"), recs, diffs, specs, trained, args.maps, levels, args,
                    runtime, command)
     variants = list(dict.fromkeys(s.variant for s in specs if s.role != "reference"))
