@@ -195,7 +195,8 @@ def load_checkpoint(path: str | Path, *, env: str | None = None,
     payload = read_checkpoint(path)
     if env is not None and payload["env"] != env:
         raise ValueError(f"checkpoint {str(path)!r} was trained on env={payload['env']}, not "
-                         f"env={env}")
+                         f"env={env}; evaluate it with env={payload['env']} and the env.* "
+                         "settings it was trained with (.hydra/config.yaml of its run folder)")
     try:
         reward = module_from_spec(payload["reward"])
         edge = None if payload["edge"] is None else module_from_spec(payload["edge"])

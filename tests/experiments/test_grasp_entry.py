@@ -151,7 +151,7 @@ def test_grasp_checkpoint_round_trip(tmp_path, kernel_c):
     from salnet.experiments.gridworld import model_from_weights
 
     save_checkpoint(tmp_path / "grid.pt", model_from_weights([1.0, -2.0]), env="gridworld")
-    with pytest.raises(ValueError, match="grid.pt' was trained on env=gridworld, not env=grasp"):
+    with pytest.raises(ValueError, match="grid.pt' was trained on env=gridworld, not env=grasp; evaluate it with env=gridworld"):
         env.load(tmp_path / "grid.pt")
 
 
