@@ -21,7 +21,7 @@ import hydra
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, OmegaConf
 
-from salnet.experiments.runner import run_evaluate
+from salnet.experiments.runner import run_evaluate, user_errors
 from salnet.experiments.schema import register_configs
 
 register_configs()
@@ -31,7 +31,8 @@ evaluate = run_evaluate  # the plain function behind the script (typed config, o
 @hydra.main(version_base="1.3", config_path="conf", config_name="evaluate")
 def main(cfg: DictConfig) -> None:
     out = HydraConfig.get().runtime.output_dir
-    run_evaluate(OmegaConf.to_object(cfg), out)  # type: ignore[arg-type]
+    with user_errors("evaluate.py"):  # bad settings: their message, no traceback
+        run_evaluate(OmegaConf.to_object(cfg), out)  # type: ignore[arg-type]
     print(f"evaluate.py: outputs in {out}")
 
 

@@ -19,7 +19,7 @@ import hydra
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, OmegaConf
 
-from salnet.experiments.runner import run_train
+from salnet.experiments.runner import run_train, user_errors
 from salnet.experiments.schema import register_configs
 
 register_configs()
@@ -29,7 +29,8 @@ train = run_train  # the plain function behind the script (typed config, output 
 @hydra.main(version_base="1.3", config_path="conf", config_name="train")
 def main(cfg: DictConfig) -> float | None:
     out = HydraConfig.get().runtime.output_dir
-    metrics = run_train(OmegaConf.to_object(cfg), out)  # type: ignore[arg-type]
+    with user_errors("train.py"):  # bad settings: their message, no traceback
+        metrics = run_train(OmegaConf.to_object(cfg), out)  # type: ignore[arg-type]
     print(f"train.py: outputs in {out}")
     return metrics.get("objective")
 

@@ -9,11 +9,14 @@ evaluate through the plug-in, writing every output atomically and the manifest l
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import logging
 import math
+import os
+import sys
 import time
-from collections.abc import Mapping
+from collections.abc import Iterator, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -33,7 +36,24 @@ from salnet.learning.options import check_choice, check_l2, check_positive_int
 
 logger = logging.getLogger(__name__)
 
-__all__ = ["check_config", "make_writer", "run_evaluate", "run_train"]
+__all__ = ["check_config", "make_writer", "run_evaluate", "run_train", "user_errors"]
+
+
+@contextlib.contextmanager
+def user_errors(script: str) -> Iterator[None]:
+    """A single run (not a multirun job) that fails on bad input (``ValueError``, ``TypeError``,
+    ``FileNotFoundError``: every setting, file and weight vector is checked at start-up) ends
+    with ``<script>: error: <message>`` on stderr and exit status 1, without a traceback;
+    ``HYDRA_FULL_ERROR=1`` re-raises for the full stack trace."""
+    try:
+        yield
+    except (ValueError, TypeError, FileNotFoundError) as exc:
+        from hydra.core.hydra_config import HydraConfig
+        from hydra.types import RunMode
+
+        if os.environ.get("HYDRA_FULL_ERROR") == "1" or HydraConfig.get().mode != RunMode.RUN:
+            raise
+        sys.exit(f"{script}: error: {exc}\n(HYDRA_FULL_ERROR=1 for the stack trace)")
 
 
 def make_writer(cfg: LoggerConfig, output_dir: Path):

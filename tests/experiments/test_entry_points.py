@@ -139,6 +139,20 @@ def test_evaluate_script_with_paper_weights(tmp_path):
 def test_evaluate_script_needs_a_model(tmp_path):
     res = _run("evaluate.py", f"hydra.run.dir={tmp_path}")
     assert res.returncode != 0 and "checkpoint=PATH" in res.stderr
+    assert "Traceback" in res.stderr  # HYDRA_FULL_ERROR=1 (set by _run) keeps the stack trace
+
+
+def test_bad_setting_ends_the_script_with_its_message_only(tmp_path):
+    """A typo is one line on stderr (exit status 1), not a traceback (``_run`` above sets
+    HYDRA_FULL_ERROR=1, which keeps the stack trace: ``test_evaluate_script_needs_a_model``)."""
+    env = {k: v for k, v in os.environ.items() if k != "HYDRA_FULL_ERROR"}
+    res = subprocess.run([sys.executable, "train.py", "env.eval.maps=[test1,tset2]",
+                          f"hydra.run.dir={tmp_path}"], cwd=ROOT, env=env, capture_output=True,
+                         text=True, timeout=120, check=False)
+    assert res.returncode == 1
+    assert res.stderr.startswith("train.py: error: env.eval.maps: 'tset2' is neither a shipped "
+                                 "map"), res.stderr[-2000:]
+    assert "Traceback" not in res.stderr
 
 
 def _untimed(obj):
