@@ -51,6 +51,7 @@ import numpy as np
 import scipy.sparse as sp
 import torch
 
+from salnet.checks import check_positive_int
 from salnet.evaluation import exact_expected_return
 from salnet.model.graphs import grid_edges
 from salnet.model.mdp import StructuredMDP
@@ -523,8 +524,7 @@ def rollout(
         max_steps: an extra step limit (needed for environments without a ``TimeLimit``).
         discount: ``gamma`` of the return.
     """
-    if isinstance(episodes, bool) or not isinstance(episodes, (int, np.integer)) or episodes < 1:
-        raise ValueError(f"episodes: expected an integer >= 1, got {episodes!r}")
+    episodes = check_positive_int("episodes", episodes)
     if max_steps is None and getattr(getattr(env, "spec", None), "max_episode_steps", None) is None:
         raise ValueError("max_steps: the environment has no TimeLimit; pass max_steps=H")
     act = policy.predict if isinstance(policy, TabularPolicy) else policy

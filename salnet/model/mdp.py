@@ -474,10 +474,7 @@ class StructuredMDP:
                     f"{gamma}; pass horizon=H for an undiscounted finite-horizon objective"
                 )
         else:
-            if isinstance(horizon, bool) or not isinstance(horizon, (int, np.integer, float)) \
-                    or not np.isfinite(horizon) or int(horizon) != horizon or horizon < 1:
-                raise ValueError(f"horizon: expected an integer >= 1 or None, got {horizon!r}")
-            horizon = int(horizon)
+            horizon = _count("horizon", horizon)
             if not 0.0 <= gamma <= 1.0:
                 raise ValueError(f"discount: expected gamma in [0, 1] with a horizon, got {gamma}")
 

@@ -27,6 +27,7 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 import torch
 
+from salnet.checks import check_discount, check_positive_int, is_real
 from salnet.model.mdp import ArrayLike, StructuredMDP
 
 logger = logging.getLogger(__name__)
@@ -84,22 +85,17 @@ def _greedy_pairs(mdp: StructuredMDP, q: np.ndarray, tie_rtol: float) -> np.ndar
 
 
 def _check_options(mdp: StructuredMDP, discount, horizon, tie_rtol) -> tuple[float, int | None]:
-    gamma = mdp.discount if discount is None else discount
-    if isinstance(gamma, bool) or not isinstance(gamma, (int, float, np.number)) or not (
-        0.0 <= float(gamma) <= 1.0
-    ):
-        raise ValueError(f"discount: expected a number in [0, 1], got {gamma!r}")
+    gamma = check_discount("discount", mdp.discount if discount is None else discount,
+                           allow_one=True)
     H = mdp.horizon if horizon is None else horizon
-    if H is not None and (
-        isinstance(H, bool) or not isinstance(H, (int, np.integer)) or H < 1
-    ):
-        raise ValueError(f"horizon: expected an integer >= 1 or None, got {H!r}")
+    if H is not None:
+        H = check_positive_int("horizon", H)
     if H is None and float(gamma) >= 1.0:
         raise ValueError(
             f"discount: gamma = {gamma} needs a finite horizon (pass horizon=H), "
             "or use gamma < 1 for the discounted objective"
         )
-    if not isinstance(tie_rtol, (int, float)) or not 0.0 <= tie_rtol < 1.0:
+    if not is_real(tie_rtol) or not 0.0 <= tie_rtol < 1.0:
         raise ValueError(f"tie_rtol: expected a number in [0, 1), got {tie_rtol!r}")
     return float(gamma), None if H is None else int(H)
 

@@ -46,8 +46,9 @@ import scipy.sparse.linalg as spla
 import torch
 from scipy.sparse.csgraph import connected_components
 
+from salnet.checks import check_discount, check_positive_int
 from salnet.model.mdp import StructuredMDP
-from salnet.planning.mrf import PottsGraph, exact_map, icm
+from salnet.planning.mrf import PottsGraph, check_alpha_expansion_options, exact_map, icm
 
 logger = logging.getLogger(__name__)
 
@@ -297,11 +298,8 @@ class Planner(ABC):
     uses_edges: ClassVar[bool] = True
 
     def __init__(self, *, discount: float | None = None) -> None:
-        if discount is not None and not (
-            isinstance(discount, (int, float)) and 0.0 <= float(discount) <= 1.0
-        ):
-            raise ValueError(f"discount: expected a number in [0, 1] or None, got {discount!r}")
-        self.discount = None if discount is None else float(discount)
+        self.discount = None if discount is None else check_discount(
+            "discount", discount, allow_one=True)
 
     def __repr__(self) -> str:
         return f"{type(self).__name__}(discount={self.discount})"
@@ -374,9 +372,7 @@ class Planner(ABC):
                 "horizon: the MDP has no horizon (discounted objective); pass horizon=H or use "
                 "plan_stationary"
             )
-        if isinstance(horizon, bool) or not isinstance(horizon, (int, np.integer)) or horizon < 1:
-            raise ValueError(f"horizon: expected an integer >= 1, got {horizon!r}")
-        return int(horizon)
+        return check_positive_int("horizon", horizon)
 
     def plan(
         self,
@@ -553,7 +549,7 @@ class AlphaExpansionPlanner(Planner):
         self, backend: str = "pymaxflow", max_cycles: int = 100, *, discount: float | None = None
     ) -> None:
         super().__init__(discount=discount)
-        self.backend, self.max_cycles = backend, max_cycles
+        self.backend, self.max_cycles, _ = check_alpha_expansion_options(backend, max_cycles)
         self._graphs: dict[tuple[int, int], tuple[np.ndarray, np.ndarray, PottsGraph]] = {}
 
     def __repr__(self) -> str:
@@ -601,7 +597,7 @@ class ICMPlanner(Planner):
 
     def __init__(self, max_iters: int = 100, *, discount: float | None = None) -> None:
         super().__init__(discount=discount)
-        self.max_iters = max_iters
+        self.max_iters = check_positive_int("max_iters", max_iters)
 
     def _solve(self, scores, edges, weights, init):
         return icm(scores, edges, weights, init=init, max_iters=self.max_iters)
@@ -620,7 +616,7 @@ class ExactPlanner(Planner):
 
     def __init__(self, max_labellings: int = 2**16, *, discount: float | None = None) -> None:
         super().__init__(discount=discount)
-        self.max_labellings = max_labellings
+        self.max_labellings = check_positive_int("max_labellings", max_labellings)
 
     def _check_problem(self, prob: _Problem) -> None:
         counts = prob.state_ptr[1:] - prob.state_ptr[:-1]

@@ -409,3 +409,16 @@ def test_plan_stationary_returns_the_best_policy_of_a_cycle(rng):
         again = planner.plan_stationary(mdp, reward, w)
         assert torch.equal(again.policy, res.policy)
     assert cycles >= 1, "no instance cycled: the test lost its premise"
+
+
+@pytest.mark.parametrize("name, options, match", [
+    ("alpha_expansion", {"backend": "bogus"}, "backend"),
+    ("alpha_expansion", {"max_cycles": 0}, "max_cycles"),
+    ("alpha_expansion", {"max_cycles": 1.5}, "max_cycles"),
+    ("icm", {"max_iters": 0}, "max_iters"),
+    ("exact", {"max_labellings": -1}, "max_labellings"),
+    ("greedy", {"discount": 1.5}, "discount"),
+])
+def test_planner_options_are_refused_at_construction(name, options, match):
+    with pytest.raises(ValueError, match=match):
+        make_planner(name, **options)
