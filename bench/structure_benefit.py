@@ -54,7 +54,7 @@ import sys
 import time
 import warnings
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -101,6 +101,7 @@ class Env:
     # each test: name, f(p, rng) -> (test MDP, true reward (P,))
     train_plan_mdp: salnet.StructuredMDP  # where training consistency is planned
     plan_discount: float | None = 1.0  # None: the MDP's own discount
+    notes: dict = field(default_factory=dict)  # written to the JSON (e.g. the safe-state rule)
 
 
 # ---------------------------------------------------------------------------- environments
@@ -132,15 +133,35 @@ def _bad_kind(task) -> int:
     return int(np.lexsort((~terminal, w))[0])
 
 
-def _noised_features(task, p: float, rng: np.random.Generator) -> np.ndarray:
-    """(P, K) features with U[0, 0.2] added to the bad kind on a fraction p of safe states."""
+def safe_states(task, expert: np.ndarray) -> tuple[np.ndarray, str]:
+    """Environment states eligible for the spurious bad feature, and the rule that chose them.
+
+    ``"all_actions"``: states none of whose actions can lead to the bad outcome kind (FrozenLake,
+    CliffWalking). Where that set is empty -- in Taxi every state has an illegal pickup/dropoff,
+    the bad kind -- ``"expert_action"``: states whose optimal (expert) action's outcome is not
+    bad, so the noise lands on states the expert crosses safely, as on the gridworld's free cells.
+    """
     mdp, k = task.mdp, _bad_kind(task)
-    feats = mdp.features.cpu().numpy().copy()
+    feats = mdp.features.cpu().numpy()
     ps = mdp.pair_state.cpu().numpy()
+    pa = mdp.pair_action.cpu().numpy()
     S = task.num_env_states
     risky = np.zeros(mdp.num_states, bool)
     np.logical_or.at(risky, ps, feats[:, k] > 0)
     safe = np.flatnonzero(~risky[:S])
+    if len(safe):
+        return safe, "all_actions"
+    on_expert = pa == np.asarray(expert)[ps]
+    bad_expert = np.zeros(mdp.num_states, bool)
+    np.logical_or.at(bad_expert, ps[on_expert], feats[on_expert, k] > 0)
+    return np.flatnonzero(~bad_expert[:S]), "expert_action"
+
+
+def _noised_features(task, p: float, rng: np.random.Generator, safe: np.ndarray) -> np.ndarray:
+    """(P, K) features with U[0, 0.2] added to the bad kind on a fraction p of ``safe``."""
+    mdp, k = task.mdp, _bad_kind(task)
+    feats = mdp.features.cpu().numpy().copy()
+    ps = mdp.pair_state.cpu().numpy()
     n = round(p * len(safe))
     cells = rng.choice(safe, size=n, replace=False)
     noise = np.zeros(mdp.num_states)
@@ -172,15 +193,19 @@ def gym_env(env_id: str, label: str, **kwargs) -> Env:
     task = from_gymnasium(env, discount=0.95)
     expert = salnet.solve(task.mdp, task.reward).policy
     H = int(task.episode_steps or 100)
+    safe, rule = safe_states(task, expert.cpu().numpy())
+    logger.info("%s: %d of %d states safe (%s)", label, len(safe), task.num_env_states, rule)
 
     def make(p, rng):
-        return _with_features(task.mdp, _noised_features(task, p, rng)), task.reward
+        return _with_features(task.mdp, _noised_features(task, p, rng, safe)), task.reward
 
     return Env(
         name=label, train=task.mdp, demo=salnet.Demonstration.full(task.mdp, expert),
         fixed={0: 0.0}, horizon=H,
-        copy=lambda p, rng: _with_features(task.mdp, _noised_features(task, p, rng)),
+        copy=lambda p, rng: _with_features(task.mdp, _noised_features(task, p, rng, safe)),
         tests=[(label, make)], train_plan_mdp=task.mdp, plan_discount=None,
+        notes={"safe_rule": rule, "safe_states": len(safe),
+               "env_states": int(task.num_env_states)},
     )
 
 
@@ -320,6 +345,20 @@ def write_markdown(path: Path, results: dict, args, command: str) -> None:
          f"differences over {args.draws} noise draws per (test, p) (± s.e. over the draws)."), ""]
     for env_name, res in results["envs"].items():
         L += [f"## {env_name}", ""]
+        rerun = results.get("commands", {}).get(env_name)
+        if rerun:
+            L += [f"Rerun alone: `{rerun}` ({res.get('seconds', float('nan')):.0f} s).", ""]
+        notes = res.get("notes") or {}
+        if notes.get("safe_rule"):
+            rule = ("no action can reach the bad outcome" if notes["safe_rule"] == "all_actions"
+                    else "the expert's action does not reach the bad outcome")
+            L += [(f"Test noise on {notes['safe_states']} of {notes['env_states']} states "
+                  f"(safe: {rule})."), ""]
+        if res.get("kind") == "grasp":
+            from grasp_structure import grasp_markdown
+
+            L += [*grasp_markdown(res), ""]
+            continue
         L += [("| model | learn s | lambda/‖theta‖ | theta | planned rounds/added/stop, MAP plan - expert score | "
               "noised collapsed (range ratio) |"), "|---|---:|---:|---|---|---|"]
         for m, inf in res["models"].items():
@@ -363,7 +402,7 @@ def write_figure(path: Path, results: dict) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    panels = [(e, t) for e, res in results["envs"].items()
+    panels = [(e, t) for e, res in results["envs"].items() if res.get("kind") != "grasp"
               for t in sorted({r["test"] for r in res["rows"]})]
     show = ("SAL a2", "SAL map", "SAL greedy", "SAL+planned map", "MaxEnt", "MCE IRL")
     fig, axes = plt.subplots(1, len(panels), figsize=(3.6 * len(panels), 3.2), squeeze=False)
@@ -414,6 +453,13 @@ def main(argv=None) -> None:
     ap.add_argument("--quick", action="store_true", help="3 noise levels, 4 draws, 4x4 FrozenLake "
                     "and CliffWalking only")
     ap.add_argument("--no-gym", action="store_true", help="gridworld only")
+    ap.add_argument("--envs", default=None, help="comma-separated environments to (re)run, e.g. "
+                    "taxi or grasp; their rows replace those in the existing JSON, every other "
+                    "environment's rows are kept")
+    ap.add_argument("--grasp-objects", type=int, default=5, help="grasp: test objects per family "
+                    "(the Fig. 4 protocol: 9)")
+    ap.add_argument("--grasp-views", type=int, default=1, help="grasp: views per test object "
+                    "(the Fig. 4 protocol: 3)")
     ap.add_argument("--draws", type=int, default=None)
     ap.add_argument("--l2", type=float, default=1e-2)
     ap.add_argument("--seed", type=int, default=0)
@@ -442,32 +488,62 @@ def main(argv=None) -> None:
     grid_levels = [0.0, 0.5, 1.0] if args.quick else [0.0, 0.2, 0.4, 0.6, 0.8, 1.0]
     gym_levels = [0.0, 0.5, 1.0]
     begin = time.perf_counter()
-    envs: list[tuple[Callable[[], Env], list[float], float]] = [(grid_env, grid_levels, 0.6)]
-    if not args.no_gym:
+    factories: dict[str, tuple[Callable[[], Env], list[float], float]] = {
+        "grid": (grid_env, grid_levels, 0.6)}
+    for env_id, label, kw in GYM:
+        factories[label] = ((lambda e=env_id, lab=label, k=kw: gym_env(e, lab, **k)),
+                            gym_levels, 1.0)
+    if args.envs:
+        chosen = [e.strip() for e in args.envs.split(",") if e.strip()]
+        unknown = sorted(set(chosen) - set(factories) - {"grasp"})
+        if unknown:
+            raise ValueError(f"--envs: unknown environment(s) {unknown}; expected a comma-separated "
+                             f"subset of {sorted([*factories, 'grasp'])}")
+    else:
+        chosen = ["grid"]
+        if not args.no_gym:
+            chosen += ["frozenlake4", "cliffwalking"] if args.quick else [g[1] for g in GYM]
+    if any(c != "grid" and c != "grasp" for c in chosen):
         try:
             import gymnasium  # noqa: F401
         except ImportError:
             logger.warning("gymnasium not installed: toy_text environments skipped")
-        else:
-            chosen = GYM[:1] + GYM[2:3] if args.quick else GYM
-            for env_id, label, kw in chosen:
-                envs.append(((lambda e=env_id, lab=label, k=kw: gym_env(e, lab, **k)),
-                             gym_levels, 1.0))
-    results = {"command": " ".join(["python", "bench/structure_benefit.py", *(argv or sys.argv[1:])]),
-               "envs": {}}
-    for factory, levels, high in envs:
-        env = factory()
-        models, info = learn_models(env, args.l2)
-        returns, extra = evaluate(env, models, levels, args.draws, args.seed)
-        rows = summarise(returns, levels)
-        results["envs"][env.name] = {"models": info, "rows": rows, "extra": extra, "high": high,
-                                     "goal": goal_check(rows, high)}
-    results["seconds"] = time.perf_counter() - begin
+            chosen = [c for c in chosen if c in ("grid", "grasp")]
     stem = "structure_benefit_quick" if args.quick else "structure_benefit"
+    command = " ".join(["python", "bench/structure_benefit.py", *(argv or sys.argv[1:])])
+    results = {"command": command, "envs": {}}
+    if args.envs and (out / f"{stem}.json").exists():
+        # rerun only the chosen environments; every other environment's rows are kept as written
+        results = json.loads((out / f"{stem}.json").read_text())
+        results.setdefault("commands", {})
+    for name in chosen:
+        t0 = time.perf_counter()
+        if name == "grasp":
+            from grasp_structure import run_grasp  # bench/grasp_structure.py
+
+            results["envs"]["grasp"] = run_grasp(args)
+        else:
+            factory, levels, high = factories[name]
+            env = factory()
+            models, info = learn_models(env, args.l2)
+            returns, extra = evaluate(env, models, levels, args.draws, args.seed)
+            rows = summarise(returns, levels)
+            results["envs"][name] = {"models": info, "rows": rows, "extra": extra, "high": high,
+                                     "goal": goal_check(rows, high), "notes": env.notes}
+        results["envs"][name]["seconds"] = time.perf_counter() - t0
+        if args.envs:
+            results.setdefault("commands", {})[name] = command
+    if not args.envs:
+        results["seconds"] = time.perf_counter() - begin
+    elif (out / f"{stem}.json").exists():  # merge into what is on disk now (another run may have
+        merged = json.loads((out / f"{stem}.json").read_text())  # written since this one began)
+        merged["envs"].update({n: results["envs"][n] for n in chosen})
+        merged.setdefault("commands", {}).update({n: command for n in chosen})
+        results = merged
     (out / f"{stem}.json").write_text(json.dumps(results, indent=1, default=float))
     write_markdown(out / f"{stem}.md", results, args, results["command"])
     write_figure(out / f"{stem}.png", results)
-    logger.info("wrote %s.{json,md,png} in %.0f s", out / stem, results["seconds"])
+    logger.info("wrote %s.{json,md,png} in %.0f s", out / stem, time.perf_counter() - begin)
 
 
 if __name__ == "__main__":

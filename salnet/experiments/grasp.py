@@ -169,6 +169,7 @@ def train_grasp_method(
     roll_heuristic: str = "fewest_collisions",
     max_iter: int = 200,
     k_orient: int = 2,
+    policy_set: str = "one_state",
 ) -> GraspModel:
     """Trains one method on the training scene (see the module docstring).
 
@@ -182,6 +183,8 @@ def train_grasp_method(
         kernel_c: offset of the quadratic kernel.
         roll_heuristic: roll choice of the classifiers at test time.
         max_iter: L-BFGS iterations.
+        policy_set: policy set of ``sal`` / ``maxent`` (:func:`salnet.learn`; e.g.
+            ``"one_state+planned"``, the planner-in-the-loop neighbourhood of issue 9).
 
     Raises:
         ValueError: unknown method or heuristic, missing ground truth, bad grasps.
@@ -195,7 +198,7 @@ def train_grasp_method(
         demos = grasp_demonstrations(g, grasps)
         reward = stage_reward_model(g.mdp, demos, c=kernel_c)
         model = learn(g.mdp, demos, method=method, reward_model=reward, l2=l2,
-                      max_iter=max_iter, check_separable=False)
+                      max_iter=max_iter, check_separable=False, policy_set=policy_set)
     else:
         if scene.success is None:
             raise ValueError(f"{method}: the training scene needs ground truth (success table)")

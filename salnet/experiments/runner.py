@@ -192,7 +192,8 @@ def run_train(cfg: TrainConfig, output_dir: str | Path) -> dict[str, Any]:
         metrics["run_seconds"] = time.perf_counter() - t0
         env.save(out / "checkpoint.pt", model, config=config)
         if cfg.evaluate_after:
-            metrics.update(env.evaluate({cfg.method.name: model}, planner=planner, seed=cfg.seed,
+            metrics.update(env.evaluate({cfg.label or cfg.method.name: model}, planner=planner,
+                                        seed=cfg.seed,
                                         out_dir=out, writer=writer,
                                         progress=cfg.trainer.progress))
         write_json(out / "metrics.json", metrics)

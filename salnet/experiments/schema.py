@@ -161,11 +161,15 @@ class TrainConfig(RunConfig):
 
     Attributes:
         evaluate_after: run the env's evaluation in the training run directory (sweeps).
+        label: the model's name in that evaluation's records (default: ``method.name``); tells
+            runs of one method with different planners / policy sets apart in
+            ``salnet.experiments.compare`` (``experiment=fig2_structure``).
     """
 
     method: MethodConfig = field(default_factory=MethodConfig)
     trainer: TrainerConfig = field(default_factory=TrainerConfig)
     evaluate_after: bool = False
+    label: str | None = None
 
 
 @dataclass
