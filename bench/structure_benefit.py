@@ -15,8 +15,9 @@ Environments:
   features, gamma 0.95, the optimal expert demonstrated in full, the step weight pinned to 0):
   FrozenLake 4x4 and 8x8 (slippery), CliffWalking, Taxi; test-time noise: a spurious "bad"
   feature (the outcome kind with the lowest reward, terminal first on ties) of U[0, 0.2] on a
-  fraction p of the safe states (those whose actions never lead to the bad outcome), on every
-  action of the state; plans over the environment's episode length (100 steps where the
+  fraction p of the safe states (:func:`safe_states`: those whose actions never lead to the bad
+  outcome; where there are none -- Taxi, every state has an illegal pickup/dropoff -- those
+  whose expert action does not), on every action of the state; plans over the environment's episode length (100 steps where the
   environment has no limit) with the MDP's gamma = 0.95 (with gamma = 1 and the step weight
   pinned to 0, every policy that reaches the goal within the horizon ties, and the tie-breaking
   reaches it at the last step: CliffWalking -100 for every method).
@@ -27,6 +28,9 @@ neighbourhood (``sal_planned``: ``policy_set="one_state+planned"``), on noised c
 0.5, 0.75, 1.0, plus the clean MDP) and both; planned with Algorithm 2 (``a2``), Algorithm 2
 with the per-step lambda (``a2_rescaled``), the MAP planner (``map``) and lambda = 0
 (``greedy``); MaxEnt and MCE IRL planned greedily.
+
+* ``grasp`` (``--envs grasp`` only, :mod:`grasp_structure`): a reduced Fig. 4 protocol (20 of
+  the 108 test clouds by default), success rates with per-cloud paired differences.
 
 Reported per (env, p, row): mean exact return over the draws, the paired difference to MaxEnt
 and to SAL-greedy with its s.e. over the draws; per (env, model): lambda / ||theta||, training
@@ -39,6 +43,11 @@ row: mean planning seconds.
     .venv/bin/python bench/structure_benefit.py --quick    # ~0.5-1 min
     .venv/bin/python bench/structure_benefit.py --no-gym   # gridworld only
     .venv/bin/python bench/structure_benefit.py --timing-only   # 10x25 timing medians
+    .venv/bin/python bench/structure_benefit.py --envs taxi     # rerun one env (~10 min), merged
+    .venv/bin/python bench/structure_benefit.py --envs grasp    # the grasp part (~4 min), merged
+
+``--envs a,b`` reruns only those environments and replaces their entries in the existing JSON
+(re-read just before writing), then rewrites the Markdown and PNG from the merged JSON.
 
 Writes bench/results/structure_benefit{,_quick}.{json,md,png}.
 """
