@@ -4,7 +4,7 @@ A **reduced** Fig. 4 protocol (:mod:`salnet.experiments.grasp`): the default tra
 (mug, seed 0, 2000 points, 8 rolls, 6 demonstrated grasps), then test clouds drawn exactly as
 :func:`~salnet.experiments.grasp.evaluate_grasp` draws them (``SeedSequence([seed, 7919])``, one
 child per family, one per object, views from it) but only ``--grasp-objects`` objects per family
-(default 5 of the protocol's 9) and ``--grasp-views`` views (default 1 of 3): 20 of the 108
+(default all 9) and ``--grasp-views`` views (default 1 of 3): 36 of the 108
 clouds. Every row plans on the *same* clouds: paired per-cloud success differences.
 
 Rows: SAL (one-state set) and SAL + planned neighbourhood (``policy_set="one_state+planned"``),
@@ -42,7 +42,7 @@ FAMILIES = ("mug", "pitcher", "pot", "bucket")
 
 def run_grasp(args) -> dict:
     """Trains the three models, plans every row on the same test clouds, returns the JSON part."""
-    n_obj = getattr(args, "grasp_objects", 5)
+    n_obj = getattr(args, "grasp_objects", 9)
     n_view = getattr(args, "grasp_views", 1)
     seed = args.seed
     scene, grasps = training_scene(train_family="mug", train_seed=0, n_points=2000, n_orient=8,

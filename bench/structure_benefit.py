@@ -29,7 +29,7 @@ neighbourhood (``sal_planned``: ``policy_set="one_state+planned"``), on noised c
 with the per-step lambda (``a2_rescaled``), the MAP planner (``map``) and lambda = 0
 (``greedy``); MaxEnt and MCE IRL planned greedily.
 
-* ``grasp`` (``--envs grasp`` only, :mod:`grasp_structure`): a reduced Fig. 4 protocol (20 of
+* ``grasp`` (``--envs grasp`` only, :mod:`grasp_structure`): a reduced Fig. 4 protocol (36 of
   the 108 test clouds by default), success rates with per-cloud paired differences.
 
 Reported per (env, p, row): mean exact return over the draws, the paired difference to MaxEnt
@@ -465,7 +465,7 @@ def main(argv=None) -> None:
     ap.add_argument("--envs", default=None, help="comma-separated environments to (re)run, e.g. "
                     "taxi or grasp; their rows replace those in the existing JSON, every other "
                     "environment's rows are kept")
-    ap.add_argument("--grasp-objects", type=int, default=5, help="grasp: test objects per family "
+    ap.add_argument("--grasp-objects", type=int, default=9, help="grasp: test objects per family "
                     "(the Fig. 4 protocol: 9)")
     ap.add_argument("--grasp-views", type=int, default=1, help="grasp: views per test object "
                     "(the Fig. 4 protocol: 3)")
