@@ -88,7 +88,16 @@ def run_grasp(args) -> dict:
                      "no_grasp": sum(r["roll"] is None for r in records if r["method"] == label),
                      "plan_seconds": float(np.mean(plan_secs[label]))})
     mcnemar = paired_comparisons(records, [r[0] for r in GRASP_ROWS], reference="MaxEnt")
+    same_grasp = {label: float(np.mean([a["point"] == b["point"] and a["roll"] == b["roll"]
+                                        for a, b in zip(
+                                            [r for r in records if r["method"] == label],
+                                            [r for r in records if r["method"] == "SAL greedy"])]))
+                  for label, _, _ in GRASP_ROWS}
+    for row in rows:  # share of clouds where the row executes SAL greedy's (point, roll)
+        row["same_grasp_as_greedy"] = same_grasp[row["row"]]
     return {"kind": "grasp", "models": info, "grasp_rows": rows, "mcnemar_vs_maxent": mcnemar,
+            "episodes": [{k: r[k] for k in ("method", "family", "object", "view", "point", "roll",
+                                            "success")} for r in records],
             "protocol": {"reduced": True, "families": list(FAMILIES), "objects_per_family": n_obj,
                          "views_per_object": n_view, "clouds": len(by["MaxEnt"]),
                          "full_protocol_clouds": 108, "seed": seed, "train": "mug, seed 0, "
@@ -110,11 +119,11 @@ def grasp_markdown(res: dict) -> list[str]:
         L.append(f"| {m} | {inf['learn_seconds']:.2f} | {np.round(inf['lambda'], 3).tolist()} | {pls} |")
     p_of = {r["method"]: r["p_value"] for r in res["mcnemar_vs_maxent"]}
     L += ["", ("| row | success rate | vs MaxEnt | vs SAL greedy | McNemar p vs MaxEnt | no grasp "
-          "| plan s |"), "|---|---:|---:|---:|---:|---:|---:|"]
+          "| same grasp as SAL greedy | plan s |"), "|---|---:|---:|---:|---:|---:|---:|---:|"]
     for r in res["grasp_rows"]:
         L.append(f"| {r['row']} | {r['successes']}/{r['n']} = {r['rate']:.3f} | "
                  f"{r['vs_maxent']:+.3f} ± {r['vs_maxent_se']:.3f} | "
                  f"{r['vs_greedy']:+.3f} ± {r['vs_greedy_se']:.3f} | "
                  f"{p_of.get(r['row'], float('nan')):.3g} | {r['no_grasp']} | "
-                 f"{r['plan_seconds']:.2f} |")
+                 f"{r.get('same_grasp_as_greedy', float('nan')):.2f} | {r['plan_seconds']:.2f} |")
     return L
