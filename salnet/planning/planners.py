@@ -35,6 +35,7 @@ from __future__ import annotations
 
 import logging
 import math
+import os
 import time
 from abc import ABC, abstractmethod
 from dataclasses import dataclass, field
@@ -286,6 +287,15 @@ def _energy(prob: _Problem, q: np.ndarray, pi: np.ndarray) -> float:
 
 
 # --------------------------------------------------------------------------- planners
+
+def _memory_bytes() -> int:
+    """Physical memory of this machine in bytes (1 TiB where the OS does not say)."""
+    try:
+        return int(os.sysconf("SC_PHYS_PAGES")) * int(os.sysconf("SC_PAGE_SIZE"))
+    except (AttributeError, OSError, ValueError):  # pragma: no cover - non-POSIX
+        return 2**40
+
+
 class Planner(ABC):
     """Interface of every planner: Algorithm 2 with a pluggable MRF inference step.
 
@@ -372,7 +382,15 @@ class Planner(ABC):
                 "horizon: the MDP has no horizon (discounted objective); pass horizon=H or use "
                 "plan_stationary"
             )
-        return check_positive_int("horizon", horizon)
+        if isinstance(horizon, bool) or not isinstance(horizon, (int, np.integer)) or horizon < 1:
+            raise ValueError(f"horizon: expected an integer >= 1, got {horizon!r}")
+        need = (int(horizon) + 1) * mdp.num_states * 16  # float64 values + int64 policy
+        if need > _memory_bytes():
+            raise ValueError(
+                f"horizon: {horizon} steps x {mdp.num_states} states need {need / 2**30:.3g} GiB "
+                f"for the plan's value and policy arrays alone, more than this machine's memory"
+            )
+        return int(horizon)
 
     def plan(
         self,

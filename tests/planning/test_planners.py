@@ -422,3 +422,11 @@ def test_plan_stationary_returns_the_best_policy_of_a_cycle(rng):
 def test_planner_options_are_refused_at_construction(name, options, match):
     with pytest.raises(ValueError, match=match):
         make_planner(name, **options)
+
+
+@pytest.mark.parametrize("name", ["greedy", "alpha_expansion"])
+def test_a_horizon_beyond_memory_is_a_value_error(name):
+    mdp = StructuredMDP(np.full((2, 2, 2), 0.5), np.eye(2)[None].repeat(2, 0), [[0, 1]],
+                        [0.5, 0.5], 1.0, horizon=3)
+    with pytest.raises(ValueError, match="GiB"):
+        make_planner(name).plan(mdp, torch.zeros(4), torch.ones(1), 10**12)
