@@ -74,7 +74,9 @@ def write_results(name: str, data: dict[str, Any], markdown: str) -> tuple[Path,
 
 
 def machine_line(info: dict[str, Any]) -> str:
-    return (f"{info['processor']}, {info['cpu_count']} CPU(s), torch threads "
-            f"{info['torch_threads']}, BLAS {info['blas_threads']}; {info['platform']}; "
-            f"numpy {info['numpy']}, torch {info['torch']}, PyMaxflow {info['pymaxflow']}; "
-            f"{info['date']}")
+    return (
+        f"{info['processor']}, {info['cpu_count']} CPU(s), torch threads "
+        f"{info['torch_threads']}, BLAS {info['blas_threads']}; {info['platform']}; "
+        f"numpy {info['numpy']}, torch {info['torch']}, PyMaxflow {info['pymaxflow']}; "
+        f"{info['date']}"
+    )

@@ -33,8 +33,10 @@ def main() -> None:
         for m in GRASP_METHODS:
             t = time.perf_counter()
             models[m] = train_grasp_method(m, train, grasps, max_iter=args.max_iter)
-            print(f"N={n} train {m:7s} {time.perf_counter() - t:7.2f} s "
-                  f"({models[m].model.result.iterations} L-BFGS iterations)")
+            print(
+                f"N={n} train {m:7s} {time.perf_counter() - t:7.2f} s "
+                f"({models[m].model.result.iterations} L-BFGS iterations)"
+            )
         scene_t, plan_t = [], {m: [] for m in GRASP_METHODS}
         for r in range(args.repeats):
             fam = ("pitcher", "pot", "bucket", "mug")[r % 4]

@@ -60,10 +60,11 @@ def main() -> None:
             scene = make_scene(family, np.random.default_rng(seed), n_points=args.n_points)
             times.append(time.perf_counter() - t)
         stages = [_stages(family, seed, args.n_points) for seed in range(args.repeats)]
-        parts = "  ".join(f"{k} {np.median([s[k] for s in stages]) * 1e3:.0f}ms"
-                          for k in stages[0])
-        print(f"{family:8s} make_scene median {np.median(times):.3f}s min {np.min(times):.3f}s "
-              f"(cloud {len(scene.cloud)}, candidates {scene.n_points}) | {parts}")
+        parts = "  ".join(f"{k} {np.median([s[k] for s in stages]) * 1e3:.0f}ms" for k in stages[0])
+        print(
+            f"{family:8s} make_scene median {np.median(times):.3f}s min {np.min(times):.3f}s "
+            f"(cloud {len(scene.cloud)}, candidates {scene.n_points}) | {parts}"
+        )
 
 
 if __name__ == "__main__":

@@ -26,8 +26,12 @@ from salnet.model.likelihood import PolicyNeighbourhood, _batched_occupancy
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeats", type=int, default=7)
-    ap.add_argument("--threads", type=int, default=1,
-                    help="torch threads (1: small ops lose to OpenMP overhead on a busy 2-core box)")
+    ap.add_argument(
+        "--threads",
+        type=int,
+        default=1,
+        help="torch threads (1: small ops lose to OpenMP overhead on a busy 2-core box)",
+    )
     args = ap.parse_args()
     logging.disable(logging.WARNING)
     torch.set_num_threads(args.threads)
@@ -48,7 +52,9 @@ def main() -> None:
     nb = hood.nb_pair
     pairs = hood.pairs.expand(len(nb), -1).clone()
     pairs[torch.arange(len(nb)), hood.nb_state] = nb
-    agree_nb = (mdp.pair_action[pairs][:, mdp.edges[:, 0]] == mdp.pair_action[pairs][:, mdp.edges[:, 1]]).double()
+    agree_nb = (
+        mdp.pair_action[pairs][:, mdp.edges[:, 0]] == mdp.pair_action[pairs][:, mdp.edges[:, 1]]
+    ).double()
     agree_pi = (hood.actions[mdp.edges[:, 0]] == hood.actions[mdp.edges[:, 1]]).double()
 
     def naive():
@@ -65,17 +71,27 @@ def main() -> None:
     t_fast = median_time(fast, args.repeats * 10)[0]
     t_naive = median_time(naive, max(3, args.repeats // 2))[0]
     demo = Demonstration.full(mdp, expert)
-    learn_sal = median_time(lambda: learn(mdp, demo, method="sal", check_separable=False), args.repeats)[0]
-    learn_me = median_time(lambda: learn(mdp, demo, method="maxent", check_separable=False), args.repeats)[0]
+    learn_sal = median_time(
+        lambda: learn(mdp, demo, method="sal", check_separable=False), args.repeats
+    )[0]
+    learn_me = median_time(
+        lambda: learn(mdp, demo, method="maxent", check_separable=False), args.repeats
+    )[0]
     learn_sal_lp = median_time(lambda: learn(mdp, demo, method="sal"), args.repeats)[0]
-    print(f"10x25 gridworld: S={mdp.num_states}, neighbours={hood.num_deviations}, torch threads={args.threads}")
+    print(
+        f"10x25 gridworld: S={mdp.num_states}, neighbours={hood.num_deviations}, torch threads={args.threads}"
+    )
     print(f"{'what':48s} {'median s':>10s} {'ratio':>10s}")
     print(f"{'likelihood+grad, naive re-solve (baseline)':48s} {t_naive:10.5f} {1.0:10.1f}")
     print(f"{'likelihood+grad, fast path':48s} {t_fast:10.6f} {t_naive / t_fast:10.1f}x faster")
     print(f"{'neighbourhood precompute (once per expert)':48s} {build:10.5f}")
-    print(f"{'learn SAL (L-BFGS, incl. precompute)':48s} {learn_sal:10.4f} {173 / learn_sal:10.0f}x vs paper 173 s")
+    print(
+        f"{'learn SAL (L-BFGS, incl. precompute)':48s} {learn_sal:10.4f} {173 / learn_sal:10.0f}x vs paper 173 s"
+    )
     print(f"{'learn SAL + separability LP':48s} {learn_sal_lp:10.4f}")
-    print(f"{'learn MaxEnt (L-BFGS, incl. precompute)':48s} {learn_me:10.4f} {4 / learn_me:10.0f}x vs paper 4 s")
+    print(
+        f"{'learn MaxEnt (L-BFGS, incl. precompute)':48s} {learn_me:10.4f} {4 / learn_me:10.0f}x vs paper 4 s"
+    )
 
 
 if __name__ == "__main__":

@@ -52,17 +52,17 @@ def slip_gridworld(height: int, width: int, rng: np.random.Generator, slip: floa
     S = height * width
     r, c = np.divmod(np.arange(S), width)
     dest = np.stack(
-        [np.clip(r + dr, 0, height - 1) * width + np.clip(c + dc, 0, width - 1)
-         for dr, dc in MOVES],
+        [
+            np.clip(r + dr, 0, height - 1) * width + np.clip(c + dc, 0, width - 1)
+            for dr, dc in MOVES
+        ],
         axis=1,
     )  # (S, 4) cell reached by each move
     pair_state = np.repeat(np.arange(S), 4)
     pair_action = np.tile(np.arange(4), S)
     rows = np.repeat(np.arange(4 * S), 4)  # pair (s, a) -> every move b
     cols = dest[pair_state].ravel()
-    probs = np.where(
-        np.tile(np.eye(4, dtype=bool), (S, 1)).ravel(), 1 - slip + slip / 4, slip / 4
-    )
+    probs = np.where(np.tile(np.eye(4, dtype=bool), (S, 1)).ravel(), 1 - slip + slip / 4, slip / 4)
     trans = sp.csr_matrix((probs, (rows, cols)), shape=(4 * S, S))  # duplicates are summed
     goal = rng.random(S) < 0.01
     bad = np.zeros(S)
@@ -75,8 +75,15 @@ def slip_gridworld(height: int, width: int, rng: np.random.Generator, slip: floa
     feats = np.stack([goal[pair_state].astype(float), bad[pair_state]], 1)
     edges = grid_edges(height, width)
     mdp = StructuredMDP.from_pairs(
-        pair_state, pair_action, trans, feats, edges, np.full(S, 1.0 / S), 0.95,
-        num_states=S, num_actions=4,
+        pair_state,
+        pair_action,
+        trans,
+        feats,
+        edges,
+        np.full(S, 1.0 / S),
+        0.95,
+        num_states=S,
+        num_actions=4,
     )
     reward = mdp.features @ torch.tensor([1.0, -20.0], dtype=torch.float64)
     return mdp, reward, torch.full((mdp.num_edges,), EDGE_WEIGHT)
@@ -89,8 +96,9 @@ def _trans(mdp: StructuredMDP) -> sp.csr_matrix:
     )
 
 
-def fastmin_plan(trans: sp.csr_matrix, reward: np.ndarray, height: int, width: int,
-                 horizon: int) -> np.ndarray:
+def fastmin_plan(
+    trans: sp.csr_matrix, reward: np.ndarray, height: int, width: int, horizon: int
+) -> np.ndarray:
     """Baseline Algorithm 2: numpy backups + PyMaxflow aexpansion_grid per step; (H, S) policy."""
     S = height * width
     pairwise = EDGE_WEIGHT * (1.0 - np.eye(4))
@@ -108,17 +116,21 @@ def fastmin_plan(trans: sp.csr_matrix, reward: np.ndarray, height: int, width: i
 def bench_planning(height: int, width: int, horizon: int, repeats: int) -> dict[str, Any]:
     mdp, reward, w = slip_gridworld(height, width, np.random.default_rng(0))
     trans, r = _trans(mdp), reward.numpy()
-    planners = {name: make_planner(name, discount=1.0)
-                for name in ("alpha_expansion", "greedy", "icm")}
+    planners = {
+        name: make_planner(name, discount=1.0) for name in ("alpha_expansion", "greedy", "icm")
+    }
     fns = {"fastmin_loop": lambda: fastmin_plan(trans, r, height, width, horizon)}
-    fns.update({name: (lambda p=p: p.plan(mdp, reward, w, horizon))
-                for name, p in planners.items()})
+    fns.update(
+        {name: (lambda p=p: p.plan(mdp, reward, w, horizon)) for name, p in planners.items()}
+    )
     med = interleaved_medians(fns, repeats)
     # quality: exact expected return over H steps from the uniform start, for both plans
     ours = planners["alpha_expansion"].plan(mdp, reward, w, horizon).policy
     theirs = torch.as_tensor(fastmin_plan(trans, r, height, width, horizon))
     return {
-        "grid": f"{height}x{width}", "states": mdp.num_states, "horizon": horizon,
+        "grid": f"{height}x{width}",
+        "states": mdp.num_states,
+        "horizon": horizon,
         "repeats": repeats,
         "seconds": med,
         "ratio_to_fastmin_loop": {k: v / med["fastmin_loop"] for k, v in med.items()},
@@ -129,8 +141,9 @@ def bench_planning(height: int, width: int, horizon: int, repeats: int) -> dict[
     }
 
 
-def numpy_rollout(mdp: StructuredMDP, pairs: np.ndarray, reward: np.ndarray, num_trials: int,
-                  seed: int) -> float:
+def numpy_rollout(
+    mdp: StructuredMDP, pairs: np.ndarray, reward: np.ndarray, num_trials: int, seed: int
+) -> float:
     """Baseline: plain vectorised numpy inverse-CDF rollout; mean return of ``num_trials``."""
     H = pairs.shape[0]
     tp, nxt = mdp.trans_pair.numpy(), mdp.trans_next.numpy()
@@ -168,25 +181,37 @@ def bench_rollout(horizon: int, trials: int, repeats: int) -> dict[str, Any]:
     mdp, reward, w = slip_gridworld(10, 25, np.random.default_rng(0))
     policy = make_planner("alpha_expansion", discount=1.0).plan(mdp, reward, w, horizon).policy
     S = mdp.num_states
-    pairs = mdp.pair_index(torch.arange(S).repeat(horizon), policy.reshape(-1)).reshape(
-        horizon, S).numpy()
+    pairs = (
+        mdp.pair_index(torch.arange(S).repeat(horizon), policy.reshape(-1))
+        .reshape(horizon, S)
+        .numpy()
+    )
     r = reward.numpy()
 
     def ours():
-        return simulate(mdp, policy, reward, num_trials=trials,
-                        generator=torch.Generator().manual_seed(0))
+        return simulate(
+            mdp, policy, reward, num_trials=trials, generator=torch.Generator().manual_seed(0)
+        )
 
-    med = interleaved_medians({
-        "numpy_inverse_cdf": lambda: numpy_rollout(mdp, pairs, r, trials, 0),
-        "salnet_simulate": ours,
-    }, repeats)
+    med = interleaved_medians(
+        {
+            "numpy_inverse_cdf": lambda: numpy_rollout(mdp, pairs, r, trials, 0),
+            "salnet_simulate": ours,
+        },
+        repeats,
+    )
     res = ours()
     exact = exact_expected_return(mdp, policy, reward)
     return {
-        "grid": "10x25", "trials": trials, "horizon": horizon, "repeats": repeats,
+        "grid": "10x25",
+        "trials": trials,
+        "horizon": horizon,
+        "repeats": repeats,
         "seconds": med,
         "ratio_to_numpy_inverse_cdf": med["salnet_simulate"] / med["numpy_inverse_cdf"],
-        "mean": res.mean, "stderr": res.stderr, "exact": exact,
+        "mean": res.mean,
+        "stderr": res.stderr,
+        "exact": exact,
         "baseline_mean": numpy_rollout(mdp, pairs, r, trials, 0),
     }
 
@@ -202,8 +227,14 @@ def bench_stability(maps: tuple[str, ...], levels: tuple[float, ...]) -> dict[st
     from salnet.experiments.gridworld import evaluate_gridworld
 
     def exact(theta2: float, lam: float) -> list[float]:
-        ev = evaluate_gridworld(((1.0, theta2), (lam,)), maps=maps, noise_levels=levels,
-                                noise_draws=10, num_trials=10, progress=False)
+        ev = evaluate_gridworld(
+            ((1.0, theta2), (lam,)),
+            maps=maps,
+            noise_levels=levels,
+            noise_draws=10,
+            num_trials=10,
+            progress=False,
+        )
         return [rec["exact"] for rec in ev.records]
 
     ref = exact(LEARNED_THETA2, LEARNED_LAMBDA)
@@ -218,39 +249,70 @@ def bench_stability(maps: tuple[str, ...], levels: tuple[float, ...]) -> dict[st
     for name, (theta2, lam) in variants.items():
         got = exact(theta2, lam)
         moved[name] = max(abs(a - b) for a, b in zip(got, ref))
-    return {"maps": list(maps), "levels": list(levels), "draws": 10,
-            "records": len(ref), "plans_per_variant": len(ref) * 10,
-            "max_abs_change_of_exact_return": moved}
+    return {
+        "maps": list(maps),
+        "levels": list(levels),
+        "draws": 10,
+        "records": len(ref),
+        "plans_per_variant": len(ref) * 10,
+        "max_abs_change_of_exact_return": moved,
+    }
 
 
 def markdown(out: dict[str, Any]) -> str:
-    lines = ["# Algorithm 2 and Monte Carlo evaluation vs plain baselines", "",
-             f"Machine: {machine_line(out['machine'])}", "",
-             "Written by `PYTHONPATH=. OMP_NUM_THREADS=1 python bench/bench_planning.py"
-             + (" --quick" if out["quick"] else "") + "`; medians of interleaved repeats in "
-             "one process, CPU time of this process (single-threaded).", "",
-             "| grid | H | method | median ms | / fastmin loop | exact return |",
-             "|---|---|---|---|---|---|"]
+    lines = [
+        "# Algorithm 2 and Monte Carlo evaluation vs plain baselines",
+        "",
+        f"Machine: {machine_line(out['machine'])}",
+        "",
+        "Written by `PYTHONPATH=. OMP_NUM_THREADS=1 python bench/bench_planning.py"
+        + (" --quick" if out["quick"] else "")
+        + "`; medians of interleaved repeats in "
+        "one process, CPU time of this process (single-threaded).",
+        "",
+        "| grid | H | method | median ms | / fastmin loop | exact return |",
+        "|---|---|---|---|---|---|",
+    ]
     for row in out["planning"]:
         for name, sec in row["seconds"].items():
             ret = row["exact_return"].get(name)
-            lines.append(f"| {row['grid']} | {row['horizon']} | {name} | {sec * 1e3:.1f} | "
-                         f"{row['ratio_to_fastmin_loop'][name]:.2f} | "
-                         f"{'' if ret is None else f'{ret:.4f}'} |")
+            lines.append(
+                f"| {row['grid']} | {row['horizon']} | {name} | {sec * 1e3:.1f} | "
+                f"{row['ratio_to_fastmin_loop'][name]:.2f} | "
+                f"{'' if ret is None else f'{ret:.4f}'} |"
+            )
     ro = out["rollout"]
-    lines += ["", f"Monte Carlo, {ro['trials']} trials x {ro['horizon']} steps on {ro['grid']}:",
-              "", "| method | median ms | / numpy inverse-CDF |", "|---|---|---|"]
+    lines += [
+        "",
+        f"Monte Carlo, {ro['trials']} trials x {ro['horizon']} steps on {ro['grid']}:",
+        "",
+        "| method | median ms | / numpy inverse-CDF |",
+        "|---|---|---|",
+    ]
     for name, sec in ro["seconds"].items():
-        lines.append(f"| {name} | {sec * 1e3:.1f} | "
-                     f"{sec / ro['seconds']['numpy_inverse_cdf']:.2f} |")
-    lines += ["", (f"salnet mean {ro['mean']:.4f} +- {ro['stderr']:.4f}, baseline mean "
-                   f"{ro['baseline_mean']:.4f}, exact {ro['exact']:.4f}."), ""]
+        lines.append(
+            f"| {name} | {sec * 1e3:.1f} | {sec / ro['seconds']['numpy_inverse_cdf']:.2f} |"
+        )
+    lines += [
+        "",
+        (
+            f"salnet mean {ro['mean']:.4f} +- {ro['stderr']:.4f}, baseline mean "
+            f"{ro['baseline_mean']:.4f}, exact {ro['exact']:.4f}."
+        ),
+        "",
+    ]
     st = out["stability"]
-    lines += [(f"Stability of Algorithm 2 (alpha-expansion) on the Fig. 2 protocol: maps "
-               f"{', '.join(st['maps'])}, {len(st['levels'])} noise level(s) x {st['draws']} "
-               f"draws ({st['plans_per_variant']} plans per variant); largest change of a "
-               "(map, level) exact expected return:"), "",
-              "| weights perturbation | max abs change |", "|---|---|"]
+    lines += [
+        (
+            f"Stability of Algorithm 2 (alpha-expansion) on the Fig. 2 protocol: maps "
+            f"{', '.join(st['maps'])}, {len(st['levels'])} noise level(s) x {st['draws']} "
+            f"draws ({st['plans_per_variant']} plans per variant); largest change of a "
+            "(map, level) exact expected return:"
+        ),
+        "",
+        "| weights perturbation | max abs change |",
+        "|---|---|",
+    ]
     for name, val in st["max_abs_change_of_exact_return"].items():
         lines.append(f"| {name} | {val:.3g} |")
     lines.append("")

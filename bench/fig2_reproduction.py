@@ -115,8 +115,14 @@ class Spec:
 
 def _spec(variant, role, theta, lam, planner) -> Spec:
     theta, lam = tuple(float(x) for x in theta), tuple(float(x) for x in lam)
-    return Spec(variant, role, theta, lam, planner,
-                model_from_weights(theta, lam if planner != "greedy" else (), method=role))
+    return Spec(
+        variant,
+        role,
+        theta,
+        lam,
+        planner,
+        model_from_weights(theta, lam if planner != "greedy" else (), method=role),
+    )
 
 
 def variant_specs(variant: str, sal_theta, sal_lam, me_theta) -> list[Spec]:
@@ -130,7 +136,9 @@ def variant_specs(variant: str, sal_theta, sal_lam, me_theta) -> list[Spec]:
     ]
 
 
-def build_specs(l2_free: list[float], l2_fixed: float, max_iter: int) -> tuple[list[Spec], list[dict]]:
+def build_specs(
+    l2_free: list[float], l2_fixed: float, max_iter: int
+) -> tuple[list[Spec], list[dict]]:
     specs = variant_specs("paper", (1.2, -18.0), (0.28,), (1.2, -20.7))
     trained: list[dict] = []
     # (variant, l2, fixed theta1, learning objective): the default learns with the discounted
@@ -138,29 +146,81 @@ def build_specs(l2_free: list[float], l2_fixed: float, max_iter: int) -> tuple[l
     discounted = {"learning_discount": 0.95, "learning_horizon": None}
     settings = [(f"l2_free_{l2:g}", l2, None, discounted) for l2 in l2_free]
     settings.append((f"fixed_theta1_l2_{l2_fixed:g}", l2_fixed, 1.0, discounted))
-    settings.append((f"fixed_theta1_l2_{l2_fixed:g}_H50", l2_fixed, 1.0,
-                     {"learning_discount": 1.0, "learning_horizon": 50}))
+    settings.append(
+        (
+            f"fixed_theta1_l2_{l2_fixed:g}_H50",
+            l2_fixed,
+            1.0,
+            {"learning_discount": 1.0, "learning_horizon": 50},
+        )
+    )
     for variant, l2, fixed, objective in settings:
         got = {}
         for method in ("sal", "maxent"):
-            _model, met = train_gridworld(method=method, l2=l2, fixed_goal_weight=fixed,
-                                         max_iter=max_iter, progress=False, **objective)
+            _model, met = train_gridworld(
+                method=method,
+                l2=l2,
+                fixed_goal_weight=fixed,
+                max_iter=max_iter,
+                progress=False,
+                **objective,
+            )
             got[method] = (tuple(met["reward_weights"]), tuple(met["edge_weights"] or ()))
-            trained.append({"variant": variant, "method": method, "l2": l2,
-                            "fixed_goal_weight": fixed, **objective, **{k: met[k] for k in (
-                                "reward_weights", "edge_weights", "objective", "iterations",
-                                "converged", "stop_reason", "separable", "wall_seconds")}})
-            logger.info("%s %s: theta %s lambda %s (%s, separable=%s)", variant, method,
-                        met["reward_weights"], met["edge_weights"], met["stop_reason"],
-                        met["separable"])
+            trained.append(
+                {
+                    "variant": variant,
+                    "method": method,
+                    "l2": l2,
+                    "fixed_goal_weight": fixed,
+                    **objective,
+                    **{
+                        k: met[k]
+                        for k in (
+                            "reward_weights",
+                            "edge_weights",
+                            "objective",
+                            "iterations",
+                            "converged",
+                            "stop_reason",
+                            "separable",
+                            "wall_seconds",
+                        )
+                    },
+                }
+            )
+            logger.info(
+                "%s %s: theta %s lambda %s (%s, separable=%s)",
+                variant,
+                method,
+                met["reward_weights"],
+                met["edge_weights"],
+                met["stop_reason"],
+                met["separable"],
+            )
         specs += variant_specs(variant, got["sal"][0], got["sal"][1], got["maxent"][0])
     specs.append(_spec("reference", "reference", gw.TRUE_WEIGHTS, (), "greedy"))
     return specs, trained
 
 
-def run_draws(specs, *, maps, levels, draws, num_trials, seed, plan_horizon=50,
-              plan_discount=1.0, trial_length=50, amplitude=0.2, mode="uniform", pool="free",
-              start="free", slip=0.05, planner_options=None, progress=True):
+def run_draws(
+    specs,
+    *,
+    maps,
+    levels,
+    draws,
+    num_trials,
+    seed,
+    plan_horizon=50,
+    plan_discount=1.0,
+    trial_length=50,
+    amplitude=0.2,
+    mode="uniform",
+    pool="free",
+    start="free",
+    slip=0.05,
+    planner_options=None,
+    progress=True,
+):
     """Per-draw Monte Carlo means and exact expectations of every spec (common random numbers).
 
     Mirrors evaluate_gridworld's loop body for each (map, level, draw) and re-seeds the trial
@@ -168,8 +228,10 @@ def run_draws(specs, *, maps, levels, draws, num_trials, seed, plan_horizon=50,
     """
     from salnet.planning import make_planner
 
-    opts = planner_options or {"alpha_expansion": {"backend": "pymaxflow", "max_cycles": 100},
-                               "greedy": {}}
+    opts = planner_options or {
+        "alpha_expansion": {"backend": "pymaxflow", "max_cycles": 100},
+        "greedy": {},
+    }
     planners = {name: make_planner(name, discount=plan_discount, **kw) for name, kw in opts.items()}
     per_draw = num_trials // draws
     rows = []
@@ -180,43 +242,82 @@ def run_draws(specs, *, maps, levels, draws, num_trials, seed, plan_horizon=50,
         name = str(map_ref)
         for p in levels:
             for d in range(draws):
-                nd = noise_draw(layout, map_label=name, noise=p, draw=d, seed=seed,
-                                noise_amplitude=amplitude, noise_mode=mode, noise_pool=pool,
-                                start=start, slip=slip, true_weights=gw.TRUE_WEIGHTS)
+                nd = noise_draw(
+                    layout,
+                    map_label=name,
+                    noise=p,
+                    draw=d,
+                    seed=seed,
+                    noise_amplitude=amplitude,
+                    noise_mode=mode,
+                    noise_pool=pool,
+                    start=start,
+                    slip=slip,
+                    true_weights=gw.TRUE_WEIGHTS,
+                )
                 for s in specs:
-                    sc = score_on_draw(s.model, nd, planner=planners[s.planner],
-                                       plan_horizon=plan_horizon, trial_length=trial_length,
-                                       num_trials=per_draw)
-                    rows.append({
-                        "key": s.key, "map": name, "noise": p, "draw": d, "mean": sc.mean,
-                        "sumsq": float(np.sum((sc.returns - sc.returns.mean()) ** 2)),
-                        "n": len(sc.returns), "exact": sc.exact, "plan_seconds": sc.plan_seconds,
-                    })
+                    sc = score_on_draw(
+                        s.model,
+                        nd,
+                        planner=planners[s.planner],
+                        plan_horizon=plan_horizon,
+                        trial_length=trial_length,
+                        num_trials=per_draw,
+                    )
+                    rows.append(
+                        {
+                            "key": s.key,
+                            "map": name,
+                            "noise": p,
+                            "draw": d,
+                            "mean": sc.mean,
+                            "sumsq": float(np.sum((sc.returns - sc.returns.mean()) ** 2)),
+                            "n": len(sc.returns),
+                            "exact": sc.exact,
+                            "plan_seconds": sc.plan_seconds,
+                        }
+                    )
                 done += 1
                 if progress and (done % 10 == 0 or done == total):
                     el = time.perf_counter() - t0
-                    print(f"  {done}/{total} draws, {el:.0f}s elapsed, ~{el / done * (total - done):.0f}s left",
-                          file=sys.stderr, flush=True)
+                    print(
+                        f"  {done}/{total} draws, {el:.0f}s elapsed, ~{el / done * (total - done):.0f}s left",
+                        file=sys.stderr,
+                        flush=True,
+                    )
     return rows
 
 
 def self_check(seed: int) -> None:
     """The loop above reproduces evaluate_gridworld exactly (means, exact values)."""
     specs = variant_specs("check", (1.2, -18.0), (0.28,), (1.2, -20.7))[:2]
-    rows = run_draws(specs, maps=["test1"], levels=[0.6], draws=2, num_trials=2000, seed=seed,
-                     progress=False)
+    rows = run_draws(
+        specs, maps=["test1"], levels=[0.6], draws=2, num_trials=2000, seed=seed, progress=False
+    )
     for s in specs:
         lib = evaluate_gridworld(
-            (s.theta, s.lam if s.planner != "greedy" else ()), maps=["test1"],
-            noise_levels=[0.6], noise_draws=2, num_trials=2000, planner=s.planner,
+            (s.theta, s.lam if s.planner != "greedy" else ()),
+            maps=["test1"],
+            noise_levels=[0.6],
+            noise_draws=2,
+            num_trials=2000,
+            planner=s.planner,
             planner_options={"backend": "pymaxflow", "max_cycles": 100}
-            if s.planner == "alpha_expansion" else {}, seed=seed, progress=False,
+            if s.planner == "alpha_expansion"
+            else {},
+            seed=seed,
+            progress=False,
         ).records[0]
         mine = [r for r in rows if r["key"] == s.key]
         mean = float(np.mean([r["mean"] for r in mine]))
         exact = float(np.mean([r["exact"] for r in mine]))
         assert abs(mean - lib["mean"]) < 1e-9 and abs(exact - lib["exact"]) < 1e-9, (
-            s.key, mean, lib["mean"], exact, lib["exact"])
+            s.key,
+            mean,
+            lib["mean"],
+            exact,
+            lib["exact"],
+        )
     logger.info("self-check: per-draw loop reproduces evaluate_gridworld")
 
 
@@ -238,18 +339,29 @@ def aggregate(rows, specs, maps, levels):
                 n = sum(r["n"] for r in rs)
                 mean = sum(r["mean"] * r["n"] for r in rs) / n
                 ss = sum(r["sumsq"] + r["n"] * (r["mean"] - mean) ** 2 for r in rs)
-                recs.append({
-                    "kind": "method", "variant": s.variant, "role": s.role, "map": m,
-                    "noise": p, "mean": mean, "se": _se([r["mean"] for r in rs]),
-                    "se_pooled": math.sqrt(ss / (n - 1)) / math.sqrt(n),
-                    "exact": float(np.mean([r["exact"] for r in rs])),
-                    "exact_se": _se([r["exact"] for r in rs]),
-                    "theta1": s.theta[0], "theta2": s.theta[1],
-                    "lambda": s.lam[0] if s.lam else 0.0, "theta2_over_theta1": s.ratio,
-                    "lambda_over_theta1": s.lam_ratio, "planner": s.planner,
-                    "plan_seconds": float(np.mean([r["plan_seconds"] for r in rs])),
-                    "num_trials": n, "noise_draws": len(rs),
-                })
+                recs.append(
+                    {
+                        "kind": "method",
+                        "variant": s.variant,
+                        "role": s.role,
+                        "map": m,
+                        "noise": p,
+                        "mean": mean,
+                        "se": _se([r["mean"] for r in rs]),
+                        "se_pooled": math.sqrt(ss / (n - 1)) / math.sqrt(n),
+                        "exact": float(np.mean([r["exact"] for r in rs])),
+                        "exact_se": _se([r["exact"] for r in rs]),
+                        "theta1": s.theta[0],
+                        "theta2": s.theta[1],
+                        "lambda": s.lam[0] if s.lam else 0.0,
+                        "theta2_over_theta1": s.ratio,
+                        "lambda_over_theta1": s.lam_ratio,
+                        "planner": s.planner,
+                        "plan_seconds": float(np.mean([r["plan_seconds"] for r in rs])),
+                        "num_trials": n,
+                        "noise_draws": len(rs),
+                    }
+                )
     variants = list(dict.fromkeys(s.variant for s in specs if s.role != "reference"))
     for v in variants:
         for pname, a, b in PAIRS:
@@ -259,16 +371,32 @@ def aggregate(rows, specs, maps, levels):
                     rb = sorted(by[(f"{v}/{b}", m, p)], key=lambda r: r["draw"])
                     dm = [x["mean"] - y["mean"] for x, y in zip(ra, rb)]
                     de = [x["exact"] - y["exact"] for x, y in zip(ra, rb)]
-                    diffs.append({"kind": "paired_diff", "variant": v, "role": pname, "map": m,
-                                  "noise": p, "mean": float(np.mean(dm)), "se": _se(dm),
-                                  "exact": float(np.mean(de)), "exact_se": _se(de),
-                                  "noise_draws": len(dm)})
+                    diffs.append(
+                        {
+                            "kind": "paired_diff",
+                            "variant": v,
+                            "role": pname,
+                            "map": m,
+                            "noise": p,
+                            "mean": float(np.mean(dm)),
+                            "se": _se(dm),
+                            "exact": float(np.mean(de)),
+                            "exact_se": _se(de),
+                            "noise_draws": len(dm),
+                        }
+                    )
     return recs, diffs
 
 
 def high_noise(diffs, variant, pair, m, threshold=0.6):
-    ds = [d for d in diffs if d["variant"] == variant and d["role"] == pair and d["map"] == m
-          and d["noise"] >= threshold - 1e-9]
+    ds = [
+        d
+        for d in diffs
+        if d["variant"] == variant
+        and d["role"] == pair
+        and d["map"] == m
+        and d["noise"] >= threshold - 1e-9
+    ]
     if not ds:
         return float("nan"), float("nan"), 0, 0, 0
     mean = float(np.mean([d["mean"] for d in ds]))
@@ -286,9 +414,27 @@ def verdict(mean, se) -> str:
     return "no sig. difference"
 
 
-CSV_FIELDS = ("kind", "variant", "role", "map", "noise", "mean", "se", "se_pooled", "exact",
-              "exact_se", "theta1", "theta2", "lambda", "theta2_over_theta1",
-              "lambda_over_theta1", "planner", "plan_seconds", "num_trials", "noise_draws")
+CSV_FIELDS = (
+    "kind",
+    "variant",
+    "role",
+    "map",
+    "noise",
+    "mean",
+    "se",
+    "se_pooled",
+    "exact",
+    "exact_se",
+    "theta1",
+    "theta2",
+    "lambda",
+    "theta2_over_theta1",
+    "lambda_over_theta1",
+    "planner",
+    "plan_seconds",
+    "num_trials",
+    "noise_draws",
+)
 
 
 def write_markdown(path, recs, diffs, specs, trained, maps, levels, args, runtime, command):
@@ -296,10 +442,14 @@ def write_markdown(path, recs, diffs, specs, trained, maps, levels, args, runtim
     cell = {(r["variant"], r["role"], r["map"], r["noise"]): r for r in recs + diffs}
     L = []
     L.append("# Honest reproduction of Fig. 2(e, f): SAL vs MaxEnt IRL\n")
-    L.append(f"Command: `{command}`  \nRuntime: {runtime:.0f} s wall clock "
-             f"(1 thread, {platform.processor() or platform.machine()}, shared machine).\n")
     L.append(
-        "Protocol: test maps " + ", ".join(maps) + "; noise levels "
+        f"Command: `{command}`  \nRuntime: {runtime:.0f} s wall clock "
+        f"(1 thread, {platform.processor() or platform.machine()}, shared machine).\n"
+    )
+    L.append(
+        "Protocol: test maps "
+        + ", ".join(maps)
+        + "; noise levels "
         + ", ".join(f"{p:g}" for p in levels)
         + f"; {args.noise_draws} noise draws per (map, level), {args.num_trials} trials per "
         "(map, level) split evenly over the draws; noise: free (non-bad) cells replaced by "
@@ -307,35 +457,49 @@ def write_markdown(path, recs, diffs, specs, trained, maps, levels, args, runtim
         "100 cycles, for models with lambda > 0, per-state argmax otherwise); trials of length 50 "
         "from uniformly drawn free cells, scored with the noise-free true reward "
         f"phi1 - 20 phi2; seed {args.seed}, common random numbers: every model sees the same "
-        "noise maps, start states and transition uniforms at a given (map, level, draw).\n")
+        "noise maps, start states and transition uniforms at a given (map, level, draw).\n"
+    )
     L.append(
         "Cells: mean ± SE over the noise draws (`std(per-draw means)/sqrt(D)`). Paired "
         "differences: per-draw differences of the Monte Carlo means over the same draws, "
         "± their SE. High-noise summary: the paired differences averaged over the levels >= 0.6 "
         "(SE in quadrature over levels); 'SAL better' / 'MaxEnt better' when |diff| > 2 SE. "
-        "Scale invariance: Algorithm 2 depends only on theta2/theta1 and lambda/theta1.\n")
+        "Scale invariance: Algorithm 2 depends only on theta2/theta1 and lambda/theta1.\n"
+    )
     # weights
     L.append("## Weights\n")
-    L.append("| variant | method | theta1 | theta2 | lambda | theta2/theta1 | lambda/theta1 | planner |")
+    L.append(
+        "| variant | method | theta1 | theta2 | lambda | theta2/theta1 | lambda/theta1 | planner |"
+    )
     L.append("|---|---|---:|---:|---:|---:|---:|---|")
     for s in specs:
-        L.append(f"| {s.variant} | {ROLE_LABEL[s.role]} | {s.theta[0]:.4g} | {s.theta[1]:.4g} | "
-                 f"{(s.lam[0] if s.lam else 0):.4g} | {s.ratio:.3f} | {s.lam_ratio:.3f} | {s.planner} |")
+        L.append(
+            f"| {s.variant} | {ROLE_LABEL[s.role]} | {s.theta[0]:.4g} | {s.theta[1]:.4g} | "
+            f"{(s.lam[0] if s.lam else 0):.4g} | {s.ratio:.3f} | {s.lam_ratio:.3f} | {s.planner} |"
+        )
     L.append("")
     L.append("Training (train_gridworld, one-state neighbourhood, L-BFGS, learning gamma 0.95):\n")
     L.append("| variant | method | l2 | theta1 fixed | objective | iters | stop | separable |")
     L.append("|---|---|---:|---|---:|---:|---|---|")
     for t in trained:
-        L.append(f"| {t['variant']} | {t['method']} | {t['l2']:g} | {t['fixed_goal_weight']} | "
-                 f"{t['objective']:.4f} | {t['iterations']} | {t['stop_reason']} | {t['separable']} |")
+        L.append(
+            f"| {t['variant']} | {t['method']} | {t['l2']:g} | {t['fixed_goal_weight']} | "
+            f"{t['objective']:.4f} | {t['iterations']} | {t['stop_reason']} | {t['separable']} |"
+        )
     L.append("")
     # summary
     L.append("## Summary: paired SAL - MaxEnt at high noise (levels >= 0.6)\n")
-    hdr = "| variant | SAL th2/th1 | SAL lam/th1 | MaxEnt th2/th1 | " + " | ".join(
-        f"{m}: SAL-MaxEnt (wins/losses of levels)" for m in maps) + " | " + " | ".join(
-        f"{m}: MRF effect / ratio effect" for m in maps) + " | " + " | ".join(
-        f"{m}: MRF on MaxEnt weights" for m in maps) + " | " + " | ".join(
-        f"{m}: SAL-MaxEnt at 0 noise" for m in maps) + " |"
+    hdr = (
+        "| variant | SAL th2/th1 | SAL lam/th1 | MaxEnt th2/th1 | "
+        + " | ".join(f"{m}: SAL-MaxEnt (wins/losses of levels)" for m in maps)
+        + " | "
+        + " | ".join(f"{m}: MRF effect / ratio effect" for m in maps)
+        + " | "
+        + " | ".join(f"{m}: MRF on MaxEnt weights" for m in maps)
+        + " | "
+        + " | ".join(f"{m}: SAL-MaxEnt at 0 noise" for m in maps)
+        + " |"
+    )
     L.append(hdr)
     L.append("|---|---:|---:|---:|" + "---:|" * (4 * len(maps)))
     for v in variants:
@@ -357,26 +521,33 @@ def write_markdown(path, recs, diffs, specs, trained, maps, levels, args, runtim
             row.append(f"{d['mean']:+.3f} ± {d['se']:.3f}")
         L.append("| " + " | ".join(row) + " |")
     L.append("")
-    L.append("Wins/losses: the number of high-noise levels where the paired SAL - MaxEnt "
-             "difference exceeds +2 SE / falls below -2 SE. MRF effect = SAL - (SAL weights "
-             "planned greedily); ratio effect = (SAL weights greedy) - MaxEnt; they add up to "
-             "SAL - MaxEnt. MRF on MaxEnt weights = (MaxEnt weights + SAL's lambda/theta1, "
-             "alpha-expansion) - MaxEnt.\n")
+    L.append(
+        "Wins/losses: the number of high-noise levels where the paired SAL - MaxEnt "
+        "difference exceeds +2 SE / falls below -2 SE. MRF effect = SAL - (SAL weights "
+        "planned greedily); ratio effect = (SAL weights greedy) - MaxEnt; they add up to "
+        "SAL - MaxEnt. MRF on MaxEnt weights = (MaxEnt weights + SAL's lambda/theta1, "
+        "alpha-expansion) - MaxEnt.\n"
+    )
     # per variant tables
     for v in variants:
         sal = next(s for s in specs if s.variant == v and s.role == "sal")
         me = next(s for s in specs if s.variant == v and s.role == "maxent")
         L.append(f"## Variant `{v}`\n")
-        L.append(f"SAL theta = ({sal.theta[0]:.4g}, {sal.theta[1]:.4g}), lambda = "
-                 f"{sal.lam[0]:.4g} (theta2/theta1 = {sal.ratio:.3f}, lambda/theta1 = "
-                 f"{sal.lam_ratio:.3f}); MaxEnt theta = ({me.theta[0]:.4g}, {me.theta[1]:.4g}) "
-                 f"(theta2/theta1 = {me.ratio:.3f}).\n")
+        L.append(
+            f"SAL theta = ({sal.theta[0]:.4g}, {sal.theta[1]:.4g}), lambda = "
+            f"{sal.lam[0]:.4g} (theta2/theta1 = {sal.ratio:.3f}, lambda/theta1 = "
+            f"{sal.lam_ratio:.3f}); MaxEnt theta = ({me.theta[0]:.4g}, {me.theta[1]:.4g}) "
+            f"(theta2/theta1 = {me.ratio:.3f}).\n"
+        )
         for m in maps:
             L.append(f"**{m}**\n")
-            L.append("| noise | SAL | MaxEnt | SAL - MaxEnt (paired) | SAL greedy | "
-                     "MaxEnt + lambda | MRF effect | ratio effect | true w., greedy |")
+            L.append(
+                "| noise | SAL | MaxEnt | SAL - MaxEnt (paired) | SAL greedy | "
+                "MaxEnt + lambda | MRF effect | ratio effect | true w., greedy |"
+            )
             L.append("|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
             for p in levels:
+
                 def f(role, vv=v, m=m, p=p):
                     r = cell[(vv, role, m, p)]
                     return f"{r['mean']:.3f} ± {r['se']:.3f}"
@@ -384,37 +555,70 @@ def write_markdown(path, recs, diffs, specs, trained, maps, levels, args, runtim
                 def g(pair, v=v, m=m, p=p):
                     r = cell[(v, pair, m, p)]
                     return f"{r['mean']:+.3f} ± {r['se']:.3f}"
-                L.append(f"| {p:g} | {f('sal')} | {f('maxent')} | **{g('SAL - MaxEnt')}** | "
-                         f"{f('sal_greedy')} | {f('maxent_mrf')} | "
-                         f"{g('MRF effect: SAL - SAL_greedy')} | "
-                         f"{g('ratio effect: SAL_greedy - MaxEnt')} | "
-                         f"{f('reference', 'reference')} |")
+
+                L.append(
+                    f"| {p:g} | {f('sal')} | {f('maxent')} | **{g('SAL - MaxEnt')}** | "
+                    f"{f('sal_greedy')} | {f('maxent_mrf')} | "
+                    f"{g('MRF effect: SAL - SAL_greedy')} | "
+                    f"{g('ratio effect: SAL_greedy - MaxEnt')} | "
+                    f"{f('reference', 'reference')} |"
+                )
             L.append("")
     Path(path).write_text("\n".join(L) + "\n")
 
 
 def write_figure(path, recs, variants, maps):
     import matplotlib
+
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    styles = {"sal": ("C0", "-", "o"), "maxent": ("C3", "-", "s"),
-              "sal_greedy": ("C0", "--", "^"), "maxent_mrf": ("C3", "--", "v")}
-    fig, axes = plt.subplots(len(variants), len(maps), figsize=(5.2 * len(maps), 3.3 * len(variants)),
-                             squeeze=False, sharex=True, constrained_layout=True)
+    styles = {
+        "sal": ("C0", "-", "o"),
+        "maxent": ("C3", "-", "s"),
+        "sal_greedy": ("C0", "--", "^"),
+        "maxent_mrf": ("C3", "--", "v"),
+    }
+    fig, axes = plt.subplots(
+        len(variants),
+        len(maps),
+        figsize=(5.2 * len(maps), 3.3 * len(variants)),
+        squeeze=False,
+        sharex=True,
+        constrained_layout=True,
+    )
     for i, v in enumerate(variants):
         for j, m in enumerate(maps):
             ax = axes[i][j]
             for role, (c, ls, mk) in styles.items():
-                rs = sorted((r for r in recs if r["variant"] == v and r["role"] == role
-                             and r["map"] == m), key=lambda r: r["noise"])
-                ax.errorbar([100 * r["noise"] for r in rs], [r["mean"] for r in rs],
-                            yerr=[r["se"] for r in rs], color=c, ls=ls, marker=mk, ms=4,
-                            capsize=2, lw=1.2, label=ROLE_LABEL[role])
-            rs = sorted((r for r in recs if r["role"] == "reference" and r["map"] == m),
-                        key=lambda r: r["noise"])
-            ax.plot([100 * r["noise"] for r in rs], [r["mean"] for r in rs], color="0.6",
-                    ls=":", lw=1, label=ROLE_LABEL["reference"])
+                rs = sorted(
+                    (r for r in recs if r["variant"] == v and r["role"] == role and r["map"] == m),
+                    key=lambda r: r["noise"],
+                )
+                ax.errorbar(
+                    [100 * r["noise"] for r in rs],
+                    [r["mean"] for r in rs],
+                    yerr=[r["se"] for r in rs],
+                    color=c,
+                    ls=ls,
+                    marker=mk,
+                    ms=4,
+                    capsize=2,
+                    lw=1.2,
+                    label=ROLE_LABEL[role],
+                )
+            rs = sorted(
+                (r for r in recs if r["role"] == "reference" and r["map"] == m),
+                key=lambda r: r["noise"],
+            )
+            ax.plot(
+                [100 * r["noise"] for r in rs],
+                [r["mean"] for r in rs],
+                color="0.6",
+                ls=":",
+                lw=1,
+                label=ROLE_LABEL["reference"],
+            )
             ax.set_title(f"{v}: {m}", fontsize=9)
             ax.grid(alpha=0.3)
             if j == 0:
@@ -428,8 +632,9 @@ def write_figure(path, recs, variants, maps):
 def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--maps", nargs="+", default=["test1", "test2"])
-    ap.add_argument("--noise-levels", nargs="+", type=float,
-                    default=[round(0.1 * k, 1) for k in range(11)])
+    ap.add_argument(
+        "--noise-levels", nargs="+", type=float, default=[round(0.1 * k, 1) for k in range(11)]
+    )
     ap.add_argument("--noise-draws", type=int, default=10)
     ap.add_argument("--num-trials", type=int, default=100_000)
     ap.add_argument("--seed", type=int, default=0)
@@ -453,19 +658,35 @@ def run(args) -> None:
         self_check(args.seed)
     specs, trained = build_specs(args.l2_free, args.l2_fixed, args.max_iter)
     levels = [float(p) for p in args.noise_levels]
-    rows = run_draws(specs, maps=args.maps, levels=levels, draws=args.noise_draws,
-                     num_trials=args.num_trials, seed=args.seed)
+    rows = run_draws(
+        specs,
+        maps=args.maps,
+        levels=levels,
+        draws=args.noise_draws,
+        num_trials=args.num_trials,
+        seed=args.seed,
+    )
     recs, diffs = aggregate(rows, specs, args.maps, levels)
     runtime = time.perf_counter() - t0
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     write_csv(out.with_suffix(".csv"), recs + diffs, CSV_FIELDS)
-    write_markdown(out.with_suffix(".md"), recs, diffs, specs, trained, args.maps, levels, args,
-                   runtime, command)
+    write_markdown(
+        out.with_suffix(".md"),
+        recs,
+        diffs,
+        specs,
+        trained,
+        args.maps,
+        levels,
+        args,
+        runtime,
+        command,
+    )
     variants = list(dict.fromkeys(s.variant for s in specs if s.role != "reference"))
     write_figure(out.with_suffix(".png"), recs, variants, args.maps)
     text = out.with_suffix(".md").read_text()
-    print(text[text.index("## Summary"):text.index("## Variant")])
+    print(text[text.index("## Summary") : text.index("## Variant")])
     logger.info("wrote %s.{md,csv,png} in %.0f s", out, runtime)
 
 

@@ -45,20 +45,27 @@ def run_grasp(args) -> dict:
     n_obj = getattr(args, "grasp_objects", 9)
     n_view = getattr(args, "grasp_views", 1)
     seed = args.seed
-    scene, grasps = training_scene(train_family="mug", train_seed=0, n_points=2000, n_orient=8,
-                                   n_demos=6)
+    scene, grasps = training_scene(
+        train_family="mug", train_seed=0, n_points=2000, n_orient=8, n_demos=6
+    )
     models, info = {}, {}
-    for name, method, policy_set in (("sal", "sal", "one_state"),
-                                     ("sal_planned", "sal", "one_state+planned"),
-                                     ("maxent", "maxent", "one_state")):
+    for name, method, policy_set in (
+        ("sal", "sal", "one_state"),
+        ("sal_planned", "sal", "one_state+planned"),
+        ("maxent", "maxent", "one_state"),
+    ):
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             gm, metrics = train_grasp(method, scene, grasps, l2=args.l2, policy_set=policy_set)
         lam = gm.model.lam.cpu().numpy() if gm.model.edge is not None else np.zeros(0)
         planned = {k: v for k, v in getattr(gm.model, "planned", {}).items() if k != "policies"}
         # the kernel reward (R1, R2) has no primal theta: lambda itself is reported
-        info[name] = {"learn_seconds": metrics["train_seconds"], "lambda": lam.tolist(),
-                      "planned": planned, "converged": metrics["converged"]}
+        info[name] = {
+            "learn_seconds": metrics["train_seconds"],
+            "lambda": lam.tolist(),
+            "planned": planned,
+            "converged": metrics["converged"],
+        }
         models[name] = gm
     planners = {p: make_planner(p) for p in {r[2] for r in GRASP_ROWS}}
     records, plan_secs = [], {r[0]: [] for r in GRASP_ROWS}
@@ -74,56 +81,114 @@ def run_grasp(args) -> dict:
                     with torch.no_grad():
                         ev = evaluate_scene(models[mname], test, planners[pname])
                     plan_secs[label].append(time.perf_counter() - t)
-                    records.append({"method": label, "family": fam, "object": o, "view": v,
-                                    "success": ev["success"], "point": ev["point"],
-                                    "roll": ev["roll"], "on_handle": ev["on_handle"]})
-    by = {label: [float(bool(r["success"])) for r in records if r["method"] == label]
-          for label, _, _ in GRASP_ROWS}
+                    records.append(
+                        {
+                            "method": label,
+                            "family": fam,
+                            "object": o,
+                            "view": v,
+                            "success": ev["success"],
+                            "point": ev["point"],
+                            "roll": ev["roll"],
+                            "on_handle": ev["on_handle"],
+                        }
+                    )
+    by = {
+        label: [float(bool(r["success"])) for r in records if r["method"] == label]
+        for label, _, _ in GRASP_ROWS
+    }
     rows = []
     for label, _, _ in GRASP_ROWS:
         me, gr = _paired(by[label], by["MaxEnt"]), _paired(by[label], by["SAL greedy"])
-        rows.append({"row": label, "n": len(by[label]), "successes": int(sum(by[label])),
-                     "rate": float(np.mean(by[label])), "vs_maxent": me[0], "vs_maxent_se": me[1],
-                     "vs_greedy": gr[0], "vs_greedy_se": gr[1],
-                     "no_grasp": sum(r["roll"] is None for r in records if r["method"] == label),
-                     "plan_seconds": float(np.mean(plan_secs[label]))})
+        rows.append(
+            {
+                "row": label,
+                "n": len(by[label]),
+                "successes": int(sum(by[label])),
+                "rate": float(np.mean(by[label])),
+                "vs_maxent": me[0],
+                "vs_maxent_se": me[1],
+                "vs_greedy": gr[0],
+                "vs_greedy_se": gr[1],
+                "no_grasp": sum(r["roll"] is None for r in records if r["method"] == label),
+                "plan_seconds": float(np.mean(plan_secs[label])),
+            }
+        )
     mcnemar = paired_comparisons(records, [r[0] for r in GRASP_ROWS], reference="MaxEnt")
-    same_grasp = {label: float(np.mean([a["point"] == b["point"] and a["roll"] == b["roll"]
-                                        for a, b in zip(
-                                            [r for r in records if r["method"] == label],
-                                            [r for r in records if r["method"] == "SAL greedy"])]))
-                  for label, _, _ in GRASP_ROWS}
+    same_grasp = {
+        label: float(
+            np.mean(
+                [
+                    a["point"] == b["point"] and a["roll"] == b["roll"]
+                    for a, b in zip(
+                        [r for r in records if r["method"] == label],
+                        [r for r in records if r["method"] == "SAL greedy"],
+                    )
+                ]
+            )
+        )
+        for label, _, _ in GRASP_ROWS
+    }
     for row in rows:  # share of clouds where the row executes SAL greedy's (point, roll)
         row["same_grasp_as_greedy"] = same_grasp[row["row"]]
-    return {"kind": "grasp", "models": info, "grasp_rows": rows, "mcnemar_vs_maxent": mcnemar,
-            "episodes": [{k: r[k] for k in ("method", "family", "object", "view", "point", "roll",
-                                            "success")} for r in records],
-            "protocol": {"reduced": True, "families": list(FAMILIES), "objects_per_family": n_obj,
-                         "views_per_object": n_view, "clouds": len(by["MaxEnt"]),
-                         "full_protocol_clouds": 108, "seed": seed, "train": "mug, seed 0, "
-                         "2000 points, 8 rolls, 6 demonstrated grasps"}}
+    return {
+        "kind": "grasp",
+        "models": info,
+        "grasp_rows": rows,
+        "mcnemar_vs_maxent": mcnemar,
+        "episodes": [
+            {k: r[k] for k in ("method", "family", "object", "view", "point", "roll", "success")}
+            for r in records
+        ],
+        "protocol": {
+            "reduced": True,
+            "families": list(FAMILIES),
+            "objects_per_family": n_obj,
+            "views_per_object": n_view,
+            "clouds": len(by["MaxEnt"]),
+            "full_protocol_clouds": 108,
+            "seed": seed,
+            "train": "mug, seed 0, 2000 points, 8 rolls, 6 demonstrated grasps",
+        },
+    }
 
 
 def grasp_markdown(res: dict) -> list[str]:
     """Markdown lines of the grasp part."""
     pr = res["protocol"]
-    L = [(f"**Reduced protocol** ({pr['clouds']} of the Fig. 4 protocol's "
-         f"{pr['full_protocol_clouds']} test clouds: {pr['objects_per_family']} objects x "
-         f"{pr['views_per_object']} views per family, seed {pr['seed']}; training: "
-         f"{pr['train']}). Paired per-cloud success differences (± s.e. over the clouds); "
-         f"McNemar exact p vs MaxEnt."), "",
-         "| model | learn s | lambda | planned rounds/added/stop |", "|---|---:|---:|---|"]
+    L = [
+        (
+            f"**Reduced protocol** ({pr['clouds']} of the Fig. 4 protocol's "
+            f"{pr['full_protocol_clouds']} test clouds: {pr['objects_per_family']} objects x "
+            f"{pr['views_per_object']} views per family, seed {pr['seed']}; training: "
+            f"{pr['train']}). Paired per-cloud success differences (± s.e. over the clouds); "
+            f"McNemar exact p vs MaxEnt."
+        ),
+        "",
+        "| model | learn s | lambda | planned rounds/added/stop |",
+        "|---|---:|---:|---|",
+    ]
     for m, inf in res["models"].items():
         pl = inf["planned"]
         pls = f"{pl['rounds']}/{pl['added']}/{pl['stop_reason']}" if pl else ""
-        L.append(f"| {m} | {inf['learn_seconds']:.2f} | {np.round(inf['lambda'], 3).tolist()} | {pls} |")
+        L.append(
+            f"| {m} | {inf['learn_seconds']:.2f} | {np.round(inf['lambda'], 3).tolist()} | {pls} |"
+        )
     p_of = {r["method"]: r["p_value"] for r in res["mcnemar_vs_maxent"]}
-    L += ["", ("| row | success rate | vs MaxEnt | vs SAL greedy | McNemar p vs MaxEnt | no grasp "
-          "| same grasp as SAL greedy | plan s |"), "|---|---:|---:|---:|---:|---:|---:|---:|"]
+    L += [
+        "",
+        (
+            "| row | success rate | vs MaxEnt | vs SAL greedy | McNemar p vs MaxEnt | no grasp "
+            "| same grasp as SAL greedy | plan s |"
+        ),
+        "|---|---:|---:|---:|---:|---:|---:|---:|",
+    ]
     for r in res["grasp_rows"]:
-        L.append(f"| {r['row']} | {r['successes']}/{r['n']} = {r['rate']:.3f} | "
-                 f"{r['vs_maxent']:+.3f} ± {r['vs_maxent_se']:.3f} | "
-                 f"{r['vs_greedy']:+.3f} ± {r['vs_greedy_se']:.3f} | "
-                 f"{p_of.get(r['row'], float('nan')):.3g} | {r['no_grasp']} | "
-                 f"{r.get('same_grasp_as_greedy', float('nan')):.2f} | {r['plan_seconds']:.2f} |")
+        L.append(
+            f"| {r['row']} | {r['successes']}/{r['n']} = {r['rate']:.3f} | "
+            f"{r['vs_maxent']:+.3f} ± {r['vs_maxent_se']:.3f} | "
+            f"{r['vs_greedy']:+.3f} ± {r['vs_greedy_se']:.3f} | "
+            f"{p_of.get(r['row'], float('nan')):.3g} | {r['no_grasp']} | "
+            f"{r.get('same_grasp_as_greedy', float('nan')):.2f} | {r['plan_seconds']:.2f} |"
+        )
     return L

@@ -44,29 +44,48 @@ def main() -> None:
                 model = salnet.learn(task.mdp, demo, method=method, fixed_reward=pin)
             r = model.reward_of(task.mdp).detach()
             plan = salnet.make_planner("alpha_expansion").plan(
-                task.mdp, r, model.edge_weights_of(task.mdp).detach(), horizon=H)
+                task.mdp, r, model.edge_weights_of(task.mdp).detach(), horizon=H
+            )
             label = method if pin else f"{method} (no pin)"
             policies[(label, "alpha_expansion")] = plan.policy
             if method == "sal":  # the same reward planned without the structure term
-                policies[(label, "greedy")] = salnet.make_planner("greedy").plan(
-                    task.mdp, r, model.edge_weights_of(task.mdp).detach(), horizon=H).policy
+                policies[(label, "greedy")] = (
+                    salnet.make_planner("greedy")
+                    .plan(task.mdp, r, model.edge_weights_of(task.mdp).detach(), horizon=H)
+                    .policy
+                )
             policies[(label, "solve")] = salnet.solve(task.mdp, r).policy
         for (method, how), pol in policies.items():
             stats = rollout(env, task.policy(pol), episodes=EPISODES, seed=0, max_steps=H)
             exact = task.expected_return(pol, horizon=H)
-            rows.append({"env": env_id, "method": method, "policy": how, "exact": exact,
-                         "rollout_mean": stats.mean, "rollout_stderr": stats.stderr,
-                         "z": (stats.mean - exact) / stats.stderr if stats.stderr else 0.0})
-            print(f"{env_id:16s} {method:15s} {how:16s} exact {exact:9.4f}  env.step "
-                  f"{stats.mean:9.4f} +- {stats.stderr:.4f}")
+            rows.append(
+                {
+                    "env": env_id,
+                    "method": method,
+                    "policy": how,
+                    "exact": exact,
+                    "rollout_mean": stats.mean,
+                    "rollout_stderr": stats.stderr,
+                    "z": (stats.mean - exact) / stats.stderr if stats.stderr else 0.0,
+                }
+            )
+            print(
+                f"{env_id:16s} {method:15s} {how:16s} exact {exact:9.4f}  env.step "
+                f"{stats.mean:9.4f} +- {stats.stderr:.4f}"
+            )
     out = Path(__file__).parent / "results"
     out.mkdir(exist_ok=True)
     (out / "gym_bridge.json").write_text(json.dumps(rows, indent=1))
-    header = ("| env | method | policy | exact return (100 steps) | env.step mean +- s.e. "
-              f"({EPISODES} episodes) |")
+    header = (
+        "| env | method | policy | exact return (100 steps) | env.step mean +- s.e. "
+        f"({EPISODES} episodes) |"
+    )
     lines = [header, "|---|---|---|---:|---:|"]
-    lines += [f"| {r['env']} | {r['method']} | {r['policy']} | {r['exact']:.3f} | "
-              f"{r['rollout_mean']:.3f} +- {r['rollout_stderr']:.3f} |" for r in rows]
+    lines += [
+        f"| {r['env']} | {r['method']} | {r['policy']} | {r['exact']:.3f} | "
+        f"{r['rollout_mean']:.3f} +- {r['rollout_stderr']:.3f} |"
+        for r in rows
+    ]
     (out / "gym_bridge.md").write_text("\n".join(lines) + "\n")
 
 

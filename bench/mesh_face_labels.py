@@ -50,28 +50,44 @@ def main() -> None:
             closing = closing_direction(scene.normals[:, None, :], roll_angles(8))
             angle = _degrees(np.einsum("nok,nk->no", closing, tangent))
             dis_angle += list(angle[(exact != derived) & h[:, None]])
-        rows.append({"family": family, "handle_cells": cells, "agreement": agree / cells,
-                     "successes_centrelines": succ_lines, "successes_face_labels": succ_faces,
-                     "axis_error_deg_p50_p90": np.percentile(axis_err, [50, 90]).tolist(),
-                     "disagreeing_angle_deg_p10_p50_p90":
-                         np.percentile(dis_angle, [10, 50, 90]).tolist() if dis_angle else []})
+        rows.append(
+            {
+                "family": family,
+                "handle_cells": cells,
+                "agreement": agree / cells,
+                "successes_centrelines": succ_lines,
+                "successes_face_labels": succ_faces,
+                "axis_error_deg_p50_p90": np.percentile(axis_err, [50, 90]).tolist(),
+                "disagreeing_angle_deg_p10_p50_p90": np.percentile(dis_angle, [10, 50, 90]).tolist()
+                if dis_angle
+                else [],
+            }
+        )
         r = rows[-1]
-        print(f"{family:8s} agreement {agree / cells:.3f} on {cells} handle cells; successes "
-              f"{succ_lines} (centrelines) vs {succ_faces} (face labels); axis error p50/p90 "
-              f"{np.round(r['axis_error_deg_p50_p90'], 1)} deg; disagreeing cells at "
-              f"{np.round(r['disagreeing_angle_deg_p10_p50_p90'], 1)} deg (p10/50/90)")
+        print(
+            f"{family:8s} agreement {agree / cells:.3f} on {cells} handle cells; successes "
+            f"{succ_lines} (centrelines) vs {succ_faces} (face labels); axis error p50/p90 "
+            f"{np.round(r['axis_error_deg_p50_p90'], 1)} deg; disagreeing cells at "
+            f"{np.round(r['disagreeing_angle_deg_p10_p50_p90'], 1)} deg (p10/50/90)"
+        )
     out = Path(__file__).parent / "results"
     out.mkdir(exist_ok=True)
     (out / "mesh_face_labels.json").write_text(json.dumps(rows, indent=1))
-    header = ("| family | handle (point, roll) cells | agreement | successes: centrelines | "
-              "successes: face labels | axis error p50 / p90 | disagreeing cells' angle "
-              "p10 / p50 / p90 |")
+    header = (
+        "| family | handle (point, roll) cells | agreement | successes: centrelines | "
+        "successes: face labels | axis error p50 / p90 | disagreeing cells' angle "
+        "p10 / p50 / p90 |"
+    )
     lines = [header, "|---|---:|---:|---:|---:|---:|---:|"]
-    lines += [f"| {r['family']} | {r['handle_cells']} | {r['agreement']:.3f} | "
-              f"{r['successes_centrelines']} | {r['successes_face_labels']} | "
-              + " / ".join(f"{x:.1f}" for x in r["axis_error_deg_p50_p90"]) + " | "
-              + " / ".join(f"{x:.1f}" for x in r["disagreeing_angle_deg_p10_p50_p90"]) + " |"
-              for r in rows]
+    lines += [
+        f"| {r['family']} | {r['handle_cells']} | {r['agreement']:.3f} | "
+        f"{r['successes_centrelines']} | {r['successes_face_labels']} | "
+        + " / ".join(f"{x:.1f}" for x in r["axis_error_deg_p50_p90"])
+        + " | "
+        + " / ".join(f"{x:.1f}" for x in r["disagreeing_angle_deg_p10_p50_p90"])
+        + " |"
+        for r in rows
+    ]
     (out / "mesh_face_labels.md").write_text("\n".join(lines) + "\n")
 
 

@@ -87,8 +87,13 @@ def numpy_sal(T, phi, edges, mu0, gamma, pi, l2, *, structure=True):
         p = np.exp(z[1:] - lse)
         return lse + 0.5 * l2 * x @ x, G.T @ p + l2 * x
 
-    res = minimize(fun, np.zeros(G.shape[1]), jac=True, method="L-BFGS-B",
-                   options={"gtol": 1e-7, "ftol": 1e-12, "maxcor": 20, "maxiter": 200})
+    res = minimize(
+        fun,
+        np.zeros(G.shape[1]),
+        jac=True,
+        method="L-BFGS-B",
+        options={"gtol": 1e-7, "ftol": 1e-12, "maxcor": 20, "maxiter": 200},
+    )
     return res.x
 
 
@@ -122,28 +127,54 @@ def learning_10x25(repeats: int) -> list[dict]:
     edges = mdp.edges.numpy()
     rows = []
     for method, structure in (("sal", True), ("maxent", False)):
-        (t_base, x), (t_ours, model), (t_auto, _) = interleaved([
-            lambda s=structure: numpy_sal(T, phi, edges, mu0, 0.95, expert, 1e-2, structure=s),
-            lambda m=method: learn(mdp, demo, method=m, l2=1e-2, check_separable=False),
-            lambda m=method: learn(mdp, demo, method=m, l2=1e-2, check_separable=False,
-                                   fixed_design=False),
-        ], repeats)
+        (t_base, x), (t_ours, model), (t_auto, _) = interleaved(
+            [
+                lambda s=structure: numpy_sal(T, phi, edges, mu0, 0.95, expert, 1e-2, structure=s),
+                lambda m=method: learn(mdp, demo, method=m, l2=1e-2, check_separable=False),
+                lambda m=method: learn(
+                    mdp, demo, method=m, l2=1e-2, check_separable=False, fixed_design=False
+                ),
+            ],
+            repeats,
+        )
         ours = np.concatenate([model.theta.numpy(), model.lam.numpy()])
-        rows.append({"what": f"{method} learning, 10x25 grid (l2 1e-2)", "seconds": t_ours,
-                     "baseline": "numpy design + scipy L-BFGS-B", "baseline_seconds": t_base,
-                     "ratio": t_ours / t_base, "target": "<= 1.5",
-                     "weights_rel_diff": rel_diff(ours, x),
-                     "grad_norm": model.result.grad_norm})
-        rows.append({"what": f"{method} learning, 10x25, autograd path (fixed_design=False)",
-                     "seconds": t_auto, "baseline": f"salnet {method} fast path",
-                     "baseline_seconds": t_ours, "ratio": t_auto / t_ours})
-    (t_lp, _), (t_base, _) = interleaved([
-        lambda: learn(mdp, demo, method="sal", l2=1e-2),
-        lambda: numpy_sal(T, phi, edges, mu0, 0.95, expert, 1e-2),
-    ], repeats)
-    rows.append({"what": "sal learning, 10x25, with the separability LP", "seconds": t_lp,
-                 "baseline": "numpy design + scipy L-BFGS-B (no LP)", "baseline_seconds": t_base,
-                 "ratio": t_lp / t_base})
+        rows.append(
+            {
+                "what": f"{method} learning, 10x25 grid (l2 1e-2)",
+                "seconds": t_ours,
+                "baseline": "numpy design + scipy L-BFGS-B",
+                "baseline_seconds": t_base,
+                "ratio": t_ours / t_base,
+                "target": "<= 1.5",
+                "weights_rel_diff": rel_diff(ours, x),
+                "grad_norm": model.result.grad_norm,
+            }
+        )
+        rows.append(
+            {
+                "what": f"{method} learning, 10x25, autograd path (fixed_design=False)",
+                "seconds": t_auto,
+                "baseline": f"salnet {method} fast path",
+                "baseline_seconds": t_ours,
+                "ratio": t_auto / t_ours,
+            }
+        )
+    (t_lp, _), (t_base, _) = interleaved(
+        [
+            lambda: learn(mdp, demo, method="sal", l2=1e-2),
+            lambda: numpy_sal(T, phi, edges, mu0, 0.95, expert, 1e-2),
+        ],
+        repeats,
+    )
+    rows.append(
+        {
+            "what": "sal learning, 10x25, with the separability LP",
+            "seconds": t_lp,
+            "baseline": "numpy design + scipy L-BFGS-B (no LP)",
+            "baseline_seconds": t_base,
+            "ratio": t_lp / t_base,
+        }
+    )
     return rows
 
 
@@ -178,34 +209,55 @@ def likelihood_eval(repeats: int) -> list[dict]:
     # 1000x apart: interleaving would only put every fast call behind a cache-flushing slow one
     t_fast, (lf, gf) = interleaved([fast], 20 * repeats)[0]
     t_naive, (ln, gn) = interleaved([naive], 3)[0]
-    return [{"what": "one-state log-likelihood + gradient, 10x25 (750 neighbours)",
-             "seconds": t_fast, "baseline": "re-solve every neighbour", "baseline_seconds": t_naive,
-             "ratio": t_fast / t_naive, "loglik_abs_diff": abs(lf - ln),
-             "grad_max_abs_diff": max(float((a - b).abs().max()) for a, b in zip(gf, gn))}]
+    return [
+        {
+            "what": "one-state log-likelihood + gradient, 10x25 (750 neighbours)",
+            "seconds": t_fast,
+            "baseline": "re-solve every neighbour",
+            "baseline_seconds": t_naive,
+            "ratio": t_fast / t_naive,
+            "loglik_abs_diff": abs(lf - ln),
+            "grad_max_abs_diff": max(float((a - b).abs().max()) for a, b in zip(gf, gn)),
+        }
+    ]
 
 
 def dense_vs_sparse(repeats: int, sizes) -> list[dict]:
     rows = []
     for H, W in sizes:
-        layout = gw.load_shipped_map("train") if (H, W) == (10, 25) else \
-            gw.random_layout(H, W, np.random.default_rng(0))
+        layout = (
+            gw.load_shipped_map("train")
+            if (H, W) == (10, 25)
+            else gw.random_layout(H, W, np.random.default_rng(0))
+        )
         mdp = gw.make_gridworld_mdp(layout)
         pi = gw.expert_policy(layout)
         reps = repeats if H * W <= 1000 else max(1, repeats // 3)
-        (t_dense, hd), (t_sparse, hs) = interleaved([
-            lambda m=mdp, p=pi: PolicyNeighbourhood(m, p, dense_limit=10**9),
-            lambda m=mdp, p=pi: PolicyNeighbourhood(m, p, dense_limit=0),
-        ], reps)
-        theta, lam = torch.tensor([1.2, -18.0], dtype=torch.float64), torch.tensor([0.28],
-                                                                                  dtype=torch.float64)
+        (t_dense, hd), (t_sparse, hs) = interleaved(
+            [
+                lambda m=mdp, p=pi: PolicyNeighbourhood(m, p, dense_limit=10**9),
+                lambda m=mdp, p=pi: PolicyNeighbourhood(m, p, dense_limit=0),
+            ],
+            reps,
+        )
+        theta, lam = (
+            torch.tensor([1.2, -18.0], dtype=torch.float64),
+            torch.tensor([0.28], dtype=torch.float64),
+        )
         r, w = mdp.features @ theta, mdp.edge_features @ lam
         lp_d, lp_s = float(hd(r, w)), float(hs(r, w))
         dev_d, dev_s = hd.deviation_scores(r, w).numpy(), hs.deviation_scores(r, w).numpy()
-        rows.append({"what": f"one-state neighbourhood build, {H}x{W} ({H * W} states), sparse",
-                     "seconds": t_sparse, "baseline": "dense inverse", "baseline_seconds": t_dense,
-                     "ratio": t_sparse / t_dense,
-                     "loglik_abs_diff": abs(lp_d - lp_s),
-                     "deviation_scores_max_abs_diff": float(np.abs(dev_d - dev_s).max())})
+        rows.append(
+            {
+                "what": f"one-state neighbourhood build, {H}x{W} ({H * W} states), sparse",
+                "seconds": t_sparse,
+                "baseline": "dense inverse",
+                "baseline_seconds": t_dense,
+                "ratio": t_sparse / t_dense,
+                "loglik_abs_diff": abs(lp_d - lp_s),
+                "deviation_scores_max_abs_diff": float(np.abs(dev_d - dev_s).max()),
+            }
+        )
     return rows
 
 
@@ -221,9 +273,13 @@ def _child(kind: str, n: int) -> dict:
     out = {"states": n * n, "build_mdp_seconds": t1 - t0, "expert_seconds": t2 - t1}
     if kind == "learn":
         model = learn(mdp, Demonstration.full(mdp, pi), l2=1e-2, check_separable=False)
-        out.update(learn_seconds=time.perf_counter() - t2, iterations=model.result.iterations,
-                   stop_reason=model.result.stop_reason, theta=model.theta.tolist(),
-                   lam=model.lam.tolist())
+        out.update(
+            learn_seconds=time.perf_counter() - t2,
+            iterations=model.result.iterations,
+            stop_reason=model.result.stop_reason,
+            theta=model.theta.tolist(),
+            lam=model.lam.tolist(),
+        )
     out["peak_rss_gb"] = peak_rss_gb()
     return out
 
@@ -242,11 +298,20 @@ def peak_rss_gb() -> float:
 
 
 def subprocess_row(kind: str, n: int, threads: int) -> dict:
-    env = dict(os.environ, OMP_NUM_THREADS=str(threads), OPENBLAS_NUM_THREADS=str(threads),
-               MKL_NUM_THREADS=str(threads))
-    proc = subprocess.run([sys.executable, __file__, "--child", kind, str(n),
-                           "--threads", str(threads)], capture_output=True, text=True, env=env,
-                          check=True, cwd=str(HERE.parent))
+    env = dict(
+        os.environ,
+        OMP_NUM_THREADS=str(threads),
+        OPENBLAS_NUM_THREADS=str(threads),
+        MKL_NUM_THREADS=str(threads),
+    )
+    proc = subprocess.run(
+        [sys.executable, __file__, "--child", kind, str(n), "--threads", str(threads)],
+        capture_output=True,
+        text=True,
+        env=env,
+        check=True,
+        cwd=str(HERE.parent),
+    )
     return json.loads(proc.stdout.strip().splitlines()[-1])
 
 
@@ -256,15 +321,27 @@ def scale_rows(quick: bool, threads: int) -> list[dict]:
         if quick and n > 100:
             continue
         r = subprocess_row("learn", n, threads)
-        rows.append({"what": f"discounted SAL learning, {n}x{n} grid ({r['states']} states)",
-                     "seconds": r["learn_seconds"], "target": target,
-                     "peak_rss_gb": r["peak_rss_gb"], "iterations": r["iterations"],
-                     "stop_reason": r["stop_reason"]})
+        rows.append(
+            {
+                "what": f"discounted SAL learning, {n}x{n} grid ({r['states']} states)",
+                "seconds": r["learn_seconds"],
+                "target": target,
+                "peak_rss_gb": r["peak_rss_gb"],
+                "iterations": r["iterations"],
+                "stop_reason": r["stop_reason"],
+            }
+        )
     r = subprocess_row("build", 300, threads)
-    rows.append({"what": "build 300x300 gridworld MDP + expert (90000 states)",
-                 "seconds": r["build_mdp_seconds"] + r["expert_seconds"],
-                 "mdp_seconds": r["build_mdp_seconds"], "expert_seconds": r["expert_seconds"],
-                 "peak_rss_gb": r["peak_rss_gb"], "target": "< 30 s, < 2 GB"})
+    rows.append(
+        {
+            "what": "build 300x300 gridworld MDP + expert (90000 states)",
+            "seconds": r["build_mdp_seconds"] + r["expert_seconds"],
+            "mdp_seconds": r["build_mdp_seconds"],
+            "expert_seconds": r["expert_seconds"],
+            "peak_rss_gb": r["peak_rss_gb"],
+            "target": "< 30 s, < 2 GB",
+        }
+    )
     return rows
 
 
@@ -295,40 +372,64 @@ def planning_rows(other: dict) -> list[dict]:
     plan = other.get("bench_planning", {})
     for p in plan.get("planning", []):
         sec = p["seconds"]
-        rows.append({"what": f"Algorithm 2 (AlphaExpansionPlanner), {p['grid']}, H = {p['horizon']}",
-                     "seconds": sec["alpha_expansion"],
-                     "baseline": "numpy backups + PyMaxflow aexpansion_grid per step",
-                     "baseline_seconds": sec["fastmin_loop"],
-                     "ratio": sec["alpha_expansion"] / sec["fastmin_loop"], "target": "<= 1.2",
-                     **{f"exact_return_{k}": v for k, v in p.get("exact_return", {}).items()}})
+        rows.append(
+            {
+                "what": f"Algorithm 2 (AlphaExpansionPlanner), {p['grid']}, H = {p['horizon']}",
+                "seconds": sec["alpha_expansion"],
+                "baseline": "numpy backups + PyMaxflow aexpansion_grid per step",
+                "baseline_seconds": sec["fastmin_loop"],
+                "ratio": sec["alpha_expansion"] / sec["fastmin_loop"],
+                "target": "<= 1.2",
+                **{f"exact_return_{k}": v for k, v in p.get("exact_return", {}).items()},
+            }
+        )
     ro = plan.get("rollout")
     if ro:
         sec = ro["seconds"]
-        rows.append({"what": f"Monte Carlo, {ro['trials']} trials x {ro['horizon']} steps, "
-                             f"{ro['grid']}", "seconds": sec["salnet_simulate"],
-                     "baseline": "numpy inverse-CDF rollout",
-                     "baseline_seconds": sec["numpy_inverse_cdf"],
-                     "ratio": sec["salnet_simulate"] / sec["numpy_inverse_cdf"], "target": "<= 1.2",
-                     "mean": ro["mean"], "stderr": ro["stderr"], "exact": ro["exact"]})
+        rows.append(
+            {
+                "what": f"Monte Carlo, {ro['trials']} trials x {ro['horizon']} steps, {ro['grid']}",
+                "seconds": sec["salnet_simulate"],
+                "baseline": "numpy inverse-CDF rollout",
+                "baseline_seconds": sec["numpy_inverse_cdf"],
+                "ratio": sec["salnet_simulate"] / sec["numpy_inverse_cdf"],
+                "target": "<= 1.2",
+                "mean": ro["mean"],
+                "stderr": ro["stderr"],
+                "exact": ro["exact"],
+            }
+        )
     for g in other.get("bench_mrf", {}).get("grids", []):
         sec = g["seconds"]
-        rows.append({"what": f"one alpha-expansion (PottsGraph), {g['grid']}, {g['labels']} labels",
-                     "seconds": sec["PottsGraph.alpha_expansion[pymaxflow]"],
-                     "baseline": "PyMaxflow fastmin.aexpansion_grid",
-                     "baseline_seconds": sec["fastmin.aexpansion_grid"],
-                     "ratio": (sec["PottsGraph.alpha_expansion[pymaxflow]"]
-                               / sec["fastmin.aexpansion_grid"]),
-                     "scipy_backend_seconds": sec["alpha_expansion[scipy]"]})
+        rows.append(
+            {
+                "what": f"one alpha-expansion (PottsGraph), {g['grid']}, {g['labels']} labels",
+                "seconds": sec["PottsGraph.alpha_expansion[pymaxflow]"],
+                "baseline": "PyMaxflow fastmin.aexpansion_grid",
+                "baseline_seconds": sec["fastmin.aexpansion_grid"],
+                "ratio": (
+                    sec["PottsGraph.alpha_expansion[pymaxflow]"] / sec["fastmin.aexpansion_grid"]
+                ),
+                "scipy_backend_seconds": sec["alpha_expansion[scipy]"],
+            }
+        )
     return rows
 
 
 def machine(threads: int) -> dict:
-    return {"platform": platform.platform(), "processor": platform.processor() or platform.machine(),
-            "cpu_count": os.cpu_count(), "python": platform.python_version(),
-            "numpy": np.__version__, "scipy": scipy.__version__, "torch": torch.__version__,
-            "torch_threads": torch.get_num_threads(), "blas_threads": threads,
-            "blas": sorted({f"{i.get('internal_api')} {i.get('version')}" for i in threadpool_info()}),
-            "load_average": os.getloadavg()}
+    return {
+        "platform": platform.platform(),
+        "processor": platform.processor() or platform.machine(),
+        "cpu_count": os.cpu_count(),
+        "python": platform.python_version(),
+        "numpy": np.__version__,
+        "scipy": scipy.__version__,
+        "torch": torch.__version__,
+        "torch_threads": torch.get_num_threads(),
+        "blas_threads": threads,
+        "blas": sorted({f"{i.get('internal_api')} {i.get('version')}" for i in threadpool_info()}),
+        "load_average": os.getloadavg(),
+    }
 
 
 def _fmt(v) -> str:
@@ -342,10 +443,12 @@ def markdown(report: dict) -> str:
     lines = [
         "# salnet speed (issue 11)",
         "",
-        (f"`.venv/bin/python bench/speed.py{' --quick' if report['quick'] else ''}` on {m['processor']}, "
-         f"{m['cpu_count']} cores, torch threads {m['torch_threads']}, BLAS threads "
-         f"{m['blas_threads']}, load average {', '.join(f'{x:.1f}' for x in m['load_average'])} "
-         f"at the start; medians, baselines in the same process."),
+        (
+            f"`.venv/bin/python bench/speed.py{' --quick' if report['quick'] else ''}` on {m['processor']}, "
+            f"{m['cpu_count']} cores, torch threads {m['torch_threads']}, BLAS threads "
+            f"{m['blas_threads']}, load average {', '.join(f'{x:.1f}' for x in m['load_average'])} "
+            f"at the start; medians, baselines in the same process."
+        ),
         "",
         "| what | seconds | baseline | baseline s | ratio | target | notes |",
         "|---|---:|---|---:|---:|---|---|",
@@ -353,10 +456,12 @@ def markdown(report: dict) -> str:
     skip = {"what", "seconds", "baseline", "baseline_seconds", "ratio", "target"}
     for r in report["rows"]:
         notes = ", ".join(f"{k} {_fmt(v)}" for k, v in r.items() if k not in skip)
-        lines.append(f"| {r['what']} | {_fmt(r['seconds'])} | {r.get('baseline', '')} | "
-                     f"{_fmt(r.get('baseline_seconds', ''))} | "
-                     f"{_fmt(r['ratio']) + 'x' if 'ratio' in r else ''} | {r.get('target', '')} | "
-                     f"{notes} |")
+        lines.append(
+            f"| {r['what']} | {_fmt(r['seconds'])} | {r.get('baseline', '')} | "
+            f"{_fmt(r.get('baseline_seconds', ''))} | "
+            f"{_fmt(r['ratio']) + 'x' if 'ratio' in r else ''} | {r.get('target', '')} | "
+            f"{notes} |"
+        )
     for name, res in report["other"].items():
         lines += ["", f"## {name}", "", "```json", json.dumps(res, indent=1, default=str), "```"]
     return "\n".join(lines) + "\n"
@@ -377,12 +482,17 @@ def main(argv=None) -> None:
             return
         logging.disable(logging.WARNING)
         repeats = args.repeats or (5 if args.quick else 11)
-        report = {"quick": args.quick, "machine": machine(args.threads),
-                  "dense_limit": DENSE_LIMIT, "rows": []}
+        report = {
+            "quick": args.quick,
+            "machine": machine(args.threads),
+            "dense_limit": DENSE_LIMIT,
+            "rows": [],
+        }
         report["rows"] += learning_10x25(repeats)
         report["rows"] += likelihood_eval(repeats)
-        report["rows"] += dense_vs_sparse(repeats, [(10, 25), (20, 20), (30, 30)]
-                                          + ([] if args.quick else [(40, 40)]))
+        report["rows"] += dense_vs_sparse(
+            repeats, [(10, 25), (20, 20), (30, 30)] + ([] if args.quick else [(40, 40)])
+        )
         report["rows"] += scale_rows(args.quick, args.threads)
         report["other"] = other_benchmarks(args.quick)
         report["rows"] += planning_rows(report["other"])

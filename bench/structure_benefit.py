@@ -125,10 +125,14 @@ def grid_env() -> Env:
         def make(p, rng):
             tm = gw.make_gridworld_mdp(lay, phi2=gw.add_noise(lay, p, rng), start="free")
             return tm, gw.true_reward(lay, tm)
+
         return name, make
 
     return Env(
-        name="grid", train=mdp, demo=salnet.Demonstration.full(mdp, expert), fixed={0: 1.0},
+        name="grid",
+        train=mdp,
+        demo=salnet.Demonstration.full(mdp, expert),
+        fixed={0: 1.0},
         horizon=50,
         copy=lambda p, rng: gw.make_gridworld_mdp(layout, phi2=gw.add_noise(layout, p, rng)),
         tests=[test("test1"), test("test2")],
@@ -181,16 +185,28 @@ def _noised_features(task, p: float, rng: np.random.Generator, safe: np.ndarray)
 
 def _with_features(mdp, feats):
     return salnet.StructuredMDP.from_pairs(
-        mdp.pair_state, mdp.pair_action, _trans(mdp), feats, mdp.edges, mdp.initial,
-        mdp.discount, mdp.edge_features, num_states=mdp.num_states,
-        num_actions=mdp.num_actions, horizon=mdp.horizon, initial_scale=float(mdp.initial.sum()),
+        mdp.pair_state,
+        mdp.pair_action,
+        _trans(mdp),
+        feats,
+        mdp.edges,
+        mdp.initial,
+        mdp.discount,
+        mdp.edge_features,
+        num_states=mdp.num_states,
+        num_actions=mdp.num_actions,
+        horizon=mdp.horizon,
+        initial_scale=float(mdp.initial.sum()),
     )
 
 
 def _trans(mdp):
     import scipy.sparse as sp
-    return sp.csr_matrix((mdp.trans_prob.numpy(), (mdp.trans_pair.numpy(), mdp.trans_next.numpy())),
-                         shape=(mdp.num_pairs, mdp.num_states))
+
+    return sp.csr_matrix(
+        (mdp.trans_prob.numpy(), (mdp.trans_pair.numpy(), mdp.trans_next.numpy())),
+        shape=(mdp.num_pairs, mdp.num_states),
+    )
 
 
 def gym_env(env_id: str, label: str, **kwargs) -> Env:
@@ -209,19 +225,25 @@ def gym_env(env_id: str, label: str, **kwargs) -> Env:
         return _with_features(task.mdp, _noised_features(task, p, rng, safe)), task.reward
 
     return Env(
-        name=label, train=task.mdp, demo=salnet.Demonstration.full(task.mdp, expert),
-        fixed={0: 0.0}, horizon=H,
+        name=label,
+        train=task.mdp,
+        demo=salnet.Demonstration.full(task.mdp, expert),
+        fixed={0: 0.0},
+        horizon=H,
         copy=lambda p, rng: _with_features(task.mdp, _noised_features(task, p, rng, safe)),
-        tests=[(label, make)], train_plan_mdp=task.mdp, plan_discount=None,
-        notes={"safe_rule": rule, "safe_states": len(safe),
-               "env_states": int(task.num_env_states)},
+        tests=[(label, make)],
+        train_plan_mdp=task.mdp,
+        plan_discount=None,
+        notes={"safe_rule": rule, "safe_states": len(safe), "env_states": int(task.num_env_states)},
     )
 
 
-GYM = (("FrozenLake-v1", "frozenlake4", {"is_slippery": True}),
-       ("FrozenLake-v1", "frozenlake8", {"is_slippery": True, "map_name": "8x8"}),
-       ("CliffWalking-v0", "cliffwalking", {}),
-       ("Taxi-v3", "taxi", {}))
+GYM = (
+    ("FrozenLake-v1", "frozenlake4", {"is_slippery": True}),
+    ("FrozenLake-v1", "frozenlake8", {"is_slippery": True, "map_name": "8x8"}),
+    ("CliffWalking-v0", "cliffwalking", {}),
+    ("Taxi-v3", "taxi", {}),
+)
 
 
 # ---------------------------------------------------------------------------- learning
@@ -235,16 +257,25 @@ def learn_models(env: Env, l2: float) -> tuple[dict, dict]:
 
     jobs = {
         "sal": lambda: salnet.learn(env.train, env.demo, method="sal", **common),
-        "sal_planned": lambda: salnet.learn(env.train, env.demo, method="sal",
-                                            policy_set="one_state+planned", **common),
-        "sal_noised": lambda: learn_noised(env.train, env.demo, copy, copies=4, method="sal",
-                                           **common),
+        "sal_planned": lambda: salnet.learn(
+            env.train, env.demo, method="sal", policy_set="one_state+planned", **common
+        ),
+        "sal_noised": lambda: learn_noised(
+            env.train, env.demo, copy, copies=4, method="sal", **common
+        ),
         "sal_planned_noised": lambda: learn_noised(
-            env.train, env.demo, copy, copies=4, method="sal", policy_set="one_state+planned",
-            **common),
+            env.train,
+            env.demo,
+            copy,
+            copies=4,
+            method="sal",
+            policy_set="one_state+planned",
+            **common,
+        ),
         "maxent": lambda: salnet.learn(env.train, env.demo, method="maxent", **common),
-        "mce_irl": lambda: salnet.learn(env.train, env.demo, method="mce_irl", l2=l2,
-                                        fixed_reward=env.fixed),
+        "mce_irl": lambda: salnet.learn(
+            env.train, env.demo, method="mce_irl", l2=l2, fixed_reward=env.fixed
+        ),
     }
     for name, job in jobs.items():
         t = time.perf_counter()
@@ -263,8 +294,14 @@ def learn_models(env: Env, l2: float) -> tuple[dict, dict]:
             "noised": getattr(m, "noised", None),
         }
         models[name] = m
-        logger.info("%s %s: %.2f s, theta %s lambda %s", env.name, name, secs,
-                    np.round(theta, 3), np.round(lam, 3))
+        logger.info(
+            "%s %s: %.2f s, theta %s lambda %s",
+            env.name,
+            name,
+            secs,
+            np.round(theta, 3),
+            np.round(lam, 3),
+        )
     return models, info
 
 
@@ -303,10 +340,14 @@ def evaluate(env: Env, models: dict, levels, draws: int, seed: int) -> tuple[dic
         with torch.no_grad():
             r = models[mname].reward_of(env.train).detach()
             w = models[mname].edge_weights_of(env.train).detach().clamp(min=0.0)
-        gap[label] = (model_score(env.train, res.policy[0], r, w)
-                      - model_score(env.train, env.demo.policy, r, w))
-    return returns, {"plan_seconds": {k: float(np.mean(v)) for k, v in plan_secs.items()},
-                     "consistency": consistency, "score_gap": gap}
+        gap[label] = model_score(env.train, res.policy[0], r, w) - model_score(
+            env.train, env.demo.policy, r, w
+        )
+    return returns, {
+        "plan_seconds": {k: float(np.mean(v)) for k, v in plan_secs.items()},
+        "consistency": consistency,
+        "score_gap": gap,
+    }
 
 
 def _paired(a, b) -> tuple[float, float]:
@@ -320,9 +361,18 @@ def summarise(returns: dict, levels) -> list[dict]:
     for (test, p, label), vals in returns.items():
         me = _paired(vals, returns[(test, p, "MaxEnt")])
         gr = _paired(vals, returns[(test, p, "SAL greedy")])
-        rows.append({"test": test, "noise": p, "row": label, "mean": float(np.mean(vals)),
-                     "vs_maxent": me[0], "vs_maxent_se": me[1], "vs_greedy": gr[0],
-                     "vs_greedy_se": gr[1]})
+        rows.append(
+            {
+                "test": test,
+                "noise": p,
+                "row": label,
+                "mean": float(np.mean(vals)),
+                "vs_maxent": me[0],
+                "vs_maxent_se": me[1],
+                "vs_greedy": gr[0],
+                "vs_greedy_se": gr[1],
+            }
+        )
     return rows
 
 
@@ -331,14 +381,23 @@ def goal_check(rows: list[dict], high: float) -> dict:
     out = {}
     for label, _, _ in ROWS:
         mine = [r for r in rows if r["row"] == label]
-        worst = min(r["vs_greedy"] + 2 * (r["vs_greedy_se"] if math.isfinite(r["vs_greedy_se"])
-                                          else 0.0) for r in mine)
+        worst = min(
+            r["vs_greedy"] + 2 * (r["vs_greedy_se"] if math.isfinite(r["vs_greedy_se"]) else 0.0)
+            for r in mine
+        )
         hi = [r for r in mine if r["noise"] >= high]
         hd = float(np.mean([r["vs_greedy"] for r in hi])) if hi else float("nan")
-        hse = (float(math.sqrt(sum(r["vs_greedy_se"] ** 2 for r in hi)) / len(hi))
-               if hi and all(math.isfinite(r["vs_greedy_se"]) for r in hi) else float("nan"))
-        out[label] = {"never_below_2se": bool(worst >= -1e-12), "worst_diff_plus_2se": worst,
-                      "high_noise_vs_greedy": hd, "high_noise_vs_greedy_se": hse}
+        hse = (
+            float(math.sqrt(sum(r["vs_greedy_se"] ** 2 for r in hi)) / len(hi))
+            if hi and all(math.isfinite(r["vs_greedy_se"]) for r in hi)
+            else float("nan")
+        )
+        out[label] = {
+            "never_below_2se": bool(worst >= -1e-12),
+            "worst_diff_plus_2se": worst,
+            "high_noise_vs_greedy": hd,
+            "high_noise_vs_greedy_se": hse,
+        }
     return out
 
 
@@ -348,10 +407,16 @@ def _fmt(m, se) -> str:
 
 
 def write_markdown(path: Path, results: dict, args, command: str) -> None:
-    L = [f"# Does the learned structure help? (`{command}`)", "",
-         (f"Machine: {platform.machine()}, Python {platform.python_version()}, torch "
-         f"{torch.__version__}, {results['seconds']:.0f} s. Exact expected returns; paired "
-         f"differences over {args.draws} noise draws per (test, p) (± s.e. over the draws)."), ""]
+    L = [
+        f"# Does the learned structure help? (`{command}`)",
+        "",
+        (
+            f"Machine: {platform.machine()}, Python {platform.python_version()}, torch "
+            f"{torch.__version__}, {results['seconds']:.0f} s. Exact expected returns; paired "
+            f"differences over {args.draws} noise draws per (test, p) (± s.e. over the draws)."
+        ),
+        "",
+    ]
     for env_name, res in results["envs"].items():
         L += [f"## {env_name}", ""]
         rerun = results.get("commands", {}).get(env_name)
@@ -359,47 +424,82 @@ def write_markdown(path: Path, results: dict, args, command: str) -> None:
             L += [f"Rerun alone: `{rerun}` ({res.get('seconds', float('nan')):.0f} s).", ""]
         notes = res.get("notes") or {}
         if notes.get("safe_rule"):
-            rule = ("no action can reach the bad outcome" if notes["safe_rule"] == "all_actions"
-                    else "the expert's action does not reach the bad outcome")
-            L += [(f"Test noise on {notes['safe_states']} of {notes['env_states']} states "
-                  f"(safe: {rule})."), ""]
+            rule = (
+                "no action can reach the bad outcome"
+                if notes["safe_rule"] == "all_actions"
+                else "the expert's action does not reach the bad outcome"
+            )
+            L += [
+                (
+                    f"Test noise on {notes['safe_states']} of {notes['env_states']} states "
+                    f"(safe: {rule})."
+                ),
+                "",
+            ]
         if res.get("kind") == "grasp":
             from grasp_structure import grasp_markdown
 
             L += [*grasp_markdown(res), ""]
             continue
-        L += [("| model | learn s | lambda/‖theta‖ | theta | planned rounds/added/stop, MAP plan - expert score | "
-              "noised collapsed (range ratio) |"), "|---|---:|---:|---|---|---|"]
+        L += [
+            (
+                "| model | learn s | lambda/‖theta‖ | theta | planned rounds/added/stop, MAP plan - expert score | "
+                "noised collapsed (range ratio) |"
+            ),
+            "|---|---:|---:|---|---|---|",
+        ]
         for m, inf in res["models"].items():
             pl = inf["planned"]
-            pls = (f"{pl['rounds']}/{pl['added']}/{pl['stop_reason']}, "
-                   f"{pl['plan_minus_expert']:+.3g}" if pl else "")
+            pls = (
+                f"{pl['rounds']}/{pl['added']}/{pl['stop_reason']}, {pl['plan_minus_expert']:+.3g}"
+                if pl
+                else ""
+            )
             nz = inf["noised"]
             nzs = f"{nz['collapsed']} ({nz['range_ratio']:.3f})" if nz else ""
-            L.append(f"| {m} | {inf['learn_seconds']:.2f} | {inf['lambda_over_theta']:.4f} | "
-                     f"{np.round(inf['theta'], 3).tolist()} | {pls} | {nzs} |")
-        L += ["", ("| row | plan s | training consistency | F(plan) - F(expert), learning objective | "
-                   "never below SAL greedy by > 2 s.e. | "
-                   f"vs SAL greedy, p >= {res['high']} |"), "|---|---:|---:|---:|---|---:|"]
+            L.append(
+                f"| {m} | {inf['learn_seconds']:.2f} | {inf['lambda_over_theta']:.4f} | "
+                f"{np.round(inf['theta'], 3).tolist()} | {pls} | {nzs} |"
+            )
+        L += [
+            "",
+            (
+                "| row | plan s | training consistency | F(plan) - F(expert), learning objective | "
+                "never below SAL greedy by > 2 s.e. | "
+                f"vs SAL greedy, p >= {res['high']} |"
+            ),
+            "|---|---:|---:|---:|---|---:|",
+        ]
         for label, _, _ in ROWS:
             g = res["goal"][label]
-            L.append(f"| {label} | {res['extra']['plan_seconds'][label]:.3f} | "
-                     f"{res['extra']['consistency'][label]:.3f} | "
-                     f"{res['extra']['score_gap'][label]:+.4g} | {g['never_below_2se']} | "
-                     f"{_fmt(g['high_noise_vs_greedy'], g['high_noise_vs_greedy_se'])} |")
+            L.append(
+                f"| {label} | {res['extra']['plan_seconds'][label]:.3f} | "
+                f"{res['extra']['consistency'][label]:.3f} | "
+                f"{res['extra']['score_gap'][label]:+.4g} | {g['never_below_2se']} | "
+                f"{_fmt(g['high_noise_vs_greedy'], g['high_noise_vs_greedy_se'])} |"
+            )
         tests = sorted({r["test"] for r in res["rows"]})
         levels = sorted({r["noise"] for r in res["rows"]})
         for test in tests:
-            L += ["", f"**{test}**: mean return; paired difference to MaxEnt / to SAL greedy", "",
-                  "| row | " + " | ".join(f"p = {p:g}" for p in levels) + " |",
-                  "|---|" + "---:|" * len(levels)]
+            L += [
+                "",
+                f"**{test}**: mean return; paired difference to MaxEnt / to SAL greedy",
+                "",
+                "| row | " + " | ".join(f"p = {p:g}" for p in levels) + " |",
+                "|---|" + "---:|" * len(levels),
+            ]
             for label, _, _ in ROWS:
                 cells = []
                 for p in levels:
-                    r = next(x for x in res["rows"] if x["test"] == test and x["noise"] == p
-                             and x["row"] == label)
-                    cells.append(f"{r['mean']:.3f}<br>{_fmt(r['vs_maxent'], r['vs_maxent_se'])}"
-                                 f"<br>{_fmt(r['vs_greedy'], r['vs_greedy_se'])}")
+                    r = next(
+                        x
+                        for x in res["rows"]
+                        if x["test"] == test and x["noise"] == p and x["row"] == label
+                    )
+                    cells.append(
+                        f"{r['mean']:.3f}<br>{_fmt(r['vs_maxent'], r['vs_maxent_se'])}"
+                        f"<br>{_fmt(r['vs_greedy'], r['vs_greedy_se'])}"
+                    )
                 L.append(f"| {label} | " + " | ".join(cells) + " |")
         L.append("")
     path.write_text("\n".join(L) + "\n")
@@ -411,8 +511,12 @@ def write_figure(path: Path, results: dict) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    panels = [(e, t) for e, res in results["envs"].items() if res.get("kind") != "grasp"
-              for t in sorted({r["test"] for r in res["rows"]})]
+    panels = [
+        (e, t)
+        for e, res in results["envs"].items()
+        if res.get("kind") != "grasp"
+        for t in sorted({r["test"] for r in res["rows"]})
+    ]
     show = ("SAL a2", "SAL map", "SAL greedy", "SAL+planned map", "MaxEnt", "MCE IRL")
     fig, axes = plt.subplots(1, len(panels), figsize=(3.6 * len(panels), 3.2), squeeze=False)
     for ax, (e, t) in zip(axes[0], panels):
@@ -448,32 +552,59 @@ def timing(repeats: int = 7) -> dict:
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         learn_one = med(lambda: salnet.learn(env.train, env.demo, method="sal", **common))
-        learn_planned = med(lambda: salnet.learn(env.train, env.demo, method="sal",
-                                                 policy_set="one_state+planned", **common))
+        learn_planned = med(
+            lambda: salnet.learn(
+                env.train, env.demo, method="sal", policy_set="one_state+planned", **common
+            )
+        )
     plan_a2 = med(lambda: plan(sal, mdp, "alpha_expansion", 50, 1.0))
     plan_map = med(lambda: plan(sal, mdp, "map", 50, 1.0))
-    return {"repeats": repeats, "learn_one_state_s": learn_one, "learn_planned_s": learn_planned,
-            "learn_ratio": learn_planned / learn_one, "plan_alpha_expansion_s": plan_a2,
-            "plan_map_s": plan_map, "plan_ratio": plan_map / plan_a2}
+    return {
+        "repeats": repeats,
+        "learn_one_state_s": learn_one,
+        "learn_planned_s": learn_planned,
+        "learn_ratio": learn_planned / learn_one,
+        "plan_alpha_expansion_s": plan_a2,
+        "plan_map_s": plan_map,
+        "plan_ratio": plan_map / plan_a2,
+    }
 
 
 def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--quick", action="store_true", help="3 noise levels, 4 draws, 4x4 FrozenLake "
-                    "and CliffWalking only")
+    ap.add_argument(
+        "--quick",
+        action="store_true",
+        help="3 noise levels, 4 draws, 4x4 FrozenLake and CliffWalking only",
+    )
     ap.add_argument("--no-gym", action="store_true", help="gridworld only")
-    ap.add_argument("--envs", default=None, help="comma-separated environments to (re)run, e.g. "
-                    "taxi or grasp; their rows replace those in the existing JSON, every other "
-                    "environment's rows are kept")
-    ap.add_argument("--grasp-objects", type=int, default=9, help="grasp: test objects per family "
-                    "(the Fig. 4 protocol: 9)")
-    ap.add_argument("--grasp-views", type=int, default=1, help="grasp: views per test object "
-                    "(the Fig. 4 protocol: 3)")
+    ap.add_argument(
+        "--envs",
+        default=None,
+        help="comma-separated environments to (re)run, e.g. "
+        "taxi or grasp; their rows replace those in the existing JSON, every other "
+        "environment's rows are kept",
+    )
+    ap.add_argument(
+        "--grasp-objects",
+        type=int,
+        default=9,
+        help="grasp: test objects per family (the Fig. 4 protocol: 9)",
+    )
+    ap.add_argument(
+        "--grasp-views",
+        type=int,
+        default=1,
+        help="grasp: views per test object (the Fig. 4 protocol: 3)",
+    )
     ap.add_argument("--draws", type=int, default=None)
     ap.add_argument("--l2", type=float, default=1e-2)
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--timing-only", action="store_true", help="only the 10x25 timing medians "
-                    "(bench/results/structure_benefit_timing.{json,md})")
+    ap.add_argument(
+        "--timing-only",
+        action="store_true",
+        help="only the 10x25 timing medians (bench/results/structure_benefit_timing.{json,md})",
+    )
     args = ap.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(message)s")
     logging.getLogger("salnet").setLevel(logging.ERROR)
@@ -490,7 +621,8 @@ def main(argv=None) -> None:
             f"| learn SAL, one-state + planned | {t['learn_planned_s']:.3f} | "
             f"{t['learn_ratio']:.1f} |\n"
             f"| plan H = 50, Algorithm 2 (baseline) | {t['plan_alpha_expansion_s']:.3f} | 1 |\n"
-            f"| plan H = 50, MAP (3 starts) | {t['plan_map_s']:.3f} | {t['plan_ratio']:.1f} |\n")
+            f"| plan H = 50, MAP (3 starts) | {t['plan_map_s']:.3f} | {t['plan_ratio']:.1f} |\n"
+        )
         logger.info("timing: %s", t)
         return
     args.draws = args.draws or (4 if args.quick else 10)
@@ -498,16 +630,22 @@ def main(argv=None) -> None:
     gym_levels = [0.0, 0.5, 1.0]
     begin = time.perf_counter()
     factories: dict[str, tuple[Callable[[], Env], list[float], float]] = {
-        "grid": (grid_env, grid_levels, 0.6)}
+        "grid": (grid_env, grid_levels, 0.6)
+    }
     for env_id, label, kw in GYM:
-        factories[label] = ((lambda e=env_id, lab=label, k=kw: gym_env(e, lab, **k)),
-                            gym_levels, 1.0)
+        factories[label] = (
+            (lambda e=env_id, lab=label, k=kw: gym_env(e, lab, **k)),
+            gym_levels,
+            1.0,
+        )
     if args.envs:
         chosen = [e.strip() for e in args.envs.split(",") if e.strip()]
         unknown = sorted(set(chosen) - set(factories) - {"grasp"})
         if unknown:
-            raise ValueError(f"--envs: unknown environment(s) {unknown}; expected a comma-separated "
-                             f"subset of {sorted([*factories, 'grasp'])}")
+            raise ValueError(
+                f"--envs: unknown environment(s) {unknown}; expected a comma-separated "
+                f"subset of {sorted([*factories, 'grasp'])}"
+            )
     else:
         chosen = ["grid"]
         if not args.no_gym:
@@ -537,8 +675,14 @@ def main(argv=None) -> None:
             models, info = learn_models(env, args.l2)
             returns, extra = evaluate(env, models, levels, args.draws, args.seed)
             rows = summarise(returns, levels)
-            results["envs"][name] = {"models": info, "rows": rows, "extra": extra, "high": high,
-                                     "goal": goal_check(rows, high), "notes": env.notes}
+            results["envs"][name] = {
+                "models": info,
+                "rows": rows,
+                "extra": extra,
+                "high": high,
+                "goal": goal_check(rows, high),
+                "notes": env.notes,
+            }
         results["envs"][name]["seconds"] = time.perf_counter() - t0
         if args.envs:
             results.setdefault("commands", {})[name] = command

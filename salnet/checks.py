@@ -60,7 +60,10 @@ def check_l2(value: Any, name: str = "l2") -> float:
 def check_discount(name: str, value: Any, *, allow_one: bool = False) -> float:
     """A discount in ``[0, 1)`` (``[0, 1]`` with ``allow_one``, e.g. finite horizons)."""
     hi = "1]" if allow_one else "1)"
-    if not is_real(value) or not (0.0 <= float(value) <= 1.0) or (
-            float(value) == 1.0 and not allow_one):
+    if (
+        not is_real(value)
+        or not (0.0 <= float(value) <= 1.0)
+        or (float(value) == 1.0 and not allow_one)
+    ):
         raise ValueError(f"{name}: expected a number in [0, {hi}, got {value!r}")
     return float(value)

@@ -15,9 +15,20 @@ from salnet.model.likelihood import PolicyNeighbourhood
 from salnet.planning.mrf import PottsGraph, icm
 
 
-@pytest.mark.parametrize("value, ok", [(1, True), (np.int64(4), True), (3.0, True), (0, False),
-                                       (-2, False), (True, False), (2.5, False),
-                                       (float("nan"), False), ("3", False)])
+@pytest.mark.parametrize(
+    "value, ok",
+    [
+        (1, True),
+        (np.int64(4), True),
+        (3.0, True),
+        (0, False),
+        (-2, False),
+        (True, False),
+        (2.5, False),
+        (float("nan"), False),
+        ("3", False),
+    ],
+)
 def test_check_positive_int(value, ok):
     if ok:
         assert check_positive_int("n", value) == int(value)
@@ -42,15 +53,23 @@ def test_every_layer_refuses_a_bad_count_the_same_way(bad):
     mdp, expert = _small()
     msg = r": expected an integer >= 1, got "
     calls = {
-        "num_trials": lambda: simulate(mdp, expert[None], mdp.features[:, 0], num_trials=bad,
-                                       generator=torch.Generator().manual_seed(0)),
+        "num_trials": lambda: simulate(
+            mdp,
+            expert[None],
+            mdp.features[:, 0],
+            num_trials=bad,
+            generator=torch.Generator().manual_seed(0),
+        ),
         "max_cycles": lambda: PottsGraph(2, [(0, 1)], [1.0]).alpha_expansion(
-            np.zeros((2, 2)), max_cycles=bad),
+            np.zeros((2, 2)), max_cycles=bad
+        ),
         "max_iters": lambda: icm(np.zeros((2, 2)), [(0, 1)], [1.0], max_iters=bad),
-        "num_samples": lambda: PolicyNeighbourhood(mdp, expert, policy_set="sampled",
-                                                   num_samples=bad),
-        "max_iter": lambda: lbfgs.fit_arrays(lambda x: (float(x @ x), 2 * x), np.ones(2),
-                                             max_iter=bad),
+        "num_samples": lambda: PolicyNeighbourhood(
+            mdp, expert, policy_set="sampled", num_samples=bad
+        ),
+        "max_iter": lambda: lbfgs.fit_arrays(
+            lambda x: (float(x @ x), 2 * x), np.ones(2), max_iter=bad
+        ),
     }
     for name, call in calls.items():
         with pytest.raises(ValueError, match=name + msg):
@@ -64,4 +83,3 @@ def test_discount_refused_the_same_way(bad):
         exact_expected_return(mdp, expert[None], mdp.features[:, 0], discount=bad)
     with pytest.raises(ValueError, match=r"discount: expected a number in \[0, 1\), got "):
         gw.optimal_q(np.ones((2, 1, 2)) / 2, np.zeros((2, 1)), bad)
-

@@ -39,9 +39,17 @@ def test_learn_plan_and_simulate_on_cuda(rng):
     m_gpu = learn(gpu, Demonstration.full(gpu, pi), l2=0.1)
     np.testing.assert_allclose(m_gpu.theta.cpu().numpy(), m_cpu.theta.numpy(), atol=1e-6)
     planner = make_planner("alpha_expansion")
-    plan = planner.plan(gpu, m_gpu.reward_of(gpu).detach(), m_gpu.edge_weights_of(gpu).detach().clamp(min=0), 5)
+    plan = planner.plan(
+        gpu, m_gpu.reward_of(gpu).detach(), m_gpu.edge_weights_of(gpu).detach().clamp(min=0), 5
+    )
     reward = gpu.features @ torch.tensor([1.0, -1.0], device="cuda", dtype=torch.float64)
-    mc = simulate(gpu, plan.policy, reward, num_trials=20000,
-                  generator=torch.Generator(device="cuda").manual_seed(0), device="cuda")
+    mc = simulate(
+        gpu,
+        plan.policy,
+        reward,
+        num_trials=20000,
+        generator=torch.Generator(device="cuda").manual_seed(0),
+        device="cuda",
+    )
     exact = exact_expected_return(gpu, plan.policy, reward)
     assert abs(mc.mean - exact) < 4 * mc.stderr + 1e-9

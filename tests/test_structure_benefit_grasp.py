@@ -23,8 +23,14 @@ def test_reduced_grasp_rows_recount_from_episodes():
     clouds = {(e["family"], e["object"], e["view"]) for e in eps}
     assert len(clouds) == res["protocol"]["clouds"] == len(gs.FAMILIES)
     labels = [r[0] for r in gs.GRASP_ROWS]
-    succ = {lab: {(e["family"], e["object"], e["view"]): float(e["success"]) for e in eps
-                  if e["method"] == lab} for lab in labels}
+    succ = {
+        lab: {
+            (e["family"], e["object"], e["view"]): float(e["success"])
+            for e in eps
+            if e["method"] == lab
+        }
+        for lab in labels
+    }
     assert all(set(v) == clouds for v in succ.values())  # every row on every cloud
     for row in res["grasp_rows"]:
         mine = np.array([succ[row["row"]][c] for c in sorted(clouds)])

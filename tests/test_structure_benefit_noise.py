@@ -30,17 +30,23 @@ def _brute_safe(task, expert, rule):
     ps, pa = task.mdp.pair_state.cpu().numpy(), task.mdp.pair_action.cpu().numpy()
     out = []
     for s in range(task.num_env_states):
-        pairs = [i for i in range(len(ps)) if ps[i] == s
-                 and (rule == "all_actions" or pa[i] == expert[s])]
+        pairs = [
+            i
+            for i in range(len(ps))
+            if ps[i] == s and (rule == "all_actions" or pa[i] == expert[s])
+        ]
         if all(f[i, k] == 0 for i in pairs):
             out.append(s)
     return np.asarray(out)
 
 
-@pytest.mark.parametrize(("env_id", "kw", "rule"), [
-    ("FrozenLake-v1", {"is_slippery": True}, "all_actions"),
-    ("Taxi-v3", {}, "expert_action"),  # every Taxi state has an illegal pickup / dropoff
-])
+@pytest.mark.parametrize(
+    ("env_id", "kw", "rule"),
+    [
+        ("FrozenLake-v1", {"is_slippery": True}, "all_actions"),
+        ("Taxi-v3", {}, "expert_action"),  # every Taxi state has an illegal pickup / dropoff
+    ],
+)
 def test_safe_states_match_brute_force(env_id, kw, rule):
     task, expert = _task(env_id, **kw)
     safe, got_rule = sb.safe_states(task, expert)

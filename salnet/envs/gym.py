@@ -128,7 +128,9 @@ class BridgedMDP:
         """Actions over all MDP states: pads an environment-sized policy with the terminal's."""
         if isinstance(policy, TabularPolicy):
             policy = policy.actions
-        pol = torch.as_tensor(np.asarray(policy) if not isinstance(policy, torch.Tensor) else policy)
+        pol = torch.as_tensor(
+            np.asarray(policy) if not isinstance(policy, torch.Tensor) else policy
+        )
         if self.terminal is not None and pol.dim() in (1, 2) and pol.shape[-1] == self.terminal:
             pad = torch.zeros(pol.shape[:-1] + (1,), dtype=pol.dtype)
             pol = torch.cat([pol, pad], -1)
@@ -173,16 +175,16 @@ def _num_states(u: Any) -> int:
         P = getattr(u, "P", None)
         n = len(P) if P is not None else None
     if n is None:
-        raise TypeError(
-            f"env: expected a discrete observation space (Discrete(n)), got {space!r}"
-        )
+        raise TypeError(f"env: expected a discrete observation space (Discrete(n)), got {space!r}")
     return int(n)
 
 
 def _resolve_graph(env: Any, graph: Any, S: int) -> np.ndarray:
     if isinstance(graph, str):
         if graph not in ("auto", "grid"):
-            raise ValueError(f"graph: expected 'auto', 'grid', None or an (E, 2) array, got {graph!r}")
+            raise ValueError(
+                f"graph: expected 'auto', 'grid', None or an (E, 2) array, got {graph!r}"
+            )
         edges = grid_graph(env)
         if edges is None:
             if graph == "grid":
@@ -300,8 +302,10 @@ def from_gymnasium(
                         f"numbers, got {entry!r}"
                     ) from None
                 if not (np.isfinite(p) and np.isfinite(r)) or p < 0:
-                    raise ValueError(f"env.P[{s}][{a}]: probability {p} and reward {r} must be "
-                                     f"finite, the probability >= 0")
+                    raise ValueError(
+                        f"env.P[{s}][{a}]: probability {p} and reward {r} must be "
+                        f"finite, the probability >= 0"
+                    )
                 if p == 0:
                     continue
                 if not 0 <= nxt < S:
@@ -322,9 +326,11 @@ def from_gymnasium(
     true_w = None
     if isinstance(features, str) and features == "outcome":
         order = sorted(kinds, key=kinds.get)
-        phi = sp.csr_matrix(
-            (kind_probs, (kind_rows, kind_cols)), shape=(S * A, len(kinds))
-        ).toarray().reshape(S, A, -1)
+        phi = (
+            sp.csr_matrix((kind_probs, (kind_rows, kind_cols)), shape=(S * A, len(kinds)))
+            .toarray()
+            .reshape(S, A, -1)
+        )
         names = tuple(f"reward={r:g}{', terminal' if d else ''}" for r, d in order)
         true_w = np.array([r for r, _ in order])
     else:
@@ -337,14 +343,25 @@ def from_gymnasium(
             raise ValueError(
                 f"initial: {type(u).__name__} has no initial_state_distrib; pass initial=(S,)"
             )
-    mu0 = np.append(np.asarray(initial, dtype=np.float64).reshape(-1), 0.0) \
-        if np.size(initial) == S else np.asarray(initial, dtype=np.float64)
+    mu0 = (
+        np.append(np.asarray(initial, dtype=np.float64).reshape(-1), 0.0)
+        if np.size(initial) == S
+        else np.asarray(initial, dtype=np.float64)
+    )
     edges = _resolve_graph(env, graph, S)
     pair_state = np.append(np.repeat(np.arange(S), A), S)
     pair_action = np.append(np.tile(np.arange(A), S), 0)
     mdp = StructuredMDP.from_pairs(
-        pair_state, pair_action, trans, feats, edges, mu0, discount,
-        num_states=S + 1, num_actions=A, horizon=horizon,
+        pair_state,
+        pair_action,
+        trans,
+        feats,
+        edges,
+        mu0,
+        discount,
+        num_states=S + 1,
+        num_actions=A,
+        horizon=horizon,
     )
     spec = getattr(env, "spec", None)
     steps = getattr(spec, "max_episode_steps", None)
@@ -392,8 +409,10 @@ def from_seals(
     elif Rm.shape in ((S, A), (S,)):
         R = np.broadcast_to(Rm.reshape(S, -1), (S, A))
     else:
-        raise ValueError(f"env.reward_matrix: expected shape ({S},), ({S}, {A}) or ({S}, {A}, {S}), "
-                         f"got {Rm.shape}")
+        raise ValueError(
+            f"env.reward_matrix: expected shape ({S},), ({S}, {A}) or ({S}, {A}, {S}), "
+            f"got {Rm.shape}"
+        )
     obs = getattr(u, "observation_matrix", None)
     obs = np.eye(S) if obs is None else np.asarray(obs)
     if isinstance(features, str) and features == "observation":
@@ -405,8 +424,9 @@ def from_seals(
     mu0 = np.eye(S)[0] if mu0 is None else np.asarray(mu0, dtype=np.float64)
     edges = np.zeros((0, 2), dtype=np.int64) if graph is None else graph
     mdp = StructuredMDP(T, phi, edges, mu0, discount, horizon=horizon)
-    return BridgedMDP(mdp, mdp.pair_vector(R), None, getattr(u, "horizon", None), names,
-                      observations=obs)
+    return BridgedMDP(
+        mdp, mdp.pair_vector(R), None, getattr(u, "horizon", None), names, observations=obs
+    )
 
 
 def to_seals(bridged: BridgedMDP) -> Any:
@@ -443,13 +463,19 @@ class TabularPolicy:
     """
 
     def __init__(self, actions: Any, *, num_states: int | None = None) -> None:
-        a = actions.detach().cpu().numpy() if isinstance(actions, torch.Tensor) else np.asarray(actions)
+        a = (
+            actions.detach().cpu().numpy()
+            if isinstance(actions, torch.Tensor)
+            else np.asarray(actions)
+        )
         if a.ndim not in (1, 2) or a.size == 0 or a.dtype.kind not in "iu":
             raise ValueError(
                 f"actions: expected integer actions of shape (S,) or (H, S), got {a.dtype} {a.shape}"
             )
         if num_states is not None and a.shape[-1] != num_states:
-            raise ValueError(f"actions: expected {num_states} states in the last axis, got {a.shape}")
+            raise ValueError(
+                f"actions: expected {num_states} states in the last axis, got {a.shape}"
+            )
         self.actions = a.astype(np.int64)
 
     @property
@@ -464,7 +490,11 @@ class TabularPolicy:
                 f"obs: expected state indices in [0, {self.num_states}), got {obs!r} "
                 f"(for seals POMDPs wrap the env in seals.base_envs.ExposePOMDPStateWrapper)"
             )
-        row = self.actions if self.actions.ndim == 1 else self.actions[min(int(t), len(self.actions) - 1)]
+        row = (
+            self.actions
+            if self.actions.ndim == 1
+            else self.actions[min(int(t), len(self.actions) - 1)]
+        )
         out = row[s]
         return int(out) if out.ndim == 0 else out
 

@@ -279,8 +279,10 @@ class _NumpySampler:
     def step(self, pair_of_state: np.ndarray):
         """Per-state tables of one time step: the pairs (S,) the policy plays."""
         if self.dense:
-            return (np.ascontiguousarray(self.thresholds[:, pair_of_state]),
-                    self.next[pair_of_state].ravel())
+            return (
+                np.ascontiguousarray(self.thresholds[:, pair_of_state]),
+                self.next[pair_of_state].ravel(),
+            )
         return pair_of_state
 
     def sample(self, tables, s: np.ndarray, u: np.ndarray) -> np.ndarray:

@@ -59,23 +59,40 @@ def module_spec(module: nn.Module) -> dict[str, Any]:
     Raises:
         ValueError: for a module type the format does not know.
     """
-    kind = {LinearReward: "linear_reward", LinearEdgeWeights: "linear_edge",
-            KernelReward: "kernel_reward", KernelEdgeWeights: "kernel_edge",
-            FeatureBlockReward: "feature_block"}.get(type(module))
+    kind = {
+        LinearReward: "linear_reward",
+        LinearEdgeWeights: "linear_edge",
+        KernelReward: "kernel_reward",
+        KernelEdgeWeights: "kernel_edge",
+        FeatureBlockReward: "feature_block",
+    }.get(type(module))
     if kind in _LINEAR:
         mask, values = module.fixed_mask.cpu(), module.fixed_values.cpu()
-        return {"type": kind, "num_features": int(module.weights.numel()),
-                "fixed": {int(k): float(values[k]) for k in torch.nonzero(mask).flatten().tolist()}}
+        return {
+            "type": kind,
+            "num_features": int(module.weights.numel()),
+            "fixed": {int(k): float(values[k]) for k in torch.nonzero(mask).flatten().tolist()},
+        }
     if kind in _KERNEL:
-        return {"type": kind, "kernel": module.kernel_name,
-                "params": {k: float(v) for k, v in module.kernel_params.items()},
-                "support_shape": list(module.support.shape)}
+        return {
+            "type": kind,
+            "kernel": module.kernel_name,
+            "params": {k: float(v) for k, v in module.kernel_params.items()},
+            "support_shape": list(module.support.shape),
+        }
     if kind == "feature_block":
-        return {"type": kind, "parts": [{"module": module_spec(p), "cols": list(c), "gate": g}
-                                        for p, c, g in zip(module.parts, module.cols, module.gates)]}
-    raise ValueError(f"save_checkpoint: unsupported module {type(module).__name__}; supported: "
-                     "LinearReward, LinearEdgeWeights, KernelReward, KernelEdgeWeights, "
-                     "FeatureBlockReward")
+        return {
+            "type": kind,
+            "parts": [
+                {"module": module_spec(p), "cols": list(c), "gate": g}
+                for p, c, g in zip(module.parts, module.cols, module.gates)
+            ],
+        }
+    raise ValueError(
+        f"save_checkpoint: unsupported module {type(module).__name__}; supported: "
+        "LinearReward, LinearEdgeWeights, KernelReward, KernelEdgeWeights, "
+        "FeatureBlockReward"
+    )
 
 
 def module_from_spec(spec: Mapping[str, Any]) -> nn.Module:
@@ -93,16 +110,21 @@ def module_from_spec(spec: Mapping[str, Any]) -> nn.Module:
             support = torch.zeros(*[int(n) for n in spec["support_shape"]], dtype=torch.float64)
             return _KERNEL[kind](support, spec["kernel"], dict(spec.get("params") or {}) or None)
         if kind == "feature_block":
-            return FeatureBlockReward([(module_from_spec(p["module"]), p["cols"], p["gate"])
-                                       for p in spec["parts"]])
+            return FeatureBlockReward(
+                [(module_from_spec(p["module"]), p["cols"], p["gate"]) for p in spec["parts"]]
+            )
     except (KeyError, TypeError, AttributeError) as exc:
         raise ValueError(f"malformed module spec {spec!r} ({type(exc).__name__}: {exc})") from None
     raise ValueError(f"unknown module type {spec.get('type')!r}")
 
 
 def save_checkpoint(
-    path: str | Path, model: LearnedModel, *, env: str = "gridworld",
-    extras: Mapping[str, Any] | None = None, config: Mapping[str, Any] | None = None,
+    path: str | Path,
+    model: LearnedModel,
+    *,
+    env: str = "gridworld",
+    extras: Mapping[str, Any] | None = None,
+    config: Mapping[str, Any] | None = None,
 ) -> Path:
     """Writes ``model`` (trained on ``env``) with ``extras`` and the run's ``config`` to ``path``
     atomically (a temporary file renamed over ``path``); returns the path.
@@ -132,12 +154,20 @@ def _upgrade_v1(payload: dict[str, Any]) -> dict[str, Any]:
     k = payload["kernels"]
     if k.get("reward") != "linear" or k.get("edge") not in (None, "linear"):
         raise ValueError(f"unsupported kernels {k}")
-    return {**payload, "format": FORMAT, "env": "gridworld", "extras": {},
-            "reward": {"type": "linear_reward", "num_features": k["num_features"],
-                       "fixed": k.get("fixed", {})},
-            "edge": None if k["edge"] is None else {"type": "linear_edge",
-                                                    "num_features": k["num_edge_features"],
-                                                    "fixed": {}}}
+    return {
+        **payload,
+        "format": FORMAT,
+        "env": "gridworld",
+        "extras": {},
+        "reward": {
+            "type": "linear_reward",
+            "num_features": k["num_features"],
+            "fixed": k.get("fixed", {}),
+        },
+        "edge": None
+        if k["edge"] is None
+        else {"type": "linear_edge", "num_features": k["num_edge_features"], "fixed": {}},
+    }
 
 
 def read_checkpoint(path: str | Path) -> dict[str, Any]:
@@ -160,10 +190,15 @@ def read_checkpoint(path: str | Path) -> dict[str, Any]:
         ) from None
     fmt = payload.get("format") if isinstance(payload, dict) else type(payload).__name__
     if fmt not in (FORMAT, _V1):
-        raise ValueError(f"checkpoint {str(path)!r} is not a {FORMAT} file (format {fmt!r}); "
-                         "is it a checkpoint.pt written by train.py?")
-    need = ("method", "state_dict", "kernels") if fmt == _V1 else (
-        "env", "method", "reward", "edge", "state_dict")
+        raise ValueError(
+            f"checkpoint {str(path)!r} is not a {FORMAT} file (format {fmt!r}); "
+            "is it a checkpoint.pt written by train.py?"
+        )
+    need = (
+        ("method", "state_dict", "kernels")
+        if fmt == _V1
+        else ("env", "method", "reward", "edge", "state_dict")
+    )
     missing = [k for k in need if k not in payload]
     if missing:
         raise ValueError(f"checkpoint {str(path)!r}: missing {missing}")
@@ -175,8 +210,7 @@ def read_checkpoint(path: str | Path) -> dict[str, Any]:
     return payload
 
 
-def load_checkpoint(path: str | Path, *, env: str | None = None,
-                    with_payload: bool = False) -> Any:
+def load_checkpoint(path: str | Path, *, env: str | None = None, with_payload: bool = False) -> Any:
     """Rebuilds the :class:`LearnedModel` saved by :func:`save_checkpoint`.
 
     The fit statistics are not restored (``result`` is ``None``); they are in the payload's
@@ -194,9 +228,11 @@ def load_checkpoint(path: str | Path, *, env: str | None = None,
     """
     payload = read_checkpoint(path)
     if env is not None and payload["env"] != env:
-        raise ValueError(f"checkpoint {str(path)!r} was trained on env={payload['env']}, not "
-                         f"env={env}; evaluate it with env={payload['env']} and the env.* "
-                         "settings it was trained with (.hydra/config.yaml of its run folder)")
+        raise ValueError(
+            f"checkpoint {str(path)!r} was trained on env={payload['env']}, not "
+            f"env={env}; evaluate it with env={payload['env']} and the env.* "
+            "settings it was trained with (.hydra/config.yaml of its run folder)"
+        )
     try:
         reward = module_from_spec(payload["reward"])
         edge = None if payload["edge"] is None else module_from_spec(payload["edge"])

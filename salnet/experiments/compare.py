@@ -35,21 +35,35 @@ from salnet.experiments.runs import save_figure, write_text
 logger = logging.getLogger(__name__)
 
 __all__ = [
-    "CSV_FIELDS", "collect_results", "compare", "markdown_table", "paired_differences",
-    "paired_table", "write_csv",
+    "CSV_FIELDS",
+    "collect_results",
+    "compare",
+    "markdown_table",
+    "paired_differences",
+    "paired_table",
+    "write_csv",
 ]
 
 CSV_FIELDS = (
-    "method", "map", "noise", "mean", "stderr", "stderr_draws", "exact", "exact_stderr_draws",
-    "plan_seconds", "num_trials", "noise_draws", "edge_weights_clipped",
+    "method",
+    "map",
+    "noise",
+    "mean",
+    "stderr",
+    "stderr_draws",
+    "exact",
+    "exact_stderr_draws",
+    "plan_seconds",
+    "num_trials",
+    "noise_draws",
+    "edge_weights_clipped",
 )
 
 
 def _job_folders(folder: Path) -> list[Path]:
     if folder.is_file():
         return [folder.parent]
-    marks = {p.parent for name in ("results.json", "manifest.json")
-             for p in folder.rglob(name)}
+    marks = {p.parent for name in ("results.json", "manifest.json") for p in folder.rglob(name)}
     marks |= {p.parent for p in folder.rglob(".hydra") if p.is_dir()}
     return sorted(marks)
 
@@ -65,8 +79,9 @@ def expected_jobs(sweep_dir: str | Path) -> int | None:
         from omegaconf import OmegaConf
 
         cfg = OmegaConf.load(path)
-        merged = {k: f"{k}={v}" for k, v in (OmegaConf.select(cfg, "hydra.sweeper.params")
-                                             or {}).items()}
+        merged = {
+            k: f"{k}={v}" for k, v in (OmegaConf.select(cfg, "hydra.sweeper.params") or {}).items()
+        }
         for text in OmegaConf.select(cfg, "hydra.overrides.task") or []:
             merged[text.split("=", 1)[0]] = text
         count = 1
@@ -82,14 +97,14 @@ def _job_num(job: Path) -> int | None:
     try:
         from omegaconf import OmegaConf
 
-        return int(OmegaConf.select(OmegaConf.load(job / ".hydra" / "hydra.yaml"),
-                                    "hydra.job.num"))
+        return int(OmegaConf.select(OmegaConf.load(job / ".hydra" / "hydra.yaml"), "hydra.job.num"))
     except Exception:  # noqa: BLE001 - not a Hydra job folder
         return None
 
 
-def collect_results(folders: Iterable[str | Path], *, allow_incomplete: bool = False
-                    ) -> list[dict[str, Any]]:
+def collect_results(
+    folders: Iterable[str | Path], *, allow_incomplete: bool = False
+) -> list[dict[str, Any]]:
     """All records of every complete job under ``folders`` (recursively), in path order.
 
     Raises:
@@ -106,8 +121,9 @@ def collect_results(folders: Iterable[str | Path], *, allow_incomplete: bool = F
             raise FileNotFoundError(f"compare: no such folder {str(folder)!r}")
         jobs += _job_folders(folder)
     if not jobs:
-        raise FileNotFoundError(f"compare: no job folders (results.json) under "
-                                f"{[str(f) for f in folders]}")
+        raise FileNotFoundError(
+            f"compare: no job folders (results.json) under {[str(f) for f in folders]}"
+        )
     problems: list[str] = []
     for folder in folders:  # jobs that never started leave no folder at all
         n = expected_jobs(folder)
@@ -115,8 +131,9 @@ def collect_results(folders: Iterable[str | Path], *, allow_incomplete: bool = F
             seen = {_job_num(j) for j in jobs if j.parent == folder}
             absent = sorted(set(range(n)) - seen)
             if absent:
-                problems.append(f"missing: jobs {absent} of the {n} in {folder} have no folder "
-                                "(never started)")
+                problems.append(
+                    f"missing: jobs {absent} of the {n} in {folder} have no folder (never started)"
+                )
     records: list[dict[str, Any]] = []
     owner: dict[tuple, Path] = {}
     first_protocol: tuple[Path, dict] | None = None
@@ -145,15 +162,22 @@ def collect_results(folders: Iterable[str | Path], *, allow_incomplete: bool = F
             if first_protocol is None:
                 first_protocol = (job, protocol)
             elif protocol != first_protocol[1]:
-                diff = sorted(k for k in {*protocol, *first_protocol[1]}
-                              if protocol.get(k) != first_protocol[1].get(k))
-                problems.append(f"mixed: {job} was evaluated with another protocol than "
-                                f"{first_protocol[0]} (differs in {diff})")
+                diff = sorted(
+                    k
+                    for k in {*protocol, *first_protocol[1]}
+                    if protocol.get(k) != first_protocol[1].get(k)
+                )
+                problems.append(
+                    f"mixed: {job} was evaluated with another protocol than "
+                    f"{first_protocol[0]} (differs in {diff})"
+                )
                 continue
         clash = sorted({str(owner[k]) for k in keys if k in owner})
         if clash:
-            problems.append(f"duplicated: {job} repeats cells of {clash} (same method, map and "
-                            "noise level; pass one run per method)")
+            problems.append(
+                f"duplicated: {job} repeats cells of {clash} (same method, map and "
+                "noise level; pass one run per method)"
+            )
             continue
         owner.update(dict.fromkeys(keys, job))
         records += recs
@@ -161,8 +185,10 @@ def collect_results(folders: Iterable[str | Path], *, allow_incomplete: bool = F
     if problems:
         text = "compare: the sweep is not whole:\n  " + "\n  ".join(problems)
         if not allow_incomplete:
-            raise ValueError(text + "\n(re-run the missing jobs, e.g. with resume=true, or pass "
-                             "--allow-incomplete to compare the complete ones only)")
+            raise ValueError(
+                text + "\n(re-run the missing jobs, e.g. with resume=true, or pass "
+                "--allow-incomplete to compare the complete ones only)"
+            )
         logger.warning("%s\nusing the %d complete jobs only", text, len({*owner.values()}))
     if not records:
         raise ValueError("compare: no complete job to compare")
@@ -191,8 +217,9 @@ def markdown_table(records: Sequence[dict[str, Any]], *, value: str = "mean") ->
     return "\n".join(lines) + "\n"
 
 
-def paired_differences(records: Sequence[dict[str, Any]], reference: str = "sal"
-                       ) -> list[dict[str, Any]]:
+def paired_differences(
+    records: Sequence[dict[str, Any]], reference: str = "sal"
+) -> list[dict[str, Any]]:
     """``reference`` minus each other method, paired over the common noise draws.
 
     With one seed every method sees the same noise map and trials at draw ``d`` of a
@@ -211,8 +238,17 @@ def paired_differences(records: Sequence[dict[str, Any]], reference: str = "sal"
             continue
         d = np.asarray(ref["draw_means"]) - np.asarray(r["draw_means"])
         se = float(d.std(ddof=1) / np.sqrt(len(d))) if len(d) > 1 else float("nan")
-        out.append({"reference": reference, "method": meth, "map": m, "noise": p,
-                    "diff": float(d.mean()), "se": se, "draws": len(d)})
+        out.append(
+            {
+                "reference": reference,
+                "method": meth,
+                "map": m,
+                "noise": p,
+                "diff": float(d.mean()),
+                "se": se,
+                "draws": len(d),
+            }
+        )
     return out
 
 
@@ -227,15 +263,20 @@ def paired_table(diffs: Sequence[dict[str, Any]], *, high_noise: float = 0.6) ->
     levels = sorted({d["noise"] for d in diffs})
     keys = list(dict.fromkeys((d["map"], d["method"]) for d in diffs))
     cell = {(d["map"], d["method"], d["noise"]): d for d in diffs}
-    head = (f"| map | {ref} minus | " + " | ".join(f"{100 * p:.0f}%" for p in levels)
-            + f" | mean over >= {100 * high_noise:.0f}% |")
+    head = (
+        f"| map | {ref} minus | "
+        + " | ".join(f"{100 * p:.0f}%" for p in levels)
+        + f" | mean over >= {100 * high_noise:.0f}% |"
+    )
     lines = [head, "|---|---|" + "---:|" * (len(levels) + 1)]
     for m, meth in keys:
         row = [m, meth]
         for p in levels:
             d = cell.get((m, meth, p))
             row.append("" if d is None else f"{d['diff']:+.3f} ± {d['se']:.3f}")
-        hi = [cell[(m, meth, p)] for p in levels if p >= high_noise - 1e-12 and (m, meth, p) in cell]
+        hi = [
+            cell[(m, meth, p)] for p in levels if p >= high_noise - 1e-12 and (m, meth, p) in cell
+        ]
         if hi:
             mean = sum(d["diff"] for d in hi) / len(hi)
             se = math.sqrt(sum(d["se"] ** 2 for d in hi)) / len(hi)
@@ -250,12 +291,15 @@ def _reference(records: Sequence[dict[str, Any]]) -> str:
     """The method the paired differences are taken against: ``sal``, else the first method whose
     name starts with ``sal`` (e.g. ``sal_paper``), else the first method."""
     methods = list(dict.fromkeys(r["method"] for r in records))
-    return next((m for m in methods if m == "sal"),
-                next((m for m in methods if m.startswith("sal")), methods[0]))
+    return next(
+        (m for m in methods if m == "sal"),
+        next((m for m in methods if m.startswith("sal")), methods[0]),
+    )
 
 
-def compare(folders: Sequence[str | Path], out: str | Path | None = None, *,
-            allow_incomplete: bool = False) -> dict[str, Path]:
+def compare(
+    folders: Sequence[str | Path], out: str | Path | None = None, *, allow_incomplete: bool = False
+) -> dict[str, Path]:
     """Writes ``comparison.{png,csv,md}`` for the results under ``folders``; returns the paths.
 
     Raises:
@@ -274,11 +318,15 @@ def compare(folders: Sequence[str | Path], out: str | Path | None = None, *,
     save_figure(noise_curve_figure(records), paths["png"], dpi=120)
     diffs = paired_differences(records, reference=_reference(records))
     paired = paired_table(diffs)
-    write_text(paths["md"],
+    write_text(
+        paths["md"],
         "Average true reward (mean ± SE; between-draw SE when there are several noise draws)\n\n"
         + markdown_table(records)
-        + ("\nPaired differences over the common noise draws (mean ± paired SE)\n\n" + paired
-           if paired else "")
+        + (
+            "\nPaired differences over the common noise draws (mean ± paired SE)\n\n" + paired
+            if paired
+            else ""
+        ),
     )
     return paths
 
@@ -287,8 +335,11 @@ def main(argv: Sequence[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("folders", nargs="+", help="folders searched for results.json")
     parser.add_argument("--out", default=None, help="output folder (default: the first folder)")
-    parser.add_argument("--allow-incomplete", action="store_true",
-                        help="warn about missing / incomplete / duplicated jobs instead of failing")
+    parser.add_argument(
+        "--allow-incomplete",
+        action="store_true",
+        help="warn about missing / incomplete / duplicated jobs instead of failing",
+    )
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(message)s")
     try:

@@ -113,7 +113,9 @@ def wilson_interval(successes: int, n: int, z: float = 1.959964) -> tuple[float,
         ValueError: unless ``0 <= successes <= n`` and ``n >= 1``.
     """
     if n < 1 or not 0 <= successes <= n:
-        raise ValueError(f"wilson_interval: expected 0 <= successes <= n, n >= 1; got {successes}/{n}")
+        raise ValueError(
+            f"wilson_interval: expected 0 <= successes <= n, n >= 1; got {successes}/{n}"
+        )
     p = successes / n
     denom = 1 + z * z / n
     centre = (p + z * z / (2 * n)) / denom
@@ -136,8 +138,10 @@ def stage_reward_model(
     pairs = torch.cat([mdp.pair_index(d.states, d.policy[d.states]) for d in demos])
     x = mdp.features[pairs]
     parts = []
-    for cols, gate, kernel, params in ((EIG, GATE1, "quadratic", {"c": c}),
-                                       (BITS, GATE2, "hamming", None))[: 2 if r2 else 1]:
+    for cols, gate, kernel, params in (
+        (EIG, GATE1, "quadratic", {"c": c}),
+        (BITS, GATE2, "hamming", None),
+    )[: 2 if r2 else 1]:
         rows = x[x[:, gate] > 0][:, cols]
         if len(rows) == 0:
             raise ValueError(f"stage_reward_model: no demonstrated pair has gate column {gate} on")
@@ -197,8 +201,16 @@ def train_grasp_method(
         g = build_grasp_mdp(scene, k_points=k_points, k_orient=k_orient, eig_transform=transform)
         demos = grasp_demonstrations(g, grasps)
         reward = stage_reward_model(g.mdp, demos, c=kernel_c)
-        model = learn(g.mdp, demos, method=method, reward_model=reward, l2=l2,
-                      max_iter=max_iter, check_separable=False, policy_set=policy_set)
+        model = learn(
+            g.mdp,
+            demos,
+            method=method,
+            reward_model=reward,
+            l2=l2,
+            max_iter=max_iter,
+            check_separable=False,
+            policy_set=policy_set,
+        )
     else:
         if scene.success is None:
             raise ValueError(f"{method}: the training scene needs ground truth (success table)")
@@ -206,15 +218,23 @@ def train_grasp_method(
         labels = np.asarray(scene.success).any(1).astype(np.int64)  # 1 = grasp
         demo = Demonstration.full(lab.mdp, labels)
         reward = stage_reward_model(lab.mdp, [demo], r2=False, c=kernel_c)
-        model = learn(lab.mdp, demo, method=method, reward_model=reward, l2=l2,
-                      max_iter=max_iter, check_separable=False)
+        model = learn(
+            lab.mdp,
+            demo,
+            method=method,
+            reward_model=reward,
+            l2=l2,
+            max_iter=max_iter,
+            check_separable=False,
+        )
     seconds = time.perf_counter() - start
     logger.info("%s trained in %.2f s: %s", method, seconds, model.summary())
     return GraspModel(method, model, transform, seconds, k_points, roll_heuristic, k_orient)
 
 
-def roll_heuristic(scene: GraspScene, point: int, rule: str = "fewest_collisions",
-                   *, radius: float = 0.015) -> int:
+def roll_heuristic(
+    scene: GraspScene, point: int, rule: str = "fewest_collisions", *, radius: float = 0.015
+) -> int:
     """Roll chosen by the classification baselines at ``point``.
 
     ``"fewest_collisions"``: the roll with the fewest collision bits (ties: lowest roll).
@@ -222,14 +242,17 @@ def roll_heuristic(scene: GraspScene, point: int, rule: str = "fewest_collisions
     of the cloud within ``radius`` of the point.
     """
     if rule not in ("fewest_collisions", "pca"):
-        raise ValueError(f"roll_heuristic: unknown rule {rule!r}; expected 'fewest_collisions' or 'pca'")
+        raise ValueError(
+            f"roll_heuristic: unknown rule {rule!r}; expected 'fewest_collisions' or 'pca'"
+        )
     n = len(scene.points)
     if isinstance(point, bool) or not 0 <= int(point) < n:
         raise ValueError(f"roll_heuristic: point {point!r} outside the scene's [0, {n})")
     if rule == "fewest_collisions":
         return int(np.argmin(np.asarray(scene.collision[point]).sum(1)))
-    _, vecs, _ = local_pca(np.asarray(scene.points[point : point + 1]), radius,
-                           support=np.asarray(scene.cloud))
+    _, vecs, _ = local_pca(
+        np.asarray(scene.points[point : point + 1]), radius, support=np.asarray(scene.cloud)
+    )
     axis = vecs[0][:, 0]  # eigenvectors as columns, descending eigenvalues
     c = closing_direction(np.asarray(scene.normals[point])[None], np.asarray(scene.rolls))
     return int(np.argmin(np.abs(c @ axis)))
@@ -245,8 +268,9 @@ def evaluate_scene(gm: GraspModel, scene: GraspScene, planner=None) -> dict:
     planner = planner or make_planner("alpha_expansion")
     t0 = time.perf_counter()
     if gm.method in _SEQUENTIAL:
-        g = build_grasp_mdp(scene, k_points=gm.k_points, k_orient=gm.k_orient,
-                            eig_transform=gm.eig_transform)
+        g = build_grasp_mdp(
+            scene, k_points=gm.k_points, k_orient=gm.k_orient, eig_transform=gm.eig_transform
+        )
         mdp = g.mdp
     else:
         lab = build_label_mdp(scene, k_points=gm.k_points, eig_transform=gm.eig_transform)
@@ -266,8 +290,9 @@ def evaluate_scene(gm: GraspModel, scene: GraspScene, planner=None) -> dict:
         q0 = values[0]
         chosen = policy[0] == LabelMDP.GRASP
         if chosen.any():
-            r1 = reward.cpu().numpy()[mdp.pair_index(np.arange(lab.n_points),
-                                                     np.ones(lab.n_points, np.int64)).numpy()]
+            r1 = reward.cpu().numpy()[
+                mdp.pair_index(np.arange(lab.n_points), np.ones(lab.n_points, np.int64)).numpy()
+            ]
             point = int(np.flatnonzero(chosen)[np.argmax(r1[chosen])])
             grasp = (point, roll_heuristic(scene, point, gm.roll_heuristic))
         else:
@@ -275,16 +300,27 @@ def evaluate_scene(gm: GraspModel, scene: GraspScene, planner=None) -> dict:
     t2 = time.perf_counter()
     point, roll = (None, None) if grasp is None else grasp
     # unknown ground truth (a user mesh without labels): None, excluded from success rates
-    success = None if scene.success is None else bool(grasp is not None and scene.success[point, roll])
+    success = (
+        None if scene.success is None else bool(grasp is not None and scene.success[point, roll])
+    )
     handle = None
     if grasp is not None and scene.on_handle is not None:
         handle = bool(scene.on_handle[point])
-    return {"point": point, "roll": roll, "success": success, "on_handle": handle, "q0": q0,
-            "build_seconds": t1 - t0, "plan_seconds": t2 - t1, "edge_weights_clipped": clipped}
+    return {
+        "point": point,
+        "roll": roll,
+        "success": success,
+        "on_handle": handle,
+        "q0": q0,
+        "build_seconds": t1 - t0,
+        "plan_seconds": t2 - t1,
+        "edge_weights_clipped": clipped,
+    }
 
 
-def paired_comparisons(records: Sequence[dict], methods: Sequence[str], reference: str = "sal"
-                       ) -> list[dict]:
+def paired_comparisons(
+    records: Sequence[dict], methods: Sequence[str], reference: str = "sal"
+) -> list[dict]:
     """``reference`` against every other method on the *same* test clouds (exact McNemar test).
 
     Every method is evaluated on identical clouds, so per-cloud pairs are far more informative
@@ -299,8 +335,11 @@ def paired_comparisons(records: Sequence[dict], methods: Sequence[str], referenc
     from scipy.stats import binomtest
 
     def by_cloud(m):
-        return {(r["family"], r["object"], r["view"]): r["success"] for r in records
-                if r["method"] == m and r["success"] is not None}
+        return {
+            (r["family"], r["object"], r["view"]): r["success"]
+            for r in records
+            if r["method"] == m and r["success"] is not None
+        }
 
     if reference not in methods:
         return []
@@ -314,9 +353,17 @@ def paired_comparisons(records: Sequence[dict], methods: Sequence[str], referenc
         b = sum(ref[k] and not other[k] for k in keys)
         c = sum(other[k] and not ref[k] for k in keys)
         p = binomtest(b, b + c, 0.5).pvalue if b + c else 1.0
-        rows.append({"reference": reference, "method": m, "n": len(keys), "only_ref": b,
-                     "only_other": c, "rate_difference": (b - c) / len(keys) if keys else float("nan"),
-                     "p_value": float(p)})
+        rows.append(
+            {
+                "reference": reference,
+                "method": m,
+                "n": len(keys),
+                "only_ref": b,
+                "only_other": c,
+                "rate_difference": (b - c) / len(keys) if keys else float("nan"),
+                "p_value": float(p),
+            }
+        )
     return rows
 
 
@@ -326,23 +373,38 @@ def summarise(records: Sequence[dict], methods: Sequence[str]) -> list[dict]:
     families = sorted({r["family"] for r in records})
     for m in methods:
         for fam in [*families, "all"]:
-            rs = [r for r in records if r["method"] == m and (fam == "all" or r["family"] == fam)
-                  and r["success"] is not None]  # unlabelled objects carry no ground truth
+            rs = [
+                r
+                for r in records
+                if r["method"] == m
+                and (fam == "all" or r["family"] == fam)
+                and r["success"] is not None
+            ]  # unlabelled objects carry no ground truth
             if not rs:
                 continue
             k, n = sum(r["success"] for r in rs), len(rs)
             lo, hi = wilson_interval(k, n)
             on = [r["on_handle"] for r in rs if r["on_handle"] is not None]
-            out.append({"method": m, "family": fam, "n": n, "successes": k, "rate": k / n,
-                        "ci_low": lo, "ci_high": hi,
-                        "no_grasp": sum(r["roll"] is None for r in rs),
-                        "on_handle_rate": (sum(on) / len(on)) if on else float("nan")})
+            out.append(
+                {
+                    "method": m,
+                    "family": fam,
+                    "n": n,
+                    "successes": k,
+                    "rate": k / n,
+                    "ci_low": lo,
+                    "ci_high": hi,
+                    "no_grasp": sum(r["roll"] is None for r in rs),
+                    "on_handle_rate": (sum(on) / len(on)) if on else float("nan"),
+                }
+            )
     return out
 
 
 # --------------------------------------------------------------------------- figures
-def plot_q0(scene: GraspScene, q0: np.ndarray, grasp: tuple[int, int] | None, path: Path,
-            title: str = "") -> None:
+def plot_q0(
+    scene: GraspScene, q0: np.ndarray, grasp: tuple[int, int] | None, path: Path, title: str = ""
+) -> None:
     """Table 2 picture: candidate points coloured by Q^0 (blue low, red high), approach arrow."""
     import matplotlib
 
@@ -391,8 +453,9 @@ def plot_fig4(summary: Sequence[dict], path: Path, methods: Sequence[str]) -> No
     plt.close(fig)
 
 
-def check_grasp_options(*, method: str | None = None, k_orient: int = 2,
-                        roll_heuristic: str = "fewest_collisions") -> None:
+def check_grasp_options(
+    *, method: str | None = None, k_orient: int = 2, roll_heuristic: str = "fewest_collisions"
+) -> None:
     """Validates the options the grasp experiment supports.
 
     Raises:
@@ -400,11 +463,15 @@ def check_grasp_options(*, method: str | None = None, k_orient: int = 2,
             ``k_orient`` below 1, or an unknown roll heuristic.
     """
     if method is not None and method not in GRASP_METHODS:
-        hint = (" MCE IRL needs trajectories through a stationary MDP; the grasp MDP is layered "
-                "(horizon 3) and the paper compares SAL with MaxEnt, AMN and logreg only"
-                if method == "mce_irl" else "")
-        raise ValueError(f"env=grasp: method {method!r} is not supported; expected one of "
-                         f"{GRASP_METHODS}.{hint}")
+        hint = (
+            " MCE IRL needs trajectories through a stationary MDP; the grasp MDP is layered "
+            "(horizon 3) and the paper compares SAL with MaxEnt, AMN and logreg only"
+            if method == "mce_irl"
+            else ""
+        )
+        raise ValueError(
+            f"env=grasp: method {method!r} is not supported; expected one of {GRASP_METHODS}.{hint}"
+        )
     check_positive_int("k_orient", k_orient)
     check_choice("roll_heuristic", roll_heuristic, ("fewest_collisions", "pca"))
 
@@ -422,23 +489,30 @@ def training_scene(
     return scene, select_demo_grasps(scene, n_demos, rng)
 
 
-def train_grasp(method: str, scene: GraspScene, grasps: list[tuple[int, int]],
-                **options: Any) -> tuple[GraspModel, dict[str, Any]]:
+def train_grasp(
+    method: str, scene: GraspScene, grasps: list[tuple[int, int]], **options: Any
+) -> tuple[GraspModel, dict[str, Any]]:
     """:func:`train_grasp_method` (same arguments) plus JSON-friendly metrics: ``method``,
     ``iterations``, ``objective``, ``grad_norm``, ``train_seconds``, ``converged``,
     ``stop_reason``, ``n_points``, ``n_demos``."""
     gm = train_grasp_method(method, scene, grasps, **options)
     s = gm.model.summary()
-    metrics = {"method": method, "iterations": s.get("iterations"), "objective": s.get("objective"),
-               "grad_norm": s.get("grad_norm"), "train_seconds": gm.train_seconds,
-               "converged": s.get("converged"), "stop_reason": s.get("stop_reason"),
-               "n_points": scene.n_points, "n_demos": len(grasps)}
+    metrics = {
+        "method": method,
+        "iterations": s.get("iterations"),
+        "objective": s.get("objective"),
+        "grad_norm": s.get("grad_norm"),
+        "train_seconds": gm.train_seconds,
+        "converged": s.get("converged"),
+        "stop_reason": s.get("stop_reason"),
+        "n_points": scene.n_points,
+        "n_demos": len(grasps),
+    }
     return gm, metrics
 
 
 # --------------------------------------------------------------------------- evaluation
-def table2_picture(gm: GraspModel, scene: GraspScene, path: Path, title: str,
-                   planner=None) -> dict:
+def table2_picture(gm: GraspModel, scene: GraspScene, path: Path, title: str, planner=None) -> dict:
     """Plans on ``scene``, draws its points coloured by the t = 0 Q-value into ``path``."""
     ev = evaluate_scene(gm, scene, planner)
     grasp = None if ev["roll"] is None else (ev["point"], ev["roll"])
@@ -543,14 +617,28 @@ def evaluate_grasp(
             for m, gm in models.items():
                 ev = evaluate_scene(gm, scene, planner)
                 q0 = ev["q0"]
-                records.append({
-                    "method": m, "family": fam, "object": o, "view": v,
-                    **{k: ev[k] for k in ("point", "roll", "success", "on_handle",
-                                          "build_seconds", "plan_seconds")},
-                    "q0_max": float(np.max(q0)),
-                    "q0_handle_mean": _masked_mean(q0, handle),
-                    "q0_other_mean": _masked_mean(q0, None if handle is None else ~handle),
-                })
+                records.append(
+                    {
+                        "method": m,
+                        "family": fam,
+                        "object": o,
+                        "view": v,
+                        **{
+                            k: ev[k]
+                            for k in (
+                                "point",
+                                "roll",
+                                "success",
+                                "on_handle",
+                                "build_seconds",
+                                "plan_seconds",
+                            )
+                        },
+                        "q0_max": float(np.max(q0)),
+                        "q0_handle_mean": _masked_mean(q0, handle),
+                        "q0_other_mean": _masked_mean(q0, None if handle is None else ~handle),
+                    }
+                )
                 if plots and o == 0 and v == 0:
                     path = out / f"q0_{m}_{fam}.png"
                     grasp = None if ev["roll"] is None else (ev["point"], ev["roll"])
@@ -558,31 +646,56 @@ def evaluate_grasp(
                     log_image(writer, f"eval/grasp/q0/{m}/{fam}", path)
 
     summary = summarise(records, methods)
-    timing = {"total_seconds": time.perf_counter() - t_start,
-              "scene_seconds_mean": float(np.mean(scene_seconds)),
-              **{f"{m}_plan_seconds_mean": float(np.mean(
-                  [r["plan_seconds"] + r["build_seconds"] for r in records if r["method"] == m]))
-                 for m in methods}}
-    config = {"test_objects": [str(o) for o in test_objects], "n_test_objects": n_test_objects,
-              "views_per_object": views_per_object, "n_points": n_points, "n_orient": n_orient,
-              "methods": methods, "seed": seed}
-    train_info = {m: {**gm.model.summary(), "seconds": gm.train_seconds} for m, gm in models.items()}
+    timing = {
+        "total_seconds": time.perf_counter() - t_start,
+        "scene_seconds_mean": float(np.mean(scene_seconds)),
+        **{
+            f"{m}_plan_seconds_mean": float(
+                np.mean(
+                    [r["plan_seconds"] + r["build_seconds"] for r in records if r["method"] == m]
+                )
+            )
+            for m in methods
+        },
+    }
+    config = {
+        "test_objects": [str(o) for o in test_objects],
+        "n_test_objects": n_test_objects,
+        "views_per_object": views_per_object,
+        "n_points": n_points,
+        "n_orient": n_orient,
+        "methods": methods,
+        "seed": seed,
+    }
+    train_info = {
+        m: {**gm.model.summary(), "seconds": gm.train_seconds} for m, gm in models.items()
+    }
     paired = paired_comparisons(records, methods)
-    result = {"config": config, "train": train_info, "summary": summary, "paired": paired,
-              "episodes": records, "timing": timing}
+    result = {
+        "config": config,
+        "train": train_info,
+        "summary": summary,
+        "paired": paired,
+        "episodes": records,
+        "timing": timing,
+    }
     write_json(out / "results.json", result, indent=1)
     write_csv(out / "results.csv", summary)
     write_csv(out / "paired.csv", paired)
     write_csv(out / "episodes.csv", records)
     if plots:
-        ordered = [r for r in summary if r["family"] != "all"] + [r for r in summary
-                                                                  if r["family"] == "all"]
+        ordered = [r for r in summary if r["family"] != "all"] + [
+            r for r in summary if r["family"] == "all"
+        ]
         plot_fig4(ordered, out / "fig4.png", methods)
         log_image(writer, "eval/grasp/fig4", out / "fig4.png")
     if writer is not None:
         for r in summary:
-            tag = ("eval/grasp/success/" if r["family"] == "all"
-                   else f"eval/grasp/{r['family']}/success/")
+            tag = (
+                "eval/grasp/success/"
+                if r["family"] == "all"
+                else f"eval/grasp/{r['family']}/success/"
+            )
             writer.add_scalar(tag + r["method"], r["rate"], 0)
         writer.add_scalar("eval/grasp/seconds", timing["total_seconds"], 0)
     logger.info("Fig. 4 success rates (Wilson 95%% CI):\n%s", format_summary(summary))
@@ -593,8 +706,10 @@ def format_summary(summary: Sequence[dict]) -> str:
     """A plain-text table of :func:`summarise` rows."""
     lines = [f"{'method':<8}{'family':<9}{'n':>4}{'succ':>6}{'rate':>7}   95% CI"]
     for r in summary:
-        lines.append(f"{r['method']:<8}{r['family']:<9}{r['n']:>4}{r['successes']:>6}"
-                     f"{r['rate']:>7.3f}   [{r['ci_low']:.3f}, {r['ci_high']:.3f}]")
+        lines.append(
+            f"{r['method']:<8}{r['family']:<9}{r['n']:>4}{r['successes']:>6}"
+            f"{r['rate']:>7.3f}   [{r['ci_low']:.3f}, {r['ci_high']:.3f}]"
+        )
     return "\n".join(lines)
 
 
@@ -602,9 +717,11 @@ def _masked_mean(x: np.ndarray, mask: np.ndarray | None) -> float:
     return float(x[mask].mean()) if mask is not None and mask.any() else float("nan")
 
 
-def resolve_test_objects(test_objects: Sequence[str | Path],
-                         mesh_options: Mapping[str, Any] | None = None,
-                         name: str = "test_objects") -> dict[str, str | GraspObject]:
+def resolve_test_objects(
+    test_objects: Sequence[str | Path],
+    mesh_options: Mapping[str, Any] | None = None,
+    name: str = "test_objects",
+) -> dict[str, str | GraspObject]:
     """Label -> family name or loaded mesh, for every test object entry (checked up front).
 
     An entry that is one of :data:`~salnet.envs.grasp.FAMILIES` stays a family (a new random
@@ -633,19 +750,26 @@ def resolve_test_objects(test_objects: Sequence[str | Path],
         else:
             path = Path(text)
             if not path.is_file():
-                raise ValueError(f"{name}: {text!r} is neither a known family {sorted(FAMILIES)} "
-                                 "nor an existing mesh file")
+                raise ValueError(
+                    f"{name}: {text!r} is neither a known family {sorted(FAMILIES)} "
+                    "nor an existing mesh file"
+                )
             labels_path = mesh_labels_path(path)
             face_part = _read_face_labels(labels_path, name) if labels_path.is_file() else None
             try:
                 obj = load_object(path, face_part, **dict(mesh_options or {}))
             except (TypeError, ValueError) as exc:
                 source = f" with labels {str(labels_path)!r}" if face_part is not None else ""
-                raise ValueError(f"{name}: mesh {text!r}{source} could not be used ({exc})"
-                                 ) from None
+                raise ValueError(
+                    f"{name}: mesh {text!r}{source} could not be used ({exc})"
+                ) from None
             if not obj.has_labels:
-                logger.warning("%s: mesh %r has no handle labels (no %s), so it is planned on "
-                               "but not scored", name, text, labels_path.name)
+                logger.warning(
+                    "%s: mesh %r has no handle labels (no %s), so it is planned on but not scored",
+                    name,
+                    text,
+                    labels_path.name,
+                )
             label = path.stem
         if label in out:
             raise ValueError(f"{name}: two entries named {label!r}")
@@ -665,13 +789,17 @@ def _read_face_labels(path: Path, name: str) -> np.ndarray:
     try:
         labels = np.load(path, allow_pickle=False)
     except (OSError, ValueError) as exc:
-        raise ValueError(f"{name}: face-label file {str(path)!r} is not a readable .npy array "
-                         f"({exc})") from None
-    if labels.ndim != 1 or not (np.issubdtype(labels.dtype, np.integer)
-                                or np.issubdtype(labels.dtype, np.bool_)):
-        raise ValueError(f"{name}: face-label file {str(path)!r}: expected a 1-D integer array "
-                         f"(0 body, 1 handle per face), got dtype {labels.dtype} shape "
-                         f"{labels.shape}")
+        raise ValueError(
+            f"{name}: face-label file {str(path)!r} is not a readable .npy array ({exc})"
+        ) from None
+    if labels.ndim != 1 or not (
+        np.issubdtype(labels.dtype, np.integer) or np.issubdtype(labels.dtype, np.bool_)
+    ):
+        raise ValueError(
+            f"{name}: face-label file {str(path)!r}: expected a 1-D integer array "
+            f"(0 body, 1 handle per face), got dtype {labels.dtype} shape "
+            f"{labels.shape}"
+        )
     return labels.astype(np.int64)
 
 
@@ -681,9 +809,12 @@ def _mesh_defaults() -> dict[str, Any]:
     defaults (their one home), so ``env.eval.mesh_options.scale=0.01`` is a plain override."""
     import inspect
 
-    return {p.name: p.default for p in inspect.signature(load_object).parameters.values()
-            if p.kind is inspect.Parameter.KEYWORD_ONLY
-            and isinstance(p.default, (bool, int, float, str))}
+    return {
+        p.name: p.default
+        for p in inspect.signature(load_object).parameters.values()
+        if p.kind is inspect.Parameter.KEYWORD_ONLY
+        and isinstance(p.default, (bool, int, float, str))
+    }
 
 
 @dataclass
@@ -759,7 +890,8 @@ class GraspEnv(ExperimentEnv):
             raise ValueError(
                 "env=grasp: method 'mce_irl' is not supported; expected one of "
                 f"{GRASP_METHODS}. MCE IRL needs trajectories through a stationary MDP; the grasp "
-                "MDP is layered (horizon 3) and the paper compares SAL with MaxEnt, AMN and logreg")
+                "MDP is layered (horizon 3) and the paper compares SAL with MaxEnt, AMN and logreg"
+            )
         super().validate(method=method)
         c, e = self.config, self.config.eval
         check_choice("env.train_family", c.train_family, FAMILIES)
@@ -779,24 +911,39 @@ class GraspEnv(ExperimentEnv):
 
     def _scene(self):
         c = self.config
-        return training_scene(train_family=c.train_family, train_seed=c.train_seed,
-                              n_points=c.n_points, n_orient=c.n_orient, n_demos=c.n_demos)
+        return training_scene(
+            train_family=c.train_family,
+            train_seed=c.train_seed,
+            n_points=c.n_points,
+            n_orient=c.n_orient,
+            n_demos=c.n_demos,
+        )
 
     def _train(self, method: str, scene, grasps, *, l2: float, max_iter: int):
         c = self.config
-        return train_grasp(method, scene, grasps, l2=l2, k_points=c.k_points, k_orient=c.k_orient,
-                           kernel_c=c.kernel_c, roll_heuristic=c.roll_heuristic,
-                           max_iter=max_iter)
+        return train_grasp(
+            method,
+            scene,
+            grasps,
+            l2=l2,
+            k_points=c.k_points,
+            k_orient=c.k_orient,
+            kernel_c=c.kernel_c,
+            roll_heuristic=c.roll_heuristic,
+            max_iter=max_iter,
+        )
 
     def train(self, *, method, trainer, planner, seed, out_dir, writer=None):
         c = self.config
         scene, grasps = self._scene()
-        gm, metrics = self._train(method.name, scene, grasps, l2=method.l2,
-                                  max_iter=trainer.max_iter)
+        gm, metrics = self._train(
+            method.name, scene, grasps, l2=method.l2, max_iter=trainer.max_iter
+        )
         metrics["demo_grasps"] = [list(x) for x in grasps]
         picture = Path(out_dir) / f"q0_{method.name}_train_{c.train_family}.png"
-        ev = table2_picture(gm, scene, picture, f"{method.name} (training {c.train_family})",
-                            planner)
+        ev = table2_picture(
+            gm, scene, picture, f"{method.name} (training {c.train_family})", planner
+        )
         metrics["train_grasp"] = None if ev["roll"] is None else [ev["point"], ev["roll"]]
         metrics["train_grasp_success"] = ev["success"]
         if writer is not None:
@@ -806,19 +953,28 @@ class GraspEnv(ExperimentEnv):
             writer.add_scalar("train/seconds", metrics["train_seconds"], 0)
             log_image(writer, "train/q0", picture)
             writer.add_hparams(
-                {"env": "grasp", "method": method.name, "l2": method.l2,
-                 "train_family": c.train_family, "train_seed": c.train_seed,
-                 "n_points": c.n_points},
-                {"hparam/objective": metrics["objective"] or 0.0,
-                 "hparam/train_grasp_success": float(ev["success"])},
+                {
+                    "env": "grasp",
+                    "method": method.name,
+                    "l2": method.l2,
+                    "train_family": c.train_family,
+                    "train_seed": c.train_seed,
+                    "n_points": c.n_points,
+                },
+                {
+                    "hparam/objective": metrics["objective"] or 0.0,
+                    "hparam/train_grasp_success": float(ev["success"]),
+                },
                 run_name=".",
             )
         return gm, metrics
 
     def untrained_models(self, weights) -> dict[str, Any]:
         if weights.reward is not None:
-            raise ValueError("env=grasp: weights.reward does not apply (kernel rewards); give "
-                             "checkpoints=[...] or nothing (retrain env.eval.methods)")
+            raise ValueError(
+                "env=grasp: weights.reward does not apply (kernel rewards); give "
+                "checkpoints=[...] or nothing (retrain env.eval.methods)"
+            )
         return self.retrain()
 
     def retrain(self) -> dict[str, GraspModel]:
@@ -826,28 +982,43 @@ class GraspEnv(ExperimentEnv):
         models as ``train.py env=grasp`` with ``method.l2 = env.eval.l2``)."""
         scene, grasps = self._scene()
         e = self.config.eval
-        return {m: self._train(m, scene, grasps, l2=e.l2, max_iter=e.max_iter)[0]
-                for m in dict.fromkeys(e.methods)}
+        return {
+            m: self._train(m, scene, grasps, l2=e.l2, max_iter=e.max_iter)[0]
+            for m in dict.fromkeys(e.methods)
+        }
 
     def evaluate(self, models, *, planner, seed, out_dir, writer=None, progress=True):
         c, e = self.config, self.config.eval
         scene = self._scene()[0] if e.plots else None
         res = evaluate_grasp(
-            models, test_objects=e.test_objects, mesh_options=e.mesh_options,
-            n_test_objects=e.n_test_objects, views_per_object=e.views_per_object,
-            n_points=c.n_points, n_orient=c.n_orient, seed=seed, out_dir=out_dir,
-            train_scene=scene, train_family=c.train_family, planner=planner, writer=writer,
-            progress=progress, plots=e.plots,
+            models,
+            test_objects=e.test_objects,
+            mesh_options=e.mesh_options,
+            n_test_objects=e.n_test_objects,
+            views_per_object=e.views_per_object,
+            n_points=c.n_points,
+            n_orient=c.n_orient,
+            seed=seed,
+            out_dir=out_dir,
+            train_scene=scene,
+            train_family=c.train_family,
+            planner=planner,
+            writer=writer,
+            progress=progress,
+            plots=e.plots,
         )
-        return {"eval_success": {f"{r['method']}/{r['family']}": r["rate"]
-                                 for r in res["summary"]}}
+        return {"eval_success": {f"{r['method']}/{r['family']}": r["rate"] for r in res["summary"]}}
 
     def save(self, path, model, *, config=None):
-        extras = {"eig_transform": [np.asarray(v, dtype=np.float64).tolist()
-                                    for v in model.eig_transform],
-                  "k_points": int(model.k_points), "k_orient": int(model.k_orient),
-                  "roll_heuristic": model.roll_heuristic,
-                  "train_seconds": float(model.train_seconds)}
+        extras = {
+            "eig_transform": [
+                np.asarray(v, dtype=np.float64).tolist() for v in model.eig_transform
+            ],
+            "k_points": int(model.k_points),
+            "k_orient": int(model.k_orient),
+            "roll_heuristic": model.roll_heuristic,
+            "train_seconds": float(model.train_seconds),
+        }
         return save_checkpoint(path, model.model, env=self.name, extras=extras, config=config)
 
     def load(self, path):
@@ -855,11 +1026,19 @@ class GraspEnv(ExperimentEnv):
         x = payload["extras"]
         try:
             transform = tuple(np.asarray(v, dtype=np.float64) for v in x["eig_transform"])
-            return GraspModel(model.method, model, transform, float(x["train_seconds"]),
-                              int(x["k_points"]), str(x["roll_heuristic"]), int(x["k_orient"]))
+            return GraspModel(
+                model.method,
+                model,
+                transform,
+                float(x["train_seconds"]),
+                int(x["k_points"]),
+                str(x["roll_heuristic"]),
+                int(x["k_orient"]),
+            )
         except (KeyError, TypeError, ValueError) as exc:
-            raise ValueError(f"checkpoint {str(path)!r}: grasp extras unusable "
-                             f"({type(exc).__name__}: {exc})") from None
+            raise ValueError(
+                f"checkpoint {str(path)!r}: grasp extras unusable ({type(exc).__name__}: {exc})"
+            ) from None
 
 
 register_env(GraspEnv)
@@ -896,22 +1075,44 @@ def run_grasp_experiment(
     """
     bad = [m for m in methods if m not in GRASP_METHODS]
     if bad or not methods:
-        raise ValueError(f"methods: expected a non-empty subset of {GRASP_METHODS}, got "
-                         f"{list(methods)}")
+        raise ValueError(
+            f"methods: expected a non-empty subset of {GRASP_METHODS}, got {list(methods)}"
+        )
     check_positive_int("n_test_objects", n_test_objects)
     check_positive_int("views_per_object", views_per_object)
     resolve_test_objects(test_objects)
-    env = GraspEnv(GraspConfig(train_family=train_family, train_seed=train_seed,
-                               n_points=n_points, n_demos=n_demos, roll_heuristic=roll_heuristic,
-                               eval=GraspEvalConfig(
-                                   test_objects=[str(o) for o in test_objects],
-                                   n_test_objects=n_test_objects,
-                                   views_per_object=views_per_object, methods=list(methods),
-                                   l2=l2, max_iter=max_iter, plots=plots)))
+    env = GraspEnv(
+        GraspConfig(
+            train_family=train_family,
+            train_seed=train_seed,
+            n_points=n_points,
+            n_demos=n_demos,
+            roll_heuristic=roll_heuristic,
+            eval=GraspEvalConfig(
+                test_objects=[str(o) for o in test_objects],
+                n_test_objects=n_test_objects,
+                views_per_object=views_per_object,
+                methods=list(methods),
+                l2=l2,
+                max_iter=max_iter,
+                plots=plots,
+            ),
+        )
+    )
     env.validate()
     models = env.retrain()
     scene = env._scene()[0] if plots else None
-    return evaluate_grasp(models, test_objects=test_objects, n_test_objects=n_test_objects,
-                          views_per_object=views_per_object, n_points=n_points, seed=seed,
-                          out_dir=out_dir, train_scene=scene, train_family=train_family,
-                          writer=writer, progress=progress, plots=plots)
+    return evaluate_grasp(
+        models,
+        test_objects=test_objects,
+        n_test_objects=n_test_objects,
+        views_per_object=views_per_object,
+        n_points=n_points,
+        seed=seed,
+        out_dir=out_dir,
+        train_scene=scene,
+        train_family=train_family,
+        writer=writer,
+        progress=progress,
+        plots=plots,
+    )

@@ -107,8 +107,10 @@ def check_map(key: str, map_ref: str | Path) -> gw.GridLayout:
     try:
         return resolve_map(map_ref)
     except FileNotFoundError:
-        raise ValueError(f"{key}: {str(map_ref)!r} is neither a shipped map "
-                         f"{sorted(gw.SHIPPED_MAPS)} nor an existing map file") from None
+        raise ValueError(
+            f"{key}: {str(map_ref)!r} is neither a shipped map "
+            f"{sorted(gw.SHIPPED_MAPS)} nor an existing map file"
+        ) from None
     except ValueError as exc:
         raise ValueError(f"{key}: {exc}") from None
 
@@ -220,10 +222,20 @@ def train_gridworld(
     fixed = None if fixed_goal_weight is None else {0: float(fixed_goal_weight)}
     start_time = time.perf_counter()
     model = learn(
-        mdp, demo, method=method, l2=l2, fixed_reward=fixed,
-        **({} if method == "mce_irl" else {"policy_set": policy_set, "seed": seed,
-                                          "check_separable": check_separable}),
-        max_iter=max_iter, tol_grad=tol_grad, tol_change=tol_change, writer=writer,
+        mdp,
+        demo,
+        method=method,
+        l2=l2,
+        fixed_reward=fixed,
+        **(
+            {}
+            if method == "mce_irl"
+            else {"policy_set": policy_set, "seed": seed, "check_separable": check_separable}
+        ),
+        max_iter=max_iter,
+        tol_grad=tol_grad,
+        tol_change=tol_change,
+        writer=writer,
         progress=progress,
     )
     wall = time.perf_counter() - start_time
@@ -272,8 +284,9 @@ def training_policy(
     return layout, policy, expert, float(np.mean(policy == expert))
 
 
-def _planner(planner: str | Planner, options: Mapping[str, Any] | None = None,
-             discount: float | None = 1.0) -> Planner:
+def _planner(
+    planner: str | Planner, options: Mapping[str, Any] | None = None, discount: float | None = 1.0
+) -> Planner:
     if isinstance(planner, Planner):
         return planner
     return make_planner(planner, discount=discount, **dict(options or {}))
@@ -291,7 +304,9 @@ def plan_with_model(model: LearnedModel, mdp, planner: Planner, horizon: int):
     if bool((edge_w < 0).any()):
         logger.warning(
             "%s: negative edge weights (min %.3g) clipped to 0 for planning: the Potts planners "
-            "need w >= 0", model.method, float(edge_w.min()),
+            "need w >= 0",
+            model.method,
+            float(edge_w.min()),
         )
         edge_w = edge_w.clamp(min=0.0)
     return planner.plan(mdp, reward, edge_w, horizon)
@@ -378,16 +393,24 @@ def noise_draw(
     (module docstring), exactly as :func:`evaluate_gridworld` draws it."""
     key = [int(seed), zlib.crc32(map_label.encode()), round(noise * 1e6), int(draw)]
     rng = np.random.default_rng(key)
-    phi2 = gw.add_noise(layout, noise, rng, amplitude=noise_amplitude, mode=noise_mode,
-                        pool=noise_pool)
+    phi2 = gw.add_noise(
+        layout, noise, rng, amplitude=noise_amplitude, mode=noise_mode, pool=noise_pool
+    )
     mdp = gw.make_gridworld_mdp(layout, phi2=phi2, slip=slip, start=start)
     r_true = gw.true_reward(layout, mdp, true_weights=true_weights)
     trial_seed = int(np.random.SeedSequence(key).generate_state(1, np.uint64)[0] >> 1)
     return NoiseDraw(map_label, float(noise), int(draw), layout, phi2, mdp, r_true, trial_seed)
 
 
-def score_on_draw(model: LearnedModel, nd: NoiseDraw, *, planner: Planner, plan_horizon: int = 50,
-                  trial_length: int = 50, num_trials: int = 10_000) -> DrawScore:
+def score_on_draw(
+    model: LearnedModel,
+    nd: NoiseDraw,
+    *,
+    planner: Planner,
+    plan_horizon: int = 50,
+    trial_length: int = 50,
+    num_trials: int = 10_000,
+) -> DrawScore:
     """Plans with ``model`` on the noisy MDP of ``nd`` and scores the first ``trial_length``
     steps with the noise-free true reward: ``num_trials`` Monte Carlo trials from
     ``nd.trial_seed`` and the exact expectation."""
@@ -400,8 +423,14 @@ def score_on_draw(model: LearnedModel, nd: NoiseDraw, *, planner: Planner, plan_
     gen = torch.Generator().manual_seed(nd.trial_seed)
     sim = simulate(nd.mdp, policy, nd.true_reward, num_trials=num_trials, generator=gen)
     exact = exact_expected_return(nd.mdp, policy, nd.true_reward)
-    return DrawScore(float(sim.mean), sim.returns.cpu().numpy(), float(exact), plan.seconds,
-                     plan.policy[0].cpu().numpy(), min_w)
+    return DrawScore(
+        float(sim.mean),
+        sim.returns.cpu().numpy(),
+        float(exact),
+        plan.seconds,
+        plan.policy[0].cpu().numpy(),
+        min_w,
+    )
 
 
 def _se(x: np.ndarray) -> float:
@@ -467,37 +496,69 @@ def evaluate_gridworld(
         theta, lam = model
         model = model_from_weights(theta, lam, method=method or "weights")
     label = method or model.method
-    check_gridworld_eval(maps=maps, noise_levels=noise_levels, noise_draws=noise_draws,
-                         num_trials=num_trials, trial_length=trial_length,
-                         plan_horizon=plan_horizon)
+    check_gridworld_eval(
+        maps=maps,
+        noise_levels=noise_levels,
+        noise_draws=noise_draws,
+        num_trials=num_trials,
+        trial_length=trial_length,
+        plan_horizon=plan_horizon,
+    )
     levels = [float(p) for p in noise_levels]
     pl = _planner(planner, planner_options, plan_discount)
     per_draw = num_trials // noise_draws
     figure_levels = {round(float(p), 9) for p in figure_noise_levels}
     out = GridworldEvaluation()
-    bar = tqdm(total=len(maps) * len(levels) * noise_draws, desc=f"eval {label}",
-               disable=not progress, leave=False)
+    bar = tqdm(
+        total=len(maps) * len(levels) * noise_draws,
+        desc=f"eval {label}",
+        disable=not progress,
+        leave=False,
+    )
     for map_ref in maps:
         layout = resolve_map(map_ref)
         name = _map_label(layout, map_ref)
         for p in levels:
             scores = []
             for d in range(noise_draws):
-                nd = noise_draw(layout, map_label=name, noise=p, draw=d, seed=seed,
-                                noise_amplitude=noise_amplitude, noise_mode=noise_mode,
-                                noise_pool=noise_pool, start=start, slip=slip,
-                                true_weights=true_weights)
-                sc = score_on_draw(model, nd, planner=pl, plan_horizon=plan_horizon,
-                                   trial_length=trial_length, num_trials=per_draw)
+                nd = noise_draw(
+                    layout,
+                    map_label=name,
+                    noise=p,
+                    draw=d,
+                    seed=seed,
+                    noise_amplitude=noise_amplitude,
+                    noise_mode=noise_mode,
+                    noise_pool=noise_pool,
+                    start=start,
+                    slip=slip,
+                    true_weights=true_weights,
+                )
+                sc = score_on_draw(
+                    model,
+                    nd,
+                    planner=pl,
+                    plan_horizon=plan_horizon,
+                    trial_length=trial_length,
+                    num_trials=per_draw,
+                )
                 scores.append(sc)
                 if d == 0 and round(p, 9) in figure_levels:
-                    out.snapshots.append(PolicySnapshot(
-                        name, p, nd.phi2, layout.goal.copy(), sc.first_policy))
+                    out.snapshots.append(
+                        PolicySnapshot(name, p, nd.phi2, layout.goal.copy(), sc.first_policy)
+                    )
                 bar.update(1)
             rec = draw_record(scores, method=label, map_label=name, noise=p)
             out.records.append(rec)
-            logger.info("%s %s noise %.0f%%: %.4f +- %.4f (exact %.4f)", label, name,
-                        100 * p, rec["mean"], rec["stderr"], rec["exact"])
+            logger.info(
+                "%s %s noise %.0f%%: %.4f +- %.4f (exact %.4f)",
+                label,
+                name,
+                100 * p,
+                rec["mean"],
+                rec["stderr"],
+                rec["exact"],
+            )
             if writer is not None:
                 step = round(100 * p)
                 writer.add_scalar(f"eval/{name}/mean", rec["mean"], step)
@@ -509,8 +570,9 @@ def evaluate_gridworld(
     return out
 
 
-def draw_record(scores: Sequence[DrawScore], *, method: str, map_label: str, noise: float
-                ) -> dict[str, Any]:
+def draw_record(
+    scores: Sequence[DrawScore], *, method: str, map_label: str, noise: float
+) -> dict[str, Any]:
     """The JSON record of one (map, level) from its per-draw scores (module docstring)."""
     pooled = np.concatenate([s.returns for s in scores])
     means = np.asarray([s.mean for s in scores])
@@ -520,7 +582,8 @@ def draw_record(scores: Sequence[DrawScore], *, method: str, map_label: str, noi
         "map": map_label,
         "noise": float(noise),
         "mean": float(pooled.mean()),
-        "stderr": float(pooled.std(ddof=1) / math.sqrt(len(pooled))) if len(pooled) > 1
+        "stderr": float(pooled.std(ddof=1) / math.sqrt(len(pooled)))
+        if len(pooled) > 1
         else float("nan"),
         "stderr_draws": _se(means),
         "exact": float(np.mean(exacts)),
@@ -536,9 +599,16 @@ def draw_record(scores: Sequence[DrawScore], *, method: str, map_label: str, noi
     }
 
 
-def check_gridworld_eval(*, maps: Sequence[Any], noise_levels: Sequence[float], noise_draws: int,
-                         num_trials: int, trial_length: int, plan_horizon: int,
-                         prefix: str = "") -> None:
+def check_gridworld_eval(
+    *,
+    maps: Sequence[Any],
+    noise_levels: Sequence[float],
+    noise_draws: int,
+    num_trials: int,
+    trial_length: int,
+    plan_horizon: int,
+    prefix: str = "",
+) -> None:
     """Start-up checks of the Fig. 2 protocol (every map resolves; sizes and levels valid).
 
     Raises:
@@ -592,14 +662,18 @@ def noise_curve_figure(
     axes = fig.subplots(1, len(maps), squeeze=False)[0]
     for ax, m in zip(axes, maps):
         for meth in methods:
-            rows = sorted((r for r in records if r["map"] == m and r["method"] == meth),
-                          key=lambda r: r["noise"])
+            rows = sorted(
+                (r for r in records if r["map"] == m and r["method"] == meth),
+                key=lambda r: r["noise"],
+            )
             if not rows:
                 continue
             x = [100 * r["noise"] for r in rows]
             y = [r[value] for r in rows]
-            err = [error_bar(r) if value == "mean" else (r.get("exact_stderr_draws") or 0.0)
-                   for r in rows]
+            err = [
+                error_bar(r) if value == "mean" else (r.get("exact_stderr_draws") or 0.0)
+                for r in rows
+            ]
             err = [0.0 if not math.isfinite(e) else e for e in err]
             ax.errorbar(x, y, yerr=err, marker="o", capsize=3, label=meth)
         ax.set_xlabel("noisy states (%)")
@@ -613,7 +687,9 @@ def noise_curve_figure(
 def snapshot_figure(snap: PolicySnapshot, *, method: str) -> Figure:
     """Policy arrows over the noisy ``phi2`` of one snapshot (Fig. 2(b-d) style)."""
     return gw.policy_arrows_figure(
-        snap.phi2, snap.policy, goal=snap.goal,
+        snap.phi2,
+        snap.policy,
+        goal=snap.goal,
         title=f"{method} on {snap.map}, {100 * snap.noise:.0f}% noisy states",
     )
 
@@ -702,20 +778,29 @@ class GridworldEnv(ExperimentEnv):
         c, e = self.config, self.config.eval
         check_map("env.train_map", c.train_map)
         if len(c.true_weights) != self.num_features:
-            raise ValueError(f"env.true_weights: needs {self.num_features} entries (goal, bad), "
-                             f"got {list(c.true_weights)}")
+            raise ValueError(
+                f"env.true_weights: needs {self.num_features} entries (goal, bad), "
+                f"got {list(c.true_weights)}"
+            )
         _mu0_scale(c.mu0_scale)
         check_discount("env.expert_discount", c.expert_discount)
-        check_discount("env.learning_discount", c.learning_discount,
-                       allow_one=c.learning_horizon is not None)
+        check_discount(
+            "env.learning_discount", c.learning_discount, allow_one=c.learning_horizon is not None
+        )
         if c.learning_horizon is not None:
             check_positive_int("env.learning_horizon", c.learning_horizon)
         if not 0.0 <= c.slip <= 1.0:
             raise ValueError(f"env.slip: expected a probability in [0, 1], got {c.slip!r}")
         check_choice("env.learning_start", c.learning_start, ("uniform", "free"))
-        check_gridworld_eval(maps=e.maps, noise_levels=e.noise_levels, noise_draws=e.noise_draws,
-                             num_trials=e.num_trials, trial_length=e.trial_length,
-                             plan_horizon=e.plan_horizon, prefix="env.eval.")
+        check_gridworld_eval(
+            maps=e.maps,
+            noise_levels=e.noise_levels,
+            noise_draws=e.noise_draws,
+            num_trials=e.num_trials,
+            trial_length=e.trial_length,
+            plan_horizon=e.plan_horizon,
+            prefix="env.eval.",
+        )
         check_choice("env.eval.noise_mode", e.noise_mode, ("uniform", "additive"))
         check_choice("env.eval.noise_pool", e.noise_pool, ("free", "all"))
         check_choice("env.eval.start", e.start, ("free", "uniform"))
@@ -723,62 +808,102 @@ class GridworldEnv(ExperimentEnv):
     def train(self, *, method, trainer, planner, seed, out_dir, writer=None):
         t = trainer
         model, metrics = train_gridworld(
-            **self._train_settings(), method=method.name, l2=method.l2,
-            policy_set=method.policy_set, max_iter=t.max_iter, tol_grad=t.tol_grad,
-            tol_change=t.tol_change, check_separable=t.check_separable, seed=seed,
-            writer=writer, progress=t.progress,
+            **self._train_settings(),
+            method=method.name,
+            l2=method.l2,
+            policy_set=method.policy_set,
+            max_iter=t.max_iter,
+            tol_grad=t.tol_grad,
+            tol_change=t.tol_change,
+            check_separable=t.check_separable,
+            seed=seed,
+            writer=writer,
+            progress=t.progress,
         )
         c = self.config
         layout, policy, expert, agreement = training_policy(
-            model, train_map=c.train_map, planner=planner, plan_horizon=c.eval.plan_horizon,
-            slip=c.slip, expert_discount=c.expert_discount, true_weights=c.true_weights,
+            model,
+            train_map=c.train_map,
+            planner=planner,
+            plan_horizon=c.eval.plan_horizon,
+            slip=c.slip,
+            expert_discount=c.expert_discount,
+            true_weights=c.true_weights,
         )
         metrics["train_expert_agreement"] = agreement
         if writer is not None:
             fig = gw.policy_arrows_figure(
-                layout, policy, title=f"{method.name} on {c.train_map} (agreement {agreement:.2f})")
+                layout, policy, title=f"{method.name} on {c.train_map} (agreement {agreement:.2f})"
+            )
             writer.add_figure("train/policy", fig)
-            writer.add_figure("train/expert", gw.policy_arrows_figure(layout, expert,
-                                                                      title="expert"))
+            writer.add_figure(
+                "train/expert", gw.policy_arrows_figure(layout, expert, title="expert")
+            )
             writer.add_hparams(
-                {"method": method.name, "l2": method.l2, "policy_set": method.policy_set,
-                 "fixed_goal_weight": str(c.fixed_goal_weight),
-                 "learning_discount": c.learning_discount, "seed": seed},
-                {"hparam/objective": metrics["objective"] or 0.0,
-                 "hparam/train_expert_agreement": agreement},
+                {
+                    "method": method.name,
+                    "l2": method.l2,
+                    "policy_set": method.policy_set,
+                    "fixed_goal_weight": str(c.fixed_goal_weight),
+                    "learning_discount": c.learning_discount,
+                    "seed": seed,
+                },
+                {
+                    "hparam/objective": metrics["objective"] or 0.0,
+                    "hparam/train_expert_agreement": agreement,
+                },
                 run_name=".",
             )
         return model, metrics
 
     def untrained_models(self, weights) -> dict[str, Any]:
         if weights.reward is None:
-            raise ValueError("env=gridworld: give checkpoint=PATH (a train.py checkpoint.pt) or "
-                             "weights (weights=sal_paper, or weights.reward=[1.2,-18.0] "
-                             "weights.edge=[0.28])")
+            raise ValueError(
+                "env=gridworld: give checkpoint=PATH (a train.py checkpoint.pt) or "
+                "weights (weights=sal_paper, or weights.reward=[1.2,-18.0] "
+                "weights.edge=[0.28])"
+            )
         if len(weights.reward) != self.num_features:
-            raise ValueError(f"weights.reward: needs {self.num_features} entries (goal, bad), "
-                             f"got {len(weights.reward)}: {list(weights.reward)}")
+            raise ValueError(
+                f"weights.reward: needs {self.num_features} entries (goal, bad), "
+                f"got {len(weights.reward)}: {list(weights.reward)}"
+            )
         if len(weights.edge) > 1:
-            raise ValueError(f"weights.edge: needs 0 or 1 entries (one constant edge feature), "
-                             f"got {len(weights.edge)}: {list(weights.edge)}")
-        return {weights.method: model_from_weights(weights.reward, weights.edge,
-                                                   method=weights.method)}
+            raise ValueError(
+                f"weights.edge: needs 0 or 1 entries (one constant edge feature), "
+                f"got {len(weights.edge)}: {list(weights.edge)}"
+            )
+        return {
+            weights.method: model_from_weights(weights.reward, weights.edge, method=weights.method)
+        }
 
     def evaluate(self, models, *, planner, seed, out_dir, writer=None, progress=True):
         out = Path(out_dir)
         settings = asdict(self.config.eval)
         records, summaries = [], {}
         for label, model in models.items():
-            res = evaluate_gridworld(model, **settings, planner=planner, slip=self.config.slip,
-                                     true_weights=self.config.true_weights, method=label,
-                                     seed=seed, writer=writer, progress=progress)
+            res = evaluate_gridworld(
+                model,
+                **settings,
+                planner=planner,
+                slip=self.config.slip,
+                true_weights=self.config.true_weights,
+                method=label,
+                seed=seed,
+                writer=writer,
+                progress=progress,
+            )
             records += res.records
             summaries[label] = model.summary()
             for snap in res.snapshots:
                 fig = snapshot_figure(snap, method=label)
-                save_figure(fig, out / f"policy_{label}_{snap.map}_{round(100 * snap.noise)}.png"
-                            if len(models) > 1 else
-                            out / f"policy_{snap.map}_{round(100 * snap.noise)}.png", dpi=100)
+                save_figure(
+                    fig,
+                    out / f"policy_{label}_{snap.map}_{round(100 * snap.noise)}.png"
+                    if len(models) > 1
+                    else out / f"policy_{snap.map}_{round(100 * snap.noise)}.png",
+                    dpi=100,
+                )
                 if writer is not None:
                     writer.add_figure(f"eval/{snap.map}/policy", fig, round(100 * snap.noise))
         payload = {
@@ -786,9 +911,13 @@ class GridworldEnv(ExperimentEnv):
             "weights": summaries[next(iter(models))] if len(models) == 1 else summaries,
             "stderr_note": "stderr: pooled SE over all trials; stderr_draws: SE over noise draws",
             # what compare checks before it puts runs side by side (same draws, same rules)
-            "protocol": {**settings, "slip": self.config.slip,
-                         "true_weights": list(self.config.true_weights), "seed": seed,
-                         "planner_discount": getattr(planner, "discount", None)},
+            "protocol": {
+                **settings,
+                "slip": self.config.slip,
+                "true_weights": list(self.config.true_weights),
+                "seed": seed,
+                "planner_discount": getattr(planner, "discount", None),
+            },
             "records": records,
         }
         write_json(out / "results.json", payload)
@@ -799,8 +928,9 @@ class GridworldEnv(ExperimentEnv):
         save_figure(curve, out / "noise_curve.png", dpi=120)
         if writer is not None:
             writer.add_figure("eval/noise_curve", curve)
-        return {"eval_mean": {f"{r['method']}/{r['map']}@{r['noise']:g}": r["mean"]
-                              for r in records}}
+        return {
+            "eval_mean": {f"{r['method']}/{r['map']}@{r['noise']:g}": r["mean"] for r in records}
+        }
 
 
 register_env(GridworldEnv)

@@ -112,8 +112,9 @@ class GymEnv(ExperimentEnv):
         except gymnasium.error.Error as exc:
             raise ValueError(f"env.id: gymnasium cannot make {c.id!r} ({exc})") from None
         except TypeError as exc:
-            raise ValueError(f"env.make_kwargs: {dict(c.make_kwargs)} rejected by {c.id} "
-                             f"({exc})") from None
+            raise ValueError(
+                f"env.make_kwargs: {dict(c.make_kwargs)} rejected by {c.id} ({exc})"
+            ) from None
         try:
             task = from_gymnasium(env, features=c.features, discount=c.discount, graph=c.graph)
         except TypeError as exc:
@@ -124,8 +125,9 @@ class GymEnv(ExperimentEnv):
         h = self.config.eval.horizon
         if h is None:
             if task.episode_steps is None:
-                raise ValueError(f"env.eval.horizon: {self.config.id} has no TimeLimit; give "
-                                 f"env.eval.horizon=H")
+                raise ValueError(
+                    f"env.eval.horizon: {self.config.id} has no TimeLimit; give env.eval.horizon=H"
+                )
             return int(task.episode_steps)
         return check_positive_int("env.eval.horizon", h)
 
@@ -184,8 +186,11 @@ class GymEnv(ExperimentEnv):
             obs, _ = env.reset(seed=seed) if i == 0 else env.reset()
             observations, actions = [obs], []
             for _ in range(limit):
-                a = int(gen.integers(env.action_space.n)) if gen.random() < c.epsilon \
+                a = (
+                    int(gen.integers(env.action_space.n))
+                    if gen.random() < c.epsilon
                     else int(expert[obs])
+                )
                 obs, _, terminated, truncated, _ = env.step(a)
                 observations.append(obs)
                 actions.append(a)
@@ -200,20 +205,33 @@ class GymEnv(ExperimentEnv):
         env, task = self.make()
         demo = self.demonstrations(env, task, seed)
         fixed = self._fixed_reward(task)
-        model = salnet.learn(task.mdp, demo, method=method.name, l2=method.l2,
-                             policy_set=method.policy_set, fixed_reward=fixed,
-                             max_iter=trainer.max_iter, tol_grad=trainer.tol_grad,
-                             tol_change=trainer.tol_change, check_separable=trainer.check_separable,
-                             seed=seed, writer=writer, progress=trainer.progress)
+        model = salnet.learn(
+            task.mdp,
+            demo,
+            method=method.name,
+            l2=method.l2,
+            policy_set=method.policy_set,
+            fixed_reward=fixed,
+            max_iter=trainer.max_iter,
+            tol_grad=trainer.tol_grad,
+            tol_change=trainer.tol_change,
+            check_separable=trainer.check_separable,
+            seed=seed,
+            writer=writer,
+            progress=trainer.progress,
+        )
         learned = salnet.solve(task.mdp, model.reward_of(task.mdp).detach()).policy.numpy()
         states = demo.states
         agreement = float((learned[states] == demo.policy[states]).mean())
-        return model, {"method": method.name, "env": self.config.id,
-                       "objective": None if model.result is None else model.result.objective,
-                       "reward_weights": model.theta.tolist(),
-                       "feature_names": list(task.feature_names),
-                       "demonstrated_states": len(states),
-                       "train_expert_agreement": agreement}
+        return model, {
+            "method": method.name,
+            "env": self.config.id,
+            "objective": None if model.result is None else model.result.objective,
+            "reward_weights": model.theta.tolist(),
+            "feature_names": list(task.feature_names),
+            "demonstrated_states": len(states),
+            "train_expert_agreement": agreement,
+        }
 
     def evaluate(self, models, *, planner, seed, out_dir, writer=None, progress=True):
         from salnet.envs.gym import rollout
@@ -224,8 +242,11 @@ class GymEnv(ExperimentEnv):
 
         def score(policy) -> dict[str, float]:
             stats = rollout(env, task.policy(policy), episodes=E, seed=seed, max_steps=H)
-            return {"exact": task.expected_return(policy, horizon=H),
-                    "rollout_mean": stats.mean, "rollout_stderr": stats.stderr}
+            return {
+                "exact": task.expected_return(policy, horizon=H),
+                "rollout_mean": stats.mean,
+                "rollout_stderr": stats.stderr,
+            }
 
         returns = {}
         for label, model in models.items():
@@ -236,11 +257,19 @@ class GymEnv(ExperimentEnv):
             if writer is not None:
                 writer.add_scalar(f"eval/{label}/exact_return", returns[label]["exact"])
         expert = score(self._expert(task))
-        payload = {"env": self.config.id, "horizon": H, "episodes": E, "seed": seed,
-                   "returns": returns, "expert": expert}
+        payload = {
+            "env": self.config.id,
+            "horizon": H,
+            "episodes": E,
+            "seed": seed,
+            "returns": returns,
+            "expert": expert,
+        }
         write_json(Path(out_dir) / "results.json", payload)
-        return {"returns": {k: v["exact"] for k, v in returns.items()},
-                "expert_return": expert["exact"]}
+        return {
+            "returns": {k: v["exact"] for k, v in returns.items()},
+            "expert_return": expert["exact"],
+        }
 
 
 register_env(GymEnv)

@@ -46,8 +46,11 @@ __all__ = [
 ]
 
 #: modules of the environments shipped with salnet (imported by :func:`load_plugins`).
-BUILTIN: tuple[str, ...] = ("salnet.experiments.gridworld", "salnet.experiments.grasp",
-                           "salnet.experiments.gym")
+BUILTIN: tuple[str, ...] = (
+    "salnet.experiments.gridworld",
+    "salnet.experiments.grasp",
+    "salnet.experiments.gym",
+)
 
 #: name -> plug-in class.
 ENVS: dict[str, type[ExperimentEnv]] = {}
@@ -81,8 +84,10 @@ class ExperimentEnv:
 
     def __init__(self, config: Any) -> None:
         if not isinstance(config, self.Config):
-            raise TypeError(f"{type(self).__name__}: expected a {self.Config.__name__}, got "
-                            f"{type(config).__name__}")
+            raise TypeError(
+                f"{type(self).__name__}: expected a {self.Config.__name__}, got "
+                f"{type(config).__name__}"
+            )
         self.config = config
 
     # -- start-up ------------------------------------------------------------------------------
@@ -103,8 +108,16 @@ class ExperimentEnv:
         return make_planner(planner.name, discount=planner.discount, **dict(planner.options))
 
     # -- work ----------------------------------------------------------------------------------
-    def train(self, *, method: Any, trainer: Any, planner: Any, seed: int, out_dir: Path,
-              writer: Any = None) -> tuple[Any, dict[str, Any]]:
+    def train(
+        self,
+        *,
+        method: Any,
+        trainer: Any,
+        planner: Any,
+        seed: int,
+        out_dir: Path,
+        writer: Any = None,
+    ) -> tuple[Any, dict[str, Any]]:
         """Learns ``method`` (a :class:`~salnet.experiments.schema.MethodConfig`) with the
         ``trainer`` settings; returns ``(model, JSON-friendly metrics)``. May write extra files
         (figures) into ``out_dir``."""
@@ -118,8 +131,16 @@ class ExperimentEnv:
         """
         raise ValueError(f"env={self.name}: give checkpoint=PATH (a train.py checkpoint.pt)")
 
-    def evaluate(self, models: Mapping[str, Any], *, planner: Any, seed: int, out_dir: Path,
-                 writer: Any = None, progress: bool = True) -> dict[str, Any]:
+    def evaluate(
+        self,
+        models: Mapping[str, Any],
+        *,
+        planner: Any,
+        seed: int,
+        out_dir: Path,
+        writer: Any = None,
+        progress: bool = True,
+    ) -> dict[str, Any]:
         """Evaluates every model with ``planner``, writes the result files into ``out_dir``
         (``results.json`` at least) and returns a JSON-friendly summary."""
         raise NotImplementedError
@@ -178,8 +199,10 @@ def register_env(cls: type[ExperimentEnv] | None = None, *, store_config: bool =
 def load_plugins() -> None:
     """Imports :data:`BUILTIN`, the modules in ``$SALNET_PLUGINS`` and the ``salnet.envs`` entry
     points (each registers its env on import)."""
-    names = [*BUILTIN, *(m.strip() for m in os.environ.get("SALNET_PLUGINS", "").split(",")
-                         if m.strip())]
+    names = [
+        *BUILTIN,
+        *(m.strip() for m in os.environ.get("SALNET_PLUGINS", "").split(",") if m.strip()),
+    ]
     for name in names:
         importlib.import_module(name)
     from importlib.metadata import entry_points
@@ -196,6 +219,7 @@ def get_env(config: Any) -> ExperimentEnv:
     """
     name = getattr(config, "name", None)
     if name not in ENVS:
-        raise ValueError(f"env.name: expected one of {sorted(ENVS)} (registered env plug-ins), "
-                         f"got {name!r}")
+        raise ValueError(
+            f"env.name: expected one of {sorted(ENVS)} (registered env plug-ins), got {name!r}"
+        )
     return ENVS[name](config)

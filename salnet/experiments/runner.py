@@ -128,15 +128,22 @@ def _planner(env: ExperimentEnv, cfg: RunConfig):
         planner.plan(tiny, np.array([0.0, 1.0, 1.0, 0.0]), np.array([0.5]), 2)
         return planner
     except (ValueError, TypeError, KeyError) as exc:
-        raise ValueError(f"planner (planner.name={cfg.planner.name!r}, planner.options="
-                         f"{dict(cfg.planner.options)}): {exc}") from None
+        raise ValueError(
+            f"planner (planner.name={cfg.planner.name!r}, planner.options="
+            f"{dict(cfg.planner.options)}): {exc}"
+        ) from None
 
 
 def _divergence_hint(cfg: TrainConfig) -> str:
     """The settings most likely responsible for a diverged fit (extreme magnitudes first)."""
-    suspects = [(k, v) for k, v in _walk(cfg) if isinstance(v, (int, float))
-                and not isinstance(v, bool) and (abs(v) > 1e6 or 0 < abs(v) < 1e-9)
-                and not k.startswith(("trainer.tol", "seed", "env.eval."))]
+    suspects = [
+        (k, v)
+        for k, v in _walk(cfg)
+        if isinstance(v, (int, float))
+        and not isinstance(v, bool)
+        and (abs(v) > 1e6 or 0 < abs(v) < 1e-9)
+        and not k.startswith(("trainer.tol", "seed", "env.eval."))
+    ]
     if suspects:
         return ", ".join(f"{k}={v!r}" for k, v in suspects)
     return f"method.l2={cfg.method.l2!r} (try a larger prior) or trainer.max_iter"
@@ -155,9 +162,11 @@ def _skip(cfg: RunConfig, out: Path, digest: str) -> dict[str, Any] | None:
     except ValueError:
         old = None
     if old and old.get("status") == "finished" and not cfg.overwrite:
-        raise FileExistsError(f"resume=true: {str(out)!r} holds a finished run of another config "
-                              f"(hash {old.get('config_hash')} != {digest}); pass overwrite=true "
-                              "to replace it")
+        raise FileExistsError(
+            f"resume=true: {str(out)!r} holds a finished run of another config "
+            f"(hash {old.get('config_hash')} != {digest}); pass overwrite=true "
+            "to replace it"
+        )
     return None
 
 
@@ -200,22 +209,35 @@ def run_train(cfg: TrainConfig, output_dir: str | Path) -> dict[str, Any]:
     def body(env, planner, out, writer, config):
         t0 = time.perf_counter()
         try:
-            model, metrics = env.train(method=cfg.method, trainer=cfg.trainer, planner=planner,
-                                       seed=cfg.seed, out_dir=out, writer=writer)
+            model, metrics = env.train(
+                method=cfg.method,
+                trainer=cfg.trainer,
+                planner=planner,
+                seed=cfg.seed,
+                out_dir=out,
+                writer=writer,
+            )
         except (ValueError, RuntimeError) as exc:
             text = str(exc)
             if "nan" in text.lower() or "inf" in text.lower() or "finite" in text.lower():
-                raise ValueError(f"training diverged ({text}); likely setting: "
-                                 f"{_divergence_hint(cfg)}") from exc
+                raise ValueError(
+                    f"training diverged ({text}); likely setting: {_divergence_hint(cfg)}"
+                ) from exc
             raise
         _check_finite_model(model, cfg)
         metrics["run_seconds"] = time.perf_counter() - t0
         env.save(out / "checkpoint.pt", model, config=config)
         if cfg.evaluate_after:
-            metrics.update(env.evaluate({cfg.label or cfg.method.name: model}, planner=planner,
-                                        seed=cfg.seed,
-                                        out_dir=out, writer=writer,
-                                        progress=cfg.trainer.progress))
+            metrics.update(
+                env.evaluate(
+                    {cfg.label or cfg.method.name: model},
+                    planner=planner,
+                    seed=cfg.seed,
+                    out_dir=out,
+                    writer=writer,
+                    progress=cfg.trainer.progress,
+                )
+            )
         write_json(out / "metrics.json", metrics)
         logger.info("metrics: %s", metrics)
         return metrics
@@ -229,8 +251,9 @@ def _check_finite_model(model: Any, cfg: TrainConfig) -> None:
     inner = getattr(model, "model", model)  # grasp models wrap a LearnedModel
     params = list(inner.parameters()) if hasattr(inner, "parameters") else []
     if any(not bool(torch.isfinite(p).all()) for p in params):
-        raise ValueError(f"training diverged (non-finite weights); likely setting: "
-                         f"{_divergence_hint(cfg)}")
+        raise ValueError(
+            f"training diverged (non-finite weights); likely setting: {_divergence_hint(cfg)}"
+        )
 
 
 def run_evaluate(cfg: EvaluateConfig, output_dir: str | Path) -> dict[str, Any]:
@@ -250,8 +273,9 @@ def run_evaluate(cfg: EvaluateConfig, output_dir: str | Path) -> dict[str, Any]:
 
     def body(env, planner, out, writer, config):
         todo = models or env.untrained_models(cfg.weights)
-        summary = env.evaluate(todo, planner=planner, seed=cfg.seed, out_dir=out, writer=writer,
-                               progress=cfg.progress)
+        summary = env.evaluate(
+            todo, planner=planner, seed=cfg.seed, out_dir=out, writer=writer, progress=cfg.progress
+        )
         write_json(out / "evaluation.json", {"models": sorted(todo), **summary})
         return summary
 

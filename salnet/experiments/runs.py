@@ -74,8 +74,9 @@ def atomic_path(path: str | Path) -> Iterator[Path]:
     """Yields a temporary path beside ``path``; on success it is renamed over ``path``."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp" + path.suffix,
-                               dir=path.parent)
+    fd, tmp = tempfile.mkstemp(
+        prefix=f".{path.name}.", suffix=".tmp" + path.suffix, dir=path.parent
+    )
     os.close(fd)
     try:
         yield Path(tmp)
@@ -110,8 +111,9 @@ def write_json(path: str | Path, obj: Any, *, indent: int = 2) -> Path:
     return write_text(path, json.dumps(obj, indent=indent, default=json_default))
 
 
-def write_csv(path: str | Path, rows: Sequence[Mapping[str, Any]],
-              fieldnames: Sequence[str] | None = None) -> Path:
+def write_csv(
+    path: str | Path, rows: Sequence[Mapping[str, Any]], fieldnames: Sequence[str] | None = None
+) -> Path:
     """Writes dict rows as CSV atomically: columns ``fieldnames`` (default: the first row's keys;
     other keys ignored, missing values left empty); a header-less empty file for no rows without
     ``fieldnames``."""
@@ -159,8 +161,13 @@ def _versions() -> dict[str, str]:
         salnet_version = version("salnet")
     except PackageNotFoundError:  # not installed (run from a checkout)
         salnet_version = "checkout"
-    return {"salnet": salnet_version, "python": platform.python_version(),
-            "torch": torch.__version__, "numpy": numpy.__version__, "scipy": scipy.__version__}
+    return {
+        "salnet": salnet_version,
+        "python": platform.python_version(),
+        "torch": torch.__version__,
+        "numpy": numpy.__version__,
+        "scipy": scipy.__version__,
+    }
 
 
 def _now() -> str:
@@ -194,8 +201,11 @@ class Manifest:
     def finish(self, out_dir: str | Path, *, summary: Mapping[str, Any] | None = None) -> None:
         """Marks the run finished (the last file written)."""
         out = Path(out_dir)
-        self.outputs = sorted(str(p.relative_to(out)) for p in out.rglob("*")
-                              if p.is_file() and p.name != MANIFEST and not p.name.startswith("."))
+        self.outputs = sorted(
+            str(p.relative_to(out))
+            for p in out.rglob("*")
+            if p.is_file() and p.name != MANIFEST and not p.name.startswith(".")
+        )
         self.summary = dict(summary or {})
         self.status, self.ended = "finished", _now()
         self.write(out)
@@ -254,7 +264,8 @@ def prepare_run_dir(out_dir: str | Path, *, overwrite: bool = False) -> Path:
         raise FileExistsError(
             f"run directory {str(out)!r} already holds outputs ({names}); choose a new "
             "hydra.run.dir, or pass overwrite=true to replace them (resume=true in a sweep "
-            "skips finished jobs)")
+            "skips finished jobs)"
+        )
     manifest = out / MANIFEST
     if manifest.exists():
         manifest.unlink()

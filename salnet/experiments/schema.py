@@ -202,9 +202,13 @@ def planner_options() -> dict[str, dict[str, Any]]:
     out = {}
     for name, cls in PLANNERS.items():
         params = inspect.signature(cls).parameters.values()
-        out[name] = {p.name: p.default for p in params if p.name != "discount"
-                     and p.default is not inspect.Parameter.empty
-                     and isinstance(p.default, (bool, int, float, str, type(None)))}
+        out[name] = {
+            p.name: p.default
+            for p in params
+            if p.name != "discount"
+            and p.default is not inspect.Parameter.empty
+            and isinstance(p.default, (bool, int, float, str, type(None)))
+        }
     return out
 
 
@@ -226,7 +230,8 @@ def register_configs() -> None:
         OmegaConf.register_new_resolver("salnet_id", run_id, use_cache=True)
     cs = ConfigStore.instance()
     for name, options in planner_options().items():  # planner/<name>_schema, from the library
-        cs.store(group="planner", name=f"{name}_schema",
-                 node=PlannerConfig(name=name, options=options))
+        cs.store(
+            group="planner", name=f"{name}_schema", node=PlannerConfig(name=name, options=options)
+        )
     cs.store(name="train_schema", node=TrainConfig)
     cs.store(name="evaluate_schema", node=EvaluateConfig)

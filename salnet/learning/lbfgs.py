@@ -59,9 +59,9 @@ class FitResult:
 
 
 def _flat_grad(params: Sequence[torch.Tensor]) -> torch.Tensor:
-    return torch.cat([
-        (p.grad if p.grad is not None else torch.zeros_like(p)).reshape(-1) for p in params
-    ])
+    return torch.cat(
+        [(p.grad if p.grad is not None else torch.zeros_like(p)).reshape(-1) for p in params]
+    )
 
 
 def fit(
@@ -94,9 +94,14 @@ def fit(
     params = list(params)
     max_iter = check_positive_int("max_iter", max_iter)
     opt = torch.optim.LBFGS(
-        params, lr=1.0, max_iter=1, max_eval=25, history_size=history_size,
+        params,
+        lr=1.0,
+        max_iter=1,
+        max_eval=25,
+        history_size=history_size,
         line_search_fn="strong_wolfe",
-        tolerance_grad=0.0, tolerance_change=0.0,
+        tolerance_grad=0.0,
+        tolerance_change=0.0,
     )
 
     cache: dict[str, torch.Tensor | None] = {"x": None, "loss": None}
@@ -156,7 +161,11 @@ def fit(
     result = FitResult(it, f_prev, g, seconds, converged, reason, history)
     logger.info(
         "L-BFGS: %d iterations, objective %.6g, grad %.2e, %.3fs (%s)",
-        it, f_prev, g, seconds, reason,
+        it,
+        f_prev,
+        g,
+        seconds,
+        reason,
     )
     return result
 
@@ -201,8 +210,14 @@ def fit_arrays(
 
     start = time.perf_counter()
     f0, g0 = wrapped(np.asarray(x0, dtype=np.float64))
-    history = [{"iteration": 0, "objective": f0, "grad_norm": float(np.abs(g0).max(initial=0.0)),
-                "seconds": 0.0}]
+    history = [
+        {
+            "iteration": 0,
+            "objective": f0,
+            "grad_norm": float(np.abs(g0).max(initial=0.0)),
+            "seconds": 0.0,
+        }
+    ]
     bar = tqdm(total=max_iter, desc="L-BFGS", disable=not progress, leave=False)
 
     def callback(intermediate_result) -> None:  # scipy passes an OptimizeResult by this name
@@ -224,10 +239,20 @@ def fit_arrays(
     if history[0]["grad_norm"] <= tol_grad:
         x, reason = np.array(x0, dtype=np.float64), "grad_tol"
     else:
-        res = minimize(wrapped, np.asarray(x0, dtype=np.float64), jac=True, method="L-BFGS-B",
-                       callback=callback,
-                       options={"maxiter": max_iter, "gtol": tol_grad, "ftol": tol_change,
-                                "maxcor": history_size, "maxls": 25})
+        res = minimize(
+            wrapped,
+            np.asarray(x0, dtype=np.float64),
+            jac=True,
+            method="L-BFGS-B",
+            callback=callback,
+            options={
+                "maxiter": max_iter,
+                "gtol": tol_grad,
+                "ftol": tol_change,
+                "maxcor": history_size,
+                "maxls": 25,
+            },
+        )
         x = res.x
         msg = str(res.message).upper()
         if not np.array_equal(x, cache["x"]):
@@ -240,19 +265,39 @@ def fit_arrays(
         elif res.status == 1:
             reason = "max_iter"
         else:  # abnormal line search termination: no step improves f
-            reason = "precision_limit" if g <= 1e-6 * max(1.0, abs(float(res.fun))) else "line_search_stalled"
+            reason = (
+                "precision_limit"
+                if g <= 1e-6 * max(1.0, abs(float(res.fun)))
+                else "line_search_stalled"
+            )
     bar.close()
     if not np.array_equal(x, cache["x"]):
         wrapped(x)
     f, g = cache["f"], cache["g"]
     seconds = time.perf_counter() - start
-    result = FitResult(len(history) - 1, f, float(np.abs(g).max(initial=0.0)), seconds,
-                       reason in ("grad_tol", "objective_tol", "precision_limit"), reason, history)
+    result = FitResult(
+        len(history) - 1,
+        f,
+        float(np.abs(g).max(initial=0.0)),
+        seconds,
+        reason in ("grad_tol", "objective_tol", "precision_limit"),
+        reason,
+        history,
+    )
     if reason == "line_search_stalled":
-        logger.warning("L-BFGS line search made no progress at iteration %d (grad %.2e)",
-                       result.iterations, result.grad_norm)
-    logger.info("L-BFGS (fixed design): %d iterations, objective %.6g, grad %.2e, %.3fs (%s)",
-                result.iterations, result.objective, result.grad_norm, seconds, reason)
+        logger.warning(
+            "L-BFGS line search made no progress at iteration %d (grad %.2e)",
+            result.iterations,
+            result.grad_norm,
+        )
+    logger.info(
+        "L-BFGS (fixed design): %d iterations, objective %.6g, grad %.2e, %.3fs (%s)",
+        result.iterations,
+        result.objective,
+        result.grad_norm,
+        seconds,
+        reason,
+    )
     return x, result
 
 
@@ -280,15 +325,27 @@ def separating_direction(
     with torch.no_grad():
         zero = torch.zeros(num_params, dtype=torch.float64)
         c = scores(zero)
-        G = torch.stack(
-            [scores(torch.nn.functional.one_hot(torch.tensor(j), num_params).double()) - c
-             for j in range(num_params)], 1
-        ).cpu().numpy()
+        G = (
+            torch.stack(
+                [
+                    scores(torch.nn.functional.one_hot(torch.tensor(j), num_params).double()) - c
+                    for j in range(num_params)
+                ],
+                1,
+            )
+            .cpu()
+            .numpy()
+        )
     if G.size == 0:
         return None
     scale = max(1.0, float(np.abs(G).max()))
-    res = linprog(G.sum(0) / scale, A_ub=G / scale, b_ub=np.zeros(len(G)),
-                  bounds=[(-1, 1)] * num_params, method="highs")
+    res = linprog(
+        G.sum(0) / scale,
+        A_ub=G / scale,
+        b_ub=np.zeros(len(G)),
+        bounds=[(-1, 1)] * num_params,
+        method="highs",
+    )
     if res.status != 0:
         raise RuntimeError(f"HiGHS could not solve the separability LP: {res.message}")
     if res.fun > -tol * math.sqrt(len(G)):

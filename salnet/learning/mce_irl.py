@@ -78,13 +78,17 @@ def segment_logsumexp(mdp: StructuredMDP, values: torch.Tensor) -> torch.Tensor:
     return m + torch.log(s)
 
 
-def _resolve(mdp: StructuredMDP, discount: float | None, horizon: int | None) -> tuple[float, int | None]:
+def _resolve(
+    mdp: StructuredMDP, discount: float | None, horizon: int | None
+) -> tuple[float, int | None]:
     gamma = mdp.discount if discount is None else discount
     H = mdp.horizon if horizon is None else horizon
     if H is None:
         return check_discount("discount (without a horizon)", gamma), None
-    return (check_discount("discount (with a horizon)", gamma, allow_one=True),
-            check_positive_int("horizon", H))
+    return (
+        check_discount("discount (with a horizon)", gamma, allow_one=True),
+        check_positive_int("horizon", H),
+    )
 
 
 def _soft_transition(mdp: StructuredMDP, policy: np.ndarray) -> sp.csc_matrix:
@@ -176,7 +180,9 @@ class _SoftQ(torch.autograd.Function):
         if gamma == 0.0:
             return grad_q, None, None, None, None
         tp, tn = mdp.trans_pair.cpu().numpy(), mdp.trans_next.cpu().numpy()
-        rhs = np.bincount(tn, weights=mdp.trans_prob.cpu().numpy() * g[tp], minlength=mdp.num_states)
+        rhs = np.bincount(
+            tn, weights=mdp.trans_prob.cpu().numpy() * g[tp], minlength=mdp.num_states
+        )
         A = sp.identity(mdp.num_states, format="csc") - gamma * _soft_transition(mdp, pi).T.tocsc()
         z = _solve(A, rhs)
         y = g + gamma * pi * z[mdp.pair_state.cpu().numpy()]
@@ -290,7 +296,10 @@ def mce_occupancy(
         )
     mu0 = mdp.initial.cpu().numpy()
     if H is None:
-        A = sp.identity(mdp.num_states, format="csc") - gamma * _soft_transition(mdp, pi[0]).T.tocsc()
+        A = (
+            sp.identity(mdp.num_states, format="csc")
+            - gamma * _soft_transition(mdp, pi[0]).T.tocsc()
+        )
         D = pi[0] * _solve(A, mu0)[ps]
     else:
         D, d = np.zeros(mdp.num_pairs), mu0.copy()
@@ -387,19 +396,31 @@ def learn_mce_irl(
         raise ValueError(
             f"state_weighting: expected 'occupancy' or 'empirical', got {state_weighting!r}"
         )
-    expert = [d.empirical_weights(mdp, gamma, H) if state_weighting == "empirical"
-              else _expert_weights(mdp, d, gamma, H) for d in demos]
+    expert = [
+        d.empirical_weights(mdp, gamma, H)
+        if state_weighting == "empirical"
+        else _expert_weights(mdp, d, gamma, H)
+        for d in demos
+    ]
     reward = LinearReward(mdp.num_features, fixed=fixed_reward).to(mdp.device)
     model = LearnedModel(reward, None, method="mce_irl").to(mdp.device)
     phi = mdp.features
 
     def objective() -> torch.Tensor:
-        _, _, log_pi = soft_value_iteration(mdp, phi @ reward.theta, tol=svi_tol,
-                                            max_iter=svi_max_iter)
+        _, _, log_pi = soft_value_iteration(
+            mdp, phi @ reward.theta, tol=svi_tol, max_iter=svi_max_iter
+        )
         ll = sum((w * log_pi[..., p]).sum() for p, w in expert)
         return -ll + 0.5 * l2 * reward.squared_norm()
 
-    model.result = fit(objective, [reward.weights], max_iter=max_iter, tol_grad=tol_grad,
-                       tol_change=tol_change, writer=writer, progress=progress)
+    model.result = fit(
+        objective,
+        [reward.weights],
+        max_iter=max_iter,
+        tol_grad=tol_grad,
+        tol_change=tol_change,
+        writer=writer,
+        progress=progress,
+    )
     logger.info("mce_irl: theta = %s", np.round(model.theta.cpu().numpy(), 4).tolist())
     return model

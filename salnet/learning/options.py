@@ -51,8 +51,9 @@ def check_choice(name: str, value: Any, choices: Sequence[str] | Mapping[str, An
     return value
 
 
-def check_fixed_reward(fixed: Mapping[Any, Any] | None, num_features: int | None = None,
-                       name: str = "fixed_reward") -> dict[int, float] | None:
+def check_fixed_reward(
+    fixed: Mapping[Any, Any] | None, num_features: int | None = None, name: str = "fixed_reward"
+) -> dict[int, float] | None:
     """``{index: value}`` pinned reward coordinates: integer indices (in ``[0, K)`` when
     ``num_features`` is given) and finite values."""
     if fixed is None:

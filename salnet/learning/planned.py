@@ -63,8 +63,9 @@ class PlannedNeighbourhood:
     R(s, pi'(s)) + sum_e w_e [pi'(i) == pi'(j)]`` with ``mu^{pi'}`` re-solved once when added.
     """
 
-    def __init__(self, mdp: StructuredMDP, policy: ArrayLike,
-                 base: PolicyNeighbourhood | None = None) -> None:
+    def __init__(
+        self, mdp: StructuredMDP, policy: ArrayLike, base: PolicyNeighbourhood | None = None
+    ) -> None:
         self.mdp, self.base = mdp, base
         self.pairs = mdp.policy_pairs(policy)
         self.actions = mdp.pair_action[self.pairs]
@@ -124,8 +125,9 @@ class PlannedNeighbourhood:
             return reward.new_zeros(0)
         return torch.cat(parts)
 
-    def deviation_design(self, reward_design: torch.Tensor,
-                         edge_design: torch.Tensor) -> torch.Tensor:
+    def deviation_design(
+        self, reward_design: torch.Tensor, edge_design: torch.Tensor
+    ) -> torch.Tensor:
         """The deviation scores as a linear map (N, D), as
         :meth:`PolicyNeighbourhood.deviation_design`: every score is linear in ``(R, w)``, so
         ``deviation_scores(R0 + J_R x, w0 + J_w x) = deviation_scores(R0, w0) + G x``."""
@@ -193,8 +195,11 @@ def learn_planned(
 
     if policy_set not in PLANNED_POLICY_SETS:
         raise ValueError(f"policy_set: expected one of {PLANNED_POLICY_SETS}, got {policy_set!r}")
-    if isinstance(max_rounds, bool) or not isinstance(max_rounds, (int, np.integer)) or (
-            max_rounds < 0):
+    if (
+        isinstance(max_rounds, bool)
+        or not isinstance(max_rounds, (int, np.integer))
+        or (max_rounds < 0)
+    ):
         raise ValueError(f"max_rounds: expected an integer >= 0, got {max_rounds!r}")
     for key in ("neighbourhoods", "init_model"):
         if learn_kwargs.pop(key, None) is not None:
@@ -206,8 +211,11 @@ def learn_planned(
     train_mdp = with_discount(mdp, 0.0) if METHODS[method].myopic else mdp
     hoods = []
     for d in demos:
-        base = (PolicyNeighbourhood(train_mdp, d.policy, "one_state", states=d.states)
-                if policy_set == "one_state+planned" else None)
+        base = (
+            PolicyNeighbourhood(train_mdp, d.policy, "one_state", states=d.states)
+            if policy_set == "one_state+planned"
+            else None
+        )
         hoods.append(PlannedNeighbourhood(train_mdp, d.policy, base))
     planner = MAPPlanner(**dict(planner_options or {}))
     rounds, added, stop = 0, 0, "budget"
@@ -229,8 +237,14 @@ def learn_planned(
             stop = "expert" if at_expert == len(demos) else "in_z"
             break
         added += new
-        model = learn(mdp, demos, policy_set="one_state", neighbourhoods=hoods, init_model=model,
-                      **learn_kwargs)
+        model = learn(
+            mdp,
+            demos,
+            policy_set="one_state",
+            neighbourhoods=hoods,
+            init_model=model,
+            **learn_kwargs,
+        )
     # does the final model still prefer its own plan to the expert? (score (M1), exact)
     with torch.no_grad():
         reward = model.reward_of(train_mdp).detach()
@@ -240,8 +254,9 @@ def learn_planned(
     for d in demos:
         proj = d.policy.copy()
         proj[d.states] = plan[d.states]
-        gaps.append(model_score(train_mdp, proj, reward, w) - model_score(train_mdp, d.policy,
-                                                                           reward, w))
+        gaps.append(
+            model_score(train_mdp, proj, reward, w) - model_score(train_mdp, d.policy, reward, w)
+        )
     model.planned = {
         "policy_set": policy_set,
         "rounds": rounds,
@@ -251,8 +266,9 @@ def learn_planned(
         "seconds": time.perf_counter() - begin,
         "policies": [[p.cpu().tolist() for p in h.added] for h in hoods],
     }
-    logger.info("planned neighbourhood: %d rounds, %d policies added, stopped: %s",
-                rounds, added, stop)
+    logger.info(
+        "planned neighbourhood: %d rounds, %d policies added, stopped: %s", rounds, added, stop
+    )
     return model
 
 
@@ -274,8 +290,9 @@ def training_consistency(
     Raises:
         ValueError: if the plan's state dimension does not match the demonstration.
     """
-    plan = np.asarray(plan_policy.detach().cpu() if isinstance(plan_policy, torch.Tensor)
-                      else plan_policy)
+    plan = np.asarray(
+        plan_policy.detach().cpu() if isinstance(plan_policy, torch.Tensor) else plan_policy
+    )
     S = len(demonstration.policy)
     if plan.ndim not in (1, 2) or plan.shape[-1] != S:
         raise ValueError(

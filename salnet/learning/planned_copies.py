@@ -55,14 +55,30 @@ def disjoint_union(mdps: Sequence[StructuredMDP]) -> tuple[StructuredMDP, list[n
         if not isinstance(m, StructuredMDP):
             raise TypeError(f"mdps[{i}]: expected a StructuredMDP, got {type(m).__name__}")
         got = (m.num_actions, m.num_features, m.num_edge_features, m.discount, m.horizon)
-        want = (first.num_actions, first.num_features, first.num_edge_features, first.discount,
-                first.horizon)
+        want = (
+            first.num_actions,
+            first.num_features,
+            first.num_edge_features,
+            first.discount,
+            first.horizon,
+        )
         if got != want:
             raise ValueError(
                 f"mdps[{i}]: (actions, features, edge features, discount, horizon) = {got}, "
                 f"expected {want} as mdps[0]"
             )
-    ps, pa, feats, rows, cols, vals, edges, psi, mu0, blocks = [], [], [], [], [], [], [], [], [], []
+    ps, pa, feats, rows, cols, vals, edges, psi, mu0, blocks = (
+        [],
+        [],
+        [],
+        [],
+        [],
+        [],
+        [],
+        [],
+        [],
+        [],
+    )
     s_off = p_off = 0
     for m in mdps:
         S = m.num_states
@@ -79,12 +95,21 @@ def disjoint_union(mdps: Sequence[StructuredMDP]) -> tuple[StructuredMDP, list[n
         s_off += S
         p_off += m.num_pairs
     initial = np.concatenate(mu0)
-    trans = sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
-                          shape=(p_off, s_off))
+    trans = sp.csr_matrix(
+        (np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(p_off, s_off)
+    )
     union = StructuredMDP.from_pairs(
-        np.concatenate(ps), np.concatenate(pa), trans, np.concatenate(feats),
-        np.concatenate(edges), initial, first.discount, np.concatenate(psi),
-        num_states=s_off, num_actions=first.num_actions, horizon=first.horizon,
+        np.concatenate(ps),
+        np.concatenate(pa),
+        trans,
+        np.concatenate(feats),
+        np.concatenate(edges),
+        initial,
+        first.discount,
+        np.concatenate(psi),
+        num_states=s_off,
+        num_actions=first.num_actions,
+        horizon=first.horizon,
         initial_scale=float(initial.sum()),
     )
     return union, blocks
@@ -118,8 +143,11 @@ def noised_training_set(
     parts = [mdp] if include_clean else []
     for k in range(int(copies)):
         c = make_copy(np.random.default_rng([int(seed), k]))
-        if not isinstance(c, StructuredMDP) or c.num_states != mdp.num_states or not torch.equal(
-                c.pair_action, mdp.pair_action):
+        if (
+            not isinstance(c, StructuredMDP)
+            or c.num_states != mdp.num_states
+            or not torch.equal(c.pair_action, mdp.pair_action)
+        ):
             raise ValueError(
                 f"make_copy: copy {k} must be a StructuredMDP with the states and actions of mdp "
                 f"({mdp.num_states} states, {mdp.num_pairs} pairs)"
@@ -158,8 +186,9 @@ def learn_noised(
 
     if not (isinstance(collapse_ratio, (int, float)) and 0 < collapse_ratio < 1):
         raise ValueError(f"collapse_ratio: expected a number in (0, 1), got {collapse_ratio!r}")
-    union, demos = noised_training_set(mdp, demonstration, make_copy, copies=copies, seed=seed,
-                                       include_clean=include_clean)
+    union, demos = noised_training_set(
+        mdp, demonstration, make_copy, copies=copies, seed=seed, include_clean=include_clean
+    )
     clean = learn(mdp, demonstration, **learn_kwargs)
     model = learn(union, demos, **learn_kwargs)
     with torch.no_grad():
@@ -188,6 +217,10 @@ def learn_noised(
             "noised copies: the fit collapsed (reward range %.3g vs %.3g for the clean fit, ratio "
             "%.3g < %.3g; separable: %s): the expert is not explained under the noise model, so "
             "the likelihood prefers weights near 0; use fewer or milder copies, or the clean fit",
-            model_range, clean_range, ratio, collapse_ratio, model.separable,
+            model_range,
+            clean_range,
+            ratio,
+            collapse_ratio,
+            model.separable,
         )
     return model

@@ -138,14 +138,21 @@ class LearnedModel(nn.Module):
             out["edge_weights"] = None
         if self.result is not None:
             r = self.result
-            out.update(objective=r.objective, iterations=r.iterations, grad_norm=r.grad_norm,
-                       train_seconds=r.seconds, converged=r.converged, stop_reason=r.stop_reason)
+            out.update(
+                objective=r.objective,
+                iterations=r.iterations,
+                grad_norm=r.grad_norm,
+                train_seconds=r.seconds,
+                converged=r.converged,
+                stop_reason=r.stop_reason,
+            )
         out["separable"] = self.separable
         return out
 
 
-def _make_reward(kernel: str, params: Mapping | None, mdp: StructuredMDP, demos, fixed,
-                 representer: bool) -> nn.Module:
+def _make_reward(
+    kernel: str, params: Mapping | None, mdp: StructuredMDP, demos, fixed, representer: bool
+) -> nn.Module:
     if kernel == "linear" and not representer:
         return LinearReward(mdp.num_features, fixed=fixed)
     if fixed:
@@ -257,11 +264,22 @@ def learn(
 
         return learn_planned(mdp, demonstrations, **options)
     if method == "mce_irl":
-        return _learn_mce_irl(mdp, demonstrations, reward_kernel=reward_kernel,
-                              reward_model=reward_model, representer=representer,
-                              edge_kernel=edge_kernel, policy_set=policy_set, l2=l2,
-                              fixed_reward=fixed_reward, max_iter=max_iter, tol_grad=tol_grad,
-                              tol_change=tol_change, writer=writer, progress=progress)
+        return _learn_mce_irl(
+            mdp,
+            demonstrations,
+            reward_kernel=reward_kernel,
+            reward_model=reward_model,
+            representer=representer,
+            edge_kernel=edge_kernel,
+            policy_set=policy_set,
+            l2=l2,
+            fixed_reward=fixed_reward,
+            max_iter=max_iter,
+            tol_grad=tol_grad,
+            tol_change=tol_change,
+            writer=writer,
+            progress=progress,
+        )
     check_choice("method", method, LEARNERS)
     check_choice("reward_kernel", reward_kernel, KERNELS)
     check_choice("edge_kernel", edge_kernel, KERNELS)
@@ -274,29 +292,44 @@ def learn(
         logger.warning(
             "method=%r sets gamma = 0: on this finite-horizon MDP only the t = 0 reward is "
             "learned (a classifier of the first decision); see the grasp experiment for a label "
-            "problem built for AMN / logistic regression instead", method,
+            "problem built for AMN / logistic regression instead",
+            method,
         )
     train_mdp = with_discount(mdp, 0.0) if spec.myopic else mdp
     if reward_model is not None:
-        missing = [a for a in ("design_matrix", "weights", "squared_norm") if not hasattr(reward_model, a)]
+        missing = [
+            a for a in ("design_matrix", "weights", "squared_norm") if not hasattr(reward_model, a)
+        ]
         if missing:
             raise ValueError(f"reward_model: missing {missing}; see salnet.model.kernels")
         reward = reward_model
     else:
-        reward = _make_reward(reward_kernel, reward_kernel_params, mdp, demos, fixed_reward,
-                              representer)
+        reward = _make_reward(
+            reward_kernel, reward_kernel_params, mdp, demos, fixed_reward, representer
+        )
     edge = _make_edge(edge_kernel, mdp, demos) if spec.edges and mdp.num_edges else None
     model = LearnedModel(reward, edge, method).to(mdp.device)
     if init_model is not None:
         model.load_state_dict(init_model.state_dict())
 
     gen = torch.Generator().manual_seed(seed)
-    hoods = list(neighbourhoods) if neighbourhoods is not None else [
-        PolicyNeighbourhood(train_mdp, d.policy, policy_set, states=d.states,
-                            num_samples=num_samples, deviations=deviations, generator=gen,
-                            **({} if dense_limit is None else {"dense_limit": dense_limit}))
-        for d in demos
-    ]
+    hoods = (
+        list(neighbourhoods)
+        if neighbourhoods is not None
+        else [
+            PolicyNeighbourhood(
+                train_mdp,
+                d.policy,
+                policy_set,
+                states=d.states,
+                num_samples=num_samples,
+                deviations=deviations,
+                generator=gen,
+                **({} if dense_limit is None else {"dense_limit": dense_limit}),
+            )
+            for d in demos
+        ]
+    )
     reward_design = reward.design_matrix(mdp.features).detach()
     edge_design = edge.design_matrix(mdp.edge_features).detach() if edge is not None else None
     zeros_w = torch.zeros(mdp.num_edges, dtype=torch.float64, device=mdp.device)
@@ -320,42 +353,76 @@ def learn(
     if fixed_design is not False:
         no_edges = torch.zeros(mdp.num_edges, 0, dtype=torch.float64, device=mdp.device)
         design = _FixedDesign.build(
-            free, hoods, coefficients,
+            free,
+            hoods,
+            coefficients,
             (reward_design, edge_design if edge_design is not None else no_edges),
-            lambda: _prior(reward, edge))
+            lambda: _prior(reward, edge),
+        )
         if design is None and fixed_design:
-            raise ValueError("fixed_design=True: the reward or edge model is not affine in its "
-                             "parameters; use fixed_design=None or False")
+            raise ValueError(
+                "fixed_design=True: the reward or edge model is not affine in its "
+                "parameters; use fixed_design=None or False"
+            )
     if check_separable:
         model.separable = _check_separable(model, hoods, parts, l2, design)
     if design is not None:
         x, model.result = fit_arrays(
-            design.objective(l2), design.x0, max_iter=max_iter, tol_grad=tol_grad,
-            tol_change=tol_change, writer=writer, progress=progress,
+            design.objective(l2),
+            design.x0,
+            max_iter=max_iter,
+            tol_grad=tol_grad,
+            tol_change=tol_change,
+            writer=writer,
+            progress=progress,
             on_iteration=(lambda it, x: (design.assign(x), _log_weights(writer, model, it)))
-            if writer else None)
+            if writer
+            else None,
+        )
         if model.result.converged:
             x = design.polish(x, l2, model.result)
         design.assign(x)
     else:
-        model.result = fit(objective, free, max_iter=max_iter, tol_grad=tol_grad,
-                           tol_change=tol_change, writer=writer, progress=progress,
-                           on_iteration=(lambda it: _log_weights(writer, model, it)) if writer else None)
+        model.result = fit(
+            objective,
+            free,
+            max_iter=max_iter,
+            tol_grad=tol_grad,
+            tol_change=tol_change,
+            writer=writer,
+            progress=progress,
+            on_iteration=(lambda it: _log_weights(writer, model, it)) if writer else None,
+        )
     return model
 
 
-def _learn_mce_irl(mdp, demonstrations, *, reward_kernel, reward_model, representer, edge_kernel,
-                   policy_set, **options) -> LearnedModel:
+def _learn_mce_irl(
+    mdp,
+    demonstrations,
+    *,
+    reward_kernel,
+    reward_model,
+    representer,
+    edge_kernel,
+    policy_set,
+    **options,
+) -> LearnedModel:
     """``learn(method="mce_irl")``: the options MCE IRL has, the others refused by name."""
     from salnet.learning.mce_irl import learn_mce_irl
 
-    given = {"reward_kernel": reward_kernel != "linear", "reward_model": reward_model is not None,
-             "representer": bool(representer), "edge_kernel": edge_kernel != "linear",
-             "policy_set": policy_set != "one_state"}
+    given = {
+        "reward_kernel": reward_kernel != "linear",
+        "reward_model": reward_model is not None,
+        "representer": bool(representer),
+        "edge_kernel": edge_kernel != "linear",
+        "policy_set": policy_set != "one_state",
+    }
     bad = [k for k, v in given.items() if v]
     if bad:
-        raise ValueError(f"method='mce_irl': {bad} do not apply (MCE IRL learns a primal linear "
-                         "reward over trajectories); leave them at their defaults")
+        raise ValueError(
+            f"method='mce_irl': {bad} do not apply (MCE IRL learns a primal linear "
+            "reward over trajectories); leave them at their defaults"
+        )
     return learn_mce_irl(mdp, demonstrations, **options)
 
 
@@ -404,8 +471,9 @@ class _FixedDesign:
 
         def coef() -> torch.Tensor:
             a, b = coefficients()
-            return torch.cat([a.detach().reshape(-1)] + ([] if b is None else
-                                                         [b.detach().reshape(-1)]))
+            return torch.cat(
+                [a.detach().reshape(-1)] + ([] if b is None else [b.detach().reshape(-1)])
+            )
 
         def prior_and_grad(x: torch.Tensor) -> tuple[float, torch.Tensor]:
             put(x)
@@ -413,12 +481,16 @@ class _FixedDesign:
             if not isinstance(q, torch.Tensor) or not q.requires_grad:
                 return float(q), torch.zeros(D, dtype=torch.float64)
             grads = torch.autograd.grad(q, params, allow_unused=True)
-            return float(q.detach()), torch.cat([
-                (g if g is not None else torch.zeros_like(p)).reshape(-1).detach().cpu()
-                for g, p in zip(grads, params)])
+            return float(q.detach()), torch.cat(
+                [
+                    (g if g is not None else torch.zeros_like(p)).reshape(-1).detach().cpu()
+                    for g, p in zip(grads, params)
+                ]
+            )
 
-        probes = torch.cat([saved.new_zeros(1, D), torch.eye(D, dtype=saved.dtype,
-                                                             device=saved.device)])
+        probes = torch.cat(
+            [saved.new_zeros(1, D), torch.eye(D, dtype=saved.dtype, device=saved.device)]
+        )
         try:
             with torch.no_grad():
                 cols = []
@@ -428,8 +500,11 @@ class _FixedDesign:
             C = torch.stack(cols, 1)  # (D_R + D_w, D + 1)
             c0, J = C[:, 0], C[:, 1:] - C[:, :1]
             q0, b = prior_and_grad(probes[0])
-            H = torch.stack([prior_and_grad(x)[1] - b for x in probes[1:]], 1) / 2 \
-                if D else torch.zeros(0, 0, dtype=torch.float64)
+            H = (
+                torch.stack([prior_and_grad(x)[1] - b for x in probes[1:]], 1) / 2
+                if D
+                else torch.zeros(0, 0, dtype=torch.float64)
+            )
             H = (H + H.T) / 2
             # affine / quadratic? one check at a seeded random point
             x = torch.randn(D, generator=torch.Generator().manual_seed(0), dtype=torch.float64)
@@ -442,8 +517,9 @@ class _FixedDesign:
             put(saved)
         scale = 1e-9 * (1.0 + (float(c_x.abs().max()) if c_x.numel() else 0.0))
         q_lin = q0 + float(b @ x) + float(x @ H @ x)
-        if (not torch.allclose(c0 + J @ xd, c_x, rtol=0, atol=scale)
-                or abs(q_lin - q_x) > 1e-9 * (1.0 + abs(q_x))):
+        if not torch.allclose(c0 + J @ xd, c_x, rtol=0, atol=scale) or abs(q_lin - q_x) > 1e-9 * (
+            1.0 + abs(q_x)
+        ):
             logger.info("fixed design: the models are not affine in their parameters; autograd")
             return None
         d_r = X_r.shape[1]
@@ -456,8 +532,15 @@ class _FixedDesign:
             segments.append((start, start + len(cs[-1])))
             start += len(cs[-1])
         G = np.concatenate(Gs) if Gs else np.zeros((0, D))
-        return cls(params, G, np.concatenate(cs), segments, b.numpy(), H.numpy(),
-                   saved.cpu().numpy().astype(np.float64))
+        return cls(
+            params,
+            G,
+            np.concatenate(cs),
+            segments,
+            b.numpy(),
+            H.numpy(),
+            saved.cpu().numpy().astype(np.float64),
+        )
 
     def scores(self, x: np.ndarray) -> np.ndarray:
         """All deviation scores (N,) at ``x``."""
@@ -514,8 +597,11 @@ class _FixedDesign:
             x_new = x - step
             f_new, g_new = fun(x_new)
             gn, gn_new = float(np.abs(g).max(initial=0.0)), float(np.abs(g_new).max(initial=0.0))
-            if not (np.isfinite(f_new) and f_new <= f + 4 * np.finfo(float).eps * max(1.0, abs(f))
-                    and gn_new < gn):
+            if not (
+                np.isfinite(f_new)
+                and f_new <= f + 4 * np.finfo(float).eps * max(1.0, abs(f))
+                and gn_new < gn
+            ):
                 break
             x, f, g = x_new, f_new, g_new
         result.objective, result.grad_norm = float(f), float(np.abs(g).max(initial=0.0))
@@ -528,8 +614,9 @@ class _FixedDesign:
             p.data.copy_(chunk.reshape(p.shape).to(p.device, p.dtype))
 
 
-def _check_separable(model: LearnedModel, hoods, parts, l2: float,
-                     design: _FixedDesign | None = None) -> bool | None:
+def _check_separable(
+    model: LearnedModel, hoods, parts, l2: float, design: _FixedDesign | None = None
+) -> bool | None:
     """True / False from the exact LP; ``None`` when the check was skipped or the LP failed.
 
     With a fixed ``design`` the scores come from it (no re-evaluation of the neighbourhoods).
@@ -567,7 +654,9 @@ def _check_separable(model: LearnedModel, hoods, parts, l2: float,
         f"{np.round(direction, 3).tolist()[:8]}); "
     )
     if l2 == 0:
-        logger.warning(msg + "with l2 = 0 the weights grow until a tolerance stops L-BFGS; set l2 > 0")
+        logger.warning(
+            msg + "with l2 = 0 the weights grow until a tolerance stops L-BFGS; set l2 > 0"
+        )
     else:
         logger.warning(msg + "the L2 prior (l2 = %g) sets the scale of the learned weights", l2)
     return True

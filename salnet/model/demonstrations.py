@@ -117,7 +117,9 @@ class Demonstration:
         if reduce not in REDUCTIONS:
             raise ValueError(f"reduce: expected one of {REDUCTIONS}, got {reduce!r}")
         if state_of is not None and not callable(state_of):
-            raise TypeError(f"state_of: expected a callable obs -> state, got {type(state_of).__name__}")
+            raise TypeError(
+                f"state_of: expected a callable obs -> state, got {type(state_of).__name__}"
+            )
         if isinstance(trajectories, (str, bytes)) or not isinstance(trajectories, Iterable):
             raise TypeError(
                 f"trajectories: expected an iterable of trajectories, got {type(trajectories).__name__}"
@@ -189,8 +191,10 @@ class Demonstration:
             w = np.zeros((horizon, len(uniq)))
             np.add.at(w, (t[keep], inv[keep]), g[keep])
         dev = mdp.device
-        return (torch.as_tensor(uniq, dtype=torch.long, device=dev),
-                torch.as_tensor(w, dtype=torch.float64, device=dev))
+        return (
+            torch.as_tensor(uniq, dtype=torch.long, device=dev),
+            torch.as_tensor(w, dtype=torch.float64, device=dev),
+        )
 
 
 def _int_column(name: str, value: Any, state_of: Callable[[Any], int] | None) -> np.ndarray:
@@ -244,7 +248,9 @@ def _steps(i: int, traj: Any, state_of: Callable[[Any], int] | None, episode: bo
                 f"shape {arr.shape}"
             )
         if state_of is not None:
-            raise ValueError(f"trajectories[{i}]: state_of applies to observations, not (T, 2) rows")
+            raise ValueError(
+                f"trajectories[{i}]: state_of applies to observations, not (T, 2) rows"
+            )
         return arr
     s = _int_column(f"trajectories[{i}].observations", obs, state_of)
     a = _int_column(f"trajectories[{i}].actions", acts, None)

@@ -68,8 +68,10 @@ def hamming_kernel(x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
     _check_pair(x, y)
     for name, v in (("x", x), ("y", y)):
         if not bool(((v == 0) | (v == 1)).all()):
-            raise ValueError(f"hamming_kernel: {name} must be binary (0/1), got values such as "
-                             f"{float(v[(v != 0) & (v != 1)][0])}")
+            raise ValueError(
+                f"hamming_kernel: {name} must be binary (0/1), got values such as "
+                f"{float(v[(v != 0) & (v != 1)][0])}"
+            )
     # For 0/1 entries [x == y] = x y + (1 - x)(1 - y): a sum of two linear kernels.
     return x @ y.T + (1 - x) @ (1 - y).T
 
@@ -142,7 +144,11 @@ class LinearReward(_LinearInParameters):
         dtype: torch.dtype = torch.float64,
     ) -> None:
         super().__init__()
-        w = torch.zeros(num_features, dtype=dtype) if init is None else torch.as_tensor(init, dtype=dtype).clone()
+        w = (
+            torch.zeros(num_features, dtype=dtype)
+            if init is None
+            else torch.as_tensor(init, dtype=dtype).clone()
+        )
         if w.shape != (num_features,):
             raise ValueError(f"init: expected shape ({num_features},), got {tuple(w.shape)}")
         self.weights = nn.Parameter(w)
@@ -193,15 +199,19 @@ class KernelReward(_LinearInParameters):
         super().__init__()
         support = torch.as_tensor(support)
         if support.dim() != 2 or support.shape[0] == 0:
-            raise ValueError(f"support: expected a non-empty (M, K) array, got {tuple(support.shape)}")
+            raise ValueError(
+                f"support: expected a non-empty (M, K) array, got {tuple(support.shape)}"
+            )
         self.kernel_name = kernel
         self.kernel_params = dict(kernel_params or {})
         self._k = _kernel_fn(kernel, kernel_params)
         try:
             self._k(support[:1].to(torch.float64), support[:1].to(torch.float64))
         except TypeError as exc:
-            raise ValueError(f"kernel_params: {dict(kernel_params or {})} do not fit the {kernel!r} "
-                             f"kernel ({exc})") from None
+            raise ValueError(
+                f"kernel_params: {dict(kernel_params or {})} do not fit the {kernel!r} "
+                f"kernel ({exc})"
+            ) from None
         self.register_buffer("support", support.to(torch.float64))
         self.weights = nn.Parameter(torch.zeros(support.shape[0], dtype=torch.float64))
 
@@ -213,7 +223,9 @@ class KernelReward(_LinearInParameters):
     def theta(self) -> torch.Tensor:
         """Primal weights ``theta = sum_j alpha_j phi_j`` (linear kernel only)."""
         if self.kernel_name != "linear":
-            raise ValueError(f"theta: primal weights exist for the linear kernel only, not {self.kernel_name!r}")
+            raise ValueError(
+                f"theta: primal weights exist for the linear kernel only, not {self.kernel_name!r}"
+            )
         return self.support.T @ self.weights
 
     def design_matrix(self, x: torch.Tensor) -> torch.Tensor:
@@ -270,9 +282,9 @@ class FeatureBlockReward(_LinearInParameters):
 
     @property
     def weights(self) -> torch.Tensor:  # type: ignore[override]
-        return torch.cat([
-            m.theta if isinstance(m, LinearReward) else m.weights for m in self.parts
-        ])
+        return torch.cat(
+            [m.theta if isinstance(m, LinearReward) else m.weights for m in self.parts]
+        )
 
     def design_matrix(self, x: torch.Tensor) -> torch.Tensor:
         blocks = []

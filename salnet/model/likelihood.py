@@ -75,12 +75,18 @@ def _per_item(name: str, value: ArrayLike, size: int, what: str, device) -> torc
 
     Tensors keep their autograd graph (only dtype and device are converted).
     """
-    t = value if isinstance(value, torch.Tensor) else torch.as_tensor(np.asarray(value, dtype=np.float64))
+    t = (
+        value
+        if isinstance(value, torch.Tensor)
+        else torch.as_tensor(np.asarray(value, dtype=np.float64))
+    )
     if t.dtype.is_complex or t.dtype == torch.bool:
         raise ValueError(f"{name}: expected real numbers, got dtype {t.dtype}")
     t = t.to(device=device, dtype=torch.float64)
     if t.shape != (size,):
-        raise ValueError(f"{name}: expected one value per {what}, shape ({size},), got {tuple(t.shape)}")
+        raise ValueError(
+            f"{name}: expected one value per {what}, shape ({size},), got {tuple(t.shape)}"
+        )
     if not bool(torch.isfinite(t.detach()).all()):
         bad = int((~torch.isfinite(t.detach())).nonzero()[0, 0])
         raise ValueError(f"{name}: entry {bad} is {float(t[bad])}; all entries must be finite")
@@ -96,8 +102,14 @@ def _check_pairs(mdp: StructuredMDP, pairs: torch.Tensor) -> torch.Tensor:
         )
     if pairs.numel() and (pairs.min() < 0 or pairs.max() >= mdp.num_pairs):
         raise ValueError(f"pairs: indices must lie in [0, {mdp.num_pairs})")
-    if not bool((mdp.pair_state[pairs.to(mdp.device)] == torch.arange(mdp.num_states, device=mdp.device)).all()):
-        raise ValueError("pairs: pairs[s] must be a pair of state s (see StructuredMDP.policy_pairs)")
+    if not bool(
+        (
+            mdp.pair_state[pairs.to(mdp.device)] == torch.arange(mdp.num_states, device=mdp.device)
+        ).all()
+    ):
+        raise ValueError(
+            "pairs: pairs[s] must be a pair of state s (see StructuredMDP.policy_pairs)"
+        )
     return pairs.to(mdp.device)
 
 
@@ -185,7 +197,9 @@ def _agreement(mdp: StructuredMDP, actions: torch.Tensor) -> torch.Tensor:
     return (actions[..., e[:, 0]] == actions[..., e[:, 1]]).to(torch.float64)
 
 
-def _batched_occupancy(mdp: StructuredMDP, pair_batch: torch.Tensor, chunk_bytes: float = 2e8) -> torch.Tensor:
+def _batched_occupancy(
+    mdp: StructuredMDP, pair_batch: torch.Tensor, chunk_bytes: float = 2e8
+) -> torch.Tensor:
     """Exact occupancies (B, S) of B policies given as pair indices (B, S), by re-solving each.
 
     Batched dense solves up to :data:`DENSE_LIMIT` states; above it one sparse solve per policy
@@ -194,8 +208,9 @@ def _batched_occupancy(mdp: StructuredMDP, pair_batch: torch.Tensor, chunk_bytes
     S, out = mdp.num_states, []
     if S > DENSE_LIMIT:
         rows = [occupancy(mdp, p) for p in pair_batch]
-        return torch.stack(rows) if rows else torch.zeros(0, S, dtype=torch.float64,
-                                                          device=mdp.device)
+        return (
+            torch.stack(rows) if rows else torch.zeros(0, S, dtype=torch.float64, device=mdp.device)
+        )
     chunk = max(1, int(chunk_bytes // (8 * S * S)))
     mu0 = mdp.initial
     for start in range(0, pair_batch.shape[0], chunk):
@@ -207,10 +222,14 @@ def _batched_occupancy(mdp: StructuredMDP, pair_batch: torch.Tensor, chunk_bytes
         b_idx, i_idx = (rows >= 0).nonzero(as_tuple=True)
         Pm = torch.zeros(B, S, S, dtype=torch.float64, device=mdp.device)
         Pm.index_put_(
-            (b_idx, rows[b_idx, i_idx], mdp.trans_next[i_idx]), mdp.trans_prob[i_idx], accumulate=True
+            (b_idx, rows[b_idx, i_idx], mdp.trans_next[i_idx]),
+            mdp.trans_prob[i_idx],
+            accumulate=True,
         )
         if mdp.horizon is None:
-            A = torch.eye(S, dtype=torch.float64, device=mdp.device) - mdp.discount * Pm.transpose(1, 2)
+            A = torch.eye(S, dtype=torch.float64, device=mdp.device) - mdp.discount * Pm.transpose(
+                1, 2
+            )
             out.append(_dense_solve(A, mu0.expand(B, S)))
         else:
             d, mu = torch.zeros(B, S, dtype=torch.float64, device=mdp.device), mu0.expand(B, S)
@@ -357,7 +376,9 @@ class PolicyNeighbourhood:
         else:
             raw = np.asarray(states.detach().cpu() if isinstance(states, torch.Tensor) else states)
             if raw.ndim != 1 or (raw.size and raw.dtype.kind not in "iu"):
-                raise ValueError(f"states: expected a 1-D array of integer states, got {raw.dtype} {raw.shape}")
+                raise ValueError(
+                    f"states: expected a 1-D array of integer states, got {raw.dtype} {raw.shape}"
+                )
             dev_states = np.unique(raw.astype(np.int64))
             if dev_states.size and (dev_states.min() < 0 or dev_states.max() >= mdp.num_states):
                 raise ValueError(f"states: indices must lie in [0, {mdp.num_states})")
@@ -371,7 +392,10 @@ class PolicyNeighbourhood:
             self._explicit = _Explicit.build(mdp, pairs[keep])
         elif policy_set == "sampled":
             self._explicit = _Explicit.build(
-                mdp, self._sample(num_samples, deviations, generator or torch.Generator().manual_seed(0))
+                mdp,
+                self._sample(
+                    num_samples, deviations, generator or torch.Generator().manual_seed(0)
+                ),
             )
         else:
             self._build_one_state(dense_limit, sparse_inverse)
@@ -394,7 +418,9 @@ class PolicyNeighbourhood:
         if len(cand) == 0 or n < 1:
             return self.pairs[None][:0]
         if not 1 <= k <= len(cand):
-            raise ValueError(f"deviations: expected 1 <= k <= {len(cand)} (states with a choice), got {k}")
+            raise ValueError(
+                f"deviations: expected 1 <= k <= {len(cand)} (states with a choice), got {k}"
+            )
         out = self.pairs.expand(n, -1).clone().cpu()
         for b in range(n):
             s = cand[torch.randperm(len(cand), generator=gen)[:k]]
@@ -420,7 +446,9 @@ class PolicyNeighbourhood:
                 self._time = torch.as_tensor(mdp.layers(), device=mdp.device)
                 self._layered = True
             except ValueError as exc:
-                logger.info("one_state set on a non-layered finite-horizon MDP: re-solving (%s)", exc)
+                logger.info(
+                    "one_state set on a non-layered finite-horizon MDP: re-solving (%s)", exc
+                )
                 pairs = self.pairs.expand(len(nb), -1).clone()
                 pairs[torch.arange(len(nb)), self.nb_state] = nb
                 self._explicit = _Explicit.build(mdp, pairs)
@@ -436,7 +464,9 @@ class PolicyNeighbourhood:
             d = M.T @ mdp.initial
             # tm[p] = T(p, :) . M[:, state(p)]
             tm = torch.zeros(mdp.num_pairs, dtype=torch.float64, device=mdp.device).index_add(
-                0, mdp.trans_pair, mdp.trans_prob * M[mdp.trans_next, mdp.pair_state[mdp.trans_pair]]
+                0,
+                mdp.trans_pair,
+                mdp.trans_prob * M[mdp.trans_next, mdp.pair_state[mdp.trans_pair]],
             )
         else:
             d, tm = self._sparse_one_state(nb, sparse_inverse)
@@ -467,8 +497,9 @@ class PolicyNeighbourhood:
         one-state set, without forming ``M``: a sparse LU of ``A = I - gamma P_pi`` (kept for the
         values) and the entries ``M[s'', s]`` at the successors ``s''`` of those pairs."""
         mdp = self.mdp
-        A = (sp.identity(mdp.num_states, format="csr")
-             - mdp.discount * mdp.policy_sparse(self.pairs)).tocsc()
+        A = (
+            sp.identity(mdp.num_states, format="csr") - mdp.discount * mdp.policy_sparse(self.pairs)
+        ).tocsc()
         self._lu = spla.splu(A)
         d = self._lu.solve(mdp.initial.cpu().numpy(), trans="T")
         wanted = np.zeros(mdp.num_pairs, dtype=bool)
@@ -479,8 +510,9 @@ class PolicyNeighbourhood:
         rows = mdp.trans_next.cpu().numpy()[k]
         cols = mdp.pair_state.cpu().numpy()[tp[k]]
         vals = inverse_entries(A, rows, cols, method=method, dense_limit=0)
-        tm = np.bincount(tp[k], weights=mdp.trans_prob.cpu().numpy()[k] * vals,
-                         minlength=mdp.num_pairs)
+        tm = np.bincount(
+            tp[k], weights=mdp.trans_prob.cpu().numpy()[k] * vals, minlength=mdp.num_pairs
+        )
         as_t = lambda x: torch.as_tensor(x, dtype=torch.float64, device=mdp.device)
         return as_t(d), as_t(tm)
 
@@ -491,8 +523,11 @@ class PolicyNeighbourhood:
         """
         mdp = self.mdp
         if not self._layered:
-            V = self._M @ reward[self.pairs] if self._lu is None else \
-                _SparseSolve.apply(reward[self.pairs], self._lu)
+            V = (
+                self._M @ reward[self.pairs]
+                if self._lu is None
+                else _SparseSolve.apply(reward[self.pairs], self._lu)
+            )
             Q = reward[self.nb_pair] + mdp.discount * mdp.expected_next(V)[self.nb_pair]
             return V[self.nb_state], Q
         # layered finite horizon: V^t for t = H..0, read at each state's own time step
@@ -502,7 +537,9 @@ class PolicyNeighbourhood:
             Vs.append(r_pi + mdp.discount * mdp.expected_next(Vs[-1])[self.pairs])
         Vs = torch.stack(Vs[::-1])  # Vs[t] = V^t, t = 0..H
         t = self._time[self.nb_state].clamp(min=0)
-        nxt = torch.stack([mdp.expected_next(Vs[i])[self.nb_pair] for i in range(1, mdp.horizon + 1)])
+        nxt = torch.stack(
+            [mdp.expected_next(Vs[i])[self.nb_pair] for i in range(1, mdp.horizon + 1)]
+        )
         Q = reward[self.nb_pair] + mdp.discount * nxt[t, torch.arange(len(t))]
         return Vs[t, self.nb_state], Q
 
@@ -515,7 +552,9 @@ class PolicyNeighbourhood:
         reward, edge_weights = self._check(reward, edge_weights)
         return self._linear_scores(reward, edge_weights)
 
-    def deviation_design(self, reward_design: torch.Tensor, edge_design: torch.Tensor) -> torch.Tensor:
+    def deviation_design(
+        self, reward_design: torch.Tensor, edge_design: torch.Tensor
+    ) -> torch.Tensor:
         """The deviation scores as a linear map: ``G`` (N, D) with column ``j`` the scores of
         reward ``reward_design[:, j]`` and edge weights ``edge_design[:, j]``.
 
@@ -538,8 +577,13 @@ class PolicyNeighbourhood:
         mdp = self.mdp
         R = torch.as_tensor(reward_design, dtype=torch.float64, device=mdp.device).detach()
         W = torch.as_tensor(edge_design, dtype=torch.float64, device=mdp.device).detach()
-        if R.dim() != 2 or W.dim() != 2 or R.shape[0] != mdp.num_pairs or W.shape[0] != mdp.num_edges \
-                or R.shape[1] != W.shape[1]:
+        if (
+            R.dim() != 2
+            or W.dim() != 2
+            or R.shape[0] != mdp.num_pairs
+            or W.shape[0] != mdp.num_edges
+            or R.shape[1] != W.shape[1]
+        ):
             raise ValueError(
                 f"deviation_design: expected reward_design ({mdp.num_pairs}, D) and edge_design "
                 f"({mdp.num_edges}, D), got {tuple(R.shape)} and {tuple(W.shape)}"
@@ -567,10 +611,14 @@ class PolicyNeighbourhood:
         dev = self.deviation_scores(reward, edge_weights)
         return -torch.logsumexp(torch.cat([dev.new_zeros(1), dev]), 0)
 
-    def _check(self, reward: ArrayLike, edge_weights: ArrayLike) -> tuple[torch.Tensor, torch.Tensor]:
+    def _check(
+        self, reward: ArrayLike, edge_weights: ArrayLike
+    ) -> tuple[torch.Tensor, torch.Tensor]:
         mdp = self.mdp
-        return (_per_item("reward", reward, mdp.num_pairs, "state-action pair", mdp.device),
-                _per_item("edge_weights", edge_weights, mdp.num_edges, "edge", mdp.device))
+        return (
+            _per_item("reward", reward, mdp.num_pairs, "state-action pair", mdp.device),
+            _per_item("edge_weights", edge_weights, mdp.num_edges, "edge", mdp.device),
+        )
 
 
 def policy_log_prob(
@@ -611,11 +659,18 @@ def policy_log_prob(
     if policy_set == "all" and kwargs.get("states") is None:
         unknown = set(kwargs) - {"states", "max_policies", "factorise"}
         if unknown:
-            raise ValueError(f"policy_log_prob: unknown options {sorted(unknown)} for policy_set='all'")
+            raise ValueError(
+                f"policy_log_prob: unknown options {sorted(unknown)} for policy_set='all'"
+            )
         pairs = mdp.policy_pairs(policy)
         score = _Explicit.build(mdp, pairs[None]).scores(reward, w)[0]
-        log_z = log_partition_all(mdp, reward, w, factorise=kwargs.get("factorise", True),
-                                  max_policies=kwargs.get("max_policies", 2**16))
+        log_z = log_partition_all(
+            mdp,
+            reward,
+            w,
+            factorise=kwargs.get("factorise", True),
+            max_policies=kwargs.get("max_policies", 2**16),
+        )
         out = float(score - log_z)
     else:
         out = float(PolicyNeighbourhood(mdp, policy, policy_set, **kwargs)(reward, w))
@@ -628,7 +683,9 @@ def policy_log_prob(
 
 
 def _as_weights(name: str, value: ArrayLike, size: int, device) -> torch.Tensor:
-    t = torch.as_tensor(np.asarray(value, dtype=np.float64) if not isinstance(value, torch.Tensor) else value)
+    t = torch.as_tensor(
+        np.asarray(value, dtype=np.float64) if not isinstance(value, torch.Tensor) else value
+    )
     t = t.to(device, torch.float64).reshape(-1) if t.dim() == 0 else t.to(device, torch.float64)
     if t.shape != (size,):
         raise ValueError(f"{name}: expected shape ({size},), got {tuple(t.shape)}")

@@ -64,7 +64,9 @@ def _real(name: str, value) -> float:
     arr = value.detach().cpu().numpy() if isinstance(value, torch.Tensor) else value
     if isinstance(arr, np.ndarray):
         if arr.shape != () or arr.dtype.kind not in "iuf":
-            raise ValueError(f"{name}: expected a real number, got an array {arr.dtype} {arr.shape}")
+            raise ValueError(
+                f"{name}: expected a real number, got an array {arr.dtype} {arr.shape}"
+            )
         arr = arr.item()
     if isinstance(arr, bool) or not isinstance(arr, (int, float, np.integer, np.floating)):
         # one error type for every bad field value, as everywhere in this module
@@ -99,8 +101,12 @@ def _to_index(name: str, value: ArrayLike) -> np.ndarray:
     except ValueError as exc:  # ragged nested lists
         raise ValueError(f"{name}: expected a rectangular integer array ({exc})") from None
     if arr.dtype.kind not in "iub" and (arr.size or arr.dtype.kind not in "f"):
-        if arr.dtype.kind == "f" and np.all(np.isfinite(arr)) and np.all(arr == np.round(arr)) \
-                and np.all(np.abs(arr) < 2.0**62):
+        if (
+            arr.dtype.kind == "f"
+            and np.all(np.isfinite(arr))
+            and np.all(arr == np.round(arr))
+            and np.all(np.abs(arr) < 2.0**62)
+        ):
             arr = arr.astype(np.int64)
         else:
             raise ValueError(f"{name}: expected integer indices, got dtype {arr.dtype}")
@@ -119,7 +125,11 @@ def _pair_transitions(transitions, P: int, S: int) -> tuple[np.ndarray, np.ndarr
         coo = sp.coo_matrix(transitions)
         if coo.shape != (P, S):
             raise ValueError(f"transitions: expected sparse shape ({P}, {S}), got {coo.shape}")
-        return coo.row.astype(np.int64), coo.col.astype(np.int64), _to_numpy("transitions", coo.data)
+        return (
+            coo.row.astype(np.int64),
+            coo.col.astype(np.int64),
+            _to_numpy("transitions", coo.data),
+        )
     raw = _raw(transitions)
     if raw.ndim == 1 and raw.dtype.kind in "iu":
         if raw.shape != (P,):
@@ -300,9 +310,13 @@ class StructuredMDP:
         if A > 2**62 // max(S, 1):
             raise ValueError(f"num_actions: {A} x {S} states overflows the int64 pair keys")
         if P and (ps.min() < 0 or ps.max() >= S):
-            raise ValueError(f"pair_state: values must lie in [0, {S}), got [{ps.min()}, {ps.max()}]")
+            raise ValueError(
+                f"pair_state: values must lie in [0, {S}), got [{ps.min()}, {ps.max()}]"
+            )
         if P and (pa.min() < 0 or pa.max() >= A):
-            raise ValueError(f"pair_action: values must lie in [0, {A}), got [{pa.min()}, {pa.max()}]")
+            raise ValueError(
+                f"pair_action: values must lie in [0, {A}), got [{pa.min()}, {pa.max()}]"
+            )
         phi = _to_numpy("features", features)
         if phi.ndim != 2 or phi.shape[0] != P:
             raise ValueError(f"features: expected shape (P, K) = ({P}, K), got {phi.shape}")
@@ -429,10 +443,14 @@ class StructuredMDP:
             raise ValueError(f"edges: expected shape (E, 2), got {e.shape}")
         if len(e) and (e.min() < 0 or e.max() >= S):
             bad = int(np.argmax((e < 0).any(1) | (e >= S).any(1)))
-            raise ValueError(f"edges: edge {bad} = {tuple(e[bad].tolist())} has a state outside [0, {S})")
+            raise ValueError(
+                f"edges: edge {bad} = {tuple(e[bad].tolist())} has a state outside [0, {S})"
+            )
         loops = np.nonzero(e[:, 0] == e[:, 1])[0]
         if len(loops):
-            raise ValueError(f"edges: edge {loops[0]} = {tuple(e[loops[0]].tolist())} is a self-loop")
+            raise ValueError(
+                f"edges: edge {loops[0]} = {tuple(e[loops[0]].tolist())} is a self-loop"
+            )
         canon = np.sort(e, axis=1)
         _, first, cnt = np.unique(canon, axis=0, return_index=True, return_counts=True)
         if np.any(cnt > 1):
@@ -457,8 +475,11 @@ class StructuredMDP:
         if np.any(mu0 < 0):
             s = int(np.argmin(mu0))
             raise ValueError(f"initial: negative mass {mu0[s]} at state {s}")
-        if not isinstance(initial_scale, (int, float, np.number)) or not np.isfinite(initial_scale) \
-                or initial_scale <= 0:
+        if (
+            not isinstance(initial_scale, (int, float, np.number))
+            or not np.isfinite(initial_scale)
+            or initial_scale <= 0
+        ):
             raise ValueError(f"initial_scale: expected a positive number, got {initial_scale}")
         if abs(mu0.sum() - initial_scale) > 1e-6 * max(1.0, initial_scale):
             raise ValueError(
@@ -527,7 +548,10 @@ class StructuredMDP:
         """Returns a shallow copy with every tensor on ``device``."""
         new = self.__class__.__new__(self.__class__)
         new.__dict__.update(
-            {k: v.to(device) if isinstance(v, torch.Tensor) else v for k, v in self.__dict__.items()}
+            {
+                k: v.to(device) if isinstance(v, torch.Tensor) else v
+                for k, v in self.__dict__.items()
+            }
         )
         return new
 
@@ -538,16 +562,24 @@ class StructuredMDP:
         mask[self.pair_state, self.pair_action] = True
         return mask
 
-    def pair_index(self, states: ArrayLike, actions: ArrayLike, *, name: str = "policy") -> torch.Tensor:
+    def pair_index(
+        self, states: ArrayLike, actions: ArrayLike, *, name: str = "policy"
+    ) -> torch.Tensor:
         """Pair indices of ``(states[i], actions[i])``.
 
         Raises:
             ValueError: if a state is out of range or an action is not valid in its state.
         """
         s, a = _as_long_tensor(states), _as_long_tensor(actions)
-        if s.dtype.is_floating_point or a.dtype.is_floating_point or s.dtype.is_complex \
-                or a.dtype.is_complex:
-            raise ValueError(f"{name}: expected integer states and actions, got {s.dtype}, {a.dtype}")
+        if (
+            s.dtype.is_floating_point
+            or a.dtype.is_floating_point
+            or s.dtype.is_complex
+            or a.dtype.is_complex
+        ):
+            raise ValueError(
+                f"{name}: expected integer states and actions, got {s.dtype}, {a.dtype}"
+            )
         s, a = s.to(self.device, torch.long), a.to(self.device, torch.long)
         if s.shape != a.shape:
             raise ValueError(f"{name}: states {tuple(s.shape)} and actions {tuple(a.shape)} differ")
@@ -597,7 +629,9 @@ class StructuredMDP:
             )
         return torch.as_tensor(out, dtype=torch.float64, device=self.device)
 
-    def to_dense(self, values: ArrayLike, *, fill: float = 0.0, name: str = "values") -> torch.Tensor:
+    def to_dense(
+        self, values: ArrayLike, *, fill: float = 0.0, name: str = "values"
+    ) -> torch.Tensor:
         """Dense ``(S, A, ...)`` table of per-pair ``values`` (P, ...); invalid actions get ``fill``.
 
         The inverse of :meth:`pair_vector` on valid actions; only for MDPs where S*A is small.
@@ -609,8 +643,12 @@ class StructuredMDP:
                 f"got {tuple(v.shape)}"
             )
         v = v.to(self.device)
-        out = torch.full((self.num_states, self.num_actions) + tuple(v.shape[1:]), fill,
-                         dtype=v.dtype, device=self.device)
+        out = torch.full(
+            (self.num_states, self.num_actions) + tuple(v.shape[1:]),
+            fill,
+            dtype=v.dtype,
+            device=self.device,
+        )
         out[self.pair_state, self.pair_action] = v
         return out
 
@@ -663,7 +701,10 @@ class StructuredMDP:
         rows = row_of_pair[self.trans_pair.cpu().numpy()]
         keep = rows >= 0
         return sp.csr_matrix(
-            (self.trans_prob.cpu().numpy()[keep], (rows[keep], self.trans_next.cpu().numpy()[keep])),
+            (
+                self.trans_prob.cpu().numpy()[keep],
+                (rows[keep], self.trans_next.cpu().numpy()[keep]),
+            ),
             shape=(S, S),
         )
 

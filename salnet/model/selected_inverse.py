@@ -74,16 +74,23 @@ def _blocks(A: sp.coo_matrix, level: np.ndarray, local: np.ndarray, width: np.nd
     if np.any(np.abs(lr - lc) > 1):  # pragma: no cover - guaranteed by bfs_levels
         raise RuntimeError("inverse_entries: the level ordering is not block tridiagonal")
     out = []
-    for shift, rows_w, cols_w in ((0, width, width), (1, width[:-1], width[1:]),
-                                  (-1, width[1:], width[:-1])):
+    for shift, rows_w, cols_w in (
+        (0, width, width),
+        (1, width[:-1], width[1:]),
+        (-1, width[1:], width[:-1]),
+    ):
         size = rows_w * cols_w
         off = np.concatenate([[0], np.cumsum(size)])
         keep = (lc - lr) == shift
         blk = lr[keep] if shift >= 0 else lc[keep]
-        flat = np.bincount(off[blk] + local[A.row[keep]] * cols_w[blk] + local[A.col[keep]],
-                           weights=A.data[keep], minlength=int(off[-1]))
-        out.append([flat[off[i]:off[i + 1]].reshape(rows_w[i], cols_w[i])
-                    for i in range(len(size))])
+        flat = np.bincount(
+            off[blk] + local[A.row[keep]] * cols_w[blk] + local[A.col[keep]],
+            weights=A.data[keep],
+            minlength=int(off[-1]),
+        )
+        out.append(
+            [flat[off[i] : off[i + 1]].reshape(rows_w[i], cols_w[i]) for i in range(len(size))]
+        )
     diag, upper, lower = out
     assert len(diag) == L
     return diag, upper, lower
@@ -107,7 +114,7 @@ def _levels(A: sp.csr_matrix, rows: np.ndarray, cols: np.ndarray, level: np.ndar
 
     def take(col_level: int, shift: int, block: np.ndarray) -> None:
         k = col_level * 3 + shift + 1
-        idx = req[bounds[k]:bounds[k + 1]]
+        idx = req[bounds[k] : bounds[k + 1]]
         if len(idx):
             out[idx] = block[local[rows[idx]], local[cols[idx]]]
 
@@ -128,7 +135,9 @@ def _levels(A: sp.csr_matrix, rows: np.ndarray, cols: np.ndarray, level: np.ndar
     return out
 
 
-def _columns(A: sp.csc_matrix, rows: np.ndarray, cols: np.ndarray, memory_limit: float) -> np.ndarray:
+def _columns(
+    A: sp.csc_matrix, rows: np.ndarray, cols: np.ndarray, memory_limit: float
+) -> np.ndarray:
     n = A.shape[0]
     lu = spla.splu(A.tocsc())
     out = np.empty(len(rows))
@@ -141,7 +150,7 @@ def _columns(A: sp.csc_matrix, rows: np.ndarray, cols: np.ndarray, memory_limit:
         rhs = np.zeros((n, hi - lo))
         rhs[ucols[lo:hi], np.arange(hi - lo)] = 1.0
         X = lu.solve(rhs)
-        idx = order[bounds[lo]:bounds[hi]]
+        idx = order[bounds[lo] : bounds[hi]]
         out[idx] = X[rows[idx], inv[idx] - lo]
     return out
 
@@ -198,9 +207,14 @@ def inverse_entries(
         width = np.bincount(level)
         need = 8.0 * float((width.astype(np.float64) ** 2).sum()) * 2
         if need <= memory_limit:
-            logger.debug("inverse_entries: %d levels, widest %d, %.3g GB", len(width),
-                         width.max(), need / 1e9)
+            logger.debug(
+                "inverse_entries: %d levels, widest %d, %.3g GB",
+                len(width),
+                width.max(),
+                need / 1e9,
+            )
             return _levels(A, rows, cols, level)
-        logger.info("inverse_entries: level blocks need %.3g GB > memory_limit; using columns",
-                    need / 1e9)
+        logger.info(
+            "inverse_entries: level blocks need %.3g GB > memory_limit; using columns", need / 1e9
+        )
     return _columns(A, rows, cols, memory_limit / 4)

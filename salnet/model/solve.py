@@ -60,9 +60,7 @@ def _segments(mdp: StructuredMDP) -> tuple[np.ndarray, np.ndarray]:
     return mdp.state_ptr[:-1].cpu().numpy(), mdp.pair_state.cpu().numpy()
 
 
-def greedy_actions(
-    mdp: StructuredMDP, q: ArrayLike, *, tie_rtol: float = 1e-9
-) -> torch.Tensor:
+def greedy_actions(mdp: StructuredMDP, q: ArrayLike, *, tie_rtol: float = 1e-9) -> torch.Tensor:
     """``argmax_a Q(s, a)`` per state over valid actions, ties to the lowest action index.
 
     Args:
@@ -85,8 +83,9 @@ def _greedy_pairs(mdp: StructuredMDP, q: np.ndarray, tie_rtol: float) -> np.ndar
 
 
 def _check_options(mdp: StructuredMDP, discount, horizon, tie_rtol) -> tuple[float, int | None]:
-    gamma = check_discount("discount", mdp.discount if discount is None else discount,
-                           allow_one=True)
+    gamma = check_discount(
+        "discount", mdp.discount if discount is None else discount, allow_one=True
+    )
     H = mdp.horizon if horizon is None else horizon
     if H is not None:
         H = check_positive_int("horizon", H)
@@ -144,7 +143,10 @@ def solve(
     r = mdp.pair_vector(reward, name="reward").cpu().numpy()
     P, S = mdp.num_pairs, mdp.num_states
     T = sp.csr_matrix(
-        (mdp.trans_prob.cpu().numpy(), (mdp.trans_pair.cpu().numpy(), mdp.trans_next.cpu().numpy())),
+        (
+            mdp.trans_prob.cpu().numpy(),
+            (mdp.trans_pair.cpu().numpy(), mdp.trans_next.cpu().numpy()),
+        ),
         shape=(P, S),
     )
     start, _ = _segments(mdp)

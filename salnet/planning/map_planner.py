@@ -184,10 +184,16 @@ class MAPPlanner(Planner):
         bad = [s for s in starts if s not in MAP_STARTS]
         if not starts or bad:
             raise ValueError(f"starts: expected a non-empty subset of {MAP_STARTS}, got {starts!r}")
-        for name, value in (("max_iters", max_iters), ("max_cycles", max_cycles),
-                            ("single_moves", single_moves)):
-            if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < (
-                    0 if name == "single_moves" else 1):
+        for name, value in (
+            ("max_iters", max_iters),
+            ("max_cycles", max_cycles),
+            ("single_moves", single_moves),
+        ):
+            if (
+                isinstance(value, bool)
+                or not isinstance(value, (int, np.integer))
+                or value < (0 if name == "single_moves" else 1)
+            ):
                 raise ValueError(f"{name}: expected a non-negative integer, got {value!r}")
         self.backend, self.max_cycles = backend, int(max_cycles)
         self.max_iters, self.starts, self.single_moves = int(max_iters), starts, int(single_moves)
@@ -215,8 +221,11 @@ class MAPPlanner(Planner):
                 pi = self._label(prob, prob.reward, None)
             else:
                 cls = GreedyPlanner if name == "greedy" else AlphaExpansionPlanner
-                kw = {} if name == "greedy" else {"backend": self.backend,
-                                                  "max_cycles": self.max_cycles}
+                kw = (
+                    {}
+                    if name == "greedy"
+                    else {"backend": self.backend, "max_cycles": self.max_cycles}
+                )
                 planner = cls(discount=gamma, **kw)
                 if horizon is None:
                     actions = planner.plan_stationary(mdp, reward, edge_weights).policy
@@ -273,8 +282,9 @@ class MAPPlanner(Planner):
         for name, pi0 in self._start_policies(mdp, reward, edge_weights, prob, gamma, horizon):
             start_scores[name] = scorer.evaluate(pi0).score
             pi, ev, steps = self._ascend(scorer, pi0)
-            logger.debug("map start %s: %.9g -> %.9g in %d steps", name, start_scores[name],
-                         ev.score, steps)
+            logger.debug(
+                "map start %s: %.9g -> %.9g in %d steps", name, start_scores[name], ev.score, steps
+            )
             if best is None or _rises(ev.score, best[1].score):
                 best = (pi, ev, steps, start_scores[name])
         return prob, gamma, best, start_scores
@@ -298,8 +308,7 @@ class MAPPlanner(Planner):
         """
         begin = time.perf_counter()
         H = self._check_horizon(mdp, horizon)
-        prob, _, (pi, ev, _, replaced), start_scores = self._run(
-            mdp, reward, edge_weights, H)
+        prob, _, (pi, ev, _, replaced), start_scores = self._run(mdp, reward, edge_weights, H)
         energies = np.array([_energy(prob, ev.q[t], pi) for t in range(H)])
         device = mdp.device
         return PlanResult(
@@ -337,13 +346,17 @@ class MAPPlanner(Planner):
         begin = time.perf_counter()
         saved = self.max_iters
         if max_iters is not None:
-            if isinstance(max_iters, bool) or not isinstance(max_iters, (int, np.integer)) or (
-                    max_iters < 1):
+            if (
+                isinstance(max_iters, bool)
+                or not isinstance(max_iters, (int, np.integer))
+                or (max_iters < 1)
+            ):
                 raise ValueError(f"max_iters: expected an integer >= 1, got {max_iters!r}")
             self.max_iters = int(max_iters)
         try:
             prob, _, (pi, ev, steps, replaced), start_scores = self._run(
-                mdp, reward, edge_weights, None)
+                mdp, reward, edge_weights, None
+            )
         finally:
             self.max_iters = saved
         device = mdp.device
@@ -388,8 +401,9 @@ def model_score(
 
 
 # --------------------------------------------------------------------------- lambda rescaling
-def _stationary_occupancy(mdp: StructuredMDP, pi: np.ndarray, prob: _Problem, gamma: float,
-                          horizon: int | None) -> np.ndarray:
+def _stationary_occupancy(
+    mdp: StructuredMDP, pi: np.ndarray, prob: _Problem, gamma: float, horizon: int | None
+) -> np.ndarray:
     mu0 = mdp.initial.detach().cpu().numpy().astype(np.float64)
     p_pi = prob.trans[pi]
     if horizon is None:
@@ -441,8 +455,7 @@ def per_step_edge_weights(
     if not (isinstance(min_occupancy, (int, float)) and min_occupancy > 0):
         raise ValueError(f"min_occupancy: expected a number > 0, got {min_occupancy!r}")
     planner = AlphaExpansionPlanner(discount=discount)
-    prob, gamma = planner._setup(mdp, torch.zeros(mdp.num_pairs, dtype=torch.float64),
-                                 edge_weights)
+    prob, gamma = planner._setup(mdp, torch.zeros(mdp.num_pairs, dtype=torch.float64), edge_weights)
     H = mdp.horizon if horizon is None else horizon
     if H is None and not gamma < 1.0:
         raise ValueError(f"discount: a discounted occupancy needs gamma < 1, got {gamma}")
@@ -469,8 +482,14 @@ class RescaledAlphaExpansionPlanner(AlphaExpansionPlanner):
 
     name = "alpha_expansion_rescaled"
 
-    def __init__(self, backend: str = "pymaxflow", max_cycles: int = 100,
-                 min_occupancy: float = 1.0, *, discount: float | None = None) -> None:
+    def __init__(
+        self,
+        backend: str = "pymaxflow",
+        max_cycles: int = 100,
+        min_occupancy: float = 1.0,
+        *,
+        discount: float | None = None,
+    ) -> None:
         super().__init__(backend=backend, max_cycles=max_cycles, discount=discount)
         if not (isinstance(min_occupancy, (int, float)) and min_occupancy > 0):
             raise ValueError(f"min_occupancy: expected a number > 0, got {min_occupancy!r}")
@@ -489,8 +508,9 @@ class RescaledAlphaExpansionPlanner(AlphaExpansionPlanner):
         return super().plan(mdp, reward, self.rescale(mdp, reward, edge_weights), horizon)
 
     def plan_stationary(self, mdp, reward, edge_weights, *, max_iters: int = 100):
-        return super().plan_stationary(mdp, reward, self.rescale(mdp, reward, edge_weights),
-                                       max_iters=max_iters)
+        return super().plan_stationary(
+            mdp, reward, self.rescale(mdp, reward, edge_weights), max_iters=max_iters
+        )
 
 
 PLANNERS["map"] = MAPPlanner

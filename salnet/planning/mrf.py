@@ -132,8 +132,7 @@ def _check_edges(edges: Any, edge_weights: Any, n_nodes: int, *, allow_negative:
     bad = np.flatnonzero(((e < 0) | (e >= n_nodes)).any(axis=1))
     if len(bad):
         raise ValueError(
-            f"edges must index nodes in [0, {n_nodes}), got edges[{bad[0]}] = "
-            f"{e[bad[0]].tolist()}"
+            f"edges must index nodes in [0, {n_nodes}), got edges[{bad[0]}] = {e[bad[0]].tolist()}"
         )
     loops = np.flatnonzero(e[:, 0] == e[:, 1])
     if len(loops):
@@ -459,8 +458,21 @@ class _Graph:
         u, v = np.concatenate([ei, ej]), np.concatenate([ej, ei])
         w2 = np.concatenate([w, w])
         deg = np.bincount(u, w2, minlength=n_nodes)
-        return cls(n_nodes, ei, ej, w, 0.5 * w, u, v, w2, deg, ei.astype(np.uint32),
-                   ej.astype(np.uint32), np.arange(n_nodes), np.zeros(n_nodes))
+        return cls(
+            n_nodes,
+            ei,
+            ej,
+            w,
+            0.5 * w,
+            u,
+            v,
+            w2,
+            deg,
+            ei.astype(np.uint32),
+            ej.astype(np.uint32),
+            np.arange(n_nodes),
+            np.zeros(n_nodes),
+        )
 
 
 class _Expansion:
@@ -488,7 +500,11 @@ class _Expansion:
     """
 
     def __init__(
-        self, scores: np.ndarray, g: _Graph, labels: np.ndarray, solver: BinarySolver,
+        self,
+        scores: np.ndarray,
+        g: _Graph,
+        labels: np.ndarray,
+        solver: BinarySolver,
         tie_rtol: float,
     ) -> None:
         self.g = g
@@ -565,7 +581,10 @@ class _Expansion:
 
 
 def _pymaxflow_cut(
-    cost1: np.ndarray, zeros: np.ndarray, pair_i: np.ndarray, pair_j: np.ndarray,
+    cost1: np.ndarray,
+    zeros: np.ndarray,
+    pair_i: np.ndarray,
+    pair_j: np.ndarray,
     pair_w: np.ndarray,
 ) -> tuple[np.ndarray, float]:
     """:func:`solve_binary_pymaxflow` with ``cost0 = 0`` on validated contiguous input.
@@ -608,8 +627,14 @@ def _expansion_binary_problem(
     local = np.cumsum(active) - 1
     both = active[g.ei] & active[g.ej]
     nodes = np.flatnonzero(active)
-    return (nodes, np.zeros(len(nodes)), d[nodes], local[g.ei[both]], local[g.ej[both]],
-            pair_w[both])
+    return (
+        nodes,
+        np.zeros(len(nodes)),
+        d[nodes],
+        local[g.ei[both]],
+        local[g.ej[both]],
+        pair_w[both],
+    )
 
 
 def _tied_argmax(scores: np.ndarray, tie_rtol: float) -> np.ndarray:
@@ -827,8 +852,9 @@ class PottsGraph:
 
     def _alpha_expansion(self, s, init, backend, max_cycles, tie_rtol) -> np.ndarray:
         solver = _check_backend(backend)
-        max_cycles, tie_rtol = check_alpha_expansion_options(max_cycles=max_cycles,
-                                                             tie_rtol=tie_rtol)[1:]
+        max_cycles, tie_rtol = check_alpha_expansion_options(
+            max_cycles=max_cycles, tie_rtol=tie_rtol
+        )[1:]
         _check_magnitude(s, self.edge_weights)
         if init is None:
             y = _tied_argmax(s, tie_rtol)
@@ -838,7 +864,11 @@ class PottsGraph:
 
 
 def _run_expansion(
-    s: np.ndarray, g: _Graph, y: np.ndarray, solver: BinarySolver, max_cycles: int,
+    s: np.ndarray,
+    g: _Graph,
+    y: np.ndarray,
+    solver: BinarySolver,
+    max_cycles: int,
     tie_rtol: float,
 ) -> np.ndarray:
     """The cycle of :func:`alpha_expansion` on validated input; ``y`` is updated in place."""
@@ -850,8 +880,13 @@ def _run_expansion(
             moved = ex.move(alpha)
             if moved is not None and moved[1] > moved[2]:
                 switch, gain, _ = moved
-                logger.debug("cycle %d alpha %d: %d node(s) switch, gain %.9g", cycle, alpha,
-                             int(switch.sum()), gain)
+                logger.debug(
+                    "cycle %d alpha %d: %d node(s) switch, gain %.9g",
+                    cycle,
+                    alpha,
+                    int(switch.sum()),
+                    gain,
+                )
                 y[switch] = alpha
                 ex.set_labels(y)
                 stale = 1  # re-expanding alpha right away cannot help
@@ -916,8 +951,10 @@ def icm(
     s = _check_scores(scores, need_finite_row=True)
     e, w = _check_edges(edges, edge_weights, s.shape[0], allow_negative=False)
     max_iters = check_positive_int("max_iters", max_iters)
-    y = np.argmax(s, axis=1).astype(np.int64) if init is None else _check_labels(
-        init, s, "init", require_valid=True
+    y = (
+        np.argmax(s, axis=1).astype(np.int64)
+        if init is None
+        else _check_labels(init, s, "init", require_valid=True)
     )
     n_nodes, n_labels = s.shape
     classes = []

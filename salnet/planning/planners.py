@@ -274,9 +274,7 @@ def _build_problem(
                 components.append(
                     _Component(states, pairs, rows, cols, labels, pair_of, local[me[ce]], mw[ce])
                 )
-    return _Problem(
-        trans, reward, pair_state, pair_action, state_ptr, edges, w, bonus, components
-    )
+    return _Problem(trans, reward, pair_state, pair_action, state_ptr, edges, w, bonus, components)
 
 
 def _energy(prob: _Problem, q: np.ndarray, pi: np.ndarray) -> float:
@@ -287,6 +285,7 @@ def _energy(prob: _Problem, q: np.ndarray, pi: np.ndarray) -> float:
 
 
 # --------------------------------------------------------------------------- planners
+
 
 def _memory_bytes() -> int:
     """Physical memory of this machine in bytes (1 TiB where the OS does not say)."""
@@ -308,8 +307,9 @@ class Planner(ABC):
     uses_edges: ClassVar[bool] = True
 
     def __init__(self, *, discount: float | None = None) -> None:
-        self.discount = None if discount is None else check_discount(
-            "discount", discount, allow_one=True)
+        self.discount = (
+            None if discount is None else check_discount("discount", discount, allow_one=True)
+        )
 
     def __repr__(self) -> str:
         return f"{type(self).__name__}(discount={self.discount})"
@@ -340,8 +340,9 @@ class Planner(ABC):
         within this of its state's best score ties with it in the argmax (lowest action wins).
         """
         qb = q + prob.bonus
-        pi = _segment_argmax(qb, prob.state_ptr, prob.pair_state,
-                             0.0 if tie_tol is None else tie_tol)
+        pi = _segment_argmax(
+            qb, prob.state_ptr, prob.pair_state, 0.0 if tie_tol is None else tie_tol
+        )
         if current is not None:
             tol = _KEEP_RTOL * max(1.0, float(np.abs(qb).max()))
             keep = qb[current] >= qb[pi] - tol
@@ -361,9 +362,7 @@ class Planner(ABC):
         return pi
 
     # ---------------------------------------------------------------- public API
-    def _setup(
-        self, mdp: StructuredMDP, reward: Any, edge_weights: Any
-    ) -> tuple[_Problem, float]:
+    def _setup(self, mdp: StructuredMDP, reward: Any, edge_weights: Any) -> tuple[_Problem, float]:
         if not isinstance(mdp, StructuredMDP):
             raise TypeError(f"mdp: expected a StructuredMDP, got {type(mdp).__name__}")
         r = _to_numpy("reward", reward, (mdp.num_pairs,))
@@ -508,14 +507,16 @@ class Planner(ABC):
                 converged = True
                 break
             if new.tobytes() in seen:
-                cycle = history[seen[new.tobytes()]:]
+                cycle = history[seen[new.tobytes()] :]
                 scores = [score(c, evaluate(c)) for c in cycle]
                 pi = cycle[int(np.argmax(scores))]  # first best: deterministic
                 cycle_length = len(cycle)
                 logger.info(
                     "%s: stationary iteration entered a cycle of %d policies at step %d; "
                     "returning the cycle's best policy by the exact score (M1)",
-                    self.name, cycle_length, it,
+                    self.name,
+                    cycle_length,
+                    it,
                 )
                 break
             seen[new.tobytes()] = len(history)

@@ -24,7 +24,11 @@ from salnet.envs.gym import (
 
 
 def _agree(exact: float, stats, sigmas: float = 4.0) -> None:
-    assert abs(exact - stats.mean) <= sigmas * stats.stderr + 1e-9, (exact, stats.mean, stats.stderr)
+    assert abs(exact - stats.mean) <= sigmas * stats.stderr + 1e-9, (
+        exact,
+        stats.mean,
+        stats.stderr,
+    )
 
 
 def test_frozenlake_slippery_exact_returns_equal_env_rollouts(rng):
@@ -59,7 +63,9 @@ def test_cliffwalking_exact_returns_equal_env_rollouts(rng):
     env = gym.make("CliffWalking-v0")
     b = from_gymnasium(env)
     expert = salnet.solve(b.mdp, b.reward).policy
-    assert b.expected_return(expert, horizon=100) == pytest.approx(-13.0)  # 13 steps along the cliff
+    assert b.expected_return(expert, horizon=100) == pytest.approx(
+        -13.0
+    )  # 13 steps along the cliff
     for seed, policy in [(0, expert), (1, rng.integers(0, 4, size=48))]:
         exact = b.expected_return(policy, horizon=60)
         _agree(exact, rollout(env, b.policy(policy), episodes=50, seed=seed, max_steps=60))
@@ -77,8 +83,9 @@ def test_taxi_rollouts_and_wall_aware_grid():
     assert (min(s, t), max(s, t)) not in edges
     s, t = u.encode(0, 2, 2, 3), u.encode(0, 3, 2, 3)
     assert (min(s, t), max(s, t)) in edges
-    plan = salnet.make_planner("greedy").plan(b.mdp, b.reward, torch.zeros(b.mdp.num_edges),
-                                              horizon=30)
+    plan = salnet.make_planner("greedy").plan(
+        b.mdp, b.reward, torch.zeros(b.mdp.num_edges), horizon=30
+    )
     exact = b.expected_return(plan.policy)  # plan for 30 steps, replay its last step after
     _agree(exact, rollout(env, b.policy(plan.policy), episodes=500, seed=3))
 
@@ -138,8 +145,13 @@ def test_seals_tabular_model_round_trips_and_matches_its_rollouts():
     assert torch.equal(again.reward, b.reward) and torch.equal(again.mdp.features, b.mdp.features)
     # finite-horizon optimum over the environment's own episode length, checked by env.step
     sol = salnet.solve(b.mdp, b.reward, horizon=u.horizon, discount=1.0)
-    stats = rollout(ExposePOMDPStateWrapper(u), TabularPolicy(sol.policy), episodes=1000, seed=0,
-                    max_steps=u.horizon)
+    stats = rollout(
+        ExposePOMDPStateWrapper(u),
+        TabularPolicy(sol.policy),
+        episodes=1000,
+        seed=0,
+        max_steps=u.horizon,
+    )
     _agree(b.expected_return(sol.policy), stats)
     mu0 = b.mdp.initial.numpy()
     assert b.expected_return(sol.policy) == pytest.approx(float(mu0 @ sol.values[0].numpy()))
@@ -182,8 +194,11 @@ def test_imitation_rollouts_of_a_salnet_policy_become_a_demonstration():
     venv = DummyVecEnv([lambda: RolloutInfoWrapper(gym.make("FrozenLake-v1"))] * 2)
     venv.seed(0)
     trajs = il_rollout.generate_trajectories(
-        b.policy(expert).as_imitation_policy(), venv,
-        il_rollout.make_sample_until(min_episodes=10), rng=np.random.default_rng(0))
+        b.policy(expert).as_imitation_policy(),
+        venv,
+        il_rollout.make_sample_until(min_episodes=10),
+        rng=np.random.default_rng(0),
+    )
     demo = salnet.Demonstration.from_trajectories(b.mdp, trajs)
     assert demo.episodes == len(trajs) >= 10
     np.testing.assert_array_equal(demo.policy[demo.states], expert[demo.states])
@@ -200,9 +215,11 @@ def _fake_env(P, n_states, n_actions, initial=None):
     from types import SimpleNamespace
 
     return SimpleNamespace(
-        P=P, observation_space=SimpleNamespace(n=n_states),
+        P=P,
+        observation_space=SimpleNamespace(n=n_states),
         action_space=SimpleNamespace(n=n_actions),
-        initial_state_distrib=np.full(n_states, 1 / n_states) if initial is None else initial)
+        initial_state_distrib=np.full(n_states, 1 / n_states) if initial is None else initial,
+    )
 
 
 def test_malformed_tabular_models_are_named():
@@ -221,17 +238,25 @@ def test_malformed_tabular_models_are_named():
             from_gymnasium(_fake_env(P, 2, 1))
 
 
-_entries = st.lists(st.tuples(
-    st.one_of(st.floats(allow_nan=True), st.integers(-1, 2), st.none(), st.text(max_size=1)),
-    st.one_of(st.integers(-2, 4), st.floats(allow_nan=True), st.none()),
-    st.one_of(st.floats(allow_nan=True), st.integers(-3, 3), st.text(max_size=1)),
-    st.one_of(st.booleans(), st.none(), st.integers(0, 1))), max_size=3)
+_entries = st.lists(
+    st.tuples(
+        st.one_of(st.floats(allow_nan=True), st.integers(-1, 2), st.none(), st.text(max_size=1)),
+        st.one_of(st.integers(-2, 4), st.floats(allow_nan=True), st.none()),
+        st.one_of(st.floats(allow_nan=True), st.integers(-3, 3), st.text(max_size=1)),
+        st.one_of(st.booleans(), st.none(), st.integers(0, 1)),
+    ),
+    max_size=3,
+)
 
 
 @settings(max_examples=200, deadline=None)
-@given(P=st.dictionaries(st.integers(-1, 3), st.dictionaries(st.integers(-1, 2), _entries,
-                                                                max_size=3), max_size=4),
-       n_states=st.integers(0, 3), n_actions=st.integers(0, 2))
+@given(
+    P=st.dictionaries(
+        st.integers(-1, 3), st.dictionaries(st.integers(-1, 2), _entries, max_size=3), max_size=4
+    ),
+    n_states=st.integers(0, 3),
+    n_actions=st.integers(0, 2),
+)
 def test_fuzzed_tabular_models_fail_cleanly(P, n_states, n_actions):
     with warnings.catch_warnings():
         warnings.simplefilter("error")

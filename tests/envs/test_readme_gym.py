@@ -13,7 +13,9 @@ README = Path(__file__).resolve().parents[2] / "README.md"
 
 def readme_block(tag: str) -> str:
     """The ```python block that follows ``<!-- readme-test: tag -->`` in the README."""
-    m = re.search(rf"<!-- readme-test: {tag} -->\s*```python\n(.*?)```", README.read_text(), re.DOTALL)
+    m = re.search(
+        rf"<!-- readme-test: {tag} -->\s*```python\n(.*?)```", README.read_text(), re.DOTALL
+    )
     assert m, f"README has no block tagged {tag}"
     return m.group(1)
 

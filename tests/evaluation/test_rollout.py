@@ -27,8 +27,9 @@ def random_mdp(rng, S=6, A=3, sparsity=0.5):
     T /= T.sum(-1, keepdims=True)
     mask = rng.random((S, A)) < 0.7
     mask[np.arange(S), rng.integers(A, size=S)] = True
-    mdp = StructuredMDP(T, rng.normal(size=(S, A, 2)), np.zeros((0, 2)), np.full(S, 1 / S), 0.9,
-                        action_mask=mask)
+    mdp = StructuredMDP(
+        T, rng.normal(size=(S, A, 2)), np.zeros((0, 2)), np.full(S, 1 / S), 0.9, action_mask=mask
+    )
     return mdp, T, mask
 
 
@@ -90,8 +91,9 @@ def test_monte_carlo_within_four_standard_errors(seed):
     start = torch.as_tensor(rng.dirichlet(np.ones(8)))
     for gamma in (1.0, 0.8):
         exact = exact_expected_return(mdp, policy, r, start, discount=gamma)
-        res = simulate(mdp, policy, r, num_trials=20000, generator=gen(seed), start=start,
-                       discount=gamma)
+        res = simulate(
+            mdp, policy, r, num_trials=20000, generator=gen(seed), start=start, discount=gamma
+        )
         assert res.returns.shape == (20000,) and res.stderr > 0
         assert abs(res.mean - exact) < 4 * res.stderr
 
@@ -198,8 +200,9 @@ def test_numpy_and_torch_samplers_map_uniforms_identically(rng, monkeypatch, den
     # and the mapping is the inverse CDF of T: empirical frequencies of one pair match
     p0 = 0
     s0, a0 = int(mdp.pair_state[p0]), int(mdp.pair_action[p0])
-    draws = sampler.sample(sampler.step(state_of), np.zeros(40000, dtype=np.int64) + p0,
-                           rng.random(40000))
+    draws = sampler.sample(
+        sampler.step(state_of), np.zeros(40000, dtype=np.int64) + p0, rng.random(40000)
+    )
     freq = np.bincount(draws, minlength=mdp.num_states) / 40000
     np.testing.assert_allclose(freq, T[s0, a0], atol=0.015)
 
@@ -212,8 +215,9 @@ def test_torch_rollout_path_within_four_standard_errors(rng):
     exact = exact_expected_return(mdp, policy, r)
     pairs = rollout._policy_pairs(mdp, policy, None, torch.device("cpu"))
     mu0 = mdp.initial / mdp.initial.sum()
-    returns, starts = rollout._simulate_torch(mdp, pairs, r, torch.cumsum(mu0, 0), 20000, 1.0,
-                                              gen(11))
+    returns, starts = rollout._simulate_torch(
+        mdp, pairs, r, torch.cumsum(mu0, 0), 20000, 1.0, gen(11)
+    )
     se = float(returns.std()) / np.sqrt(20000)
     assert abs(float(returns.mean()) - exact) < 4 * se
     assert starts.shape == (20000,)

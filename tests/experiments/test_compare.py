@@ -10,15 +10,24 @@ from salnet.experiments.compare import paired_differences, paired_table
 
 
 def _rec(method, noise, draws):
-    return {"method": method, "map": "test1", "noise": noise, "draw_means": draws,
-            "mean": sum(draws) / len(draws)}
+    return {
+        "method": method,
+        "map": "test1",
+        "noise": noise,
+        "draw_means": draws,
+        "mean": sum(draws) / len(draws),
+    }
 
 
 def test_paired_differences_by_hand():
     # draws differ a lot (unpaired SE large) but SAL - MaxEnt is 1, 2, 3 on the same draws
-    recs = [_rec("sal", 1.0, [11.0, 22.0, 33.0]), _rec("maxent", 1.0, [10.0, 20.0, 30.0]),
-            _rec("sal", 0.6, [5.0, 5.0, 5.0]), _rec("maxent", 0.6, [6.0, 6.0, 6.0]),
-            _rec("maxent", 0.0, [1.0, 2.0])]  # no SAL record at 0 %: skipped
+    recs = [
+        _rec("sal", 1.0, [11.0, 22.0, 33.0]),
+        _rec("maxent", 1.0, [10.0, 20.0, 30.0]),
+        _rec("sal", 0.6, [5.0, 5.0, 5.0]),
+        _rec("maxent", 0.6, [6.0, 6.0, 6.0]),
+        _rec("maxent", 0.0, [1.0, 2.0]),
+    ]  # no SAL record at 0 %: skipped
     rows = {r["noise"]: r for r in paired_differences(recs)}
     assert set(rows) == {0.6, 1.0}
     assert rows[1.0]["diff"] == pytest.approx(2.0)
@@ -63,9 +72,9 @@ def test_compare_refuses_a_sweep_that_is_not_whole(tmp_path):
     _job(tmp_path, "1_maxent", "maxent")
     assert len(collect_results([tmp_path])) == 4
     _job(tmp_path, "2_mce_irl", "mce_irl", results=False, status="running")  # interrupted
-    _job(tmp_path, "3_amn", "amn", status="running")                      # results, unfinished
-    _job(tmp_path, "4_sal", "sal")                                         # a second SAL run
-    _job(tmp_path, "5_logreg", "logreg", text='{"records": [{"meth')       # truncated
+    _job(tmp_path, "3_amn", "amn", status="running")  # results, unfinished
+    _job(tmp_path, "4_sal", "sal")  # a second SAL run
+    _job(tmp_path, "5_logreg", "logreg", text='{"records": [{"meth')  # truncated
     with pytest.raises(ValueError) as err:
         compare([tmp_path])
     msg = str(err.value)
@@ -86,6 +95,9 @@ def test_compare_refuses_runs_of_different_protocols(tmp_path):
     _job(tmp_path, "1_maxent", "maxent", protocol={"num_trials": 1000, "seed": 0})
     assert len(collect_results([tmp_path])) == 4
     _job(tmp_path, "2_amn", "amn", protocol={"num_trials": 50, "seed": 0})
-    with pytest.raises(ValueError, match=r"mixed: .*2_amn was evaluated with another protocol "
-                                         r"than .*0_sal \(differs in \['num_trials'\]\)"):
+    with pytest.raises(
+        ValueError,
+        match=r"mixed: .*2_amn was evaluated with another protocol "
+        r"than .*0_sal \(differs in \['num_trials'\]\)",
+    ):
         collect_results([tmp_path])

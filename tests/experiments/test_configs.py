@@ -66,8 +66,12 @@ def build(cfg: TrainConfig | EvaluateConfig) -> None:
 
 @pytest.mark.parametrize(
     "group, option",
-    [(g, o) for g in ("env", "method", "planner", "trainer", "logger") for o in options(g)
-     if not (g == "env" and o == "grasp")],
+    [
+        (g, o)
+        for g in ("env", "method", "planner", "trainer", "logger")
+        for o in options(g)
+        if not (g == "env" and o == "grasp")
+    ],
 )
 def test_train_groups_compose_and_build(group, option):
     cfg = OmegaConf.to_object(compose_train(f"{group}={option}"))
@@ -132,8 +136,14 @@ def test_defaults_match_the_paper_and_live_in_the_dataclasses():
 
 
 @pytest.mark.parametrize(
-    "override", ["env.bogus=1", "method.l2x=0.1", "env.eval.colour=red", "bogus=1",
-                 "method.fixed_goal_weight=1"]
+    "override",
+    [
+        "env.bogus=1",
+        "method.l2x=0.1",
+        "env.eval.colour=red",
+        "bogus=1",
+        "method.fixed_goal_weight=1",
+    ],
 )
 def test_unknown_key_fails(override):
     with pytest.raises(ConfigCompositionException, match="not in|Could not override"):
@@ -141,8 +151,8 @@ def test_unknown_key_fails(override):
 
 
 @pytest.mark.parametrize(
-    "override", ["trainer.max_iter=abc", "method.l2=big", "env.eval.noise_draws=[1,2]",
-                 "evaluate_after=maybe"]
+    "override",
+    ["trainer.max_iter=abc", "method.l2=big", "env.eval.noise_draws=[1,2]", "evaluate_after=maybe"],
 )
 def test_wrong_type_fails(override):
     with pytest.raises(ConfigCompositionException):
@@ -151,15 +161,19 @@ def test_wrong_type_fails(override):
 
 @pytest.mark.parametrize(
     "text, match",
-    [("defaults: [gridworld_schema, _self_]\nbogus: 1\n", "bogus"),
-     ("defaults: [gridworld_schema, _self_]\nslip: very\n", "slip")],
+    [
+        ("defaults: [gridworld_schema, _self_]\nbogus: 1\n", "bogus"),
+        ("defaults: [gridworld_schema, _self_]\nslip: very\n", "slip"),
+    ],
 )
 def test_bad_group_file_fails(tmp_path, text, match):
     conf = tmp_path / "conf"
     shutil.copytree(CONF, conf)
     (conf / "env" / "broken.yaml").write_text(text)
-    with initialize_config_dir(config_dir=str(conf), version_base="1.3"), \
-            pytest.raises(ConfigCompositionException, match=match):
+    with (
+        initialize_config_dir(config_dir=str(conf), version_base="1.3"),
+        pytest.raises(ConfigCompositionException, match=match),
+    ):
         compose(config_name="train", overrides=["env=broken"])
 
 

@@ -26,14 +26,26 @@ from salnet.experiments import (
 from salnet.experiments.compare import compare
 
 TINY_TRAIN = ["trainer.max_iter=2", "trainer.check_separable=false", "trainer.progress=false"]
-TINY_EVAL = ["env.eval.noise_levels=[0.0,0.5]", "env.eval.noise_draws=2",
-             "env.eval.num_trials=400", "env.eval.maps=[test1]", "env.eval.figure_noise_levels=[0.5]"]
+TINY_EVAL = [
+    "env.eval.noise_levels=[0.0,0.5]",
+    "env.eval.noise_draws=2",
+    "env.eval.num_trials=400",
+    "env.eval.maps=[test1]",
+    "env.eval.figure_noise_levels=[0.5]",
+]
 
 
 def _run(*args: str, timeout: float = 120) -> subprocess.CompletedProcess:
     env = {**os.environ, "HYDRA_FULL_ERROR": "1", "PYTHONWARNINGS": "ignore"}
-    return subprocess.run([sys.executable, *args], cwd=ROOT, env=env, capture_output=True,
-                          text=True, timeout=timeout, check=False)
+    return subprocess.run(
+        [sys.executable, *args],
+        cwd=ROOT,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        check=False,
+    )
 
 
 def _check_results(run_dir: Path, method: str, n_records: int) -> list[dict]:
@@ -45,7 +57,8 @@ def _check_results(run_dir: Path, method: str, n_records: int) -> list[dict]:
         assert -1000.0 <= r["mean"] <= 50.0 and -1000.0 <= r["exact"] <= 50.0
         assert r["stderr"] >= 0 and math.isfinite(r["stderr"]) and r["plan_seconds"] > 0
         assert abs(r["mean"] - r["exact"]) < 6 * r["stderr"] + 1e-9 + (
-            6 * r["stderr_draws"] if math.isfinite(r["stderr_draws"]) else 0.0)
+            6 * r["stderr_draws"] if math.isfinite(r["stderr_draws"]) else 0.0
+        )
     with (run_dir / "results.csv").open() as fh:
         rows = list(csv.DictReader(fh))
     assert len(rows) == n_records
@@ -60,8 +73,16 @@ def test_train_then_evaluate_in_process(entry, tmp_path):
     metrics = train.train(OmegaConf.to_object(cfg), tmp_path / "train")
     run = tmp_path / "train"
     saved = json.loads((run / "metrics.json").read_text())
-    for key in ("method", "reward_weights", "edge_weights", "objective", "iterations",
-                "train_seconds", "grad_norm", "separable"):
+    for key in (
+        "method",
+        "reward_weights",
+        "edge_weights",
+        "objective",
+        "iterations",
+        "train_seconds",
+        "grad_norm",
+        "separable",
+    ):
         assert key in saved
     assert saved["method"] == "sal" and saved["iterations"] <= 2
     assert saved["reward_weights"][0] == 1.0 and saved["reward_weights"][1] < 0
@@ -75,11 +96,14 @@ def test_train_then_evaluate_in_process(entry, tmp_path):
     np.testing.assert_allclose(model.theta.numpy(), saved["reward_weights"])
     np.testing.assert_allclose(model.lam.numpy(), saved["edge_weights"])
 
-    ecfg = compose_config("evaluate", [f"checkpoint={run / 'checkpoint.pt'}", "logger=none",
-                                 "progress=false", *TINY_EVAL])
+    ecfg = compose_config(
+        "evaluate",
+        [f"checkpoint={run / 'checkpoint.pt'}", "logger=none", "progress=false", *TINY_EVAL],
+    )
     summary = evaluate.evaluate(OmegaConf.to_object(ecfg), tmp_path / "eval")
     recs = json.loads((tmp_path / "eval" / "results.json").read_text())["records"]
     assert summary["eval_mean"] == {f"sal/test1@{p:g}": r["mean"] for p, r in zip((0, 0.5), recs)}
+
     # the same seed gives the same noise maps and trials: identical numbers (but for timings)
     def strip(rs):
         return [{k: v for k, v in r.items() if k != "plan_seconds"} for r in rs]
@@ -96,8 +120,15 @@ def test_evaluate_rejects_no_model(entry, tmp_path):
 
 
 def test_common_random_numbers_across_methods():
-    kw = {"maps": ["test1"], "noise_levels": [0.3], "noise_draws": 2, "num_trials": 200,
-          "figure_noise_levels": [0.3], "progress": False, "seed": 7}
+    kw = {
+        "maps": ["test1"],
+        "noise_levels": [0.3],
+        "noise_draws": 2,
+        "num_trials": 200,
+        "figure_noise_levels": [0.3],
+        "progress": False,
+        "seed": 7,
+    }
     a = evaluate_gridworld(([1.2, -18.0], [0.28]), method="sal", **kw)
     b = evaluate_gridworld(([1.2, -20.7], []), method="maxent", planner="greedy", **kw)
     np.testing.assert_array_equal(a.snapshots[0].phi2, b.snapshots[0].phi2)
@@ -128,8 +159,15 @@ def test_checkpoint_errors(tmp_path):
 
 def test_evaluate_script_with_paper_weights(tmp_path):
     out = tmp_path / "ev"
-    res = _run("evaluate.py", "weights.reward=[1.2,-18.0]", "weights.edge=[0.28]",
-               "weights.method=sal_paper", "progress=false", *TINY_EVAL, f"hydra.run.dir={out}")
+    res = _run(
+        "evaluate.py",
+        "weights.reward=[1.2,-18.0]",
+        "weights.edge=[0.28]",
+        "weights.method=sal_paper",
+        "progress=false",
+        *TINY_EVAL,
+        f"hydra.run.dir={out}",
+    )
     assert res.returncode == 0, res.stderr[-3000:]
     _check_results(out, "sal_paper", 2)
     assert (out / "policy_test1_50.png").is_file()
@@ -146,12 +184,19 @@ def test_bad_setting_ends_the_script_with_its_message_only(tmp_path):
     """A typo is one line on stderr (exit status 1), not a traceback (``_run`` above sets
     HYDRA_FULL_ERROR=1, which keeps the stack trace: ``test_evaluate_script_needs_a_model``)."""
     env = {k: v for k, v in os.environ.items() if k != "HYDRA_FULL_ERROR"}
-    res = subprocess.run([sys.executable, "train.py", "env.eval.maps=[test1,tset2]",
-                          f"hydra.run.dir={tmp_path}"], cwd=ROOT, env=env, capture_output=True,
-                         text=True, timeout=120, check=False)
+    res = subprocess.run(
+        [sys.executable, "train.py", "env.eval.maps=[test1,tset2]", f"hydra.run.dir={tmp_path}"],
+        cwd=ROOT,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=120,
+        check=False,
+    )
     assert res.returncode == 1
-    assert res.stderr.startswith("train.py: error: env.eval.maps: 'tset2' is neither a shipped "
-                                 "map"), res.stderr[-2000:]
+    assert res.stderr.startswith(
+        "train.py: error: env.eval.maps: 'tset2' is neither a shipped map"
+    ), res.stderr[-2000:]
     assert "Traceback" not in res.stderr
 
 
@@ -164,9 +209,18 @@ def _untimed(obj):
 
 def test_joblib_multirun_and_compare(entry, tmp_path):
     sweep = tmp_path / "sweep"
-    res = _run("train.py", "-m", "hydra/launcher=joblib", "hydra.launcher.n_jobs=2",
-               "method=sal,maxent", "evaluate_after=true", "logger=none", *TINY_TRAIN,
-               *TINY_EVAL, f"hydra.sweep.dir={sweep}")
+    res = _run(
+        "train.py",
+        "-m",
+        "hydra/launcher=joblib",
+        "hydra.launcher.n_jobs=2",
+        "method=sal,maxent",
+        "evaluate_after=true",
+        "logger=none",
+        *TINY_TRAIN,
+        *TINY_EVAL,
+        f"hydra.sweep.dir={sweep}",
+    )
     assert res.returncode == 0, res.stderr[-3000:]
     runs = sorted(p.name for p in sweep.iterdir() if p.is_dir())
     assert runs == ["0_sal", "1_maxent"]
@@ -174,8 +228,10 @@ def test_joblib_multirun_and_compare(entry, tmp_path):
     # the joblib workers give exactly the numbers of a plain in-process (basic-launcher) run
     train, _ = entry
     for job, method in (("0_sal", "sal"), ("1_maxent", "maxent")):
-        cfg = compose_config("train", [f"method={method}", "evaluate_after=true", "logger=none",
-                                       *TINY_TRAIN, *TINY_EVAL])
+        cfg = compose_config(
+            "train",
+            [f"method={method}", "evaluate_after=true", "logger=none", *TINY_TRAIN, *TINY_EVAL],
+        )
         train.train(OmegaConf.to_object(cfg), tmp_path / method)
         for name in ("metrics.json", "results.json"):
             here = _untimed(json.loads((tmp_path / method / name).read_text()))
@@ -196,8 +252,16 @@ def test_joblib_multirun_and_compare(entry, tmp_path):
 @pytest.mark.slow
 def test_submitit_local_multirun(tmp_path):
     sweep = tmp_path / "sweep"
-    res = _run("train.py", "-m", "hydra/launcher=submitit_local", "hydra.launcher.timeout_min=5",
-               "method=maxent", "logger=none", *TINY_TRAIN, f"hydra.sweep.dir={sweep}",
-               timeout=300)
+    res = _run(
+        "train.py",
+        "-m",
+        "hydra/launcher=submitit_local",
+        "hydra.launcher.timeout_min=5",
+        "method=maxent",
+        "logger=none",
+        *TINY_TRAIN,
+        f"hydra.sweep.dir={sweep}",
+        timeout=300,
+    )
     assert res.returncode == 0, res.stderr[-3000:]
     assert (sweep / "0_maxent" / "metrics.json").is_file()

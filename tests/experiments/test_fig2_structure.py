@@ -36,8 +36,9 @@ def _compose(*overrides: str, hydra: bool = False):
     GlobalHydra.instance().clear()
     try:
         with initialize(config_path="../../conf", version_base="1.3"):
-            return compose(config_name="train", overrides=list(overrides),
-                           return_hydra_config=hydra)
+            return compose(
+                config_name="train", overrides=list(overrides), return_hydra_config=hydra
+            )
     finally:
         GlobalHydra.instance().clear()
 
@@ -45,7 +46,11 @@ def _compose(*overrides: str, hydra: bool = False):
 def test_sweep_lists_every_row_once():
     cfg = _compose("experiment=fig2_structure", hydra=True)
     swept = cfg.hydra.sweeper.params["+fig2_row"].split(",")
-    assert sorted(swept) == sorted(ROWS) == sorted(p.stem for p in (ROOT / "conf/fig2_row").glob("*.yaml"))
+    assert (
+        sorted(swept)
+        == sorted(ROWS)
+        == sorted(p.stem for p in (ROOT / "conf/fig2_row").glob("*.yaml"))
+    )
 
 
 @pytest.mark.parametrize("row", sorted(ROWS))
@@ -54,7 +59,11 @@ def test_row_composes_to_its_method_planner_and_label(row):
     assert isinstance(typed, TrainConfig)
     method, planner, policy_set = ROWS[row]
     assert (typed.method.name, typed.planner.name, typed.method.policy_set, typed.label) == (
-        method, planner, policy_set, row)
+        method,
+        planner,
+        policy_set,
+        row,
+    )
     assert typed.evaluate_after and typed.env.name == "gridworld"
     env = check_config(typed)
     built = _planner(env, typed)
@@ -66,19 +75,40 @@ def test_reduced_multirun_then_compare_has_every_row(tmp_path):
     sweep = tmp_path / "sweep"
     env = {**os.environ, "HYDRA_FULL_ERROR": "1", "PYTHONWARNINGS": "ignore"}
     res = subprocess.run(
-        [sys.executable, "train.py", "-m", "experiment=fig2_structure", "hydra/launcher=joblib",
-         "hydra.launcher.n_jobs=2", "logger=none", "trainer.max_iter=2",
-         "trainer.check_separable=false", "trainer.progress=false",
-         "env.eval.noise_levels=[0.0,0.5]", "env.eval.noise_draws=2", "env.eval.num_trials=400",
-         "env.eval.maps=[test1]", "env.eval.figure_noise_levels=[0.5]",
-         f"hydra.sweep.dir={sweep}"],
-        cwd=ROOT, env=env, capture_output=True, text=True, timeout=300, check=False)
+        [
+            sys.executable,
+            "train.py",
+            "-m",
+            "experiment=fig2_structure",
+            "hydra/launcher=joblib",
+            "hydra.launcher.n_jobs=2",
+            "logger=none",
+            "trainer.max_iter=2",
+            "trainer.check_separable=false",
+            "trainer.progress=false",
+            "env.eval.noise_levels=[0.0,0.5]",
+            "env.eval.noise_draws=2",
+            "env.eval.num_trials=400",
+            "env.eval.maps=[test1]",
+            "env.eval.figure_noise_levels=[0.5]",
+            f"hydra.sweep.dir={sweep}",
+        ],
+        cwd=ROOT,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=300,
+        check=False,
+    )
     assert res.returncode == 0, res.stderr[-3000:]
     for i, row in enumerate(ROWS):
         recs = json.loads((sweep / f"{i}_{row}" / "results.json").read_text())["records"]
         assert {r["method"] for r in recs} == {row}
     saved = OmegaConf.load(sweep / "3_sal_planned_map" / ".hydra" / "config.yaml")
     assert saved.planner.name == "map" and saved.method.policy_set == "one_state+planned"
-    header = next(line for line in compare([sweep])["md"].read_text().splitlines()
-                  if line.startswith("| noise |"))
+    header = next(
+        line
+        for line in compare([sweep])["md"].read_text().splitlines()
+        if line.startswith("| noise |")
+    )
     assert [c.strip() for c in header.split("|")[2:-1]] == [f"test1 / {r}" for r in ROWS]

@@ -25,8 +25,13 @@ from salnet.experiments.grasp import (
 )
 from salnet.experiments.schema import EvaluateConfig, TrainConfig
 
-TINY = ["env=grasp", "env.n_points=150", "env.eval.n_test_objects=1",
-        "env.eval.views_per_object=1", "env.eval.test_objects=[mug,pot]"]
+TINY = [
+    "env=grasp",
+    "env.n_points=150",
+    "env.eval.n_test_objects=1",
+    "env.eval.views_per_object=1",
+    "env.eval.test_objects=[mug,pot]",
+]
 
 
 @pytest.mark.parametrize("method", GRASP_METHODS)
@@ -51,22 +56,33 @@ def test_gridworld_env_has_no_grasp_keys():
     assert not hasattr(env, "n_points") and not hasattr(env.eval, "test_objects")
 
 
-@pytest.mark.parametrize("override", ["env.bogus=1", "env.n_points=many", "env.train_map=x",
-                                      "env.eval.test_objects=mug", "env.eval.plots=maybe"])
+@pytest.mark.parametrize(
+    "override",
+    [
+        "env.bogus=1",
+        "env.n_points=many",
+        "env.train_map=x",
+        "env.eval.test_objects=mug",
+        "env.eval.plots=maybe",
+    ],
+)
 def test_bad_grasp_key_or_type_fails(override):
     with pytest.raises(ConfigCompositionException):
         compose_config("train", ["env=grasp", override])
 
 
-@pytest.mark.parametrize("override, match", [
-    ("method=mce_irl", "mce_irl.*not supported"),
-    ("env.k_orient=0", "k_orient"),
-    ("env.eval.test_objects=[mug,pitchr]", "'pitchr' is neither a known family"),
-    ("env.eval.test_objects=[/no/such/mesh.obj]", "mesh.obj' is neither"),
-    ("env.eval.methods=[sal,svm]", "env.eval.methods"),
-    ("env.train_family=cup", "env.train_family"),
-    ("env.kernel_c=nan", "env.kernel_c: expected a finite number"),
-])
+@pytest.mark.parametrize(
+    "override, match",
+    [
+        ("method=mce_irl", "mce_irl.*not supported"),
+        ("env.k_orient=0", "k_orient"),
+        ("env.eval.test_objects=[mug,pitchr]", "'pitchr' is neither a known family"),
+        ("env.eval.test_objects=[/no/such/mesh.obj]", "mesh.obj' is neither"),
+        ("env.eval.methods=[sal,svm]", "env.eval.methods"),
+        ("env.train_family=cup", "env.train_family"),
+        ("env.kernel_c=nan", "env.kernel_c: expected a finite number"),
+    ],
+)
 def test_bad_grasp_settings_fail_at_start_up(entry, tmp_path, override, match):
     """Validation happens before any training: no run folder is even created."""
     train, evaluate = entry
@@ -92,9 +108,19 @@ def test_mesh_file_as_test_object(entry, tmp_path):
     path = tmp_path / "my_mug.obj"
     trimesh.Trimesh(obj.mesh.vertices, obj.mesh.faces).export(path)
     _, evaluate = entry
-    cfg = OmegaConf.to_object(compose_config("evaluate", [
-        *TINY, f"env.eval.test_objects=[mug,{path}]", "env.eval.methods=[logreg]",
-        "env.eval.plots=false", "logger=none", "progress=false"]))
+    cfg = OmegaConf.to_object(
+        compose_config(
+            "evaluate",
+            [
+                *TINY,
+                f"env.eval.test_objects=[mug,{path}]",
+                "env.eval.methods=[logreg]",
+                "env.eval.plots=false",
+                "logger=none",
+                "progress=false",
+            ],
+        )
+    )
     evaluate.evaluate(cfg, tmp_path / "e")
     data = json.loads((tmp_path / "e" / "results.json").read_text())
     fams = {(r["family"], r["success"] is None) for r in data["episodes"]}
@@ -114,14 +140,21 @@ def test_mesh_units_are_checked_at_start_up_and_mesh_options_fix_them(entry, tmp
     path = tmp_path / "mug_cm.obj"
     trimesh.Trimesh(obj.mesh.vertices * 100, obj.mesh.faces).export(path)
     _, evaluate = entry
-    base = [*TINY, f"env.eval.test_objects=[{path}]", "env.eval.methods=[logreg]",
-            "env.eval.plots=false", "logger=none", "progress=false"]
+    base = [
+        *TINY,
+        f"env.eval.test_objects=[{path}]",
+        "env.eval.methods=[logreg]",
+        "env.eval.plots=false",
+        "logger=none",
+        "progress=false",
+    ]
     cfg = OmegaConf.to_object(compose_config("evaluate", base))
     with pytest.raises(ValueError, match=r"mug_cm.obj' could not be used .*centimetres"):
         evaluate.evaluate(cfg, tmp_path / "refused")
     assert not (tmp_path / "refused").exists()
-    cfg = OmegaConf.to_object(compose_config("evaluate", [*base,
-                                                          "env.eval.mesh_options.scale=0.01"]))
+    cfg = OmegaConf.to_object(
+        compose_config("evaluate", [*base, "env.eval.mesh_options.scale=0.01"])
+    )
     evaluate.evaluate(cfg, tmp_path / "e")
     data = json.loads((tmp_path / "e" / "results.json").read_text())
     assert {r["family"] for r in data["episodes"]} == {"mug_cm"}
@@ -129,8 +162,9 @@ def test_mesh_units_are_checked_at_start_up_and_mesh_options_fix_them(entry, tmp
 
 @pytest.mark.parametrize("kernel_c", [1.0, 3.0])
 def test_grasp_checkpoint_round_trip(tmp_path, kernel_c):
-    scene, grasps = training_scene(train_family="mug", train_seed=0, n_points=150, n_orient=8,
-                                   n_demos=6)
+    scene, grasps = training_scene(
+        train_family="mug", train_seed=0, n_points=150, n_orient=8, n_demos=6
+    )
     gm, metrics = train_grasp("sal", scene, grasps, max_iter=20, kernel_c=kernel_c)
     assert metrics["iterations"] >= 1 and metrics["objective"] is not None
     env = GraspEnv(GraspConfig())
@@ -151,17 +185,23 @@ def test_grasp_checkpoint_round_trip(tmp_path, kernel_c):
     from salnet.experiments.gridworld import model_from_weights
 
     save_checkpoint(tmp_path / "grid.pt", model_from_weights([1.0, -2.0]), env="gridworld")
-    with pytest.raises(ValueError, match="grid.pt' was trained on env=gridworld, not env=grasp; evaluate it with env=gridworld"):
+    with pytest.raises(
+        ValueError,
+        match="grid.pt' was trained on env=gridworld, not env=grasp; evaluate it with env=gridworld",
+    ):
         env.load(tmp_path / "grid.pt")
 
 
 def _check_summary(run_dir: Path, methods: set[str]) -> list[dict]:
     data = json.loads((run_dir / "results.json").read_text())
-    assert {r["method"] for r in data["episodes"]} == methods and len(data["episodes"]) == 2 * len(methods)
+    assert {r["method"] for r in data["episodes"]} == methods and len(data["episodes"]) == 2 * len(
+        methods
+    )
     with (run_dir / "results.csv").open() as fh:
         rows = list(csv.DictReader(fh))
     assert {(r["method"], r["family"]) for r in rows} == {
-        (m, f) for m in methods for f in ("mug", "pot", "all")}
+        (m, f) for m in methods for f in ("mug", "pot", "all")
+    }
     for r in rows:
         rate, lo, hi = float(r["rate"]), float(r["ci_low"]), float(r["ci_high"])
         assert 0.0 <= lo <= rate <= hi <= 1.0
@@ -176,8 +216,9 @@ def _check_summary(run_dir: Path, methods: set[str]) -> list[dict]:
 def test_train_and_evaluate_smoke(entry, tmp_path):
     train, evaluate = entry
     for method in ("sal", "logreg"):
-        cfg = OmegaConf.to_object(compose_config("train", [*TINY, f"method={method}",
-                                                     "trainer.progress=false"]))
+        cfg = OmegaConf.to_object(
+            compose_config("train", [*TINY, f"method={method}", "trainer.progress=false"])
+        )
         metrics = train.train(cfg, tmp_path / method)
         saved = json.loads((tmp_path / method / "metrics.json").read_text())
         assert saved["method"] == method == metrics["method"]
@@ -187,21 +228,37 @@ def test_train_and_evaluate_smoke(entry, tmp_path):
         assert (tmp_path / method / f"q0_{method}_train_mug.png").stat().st_size > 1000
         assert any((tmp_path / method / "tensorboard").iterdir())
     # retrain route (no checkpoint) versus the two checkpoints: the same models, the same rates
-    cfg = OmegaConf.to_object(compose_config("evaluate", [
-        *TINY, "env.eval.methods=[sal,logreg]", "progress=false"]))
+    cfg = OmegaConf.to_object(
+        compose_config("evaluate", [*TINY, "env.eval.methods=[sal,logreg]", "progress=false"])
+    )
     evaluate.evaluate(cfg, tmp_path / "eval")
     retrained = _check_summary(tmp_path / "eval", {"sal", "logreg"})
-    cfg = OmegaConf.to_object(compose_config("evaluate", [
-        *TINY, "progress=false", "logger=none",
-        f"checkpoints=[{tmp_path / 'sal' / 'checkpoint.pt'},{tmp_path / 'logreg' / 'checkpoint.pt'}]"]))
+    cfg = OmegaConf.to_object(
+        compose_config(
+            "evaluate",
+            [
+                *TINY,
+                "progress=false",
+                "logger=none",
+                f"checkpoints=[{tmp_path / 'sal' / 'checkpoint.pt'},{tmp_path / 'logreg' / 'checkpoint.pt'}]",
+            ],
+        )
+    )
     evaluate.evaluate(cfg, tmp_path / "eval_ckpt")
     loaded = json.loads((tmp_path / "eval_ckpt" / "results.json").read_text())["summary"]
     key = [(r["method"], r["family"], r["successes"]) for r in retrained]
     assert [(r["method"], r["family"], r["successes"]) for r in loaded] == key
     # the same protocol as the library's one-call experiment
-    ref = run_grasp_experiment(test_objects=("mug", "pot"), n_test_objects=1, views_per_object=1,
-                               methods=("sal", "logreg"), n_points=150, out_dir=tmp_path / "ref",
-                               progress=False, plots=False)
+    ref = run_grasp_experiment(
+        test_objects=("mug", "pot"),
+        n_test_objects=1,
+        views_per_object=1,
+        methods=("sal", "logreg"),
+        n_points=150,
+        out_dir=tmp_path / "ref",
+        progress=False,
+        plots=False,
+    )
     assert [(r["method"], r["family"], r["successes"]) for r in ref["summary"]] == key
 
 
@@ -235,21 +292,34 @@ def test_mesh_file_with_sibling_face_labels_is_scored(entry, tmp_path):
     np.testing.assert_array_equal(resolved.face_part, reference.face_part)
     assert resolved.has_face_labels and not resolved.handle_centrelines
     _, evaluate = entry
-    cfg = OmegaConf.to_object(compose_config("evaluate", [
-        *TINY, f"env.eval.test_objects=[{path}]", "env.eval.methods=[logreg]",
-        "env.eval.plots=false", "logger=none", "progress=false"]))
+    cfg = OmegaConf.to_object(
+        compose_config(
+            "evaluate",
+            [
+                *TINY,
+                f"env.eval.test_objects=[{path}]",
+                "env.eval.methods=[logreg]",
+                "env.eval.plots=false",
+                "logger=none",
+                "progress=false",
+            ],
+        )
+    )
     evaluate.evaluate(cfg, tmp_path / "e")
     data = json.loads((tmp_path / "e" / "results.json").read_text())
     assert all(r["success"] is not None for r in data["episodes"])
     assert {r["family"] for r in data["summary"]} == {"my_mug", "all"}
 
 
-@pytest.mark.parametrize("content, match", [
-    ("wrong_length", r"my_mug.labels.npy' could not be used .*one entry per face"),
-    ("floats", r"my_mug.labels.npy': expected a 1-D integer array"),
-    ("text", r"my_mug.labels.npy' is not a readable .npy array"),
-    ("values", r"face_part values must be 0 or 1"),
-])
+@pytest.mark.parametrize(
+    "content, match",
+    [
+        ("wrong_length", r"my_mug.labels.npy' could not be used .*one entry per face"),
+        ("floats", r"my_mug.labels.npy': expected a 1-D integer array"),
+        ("text", r"my_mug.labels.npy' is not a readable .npy array"),
+        ("values", r"face_part values must be 0 or 1"),
+    ],
+)
 def test_bad_face_label_file_fails_at_start_up(entry, tmp_path, content, match):
     import numpy as np
 
@@ -264,8 +334,9 @@ def test_bad_face_label_file_fails_at_start_up(entry, tmp_path, content, match):
     else:
         labels.write_text("0 1 0\n")
     train, _ = entry
-    cfg = OmegaConf.to_object(compose_config("train", [
-        *TINY, f"env.eval.test_objects=[{path}]", "logger=none"]))
+    cfg = OmegaConf.to_object(
+        compose_config("train", [*TINY, f"env.eval.test_objects=[{path}]", "logger=none"])
+    )
     with pytest.raises(ValueError, match=match):
         train.train(cfg, tmp_path / "t")
     assert not (tmp_path / "t").exists()

@@ -34,8 +34,10 @@ def test_wilson_interval_known_values():
 
 
 def test_summarise_rows():
-    recs = [{"method": "sal", "family": f, "success": s, "roll": 0, "on_handle": s}
-            for f, s in [("mug", True), ("mug", False), ("pot", True)]]
+    recs = [
+        {"method": "sal", "family": f, "success": s, "roll": 0, "on_handle": s}
+        for f, s in [("mug", True), ("mug", False), ("pot", True)]
+    ]
     rows = {(r["method"], r["family"]): r for r in summarise(recs, ["sal"])}
     assert rows["sal", "all"]["n"] == 3 and rows["sal", "all"]["successes"] == 2
     assert rows["sal", "mug"]["rate"] == 0.5 and rows["sal", "pot"]["ci_high"] == 1.0
@@ -60,8 +62,14 @@ def test_each_method_trains_and_plans(small, method):
         # the executed grasp is scored by the ground-truth geometry at that point and roll
         i, o = ev["point"], ev["roll"]
         part = None if test.part is None else test.part[[i]]
-        truth = grasp_success(test.obj, test.points[[i]], test.normals[[i]], np.array([o]),
-                              n_orient=test.n_orient, part=part)
+        truth = grasp_success(
+            test.obj,
+            test.points[[i]],
+            test.normals[[i]],
+            np.array([o]),
+            n_orient=test.n_orient,
+            part=part,
+        )
         assert ev["success"] == bool(truth[0])
     else:
         assert ev["success"] is False
@@ -96,9 +104,20 @@ def test_bad_method_and_counts(small, tmp_path):
 
 def test_end_to_end_small_run_is_reproducible(tmp_path):
     """Timing lives in bench/bench_grasp_episode.py, not here (CI machines may be loaded)."""
-    kw = {"train_family": "mug", "train_seed": 1, "test_objects": ["mug", "bucket"],
-              "n_test_objects": 1, "views_per_object": 1, "methods": list(GRASP_METHODS), "l2": 1e-2,
-              "seed": 3, "progress": False, "n_points": 150, "plots": True, "max_iter": 15}
+    kw = {
+        "train_family": "mug",
+        "train_seed": 1,
+        "test_objects": ["mug", "bucket"],
+        "n_test_objects": 1,
+        "views_per_object": 1,
+        "methods": list(GRASP_METHODS),
+        "l2": 1e-2,
+        "seed": 3,
+        "progress": False,
+        "n_points": 150,
+        "plots": True,
+        "max_iter": 15,
+    }
     res = run_grasp_experiment(out_dir=tmp_path / "a", **kw)
     rows = [r for r in res["summary"] if r["family"] == "all"]
     assert {r["method"] for r in rows} == set(GRASP_METHODS)
@@ -111,15 +130,22 @@ def test_end_to_end_small_run_is_reproducible(tmp_path):
     assert saved["config"]["n_points"] == 150
     res2 = run_grasp_experiment(out_dir=tmp_path / "b", **{**kw, "plots": False})  # seeded
     key = ("method", "family", "object", "view", "point", "roll", "success")
-    assert [tuple(e[k] for k in key) for e in res["episodes"]] == \
-        [tuple(e[k] for k in key) for e in res2["episodes"]]
+    assert [tuple(e[k] for k in key) for e in res["episodes"]] == [
+        tuple(e[k] for k in key) for e in res2["episodes"]
+    ]
 
 
 @pytest.mark.slow
 def test_medium_run(tmp_path):
-    res = run_grasp_experiment(test_objects=["mug", "pot"], n_test_objects=3,
-                               views_per_object=2, out_dir=tmp_path, progress=False,
-                               n_points=400, plots=False)
+    res = run_grasp_experiment(
+        test_objects=["mug", "pot"],
+        n_test_objects=3,
+        views_per_object=2,
+        out_dir=tmp_path,
+        progress=False,
+        n_points=400,
+        plots=False,
+    )
     assert all(r["n"] == 6 for r in res["summary"] if r["family"] != "all")
 
 
@@ -128,8 +154,9 @@ def test_sal_reproduces_a_demonstrated_grasp_on_its_training_scene():
     executes one of the six demonstrated grasps, which succeeds by ground truth."""
     from salnet.experiments.grasp import train_grasp, training_scene
 
-    scene, grasps = training_scene(train_family="mug", train_seed=0, n_points=150, n_orient=8,
-                                   n_demos=6)
+    scene, grasps = training_scene(
+        train_family="mug", train_seed=0, n_points=150, n_orient=8, n_demos=6
+    )
     gm, _ = train_grasp("sal", scene, grasps)
     ev = evaluate_scene(gm, scene)
     assert (ev["point"], ev["roll"]) in grasps and ev["success"] is True
@@ -146,11 +173,19 @@ def test_pca_roll_heuristic_closes_across_a_straight_bar():
     cloud = np.stack([xs, np.zeros_like(xs), np.zeros_like(xs)], 1)
     cloud = np.concatenate([cloud, cloud + [0, 0.002, 0], cloud - [0, 0.002, 0]])  # 4 mm wide
     rolls = roll_angles(8)
-    scene = SimpleNamespace(points=np.array([[0.0, 0.0, 0.0]]), normals=np.array([[0.0, 0.0, 1.0]]),
-                            cloud=cloud, rolls=rolls, collision=np.zeros((1, 8, 30), bool))
+    scene = SimpleNamespace(
+        points=np.array([[0.0, 0.0, 0.0]]),
+        normals=np.array([[0.0, 0.0, 1.0]]),
+        cloud=cloud,
+        rolls=rolls,
+        collision=np.zeros((1, 8, 30), bool),
+    )
     roll = roll_heuristic(scene, 0, "pca")
     axis = closing_direction(np.array([0.0, 0.0, 1.0]), rolls[roll])
-    assert abs(axis[0]) <= np.sin(np.deg2rad(22.5)) + 1e-9 and abs(axis[1]) >= np.cos(np.deg2rad(22.5)) - 1e-9
+    assert (
+        abs(axis[0]) <= np.sin(np.deg2rad(22.5)) + 1e-9
+        and abs(axis[1]) >= np.cos(np.deg2rad(22.5)) - 1e-9
+    )
     with pytest.raises(ValueError, match="unknown rule"):
         roll_heuristic(scene, 0, "bogus")
     with pytest.raises(ValueError, match="outside"):
@@ -184,9 +219,17 @@ def test_grasp_simulation_imports_no_learning_planning_or_experiments():
     bad = []
     for path in Path(sim.__file__).parent.glob("*.py"):
         for node in ast.walk(ast.parse(path.read_text())):
-            names = ([a.name for a in node.names] if isinstance(node, ast.Import)
-                     else [node.module or ""] if isinstance(node, ast.ImportFrom) else [])
-            bad += [(path.name, n) for n in names
-                    if n.startswith(("salnet.learning", "salnet.planning", "salnet.experiments"))]
+            names = (
+                [a.name for a in node.names]
+                if isinstance(node, ast.Import)
+                else [node.module or ""]
+                if isinstance(node, ast.ImportFrom)
+                else []
+            )
+            bad += [
+                (path.name, n)
+                for n in names
+                if n.startswith(("salnet.learning", "salnet.planning", "salnet.experiments"))
+            ]
     assert bad == []
     assert not hasattr(sim, "run_grasp_experiment") and not hasattr(sim, "evaluate_scene")

@@ -19,41 +19,76 @@ FAST = [*EVAL, "trainer.progress=false"]
 
 def test_frozenlake_trains_evaluates_and_matches_env_step(entry, tmp_path):
     train, evaluate = entry
-    cfg = OmegaConf.to_object(compose_config("train", [
-        "env=gym", "env.id=FrozenLake-v1", "method=maxent", "planner=greedy",
-        "evaluate_after=true", *FAST]))
+    cfg = OmegaConf.to_object(
+        compose_config(
+            "train",
+            [
+                "env=gym",
+                "env.id=FrozenLake-v1",
+                "method=maxent",
+                "planner=greedy",
+                "evaluate_after=true",
+                *FAST,
+            ],
+        )
+    )
     metrics = train.train(cfg, tmp_path / "train")
     results = json.loads((tmp_path / "train" / "results.json").read_text())
     r = results["returns"]["maxent"]
     assert abs(r["exact"] - r["rollout_mean"]) <= 4 * r["rollout_stderr"]
     assert metrics["returns"]["maxent"] == r["exact"] > 0.6  # expert: 0.73
     assert results["expert"]["exact"] == pytest.approx(0.7298, abs=1e-3)
-    ecfg = OmegaConf.to_object(compose_config("evaluate", [
-        "env=gym", "env.id=FrozenLake-v1", "planner=greedy", *EVAL,
-        f"checkpoint={tmp_path / 'train' / 'checkpoint.pt'}"]))
+    ecfg = OmegaConf.to_object(
+        compose_config(
+            "evaluate",
+            [
+                "env=gym",
+                "env.id=FrozenLake-v1",
+                "planner=greedy",
+                *EVAL,
+                f"checkpoint={tmp_path / 'train' / 'checkpoint.pt'}",
+            ],
+        )
+    )
     summary = evaluate.evaluate(ecfg, tmp_path / "eval")
     assert summary["returns"] == metrics["returns"]
 
 
 def test_noisy_recorded_episodes_and_every_planner(entry, tmp_path):
     train, _ = entry
-    cfg = OmegaConf.to_object(compose_config("train", [
-        "env=gym", "env.id=CliffWalking-v0", "env.eval.horizon=60", "env.demonstrations=episodes",
-        "env.episodes=5", "env.epsilon=0.3", "method=sal", "planner=alpha_expansion",
-        "evaluate_after=true", *FAST]))
+    cfg = OmegaConf.to_object(
+        compose_config(
+            "train",
+            [
+                "env=gym",
+                "env.id=CliffWalking-v0",
+                "env.eval.horizon=60",
+                "env.demonstrations=episodes",
+                "env.episodes=5",
+                "env.epsilon=0.3",
+                "method=sal",
+                "planner=alpha_expansion",
+                "evaluate_after=true",
+                *FAST,
+            ],
+        )
+    )
     metrics = train.train(cfg, tmp_path / "t")
     assert metrics["demonstrated_states"] > 10  # noisy episodes were accepted, not rejected
     assert metrics["reward_weights"][0] == -1.0  # the step weight pinned at its true reward
 
 
-@pytest.mark.parametrize("override, match", [
-    ("env.id=FrozenLak-v1", "env.id: gymnasium cannot make 'FrozenLak-v1'"),
-    ("env.id=CartPole-v1", "env.id: CartPole-v1 is not a tabular environment"),
-    ("env.features=pixels", "env.features"),
-    ("env.epsilon=2", "env.epsilon"),
-    ("+env.fixed_reward.7=0.0", r"env.fixed_reward: index 7 outside \[0, 3\)"),
-    ("+env.fixed_reward.a=0.0", "env.fixed_reward: index .a. is not an integer"),
-])
+@pytest.mark.parametrize(
+    "override, match",
+    [
+        ("env.id=FrozenLak-v1", "env.id: gymnasium cannot make 'FrozenLak-v1'"),
+        ("env.id=CartPole-v1", "env.id: CartPole-v1 is not a tabular environment"),
+        ("env.features=pixels", "env.features"),
+        ("env.epsilon=2", "env.epsilon"),
+        ("+env.fixed_reward.7=0.0", r"env.fixed_reward: index 7 outside \[0, 3\)"),
+        ("+env.fixed_reward.a=0.0", "env.fixed_reward: index .a. is not an integer"),
+    ],
+)
 def test_bad_settings_fail_at_start_up(entry, tmp_path, override, match):
     train, _ = entry
     cfg = OmegaConf.to_object(compose_config("train", ["env=gym", override, *FAST]))
@@ -64,24 +99,39 @@ def test_bad_settings_fail_at_start_up(entry, tmp_path, override, match):
 
 def test_env_without_time_limit_needs_a_horizon(entry, tmp_path):
     train, _ = entry
-    cfg = OmegaConf.to_object(compose_config("train", ["env=gym", "env.id=CliffWalking-v0",
-                                                       *FAST]))
+    cfg = OmegaConf.to_object(compose_config("train", ["env=gym", "env.id=CliffWalking-v0", *FAST]))
     with pytest.raises(ValueError, match="env.eval.horizon: CliffWalking-v0 has no TimeLimit"):
         train.train(cfg, tmp_path / "t")
 
 
 @pytest.mark.slow
 def test_gym_env_as_scripts(tmp_path):
-    env = {**os.environ, "HYDRA_FULL_ERROR": "1",
-           "PYTHONPATH": os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")])}
+    env = {
+        **os.environ,
+        "HYDRA_FULL_ERROR": "1",
+        "PYTHONPATH": os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")]),
+    }
 
     def run(*args):
-        res = subprocess.run([sys.executable, *args], cwd=ROOT, env=env,
-                             capture_output=True, text=True, timeout=300, check=False)
+        res = subprocess.run(
+            [sys.executable, *args],
+            cwd=ROOT,
+            env=env,
+            capture_output=True,
+            text=True,
+            timeout=300,
+            check=False,
+        )
         assert res.returncode == 0, res.stderr[-3000:]
 
     run("train.py", "env=gym", "env.id=FrozenLake-v1", *FAST, f"hydra.run.dir={tmp_path / 't'}")
-    run("evaluate.py", "env=gym", "env.id=FrozenLake-v1", *EVAL,
-        f"checkpoint={tmp_path / 't' / 'checkpoint.pt'}", f"hydra.run.dir={tmp_path / 'e'}")
+    run(
+        "evaluate.py",
+        "env=gym",
+        "env.id=FrozenLake-v1",
+        *EVAL,
+        f"checkpoint={tmp_path / 't' / 'checkpoint.pt'}",
+        f"hydra.run.dir={tmp_path / 'e'}",
+    )
     r = json.loads((tmp_path / "e" / "results.json").read_text())["returns"]["sal"]
     assert abs(r["exact"] - r["rollout_mean"]) <= 4 * r["rollout_stderr"]

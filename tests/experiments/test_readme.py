@@ -33,8 +33,11 @@ def _commands() -> list[str]:
     out = []
     for lang, body in BLOCKS:
         if lang == "bash":
-            out += [ln.split("  #")[0].strip() for ln in body.splitlines()
-                    if ln.startswith((PY + "train.py", PY + "evaluate.py"))]
+            out += [
+                ln.split("  #")[0].strip()
+                for ln in body.splitlines()
+                if ln.startswith((PY + "train.py", PY + "evaluate.py"))
+            ]
     inline = re.findall(r"`(\.venv/bin/python (?:train|evaluate)\.py[^`]*)`", README)
     return list(dict.fromkeys(out + inline))
 
@@ -54,16 +57,26 @@ def test_readme_python_blocks_run(entry, tmp_path, monkeypatch):
     train, evaluate = entry
     cfg = OmegaConf.to_object(compose_config("train", ["env=chain", "logger=none"]))
     train.train(cfg, tmp_path / "t")
-    ecfg = OmegaConf.to_object(compose_config("evaluate", [
-        "env=chain", "logger=none", f"checkpoint={tmp_path / 't' / 'checkpoint.pt'}"]))
+    ecfg = OmegaConf.to_object(
+        compose_config(
+            "evaluate",
+            ["env=chain", "logger=none", f"checkpoint={tmp_path / 't' / 'checkpoint.pt'}"],
+        )
+    )
     returns = evaluate.evaluate(ecfg, tmp_path / "e")
-    assert returns["sal"] == pytest.approx((3 + 4 + 5) / 3)  # walk right: at the end from step 2 - s0
+    assert returns["sal"] == pytest.approx(
+        (3 + 4 + 5) / 3
+    )  # walk right: at the end from step 2 - s0
 
 
 def test_readme_commands_are_found():
     assert len(COMMANDS) >= 10
-    assert any("env=grasp" in c for c in COMMANDS) and any("weights=sal_paper" in c for c in COMMANDS)
-    assert not re.search(r"^python (train|evaluate)\.py", README, flags=re.MULTILINE)  # venv everywhere
+    assert any("env=grasp" in c for c in COMMANDS) and any(
+        "weights=sal_paper" in c for c in COMMANDS
+    )
+    assert not re.search(
+        r"^python (train|evaluate)\.py", README, flags=re.MULTILINE
+    )  # venv everywhere
 
 
 def _export_mug(path, overrides) -> None:
@@ -73,10 +86,18 @@ def _export_mug(path, overrides) -> None:
 
     from salnet.envs.grasp import make_object
 
-    scale = next((float(w.split("=", 1)[1]) for w in overrides
-                  if w.startswith("env.eval.mesh_options.scale=")), 1.0)
-    up = next((w.split("=", 1)[1] for w in overrides
-               if w.startswith("env.eval.mesh_options.up_axis=")), "z")
+    scale = next(
+        (
+            float(w.split("=", 1)[1])
+            for w in overrides
+            if w.startswith("env.eval.mesh_options.scale=")
+        ),
+        1.0,
+    )
+    up = next(
+        (w.split("=", 1)[1] for w in overrides if w.startswith("env.eval.mesh_options.up_axis=")),
+        "z",
+    )
     mesh = make_object("mug", np.random.default_rng(0)).mesh.copy()
     if up == "y":  # file y up: rotate the z-up mug so that its +z becomes +y
         mesh.apply_transform(trimesh.transformations.rotation_matrix(-np.pi / 2, [1, 0, 0]))
@@ -100,17 +121,23 @@ def test_readme_command_composes_and_validates(command, tmp_path):
     check_config(cfg)
 
 
-SHORT = [c for c in COMMANDS if c.startswith(PY + "train.py") and "-m" not in c.split()
-         and "env=grasp" not in c]
+SHORT = [
+    c
+    for c in COMMANDS
+    if c.startswith(PY + "train.py") and "-m" not in c.split() and "env=grasp" not in c
+]
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("command", SHORT)
 def test_short_readme_commands_run(command, tmp_path):
-    args = [sys.executable, *shlex.split(command)[1:], f"hydra.run.dir={tmp_path / 'run'}",
-            "trainer.progress=false"]
-    res = subprocess.run(args, cwd=ROOT, capture_output=True, text=True, timeout=300,
-                         check=False)
+    args = [
+        sys.executable,
+        *shlex.split(command)[1:],
+        f"hydra.run.dir={tmp_path / 'run'}",
+        "trainer.progress=false",
+    ]
+    res = subprocess.run(args, cwd=ROOT, capture_output=True, text=True, timeout=300, check=False)
     assert res.returncode == 0, res.stderr[-3000:]
     assert f"outputs in {tmp_path / 'run'}" in res.stdout
     assert (tmp_path / "run" / "checkpoint.pt").is_file()

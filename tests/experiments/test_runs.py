@@ -26,21 +26,43 @@ from salnet.experiments.runs import (
     read_manifest,
 )
 
-TINY = ["trainer.max_iter=3", "trainer.check_separable=false", "trainer.progress=false",
-        "logger=none"]
-TINY_EVAL = ["env.eval.noise_levels=[0.0,0.5]", "env.eval.noise_draws=2",
-             "env.eval.num_trials=400", "env.eval.maps=[test1]", "env.eval.figure_noise_levels=[]"]
+TINY = [
+    "trainer.max_iter=3",
+    "trainer.check_separable=false",
+    "trainer.progress=false",
+    "logger=none",
+]
+TINY_EVAL = [
+    "env.eval.noise_levels=[0.0,0.5]",
+    "env.eval.noise_draws=2",
+    "env.eval.num_trials=400",
+    "env.eval.maps=[test1]",
+    "env.eval.figure_noise_levels=[]",
+]
 ENV = {**os.environ, "HYDRA_FULL_ERROR": "1", "PYTHONWARNINGS": "ignore"}
 
 
 def _popen(*args: str, cwd: Path = ROOT) -> subprocess.Popen:
-    return subprocess.Popen([sys.executable, *args], cwd=cwd, env=ENV, stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True)
+    return subprocess.Popen(
+        [sys.executable, *args],
+        cwd=cwd,
+        env=ENV,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
 
 
 def _run(*args: str, cwd: Path = ROOT) -> subprocess.CompletedProcess:
-    res = subprocess.run([sys.executable, *args], cwd=cwd, env=ENV, capture_output=True,
-                         text=True, timeout=300, check=False)
+    res = subprocess.run(
+        [sys.executable, *args],
+        cwd=cwd,
+        env=ENV,
+        capture_output=True,
+        text=True,
+        timeout=300,
+        check=False,
+    )
     assert res.returncode == 0, res.stderr[-3000:]
     return res
 
@@ -64,8 +86,9 @@ def test_used_run_dir_is_refused_unless_overwrite(entry, tmp_path):
     train.train(cfg, tmp_path)
     first = read_manifest(tmp_path)
     assert first["status"] == "finished" and "checkpoint.pt" in first["outputs"]
-    assert first["config_hash"] == config_hash(OmegaConf.to_container(
-        compose_config("train", TINY), resolve=True))
+    assert first["config_hash"] == config_hash(
+        OmegaConf.to_container(compose_config("train", TINY), resolve=True)
+    )
     with pytest.raises(FileExistsError, match="already holds outputs.*overwrite=true"):
         train.train(cfg, tmp_path)
     cfg = OmegaConf.to_object(compose_config("train", [*TINY, "overwrite=true", "method=maxent"]))
@@ -117,15 +140,22 @@ def _terminate_when_running(proc: subprocess.Popen, run_dir: Path, delay: float)
 def test_sigterm_mid_training_and_mid_evaluation_leaves_no_complete_looking_folder(tmp_path):
     # learning with the planning objective (finite horizon 50) takes seconds per fit
     run = tmp_path / "train"
-    proc = _popen("train.py", "trainer.progress=false", "logger=none", "env.learning_horizon=50",
-                  "env.learning_discount=1.0", f"hydra.run.dir={run}")
+    proc = _popen(
+        "train.py",
+        "trainer.progress=false",
+        "logger=none",
+        "env.learning_horizon=50",
+        "env.learning_discount=1.0",
+        f"hydra.run.dir={run}",
+    )
     m = _terminate_when_running(proc, run, 0.5)
     assert m["status"] == "failed" and "Terminated" in m["error"]
     assert not (run / "checkpoint.pt").exists() and not (run / "metrics.json").exists()
     assert not finished_with_hash(run, m["config_hash"])
     run = tmp_path / "eval"
-    proc = _popen("evaluate.py", "weights=sal_paper", "logger=none", "progress=false",
-                  f"hydra.run.dir={run}")  # the full Fig. 2 protocol: minutes
+    proc = _popen(
+        "evaluate.py", "weights=sal_paper", "logger=none", "progress=false", f"hydra.run.dir={run}"
+    )  # the full Fig. 2 protocol: minutes
     m = _terminate_when_running(proc, run, 1.0)
     assert m["status"] == "failed" and "Terminated" in m["error"]
     assert not (run / "results.json").exists()
@@ -139,8 +169,13 @@ def test_resumed_sweep_reproduces_the_uninterrupted_one_and_launchers_agree(tmp_
     common = ["-m", "method=sal,maxent", "evaluate_after=true", *TINY, *TINY_EVAL]
     a, b, c = tmp_path / "a", tmp_path / "b", tmp_path / "c"
     _run("train.py", *common, f"hydra.sweep.dir={a}")
-    _run("train.py", *common, "hydra/launcher=joblib", "hydra.launcher.n_jobs=2",
-         f"hydra.sweep.dir={c}")
+    _run(
+        "train.py",
+        *common,
+        "hydra/launcher=joblib",
+        "hydra.launcher.n_jobs=2",
+        f"hydra.sweep.dir={c}",
+    )
     _run("train.py", *common, f"hydra.sweep.dir={b}")
     (b / "1_maxent" / "manifest.json").unlink()  # as if interrupted before the end
     (b / "1_maxent" / "results.json").unlink()
@@ -151,27 +186,35 @@ def test_resumed_sweep_reproduces_the_uninterrupted_one_and_launchers_agree(tmp_
         ref = json.loads((a / job / "results.json").read_text())["records"]
         for other in (b, c):
             assert read_manifest(other / job)["status"] == "finished"
-            assert _strip(json.loads((other / job / "results.json").read_text())["records"]) \
-                == _strip(ref)
-            assert json.loads((other / job / "metrics.json").read_text())["reward_weights"] == \
-                json.loads((a / job / "metrics.json").read_text())["reward_weights"]
+            assert _strip(
+                json.loads((other / job / "results.json").read_text())["records"]
+            ) == _strip(ref)
+            assert (
+                json.loads((other / job / "metrics.json").read_text())["reward_weights"]
+                == json.loads((a / job / "metrics.json").read_text())["reward_weights"]
+            )
 
 
-@pytest.mark.parametrize("override, match", [
-    ("planner.options.backend=bogus", r"planner \(planner.name='alpha_expansion'.*backend"),
-    ("planner=icm", None),
-    ("env.true_weights=[1.0,nan]", r"env.true_weights\[1\]: expected a finite number"),
-    ("env.fixed_goal_weight=nan", r"env.fixed_goal_weight: expected a finite number"),
-    ("env.true_weights=[1.0]", "env.true_weights: needs 2 entries"),
-    ("env.eval.maps=[test1,nosuchmap]",
-     r"env.eval.maps: 'nosuchmap' is neither a shipped map \['test1', 'test2', 'train'\]"),
-    ("env.train_map=trian", r"env.train_map: 'trian' is neither a shipped map"),
-    ("env.eval.trial_length=60", "trial_length"),
-    ("method.policy_set=most", "method.policy_set: expected one of"),
-    ("trainer.max_iter=0", "trainer.max_iter: expected an integer >= 1"),
-    ("logger.name=wandb", "logger.name: expected one of"),
-    ("seed=-1", "seed: expected an integer >= 0"),
-])
+@pytest.mark.parametrize(
+    "override, match",
+    [
+        ("planner.options.backend=bogus", r"planner \(planner.name='alpha_expansion'.*backend"),
+        ("planner=icm", None),
+        ("env.true_weights=[1.0,nan]", r"env.true_weights\[1\]: expected a finite number"),
+        ("env.fixed_goal_weight=nan", r"env.fixed_goal_weight: expected a finite number"),
+        ("env.true_weights=[1.0]", "env.true_weights: needs 2 entries"),
+        (
+            "env.eval.maps=[test1,nosuchmap]",
+            r"env.eval.maps: 'nosuchmap' is neither a shipped map \['test1', 'test2', 'train'\]",
+        ),
+        ("env.train_map=trian", r"env.train_map: 'trian' is neither a shipped map"),
+        ("env.eval.trial_length=60", "trial_length"),
+        ("method.policy_set=most", "method.policy_set: expected one of"),
+        ("trainer.max_iter=0", "trainer.max_iter: expected an integer >= 1"),
+        ("logger.name=wandb", "logger.name: expected one of"),
+        ("seed=-1", "seed: expected an integer >= 0"),
+    ],
+)
 def test_every_setting_is_validated_before_training(entry, tmp_path, override, match):
     train, _ = entry
     cfg = OmegaConf.to_object(compose_config("train", [*TINY, override]))
@@ -203,8 +246,7 @@ class _DivergingEnv(ExperimentEnv):
 
 def test_divergence_names_the_setting(entry, tmp_path):
     train, _ = entry
-    cfg = OmegaConf.to_object(compose_config("train", [*TINY, "env=diverging",
-                                                       "method.l2=1e300"]))
+    cfg = OmegaConf.to_object(compose_config("train", [*TINY, "env=diverging", "method.l2=1e300"]))
     with pytest.raises(ValueError, match=r"training diverged .*likely setting: method.l2=1e\+300"):
         train.train(cfg, tmp_path)
     m = read_manifest(tmp_path)

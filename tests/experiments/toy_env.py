@@ -54,19 +54,31 @@ class ToyEnv(ExperimentEnv):
     def train(self, *, method, trainer, planner, seed, out_dir, writer=None):
         mdp = chain(self.config.num_states, self.config.discount)
         expert = np.ones(self.config.num_states, dtype=np.int64)  # always right
-        model = salnet.learn(mdp, salnet.Demonstration.full(mdp, expert), method=method.name,
-                             l2=method.l2, max_iter=trainer.max_iter, progress=False)
-        return model, {"method": method.name, "objective": model.result.objective,
-                       "reward_weights": model.theta.tolist()}
+        model = salnet.learn(
+            mdp,
+            salnet.Demonstration.full(mdp, expert),
+            method=method.name,
+            l2=method.l2,
+            max_iter=trainer.max_iter,
+            progress=False,
+        )
+        return model, {
+            "method": method.name,
+            "objective": model.result.objective,
+            "reward_weights": model.theta.tolist(),
+        }
 
     def evaluate(self, models, *, planner, seed, out_dir, writer=None, progress=True):
         mdp = chain(self.config.num_states, self.config.discount)
         true_r = mdp.features[:, 0]  # 1 at the right end
         out = {}
         for label, model in models.items():
-            plan = planner.plan(mdp, model.reward_of(mdp).detach(),
-                                model.edge_weights_of(mdp).detach().clamp(min=0),
-                                self.config.eval.horizon)
+            plan = planner.plan(
+                mdp,
+                model.reward_of(mdp).detach(),
+                model.edge_weights_of(mdp).detach().clamp(min=0),
+                self.config.eval.horizon,
+            )
             out[label] = float(exact_expected_return(mdp, plan.policy, true_r))
         write_json(Path(out_dir) / "results.json", {"returns": out})
         return {"returns": out}

@@ -115,8 +115,11 @@ def test_logistic_regression_optimum_satisfies_its_own_stationarity(rng):
     T, phi, edges, mu0 = random_tabular(rng, S, A, K)
     mdp = StructuredMDP(T, phi, edges, mu0, 0.9)
     pi = rng.integers(0, A, size=S)
-    theta = learn(mdp, Demonstration.full(mdp, pi), method="logreg", policy_set="all",
-                  l2=l2).theta.detach().numpy()
+    theta = (
+        learn(mdp, Demonstration.full(mdp, pi), method="logreg", policy_set="all", l2=l2)
+        .theta.detach()
+        .numpy()
+    )
     logits = mu0[:, None] * (phi @ theta)
     p = np.exp(logits - logits.max(1, keepdims=True))
     p /= p.sum(1, keepdims=True)
@@ -131,7 +134,9 @@ def test_representer_linear_kernel_equals_primal(rng):
     demo = Demonstration.full(mdp, rng.integers(0, 3, size=5))
     primal = learn(mdp, demo, l2=0.5, tol_grad=1e-10)
     dual = learn(mdp, demo, l2=0.5, representer=True, tol_grad=1e-10)
-    np.testing.assert_allclose(dual.theta.detach().numpy(), primal.theta.detach().numpy(), atol=1e-6)
+    np.testing.assert_allclose(
+        dual.theta.detach().numpy(), primal.theta.detach().numpy(), atol=1e-6
+    )
     np.testing.assert_allclose(dual.lam.detach().numpy(), primal.lam.detach().numpy(), atol=1e-6)
 
 
@@ -176,7 +181,10 @@ def test_sal_optimum_is_stationary_for_the_brute_force_posterior(rng, policy_set
     x = np.concatenate([model.theta.numpy(), model.lam.numpy()])
 
     def posterior(v):
-        return _brute_nll(T, phi, edges, mu0, gamma, pi, phi @ v[:K], v[K:], policy_set) + 0.5 * l2 * v @ v
+        return (
+            _brute_nll(T, phi, edges, mu0, gamma, pi, phi @ v[:K], v[K:], policy_set)
+            + 0.5 * l2 * v @ v
+        )
 
     np.testing.assert_allclose(_fd_grad(posterior, x), 0, atol=1e-5)
 
@@ -190,8 +198,14 @@ def test_kernel_reward_optimum_is_stationary_for_the_brute_force_posterior(rng, 
     phi = (phi > 0).astype(float) if kernel == "hamming" else phi
     mdp = StructuredMDP(T, phi, edges, mu0, gamma)
     pi = rng.integers(0, A, size=S)
-    model = learn(mdp, Demonstration.full(mdp, pi), method="maxent", reward_kernel=kernel,
-                  l2=l2, tol_grad=1e-10)
+    model = learn(
+        mdp,
+        Demonstration.full(mdp, pi),
+        method="maxent",
+        reward_kernel=kernel,
+        l2=l2,
+        tol_grad=1e-10,
+    )
     support = model.reward.support.numpy()
     Kx = _np_kernel(kernel, phi.reshape(S * A, K), support)
     Kss = _np_kernel(kernel, support, support)
@@ -199,8 +213,10 @@ def test_kernel_reward_optimum_is_stationary_for_the_brute_force_posterior(rng, 
 
     def posterior(a):
         table = (Kx @ a).reshape(S, A)
-        return _brute_nll(T, phi, np.zeros((0, 2), int), mu0, gamma, pi, table, [0.0], "one_state") \
+        return (
+            _brute_nll(T, phi, np.zeros((0, 2), int), mu0, gamma, pi, table, [0.0], "one_state")
             + 0.5 * l2 * a @ Kss @ a
+        )
 
     np.testing.assert_allclose(_fd_grad(posterior, alpha), 0, atol=1e-5)
     with pytest.raises(ValueError, match="primal weights exist for the linear kernel only"):
@@ -219,7 +235,9 @@ def test_amn_and_logreg_ignore_future_rewards(grid):
     amn = learn(mdp, demo, method="amn")
     assert amn.edge is not None and float(amn.lam[0]) > 0
     # action-independent features carry no information when gamma = 0: theta stays 0
-    np.testing.assert_allclose(learn(mdp, demo, method="logreg").theta.detach().numpy(), 0, atol=1e-8)
+    np.testing.assert_allclose(
+        learn(mdp, demo, method="logreg").theta.detach().numpy(), 0, atol=1e-8
+    )
 
 
 def test_learn_validates_its_arguments(grid):
@@ -245,8 +263,14 @@ def test_trajectory_demonstrations_and_completion():
     T = np.full((S, A, S), 1 / S)
     mask = np.ones((S, A), bool)
     mask[3, 0] = False  # state 3 cannot play 0: falls back to its first valid action (1)
-    mdp = StructuredMDP(T, np.zeros((S, A, 1)), [[i, i + 1] for i in range(S - 1)], np.ones(S) / S,
-                        0.5, action_mask=mask)
+    mdp = StructuredMDP(
+        T,
+        np.zeros((S, A, 1)),
+        [[i, i + 1] for i in range(S - 1)],
+        np.ones(S) / S,
+        0.5,
+        action_mask=mask,
+    )
     demo = Demonstration.from_trajectories(mdp, [[(1, 1), (4, 0)]])
     np.testing.assert_array_equal(demo.states, [1, 4])
     np.testing.assert_array_equal(demo.policy, [1, 1, 1, 1, 0])
@@ -275,7 +299,9 @@ def test_summary_writer_receives_scalars(grid, tmp_path):
 
     acc = EventAccumulator(str(tmp_path))
     acc.Reload()
-    assert {"train/objective", "train/grad_norm", "train/theta_0", "train/lambda_0"} <= set(acc.Tags()["scalars"])
+    assert {"train/objective", "train/grad_norm", "train/theta_0", "train/lambda_0"} <= set(
+        acc.Tags()["scalars"]
+    )
 
 
 # ---------------------------------------------------------------------------- fixed-design fast path
@@ -311,14 +337,23 @@ def test_fixed_design_objective_and_gradient_equal_the_autograd_path(rng, case):
     mdp, policies = build(rng)
     l2 = 0.3
     demos = [Demonstration.full(mdp, p) for p in policies]
-    model = learn(mdp, demos, l2=l2, max_iter=1, check_separable=False, fixed_design=False,
-                  **kwargs)
+    model = learn(
+        mdp, demos, l2=l2, max_iter=1, check_separable=False, fixed_design=False, **kwargs
+    )
     from salnet.learning.sal import METHODS, with_discount
+
     train_mdp = with_discount(mdp, 0.0) if METHODS[model.method].myopic else mdp
-    hoods = [PolicyNeighbourhood(train_mdp, d.policy, kwargs.get("policy_set", "one_state"),
-                                 num_samples=kwargs.get("num_samples", 256),
-                                 deviations=kwargs.get("deviations", 1),
-                                 generator=torch.Generator().manual_seed(0)) for d in demos]
+    hoods = [
+        PolicyNeighbourhood(
+            train_mdp,
+            d.policy,
+            kwargs.get("policy_set", "one_state"),
+            num_samples=kwargs.get("num_samples", 256),
+            deviations=kwargs.get("deviations", 1),
+            generator=torch.Generator().manual_seed(0),
+        )
+        for d in demos
+    ]
     params = [p for p in model.parameters() if p.requires_grad]
 
     def parts():
@@ -326,14 +361,20 @@ def test_fixed_design_objective_and_gradient_equal_the_autograd_path(rng, case):
 
     def coefficients():
         lin = isinstance(model.reward, LinearReward)
-        return (model.reward.theta if lin else model.reward.weights,
-                model.edge.weights if model.edge is not None else None)
+        return (
+            model.reward.theta if lin else model.reward.weights,
+            model.edge.weights if model.edge is not None else None,
+        )
 
-    designs = (model.reward.design_matrix(mdp.features).detach(),
-               model.edge.design_matrix(mdp.edge_features).detach()
-               if model.edge is not None else torch.zeros(mdp.num_edges, 0, dtype=torch.float64))
-    design = _FixedDesign.build(params, hoods, coefficients, designs,
-                                lambda: _prior(model.reward, model.edge))
+    designs = (
+        model.reward.design_matrix(mdp.features).detach(),
+        model.edge.design_matrix(mdp.edge_features).detach()
+        if model.edge is not None
+        else torch.zeros(mdp.num_edges, 0, dtype=torch.float64),
+    )
+    design = _FixedDesign.build(
+        params, hoods, coefficients, designs, lambda: _prior(model.reward, model.edge)
+    )
     assert design is not None
     fun = design.objective(l2)
     sizes = [p.numel() for p in params]
@@ -362,9 +403,12 @@ def test_fixed_design_and_autograd_learn_the_same_weights(rng, case):
     assert fast.result.objective == pytest.approx(slow.result.objective, rel=1e-10)
     assert fast.separable == slow.separable
     # the learned functions (parameters may differ along near-flat directions of a kernel's Gram)
-    np.testing.assert_allclose(fast.reward_of(mdp).detach(), slow.reward_of(mdp).detach(), atol=1e-7)
-    np.testing.assert_allclose(fast.edge_weights_of(mdp).detach(),
-                               slow.edge_weights_of(mdp).detach(), atol=1e-7)
+    np.testing.assert_allclose(
+        fast.reward_of(mdp).detach(), slow.reward_of(mdp).detach(), atol=1e-7
+    )
+    np.testing.assert_allclose(
+        fast.edge_weights_of(mdp).detach(), slow.edge_weights_of(mdp).detach(), atol=1e-7
+    )
     if kwargs.get("reward_kernel", "linear") == "linear":
         np.testing.assert_allclose(fast.theta, slow.theta, atol=1e-7)
 
@@ -388,22 +432,27 @@ class _ExpReward(torch.nn.Module):
         return x
 
     def squared_norm(self):
-        return (self.v ** 2).sum()
+        return (self.v**2).sum()
 
 
 def test_a_model_not_affine_in_its_parameters_uses_autograd(rng):
     mdp, policies = _tabular(rng, demos=1)
     demo = Demonstration.full(mdp, policies[0])
-    with pytest.raises(ValueError, match="fixed_design=True: the reward or edge model is not affine"):
+    with pytest.raises(
+        ValueError, match="fixed_design=True: the reward or edge model is not affine"
+    ):
         learn(mdp, demo, reward_model=_ExpReward(2), fixed_design=True)
-    model = learn(mdp, demo, reward_model=_ExpReward(2), l2=0.3, tol_grad=1e-10, check_separable=False)
+    model = learn(
+        mdp, demo, reward_model=_ExpReward(2), l2=0.3, tol_grad=1e-10, check_separable=False
+    )
     v = model.reward.v.detach().numpy()
     h = PolicyNeighbourhood(mdp, policies[0])
 
     def post(u):
         r = mdp.features @ torch.tensor(np.exp(u))
-        return float(-h(r, model.edge_weights_of(mdp).detach()) + 0.15 * (u @ u)) \
-            + 0.15 * float(model.lam @ model.lam)
+        return float(-h(r, model.edge_weights_of(mdp).detach()) + 0.15 * (u @ u)) + 0.15 * float(
+            model.lam @ model.lam
+        )
 
     np.testing.assert_allclose(_fd_grad(post, v), 0, atol=1e-5)
 
@@ -428,13 +477,15 @@ def test_fixed_design_polishes_to_the_optimum_at_float64_precision(grid):
     """Newton polish: the autograd gradient (independent of the design) vanishes at the
     learned weights far below L-BFGS's tol_grad."""
     _, _, mdp, expert = grid
-    model = learn(mdp, Demonstration.full(mdp, expert), l2=1e-2, fixed_reward={0: 1.0},
-                  check_separable=False)
+    model = learn(
+        mdp, Demonstration.full(mdp, expert), l2=1e-2, fixed_reward={0: 1.0}, check_separable=False
+    )
     assert model.result.grad_norm < 1e-12
     theta = model.theta.clone().requires_grad_(True)
     lam = model.lam.clone().requires_grad_(True)
     hood = PolicyNeighbourhood(mdp, expert)
-    loss = -hood(mdp.features @ theta, mdp.edge_features @ lam) \
-        + 0.5e-2 * (theta[1] ** 2 + lam @ lam)
+    loss = -hood(mdp.features @ theta, mdp.edge_features @ lam) + 0.5e-2 * (
+        theta[1] ** 2 + lam @ lam
+    )
     g_theta, g_lam = torch.autograd.grad(loss, (theta, lam))
     assert abs(float(g_theta[1])) < 1e-11 and float(g_lam.abs().max()) < 1e-11

@@ -27,7 +27,9 @@ def brute_soft_vi(T, R, mask, gamma, iters=3000):
             for a in range(A):
                 if mask[s, a]:
                     Q[s, a] = R[s, a] + gamma * sum(T[s, a, t] * V[t] for t in range(S))
-        V = np.array([np.log(sum(np.exp(Q[s, a]) for a in range(A) if mask[s, a])) for s in range(S)])
+        V = np.array(
+            [np.log(sum(np.exp(Q[s, a]) for a in range(A) if mask[s, a])) for s in range(S)]
+        )
     pi = np.where(mask, np.exp(Q - V[:, None]), 0.0)
     return Q, V, pi
 
@@ -95,7 +97,9 @@ def test_finite_horizon_soft_value_iteration_is_the_time_indexed_recursion(tiny)
     T, phi, mask, mu0, _, _ = tiny
     mdp = StructuredMDP(T, phi, [], mu0, 1.0, action_mask=mask, horizon=3)
     R = phi @ np.array([0.3, 0.8])
-    Q, V, log_pi = soft_value_iteration(mdp, mdp.features @ torch.tensor([0.3, 0.8], dtype=torch.float64))
+    Q, V, log_pi = soft_value_iteration(
+        mdp, mdp.features @ torch.tensor([0.3, 0.8], dtype=torch.float64)
+    )
     assert Q.shape == (3, mdp.num_pairs) and V.shape == (3, 5)
     ps, pa = mdp.pair_state.numpy(), mdp.pair_action.numpy()
     Vt = np.zeros(5)
@@ -133,8 +137,13 @@ def test_gradient_equals_finite_differences_and_feature_expectation_difference(t
         e = torch.zeros(2, dtype=torch.float64)
         e[k] = h
         with torch.no_grad():
-            fd.append(float(mce_objective(mdp, policy, theta + e, l2)
-                             - mce_objective(mdp, policy, theta - e, l2)) / (2 * h))
+            fd.append(
+                float(
+                    mce_objective(mdp, policy, theta + e, l2)
+                    - mce_objective(mdp, policy, theta - e, l2)
+                )
+                / (2 * h)
+            )
     np.testing.assert_allclose(grad.numpy(), fd, rtol=1e-6, atol=1e-8)
     # minimising the loss: its gradient is -(F^E - F^soft - l2 theta), computed with numpy
     expected = numpy_gradient(T, phi, mask, mu0, policy, 0.9, theta.detach().numpy(), l2)
@@ -190,8 +199,9 @@ def test_regularised_optimum_and_fixed_coordinates_are_stationary(tiny):
     demo = Demonstration.full(mdp, policy)
     model = learn_mce_irl(mdp, demo, l2=0.5, tol_grad=1e-10)
     theta = model.theta.numpy()
-    np.testing.assert_allclose(numpy_gradient(T, phi, mask, mu0, policy, 0.9, theta, 0.5), 0.0,
-                               atol=1e-6)
+    np.testing.assert_allclose(
+        numpy_gradient(T, phi, mask, mu0, policy, 0.9, theta, 0.5), 0.0, atol=1e-6
+    )
     pinned = learn_mce_irl(mdp, demo, l2=0.5, fixed_reward={0: 2.0}, tol_grad=1e-10)
     th = pinned.theta.numpy()
     assert th[0] == 2.0
@@ -233,7 +243,9 @@ def test_bad_inputs_raise_clear_value_errors(tiny):
         soft_value_iteration(mdp, torch.zeros(15, dtype=torch.float64))
     with pytest.raises(ValueError, match="NaN or inf"):
         soft_value_iteration(mdp, torch.full((12,), float("nan"), dtype=torch.float64))
-    with pytest.raises(ValueError, match=r"discount \(without a horizon\): expected a number in \[0, 1\)"):
+    with pytest.raises(
+        ValueError, match=r"discount \(without a horizon\): expected a number in \[0, 1\)"
+    ):
         soft_value_iteration(mdp, torch.zeros(12, dtype=torch.float64), discount=1.0)
     with pytest.raises(ValueError, match="tol: expected a positive number"):
         soft_value_iteration(mdp, torch.zeros(12, dtype=torch.float64), tol=0.0)
@@ -244,8 +256,16 @@ def test_bad_inputs_raise_clear_value_errors(tiny):
 
 
 # ---------------------------------------------------------------------------- scale (issue 10.6)
-FROZEN_LAKE_8X8 = ["SFFFFFFF", "FFFFFFFF", "FFFHFFFF", "FFFFFHFF",
-                   "FFFHFFFF", "FHHFFFHF", "FHFFHFHF", "FFFHFFFG"]
+FROZEN_LAKE_8X8 = [
+    "SFFFFFFF",
+    "FFFFFFFF",
+    "FFFHFFFF",
+    "FFFFFHFF",
+    "FFFHFFFF",
+    "FHHFFFHF",
+    "FHFFHFHF",
+    "FFFHFFFG",
+]
 
 
 def frozen_lake_transitions(rows: list[str]) -> np.ndarray:

@@ -44,8 +44,17 @@ def test_mce_irl_refuses_options_it_does_not_have(small):
 
 
 @pytest.mark.parametrize("method", LEARNERS)
-@pytest.mark.parametrize("bad", [{"l2": True}, {"l2": -1.0}, {"l2": float("nan")},
-                                 {"max_iter": 0}, {"max_iter": True}, {"tol_grad": float("inf")}])
+@pytest.mark.parametrize(
+    "bad",
+    [
+        {"l2": True},
+        {"l2": -1.0},
+        {"l2": float("nan")},
+        {"max_iter": 0},
+        {"max_iter": True},
+        {"tol_grad": float("inf")},
+    ],
+)
 def test_one_rule_for_every_learner(small, method, bad):
     mdp, demo = small
     key = next(iter(bad))

@@ -31,7 +31,8 @@ def _brute(dense, theta, lam, pi):
 @pytest.mark.parametrize("horizon", [None, 3])
 @pytest.mark.parametrize("with_base", [True, False])
 def test_added_policies_are_scored_exactly_and_the_likelihood_is_brute_force(
-        rng, horizon, with_base):
+    rng, horizon, with_base
+):
     mdp, dense = _tiny(rng, horizon=horizon)
     S, A = mdp.num_states, mdp.num_actions
     expert = rng.integers(0, A, size=S)
@@ -46,8 +47,9 @@ def test_added_policies_are_scored_exactly_and_the_likelihood_is_brute_force(
     dev = hood.deviation_scores(reward, w).numpy()
     e_score = _brute(dense, theta, lam, expert)
     k = len(added)
-    np.testing.assert_allclose(dev[len(dev) - k:],
-                               [_brute(dense, theta, lam, p) - e_score for p in added], atol=1e-9)
+    np.testing.assert_allclose(
+        dev[len(dev) - k :], [_brute(dense, theta, lam, p) - e_score for p in added], atol=1e-9
+    )
     # Z = expert + one-state deviations (if any) + added, enumerated and re-solved
     Z = [expert]
     if with_base:
@@ -113,14 +115,16 @@ def test_learn_planned_loop(rng, policy_set):
         assert not np.array_equal(p, expert)
     # the reported gap is the exact score difference of the final model's plan and the expert
     from salnet.planning import make_planner, model_score
+
     r, w = model.reward_of(mdp).detach(), model.edge_weights_of(mdp).detach().clamp(min=0)
     plan = make_planner("map").plan_stationary(mdp, r, w).policy
     gap = model_score(mdp, plan, r, w) - model_score(mdp, expert, r, w)
     assert rep["plan_minus_expert"] == pytest.approx(gap, abs=1e-9)
     direct = learn_planned(mdp, demo, policy_set=policy_set, l2=0.1, check_separable=False)
     assert torch.equal(direct.theta, model.theta)  # deterministic
-    zero = learn_planned(mdp, demo, policy_set=policy_set, max_rounds=0, l2=0.1,
-                         check_separable=False)
+    zero = learn_planned(
+        mdp, demo, policy_set=policy_set, max_rounds=0, l2=0.1, check_separable=False
+    )
     one = learn(mdp, demo, policy_set="one_state", l2=0.1, check_separable=False)
     assert torch.equal(zero.theta, one.theta) and zero.planned["stop_reason"] == "budget"
 
@@ -153,7 +157,8 @@ def test_training_consistency_hand_checked(rng):
     plan[4] = 0  # undemonstrated: ignored
     assert training_consistency(plan, demo) == pytest.approx(2 / 3)
     assert training_consistency(torch.as_tensor(np.stack([plan, expert])), demo) == pytest.approx(
-        2 / 3)
+        2 / 3
+    )
     assert training_consistency(expert, Demonstration.full(mdp, expert)) == 1.0
     with pytest.raises(ValueError, match="plan_policy"):
         training_consistency(np.zeros(4, dtype=int), demo)

@@ -24,8 +24,10 @@ def _mdp(rng, phi=None, horizon=None, S=5, A=3, K=2):
 @pytest.mark.parametrize("horizon", [None, 3])
 def test_union_likelihood_is_the_sum_of_the_copies(rng, horizon):
     base, (T, edges, mu0) = _mdp(rng, horizon=horizon)
-    copies = [StructuredMDP(T, rng.normal(size=(5, 3, 2)), edges, mu0, 0.9, horizon=horizon)
-              for _ in range(2)]
+    copies = [
+        StructuredMDP(T, rng.normal(size=(5, 3, 2)), edges, mu0, 0.9, horizon=horizon)
+        for _ in range(2)
+    ]
     expert = rng.integers(0, 3, size=5)
     demo = Demonstration.from_trajectories(base, [[(0, expert[0]), (3, expert[3])]])
     it = iter(copies)
@@ -34,10 +36,16 @@ def test_union_likelihood_is_the_sum_of_the_copies(rng, horizon):
     theta, lam = torch.as_tensor(rng.normal(size=2)), torch.tensor([0.6], dtype=torch.float64)
     total = sum(
         PolicyNeighbourhood(union, d.policy, "one_state", states=d.states)(
-            union.features @ theta, union.edge_features @ lam) for d in demos)
+            union.features @ theta, union.edge_features @ lam
+        )
+        for d in demos
+    )
     separate = sum(
         PolicyNeighbourhood(m, demo.policy, "one_state", states=demo.states)(
-            m.features @ theta, m.edge_features @ lam) for m in [base, *copies])
+            m.features @ theta, m.edge_features @ lam
+        )
+        for m in [base, *copies]
+    )
     assert float(total) == pytest.approx(float(separate), abs=1e-9)
     _, blocks = disjoint_union([base, *copies])
     np.testing.assert_array_equal(blocks[2], np.arange(10, 15))
@@ -49,8 +57,9 @@ def test_identical_copies_equal_a_weaker_prior(rng):
     mdp, _ = _mdp(rng)
     expert = rng.integers(0, 3, size=5)
     demo = Demonstration.full(mdp, expert)
-    model = learn_noised(mdp, demo, lambda g: mdp, copies=2, l2=0.3, check_separable=False,
-                         tol_grad=1e-10)
+    model = learn_noised(
+        mdp, demo, lambda g: mdp, copies=2, l2=0.3, check_separable=False, tol_grad=1e-10
+    )
     ref = learn(mdp, demo, l2=0.1, check_separable=False, tol_grad=1e-10)
     torch.testing.assert_close(model.theta, ref.theta, atol=1e-6, rtol=0)
     torch.testing.assert_close(model.lam, ref.lam, atol=1e-6, rtol=0)

@@ -30,5 +30,6 @@ def test_deviation_design_matches_scores_at_random_parameters(rng, with_base):
     G = hood.deviation_design(J_r, J_w)
     assert G.shape == (hood.num_deviations, D)
     expected = hood.deviation_scores(r0 + J_r @ x, w0 + J_w @ x)
-    np.testing.assert_allclose((hood.deviation_scores(r0, w0) + G @ x).numpy(),
-                               expected.numpy(), atol=1e-10)
+    np.testing.assert_allclose(
+        (hood.deviation_scores(r0, w0) + G @ x).numpy(), expected.numpy(), atol=1e-10
+    )

@@ -18,8 +18,13 @@ from salnet.learning import learn_mce_irl, soft_value_iteration
 def path_mdp():
     """A path 0 - 1 - 2 - 3 with 3 actions everywhere, uniform transitions."""
     S, A = 4, 3
-    return StructuredMDP(np.full((S, A, S), 1 / S), np.zeros((S, A, 1)),
-                         [[0, 1], [1, 2], [2, 3]], np.ones(S) / S, 0.9)
+    return StructuredMDP(
+        np.full((S, A, S), 1 / S),
+        np.zeros((S, A, 1)),
+        [[0, 1], [1, 2], [2, 3]],
+        np.ones(S) / S,
+        0.9,
+    )
 
 
 def test_old_and_new_import_paths_are_one_class():
@@ -49,14 +54,17 @@ def test_gymnasium_style_episodes_and_trajectory_objects_agree(path_mdp):
     variants = [
         Demonstration.from_episodes(path_mdp, [(obs, acts)]),
         Demonstration.from_episodes(path_mdp, [(np.array(obs)[:, None], np.array(acts))]),
-        Demonstration.from_trajectories(path_mdp, [{"observations": obs, "actions": acts,
-                                                    "infos": [{}] * 3, "terminal": True}]),
+        Demonstration.from_trajectories(
+            path_mdp, [{"observations": obs, "actions": acts, "infos": [{}] * 3, "terminal": True}]
+        ),
         Demonstration.from_trajectories(path_mdp, [{"obs": obs[:3], "acts": acts}]),
         Demonstration.from_trajectories(
-            path_mdp, [SimpleNamespace(obs=np.array(obs), acts=np.array(acts), infos=None,
-                                       terminal=False)]),
-        Demonstration.from_episodes(path_mdp, [(np.eye(4)[obs], acts)],
-                                    state_of=lambda o: int(np.argmax(o))),
+            path_mdp,
+            [SimpleNamespace(obs=np.array(obs), acts=np.array(acts), infos=None, terminal=False)],
+        ),
+        Demonstration.from_episodes(
+            path_mdp, [(np.eye(4)[obs], acts)], state_of=lambda o: int(np.argmax(o))
+        ),
     ]
     for v in variants:
         np.testing.assert_array_equal(v.policy, rows.policy)
@@ -68,9 +76,10 @@ def test_imitation_trajectory_objects():
     types = pytest.importorskip("imitation.data.types")
     S, A = 3, 2
     mdp = StructuredMDP(np.full((S, A, S), 1 / S), np.zeros((S, A, 1)), [], np.ones(S) / S, 0.9)
-    trajs = [types.Trajectory(obs=np.array([0, 1, 2]), acts=np.array([1, 0]), infos=None,
-                              terminal=True),
-             types.Trajectory(obs=np.array([0, 2]), acts=np.array([0]), infos=None, terminal=False)]
+    trajs = [
+        types.Trajectory(obs=np.array([0, 1, 2]), acts=np.array([1, 0]), infos=None, terminal=True),
+        types.Trajectory(obs=np.array([0, 2]), acts=np.array([0]), infos=None, terminal=False),
+    ]
     demo = Demonstration.from_trajectories(mdp, trajs)
     np.testing.assert_array_equal(demo.counts, [[1, 1], [1, 0]])
     np.testing.assert_array_equal(demo.policy[[0, 1]], [0, 0])  # state 0 tie -> action 0
@@ -86,7 +95,9 @@ def test_bad_episodes_name_the_problem(path_mdp):
         Demonstration.from_trajectories(path_mdp, [{"obs": [0, 1]}])
     with pytest.raises(ValueError, match="state_of applies to observations"):
         Demonstration.from_trajectories(path_mdp, [[(0, 1)]], state_of=int)
-    with pytest.raises(ValueError, match="episodes\\[0\\]: expected an \\(observations, actions\\)"):
+    with pytest.raises(
+        ValueError, match="episodes\\[0\\]: expected an \\(observations, actions\\)"
+    ):
         Demonstration.from_episodes(path_mdp, [5])
     with pytest.raises(ValueError, match="no \\(state, action\\) pair"):
         Demonstration.from_episodes(path_mdp, [([0], [])])

@@ -23,9 +23,12 @@ def test_kernel_formulas(rng):
     for i in range(4):
         for j in range(5):
             assert float(linear_kernel(X, Y)[i, j]) == pytest.approx(x[i] @ y[j])
-            assert float(quadratic_kernel(X, Y, c=2.0)[i, j]) == pytest.approx((x[i] @ y[j] + 2) ** 2)
+            assert float(quadratic_kernel(X, Y, c=2.0)[i, j]) == pytest.approx(
+                (x[i] @ y[j] + 2) ** 2
+            )
             assert float(rbf_kernel(X, Y, sigma=0.7)[i, j]) == pytest.approx(
-                np.exp(-np.sum((x[i] - y[j]) ** 2) / (2 * 0.49)))
+                np.exp(-np.sum((x[i] - y[j]) ** 2) / (2 * 0.49))
+            )
     b1, b2 = rng.integers(0, 2, size=(6, 30)), rng.integers(0, 2, size=(7, 30))
     H = hamming_kernel(torch.tensor(b1, dtype=torch.float64), torch.tensor(b2, dtype=torch.float64))
     for i in range(6):
@@ -58,7 +61,9 @@ def test_linear_representer_equals_primal(rng):
     x = torch.tensor(rng.normal(size=(10, 3)))
     primal = LinearReward(3, init=model.theta.detach())
     torch.testing.assert_close(model(x), primal(x))
-    assert float(model.squared_norm().detach()) == pytest.approx(float(primal.squared_norm().detach()))
+    assert float(model.squared_norm().detach()) == pytest.approx(
+        float(primal.squared_norm().detach())
+    )
 
 
 def test_fixed_coordinates_and_unique_rows():
@@ -90,4 +95,5 @@ def test_feature_block_reward_gates_each_block(rng):
     out = model(x).detach()
     assert float(out[6]) == 0.0 and float(out[7]) == 0.0  # both gates off
     assert float(model.squared_norm().detach()) == pytest.approx(
-        float(quad.squared_norm().detach() + ham.squared_norm().detach()))
+        float(quad.squared_norm().detach() + ham.squared_norm().detach())
+    )

@@ -44,8 +44,12 @@ def test_policy_log_prob_matches_brute_force(seed, S, A, gamma, sparse):
     score = brute_score(T, phi, edges, mu0, gamma, theta, lam, pi)
     every = [brute_score(T, phi, edges, mu0, gamma, theta, lam, p) for p in all_policies(S, A)]
     nbrs = [brute_score(T, phi, edges, mu0, gamma, theta, lam, p) for p in _one_state_set(pi, A)]
-    assert policy_log_prob(mdp, pi, theta, lam, "all") == pytest.approx(score - logsumexp(every), abs=1e-9)
-    assert policy_log_prob(mdp, pi, theta, lam, "one_state") == pytest.approx(score - logsumexp(nbrs), abs=1e-9)
+    assert policy_log_prob(mdp, pi, theta, lam, "all") == pytest.approx(
+        score - logsumexp(every), abs=1e-9
+    )
+    assert policy_log_prob(mdp, pi, theta, lam, "one_state") == pytest.approx(
+        score - logsumexp(nbrs), abs=1e-9
+    )
 
 
 def test_one_state_deviation_returns_match_resolving(rng):
@@ -65,7 +69,9 @@ def test_one_state_deviation_returns_match_resolving(rng):
     for n, (s, a) in enumerate(zip(states, actions)):
         q = pi.copy()
         q[s] = a
-        assert fast[n] == pytest.approx(brute_score(T, phi, edges, mu0, gamma, theta, lam, q) - base, abs=1e-9)
+        assert fast[n] == pytest.approx(
+            brute_score(T, phi, edges, mu0, gamma, theta, lam, q) - base, abs=1e-9
+        )
     assert len(fast) == S * (A - 1)
 
 
@@ -98,8 +104,13 @@ def test_non_layered_finite_horizon_falls_back_to_resolving(rng):
         mdp.layers()
     theta, lam = rng.normal(size=2), rng.normal(size=1)
     pi = rng.integers(0, A, size=S)
-    nbrs = [brute_score(T, phi, edges, mu0, 0.9, theta, lam, p, horizon=H) for p in _one_state_set(pi, A)]
-    assert policy_log_prob(mdp, pi, theta, lam, "one_state") == pytest.approx(nbrs[0] - logsumexp(nbrs), abs=1e-10)
+    nbrs = [
+        brute_score(T, phi, edges, mu0, 0.9, theta, lam, p, horizon=H)
+        for p in _one_state_set(pi, A)
+    ]
+    assert policy_log_prob(mdp, pi, theta, lam, "one_state") == pytest.approx(
+        nbrs[0] - logsumexp(nbrs), abs=1e-10
+    )
 
 
 def test_sampled_set_matches_brute_force_over_its_members(rng):
@@ -108,15 +119,17 @@ def test_sampled_set_matches_brute_force_over_its_members(rng):
     mdp = StructuredMDP(T, phi, edges, mu0, 0.8)
     theta, lam = rng.normal(size=2), rng.normal(size=1)
     pi = rng.integers(0, A, size=S)
-    hood = PolicyNeighbourhood(mdp, pi, "sampled", num_samples=30, deviations=2,
-                               generator=torch.Generator().manual_seed(3))
+    hood = PolicyNeighbourhood(
+        mdp, pi, "sampled", num_samples=30, deviations=2, generator=torch.Generator().manual_seed(3)
+    )
     members = mdp.pair_action[hood._explicit.pairs].numpy()
     assert all((m != pi).sum() == 2 for m in members)
     scores = [brute_score(T, phi, edges, mu0, 0.8, theta, lam, p) for p in [pi, *members]]
     got = hood(mdp.features @ torch.tensor(theta), mdp.edge_features @ torch.tensor(lam))
     assert float(got) == pytest.approx(scores[0] - logsumexp(scores), abs=1e-10)
-    again = PolicyNeighbourhood(mdp, pi, "sampled", num_samples=30, deviations=2,
-                                generator=torch.Generator().manual_seed(3))
+    again = PolicyNeighbourhood(
+        mdp, pi, "sampled", num_samples=30, deviations=2, generator=torch.Generator().manual_seed(3)
+    )
     assert torch.equal(again._explicit.pairs, hood._explicit.pairs)
 
 
@@ -143,8 +156,11 @@ def test_component_factorisation_agrees_with_joint(rng):
     T[0, 0] = 0.5 * T[0, 0] + 0.5 * np.eye(2 * S1)[S1]
     merged = StructuredMDP(T, phi, edges, np.ones(2 * S1) / (2 * S1), 0.9)
     assert weakly_connected_components(merged)[0] == 1
-    np.testing.assert_allclose(float(log_partition_all(merged, reward, w, factorise=True)),
-                               float(log_partition_all(merged, reward, w, factorise=False)), atol=1e-10)
+    np.testing.assert_allclose(
+        float(log_partition_all(merged, reward, w, factorise=True)),
+        float(log_partition_all(merged, reward, w, factorise=False)),
+        atol=1e-10,
+    )
 
 
 def test_all_policy_limit_is_enforced(rng):
@@ -204,7 +220,9 @@ def test_neighbourhood_inputs_are_validated(rng):
     assert float(hood(r.float(), w)) == pytest.approx(float(hood(r.numpy(), w.numpy())))
     with pytest.raises(ValueError, match="reward: entry 3 is nan"):
         hood(torch.where(torch.arange(mdp.num_pairs) == 3, torch.nan, r), w)
-    with pytest.raises(ValueError, match=r"reward: expected one value per state-action pair, shape \(8,\)"):
+    with pytest.raises(
+        ValueError, match=r"reward: expected one value per state-action pair, shape \(8,\)"
+    ):
         hood(r[:5], w)
     with pytest.raises(ValueError, match="edge_weights"):
         hood(r, w[:1])
@@ -225,7 +243,8 @@ def test_neighbourhood_inputs_are_validated(rng):
     with pytest.raises(ValueError, match="overflowed"):
         policy_log_prob(mdp, [0, 1, 0, 1], [1e308, 1e308], [0.0], "all")
     assert policy_log_prob(mdp, [0, 1, 0, 1], [1, 1], [1], "all", factorise=False) == pytest.approx(
-        policy_log_prob(mdp, [0, 1, 0, 1], [1, 1], [1], "all"))
+        policy_log_prob(mdp, [0, 1, 0, 1], [1, 1], [1], "all")
+    )
 
 
 @pytest.mark.parametrize("policy_set", ["one_state", "all", "sampled"])
@@ -251,9 +270,15 @@ def test_deviation_design_is_the_linear_map_of_the_deviation_scores(rng, policy_
 
 # ---------------------------------------------------------------------------- sparse discounted path
 @settings(max_examples=20, deadline=None)
-@given(seed=st.integers(0, 10_000), S=st.integers(2, 9), A=st.integers(2, 3),
-       gamma=st.sampled_from([0.5, 0.9, 0.99]), sparse=st.booleans(),
-       method=st.sampled_from(["levels", "columns"]), partial=st.booleans())
+@given(
+    seed=st.integers(0, 10_000),
+    S=st.integers(2, 9),
+    A=st.integers(2, 3),
+    gamma=st.sampled_from([0.5, 0.9, 0.99]),
+    sparse=st.booleans(),
+    method=st.sampled_from(["levels", "columns"]),
+    partial=st.booleans(),
+)
 def test_sparse_one_state_path_equals_the_dense_inverse(seed, S, A, gamma, sparse, method, partial):
     """No dense M: sparse LU + selected entries of M give the dense path's scores to 1e-9."""
     rng = np.random.default_rng(seed)
@@ -266,8 +291,9 @@ def test_sparse_one_state_path_equals_the_dense_inverse(seed, S, A, gamma, spars
     dense = PolicyNeighbourhood(mdp, pi, states=states, dense_limit=10**6)
     with pytest.MonkeyPatch.context() as mp:  # these tiny random MDPs are dense: force sparse
         mp.setattr(lik, "DENSE_DENSITY", 2.0)
-        sparse_hood = PolicyNeighbourhood(mdp, pi, states=states, dense_limit=0,
-                                          sparse_inverse=method)
+        sparse_hood = PolicyNeighbourhood(
+            mdp, pi, states=states, dense_limit=0, sparse_inverse=method
+        )
     assert sparse_hood._lu is not None and dense._lu is None
     if not sparse:  # dense transitions take the dense inverse at any size by default
         assert PolicyNeighbourhood(mdp, pi, states=states, dense_limit=0)._lu is None
@@ -278,15 +304,23 @@ def test_sparse_one_state_path_equals_the_dense_inverse(seed, S, A, gamma, spars
         r, w = mdp.features @ theta, mdp.edge_features @ lam
         lp = hood(r, w)
         g = torch.autograd.grad(lp, (theta, lam))
-        outs.append((float(lp.detach()), hood.deviation_scores(r, w).detach().numpy(),
-                     torch.cat(g).numpy(), hood.occupancy.numpy()))
+        outs.append(
+            (
+                float(lp.detach()),
+                hood.deviation_scores(r, w).detach().numpy(),
+                torch.cat(g).numpy(),
+                hood.occupancy.numpy(),
+            )
+        )
     for a, b in zip(*outs):
         np.testing.assert_allclose(a, b, rtol=1e-9, atol=1e-9)
     # and both equal re-solving every neighbour (brute force)
     if states is None:
-        nbrs = [brute_score(T, phi, edges, mu0, gamma, theta.detach().numpy(),
-                            lam.detach().numpy(), p)
-                for p in _one_state_set(pi, A) if all(mask[s, p[s]] for s in range(S))]
+        nbrs = [
+            brute_score(T, phi, edges, mu0, gamma, theta.detach().numpy(), lam.detach().numpy(), p)
+            for p in _one_state_set(pi, A)
+            if all(mask[s, p[s]] for s in range(S))
+        ]
         assert outs[1][0] == pytest.approx(nbrs[0] - logsumexp(nbrs), abs=1e-9)
 
 
@@ -294,14 +328,17 @@ def test_inverse_entries_equal_the_dense_inverse(rng):
     from salnet.model.selected_inverse import bfs_levels, inverse_entries
 
     # three components of different shapes, one isolated node; diagonally dominant
-    blocks = [sp.random(n, n, density=d, random_state=int(rng.integers(1000))) for n, d in
-              [(40, 0.08), (1, 1.0), (25, 0.3)]]
+    blocks = [
+        sp.random(n, n, density=d, random_state=int(rng.integers(1000)))
+        for n, d in [(40, 0.08), (1, 1.0), (25, 0.3)]
+    ]
     A = (sp.block_diag(blocks) + 4 * sp.identity(66)).tocsr()
     rows, cols = rng.integers(0, 66, 300), rng.integers(0, 66, 300)
     ref = np.linalg.inv(A.toarray())[rows, cols]
     for method in ("levels", "columns", "dense", "auto"):
-        np.testing.assert_allclose(inverse_entries(A, rows, cols, method=method), ref,
-                                   rtol=1e-12, atol=1e-14)
+        np.testing.assert_allclose(
+            inverse_entries(A, rows, cols, method=method), ref, rtol=1e-12, atol=1e-14
+        )
     level = bfs_levels(abs(A) + abs(A.T))
     coo = A.tocoo()
     assert np.abs(level[coo.row] - level[coo.col]).max() <= 1
@@ -334,13 +371,17 @@ def test_sampled_set_above_the_dense_limit_solves_sparsely(rng, monkeypatch):
     T, phi, edges, mu0 = random_tabular(rng, 7, 3, 2, sparse=True)
     mdp = StructuredMDP(T, phi, edges, mu0, 0.9)
     pi = rng.integers(0, 3, size=7)
-    r, w = mdp.features @ torch.tensor(rng.normal(size=2)), mdp.edge_features @ torch.ones(1, dtype=torch.float64)
+    r, w = (
+        mdp.features @ torch.tensor(rng.normal(size=2)),
+        mdp.edge_features @ torch.ones(1, dtype=torch.float64),
+    )
     dense = PolicyNeighbourhood(mdp, pi, "sampled", num_samples=30, deviations=2)
     monkeypatch.setattr(lik, "DENSE_LIMIT", 3)
     sparse_hood = PolicyNeighbourhood(mdp, pi, "sampled", num_samples=30, deviations=2)
     assert torch.equal(dense._explicit.pairs, sparse_hood._explicit.pairs)
-    np.testing.assert_allclose(sparse_hood.deviation_scores(r, w), dense.deviation_scores(r, w),
-                               atol=1e-12)
+    np.testing.assert_allclose(
+        sparse_hood.deviation_scores(r, w), dense.deviation_scores(r, w), atol=1e-12
+    )
 
 
 def test_selected_inversion_on_a_gridworld_policy_matrix():
@@ -352,10 +393,18 @@ def test_selected_inversion_on_a_gridworld_policy_matrix():
     S = layout.num_states
     pi = gw.expert_policy(layout)
     Tp = gw.transition_pairs(30, 40).tocoo()
-    A = sp.identity(S, format="csr") - 0.95 * gw.transition_pairs(30, 40).tocsr()[4 * np.arange(S) + pi]
+    A = (
+        sp.identity(S, format="csr")
+        - 0.95 * gw.transition_pairs(30, 40).tocsr()[4 * np.arange(S) + pi]
+    )
     rows, cols = Tp.col, Tp.row // 4  # M[s'', s] for every successor s'' of every pair of s
     dense = inverse_entries(A, rows, cols, method="dense")
-    np.testing.assert_allclose(inverse_entries(A, rows, cols, method="levels"), dense,
-                               rtol=1e-11, atol=1e-13)
-    np.testing.assert_allclose(inverse_entries(A, rows, cols, method="columns", memory_limit=4e6),
-                               dense, rtol=1e-11, atol=1e-13)
+    np.testing.assert_allclose(
+        inverse_entries(A, rows, cols, method="levels"), dense, rtol=1e-11, atol=1e-13
+    )
+    np.testing.assert_allclose(
+        inverse_entries(A, rows, cols, method="columns", memory_limit=4e6),
+        dense,
+        rtol=1e-11,
+        atol=1e-13,
+    )

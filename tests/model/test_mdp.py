@@ -31,8 +31,15 @@ def test_dense_sparse_pairs_and_graph_constructors_agree(tiny):
     S, A, _ = phi.shape
     ps, pa = np.repeat(np.arange(S), A), np.tile(np.arange(A), S)
     perm = np.random.default_rng(0).permutation(S * A)  # any order is re-sorted
-    pairs = StructuredMDP.from_pairs(ps[perm], pa[perm], sp.csr_matrix(T.reshape(S * A, S)[perm]),
-                                     phi.reshape(S * A, -1)[perm], edges, mu0, 0.9)
+    pairs = StructuredMDP.from_pairs(
+        ps[perm],
+        pa[perm],
+        sp.csr_matrix(T.reshape(S * A, S)[perm]),
+        phi.reshape(S * A, -1)[perm],
+        edges,
+        mu0,
+        0.9,
+    )
     _same(dense, pairs)
     g = nx.Graph()
     g.add_nodes_from(range(S))
@@ -66,20 +73,44 @@ def test_to_device_copies_tensors(tiny):
     "change, match",
     [
         (lambda T, phi, e, mu: (T * 1.1, phi, e, mu, 0.9), r"sums to 1\.1, expected 1"),
-        (lambda T, phi, e, mu: (np.where(np.arange(4)[None, None] == 0, -T, T) / 1, phi, e, mu, 0.9), "negative probability"),
-        (lambda T, phi, e, mu: (T, np.where(phi > 0, np.nan, phi), e, mu, 0.9), "features: contains NaN"),
-        (lambda T, phi, e, mu: (np.where(T > 0.5, np.inf, T), phi, e, mu, 0.9), "transitions: contains NaN or inf"),
+        (
+            lambda T, phi, e, mu: (
+                np.where(np.arange(4)[None, None] == 0, -T, T) / 1,
+                phi,
+                e,
+                mu,
+                0.9,
+            ),
+            "negative probability",
+        ),
+        (
+            lambda T, phi, e, mu: (T, np.where(phi > 0, np.nan, phi), e, mu, 0.9),
+            "features: contains NaN",
+        ),
+        (
+            lambda T, phi, e, mu: (np.where(T > 0.5, np.inf, T), phi, e, mu, 0.9),
+            "transitions: contains NaN or inf",
+        ),
         (lambda T, phi, e, mu: (T, phi, np.array([[0, 4]]), mu, 0.9), r"edge 0 = \(0, 4\)"),
         (lambda T, phi, e, mu: (T, phi, np.array([[1, 1]]), mu, 0.9), "self-loop"),
         (lambda T, phi, e, mu: (T, phi, np.array([[0, 1], [1, 0]]), mu, 0.9), "duplicate edge"),
-        (lambda T, phi, e, mu: (T, phi, np.array([0, 1, 2]), mu, 0.9), r"edges: expected shape \(E, 2\)"),
+        (
+            lambda T, phi, e, mu: (T, phi, np.array([0, 1, 2]), mu, 0.9),
+            r"edges: expected shape \(E, 2\)",
+        ),
         (lambda T, phi, e, mu: (T, phi, e, mu * 2, 0.9), "initial: sums to 2"),
         (lambda T, phi, e, mu: (T, phi, e, mu - 0.5, 0.9), "initial: negative mass"),
         (lambda T, phi, e, mu: (T, phi, e, mu[:3], 0.9), r"initial: expected shape \(4,\)"),
         (lambda T, phi, e, mu: (T, phi, e, mu, 1.0), r"discount: expected gamma in \[0, 1\)"),
         (lambda T, phi, e, mu: (T, phi, e, mu, -0.1), "discount"),
-        (lambda T, phi, e, mu: (T[:, :, :3], phi, e, mu, 0.9), r"transitions: expected shape \(S, A, S\)"),
-        (lambda T, phi, e, mu: (T, phi[..., 0], e, mu, 0.9), r"features: expected shape \(S, A, K\)"),
+        (
+            lambda T, phi, e, mu: (T[:, :, :3], phi, e, mu, 0.9),
+            r"transitions: expected shape \(S, A, S\)",
+        ),
+        (
+            lambda T, phi, e, mu: (T, phi[..., 0], e, mu, 0.9),
+            r"features: expected shape \(S, A, K\)",
+        ),
     ],
 )
 def test_validation_errors_name_the_field(tiny, change, match):
@@ -146,7 +177,9 @@ def test_dense_and_per_pair_layouts_round_trip(rng):
     assert np.isnan(dense[~mask]).all()
     np.testing.assert_allclose(mdp.dense_transitions().numpy()[mask], T[mask])
     assert (mdp.dense_transitions().numpy()[~mask] == 0).all()
-    with pytest.raises(ValueError, match=r"reward: expected one value per state-action pair \(10,\)"):
+    with pytest.raises(
+        ValueError, match=r"reward: expected one value per state-action pair \(10,\)"
+    ):
         mdp.pair_vector(np.zeros((S, A + 1)))
     with pytest.raises(ValueError, match="reward: contains NaN"):
         mdp.pair_vector(np.full((S, A), np.nan))

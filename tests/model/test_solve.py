@@ -49,7 +49,8 @@ def test_finite_horizon_matches_every_markov_policy_from_every_start(rng):
         start = np.eye(3)[s]
         best = max(
             exact_expected_return(mdp, np.array([p0, p1]), r, start)
-            for p0 in itertools.product(*choices) for p1 in itertools.product(*choices)
+            for p0 in itertools.product(*choices)
+            for p1 in itertools.product(*choices)
         )
         assert float(sol.values[0, s]) == pytest.approx(best, rel=1e-12)
         assert exact_expected_return(mdp, sol.policy, r, start) == pytest.approx(best, rel=1e-12)
@@ -60,7 +61,9 @@ def test_gridworld_expert_equals_the_independent_value_iteration():
     mdp = gw.make_gridworld_mdp(layout)
     sol = solve(mdp, gw.state_reward(layout), discount=0.95)
     np.testing.assert_array_equal(sol.policy.numpy(), gw.expert_policy(layout))
-    q = gw.optimal_q(gw.transition_matrix(layout.height, layout.width), gw.state_reward(layout), 0.95)
+    q = gw.optimal_q(
+        gw.transition_matrix(layout.height, layout.width), gw.state_reward(layout), 0.95
+    )
     np.testing.assert_allclose(mdp.to_dense(sol.q).numpy(), q, rtol=1e-9, atol=1e-9)
 
 

@@ -60,4 +60,5 @@ def test_lambda0_is_maxent_moment_matching(rng):
     # and lambda = 0 gives the same likelihood as deleting the graph
     no_graph = StructuredMDP(T, phi, np.zeros((0, 2)), mu0, gamma)
     assert policy_log_prob(mdp, piE, theta, [0.0], "all") == pytest.approx(
-        policy_log_prob(no_graph, piE, theta, [0.0], "all"), abs=1e-12)
+        policy_log_prob(no_graph, piE, theta, [0.0], "all"), abs=1e-12
+    )

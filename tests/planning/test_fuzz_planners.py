@@ -19,13 +19,18 @@ REWARD, WEIGHTS = torch.zeros(MDP.num_pairs), torch.ones(MDP.num_edges)
 OPTIONS = ["backend", "max_cycles", "max_iters", "max_labellings", "discount", "bogus"]
 
 anything = st.one_of(
-    st.none(), st.booleans(), st.integers(-3, 10**12),
-    st.floats(allow_nan=True, allow_infinity=True), st.text(max_size=4),
+    st.none(),
+    st.booleans(),
+    st.integers(-3, 10**12),
+    st.floats(allow_nan=True, allow_infinity=True),
+    st.text(max_size=4),
     st.lists(st.floats(), max_size=3),
     st.builds(lambda n: np.full(n, np.nan), st.integers(0, 30)),
     st.builds(torch.ones, st.integers(0, 30)),
-    st.just(np.zeros(MDP.num_pairs)), st.just(np.zeros(MDP.num_edges)),
-    st.just(-np.ones(MDP.num_edges)), st.just(np.full(MDP.num_pairs, 1e300)),
+    st.just(np.zeros(MDP.num_pairs)),
+    st.just(np.zeros(MDP.num_edges)),
+    st.just(-np.ones(MDP.num_edges)),
+    st.just(np.full(MDP.num_pairs, 1e300)),
 )
 
 
@@ -43,9 +48,13 @@ def _call(name, key, option, where, value):
 
 
 @settings(max_examples=150, deadline=None, suppress_health_check=list(HealthCheck))
-@given(name=st.sampled_from(sorted(PLANNERS)), key=st.sampled_from(OPTIONS), option=anything,
-       where=st.sampled_from(["options", "reward", "edge_weights", "horizon", "stationary"]),
-       value=anything)
+@given(
+    name=st.sampled_from(sorted(PLANNERS)),
+    key=st.sampled_from(OPTIONS),
+    option=anything,
+    where=st.sampled_from(["options", "reward", "edge_weights", "horizon", "stationary"]),
+    value=anything,
+)
 def test_planners_raise_only_value_or_type_errors(name, key, option, where, value):
     try:
         _call(name, key, option, where, value)

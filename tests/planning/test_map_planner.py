@@ -111,7 +111,8 @@ def test_finite_horizon_values_and_energies(rng):
     pi = res.policy[0]
     assert res.values.shape == (4, mdp.num_states) and res.energies.shape == (3,)
     assert float(mdp.initial @ res.values[0]) + _structure(mdp, w, pi.numpy()) == pytest.approx(
-        res.score, abs=1e-9)
+        res.score, abs=1e-9
+    )
 
 
 def test_registered_and_validates(rng):

@@ -49,9 +49,7 @@ def potts_problems(draw, max_nodes=7, min_labels=1, max_labels=4, forbid=True):
     """Random (scores, edges, weights) on a random general graph, -inf masks included."""
     n = draw(st.integers(1, max_nodes))
     n_labels = draw(st.integers(min_labels, max_labels))
-    scores = draw(
-        arrays(np.float64, (n, n_labels), elements=st.floats(-4, 4, allow_nan=False))
-    )
+    scores = draw(arrays(np.float64, (n, n_labels), elements=st.floats(-4, 4, allow_nan=False)))
     if forbid:
         mask = draw(arrays(np.bool_, (n, n_labels)))
         keep = draw(arrays(np.int64, (n,), elements=st.integers(0, n_labels - 1)))
@@ -108,8 +106,7 @@ def expansion_candidates(scores, labels, alpha):
 
 def best_expansion_bruteforce(scores, edges, weights, labels, alpha):
     return max(
-        potts_energy(scores, edges, weights, z)
-        for z in expansion_candidates(scores, labels, alpha)
+        potts_energy(scores, edges, weights, z) for z in expansion_candidates(scores, labels, alpha)
     )
 
 
@@ -159,8 +156,15 @@ def test_potts_energy_accepts_torch():
 
 def test_grid_edges():
     e = grid_edges(2, 3)
-    assert sorted(map(tuple, e.tolist())) == [(0, 1), (0, 3), (1, 2), (1, 4), (2, 5), (3, 4),
-                                              (4, 5)]
+    assert sorted(map(tuple, e.tolist())) == [
+        (0, 1),
+        (0, 3),
+        (1, 2),
+        (1, 4),
+        (2, 5),
+        (3, 4),
+        (4, 5),
+    ]
 
 
 # --------------------------------------------------------------------------- #
@@ -237,7 +241,10 @@ def test_expansion_move_needs_pairwise_term_between_two_other_labels():
     scores = np.array([[0.0, 1.0, -np.inf], [0.0, -np.inf, 1.0]])
     edges, weights = np.array([[0, 1]]), np.array([3.0])
     for backend in BACKENDS:
-        assert expansion_move(scores, edges, weights, np.array([1, 2]), 0, backend).tolist() == [0, 0]
+        assert expansion_move(scores, edges, weights, np.array([1, 2]), 0, backend).tolist() == [
+            0,
+            0,
+        ]
     # With w = 0.5 the joint switch (0.5) loses to keeping both (2).
     for backend in BACKENDS:
         got = expansion_move(scores, edges, np.array([0.5]), np.array([1, 2]), 0, backend)
@@ -273,10 +280,12 @@ def test_backends_agree_on_each_move(problem, data):
     alpha = data.draw(st.integers(0, scores.shape[1] - 1))
     binary = mrf._expansion_binary_problem(scores, edges, weights, labels, alpha)[1:]
     bound = scipy_cut_error_bound(*binary) if len(binary[0]) else 0.0
-    e_pm = potts_energy(scores, edges, weights,
-                        expansion_move(scores, edges, weights, labels, alpha, "pymaxflow"))
-    e_sc = potts_energy(scores, edges, weights,
-                        expansion_move(scores, edges, weights, labels, alpha, "scipy"))
+    e_pm = potts_energy(
+        scores, edges, weights, expansion_move(scores, edges, weights, labels, alpha, "pymaxflow")
+    )
+    e_sc = potts_energy(
+        scores, edges, weights, expansion_move(scores, edges, weights, labels, alpha, "scipy")
+    )
     assert abs(e_pm - e_sc) <= bound + 1e-9
 
 
@@ -300,9 +309,19 @@ def test_hand_built_3x3_grid():
     # (node 4: 1.1 + 2 vertical > 1.6); expansion goes 0 -> alpha=1 (5.6) -> alpha=2 (5.8).
     outer_left, outer_right = [0.0, 10.0, 0.0], [0.0, 0.0, 10.0]
     mid, centre = [1.1, 0.2, 0.1], [1.1, 0.2, 0.6]
-    scores = np.array([outer_left, mid, outer_right,
-                       outer_left, centre, outer_right,
-                       outer_left, mid, outer_right])
+    scores = np.array(
+        [
+            outer_left,
+            mid,
+            outer_right,
+            outer_left,
+            centre,
+            outer_right,
+            outer_left,
+            mid,
+            outer_right,
+        ]
+    )
     edges = grid_edges(3, 3)
     weights = np.ones(len(edges))
     expected = np.array([[1, 2, 2], [1, 2, 2], [1, 2, 2]]).ravel()
@@ -330,8 +349,10 @@ def test_within_factor_two_of_exact_optimum(backend, problem):
     data, smooth = potts_costs(scores, edges, weights, y)
     data_star, smooth_star = potts_costs(scores, edges, weights, y_star)
     assert data + smooth <= data_star + 2 * smooth_star + tol
-    assert potts_energy(scores, edges, weights, y) <= potts_energy(
-        scores, edges, weights, y_star) + tol
+    assert (
+        potts_energy(scores, edges, weights, y)
+        <= potts_energy(scores, edges, weights, y_star) + tol
+    )
 
 
 @pytest.mark.parametrize("backend", BACKENDS)
@@ -342,7 +363,8 @@ def test_two_labels_is_exact(backend, problem):
     y = alpha_expansion(scores, edges, weights, backend=backend)
     best = potts_energy(scores, edges, weights, exact_map(scores, edges, weights))
     assert potts_energy(scores, edges, weights, y) >= best - 1e-9 - 4e-9 * magnitude(
-        scores, weights)
+        scores, weights
+    )
 
 
 @pytest.mark.parametrize("backend", BACKENDS)
@@ -368,8 +390,9 @@ def test_energy_is_monotone_over_cycles(backend, rng):
         init = np.array([rng.choice(np.flatnonzero(np.isfinite(r))) for r in scores])
         values = [potts_energy(scores, edges, weights, init)]
         for cycles in range(1, 6):
-            y = alpha_expansion(scores, edges, weights, init=init, backend=backend,
-                                max_cycles=cycles)
+            y = alpha_expansion(
+                scores, edges, weights, init=init, backend=backend, max_cycles=cycles
+            )
             values.append(potts_energy(scores, edges, weights, y))
         assert np.all(np.diff(values) >= -1e-12), values
         assert values[-1] > values[0]  # a random init is never a local optimum here
@@ -378,10 +401,12 @@ def test_energy_is_monotone_over_cycles(backend, rng):
 def test_backends_agree_on_random_graphs(rng):
     for n, n_labels in [(30, 3), (60, 5), (120, 4)]:
         scores, edges, weights = random_problem(rng, n, n_labels, k=4)
-        e_pm = potts_energy(scores, edges, weights,
-                            alpha_expansion(scores, edges, weights, backend="pymaxflow"))
-        e_sc = potts_energy(scores, edges, weights,
-                            alpha_expansion(scores, edges, weights, backend="scipy"))
+        e_pm = potts_energy(
+            scores, edges, weights, alpha_expansion(scores, edges, weights, backend="pymaxflow")
+        )
+        e_sc = potts_energy(
+            scores, edges, weights, alpha_expansion(scores, edges, weights, backend="scipy")
+        )
         # per-move bound of solve_binary_scipy, (n + m) * C / 2**30 with C <= 2 magnitude,
         # for one cycle of moves
         bound = n_labels * (n + len(edges)) * 2 * magnitude(scores, weights) / 2.0**30
@@ -394,12 +419,14 @@ def test_zero_weights_give_argmax(backend, rng):
     scores[3] = [1.0, 1.0, -np.inf, 0.0]  # a tie: argmax takes the first
     y = alpha_expansion(scores, edges, np.zeros(len(edges)), backend=backend)
     np.testing.assert_array_equal(y, np.argmax(scores, axis=1))
-    np.testing.assert_array_equal(icm(scores, edges, np.zeros(len(edges))),
-                                  np.argmax(scores, axis=1))
+    np.testing.assert_array_equal(
+        icm(scores, edges, np.zeros(len(edges))), np.argmax(scores, axis=1)
+    )
 
 
-@pytest.mark.parametrize("shape,n_labels,w", [((6, 7), 3, 0.7), ((12, 12), 4, 1.0),
-                                               ((9, 15), 5, 0.4)])
+@pytest.mark.parametrize(
+    "shape,n_labels,w", [((6, 7), 3, 0.7), ((12, 12), 4, 1.0), ((9, 15), 5, 0.4)]
+)
 def test_no_worse_than_pymaxflow_fastmin(shape, n_labels, w, rng):
     height, width = shape
     edges = grid_edges(height, width)
@@ -408,13 +435,19 @@ def test_no_worse_than_pymaxflow_fastmin(shape, n_labels, w, rng):
         scores = rng.normal(size=(height * width, n_labels))
         # fastmin minimises sum D + sum V; ours maximises scores + w [equal]:
         # D = -scores, V = w (1 - I) differ from ours by the constant w E.
-        theirs = maxflow.fastmin.aexpansion_grid(
-            -scores.reshape(height, width, n_labels), w * (1 - np.eye(n_labels))
-        ).ravel().astype(np.int64)
+        theirs = (
+            maxflow.fastmin.aexpansion_grid(
+                -scores.reshape(height, width, n_labels), w * (1 - np.eye(n_labels))
+            )
+            .ravel()
+            .astype(np.int64)
+        )
         for backend in BACKENDS:
             ours = alpha_expansion(scores, edges, weights, backend=backend)
-            assert potts_energy(scores, edges, weights, ours) >= potts_energy(
-                scores, edges, weights, theirs) - 1e-6
+            assert (
+                potts_energy(scores, edges, weights, ours)
+                >= potts_energy(scores, edges, weights, theirs) - 1e-6
+            )
 
 
 @pytest.mark.parametrize("backend", BACKENDS)
@@ -423,8 +456,11 @@ def test_no_worse_than_pymaxflow_fastmin(shape, n_labels, w, rng):
 def test_forbidden_labels_never_chosen(backend, problem):
     scores, edges, weights = problem
     rows = np.arange(len(scores))
-    for y in (alpha_expansion(scores, edges, weights, backend=backend),
-              icm(scores, edges, weights), exact_map(scores, edges, weights)):
+    for y in (
+        alpha_expansion(scores, edges, weights, backend=backend),
+        icm(scores, edges, weights),
+        exact_map(scores, edges, weights),
+    ):
         assert np.all(np.isfinite(scores[rows, y]))
 
 
@@ -434,8 +470,7 @@ def test_forbidden_label_resists_strong_neighbours(backend):
     scores = np.array([[0.0, -np.inf]] + [[0.0, 5.0]] * 5)
     edges = np.array([[0, k] for k in range(1, 6)])
     weights = np.full(5, 1e6)
-    y = alpha_expansion(scores, edges, weights, init=np.zeros(6, dtype=np.int64),
-                        backend=backend)
+    y = alpha_expansion(scores, edges, weights, init=np.zeros(6, dtype=np.int64), backend=backend)
     assert y[0] == 0
     assert y.tolist() == exact_map(scores, edges, weights).tolist()
 
@@ -464,7 +499,8 @@ def test_exact_map_matches_itertools(problem):
     scores, edges, weights = problem
     y = exact_map(scores, edges, weights)
     assert potts_energy(scores, edges, weights, y) == pytest.approx(
-        exact_optimum_itertools(scores, edges, weights))
+        exact_optimum_itertools(scores, edges, weights)
+    )
 
 
 def test_exact_map_counts_only_allowed_labels():
@@ -472,7 +508,8 @@ def test_exact_map_counts_only_allowed_labels():
     scores[:, 1] = -np.inf
     scores[0, 1] = 1.0  # 2 allowed labellings despite 2**17 total
     assert exact_map(scores, np.zeros((0, 2), dtype=np.int64), np.zeros(0)).tolist() == (
-        [1] + [0] * 16)
+        [1] + [0] * 16
+    )
 
 
 # --------------------------------------------------------------------------- #
@@ -495,32 +532,65 @@ def _with(**kwargs):
         (_with(scores=np.zeros(3)), r"scores must have shape \(S, L\).*got shape \(3,\)"),
         (_with(scores=np.zeros((3, 0))), r"scores must have shape.*got shape \(3, 0\)"),
         (_with(scores=S3.astype(complex)), r"scores must be a real float array.*complex"),
-        (_with(scores=np.where(np.eye(3, 2) > 0, np.nan, S3)),
-         r"scores must not contain NaN.*scores\[0, 0\]"),
+        (
+            _with(scores=np.where(np.eye(3, 2) > 0, np.nan, S3)),
+            r"scores must not contain NaN.*scores\[0, 0\]",
+        ),
         (_with(scores=np.where(np.eye(3, 2) > 0, np.inf, S3)), r"\+inf at scores\[0, 0\]"),
-        (_with(scores=np.array([[0.0, 1.0], [-np.inf, -np.inf], [0.0, 0.0]])),
-         r"row 1 \(node 1\) is all -inf"),
+        (
+            _with(scores=np.array([[0.0, 1.0], [-np.inf, -np.inf], [0.0, 0.0]])),
+            r"row 1 \(node 1\) is all -inf",
+        ),
         (_with(edges=np.array([0, 1])), r"edges must have shape \(E, 2\), got shape \(2,\)"),
         (_with(edges=E3.astype(float)), r"edges must be an integer array.*float64"),
-        (_with(edges=np.array([[0, 1], [1, 3]])), (r"edges must index nodes in \[0, 3\).*"
-                                                  r"edges\[1\] = \[1, 3\]")),
+        (
+            _with(edges=np.array([[0, 1], [1, 3]])),
+            (
+                r"edges must index nodes in \[0, 3\).*"
+                r"edges\[1\] = \[1, 3\]"
+            ),
+        ),
         (_with(edges=np.array([[0, 1], [-1, 2]])), r"edges\[1\] = \[-1, 2\]"),
         (_with(edges=np.array([[0, 1], [2, 2]])), r"self-loops.*edges\[1\] = \[2, 2\]"),
-        (_with(edges=np.array([[0, 1], [1, 0]])), (r"each undirected edge once.*"
-                                                  r"edges\[1\] = \[1, 0\]")),
-        (_with(edge_weights=np.ones(3)), (r"edge_weights must have shape \(E,\) = \(2,\), "
-                                         r"got shape \(3,\)")),
+        (
+            _with(edges=np.array([[0, 1], [1, 0]])),
+            (
+                r"each undirected edge once.*"
+                r"edges\[1\] = \[1, 0\]"
+            ),
+        ),
+        (
+            _with(edge_weights=np.ones(3)),
+            (
+                r"edge_weights must have shape \(E,\) = \(2,\), "
+                r"got shape \(3,\)"
+            ),
+        ),
         (_with(edge_weights=1.0), r"edge_weights must have shape.*scalar"),
         (_with(edge_weights=np.array([1.0, np.inf])), r"edge_weights\[1\] = inf"),
-        (_with(edge_weights=np.array([1.0, -0.5])), (r"non-submodular.*edge_weights\[1\] = "
-                                                    r"-0.5 on edge \[1, 2\]")),
+        (
+            _with(edge_weights=np.array([1.0, -0.5])),
+            (
+                r"non-submodular.*edge_weights\[1\] = "
+                r"-0.5 on edge \[1, 2\]"
+            ),
+        ),
         (_with(init=np.array([0, 1])), r"init must have shape \(S,\) = \(3,\), got shape"),
         (_with(init=np.array([0.0, 1.0, 0.0])), r"init must be an integer array"),
         (_with(init=np.array([0, 2, 0])), r"init must be labels in \[0, 2\), got init\[1\] = 2"),
-        (_with(scores=np.array([[0.0, -np.inf], [0.0, 0.0], [0.0, 0.0]]),
-               init=np.array([1, 0, 0])), r"allowed labels only.*init\[0\] = 1.*= -inf"),
-        (_with(backend="networkx"), (r"backend must be one of \['pymaxflow', 'scipy'\], "
-                                    r"got 'networkx'")),
+        (
+            _with(
+                scores=np.array([[0.0, -np.inf], [0.0, 0.0], [0.0, 0.0]]), init=np.array([1, 0, 0])
+            ),
+            r"allowed labels only.*init\[0\] = 1.*= -inf",
+        ),
+        (
+            _with(backend="networkx"),
+            (
+                r"backend must be one of \['pymaxflow', 'scipy'\], "
+                r"got 'networkx'"
+            ),
+        ),
         (_with(max_cycles=0), r"max_cycles: expected an integer >= 1, got 0"),
     ],
 )
@@ -550,10 +620,14 @@ def test_icm_rejects_negative_weights():
 
 
 def test_exact_map_refuses_large_problems():
-    with pytest.raises(ValueError, match=r"would enumerate 1024 labellings of 10 nodes.*"
-                                         r"max_labellings=1000"):
-        exact_map(np.zeros((10, 2)), np.zeros((0, 2), dtype=np.int64), np.zeros(0),
-                  max_labellings=1000)
+    with pytest.raises(
+        ValueError,
+        match=r"would enumerate 1024 labellings of 10 nodes.*"
+        r"max_labellings=1000",
+    ):
+        exact_map(
+            np.zeros((10, 2)), np.zeros((0, 2), dtype=np.int64), np.zeros(0), max_labellings=1000
+        )
 
 
 # --------------------------------------------------------------------------- #
@@ -566,18 +640,29 @@ def test_large_grid_matches_fastmin(backend, rng):
     edges = grid_edges(height, width)
     weights = np.full(len(edges), 0.8)
     scores = rng.normal(size=(height * width, n_labels))
-    theirs = maxflow.fastmin.aexpansion_grid(
-        -scores.reshape(height, width, n_labels), 0.8 * (1 - np.eye(n_labels))
-    ).ravel().astype(np.int64)
+    theirs = (
+        maxflow.fastmin.aexpansion_grid(
+            -scores.reshape(height, width, n_labels), 0.8 * (1 - np.eye(n_labels))
+        )
+        .ravel()
+        .astype(np.int64)
+    )
     ours = alpha_expansion(scores, edges, weights, backend=backend)
-    assert potts_energy(scores, edges, weights, ours) >= potts_energy(
-        scores, edges, weights, theirs) - 1e-6
+    assert (
+        potts_energy(scores, edges, weights, ours)
+        >= potts_energy(scores, edges, weights, theirs) - 1e-6
+    )
 
 
 def test_scipy_backend_handles_subnormal_costs():
     """Found by Hypothesis: a subnormal cost made the quantum q = C / 2**30 underflow to 0."""
-    problem = (np.array([0.0, 0.0]), np.array([-5e-324, 1.0]), np.array([], dtype=np.int64),
-               np.array([], dtype=np.int64), np.array([], dtype=np.float64))
+    problem = (
+        np.array([0.0, 0.0]),
+        np.array([-5e-324, 1.0]),
+        np.array([], dtype=np.int64),
+        np.array([], dtype=np.int64),
+        np.array([], dtype=np.float64),
+    )
     x = solve_binary_scipy(*problem)
     assert binary_energy(*problem, x) <= best_binary_bruteforce(*problem)
 
@@ -613,8 +698,10 @@ def test_one_huge_score_does_not_hide_small_improvements():
 
 @pytest.mark.parametrize("backend", BACKENDS)
 @HYP
-@given(problem=potts_problems(max_nodes=7, min_labels=2, max_labels=2, forbid=False),
-       exponents=arrays(np.float64, (7, 2), elements=st.floats(-3, 13)))
+@given(
+    problem=potts_problems(max_nodes=7, min_labels=2, max_labels=2, forbid=False),
+    exponents=arrays(np.float64, (7, 2), elements=st.floats(-3, 13)),
+)
 def test_two_labels_exact_with_scores_spanning_1e_minus3_to_1e13(backend, problem, exponents):
     """Two labels: exact optimum up to the tie charges of the nodes that differ from it."""
     scores, edges, weights = problem
@@ -624,8 +711,7 @@ def test_two_labels_exact_with_scores_spanning_1e_minus3_to_1e13(backend, proble
     y_star = exact_map(scores, edges, weights)
     deg = np.bincount(edges.ravel(), np.repeat(weights, 2), minlength=n)
     differ = y != y_star
-    slack = 2 * mrf.DEFAULT_TIE_RTOL * float(
-        (np.abs(scores).sum(axis=1) + deg)[differ].sum())
+    slack = 2 * mrf.DEFAULT_TIE_RTOL * float((np.abs(scores).sum(axis=1) + deg)[differ].sum())
     if backend == "scipy":  # integer capacities: the cut bound, per move, relative to U
         slack += 1e-8 * float((np.abs(scores).sum(axis=1) + deg)[differ].sum())
     assert gain_fsum(scores, edges, weights, y, y_star) <= slack + 1e-12
@@ -647,8 +733,13 @@ def test_ulp_ties_are_broken_the_same_way():
 
 
 def test_scipy_backend_range_limit_is_a_value_error():
-    problem = (np.zeros(2), np.array([1.7e308, -1.7e308]), np.array([0]), np.array([1]),
-               np.array([1.7e308]))
+    problem = (
+        np.zeros(2),
+        np.array([1.7e308, -1.7e308]),
+        np.array([0]),
+        np.array([1]),
+        np.array([1.7e308]),
+    )
     with pytest.raises(ValueError, match=r"scipy backend: capacities beyond the float64 range"):
         solve_binary_scipy(*problem)
     scores = np.array([[1e308, 0.0], [0.0, 1e308]])
@@ -671,15 +762,19 @@ any_floats = st.floats(allow_nan=True, allow_infinity=True, width=64)
         arrays(np.float64, st.tuples(st.integers(0, 5), st.integers(0, 4)), elements=any_floats),
         arrays(np.int64, st.tuples(st.integers(1, 4), st.integers(1, 3))),
         st.lists(any_floats, max_size=4),
-        st.none(), st.text(max_size=3),
+        st.none(),
+        st.text(max_size=3),
     ),
     edges=st.one_of(
-        arrays(np.int64, st.tuples(st.integers(0, 6), st.integers(1, 3)),
-               elements=st.integers(-2, 6)),
-        arrays(np.float64, (2, 2), elements=any_floats), st.lists(st.integers(), max_size=3),
+        arrays(
+            np.int64, st.tuples(st.integers(0, 6), st.integers(1, 3)), elements=st.integers(-2, 6)
+        ),
+        arrays(np.float64, (2, 2), elements=any_floats),
+        st.lists(st.integers(), max_size=3),
     ),
-    weights=st.one_of(arrays(np.float64, st.integers(0, 6), elements=any_floats),
-                      any_floats, st.none()),
+    weights=st.one_of(
+        arrays(np.float64, st.integers(0, 6), elements=any_floats), any_floats, st.none()
+    ),
     init=st.one_of(st.none(), arrays(np.int64, st.integers(0, 5), elements=st.integers(-1, 4))),
     backend=st.sampled_from(["pymaxflow", "scipy", "bogus"]),
     max_cycles=st.one_of(st.integers(-1, 3), st.floats(allow_nan=True)),
@@ -689,8 +784,15 @@ def test_fuzzed_alpha_expansion_raises_only_value_or_type_errors(
     scores, edges, weights, init, backend, max_cycles, tie_rtol
 ):
     try:
-        y = alpha_expansion(scores, edges, weights, init=init, backend=backend,
-                            max_cycles=max_cycles, tie_rtol=tie_rtol)
+        y = alpha_expansion(
+            scores,
+            edges,
+            weights,
+            init=init,
+            backend=backend,
+            max_cycles=max_cycles,
+            tie_rtol=tie_rtol,
+        )
     except (ValueError, TypeError) as exc:
         assert str(exc)  # a message, not a bare exception
         return
@@ -701,11 +803,11 @@ def test_fuzzed_alpha_expansion_raises_only_value_or_type_errors(
 
 @pytest.mark.parametrize("backend", BACKENDS)
 @settings(max_examples=40, deadline=None)
-@given(problem=potts_problems(max_nodes=6, min_labels=3, max_labels=3, forbid=False),
-       exponents=arrays(np.float64, (6, 3), elements=st.floats(-3, 13)))
-def test_no_improving_expansion_with_scores_spanning_1e_minus3_to_1e13(
-    backend, problem, exponents
-):
+@given(
+    problem=potts_problems(max_nodes=6, min_labels=3, max_labels=3, forbid=False),
+    exponents=arrays(np.float64, (6, 3), elements=st.floats(-3, 13)),
+)
+def test_no_improving_expansion_with_scores_spanning_1e_minus3_to_1e13(backend, problem, exponents):
     """The converged labelling admits no expansion improving (1) beyond its tie charges (the
     premise of the factor-2 bound), with gains summed exactly (math.fsum)."""
     scores, edges, weights = problem
@@ -717,18 +819,22 @@ def test_no_improving_expansion_with_scores_spanning_1e_minus3_to_1e13(
         for z in expansion_candidates(scores, y, alpha):
             switched = z != y
             slack = mrf.DEFAULT_TIE_RTOL * float(
-                (np.abs(scores[np.arange(n), y]) + np.abs(scores[:, alpha]) + deg)[switched].sum())
+                (np.abs(scores[np.arange(n), y]) + np.abs(scores[:, alpha]) + deg)[switched].sum()
+            )
             if backend == "scipy":
                 slack += 1e-8 * float((np.abs(scores).sum(axis=1) + deg)[switched].sum())
             assert gain_fsum(scores, edges, weights, y, z) <= slack + 1e-12
 
 
-@pytest.mark.parametrize("kwargs, match", [
-    ({"backend": "bogus"}, r"backend must be one of \['pymaxflow', 'scipy'\], got 'bogus'"),
-    ({"max_cycles": 0}, r"max_cycles: expected an integer >= 1, got 0"),
-    ({"max_cycles": True}, r"max_cycles: expected an integer >= 1, got True"),
-    ({"tie_rtol": 0.1}, r"tie_rtol must be a float in \[0, 1e-3\)"),
-])
+@pytest.mark.parametrize(
+    "kwargs, match",
+    [
+        ({"backend": "bogus"}, r"backend must be one of \['pymaxflow', 'scipy'\], got 'bogus'"),
+        ({"max_cycles": 0}, r"max_cycles: expected an integer >= 1, got 0"),
+        ({"max_cycles": True}, r"max_cycles: expected an integer >= 1, got True"),
+        ({"tie_rtol": 0.1}, r"tie_rtol must be a float in \[0, 1e-3\)"),
+    ],
+)
 def test_alpha_expansion_options_are_checked_without_solving(kwargs, match):
     """The same checks (and messages) as a solve, available before one (for constructors)."""
     from salnet.planning.mrf import check_alpha_expansion_options

@@ -26,7 +26,11 @@ VARIANTS = [
 
 def exact_returns(theta2: float, lam: float, maps, levels) -> list[float]:
     out = evaluate_gridworld(
-        ((1.0, theta2), (lam,)), maps=maps, noise_levels=levels, noise_draws=10, num_trials=10,
+        ((1.0, theta2), (lam,)),
+        maps=maps,
+        noise_levels=levels,
+        noise_draws=10,
+        num_trials=10,
         progress=False,
     )
     return [r["exact"] for r in out.records]
@@ -49,5 +53,6 @@ def test_fig2_plan_is_stable_to_weight_round_off_at_the_reported_case():
 
 @pytest.mark.slow
 def test_fig2_plan_is_stable_to_weight_round_off_on_the_whole_protocol():
-    assert_stable(("test1", "test2"), tuple(round(0.1 * k, 1) for k in range(11)),
-                  perturb_lambda=True)
+    assert_stable(
+        ("test1", "test2"), tuple(round(0.1 * k, 1) for k in range(11)), perturb_lambda=True
+    )

@@ -331,11 +331,15 @@ def test_stationary_reaches_a_fixed_point(rng):
     np.testing.assert_allclose(q[np.arange(tiny.S), pol], V, atol=1e-10)
     # fixed point: the labelling of Q^pi started from pi is no better than pi itself
     # (alpha-expansion optimum on 3 labels is within factor 2; exact check by enumeration)
-    assert energy(q, tiny.edges, w, pol) >= max(
-        energy(q, tiny.edges, w, np.where(np.arange(tiny.S) == s, a, pol))
-        for s in range(tiny.S)
-        for a in range(tiny.A)
-    ) - 1e-10
+    assert (
+        energy(q, tiny.edges, w, pol)
+        >= max(
+            energy(q, tiny.edges, w, np.where(np.arange(tiny.S) == s, a, pol))
+            for s in range(tiny.S)
+            for a in range(tiny.A)
+        )
+        - 1e-10
+    )
 
 
 def test_stationary_needs_discount_below_one(rng):
@@ -347,7 +351,13 @@ def test_stationary_needs_discount_below_one(rng):
 # --------------------------------------------------------------------------- registry
 def test_registry():
     assert set(PLANNERS) == {
-        "alpha_expansion", "alpha_expansion_rescaled", "greedy", "icm", "exact", "map"}
+        "alpha_expansion",
+        "alpha_expansion_rescaled",
+        "greedy",
+        "icm",
+        "exact",
+        "map",
+    }
     for name, cls in PLANNERS.items():
         p = make_planner(name, discount=0.5)
         assert isinstance(p, cls) and isinstance(p, Planner) and p.name == name
@@ -377,8 +387,9 @@ def slippery_grid(rng, n=3, gamma=0.95):
 def dense_score(T, reward, w, edges, pi, gamma=0.95) -> float:
     """(M1) with uniform mu0 by a dense re-solve, independent of the planner's layout."""
     S = T.shape[0]
-    v = np.linalg.solve(np.eye(S) - gamma * T[np.arange(S), pi],
-                        reward.numpy().reshape(S, -1)[np.arange(S), pi])
+    v = np.linalg.solve(
+        np.eye(S) - gamma * T[np.arange(S), pi], reward.numpy().reshape(S, -1)[np.arange(S), pi]
+    )
     return float(np.full(S, 1.0 / S) @ v + w.numpy()[pi[edges[:, 0]] == pi[edges[:, 1]]].sum())
 
 
@@ -398,9 +409,11 @@ def test_plan_stationary_returns_the_best_policy_of_a_cycle(rng):
         # recover the iterates independently: pi_0 labels Q = R (one step of Algorithm 2),
         # and max_iters=k stops at the k-th iterate
         iterates = [planner.plan(mdp, reward, w, 1).policy[0].numpy()]
-        iterates += [planner.plan_stationary(mdp, reward, w, max_iters=k).policy.numpy()
-                     for k in range(1, res.iterations)]
-        cycle = iterates[-res.cycle_length:]
+        iterates += [
+            planner.plan_stationary(mdp, reward, w, max_iters=k).policy.numpy()
+            for k in range(1, res.iterations)
+        ]
+        cycle = iterates[-res.cycle_length :]
         assert not any(np.array_equal(cycle[0], c) for c in cycle[1:])
         scores = [dense_score(T, reward, w, mdp.edges.numpy(), c) for c in cycle]
         assert res.score == pytest.approx(max(scores), abs=1e-9)
@@ -411,14 +424,17 @@ def test_plan_stationary_returns_the_best_policy_of_a_cycle(rng):
     assert cycles >= 1, "no instance cycled: the test lost its premise"
 
 
-@pytest.mark.parametrize("name, options, match", [
-    ("alpha_expansion", {"backend": "bogus"}, "backend"),
-    ("alpha_expansion", {"max_cycles": 0}, "max_cycles"),
-    ("alpha_expansion", {"max_cycles": 1.5}, "max_cycles"),
-    ("icm", {"max_iters": 0}, "max_iters"),
-    ("exact", {"max_labellings": -1}, "max_labellings"),
-    ("greedy", {"discount": 1.5}, "discount"),
-])
+@pytest.mark.parametrize(
+    "name, options, match",
+    [
+        ("alpha_expansion", {"backend": "bogus"}, "backend"),
+        ("alpha_expansion", {"max_cycles": 0}, "max_cycles"),
+        ("alpha_expansion", {"max_cycles": 1.5}, "max_cycles"),
+        ("icm", {"max_iters": 0}, "max_iters"),
+        ("exact", {"max_labellings": -1}, "max_labellings"),
+        ("greedy", {"discount": 1.5}, "discount"),
+    ],
+)
 def test_planner_options_are_refused_at_construction(name, options, match):
     with pytest.raises(ValueError, match=match):
         make_planner(name, **options)
@@ -426,7 +442,8 @@ def test_planner_options_are_refused_at_construction(name, options, match):
 
 @pytest.mark.parametrize("name", ["greedy", "alpha_expansion"])
 def test_a_horizon_beyond_memory_is_a_value_error(name):
-    mdp = StructuredMDP(np.full((2, 2, 2), 0.5), np.eye(2)[None].repeat(2, 0), [[0, 1]],
-                        [0.5, 0.5], 1.0, horizon=3)
+    mdp = StructuredMDP(
+        np.full((2, 2, 2), 0.5), np.eye(2)[None].repeat(2, 0), [[0, 1]], [0.5, 0.5], 1.0, horizon=3
+    )
     with pytest.raises(ValueError, match="GiB"):
         make_planner(name).plan(mdp, torch.zeros(4), torch.ones(1), 10**12)

@@ -195,6 +195,8 @@ def check_points(points: np.ndarray, name: str) -> np.ndarray:
     if arr.shape[0] == 0:
         raise ValueError(f"{name} must be non-empty, got shape {arr.shape}")
     if not np.all(np.isfinite(arr)):
-        raise ValueError(f"{name} must be finite, got {int((~np.isfinite(arr)).any(axis=1).sum())} "
-                         "rows with NaN/inf")
+        raise ValueError(
+            f"{name} must be finite, got {int((~np.isfinite(arr)).any(axis=1).sum())} "
+            "rows with NaN/inf"
+        )
     return arr

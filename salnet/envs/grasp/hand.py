@@ -293,9 +293,11 @@ def collision_bits(
     # hand-frame point -> coefficients on the per-candidate axes (e0, e1, a):
     # x = cos(psi) e0 + sin(psi) e1 and y = a x x = -sin(psi) e0 + cos(psi) e1
     coeff = np.stack(
-        [c * local[None, :, 0] - s * local[None, :, 1],
-         s * local[None, :, 0] + c * local[None, :, 1],
-         np.broadcast_to(local[None, :, 2], (n_orient, len(local)))],
+        [
+            c * local[None, :, 0] - s * local[None, :, 1],
+            s * local[None, :, 0] + c * local[None, :, 1],
+            np.broadcast_to(local[None, :, 2], (n_orient, len(local))),
+        ],
         axis=0,
     ).reshape(3, -1)  # (3, O * 3 * P * T)
     a = -normals
@@ -311,8 +313,13 @@ def collision_bits(
     for start in range(0, len(points), chunk):
         stop = min(start + chunk, len(points))
         fr, pg = frames_g[start:stop], palms_g[start:stop]
-        g = [pg[:, None, d] + fr[:, None, 0, d] * coeff_g[0] + fr[:, None, 1, d] * coeff_g[1]
-             + fr[:, None, 2, d] * coeff_g[2] for d in range(3)]  # 3 x (n, O * 3 * P * T)
+        g = [
+            pg[:, None, d]
+            + fr[:, None, 0, d] * coeff_g[0]
+            + fr[:, None, 1, d] * coeff_g[1]
+            + fr[:, None, 2, d] * coeff_g[2]
+            for d in range(3)
+        ]  # 3 x (n, O * 3 * P * T)
         hit, open_ = field.classify(*(gd.ravel() for gd in g))
         if len(open_):
             cand, sample = np.divmod(open_, n_samples)
@@ -320,8 +327,12 @@ def collision_bits(
             world = palms[cand] + np.einsum("mk,mkd->md", coeff[:, sample].T, frames[cand])
             hit[open_] = field.exact(world)
         out[start:stop] = hit.reshape(stop - start, n_orient, -1, geometry.n_steps).any(axis=-1)
-    logger.debug("collision bits: %d candidates x %d rolls, %.1f%% set", len(points),
-                 n_orient, 100.0 * out.mean())
+    logger.debug(
+        "collision bits: %d candidates x %d rolls, %.1f%% set",
+        len(points),
+        n_orient,
+        100.0 * out.mean(),
+    )
     return out
 
 
@@ -349,24 +360,37 @@ def collision_bits_reference(
         for o in range(n_orient):
             psi = 2.0 * np.pi * o / n_orient
             k = a
-            x = (e0 * np.cos(psi) + np.cross(k, e0) * np.sin(psi)
-                 + k * np.dot(k, e0) * (1.0 - np.cos(psi)))
+            x = (
+                e0 * np.cos(psi)
+                + np.cross(k, e0) * np.sin(psi)
+                + k * np.dot(k, e0) * (1.0 - np.cos(psi))
+            )
             y = np.cross(a, x)
-            bases = [(g.palm_offset, g.finger_spread, 1.0), (g.palm_offset, -g.finger_spread, 1.0),
-                     (-g.palm_offset, 0.0, -1.0)]
+            bases = [
+                (g.palm_offset, g.finger_spread, 1.0),
+                (g.palm_offset, -g.finger_spread, 1.0),
+                (-g.palm_offset, 0.0, -1.0),
+            ]
             for f, (bx, by, sigma) in enumerate(bases):
                 for kk in range(g.n_finger_points):
                     s = total * (kk + 1) / g.n_finger_points
                     for t in range(g.n_steps):
                         tau = t / (g.n_steps - 1)
-                        th1 = np.deg2rad(g.proximal_deg[0] + tau * (g.proximal_deg[1] - g.proximal_deg[0]))
-                        th2 = np.deg2rad(g.distal_deg[0] + tau * (g.distal_deg[1] - g.distal_deg[0]))
+                        th1 = np.deg2rad(
+                            g.proximal_deg[0] + tau * (g.proximal_deg[1] - g.proximal_deg[0])
+                        )
+                        th2 = np.deg2rad(
+                            g.distal_deg[0] + tau * (g.distal_deg[1] - g.distal_deg[0])
+                        )
                         r1 = np.array([[np.cos(th1), -np.sin(th1)], [np.sin(th1), np.cos(th1)]])
                         r2 = np.array([[np.cos(th2), -np.sin(th2)], [np.sin(th2), np.cos(th2)]])
                         # planar vector (z, -u) rotated: start along +z (approach), turn inward
                         link1 = r1 @ np.array([1.0, 0.0])
                         link2 = r1 @ r2 @ np.array([1.0, 0.0])
-                        v = min(s, g.link_lengths[0]) * link1 + max(s - g.link_lengths[0], 0.0) * link2
+                        v = (
+                            min(s, g.link_lengths[0]) * link1
+                            + max(s - g.link_lengths[0], 0.0) * link2
+                        )
                         z_loc, inward = v[0], v[1]
                         x_loc = bx - sigma * inward
                         w = palm + x_loc * x + by * y + z_loc * a
@@ -379,8 +403,9 @@ def collision_bits_reference(
 def _check_inputs(
     points: np.ndarray, normals: np.ndarray, cloud: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    pts, nrm, cl = (check_points(a, n) for a, n in
-                    ((points, "points"), (normals, "normals"), (cloud, "cloud")))
+    pts, nrm, cl = (
+        check_points(a, n) for a, n in ((points, "points"), (normals, "normals"), (cloud, "cloud"))
+    )
     if nrm.shape != pts.shape:
         raise ValueError(f"normals must match points: expected {pts.shape}, got {nrm.shape}")
     norm = np.linalg.norm(nrm, axis=1, keepdims=True)

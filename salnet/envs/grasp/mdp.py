@@ -95,8 +95,10 @@ def _check_scene(scene: GraspScene, k_points: int) -> tuple[int, int]:
         raise ValueError(f"scene.points: need more than k_points = {k_points} points, got N = {N}")
     eig = np.asarray(scene.eigenvalues)
     if eig.shape != (N, 3) or not np.all(np.isfinite(eig)):
-        raise ValueError(f"scene.eigenvalues: expected finite values of shape ({N}, 3), got "
-                         f"{eig.shape}{'' if eig.shape != (N, 3) else ' with NaN/inf'}")
+        raise ValueError(
+            f"scene.eigenvalues: expected finite values of shape ({N}, 3), got "
+            f"{eig.shape}{'' if eig.shape != (N, 3) else ' with NaN/inf'}"
+        )
     rolls = np.asarray(scene.rolls)
     O = len(rolls)
     if rolls.ndim != 1 or O < 1:
@@ -113,8 +115,10 @@ def _transform(eig: np.ndarray, transform: tuple[np.ndarray, np.ndarray] | None)
         return eig
     shift, scale = (np.asarray(v, dtype=np.float64).reshape(-1) for v in transform)
     if shift.shape != (3,) or scale.shape != (3,) or not np.all(scale > 0):
-        raise ValueError(f"eig_transform: expected (shift (3,), positive scale (3,)), got "
-                         f"{shift.shape}, {scale.shape}")
+        raise ValueError(
+            f"eig_transform: expected (shift (3,), positive scale (3,)), got "
+            f"{shift.shape}, {scale.shape}"
+        )
     return (eig - shift) / scale
 
 
@@ -176,11 +180,14 @@ class GraspMDP:
     def trajectory(self, point: int, roll: int) -> np.ndarray:
         """(3, 2) (state, action) rows of the grasp: s0 -> point -> roll -> close."""
         self.check_grasp(point, roll)
-        return np.array([
-            [self.s0, point],
-            [self.point_state(point), roll],
-            [int(self.point_roll_state(point, roll)), self.CLOSE],
-        ], dtype=np.int64)
+        return np.array(
+            [
+                [self.s0, point],
+                [self.point_state(point), roll],
+                [int(self.point_roll_state(point, roll)), self.CLOSE],
+            ],
+            dtype=np.int64,
+        )
 
     def q0(self, values: np.ndarray) -> np.ndarray:
         """(N,) ``Q^0(s0, j)`` from planned values (H + 1, S): reward 0 at t = 0 plus V^1."""
@@ -263,10 +270,17 @@ def build_grasp_mdp(
     if r:
         restart_states = np.concatenate([pts_state, pr_state.ravel()])
         n_r = len(restart_states)
-        blocks.append((restart_states, np.full(n_r, RESTART), np.full(n_r, term),
-                       np.zeros((n_r, NUM_FEATURES))))
-    blocks.append((np.array([term]), np.array([RESTART]), np.array([term]),
-                   np.zeros((1, NUM_FEATURES))))
+        blocks.append(
+            (
+                restart_states,
+                np.full(n_r, RESTART),
+                np.full(n_r, term),
+                np.zeros((n_r, NUM_FEATURES)),
+            )
+        )
+    blocks.append(
+        (np.array([term]), np.array([RESTART]), np.array([term]), np.zeros((1, NUM_FEATURES)))
+    )
     pair_state = np.concatenate([b[0] for b in blocks])
     pair_action = np.concatenate([b[1] for b in blocks])
     nxt = np.concatenate([b[2] for b in blocks]).astype(np.int64)
@@ -277,7 +291,9 @@ def build_grasp_mdp(
     if O >= 2:
         ang = np.stack([np.cos(scene.rolls), np.sin(scene.rolls)], 1)
         if isinstance(k_orient, bool) or int(k_orient) != k_orient or k_orient < 1:
-            raise ValueError(f"k_orient: expected an integer >= 1 (neighbouring rolls), got {k_orient!r}")
+            raise ValueError(
+                f"k_orient: expected an integer >= 1 (neighbouring rolls), got {k_orient!r}"
+            )
         rk = angular_knn_edges(ang, min(int(k_orient), O - 1))
         # roll edges (o, o') replicated at every point
         edges.append(np.stack([pr_state[:, rk[:, 0]].ravel(), pr_state[:, rk[:, 1]].ravel()], 1))
@@ -287,12 +303,25 @@ def build_grasp_mdp(
     initial = np.zeros(S)
     initial[0] = 1.0
     mdp = StructuredMDP.from_pairs(
-        pair_state, pair_action, nxt, feats, edges_arr, initial, 1.0,
-        num_states=S, num_actions=max(N, O + 2), horizon=HORIZON,
+        pair_state,
+        pair_action,
+        nxt,
+        feats,
+        edges_arr,
+        initial,
+        1.0,
+        num_states=S,
+        num_actions=max(N, O + 2),
+        horizon=HORIZON,
     )
     logger.debug("grasp MDP: %r", mdp)
-    return GraspMDP(mdp=mdp, n_points=N, n_orient=O, restart=bool(restart),
-                    rolls=np.asarray(scene.rolls, dtype=np.float64))
+    return GraspMDP(
+        mdp=mdp,
+        n_points=N,
+        n_orient=O,
+        restart=bool(restart),
+        rolls=np.asarray(scene.rolls, dtype=np.float64),
+    )
 
 
 def select_demo_grasps(
@@ -311,7 +340,9 @@ def select_demo_grasps(
         raise ValueError("select_demo_grasps: the scene has no ground-truth success table")
     good = np.flatnonzero(np.asarray(scene.success).any(1))
     if len(good) < n:
-        raise ValueError(f"select_demo_grasps: need {n} graspable points, the scene has {len(good)}")
+        raise ValueError(
+            f"select_demo_grasps: need {n} graspable points, the scene has {len(good)}"
+        )
     points = np.sort(rng.choice(good, size=n, replace=False))
     return [(int(i), int(rng.choice(np.flatnonzero(scene.success[i])))) for i in points]
 
@@ -346,11 +377,16 @@ def grasp_demonstrations(
     if len(grasps) == 0:
         raise ValueError("grasp_demonstrations: expected at least one (point, roll) grasp")
     out = []
-    t2 = np.asarray(gmdp.point_roll_state(np.repeat(np.arange(gmdp.n_points), gmdp.n_orient),
-                                          np.tile(np.arange(gmdp.n_orient), gmdp.n_points)))
+    t2 = np.asarray(
+        gmdp.point_roll_state(
+            np.repeat(np.arange(gmdp.n_points), gmdp.n_orient),
+            np.tile(np.arange(gmdp.n_orient), gmdp.n_points),
+        )
+    )
     for i, o in grasps:
-        demo = Demonstration.from_trajectories(gmdp.mdp, [gmdp.trajectory(i, o)],
-                                               completion=completion)
+        demo = Demonstration.from_trajectories(
+            gmdp.mdp, [gmdp.trajectory(i, o)], completion=completion
+        )
         if close_completion:
             policy = demo.policy.copy()
             policy[t2] = gmdp.CLOSE
@@ -397,7 +433,16 @@ def build_label_mdp(
     feats[1::2, EIG] = _transform(scene.eigenvalues, eig_transform)
     nxt = np.repeat(np.arange(N), 2)  # horizon 1: the next state is never used
     mdp = StructuredMDP.from_pairs(
-        pair_state, pair_action, nxt, feats, knn_edges(np.asarray(scene.points, float), k_points),
-        np.ones(N), 1.0, num_states=N, num_actions=2, horizon=1, initial_scale=float(N),
+        pair_state,
+        pair_action,
+        nxt,
+        feats,
+        knn_edges(np.asarray(scene.points, float), k_points),
+        np.ones(N),
+        1.0,
+        num_states=N,
+        num_actions=2,
+        horizon=1,
+        initial_scale=float(N),
     )
     return LabelMDP(mdp=mdp, n_points=N)

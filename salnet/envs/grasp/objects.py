@@ -213,8 +213,12 @@ def mesh_placement(
             that is not a finite (4, 4) affine map with positive determinant (a mirror would
             turn the mesh inside out).
     """
-    if isinstance(scale, bool) or not isinstance(scale, (int, float, np.number)) \
-            or not np.isfinite(scale) or scale <= 0:
+    if (
+        isinstance(scale, bool)
+        or not isinstance(scale, (int, float, np.number))
+        or not np.isfinite(scale)
+        or scale <= 0
+    ):
         raise ValueError(f"scale: expected a positive number (file units to metres), got {scale!r}")
     if up_axis not in _UP_AXES:
         raise ValueError(f"up_axis: expected one of {sorted(_UP_AXES)}, got {up_axis!r}")
@@ -228,8 +232,10 @@ def mesh_placement(
                 f"got shape {t.shape}"
             )
         if np.linalg.det(t[:3, :3]) <= 0:
-            raise ValueError("transform: its 3 x 3 part must have a positive determinant "
-                             "(no mirroring, no collapse)")
+            raise ValueError(
+                "transform: its 3 x 3 part must have a positive determinant "
+                "(no mirroring, no collapse)"
+            )
         m = t @ m
     return m
 
@@ -248,8 +254,10 @@ def check_mesh_units(mesh: trimesh.Trimesh, scale: float = 1.0) -> None:
         fits = {u: f for u, f in _UNITS.items() if MIN_EXTENT_M <= extent * f <= MAX_EXTENT_M}
         if fits:  # the unit that brings the object closest to a typical 15 cm
             unit = min(fits, key=lambda u: abs(np.log(extent * fits[u] / 0.15)))
-            hint = (f"it seems to be in {unit}: pass scale={scale * fits[unit]:g} "
-                    f"(= {scale:g} x {fits[unit]:g})")
+            hint = (
+                f"it seems to be in {unit}: pass scale={scale * fits[unit]:g} "
+                f"(= {scale:g} x {fits[unit]:g})"
+            )
         else:
             hint = f"pass scale={scale * 0.15 / extent:.3g} to make it 15 cm"
         raise ValueError(
@@ -257,8 +265,11 @@ def check_mesh_units(mesh: trimesh.Trimesh, scale: float = 1.0) -> None:
             f"{MAX_EXTENT_M:g} m; {hint} (or check_units=False for a truly large object)"
         )
     # the power of ten that brings it closest to a typical 15 cm
-    factor = 10 ** max(np.round(np.log10(0.15 / extent)), np.ceil(np.log10(MIN_EXTENT_M / extent))) \
-        if extent > 0 else float("inf")
+    factor = (
+        10 ** max(np.round(np.log10(0.15 / extent)), np.ceil(np.log10(MIN_EXTENT_M / extent)))
+        if extent > 0
+        else float("inf")
+    )
     raise ValueError(
         f"mesh: largest bounding-box side is {extent:.4g} m after scale={scale:g}, under "
         f"{MIN_EXTENT_M:g} m; it seems to be scaled down already (metres given a unit scale, "
@@ -316,8 +327,9 @@ def load_object(
         loaded = trimesh.load(str(path), process=False, force="mesh")
         name = f"path {str(path)!r}"
     else:
-        raise TypeError(f"path: expected a mesh file path or a trimesh.Trimesh, got "
-                        f"{type(path).__name__}")
+        raise TypeError(
+            f"path: expected a mesh file path or a trimesh.Trimesh, got {type(path).__name__}"
+        )
     if not isinstance(loaded, trimesh.Trimesh) or len(loaded.faces) == 0:
         raise ValueError(f"{name} holds no triangle mesh")
     placement = mesh_placement(scale, up_axis, transform)
@@ -371,8 +383,10 @@ def _estimate_radii(
     d = np.stack([_polyline_distance(verts, c) for c in lines], axis=1)
     owner = np.argmin(d, axis=1)
     dmin = d[np.arange(len(verts)), owner]
-    return [float(np.median(dmin[owner == i])) if np.any(owner == i) else float(np.median(dmin))
-            for i in range(len(lines))]
+    return [
+        float(np.median(dmin[owner == i])) if np.any(owner == i) else float(np.median(dmin))
+        for i in range(len(lines))
+    ]
 
 
 def _polyline_distance(points: np.ndarray, line: np.ndarray) -> np.ndarray:
@@ -466,8 +480,13 @@ def _mug(rng: np.random.Generator) -> GraspObject:
 
     tube = rng.uniform(0.005, 0.007)
     line = _side_loop(
-        rfn, thickness, height * rng.uniform(0.2, 0.3), height * rng.uniform(0.75, 0.85),
-        rng.uniform(0.025, 0.035), rng.uniform(0.6, 1.0), 0.0,
+        rfn,
+        thickness,
+        height * rng.uniform(0.2, 0.3),
+        height * rng.uniform(0.75, 0.85),
+        rng.uniform(0.025, 0.035),
+        rng.uniform(0.6, 1.0),
+        0.0,
     )
     return _assemble(revolve_profile(_body_profile(rfn, height, thickness)), [line], [tube], "mug")
 
@@ -485,8 +504,13 @@ def _pitcher(rng: np.random.Generator) -> GraspObject:
 
     tube = rng.uniform(0.006, 0.009)
     line = _side_loop(
-        rfn, thickness, height * rng.uniform(0.25, 0.35), height * rng.uniform(0.8, 0.9),
-        rng.uniform(0.03, 0.045), rng.uniform(0.5, 0.9), 0.0,
+        rfn,
+        thickness,
+        height * rng.uniform(0.25, 0.35),
+        height * rng.uniform(0.8, 0.9),
+        rng.uniform(0.03, 0.045),
+        rng.uniform(0.5, 0.9),
+        0.0,
     )
     return _assemble(
         revolve_profile(_body_profile(rfn, height, thickness)), [line], [tube], "pitcher"
@@ -509,8 +533,7 @@ def _pot(rng: np.random.Generator) -> GraspObject:
     square = rng.uniform(0.5, 0.9)
     tube = rng.uniform(0.005, 0.008)
     lines = [
-        _flat_loop(wall, thickness, z_handle, half_width, bulge, square, az)
-        for az in (0.0, np.pi)
+        _flat_loop(wall, thickness, z_handle, half_width, bulge, square, az) for az in (0.0, np.pi)
     ]
     return _assemble(
         revolve_profile(_body_profile(rfn, height, thickness)), lines, [tube, tube], "pot"

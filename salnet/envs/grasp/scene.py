@@ -106,14 +106,24 @@ def make_scene(
     )
     bits = collision_bits(cand.points, normals, cloud.points, n_orient=n_orient, geometry=geometry)
     success = grasp_success(
-        obj, cand.points, normals, n_orient=n_orient, part=cand.part,
-        tolerance=handle_tolerance, min_angle_deg=min_angle_deg,
+        obj,
+        cand.points,
+        normals,
+        n_orient=n_orient,
+        part=cand.part,
+        tolerance=handle_tolerance,
+        min_angle_deg=min_angle_deg,
     )
     handle = None
     if obj.handle_centrelines or cand.part is not None:
         handle = on_handle(obj, cand.points, part=cand.part, tolerance=handle_tolerance)
-    logger.info("scene %s: %d cloud points, %d candidates, %s handle", obj.family, len(cloud),
-                len(cand), "?" if handle is None else int(handle.sum()))
+    logger.info(
+        "scene %s: %d cloud points, %d candidates, %s handle",
+        obj.family,
+        len(cloud),
+        len(cand),
+        "?" if handle is None else int(handle.sum()),
+    )
     return GraspScene(
         points=cand.points,
         normals=normals,

@@ -134,8 +134,9 @@ def camera_rays(
     up = np.cross(right, forward)
     h, w = resolution
     extent = np.tan(half_angle)
-    v, u = np.meshgrid(np.linspace(extent, -extent, h), np.linspace(-extent, extent, w),
-                       indexing="ij")
+    v, u = np.meshgrid(
+        np.linspace(extent, -extent, h), np.linspace(-extent, extent, w), indexing="ij"
+    )
     d = forward[None] + u.reshape(-1, 1) * right[None] + v.reshape(-1, 1) * up[None]
     return d / np.linalg.norm(d, axis=1, keepdims=True)
 
@@ -192,7 +193,9 @@ def render_point_cloud(
     radius = float(np.linalg.norm(np.asarray(mesh.vertices) - centre, axis=1).max())
     if camera_position is None:
         if distance <= radius:
-            raise ValueError(f"distance must exceed the bounding radius {radius:.3f}, got {distance}")
+            raise ValueError(
+                f"distance must exceed the bounding radius {radius:.3f}, got {distance}"
+            )
         cam = sample_camera(rng, centre, distance=distance, elevation_range_deg=elevation_range_deg)
     else:
         cam = np.asarray(camera_position, dtype=np.float64)
@@ -218,8 +221,9 @@ def render_point_cloud(
     points = cam[None] + noisy_depth[:, None] * ray_dirs
     normals = normals * -np.sign(cos_inc)[:, None]
     part = None if obj.face_part is None else obj.face_part[tri_idx]
-    logger.debug("rendered %d points (%d rays, %d grazing dropped)", len(points), h * w,
-                 int((~keep).sum()))
+    logger.debug(
+        "rendered %d points (%d rays, %d grazing dropped)", len(points), h * w, int((~keep).sum())
+    )
     return PointCloud(points, normals, tri_idx, part, depth, cam)
 
 

@@ -91,8 +91,10 @@ def on_handle(
         return part == HANDLE
     if not obj.handle_centrelines:
         if not obj.has_face_labels:
-            raise ValueError("on_handle: the object has neither handle centrelines nor faces "
-                             "labelled handle (face_part)")
+            raise ValueError(
+                "on_handle: the object has neither handle centrelines nor faces "
+                "labelled handle (face_part)"
+            )
         _, dist, tri = obj.mesh.nearest.on_surface(pts)
         return (obj.face_part[np.asarray(tri, dtype=np.int64)] == HANDLE) & (dist <= tolerance)
     d, _, h = nearest_handle(pts, obj.handle_centrelines)
@@ -188,9 +190,11 @@ def grasp_success(
         return table
     idx = np.asarray(roll_index)
     if idx.shape != (len(pts),) or not np.issubdtype(idx.dtype, np.integer):
-        raise ValueError(f"roll_index must be an int array of shape ({len(pts)},), got "
-                         f"{idx.dtype} {idx.shape}")
+        raise ValueError(
+            f"roll_index must be an int array of shape ({len(pts)},), got {idx.dtype} {idx.shape}"
+        )
     if np.any((idx < 0) | (idx >= n_orient)):
-        raise ValueError(f"roll_index must be in [0, {n_orient}), got range "
-                         f"[{idx.min()}, {idx.max()}]")
+        raise ValueError(
+            f"roll_index must be in [0, {n_orient}), got range [{idx.min()}, {idx.max()}]"
+        )
     return table[np.arange(len(pts)), idx]

@@ -23,16 +23,24 @@ from salnet.planning import make_planner
 
 def tiny_scene(points=None, eig=None, bits=None, n_orient=2) -> GraspScene:
     """A GraspScene built by hand (no simulator); bits (N, O, 30)."""
-    pts = np.array([[0.0, 0, 0], [0.01, 0, 0], [0.03, 0, 0], [0.04, 0, 0]]) if points is None else points
+    pts = (
+        np.array([[0.0, 0, 0], [0.01, 0, 0], [0.03, 0, 0], [0.04, 0, 0]])
+        if points is None
+        else points
+    )
     N = len(pts)
     return GraspScene(
         points=np.asarray(pts, float),
         normals=np.tile([0.0, 0.0, 1.0], (N, 1)),
         eigenvalues=np.zeros((N, 3)) if eig is None else np.asarray(eig, float),
         collision=np.zeros((N, n_orient, 30), bool) if bits is None else np.asarray(bits, bool),
-        success=None, on_handle=None, part=None,
+        success=None,
+        on_handle=None,
+        part=None,
         rolls=np.linspace(0, 2 * np.pi, n_orient, endpoint=False),
-        cloud=np.asarray(pts, float), camera_position=np.array([0.0, 0.0, 1.0]), obj=None,
+        cloud=np.asarray(pts, float),
+        camera_position=np.array([0.0, 0.0, 1.0]),
+        obj=None,
     )
 
 
@@ -62,7 +70,11 @@ def test_layered_counts_transitions_features(mug):
     rest = (pa == g.RESTART) & (ps != g.s0)
     assert np.all(nxt[roll] == g.point_roll_state(ps[roll] - 1, pa[roll]))
     assert np.all(nxt[rest | close] == g.terminal)
-    assert np.all(f[roll, GATE1] == 1) and np.all(f[roll][:, BITS] == 0) and np.all(f[roll, GATE2] == 0)
+    assert (
+        np.all(f[roll, GATE1] == 1)
+        and np.all(f[roll][:, BITS] == 0)
+        and np.all(f[roll, GATE2] == 0)
+    )
     np.testing.assert_array_equal(f[roll][:, EIG], np.repeat(mug.eigenvalues, O, 0))
     assert np.all(f[close, GATE2] == 1) and np.all(f[close][:, EIG] == 0)
     np.testing.assert_array_equal(f[close][:, BITS], mug.collision.reshape(N * O, 30))
@@ -162,8 +174,9 @@ def forward_return(mdp, policy, reward, H=3):
 def test_one_state_likelihood_equals_brute_force(rng):
     pts = rng.normal(size=(3, 3)) * 0.01
     bits = rng.random((3, 3, 30)) < 0.4
-    g = build_grasp_mdp(tiny_scene(points=pts, eig=rng.random((3, 3)), bits=bits, n_orient=3),
-                        k_points=1)
+    g = build_grasp_mdp(
+        tiny_scene(points=pts, eig=rng.random((3, 3)), bits=bits, n_orient=3), k_points=1
+    )
     mdp = g.mdp
     reward = rng.normal(size=mdp.num_pairs)
     w = rng.random(mdp.num_edges)
@@ -198,7 +211,8 @@ def test_demonstrations_one_per_trajectory(mug):
     assert len(demos) == 6
     for (i, o), d in zip(grasps, demos):
         np.testing.assert_array_equal(
-            d.states, [g.s0, g.point_state(i), int(g.point_roll_state(i, o))])
+            d.states, [g.s0, g.point_state(i), int(g.point_roll_state(i, o))]
+        )
         assert d.policy[g.s0] == i and d.policy[g.point_state(i)] == o
         assert d.policy[g.point_roll_state(i, o)] == g.CLOSE
     assert select_demo_grasps(mug, 6, np.random.default_rng(0)) == grasps  # seeded
@@ -212,8 +226,9 @@ def test_seeded_scene_and_mdp_reproducible():
 
 def test_bad_inputs():
     with pytest.raises(ValueError, match="empty"):
-        build_grasp_mdp(tiny_scene(points=np.zeros((0, 3)), eig=np.zeros((0, 3)),
-                                   bits=np.zeros((0, 2, 30))))
+        build_grasp_mdp(
+            tiny_scene(points=np.zeros((0, 3)), eig=np.zeros((0, 3)), bits=np.zeros((0, 2, 30)))
+        )
     pts = np.array([[0.0, 0, 0], [np.nan, 0, 0], [0.03, 0, 0], [0.04, 0, 0]])
     with pytest.raises(ValueError, match="point 1 is not finite"):
         build_grasp_mdp(tiny_scene(points=pts), k_points=1)
@@ -241,7 +256,9 @@ def test_empty_cloud_from_the_scene_layer_end_to_end():
 def test_label_mdp(mug):
     lab = build_label_mdp(mug)
     m = lab.mdp
-    assert m.num_states == mug.n_points and m.horizon == 1 and float(m.initial.sum()) == mug.n_points
+    assert (
+        m.num_states == mug.n_points and m.horizon == 1 and float(m.initial.sum()) == mug.n_points
+    )
     f = m.features.numpy()
     grasp = m.pair_action.numpy() == lab.GRASP
     assert np.all(f[grasp, GATE1] == 1) and np.all(f[~grasp] == 0)

@@ -13,8 +13,14 @@ from salnet.envs.grasp.hand import collision_bits_reference, roll_angles
 # Rigid straight fingers rotating a quarter turn about their bases: a point at arclength
 # s traces a quarter circle of radius s around its finger base.
 BAR_HAND = HandGeometry(
-    palm_offset=0.033, finger_spread=0.02, link_lengths=(0.05, 0.05), proximal_deg=(0.0, 90.0),
-    distal_deg=(0.0, 0.0), standoff=0.0, n_steps=46, threshold=0.004,
+    palm_offset=0.033,
+    finger_spread=0.02,
+    link_lengths=(0.05, 0.05),
+    proximal_deg=(0.0, 90.0),
+    distal_deg=(0.0, 0.0),
+    standoff=0.0,
+    n_steps=46,
+    threshold=0.004,
 )
 BAR_RADIUS = 0.006
 BAR_DEPTH = 0.044
@@ -25,15 +31,17 @@ def _bar_cloud() -> np.ndarray:
     theta = np.linspace(0.0, 2.0 * np.pi, 40, endpoint=False)
     y = np.arange(-0.15, 0.15, 0.001)
     t, yy = np.meshgrid(theta, y)
-    return np.column_stack([BAR_RADIUS * np.cos(t).ravel(), yy.ravel(),
-                            -BAR_DEPTH + BAR_RADIUS * np.sin(t).ravel()])
+    return np.column_stack(
+        [BAR_RADIUS * np.cos(t).ravel(), yy.ravel(), -BAR_DEPTH + BAR_RADIUS * np.sin(t).ravel()]
+    )
 
 
 def _bar_bits() -> np.ndarray:
     # palm at the origin, normal +z: approach -z, roll 0 closes along world x,
     # roll 1 (90 deg) along world -y, i.e. along the bar; rolls 2, 3 swap the thumb side
-    return collision_bits(np.zeros((1, 3)), np.array([[0.0, 0.0, 1.0]]), _bar_cloud(),
-                          n_orient=4, geometry=BAR_HAND)[0]
+    return collision_bits(
+        np.zeros((1, 3)), np.array([[0.0, 0.0, 1.0]]), _bar_cloud(), n_orient=4, geometry=BAR_HAND
+    )[0]
 
 
 def test_bar_orthogonal_roll_touches_only_at_base_distance() -> None:
@@ -63,16 +71,16 @@ def test_bar_parallel_roll_thumb_cuts_through_pair_misses() -> None:
 
 
 def test_far_cloud_gives_no_collision() -> None:
-    bits = collision_bits(np.zeros((3, 3)), np.tile([0.0, 0.0, 1.0], (3, 1)),
-                          np.array([[1.0, 1.0, 1.0]]))
+    bits = collision_bits(
+        np.zeros((3, 3)), np.tile([0.0, 0.0, 1.0], (3, 1)), np.array([[1.0, 1.0, 1.0]])
+    )
     assert bits.shape == (3, 8, 30) and not bits.any()
 
 
 def test_matches_slow_reference(mug_scene) -> None:
     handle = np.flatnonzero(mug_scene.on_handle)
     idx = np.array([0, handle[0], handle[len(handle) // 2]])
-    ref = collision_bits_reference(mug_scene.points[idx], mug_scene.normals[idx],
-                                   mug_scene.cloud)
+    ref = collision_bits_reference(mug_scene.points[idx], mug_scene.normals[idx], mug_scene.cloud)
     np.testing.assert_array_equal(mug_scene.collision[idx], ref)
     assert ref.any() and not ref.all()
 
@@ -82,8 +90,13 @@ def test_matches_reference_on_random_cloud(rng) -> None:
     pts = cloud[:2]
     normals = rng.normal(size=(2, 3))
     geom = HandGeometry(n_steps=5, n_finger_points=4, threshold=0.006)
-    ref = collision_bits_reference(pts, normals / np.linalg.norm(normals, axis=1, keepdims=True),
-                                   cloud, n_orient=3, geometry=geom)
+    ref = collision_bits_reference(
+        pts,
+        normals / np.linalg.norm(normals, axis=1, keepdims=True),
+        cloud,
+        n_orient=3,
+        geometry=geom,
+    )
     fast = collision_bits(pts, normals, cloud, n_orient=3, geometry=geom)
     np.testing.assert_array_equal(fast, ref)
 
@@ -103,7 +116,8 @@ def test_finger_trajectories_layout() -> None:
 @settings(max_examples=50, deadline=None)
 @given(
     st.lists(st.floats(-1.0, 1.0), min_size=3, max_size=3).filter(
-        lambda v: np.linalg.norm(v) > 1e-3),
+        lambda v: np.linalg.norm(v) > 1e-3
+    ),
     st.floats(0.0, 2.0 * np.pi),
 )
 def test_closing_direction_is_unit_and_orthogonal(normal: list[float], roll: float) -> None:

@@ -30,8 +30,12 @@ def test_implausible_units_name_the_unit_and_the_fix(mug, factor, unit, fix) -> 
     big = trimesh.Trimesh(mug.mesh.vertices * factor, mug.mesh.faces, process=False)
     with pytest.raises(ValueError, match=rf"over 1 m; it seems to be in {unit}: pass {fix}"):
         load_object(big)
-    fixed = load_object(big, scale=1 / factor, face_part=mug.face_part,
-                        handle_centrelines=[c * factor for c in mug.handle_centrelines])
+    fixed = load_object(
+        big,
+        scale=1 / factor,
+        face_part=mug.face_part,
+        handle_centrelines=[c * factor for c in mug.handle_centrelines],
+    )
     np.testing.assert_allclose(fixed.mesh.vertices, mug.mesh.vertices, atol=1e-9)
     np.testing.assert_allclose(fixed.handle_centrelines[0], mug.handle_centrelines[0], atol=1e-9)
     assert fixed.handle_radii[0] == pytest.approx(mug.handle_radii[0], rel=0.05)
@@ -39,7 +43,9 @@ def test_implausible_units_name_the_unit_and_the_fix(mug, factor, unit, fix) -> 
 
 def test_too_small_and_bypass(mug) -> None:
     tiny = trimesh.Trimesh(mug.mesh.vertices * 0.01, mug.mesh.faces, process=False)
-    with pytest.raises(ValueError, match=r"under 0.01 m; it seems to be scaled down.*pass scale=100 "):
+    with pytest.raises(
+        ValueError, match=r"under 0.01 m; it seems to be scaled down.*pass scale=100 "
+    ):
         load_object(tiny)
     assert load_object(tiny, check_units=False).mesh.extents.max() < 0.01
     assert load_object(tiny, scale=100).mesh.extents.max() == pytest.approx(mug.mesh.extents.max())
@@ -110,8 +116,11 @@ def test_face_labels_alone_give_the_same_ground_truth_as_centrelines(mug_scene) 
 
 
 def test_scene_from_a_labelled_user_mesh_has_ground_truth(mug, rng) -> None:
-    obj = load_object(trimesh.Trimesh(mug.mesh.vertices * 1000, mug.mesh.faces, process=False),
-                      face_part=mug.face_part, scale=0.001)
+    obj = load_object(
+        trimesh.Trimesh(mug.mesh.vertices * 1000, mug.mesh.faces, process=False),
+        face_part=mug.face_part,
+        scale=0.001,
+    )
     scene = make_scene(obj, rng, n_points=300)
     assert scene.success is not None and scene.success.shape == (len(scene.points), 8)
     assert not scene.success[~scene.on_handle].any()

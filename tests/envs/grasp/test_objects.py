@@ -80,8 +80,7 @@ def test_sweep_tube_rejects_bad_centreline() -> None:
 def test_load_object_roundtrip_with_labels(mug, tmp_path) -> None:
     path = tmp_path / "mug.ply"
     mug.mesh.export(path)
-    loaded = load_object(path, face_part=mug.face_part,
-                         handle_centrelines=mug.handle_centrelines)
+    loaded = load_object(path, face_part=mug.face_part, handle_centrelines=mug.handle_centrelines)
     assert len(loaded.mesh.faces) == len(mug.mesh.faces)
     np.testing.assert_allclose(loaded.mesh.triangles, mug.mesh.triangles, atol=1e-6)
     assert loaded.has_labels

@@ -9,8 +9,18 @@ from salnet.envs.grasp import FAMILIES, load_object, make_scene
 
 
 def _assert_same(a, b) -> None:
-    for name in ("points", "normals", "eigenvalues", "collision", "success", "on_handle",
-                 "part", "cloud", "camera_position", "rolls"):
+    for name in (
+        "points",
+        "normals",
+        "eigenvalues",
+        "collision",
+        "success",
+        "on_handle",
+        "part",
+        "cloud",
+        "camera_position",
+        "rolls",
+    ):
         np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)
 
 

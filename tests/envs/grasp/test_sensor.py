@@ -55,8 +55,9 @@ def test_noise_free_points_lie_on_the_surface_and_face_camera(mug, rng) -> None:
 
 def test_depth_noise_has_the_stated_std(mug) -> None:
     clean = render_point_cloud(mug, np.random.default_rng(5), noise_base=0.0, noise_quadratic=0.0)
-    noisy = render_point_cloud(mug, np.random.default_rng(5), noise_base=0.001,
-                               noise_quadratic=0.004)
+    noisy = render_point_cloud(
+        mug, np.random.default_rng(5), noise_base=0.001, noise_quadratic=0.004
+    )
     np.testing.assert_array_equal(clean.camera_position, noisy.camera_position)
     residual = np.linalg.norm(noisy.points - clean.points, axis=1)
     sigma = 0.001 + 0.004 * clean.depth**2
@@ -65,8 +66,9 @@ def test_depth_noise_has_the_stated_std(mug) -> None:
 
 
 def test_noise_free_handle_normals_orthogonal_to_handle_axis(mug, rng) -> None:
-    cloud = render_point_cloud(mug, rng, noise_base=0.0, noise_quadratic=0.0,
-                               camera_position=np.array([0.5, -0.15, 0.2]))
+    cloud = render_point_cloud(
+        mug, rng, noise_base=0.0, noise_quadratic=0.0, camera_position=np.array([0.5, -0.15, 0.2])
+    )
     handle = cloud.part == HANDLE
     assert handle.sum() > 100
     pts = cloud.points[handle]

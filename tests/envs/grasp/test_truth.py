@@ -41,8 +41,9 @@ def test_off_handle_never_succeeds(bar) -> None:
 def test_roll_index_selects_from_table(bar) -> None:
     points = np.array([[0.0, 0.0, -0.038], [0.0, 0.0, -0.038]])
     normals = np.tile([0.0, 0.0, 1.0], (2, 1))
-    np.testing.assert_array_equal(grasp_success(bar, points, normals, np.array([0, 2])),
-                                  [True, False])
+    np.testing.assert_array_equal(
+        grasp_success(bar, points, normals, np.array([0, 2])), [True, False]
+    )
 
 
 def test_mug_handle_midpoint(mug) -> None:
@@ -64,8 +65,7 @@ def test_scene_success_only_on_handles(mug_scene) -> None:
     assert not success[~mug_scene.on_handle].any()
     # a handle point whose normal is orthogonal to the handle always has a good roll
     _, tangent, _ = nearest_handle(mug_scene.points, mug_scene.obj.handle_centrelines)
-    ortho = mug_scene.on_handle & (np.abs(np.einsum("ij,ij->i", tangent,
-                                                     mug_scene.normals)) < 0.1)
+    ortho = mug_scene.on_handle & (np.abs(np.einsum("ij,ij->i", tangent, mug_scene.normals)) < 0.1)
     assert ortho.sum() > 10 and success[ortho].any(axis=1).all()
 
 
