@@ -31,6 +31,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from salnet.checks import check_positive_int
 from salnet.learning.demonstrations import Demonstration
 from salnet.model.likelihood import POLICY_SETS, PolicyNeighbourhood, occupancy
 from salnet.model.mdp import ArrayLike, StructuredMDP
@@ -195,12 +196,7 @@ def learn_planned(
 
     if policy_set not in PLANNED_POLICY_SETS:
         raise ValueError(f"policy_set: expected one of {PLANNED_POLICY_SETS}, got {policy_set!r}")
-    if (
-        isinstance(max_rounds, bool)
-        or not isinstance(max_rounds, (int, np.integer))
-        or (max_rounds < 0)
-    ):
-        raise ValueError(f"max_rounds: expected an integer >= 0, got {max_rounds!r}")
+    max_rounds = check_positive_int("max_rounds", max_rounds, minimum=0)
     for key in ("neighbourhoods", "init_model"):
         if learn_kwargs.pop(key, None) is not None:
             raise ValueError(f"learn_planned: {key!r} is set by the planned loop itself")

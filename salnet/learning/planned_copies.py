@@ -29,6 +29,7 @@ import numpy as np
 import scipy.sparse as sp
 import torch
 
+from salnet.checks import check_positive_int
 from salnet.learning.demonstrations import Demonstration
 from salnet.model.mdp import StructuredMDP
 
@@ -138,8 +139,7 @@ def noised_training_set(
         ``(union, demonstrations)``: the block-diagonal MDP and one demonstration per block (the
         expert's policy on every block, deviations at the demonstrated states of that block).
     """
-    if isinstance(copies, bool) or not isinstance(copies, (int, np.integer)) or copies < 1:
-        raise ValueError(f"copies: expected an integer >= 1, got {copies!r}")
+    copies = check_positive_int("copies", copies)
     parts = [mdp] if include_clean else []
     for k in range(int(copies)):
         c = make_copy(np.random.default_rng([int(seed), k]))
