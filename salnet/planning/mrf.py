@@ -476,7 +476,7 @@ class _Graph:
 
 
 class _Expansion:
-    """One alpha-expansion run: the binary problem (2) of every move, vectorised over edges.
+    """One alpha-expansion run: the binary problem (2) of every move, vectorised over nodes.
 
     ``x_s = 1`` means node s switches to ``alpha``. Only *active* nodes -- alpha allowed and
     ``labels[s] != alpha`` -- can switch; nodes where alpha is forbidden keep their label, and
@@ -494,9 +494,18 @@ class _Expansion:
     y_j) is unary: it adds ``w ([y_i == y_j] - [alpha == y_j])`` to the cost of ``x_i = 1``.
     Only the difference ``d = cost1 - cost0`` matters, so constants are dropped.
 
-    The problem is posed on all S nodes with all E edges (pair weight 0 and ``d = 0`` where a
-    node is not active), so the edge index arrays are fixed for the whole run; the arrays that
-    depend on the current labelling alone are refreshed only when a move is accepted.
+    Summed over the neighbours v of an active node u, with ``N[l, u]`` the weight of u's
+    neighbours labelled l and ``deg[u]`` all of u's weight, these terms are
+
+        d[u] = s[u, y_u] - s[u, alpha] - N[alpha, u] - (deg[u] - N[y_u, u] - N[alpha, u]) / 2
+               + (F[alpha, u] + G[alpha, u]) / 2,
+
+    where the last line corrects the neighbours held fixed because alpha is forbidden there
+    (``F``: their weight, ``G``: their weight with u's label; both zero where alpha is allowed
+    everywhere). ``N`` and everything without alpha depend on the labelling alone and are
+    refreshed only when a move is accepted, so a move costs a few length-S operations and its
+    max-flow. The problem is posed on all S nodes with all E edges (pair weight 0 and
+    ``d = 0`` where a node is not active), so the edge index arrays are fixed for the run.
     """
 
     def __init__(
@@ -508,9 +517,20 @@ class _Expansion:
         tie_rtol: float,
     ) -> None:
         self.g = g
+        self.n_labels = scores.shape[1]
         self.s_t = np.ascontiguousarray(scores.T)  # (L, S)
         self.allowed_t = self.s_t > -np.inf
         self.charge_t = tie_rtol * np.where(self.allowed_t, np.abs(self.s_t), 0.0)
+        # per label: the weight at each node of its neighbours where the label is forbidden
+        forbidden = ~self.allowed_t
+        self.has_forbidden = forbidden.any(axis=1)
+        self.forbidden_v = {
+            a: forbidden[a][g.v] for a in np.flatnonzero(self.has_forbidden).tolist()
+        }
+        self.half_f = {
+            a: 0.5 * np.bincount(g.u, g.w2 * f_v, minlength=g.n_nodes)
+            for a, f_v in self.forbidden_v.items()
+        }
         self.tie_rtol = tie_rtol
         self.solver = solver
         self.nodes, self.zeros = g.nodes, g.zeros
@@ -519,13 +539,17 @@ class _Expansion:
     def set_labels(self, labels: np.ndarray) -> None:
         """Caches everything that depends on the labelling but not on alpha."""
         g = self.g
+        n = g.n_nodes
         self.y = labels
-        y_u, self.y_v = labels[g.u], labels[g.v]
-        same = y_u == self.y_v
-        self.w_same = g.w2 * same
-        self.pair_cost = np.where(same, 0.0, -0.5 * g.w2)  # at both ends of an active pair
-        self.pair_w = np.where(same[: len(g.ei)], g.w, g.half_w)
+        self.y_i, self.y_j = labels[g.ei], labels[g.ej]
+        self.same = self.y_i == self.y_j
+        self.pair_w = np.where(self.same, g.w, g.half_w)
+        # N[l, u]: weight of u's neighbours labelled l, as one bincount over directed edges
+        self.half_n = 0.5 * np.bincount(
+            labels[g.v] * n + g.u, g.w2, minlength=self.n_labels * n
+        ).reshape(self.n_labels, n)
         self.s_cur = self.s_t[labels, self.nodes]
+        self.base = self.s_cur - (0.5 * g.deg_w - self.half_n[labels, self.nodes])
         self.charge_cur = self.tie_rtol * (np.abs(self.s_cur) + g.deg_w)
 
     def problem(self, alpha: int):
@@ -535,16 +559,15 @@ class _Expansion:
         of cutting edge e (0 unless both ends are active), ``charge[s]`` the tie charge.
         """
         g = self.g
-        active = self.allowed_t[alpha] & (self.y != alpha)
-        a_u, a_v = active[g.u], active[g.v]
-        # extra cost of x_u = 1 from edge u -> v: -w/2 if both are active with different
-        # labels; w ([y_u == y_v] - [y_v == alpha]) if v is fixed; 0 if u is not active
-        cost = np.where(a_v, self.pair_cost, self.w_same - g.w2 * (self.y_v == alpha))
-        cost *= a_u
-        d = self.s_cur - self.s_t[alpha]  # +inf where alpha is forbidden, masked just below
-        d = np.where(active, d + np.bincount(g.u, cost, minlength=g.n_nodes), 0.0)
-        n_e = len(g.ei)
-        pair_w = self.pair_w * (a_u[:n_e] & a_v[:n_e])
+        active = self.y != alpha
+        # +inf where alpha is forbidden, masked below
+        d = self.base - self.s_t[alpha] - self.half_n[alpha]
+        if self.has_forbidden[alpha]:
+            active &= self.allowed_t[alpha]
+            same_v = np.concatenate([self.same, self.same]) & self.forbidden_v[alpha]
+            d += self.half_f[alpha] + 0.5 * np.bincount(g.u, g.w2 * same_v, minlength=g.n_nodes)
+        d = np.where(active, d, 0.0)
+        pair_w = self.pair_w * (active[g.ei] & active[g.ej])
         return active, d, pair_w, self.charge_cur + self.charge_t[alpha]
 
     def move(self, alpha: int) -> tuple[np.ndarray, float, float] | None:
