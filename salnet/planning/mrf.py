@@ -444,7 +444,9 @@ class _Graph:
     u: np.ndarray  # (2E,) directed edge sources: ei then ej
     v: np.ndarray  # (2E,) directed edge targets: ej then ei
     w2: np.ndarray  # (2E,) weights of the directed edges
+    half_w2: np.ndarray  # (2E,) w2 / 2
     deg_w: np.ndarray  # (S,) sum of the weights at each node
+    half_deg: np.ndarray  # (S,) deg_w / 2
     ei32: np.ndarray  # (E,) ei as uint32, for PyMaxflow
     ej32: np.ndarray  # (E,) ej as uint32
     nodes: np.ndarray  # (S,) arange
@@ -467,7 +469,9 @@ class _Graph:
             u,
             v,
             w2,
+            0.5 * w2,
             deg,
+            0.5 * deg,
             ei.astype(np.uint32),
             ej.astype(np.uint32),
             np.arange(n_nodes),
@@ -517,20 +521,23 @@ class _Expansion:
         tie_rtol: float,
     ) -> None:
         self.g = g
-        self.n_labels = scores.shape[1]
+        n_labels = scores.shape[1]
+        self.n_labels = n_labels
         self.s_t = np.ascontiguousarray(scores.T)  # (L, S)
         self.allowed_t = self.s_t > -np.inf
-        self.charge_t = tie_rtol * np.where(self.allowed_t, np.abs(self.s_t), 0.0)
-        # per label: the weight at each node of its neighbours where the label is forbidden
-        forbidden = ~self.allowed_t
-        self.has_forbidden = forbidden.any(axis=1)
-        self.forbidden_v = {
-            a: forbidden[a][g.v] for a in np.flatnonzero(self.has_forbidden).tolist()
-        }
-        self.half_f = {
-            a: 0.5 * np.bincount(g.u, g.w2 * f_v, minlength=g.n_nodes)
-            for a, f_v in self.forbidden_v.items()
-        }
+        self.charge_t = tie_rtol * np.abs(self.s_t)
+        self.tie_deg = tie_rtol * g.deg_w
+        # per label with forbidden nodes: the directed edges into them, and the weight at
+        # each node of its neighbours where the label is forbidden (halved)
+        self.forbidden_v: dict[int, np.ndarray] = {}
+        self.half_f: dict[int, np.ndarray] = {}
+        if not self.allowed_t.all():
+            forbidden = ~self.allowed_t
+            self.charge_t[forbidden] = 0.0
+            for a in np.flatnonzero(forbidden.any(axis=1)).tolist():
+                f_v = forbidden[a][g.v]
+                self.forbidden_v[a] = f_v
+                self.half_f[a] = np.bincount(g.u, g.half_w2 * f_v, minlength=g.n_nodes)
         self.tie_rtol = tie_rtol
         self.solver = solver
         self.nodes, self.zeros = g.nodes, g.zeros
@@ -541,16 +548,18 @@ class _Expansion:
         g = self.g
         n = g.n_nodes
         self.y = labels
-        self.y_i, self.y_j = labels[g.ei], labels[g.ej]
-        self.same = self.y_i == self.y_j
+        y_i, y_j = labels[g.ei], labels[g.ej]
+        self.same = y_i == y_j
         self.pair_w = np.where(self.same, g.w, g.half_w)
-        # N[l, u]: weight of u's neighbours labelled l, as one bincount over directed edges
-        self.half_n = 0.5 * np.bincount(
-            labels[g.v] * n + g.u, g.w2, minlength=self.n_labels * n
+        # N[l, u] / 2: half the weight of u's neighbours labelled l, one bincount over the
+        # directed edges u -> v (whose targets' labels are y_j, then y_i)
+        self.half_n = np.bincount(
+            np.concatenate((y_j, y_i)) * n + g.u, g.half_w2, minlength=self.n_labels * n
         ).reshape(self.n_labels, n)
-        self.s_cur = self.s_t[labels, self.nodes]
-        self.base = self.s_cur - (0.5 * g.deg_w - self.half_n[labels, self.nodes])
-        self.charge_cur = self.tie_rtol * (np.abs(self.s_cur) + g.deg_w)
+        flat = labels * n + self.nodes  # (y_u, u) in the flattened (L, S) arrays
+        self.s_cur = self.s_t.ravel()[flat]
+        self.base = self.s_cur - (g.half_deg - self.half_n.ravel()[flat])
+        self.charge_cur = self.tie_rtol * np.abs(self.s_cur) + self.tie_deg
 
     def problem(self, alpha: int):
         """``(active (S,), d (S,), pair_w (E,), charge (S,))`` of the move ``alpha``.
@@ -560,12 +569,13 @@ class _Expansion:
         """
         g = self.g
         active = self.y != alpha
-        # +inf where alpha is forbidden, masked below
-        d = self.base - self.s_t[alpha] - self.half_n[alpha]
-        if self.has_forbidden[alpha]:
+        d = self.base - self.s_t[alpha]  # +inf where alpha is forbidden, masked below
+        d -= self.half_n[alpha]
+        f_v = self.forbidden_v.get(alpha)
+        if f_v is not None:
             active &= self.allowed_t[alpha]
-            same_v = np.concatenate([self.same, self.same]) & self.forbidden_v[alpha]
-            d += self.half_f[alpha] + 0.5 * np.bincount(g.u, g.w2 * same_v, minlength=g.n_nodes)
+            same_v = np.concatenate((self.same, self.same)) & f_v
+            d += self.half_f[alpha] + np.bincount(g.u, g.half_w2 * same_v, minlength=g.n_nodes)
         d = np.where(active, d, 0.0)
         pair_w = self.pair_w * (active[g.ei] & active[g.ej])
         return active, d, pair_w, self.charge_cur + self.charge_t[alpha]
@@ -619,20 +629,34 @@ def _pymaxflow_cut(
     ``add_edges``, without its per-call bounds checks) is used when present, the public
     ``add_edges`` otherwise.
     """
-    import maxflow  # GPL; imported only when this backend is used
-
+    graph_type = _maxflow_graph_type()
     n = len(cost1)
-    graph = maxflow.Graph[float](n, len(pair_w))
+    graph = graph_type(n, len(pair_w))
     nodes = graph.add_nodes(n)
     if len(pair_w):
-        add = getattr(graph, "_add_edges", None)
-        if add is None:  # pragma: no cover - older/newer PyMaxflow without the private loop
+        if _ADD_EDGES is None:  # pragma: no cover - PyMaxflow without the private loop
             graph.add_edges(pair_i.astype(np.int64), pair_j.astype(np.int64), pair_w, pair_w)
         else:
-            add(pair_i, pair_j, pair_w, pair_w)
+            _ADD_EDGES(graph, pair_i, pair_j, pair_w, pair_w)
     graph.add_grid_tedges(nodes, cost1, zeros)
     value = float(graph.maxflow())
     return np.asarray(graph.get_grid_segments(nodes), dtype=bool), value
+
+
+_ADD_EDGES: Callable | None = None  # PyMaxflow's unchecked edge loop, once imported
+_GRAPH_TYPE: type | None = None
+
+
+def _maxflow_graph_type() -> type:
+    """PyMaxflow's float graph class, imported on first use (PyMaxflow is GPL; it is
+    imported only when this backend is used)."""
+    global _GRAPH_TYPE, _ADD_EDGES
+    if _GRAPH_TYPE is None:
+        import maxflow
+
+        _ADD_EDGES = getattr(maxflow.GraphFloat, "_add_edges", None)
+        _GRAPH_TYPE = maxflow.GraphFloat
+    return _GRAPH_TYPE
 
 
 def _expansion_binary_problem(
@@ -852,6 +876,7 @@ class PottsGraph:
             edges, edge_weights, self.n_nodes, allow_negative=False
         )
         self._graph = _Graph.of(self.n_nodes, self.edges, self.edge_weights)
+        self._weight_sum = float(self.edge_weights.sum())
 
     def __repr__(self) -> str:
         return f"PottsGraph(n_nodes={self.n_nodes}, num_edges={len(self.edges)})"
@@ -872,6 +897,18 @@ class PottsGraph:
                 f"got shape {s.shape}"
             )
         return self._alpha_expansion(s, init, backend, max_cycles, tie_rtol)
+
+    def _alpha_expansion_trusted(
+        self, s: np.ndarray, init: np.ndarray, solver: BinarySolver, max_cycles: int, tie_rtol: float
+    ) -> np.ndarray:
+        """:meth:`alpha_expansion` for a caller that built its input itself (Algorithm 2's
+        steps): ``s`` float64 (S, L) with an allowed label in every row, ``init`` (S,) int
+        allowed labels (updated in place), options validated. The scores are re-validated in
+        full only when they are not all finite or come near the float64 range."""
+        if not len(s) * float(np.abs(s).max()) + self._weight_sum <= _MAX_MAGNITUDE:
+            s = _check_scores(s, need_finite_row=True)
+            _check_magnitude(s, self.edge_weights)
+        return _run_expansion(s, self._graph, init, solver, max_cycles, tie_rtol)
 
     def _alpha_expansion(self, s, init, backend, max_cycles, tie_rtol) -> np.ndarray:
         solver = _check_backend(backend)

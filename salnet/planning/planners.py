@@ -49,7 +49,14 @@ from scipy.sparse.csgraph import connected_components
 
 from salnet.checks import check_discount, check_positive_int
 from salnet.model.mdp import StructuredMDP
-from salnet.planning.mrf import PottsGraph, check_alpha_expansion_options, exact_map, icm
+from salnet.planning.mrf import (
+    BACKENDS,
+    DEFAULT_TIE_RTOL,
+    PottsGraph,
+    check_alpha_expansion_options,
+    exact_map,
+    icm,
+)
 
 logger = logging.getLogger(__name__)
 
@@ -569,6 +576,7 @@ class AlphaExpansionPlanner(Planner):
     ) -> None:
         super().__init__(discount=discount)
         self.backend, self.max_cycles, _ = check_alpha_expansion_options(backend, max_cycles)
+        self._solver = BACKENDS[self.backend]
         self._graphs: dict[tuple[int, int], tuple[np.ndarray, np.ndarray, PottsGraph]] = {}
 
     def __repr__(self) -> str:
@@ -599,8 +607,10 @@ class AlphaExpansionPlanner(Planner):
         if entry is None or entry[0] is not edges or entry[1] is not weights:
             entry = (edges, weights, PottsGraph(len(scores), edges, weights))
             self._graphs[key] = entry
-        return entry[2].alpha_expansion(
-            scores, init=init, backend=self.backend, max_cycles=self.max_cycles
+        # scores and init are built by _label (an allowed label per row, init allowed):
+        # skip re-validating them at every step
+        return entry[2]._alpha_expansion_trusted(
+            scores, init, self._solver, self.max_cycles, DEFAULT_TIE_RTOL
         )
 
 
