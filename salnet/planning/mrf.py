@@ -525,7 +525,7 @@ class _Expansion:
         self.n_labels = n_labels
         self.s_t = np.ascontiguousarray(scores.T)  # (L, S)
         self.allowed_t = self.s_t > -np.inf
-        self.charge_t = tie_rtol * np.abs(self.s_t)
+        self.charge_t = np.abs(self.s_t)  # scaled by tie_rtol below, once forbidden are 0
         self.tie_deg = tie_rtol * g.deg_w
         # per label with forbidden nodes: the directed edges into them, and the weight at
         # each node of its neighbours where the label is forbidden (halved)
@@ -538,6 +538,7 @@ class _Expansion:
                 f_v = forbidden[a][g.v]
                 self.forbidden_v[a] = f_v
                 self.half_f[a] = np.bincount(g.u, g.half_w2 * f_v, minlength=g.n_nodes)
+        self.charge_t *= tie_rtol
         self.tie_rtol = tie_rtol
         self.solver = solver
         self.nodes, self.zeros = g.nodes, g.zeros
@@ -548,17 +549,19 @@ class _Expansion:
         g = self.g
         n = g.n_nodes
         self.y = labels
-        y_i, y_j = labels[g.ei], labels[g.ej]
-        self.same = y_i == y_j
+        labels_n = labels * n  # row offsets of the labels in the flattened (L, S) arrays
+        y_v = labels_n[g.v]  # of each directed edge's target: (y_j, then y_i) times S
+        self.same = y_v[: len(g.ei)] == y_v[len(g.ei) :]
         self.pair_w = np.where(self.same, g.w, g.half_w)
         # N[l, u] / 2: half the weight of u's neighbours labelled l, one bincount over the
-        # directed edges u -> v (whose targets' labels are y_j, then y_i)
-        self.half_n = np.bincount(
-            np.concatenate((y_j, y_i)) * n + g.u, g.half_w2, minlength=self.n_labels * n
-        ).reshape(self.n_labels, n)
-        flat = labels * n + self.nodes  # (y_u, u) in the flattened (L, S) arrays
-        self.s_cur = self.s_t.ravel()[flat]
-        self.base = self.s_cur - (g.half_deg - self.half_n.ravel()[flat])
+        # directed edges u -> v
+        y_v += g.u
+        self.half_n = np.bincount(y_v, g.half_w2, minlength=self.n_labels * n).reshape(
+            self.n_labels, n
+        )
+        labels_n += self.nodes  # (y_u, u) in the flattened (L, S) arrays
+        self.s_cur = self.s_t.ravel()[labels_n]
+        self.base = self.s_cur - (g.half_deg - self.half_n.ravel()[labels_n])
         self.charge_cur = self.tie_rtol * np.abs(self.s_cur) + self.tie_deg
 
     def problem(self, alpha: int):
@@ -594,10 +597,10 @@ class _Expansion:
         nodes and the edges they cut.
         """
         active, d, pair_w, charge = self.problem(alpha)
-        cost1 = d + charge  # > 0 where not active: such a node (no pair weights) keeps x = 0
         g = self.g
         if self.solver is solve_binary_pymaxflow:
-            x, value = _pymaxflow_cut(cost1, self.zeros, g.ei32, g.ej32, pair_w)
+            d += charge  # the charged cost; >= 0 where not active: such a node keeps x = 0
+            x, value = _pymaxflow_cut(d, self.zeros, g.ei32, g.ej32, pair_w)
             x &= active
             if not x.any():
                 return None
@@ -605,6 +608,7 @@ class _Expansion:
             # the move as gain = charge(x) - value against tolerance charge(x)
             tol = float(charge @ x)
             return x, tol - value, tol
+        cost1 = d + charge  # > 0 where not active: such a node (no pair weights) keeps x = 0
         x = self.solver(self.zeros, cost1, g.ei, g.ej, pair_w)
         x &= active
         if not x.any():
@@ -934,19 +938,21 @@ def _run_expansion(
     """The cycle of :func:`alpha_expansion` on validated input; ``y`` is updated in place."""
     ex = _Expansion(s, g, y, solver, tie_rtol)
     n_labels = s.shape[1]
+    debug = logger.isEnabledFor(logging.DEBUG)
     stale = 0  # consecutive moves without improvement
     for cycle in range(max_cycles):
         for alpha in range(n_labels):
             moved = ex.move(alpha)
             if moved is not None and moved[1] > moved[2]:
                 switch, gain, _ = moved
-                logger.debug(
-                    "cycle %d alpha %d: %d node(s) switch, gain %.9g",
-                    cycle,
-                    alpha,
-                    int(switch.sum()),
-                    gain,
-                )
+                if debug:
+                    logger.debug(
+                        "cycle %d alpha %d: %d node(s) switch, gain %.9g",
+                        cycle,
+                        alpha,
+                        int(switch.sum()),
+                        gain,
+                    )
                 y[switch] = alpha
                 ex.set_labels(y)
                 stale = 1  # re-expanding alpha right away cannot help

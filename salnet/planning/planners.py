@@ -157,6 +157,10 @@ class _Component:
     pair_of: np.ndarray  # (n, L) pair index of (local state, local label), -1 if invalid
     edges: np.ndarray  # (k, 2) local edges
     weights: np.ndarray  # (k,) positive weights
+    row_base: np.ndarray  # (n,) arange(n) * L: rows of pair_of in its flattened form
+    all_valid: bool  # every state of the component has every label
+    edge_i: np.ndarray  # (k,) edges[:, 0], contiguous
+    edge_j: np.ndarray  # (k,) edges[:, 1]
 
 
 @dataclass(frozen=True)
@@ -172,6 +176,10 @@ class _Problem:
     weights: np.ndarray  # (E,)
     bonus: np.ndarray  # (P,) unary gain from positive edges to single-action states
     components: list[_Component]
+    pair_label: np.ndarray  # (P,) local label of each pair in its component (0 outside)
+    edge_i: np.ndarray  # (E,) edges[:, 0], contiguous
+    edge_j: np.ndarray  # (E,) edges[:, 1]
+    has_bonus: bool  # bonus.any()
 
 
 def _to_numpy(name: str, value: Any, shape: tuple[int, ...]) -> np.ndarray:
@@ -238,6 +246,7 @@ def _build_problem(
     edges = mdp.edges.cpu().numpy().reshape(-1, 2)
     bonus = np.zeros(P)
     components: list[_Component] = []
+    pair_label = np.zeros(P, dtype=np.int64)  # local label of each pair in its component
     if use_edges and len(edges):
         keep = w > 0
         e, ew = edges[keep], w[keep]
@@ -278,16 +287,45 @@ def _build_problem(
                 pair_of = np.full((n, L), -1, dtype=np.int64)
                 pair_of[rows, cols] = pairs
                 ce = edge_order[edge_ptr[c] : edge_ptr[c + 1]]
+                local_edges = local[me[ce]]
                 components.append(
-                    _Component(states, pairs, rows, cols, labels, pair_of, local[me[ce]], mw[ce])
+                    _Component(
+                        states,
+                        pairs,
+                        rows,
+                        cols,
+                        labels,
+                        pair_of,
+                        local_edges,
+                        mw[ce],
+                        np.arange(n) * L,
+                        bool((pair_of >= 0).all()),
+                        np.ascontiguousarray(local_edges[:, 0]),
+                        np.ascontiguousarray(local_edges[:, 1]),
+                    )
                 )
-    return _Problem(trans, reward, pair_state, pair_action, state_ptr, edges, w, bonus, components)
+                pair_label[pairs] = cols
+    return _Problem(
+        trans,
+        reward,
+        pair_state,
+        pair_action,
+        state_ptr,
+        edges,
+        w,
+        bonus,
+        components,
+        pair_label,
+        np.ascontiguousarray(edges[:, 0]),
+        np.ascontiguousarray(edges[:, 1]),
+        bool(bonus.any()),
+    )
 
 
 def _energy(prob: _Problem, q: np.ndarray, pi: np.ndarray) -> float:
     """Objective (A2.2) of the policy playing pair ``pi[s]`` under per-pair scores ``q``."""
     a = prob.pair_action[pi]
-    agree = a[prob.edges[:, 0]] == a[prob.edges[:, 1]]
+    agree = a[prob.edge_i] == a[prob.edge_j]
     return float(q[pi].sum() + prob.weights[agree].sum())
 
 
@@ -346,7 +384,7 @@ class Planner(ABC):
         iteration); ``None``: start from the argmax (Algorithm 2). ``tie_tol`` (P,): a pair
         within this of its state's best score ties with it in the argmax (lowest action wins).
         """
-        qb = q + prob.bonus
+        qb = q + prob.bonus if prob.has_bonus else q
         pi = _segment_argmax(
             qb, prob.state_ptr, prob.pair_state, 0.0 if tie_tol is None else tie_tol
         )
@@ -354,18 +392,20 @@ class Planner(ABC):
             tol = _KEEP_RTOL * max(1.0, float(np.abs(qb).max()))
             keep = qb[current] >= qb[pi] - tol
             pi[keep] = current[keep]
+        start = pi if current is None else current
         for c in prob.components:
-            scores = np.full(c.pair_of.shape, -np.inf)
-            scores[c.rows, c.cols] = qb[c.pairs]
-            start = pi if current is None else current
-            y0 = np.searchsorted(c.labels, prob.pair_action[start[c.states]])
-            if np.all(y0[c.edges[:, 0]] == y0[c.edges[:, 1]]):
+            if c.all_valid:
+                scores = qb[c.pair_of]
+            else:
+                scores = np.full(c.pair_of.shape, -np.inf)
+                scores[c.rows, c.cols] = qb[c.pairs]
+            y0 = prob.pair_label[start[c.states]]
+            if np.all(y0[c.edge_i] == y0[c.edge_j]):
                 rowmax = scores.max(axis=1)
-                if np.all(scores[np.arange(len(y0)), y0] >= rowmax):
+                if np.all(scores.ravel()[c.row_base + y0] >= rowmax):
                     continue  # the upper bound sum_s max + sum_e w_e is attained: optimal
             y = self._solve(scores, c.edges, c.weights, y0)
-            pi[c.states] = c.pair_of[np.arange(len(y)), y]
-        assert np.all(prob.pair_state[pi] == np.arange(len(pi))), "labelling left a state"
+            pi[c.states] = c.pair_of.ravel()[c.row_base + y]
         return pi
 
     # ---------------------------------------------------------------- public API
@@ -431,8 +471,14 @@ class Planner(ABC):
         v_mag = np.zeros(S)
         r_mag = np.abs(prob.reward) + np.abs(prob.bonus)
         for t in range(H - 1, -1, -1):
-            q = prob.reward + gamma * (prob.trans @ values[t + 1])  # (A2.1)
-            q_mag = r_mag + gamma * (prob.trans @ v_mag)
+            # (A2.1); with gamma = 1 the product is skipped (it is exact)
+            q = prob.trans @ values[t + 1]
+            q_mag = prob.trans @ v_mag
+            if gamma != 1.0:
+                q *= gamma
+                q_mag *= gamma
+            q += prob.reward
+            q_mag += r_mag
             pi = self._label(prob, q, None, _TIE_RTOL * q_mag)  # (A2.2)
             pairs[t], values[t], energies[t] = pi, q[pi], _energy(prob, q, pi)
             v_mag = q_mag[pi]
