@@ -903,7 +903,12 @@ class PottsGraph:
         return self._alpha_expansion(s, init, backend, max_cycles, tie_rtol)
 
     def _alpha_expansion_trusted(
-        self, s: np.ndarray, init: np.ndarray, solver: BinarySolver, max_cycles: int, tie_rtol: float
+        self,
+        s: np.ndarray,
+        init: np.ndarray,
+        solver: BinarySolver,
+        max_cycles: int,
+        tie_rtol: float,
     ) -> np.ndarray:
         """:meth:`alpha_expansion` for a caller that built its input itself (Algorithm 2's
         steps): ``s`` float64 (S, L) with an allowed label in every row, ``init`` (S,) int
