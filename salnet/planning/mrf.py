@@ -602,7 +602,7 @@ class _Expansion:
             d += charge  # the charged cost; >= 0 where not active: such a node keeps x = 0
             x, value = _pymaxflow_cut(d, self.zeros, g.ei32, g.ej32, pair_w)
             x &= active
-            if not x.any():
+            if not np.count_nonzero(x):
                 return None
             # the flow value is the charged optimum min_x B(x) + charge(x) (B(0) = 0): report
             # the move as gain = charge(x) - value against tolerance charge(x)
@@ -611,7 +611,7 @@ class _Expansion:
         cost1 = d + charge  # > 0 where not active: such a node (no pair weights) keeps x = 0
         x = self.solver(self.zeros, cost1, g.ei, g.ej, pair_w)
         x &= active
-        if not x.any():
+        if not np.count_nonzero(x):
             return None
         gain = -float(d @ x + pair_w @ (x[g.ei] ^ x[g.ej]))
         return x, gain, float(charge @ x)
