@@ -276,6 +276,7 @@ class MAPPlanner(Planner):
         prob, gamma = self._setup(mdp, reward, edge_weights)
         if horizon is None and not gamma < 1.0:
             raise ValueError(f"discount: plan_stationary needs gamma < 1, got {gamma}")
+        self._check_value_range(prob, gamma, horizon)
         scorer = _Scorer(mdp, prob, gamma, horizon)
         best = None
         start_scores: dict[str, float] = {}

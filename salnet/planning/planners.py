@@ -332,6 +332,11 @@ def _energy(prob: _Problem, q: np.ndarray, pi: np.ndarray) -> float:
 # --------------------------------------------------------------------------- planners
 
 
+# Largest value bound the planners accept: backups, tie magnitudes and the MRF terms then stay
+# finite with room to spare (the alpha-expansion's own limit, mrf._MAX_MAGNITUDE, is the same).
+_VALUE_LIMIT = np.finfo(np.float64).max / 16
+
+
 def _memory_bytes() -> int:
     """Physical memory of this machine in bytes (1 TiB where the OS does not say)."""
     try:
@@ -420,6 +425,31 @@ class Planner(ABC):
         return prob, gamma
 
     @staticmethod
+    def _check_value_range(prob: _Problem, gamma: float, horizon: int | None) -> None:
+        """Refuses rewards whose values can leave the float64 range, before any work.
+
+        ``|Q^t| <= (1 + gamma + ... + gamma^(H-1)) max_p |R(p) + bonus(p)|`` (``1 / (1 - gamma)``
+        for the discounted objective); past ``_VALUE_LIMIT`` the backups would overflow to inf
+        and the labelling step could not pick an action.
+        """
+        top = float(np.abs(prob.reward).max(initial=0.0)) + float(
+            np.abs(prob.bonus).max(initial=0.0)
+        )
+        if horizon is None:
+            steps = 1.0 / (1.0 - gamma)
+        elif gamma == 1.0:
+            steps = float(horizon)
+        else:
+            steps = -math.expm1(horizon * math.log(gamma)) / (1.0 - gamma) if gamma > 0 else 1.0
+        if not steps * top <= _VALUE_LIMIT:
+            raise ValueError(
+                f"reward: with max |reward| = {top:.3g} the values can reach {steps:.4g} times "
+                f"that, beyond the float64 range the planner works in ({_VALUE_LIMIT:.3g}); "
+                f"rescale the reward (dividing it by {steps * (top / _VALUE_LIMIT) * 16:.3g} "
+                f"leaves room)"
+            )
+
+    @staticmethod
     def _check_horizon(mdp: StructuredMDP, horizon: Any) -> int:
         if horizon is None:
             horizon = mdp.horizon
@@ -463,6 +493,7 @@ class Planner(ABC):
         start = time.perf_counter()
         H = self._check_horizon(mdp, horizon)
         prob, gamma = self._setup(mdp, reward, edge_weights)
+        self._check_value_range(prob, gamma, H)
         S = mdp.num_states
         pairs = np.empty((H, S), dtype=np.int64)
         values = np.zeros((H + 1, S))
@@ -533,6 +564,7 @@ class Planner(ABC):
         prob, gamma = self._setup(mdp, reward, edge_weights)
         if not gamma < 1.0:
             raise ValueError(f"discount: plan_stationary needs gamma < 1, got {gamma}")
+        self._check_value_range(prob, gamma, None)
         S = mdp.num_states
         eye = sp.identity(S, format="csc")
         mu0 = mdp.initial.detach().cpu().numpy().astype(np.float64)

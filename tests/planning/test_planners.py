@@ -447,3 +447,23 @@ def test_a_horizon_beyond_memory_is_a_value_error(name):
     )
     with pytest.raises(ValueError, match="GiB"):
         make_planner(name).plan(mdp, torch.zeros(4), torch.ones(1), 10**12)
+
+
+@pytest.mark.parametrize("name", ["greedy", "alpha_expansion", "icm", "map"])
+def test_rewards_whose_values_overflow_are_a_value_error(name):
+    """Values past the float64 range used to crash inside the labelling step (an empty argmax:
+    IndexError / broadcast error); now the bound |Q| <= steps * max |R| is checked first."""
+    mdp = StructuredMDP(
+        np.full((2, 2, 2), 0.5), np.eye(2)[None].repeat(2, 0), [[0, 1]], [0.5, 0.5], 0.99
+    )
+    huge = torch.tensor([1e307, 2e307, 1e307, 2e307], dtype=torch.float64)
+    planner = make_planner(name, discount=1.0)
+    with pytest.raises(ValueError, match=r"reward: .*rescale the reward"):
+        planner.plan(mdp, huge, torch.ones(1), 5)  # 5 steps x 2e307 > 1.1e307
+    with pytest.raises(ValueError, match=r"reward: .*rescale the reward"):
+        make_planner(name, discount=0.99).plan_stationary(mdp, huge / 10, torch.ones(1))
+    # inside the bound the plan is the plan of the rescaled problem (all terms scale exactly)
+    big = huge / 16
+    got = planner.plan(mdp, big, torch.zeros(1), 3).policy
+    want = planner.plan(mdp, big / 2.0**1000, torch.zeros(1), 3).policy
+    assert torch.equal(got, want)
