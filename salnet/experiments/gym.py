@@ -96,6 +96,8 @@ class GymEnv(ExperimentEnv):
 
     name = "gym"
     Config = GymConfig
+    # the learned weights belong to these: the features, actions and graph of one environment
+    task_keys = ("id", "make_kwargs", "features", "graph")
 
     # -- helpers -----------------------------------------------------------------------------
     def make(self):

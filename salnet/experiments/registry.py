@@ -73,6 +73,11 @@ class ExperimentEnv:
             :data:`salnet.learning.LEARNERS`).
         trains_untrained_models: whether :meth:`untrained_models` trains (then it runs inside
             the run, after the start-up checks); otherwise it is called at start-up.
+        task_keys: the ``Config`` fields that define the task a checkpoint's model is tied to
+            (e.g. a Gymnasium id: the learned weights belong to its features).
+            ``evaluate.py`` refuses a checkpoint trained with other values of these, naming
+            each and the overrides that match it (``allow_env_mismatch=true`` evaluates it
+            anyway); default none (models that transfer, e.g. the gridworld's to its test maps).
 
     The constructor takes an instance of ``Config``; library code never sees a ``DictConfig``.
     """
@@ -81,6 +86,7 @@ class ExperimentEnv:
     Config: ClassVar[type] = EnvConfigBase
     methods: ClassVar[tuple[str, ...]] = LEARNERS
     trains_untrained_models: ClassVar[bool] = False
+    task_keys: ClassVar[tuple[str, ...]] = ()
 
     def __init__(self, config: Any) -> None:
         if not isinstance(config, self.Config):

@@ -20,7 +20,7 @@ from collections.abc import Iterator, Mapping
 from pathlib import Path
 from typing import Any
 
-from salnet.experiments.registry import ExperimentEnv, get_env
+from salnet.experiments.registry import ENVS, ExperimentEnv, get_env
 from salnet.experiments.runs import (
     Manifest,
     config_hash,
@@ -256,6 +256,96 @@ def _check_finite_model(model: Any, cfg: TrainConfig) -> None:
         )
 
 
+def hydra_override(key: str, value: Any) -> str:
+    """``key=value`` in Hydra's override grammar, shell-quoted where needed; a mapping is set
+    with ``++`` (a typed ``dict`` field takes new keys only that way), e.g.
+    ``'++env.make_kwargs={map_name:8x8}'``.
+
+    Example:
+        >>> hydra_override("env.make_kwargs", {"map_name": "8x8", "is_slippery": False})
+        "'++env.make_kwargs={map_name:8x8,is_slippery:false}'"
+        >>> hydra_override("env.id", "Taxi-v3")
+        'env.id=Taxi-v3'
+    """
+    import re
+    import shlex
+
+    def fmt(v: Any) -> str:
+        if v is None:
+            return "null"
+        if isinstance(v, bool):
+            return "true" if v else "false"
+        if isinstance(v, (int, float)):
+            return repr(v)
+        if isinstance(v, Mapping):
+            return "{" + ",".join(f"{k}:{fmt(x)}" for k, x in v.items()) + "}"
+        if isinstance(v, (list, tuple)):
+            return "[" + ",".join(fmt(x) for x in v) + "]"
+        s = str(v)
+        if re.fullmatch(r"[A-Za-z0-9_./-]+", s) and s not in ("null", "true", "false"):
+            return s
+        return "'" + s.replace("\\", "\\\\").replace("'", "\\'") + "'"
+
+    prefix = "++" if isinstance(value, Mapping) else ""
+    return shlex.quote(f"{prefix}{key}={fmt(value)}")
+
+
+def check_checkpoint_task(
+    path: str | Path, env_config: Any, *, allow_mismatch: bool = False
+) -> list[str]:
+    """Checks that checkpoint ``path`` was trained on the env and task of ``env_config``.
+
+    The env must be the same; the :attr:`~salnet.experiments.registry.ExperimentEnv.task_keys`
+    of the env must equal the values stored with the checkpoint (checkpoints written without
+    their run config are not compared).
+
+    Returns:
+        One line per differing task setting (empty if none) when ``allow_mismatch``.
+
+    Raises:
+        ValueError: for another env, or differing task settings unless ``allow_mismatch``; the
+            message lists each setting as trained and as given, and the overrides that match
+            the checkpoint.
+    """
+    from salnet.experiments.checkpoint import read_checkpoint
+
+    payload = read_checkpoint(path)
+    stored = (payload.get("config") or {}).get("env")
+    trained_on = payload["env"]
+    if trained_on != env_config.name:
+        fix = [f"env={trained_on}"]
+        plugin = ENVS.get(trained_on)
+        if isinstance(stored, Mapping) and plugin is not None:
+            defaults = dataclasses.asdict(plugin.Config(name=trained_on))
+            fix += [
+                hydra_override(f"env.{k}", stored[k])
+                for k in plugin.task_keys
+                if k in stored and stored[k] != defaults.get(k)
+            ]
+        raise ValueError(
+            f"checkpoint {str(path)!r} was trained on env={trained_on}, not "
+            f"env={env_config.name}; evaluate it with {' '.join(fix)}"
+            + ("" if isinstance(stored, Mapping) else " and the env.* settings it was trained with")
+        )
+    if not isinstance(stored, Mapping):
+        return []
+    current = dataclasses.asdict(env_config)
+    keys = get_env(env_config).task_keys
+    diff = [k for k in keys if k in stored and stored[k] != current.get(k)]
+    if not diff:
+        return []
+    lines = [f"env.{k}: trained with {stored[k]!r}, given {current.get(k)!r}" for k in diff]
+    msg = (
+        f"checkpoint {str(path)!r} was trained on another task ({'; '.join(lines)})"
+        f"; add {' '.join(hydra_override(f'env.{k}', stored[k]) for k in diff)} to evaluate it "
+        "on its own task, or allow_env_mismatch=true to evaluate it on this one"
+    )
+    if not allow_mismatch:
+        raise ValueError(msg)
+    logger.warning("%s (allow_env_mismatch=true: evaluating anyway)", msg)
+    return lines
+
+
 def run_evaluate(cfg: EvaluateConfig, output_dir: str | Path) -> dict[str, Any]:
     """Validates, loads ``checkpoint`` / ``checkpoints`` (or the env's untrained models, e.g.
     ``weights.reward``), evaluates them with the env's protocol into ``output_dir``."""
@@ -264,7 +354,11 @@ def run_evaluate(cfg: EvaluateConfig, output_dir: str | Path) -> dict[str, Any]:
         raise ValueError("give either checkpoint(s) or weights.reward=[...], not both")
     env = check_config(cfg)
     models: dict[str, Any] = {}
-    for path in paths:  # readable and of this env, before any work
+    mismatches: dict[str, list[str]] = {}
+    for path in paths:  # readable, of this env and its task, before any work
+        found = check_checkpoint_task(path, cfg.env, allow_mismatch=cfg.allow_env_mismatch)
+        if found:
+            mismatches[str(path)] = found
         model = env.load(path)
         label = env.model_method(model)
         if label in models:
@@ -276,7 +370,8 @@ def run_evaluate(cfg: EvaluateConfig, output_dir: str | Path) -> dict[str, Any]:
         summary = env.evaluate(
             todo, planner=planner, seed=cfg.seed, out_dir=out, writer=writer, progress=cfg.progress
         )
-        write_json(out / "evaluation.json", {"models": sorted(todo), **summary})
+        extra = {"env_mismatch": mismatches} if mismatches else {}
+        write_json(out / "evaluation.json", {"models": sorted(todo), **summary, **extra})
         return summary
 
     if not models and not env.trains_untrained_models:

@@ -181,6 +181,9 @@ class EvaluateConfig(RunConfig):
         checkpoints: several (one per method) evaluated on the same draws.
         weights: weights instead of a checkpoint (envs with linear features).
         progress: progress bars.
+        allow_env_mismatch: evaluate a checkpoint on a task other than its own (the env's
+            ``task_keys``, e.g. another Gymnasium map) instead of refusing; the differences are
+            logged and listed in ``evaluation.json``.
 
     Without checkpoint and weights the env decides (the grasp env retrains its
     ``env.eval.methods``; the gridworld refuses).
@@ -190,6 +193,7 @@ class EvaluateConfig(RunConfig):
     checkpoints: list[str] = field(default_factory=list)
     weights: WeightsConfig = field(default_factory=WeightsConfig)
     progress: bool = True
+    allow_env_mismatch: bool = False
 
 
 def planner_options() -> dict[str, dict[str, Any]]:

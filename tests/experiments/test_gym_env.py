@@ -135,3 +135,46 @@ def test_gym_env_as_scripts(tmp_path):
     )
     r = json.loads((tmp_path / "e" / "results.json").read_text())["returns"]["sal"]
     assert abs(r["exact"] - r["rollout_mean"]) <= 4 * r["rollout_stderr"]
+
+
+def test_a_checkpoint_is_evaluated_only_on_its_own_task(entry, tmp_path):
+    """A model learned on FrozenLake 8x8 evaluated with the default (4x4) settings used to be
+    scored on the 4x4 map without a word; now the task settings are compared with the ones
+    stored in the checkpoint, and the message gives the overrides that match it."""
+    train, evaluate = entry
+    task = ["env=gym", "env.id=FrozenLake-v1", "+env.make_kwargs.map_name=8x8"]
+    cfg = OmegaConf.to_object(
+        compose_config("train", [*task, "method=maxent", "planner=greedy", *FAST])
+    )
+    train.train(cfg, tmp_path / "train")
+    ckpt = f"checkpoint={tmp_path / 'train' / 'checkpoint.pt'}"
+
+    def run(overrides, out, settings=EVAL):
+        ecfg = OmegaConf.to_object(
+            compose_config("evaluate", [*overrides, "planner=greedy", *settings, ckpt])
+        )
+        return evaluate.evaluate(ecfg, tmp_path / out)
+
+    with pytest.raises(ValueError) as err:
+        run(["env=gym", "env.id=FrozenLake-v1"], "wrong_map")
+    msg = str(err.value)
+    assert "env.make_kwargs: trained with {'map_name': '8x8'}, given {}" in msg
+    assert "'++env.make_kwargs={map_name:8x8}'" in msg
+    assert not (tmp_path / "wrong_map" / "results.json").exists()  # refused before any work
+    with pytest.raises(
+        ValueError,
+        match=r"trained on env=gym, not env=gridworld; evaluate it "
+        r"with env=gym '\+\+env.make_kwargs=\{map_name:8x8\}'",
+    ):
+        run([], "wrong_env", ["logger=none"])
+    # the suggested overrides evaluate it on its own task (8x8: 64 states)
+    own = run(["env=gym", "env.id=FrozenLake-v1", "++env.make_kwargs={map_name:8x8}"], "own")
+    results = json.loads((tmp_path / "own" / "results.json").read_text())
+    assert "env_mismatch" not in json.loads((tmp_path / "own" / "evaluation.json").read_text())
+    assert own["expert_return"] == results["expert"]["exact"]
+    # a deliberate transfer: evaluated, and the difference recorded
+    run(["env=gym", "env.id=FrozenLake-v1", "allow_env_mismatch=true"], "transfer")
+    record = json.loads((tmp_path / "transfer" / "evaluation.json").read_text())
+    assert list(record["env_mismatch"].values()) == [
+        ["env.make_kwargs: trained with {'map_name': '8x8'}, given {}"]
+    ]
