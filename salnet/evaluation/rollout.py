@@ -141,7 +141,8 @@ def simulate(
         mdp: the MDP whose transitions are simulated.
         policy: (H, S) actions, ``policy[t, s]`` played at time t; or a stationary (S,) policy,
             repeated for ``horizon`` steps (default ``mdp.horizon``).
-        reward_true: (P,) per-pair reward scored along the trajectories.
+        reward_true: (P,) per-pair reward scored along the trajectories (an (S, A) table or
+            an (S,) state reward is converted by :meth:`StructuredMDP.pair_vector`).
         num_trials: N >= 1.
         generator: source of all randomness: N x (H + 1) uniforms in a fixed layout (common
             random numbers across policies; on the CPU from a numpy stream seeded by one draw
@@ -169,7 +170,7 @@ def simulate(
     gamma = check_discount("discount", discount, allow_one=True)
     pairs = _policy_pairs(mdp, policy, horizon, dev)  # (H, S)
     H = pairs.shape[0]
-    r = _vector("reward_true", reward_true, mdp.num_pairs, dev)
+    r = _vector("reward_true", mdp.pair_vector(reward_true, name="reward_true"), mdp.num_pairs, dev)
     mu0 = _start_distribution(mdp, start, dev)
 
     # inverse-CDF tables
@@ -369,7 +370,7 @@ def exact_expected_return(
     dev = mdp.device
     gamma = check_discount("discount", discount, allow_one=True)
     pairs = _policy_pairs(mdp, policy, horizon, dev)
-    r = _vector("reward_true", reward_true, mdp.num_pairs, dev)
+    r = _vector("reward_true", mdp.pair_vector(reward_true, name="reward_true"), mdp.num_pairs, dev)
     d = _start_distribution(mdp, start, dev)
     prob = mdp.trans_prob.to(torch.float64)
     total = 0.0

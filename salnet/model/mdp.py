@@ -39,7 +39,7 @@ _PROB_ATOL = 1e-6
 __all__ = ["StructuredMDP", "weakly_connected_components"]
 
 
-def _to_numpy(name: str, value: ArrayLike, dtype=np.float64) -> np.ndarray:
+def _to_numpy(name: str, value: ArrayLike, dtype=np.float64, *, finite: bool = True) -> np.ndarray:
     if isinstance(value, torch.Tensor):
         if value.is_sparse:
             value = value.to_dense()
@@ -50,7 +50,7 @@ def _to_numpy(name: str, value: ArrayLike, dtype=np.float64) -> np.ndarray:
         arr = np.asarray(value, dtype=dtype)
     except (TypeError, ValueError) as exc:
         raise ValueError(f"{name}: could not convert to a {np.dtype(dtype).name} array ({exc})")
-    if arr.dtype.kind == "f" and not np.all(np.isfinite(arr)):
+    if finite and arr.dtype.kind == "f" and not np.all(np.isfinite(arr)):
         bad = np.argwhere(~np.isfinite(arr))[0]
         raise ValueError(
             f"{name}: contains NaN or inf at index {tuple(int(i) for i in bad)} "
@@ -613,7 +613,7 @@ class StructuredMDP:
         Raises:
             ValueError: for any other shape or a non-finite entry, naming ``name``.
         """
-        arr = _to_numpy(name, value)
+        arr = _to_numpy(name, value, finite=False)  # invalid actions' entries may be anything
         S, A, P = self.num_states, self.num_actions, self.num_pairs
         ps, pa = self.pair_state.cpu().numpy(), self.pair_action.cpu().numpy()
         if arr.shape == (P,):
@@ -626,6 +626,13 @@ class StructuredMDP:
             raise ValueError(
                 f"{name}: expected one value per state-action pair ({P},), a dense table "
                 f"({S}, {A}) or a state vector ({S},), got {arr.shape}"
+            )
+        bad = np.flatnonzero(~np.isfinite(out))
+        if len(bad):
+            p = int(bad[0])
+            raise ValueError(
+                f"{name}: the value of pair {p} (state {ps[p]}, action {pa[p]}) is {out[p]}; "
+                f"all entries of valid actions must be finite"
             )
         return torch.as_tensor(out, dtype=torch.float64, device=self.device)
 

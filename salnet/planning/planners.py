@@ -417,7 +417,8 @@ class Planner(ABC):
     def _setup(self, mdp: StructuredMDP, reward: Any, edge_weights: Any) -> tuple[_Problem, float]:
         if not isinstance(mdp, StructuredMDP):
             raise TypeError(f"mdp: expected a StructuredMDP, got {type(mdp).__name__}")
-        r = _to_numpy("reward", reward, (mdp.num_pairs,))
+        # (P,) per pair, (S, A) table or (S,) state reward, as StructuredMDP.pair_vector takes
+        r = _to_numpy("reward", mdp.pair_vector(reward, name="reward"), (mdp.num_pairs,))
         w = _check_edge_weights(mdp, edge_weights)
         gamma = mdp.discount if self.discount is None else self.discount
         prob = _build_problem(mdp, r, w, use_edges=self.uses_edges)
@@ -479,7 +480,9 @@ class Planner(ABC):
 
         Args:
             mdp: the structured MDP (its transitions, valid actions and edges).
-            reward: (P,) per-pair reward ``R(s, a)``, e.g. ``mdp.features @ theta``.
+            reward: (P,) per-pair reward ``R(s, a)``, e.g. ``mdp.features @ theta``; an (S, A)
+                table (a Gymnasium ``R[s, a]``) or an (S,) state reward is converted by
+                :meth:`StructuredMDP.pair_vector`.
             edge_weights: (E,) non-negative structure weights ``R_beta`` of ``mdp.edges``.
             horizon: H >= 1; default ``mdp.horizon``.
 

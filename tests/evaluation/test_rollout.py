@@ -174,7 +174,7 @@ def test_bad_inputs_rejected(rng):
         simulate(mdp, pol, r, num_trials=0, generator=gen(0))
     with pytest.raises(ValueError, match="start: expected a distribution"):
         simulate(mdp, pol, r, num_trials=5, generator=gen(0), start=torch.ones(4))
-    with pytest.raises(ValueError, match="reward_true: expected shape"):
+    with pytest.raises(ValueError, match="reward_true: expected one value per state-action pair"):
         exact_expected_return(mdp, pol, r[:-1])
     with pytest.raises(ValueError, match="discount"):
         exact_expected_return(mdp, pol, r, discount=1.5)
@@ -234,3 +234,16 @@ def test_trials_do_not_depend_on_the_chunking_or_on_n(rng, monkeypatch):
     assert torch.equal(whole.returns, chunked.returns)
     assert torch.equal(whole.returns[:300], fewer.returns)
     assert torch.equal(whole.start_states[:300], fewer.start_states)
+
+
+def test_reward_tables_are_scored_like_per_pair_rewards(rng):
+    mdp, _, mask = random_mdp(rng)
+    S, A = mdp.num_states, mdp.num_actions
+    policy = random_policy(rng, mask, 5)
+    r = torch.as_tensor(rng.normal(size=mdp.num_pairs))
+    table = mdp.to_dense(r, fill=np.inf).numpy()  # invalid actions: ignored, whatever they hold
+    assert table.shape == (S, A)
+    assert exact_expected_return(mdp, policy, table) == exact_expected_return(mdp, policy, r)
+    a = simulate(mdp, policy, table, num_trials=500, generator=gen(3))
+    b = simulate(mdp, policy, r, num_trials=500, generator=gen(3))
+    assert a.mean == b.mean and a.stderr == b.stderr

@@ -181,7 +181,13 @@ def test_dense_and_per_pair_layouts_round_trip(rng):
         ValueError, match=r"reward: expected one value per state-action pair \(10,\)"
     ):
         mdp.pair_vector(np.zeros((S, A + 1)))
-    with pytest.raises(ValueError, match="reward: contains NaN"):
+    with pytest.raises(
+        ValueError, match=r"reward: the value of pair 0 \(state 0, action 0\) is nan"
+    ):
         mdp.pair_vector(np.full((S, A), np.nan))
+    # entries of invalid actions are ignored, whatever they hold (the docstring's promise)
+    holes = R.copy()
+    holes[~mask] = -np.inf
+    assert torch.equal(mdp.pair_vector(holes), r)
     with pytest.raises(ValueError, match=r"values: expected shape \(10, ...\)"):
         mdp.to_dense(np.zeros(3))

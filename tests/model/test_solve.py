@@ -79,5 +79,7 @@ def test_bad_options_are_named(rng):
         solve(mdp, np.zeros(4), discount="x")
     with pytest.raises(ValueError, match="tie_rtol"):
         solve(mdp, np.zeros(4), tie_rtol=-1)
-    with pytest.raises(ValueError, match="reward: contains NaN"):
+    with pytest.raises(
+        ValueError, match=r"reward: the value of pair 0 \(state 0, action 0\) is nan"
+    ):
         solve(mdp, torch.full((4,), float("nan")))

@@ -182,7 +182,7 @@ def test_bad_inputs_rejected(rng):
     tiny = Tiny(rng, S=4, A=2, n_edges=3)
     w = torch.ones(3)
     p = AlphaExpansionPlanner()
-    with pytest.raises(ValueError, match="reward: expected shape"):
+    with pytest.raises(ValueError, match=r"reward: expected one value per state-action pair"):
         p.plan(tiny.mdp, tiny.reward[:-1], w, 2)
     with pytest.raises(ValueError, match="edge_weights: expected shape"):
         p.plan(tiny.mdp, tiny.reward, torch.ones(4), 2)
@@ -467,3 +467,19 @@ def test_rewards_whose_values_overflow_are_a_value_error(name):
     got = planner.plan(mdp, big, torch.zeros(1), 3).policy
     want = planner.plan(mdp, big / 2.0**1000, torch.zeros(1), 3).policy
     assert torch.equal(got, want)
+
+
+def test_planners_take_dense_and_state_rewards(rng):
+    """An (S, A) table (invalid actions' entries ignored, here -inf) or an (S,) state reward
+    plans exactly like the same reward per pair."""
+    tiny = Tiny(rng, S=6, A=3, mask=random_mask(rng, 6, 3), horizon=4)
+    w = torch.as_tensor(rng.random(len(tiny.edges)))
+    state_r = rng.normal(size=6)
+    per_pair_state_r = torch.as_tensor(state_r[tiny.mdp.pair_state.numpy()])
+    for name in ("alpha_expansion", "greedy", "icm", "exact"):
+        p = make_planner(name)
+        want = p.plan(tiny.mdp, tiny.reward, w)
+        got = p.plan(tiny.mdp, tiny.R, w)
+        assert torch.equal(got.policy, want.policy) and torch.equal(got.values, want.values)
+        want = p.plan(tiny.mdp, per_pair_state_r, w)
+        assert torch.equal(p.plan(tiny.mdp, state_r, w).policy, want.policy)
