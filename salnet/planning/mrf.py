@@ -776,7 +776,8 @@ def expansion_move(
         labels: (S,) current labels, all allowed.
         alpha: the expanding label in ``[0, L)``.
         backend: ``"pymaxflow"`` or ``"scipy"``.
-        tie_rtol: relative tie-breaking charge in ``[0, 1e-3)``; 0 disables it.
+        tie_rtol: relative tie-breaking charge in ``[0, 1e-3)``; 0 disables it (round-off
+            then decides exact ties).
 
     Returns:
         (S,) int64 labels after the move.
@@ -843,7 +844,10 @@ def alpha_expansion(
         backend: min-cut backend, ``"pymaxflow"`` (float, exact; GPL) or
             ``"scipy"`` (integer capacities, see :func:`solve_binary_scipy`).
         max_cycles: maximum number of passes over all labels.
-        tie_rtol: relative tie-breaking charge in ``[0, 1e-3)``; 0 disables it.
+        tie_rtol: relative tie-breaking charge in ``[0, 1e-3)``; 0 disables it: round-off
+            then decides exact ties, and on tie-heavy problems a cycle of moves with ~1e-17
+            gains can then run until ``max_cycles`` (same labelling energy; the default charge
+            prevents it).
 
     Returns:
         (S,) int64 labels.

@@ -332,8 +332,9 @@ def _energy(prob: _Problem, q: np.ndarray, pi: np.ndarray) -> float:
 # --------------------------------------------------------------------------- planners
 
 
-# Largest value bound the planners accept: backups, tie magnitudes and the MRF terms then stay
-# finite with room to spare (the alpha-expansion's own limit, mrf._MAX_MAGNITUDE, is the same).
+# Largest bound on |Q| the planners accept, so that the backups and tie magnitudes stay finite
+# with room to spare. (The alpha-expansion separately bounds the sum over nodes of each node's
+# largest |score| by the same number, mrf._MAX_MAGNITUDE, and raises its own ValueError.)
 _VALUE_LIMIT = np.finfo(np.float64).max / 16
 
 
@@ -433,9 +434,9 @@ class Planner(ABC):
         for the discounted objective); past ``_VALUE_LIMIT`` the backups would overflow to inf
         and the labelling step could not pick an action.
         """
-        top = float(np.abs(prob.reward).max(initial=0.0)) + float(
-            np.abs(prob.bonus).max(initial=0.0)
-        )
+        top_r = float(np.abs(prob.reward).max(initial=0.0))
+        top_b = float(np.abs(prob.bonus).max(initial=0.0))  # edges to single-action states
+        top = top_r + top_b
         if horizon is None:
             steps = 1.0 / (1.0 - gamma)
         elif gamma == 1.0:
@@ -443,11 +444,12 @@ class Planner(ABC):
         else:
             steps = -math.expm1(horizon * math.log(gamma)) / (1.0 - gamma) if gamma > 0 else 1.0
         if not steps * top <= _VALUE_LIMIT:
+            what = "reward" if top_b <= top_r else "edge_weights (to single-action states)"
             raise ValueError(
-                f"reward: with max |reward| = {top:.3g} the values can reach {steps:.4g} times "
-                f"that, beyond the float64 range the planner works in ({_VALUE_LIMIT:.3g}); "
-                f"rescale the reward (dividing it by {steps * (top / _VALUE_LIMIT) * 16:.3g} "
-                f"leaves room)"
+                f"{what}: with max |reward| = {top_r:.3g} and edge bonus {top_b:.3g} the values "
+                f"can reach {steps:.4g} times their sum, beyond the float64 range the planner "
+                f"works in ({_VALUE_LIMIT:.3g}); rescale the reward and edge weights (dividing "
+                f"both by {steps * (top / _VALUE_LIMIT) * 16:.3g} leaves room)"
             )
 
     @staticmethod

@@ -462,6 +462,18 @@ def test_rewards_whose_values_overflow_are_a_value_error(name):
         planner.plan(mdp, huge, torch.ones(1), 5)  # 5 steps x 2e307 > 1.1e307
     with pytest.raises(ValueError, match=r"reward: .*rescale the reward"):
         make_planner(name, discount=0.99).plan_stationary(mdp, huge / 10, torch.ones(1))
+    # the bound counts the unary bonus of edges to single-action states, and says so
+    single = StructuredMDP(
+        np.full((2, 2, 2), 0.5),
+        np.eye(2)[None].repeat(2, 0),
+        [[0, 1]],
+        [0.5, 0.5],
+        0.99,
+        action_mask=[[True, True], [True, False]],
+    )
+    if name != "greedy":  # (greedy ignores the edges)
+        with pytest.raises(ValueError, match=r"edge_weights \(to single-action states\): "):
+            planner.plan(single, torch.zeros(3), torch.tensor([1e307], dtype=torch.float64), 5)
     # inside the bound the plan is the plan of the rescaled problem (all terms scale exactly)
     big = huge / 16
     got = planner.plan(mdp, big, torch.zeros(1), 3).policy
