@@ -256,94 +256,151 @@ def _check_finite_model(model: Any, cfg: TrainConfig) -> None:
         )
 
 
-def hydra_override(key: str, value: Any) -> str:
-    """``key=value`` in Hydra's override grammar, shell-quoted where needed; a mapping is set
-    with ``++`` (a typed ``dict`` field takes new keys only that way), e.g.
-    ``'++env.make_kwargs={map_name:8x8}'``.
+def _hydra_value(value: Any) -> str:
+    """``value`` in Hydra's override grammar, parsing back to the same value and type (a
+    string that would read as a number, bool or null is quoted)."""
+    if value is None:
+        return "null"
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, (int, float)):
+        return repr(value)
+    if isinstance(value, Mapping):
+        return "{" + ",".join(f"{k}:{_hydra_value(x)}" for k, x in value.items()) + "}"
+    if isinstance(value, (list, tuple)):
+        return "[" + ",".join(_hydra_value(x) for x in value) + "]"
+    from hydra.core.override_parser.overrides_parser import OverridesParser
+    from hydra.errors import HydraException
+
+    s, parser = str(value), OverridesParser.create()
+    candidates = (
+        s,
+        "'" + s.replace("'", "\\'") + "'",
+        "'" + s.replace("\\", "\\\\").replace("'", "\\'") + "'",
+    )
+
+    def reads_back(cand: str) -> bool:
+        try:
+            back = parser.parse_override(f"k={cand}").value()
+        except HydraException:
+            return False
+        return isinstance(back, str) and back == s
+
+    return next((c for c in candidates if reads_back(c)), candidates[-1])
+
+
+def hydra_override(key: str, value: Any, *, prefix: str = "") -> str:
+    """``key=value`` in Hydra's override grammar (``prefix`` ``+`` / ``++`` / ``~``), shell-quoted
+    where needed; the value parses back to itself (type included).
 
     Example:
-        >>> hydra_override("env.make_kwargs", {"map_name": "8x8", "is_slippery": False})
-        "'++env.make_kwargs={map_name:8x8,is_slippery:false}'"
         >>> hydra_override("env.id", "Taxi-v3")
         'env.id=Taxi-v3'
+        >>> hydra_override("env.make_kwargs.map_name", "8x8", prefix="++")
+        '++env.make_kwargs.map_name=8x8'
+        >>> hydra_override("env.make_kwargs.is_slippery", None, prefix="~")  # quoted: ~user
+        "'~env.make_kwargs.is_slippery'"
+        >>> _hydra_value("10"), _hydra_value(10)  # the string stays a string
+        ("'10'", '10')
     """
-    import re
     import shlex
 
-    def fmt(v: Any) -> str:
-        if v is None:
-            return "null"
-        if isinstance(v, bool):
-            return "true" if v else "false"
-        if isinstance(v, (int, float)):
-            return repr(v)
-        if isinstance(v, Mapping):
-            return "{" + ",".join(f"{k}:{fmt(x)}" for k, x in v.items()) + "}"
-        if isinstance(v, (list, tuple)):
-            return "[" + ",".join(fmt(x) for x in v) + "]"
-        s = str(v)
-        if re.fullmatch(r"[A-Za-z0-9_./-]+", s) and s not in ("null", "true", "false"):
-            return s
-        return "'" + s.replace("\\", "\\\\").replace("'", "\\'") + "'"
-
-    prefix = "++" if isinstance(value, Mapping) else ""
-    return shlex.quote(f"{prefix}{key}={fmt(value)}")
+    if prefix == "~":
+        return shlex.quote(f"~{key}")
+    return shlex.quote(f"{prefix}{key}={_hydra_value(value)}")
 
 
-def check_checkpoint_task(
-    path: str | Path, env_config: Any, *, allow_mismatch: bool = False
-) -> list[str]:
-    """Checks that checkpoint ``path`` was trained on the env and task of ``env_config``.
+def overrides_to_match(key: str, wanted: Any, current: Any, *, top: bool = True) -> list[str]:
+    """The overrides that turn ``current`` into ``wanted`` at config ``key``: a plain
+    ``key=value`` for a field, and inside a mapping (e.g. ``env.make_kwargs``, a typed ``dict``
+    that takes new keys only with ``++``) ``++key.k=v`` per differing entry and ``~key.k`` per
+    extra one (Hydra merges a mapping override into the old one, so it cannot drop keys)."""
+    if wanted == current:
+        return []
+    if isinstance(wanted, Mapping) and isinstance(current, Mapping):
+        out = [hydra_override(f"{key}.{k}", None, prefix="~") for k in current if k not in wanted]
+        for k, v in wanted.items():
+            if k not in current:
+                out.append(hydra_override(f"{key}.{k}", v, prefix="++"))
+            else:
+                out += overrides_to_match(f"{key}.{k}", v, current[k], top=False)
+        return out
+    return [hydra_override(key, wanted, prefix="" if top else "++")]
 
-    The env must be the same; the :attr:`~salnet.experiments.registry.ExperimentEnv.task_keys`
-    of the env must equal the values stored with the checkpoint (checkpoints written without
-    their run config are not compared).
 
-    Returns:
-        One line per differing task setting (empty if none) when ``allow_mismatch``.
-
-    Raises:
-        ValueError: for another env, or differing task settings unless ``allow_mismatch``; the
-            message lists each setting as trained and as given, and the overrides that match
-            the checkpoint.
-    """
+def _stored_env(path: str | Path) -> tuple[str, Mapping[str, Any] | None]:
     from salnet.experiments.checkpoint import read_checkpoint
 
     payload = read_checkpoint(path)
     stored = (payload.get("config") or {}).get("env")
-    trained_on = payload["env"]
-    if trained_on != env_config.name:
-        fix = [f"env={trained_on}"]
-        plugin = ENVS.get(trained_on)
-        if isinstance(stored, Mapping) and plugin is not None:
-            defaults = dataclasses.asdict(plugin.Config(name=trained_on))
-            fix += [
-                hydra_override(f"env.{k}", stored[k])
-                for k in plugin.task_keys
-                if k in stored and stored[k] != defaults.get(k)
-            ]
-        raise ValueError(
-            f"checkpoint {str(path)!r} was trained on env={trained_on}, not "
-            f"env={env_config.name}; evaluate it with {' '.join(fix)}"
-            + ("" if isinstance(stored, Mapping) else " and the env.* settings it was trained with")
-        )
-    if not isinstance(stored, Mapping):
-        return []
+    return payload["env"], stored if isinstance(stored, Mapping) else None
+
+
+def check_checkpoint_tasks(
+    paths: list[str | Path], env_config: Any, *, allow_mismatch: bool = False
+) -> dict[str, list[str]]:
+    """Checks that every checkpoint of ``paths`` was trained on the env and task of
+    ``env_config`` (and all on the same task).
+
+    The env must be the same; the :attr:`~salnet.experiments.registry.ExperimentEnv.task_keys`
+    of the env must equal the values stored with each checkpoint. A checkpoint written without
+    its run config (saved outside ``train.py``) cannot be compared: a warning says so.
+
+    Returns:
+        ``{path: [one line per differing task setting]}`` for the checkpoints that differ (only
+        when ``allow_mismatch``).
+
+    Raises:
+        ValueError: for another env, checkpoints of different tasks, or differing task
+            settings unless ``allow_mismatch``; the message lists each setting as trained and
+            as given, and the overrides that match the checkpoint.
+    """
+    keys = type(get_env(env_config)).task_keys
     current = dataclasses.asdict(env_config)
-    keys = get_env(env_config).task_keys
-    diff = [k for k in keys if k in stored and stored[k] != current.get(k)]
-    if not diff:
-        return []
-    lines = [f"env.{k}: trained with {stored[k]!r}, given {current.get(k)!r}" for k in diff]
-    msg = (
-        f"checkpoint {str(path)!r} was trained on another task ({'; '.join(lines)})"
-        f"; add {' '.join(hydra_override(f'env.{k}', stored[k]) for k in diff)} to evaluate it "
-        "on its own task, or allow_env_mismatch=true to evaluate it on this one"
-    )
-    if not allow_mismatch:
-        raise ValueError(msg)
-    logger.warning("%s (allow_env_mismatch=true: evaluating anyway)", msg)
-    return lines
+    tasks: dict[str, dict[str, Any]] = {}
+    for path in paths:
+        trained_on, stored = _stored_env(path)
+        if trained_on != env_config.name:
+            fix = [f"env={trained_on}"]
+            plugin = ENVS.get(trained_on)
+            if stored is not None and plugin is not None:
+                defaults = dataclasses.asdict(plugin.Config(name=trained_on))
+                for k in plugin.task_keys:
+                    if k in stored:
+                        fix += overrides_to_match(f"env.{k}", stored[k], defaults.get(k))
+            raise ValueError(
+                f"checkpoint {str(path)!r} was trained on env={trained_on}, not "
+                f"env={env_config.name}; evaluate it with {' '.join(fix)}"
+                + ("" if stored is not None else " and the env.* settings it was trained with")
+            )
+        if keys and stored is None:
+            logger.warning(
+                "checkpoint %r has no stored run config (saved outside train.py?): its task "
+                "settings (%s) cannot be checked against this run's",
+                str(path),
+                ", ".join(f"env.{k}" for k in keys),
+            )
+        elif keys:
+            tasks[str(path)] = {k: stored[k] for k in keys if k in stored}
+    found: dict[str, list[str]] = {}
+    for path, task in tasks.items():
+        diff = [k for k, v in task.items() if v != current.get(k)]
+        if not diff:
+            continue
+        lines = [f"env.{k}: trained with {task[k]!r}, given {current.get(k)!r}" for k in diff]
+        fix = [o for k in diff for o in overrides_to_match(f"env.{k}", task[k], current.get(k))]
+        msg = (
+            f"checkpoint {path!r} was trained on another task ({'; '.join(lines)}); "
+            f"evaluate it on its own task with {' '.join(fix)}, or on this one with "
+            "allow_env_mismatch=true"
+        )
+        if len({repr(t) for t in tasks.values()}) > 1:
+            msg += " (the checkpoints come from different tasks: evaluate them in separate runs)"
+        if not allow_mismatch:
+            raise ValueError(msg)
+        logger.warning("%s (allow_env_mismatch=true: evaluating anyway)", msg)
+        found[path] = lines
+    return found
 
 
 def run_evaluate(cfg: EvaluateConfig, output_dir: str | Path) -> dict[str, Any]:
@@ -354,11 +411,9 @@ def run_evaluate(cfg: EvaluateConfig, output_dir: str | Path) -> dict[str, Any]:
         raise ValueError("give either checkpoint(s) or weights.reward=[...], not both")
     env = check_config(cfg)
     models: dict[str, Any] = {}
-    mismatches: dict[str, list[str]] = {}
-    for path in paths:  # readable, of this env and its task, before any work
-        found = check_checkpoint_task(path, cfg.env, allow_mismatch=cfg.allow_env_mismatch)
-        if found:
-            mismatches[str(path)] = found
+    # readable, of this env and its task, before any work
+    mismatches = check_checkpoint_tasks(paths, cfg.env, allow_mismatch=cfg.allow_env_mismatch)
+    for path in paths:
         model = env.load(path)
         label = env.model_method(model)
         if label in models:

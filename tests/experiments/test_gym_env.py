@@ -159,16 +159,22 @@ def test_a_checkpoint_is_evaluated_only_on_its_own_task(entry, tmp_path):
         run(["env=gym", "env.id=FrozenLake-v1"], "wrong_map")
     msg = str(err.value)
     assert "env.make_kwargs: trained with {'map_name': '8x8'}, given {}" in msg
-    assert "'++env.make_kwargs={map_name:8x8}'" in msg
+    assert "evaluate it on its own task with ++env.make_kwargs.map_name=8x8," in msg
     assert not (tmp_path / "wrong_map" / "results.json").exists()  # refused before any work
     with pytest.raises(
         ValueError,
-        match=r"trained on env=gym, not env=gridworld; evaluate it "
-        r"with env=gym '\+\+env.make_kwargs=\{map_name:8x8\}'",
+        match=r"trained on env=gym, not env=gridworld; evaluate it with env=gym "
+        r"\+\+env.make_kwargs.map_name=8x8$",
     ):
         run([], "wrong_env", ["logger=none"])
+    # a conflicting extra key is removed by the suggested overrides (Hydra merges mappings)
+    with pytest.raises(ValueError) as err:
+        run(["env=gym", "+env.make_kwargs.is_slippery=false"], "extra_key")
+    assert "with '~env.make_kwargs.is_slippery' ++env.make_kwargs.map_name=8x8," in str(err.value)
+    fixed = ["env=gym", "+env.make_kwargs.is_slippery=false", "~env.make_kwargs.is_slippery"]
+    run([*fixed, "++env.make_kwargs.map_name=8x8"], "extra_key_fixed")
     # the suggested overrides evaluate it on its own task (8x8: 64 states)
-    own = run(["env=gym", "env.id=FrozenLake-v1", "++env.make_kwargs={map_name:8x8}"], "own")
+    own = run(["env=gym", "env.id=FrozenLake-v1", "++env.make_kwargs.map_name=8x8"], "own")
     results = json.loads((tmp_path / "own" / "results.json").read_text())
     assert "env_mismatch" not in json.loads((tmp_path / "own" / "evaluation.json").read_text())
     assert own["expert_return"] == results["expert"]["exact"]
