@@ -170,7 +170,7 @@ def simulate(
     gamma = check_discount("discount", discount, allow_one=True)
     pairs = _policy_pairs(mdp, policy, horizon, dev)  # (H, S)
     H = pairs.shape[0]
-    r = _vector("reward_true", mdp.pair_vector(reward_true, name="reward_true"), mdp.num_pairs, dev)
+    r = mdp.pair_vector(reward_true, name="reward_true").to(dev)  # validated (P,) float64
     mu0 = _start_distribution(mdp, start, dev)
 
     # inverse-CDF tables
@@ -370,7 +370,7 @@ def exact_expected_return(
     dev = mdp.device
     gamma = check_discount("discount", discount, allow_one=True)
     pairs = _policy_pairs(mdp, policy, horizon, dev)
-    r = _vector("reward_true", mdp.pair_vector(reward_true, name="reward_true"), mdp.num_pairs, dev)
+    r = mdp.pair_vector(reward_true, name="reward_true").to(dev)  # validated (P,) float64
     d = _start_distribution(mdp, start, dev)
     prob = mdp.trans_prob.to(torch.float64)
     total = 0.0

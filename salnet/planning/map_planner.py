@@ -109,7 +109,7 @@ class _Scorer:
 
     def structure(self, pi: np.ndarray) -> float:
         a = self.prob.pair_action[pi]
-        agree = a[self.prob.edges[:, 0]] == a[self.prob.edges[:, 1]]
+        agree = a[self.prob.edge_i] == a[self.prob.edge_j]
         return float(self.prob.weights[agree].sum())
 
     def local_structure(self, pi: np.ndarray) -> np.ndarray:

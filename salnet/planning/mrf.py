@@ -443,8 +443,7 @@ class _Graph:
     half_w: np.ndarray  # (E,) w / 2
     u: np.ndarray  # (2E,) directed edge sources: ei then ej
     v: np.ndarray  # (2E,) directed edge targets: ej then ei
-    w2: np.ndarray  # (2E,) weights of the directed edges
-    half_w2: np.ndarray  # (2E,) w2 / 2
+    half_w2: np.ndarray  # (2E,) half the weights of the directed edges
     deg_w: np.ndarray  # (S,) sum of the weights at each node
     half_deg: np.ndarray  # (S,) deg_w / 2
     ei32: np.ndarray  # (E,) ei as uint32, for PyMaxflow
@@ -468,7 +467,6 @@ class _Graph:
             0.5 * w,
             u,
             v,
-            w2,
             0.5 * w2,
             deg,
             0.5 * deg,

@@ -152,8 +152,7 @@ class _Component:
     states: np.ndarray  # (n,) global state indices
     pairs: np.ndarray  # (m,) pairs of those states
     rows: np.ndarray  # (m,) local state of each pair
-    cols: np.ndarray  # (m,) local label of each pair
-    labels: np.ndarray  # (L,) sorted actions: local label l is action labels[l]
+    cols: np.ndarray  # (m,) local label of each pair (index into its sorted actions)
     pair_of: np.ndarray  # (n, L) pair index of (local state, local label), -1 if invalid
     edges: np.ndarray  # (k, 2) local edges
     weights: np.ndarray  # (k,) positive weights
@@ -294,7 +293,6 @@ def _build_problem(
                         pairs,
                         rows,
                         cols,
-                        labels,
                         pair_of,
                         local_edges,
                         mw[ce],
@@ -419,7 +417,7 @@ class Planner(ABC):
         if not isinstance(mdp, StructuredMDP):
             raise TypeError(f"mdp: expected a StructuredMDP, got {type(mdp).__name__}")
         # (P,) per pair, (S, A) table or (S,) state reward, as StructuredMDP.pair_vector takes
-        r = _to_numpy("reward", mdp.pair_vector(reward, name="reward"), (mdp.num_pairs,))
+        r = mdp.pair_vector(reward, name="reward").cpu().numpy()  # validated (P,) float64
         w = _check_edge_weights(mdp, edge_weights)
         gamma = mdp.discount if self.discount is None else self.discount
         prob = _build_problem(mdp, r, w, use_edges=self.uses_edges)
