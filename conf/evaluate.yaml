@@ -7,7 +7,7 @@ defaults:
   - evaluate_schema       # structured-config schema (salnet.experiments.schema.EvaluateConfig)
   - _self_
   - env: gridworld
-  - planner: alpha_expansion
+  - planner: default     # the env's own: Algorithm 2 for gridworld / grasp, map for gym
   - logger: tensorboard
   - weights: none
   - experiment: null

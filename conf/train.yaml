@@ -9,7 +9,7 @@ defaults:
   - _self_
   - env: gridworld
   - method: sal
-  - planner: alpha_expansion
+  - planner: default     # the env's own: Algorithm 2 for gridworld / grasp, map for gym
   - trainer: lbfgs
   - logger: tensorboard
   - experiment: null

@@ -28,7 +28,7 @@ from salnet.model import (
     solve,
     weakly_connected_components,
 )
-from salnet.planning import alpha_expansion, make_planner
+from salnet.planning import alpha_expansion, make_planner, plan_with_model
 
 __all__ = [
     "KERNELS",
@@ -47,6 +47,7 @@ __all__ = [
     "learn_mce_irl",
     "log_partition_all",
     "make_planner",
+    "plan_with_model",
     "policy_log_prob",
     "simulate",
     "solve",

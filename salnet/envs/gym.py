@@ -59,6 +59,8 @@ from salnet.model.mdp import StructuredMDP
 logger = logging.getLogger(__name__)
 
 __all__ = [
+    "DEFAULT_DISCOUNT",
+    "DEFAULT_FEATURES",
     "BridgedMDP",
     "RolloutStats",
     "TabularPolicy",
@@ -70,6 +72,12 @@ __all__ = [
 ]
 
 FeatureSpec = str | np.ndarray | Callable[[int, int], Sequence[float]]
+
+#: the defaults of the bridge, shared by the API and ``env=gym`` (one place): the learning
+#: ``gamma`` and the features. The planner and its discount default to
+#: :data:`salnet.planning.DEFAULT_PLANNER` with the MDP's own discount in both.
+DEFAULT_DISCOUNT = 0.95
+DEFAULT_FEATURES = "outcome"
 
 
 @dataclass(frozen=True)
@@ -86,6 +94,8 @@ class BridgedMDP:
         true_weights: (K,) weights with ``features @ true_weights == reward`` where the true
             reward is linear in the features (``"outcome"`` features), else ``None``.
         observations: (S, O) seals observation matrix, kept for :func:`to_seals`.
+        reduced: (S,) bool, the states reduced to one action because all their actions were
+            equivalent (``reduce_equivalent``); any action given there is played as that one.
     """
 
     mdp: StructuredMDP
@@ -95,6 +105,22 @@ class BridgedMDP:
     feature_names: tuple[str, ...]
     true_weights: np.ndarray | None = None
     observations: np.ndarray | None = None
+    reduced: np.ndarray | None = None
+
+    def pinned_weights(self) -> dict[int, float] | None:
+        """The reward weights the defaults hold fixed: ``{0: w}``, the first outcome kind (the
+        plain step of FrozenLake / CliffWalking / Taxi) at its true reward, where the features
+        are ``"outcome"``; ``None`` otherwise.
+
+        A normalisation like the gridworld's fixed goal weight: with terminal states a constant
+        reward is not a harmless offset, and one optimal demonstration does not pin it down
+        (without it SAL and MaxEnt learn a living reward on FrozenLake and avoid the goal).
+        ``salnet.learn(task.mdp, demo, fixed_reward=task.pinned_weights())`` is what
+        ``env=gym`` does (``env.pin_first_outcome=true``).
+        """
+        if self.true_weights is None:
+            return None
+        return {0: float(self.true_weights[0])}
 
     @property
     def num_env_states(self) -> int:
@@ -134,6 +160,17 @@ class BridgedMDP:
         if self.terminal is not None and pol.dim() in (1, 2) and pol.shape[-1] == self.terminal:
             pad = torch.zeros(pol.shape[:-1] + (1,), dtype=pol.dtype)
             pol = torch.cat([pol, pad], -1)
+        if (
+            self.reduced is not None
+            and self.reduced.any()
+            and pol.dim() in (1, 2)
+            and pol.shape[-1] == self.mdp.num_states
+            and not pol.dtype.is_floating_point
+        ):  # equivalent actions: play the one kept
+            states = torch.as_tensor(np.flatnonzero(self.reduced))
+            kept = self.mdp.pair_action[self.mdp.state_ptr[states]].to(pol.dtype)
+            pol = pol.clone()
+            pol[..., states] = kept
         return pol
 
     def policy(self, actions: Any) -> TabularPolicy:
@@ -234,11 +271,12 @@ def _features(
 def from_gymnasium(
     env: Any,
     *,
-    features: FeatureSpec = "outcome",
-    discount: float = 0.99,
+    features: FeatureSpec = DEFAULT_FEATURES,
+    discount: float = DEFAULT_DISCOUNT,
     horizon: int | None = None,
     graph: str | np.ndarray | None = "auto",
     initial: np.ndarray | None = None,
+    reduce_equivalent: bool = True,
 ) -> BridgedMDP:
     """A :class:`BridgedMDP` from any discrete Gymnasium environment with ``unwrapped.P``.
 
@@ -252,6 +290,11 @@ def from_gymnasium(
         horizon: a finite horizon for the MDP's objective instead (None: discounted).
         graph: ``"auto"``, ``"grid"``, ``None`` or an (E, 2) edge array over env states.
         initial: (S,) start distribution; default the environment's ``initial_state_distrib``.
+            (The *evaluation* start: learning uses its own, see :mod:`salnet.model.start`.)
+        reduce_equivalent: states whose actions are all equivalent (FrozenLake's holes and
+            goal: every action ends the episode) keep one action and lose their structure
+            edges (:meth:`StructuredMDP.without_equivalent_actions`): their action is no
+            evidence, and an edge to them would reward agreeing with an arbitrary label.
 
     Returns:
         The bridged MDP; state ``S`` (= ``observation_space.n``) is the absorbing terminal.
@@ -366,7 +409,12 @@ def from_gymnasium(
     spec = getattr(env, "spec", None)
     steps = getattr(spec, "max_episode_steps", None)
     r = mdp.pair_vector(np.append(reward.reshape(-1), 0.0))
-    return BridgedMDP(mdp, r, term, steps, names, true_w)
+    reduced = None
+    if reduce_equivalent:
+        reduced = mdp.equivalent_action_states()
+        mdp, kept = mdp.without_equivalent_actions()
+        r = r[torch.as_tensor(kept)]
+    return BridgedMDP(mdp, r, term, steps, names, true_w, reduced=reduced)
 
 
 # ---------------------------------------------------------------------------- seals
@@ -374,9 +422,10 @@ def from_seals(
     env: Any,
     *,
     features: FeatureSpec = "observation",
-    discount: float = 0.99,
+    discount: float = DEFAULT_DISCOUNT,
     horizon: int | None = None,
     graph: np.ndarray | None = None,
+    reduce_equivalent: bool = True,
 ) -> BridgedMDP:
     """A :class:`BridgedMDP` from a seals ``TabularModelPOMDP`` / ``TabularModelMDP``.
 
@@ -387,6 +436,7 @@ def from_seals(
         discount, horizon: the MDP's objective (default discounted; the environment's own
             episode length is kept as ``episode_steps`` for evaluation).
         graph: optional (E, 2) structure edges (seals models carry no geometry).
+        reduce_equivalent: as in :func:`from_gymnasium`.
 
     Returns:
         The bridged MDP (no terminal state) with ``reward`` the expected ``R(s, a)``.
@@ -424,8 +474,14 @@ def from_seals(
     mu0 = np.eye(S)[0] if mu0 is None else np.asarray(mu0, dtype=np.float64)
     edges = np.zeros((0, 2), dtype=np.int64) if graph is None else graph
     mdp = StructuredMDP(T, phi, edges, mu0, discount, horizon=horizon)
+    reward = mdp.pair_vector(R)
+    reduced = None
+    if reduce_equivalent:
+        reduced = mdp.equivalent_action_states()
+        mdp, kept = mdp.without_equivalent_actions()
+        reward = reward[torch.as_tensor(kept)]
     return BridgedMDP(
-        mdp, mdp.pair_vector(R), None, getattr(u, "horizon", None), names, observations=obs
+        mdp, reward, None, getattr(u, "horizon", None), names, observations=obs, reduced=reduced
     )
 
 

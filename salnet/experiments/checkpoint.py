@@ -10,6 +10,8 @@ malicious pickle is refused):
   rewards / edge weights, kernel rewards / edge weights (kernel name, parameters, support shape)
   and :class:`~salnet.model.kernels.FeatureBlockReward` of those;
 * ``state_dict``: the :class:`~salnet.learning.LearnedModel` state dict;
+* ``learning_start``: the (S,) ``mu0`` the model was learned under (``None`` when unknown), the
+  start distribution a model-consistent planner optimises (:mod:`salnet.model.start`);
 * ``extras``: what the env needs beyond the model (plain data, e.g. the grasp feature
   transform); ``summary``: :meth:`LearnedModel.summary`; ``config``: the run's config as a dict.
 
@@ -140,6 +142,9 @@ def save_checkpoint(
         "reward": module_spec(model.reward),
         "edge": None if model.edge is None else module_spec(model.edge),
         "state_dict": {k: v.detach().cpu() for k, v in model.state_dict().items()},
+        "learning_start": None
+        if getattr(model, "learning_start", None) is None
+        else model.learning_start.detach().cpu(),
         "extras": dict(extras or {}),
         "summary": model.summary(),
         "config": dict(config or {}),
@@ -241,4 +246,9 @@ def load_checkpoint(path: str | Path, *, env: str | None = None, with_payload: b
     except (RuntimeError, ValueError) as exc:
         raise ValueError(f"checkpoint {str(path)!r}: parameters do not fit ({exc})") from None
     model.separable = (payload.get("summary") or {}).get("separable")
+    start = payload.get("learning_start")
+    if start is not None:
+        if not isinstance(start, torch.Tensor) or start.dim() != 1:
+            raise ValueError(f"checkpoint {str(path)!r}: learning_start is not an (S,) tensor")
+        model.learning_start = start.to(torch.float64)
     return (model, payload) if with_payload else model

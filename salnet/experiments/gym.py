@@ -24,6 +24,7 @@ from typing import Any
 
 import numpy as np
 
+from salnet.envs.gym import DEFAULT_DISCOUNT, DEFAULT_FEATURES
 from salnet.experiments.registry import ExperimentEnv, register_env
 from salnet.experiments.runs import write_json
 from salnet.learning.options import (
@@ -33,6 +34,8 @@ from salnet.learning.options import (
     check_fixed_reward,
     check_positive_int,
 )
+from salnet.model.start import LEARNING_STARTS
+from salnet.planning.with_model import DEFAULT_PLANNER
 
 __all__ = ["GymConfig", "GymEnv", "GymEvalConfig"]
 
@@ -62,7 +65,13 @@ class GymConfig:
         features: ``outcome`` (distribution of the transition's (reward, terminated) kind; the
             true reward is linear in them) or ``state`` (one-hot).
         graph: ``auto`` (grid where known), ``grid`` or ``null`` (no structure edges).
-        discount: ``gamma`` of the learning MDP.
+        discount: ``gamma`` of the learning MDP (default
+            :data:`salnet.envs.gym.DEFAULT_DISCOUNT`, the API's).
+        learning_start: the ``mu0`` learning uses (:func:`salnet.model.start.learning_start`):
+            ``auto`` (default: 1 on every demonstrated state with a real choice of action),
+            ``demonstrated``, ``env`` (the environment's start distribution, which makes every
+            structured planner worse than the learned reward without structure; README) or a
+            list of per-state masses.
         expert_discount: ``gamma`` of the optimal expert (``null``: ``discount``).
         demonstrations: ``full`` (the whole expert policy) or ``episodes`` (recorded).
         episodes: expert episodes recorded with ``env.step`` (``demonstrations=episodes``).
@@ -79,9 +88,10 @@ class GymConfig:
     name: str = "gym"
     id: str = "FrozenLake-v1"
     make_kwargs: dict[str, Any] = field(default_factory=dict)
-    features: str = "outcome"
+    features: str = DEFAULT_FEATURES
     graph: str | None = "auto"
-    discount: float = 0.95
+    discount: float = DEFAULT_DISCOUNT
+    learning_start: Any = "auto"
     expert_discount: float | None = None
     demonstrations: str = "full"
     episodes: int = 20
@@ -96,6 +106,10 @@ class GymEnv(ExperimentEnv):
 
     name = "gym"
     Config = GymConfig
+    # a user environment: the planner that never plans below the learned reward without
+    # structure, with the MDP's own discount (the API's defaults; README "Your own environments")
+    default_planner = DEFAULT_PLANNER
+    planning_discount = None
     # the learned weights belong to these: the features, actions and graph of one environment
     task_keys = ("id", "make_kwargs", "features", "graph")
 
@@ -150,9 +164,7 @@ class GymEnv(ExperimentEnv):
                 except ValueError:
                     raise ValueError(f"env.fixed_reward: index {k!r} is not an integer") from None
             return check_fixed_reward(out, task.mdp.num_features, name="env.fixed_reward")
-        if c.pin_first_outcome and task.true_weights is not None:
-            return {0: float(task.true_weights[0])}
-        return None
+        return task.pinned_weights() if c.pin_first_outcome else None
 
     # -- plug-in interface -------------------------------------------------------------------
     def validate(self, *, method: str | None = None) -> None:
@@ -172,7 +184,24 @@ class GymEnv(ExperimentEnv):
         check_positive_int("env.eval.episodes", c.eval.episodes)
         _, task = self.make()  # the id, make_kwargs and graph, before any training
         self._fixed_reward(task)
+        start = self._learning_start()
+        if isinstance(start, str):
+            check_choice("env.learning_start", start, LEARNING_STARTS)
+        else:
+            task.mdp.with_initial(start, name="env.learning_start")
         self._horizon(task)
+
+    def _learning_start(self):
+        spec = self.config.learning_start
+        if isinstance(spec, str):
+            return spec
+        try:
+            return np.asarray(list(spec), dtype=np.float64)
+        except (TypeError, ValueError):
+            raise ValueError(
+                f"env.learning_start: expected auto, demonstrated, env or a list of per-state "
+                f"masses, got {spec!r}"
+            ) from None
 
     def demonstrations(self, env, task, seed: int):
         """The expert's demonstration (``full``) or its recorded ``env.step`` episodes."""
@@ -214,6 +243,7 @@ class GymEnv(ExperimentEnv):
             l2=method.l2,
             policy_set=method.policy_set,
             fixed_reward=fixed,
+            learning_start=self._learning_start(),
             max_iter=trainer.max_iter,
             tol_grad=trainer.tol_grad,
             tol_change=trainer.tol_change,
@@ -250,11 +280,11 @@ class GymEnv(ExperimentEnv):
                 "rollout_stderr": stats.stderr,
             }
 
+        from salnet.planning import plan_with_model
+
         returns = {}
         for label, model in models.items():
-            reward = model.reward_of(task.mdp).detach()
-            edge = model.edge_weights_of(task.mdp).detach()
-            plan = planner.plan(task.mdp, reward, edge, horizon=H)
+            plan = plan_with_model(model, task.mdp, planner, horizon=H)
             returns[label] = score(plan.policy)
             if writer is not None:
                 writer.add_scalar(f"eval/{label}/exact_return", returns[label]["exact"])

@@ -73,6 +73,13 @@ class ExperimentEnv:
             :data:`salnet.learning.LEARNERS`).
         trains_untrained_models: whether :meth:`untrained_models` trains (then it runs inside
             the run, after the start-up checks); otherwise it is called at start-up.
+        default_planner: the planner of ``planner=default`` (the entry points' default): the
+            paper's Algorithm 2 (``alpha_expansion``) here, so the reproduction protocols keep
+            it; user environments (``env=gym``) default to the safe
+            :data:`salnet.planning.DEFAULT_PLANNER` (``greedy``, by measurement).
+        planning_discount: the planning ``gamma`` when ``planner.discount`` is ``null``
+            (default 1.0: the paper's undiscounted plans); ``None``: the test MDP's own, as
+            :func:`salnet.planning.make_planner` and :func:`salnet.planning.plan_with_model` do.
         task_keys: the ``Config`` fields that define the task a checkpoint's model is tied to
             (e.g. a Gymnasium id: the learned weights belong to its features).
             ``evaluate.py`` refuses a checkpoint trained with other values of these, naming
@@ -86,6 +93,8 @@ class ExperimentEnv:
     Config: ClassVar[type] = EnvConfigBase
     methods: ClassVar[tuple[str, ...]] = LEARNERS
     trains_untrained_models: ClassVar[bool] = False
+    default_planner: ClassVar[str] = "alpha_expansion"
+    planning_discount: ClassVar[float | None] = 1.0
     task_keys: ClassVar[tuple[str, ...]] = ()
 
     def __init__(self, config: Any) -> None:
@@ -106,12 +115,19 @@ class ExperimentEnv:
         if method is not None:
             check_choice(f"method.name (env={self.name})", method, self.methods)
 
+    def planner_name(self, planner: Any) -> str:
+        """The planner ``planner.name`` stands for (``default``: :attr:`default_planner`)."""
+        return self.default_planner if planner.name == "default" else planner.name
+
     def make_planner(self, planner: Any):
         """The planner of the ``planner`` group (:class:`~salnet.experiments.schema.PlannerConfig`),
-        built with :func:`~salnet.planning.planners.make_planner` (bad options fail here)."""
+        built with :func:`~salnet.planning.planners.make_planner` (bad options fail here);
+        ``planner.name=default`` is :attr:`default_planner`, ``planner.discount=null`` is
+        :attr:`planning_discount`."""
         from salnet.planning.planners import make_planner
 
-        return make_planner(planner.name, discount=planner.discount, **dict(planner.options))
+        discount = self.planning_discount if planner.discount is None else planner.discount
+        return make_planner(self.planner_name(planner), discount=discount, **dict(planner.options))
 
     # -- work ----------------------------------------------------------------------------------
     def train(

@@ -128,8 +128,10 @@ def _planner(env: ExperimentEnv, cfg: RunConfig):
         planner.plan(tiny, np.array([0.0, 1.0, 1.0, 0.0]), np.array([0.5]), 2)
         return planner
     except (ValueError, TypeError, KeyError) as exc:
+        name = env.planner_name(cfg.planner)
+        resolved = f" (the env's {name!r})" if name != cfg.planner.name else ""
         raise ValueError(
-            f"planner (planner.name={cfg.planner.name!r}, planner.options="
+            f"planner (planner.name={cfg.planner.name!r}{resolved}, planner.options="
             f"{dict(cfg.planner.options)}): {exc}"
         ) from None
 

@@ -69,14 +69,18 @@ class PlannerConfig:
     """Test-time planner (``planner`` group): ``make_planner(name, discount=discount, **options)``.
 
     Attributes:
-        name: a key of :data:`salnet.planning.PLANNERS` (``alpha_expansion``: the paper's).
-        discount: planning ``gamma`` (paper: 1); ``None`` uses the test MDP's.
+        name: a key of :data:`salnet.planning.PLANNERS` (``alpha_expansion``: the paper's), or
+            ``default``: the env's own (:attr:`ExperimentEnv.default_planner`: Algorithm 2 for
+            the gridworld and grasp experiments, :data:`salnet.planning.DEFAULT_PLANNER` for ``env=gym``).
+        discount: planning ``gamma``; ``None`` (default): the env's
+            (:attr:`ExperimentEnv.planning_discount`: 1 for the paper's experiments, the test
+            MDP's own for ``env=gym``, as in the API).
         options: further keyword arguments of the planner class (e.g. ``backend``,
             ``max_cycles``); their defaults are the class's.
     """
 
-    name: str = "alpha_expansion"
-    discount: float | None = 1.0
+    name: str = "default"
+    discount: float | None = None
     options: dict[str, Any] = field(default_factory=dict)
 
 
@@ -233,6 +237,7 @@ def register_configs() -> None:
     if not OmegaConf.has_resolver("salnet_id"):  # ${salnet_id:} in the run directories
         OmegaConf.register_new_resolver("salnet_id", run_id, use_cache=True)
     cs = ConfigStore.instance()
+    cs.store(group="planner", name="default_schema", node=PlannerConfig(name="default"))
     for name, options in planner_options().items():  # planner/<name>_schema, from the library
         cs.store(
             group="planner", name=f"{name}_schema", node=PlannerConfig(name=name, options=options)

@@ -192,6 +192,7 @@ def learn_planned(
             :func:`~salnet.learning.learn` error.
     """
     from salnet.learning.sal import METHODS, learn, with_discount
+    from salnet.model.start import learning_start
     from salnet.planning.map_planner import MAPPlanner, model_score
 
     if policy_set not in PLANNED_POLICY_SETS:
@@ -202,6 +203,10 @@ def learn_planned(
             raise ValueError(f"learn_planned: {key!r} is set by the planned loop itself")
     begin = time.perf_counter()
     demos = [demonstrations] if isinstance(demonstrations, Demonstration) else list(demonstrations)
+    # the planned policies are scored under the model's own learning mu0, as the likelihood is
+    mu0 = learning_start(mdp, demos, learn_kwargs.get("learning_start", "auto"))
+    if mu0 is not mdp.initial:
+        mdp = mdp.with_initial(mu0, name="learning_start")
     model = learn(mdp, demos, policy_set="one_state", **learn_kwargs)
     method = learn_kwargs.get("method", "sal")
     train_mdp = with_discount(mdp, 0.0) if METHODS[method].myopic else mdp

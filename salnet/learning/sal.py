@@ -52,6 +52,7 @@ from salnet.model.kernels import (
 )
 from salnet.model.likelihood import POLICY_SETS, PolicyNeighbourhood
 from salnet.model.mdp import StructuredMDP
+from salnet.model.start import learning_start as _learning_start
 
 logger = logging.getLogger(__name__)
 
@@ -102,6 +103,8 @@ class LearnedModel(nn.Module):
         self.reward, self.edge, self.method = reward, edge, method
         self.result: FitResult | None = None
         self.separable: bool | None = None
+        #: (S,) the ``mu0`` the model was learned under (``None``: unknown, e.g. given weights).
+        self.learning_start: torch.Tensor | None = None
 
     def reward_of(self, mdp: StructuredMDP) -> torch.Tensor:
         """Per-pair reward (P,) on any MDP with the same feature layout."""
@@ -189,6 +192,7 @@ def learn(
     reward_kernel_params: Mapping[str, float] | None = None,
     edge_kernel: str = "linear",
     policy_set: str = "one_state",
+    learning_start: str | np.ndarray | torch.Tensor = "auto",
     l2: float = 1e-2,
     fixed_reward: Mapping[int, float] | None = None,
     representer: bool = False,
@@ -224,6 +228,13 @@ def learn(
         policy_set: ``"one_state"`` (the paper's), ``"all"`` or ``"sampled"``; or
             ``"planned"`` / ``"one_state+planned"``: the planner-in-the-loop neighbourhood of
             :func:`salnet.learning.planned.learn_planned` (default budget and planner).
+        learning_start: the ``mu0`` the likelihood is computed under
+            (:func:`salnet.model.start.learning_start`): ``"auto"`` (default): 1 on every
+            demonstrated state with a real choice of action for discounted MDPs (the paper's
+            gridworld mu0, section 4.1), the MDP's own ``initial`` for finite-horizon MDPs and
+            for ``method="mce_irl"``; ``"demonstrated"``, ``"env"`` (``mdp.initial``) or an (S,)
+            array. Kept as ``model.learning_start``, the ``mu0`` a model-consistent planner
+            optimises (:func:`salnet.planning.plan_with_model`).
         l2: prior strength; must be >= 0. With 0 and a separable neighbourhood the weights grow
             until a tolerance stops them (a warning says so).
         fixed_reward: ``{index: value}`` coordinates of theta held fixed (normalisation, e.g.
@@ -256,15 +267,24 @@ def learn(
         init_model: a model of the same layout whose parameters start L-BFGS (warm start).
 
     Returns:
-        The :class:`LearnedModel`, with ``result`` and ``separable`` filled in.
+        The :class:`LearnedModel`, with ``result``, ``separable`` and ``learning_start`` filled
+        in.
     """
+    start_spec = "env" if method == "mce_irl" and _is_auto(learning_start) else learning_start
+    mu0 = _learning_start(mdp, check_demonstrations(demonstrations), start_spec)
+    if mu0 is not mdp.initial:
+        mdp = mdp.with_initial(mu0, name="learning_start")
     if isinstance(policy_set, str) and policy_set.endswith("planned"):
-        options = {k: v for k, v in locals().items() if k not in ("mdp", "demonstrations")}
+        options = {
+            k: v
+            for k, v in locals().items()
+            if k not in ("mdp", "demonstrations", "start_spec", "mu0")
+        }
         from salnet.learning.planned import learn_planned
 
         return learn_planned(mdp, demonstrations, **options)
     if method == "mce_irl":
-        return _learn_mce_irl(
+        model = _learn_mce_irl(
             mdp,
             demonstrations,
             reward_kernel=reward_kernel,
@@ -280,6 +300,8 @@ def learn(
             writer=writer,
             progress=progress,
         )
+        model.learning_start = mdp.initial
+        return model
     check_choice("method", method, LEARNERS)
     check_choice("reward_kernel", reward_kernel, KERNELS)
     check_choice("edge_kernel", edge_kernel, KERNELS)
@@ -309,6 +331,7 @@ def learn(
         )
     edge = _make_edge(edge_kernel, mdp, demos) if spec.edges and mdp.num_edges else None
     model = LearnedModel(reward, edge, method).to(mdp.device)
+    model.learning_start = mdp.initial
     if init_model is not None:
         model.load_state_dict(init_model.state_dict())
 
@@ -394,6 +417,10 @@ def learn(
             on_iteration=(lambda it: _log_weights(writer, model, it)) if writer else None,
         )
     return model
+
+
+def _is_auto(spec) -> bool:
+    return isinstance(spec, str) and spec == "auto"
 
 
 def _learn_mce_irl(

@@ -11,9 +11,11 @@ from salnet.model.kernels import (
 from salnet.model.likelihood import PolicyNeighbourhood, log_partition_all, policy_log_prob
 from salnet.model.mdp import StructuredMDP, weakly_connected_components
 from salnet.model.solve import Solution, solve
+from salnet.model.start import LEARNING_STARTS, learning_start
 
 __all__ = [
     "KERNELS",
+    "LEARNING_STARTS",
     "Demonstration",
     "KernelEdgeWeights",
     "KernelReward",
@@ -22,6 +24,7 @@ __all__ = [
     "PolicyNeighbourhood",
     "Solution",
     "StructuredMDP",
+    "learning_start",
     "log_partition_all",
     "policy_log_prob",
     "solve",

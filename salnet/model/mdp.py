@@ -555,6 +555,113 @@ class StructuredMDP:
         )
         return new
 
+    def with_initial(self, initial: ArrayLike, *, name: str = "initial") -> StructuredMDP:
+        """A shallow copy whose ``mu0`` is ``initial`` (any positive mass, e.g. 1 per state).
+
+        The mass of ``mu0`` matters to SAL: the return part of the score, ``sum_s mu0(s)
+        V^pi(s)`` (Eq. 4), scales with it while the structure term does not.
+
+        Args:
+            initial: (S,) non-negative, finite, with a positive sum.
+            name: the field named in errors.
+
+        Raises:
+            ValueError: naming ``name``, for a wrong shape, a negative / non-finite entry or a
+                zero mass.
+        """
+        mu0 = _to_numpy(name, initial)
+        if mu0.shape != (self.num_states,):
+            raise ValueError(f"{name}: expected shape ({self.num_states},), got {mu0.shape}")
+        if not np.all(np.isfinite(mu0)) or np.any(mu0 < 0):
+            s = int(np.flatnonzero(~np.isfinite(mu0) | (mu0 < 0))[0])
+            raise ValueError(f"{name}: expected finite masses >= 0, got {mu0[s]} at state {s}")
+        if mu0.sum() <= 0:
+            raise ValueError(f"{name}: expected a positive total mass, got {mu0.sum()}")
+        new = self.to(self.device)
+        new.initial = torch.as_tensor(mu0, dtype=torch.float64, device=self.device)
+        return new
+
+    def equivalent_action_states(self) -> np.ndarray:
+        """(S,) bool: states with several valid actions that are all equivalent.
+
+        Two actions at a state are equivalent when their pairs have the same features and the
+        same next-state distribution (e.g. a FrozenLake hole or goal, where every action ends
+        the episode). The choice among them changes no return, so the expert's action there
+        carries no evidence about the reward and only a spurious one about the structure term
+        (see :func:`salnet.model.start.learning_start`).
+        """
+        S, P = self.num_states, self.num_pairs
+        counts = self.num_valid_actions.cpu().numpy()
+        ptr = self.state_ptr.cpu().numpy()
+        first = np.repeat(ptr[:-1], counts)  # the first pair of each pair's state
+        feats = self.features.cpu().numpy()
+        same = np.all(feats == feats[first], axis=1)
+        trans = sp.csr_matrix(
+            (
+                self.trans_prob.cpu().numpy(),
+                (self.trans_pair.cpu().numpy(), self.trans_next.cpu().numpy()),
+            ),
+            shape=(P, S),
+        )
+        diff = abs(trans - trans[first]).max(axis=1).toarray().reshape(-1)
+        same &= diff <= 1e-12
+        all_same = np.logical_and.reduceat(same, ptr[:-1]) if P else np.zeros(S, bool)
+        return all_same & (counts > 1)
+
+    def without_equivalent_actions(self) -> tuple[StructuredMDP, np.ndarray]:
+        """This MDP with every :meth:`equivalent_action_states` state reduced to its first
+        valid action, and the structure edges at those states removed.
+
+        Such a state's action changes no return, so its only effect on SAL would be through
+        the edge term: a neighbour rewarded for agreeing with an arbitrary label, and an edge
+        weight fitted to the expert's arbitrary choice there.
+
+        Returns:
+            ``(mdp, kept)``: the new MDP (``self`` itself when there is nothing to reduce) and
+            the (P',) indices of the kept pairs into this MDP's pairs (for per-pair vectors,
+            e.g. ``reward[kept]``).
+        """
+        eq = self.equivalent_action_states()
+        if not eq.any():
+            return self, np.arange(self.num_pairs)
+        ps = self.pair_state.cpu().numpy()
+        first = self.state_ptr.cpu().numpy()[:-1][ps] == np.arange(self.num_pairs)
+        kept = np.flatnonzero(~eq[ps] | first)
+        new_index = -np.ones(self.num_pairs, dtype=np.int64)
+        new_index[kept] = np.arange(len(kept))
+        tp = self.trans_pair.cpu().numpy()
+        keep_t = new_index[tp] >= 0
+        trans = sp.csr_matrix(
+            (
+                self.trans_prob.cpu().numpy()[keep_t],
+                (new_index[tp[keep_t]], self.trans_next.cpu().numpy()[keep_t]),
+            ),
+            shape=(len(kept), self.num_states),
+        )
+        e = self.edges.cpu().numpy()
+        keep_e = ~(eq[e[:, 0]] | eq[e[:, 1]]) if len(e) else np.zeros(0, bool)
+        mu0 = self.initial.cpu().numpy()
+        new = StructuredMDP.from_pairs(
+            ps[kept],
+            self.pair_action.cpu().numpy()[kept],
+            trans,
+            self.features.cpu().numpy()[kept],
+            e[keep_e],
+            mu0,
+            self.discount,
+            self.edge_features.cpu().numpy()[keep_e],
+            num_states=self.num_states,
+            num_actions=self.num_actions,
+            horizon=self.horizon,
+            initial_scale=float(mu0.sum()),
+        )
+        logger.info(
+            "%d states with only equivalent actions reduced to one action (%d edges removed)",
+            int(eq.sum()),
+            int((~keep_e).sum()),
+        )
+        return new.to(self.device), kept
+
     # ------------------------------------------------------------------ indexing helpers
     def action_mask(self) -> torch.Tensor:
         """Dense (S, A) boolean valid-action mask (only for MDPs where S*A is small)."""

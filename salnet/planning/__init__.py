@@ -24,10 +24,13 @@ from salnet.planning.planners import (
     StationaryPlanResult,
     make_planner,
 )
+from salnet.planning.with_model import DEFAULT_PLANNER, PLAN_STARTS, plan_with_model, planner_inputs
 
 __all__ = [
+    "DEFAULT_PLANNER",
     "MAP_STARTS",
     "PLANNERS",
+    "PLAN_STARTS",
     "AlphaExpansionPlanner",
     "ExactPlanner",
     "GreedyPlanner",
@@ -44,5 +47,7 @@ __all__ = [
     "make_planner",
     "model_score",
     "per_step_edge_weights",
+    "plan_with_model",
+    "planner_inputs",
     "potts_energy",
 ]

@@ -56,7 +56,32 @@ def test_frozenlake_model_by_hand():
     assert T[16, 0, 16] == 1 and b.mdp.num_valid_actions[16] == 1 and R[16, 0] == 0
     # outcome features explain the true reward linearly
     np.testing.assert_allclose(b.mdp.features.numpy() @ b.true_weights, b.reward.numpy())
-    assert len(b.feature_names) == 3 and b.mdp.edges.shape == (24, 2)
+    assert len(b.feature_names) == 3
+    # holes and the goal: every action is equivalent, so one action is kept and their 12 grid
+    # edges (of 24) are removed; returns are those of the unreduced bridge
+    np.testing.assert_array_equal(np.flatnonzero(b.reduced), [5, 7, 11, 12, 15])
+    assert b.mdp.num_valid_actions[[5, 7, 11, 12, 15]].tolist() == [1] * 5
+    assert b.mdp.edges.shape == (12, 2)
+    assert not np.isin(b.mdp.edges.numpy(), [5, 7, 11, 12, 15]).any()
+
+
+def test_reducing_equivalent_actions_keeps_every_return(rng):
+    env = gym.make("FrozenLake-v1", is_slippery=True, map_name="8x8")
+    full = from_gymnasium(env, reduce_equivalent=False)
+    red = from_gymnasium(env)
+    assert full.mdp.edges.shape[0] == 112 and red.mdp.num_pairs == 257 - 3 * 11
+    for _ in range(5):
+        policy = rng.integers(0, 4, size=64)  # any action, also at the reduced states
+        assert red.expected_return(policy) == pytest.approx(full.expected_return(policy), abs=1e-12)
+    # the user's own MDP: a state whose two actions are equal is found, others are not
+    T = np.zeros((3, 2, 3))
+    T[0, 0, 1] = T[0, 1, 2] = T[1, :, 2] = T[2, :, 2] = 1.0
+    phi = np.ones((3, 2, 1))
+    mdp = salnet.StructuredMDP(T, phi, [[0, 1], [1, 2]], [1, 0, 0], 0.9)
+    np.testing.assert_array_equal(mdp.equivalent_action_states(), [False, True, True])
+    small, kept = mdp.without_equivalent_actions()
+    assert small.num_valid_actions.tolist() == [2, 1, 1] and kept.tolist() == [0, 1, 2, 4]
+    assert small.num_edges == 0
 
 
 def test_cliffwalking_exact_returns_equal_env_rollouts(rng):

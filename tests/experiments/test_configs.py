@@ -92,7 +92,26 @@ def test_every_library_planner_has_a_schema_with_the_class_defaults():
         assert cfg.planner.name == name
         build(cfg)
     cfg = OmegaConf.to_object(compose_train())
-    assert cfg.planner.options == {"backend": "pymaxflow", "max_cycles": 100}
+    assert cfg.planner.name == "default" and cfg.planner.options == {}
+    env = check_config(cfg)
+    planner = env.make_planner(cfg.planner)  # the gridworld's: Algorithm 2, class defaults
+    assert type(planner).__name__ == "AlphaExpansionPlanner" and planner.discount == 1.0
+    assert (planner.backend, planner.max_cycles) == ("pymaxflow", 100)
+
+
+def test_gym_defaults_plan_like_the_api():
+    """env=gym: planner=default is salnet.planning.DEFAULT_PLANNER with the MDP's own discount,
+    as plan_with_model / make_planner; an explicit planner keeps the MDP's discount too."""
+    pytest.importorskip("gymnasium")
+    from salnet.planning import DEFAULT_PLANNER, PLANNERS
+
+    cfg = OmegaConf.to_object(compose_train("env=gym"))
+    planner = ENVS["gym"](cfg.env).make_planner(cfg.planner)
+    assert isinstance(planner, PLANNERS[DEFAULT_PLANNER]) and planner.discount is None
+    cfg = OmegaConf.to_object(compose_train("env=gym", "planner=alpha_expansion"))
+    assert ENVS["gym"](cfg.env).make_planner(cfg.planner).discount is None
+    cfg = OmegaConf.to_object(compose_train("env=gym", "planner=greedy", "planner.discount=1"))
+    assert ENVS["gym"](cfg.env).make_planner(cfg.planner).discount == 1.0
 
 
 @pytest.mark.parametrize("option", options("weights"))
@@ -129,7 +148,9 @@ def test_defaults_match_the_paper_and_live_in_the_dataclasses():
     cfg = OmegaConf.to_object(compose_train())
     assert isinstance(cfg.env, GridworldConfig) and cfg.env == GridworldConfig()
     assert cfg.env.slip == 0.05 and cfg.env.true_weights == [1.0, -20.0]
-    assert cfg.planner.name == "alpha_expansion" and cfg.planner.discount == 1.0
+    assert cfg.planner.name == "default" and cfg.planner.discount is None
+    planner = ENVS["gridworld"](cfg.env).make_planner(cfg.planner)  # the paper's Algorithm 2
+    assert type(planner).__name__ == "AlphaExpansionPlanner" and planner.discount == 1.0
     assert cfg.env.eval.num_trials == 100_000 and cfg.env.eval.trial_length == 50
     assert cfg.env.eval.plan_horizon == 50 and cfg.env.eval.noise_amplitude == 0.2
     assert np.allclose(cfg.env.eval.noise_levels, np.linspace(0, 1, 11))

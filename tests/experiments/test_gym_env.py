@@ -184,3 +184,52 @@ def test_a_checkpoint_is_evaluated_only_on_its_own_task(entry, tmp_path):
     assert list(record["env_mismatch"].values()) == [
         ["env.make_kwargs: trained with {'map_name': '8x8'}, given {}"]
     ]
+
+
+def _api_pipeline(env_id: str, horizon: int | None):
+    """The README's API snippet for one environment (its defaults, nothing else)."""
+    import gymnasium as gym
+
+    import salnet
+    from salnet.envs.gym import from_gymnasium
+
+    env = gym.make(env_id)
+    task = from_gymnasium(env)
+    expert = salnet.solve(task.mdp, task.reward).policy
+    demo = salnet.Demonstration.full(task.mdp, expert)
+    model = salnet.learn(task.mdp, demo, fixed_reward=task.pinned_weights())
+    H = horizon or task.episode_steps
+    plan = salnet.plan_with_model(model, task.mdp, horizon=H)
+    return model, task.expected_return(plan.policy, horizon=H)
+
+
+@pytest.mark.parametrize(
+    "env_id, horizon",
+    [
+        ("FrozenLake-v1", None),
+        ("CliffWalking-v0", 60),
+        pytest.param("Taxi-v3", None, marks=pytest.mark.slow),
+    ],
+)
+def test_cli_and_api_learn_the_same_weights_and_plans(entry, tmp_path, env_id, horizon):
+    """train.py env=gym env.id=X with no other setting and the README's API snippet build one
+    task: identical weights, identical plan returns (issue 15: the planner, its discount, the
+    features, the step pin and the learning start live in one place)."""
+    import torch
+
+    from salnet.experiments.checkpoint import load_checkpoint
+
+    train, _ = entry
+    extra = [] if horizon is None else [f"env.eval.horizon={horizon}"]
+    cfg = OmegaConf.to_object(
+        compose_config(
+            "train",
+            ["env=gym", f"env.id={env_id}", "evaluate_after=true", *extra, *FAST],
+        )
+    )
+    metrics = train.train(cfg, tmp_path / "t")
+    cli = load_checkpoint(tmp_path / "t" / "checkpoint.pt")
+    api, api_return = _api_pipeline(env_id, horizon)
+    assert torch.equal(cli.theta, api.theta) and torch.equal(cli.lam, api.lam)
+    assert torch.equal(cli.learning_start, api.learning_start)
+    assert metrics["returns"]["sal"] == api_return

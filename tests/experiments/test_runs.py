@@ -198,7 +198,10 @@ def test_resumed_sweep_reproduces_the_uninterrupted_one_and_launchers_agree(tmp_
 @pytest.mark.parametrize(
     "override, match",
     [
-        ("planner.options.backend=bogus", r"planner \(planner.name='alpha_expansion'.*backend"),
+        (
+            "+planner.options.backend=bogus",
+            r"planner \(planner.name='default' \(the env's 'alpha_expansion'\).*backend",
+        ),
         ("planner=icm", None),
         ("env.true_weights=[1.0,nan]", r"env.true_weights\[1\]: expected a finite number"),
         ("env.fixed_goal_weight=nan", r"env.fixed_goal_weight: expected a finite number"),

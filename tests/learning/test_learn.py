@@ -116,7 +116,14 @@ def test_logistic_regression_optimum_satisfies_its_own_stationarity(rng):
     mdp = StructuredMDP(T, phi, edges, mu0, 0.9)
     pi = rng.integers(0, A, size=S)
     theta = (
-        learn(mdp, Demonstration.full(mdp, pi), method="logreg", policy_set="all", l2=l2)
+        learn(
+            mdp,
+            Demonstration.full(mdp, pi),
+            method="logreg",
+            policy_set="all",
+            l2=l2,
+            learning_start="env",
+        )
         .theta.detach()
         .numpy()
     )
@@ -177,7 +184,14 @@ def test_sal_optimum_is_stationary_for_the_brute_force_posterior(rng, policy_set
     T, phi, edges, mu0 = random_tabular(rng, S, A, K)
     mdp = StructuredMDP(T, phi, edges, mu0, gamma)
     pi = rng.integers(0, A, size=S)
-    model = learn(mdp, Demonstration.full(mdp, pi), policy_set=policy_set, l2=l2, tol_grad=1e-10)
+    model = learn(
+        mdp,
+        Demonstration.full(mdp, pi),
+        policy_set=policy_set,
+        l2=l2,
+        tol_grad=1e-10,
+        learning_start="env",  # the brute force below uses the MDP's own mu0
+    )
     x = np.concatenate([model.theta.numpy(), model.lam.numpy()])
 
     def posterior(v):
@@ -187,6 +201,36 @@ def test_sal_optimum_is_stationary_for_the_brute_force_posterior(rng, policy_set
         )
 
     np.testing.assert_allclose(_fd_grad(posterior, x), 0, atol=1e-5)
+
+
+def test_default_learning_start_is_one_per_demonstrated_choice_state(rng):
+    """learning_start='auto' on a discounted MDP: the optimum is stationary for the brute-force
+    posterior with mu0 = 1 on every state with a real choice (state 3 has two equivalent
+    actions, so mu0(3) = 0), not under the MDP's own mu0; the model keeps that mu0."""
+    S, A, K, gamma, l2 = 5, 2, 2, 0.8, 0.3
+    T, phi, edges, mu0 = random_tabular(rng, S, A, K)
+    T[3, 1], phi[3, 1] = T[3, 0], phi[3, 0]  # state 3: both actions equivalent
+    mdp = StructuredMDP(T, phi, edges, mu0, gamma)
+    pi = rng.integers(0, A, size=S)
+    model = learn(mdp, Demonstration.full(mdp, pi), l2=l2, tol_grad=1e-10)
+    start = np.array([1.0, 1.0, 1.0, 0.0, 1.0])
+    np.testing.assert_array_equal(model.learning_start.numpy(), start)
+    x = np.concatenate([model.theta.numpy(), model.lam.numpy()])
+
+    def posterior(v, m0):
+        nll = _brute_nll(T, phi, edges, m0, gamma, pi, phi @ v[:K], v[K:], "one_state")
+        return nll + 0.5 * l2 * v @ v
+
+    np.testing.assert_allclose(_fd_grad(lambda v: posterior(v, start), x), 0, atol=1e-5)
+    assert np.abs(_fd_grad(lambda v: posterior(v, mu0), x)).max() > 1e-3  # not the env's mu0
+    env = learn(mdp, Demonstration.full(mdp, pi), l2=l2, learning_start="env")
+    np.testing.assert_allclose(env.learning_start.numpy(), mu0)
+    with pytest.raises(ValueError, match="learning_start: expected one of 'auto'"):
+        learn(mdp, Demonstration.full(mdp, pi), learning_start="start")
+    with pytest.raises(ValueError, match=r"learning_start: expected shape \(5,\)"):
+        learn(mdp, Demonstration.full(mdp, pi), learning_start=np.ones(4))
+    with pytest.raises(ValueError, match="learning_start: expected finite masses"):
+        learn(mdp, Demonstration.full(mdp, pi), learning_start=np.array([1, -1, 0, 0, 0.0]))
 
 
 @pytest.mark.parametrize("kernel", ["quadratic", "rbf", "hamming"])
@@ -205,6 +249,7 @@ def test_kernel_reward_optimum_is_stationary_for_the_brute_force_posterior(rng, 
         reward_kernel=kernel,
         l2=l2,
         tol_grad=1e-10,
+        learning_start="env",
     )
     support = model.reward.support.numpy()
     Kx = _np_kernel(kernel, phi.reshape(S * A, K), support)
@@ -443,7 +488,13 @@ def test_a_model_not_affine_in_its_parameters_uses_autograd(rng):
     ):
         learn(mdp, demo, reward_model=_ExpReward(2), fixed_design=True)
     model = learn(
-        mdp, demo, reward_model=_ExpReward(2), l2=0.3, tol_grad=1e-10, check_separable=False
+        mdp,
+        demo,
+        reward_model=_ExpReward(2),
+        l2=0.3,
+        tol_grad=1e-10,
+        check_separable=False,
+        learning_start="env",
     )
     v = model.reward.v.detach().numpy()
     h = PolicyNeighbourhood(mdp, policies[0])

@@ -117,8 +117,10 @@ def test_learn_planned_loop(rng, policy_set):
     from salnet.planning import make_planner, model_score
 
     r, w = model.reward_of(mdp).detach(), model.edge_weights_of(mdp).detach().clamp(min=0)
-    plan = make_planner("map").plan_stationary(mdp, r, w).policy
-    gap = model_score(mdp, plan, r, w) - model_score(mdp, expert, r, w)
+    own = mdp.with_initial(model.learning_start)  # the model's own mu0 (1 per choice state)
+    assert torch.equal(model.learning_start, torch.ones(mdp.num_states, dtype=torch.float64))
+    plan = make_planner("map").plan_stationary(own, r, w).policy
+    gap = model_score(own, plan, r, w) - model_score(own, expert, r, w)
     assert rep["plan_minus_expert"] == pytest.approx(gap, abs=1e-9)
     direct = learn_planned(mdp, demo, policy_set=policy_set, l2=0.1, check_separable=False)
     assert torch.equal(direct.theta, model.theta)  # deterministic
@@ -132,7 +134,14 @@ def test_learn_planned_loop(rng, policy_set):
 def test_partial_demonstration_projects_plans_on_demonstrated_states(rng):
     mdp, expert = _misspecified(rng)
     demo = Demonstration.from_trajectories(mdp, [[(0, expert[0]), (2, expert[2]), (3, expert[3])]])
-    model = learn(mdp, demo, policy_set="one_state+planned", l2=0.1, check_separable=False)
+    model = learn(
+        mdp,
+        demo,
+        policy_set="one_state+planned",
+        l2=0.1,
+        check_separable=False,
+        learning_start="env",
+    )
     off = np.setdiff1d(np.arange(mdp.num_states), demo.states)
     assert model.planned["added"] >= 1
     for p in model.planned["policies"][0]:
