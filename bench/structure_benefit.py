@@ -215,7 +215,9 @@ def gym_env(env_id: str, label: str, **kwargs) -> Env:
     from salnet.envs.gym import from_gymnasium
 
     env = gym.make(env_id, **kwargs)
-    task = from_gymnasium(env, discount=0.95)
+    # the bridge as these tables were measured (before issue 15: holes keep their 4 actions and
+    # edges); bench/user_defaults.py measures the current defaults
+    task = from_gymnasium(env, discount=0.95, reduce_equivalent=False)
     expert = salnet.solve(task.mdp, task.reward).policy
     H = int(task.episode_steps or 100)
     safe, rule = safe_states(task, expert.cpu().numpy())
@@ -249,7 +251,15 @@ GYM = (
 # ---------------------------------------------------------------------------- learning
 def learn_models(env: Env, l2: float) -> tuple[dict, dict]:
     models, info = {}, {}
-    common = {"l2": l2, "fixed_reward": env.fixed, "check_separable": False}
+    # learned under the MDP's own mu0 (the environment's start on toy_text; 1 per state on the
+    # grid), the protocol these tables were measured with before issue 15 changed learn()'s
+    # default; what the new defaults give is bench/user_defaults.py
+    common = {
+        "l2": l2,
+        "fixed_reward": env.fixed,
+        "check_separable": False,
+        "learning_start": "env",
+    }
 
     def copy(rng):
         k = int(rng.integers(len(COPY_LEVELS)))
