@@ -21,6 +21,7 @@ import hydra
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, OmegaConf
 
+from salnet.experiments.hydra_glue import hydra_metadata
 from salnet.experiments.runner import run_evaluate, user_errors
 from salnet.experiments.schema import register_configs
 
@@ -32,7 +33,7 @@ evaluate = run_evaluate  # the plain function behind the script (typed config, o
 def main(cfg: DictConfig) -> None:
     out = HydraConfig.get().runtime.output_dir
     with user_errors("evaluate.py"):  # bad settings: their message, no traceback
-        run_evaluate(OmegaConf.to_object(cfg), out)  # type: ignore[arg-type]
+        run_evaluate(OmegaConf.to_object(cfg), out, metadata=hydra_metadata(cfg))  # type: ignore[arg-type]
     print(f"evaluate.py: outputs in {out}")
 
 

@@ -19,6 +19,7 @@ import hydra
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, OmegaConf
 
+from salnet.experiments.hydra_glue import hydra_metadata
 from salnet.experiments.runner import run_train, user_errors
 from salnet.experiments.schema import register_configs
 
@@ -30,7 +31,7 @@ train = run_train  # the plain function behind the script (typed config, output 
 def main(cfg: DictConfig) -> float | None:
     out = HydraConfig.get().runtime.output_dir
     with user_errors("train.py"):  # bad settings: their message, no traceback
-        metrics = run_train(OmegaConf.to_object(cfg), out)  # type: ignore[arg-type]
+        metrics = run_train(OmegaConf.to_object(cfg), out, metadata=hydra_metadata(cfg))  # type: ignore[arg-type]
     print(f"train.py: outputs in {out}")
     return metrics.get("objective")
 

@@ -20,6 +20,16 @@ hydra:
     subdir: ${hydra.job.num}_${weights.method}
   job:
     chdir: false
+  # salnet writes .hydra/*.yaml itself once the run is accepted (a refused run rewrites
+  # nothing); the guard refuses used or locked sweep folders before Hydra writes multirun.yaml
+  output_subdir: null
+  callbacks:
+    salnet_sweep_guard:
+      _target_: salnet.experiments.hydra_glue.SweepGuard
+  job_logging:
+    handlers:
+      file:
+        delay: true   # the job log is created by the first record, not before salnet's checks
   help:   # the groups evaluate.py uses (Hydra's default lists every folder of conf/)
     app_name: evaluate.py
     template: |-

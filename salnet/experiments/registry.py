@@ -106,6 +106,13 @@ class ExperimentEnv:
         if method is not None:
             check_choice(f"method.name (env={self.name})", method, self.methods)
 
+    def input_files(self) -> dict[str, Path]:
+        """Files the run reads that no config value names (e.g. a mesh's sibling label file),
+        as ``{description: path}``; their contents are part of the run's identity (a resumed
+        run whose inputs changed is re-run). Config values naming files are found by the runner
+        itself. Default: none."""
+        return {}
+
     def make_planner(self, planner: Any):
         """The planner of the ``planner`` group (:class:`~salnet.experiments.schema.PlannerConfig`),
         built with :func:`~salnet.planning.planners.make_planner` (bad options fail here)."""

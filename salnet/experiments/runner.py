@@ -23,13 +23,19 @@ from typing import Any
 from salnet.experiments.registry import ENVS, ExperimentEnv, get_env
 from salnet.experiments.runs import (
     Manifest,
+    RunLock,
+    active_run,
+    check_run_dir_allowed,
     config_hash,
+    file_digest,
     finished_with_hash,
     pinned_threads,
     prepare_run_dir,
     read_manifest,
+    run_identity,
     sigterm_as_exception,
     write_json,
+    write_text,
 )
 from salnet.experiments.schema import EvaluateConfig, LoggerConfig, RunConfig, TrainConfig
 from salnet.learning.options import check_choice, check_l2, check_positive_int
@@ -42,12 +48,13 @@ __all__ = ["check_config", "make_writer", "run_evaluate", "run_train", "user_err
 @contextlib.contextmanager
 def user_errors(script: str) -> Iterator[None]:
     """A single run (not a multirun job) that fails on bad input (``ValueError``, ``TypeError``,
-    ``FileNotFoundError``: every setting, file and weight vector is checked at start-up) ends
-    with ``<script>: error: <message>`` on stderr and exit status 1, without a traceback;
+    ``FileNotFoundError``: every setting, file and weight vector is checked at start-up) or is
+    refused its run folder (``FileExistsError``: outputs there, a lock held) ends with
+    ``<script>: error: <message>`` on stderr and exit status 1, without a traceback;
     ``HYDRA_FULL_ERROR=1`` re-raises for the full stack trace."""
     try:
         yield
-    except (ValueError, TypeError, FileNotFoundError) as exc:
+    except (ValueError, TypeError, FileNotFoundError, FileExistsError) as exc:
         from hydra.core.hydra_config import HydraConfig
         from hydra.types import RunMode
 
@@ -95,6 +102,7 @@ def check_config(cfg: RunConfig) -> ExperimentEnv:
     check_positive_int("threads", cfg.threads)
     check_positive_int("seed", cfg.seed, minimum=0)
     check_choice("logger.name", cfg.logger.name, ("tensorboard", "none"))
+    check_subdir("logger.subdir", cfg.logger.subdir)
     env = get_env(cfg.env)
     method = None
     if isinstance(cfg, TrainConfig):
@@ -112,6 +120,44 @@ def check_config(cfg: RunConfig) -> ExperimentEnv:
             raise ValueError(f"trainer.{exc}") from None
     env.validate(method=method)
     return env
+
+
+def check_subdir(key: str, value: str) -> str:
+    """A folder name inside the run folder: relative, without ``..``, NUL or empty parts.
+
+    Raises:
+        ValueError: naming ``key`` and the value.
+    """
+    parts = str(value).replace("\\", "/").split("/")
+    if (
+        not value
+        or "\0" in str(value)
+        or str(value).startswith(("/", "~"))
+        or any(p in ("", ".", "..") for p in parts)
+    ):
+        raise ValueError(
+            f"{key}: expected a folder name inside the run folder (e.g. 'tensorboard'), "
+            f"got {value!r}"
+        )
+    return str(value)
+
+
+def input_files(env: ExperimentEnv, cfg: RunConfig) -> dict[str, Path]:
+    """Every input file of a run: each config value naming an existing file (maps, meshes,
+    checkpoints, ...) and the files the env reads beside them
+    (:meth:`~salnet.experiments.registry.ExperimentEnv.input_files`, e.g. mesh labels)."""
+    found: dict[str, Path] = {}
+    for key, value in _walk(cfg):
+        if isinstance(value, str) and value and key not in ("label", "tags") and "\0" not in value:
+            with contextlib.suppress(OSError, ValueError):
+                if Path(value).is_file():
+                    found[key] = Path(value)
+    found.update(env.input_files())
+    return found
+
+
+def _hash_inputs(files: Mapping[str, Path]) -> dict[str, dict[str, Any]]:
+    return {k: {"path": str(p), "sha256": file_digest(p)} for k, p in sorted(files.items())}
 
 
 def _planner(env: ExperimentEnv, cfg: RunConfig):
@@ -149,19 +195,38 @@ def _divergence_hint(cfg: TrainConfig) -> str:
     return f"method.l2={cfg.method.l2!r} (try a larger prior) or trainer.max_iter"
 
 
-def _skip(cfg: RunConfig, out: Path, digest: str) -> dict[str, Any] | None:
-    """With ``resume``: the stored summary of a job finished with the same config hash (skip
-    it); a job finished with *another* config is refused unless ``overwrite``."""
+def _skip(cfg: RunConfig, out: Path, identity: str, inputs: Mapping[str, Any]) -> Any:
+    """With ``resume`` (called holding the folder's lock): the stored summary of a job finished
+    with the same identity (config and input contents: skip it). A job finished with the same
+    config but changed input files is re-run (the changed files logged); one finished with
+    *another* config is refused unless ``overwrite``. Returns the summary, ``"rerun"`` or
+    ``None``."""
     if not cfg.resume:
         return None
-    if finished_with_hash(out, digest):
-        logger.info("resume=true: %s is finished with the same config hash, skipped", out)
+    if finished_with_hash(out, identity):
+        logger.info("resume=true: %s is finished with the same config and inputs, skipped", out)
         return dict((read_manifest(out) or {}).get("summary") or {})
     try:
         old = read_manifest(out)
     except ValueError:
         old = None
-    if old and old.get("status") == "finished" and not cfg.overwrite:
+    if not old or old.get("status") != "finished":
+        return "rerun" if old else None
+    digest = config_hash(dataclasses.asdict(cfg))
+    if old.get("config_hash") == digest:
+        before = old.get("inputs") or {}
+        changed = sorted(
+            k
+            for k in {*before, *inputs}
+            if (before.get(k) or {}).get("sha256") != (inputs.get(k) or {}).get("sha256")
+        ) or ["(inputs not recorded)"]
+        logger.warning(
+            "resume=true: %s was finished with other input files (%s changed): re-running it",
+            out,
+            ", ".join(changed),
+        )
+        return "rerun"
+    if not cfg.overwrite:
         raise FileExistsError(
             f"resume=true: {str(out)!r} holds a finished run of another config "
             f"(hash {old.get('config_hash')} != {digest}); pass overwrite=true "
@@ -170,41 +235,76 @@ def _skip(cfg: RunConfig, out: Path, digest: str) -> dict[str, Any] | None:
     return None
 
 
-def _run(kind: str, cfg: RunConfig, output_dir: str | Path, body) -> dict[str, Any]:
+def _run(
+    kind: str,
+    cfg: RunConfig,
+    output_dir: str | Path,
+    body,
+    *,
+    metadata: Mapping[str, str] | None = None,
+) -> dict[str, Any]:
+    """Validates, takes the run folder's lock, decides skip / refuse / overwrite, then runs
+    ``body`` with every write confined to the folder and listed in the manifest; ``metadata``
+    (relative path -> text, e.g. Hydra's ``.hydra/*.yaml``) is written only once the run is
+    accepted."""
     out = Path(output_dir)
     config = dataclasses.asdict(cfg)
     digest = config_hash(config)
-    skipped = _skip(cfg, out, digest)
-    if skipped is not None:
-        return skipped
     env = check_config(cfg)
     planner = _planner(env, cfg)
-    prepare_run_dir(out, overwrite=cfg.overwrite or cfg.resume)
-    manifest = Manifest(kind=kind, config_hash=digest)
-    manifest.write(out)
+    inputs = _hash_inputs(input_files(env, cfg))
+    identity = run_identity(digest, inputs)
+    check_run_dir_allowed(out)
+    lock = RunLock(out, take_stale=cfg.resume).acquire()
+    try:
+        skipped = _skip(cfg, out, identity, inputs)
+        if isinstance(skipped, dict):
+            return skipped
+        prepare_run_dir(
+            out,
+            overwrite=cfg.overwrite or skipped == "rerun",
+            inputs=[v["path"] for v in inputs.values()],
+        )
+        manifest = Manifest(kind=kind, config_hash=digest, identity=identity, inputs=inputs)
+        with active_run(out, manifest):
+            manifest.write(out)
+            summary = _body(cfg, env, planner, out, manifest, body, config, metadata)
+            manifest.finish(out, summary=summary)
+    finally:
+        lock.release()
+    logger.info("%s outputs: %s", kind, out.resolve())
+    return summary
+
+
+def _body(cfg, env, planner, out, manifest, body, config, metadata) -> dict[str, Any]:
     writer = None
     try:
         with sigterm_as_exception(), pinned_threads(cfg.threads):
+            for rel, text in (metadata or {}).items():
+                write_text(out / rel, text)
+            if cfg.logger.name != "none":
+                manifest.claim_dir(cfg.logger.subdir)
             writer = make_writer(cfg.logger, out)
             if writer is not None:
                 from omegaconf import OmegaConf
 
                 writer.add_text("config", "```\n" + OmegaConf.to_yaml(config) + "\n```")
-            summary = body(env, planner, out, writer, config)
+            return body(env, planner, out, writer, config)
     except BaseException as exc:
         manifest.fail(out, exc)
         raise
     finally:
         if writer is not None:
             writer.close()
-    manifest.finish(out, summary=summary)
-    logger.info("%s outputs: %s", kind, out.resolve())
-    return summary
 
 
-def run_train(cfg: TrainConfig, output_dir: str | Path) -> dict[str, Any]:
+def run_train(
+    cfg: TrainConfig, output_dir: str | Path, *, metadata: Mapping[str, str] | None = None
+) -> dict[str, Any]:
     """Validates, trains, saves ``checkpoint.pt`` and ``metrics.json`` into ``output_dir`` (and
-    evaluates there with ``evaluate_after``); returns the metrics."""
+    evaluates there with ``evaluate_after``); returns the metrics. ``metadata``: files (relative
+    path -> text) written into ``output_dir`` once the run is accepted (the entry script's
+    ``.hydra/*.yaml``)."""
 
     def body(env, planner, out, writer, config):
         t0 = time.perf_counter()
@@ -242,7 +342,7 @@ def run_train(cfg: TrainConfig, output_dir: str | Path) -> dict[str, Any]:
         logger.info("metrics: %s", metrics)
         return metrics
 
-    return _run("train", cfg, output_dir, body)
+    return _run("train", cfg, output_dir, body, metadata=metadata)
 
 
 def _check_finite_model(model: Any, cfg: TrainConfig) -> None:
@@ -403,9 +503,12 @@ def check_checkpoint_tasks(
     return found
 
 
-def run_evaluate(cfg: EvaluateConfig, output_dir: str | Path) -> dict[str, Any]:
+def run_evaluate(
+    cfg: EvaluateConfig, output_dir: str | Path, *, metadata: Mapping[str, str] | None = None
+) -> dict[str, Any]:
     """Validates, loads ``checkpoint`` / ``checkpoints`` (or the env's untrained models, e.g.
-    ``weights.reward``), evaluates them with the env's protocol into ``output_dir``."""
+    ``weights.reward``), evaluates them with the env's protocol into ``output_dir``
+    (``metadata``: see :func:`run_train`)."""
     paths = [*cfg.checkpoints, *([cfg.checkpoint] if cfg.checkpoint else [])]
     if paths and cfg.weights.reward is not None:
         raise ValueError("give either checkpoint(s) or weights.reward=[...], not both")
@@ -431,4 +534,4 @@ def run_evaluate(cfg: EvaluateConfig, output_dir: str | Path) -> dict[str, Any]:
 
     if not models and not env.trains_untrained_models:
         models = env.untrained_models(cfg.weights)  # e.g. wrong-length weights fail here
-    return _run("evaluate", cfg, output_dir, body)
+    return _run("evaluate", cfg, output_dir, body, metadata=metadata)

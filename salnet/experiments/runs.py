@@ -4,13 +4,26 @@ pinning and resumable jobs (used by ``train.py`` / ``evaluate.py``).
 * :func:`atomic_path` / :func:`write_json` / :func:`write_text` / :func:`save_figure`: every
   output is written to a temporary file in the same folder and renamed over the final name
   (``os.replace``), so a reader never sees half a file.
-* :func:`prepare_run_dir`: refuses a run directory that already holds outputs unless
-  ``overwrite`` (the old outputs are then removed, manifest first).
-* :class:`Manifest` (``manifest.json``): config hash, versions, start / end, status. It is
-  written ``running`` at the start and ``finished`` (or ``failed``) at the very end, so a folder
-  without a finished manifest is recognisably incomplete.
+* :class:`RunLock` (``.salnet.lock``): one writer per folder. An exclusive ``fcntl`` lock on a
+  lock file holding pid, host and start time, taken before anything is written; a second process
+  is refused naming the holder; a lock left by a dead process is reported and taken over only
+  with ``resume=true``.
+* :func:`check_run_dir_allowed`: a checkout (``.git``, ``pyproject.toml``), a home directory or
+  ``/`` is never a run folder.
+* :func:`prepare_run_dir`: a folder is salnet's only as far as its manifest says: it refuses a
+  folder holding any file that no salnet manifest there lists as an output (naming the first
+  ones); ``overwrite`` removes only the listed outputs (manifest first) and never an input of
+  the run being started (a checkpoint, a map, a mesh).
+* :class:`Manifest` (``manifest.json``): config hash, input file hashes, versions, start / end,
+  status and every output. It is written ``running`` first, each output is added to it *before*
+  the output is created (so an interrupted run's files stay owned), and it is written
+  ``finished`` (or ``failed``) at the very end, so a folder without a finished manifest is
+  recognisably incomplete. While a run is active, :func:`atomic_path` refuses any path outside
+  its folder.
 * :func:`finished_with_hash`: a resumed sweep skips jobs whose manifest is finished with the same
-  config hash.
+  identity (config hash and input file contents, :func:`run_identity`).
+* :func:`safe_name`: an untrusted name (a checkpoint's method label, a map or mesh name) made a
+  safe file-name component.
 * :func:`pinned_threads`: torch *and* numpy / scipy BLAS / OpenMP thread counts (threadpoolctl),
   so the numbers do not depend on the launcher.
 """
@@ -19,13 +32,18 @@ from __future__ import annotations
 
 import contextlib
 import csv
+import errno
+import fcntl
 import hashlib
 import json
 import logging
 import math
 import os
 import platform
+import re
+import shutil
 import signal
+import socket
 import sys
 import tempfile
 import time
@@ -39,16 +57,24 @@ from typing import Any
 logger = logging.getLogger(__name__)
 
 __all__ = [
+    "LOCK",
     "MANIFEST",
     "Manifest",
+    "RunFolderBusy",
+    "RunLock",
     "atomic_path",
+    "check_run_dir_allowed",
     "config_hash",
+    "file_digest",
     "finished_with_hash",
+    "inspect_run_dir",
     "json_default",
     "pinned_threads",
     "prepare_run_dir",
     "read_manifest",
     "run_id",
+    "run_identity",
+    "safe_name",
     "save_figure",
     "sigterm_as_exception",
     "write_csv",
@@ -57,8 +83,14 @@ __all__ = [
 ]
 
 MANIFEST = "manifest.json"
-#: files a run directory may hold before the run starts (Hydra's own).
-_HYDRA_FILES = {".hydra", "train.log", "evaluate.log", "multirun.yaml"}
+#: the lock file of a run (or sweep) folder (:class:`RunLock`).
+LOCK = ".salnet.lock"
+#: the metadata salnet writes beside a run's outputs (after the run is accepted), and Hydra's
+#: job log: owned by salnet in any run folder.
+HYDRA_METADATA = (".hydra/config.yaml", ".hydra/hydra.yaml", ".hydra/overrides.yaml")
+_OWN_FILES = {MANIFEST, LOCK, *HYDRA_METADATA, "train.log", "evaluate.log"}
+#: markers of a folder that is never a run folder (a checkout).
+_FORBIDDEN_MARKERS = (".git", "pyproject.toml")
 #: config keys that do not change the results (left out of the config hash).
 _UNHASHED = ("overwrite", "resume", "progress", "tags")
 _RUN_ID = uuid.uuid4().hex[:6]
@@ -69,10 +101,51 @@ def run_id() -> str:
     return _RUN_ID
 
 
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
+#: permissions of every output: those of a plain ``open(..., "w")`` (0644 with umask 022), not
+#: ``mkstemp``'s 0600.
+_FILE_MODE = 0o666 & ~_umask()
+#: resolved run folder -> the manifest of the run active in it in this process.
+_ACTIVE: dict[Path, Manifest] = {}
+
+
+def _claim(path: Path) -> None:
+    """Adds ``path`` to the manifest of the active run it is in (before it is created).
+
+    Raises:
+        ValueError: while a run is active, for a path outside every active run folder.
+    """
+    if not _ACTIVE:
+        return
+    target = path.resolve()
+    for folder, manifest in _ACTIVE.items():
+        if target.is_relative_to(folder):
+            manifest.claim(target.relative_to(folder).as_posix())
+            return
+    raise ValueError(
+        f"refusing to write {str(path)!r}: outside the run folder "
+        f"{' / '.join(repr(str(f)) for f in _ACTIVE)}"
+    )
+
+
 @contextlib.contextmanager
 def atomic_path(path: str | Path) -> Iterator[Path]:
-    """Yields a temporary path beside ``path``; on success it is renamed over ``path``."""
+    """Yields a temporary path beside ``path``; on success it is renamed over ``path``.
+
+    While a run is active (:func:`active_run`), ``path`` must lie inside its folder and is listed
+    in its manifest before anything is created; the file gets the mode of a plain
+    ``open(..., "w")`` (0644 under umask 022).
+
+    Raises:
+        ValueError: for a path outside the active run folder.
+    """
     path = Path(path)
+    _claim(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(
         prefix=f".{path.name}.", suffix=".tmp" + path.suffix, dir=path.parent
@@ -80,10 +153,45 @@ def atomic_path(path: str | Path) -> Iterator[Path]:
     os.close(fd)
     try:
         yield Path(tmp)
+        os.chmod(tmp, _FILE_MODE)
         os.replace(tmp, path)
     finally:
         if os.path.exists(tmp):
             os.unlink(tmp)
+
+
+@contextlib.contextmanager
+def active_run(out_dir: str | Path, manifest: Manifest) -> Iterator[None]:
+    """While the block runs, every :func:`atomic_path` write must lie inside ``out_dir`` and is
+    listed in ``manifest`` first (written to ``out_dir``)."""
+    folder = Path(out_dir).resolve()
+    manifest.bind(folder)
+    _ACTIVE[folder] = manifest
+    try:
+        yield
+    finally:
+        _ACTIVE.pop(folder, None)
+
+
+_UNSAFE = re.compile(r"[^A-Za-z0-9._+-]+")
+
+
+def safe_name(text: Any, *, max_len: int = 64) -> str:
+    """``text`` as one safe file-name component: characters outside ``[A-Za-z0-9._+-]`` become
+    ``_``, leading dots and dashes are dropped, and at most ``max_len`` characters are kept; a
+    name that had to change gets 8 hex digits of its hash, so distinct names stay distinct.
+
+    Example:
+        >>> safe_name("sal_paper")
+        'sal_paper'
+        >>> safe_name("../../../x")
+        '_.._.._x-0274b718'
+    """
+    raw = str(text)
+    name = _UNSAFE.sub("_", raw).lstrip(".-")[:max_len]
+    if name != raw or not name:
+        name = f"{name or '_'}-{hashlib.sha256(raw.encode('utf-8', 'replace')).hexdigest()[:8]}"
+    return name
 
 
 def json_default(x: Any) -> Any:
@@ -150,6 +258,27 @@ def config_hash(config: Mapping[str, Any]) -> str:
     return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
+def file_digest(path: str | Path) -> str:
+    """SHA-256 (hex) of a file's contents.
+
+    Raises:
+        FileNotFoundError: naming the file.
+    """
+    h = hashlib.sha256()
+    with Path(path).open("rb") as fh:
+        for block in iter(lambda: fh.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def run_identity(config_digest: str, inputs: Mapping[str, Mapping[str, Any]]) -> str:
+    """The identity of a run (16 hex digits): its :func:`config_hash` and the contents of every
+    input file (``inputs``: config key -> ``{"path", "sha256"}``), so an edited map, mesh or
+    checkpoint makes another run."""
+    text = json.dumps([config_digest, {k: v["sha256"] for k, v in inputs.items()}], sort_keys=True)
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
 def _versions() -> dict[str, str]:
     import numpy
     import scipy
@@ -179,13 +308,19 @@ class Manifest:
     """``manifest.json`` of one run (see the module docstring).
 
     Attributes:
-        kind: ``train`` or ``evaluate``; config_hash: :func:`config_hash`; status: ``running``,
-        ``finished`` or ``failed``; started / ended: UTC ISO times; versions; error: the
-        exception of a failed run; outputs: files written; summary: a few headline numbers.
+        kind: ``train`` or ``evaluate``; config_hash: :func:`config_hash`; identity:
+        :func:`run_identity` (config and input contents); inputs: config key ->
+        ``{"path", "sha256"}`` of every input file; status: ``running``, ``finished`` or
+        ``failed``; started / ended: UTC ISO times; versions; error: the exception of a failed
+        run; outputs: the files this run wrote (each listed before it is created);
+        output_dirs: folders it created whose whole content is its output (TensorBoard);
+        summary: a few headline numbers.
     """
 
     kind: str
     config_hash: str
+    identity: str = ""
+    inputs: dict[str, dict[str, Any]] = field(default_factory=dict)
     status: str = "running"
     started: str = field(default_factory=_now)
     ended: str | None = None
@@ -193,19 +328,49 @@ class Manifest:
     command: list[str] = field(default_factory=lambda: list(sys.argv))
     error: str | None = None
     outputs: list[str] = field(default_factory=list)
+    output_dirs: list[str] = field(default_factory=list)
     summary: dict[str, Any] = field(default_factory=dict)
 
+    def __post_init__(self) -> None:
+        self._dir: Path | None = None
+
+    def bind(self, out_dir: str | Path) -> None:
+        """Makes :meth:`claim` rewrite the manifest in ``out_dir``."""
+        self._dir = Path(out_dir)
+
+    def to_dict(self) -> dict[str, Any]:
+        """The JSON content (public fields only)."""
+        return {k: v for k, v in self.__dict__.items() if not k.startswith("_")}
+
     def write(self, out_dir: str | Path) -> None:
-        write_json(Path(out_dir) / MANIFEST, self.__dict__)
+        write_json(Path(out_dir) / MANIFEST, self.to_dict())
+
+    def claim(self, rel: str) -> None:
+        """Lists ``rel`` (a path relative to the run folder) as an output, rewriting the
+        manifest at once (salnet's own metadata files are implied and not listed)."""
+        if rel in _OWN_FILES or rel in self.outputs or self._dir is None:
+            return
+        self.outputs.append(rel)
+        self.write(self._dir)
+
+    def claim_dir(self, rel: str) -> None:
+        """Lists the folder ``rel`` (created by this run) as wholly output (e.g. TensorBoard's,
+        whose files are written by its own writer)."""
+        rel = Path(rel).as_posix()
+        if rel not in self.output_dirs and self._dir is not None:
+            self.output_dirs.append(rel)
+            self.write(self._dir)
+
+    def _existing_outputs(self, out: Path) -> list[str]:
+        files = {p for p in self.outputs if (out / p).is_file()}
+        for d in self.output_dirs:
+            files |= {f.relative_to(out).as_posix() for f in (out / d).rglob("*") if f.is_file()}
+        return sorted(files)
 
     def finish(self, out_dir: str | Path, *, summary: Mapping[str, Any] | None = None) -> None:
         """Marks the run finished (the last file written)."""
         out = Path(out_dir)
-        self.outputs = sorted(
-            str(p.relative_to(out))
-            for p in out.rglob("*")
-            if p.is_file() and p.name != MANIFEST and not p.name.startswith(".")
-        )
+        self.outputs = self._existing_outputs(out)
         self.summary = dict(summary or {})
         self.status, self.ended = "finished", _now()
         self.write(out)
@@ -234,48 +399,322 @@ def read_manifest(run_dir: str | Path) -> dict[str, Any] | None:
 
 
 def finished_with_hash(run_dir: str | Path, digest: str) -> bool:
-    """Whether ``run_dir`` holds a finished manifest with config hash ``digest``."""
+    """Whether ``run_dir`` holds a finished manifest with identity ``digest``
+    (:func:`run_identity`; the config hash for manifests written before identities)."""
     try:
         m = read_manifest(run_dir)
     except ValueError:
         return False
-    return bool(m and m.get("status") == "finished" and m.get("config_hash") == digest)
+    return bool(
+        m
+        and m.get("status") == "finished"
+        and (m.get("identity") or m.get("config_hash")) == digest
+    )
 
 
-def prepare_run_dir(out_dir: str | Path, *, overwrite: bool = False) -> Path:
-    """Creates ``out_dir``; refuses one that already holds outputs unless ``overwrite``.
+# ------------------------------------------------------------------------------ run folders
+def _home_dirs() -> set[Path]:
+    homes = {Path.home()}
+    with contextlib.suppress(ImportError, KeyError):
+        import pwd
 
-    With ``overwrite`` the old outputs (everything but Hydra's own files) are removed, the
-    manifest first, so an interruption cannot leave a complete-looking mixture.
+        homes |= {Path(p.pw_dir) for p in pwd.getpwall() if p.pw_dir not in ("", "/")}
+    return {h.resolve() for h in homes}
+
+
+def check_run_dir_allowed(out_dir: str | Path, *, what: str = "run folder") -> Path:
+    """Refuses a folder that can never be a run (or sweep) folder: ``/``, a home directory, or
+    one holding ``.git`` or ``pyproject.toml`` (a checkout, e.g. ``hydra.run.dir=.``).
+
+    Returns:
+        ``out_dir`` as a path.
 
     Raises:
-        FileExistsError: for a directory with outputs and ``overwrite=False`` (the message says
+        ValueError: naming the folder, the reason and the fix.
+    """
+    out = Path(out_dir)
+    resolved = out.resolve()
+    reason = None
+    if resolved == Path(resolved.anchor):
+        reason = "it is the filesystem root"
+    elif resolved in _home_dirs():
+        reason = "it is a home directory"
+    else:
+        marker = next((m for m in _FORBIDDEN_MARKERS if (resolved / m).exists()), None)
+        if marker is not None:
+            reason = f"it holds {marker!r} (a source checkout)"
+    if reason:
+        raise ValueError(
+            f"{what} {str(out)!r} refused: {reason}; salnet writes only into a folder of its own, "
+            "e.g. hydra.run.dir=outputs/my_run (hydra.sweep.dir=... for a sweep)"
+        )
+    return out
+
+
+def _tmp_of(name: str, owned_names: set[str]) -> bool:
+    """Whether ``name`` is an :func:`atomic_path` temporary of one of ``owned_names``."""
+    return (
+        name.startswith(".")
+        and ".tmp" in name
+        and any(name.startswith(f".{o}.") for o in owned_names)
+    )
+
+
+def inspect_run_dir(out_dir: str | Path) -> tuple[dict[str, Any] | None, list[Path], list[str]]:
+    """What a folder holds, by owner.
+
+    Returns:
+        ``(manifest, owned, foreign)``: the folder's manifest (``None`` if none), the paths
+        salnet wrote there (the manifest's outputs and output folders, its metadata, the lock,
+        Hydra's job log and interrupted atomic-write temporaries of those), and the other
+        entries relative to the folder (sorted; empty folders included), which salnet never
+        touches.
+
+    Raises:
+        ValueError: for an unreadable manifest (then nothing in the folder is known to be
+            salnet's).
+    """
+    out = Path(out_dir)
+    manifest = read_manifest(out)
+    listed = set(_OWN_FILES) | set((manifest or {}).get("outputs") or [])
+    dirs = [str(d) for d in (manifest or {}).get("output_dirs") or []]
+    owned: list[Path] = []
+    foreign: list[str] = []
+    by_parent: dict[str, set[str]] = {}
+    for x in listed:
+        by_parent.setdefault(Path(x).parent.as_posix(), set()).add(Path(x).name)
+    for root, subdirs, files in os.walk(out):
+        base = Path(root)
+        here = base.relative_to(out).as_posix()  # "." at the top
+        links = [d for d in subdirs if (base / d).is_symlink()]
+        subdirs[:] = sorted(d for d in subdirs if d not in links)
+        for name in sorted([*files, *links]):
+            rel = name if here == "." else f"{here}/{name}"
+            if (
+                rel in listed
+                or any(rel.startswith(d + "/") for d in dirs)
+                or _tmp_of(name, by_parent.get(here, set()))
+            ):
+                owned.append(base / name)
+            else:
+                foreign.append(rel)
+        if here != "." and not files and not subdirs and not links:
+            inside = here in dirs or any(here.startswith(d + "/") for d in dirs)
+            if not inside and not any(x.startswith(here + "/") for x in listed):
+                foreign.append(here + "/")
+    return manifest, owned, sorted(foreign)
+
+
+def _same_file(a: Path, b: Path) -> bool:
+    try:
+        return os.path.samefile(a, b)
+    except OSError:
+        return False
+
+
+def prepare_run_dir(
+    out_dir: str | Path, *, overwrite: bool = False, inputs: Sequence[str | Path] = ()
+) -> Path:
+    """Creates ``out_dir`` or makes an old salnet run folder ready for a new run.
+
+    A folder holding anything no salnet manifest there lists as an output (see
+    :func:`inspect_run_dir`) is refused, overwrite or not. One holding the outputs of an earlier
+    run is refused unless ``overwrite``; then exactly those outputs are removed (the manifest
+    first, so an interruption cannot leave a complete-looking mixture) -- but never a file of
+    ``inputs`` (the checkpoint, map or mesh the new run reads): that is refused. The lock and
+    Hydra's job log of the run being started are kept. Call it holding the folder's
+    :class:`RunLock`.
+
+    Raises:
+        ValueError: for a forbidden folder (:func:`check_run_dir_allowed`), foreign files (the
+            first ones named), an unreadable manifest, or an input that would be removed.
+        FileExistsError: for a folder with outputs and ``overwrite=False`` (the message says
             how to proceed).
     """
-    import shutil
-
-    out = Path(out_dir)
+    out = check_run_dir_allowed(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    old = sorted(p for p in out.iterdir() if p.name not in _HYDRA_FILES)
+    try:
+        manifest, owned, foreign = inspect_run_dir(out)
+    except ValueError as exc:
+        raise ValueError(
+            f"{exc}: {str(out)!r} cannot be told apart from a folder of someone else's; choose "
+            "another hydra.run.dir"
+        ) from None
+    if foreign:
+        names = ", ".join(foreign[:5]) + (
+            f" and {len(foreign) - 5} more" if len(foreign) > 5 else ""
+        )
+        raise ValueError(
+            f"run directory {str(out)!r} holds files that are not outputs of a salnet run "
+            f"({names}); salnet never removes or mixes them: choose another hydra.run.dir "
+            "(or move them away)"
+        )
+    keep = {LOCK, "train.log", "evaluate.log"}
+    old = [p for p in owned if p.relative_to(out).as_posix() not in keep]
     if not old:
         return out
     if not overwrite:
-        names = ", ".join(p.name for p in old[:6]) + (" ..." if len(old) > 6 else "")
+        names = ", ".join(p.relative_to(out).as_posix() for p in sorted(old)[:6]) + (
+            " ..." if len(old) > 6 else ""
+        )
         raise FileExistsError(
             f"run directory {str(out)!r} already holds outputs ({names}); choose a new "
             "hydra.run.dir, or pass overwrite=true to replace them (resume=true in a sweep "
             "skips finished jobs)"
         )
-    manifest = out / MANIFEST
-    if manifest.exists():
-        manifest.unlink()
+    for inp in inputs:
+        hit = next((p for p in old if _same_file(p, Path(inp))), None)
+        if hit is not None:
+            raise ValueError(
+                f"overwrite=true would remove {str(hit)!r}, an input of this run ({str(inp)!r}); "
+                "write the new run into another hydra.run.dir"
+            )
+    (out / MANIFEST).unlink(missing_ok=True)
     for p in old:
-        if p.is_dir():
-            shutil.rmtree(p)
-        elif p.exists():
-            p.unlink()
+        p.unlink(missing_ok=True)
+    for d in sorted((manifest or {}).get("output_dirs") or [], key=len, reverse=True):
+        if (out / d).is_dir() and not (out / d).is_symlink():
+            shutil.rmtree(out / d)
+    for root, subdirs, files in os.walk(out, topdown=False):  # folders emptied above
+        if Path(root) != out and not files and not subdirs:
+            with contextlib.suppress(OSError):
+                os.rmdir(root)
     logger.warning("overwrite=true: removed %d old outputs from %s", len(old), out)
     return out
+
+
+class RunFolderBusy(FileExistsError):
+    """A run (or sweep) folder locked by another process, or left locked by a dead one."""
+
+
+def _pid_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+class RunLock:
+    """One writer per folder: an exclusive ``fcntl.flock`` on ``<folder>/.salnet.lock``, which
+    holds the owner's pid, host and start time (JSON).
+
+    The kernel drops the lock when its process dies, so a lock file that can be locked but still
+    names an owner was left by a process that did not end cleanly: it is reported and taken over
+    only with ``take_stale`` (``resume=true``); a clean release removes the file.
+
+    Args:
+        folder: the run or sweep folder (created if missing).
+        take_stale: take over a lock left by a dead process (with a warning).
+        what: the folder's name in messages.
+    """
+
+    def __init__(self, folder: str | Path, *, take_stale: bool = False, what: str = "run folder"):
+        self.folder, self.take_stale, self.what = Path(folder), take_stale, what
+        self.path = self.folder / LOCK
+        self._fd: int | None = None
+
+    @staticmethod
+    def _read(fd: int) -> dict[str, Any]:
+        os.lseek(fd, 0, os.SEEK_SET)
+        raw = os.read(fd, 4096)
+        try:
+            data = json.loads(raw.decode())
+        except (UnicodeDecodeError, json.JSONDecodeError):
+            return {"raw": raw[:200].decode(errors="replace")} if raw.strip() else {}
+        return data if isinstance(data, dict) else {"raw": str(data)[:200]}
+
+    @staticmethod
+    def _holder(info: Mapping[str, Any]) -> str:
+        if not info:
+            return "a process that has not recorded itself yet"
+        return f"pid {info.get('pid')} on host {info.get('host')!r} (started {info.get('started')})"
+
+    def acquire(self) -> RunLock:
+        """Takes the lock.
+
+        Raises:
+            RunFolderBusy: naming the holder, when another process holds it, or it was left by
+                a dead process and ``take_stale`` is false, or by a process on another host.
+        """
+        self.folder.mkdir(parents=True, exist_ok=True)
+        for _ in range(20):
+            fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o644)
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except OSError as exc:
+                if exc.errno not in (errno.EWOULDBLOCK, errno.EAGAIN, errno.EACCES):
+                    os.close(fd)
+                    raise
+                info = self._read(fd)
+                os.close(fd)
+                raise RunFolderBusy(
+                    f"{self.what} {str(self.folder)!r} is in use by {self._holder(info)} "
+                    f"(lock {str(self.path)!r}); one process writes into a folder at a time: wait "
+                    "for it to end or choose another folder"
+                ) from None
+            try:
+                same = os.path.samestat(os.fstat(fd), os.stat(self.path))
+            except FileNotFoundError:
+                same = False
+            if same:
+                break
+            os.close(fd)  # released and removed meanwhile: lock the new file
+        else:  # pragma: no cover - a lock file replaced 20 times in a row
+            raise RunFolderBusy(f"{self.what} {str(self.folder)!r}: could not take {self.path}")
+        info = self._read(fd)
+        if info:
+            host = socket.gethostname()
+            other_host = info.get("host") not in (None, host)
+            alive = (
+                not other_host
+                and isinstance(info.get("pid"), int)
+                and (info["pid"] != os.getpid() and _pid_alive(info["pid"]))
+            )
+            if other_host or not self.take_stale:
+                os.close(fd)
+                why = (
+                    "on another host, so salnet cannot tell whether it still runs; delete the "
+                    "lock file if it does not"
+                    if other_host
+                    else "which no longer runs (killed?); pass resume=true to take the folder "
+                    "over (its finished jobs are kept, the rest re-run)"
+                )
+                raise RunFolderBusy(
+                    f"{self.what} {str(self.folder)!r} was left locked by {self._holder(info)}, "
+                    f"{why} (lock {str(self.path)!r})"
+                )
+            logger.warning(
+                "%s %s: taking over the lock left by %s%s (resume=true)",
+                self.what,
+                self.folder,
+                self._holder(info),
+                " (the pid is in use by another process now)" if alive else "",
+            )
+        me = {"pid": os.getpid(), "host": socket.gethostname(), "started": _now()}
+        os.ftruncate(fd, 0)
+        os.lseek(fd, 0, os.SEEK_SET)
+        os.write(fd, json.dumps(me).encode())
+        self._fd = fd
+        return self
+
+    def release(self) -> None:
+        """Removes the lock file and drops the lock (idempotent)."""
+        if self._fd is None:
+            return
+        with contextlib.suppress(OSError):
+            if os.path.samestat(os.fstat(self._fd), os.stat(self.path)):
+                os.unlink(self.path)
+        os.close(self._fd)
+        self._fd = None
+
+    def __enter__(self) -> RunLock:  # noqa: PYI034
+        return self.acquire()
+
+    def __exit__(self, *exc: object) -> None:
+        self.release()
 
 
 @contextlib.contextmanager
