@@ -4,7 +4,7 @@
 # neighbourhood (method.policy_set=one_state+planned) planned both ways (sal_planned,
 # sal_planned_map), MaxEnt and MCE IRL; one job per conf/fig2_row option:
 #   python train.py -m experiment=fig2_structure hydra/launcher=joblib
-#   python -m salnet.experiments.compare outputs/fig2_structure/<time>
+#   python -m salnet.experiments.compare --compare-planners outputs/fig2_structure/<time>
 defaults:
   - override /env: gridworld
 

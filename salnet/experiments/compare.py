@@ -1,6 +1,7 @@
 """Aggregates evaluation results of several methods into one plot and one table (Fig. 2(e, f)).
 
-``python -m salnet.experiments.compare DIR [DIR ...] [--out OUT] [--allow-incomplete]`` finds
+``python -m salnet.experiments.compare DIR [DIR ...] [--out OUT] [--allow-incomplete]
+[--compare-planners]`` finds
 every job folder under the given folders (e.g. the multirun folder of
 ``python train.py -m experiment=fig2``) and writes to ``OUT`` (default: the first folder):
 
@@ -14,9 +15,11 @@ It refuses (``ValueError`` listing every problem) to build tables from a sweep t
 whole: a job folder (one with Hydra's ``.hydra/``, a ``manifest.json`` or a ``results.json``)
 without a finished manifest or without ``results.json`` (missing / interrupted job), two jobs
 giving the same (method, map, noise) cell (duplicated runs), jobs evaluated with different
-protocols (``protocol`` of ``results.json``: noise, trials, seed, ...), and any unreadable
-``results.json`` / ``manifest.json`` (named). ``--allow-incomplete`` turns the refusal into a
-loud warning and uses the complete, unique jobs only.
+protocols (``protocol`` of ``results.json``: noise, trials, seed, ..., and the planner: name,
+options and discount), and any unreadable ``results.json`` / ``manifest.json`` (named).
+``--allow-incomplete`` turns the refusal into a loud warning and uses the complete, unique jobs
+only; ``--compare-planners`` accepts jobs planned by different planners (e.g.
+``experiment=fig2_structure``, whose labels tell them apart; each row names its planner).
 """
 
 from __future__ import annotations
@@ -44,8 +47,12 @@ __all__ = [
     "write_csv",
 ]
 
+#: the ``protocol`` keys of the planner (jobs may differ in them with ``compare_planners``).
+PLANNER_KEYS = ("planner", "planner_options", "planner_discount")
+
 CSV_FIELDS = (
     "method",
+    "planner",
     "map",
     "noise",
     "mean",
@@ -103,9 +110,13 @@ def _job_num(job: Path) -> int | None:
 
 
 def collect_results(
-    folders: Iterable[str | Path], *, allow_incomplete: bool = False
+    folders: Iterable[str | Path], *, allow_incomplete: bool = False, compare_planners: bool = False
 ) -> list[dict[str, Any]]:
-    """All records of every complete job under ``folders`` (recursively), in path order.
+    """All records of every complete job under ``folders`` (recursively), in path order, each
+    with the ``planner`` of its job's protocol.
+
+    Jobs must share one protocol, the planner included (name, options, discount), unless
+    ``compare_planners``, which lets them differ in the planner only.
 
     Raises:
         FileNotFoundError: if a folder does not exist or none holds a job.
@@ -161,17 +172,26 @@ def collect_results(
         if protocol is not None:
             if first_protocol is None:
                 first_protocol = (job, protocol)
-            elif protocol != first_protocol[1]:
-                diff = sorted(
-                    k
-                    for k in {*protocol, *first_protocol[1]}
-                    if protocol.get(k) != first_protocol[1].get(k)
-                )
-                problems.append(
-                    f"mixed: {job} was evaluated with another protocol than "
-                    f"{first_protocol[0]} (differs in {diff})"
-                )
-                continue
+            else:
+                ref = first_protocol[1]
+                diff = sorted(k for k in {*protocol, *ref} if protocol.get(k) != ref.get(k))
+                planners = [k for k in diff if k in PLANNER_KEYS]
+                if compare_planners:
+                    diff = [k for k in diff if k not in PLANNER_KEYS]
+                if diff and set(diff) <= set(PLANNER_KEYS):
+                    problems.append(
+                        f"mixed planners: {job} was planned with "
+                        f"{ {k: protocol.get(k) for k in planners} }, {first_protocol[0]} with "
+                        f"{ {k: ref.get(k) for k in planners} }; pass --compare-planners "
+                        "(compare_planners=True) to put different planners side by side"
+                    )
+                    continue
+                if diff:
+                    problems.append(
+                        f"mixed: {job} was evaluated with another protocol than "
+                        f"{first_protocol[0]} (differs in {diff})"
+                    )
+                    continue
         clash = sorted({str(owner[k]) for k in keys if k in owner})
         if clash:
             problems.append(
@@ -180,7 +200,8 @@ def collect_results(
             )
             continue
         owner.update(dict.fromkeys(keys, job))
-        records += recs
+        planner = (protocol or {}).get("planner")
+        records += [{**r, "planner": planner} if planner is not None else r for r in recs]
         logger.info("compare: read %s", result)
     if problems:
         text = "compare: the sweep is not whole:\n  " + "\n  ".join(problems)
@@ -298,14 +319,21 @@ def _reference(records: Sequence[dict[str, Any]]) -> str:
 
 
 def compare(
-    folders: Sequence[str | Path], out: str | Path | None = None, *, allow_incomplete: bool = False
+    folders: Sequence[str | Path],
+    out: str | Path | None = None,
+    *,
+    allow_incomplete: bool = False,
+    compare_planners: bool = False,
 ) -> dict[str, Path]:
     """Writes ``comparison.{png,csv,md}`` for the results under ``folders``; returns the paths.
 
     Raises:
-        ValueError: for a sweep that is not whole (see :func:`collect_results`).
+        ValueError: for a sweep that is not whole or jobs of different protocols or planners
+            (see :func:`collect_results`).
     """
-    records = collect_results(folders, allow_incomplete=allow_incomplete)
+    records = collect_results(
+        folders, allow_incomplete=allow_incomplete, compare_planners=compare_planners
+    )
     out_dir = Path(out if out is not None else folders[0])
     if out_dir.is_file():
         out_dir = out_dir.parent
@@ -340,10 +368,20 @@ def main(argv: Sequence[str] | None = None) -> None:
         action="store_true",
         help="warn about missing / incomplete / duplicated jobs instead of failing",
     )
+    parser.add_argument(
+        "--compare-planners",
+        action="store_true",
+        help="accept jobs planned by different planners (their labels must differ)",
+    )
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(message)s")
     try:
-        paths = compare(args.folders, args.out, allow_incomplete=args.allow_incomplete)
+        paths = compare(
+            args.folders,
+            args.out,
+            allow_incomplete=args.allow_incomplete,
+            compare_planners=args.compare_planners,
+        )
     except (ValueError, FileNotFoundError) as exc:
         raise SystemExit(str(exc)) from None
     for kind, path in paths.items():

@@ -63,8 +63,8 @@ from salnet.envs.grasp.mdp import (
 from salnet.envs.grasp.objects import FAMILIES, GraspObject, load_object, make_object
 from salnet.envs.grasp.scene import GraspScene, make_scene
 from salnet.experiments.checkpoint import load_checkpoint, save_checkpoint
-from salnet.experiments.registry import ExperimentEnv, register_env
-from salnet.experiments.runs import atomic_path, write_csv, write_json
+from salnet.experiments.registry import ExperimentEnv, planner_protocol, register_env
+from salnet.experiments.runs import atomic_path, safe_name, write_csv, write_json
 from salnet.learning import Demonstration, LearnedModel, learn
 from salnet.learning.options import check_choice, check_positive_int
 from salnet.model.kernels import FeatureBlockReward, KernelReward, unique_rows
@@ -590,7 +590,7 @@ def evaluate_grasp(
     t_start = time.perf_counter()
     if plots and train_scene is not None:
         for m, gm in models.items():
-            path = out / f"q0_{m}_train_{train_family}.png"
+            path = out / f"q0_{safe_name(m)}_train_{safe_name(train_family)}.png"
             table2_picture(gm, train_scene, path, f"{m} (training {train_family})", planner)
             log_image(writer, f"eval/grasp/q0/{m}/train", path)
 
@@ -640,7 +640,7 @@ def evaluate_grasp(
                     }
                 )
                 if plots and o == 0 and v == 0:
-                    path = out / f"q0_{m}_{fam}.png"
+                    path = out / f"q0_{safe_name(m)}_{safe_name(fam)}.png"
                     grasp = None if ev["roll"] is None else (ev["point"], ev["roll"])
                     plot_q0(scene, q0, grasp, path, f"{m} ({fam}, test)")
                     log_image(writer, f"eval/grasp/q0/{m}/{fam}", path)
@@ -666,6 +666,7 @@ def evaluate_grasp(
         "n_orient": n_orient,
         "methods": methods,
         "seed": seed,
+        **planner_protocol(planner),
     }
     train_info = {
         m: {**gm.model.summary(), "seconds": gm.train_seconds} for m, gm in models.items()
@@ -885,6 +886,15 @@ class GraspEnv(ExperimentEnv):
     methods = GRASP_METHODS
     trains_untrained_models = True
 
+    def input_files(self) -> dict[str, Path]:
+        """The face-label files beside the mesh files of ``env.eval.test_objects``."""
+        found = {}
+        for k, entry in enumerate(self.config.eval.test_objects):
+            labels = mesh_labels_path(entry)
+            if str(entry) not in FAMILIES and labels.is_file():
+                found[f"env.eval.test_objects[{k}] labels"] = labels
+        return found
+
     def validate(self, *, method: str | None = None) -> None:
         if method == "mce_irl":
             raise ValueError(
@@ -940,7 +950,9 @@ class GraspEnv(ExperimentEnv):
             method.name, scene, grasps, l2=method.l2, max_iter=trainer.max_iter
         )
         metrics["demo_grasps"] = [list(x) for x in grasps]
-        picture = Path(out_dir) / f"q0_{method.name}_train_{c.train_family}.png"
+        picture = (
+            Path(out_dir) / f"q0_{safe_name(method.name)}_train_{safe_name(c.train_family)}.png"
+        )
         ev = table2_picture(
             gm, scene, picture, f"{method.name} (training {c.train_family})", planner
         )

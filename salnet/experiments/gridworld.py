@@ -50,8 +50,8 @@ from tqdm.auto import tqdm
 
 from salnet.envs import gridworld as gw
 from salnet.evaluation.rollout import exact_expected_return, simulate
-from salnet.experiments.registry import ExperimentEnv, register_env
-from salnet.experiments.runs import save_figure, write_json
+from salnet.experiments.registry import ExperimentEnv, planner_protocol, register_env
+from salnet.experiments.runs import safe_name, save_figure, write_json
 from salnet.learning import Demonstration, LearnedModel, learn
 from salnet.learning.options import LEARNERS, check_choice, check_discount, check_positive_int
 from salnet.model.kernels import LinearEdgeWeights, LinearReward
@@ -897,13 +897,12 @@ class GridworldEnv(ExperimentEnv):
             summaries[label] = model.summary()
             for snap in res.snapshots:
                 fig = snapshot_figure(snap, method=label)
-                save_figure(
-                    fig,
-                    out / f"policy_{label}_{snap.map}_{round(100 * snap.noise)}.png"
-                    if len(models) > 1
-                    else out / f"policy_{snap.map}_{round(100 * snap.noise)}.png",
-                    dpi=100,
+                # labels and map names may come from a checkpoint: data, never a path
+                where = f"{safe_name(snap.map)}_{round(100 * snap.noise)}"
+                name = (
+                    f"policy_{safe_name(label)}_{where}" if len(models) > 1 else f"policy_{where}"
                 )
+                save_figure(fig, out / f"{name}.png", dpi=100)
                 if writer is not None:
                     writer.add_figure(f"eval/{snap.map}/policy", fig, round(100 * snap.noise))
         payload = {
@@ -917,6 +916,7 @@ class GridworldEnv(ExperimentEnv):
                 "true_weights": list(self.config.true_weights),
                 "seed": seed,
                 "planner_discount": getattr(planner, "discount", None),
+                **planner_protocol(planner),
             },
             "records": records,
         }

@@ -42,6 +42,7 @@ __all__ = [
     "ExperimentEnv",
     "get_env",
     "load_plugins",
+    "planner_protocol",
     "register_env",
 ]
 
@@ -236,3 +237,17 @@ def get_env(config: Any) -> ExperimentEnv:
             f"env.name: expected one of {sorted(ENVS)} (registered env plug-ins), got {name!r}"
         )
     return ENVS[name](config)
+
+
+def planner_protocol(planner: Any) -> dict[str, Any]:
+    """``{"planner": name, "planner_options": {...}}`` of a planner object
+    (:meth:`~salnet.planning.planners.Planner.settings`), a planner name, or ``None`` (the env's
+    default), for the ``protocol`` of a results file: runs whose plans come from different
+    planners are refused by ``compare`` unless it is told to compare planners."""
+    if planner is None or isinstance(planner, str):
+        return {"planner": planner or "default", "planner_options": {}}
+    settings = getattr(planner, "settings", None)
+    if callable(settings):
+        s = settings()
+        return {"planner": s.get("name"), "planner_options": dict(s.get("options") or {})}
+    return {"planner": type(planner).__name__, "planner_options": {}}

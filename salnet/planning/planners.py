@@ -363,6 +363,20 @@ class Planner(ABC):
     def __repr__(self) -> str:
         return f"{type(self).__name__}(discount={self.discount})"
 
+    def settings(self) -> dict[str, Any]:
+        """What identifies this planner's plans: ``{"name": ..., "options": {...}, "discount":
+        ...}``, the options being the public scalar attributes set by the constructor (e.g.
+        ``backend``, ``max_cycles``); results record it so that runs planned differently are
+        not compared silently."""
+        options = {
+            k: v
+            for k, v in sorted(vars(self).items())
+            if not k.startswith("_")
+            and k != "discount"
+            and isinstance(v, (bool, int, float, str, type(None)))
+        }
+        return {"name": self.name, "options": options, "discount": self.discount}
+
     # ---------------------------------------------------------------- inference hook
     @abstractmethod
     def _solve(

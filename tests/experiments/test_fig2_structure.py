@@ -108,7 +108,7 @@ def test_reduced_multirun_then_compare_has_every_row(tmp_path):
     assert saved.planner.name == "map" and saved.method.policy_set == "one_state+planned"
     header = next(
         line
-        for line in compare([sweep])["md"].read_text().splitlines()
+        for line in compare([sweep], compare_planners=True)["md"].read_text().splitlines()
         if line.startswith("| noise |")
     )
     assert [c.strip() for c in header.split("|")[2:-1]] == [f"test1 / {r}" for r in ROWS]
