@@ -116,9 +116,9 @@ class SweepGuard(Callback):
         self._lock: RunLock | None = None
         self._sweep: Path | None = None
 
-    def _refuse(self, config: DictConfig, exc: Exception) -> None:
-        if os.environ.get("HYDRA_FULL_ERROR") == "1":
-            raise exc
+    @staticmethod
+    def _refuse(config: DictConfig, exc: Exception) -> None:
+        # Hydra turns a callback's exceptions into warnings: SystemExit is what stops the sweep
         app = OmegaConf.select(config, "hydra.job.name") or "salnet"
         raise SystemExit(f"{app}.py: error: {exc}")
 
