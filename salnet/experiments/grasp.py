@@ -759,7 +759,9 @@ def resolve_test_objects(
             face_part = _read_face_labels(labels_path, name) if labels_path.is_file() else None
             try:
                 obj = load_object(path, face_part, **dict(mesh_options or {}))
-            except (TypeError, ValueError) as exc:
+            except Exception as exc:  # trimesh raises anything (IndexError, ...) on garbage
+                if isinstance(exc, MemoryError):
+                    raise
                 source = f" with labels {str(labels_path)!r}" if face_part is not None else ""
                 raise ValueError(
                     f"{name}: mesh {text!r}{source} could not be used ({exc})"

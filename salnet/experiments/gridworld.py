@@ -130,9 +130,34 @@ def _mu0_scale(value: str | float) -> str | float:
             raise ValueError(
                 f"mu0_scale: expected 'states' or a positive number, got {value!r}"
             ) from None
-    if not (math.isfinite(value) and value > 0):
-        raise ValueError(f"mu0_scale: expected 'states' or a positive number, got {value!r}")
+    if not (math.isfinite(value) and 0 < value <= MAX_MU0_SCALE):
+        raise ValueError(
+            f"mu0_scale: expected 'states' or a positive number up to {MAX_MU0_SCALE:g} (the "
+            f"total initial mass; occupancies and the objective scale with it), got {value!r}"
+        )
     return float(value)
+
+
+#: largest ``mu0_scale`` (beyond it occupancy measures and objectives overflow float64).
+MAX_MU0_SCALE = 1e12
+#: relative tolerance and sweep limit of the expert's value iteration (:func:`gw.optimal_q`).
+_EXPERT_TOL, _EXPERT_MAX_ITER = 1e-12, 100_000
+
+
+def _check_expert_discount(gamma: float) -> None:
+    """Refuses an expert discount whose value iteration cannot converge within its sweep limit
+    (about ``log(tol) / log(gamma)`` sweeps, i.e. ~28 effective horizons ``1 / (1 - gamma)``)."""
+    if gamma <= 0:
+        return
+    needed = math.log(_EXPERT_TOL) / math.log(gamma)
+    if needed > _EXPERT_MAX_ITER:
+        top = math.exp(math.log(_EXPERT_TOL) / _EXPERT_MAX_ITER)
+        raise ValueError(
+            f"env.expert_discount: {gamma!r} means an effective horizon 1/(1-gamma) = "
+            f"{1 / (1 - gamma):.3g} steps, and the expert's value iteration would need ~{needed:.3g} "
+            f"sweeps (limit {_EXPERT_MAX_ITER}); use at most {math.floor(top * 1e4) / 1e4} "
+            "(horizon ~3600; paper: 0.95)"
+        )
 
 
 def model_from_weights(
@@ -784,6 +809,7 @@ class GridworldEnv(ExperimentEnv):
             )
         _mu0_scale(c.mu0_scale)
         check_discount("env.expert_discount", c.expert_discount)
+        _check_expert_discount(c.expert_discount)
         check_discount(
             "env.learning_discount", c.learning_discount, allow_one=c.learning_horizon is not None
         )
@@ -801,6 +827,14 @@ class GridworldEnv(ExperimentEnv):
             plan_horizon=e.plan_horizon,
             prefix="env.eval.",
         )
+        if not (math.isfinite(e.noise_amplitude) and e.noise_amplitude >= 0):
+            raise ValueError(
+                f"env.eval.noise_amplitude: expected a finite number >= 0 (paper: 0.2), "
+                f"got {e.noise_amplitude!r}"
+            )
+        bad = [p for p in e.figure_noise_levels if not 0.0 <= float(p) <= 1.0]
+        if bad:
+            raise ValueError(f"env.eval.figure_noise_levels: expected levels in [0, 1], got {bad}")
         check_choice("env.eval.noise_mode", e.noise_mode, ("uniform", "additive"))
         check_choice("env.eval.noise_pool", e.noise_pool, ("free", "all"))
         check_choice("env.eval.start", e.start, ("free", "uniform"))

@@ -113,9 +113,11 @@ class GymEnv(ExperimentEnv):
             env = gymnasium.make(c.id, **dict(c.make_kwargs))
         except gymnasium.error.Error as exc:
             raise ValueError(f"env.id: gymnasium cannot make {c.id!r} ({exc})") from None
-        except TypeError as exc:
+        except (TypeError, KeyError, ValueError, IndexError) as exc:  # e.g. map_name=9x9
             raise ValueError(
-                f"env.make_kwargs: {dict(c.make_kwargs)} rejected by {c.id} ({exc})"
+                f"env.make_kwargs: {dict(c.make_kwargs)} rejected by {c.id} "
+                f"({type(exc).__name__}: {exc}); see the environment's documentation for its "
+                "keyword arguments and their values"
             ) from None
         try:
             task = from_gymnasium(env, features=c.features, discount=c.discount, graph=c.graph)

@@ -125,7 +125,7 @@ def fit(
     g = float(_flat_grad(params).abs().max()) if params else 0.0
     history = [{"iteration": 0, "objective": f_prev, "grad_norm": g, "seconds": 0.0}]
     reason, it = ("grad_tol" if g <= tol_grad else "max_iter"), 0
-    bar = tqdm(total=max_iter, desc="L-BFGS", disable=not progress, leave=False)
+    bar = tqdm(total=max_iter, desc="L-BFGS", disable=not progress, leave=True, mininterval=0.05)
     while reason == "max_iter" and it < max_iter:
         before = torch.cat([p.detach().reshape(-1) for p in params])
         opt.step(closure)
@@ -153,7 +153,7 @@ def fit(
         elif abs(f - f_prev) <= tol_change * max(1.0, abs(f)):
             reason = "objective_tol"
         f_prev = f
-    bar.close()
+    _close_bar(bar, reason)
     seconds = time.perf_counter() - start
     converged = reason in ("grad_tol", "objective_tol", "precision_limit")
     if reason == "line_search_stalled":
@@ -168,6 +168,14 @@ def fit(
         reason,
     )
     return result
+
+
+def _close_bar(bar: tqdm, reason: str) -> None:
+    """Leaves the bar at its final count with the stop reason (a fit of a few milliseconds
+    otherwise never draws past 0 before the bar is erased)."""
+    bar.set_postfix_str(reason, refresh=False)
+    bar.refresh()
+    bar.close()
 
 
 def fit_arrays(
@@ -218,7 +226,7 @@ def fit_arrays(
             "seconds": 0.0,
         }
     ]
-    bar = tqdm(total=max_iter, desc="L-BFGS", disable=not progress, leave=False)
+    bar = tqdm(total=max_iter, desc="L-BFGS", disable=not progress, leave=True, mininterval=0.05)
 
     def callback(intermediate_result) -> None:  # scipy passes an OptimizeResult by this name
         x = intermediate_result.x
@@ -270,7 +278,7 @@ def fit_arrays(
                 if g <= 1e-6 * max(1.0, abs(float(res.fun)))
                 else "line_search_stalled"
             )
-    bar.close()
+    _close_bar(bar, reason)
     if not np.array_equal(x, cache["x"]):
         wrapped(x)
     f, g = cache["f"], cache["g"]

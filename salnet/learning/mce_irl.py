@@ -385,7 +385,8 @@ def learn_mce_irl(
 
     Raises:
         ValueError: for ``l2 < 0``, no demonstrations, a demonstration without states or one that
-            does not fit the MDP.
+            does not fit the MDP; with ``l2 = 0`` and no pinned weight, when the fit runs the
+            reward scale away (a deterministic expert) and the soft Bellman iteration fails.
         TypeError: for something in ``demonstrations`` that is not a :class:`Demonstration`.
     """
     check_l2(l2)
@@ -413,14 +414,25 @@ def learn_mce_irl(
         ll = sum((w * log_pi[..., p]).sum() for p, w in expert)
         return -ll + 0.5 * l2 * reward.squared_norm()
 
-    model.result = fit(
-        objective,
-        [reward.weights],
-        max_iter=max_iter,
-        tol_grad=tol_grad,
-        tol_change=tol_change,
-        writer=writer,
-        progress=progress,
-    )
+    try:
+        model.result = fit(
+            objective,
+            [reward.weights],
+            max_iter=max_iter,
+            tol_grad=tol_grad,
+            tol_change=tol_change,
+            writer=writer,
+            progress=progress,
+        )
+    except RuntimeError as exc:
+        if l2 > 0 or fixed_reward:
+            raise
+        raise ValueError(
+            f"mce_irl with l2=0 and every reward weight free: the fit drove the reward scale to "
+            f"theta = {np.round(model.theta.detach().cpu().numpy(), 3).tolist()} where the soft "
+            f"Bellman iteration no longer converges ({exc}); a (near-)deterministic expert makes "
+            "MCE IRL's likelihood grow without bound in the scale: set l2 > 0 (e.g. "
+            "method.l2=0.01) or pin a weight (fixed_reward={0: 1.0}, env.fixed_goal_weight=1.0)"
+        ) from None
     logger.info("mce_irl: theta = %s", np.round(model.theta.cpu().numpy(), 4).tolist())
     return model

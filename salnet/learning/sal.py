@@ -40,6 +40,7 @@ from salnet.learning.options import (
     OptimizerOptions,
     check_choice,
     check_demonstrations,
+    check_fixed_reward,
     check_l2,
 )
 from salnet.model.kernels import (
@@ -180,6 +181,29 @@ def _make_edge(kernel: str, mdp: StructuredMDP, demos) -> nn.Module:
     return KernelEdgeWeights(support, kernel)
 
 
+#: largest feature magnitude :func:`learn` accepts (beyond it the objective's exponentials and
+#: squared norms overflow, or the fit returns theta = 0 while reporting success).
+MAX_FEATURE_SCALE = 1e12
+
+
+def check_feature_scale(mdp: StructuredMDP) -> None:
+    """Refuses reward / edge features that are not finite or whose magnitude exceeds
+    :data:`MAX_FEATURE_SCALE`.
+
+    Raises:
+        ValueError: naming the features, their largest magnitude and the fix (rescale them).
+    """
+    for name, feats in (("features", mdp.features), ("edge_features", mdp.edge_features)):
+        if feats is None or feats.numel() == 0:
+            continue
+        top = float(feats.abs().max())
+        if not math.isfinite(top) or top > MAX_FEATURE_SCALE:
+            raise ValueError(
+                f"mdp.{name}: largest magnitude {top:.3g} is not finite or above "
+                f"{MAX_FEATURE_SCALE:g}; rescale the features (e.g. to [0, 1]) before learning"
+            )
+
+
 def learn(
     mdp: StructuredMDP,
     demonstrations: Demonstration | Sequence[Demonstration],
@@ -258,6 +282,8 @@ def learn(
     Returns:
         The :class:`LearnedModel`, with ``result`` and ``separable`` filled in.
     """
+    fixed_reward = check_fixed_reward(fixed_reward, mdp.num_features)
+    check_feature_scale(mdp)
     if isinstance(policy_set, str) and policy_set.endswith("planned"):
         options = {k: v for k, v in locals().items() if k not in ("mdp", "demonstrations")}
         from salnet.learning.planned import learn_planned

@@ -177,7 +177,9 @@ def test_resumed_sweep_reproduces_the_uninterrupted_one_and_launchers_agree(tmp_
         f"hydra.sweep.dir={c}",
     )
     _run("train.py", *common, f"hydra.sweep.dir={b}")
-    (b / "1_maxent" / "manifest.json").unlink()  # as if interrupted before the end
+    # as if killed before the end: the manifest still says running, results.json not yet there
+    m = read_manifest(b / "1_maxent")
+    (b / "1_maxent" / "manifest.json").write_text(json.dumps({**m, "status": "running"}))
     (b / "1_maxent" / "results.json").unlink()
     stamp = (b / "0_sal" / "checkpoint.pt").stat().st_mtime_ns
     _run("train.py", *common, "resume=true", f"hydra.sweep.dir={b}")
