@@ -376,8 +376,14 @@ class Manifest:
         self.write(out)
 
     def fail(self, out_dir: str | Path, exc: BaseException) -> None:
+        """Marks the run failed; if even that cannot be written (a full or read-only disk), logs
+        it, so that the caller re-raises the original error (the manifest then still says
+        ``running``: incomplete, re-run by ``resume=true``)."""
         self.status, self.ended, self.error = "failed", _now(), f"{type(exc).__name__}: {exc}"
-        self.write(out_dir)
+        try:
+            self.write(out_dir)
+        except OSError as write_error:
+            logger.error("could not mark %s failed (%s)", out_dir, write_error)
 
 
 def read_manifest(run_dir: str | Path) -> dict[str, Any] | None:
@@ -639,7 +645,15 @@ class RunLock:
             RunFolderBusy: naming the holder, when another process holds it, or it was left by
                 a dead process and ``take_stale`` is false, or by a process on another host.
         """
-        self.folder.mkdir(parents=True, exist_ok=True)
+        try:
+            self.folder.mkdir(parents=True, exist_ok=True)
+            fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o644)
+        except OSError as exc:
+            raise ValueError(
+                f"{self.what} {str(self.folder)!r} cannot be written ({exc.strerror}); choose a "
+                "writable folder"
+            ) from None
+        os.close(fd)
         for _ in range(20):
             fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o644)
             try:

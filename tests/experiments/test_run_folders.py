@@ -201,6 +201,53 @@ def test_lock_in_one_process_is_exclusive_and_released(tmp_path):
     RunLock(tmp_path).acquire().release()
 
 
+def test_a_full_disk_mid_run_leaves_an_incomplete_folder_that_resume_finishes(
+    entry, tmp_path, monkeypatch
+):
+    """ENOSPC while the checkpoint is written: no half file, no temporary left, the manifest
+    says failed (not finished), and ``resume=true`` re-runs it to the uninterrupted result."""
+    import errno
+
+    from salnet.experiments import checkpoint
+
+    train, _ = entry
+    ref, run = tmp_path / "ref", tmp_path / "run"
+    expected = train.train(_cfg("train", TINY), ref)
+    real_save = checkpoint.torch.save
+
+    def full_disk(obj, f, *a, **k):
+        Path(f).write_bytes(b"half")
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(checkpoint.torch, "save", full_disk)
+    with pytest.raises(OSError, match="No space left"):
+        train.train(_cfg("train", TINY), run)
+    m = read_manifest(run)
+    assert m["status"] == "failed" and "No space left" in m["error"]
+    assert sorted(os.listdir(run)) == ["manifest.json"]  # no checkpoint, no temporary, no lock
+    monkeypatch.setattr(checkpoint.torch, "save", real_save)
+    assert (
+        train.train(_cfg("train", [*TINY, "resume=true"]), run)["reward_weights"]
+        == (expected["reward_weights"])
+    )
+    assert read_manifest(run)["status"] == "finished"
+
+
+def test_an_unwritable_folder_is_a_clear_error(tmp_path, monkeypatch):
+    import errno
+
+    real_open = os.open
+
+    def read_only(path, flags, *a):
+        if str(path).endswith(LOCK):
+            raise OSError(errno.EROFS, "Read-only file system", str(path))
+        return real_open(path, flags, *a)
+
+    monkeypatch.setattr(os, "open", read_only)
+    with pytest.raises(ValueError, match=r"cannot be written \(Read-only file system\)"):
+        RunLock(tmp_path / "run").acquire()
+
+
 # ---------------------------------------------------------------- item 3: nothing before the decision
 def test_a_refused_run_rewrites_no_metadata(entry, tmp_path):
     """Hydra rewrote ``.hydra/overrides.yaml`` (``method=maxent`` beside a SAL checkpoint)."""
@@ -375,6 +422,32 @@ def test_results_record_the_planner(entry, tmp_path):
 
 
 # ---------------------------------------------------------------- item 9: SIGKILL, then resume
+@pytest.mark.slow
+def test_two_scripts_started_at_once_into_one_folder(tmp_path):
+    """One of them writes the folder, the other is refused; the result is one run's, whole."""
+    run = tmp_path / "run"
+    procs = {
+        method: subprocess.Popen(
+            [sys.executable, "train.py", *TINY, f"method={method}", f"hydra.run.dir={run}"],
+            cwd=ROOT,
+            env=ENV,
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
+        for method in ("sal", "maxent")
+    }
+    errs = {m: p.communicate(timeout=300)[1] for m, p in procs.items()}
+    ok = [m for m, p in procs.items() if p.returncode == 0]
+    assert len(ok) == 1, errs
+    (loser,) = set(procs) - set(ok)
+    assert "in use by pid" in errs[loser] or "already holds outputs" in errs[loser]
+    m = read_manifest(run)
+    assert m["status"] == "finished"
+    assert json.loads((run / "metrics.json").read_text())["method"] == ok[0]
+    assert f"method={ok[0]}" in (run / ".hydra" / "overrides.yaml").read_text()
+
+
 def _kill_when_running(proc: subprocess.Popen, run: Path, delay: float) -> None:
     deadline = time.monotonic() + 120
     while time.monotonic() < deadline and proc.poll() is None:
