@@ -41,7 +41,7 @@ hydra:
         python evaluate.py checkpoint=outputs/train/<run>/checkpoint.pt
         python evaluate.py weights=sal_paper env.eval.noise_levels=[0,0.5,1]
         python evaluate.py env=grasp
-      Flags: overwrite=true (reuse a run folder), resume=true (skip finished sweep jobs).
+      Flags: overwrite=true (replace the outputs of an earlier run in that folder), resume=true (skip finished jobs, take over a killed run's lock).
 
       == Config (override anything: key=value) ==
       $CONFIG

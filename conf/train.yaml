@@ -43,7 +43,7 @@ hydra:
         python train.py method=maxent trainer.max_iter=50
         python train.py env=grasp method=sal
         python train.py -m experiment=fig2 hydra/launcher=joblib
-      Flags: overwrite=true (reuse a run folder), resume=true (skip finished sweep jobs).
+      Flags: overwrite=true (replace the outputs of an earlier run in that folder), resume=true (skip finished jobs, take over a killed run's lock).
 
       == Config (override anything: key=value) ==
       $CONFIG

@@ -148,7 +148,12 @@ def input_files(env: ExperimentEnv, cfg: RunConfig) -> dict[str, Path]:
     (:meth:`~salnet.experiments.registry.ExperimentEnv.input_files`, e.g. mesh labels)."""
     found: dict[str, Path] = {}
     for key, value in _walk(cfg):
-        if isinstance(value, str) and value and key not in ("label", "tags") and "\0" not in value:
+        if (
+            isinstance(value, str)
+            and value
+            and not key.startswith(("label", "tags"))
+            and "\0" not in value
+        ):
             with contextlib.suppress(OSError, ValueError):
                 if Path(value).is_file():
                     found[key] = Path(value)
