@@ -22,6 +22,16 @@ hydra:
     subdir: ${hydra.job.num}_${method.name}
   job:
     chdir: false
+  # salnet writes .hydra/*.yaml itself once the run is accepted (a refused run rewrites
+  # nothing); the guard refuses used or locked sweep folders before Hydra writes multirun.yaml
+  output_subdir: null
+  callbacks:
+    salnet_sweep_guard:
+      _target_: salnet.experiments.hydra_glue.SweepGuard
+  job_logging:
+    handlers:
+      file:
+        delay: true   # the job log is created by the first record, not before salnet's checks
   help:   # the groups train.py uses (Hydra's default lists every folder of conf/)
     app_name: train.py
     template: |-
@@ -33,7 +43,7 @@ hydra:
         python train.py method=maxent trainer.max_iter=50
         python train.py env=grasp method=sal
         python train.py -m experiment=fig2 hydra/launcher=joblib
-      Flags: overwrite=true (reuse a run folder), resume=true (skip finished sweep jobs).
+      Flags: overwrite=true (replace the outputs of an earlier run in that folder), resume=true (skip finished jobs, take over a killed run's lock).
 
       == Config (override anything: key=value) ==
       $CONFIG

@@ -42,6 +42,7 @@ __all__ = [
     "ExperimentEnv",
     "get_env",
     "load_plugins",
+    "planner_protocol",
     "register_env",
 ]
 
@@ -118,6 +119,13 @@ class ExperimentEnv:
     def planner_name(self, planner: Any) -> str:
         """The planner ``planner.name`` stands for (``default``: :attr:`default_planner`)."""
         return self.default_planner if planner.name == "default" else planner.name
+
+    def input_files(self) -> dict[str, Path]:
+        """Files the run reads that no config value names (e.g. a mesh's sibling label file),
+        as ``{description: path}``; their contents are part of the run's identity (a resumed
+        run whose inputs changed is re-run). Config values naming files are found by the runner
+        itself. Default: none."""
+        return {}
 
     def make_planner(self, planner: Any):
         """The planner of the ``planner`` group (:class:`~salnet.experiments.schema.PlannerConfig`),
@@ -245,3 +253,17 @@ def get_env(config: Any) -> ExperimentEnv:
             f"env.name: expected one of {sorted(ENVS)} (registered env plug-ins), got {name!r}"
         )
     return ENVS[name](config)
+
+
+def planner_protocol(planner: Any) -> dict[str, Any]:
+    """``{"planner": name, "planner_options": {...}}`` of a planner object
+    (:meth:`~salnet.planning.planners.Planner.settings`), a planner name, or ``None`` (the env's
+    default), for the ``protocol`` of a results file: runs whose plans come from different
+    planners are refused by ``compare`` unless it is told to compare planners."""
+    if planner is None or isinstance(planner, str):
+        return {"planner": planner or "default", "planner_options": {}}
+    settings = getattr(planner, "settings", None)
+    if callable(settings):
+        s = settings()
+        return {"planner": s.get("name"), "planner_options": dict(s.get("options") or {})}
+    return {"planner": type(planner).__name__, "planner_options": {}}

@@ -40,6 +40,7 @@ from salnet.learning.options import (
     OptimizerOptions,
     check_choice,
     check_demonstrations,
+    check_fixed_reward,
     check_l2,
 )
 from salnet.model.kernels import (
@@ -183,6 +184,29 @@ def _make_edge(kernel: str, mdp: StructuredMDP, demos) -> nn.Module:
     return KernelEdgeWeights(support, kernel)
 
 
+#: largest feature magnitude :func:`learn` accepts (beyond it the objective's exponentials and
+#: squared norms overflow, or the fit returns theta = 0 while reporting success).
+MAX_FEATURE_SCALE = 1e12
+
+
+def check_feature_scale(mdp: StructuredMDP) -> None:
+    """Refuses reward / edge features that are not finite or whose magnitude exceeds
+    :data:`MAX_FEATURE_SCALE`.
+
+    Raises:
+        ValueError: naming the features, their largest magnitude and the fix (rescale them).
+    """
+    for name, feats in (("features", mdp.features), ("edge_features", mdp.edge_features)):
+        if feats is None or feats.numel() == 0:
+            continue
+        top = float(feats.abs().max())
+        if not math.isfinite(top) or top > MAX_FEATURE_SCALE:
+            raise ValueError(
+                f"mdp.{name}: largest magnitude {top:.3g} is not finite or above "
+                f"{MAX_FEATURE_SCALE:g}; rescale the features (e.g. to [0, 1]) before learning"
+            )
+
+
 def learn(
     mdp: StructuredMDP,
     demonstrations: Demonstration | Sequence[Demonstration],
@@ -270,6 +294,8 @@ def learn(
         The :class:`LearnedModel`, with ``result``, ``separable`` and ``learning_start`` filled
         in.
     """
+    fixed_reward = check_fixed_reward(fixed_reward, mdp.num_features)
+    check_feature_scale(mdp)
     start_spec = "env" if method == "mce_irl" and _is_auto(learning_start) else learning_start
     mu0 = _learning_start(mdp, check_demonstrations(demonstrations), start_spec)
     if mu0 is not mdp.initial:
