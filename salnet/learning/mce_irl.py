@@ -54,7 +54,8 @@ import torch
 from salnet.checks import check_discount, check_positive_int
 from salnet.learning.demonstrations import Demonstration
 from salnet.learning.lbfgs import fit
-from salnet.learning.options import OptimizerOptions, check_demonstrations, check_l2
+from salnet.learning.modules import check_module, module_output, regularizer, trainable
+from salnet.learning.options import OptimizerOptions
 from salnet.learning.sal import LearnedModel
 from salnet.model.kernels import LinearReward
 from salnet.model.likelihood import occupancy
@@ -333,11 +334,15 @@ def _expert_weights(mdp: StructuredMDP, demo: Demonstration, gamma: float, H: in
 
 # ---------------------------------------------------------------------------- learner
 def learn_mce_irl(
-    mdp: StructuredMDP,
-    demonstrations: Demonstration | Sequence[Demonstration],
+    mdp: StructuredMDP | Sequence[tuple],
+    demonstrations: Demonstration | Sequence[Demonstration] | None = None,
     *,
-    l2: float = 1e-2,
+    l2: float | Sequence[float] = 1e-2,
     fixed_reward: Mapping[int, float] | None = None,
+    reward_model: torch.nn.Module | None = None,
+    restarts: int = 1,
+    validation: tuple | None = None,
+    seed: int = 0,
     max_iter: int = 200,
     tol_grad: float = 1e-7,
     tol_change: float = 1e-12,
@@ -347,28 +352,42 @@ def learn_mce_irl(
     progress: bool = False,
     state_weighting: str = "occupancy",
 ) -> LearnedModel:
-    """Maximum causal entropy IRL with a linear reward (the ``mce_irl`` baseline).
+    """Maximum causal entropy IRL (the ``mce_irl`` baseline; deep MaxEnt IRL with a module).
 
     Minimises with L-BFGS
 
-        - sum_demos sum_{s in S^E} w(s) log pi_theta(pi^E(s) | s)  +  (l2 / 2) ||theta_free||^2
+        - sum_demos sum_{s in S^E} w(s) log pi_R(pi^E(s) | s)  +  (l2 / 2) reg(R)
 
-    where ``pi_theta`` is the soft policy of :func:`soft_value_iteration` under
-    ``R = theta . phi`` and ``w`` the expert's exact discounted state occupancy from ``mu0``
+    where ``pi_R`` is the soft policy of :func:`soft_value_iteration` under the reward ``R``
+    (by default linear, ``R = theta . phi`` with ``reg = ||theta_free||^2``; with
+    ``reward_model`` any ``nn.Module`` mapping the features (P, K) to (P,), e.g.
+    :class:`salnet.model.nets.MLPReward`: deep MaxEnt IRL, Wulfmeier et al. 2015, trained
+    exactly through the implicit gradient of the soft Bellman fixed point, ``reg`` its
+    ``regularizer()`` or the squared norm of all its parameters) and ``w`` the expert's exact
+    discounted state occupancy from ``mu0``
     (:func:`salnet.model.likelihood.occupancy`; finite horizon: ``w_t(s) = gamma^t d^E_t(s)``
     against the time-indexed ``log pi_t``). This is a distribution over *trajectories*, not over
     policies as in the paper's Eq. 4. For full demonstrations (``S^E = S``) the gradient of the
-    log-likelihood is exactly ``F^E - F^soft`` (expert minus soft-policy discounted feature
-    expectations, moment matching), minus ``l2 theta`` from the prior. For partial
-    demonstrations only the demonstrated states count (the weights still come from the completed
-    expert policy). The objective is concave in theta; its gradient comes from implicit
-    differentiation of the soft Bellman fixed point (exact to the solver's ``tol``).
+    log-likelihood in a linear reward is exactly ``F^E - F^soft`` (expert minus soft-policy
+    discounted feature expectations, moment matching), minus ``l2 theta`` from the prior. For
+    partial demonstrations only the demonstrated states count (the weights still come from the
+    completed expert policy). The objective is concave in a linear theta; its gradient comes
+    from implicit differentiation of the soft Bellman fixed point (exact to the solver's
+    ``tol``).
 
     Args:
-        mdp: the training MDP (its own discount and horizon are used).
-        demonstrations: one or more :class:`Demonstration` s; their log-likelihoods add.
-        l2: prior strength, >= 0 (0 is fine when the expert is not exactly soft-optimal).
-        fixed_reward: ``{index: value}`` coordinates of theta held fixed (excluded from the prior).
+        mdp: the training MDP (its own discount and horizon are used), or a list of
+            ``(MDP, demonstrations)`` pairs sharing the reward (log-likelihoods added).
+        demonstrations: one or more :class:`Demonstration` s; their log-likelihoods add
+            (``None`` with a list of pairs).
+        l2: prior strength, >= 0 (0 is fine when the expert is not exactly soft-optimal), or
+            candidates chosen by held-out likelihood (needs ``validation``).
+        fixed_reward: ``{index: value}`` coordinates of theta held fixed (excluded from the
+            prior; the linear reward only).
+        reward_model: a reward module instead of the linear reward.
+        restarts, validation, seed: seeded restarts and held-out model selection, as in
+            :func:`salnet.learning.learn` (the held-out criterion is this causal
+            log-likelihood on the validation pair).
         max_iter, tol_grad, tol_change: L-BFGS stopping rules (:func:`salnet.learning.lbfgs.fit`).
         svi_tol, svi_max_iter: relative tolerance and iteration limit of
             :func:`soft_value_iteration`.
@@ -380,47 +399,87 @@ def learn_mce_irl(
             enter with their own action counts.
 
     Returns:
-        ``LearnedModel(LinearReward, None, method="mce_irl")`` with ``result`` set
-        (``separable`` stays ``None``: not applicable).
+        ``LearnedModel(reward, None, method="mce_irl")`` with ``result`` set (``separable``
+        stays ``None``: not applicable; ``selection`` as in :func:`salnet.learning.learn`).
 
     Raises:
         ValueError: for ``l2 < 0``, no demonstrations, a demonstration without states or one that
-            does not fit the MDP.
-        TypeError: for something in ``demonstrations`` that is not a :class:`Demonstration`.
+            does not fit the MDP, ``fixed_reward`` with a ``reward_model``.
+        TypeError: for something in ``demonstrations`` that is not a :class:`Demonstration`, or
+            a ``reward_model`` that is not an ``nn.Module``.
     """
-    check_l2(l2)
+    from salnet.learning.sal import as_tasks, fit_and_select, l2_candidates
+
+    l2s = l2_candidates(l2, validation)
+    restarts = check_positive_int("restarts", restarts)
+    seed = check_positive_int("seed", seed, minimum=0)
     OptimizerOptions(max_iter=max_iter, tol_grad=tol_grad, tol_change=tol_change)
-    demos = check_demonstrations(demonstrations)
-    gamma, H = _resolve(mdp, None, None)
+    tasks = as_tasks(mdp, demonstrations)
+    held = as_tasks(*validation, name="validation") if validation is not None else []
     if state_weighting not in ("occupancy", "empirical"):
         raise ValueError(
             f"state_weighting: expected 'occupancy' or 'empirical', got {state_weighting!r}"
         )
-    expert = [
-        d.empirical_weights(mdp, gamma, H)
-        if state_weighting == "empirical"
-        else _expert_weights(mdp, d, gamma, H)
-        for d in demos
-    ]
-    reward = LinearReward(mdp.num_features, fixed=fixed_reward).to(mdp.device)
-    model = LearnedModel(reward, None, method="mce_irl").to(mdp.device)
-    phi = mdp.features
 
-    def objective() -> torch.Tensor:
-        _, _, log_pi = soft_value_iteration(
-            mdp, phi @ reward.theta, tol=svi_tol, max_iter=svi_max_iter
+    def expert_of(m: StructuredMDP, demos) -> list:
+        gamma, H = _resolve(m, None, None)
+        return [
+            d.empirical_weights(m, gamma, H)
+            if state_weighting == "empirical"
+            else _expert_weights(m, d, gamma, H)
+            for d in demos
+        ]
+
+    expert = [expert_of(m, d) for m, d in tasks]
+    held_expert = [expert_of(m, d) for m, d in held]
+    device = tasks[0][0].device
+    if reward_model is not None:
+        reward = check_module("reward_model", reward_model)
+        if fixed_reward:
+            raise ValueError(
+                "fixed_reward: applies to the linear reward, not to a reward_model "
+                f"({type(reward_model).__name__}); fix coordinates in the module"
+            )
+    else:
+        reward = LinearReward(tasks[0][0].num_features, fixed=fixed_reward)
+    model = LearnedModel(reward, None, method="mce_irl").to(device=device, dtype=torch.float64)
+
+    def log_lik(pairs, weights) -> torch.Tensor:
+        total = 0.0
+        for (m, _), ex in zip(pairs, weights):
+            r = module_output("reward_model", reward, m.features, m.num_pairs)
+            _, _, log_pi = soft_value_iteration(m, r, tol=svi_tol, max_iter=svi_max_iter)
+            total = total + sum((w * log_pi[..., p]).sum() for p, w in ex)
+        return total
+
+    free = trainable([reward])
+
+    def optimise(l2_value: float, tag: str):
+        return fit(
+            lambda: -log_lik(tasks, expert) + 0.5 * l2_value * regularizer(reward),
+            free,
+            max_iter=max_iter,
+            tol_grad=tol_grad,
+            tol_change=tol_change,
+            writer=writer,
+            tag=tag,
+            progress=progress,
         )
-        ll = sum((w * log_pi[..., p]).sum() for p, w in expert)
-        return -ll + 0.5 * l2 * reward.squared_norm()
 
-    model.result = fit(
-        objective,
-        [reward.weights],
-        max_iter=max_iter,
-        tol_grad=tol_grad,
-        tol_change=tol_change,
-        writer=writer,
-        progress=progress,
+    def heldout() -> float:
+        with torch.no_grad():
+            return float(log_lik(held, held_expert))
+
+    fit_and_select(
+        model,
+        free,
+        [("reward_model", reward)],
+        l2s,
+        restarts,
+        seed,
+        optimise,
+        heldout if held else None,
     )
-    logger.info("mce_irl: theta = %s", np.round(model.theta.cpu().numpy(), 4).tolist())
+    if reward_model is None:
+        logger.info("mce_irl: theta = %s", np.round(model.theta.cpu().numpy(), 4).tolist())
     return model

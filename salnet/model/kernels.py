@@ -9,8 +9,11 @@ By the representer theorem (paper section 3.5) the reward and the structure rewa
 with ``k`` a kernel on state-action feature vectors ``phi(s, a)`` and ``k_e`` a kernel on edge
 feature vectors ``psi(e)``. Each model here is a ``torch.nn.Module`` whose learnable parameters
 are the representer weights (``alpha`` or ``beta``); kernel hyperparameters are fixed. All models
-are linear in their parameters: ``forward(x) = design_matrix(x) @ weights``, which lets the learner
-precompute the design matrix once.
+are linear in their parameters, ``forward(x) = design_matrix(x) @ coefficients()``, and declare it
+by subclassing :class:`AffineModel`: that declaration (never the presence of attributes such as
+``design_matrix``) is what lets the learner precompute the design matrix once (the fixed-design
+fast path of :func:`salnet.learning.learn`). Any other ``nn.Module`` is trained through autograd
+over all its parameters.
 
 Kernels (``x`` of shape (N, K), ``y`` of shape (M, K), result (N, M)):
 
@@ -31,11 +34,14 @@ from torch import nn
 
 __all__ = [
     "KERNELS",
+    "AffineModel",
+    "FeatureBlockReward",
     "KernelEdgeWeights",
     "KernelReward",
     "LinearEdgeWeights",
     "LinearReward",
     "hamming_kernel",
+    "is_affine",
     "linear_kernel",
     "quadratic_kernel",
     "rbf_kernel",
@@ -109,24 +115,50 @@ def _kernel_fn(name: str, params: Mapping[str, float] | None) -> Callable:
     return lambda x, y: fn(x, y, **kw)
 
 
-class _LinearInParameters(nn.Module):
-    """A model ``f(x) = design_matrix(x) @ weights`` with an RKHS-norm prior."""
+class AffineModel(nn.Module):
+    """Base class of models *declared* affine in their parameters (the fixed-design fast path).
 
+    A subclass promises ``forward(x) = design_matrix(x) @ coefficients()`` with a
+    ``design_matrix`` that does not depend on the parameters and ``coefficients()`` affine in
+    them, and a prior ``squared_norm()`` quadratic in them (the RKHS norm of Eq. 5's prior).
+    :func:`salnet.learning.learn` then computes the design once and optimises the closed-form
+    objective; it still verifies the promise (the design must carry no gradient and the
+    coefficients / prior are probed at a seeded random point) and refuses a model that breaks it.
+    Modules that are not subclasses take the autograd path, whatever attributes they have.
+    """
+
+    #: the declaration the learner reads (a class attribute, not guessed from other attributes)
+    affine_in_parameters: bool = True
     weights: nn.Parameter
 
     def design_matrix(self, x: torch.Tensor) -> torch.Tensor:  # pragma: no cover - abstract
+        """``(N, K) -> (N, D)``, independent of the parameters."""
         raise NotImplementedError
+
+    def coefficients(self) -> torch.Tensor:
+        """The vector ``c`` (D,) of ``forward(x) = design_matrix(x) @ c``, affine in the
+        parameters (default: ``weights``)."""
+        return self.weights
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         """Evaluates the model on feature rows ``x`` (N, K) -> (N,)."""
-        return self.design_matrix(x) @ self.weights
+        return self.design_matrix(x) @ self.coefficients()
 
     def squared_norm(self) -> torch.Tensor:
         """Squared RKHS norm of the function (``||theta||^2`` for the primal linear model)."""
         raise NotImplementedError  # pragma: no cover
 
+    def regularizer(self) -> torch.Tensor:
+        """The prior term the learner scales by ``l2 / 2``: the squared RKHS norm."""
+        return self.squared_norm()
 
-class LinearReward(_LinearInParameters):
+
+def is_affine(module: nn.Module) -> bool:
+    """Whether ``module`` declares itself affine in its parameters (:class:`AffineModel`)."""
+    return isinstance(module, AffineModel) and type(module).affine_in_parameters is True
+
+
+class LinearReward(AffineModel):
     """Primal linear reward ``R(s, a) = theta . phi(s, a)`` (paper section 2.1).
 
     Args:
@@ -173,14 +205,14 @@ class LinearReward(_LinearInParameters):
             )
         return x
 
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return self.design_matrix(x) @ self.theta
+    def coefficients(self) -> torch.Tensor:
+        return self.theta
 
     def squared_norm(self) -> torch.Tensor:
         return (self.weights * ~self.fixed_mask).pow(2).sum()
 
 
-class KernelReward(_LinearInParameters):
+class KernelReward(AffineModel):
     """Representer reward ``R_alpha(s, a) = sum_j alpha_j k(phi(s, a), phi_j)`` (paper Eq. 5).
 
     Args:
@@ -259,7 +291,7 @@ class KernelEdgeWeights(KernelReward):
         return self.theta
 
 
-class FeatureBlockReward(_LinearInParameters):
+class FeatureBlockReward(AffineModel):
     """A sum of kernel models, each on its own block of feature columns, gated by an indicator.
 
     ``R(x) = sum_j x[g_j] * f_j(x[cols_j])``: component ``j`` sees only columns ``cols_j`` and is
@@ -272,7 +304,7 @@ class FeatureBlockReward(_LinearInParameters):
             :class:`KernelReward` over ``len(cols)`` features.
     """
 
-    def __init__(self, components: list[tuple[_LinearInParameters, list[int], int | None]]) -> None:
+    def __init__(self, components: list[tuple[AffineModel, list[int], int | None]]) -> None:
         super().__init__()
         if not components:
             raise ValueError("components: expected at least one (model, cols, gate) triple")
@@ -282,9 +314,10 @@ class FeatureBlockReward(_LinearInParameters):
 
     @property
     def weights(self) -> torch.Tensor:  # type: ignore[override]
-        return torch.cat(
-            [m.theta if isinstance(m, LinearReward) else m.weights for m in self.parts]
-        )
+        return self.coefficients()
+
+    def coefficients(self) -> torch.Tensor:
+        return torch.cat([m.coefficients() for m in self.parts])
 
     def design_matrix(self, x: torch.Tensor) -> torch.Tensor:
         blocks = []
@@ -292,9 +325,6 @@ class FeatureBlockReward(_LinearInParameters):
             d = m.design_matrix(x[:, cols])
             blocks.append(d if gate is None else x[:, gate : gate + 1] * d)
         return torch.cat(blocks, 1)
-
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return self.design_matrix(x) @ self.weights
 
     def squared_norm(self) -> torch.Tensor:
         return sum(m.squared_norm() for m in self.parts)

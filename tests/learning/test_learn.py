@@ -414,32 +414,21 @@ def test_fixed_design_and_autograd_learn_the_same_weights(rng, case):
 
 
 class _ExpReward(torch.nn.Module):
-    """R = phi . exp(v): not affine in its parameter v."""
+    """R = phi . exp(v): not affine in its parameter v (a plain module, autograd path)."""
 
     def __init__(self, k):
         super().__init__()
         self.v = torch.nn.Parameter(torch.zeros(k, dtype=torch.float64))
 
-    @property
-    def weights(self):
-        return torch.exp(self.v)
-
-    @property
-    def theta(self):
-        return self.weights.detach()
-
-    def design_matrix(self, x):
-        return x
-
-    def squared_norm(self):
-        return (self.v**2).sum()
+    def forward(self, x):
+        return x @ torch.exp(self.v)
 
 
 def test_a_model_not_affine_in_its_parameters_uses_autograd(rng):
     mdp, policies = _tabular(rng, demos=1)
     demo = Demonstration.full(mdp, policies[0])
     with pytest.raises(
-        ValueError, match="fixed_design=True: the reward or edge model is not affine"
+        ValueError, match=r"fixed_design=True: \['reward_model \(_ExpReward\)'\] not declared"
     ):
         learn(mdp, demo, reward_model=_ExpReward(2), fixed_design=True)
     model = learn(

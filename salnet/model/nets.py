@@ -1,0 +1,231 @@
+"""Neural reward (and edge) models for deep SAL: any ``nn.Module`` the learner trains exactly.
+
+References:
+    A. Boularias, O. Kroemer, J. Peters. Structured Apprenticeship Learning. ECML PKDD 2012
+    (Eq. 5: the likelihood these modules are trained on by :func:`salnet.learning.learn`).
+    M. Wulfmeier, P. Ondruska, I. Posner. Maximum Entropy Deep Inverse Reinforcement Learning.
+    arXiv:1507.04888, 2015 (the fully-convolutional reward on grid-shaped feature maps).
+
+The module contract of :func:`salnet.learning.learn`: a reward model maps state-action features
+``(..., K)`` to rewards ``(...)``; an edge model maps edge features ``(..., K_e)`` to edge
+weights ``(...)``. These modules are *not* affine in their parameters (they do not subclass
+:class:`~salnet.model.kernels.AffineModel`), so the learner runs the autograd path with L-BFGS
+over all their parameters; the likelihood is then non-concave and ``restarts`` (re-drawn by
+:meth:`reset_parameters` from a seeded generator) keep the best fit.
+
+Both modules are float64 (the likelihood's precision), draw their initial parameters from a
+``torch.Generator`` seeded by ``seed`` (never the global RNG) and keep their constructor
+arguments in ``hparams`` (plain data, what a checkpoint stores to rebuild them).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import torch
+from torch import nn
+
+__all__ = ["ACTIVATIONS", "FCNReward", "MLPReward"]
+
+ACTIVATIONS = {"tanh": nn.Tanh, "relu": nn.ReLU, "elu": nn.ELU, "softplus": nn.Softplus}
+
+
+def _check_hidden(hidden: int | Sequence[int]) -> list[int]:
+    sizes = [hidden] if isinstance(hidden, int) else list(hidden)
+    if any(isinstance(h, bool) or not isinstance(h, int) or h < 1 for h in sizes):
+        raise ValueError(f"hidden: expected positive layer widths, got {hidden!r}")
+    return sizes
+
+
+def _check_activation(activation: str) -> str:
+    if activation not in ACTIVATIONS:
+        raise ValueError(f"activation: expected one of {sorted(ACTIVATIONS)}, got {activation!r}")
+    return activation
+
+
+def _uniform_(t: torch.Tensor, bound: float, generator: torch.Generator) -> None:
+    """``t ~ U(-bound, bound)`` from ``generator`` (drawn on the CPU, then copied)."""
+    draw = torch.rand(t.shape, generator=generator, dtype=torch.float64) * 2.0 - 1.0
+    with torch.no_grad():
+        t.copy_((bound * draw).to(t.device, t.dtype))
+
+
+def _reset_layer(layer: nn.Module, generator: torch.Generator) -> None:
+    """PyTorch's default ``Linear`` / ``Conv2d`` scale, ``U(-1/sqrt(fan_in), 1/sqrt(fan_in))``,
+    drawn from ``generator``."""
+    fan_in = layer.weight[0].numel()
+    bound = 1.0 / math.sqrt(fan_in)
+    _uniform_(layer.weight, bound, generator)
+    if layer.bias is not None:
+        _uniform_(layer.bias, bound, generator)
+
+
+class MLPReward(nn.Module):
+    """A multilayer perceptron ``(..., K) -> (...)``: ``R(s, a) = f_theta(phi(s, a))``.
+
+    ``hidden`` layers with ``activation`` between them, then a linear output unit. Used as a
+    reward model it gives deep SAL (``method="sal"``) or deep MaxEnt IRL (``method="mce_irl"``);
+    on edge features it is an edge model.
+
+    Args:
+        in_features: K (``num_features`` of the MDP; ``num_edge_features`` for an edge model).
+        hidden: width of each hidden layer (an int for one layer; ``()`` is a linear model
+            trained by autograd).
+        activation: one of :data:`ACTIVATIONS`.
+        seed: seeds the initial parameters (:meth:`reset_parameters`).
+
+    Raises:
+        ValueError: for a bad ``in_features``, ``hidden`` or ``activation``.
+
+    Example:
+        >>> import torch
+        >>> net = MLPReward(3, hidden=8, seed=0)
+        >>> net(torch.zeros(5, 3, dtype=torch.float64)).shape
+        torch.Size([5])
+    """
+
+    def __init__(
+        self,
+        in_features: int,
+        hidden: int | Sequence[int] = (32,),
+        activation: str = "tanh",
+        seed: int = 0,
+    ) -> None:
+        super().__init__()
+        if isinstance(in_features, bool) or not isinstance(in_features, int) or in_features < 1:
+            raise ValueError(f"in_features: expected a positive integer, got {in_features!r}")
+        sizes = _check_hidden(hidden)
+        act = ACTIVATIONS[_check_activation(activation)]
+        self.hparams = {
+            "in_features": in_features,
+            "hidden": sizes,
+            "activation": activation,
+            "seed": int(seed),
+        }
+        layers: list[nn.Module] = []
+        width = in_features
+        for h in sizes:
+            layers += [nn.Linear(width, h, dtype=torch.float64), act()]
+            width = h
+        layers.append(nn.Linear(width, 1, dtype=torch.float64))
+        self.net = nn.Sequential(*layers)
+        self.in_features = in_features
+        self.reset_parameters(torch.Generator().manual_seed(int(seed)))
+
+    def reset_parameters(self, generator: torch.Generator | None = None) -> None:
+        """Re-draws every layer from ``generator`` (default: seeded by ``hparams["seed"]``)."""
+        gen = generator or torch.Generator().manual_seed(self.hparams["seed"])
+        for layer in self.net:
+            if isinstance(layer, nn.Linear):
+                _reset_layer(layer, gen)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        """``(..., K) -> (...)``.
+
+        Raises:
+            ValueError: if the last dimension of ``x`` is not K.
+        """
+        if x.dim() < 1 or x.shape[-1] != self.in_features:
+            raise ValueError(
+                f"features: expected shape (..., {self.in_features}), got {tuple(x.shape)}"
+            )
+        return self.net(x.to(self.net[0].weight.dtype))[..., 0]
+
+
+class FCNReward(nn.Module):
+    """A fully-convolutional reward for grid-shaped feature maps (Wulfmeier et al.'s FCN).
+
+    The MDP's states are the cells of an ``height x width`` grid, state ``s = row * width +
+    col``, each with the same ``num_actions`` actions, so its pairs are ordered
+    ``p = s * num_actions + a`` (every action valid: ``P = H W A``). The features ``(..., P, K)``
+    are read as a map with ``A K`` channels per cell, passed through ``3 x 3`` (``kernel_size``)
+    same-padded convolutions with ``activation``, and a ``1 x 1`` convolution gives ``A``
+    channels, one reward per action: ``R (..., P)``. The parameters do not depend on the grid's
+    size: an ``FCNReward`` built for another ``height`` / ``width`` loads this one's
+    ``state_dict`` (transfer to a larger world).
+
+    Args:
+        in_features: K.
+        height, width: the grid.
+        num_actions: A.
+        hidden: channels of each hidden convolution.
+        kernel_size: odd size of the hidden convolutions.
+        activation: one of :data:`ACTIVATIONS`.
+        seed: seeds the initial parameters.
+
+    Raises:
+        ValueError: for bad sizes, an even ``kernel_size`` or an unknown ``activation``.
+    """
+
+    def __init__(
+        self,
+        in_features: int,
+        height: int,
+        width: int,
+        num_actions: int,
+        hidden: int | Sequence[int] = (16,),
+        kernel_size: int = 3,
+        activation: str = "relu",
+        seed: int = 0,
+    ) -> None:
+        super().__init__()
+        for name, v in (
+            ("in_features", in_features),
+            ("height", height),
+            ("width", width),
+            ("num_actions", num_actions),
+        ):
+            if isinstance(v, bool) or not isinstance(v, int) or v < 1:
+                raise ValueError(f"{name}: expected a positive integer, got {v!r}")
+        if not isinstance(kernel_size, int) or kernel_size < 1 or kernel_size % 2 == 0:
+            raise ValueError(f"kernel_size: expected an odd positive integer, got {kernel_size!r}")
+        sizes = _check_hidden(hidden)
+        act = ACTIVATIONS[_check_activation(activation)]
+        self.hparams = {
+            "in_features": in_features,
+            "height": height,
+            "width": width,
+            "num_actions": num_actions,
+            "hidden": sizes,
+            "kernel_size": kernel_size,
+            "activation": activation,
+            "seed": int(seed),
+        }
+        self.in_features, self.height, self.width = in_features, height, width
+        self.num_actions = num_actions
+        layers: list[nn.Module] = []
+        ch = num_actions * in_features
+        for h in sizes:
+            layers += [
+                nn.Conv2d(ch, h, kernel_size, padding=kernel_size // 2, dtype=torch.float64),
+                act(),
+            ]
+            ch = h
+        layers.append(nn.Conv2d(ch, num_actions, 1, dtype=torch.float64))
+        self.net = nn.Sequential(*layers)
+        self.reset_parameters(torch.Generator().manual_seed(int(seed)))
+
+    def reset_parameters(self, generator: torch.Generator | None = None) -> None:
+        """Re-draws every convolution from ``generator`` (default: seeded by ``hparams``)."""
+        gen = generator or torch.Generator().manual_seed(self.hparams["seed"])
+        for layer in self.net:
+            if isinstance(layer, nn.Conv2d):
+                _reset_layer(layer, gen)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        """``(..., H W A, K) -> (..., H W A)``.
+
+        Raises:
+            ValueError: if ``x`` is not ``(..., H W A, K)`` for the grid of the constructor.
+        """
+        H, W, A, K = self.height, self.width, self.num_actions, self.in_features
+        if x.dim() < 2 or x.shape[-2:] != (H * W * A, K):
+            raise ValueError(
+                f"features: expected shape (..., {H * W * A}, {K}) (a {H}x{W} grid, {A} actions "
+                f"per cell, pairs ordered state * {A} + action), got {tuple(x.shape)}"
+            )
+        lead = x.shape[:-2]
+        maps = x.to(self.net[0].weight.dtype).reshape(-1, H, W, A * K).permute(0, 3, 1, 2)
+        out = self.net(maps)  # (N, A, H, W)
+        return out.permute(0, 2, 3, 1).reshape(*lead, H * W * A)
