@@ -385,7 +385,7 @@ def fit_and_select(
     chosen = choose_fit(fits, criterion) if len(fits) > 1 else 0
     _put(free, states[chosen])
     model.result = results[chosen]
-    if len(fits) > 1 or heldout is not None:
+    if len(fits) > 1 or heldout is not None or restarts > 1:
         model.selection = selection_report(fits, chosen, criterion, restarts, note)
         logger.info("model selection: %s", model.selection["why"])
 

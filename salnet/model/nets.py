@@ -105,10 +105,11 @@ class MLPReward(nn.Module):
         }
         layers: list[nn.Module] = []
         width = in_features
-        for h in sizes:
-            layers += [nn.Linear(width, h, dtype=torch.float64), act()]
-            width = h
-        layers.append(nn.Linear(width, 1, dtype=torch.float64))
+        with torch.random.fork_rng(devices=[]):  # nn.Linear's own init draws globally
+            for h in sizes:
+                layers += [nn.Linear(width, h, dtype=torch.float64), act()]
+                width = h
+            layers.append(nn.Linear(width, 1, dtype=torch.float64))
         self.net = nn.Sequential(*layers)
         self.in_features = in_features
         self.reset_parameters(torch.Generator().manual_seed(int(seed)))
@@ -196,13 +197,14 @@ class FCNReward(nn.Module):
         self.num_actions = num_actions
         layers: list[nn.Module] = []
         ch = num_actions * in_features
-        for h in sizes:
-            layers += [
-                nn.Conv2d(ch, h, kernel_size, padding=kernel_size // 2, dtype=torch.float64),
-                act(),
-            ]
-            ch = h
-        layers.append(nn.Conv2d(ch, num_actions, 1, dtype=torch.float64))
+        with torch.random.fork_rng(devices=[]):  # nn.Conv2d's own init draws globally
+            for h in sizes:
+                layers += [
+                    nn.Conv2d(ch, h, kernel_size, padding=kernel_size // 2, dtype=torch.float64),
+                    act(),
+                ]
+                ch = h
+            layers.append(nn.Conv2d(ch, num_actions, 1, dtype=torch.float64))
         self.net = nn.Sequential(*layers)
         self.reset_parameters(torch.Generator().manual_seed(int(seed)))
 
