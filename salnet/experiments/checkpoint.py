@@ -7,8 +7,10 @@ malicious pickle is refused):
 * ``method``: the learner (``sal``, ``maxent``, ..., ``mce_irl``);
 * ``reward`` / ``edge``: :func:`module_spec` of the reward and edge modules (``edge``: ``None``
   without a structure term), enough to rebuild them (:func:`module_from_spec`): linear
-  rewards / edge weights, kernel rewards / edge weights (kernel name, parameters, support shape)
-  and :class:`~salnet.model.kernels.FeatureBlockReward` of those;
+  rewards / edge weights, kernel rewards / edge weights (kernel name, parameters, support shape),
+  :class:`~salnet.model.kernels.FeatureBlockReward` of those, and any other ``nn.Module`` as
+  ``{"type": "module", "target": import path, "args": constructor arguments}`` (the arguments
+  :func:`~salnet.learning.modules.build_module` used, or the module's ``hparams``; plain data);
 * ``state_dict``: the :class:`~salnet.learning.LearnedModel` state dict;
 * ``extras``: what the env needs beyond the model (plain data, e.g. the grasp feature
   transform); ``summary``: :meth:`LearnedModel.summary`; ``config``: the run's config as a dict.
@@ -18,6 +20,7 @@ Version 1 gridworld checkpoints (``salnet.checkpoint/1``) are read too.
 
 from __future__ import annotations
 
+import json
 import logging
 from collections.abc import Mapping
 from pathlib import Path
@@ -28,6 +31,7 @@ from torch import nn
 
 from salnet.experiments.runs import atomic_path
 from salnet.learning import LearnedModel
+from salnet.learning.modules import build_module, module_args, module_target
 from salnet.model.kernels import (
     FeatureBlockReward,
     KernelEdgeWeights,
@@ -57,7 +61,8 @@ def module_spec(module: nn.Module) -> dict[str, Any]:
     """Plain-data description of a reward / edge module (no parameter values).
 
     Raises:
-        ValueError: for a module type the format does not know.
+        ValueError: for a module whose class cannot be imported by path (defined in a function)
+            or whose constructor arguments are unknown or not plain data.
     """
     kind = {
         LinearReward: "linear_reward",
@@ -88,11 +93,25 @@ def module_spec(module: nn.Module) -> dict[str, Any]:
                 for p, c, g in zip(module.parts, module.cols, module.gates)
             ],
         }
-    raise ValueError(
-        f"save_checkpoint: unsupported module {type(module).__name__}; supported: "
-        "LinearReward, LinearEdgeWeights, KernelReward, KernelEdgeWeights, "
-        "FeatureBlockReward"
-    )
+    target, args = module_target(module), module_args(module)
+    if "<locals>" in target:
+        raise ValueError(
+            f"save_checkpoint: {type(module).__name__} is defined inside a function ({target}); "
+            "a checkpoint rebuilds modules by import path: define it at module level"
+        )
+    if args is None:
+        raise ValueError(
+            f"save_checkpoint: the constructor arguments of {target} are unknown; build it with "
+            "salnet.learning.modules.build_module (a config's _target_) or give it an `hparams` "
+            "dict of its constructor arguments"
+        )
+    try:
+        args = json.loads(json.dumps(args))
+    except (TypeError, ValueError):
+        raise ValueError(
+            f"save_checkpoint: the constructor arguments of {target} are not plain data: {args!r}"
+        ) from None
+    return {"type": "module", "target": target, "args": args}
 
 
 def module_from_spec(spec: Mapping[str, Any]) -> nn.Module:
@@ -113,6 +132,9 @@ def module_from_spec(spec: Mapping[str, Any]) -> nn.Module:
             return FeatureBlockReward(
                 [(module_from_spec(p["module"]), p["cols"], p["gate"]) for p in spec["parts"]]
             )
+        if kind == "module":
+            args = dict(spec.get("args") or {})
+            return build_module("checkpoint module", {**args, "_target_": spec["target"]})
     except (KeyError, TypeError, AttributeError) as exc:
         raise ValueError(f"malformed module spec {spec!r} ({type(exc).__name__}: {exc})") from None
     raise ValueError(f"unknown module type {spec.get('type')!r}")
@@ -236,7 +258,10 @@ def load_checkpoint(path: str | Path, *, env: str | None = None, with_payload: b
     try:
         reward = module_from_spec(payload["reward"])
         edge = None if payload["edge"] is None else module_from_spec(payload["edge"])
-        model = LearnedModel(reward, edge, payload["method"])
+    except ValueError as exc:
+        raise ValueError(f"checkpoint {str(path)!r}: cannot rebuild its modules ({exc})") from None
+    try:
+        model = LearnedModel(reward, edge, payload["method"]).to(torch.float64)
         model.load_state_dict(payload["state_dict"])
     except (RuntimeError, ValueError) as exc:
         raise ValueError(f"checkpoint {str(path)!r}: parameters do not fit ({exc})") from None

@@ -177,6 +177,9 @@ def train_gridworld(
     seed: int = 0,
     writer: Any = None,
     progress: bool = True,
+    reward_model: Any = None,
+    edge_model: Any = None,
+    restarts: int = 1,
 ) -> tuple[LearnedModel, dict[str, Any]]:
     """Learns reward (and edge) weights from the expert of one gridworld map (paper sec. 4.1).
 
@@ -196,6 +199,11 @@ def train_gridworld(
         seed: seeds the ``sampled`` policy set.
         writer: optional SummaryWriter, ``train/*`` tags are written by the learner.
         progress: tqdm progress bar.
+        reward_model, edge_model: an ``nn.Module`` or a config entry ``{"_target_": path,
+            **args}`` (built with ``in_features``, ``width`` = the map's width and
+            ``num_actions`` = 4 offered to the constructor; :mod:`salnet.experiments.modules`);
+            a reward module needs ``fixed_goal_weight=None``.
+        restarts: seeded restarts of a module not affine in its parameters.
 
     Returns:
         ``(model, metrics)``; ``metrics`` is JSON-friendly: method, map, reward_weights,
@@ -220,6 +228,22 @@ def train_gridworld(
     )
     demo = Demonstration.full(mdp, expert)
     fixed = None if fixed_goal_weight is None else {0: float(fixed_goal_weight)}
+    modules = _modules(
+        reward_model,
+        edge_model,
+        restarts,
+        reward_context={
+            "in_features": mdp.num_features,
+            "width": layout.width,
+            "num_actions": mdp.num_actions,
+        },
+        edge_context={"in_features": mdp.num_edge_features},
+    )
+    if "reward_model" in modules and fixed is not None:
+        raise ValueError(
+            f"env.fixed_goal_weight={fixed_goal_weight!r} pins the goal weight of the linear "
+            "reward; a reward module has none: set env.fixed_goal_weight=null"
+        )
     start_time = time.perf_counter()
     model = learn(
         mdp,
@@ -227,6 +251,7 @@ def train_gridworld(
         method=method,
         l2=l2,
         fixed_reward=fixed,
+        **modules,
         **(
             {}
             if method == "mce_irl"
@@ -254,8 +279,28 @@ def train_gridworld(
         "stop_reason": summary.get("stop_reason"),
         "separable": summary.get("separable"),
     }
+    if model.selection is not None:
+        metrics["selection"] = {k: v for k, v in model.selection.items() if k != "candidates"}
     logger.info("trained %s on %s: %s", method, layout.name, metrics)
     return model, metrics
+
+
+def _modules(reward_model, edge_model, restarts, *, reward_context, edge_context) -> dict:
+    """``learn`` keywords for modules given as ``nn.Module`` s or config entries."""
+    from torch import nn
+
+    from salnet.learning.modules import build_module
+
+    out: dict[str, Any] = {"restarts": restarts}
+    for key, spec, context in (
+        ("reward_model", reward_model, reward_context),
+        ("edge_model", edge_model, edge_context),
+    ):
+        if isinstance(spec, nn.Module):
+            out[key] = spec
+        elif spec is not None and spec.get("_target_") is not None:
+            out[key] = build_module(f"method.{key}", dict(spec), **context)
+    return out
 
 
 def training_policy(
@@ -769,6 +814,7 @@ class GridworldEnv(ExperimentEnv):
     name = "gridworld"
     Config = GridworldConfig
     num_features = 2
+    module_options = True
 
     def _train_settings(self) -> dict[str, Any]:
         return {k: v for k, v in asdict(self.config).items() if k not in ("name", "eval")}
@@ -819,6 +865,9 @@ class GridworldEnv(ExperimentEnv):
             seed=seed,
             writer=writer,
             progress=t.progress,
+            reward_model=dict(method.reward_model),
+            edge_model=dict(method.edge_model),
+            restarts=method.restarts,
         )
         c = self.config
         layout, policy, expert, agreement = training_policy(

@@ -98,6 +98,7 @@ class GymEnv(ExperimentEnv):
     Config = GymConfig
     # the learned weights belong to these: the features, actions and graph of one environment
     task_keys = ("id", "make_kwargs", "features", "graph")
+    module_options = True
 
     # -- helpers -----------------------------------------------------------------------------
     def make(self):
@@ -203,10 +204,22 @@ class GymEnv(ExperimentEnv):
 
     def train(self, *, method, trainer, planner, seed, out_dir, writer=None):
         import salnet
+        from salnet.experiments.modules import method_modules
 
         env, task = self.make()
         demo = self.demonstrations(env, task, seed)
         fixed = self._fixed_reward(task)
+        modules = method_modules(
+            method,
+            reward_context={"in_features": task.mdp.num_features},
+            edge_context={"in_features": task.mdp.num_edge_features},
+        )
+        if "reward_model" in modules and fixed is not None:
+            raise ValueError(
+                f"env.fixed_reward / env.pin_first_outcome pin coordinates {sorted(fixed)} of "
+                "the linear reward; a reward module has none: set env.pin_first_outcome=false "
+                "and leave env.fixed_reward empty"
+            )
         model = salnet.learn(
             task.mdp,
             demo,
@@ -214,6 +227,7 @@ class GymEnv(ExperimentEnv):
             l2=method.l2,
             policy_set=method.policy_set,
             fixed_reward=fixed,
+            **modules,
             max_iter=trainer.max_iter,
             tol_grad=trainer.tol_grad,
             tol_change=trainer.tol_change,
@@ -229,7 +243,7 @@ class GymEnv(ExperimentEnv):
             "method": method.name,
             "env": self.config.id,
             "objective": None if model.result is None else model.result.objective,
-            "reward_weights": model.theta.tolist(),
+            "reward_weights": model.summary()["reward_weights"],
             "feature_names": list(task.feature_names),
             "demonstrated_states": len(states),
             "train_expert_agreement": agreement,

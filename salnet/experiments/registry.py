@@ -78,6 +78,9 @@ class ExperimentEnv:
             ``evaluate.py`` refuses a checkpoint trained with other values of these, naming
             each and the overrides that match it (``allow_env_mismatch=true`` evaluates it
             anyway); default none (models that transfer, e.g. the gridworld's to its test maps).
+        module_options: whether :meth:`train` takes ``method.reward_model`` /
+            ``method.edge_model`` / ``method.restarts`` (:mod:`salnet.experiments.modules`);
+            otherwise configuring them is refused at start-up.
 
     The constructor takes an instance of ``Config``; library code never sees a ``DictConfig``.
     """
@@ -87,6 +90,7 @@ class ExperimentEnv:
     methods: ClassVar[tuple[str, ...]] = LEARNERS
     trains_untrained_models: ClassVar[bool] = False
     task_keys: ClassVar[tuple[str, ...]] = ()
+    module_options: ClassVar[bool] = False
 
     def __init__(self, config: Any) -> None:
         if not isinstance(config, self.Config):

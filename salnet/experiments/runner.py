@@ -110,6 +110,9 @@ def check_config(cfg: RunConfig) -> ExperimentEnv:
             OptimizerOptions(max_iter=t.max_iter, tol_grad=t.tol_grad, tol_change=t.tol_change)
         except ValueError as exc:
             raise ValueError(f"trainer.{exc}") from None
+        from salnet.experiments.modules import check_method_modules
+
+        check_method_modules(cfg.method, env)
     env.validate(method=method)
     return env
 

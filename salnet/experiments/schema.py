@@ -57,11 +57,21 @@ class MethodConfig:
         l2: strength of the isotropic Gaussian prior.
         policy_set: likelihood normaliser (:data:`salnet.model.likelihood.POLICY_SETS`;
             ``one_state`` is the paper's); unused by ``mce_irl``.
+        reward_model: a reward ``nn.Module`` by Hydra-style ``_target_`` (an import path) and
+            its constructor arguments, e.g. ``method.reward_model._target_=
+            salnet.model.nets.MLPReward +method.reward_model.hidden=[32]``; ``_target_: null``
+            keeps the learner's linear model (:mod:`salnet.experiments.modules`).
+        edge_model: the same for the edge model (``sal`` / ``amn``).
+        restarts: seeded restarts of a module not affine in its parameters (the best fit is
+            kept; :func:`salnet.learning.learn`).
     """
 
     name: str = "sal"
     l2: float = 1e-2
     policy_set: str = "one_state"
+    reward_model: dict[str, Any] = field(default_factory=lambda: {"_target_": None})
+    edge_model: dict[str, Any] = field(default_factory=lambda: {"_target_": None})
+    restarts: int = 1
 
 
 @dataclass

@@ -15,9 +15,13 @@ is declared, never guessed from attribute names:
 
 from __future__ import annotations
 
+import importlib
 import inspect
+import json
 import logging
-from collections.abc import Sequence
+import weakref
+from collections.abc import Mapping, Sequence
+from typing import Any
 
 import torch
 from torch import nn
@@ -26,7 +30,16 @@ from salnet.model.kernels import is_affine
 
 logger = logging.getLogger(__name__)
 
-__all__ = ["check_module", "module_output", "regularizer", "reinitialize"]
+__all__ = [
+    "build_module",
+    "check_module",
+    "import_target",
+    "module_args",
+    "module_output",
+    "module_target",
+    "regularizer",
+    "reinitialize",
+]
 
 
 def check_module(name: str, module: object) -> nn.Module:
@@ -126,3 +139,100 @@ def trainable(modules: Sequence[nn.Module | None]) -> list[nn.Parameter]:
                 seen.add(id(p))
                 out.append(p)
     return out
+
+
+# ---------------------------------------------------------------------------- built from config
+#: constructor arguments of the modules :func:`build_module` made (what a checkpoint stores)
+_BUILT_ARGS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+
+def import_target(name: str, target: Any) -> Any:
+    """The class or function at the import path ``target`` (``"pkg.module.Name"``).
+
+    Raises:
+        ValueError: naming ``name``, if ``target`` is not a dotted path or cannot be imported.
+    """
+    if not isinstance(target, str) or "." not in target:
+        raise ValueError(
+            f"{name}._target_: expected an import path such as 'salnet.model.nets.MLPReward', "
+            f"got {target!r}"
+        )
+    module_name, _, attr = target.rpartition(".")
+    try:
+        obj = getattr(importlib.import_module(module_name), attr)
+    except (ImportError, AttributeError) as exc:
+        raise ValueError(
+            f"{name}._target_: cannot import {target!r} ({type(exc).__name__}: {exc})"
+        ) from None
+    if not callable(obj):
+        raise ValueError(f"{name}._target_: {target!r} is not callable")  # noqa: TRY004 (a config value)
+    return obj
+
+
+def _plain(name: str, value: Any) -> Any:
+    """``value`` as JSON-like plain data (what ``torch.load(weights_only=True)`` accepts)."""
+    try:
+        return json.loads(json.dumps(value))
+    except (TypeError, ValueError):
+        raise ValueError(
+            f"{name}: constructor arguments must be plain data (numbers, strings, lists, dicts), "
+            f"got {value!r}"
+        ) from None
+
+
+def build_module(name: str, spec: Mapping[str, Any], **context: Any) -> nn.Module:
+    """Builds the module of a config entry ``{"_target_": "pkg.Class", **args}``.
+
+    Each ``context`` value (e.g. ``in_features=K``, ``width=W``, ``num_actions=A``, given by the
+    env) is passed as well when the target's signature has a parameter of that name and
+    ``spec`` does not set it. The arguments used are remembered, so
+    :func:`salnet.experiments.checkpoint.save_checkpoint` can store them.
+
+    Args:
+        name: the config key, for messages (e.g. ``"method.reward_model"``).
+        spec: ``_target_`` and keyword arguments (plain data).
+        **context: values the env offers the constructor.
+
+    Returns:
+        The module.
+
+    Raises:
+        ValueError: naming ``name``, for an unimportable target, arguments it does not take, or
+            something that is not an ``nn.Module``.
+    """
+    spec = dict(spec)
+    target = spec.pop("_target_", None)
+    cls = import_target(name, target)
+    args = _plain(name, spec)
+    try:
+        params = inspect.signature(cls).parameters
+        for key, value in context.items():
+            if key in params and key not in args:
+                args[key] = value
+    except (TypeError, ValueError):
+        pass
+    try:
+        module = cls(**args)
+    except TypeError as exc:
+        raise ValueError(f"{name}: {target}({args}) failed: {exc}") from None
+    if not isinstance(module, nn.Module):
+        raise ValueError(  # noqa: TRY004 (a config value)
+            f"{name}: {target} made a {type(module).__name__}, not a torch.nn.Module"
+        )
+    _BUILT_ARGS[module] = args
+    return module
+
+
+def module_target(module: nn.Module) -> str:
+    """The import path of ``module``'s class."""
+    cls = type(module)
+    return f"{cls.__module__}.{cls.__qualname__}"
+
+
+def module_args(module: nn.Module) -> dict[str, Any] | None:
+    """The constructor arguments of ``module``: those :func:`build_module` used, else the
+    module's own ``hparams`` dict (the shipped nets keep one), else ``None``."""
+    if module in _BUILT_ARGS:
+        return dict(_BUILT_ARGS[module])
+    own = getattr(module, "hparams", None)
+    return dict(own) if isinstance(own, Mapping) else None

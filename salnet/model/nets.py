@@ -137,19 +137,20 @@ class MLPReward(nn.Module):
 class FCNReward(nn.Module):
     """A fully-convolutional reward for grid-shaped feature maps (Wulfmeier et al.'s FCN).
 
-    The MDP's states are the cells of an ``height x width`` grid, state ``s = row * width +
+    The MDP's states are the cells of a grid ``width`` cells wide, state ``s = row * width +
     col``, each with the same ``num_actions`` actions, so its pairs are ordered
-    ``p = s * num_actions + a`` (every action valid: ``P = H W A``). The features ``(..., P, K)``
-    are read as a map with ``A K`` channels per cell, passed through ``3 x 3`` (``kernel_size``)
-    same-padded convolutions with ``activation``, and a ``1 x 1`` convolution gives ``A``
-    channels, one reward per action: ``R (..., P)``. The parameters do not depend on the grid's
-    size: an ``FCNReward`` built for another ``height`` / ``width`` loads this one's
-    ``state_dict`` (transfer to a larger world).
+    ``p = s * num_actions + a`` (every action valid, as in the gridworld). The features
+    ``(..., P, K)`` are read as a map of ``P / (width A)`` rows with ``A K`` channels per cell,
+    passed through ``kernel_size x kernel_size`` same-padded convolutions with ``activation``,
+    and a ``1 x 1`` convolution gives ``A`` channels, one reward per action: ``R (..., P)``. The
+    parameters do not depend on the grid's height (inferred from ``P`` unless ``height`` is
+    given), so a model learned on one map rewards any map of the same width.
 
     Args:
         in_features: K.
-        height, width: the grid.
+        width: cells per grid row.
         num_actions: A.
+        height: rows, enforced when given; ``None`` infers them from ``P``.
         hidden: channels of each hidden convolution.
         kernel_size: odd size of the hidden convolutions.
         activation: one of :data:`ACTIVATIONS`.
@@ -162,9 +163,10 @@ class FCNReward(nn.Module):
     def __init__(
         self,
         in_features: int,
-        height: int,
         width: int,
         num_actions: int,
+        *,
+        height: int | None = None,
         hidden: int | Sequence[int] = (16,),
         kernel_size: int = 3,
         activation: str = "relu",
@@ -173,9 +175,9 @@ class FCNReward(nn.Module):
         super().__init__()
         for name, v in (
             ("in_features", in_features),
-            ("height", height),
             ("width", width),
             ("num_actions", num_actions),
+            ("height", 1 if height is None else height),
         ):
             if isinstance(v, bool) or not isinstance(v, int) or v < 1:
                 raise ValueError(f"{name}: expected a positive integer, got {v!r}")
@@ -185,9 +187,9 @@ class FCNReward(nn.Module):
         act = ACTIVATIONS[_check_activation(activation)]
         self.hparams = {
             "in_features": in_features,
-            "height": height,
             "width": width,
             "num_actions": num_actions,
+            "height": height,
             "hidden": sizes,
             "kernel_size": kernel_size,
             "activation": activation,
@@ -219,13 +221,16 @@ class FCNReward(nn.Module):
         """``(..., H W A, K) -> (..., H W A)``.
 
         Raises:
-            ValueError: if ``x`` is not ``(..., H W A, K)`` for the grid of the constructor.
+            ValueError: if ``x`` is not ``(..., H W A, K)`` for this width and A (and height).
         """
-        H, W, A, K = self.height, self.width, self.num_actions, self.in_features
-        if x.dim() < 2 or x.shape[-2:] != (H * W * A, K):
+        W, A, K = self.width, self.num_actions, self.in_features
+        P = x.shape[-2] if x.dim() >= 2 else -1
+        H = self.height if self.height is not None else (P // (W * A) if P > 0 else 0)
+        if x.dim() < 2 or H < 1 or x.shape[-2:] != (H * W * A, K):
+            rows = "H" if self.height is None else str(self.height)
             raise ValueError(
-                f"features: expected shape (..., {H * W * A}, {K}) (a {H}x{W} grid, {A} actions "
-                f"per cell, pairs ordered state * {A} + action), got {tuple(x.shape)}"
+                f"features: expected shape (..., {rows} * {W * A}, {K}) (a grid {W} cells wide, "
+                f"{A} actions per cell, pairs ordered state * {A} + action), got {tuple(x.shape)}"
             )
         lead = x.shape[:-2]
         maps = x.to(self.net[0].weight.dtype).reshape(-1, H, W, A * K).permute(0, 3, 1, 2)

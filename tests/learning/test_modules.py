@@ -94,17 +94,20 @@ def test_nets_map_features_to_one_value_per_row():
     assert torch.equal(torch.random.get_rng_state(), state)
     for p, q in zip(a.parameters(), b.parameters()):
         assert torch.equal(p, q)
-    fcn = FCNReward(2, 3, 4, 5, hidden=(6,))
+    fcn = FCNReward(2, 4, 5, hidden=(6,))  # 4 cells wide, 5 actions, any height
     y = torch.randn(3 * 4 * 5, 2, dtype=torch.float64)
     assert fcn(y).shape == (60,) and fcn(torch.stack([y, y])).shape == (2, 60)
-    with pytest.raises(ValueError, match=r"expected shape \(\.\.\., 60, 2\)"):
+    assert fcn(torch.cat([y, y])).shape == (120,)  # a taller grid, the same parameters
+    with pytest.raises(ValueError, match=r"expected shape \(\.\.\., H \* 20, 2\)"):
         fcn(y[:10])
+    with pytest.raises(ValueError, match=r"expected shape \(\.\.\., 3 \* 20, 2\)"):
+        FCNReward(2, 4, 5, height=3)(torch.cat([y, y]))
 
 
 def test_fcn_is_translation_equivariant():
     """Fully convolutional: shifting the feature map shifts the reward (away from borders)."""
     H, W, A, K = 6, 6, 1, 2
-    fcn = FCNReward(K, H, W, A, hidden=(4,), kernel_size=3, seed=1)
+    fcn = FCNReward(K, W, A, hidden=(4,), kernel_size=3, seed=1)
     g = torch.zeros(H, W, K, dtype=torch.float64)
     g[2, 2] = torch.tensor([1.0, -0.5], dtype=torch.float64)
     shifted = torch.roll(g, shifts=(1, 1), dims=(0, 1))

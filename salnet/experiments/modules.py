@@ -1,0 +1,81 @@
+"""Reward / edge modules chosen in the config (``method.reward_model._target_=...``).
+
+The ``method`` group holds two module entries in Hydra's ``_target_`` style (no Hydra needed to
+read them) and the number of restarts::
+
+    python train.py method.reward_model._target_=salnet.model.nets.MLPReward \\
+        +method.reward_model.hidden=[32] method.restarts=4 env.fixed_goal_weight=null
+    python train.py method.reward_model._target_=mypkg.MyNet +method.reward_model.width=64
+
+``_target_: null`` (the default) keeps the learner's own linear / kernel model. The target is
+imported at start-up (an unimportable path fails before any work, naming the key); the env
+builds the module once the training MDP exists (:func:`method_modules`), offering the
+constructor ``in_features`` (K of the reward, K_e of the edge model) and env-specific sizes
+(the gridworld: ``width``, ``num_actions``) for parameters the config leaves unset. The
+checkpoint stores the target, its arguments and the ``state_dict``
+(:mod:`salnet.experiments.checkpoint`).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any
+
+from torch import nn
+
+from salnet.checks import check_positive_int
+from salnet.learning.modules import build_module, import_target
+
+__all__ = ["MODULE_KEYS", "check_method_modules", "method_modules", "module_configured"]
+
+#: the module entries of the ``method`` group
+MODULE_KEYS = ("reward_model", "edge_model")
+
+
+def module_configured(spec: Mapping[str, Any] | None) -> bool:
+    """Whether a ``method.<key>`` entry names a module (``_target_`` not null)."""
+    return spec is not None and spec.get("_target_") is not None
+
+
+def check_method_modules(method: Any, env: Any) -> None:
+    """Start-up checks of ``method.reward_model`` / ``method.edge_model`` / ``method.restarts``.
+
+    Raises:
+        ValueError: naming the key: an unimportable target, an env that does not take modules
+            (``env.module_options`` false), or restarts that are not an integer >= 1.
+    """
+    restarts = check_positive_int("method.restarts", getattr(method, "restarts", 1))
+    configured = [k for k in MODULE_KEYS if module_configured(getattr(method, k, None))]
+    if (configured or restarts > 1) and not getattr(env, "module_options", False):
+        keys = [f"method.{k}" for k in configured] + (["method.restarts"] if restarts > 1 else [])
+        raise ValueError(
+            f"{keys}: env={env.name} builds its own reward model and does not take modules or "
+            "restarts from the config (supported: env=gridworld, env=gym)"
+        )
+    for k in configured:
+        import_target(f"method.{k}", getattr(method, k)["_target_"])
+
+
+def method_modules(
+    method: Any,
+    *,
+    reward_context: Mapping[str, Any],
+    edge_context: Mapping[str, Any],
+) -> dict[str, nn.Module | int]:
+    """``learn`` keywords from the ``method`` config: the built modules and ``restarts``.
+
+    Args:
+        method: the ``method`` config (:class:`~salnet.experiments.schema.MethodConfig`).
+        reward_context, edge_context: values offered to the constructors (e.g.
+            ``{"in_features": K}``; see :func:`salnet.learning.modules.build_module`).
+
+    Returns:
+        ``{"reward_model": module, "edge_model": module, "restarts": k}`` with only the
+        configured modules.
+    """
+    out: dict[str, nn.Module | int] = {"restarts": int(getattr(method, "restarts", 1))}
+    for key, context in (("reward_model", reward_context), ("edge_model", edge_context)):
+        spec = getattr(method, key, None)
+        if module_configured(spec):
+            out[key] = build_module(f"method.{key}", dict(spec), **dict(context))
+    return out
