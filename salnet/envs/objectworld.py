@@ -212,7 +212,7 @@ def expected_value_difference(
 ) -> float:
     """EVD: ``mean_s V*(s) - V^{pi_R}(s)`` under the true reward, with ``pi_R`` optimal for
     ``learned_reward`` (P,) and a uniform start state (>= 0; 0 when the learned reward's policy is
-    optimal).
+    optimal; a rounding-level negative mean is returned as 0).
 
     Raises:
         ValueError: for a learned reward that is not a finite (P,) vector.
@@ -223,4 +223,4 @@ def expected_value_difference(
     best = solve(mdp, truth)
     pi = solve(mdp, learned).policy
     v = policy_values(mdp, mdp.policy_pairs(pi), truth)
-    return float((best.values - v).mean())
+    return max(float((best.values - v).mean()), 0.0)

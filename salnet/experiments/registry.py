@@ -50,6 +50,7 @@ BUILTIN: tuple[str, ...] = (
     "salnet.experiments.gridworld",
     "salnet.experiments.grasp",
     "salnet.experiments.gym",
+    "salnet.experiments.objectworld",
 )
 
 #: name -> plug-in class.

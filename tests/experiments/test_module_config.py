@@ -125,3 +125,20 @@ def test_checkpoint_of_a_user_module_and_its_errors(tmp_path):
     torch.save(payload, tmp_path / "misfit.pt")
     with pytest.raises(ValueError, match=r"(?s)parameters do not fit .*size mismatch"):
         load_checkpoint(tmp_path / "misfit.pt")
+
+
+def test_objectworld_plugin_trains_a_module_and_reports_evd(entry, tmp_path):
+    train, evaluate = entry
+    small = ["env=objectworld", "env.size=6", "env.num_objects=4", "env.eval.transfer_seeds=[901]"]
+    cfg = compose_config(
+        "train",
+        [*small, *TINY, *MLP[:2], "method.restarts=2", "logger=none", "evaluate_after=true"],
+    )
+    metrics = train.train(OmegaConf.to_object(cfg), tmp_path / "t")
+    assert metrics["selection"]["criterion"] == "held-out log-likelihood"
+    assert metrics["train_evd"] >= 0 and metrics["sal/transfer_evd"] >= 0
+    ecfg = compose_config(
+        "evaluate", [*small, "logger=none", f"checkpoint={tmp_path / 't' / 'checkpoint.pt'}"]
+    )
+    out = evaluate.evaluate(OmegaConf.to_object(ecfg), tmp_path / "e")
+    assert out["sal/transfer_evd"] == pytest.approx(metrics["sal/transfer_evd"], abs=1e-12)
