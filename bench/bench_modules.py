@@ -1,0 +1,114 @@
+"""Cost of one likelihood evaluation (objective + gradient) with a torch module vs the fixed design.
+
+The gridworld of the paper's section 4.1 (the 10 x 25 training map, and a random 100 x 100 map:
+10^4 states, the sparse one-state path), the expert's one-state neighbourhood (Eq. 5), l2 prior:
+
+* ``fixed design``: the closed-form objective and gradient of the affine path (``learn``'s
+  default for the shipped linear / kernel models; numpy, no autograd);
+* ``autograd linear``: the same linear reward and edge weights through autograd (what
+  ``fixed_design=False`` runs);
+* ``autograd MLP``: :class:`~salnet.model.nets.MLPReward` 2 -> 32 tanh -> 1 reward and a
+  1 -> 4 -> 1 edge MLP through autograd (the deep-SAL path).
+
+Median CPU time of interleaved repeats (``_report.interleaved_medians``). Writes
+bench/results/bench_modules.{json,md}.
+
+    .venv/bin/python bench/bench_modules.py
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from _report import interleaved_medians, machine_info, machine_line, write_results
+
+from salnet.envs import gridworld as gw
+from salnet.learning import Demonstration, learn
+from salnet.learning.sal import _FixedDesign, _prior
+from salnet.model.likelihood import PolicyNeighbourhood
+from salnet.model.nets import MLPReward
+
+
+def case(layout, repeats: int) -> dict:
+    mdp = gw.make_gridworld_mdp(layout)
+    demo = Demonstration.full(mdp, gw.expert_policy(layout))
+    hood = PolicyNeighbourhood(mdp, demo.policy)
+    lin = learn(mdp, demo, max_iter=1, check_separable=False)
+    params = [p for p in lin.parameters() if p.requires_grad]
+    designs = (lin.reward.design_matrix(mdp.features), lin.edge.design_matrix(mdp.edge_features))
+    design = _FixedDesign.build(
+        params,
+        [hood],
+        lambda: (lin.reward.coefficients(), lin.edge.coefficients()),
+        designs,
+        lambda: _prior(lin.reward, lin.edge),
+    )
+    fun, x = design.objective(1e-2), design.x0.copy()
+    net, enet = MLPReward(2, hidden=32, seed=0), MLPReward(1, hidden=4, seed=1)
+    mlp_params = [*net.parameters(), *enet.parameters()]
+
+    def autograd_mlp() -> None:
+        for p in mlp_params:
+            p.grad = None
+        r, w = net(mdp.features), enet(mdp.edge_features)
+        loss = -hood(r, w) + 0.005 * sum(p.pow(2).sum() for p in mlp_params)
+        loss.backward()
+
+    theta, lam = lin.reward.weights, lin.edge.weights
+
+    def autograd_linear() -> None:
+        theta.grad = lam.grad = None
+        loss = -hood(mdp.features @ theta, mdp.edge_features @ lam)
+        (loss + 0.005 * (theta @ theta + lam @ lam)).backward()
+
+    t = interleaved_medians(
+        {
+            "fixed design": lambda: fun(x),
+            "autograd linear": autograd_linear,
+            "autograd MLP": autograd_mlp,
+        },
+        repeats,
+    )
+    return {"states": mdp.num_states, "pairs": mdp.num_pairs, **{k: v * 1e3 for k, v in t.items()}}
+
+
+def main() -> None:
+    torch.set_num_threads(1)
+    rows = {
+        "10x25 (train map)": case(gw.load_shipped_map("train"), 30),
+        "100x100 (random)": case(gw.random_layout(100, 100, np.random.default_rng(0)), 10),
+    }
+    info = machine_info()
+    info["date"] = time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())
+    lines = [
+        "# One likelihood evaluation (objective + gradient): module vs fixed design",
+        "",
+        f"`bench/bench_modules.py`; median CPU ms; {machine_line(info)}.",
+        "",
+        (
+            "| gridworld | S | fixed design | autograd linear | autograd MLP | MLP / fixed "
+            "| MLP / autograd linear |"
+        ),
+        "|---|---|---|---|---|---|---|",
+    ]
+    for name, r in rows.items():
+        f, a, m = r["fixed design"], r["autograd linear"], r["autograd MLP"]
+        lines.append(
+            f"| {name} | {r['states']} | {f:.2f} | {a:.2f} | {m:.2f} | {m / f:.1f}x | {m / a:.2f}x |"
+        )
+    js, md = write_results(
+        "bench_modules", {"machine": info, "rows": rows}, "\n".join(lines) + "\n"
+    )
+    print("\n".join(lines))
+    print(f"wrote {js} and {md}")
+
+
+if __name__ == "__main__":
+    main()
