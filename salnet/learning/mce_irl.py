@@ -408,14 +408,14 @@ def learn_mce_irl(
         TypeError: for something in ``demonstrations`` that is not a :class:`Demonstration`, or
             a ``reward_model`` that is not an ``nn.Module``.
     """
-    from salnet.learning.sal import as_tasks, fit_and_select, l2_candidates
+    from salnet.learning.sal import as_tasks, fit_and_select, l2_candidates, validation_tasks
 
     l2s = l2_candidates(l2, validation)
     restarts = check_positive_int("restarts", restarts)
     seed = check_positive_int("seed", seed, minimum=0)
     OptimizerOptions(max_iter=max_iter, tol_grad=tol_grad, tol_change=tol_change)
     tasks = as_tasks(mdp, demonstrations)
-    held = as_tasks(*validation, name="validation") if validation is not None else []
+    held = validation_tasks(validation)
     if state_weighting not in ("occupancy", "empirical"):
         raise ValueError(
             f"state_weighting: expected 'occupancy' or 'empirical', got {state_weighting!r}"

@@ -236,6 +236,20 @@ def as_tasks(
     return out
 
 
+def validation_tasks(validation) -> list[tuple[StructuredMDP, list[Demonstration]]]:
+    """The held-out pairs of ``validation``: ``None``, one ``(MDP, demonstrations)`` pair or a
+    list of them."""
+    if validation is None:
+        return []
+    if (
+        isinstance(validation, tuple)
+        and len(validation) == 2
+        and isinstance(validation[0], StructuredMDP)
+    ):
+        return as_tasks(validation[0], validation[1], name="validation")
+    return as_tasks(validation, None, name="validation")
+
+
 def _make_reward(kernel: str, params: Mapping | None, tasks, fixed, representer: bool) -> nn.Module:
     mdp = tasks[0][0]
     if kernel == "linear" and not representer:
@@ -470,8 +484,8 @@ def learn(
             re-initialisations (:func:`salnet.learning.modules.reinitialize`); the best is
             kept (lowest training objective, or highest held-out log-likelihood with
             ``validation``). Affine models have a concave likelihood and fit once.
-        validation: a held-out ``(MDP, demonstrations)`` pair: restarts and ``l2`` candidates
-            are chosen by its log-likelihood (Eq. 3 over the same policy set, no prior), and
+        validation: a held-out ``(MDP, demonstrations)`` pair (or a list of them): restarts
+            and ``l2`` candidates are chosen by its log-likelihood (Eq. 3 over the same policy set, no prior), and
             ``model.selection`` says which and why.
         num_samples, deviations, seed: the ``"sampled"`` policy set; ``seed`` also seeds the
             restarts.
@@ -549,7 +563,7 @@ def learn(
     seed = check_positive_int("seed", seed, minimum=0)
     OptimizerOptions(max_iter=max_iter, tol_grad=tol_grad, tol_change=tol_change)
     tasks = as_tasks(mdp, demonstrations)
-    held = as_tasks(*validation, name="validation") if validation is not None else []
+    held = validation_tasks(validation)
     if neighbourhoods is not None and len(tasks) > 1:
         raise ValueError("neighbourhoods: ready-made neighbourhoods need a single MDP")
     spec = METHODS[method]

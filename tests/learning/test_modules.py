@@ -230,7 +230,7 @@ def test_reward_of_is_exactly_the_reward_the_optimiser_saw():
     f = -rec.hood(model.reward_of(mdp), model.edge_weights_of(mdp)) + 0.05 * (
         regularizer(model.reward) + regularizer(model.edge)
     )
-    assert float(f) == model.result.objective
+    assert float(f.detach()) == model.result.objective
 
 
 def test_restarts_are_seeded_and_keep_the_best_fit():
@@ -318,11 +318,23 @@ def test_held_out_likelihood_chooses_l2_and_restart_and_says_why():
     assert sel["chosen"] == {"l2": best["l2"], "restart": best["restart"]}
     assert "highest held-out log-likelihood" in sel["why"]
     hood = PolicyNeighbourhood(held[0], held[1].policy)
-    ll = float(hood(model.reward_of(held[0]), model.edge_weights_of(held[0])))
+    ll = float(hood(model.reward_of(held[0]), model.edge_weights_of(held[0])).detach())
     assert ll == pytest.approx(best["heldout_loglik"], rel=1e-12)
     assert model.summary()["selection"]["chosen"] == sel["chosen"]
     with pytest.raises(ValueError, match="l2: 2 candidates .* need validation"):
         learn(*train, l2=[0.1, 1.0])
+    # several held-out pairs add their log-likelihoods; MCE IRL selects by its own likelihood
+    other = _tabular(seed=7)
+    two = learn(*train, l2=[0.01, 1.0], validation=[held, other], check_separable=False)
+    lls = [
+        float(PolicyNeighbourhood(m, d.policy)(two.reward_of(m), two.edge_weights_of(m)).detach())
+        for m, d in (held, other)
+    ]
+    chosen = [c for c in two.selection["candidates"] if c["l2"] == two.selection["chosen"]["l2"]]
+    assert sum(lls) == pytest.approx(chosen[0]["heldout_loglik"], rel=1e-12)
+    mce = learn_mce_irl(*train, l2=[0.01, 1.0], validation=held)
+    assert mce.selection["criterion"] == "held-out log-likelihood"
+    assert len(mce.selection["candidates"]) == 2
 
 
 # ---------------------------------------------------------------------------- every learner
