@@ -251,7 +251,7 @@ def test_restarts_are_seeded_and_keep_the_best_fit():
     f = -hood(a.reward_of(mdp), a.edge_weights_of(mdp)) + 0.025 * (
         regularizer(a.reward) + regularizer(a.edge)
     )
-    assert float(f) == pytest.approx(a.result.objective, rel=1e-13)
+    assert float(f.detach()) == pytest.approx(a.result.objective, rel=1e-13)
     # an affine model: concave, one fit, and the report says so
     lin = learn(mdp, demo, restarts=3, l2=0.05, check_separable=False)
     assert len(lin.selection["candidates"]) == 1 and "concave" in lin.selection["why"]
@@ -287,7 +287,7 @@ def test_several_mdps_add_their_log_likelihoods():
         for m, d in ((m1, d1), (m2, d2)):
             f = f - PolicyNeighbourhood(m, d.policy)(model.reward_of(m), model.edge_weights_of(m))
         f = f + 0.1 * (regularizer(model.reward) + regularizer(model.edge))
-        assert float(f) == pytest.approx(model.result.objective, rel=1e-10)
+        assert float(f.detach()) == pytest.approx(model.result.objective, rel=1e-10)
     # fixed design and autograd agree on several MDPs, and kernels see every MDP's support
     kw = {"l2": 0.2, "tol_grad": 1e-10, "tol_change": 0.0, "check_separable": False}
     pairs = [(m1, d1), (m2, d2)]
@@ -368,7 +368,7 @@ def test_deep_mce_irl_gradient_is_exact_and_restarts_work():
     loss = -(w * log_pi[p]).sum() + 0.05 * sum(q.pow(2).sum() for q in params)
     grads = torch.autograd.grad(loss, params)
     assert max(float(g.abs().max()) for g in grads) < 1e-6
-    assert float(loss) == pytest.approx(model.result.objective, rel=1e-12)
+    assert float(loss.detach()) == pytest.approx(model.result.objective, rel=1e-12)
 
 
 # ---------------------------------------------------------------------------- planning quality
