@@ -51,6 +51,7 @@ BUILTIN: tuple[str, ...] = (
     "salnet.experiments.gridworld",
     "salnet.experiments.grasp",
     "salnet.experiments.gym",
+    "salnet.experiments.objectworld",
 )
 
 #: name -> plug-in class.
@@ -86,6 +87,9 @@ class ExperimentEnv:
             ``evaluate.py`` refuses a checkpoint trained with other values of these, naming
             each and the overrides that match it (``allow_env_mismatch=true`` evaluates it
             anyway); default none (models that transfer, e.g. the gridworld's to its test maps).
+        module_options: whether :meth:`train` takes ``method.reward_model`` /
+            ``method.edge_model`` / ``method.restarts`` (:mod:`salnet.experiments.modules`);
+            otherwise configuring them is refused at start-up.
 
     The constructor takes an instance of ``Config``; library code never sees a ``DictConfig``.
     """
@@ -97,6 +101,7 @@ class ExperimentEnv:
     default_planner: ClassVar[str] = "alpha_expansion"
     planning_discount: ClassVar[float | None] = 1.0
     task_keys: ClassVar[tuple[str, ...]] = ()
+    module_options: ClassVar[bool] = False
 
     def __init__(self, config: Any) -> None:
         if not isinstance(config, self.Config):
