@@ -57,11 +57,13 @@ from typing import Any
 logger = logging.getLogger(__name__)
 
 __all__ = [
+    "HYDRA_METADATA",
     "LOCK",
     "MANIFEST",
     "Manifest",
     "RunFolderBusy",
     "RunLock",
+    "active_run",
     "atomic_path",
     "check_run_dir_allowed",
     "config_hash",
@@ -482,8 +484,11 @@ def inspect_run_dir(out_dir: str | Path) -> tuple[dict[str, Any] | None, list[Pa
     """
     out = Path(out_dir)
     manifest = read_manifest(out)
-    listed = set(_OWN_FILES) | set((manifest or {}).get("outputs") or [])
-    dirs = [str(d) for d in (manifest or {}).get("output_dirs") or []]
+    # a manifest is data too: only plain relative paths inside the folder count
+    listed = set(_OWN_FILES) | {
+        str(x) for x in (manifest or {}).get("outputs") or [] if _plain_relative(x)
+    }
+    dirs = [str(d) for d in (manifest or {}).get("output_dirs") or [] if _plain_relative(d)]
     owned: list[Path] = []
     foreign: list[str] = []
     by_parent: dict[str, set[str]] = {}
@@ -509,6 +514,13 @@ def inspect_run_dir(out_dir: str | Path) -> tuple[dict[str, Any] | None, list[Pa
             if not inside and not any(x.startswith(here + "/") for x in listed):
                 foreign.append(here + "/")
     return manifest, owned, sorted(foreign)
+
+
+def _plain_relative(rel: Any) -> bool:
+    """Whether ``rel`` is a relative path without ``..``, ``.``, empty parts or NUL."""
+    if not isinstance(rel, str) or not rel or "\0" in rel or rel.startswith("/"):
+        return False
+    return all(part not in ("", ".", "..") for part in rel.split("/"))
 
 
 def _same_file(a: Path, b: Path) -> bool:
@@ -560,9 +572,8 @@ def prepare_run_dir(
     if not old:
         return out
     if not overwrite:
-        names = ", ".join(p.relative_to(out).as_posix() for p in sorted(old)[:6]) + (
-            " ..." if len(old) > 6 else ""
-        )
+        rels = sorted((p.relative_to(out).as_posix() for p in old), key=lambda r: (r[0] == ".", r))
+        names = ", ".join(rels[:6]) + (" ..." if len(rels) > 6 else "")
         raise FileExistsError(
             f"run directory {str(out)!r} already holds outputs ({names}); choose a new "
             "hydra.run.dir, or pass overwrite=true to replace them (resume=true in a sweep "
@@ -578,9 +589,12 @@ def prepare_run_dir(
     (out / MANIFEST).unlink(missing_ok=True)
     for p in old:
         p.unlink(missing_ok=True)
-    for d in sorted((manifest or {}).get("output_dirs") or [], key=len, reverse=True):
-        if (out / d).is_dir() and not (out / d).is_symlink():
-            shutil.rmtree(out / d)
+    dirs = [d for d in (manifest or {}).get("output_dirs") or [] if _plain_relative(d)]
+    for d in sorted(dirs, key=len, reverse=True):
+        target = out / d
+        inside = target.resolve().is_relative_to(out.resolve())
+        if inside and target.is_dir() and not target.is_symlink():
+            shutil.rmtree(target)
     for root, subdirs, files in os.walk(out, topdown=False):  # folders emptied above
         if Path(root) != out and not files and not subdirs:
             with contextlib.suppress(OSError):

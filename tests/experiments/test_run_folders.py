@@ -116,6 +116,21 @@ def test_overwrite_removes_exactly_the_listed_outputs(tmp_path):
     assert _tree(run) == {"train.log": b"log of the run being started"}
 
 
+def test_a_forged_manifest_cannot_reach_outside_its_folder(tmp_path):
+    victim = tmp_path / "victim"
+    victim.mkdir()
+    (victim / "precious.txt").write_text("keep me")
+    run = tmp_path / "run"
+    _fake_run(run, {"metrics.json": "{}"})
+    m = read_manifest(run)
+    m["outputs"] += ["../victim/precious.txt", str(victim / "precious.txt")]
+    m["output_dirs"] = ["../victim", str(victim), ".", ""]
+    (run / "manifest.json").write_text(json.dumps(m))
+    prepare_run_dir(run, overwrite=True)
+    assert (victim / "precious.txt").read_text() == "keep me"
+    assert not (run / "metrics.json").exists()
+
+
 def test_overwrite_never_removes_an_input_being_read(entry, tmp_path):
     """``evaluate.py checkpoint=runs/x/checkpoint.pt hydra.run.dir=runs/x overwrite=true`` deleted
     the checkpoint it was evaluating."""
