@@ -52,8 +52,8 @@ __all__ = ["SweepGuard", "descendants", "hydra_metadata"]
 
 #: seconds workers get to end after SIGTERM before SIGKILL.
 GRACE_SECONDS = 5.0
-#: overrides that do not change what a sweep computes.
-_FLAGS = ("resume", "overwrite", "progress", "tags", "hydra.")
+#: overrides that do not change what a sweep computes (flags, Hydra settings, the launcher).
+_FLAGS = ("resume", "overwrite", "progress", "tags", "hydra.", "hydra/")
 
 
 def hydra_metadata(cfg: DictConfig) -> dict[str, str]:

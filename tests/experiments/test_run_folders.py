@@ -569,3 +569,18 @@ def test_sigterm_ends_the_whole_sweep(tmp_path, launcher):
     }
     assert statuses and set(statuses.values()) <= {"failed"}, statuses
     assert not (sweep / LOCK).exists()
+
+
+def test_a_resumed_sweep_is_the_same_sweep_whatever_the_launcher_and_flags():
+    from salnet.experiments.hydra_glue import _sweep_overrides
+
+    def cfg(task, params=None):
+        return OmegaConf.create(
+            {"hydra": {"overrides": {"task": task}, "sweeper": {"params": params or {}}}}
+        )
+
+    first = cfg(["method=sal,maxent", "trainer.max_iter=3"])
+    again = cfg(["trainer.max_iter=3", "method=sal,maxent", "resume=true", "hydra/launcher=joblib"])
+    assert _sweep_overrides(first) == _sweep_overrides(again)
+    assert _sweep_overrides(first) != _sweep_overrides(cfg(["method=sal", "trainer.max_iter=3"]))
+    assert _sweep_overrides(cfg([], {"+fig2_row": "sal,maxent"})) == ["+fig2_row=sal,maxent"]
