@@ -116,6 +116,21 @@ def test_overwrite_removes_exactly_the_listed_outputs(tmp_path):
     assert _tree(run) == {"train.log": b"log of the run being started"}
 
 
+def test_a_forged_manifest_cannot_reach_outside_its_folder(tmp_path):
+    victim = tmp_path / "victim"
+    victim.mkdir()
+    (victim / "precious.txt").write_text("keep me")
+    run = tmp_path / "run"
+    _fake_run(run, {"metrics.json": "{}"})
+    m = read_manifest(run)
+    m["outputs"] += ["../victim/precious.txt", str(victim / "precious.txt")]
+    m["output_dirs"] = ["../victim", str(victim), ".", ""]
+    (run / "manifest.json").write_text(json.dumps(m))
+    prepare_run_dir(run, overwrite=True)
+    assert (victim / "precious.txt").read_text() == "keep me"
+    assert not (run / "metrics.json").exists()
+
+
 def test_overwrite_never_removes_an_input_being_read(entry, tmp_path):
     """``evaluate.py checkpoint=runs/x/checkpoint.pt hydra.run.dir=runs/x overwrite=true`` deleted
     the checkpoint it was evaluating."""
@@ -554,3 +569,18 @@ def test_sigterm_ends_the_whole_sweep(tmp_path, launcher):
     }
     assert statuses and set(statuses.values()) <= {"failed"}, statuses
     assert not (sweep / LOCK).exists()
+
+
+def test_a_resumed_sweep_is_the_same_sweep_whatever_the_launcher_and_flags():
+    from salnet.experiments.hydra_glue import _sweep_overrides
+
+    def cfg(task, params=None):
+        return OmegaConf.create(
+            {"hydra": {"overrides": {"task": task}, "sweeper": {"params": params or {}}}}
+        )
+
+    first = cfg(["method=sal,maxent", "trainer.max_iter=3"])
+    again = cfg(["trainer.max_iter=3", "method=sal,maxent", "resume=true", "hydra/launcher=joblib"])
+    assert _sweep_overrides(first) == _sweep_overrides(again)
+    assert _sweep_overrides(first) != _sweep_overrides(cfg(["method=sal", "trainer.max_iter=3"]))
+    assert _sweep_overrides(cfg([], {"+fig2_row": "sal,maxent"})) == ["+fig2_row=sal,maxent"]
