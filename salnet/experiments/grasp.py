@@ -68,7 +68,7 @@ from salnet.experiments.runs import atomic_path, safe_name, write_csv, write_jso
 from salnet.learning import Demonstration, LearnedModel, learn
 from salnet.learning.options import check_choice, check_positive_int
 from salnet.model.kernels import FeatureBlockReward, KernelReward, unique_rows
-from salnet.planning import make_planner
+from salnet.planning import make_planner, planner_inputs
 
 logger = logging.getLogger(__name__)
 
@@ -276,11 +276,8 @@ def evaluate_scene(gm: GraspModel, scene: GraspScene, planner=None) -> dict:
         lab = build_label_mdp(scene, k_points=gm.k_points, eig_transform=gm.eig_transform)
         mdp = lab.mdp
     t1 = time.perf_counter()
-    with torch.no_grad():
-        reward = gm.model.reward_of(mdp)
-        w = gm.model.edge_weights_of(mdp)
-        clipped = bool(mdp.num_edges and float(w.min()) < 0)
-        w = w.clamp(min=0.0)  # the Potts planners need w >= 0; flagged in the record
+    reward, w, n_clipped = planner_inputs(gm.model, mdp)  # w >= 0; flagged in the record
+    clipped = n_clipped > 0
     plan = planner.plan(mdp, reward, w, horizon=mdp.horizon)
     values, policy = plan.values.cpu().numpy(), plan.policy.cpu().numpy()
     if gm.method in _SEQUENTIAL:

@@ -56,6 +56,7 @@ from salnet.learning import Demonstration, LearnedModel, learn
 from salnet.learning.options import LEARNERS, check_choice, check_discount, check_positive_int
 from salnet.model.kernels import LinearEdgeWeights, LinearReward
 from salnet.planning.planners import Planner, make_planner
+from salnet.planning.with_model import plan_with_model as _plan_with_model
 
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
@@ -363,23 +364,10 @@ def _planner(
 
 
 def plan_with_model(model: LearnedModel, mdp, planner: Planner, horizon: int):
-    """Algorithm 2 with the model's reward and edge weights on ``mdp``.
-
-    Negative edge weights (a learned preference for *disagreeing* neighbours, outside the Potts
-    model the planners solve) are clipped to 0 with a warning.
-    """
-    with torch.no_grad():
-        reward = model.reward_of(mdp).detach()
-        edge_w = model.edge_weights_of(mdp).detach()
-    if bool((edge_w < 0).any()):
-        logger.warning(
-            "%s: negative edge weights (min %.3g) clipped to 0 for planning: the Potts planners "
-            "need w >= 0",
-            model.method,
-            float(edge_w.min()),
-        )
-        edge_w = edge_w.clamp(min=0.0)
-    return planner.plan(mdp, reward, edge_w, horizon)
+    """:func:`salnet.planning.plan_with_model` over ``horizon`` steps (the one rule for
+    negative edge weights: clipped to 0 with a warning; the planner scores with the model's
+    own ``mu0``, which on the gridworld is the maps' ``mu0 = 1`` per state)."""
+    return _plan_with_model(model, mdp, planner, horizon=horizon)
 
 
 # ---------------------------------------------------------------------------- evaluation
