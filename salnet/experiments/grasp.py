@@ -174,6 +174,7 @@ def train_grasp_method(
     max_iter: int = 200,
     k_orient: int = 2,
     policy_set: str = "one_state",
+    writer: Any = None,
 ) -> GraspModel:
     """Trains one method on the training scene (see the module docstring).
 
@@ -189,6 +190,8 @@ def train_grasp_method(
         max_iter: L-BFGS iterations.
         policy_set: policy set of ``sal`` / ``maxent`` (:func:`salnet.learn`; e.g.
             ``"one_state+planned"``, the planner-in-the-loop neighbourhood of issue 9).
+        writer: optional SummaryWriter: the per-iteration ``train/*`` curves and weights of
+            :func:`salnet.learn`, as every env logs them.
 
     Raises:
         ValueError: unknown method or heuristic, missing ground truth, bad grasps.
@@ -210,6 +213,7 @@ def train_grasp_method(
             max_iter=max_iter,
             check_separable=False,
             policy_set=policy_set,
+            writer=writer,
         )
     else:
         if scene.success is None:
@@ -226,6 +230,7 @@ def train_grasp_method(
             l2=l2,
             max_iter=max_iter,
             check_separable=False,
+            writer=writer,
         )
     seconds = time.perf_counter() - start
     logger.info("%s trained in %.2f s: %s", method, seconds, model.summary())
@@ -928,12 +933,13 @@ class GraspEnv(ExperimentEnv):
             n_demos=c.n_demos,
         )
 
-    def _train(self, method: str, scene, grasps, *, l2: float, max_iter: int):
+    def _train(self, method: str, scene, grasps, *, l2: float, max_iter: int, writer=None):
         c = self.config
         return train_grasp(
             method,
             scene,
             grasps,
+            writer=writer,
             l2=l2,
             k_points=c.k_points,
             k_orient=c.k_orient,
@@ -946,7 +952,7 @@ class GraspEnv(ExperimentEnv):
         c = self.config
         scene, grasps = self._scene()
         gm, metrics = self._train(
-            method.name, scene, grasps, l2=method.l2, max_iter=trainer.max_iter
+            method.name, scene, grasps, l2=method.l2, max_iter=trainer.max_iter, writer=writer
         )
         metrics["demo_grasps"] = [list(x) for x in grasps]
         picture = (

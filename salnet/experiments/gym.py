@@ -18,6 +18,7 @@ gymnasium is imported only when this env is used (the ``gym`` extra, ``pip insta
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -298,13 +299,27 @@ class GymEnv(ExperimentEnv):
 
         from salnet.planning import plan_with_model
 
-        returns = {}
+        returns, plans = {}, {}
         for label, model in models.items():
+            t0 = time.perf_counter()
             plan = plan_with_model(model, task.mdp, planner, horizon=H)
-            returns[label] = score(plan.policy)
-            if writer is not None:
-                writer.add_scalar(f"eval/{label}/exact_return", returns[label]["exact"])
-        expert = score(self._expert(task))
+            seconds = time.perf_counter() - t0
+            returns[label] = {**score(plan.policy), "plan_seconds": seconds}
+            plans[label] = plan.policy[0] if plan.policy.dim() == 2 else plan.policy
+        expert_policy = self._expert(task)
+        expert = score(expert_policy)
+        if writer is not None:  # the families every env logs: eval/*, plan/*, policy images
+            for label, r in {**returns, "expert": expert}.items():
+                for key in ("exact", "rollout_mean", "rollout_stderr"):
+                    writer.add_scalar(f"eval/{label}/{key}", r[key], 0)
+                if "plan_seconds" in r:
+                    writer.add_scalar(f"plan/{label}/seconds", r["plan_seconds"], 0)
+            shape = grid_shape(env)
+            if shape is not None:
+                for label, pol in {**plans, "expert": expert_policy}.items():
+                    writer.add_figure(
+                        f"eval/{label}/policy", policy_figure(pol, shape, title=label), 0
+                    )
         payload = {
             "env": self.config.id,
             "horizon": H,
@@ -318,6 +333,40 @@ class GymEnv(ExperimentEnv):
             "returns": {k: v["exact"] for k, v in returns.items()},
             "expert_return": expert["exact"],
         }
+
+
+def grid_shape(env: Any) -> tuple[int, int] | None:
+    """``(rows, cols)`` of a grid-shaped toy-text environment (FrozenLake's ``desc``,
+    CliffWalking's ``shape``), or ``None``."""
+    u = getattr(env, "unwrapped", env)
+    shape = getattr(u, "shape", None)
+    if shape is None and getattr(u, "desc", None) is not None:
+        shape = np.asarray(u.desc).shape
+    n = getattr(getattr(u, "observation_space", None), "n", None)
+    if shape is None or len(shape) != 2 or n != shape[0] * shape[1]:
+        return None
+    return int(shape[0]), int(shape[1])
+
+
+def policy_figure(policy: Any, shape: tuple[int, int], *, title: str = ""):
+    """A pyplot-free figure of a grid policy (row-major states): each cell shows its action
+    index in the environment's own order (FrozenLake: 0 left, 1 down, 2 right, 3 up;
+    CliffWalking: 0 up, 1 right, 2 down, 3 left)."""
+    from matplotlib.figure import Figure
+
+    rows, cols = shape
+    acts = np.asarray(policy.cpu() if hasattr(policy, "cpu") else policy)[: rows * cols]
+    fig = Figure(figsize=(0.5 * cols + 1, 0.5 * rows + 1), layout="constrained")
+    ax = fig.add_subplot()
+    ax.set_xlim(-0.5, cols - 0.5)
+    ax.set_ylim(rows - 0.5, -0.5)
+    ax.set_xticks([])
+    ax.set_yticks([])
+    ax.set_title(title)
+    for s, a in enumerate(acts):
+        r, c = divmod(s, cols)
+        ax.text(c, r, str(int(a)), ha="center", va="center", fontsize=8)
+    return fig
 
 
 register_env(GymEnv)

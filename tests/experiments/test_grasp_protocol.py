@@ -77,6 +77,24 @@ def test_each_method_trains_and_plans(small, method):
         assert np.all(ev["q0"] >= 0)  # no edges: max(R1, 0), grasp or restart
 
 
+def test_grasp_training_logs_per_iteration_curves(small):
+    """The grasp env logs the train/* families of every env, one point per L-BFGS iteration."""
+
+    class Writer:
+        def __init__(self):
+            self.tags: dict[str, list[int]] = {}
+
+        def add_scalar(self, tag, value, step):
+            assert np.isfinite(value)
+            self.tags.setdefault(tag, []).append(step)
+
+    scene, grasps = small
+    w = Writer()
+    gm = train_grasp_method("sal", scene, grasps, max_iter=15, writer=w)
+    assert len(w.tags["train/objective"]) == gm.model.result.iterations > 1
+    assert "train/grad_norm" in w.tags
+
+
 def test_roll_heuristics(small):
     scene, _ = small
     for rule in ("fewest_collisions", "pca"):

@@ -233,3 +233,33 @@ def test_cli_and_api_learn_the_same_weights_and_plans(entry, tmp_path, env_id, h
     assert torch.equal(cli.theta, api.theta) and torch.equal(cli.lam, api.lam)
     assert torch.equal(cli.learning_start, api.learning_start)
     assert metrics["returns"]["sal"] == api_return
+
+
+def test_gym_logs_the_same_tensorboard_families_as_the_other_envs(entry, tmp_path):
+    """Training: per-iteration train/objective and train/grad_norm (and the weights); evaluation:
+    eval/<label>/{exact, rollout_mean, rollout_stderr}, plan/<label>/seconds and a policy image
+    per planned model and the expert on grid environments (issue 15, item 6)."""
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    train, _ = entry
+    cfg = OmegaConf.to_object(
+        compose_config(
+            "train",
+            [
+                "env=gym",
+                "env.id=FrozenLake-v1",
+                "evaluate_after=true",
+                "env.eval.episodes=50",
+                "trainer.progress=false",
+            ],
+        )
+    )
+    train.train(cfg, tmp_path / "t")
+    acc = EventAccumulator(str(tmp_path / "t" / "tensorboard"), size_guidance={"images": 0, "scalars": 0})
+    acc.Reload()
+    scalars, images = set(acc.Tags()["scalars"]), set(acc.Tags()["images"])
+    assert len(acc.Scalars("train/objective")) > 2 and "train/grad_norm" in scalars
+    for label in ("sal", "expert"):
+        assert {f"eval/{label}/exact", f"eval/{label}/rollout_mean"} <= scalars
+        assert f"eval/{label}/policy" in images
+    assert "plan/sal/seconds" in scalars
