@@ -255,7 +255,9 @@ def test_gym_logs_the_same_tensorboard_families_as_the_other_envs(entry, tmp_pat
         )
     )
     train.train(cfg, tmp_path / "t")
-    acc = EventAccumulator(str(tmp_path / "t" / "tensorboard"), size_guidance={"images": 0, "scalars": 0})
+    acc = EventAccumulator(
+        str(tmp_path / "t" / "tensorboard"), size_guidance={"images": 0, "scalars": 0}
+    )
     acc.Reload()
     scalars, images = set(acc.Tags()["scalars"]), set(acc.Tags()["images"])
     assert len(acc.Scalars("train/objective")) > 2 and "train/grad_norm" in scalars
