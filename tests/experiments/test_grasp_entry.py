@@ -340,3 +340,77 @@ def test_bad_face_label_file_fails_at_start_up(entry, tmp_path, content, match):
     with pytest.raises(ValueError, match=match):
         train.train(cfg, tmp_path / "t")
     assert not (tmp_path / "t").exists()
+
+
+def test_a_mesh_manifest_carries_per_mesh_scale_up_axis_and_labels(entry, tmp_path, caplog):
+    """A folder of assorted meshes is one run: a manifest gives each its own unit, up axis and
+    label file (issue 15 item 5); each mesh loads exactly as load_object with those options, a
+    y-up file read as z-up is warned about with the fix, and bad entries name the key."""
+    import logging
+
+    import numpy as np
+    import trimesh
+
+    from salnet.envs.grasp import load_object
+    from salnet.experiments.grasp import resolve_test_objects
+
+    path, face_part = _export_mug(tmp_path, "mug_m")
+    mesh = trimesh.load(path, process=False)
+    cm = tmp_path / "mug_cm.obj"
+    trimesh.Trimesh(mesh.vertices * 100, mesh.faces, process=False).export(cm)
+    rot = trimesh.transformations.rotation_matrix(-np.pi / 2, [1, 0, 0])  # z-up -> y-up file
+    yup = tmp_path / "mug_yup.obj"
+    trimesh.Trimesh(mesh.vertices, mesh.faces, process=False).apply_transform(rot).export(yup)
+    np.save(tmp_path / "labels_for_cm.npy", face_part)
+    manifest = tmp_path / "meshes.yaml"
+    manifest.write_text(
+        "meshes:\n"
+        "  - {path: mug_cm.obj, scale: 0.01, labels: labels_for_cm.npy}\n"
+        "  - {path: mug_yup.obj, up_axis: y, label: upright}\n"
+        "  - mug_m.obj\n"
+    )
+    np.save(tmp_path / "mug_m.labels.npy", face_part)
+    objs = resolve_test_objects([str(manifest)])
+    assert set(objs) == {"mug_cm", "upright", "mug_m"}
+    ref = load_object(cm, face_part, scale=0.01)
+    np.testing.assert_allclose(objs["mug_cm"].mesh.vertices, ref.mesh.vertices)
+    np.testing.assert_array_equal(objs["mug_cm"].face_part, face_part)
+    assert objs["mug_m"].has_labels and not objs["upright"].has_labels
+    np.testing.assert_allclose(
+        objs["upright"].mesh.bounds, load_object(yup, up_axis="y").mesh.bounds, atol=1e-12
+    )
+    # the y-up file read as z-up lies on its side: warned, with the fixing option
+    lying = tmp_path / "lying.json"
+    lying.write_text('{"meshes": [{"path": "mug_yup.obj"}]}')
+    with caplog.at_level(logging.WARNING):
+        resolve_test_objects([str(lying)])
+    assert "may lie on its side" in caplog.text and "up_axis: " in caplog.text
+    bad = tmp_path / "bad.json"
+    for content, match in [
+        ('{"meshes": [{"path": "mug_m.obj", "colour": 1}]}', r"meshes\[0\]: unknown key"),
+        ('{"meshes": [{"path": "nope.obj"}]}', r"meshes\[0\]\.path: .* is not a file"),
+        ('{"meshes": [{"path": "mug_m.obj", "scale": "big"}]}', r"meshes\[0\]\.scale: expected"),
+        ('{"meshes": [{"path": "mug_cm.obj"}]}', r"centimetres.*'scale' / 'up_axis' in meshes\[0\]"),
+        ("[]", "expected a non-empty list under 'meshes'"),
+    ]:
+        bad.write_text(content)
+        with pytest.raises(ValueError, match=match):
+            resolve_test_objects([str(bad)])
+    # from the CLI: one entry, every mesh evaluated, the manifest's files part of the identity
+    _, evaluate = entry
+    cfg = OmegaConf.to_object(
+        compose_config(
+            "evaluate",
+            [
+                *TINY,
+                f"env.eval.test_objects=[{manifest}]",
+                "env.eval.methods=[logreg]",
+                "env.eval.plots=false",
+                "logger=none",
+                "progress=false",
+            ],
+        )
+    )
+    evaluate.evaluate(cfg, tmp_path / "e")
+    data = json.loads((tmp_path / "e" / "results.json").read_text())
+    assert {r["family"] for r in data["episodes"]} == {"mug_cm", "upright", "mug_m"}
