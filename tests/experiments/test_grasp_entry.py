@@ -390,7 +390,10 @@ def test_a_mesh_manifest_carries_per_mesh_scale_up_axis_and_labels(entry, tmp_pa
         ('{"meshes": [{"path": "mug_m.obj", "colour": 1}]}', r"meshes\[0\]: unknown key"),
         ('{"meshes": [{"path": "nope.obj"}]}', r"meshes\[0\]\.path: .* is not a file"),
         ('{"meshes": [{"path": "mug_m.obj", "scale": "big"}]}', r"meshes\[0\]\.scale: expected"),
-        ('{"meshes": [{"path": "mug_cm.obj"}]}', r"centimetres.*'scale' / 'up_axis' in meshes\[0\]"),
+        (
+            '{"meshes": [{"path": "mug_cm.obj"}]}',
+            r"centimetres.*'scale' / 'up_axis' in meshes\[0\]",
+        ),
         ("[]", "expected a non-empty list under 'meshes'"),
     ]:
         bad.write_text(content)
