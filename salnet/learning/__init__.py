@@ -3,6 +3,7 @@
 from salnet.learning.demonstrations import Demonstration
 from salnet.learning.lbfgs import FitResult, fit, separating_direction
 from salnet.learning.mce_irl import learn_mce_irl, mce_occupancy, soft_value_iteration
+from salnet.learning.modules import build_module
 from salnet.learning.options import LEARNERS, OptimizerOptions, PriorOptions
 from salnet.learning.sal import METHODS, LearnedModel, learn, with_discount
 
@@ -14,6 +15,7 @@ __all__ = [
     "LearnedModel",
     "OptimizerOptions",
     "PriorOptions",
+    "build_module",
     "fit",
     "learn",
     "learn_mce_irl",

@@ -3,6 +3,8 @@
 from salnet.model.demonstrations import Demonstration
 from salnet.model.kernels import (
     KERNELS,
+    AffineModel,
+    FeatureBlockReward,
     KernelEdgeWeights,
     KernelReward,
     LinearEdgeWeights,
@@ -10,15 +12,20 @@ from salnet.model.kernels import (
 )
 from salnet.model.likelihood import PolicyNeighbourhood, log_partition_all, policy_log_prob
 from salnet.model.mdp import StructuredMDP, weakly_connected_components
+from salnet.model.nets import FCNReward, MLPReward
 from salnet.model.solve import Solution, solve
 
 __all__ = [
     "KERNELS",
+    "AffineModel",
     "Demonstration",
+    "FCNReward",
+    "FeatureBlockReward",
     "KernelEdgeWeights",
     "KernelReward",
     "LinearEdgeWeights",
     "LinearReward",
+    "MLPReward",
     "PolicyNeighbourhood",
     "Solution",
     "StructuredMDP",
