@@ -419,3 +419,18 @@ def test_a_module_learns_on_cuda_as_on_the_cpu():
     torch.testing.assert_close(
         gpu.reward_of(gpu_mdp).cpu(), cpu.reward_of(mdp).detach(), rtol=1e-6, atol=1e-6
     )
+
+
+def test_the_planned_neighbourhood_takes_a_module():
+    from salnet.envs import gridworld as gw
+
+    layout = gw.random_layout(6, 6, np.random.default_rng(1))
+    mdp = gw.make_gridworld_mdp(layout)
+    demo = Demonstration.full(mdp, gw.expert_policy(layout))
+    net = MLPReward(2, hidden=4)
+    model = learn(
+        mdp, demo, policy_set="one_state+planned", reward_model=net, l2=1e-2, check_separable=False
+    )
+    assert model.reward is net and model.planned["rounds"] >= 1
+    with pytest.raises(ValueError, match="the planned loop learns from one MDP"):
+        learn([(mdp, demo), (mdp, demo)], policy_set="planned")
