@@ -3,6 +3,8 @@
 from salnet.model.demonstrations import Demonstration
 from salnet.model.kernels import (
     KERNELS,
+    AffineModel,
+    FeatureBlockReward,
     KernelEdgeWeights,
     KernelReward,
     LinearEdgeWeights,
@@ -10,17 +12,22 @@ from salnet.model.kernels import (
 )
 from salnet.model.likelihood import PolicyNeighbourhood, log_partition_all, policy_log_prob
 from salnet.model.mdp import StructuredMDP, weakly_connected_components
+from salnet.model.nets import FCNReward, MLPReward
 from salnet.model.solve import Solution, solve
 from salnet.model.start import LEARNING_STARTS, learning_start
 
 __all__ = [
     "KERNELS",
     "LEARNING_STARTS",
+    "AffineModel",
     "Demonstration",
+    "FCNReward",
+    "FeatureBlockReward",
     "KernelEdgeWeights",
     "KernelReward",
     "LinearEdgeWeights",
     "LinearReward",
+    "MLPReward",
     "PolicyNeighbourhood",
     "Solution",
     "StructuredMDP",

@@ -375,9 +375,10 @@ def test_deep_mce_irl_gradient_is_exact_and_restarts_work():
 
 # ---------------------------------------------------------------------------- planning quality
 def test_mlp_on_linear_truth_plans_as_well_as_the_linear_fit():
-    """Gridworld (true reward linear in the features): an MLP SAL reward learned on the
-    training map plans on the test maps as well as linear SAL (the issue's masquerading MLP
-    returned -29 / -312 / -27 against an expert's 27 / 26 / 26)."""
+    """Gridworld (true reward linear in the features): the policy optimal for an MLP SAL reward
+    learned on the training map does as well on the test maps as linear SAL's (the issue's
+    masquerading MLP, frozen by the old fixed design, planned -29 / -312 / -27 against an
+    expert's 27 / 26 / 26; bench/gridworld_modules.py has the Algorithm 2 plans)."""
     from salnet.envs import gridworld as gw
     from salnet.evaluation import exact_expected_return
 
@@ -420,3 +421,18 @@ def test_a_module_learns_on_cuda_as_on_the_cpu():
     torch.testing.assert_close(
         gpu.reward_of(gpu_mdp).cpu(), cpu.reward_of(mdp).detach(), rtol=1e-6, atol=1e-6
     )
+
+
+def test_the_planned_neighbourhood_takes_a_module():
+    from salnet.envs import gridworld as gw
+
+    layout = gw.random_layout(6, 6, np.random.default_rng(1))
+    mdp = gw.make_gridworld_mdp(layout)
+    demo = Demonstration.full(mdp, gw.expert_policy(layout))
+    net = MLPReward(2, hidden=4)
+    model = learn(
+        mdp, demo, policy_set="one_state+planned", reward_model=net, l2=1e-2, check_separable=False
+    )
+    assert model.reward is net and model.planned["rounds"] >= 1
+    with pytest.raises(ValueError, match="the planned loop learns from one MDP"):
+        learn([(mdp, demo), (mdp, demo)], policy_set="planned")
