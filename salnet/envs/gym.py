@@ -63,6 +63,7 @@ __all__ = [
     "DEFAULT_FEATURES",
     "BridgedMDP",
     "RolloutStats",
+    "SoftTabularPolicy",
     "TabularPolicy",
     "from_gymnasium",
     "from_seals",
@@ -176,6 +177,62 @@ class BridgedMDP:
     def policy(self, actions: Any) -> TabularPolicy:
         """A :class:`TabularPolicy` for ``env.step`` from actions over this MDP's states."""
         return TabularPolicy(self.full_policy(actions), num_states=self.mdp.num_states)
+
+    def as_soft_policy(
+        self,
+        model: Any,
+        *,
+        temperature: float = 1.0,
+        discount: float | None = None,
+        horizon: int | None = None,
+        seed: int | None = 0,
+    ) -> SoftTabularPolicy:
+        """The stochastic (soft-Q, maximum causal entropy) policy of a learned reward.
+
+        ``pi(a | s) = exp((Q(s, a) - V(s)) / tau)`` with ``Q, V`` the soft values of
+        ``R / tau`` scaled back (:func:`salnet.learning.mce_irl.soft_value_iteration`):
+        ``Q(s, a) = R(s, a) + gamma sum_s' T(s, a, s') V(s')``, ``V(s) = tau log sum_a
+        exp(Q(s, a) / tau)`` over the valid actions. With ``tau = 1`` and the MDP's own discount
+        this is the policy whose likelihood ``method="mce_irl"`` maximises; for SAL / MaxEnt
+        (distributions over deterministic policies, Eq. 4) it is the soft relaxation of the
+        greedy plan of the same reward (``tau -> 0``). Edge weights are not used: the
+        structure term couples states' actions and has no per-state stochastic policy.
+
+        Args:
+            model: a :class:`~salnet.LearnedModel` (its ``reward_of(self.mdp)``), or a reward
+                ``(P,)``, ``(S, A)`` or ``(S,)``.
+            temperature: ``tau > 0``.
+            discount: ``gamma``; default the MDP's (``self.mdp.discount``, 0.95 by default: the
+                learning discount).
+            horizon: ``None`` (default: the MDP's own; ``None`` there: stationary (S, A)), or H
+                for a time-indexed (H, S, A) table (with ``discount=1`` imitation's
+                ``mce_partition_fh`` over a seals horizon H).
+
+        Returns:
+            A :class:`SoftTabularPolicy` over all ``S x A`` actions (0 for actions invalid in
+            the MDP; a reduced state puts all its mass on its kept action).
+
+        Raises:
+            ValueError: for ``temperature <= 0``, a reward of the wrong shape or a bad discount.
+        """
+        from salnet.learning.mce_irl import soft_value_iteration
+
+        tau = float(temperature)
+        if not (np.isfinite(tau) and tau > 0):
+            raise ValueError(f"temperature: expected a number > 0, got {temperature!r}")
+        mdp = self.mdp
+        if hasattr(model, "reward_of"):
+            reward = model.reward_of(mdp).detach()
+        else:
+            reward = mdp.pair_vector(model, name="model")
+        H = mdp.horizon if horizon is None else check_positive_int("horizon", horizon)
+        gamma = mdp.discount if discount is None else float(discount)
+        _, _, log_pi = soft_value_iteration(
+            mdp, reward.to(torch.float64) / tau, discount=gamma, horizon=H
+        )
+        probs = mdp.to_dense(torch.exp(log_pi).T if H is not None else torch.exp(log_pi))
+        probs = probs.permute(2, 0, 1) if H is not None else probs
+        return SoftTabularPolicy(probs.cpu().numpy(), seed=seed)
 
 
 # ---------------------------------------------------------------------------- graphs
@@ -421,7 +478,7 @@ def from_gymnasium(
 def from_seals(
     env: Any,
     *,
-    features: FeatureSpec = "observation",
+    features: FeatureSpec = DEFAULT_FEATURES,
     discount: float = DEFAULT_DISCOUNT,
     horizon: int | None = None,
     graph: np.ndarray | None = None,
@@ -430,9 +487,14 @@ def from_seals(
     """A :class:`BridgedMDP` from a seals ``TabularModelPOMDP`` / ``TabularModelMDP``.
 
     Args:
-        env: the seals environment (or a Gymnasium wrapper around it).
-        features: ``"observation"`` (``phi(s, a) = observation_matrix[s]``; one-hot states for
-            a ``TabularModelMDP``), ``"state"``, an (S, A, K) array or a callable.
+        env: the seals environment (or a Gymnasium wrapper around it, e.g.
+            ``gymnasium.make("seals/CliffWorld7x4-v0")``; ``import seals`` registers the ids).
+        features: ``"outcome"`` (default, as :func:`from_gymnasium`: the distribution of the
+            transition's reward value, the distinct values of ``reward_matrix`` in order of
+            first appearance, so ``R = phi . true_weights`` exactly and
+            :meth:`BridgedMDP.pinned_weights` applies), ``"observation"`` (``phi(s, a) =
+            observation_matrix[s]``; one-hot states for a ``TabularModelMDP``), ``"state"``, an
+            (S, A, K) array or a callable.
         discount, horizon: the MDP's objective (default discounted; the environment's own
             episode length is kept as ``episode_steps`` for evaluation).
         graph: optional (E, 2) structure edges (seals models carry no geometry).
@@ -465,11 +527,19 @@ def from_seals(
         )
     obs = getattr(u, "observation_matrix", None)
     obs = np.eye(S) if obs is None else np.asarray(obs)
+    if obs.ndim != 2 or obs.shape[0] != S:
+        raise ValueError(
+            f"env.observation_matrix: expected shape ({S}, O) (one row per state), got {obs.shape}"
+        )
+    true_w = None
     if isinstance(features, str) and features == "observation":
         phi = np.repeat(obs[:, None, :].astype(np.float64), A, axis=1)
         names = tuple(f"obs{k}" for k in range(obs.shape[1]))
+    elif isinstance(features, str) and features == "outcome":
+        phi, true_w = _reward_kinds(T, Rm if Rm.ndim == 3 else R)
+        names = tuple(f"reward={r:g}" for r in true_w)
     else:
-        phi, names = _features(features, S, A, ("observation", "state"))
+        phi, names = _features(features, S, A, ("outcome", "observation", "state"))
     mu0 = getattr(u, "initial_state_dist", None)
     mu0 = np.eye(S)[0] if mu0 is None else np.asarray(mu0, dtype=np.float64)
     edges = np.zeros((0, 2), dtype=np.int64) if graph is None else graph
@@ -481,33 +551,139 @@ def from_seals(
         mdp, kept = mdp.without_equivalent_actions()
         reward = reward[torch.as_tensor(kept)]
     return BridgedMDP(
-        mdp, reward, None, getattr(u, "horizon", None), names, observations=obs, reduced=reduced
+        mdp,
+        reward,
+        None,
+        getattr(u, "horizon", None),
+        names,
+        true_w,
+        observations=obs,
+        reduced=reduced,
     )
+
+
+def _reward_kinds(T: np.ndarray, R: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Outcome features of a seals model: ``phi[s, a, k]`` the probability that the transition's
+    reward is the k-th distinct value (first-appearance order); ``R`` is (S, A) or (S, A, S)."""
+    S, A, _ = T.shape
+    if R.ndim == 2:
+        vals, first, inv = np.unique(R.reshape(-1), return_index=True, return_inverse=True)
+        order = np.argsort(first, kind="stable")
+        rank = np.empty_like(order)
+        rank[order] = np.arange(len(order))
+        phi = np.eye(len(vals))[rank[inv]].reshape(S, A, -1)
+        return phi, vals[order]
+    live = T > 0
+    vals, first, inv = np.unique(R[live], return_index=True, return_inverse=True)
+    order = np.argsort(first, kind="stable")
+    rank = np.empty_like(order)
+    rank[order] = np.arange(len(order))
+    s, a, _ = np.nonzero(live)
+    phi = np.zeros((S, A, len(vals)))
+    np.add.at(phi, (s, a, rank[inv]), T[live])
+    return phi, vals[order]
 
 
 def to_seals(bridged: BridgedMDP) -> Any:
     """The seals ``TabularModelPOMDP`` of a bridged MDP (dense arrays; small MDPs only).
 
-    ``transition_matrix = T``, ``reward_matrix = R(s, a)``, ``initial_state_dist = mu0``,
-    ``observation_matrix`` the stored observations (or one-hot states), ``horizon =
-    episode_steps``. Needs seals (the ``gym`` extra).
+    What seals' ``step``, imitation's ``mce_partition_fh`` / ``mce_occupancy_measures`` /
+    ``MCEIRL`` and :func:`from_seals` need from it, and how each field is written:
+
+    * ``transition_matrix[s, a, s']``: ``T``, every row a distribution. seals has no action
+      sets, so an action that is not valid at ``s`` in the MDP (the terminal state's actions but
+      0, the actions of a state reduced by ``reduce_equivalent``) gets the row of the state's
+      first valid action: the action salnet plays there (:meth:`BridgedMDP.full_policy`), whose
+      outcome was, for a reduced state, that of every action anyway.
+    * ``reward_matrix``: ``R(s, a)`` with the same copies, written ``(S,)`` when it does not
+      depend on the action (imitation's soft Bellman backup ``mce_partition_fh`` accepts state
+      rewards only; with an ``(S, A)`` reward pass it ``reward=`` or give
+      ``mce_occupancy_measures`` a policy ``pi=``).
+    * ``initial_state_dist``: ``mdp.initial`` normalised (the evaluation start).
+    * ``horizon``: :attr:`BridgedMDP.episode_steps`, else the MDP's own ``horizon`` (imitation's
+      MCE tools need a finite one).
+    * ``observation_matrix``: the stored seals observations, else one-hot states ``(S, S)``.
+
+    ``from_seals(to_seals(task))`` gives back the task's transitions, rewards, valid actions,
+    start distribution and horizon exactly when every state has either all its actions valid
+    or all of them equivalent (true of every :func:`from_gymnasium` / :func:`from_seals` task;
+    tested); the features are ``from_seals``' own (seals stores none per action), and the
+    terminal state becomes an ordinary absorbing state. Needs seals (the ``gym`` extra).
     """
     from seals.base_envs import TabularModelPOMDP
 
     mdp = bridged.mdp
+    T = mdp.dense_transitions().cpu().numpy()
+    R = mdp.to_dense(bridged.reward).cpu().numpy()
+    invalid_s, invalid_a = np.nonzero(~mdp.action_mask().cpu().numpy())
+    kept = mdp.pair_action[mdp.state_ptr[:-1]].cpu().numpy()  # each state's first valid action
+    T[invalid_s, invalid_a] = T[invalid_s, kept[invalid_s]]
+    R[invalid_s, invalid_a] = R[invalid_s, kept[invalid_s]]
+    reward = R[:, 0].copy() if np.all(R == R[:, :1]) else R
     obs = bridged.observations if bridged.observations is not None else np.eye(mdp.num_states)
+    mu0 = mdp.initial.cpu().numpy()
     return TabularModelPOMDP(
-        transition_matrix=mdp.dense_transitions().cpu().numpy(),
-        observation_matrix=obs,
-        reward_matrix=mdp.to_dense(bridged.reward).cpu().numpy(),
-        horizon=bridged.episode_steps,
-        initial_state_dist=(mdp.initial / mdp.initial.sum()).cpu().numpy(),
+        transition_matrix=T,
+        observation_matrix=np.asarray(obs),
+        reward_matrix=reward,
+        horizon=bridged.episode_steps if bridged.episode_steps is not None else mdp.horizon,
+        initial_state_dist=mu0 / mu0.sum(),
     )
 
 
 # ---------------------------------------------------------------------------- policies, rollouts
+_UNSET: Any = object()  # marks an argument of the stable-baselines3 protocol not given
+
+
+def _state_indices(obs: Any, num_states: int) -> np.ndarray:
+    s = np.asarray(obs)
+    if s.dtype.kind not in "iu" or (s.size and (s.min() < 0 or s.max() >= num_states)):
+        raise ValueError(
+            f"obs: expected state indices in [0, {num_states}), got {obs!r} "
+            f"(for seals POMDPs wrap the env in seals.base_envs.ExposePOMDPStateWrapper)"
+        )
+    return s
+
+
+def _steps_of(n: int, state: Any, episode_start: Any) -> np.ndarray:
+    """Per-environment time steps of the SB3 recurrent-state convention ``state = (t,)``."""
+    if state is None:
+        t = np.zeros(n, dtype=np.int64)
+    else:
+        try:
+            t = np.array(state[0], dtype=np.int64).reshape(-1)
+        except (TypeError, IndexError, ValueError):
+            raise ValueError(
+                f"state: expected None or the (t,) tuple this policy returned, got {state!r}"
+            ) from None
+        if len(t) != n:
+            raise ValueError(f"state: {len(t)} time steps for {n} observations")
+    if episode_start is not None:
+        start = np.asarray(episode_start, dtype=bool).reshape(-1)
+        if len(start) != n:
+            raise ValueError(f"episode_start: expected {n} flags, got shape {start.shape}")
+        t[start] = 0
+    return t
+
+
 class TabularPolicy:
-    """A deterministic tabular policy for a Gymnasium loop.
+    """A deterministic tabular policy for a Gymnasium loop and for stable-baselines3 / imitation.
+
+    Two call forms share :meth:`predict` (and ``__call__``):
+
+    * salnet's ``predict(obs, t=0) -> action``: one state index (or an array of them) at
+      step ``t``; returns an int (array for arrays).
+    * stable-baselines3's ``BasePolicy.predict(observation, state=None, episode_start=None,
+      deterministic=True) -> (actions, state)``, used by
+      ``stable_baselines3.common.evaluation.evaluate_policy`` (keywords) and
+      ``imitation.data.rollout.generate_trajectories`` (``policy(obs, state, episode_start)``):
+      ``observation`` holds one state index per vectorised environment, the recurrent
+      ``state`` is the tuple ``(t,)`` of each environment's time step (reset where
+      ``episode_start`` is true), so (H, S) plans play their step ``t``.
+
+    The SB3 form is chosen when ``state``, ``episode_start`` or ``deterministic`` is given, or
+    the second argument is ``None`` / a tuple; an integer second argument is salnet's ``t``.
+    ``deterministic`` is accepted and ignored (the policy is deterministic).
 
     Args:
         actions: (S,) stationary actions, or (H, S) with ``actions[t, s]`` played at step t
@@ -515,7 +691,8 @@ class TabularPolicy:
         num_states: the number of states (default ``actions.shape[-1]``).
 
     Example:
-        ``obs, _ = env.reset(seed=0); obs, r, term, trunc, _ = env.step(policy.predict(obs, t))``
+        ``obs, _ = env.reset(seed=0); obs, r, term, trunc, _ = env.step(policy.predict(obs, t))``;
+        ``evaluate_policy(policy, DummyVecEnv([...]), n_eval_episodes=100)``.
     """
 
     def __init__(self, actions: Any, *, num_states: int | None = None) -> None:
@@ -538,42 +715,132 @@ class TabularPolicy:
     def num_states(self) -> int:
         return self.actions.shape[-1]
 
-    def predict(self, obs: Any, t: int = 0) -> int | np.ndarray:
-        """The action for observation (state index) ``obs`` at step ``t`` (array for arrays)."""
-        s = np.asarray(obs)
-        if s.dtype.kind not in "iu" or (s.size and (s.min() < 0 or s.max() >= self.num_states)):
-            raise ValueError(
-                f"obs: expected state indices in [0, {self.num_states}), got {obs!r} "
-                f"(for seals POMDPs wrap the env in seals.base_envs.ExposePOMDPStateWrapper)"
-            )
-        row = (
+    def _row(self, t: int) -> np.ndarray:
+        return (
             self.actions
             if self.actions.ndim == 1
             else self.actions[min(int(t), len(self.actions) - 1)]
         )
-        out = row[s]
-        return int(out) if out.ndim == 0 else out
+
+    def predict(
+        self,
+        observation: Any,
+        state: Any = _UNSET,
+        episode_start: Any = _UNSET,
+        deterministic: Any = _UNSET,
+        *,
+        t: int | None = None,
+    ) -> Any:
+        """The action for ``observation`` (salnet form) or ``(actions, state)`` (SB3 form).
+
+        Args:
+            observation: state index or indices.
+            state: salnet form: the step ``t`` (positional); SB3 form: ``None`` or ``(t,)``.
+            episode_start: SB3 form: (n_envs,) bools, true where an episode starts.
+            deterministic: SB3 form; ignored.
+            t: salnet form, by keyword.
+
+        Raises:
+            ValueError: for observations that are not state indices in ``[0, S)`` or a
+                recurrent state that is not this policy's ``(t,)``.
+        """
+        sb3 = (
+            episode_start is not _UNSET
+            or deterministic is not _UNSET
+            or state is None
+            or isinstance(state, tuple)
+        )
+        if not sb3:
+            step = t if t is not None else (0 if state is _UNSET else state)
+            out = self._row(int(step))[_state_indices(observation, self.num_states)]
+            return int(out) if out.ndim == 0 else out
+        s = _state_indices(observation, self.num_states).reshape(-1)
+        steps = _steps_of(
+            len(s),
+            None if state is _UNSET else state,
+            None if episode_start is _UNSET else episode_start,
+        )
+        acts = np.array([self._row(ti)[si] for si, ti in zip(s, steps)], dtype=np.int64)
+        return acts, (steps + 1,)
 
     __call__ = predict
 
     def as_imitation_policy(self) -> Callable[..., tuple[np.ndarray, tuple[np.ndarray]]]:
-        """The policy as imitation / stable-baselines3 expect it for a vectorised environment.
-
-        ``policy(obs, state, episode_start) -> (actions, state)`` with ``obs`` (n_envs,) state
-        indices; the recurrent ``state`` is the tuple ``(t,)`` of each environment's time step
-        (reset where ``episode_start`` is true), so (H, S) plans play their step ``t``. Use
-        with ``imitation.data.rollout.generate_trajectories`` to record ``Trajectory`` objects.
-        """
+        """``policy(obs, state, episode_start) -> (actions, state)``: :meth:`predict` in its SB3
+        form (kept for older code; the policy itself is accepted by imitation and SB3)."""
 
         def policy(obs, state=None, episode_start=None):
-            s = np.asarray(obs).reshape(-1)
-            t = np.zeros(len(s), dtype=np.int64) if state is None else np.array(state[0])
-            if episode_start is not None:
-                t[np.asarray(episode_start, dtype=bool).reshape(-1)] = 0
-            acts = np.array([self.predict(int(si), int(ti)) for si, ti in zip(s, t)])
-            return acts, (t + 1,)
+            return self.predict(obs, state=state, episode_start=episode_start)
 
         return policy
+
+
+class SoftTabularPolicy:
+    """A stochastic tabular policy ``pi(a | s)`` with the stable-baselines3 ``predict`` protocol.
+
+    Args:
+        probs: (S, A) stationary action probabilities, or (H, S, A) time-indexed ones (steps
+            ``t >= H`` replay the last); every row non-negative and summing to 1.
+        seed: seeds the ``np.random.Generator`` used when sampling (``deterministic=False``).
+
+    Attributes:
+        probs: the (S, A) or (H, S, A) float64 table (imitation's
+            ``mce_irl.TabularPolicy(pi=...)`` takes the (H, S, A) form, :meth:`time_indexed`).
+    """
+
+    def __init__(self, probs: Any, *, seed: int | None = 0) -> None:
+        p = probs.detach().cpu().numpy() if isinstance(probs, torch.Tensor) else np.asarray(probs)
+        if p.ndim not in (2, 3) or p.size == 0:
+            raise ValueError(f"probs: expected shape (S, A) or (H, S, A), got {p.shape}")
+        p = p.astype(np.float64)
+        if not np.all(np.isfinite(p)) or p.min() < 0:
+            raise ValueError("probs: expected finite probabilities >= 0")
+        err = np.abs(p.sum(-1) - 1)
+        if err.max() > 1e-8:
+            idx = np.unravel_index(int(np.argmax(err)), err.shape)
+            raise ValueError(
+                f"probs: row {tuple(int(i) for i in idx)} sums to {p.sum(-1)[idx]:.6g}, expected 1"
+            )
+        self.probs = p
+        self.rng = np.random.default_rng(seed)
+
+    @property
+    def num_states(self) -> int:
+        return self.probs.shape[-2]
+
+    def time_indexed(self, horizon: int) -> np.ndarray:
+        """(H, S, A) probabilities for steps ``0..H-1`` (imitation's ``pi[t, s, a]``)."""
+        horizon = check_positive_int("horizon", horizon)
+        if self.probs.ndim == 2:
+            return np.broadcast_to(self.probs, (horizon,) + self.probs.shape).copy()
+        rows = np.minimum(np.arange(horizon), len(self.probs) - 1)
+        return self.probs[rows]
+
+    def action_probabilities(self, observation: Any, t: int = 0) -> np.ndarray:
+        """(A,) or (n, A) probabilities at state index / indices ``observation``, step ``t``."""
+        s = _state_indices(observation, self.num_states)
+        table = self.probs if self.probs.ndim == 2 else self.probs[min(int(t), len(self.probs) - 1)]
+        return table[s]
+
+    def predict(
+        self,
+        observation: Any,
+        state: tuple | None = None,
+        episode_start: Any = None,
+        deterministic: bool = False,
+    ) -> tuple[np.ndarray, tuple[np.ndarray]]:
+        """SB3 ``BasePolicy.predict``: one action per state index in ``observation``, sampled
+        (or the most probable with ``deterministic=True``); ``state`` is ``(t,)`` as in
+        :class:`TabularPolicy`."""
+        s = _state_indices(observation, self.num_states).reshape(-1)
+        steps = _steps_of(len(s), state, episode_start)
+        acts = np.empty(len(s), dtype=np.int64)
+        for i, (si, ti) in enumerate(zip(s, steps)):
+            p = self.action_probabilities(int(si), int(ti))
+            acts[i] = int(np.argmax(p)) if deterministic else int(self.rng.choice(len(p), p=p))
+        return acts, (steps + 1,)
+
+    __call__ = predict
 
 
 @dataclass(frozen=True)
@@ -604,7 +871,8 @@ def rollout(
 
     Args:
         env: a Gymnasium environment (wrappers included).
-        policy: a :class:`TabularPolicy` or any callable ``(obs, t) -> action``.
+        policy: a :class:`TabularPolicy`, a :class:`SoftTabularPolicy` (sampled with its own
+            generator) or any callable ``(obs, t) -> action``.
         episodes: N >= 1.
         seed: the seed of the first reset.
         max_steps: an extra step limit (needed for environments without a ``TimeLimit``).
@@ -613,7 +881,13 @@ def rollout(
     episodes = check_positive_int("episodes", episodes)
     if max_steps is None and getattr(getattr(env, "spec", None), "max_episode_steps", None) is None:
         raise ValueError("max_steps: the environment has no TimeLimit; pass max_steps=H")
-    act = policy.predict if isinstance(policy, TabularPolicy) else policy
+    if isinstance(policy, SoftTabularPolicy):
+
+        def act(obs, t):
+            return int(policy.predict(np.array([obs]), (np.array([t]),))[0][0])
+
+    else:
+        act = policy.predict if isinstance(policy, TabularPolicy) else policy
     returns, lengths = np.zeros(episodes), np.zeros(episodes, dtype=np.int64)
     for i in range(episodes):
         obs, _ = env.reset(seed=int(seed)) if i == 0 else env.reset()

@@ -66,6 +66,8 @@ class Demonstration:
         steps: (m, 3) int64 rows ``(t, state, action)`` of every observed step (``t`` the time
             step within its episode), or ``None``.
         episodes: number of observed episodes (trajectories) behind ``steps``.
+        weights: (n, A) float64 occupancy mass of each action at each demonstrated state
+            (:meth:`from_occupancy`), or ``None``; :meth:`empirical_weights` returns it.
     """
 
     policy: np.ndarray
@@ -73,6 +75,7 @@ class Demonstration:
     counts: np.ndarray | None = None
     steps: np.ndarray | None = None
     episodes: int = 0
+    weights: np.ndarray | None = None
 
     @classmethod
     def full(cls, mdp: StructuredMDP, policy: Sequence[int] | np.ndarray) -> Demonstration:
@@ -120,6 +123,20 @@ class Demonstration:
             raise TypeError(
                 f"state_of: expected a callable obs -> state, got {type(state_of).__name__}"
             )
+        if _is_transitions(trajectories):  # imitation Transitions: one flat batch of steps
+            return cls.from_transitions(
+                mdp, trajectories, completion, reduce=reduce, state_of=state_of
+            )
+        if _is_trajectory(trajectories):  # one imitation Trajectory, not in a list
+            trajectories = [trajectories]
+        if isinstance(trajectories, np.ndarray | torch.Tensor) and (
+            np.asarray(trajectories).dtype.kind == "f"
+        ):
+            raise ValueError(
+                f"trajectories: got a float array of shape {tuple(trajectories.shape)}; an "
+                f"occupancy measure ((S,) or (S, A)) is read by Demonstration.from_occupancy, "
+                f"trajectories are integer (T, 2) rows of (state, action)"
+            )
         if isinstance(trajectories, (str, bytes)) or not isinstance(trajectories, Iterable):
             raise TypeError(
                 f"trajectories: expected an iterable of trajectories, got {type(trajectories).__name__}"
@@ -133,6 +150,21 @@ class Demonstration:
         steps = np.concatenate(rows) if rows else np.zeros((0, 3), np.int64)
         if len(steps) == 0:
             raise ValueError("trajectories: no (state, action) pair given")
+        return cls._from_steps(mdp, steps, n_episodes, completion, reduce, "trajectories")
+
+    @classmethod
+    def _from_steps(
+        cls,
+        mdp: StructuredMDP,
+        steps: np.ndarray,
+        n_episodes: int,
+        completion: str,
+        reduce: str,
+        name: str,
+        *,
+        keep_steps: bool = True,
+    ) -> Demonstration:
+        """Counts and reduces validated (m, 3) ``(t, state, action)`` rows."""
         A = mdp.num_actions
         states, inverse = np.unique(steps[:, 1], return_inverse=True)
         counts = np.zeros((len(states), A), dtype=np.int64)
@@ -144,11 +176,183 @@ class Demonstration:
                 s = int(states[multi[0]])
                 seen = np.nonzero(counts[multi[0]])[0].tolist()
                 raise ValueError(
-                    f"trajectories: state {s} is demonstrated with actions {seen} "
+                    f"{name}: state {s} is demonstrated with actions {seen} "
                     f"(reduce='unanimous'); reduce='majority' keeps the most frequent one"
                 )
         policy = _complete(mdp, states, actions, completion)
-        return cls(policy, states.astype(np.int64), counts, steps.astype(np.int64), n_episodes)
+        return cls(
+            policy,
+            states.astype(np.int64),
+            counts,
+            steps.astype(np.int64) if keep_steps else None,
+            n_episodes if keep_steps else 0,
+        )
+
+    @classmethod
+    def from_transitions(
+        cls,
+        mdp: StructuredMDP,
+        transitions: Any,
+        completion: str = "nearest",
+        *,
+        reduce: str = "majority",
+        state_of: Callable[[Any], int] | None = None,
+    ) -> Demonstration:
+        """imitation's ``Transitions`` / ``TransitionsMinimal`` (duck-typed), or a mapping.
+
+        ``transitions.obs`` (N,) and ``transitions.acts`` (N,) are one flat batch of observed
+        ``(state, action)`` steps, counted and reduced as in :meth:`from_trajectories`. With
+        ``transitions.dones`` (N,) (``Transitions``) the rows are read in order as episodes, as
+        ``imitation.data.rollout.flatten_trajectories`` writes them (a step after a done
+        starts a new episode, the time step restarts at 0), so :attr:`steps`, :attr:`episodes`
+        and :meth:`empirical_weights` are those of the episodes; a ``TransitionsMinimal``
+        (no ``dones``) gives the counts only (no time steps: ``steps`` is ``None``). Shuffled
+        transitions with ``dones`` still give the right counts, not the right time steps.
+
+        Args:
+            transitions: an object or mapping with ``obs`` and ``acts`` (and optional
+                ``dones``).
+            completion, reduce, state_of: as in :meth:`from_trajectories`.
+
+        Raises:
+            ValueError: naming the field (``transitions.obs``, ``transitions.acts``,
+                ``transitions.dones``) for a missing field, a wrong shape or length, or an
+                action invalid in its state.
+        """
+        if completion not in COMPLETIONS:
+            raise ValueError(f"completion: expected one of {COMPLETIONS}, got {completion!r}")
+        if reduce not in REDUCTIONS:
+            raise ValueError(f"reduce: expected one of {REDUCTIONS}, got {reduce!r}")
+
+        def field(key: str) -> Any:
+            if isinstance(transitions, Mapping):
+                return transitions.get(key)
+            return getattr(transitions, key, None)
+
+        obs, acts, dones = field("obs"), field("acts"), field("dones")
+        for key, value in (("obs", obs), ("acts", acts)):
+            if value is None:
+                raise ValueError(
+                    f"transitions.{key}: missing; expected an object or mapping with .obs (N,) "
+                    f"and .acts (N,) (imitation Transitions / TransitionsMinimal), got "
+                    f"{type(transitions).__name__}"
+                )
+        s = _int_column("transitions.obs", obs, state_of)
+        a = _int_column("transitions.acts", acts, None)
+        if len(s) != len(a):
+            raise ValueError(
+                f"transitions.obs: {len(s)} observations for {len(a)} actions in "
+                f"transitions.acts; expected one observation per action"
+            )
+        if len(s) == 0:
+            raise ValueError("transitions.obs: no (state, action) pair given")
+        mdp.pair_index(s, a, name="transitions")
+        if dones is None:
+            steps = np.column_stack([np.zeros(len(s), np.int64), s, a])
+            return cls._from_steps(
+                mdp, steps, 0, completion, reduce, "transitions", keep_steps=False
+            )
+        d = np.asarray(dones.detach().cpu().numpy() if isinstance(dones, torch.Tensor) else dones)
+        if d.shape != (len(s),) or d.dtype.kind not in "biu":
+            raise ValueError(
+                f"transitions.dones: expected ({len(s)},) booleans, got {d.dtype} {d.shape}"
+            )
+        d = d.astype(bool)
+        episode = np.concatenate([[0], np.cumsum(d)[:-1]])  # a new episode after each done
+        first = np.concatenate([[0], np.flatnonzero(np.diff(episode)) + 1])
+        t = np.arange(len(s)) - np.repeat(first, np.diff(np.append(first, len(s))))
+        steps = np.column_stack([t, s, a])
+        return cls._from_steps(mdp, steps, int(episode[-1]) + 1, completion, reduce, "transitions")
+
+    @classmethod
+    def from_occupancy(
+        cls,
+        mdp: StructuredMDP,
+        occupancy: Any,
+        completion: str = "nearest",
+        *,
+        discount: float | None = None,
+        min_mass: float = 0.0,
+    ) -> Demonstration:
+        """An expert occupancy measure: ``(S, A)`` state-action or ``(S,)`` state visitation.
+
+        * ``(S, A)``, e.g. ``D[s] pi[s, a]`` summed over time: the demonstrated states are
+          those with mass ``> min_mass``; each plays the action of largest mass (majority by
+          occupancy mass, ties to the lowest index); the mass itself is kept
+          (:attr:`weights`), so ``learn_mce_irl(..., state_weighting="empirical")`` weights
+          every ``(s, a)`` by it (the exact MCE log-likelihood of an expert with that
+          occupancy). Mass on an action invalid in the MDP is moved to the state's only
+          valid action where it has one (a terminal or reduced state, where every action is
+          that one), and refused elsewhere.
+        * ``(S,)`` (imitation's ``mce_occupancy_measures`` ``Dcum``, ``MCEIRL``'s
+          ``demo_state_om``): carries no actions; they are recovered as the state-action
+          occupancy ``x >= 0`` that best satisfies the MDP's flow equations
+          ``sum_a x(s, a) = d(s)`` and ``d(s') = mu0(s') + gamma sum_{s, a} x(s, a)
+          T(s, a, s')`` (least total absolute residual, a linear programme solved with
+          ``scipy.optimize.linprog``, with ``mu0 = mdp.initial``: give the occupancy from the
+          MDP's own start distribution), then as above.
+          Exact for a discounted stationary occupancy; for a finite-horizon one (imitation's,
+          which counts the last step's states too) the residual is the mass of the last step.
+
+        Args:
+            mdp: the MDP whose states index the occupancy.
+            occupancy: (S, A) or (S,) non-negative finite array (numpy or torch).
+            completion: as in :meth:`from_trajectories`.
+            discount: the ``gamma`` the occupancy was accumulated with (the ``(S,)`` form only;
+                default ``mdp.discount``; imitation's default is 1).
+            min_mass: states with at most this mass are not demonstrated.
+
+        Raises:
+            ValueError: naming ``occupancy`` for a wrong shape, a negative or non-finite
+                entry, no mass at all, or mass on an invalid action of a state with several
+                valid ones.
+        """
+        if completion not in COMPLETIONS:
+            raise ValueError(f"completion: expected one of {COMPLETIONS}, got {completion!r}")
+        occ = occupancy.detach().cpu().numpy() if isinstance(occupancy, torch.Tensor) else occupancy
+        try:
+            occ = np.asarray(occ, dtype=np.float64)
+        except (TypeError, ValueError):
+            raise ValueError(
+                f"occupancy: expected a numeric (S, A) or (S,) array, got {type(occupancy).__name__}"
+            ) from None
+        S, A = mdp.num_states, mdp.num_actions
+        if occ.shape not in ((S, A), (S,)):
+            raise ValueError(
+                f"occupancy: expected shape ({S}, {A}) (state-action) or ({S},) (state), got "
+                f"{occ.shape}"
+            )
+        if not np.all(np.isfinite(occ)) or occ.min() < 0:
+            bad = np.argwhere(~np.isfinite(occ) | (occ < 0))[0]
+            raise ValueError(
+                f"occupancy: expected finite masses >= 0, got {occ[tuple(bad)]} at {tuple(bad)}"
+            )
+        if occ.ndim == 1:
+            occ = _lift_state_occupancy(mdp, occ, discount)
+        mask = mdp.action_mask().cpu().numpy()
+        counts = mask.sum(1)
+        only = mdp.pair_action[mdp.state_ptr[:-1]].cpu().numpy()
+        stray = (occ > 0) & ~mask
+        single = counts == 1
+        if np.any(stray & ~single[:, None]):
+            s_bad, a_bad = np.argwhere(stray & ~single[:, None])[0]
+            raise ValueError(
+                f"occupancy: mass {occ[s_bad, a_bad]:.6g} on action {a_bad} of state {s_bad}, "
+                f"which is not valid there (valid: {np.flatnonzero(mask[s_bad]).tolist()})"
+            )
+        rows = np.flatnonzero(single)
+        moved = np.where(mask[rows], 0.0, occ[rows]).sum(1)
+        occ = np.where(mask, occ, 0.0)
+        occ[rows, only[rows]] += moved
+        mass = occ.sum(1)
+        states = np.flatnonzero(mass > min_mass)
+        if len(states) == 0:
+            raise ValueError(
+                f"occupancy: no state has mass above min_mass = {min_mass} (total {mass.sum()})"
+            )
+        actions = np.argmax(occ[states], axis=1)
+        policy = _complete(mdp, states, actions, completion)
+        return cls(policy, states.astype(np.int64), weights=occ[states].copy())
 
     @classmethod
     def from_episodes(cls, mdp: StructuredMDP, episodes: Iterable[Any], **options) -> Demonstration:
@@ -169,16 +373,38 @@ class Demonstration:
         (finite horizon ``H``: one row per time step, ``w_t = (1 / N) gamma^t n_t(s, a)``,
         steps with ``t >= H`` dropped).
 
+        A demonstration from an occupancy measure (:meth:`from_occupancy`) returns its mass
+        ``w(s, a)`` as given (already accumulated over time; ``discount`` is not applied).
+
         Returns:
             ``(pairs, weights)``: (m,) pair indices and (m,) weights, or (H, m) with a horizon.
 
         Raises:
-            ValueError: if the demonstration holds no observed steps (``Demonstration.full``).
+            ValueError: if the demonstration holds no observed steps (``Demonstration.full``,
+                a ``TransitionsMinimal`` without ``dones``), or holds an occupancy and a
+                ``horizon`` is asked for (it has no time index).
         """
+        if self.weights is not None:
+            if horizon is not None:
+                raise ValueError(
+                    "state_weighting: an occupancy demonstration has no time index; a "
+                    f"finite-horizon MDP (horizon {horizon}) needs trajectories or transitions "
+                    "with dones"
+                )
+            rows, cols = np.nonzero(self.weights > 0)
+            pairs = mdp.pair_index(self.states[rows], cols, name="weights")
+            w = torch.as_tensor(self.weights[rows, cols], dtype=torch.float64, device=mdp.device)
+            return pairs.to(mdp.device), w
         if self.steps is None or self.episodes == 0:
+            what = (
+                "transitions without dones (no time steps)"
+                if self.counts is not None
+                else "a full policy"
+            )
             raise ValueError(
                 "state_weighting: 'empirical' needs observed trajectories "
-                "(Demonstration.from_trajectories); this demonstration is a full policy"
+                "(Demonstration.from_trajectories, from_transitions with dones) or an occupancy "
+                f"(from_occupancy); this demonstration is {what}"
             )
         t, s, a = self.steps.T
         pairs = mdp.pair_index(s, a, name="steps").cpu().numpy()
@@ -291,3 +517,52 @@ def _complete(mdp: StructuredMDP, states: np.ndarray, actions: np.ndarray, rule:
     valid = keys[pos] == key
     policy[reached[valid]] = source[reached[valid]]
     return policy
+
+
+def _is_trajectory(x: Any) -> bool:
+    """One imitation ``Trajectory`` (``.obs``, ``.acts`` and ``.terminal``), not a list of them."""
+    return hasattr(x, "obs") and hasattr(x, "acts") and hasattr(x, "terminal")
+
+
+def _is_transitions(x: Any) -> bool:
+    """imitation ``Transitions`` / ``TransitionsMinimal``: ``.obs`` and ``.acts``, no
+    ``.terminal`` (a ``Trajectory`` has one)."""
+    return hasattr(x, "obs") and hasattr(x, "acts") and not hasattr(x, "terminal")
+
+
+def _lift_state_occupancy(mdp: StructuredMDP, d: np.ndarray, discount: float | None) -> np.ndarray:
+    """(S, A) state-action occupancy ``x >= 0`` closest (L1) to the flow equations of ``d``."""
+    import scipy.sparse as sp
+    from scipy.optimize import linprog
+
+    gamma = mdp.discount if discount is None else float(discount)
+    if not (np.isfinite(gamma) and 0.0 <= gamma <= 1.0):
+        raise ValueError(f"discount: expected gamma in [0, 1], got {discount!r}")
+    if d.sum() <= 0:
+        raise ValueError("occupancy: no state has any mass")
+    S, P = mdp.num_states, mdp.num_pairs
+    ps = mdp.pair_state.cpu().numpy()
+    T = sp.csr_matrix(
+        (
+            mdp.trans_prob.cpu().numpy(),
+            (mdp.trans_pair.cpu().numpy(), mdp.trans_next.cpu().numpy()),
+        ),
+        shape=(P, S),
+    )
+    member = sp.csr_matrix((np.ones(P), (ps, np.arange(P))), shape=(S, P))
+    eye = sp.identity(S, format="csr")
+    # rows: sum_a x(s, a) = d(s);  gamma sum_p x(p) T(p, s') = d(s') - mu0(s'); slacks +-
+    A_eq = sp.vstack(
+        [
+            sp.hstack([member, eye, -eye, sp.csr_matrix((S, 2 * S))]),
+            sp.hstack([gamma * T.T, sp.csr_matrix((S, 2 * S)), eye, -eye]),
+        ]
+    ).tocsr()
+    b_eq = np.concatenate([d, d - mdp.initial.cpu().numpy()])
+    cost = np.concatenate([np.zeros(P), np.ones(4 * S)])
+    res = linprog(cost, A_eq=A_eq, b_eq=b_eq, bounds=(0, None), method="highs")
+    if res.status != 0:
+        raise ValueError(f"occupancy: the flow equations could not be solved ({res.message})")
+    out = np.zeros((S, mdp.num_actions))
+    out[ps, mdp.pair_action.cpu().numpy()] = np.maximum(res.x[:P], 0.0)
+    return out

@@ -162,7 +162,7 @@ def test_seals_tabular_model_round_trips_and_matches_its_rollouts():
     b = from_seals(env)
     back = to_seals(b)
     np.testing.assert_allclose(back.transition_matrix, u.transition_matrix, atol=1e-15)
-    np.testing.assert_allclose(back.reward_matrix, np.repeat(u.reward_matrix[:, None], 3, 1))
+    np.testing.assert_allclose(back.reward_matrix, u.reward_matrix)  # a state reward stays (S,)
     np.testing.assert_allclose(back.initial_state_dist, u.initial_state_dist)
     np.testing.assert_array_equal(back.observation_matrix, u.observation_matrix)
     assert back.horizon == u.horizon == b.episode_steps
