@@ -239,8 +239,9 @@ class BridgedMDP:
 def grid_graph(env: Any) -> np.ndarray | None:
     """4-neighbour structure edges of a grid-shaped toy-text environment, or ``None``.
 
-    FrozenLake (``desc``, n x m), CliffWalking (``shape`` 4 x 12) and Taxi (taxi positions one
-    step apart with equal passenger and destination; no edge through a ``|`` wall of its map).
+    FrozenLake (``desc``, n x m), CliffWalking (``shape`` 4 x 12), seals' CliffWorld
+    (``height`` x ``width``, row-major) and Taxi (taxi positions one step apart with equal
+    passenger and destination; no edge through a ``|`` wall of its map).
     """
     u = getattr(env, "unwrapped", env)
     n = _num_states(u)
@@ -257,6 +258,10 @@ def grid_graph(env: Any) -> np.ndarray | None:
     shape = getattr(u, "shape", None)
     if shape is None and getattr(u, "desc", None) is not None:
         shape = np.asarray(u.desc).shape
+    if shape is None and isinstance(getattr(u, "width", None), int):  # seals CliffWorld
+        shape = (getattr(u, "height", None), u.width)
+        if not isinstance(shape[0], int):
+            shape = None
     if shape is not None and len(shape) == 2 and shape[0] * shape[1] == n:
         return grid_edges(int(shape[0]), int(shape[1]))
     return None
@@ -268,6 +273,8 @@ def _num_states(u: Any) -> int:
     if n is None:
         P = getattr(u, "P", None)
         n = len(P) if P is not None else None
+    if n is None and getattr(u, "transition_matrix", None) is not None:  # a seals POMDP
+        n = np.shape(u.transition_matrix)[0]
     if n is None:
         raise TypeError(f"env: expected a discrete observation space (Discrete(n)), got {space!r}")
     return int(n)
@@ -284,10 +291,11 @@ def _resolve_graph(env: Any, graph: Any, S: int) -> np.ndarray:
             if graph == "grid":
                 raise ValueError(
                     f"graph: 'grid' needs a grid-shaped environment (FrozenLake, CliffWalking, "
-                    f"Taxi); {type(getattr(env, 'unwrapped', env)).__name__} has none; pass "
+                    f"Taxi, seals CliffWorld); {type(getattr(env, 'unwrapped', env)).__name__} "
+                    f"has none; pass "
                     f"graph=None or an (E, 2) edge array"
                 )
-            logger.info("from_gymnasium: no grid known for this environment; no structure edges")
+            logger.info("no grid known for this environment; no structure edges")
             return np.zeros((0, 2), dtype=np.int64)
         return edges
     if graph is None:
@@ -481,7 +489,7 @@ def from_seals(
     features: FeatureSpec = DEFAULT_FEATURES,
     discount: float = DEFAULT_DISCOUNT,
     horizon: int | None = None,
-    graph: np.ndarray | None = None,
+    graph: str | np.ndarray | None = "auto",
     reduce_equivalent: bool = True,
 ) -> BridgedMDP:
     """A :class:`BridgedMDP` from a seals ``TabularModelPOMDP`` / ``TabularModelMDP``.
@@ -497,7 +505,9 @@ def from_seals(
             (S, A, K) array or a callable.
         discount, horizon: the MDP's objective (default discounted; the environment's own
             episode length is kept as ``episode_steps`` for evaluation).
-        graph: optional (E, 2) structure edges (seals models carry no geometry).
+        graph: ``"auto"`` (the 4-neighbour grid of seals' CliffWorld, ``height x width``
+            row-major; no edges for other seals models, which carry no geometry), ``"grid"``,
+            ``None`` or an (E, 2) edge array.
         reduce_equivalent: as in :func:`from_gymnasium`.
 
     Returns:
@@ -542,7 +552,7 @@ def from_seals(
         phi, names = _features(features, S, A, ("outcome", "observation", "state"))
     mu0 = getattr(u, "initial_state_dist", None)
     mu0 = np.eye(S)[0] if mu0 is None else np.asarray(mu0, dtype=np.float64)
-    edges = np.zeros((0, 2), dtype=np.int64) if graph is None else graph
+    edges = _resolve_graph(env, graph, S)
     mdp = StructuredMDP(T, phi, edges, mu0, discount, horizon=horizon)
     reward = mdp.pair_vector(R)
     reduced = None

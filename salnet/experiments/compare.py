@@ -17,6 +17,12 @@ without a finished manifest or without ``results.json`` (missing / interrupted j
 giving the same (method, map, noise) cell (duplicated runs), jobs evaluated with different
 protocols (``protocol`` of ``results.json``: noise, trials, seed, ..., and the planner: name,
 options and discount), and any unreadable ``results.json`` / ``manifest.json`` (named).
+Gym sweeps (``train.py -m env=gym env.id=... method=sal,maxent evaluate_after=true``) are read
+the same way: each job's ``records`` hold its method and the ``expert`` reference on the map
+``env.id`` (with its ``make_kwargs``) at noise 0, ``mean`` the seeded ``env.step`` return and
+``exact`` the exact one; the expert, written by every job of a map, is kept once (copies that
+differ are refused as a protocol mismatch, and so are jobs of one map evaluated over different
+horizons).
 ``--allow-incomplete`` turns the refusal into a loud warning and uses the complete, unique jobs
 only; ``--compare-planners`` accepts jobs planned by different planners (e.g.
 ``experiment=fig2_structure``, whose labels tell them apart; each row names its planner).
@@ -46,6 +52,9 @@ __all__ = [
     "paired_table",
     "write_csv",
 ]
+
+#: the method name of the expert reference that ``env=gym`` jobs record next to each method.
+EXPERT = "expert"
 
 #: the ``protocol`` keys of the planner (jobs may differ in them with ``compare_planners``).
 PLANNER_KEYS = ("planner", "planner_options", "planner_discount")
@@ -147,6 +156,8 @@ def collect_results(
                 )
     records: list[dict[str, Any]] = []
     owner: dict[tuple, Path] = {}
+    expert_of: dict[tuple, dict] = {}
+    horizon_of: dict[str, tuple[Any, Path]] = {}
     first_protocol: tuple[Path, dict] | None = None
     for job in jobs:
         try:
@@ -161,12 +172,20 @@ def collect_results(
         if manifest is not None and manifest.get("status") != "finished":
             problems.append(f"incomplete: {job} (manifest status {manifest.get('status')!r})")
             continue
+        data = None
         try:
             data = json.loads(result.read_text())
             recs = data["records"] if isinstance(data, dict) else data
             keys = [(r["method"], r["map"], r["noise"]) for r in recs]
         except (json.JSONDecodeError, UnicodeDecodeError, KeyError, TypeError) as exc:
-            problems.append(f"unreadable: {result} ({type(exc).__name__}: {exc})")
+            old_gym = isinstance(data, dict) and "returns" in data and "records" not in data
+            hint = (
+                "; an env=gym result written before compare read gym runs: re-evaluate it "
+                "with evaluate.py"
+                if old_gym
+                else ""
+            )
+            problems.append(f"unreadable: {result} ({type(exc).__name__}: {exc}){hint}")
             continue
         protocol = data.get("protocol") if isinstance(data, dict) else None
         if protocol is not None:
@@ -192,6 +211,39 @@ def collect_results(
                         f"{first_protocol[0]} (differs in {diff})"
                     )
                     continue
+        other = next(
+            (
+                (r["map"], r["horizon"], horizon_of[r["map"]])
+                for r in recs
+                if r.get("horizon") is not None
+                and horizon_of.get(r["map"], (r["horizon"],))[0] != r["horizon"]
+            ),
+            None,
+        )
+        if other is not None:
+            problems.append(
+                f"mixed: {job} evaluated {other[0]} over horizon {other[1]}, {other[2][1]} over "
+                f"{other[2][0]} (set the same env.eval.horizon)"
+            )
+            continue
+        # the expert reference (env=gym) is written by every job of a map: one copy is kept,
+        # and copies that differ are a protocol mismatch, not a duplicate job
+        same_expert = {
+            k for k, r in zip(keys, recs) if k[0] == EXPERT and k in expert_of and expert_of[k] == r
+        }
+        differ = [
+            k
+            for k, r in zip(keys, recs)
+            if k[0] == EXPERT and k in expert_of and k not in same_expert
+        ]
+        if differ:
+            problems.append(
+                f"mixed: the expert of {differ[0][1]} in {job} differs from that in "
+                f"{owner[differ[0]]} (another environment version or evaluation)"
+            )
+            continue
+        recs = [r for k, r in zip(keys, recs) if k not in same_expert]
+        keys = [k for k in keys if k not in same_expert]
         clash = sorted({str(owner[k]) for k in keys if k in owner})
         if clash:
             problems.append(
@@ -200,6 +252,10 @@ def collect_results(
             )
             continue
         owner.update(dict.fromkeys(keys, job))
+        expert_of.update({k: r for k, r in zip(keys, recs) if k[0] == EXPERT})
+        for r in recs:
+            if r.get("horizon") is not None:
+                horizon_of.setdefault(r["map"], (r["horizon"], job))
         planner = (protocol or {}).get("planner")
         records += [{**r, "planner": planner} if planner is not None else r for r in recs]
         logger.info("compare: read %s", result)
@@ -221,8 +277,11 @@ def write_csv(path: str | Path, records: Sequence[dict[str, Any]]) -> Path:
     return runs.write_csv(path, records, CSV_FIELDS)
 
 
-def markdown_table(records: Sequence[dict[str, Any]], *, value: str = "mean") -> str:
-    """Rows: noise level; columns: ``map / method``; cells ``value ± error bar``."""
+def markdown_table(
+    records: Sequence[dict[str, Any]], *, value: str = "mean", errors: bool = True
+) -> str:
+    """Rows: noise level; columns: ``map / method``; cells ``value ± error bar`` (``value``
+    alone without ``errors``, e.g. for the exact returns)."""
     cols = list(dict.fromkeys((r["map"], r["method"]) for r in records))
     levels = sorted({r["noise"] for r in records})
     cell = {(r["map"], r["method"], r["noise"]): r for r in records}
@@ -233,7 +292,10 @@ def markdown_table(records: Sequence[dict[str, Any]], *, value: str = "mean") ->
         row = [f"{100 * p:.0f}%"]
         for m, meth in cols:
             r = cell.get((m, meth, p))
-            row.append("" if r is None else f"{r[value]:.3f} ± {error_bar(r):.3f}")
+            if r is None or r.get(value) is None:
+                row.append("")
+            else:
+                row.append(f"{r[value]:.3f}" + (f" ± {error_bar(r):.3f}" if errors else ""))
         lines.append("| " + " | ".join(row) + " |")
     return "\n".join(lines) + "\n"
 
@@ -346,10 +408,19 @@ def compare(
     save_figure(noise_curve_figure(records), paths["png"], dpi=120)
     diffs = paired_differences(records, reference=_reference(records))
     paired = paired_table(diffs)
+    gym = [r for r in records if r.get("horizon") is not None and r.get("exact") is not None]
+    exact = (
+        "\nExact expected return over each environment's horizon (env=gym; the table above is "
+        "the mean of the seeded env.step episodes)\n\n"
+        + markdown_table(gym, value="exact", errors=False)
+        if gym
+        else ""
+    )
     write_text(
         paths["md"],
         "Average true reward (mean ± SE; between-draw SE when there are several noise draws)\n\n"
         + markdown_table(records)
+        + exact
         + (
             "\nPaired differences over the common noise draws (mean ± paired SE)\n\n" + paired
             if paired

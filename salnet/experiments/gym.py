@@ -1,7 +1,9 @@
 """The Gymnasium environment plug-in: ``python train.py env=gym env.id=FrozenLake-v1``.
 
 Any discrete Gymnasium environment with a tabular model ``env.unwrapped.P`` (FrozenLake,
-CliffWalking, Taxi, ...) becomes a structured MDP through :func:`salnet.envs.gym.from_gymnasium`
+CliffWalking, Taxi, ...) becomes a structured MDP through :func:`salnet.envs.gym.from_gymnasium`,
+a seals tabular model (``env.id=seals/CliffWorld7x4-v0``) through
+:func:`salnet.envs.gym.from_seals`
 (terminal transitions lead to one absorbing state; outcome / state features; the 4-neighbour
 grid graph where the environment is a grid). The expert is the optimal policy of the true
 reward (:func:`salnet.solve`); it is demonstrated in full (``demonstrations=full``) or by
@@ -11,7 +13,9 @@ learner (``method=...``) and planner (``planner=...``) of the other envs applies
 plans with the ``planner`` group for ``env.eval.horizon`` steps and scores the plan twice: the
 exact expected return (:meth:`salnet.envs.gym.BridgedMDP.expected_return`) and the mean return
 of ``env.eval.episodes`` seeded ``env.step`` episodes (:func:`salnet.envs.gym.rollout`); the
-expert is scored the same way as a reference.
+expert is scored the same way as a reference. ``results.json`` also holds ``protocol`` and
+``records`` (one per method and one ``expert``, ``map`` the id with its ``make_kwargs``, noise
+0), so ``python -m salnet.experiments.compare`` reads gym sweeps.
 
 gymnasium is imported only when this env is used (the ``gym`` extra, ``pip install salnet[gym]``).
 """
@@ -25,7 +29,7 @@ from typing import Any
 import numpy as np
 
 from salnet.envs.gym import DEFAULT_DISCOUNT, DEFAULT_FEATURES
-from salnet.experiments.registry import ExperimentEnv, register_env
+from salnet.experiments.registry import ExperimentEnv, planner_protocol, register_env
 from salnet.experiments.runs import write_json
 from salnet.learning.options import (
     check_choice,
@@ -60,10 +64,13 @@ class GymConfig:
 
     Attributes:
         name: ``gym``.
-        id: the Gymnasium id (``FrozenLake-v1``, ``CliffWalking-v0``, ``Taxi-v3``, ...).
+        id: the Gymnasium id (``FrozenLake-v1``, ``CliffWalking-v0``, ``Taxi-v3``, ...) or a
+            seals tabular model (``seals/CliffWorld7x4-v0``, ``seals/Random-v0``, ...; read by
+            :func:`salnet.envs.gym.from_seals`, played through ``ExposePOMDPStateWrapper``).
         make_kwargs: keywords of ``gymnasium.make`` (e.g. ``{is_slippery: false}``).
         features: ``outcome`` (distribution of the transition's (reward, terminated) kind; the
-            true reward is linear in them) or ``state`` (one-hot).
+            true reward is linear in them), ``state`` (one-hot) or, for seals ids,
+            ``observation`` (the model's ``observation_matrix``).
         graph: ``auto`` (grid where known), ``grid`` or ``null`` (no structure edges).
         discount: ``gamma`` of the learning MDP (default
             :data:`salnet.envs.gym.DEFAULT_DISCOUNT`, the API's).
@@ -124,6 +131,11 @@ class GymEnv(ExperimentEnv):
         from salnet.envs.gym import from_gymnasium
 
         c = self.config
+        if c.id.startswith("seals/"):
+            try:
+                import seals  # noqa: F401 - registers the seals/ ids with gymnasium
+            except ModuleNotFoundError:
+                raise ValueError(f"env.id: {c.id} needs seals: pip install 'salnet[gym]'") from None
         try:
             env = gymnasium.make(c.id, **dict(c.make_kwargs))
         except gymnasium.error.Error as exc:
@@ -134,11 +146,38 @@ class GymEnv(ExperimentEnv):
                 f"({type(exc).__name__}: {exc}); see the environment's documentation for its "
                 "keyword arguments and their values"
             ) from None
+        if getattr(env.unwrapped, "transition_matrix", None) is not None:
+            return self._seals(env)
+        if c.features == "observation":
+            raise ValueError(
+                f"env.features: 'observation' is for seals tabular models (env.id=seals/...); "
+                f"{c.id} has outcome or state features"
+            )
         try:
             task = from_gymnasium(env, features=c.features, discount=c.discount, graph=c.graph)
         except TypeError as exc:
             raise ValueError(f"env.id: {c.id} is not a tabular environment ({exc})") from None
         return env, task
+
+    def _seals(self, env):
+        """A seals tabular model (``transition_matrix``, no ``unwrapped.P``): the task by
+        :func:`salnet.envs.gym.from_seals`, the environment wrapped so that its observations
+        are state indices (``ExposePOMDPStateWrapper``), for recorded episodes and rollouts."""
+        from seals.base_envs import ExposePOMDPStateWrapper
+
+        from salnet.envs.gym import from_seals
+
+        c = self.config
+        try:
+            task = from_seals(env, features=c.features, discount=c.discount, graph=c.graph)
+        except ValueError as exc:
+            raise ValueError(f"env.graph / env.features: {c.id}: {exc}") from None
+        return ExposePOMDPStateWrapper(env.unwrapped), task
+
+    def map_label(self) -> str:
+        """The environment as a ``compare`` table names it: the id and its ``make_kwargs``."""
+        kwargs = dict(self.config.make_kwargs)
+        return " ".join([self.config.id, *(f"{k}={kwargs[k]}" for k in sorted(kwargs))])
 
     def _horizon(self, task) -> int:
         h = self.config.eval.horizon
@@ -173,7 +212,7 @@ class GymEnv(ExperimentEnv):
     def validate(self, *, method: str | None = None) -> None:
         super().validate(method=method)
         c = self.config
-        check_choice("env.features", c.features, ("outcome", "state"))
+        check_choice("env.features", c.features, ("outcome", "state", "observation"))
         if c.graph is not None:
             check_choice("env.graph", c.graph, ("auto", "grid"))
         check_discount("env.discount", c.discount)
@@ -305,6 +344,20 @@ class GymEnv(ExperimentEnv):
             if writer is not None:
                 writer.add_scalar(f"eval/{label}/exact_return", returns[label]["exact"])
         expert = score(self._expert(task))
+        cell = self.map_label()
+
+        def record(method: str, r: dict[str, float]) -> dict[str, Any]:
+            return {
+                "method": method,
+                "map": cell,
+                "noise": 0.0,
+                "mean": r["rollout_mean"],
+                "stderr": r["rollout_stderr"],
+                "exact": r["exact"],
+                "num_trials": E,
+                "horizon": H,  # per map (its TimeLimit): compare checks a map's jobs agree
+            }
+
         payload = {
             "env": self.config.id,
             "horizon": H,
@@ -312,6 +365,14 @@ class GymEnv(ExperimentEnv):
             "seed": seed,
             "returns": returns,
             "expert": expert,
+            # what `python -m salnet.experiments.compare` reads and checks (as the gridworld's)
+            "protocol": {
+                "episodes": E,
+                "seed": seed,
+                "planner_discount": getattr(planner, "discount", None),
+                **planner_protocol(planner),
+            },
+            "records": [record(k, v) for k, v in returns.items()] + [record("expert", expert)],
         }
         write_json(Path(out_dir) / "results.json", payload)
         return {
