@@ -31,12 +31,22 @@ default) is ``"grid"`` where a grid is known and no edges otherwise.
 
 **seals** (:func:`from_seals` / :func:`to_seals`): ``TabularModelPOMDP`` (and ``TabularModelMDP``)
 hold dense ``transition_matrix[s, a, s']``, a reward of shape ``(S,)``, ``(S, A)`` or
-``(S, A, S)``, ``initial_state_dist``, ``horizon`` and (POMDP) ``observation_matrix[s, o]``,
-which are the default features ``phi(s, a) = obs(s)``. There is no terminal state.
+``(S, A, S)``, ``initial_state_dist``, ``horizon`` and (POMDP) ``observation_matrix[s, o]``.
+Features: ``"outcome"`` (default, the distinct reward values, as for Gymnasium),
+``"observation"`` (``phi(s, a) = obs(s)``), ``"state"``, an array or a callable. There is no
+terminal state. :func:`to_seals` writes a model that seals' ``step``, imitation's MCE tools and
+:func:`from_seals` accept: seals has no action sets, so an action not valid in the MDP plays
+the row of the state's first valid action (see its docstring); the round trip
+``from_seals(to_seals(task))`` is exact (transitions, valid actions, rewards, start, horizon).
 
 **Policies and evaluation**: :class:`TabularPolicy` wraps a (S,) or (H, S) array of actions with
-``predict(obs, t)``; :func:`rollout` plays it in a real environment with ``env.step`` (seeded);
-:meth:`BridgedMDP.expected_return` is the exact counterpart (``salnet.exact_expected_return``).
+salnet's ``predict(obs, t)`` and stable-baselines3's ``predict(observation, state,
+episode_start, deterministic) -> (actions, state)`` (``evaluate_policy``, imitation's
+``generate_trajectories``); :class:`SoftTabularPolicy` is a stochastic (S, A) / (H, S, A) table
+with the same SB3 protocol, e.g. a learned reward's soft-Q policy
+(:meth:`BridgedMDP.as_soft_policy`); :func:`rollout` plays either in a real environment with
+``env.step`` (seeded); :meth:`BridgedMDP.expected_return` is the exact counterpart
+(``salnet.exact_expected_return``).
 """
 
 from __future__ import annotations

@@ -323,3 +323,19 @@ def test_malformed_occupancies_name_the_field(lake):
             salnet.Demonstration.from_occupancy(mdp, value)
     with pytest.raises(ValueError, match="horizon"):
         salnet.Demonstration.from_occupancy(mdp, ok).empirical_weights(mdp, 1.0, horizon=5)
+
+
+@pytest.mark.filterwarnings("ignore:Evaluation environment is not wrapped")
+def test_readme_interop_example_runs(tmp_path):
+    import runpy
+
+    from test_readme_gym import readme_block
+
+    code = readme_block("gym-interop")
+    assert len(code.strip().splitlines()) < 20
+    script = tmp_path / "readme_interop.py"
+    script.write_text(code)
+    ns = runpy.run_path(str(script))
+    _same_task(ns["task"], ns["back"])
+    assert ns["mean"] == pytest.approx(0.73, abs=0.15)  # the expert's exact return: 0.730
+    assert ns["soft"].probs.shape == (17, 4) and len(ns["demo"].states) > 5
