@@ -626,8 +626,9 @@ def to_seals(bridged: BridgedMDP) -> Any:
 
     ``from_seals(to_seals(task))`` gives back the task's transitions, rewards, valid actions,
     start distribution and horizon exactly when every state has either all its actions valid
-    or all of them equivalent (true of every :func:`from_gymnasium` / :func:`from_seals` task;
-    tested); the features are ``from_seals``' own (seals stores none per action), and the
+    or only its action 0 (the terminal state, a state reduced by ``reduce_equivalent``: true of
+    every :func:`from_gymnasium` / :func:`from_seals` task; tested, also on random MDPs), and
+    no two valid actions of a state are equivalent; the features are ``from_seals``' own (seals stores none per action), and the
     terminal state becomes an ordinary absorbing state. Needs seals (the ``gym`` extra).
     """
     from seals.base_envs import TabularModelPOMDP

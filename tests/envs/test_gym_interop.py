@@ -6,6 +6,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import torch
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 import salnet
 
@@ -325,7 +327,6 @@ def test_malformed_occupancies_name_the_field(lake):
         salnet.Demonstration.from_occupancy(mdp, ok).empirical_weights(mdp, 1.0, horizon=5)
 
 
-@pytest.mark.filterwarnings("ignore:Evaluation environment is not wrapped")
 def test_readme_interop_example_runs(tmp_path):
     import runpy
 
@@ -339,3 +340,27 @@ def test_readme_interop_example_runs(tmp_path):
     _same_task(ns["task"], ns["back"])
     assert ns["mean"] == pytest.approx(0.73, abs=0.15)  # the expert's exact return: 0.730
     assert ns["soft"].probs.shape == (17, 4) and len(ns["demo"].states) > 5
+
+
+@settings(max_examples=40, deadline=None)
+@given(
+    S=st.integers(1, 5),
+    A=st.integers(1, 3),
+    seed=st.integers(0, 2**31 - 1),
+    horizon=st.one_of(st.none(), st.integers(1, 30)),
+)
+def test_to_seals_round_trips_random_mdps(S, A, seed, horizon):
+    """Random dense MDPs whose states have all actions valid or only action 0."""
+    from salnet.envs.gym import BridgedMDP
+    from salnet.model.mdp import StructuredMDP
+
+    gen = np.random.default_rng(seed)
+    T = gen.dirichlet(np.ones(S), size=(S, A))
+    mask = np.ones((S, A), bool)
+    mask[gen.random(S) < 0.4, 1:] = False
+    mu0 = gen.dirichlet(np.ones(S))
+    mdp = StructuredMDP(T, np.ones((S, A, 1)), np.zeros((0, 2)), mu0, 0.9, action_mask=mask)
+    task = BridgedMDP(mdp, torch.as_tensor(gen.normal(size=mdp.num_pairs)), None, horizon, ("c",))
+    env = to_seals(task)
+    np.testing.assert_allclose(env.transition_matrix.sum(-1), 1.0)
+    _same_task(task, from_seals(env))
