@@ -27,6 +27,12 @@ from salnet.learning.mce_irl import mce_occupancy, soft_value_iteration
 from salnet.model.likelihood import occupancy
 
 
+def _needs_imitation() -> None:
+    """imitation (and stable-baselines3, which it depends on) are optional: skip without them."""
+    pytest.importorskip("stable_baselines3")
+    pytest.importorskip("imitation")
+
+
 def _agree(exact: float, mean: float, stderr: float, sigmas: float = 4.0) -> None:
     assert abs(exact - mean) <= sigmas * stderr + 1e-9, (exact, mean, stderr)
 
@@ -86,6 +92,7 @@ def test_seals_own_step_plays_to_seals_output_at_salnets_exact_return(lake):
 
 
 def test_imitation_occupancy_of_to_seals_equals_salnets(lake):
+    _needs_imitation()
     from imitation.algorithms import mce_irl
 
     env = to_seals(lake)
@@ -99,6 +106,7 @@ def test_imitation_occupancy_of_to_seals_equals_salnets(lake):
 
 
 def test_soft_policy_equals_imitations_soft_bellman_backup():
+    _needs_imitation()
     from imitation.algorithms import mce_irl
 
     env = gym.make("seals/CliffWorld7x4-v0").unwrapped
@@ -122,6 +130,7 @@ def test_soft_policy_equals_imitations_soft_bellman_backup():
 
 
 def test_imitation_mceirl_trains_on_to_seals_output(lake):
+    _needs_imitation()
     from imitation.algorithms import mce_irl
     from imitation.rewards import reward_nets
 
@@ -140,6 +149,7 @@ def test_imitation_mceirl_trains_on_to_seals_output(lake):
 
 
 def test_learned_model_exports_a_soft_policy_that_sb3_evaluates(lake):
+    _needs_imitation()
     from stable_baselines3.common.evaluation import evaluate_policy
     from stable_baselines3.common.vec_env import DummyVecEnv
 
@@ -169,6 +179,7 @@ def test_learned_model_exports_a_soft_policy_that_sb3_evaluates(lake):
 
 # ---------------------------------------------------------------------------- TabularPolicy protocol
 def test_tabular_policy_is_evaluated_by_sb3_and_recorded_by_imitation(lake):
+    _needs_imitation()
     from imitation.data import rollout as il_rollout
     from imitation.data.wrappers import RolloutInfoWrapper
     from stable_baselines3.common.evaluation import evaluate_policy
@@ -206,6 +217,7 @@ def test_tabular_policy_is_evaluated_by_sb3_and_recorded_by_imitation(lake):
 # ---------------------------------------------------------------------------- demonstrations
 @pytest.fixture(scope="module")
 def lake_trajectories(lake):
+    _needs_imitation()
     from imitation.data import rollout as il_rollout
     from imitation.data.wrappers import RolloutInfoWrapper
     from stable_baselines3.common.vec_env import DummyVecEnv
@@ -229,6 +241,7 @@ def lake_trajectories(lake):
 def test_imitation_transitions_become_the_demonstration_of_their_trajectories(
     lake, lake_trajectories
 ):
+    _needs_imitation()
     from imitation.data import rollout as il_rollout
     from imitation.data import types
 
@@ -274,6 +287,7 @@ def test_malformed_transitions_name_the_field(lake):
 
 
 def test_occupancy_demonstrations_recover_the_expert_and_weight_mce_irl(lake):
+    _needs_imitation()
     from imitation.algorithms import mce_irl
 
     mdp = lake.mdp
@@ -328,6 +342,7 @@ def test_malformed_occupancies_name_the_field(lake):
 
 
 def test_readme_interop_example_runs(tmp_path):
+    _needs_imitation()
     import runpy
 
     from test_readme_gym import readme_block
