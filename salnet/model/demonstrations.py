@@ -17,7 +17,10 @@ elsewhere is completed by a fixed, parameter-free rule, so the objective stays s
 last observation, where the episode ended or was cut, has no action; optional ``infos`` /
 ``terminal`` are accepted and not needed); and imitation's ``Trajectory`` objects (anything with
 ``.obs`` and ``.acts``, duck-typed: imitation is not imported). Non-integer observations are
-mapped to states by ``state_of``.
+mapped to states by ``state_of``. imitation's flat ``Transitions`` / ``TransitionsMinimal``
+(:meth:`Demonstration.from_transitions`; ``from_trajectories`` routes them there) and occupancy
+measures, ``(S, A)`` or ``(S,)`` (:meth:`Demonstration.from_occupancy`: majority by occupancy
+mass, the mass kept as :attr:`Demonstration.weights`), are accepted too.
 
 **Noisy or stochastic experts** (a slippery environment's expert is deterministic, but an
 epsilon-greedy one, or several experts, are not): the observed actions are counted per state,
@@ -103,7 +106,10 @@ class Demonstration:
             trajectories: each one of: an (T, 2) array-like of (state, action) rows; a mapping
                 with ``observations``/``obs`` (T + 1 or T) and ``actions``/``acts`` (T); an
                 object with ``.obs`` and ``.acts`` (imitation's ``Trajectory``). For
-                ``(observations, actions)`` pairs use :meth:`from_episodes`.
+                ``(observations, actions)`` pairs use :meth:`from_episodes`. A single
+                ``Trajectory`` is one trajectory; an imitation ``Transitions`` batch goes to
+                :meth:`from_transitions`; a float array (an occupancy) is refused with a pointer
+                to :meth:`from_occupancy`.
             completion: ``"nearest"`` or ``"first"``.
             reduce: ``"majority"`` (most frequent action per state, ties to the lowest index)
                 or ``"unanimous"`` (refuse a state demonstrated with two actions).
