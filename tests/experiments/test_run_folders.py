@@ -559,8 +559,13 @@ def test_sigterm_ends_the_whole_sweep(tmp_path, launcher):
     proc.send_signal(signal.SIGTERM)
     proc.communicate(timeout=60)
     assert proc.returncode != 0
-    time.sleep(0.5)
-    alive = [pid for pid in workers if pid != proc.pid and Path(f"/proc/{pid}").exists()]
+    # the parent SIGTERMs its workers and SIGKILLs them after 5 s: none may outlive that (on a
+    # loaded machine they can take a moment to exit)
+    end = time.monotonic() + 15
+    alive = [pid for pid in workers if pid != proc.pid]
+    while alive and time.monotonic() < end:
+        time.sleep(0.2)
+        alive = [pid for pid in alive if Path(f"/proc/{pid}").exists()]
     assert alive == [], f"workers still running: {alive}"
     statuses = {
         job.name: (read_manifest(job) or {}).get("status")
