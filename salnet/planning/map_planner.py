@@ -41,6 +41,7 @@ The results carry ``score`` (M1 of the returned policy), ``start_scores`` (M1 of
 
 from __future__ import annotations
 
+import hashlib
 import logging
 import time
 from collections.abc import Sequence
@@ -78,6 +79,14 @@ __all__ = [
 MAP_STARTS = ("greedy", "algorithm2", "reward")
 # An accepted step must raise the exact score by more than this, relative to its magnitude.
 _RISE_RTOL = 1e-12
+# Candidates changing at most this many states are scored by a rank-k update of the current
+# factorisation (discounted objective); larger ones are re-solved.
+_WOODBURY_MAX = 64
+# A rank-k score must fall below the acceptance threshold by more than this (relative to the
+# magnitude of the terms) for the candidate to be rejected without re-solving.
+_UPDATE_RTOL = 1e-11
+# A batch stops growing after this many consecutive extensions that do not raise the score.
+_EXTEND_PATIENCE = 16
 
 
 @dataclass(frozen=True)
@@ -87,7 +96,10 @@ class _Eval:
     score: float
     gain: np.ndarray  # (P,) first-order gain g(s, a) of switching state(p) to pair p
     values: np.ndarray  # (S,) discounted V^pi, or (H + 1, S) V^t for a finite horizon
-    q: np.ndarray | None  # (H, P) Q^t for a finite horizon, else None
+    q: np.ndarray | None  # (H, P) Q^t for a finite horizon, else (P,) discounted Q^pi
+    occupancy: np.ndarray | None = None  # (S,) discounted d^pi = (I - gamma P_pi^T)^-1 mu0
+    lu: Any = None  # SuperLU of I - gamma P_pi (discounted), reused by the rank-k updates
+    ret: float = 0.0  # mu0 . V^pi, the return part of the score
 
 
 class _Scorer:
@@ -106,6 +118,26 @@ class _Scorer:
         self._other = np.concatenate([e[keep, 1], e[keep, 0]])
         self._w = np.concatenate([prob.weights[keep], prob.weights[keep]])
         self._eye = sp.identity(self.S, format="csc")
+        ne = int(keep.sum())
+        self.adjacency = (
+            sp.csr_matrix((self._w, (self._node, self._other)), shape=(self.S, self.S))
+            if ne
+            else sp.csr_matrix((self.S, self.S))
+        )
+        # I - gamma P_pi is strictly diagonally dominant by rows when gamma * (largest row sum
+        # of T) < 1 (always for gamma < 1: the rows are distributions), so Gaussian elimination
+        # needs no pivoting and the symmetric-pattern ordering applies (about 2x sparser
+        # factors on grids than the default column ordering with partial pivoting).
+        rowsum = float(np.asarray(prob.trans.sum(axis=1)).max(initial=0.0))
+        self._lu_options: dict[str, Any] = (
+            {
+                "permc_spec": "MMD_AT_PLUS_A",
+                "diag_pivot_thresh": 0.0,
+                "options": {"SymmetricMode": True},
+            }
+            if horizon is None and gamma * rowsum < 1.0
+            else {}
+        )
 
     def structure(self, pi: np.ndarray) -> float:
         a = self.prob.pair_action[pi]
@@ -128,12 +160,13 @@ class _Scorer:
         r_pi = prob.reward[pi]
         p_pi = prob.trans[pi]
         if self.horizon is None:
-            lu = spla.splu((self._eye - g * p_pi).tocsc())
+            lu = spla.splu((self._eye - g * p_pi).tocsc(), **self._lu_options)
             v = lu.solve(r_pi)
             d = lu.solve(self.mu0, trans="T")
             q = prob.reward + g * (prob.trans @ v)
             gain = d[prob.pair_state] * (q - v[prob.pair_state])
-            return _Eval(float(self.mu0 @ v) + self.structure(pi), gain, v, None)
+            ret = float(self.mu0 @ v)
+            return _Eval(ret + self.structure(pi), gain, v, q, d, lu, ret)
         H = self.horizon
         vs = np.zeros((H + 1, self.S))
         qs = np.empty((H, len(prob.reward)))
@@ -145,7 +178,257 @@ class _Scorer:
         for t in range(H):
             gain += (g**t) * mu[prob.pair_state] * (qs[t] - vs[t][prob.pair_state])
             mu = p_t @ mu
-        return _Eval(float(self.mu0 @ vs[0]) + self.structure(pi), gain, vs, qs)
+        ret = float(self.mu0 @ vs[0])
+        return _Eval(ret + self.structure(pi), gain, vs, qs, None, None, ret)
+
+    @staticmethod
+    def columns(cur: _Eval, states: list[int], cols: dict[int, np.ndarray]) -> None:
+        """Adds the columns ``M[:, s]`` of ``M = (I - gamma P_pi)^-1`` for ``states`` to ``cols``
+        (solves with the factorisation of ``cur``; one right-hand side per call: SuperLU's
+        multi-right-hand-side solve measured 2-4x slower than the loop)."""
+        e = np.zeros(len(cur.values))
+        for st in states:
+            if st not in cols:
+                e[st] = 1.0
+                cols[st] = cur.lu.solve(e)
+                e[st] = 0.0
+
+    def return_change(
+        self, cur: _Eval, pi: np.ndarray, states: np.ndarray, pairs: np.ndarray, cols: np.ndarray
+    ) -> tuple[float, float]:
+        """Exact change of ``mu0 . V`` when ``states`` (k,) switch from ``pi`` to ``pairs`` (k,).
+
+        Rank-k (Sherman-Morrison-Woodbury) update of the discounted evaluation: with
+        ``M = (I - gamma P_pi)^-1``, ``Y = M[:, states]`` (``cols``, (S, k)), the row change
+        ``D = T[pairs] - T[pi[states]]`` (k, S) and the advantages ``a = Q^pi[pairs] -
+        V^pi[states]``, the new policy's ``I - gamma P' = (I - gamma P_pi) - gamma E D`` gives
+
+            mu0 . (V' - V) = d_C^T K^-1 a,        K = I_k - gamma D Y,
+
+        (``d_C`` the occupancy of ``pi`` at ``states``; ``d'_C = K^-T d_C`` is the new one), the
+        performance-difference form ``sum_s d'(s) A^pi(s, pi'(s))`` of the exact change. One
+        k x k solve; no refactorisation. Returns ``(change, magnitude)``, ``magnitude =
+        sum |d_C| |K^-1 a|`` the scale of its round-off.
+        """
+        prob = self.prob
+        a = cur.q[pairs] - cur.values[states]
+        dp = prob.trans[pairs] - prob.trans[pi[states]]  # (k, S) sparse
+        K = np.eye(len(states)) - self.gamma * np.asarray(dp @ cols)
+        try:
+            z = np.linalg.solve(K, a)
+        except np.linalg.LinAlgError:
+            return float("nan"), float("inf")
+        dc = cur.occupancy[states]
+        return float(dc @ z), float(np.abs(dc) @ np.abs(z))
+
+
+class _Batch:
+    """A set of state changes against one factorised policy, scored exactly as it grows.
+
+    For the changed states ``C`` (k,) with new pairs, :meth:`_Scorer.return_change`'s
+    ``K = I_k - gamma D Y`` is kept and grown by the rows and columns of each added state (the
+    columns ``Y = M[:, C]`` of ``M = (I - gamma P_pi)^-1`` come from the factorisation of
+    ``pi``; ``D`` (k, S) holds the changed transition rows), so the exact score (M1) of ``pi``
+    with the changes applied costs one k x k solve; the structure term is updated from the
+    changed states' edges.
+    """
+
+    def __init__(self, scorer: _Scorer, cur: _Eval, pi: np.ndarray) -> None:
+        self.scorer, self.cur, self.pi = scorer, cur, pi
+        self.actions = scorer.prob.pair_action[pi].copy()  # actions of the batch's policy
+        self.states: list[int] = []
+        self.pairs: list[int] = []
+        self.member: set[int] = set()
+        self.Y = np.empty((len(pi), _WOODBURY_MAX))  # Y[:, i] = M[:, states[i]]
+        self.d_idx = np.zeros(0, dtype=np.int64)  # D in coordinates, rows in order
+        self.d_val = np.zeros(0)
+        self.d_start = np.zeros(0, dtype=np.int64)  # first coordinate of each row
+        self.K = np.zeros((0, 0))
+        self.a = np.zeros(0)
+        self.cols: dict[int, np.ndarray] = {}
+        self.structure = cur.score - cur.ret
+        self.score = cur.score
+        self.scale = max(1.0, abs(cur.score), float(np.abs(scorer.mu0) @ np.abs(cur.values)))
+
+    def policy(self) -> np.ndarray:
+        out = self.pi.copy()
+        out[self.states] = self.pairs
+        return out
+
+    def _rows(self, states: np.ndarray, pairs: np.ndarray):
+        """D rows of (states, pairs): T[pair] - T[pi[state]] as (idx, val, start)."""
+        t = self.scorer.prob.trans
+        idx, val, start, n = [], [], [], 0
+        for st, p in zip(states, pairs):
+            o = int(self.pi[st])
+            lo, hi, olo, ohi = t.indptr[p], t.indptr[p + 1], t.indptr[o], t.indptr[o + 1]
+            idx += [t.indices[lo:hi], t.indices[olo:ohi]]
+            val += [t.data[lo:hi], -t.data[olo:ohi]]
+            start.append(n)
+            n += hi - lo + ohi - olo
+        return np.concatenate(idx), np.concatenate(val), np.array(start, dtype=np.int64)
+
+    def _trial(self, states: np.ndarray, pairs: np.ndarray):
+        """K, a, D, actions, structure, score and its magnitude with (states, pairs) added."""
+        g, n0, m = self.scorer.gamma, len(self.states), len(states)
+        n = n0 + m
+        _Scorer.columns(self.cur, [int(x) for x in states], self.cols)
+        Y = self.Y
+        for i, st in enumerate(states):
+            Y[:, n0 + i] = self.cols[int(st)]
+        idx, val, start = self._rows(states, pairs)
+        K = np.zeros((n, n))
+        K[:n0, :n0] = self.K
+        if n0:  # old rows, new columns: -gamma D_old Y_new
+            K[:n0, n0:] = -g * np.add.reduceat(
+                Y[self.d_idx, n0:n] * self.d_val[:, None], self.d_start, axis=0
+            )
+        K[n0:, :] = -g * np.add.reduceat(Y[idx, :n] * val[:, None], start, axis=0)
+        K[np.arange(n0, n), np.arange(n0, n)] += 1.0
+        q, v = self.cur.q, self.cur.values
+        a = np.concatenate([self.a, q[pairs] - v[states]])
+        acts = self.actions.copy()
+        structure = self.structure
+        prob, adj = self.scorer.prob, self.scorer.adjacency
+        for st, p in zip(states, pairs):
+            nb = adj.indices[adj.indptr[st] : adj.indptr[st + 1]]
+            w = adj.data[adj.indptr[st] : adj.indptr[st + 1]]
+            new_a = prob.pair_action[p]
+            structure += float(w @ (acts[nb] == new_a)) - float(w @ (acts[nb] == acts[st]))
+            acts[st] = new_a
+        try:
+            z = np.linalg.solve(K, a)
+        except np.linalg.LinAlgError:
+            return None
+        all_states = self.states + [int(x) for x in states]
+        dc = self.cur.occupancy[all_states]
+        change, mag = float(dc @ z), float(np.abs(dc) @ np.abs(z))
+        d = (
+            np.concatenate([self.d_idx, idx]),
+            np.concatenate([self.d_val, val]),
+            np.concatenate([self.d_start, start + len(self.d_idx)]),
+        )
+        return K, a, d, all_states, acts, structure, self.cur.ret + change + structure, mag
+
+    def try_add(self, states: np.ndarray, pairs: np.ndarray) -> bool | None:
+        """Adds (states, pairs) if the exact score rises: True / False; None when the rank-k
+        score is within round-off of the threshold (the caller re-solves)."""
+        if any(int(x) in self.member for x in states):
+            return False
+        if len(self.states) + len(states) > _WOODBURY_MAX:
+            return None
+        trial = self._trial(states, pairs)
+        if trial is None:
+            return None
+        K, a, d, all_states, acts, structure, value, mag = trial
+        threshold = self.score + _RISE_RTOL * max(1.0, abs(self.score))
+        margin = _UPDATE_RTOL * (self.scale + mag)
+        if not np.isfinite(value) or abs(value - threshold) <= margin:
+            return None
+        if value <= threshold:
+            return False
+        self.K, self.a, self.actions = K, a, acts
+        self.d_idx, self.d_val, self.d_start = d
+        self.states = all_states
+        self.member.update(int(x) for x in states)
+        self.pairs = self.pairs + [int(p) for p in pairs]
+        self.structure, self.score = structure, value
+        return True
+
+    def extend(self, rest: list[tuple[int, int]], budget: int) -> None:
+        """Grows the batch: the front (edge neighbours of changed states, switched to the changed
+        neighbour's action) first, then ``rest`` (state, pair) in order; at most ``budget``
+        tries and ``_WOODBURY_MAX`` states, ``_EXTEND_PATIENCE`` consecutive misses."""
+        adj, keys = self.scorer.adjacency, self.scorer.keys
+        A = self.scorer.A
+        tried: set[tuple[int, int]] = set()
+        queue: list[tuple[int, int]] = []
+
+        def push_front(st: int) -> None:
+            act = int(self.actions[st])
+            for u in adj.indices[adj.indptr[st] : adj.indptr[st + 1]]:
+                u = int(u)
+                if self.actions[u] == act:
+                    continue
+                key = u * A + act
+                i = int(np.searchsorted(keys, key))
+                if i < len(keys) and keys[i] == key:
+                    queue.append((u, i))
+
+        for st in self.states:
+            push_front(st)
+        rest_iter = iter(rest)
+        misses = 0
+        while budget > 0 and len(self.states) < _WOODBURY_MAX:
+            if queue:
+                st, p = queue.pop(0)
+            else:
+                nxt = next(rest_iter, None)
+                if nxt is None:
+                    break
+                st, p = nxt
+            if (st, p) in tried or st in self.member or int(self.pi[st]) == p:
+                continue
+            tried.add((st, p))
+            budget -= 1
+            if st not in self.cols:  # columns of the queued states in one solve
+                want = [st] + [u for u, _ in queue[:31] if u not in self.cols]
+                self.scorer.columns(self.cur, want, self.cols)
+            if self.try_add(np.array([st]), np.array([p])):  # a round-off tie: not added
+                push_front(st)
+                misses = 0
+            else:
+                misses += 1
+                if misses >= _EXTEND_PATIENCE:
+                    break
+
+
+class _Path:
+    """One start's ascent: its start policy and the (states, pairs) changed by each step."""
+
+    def __init__(self, start: np.ndarray) -> None:
+        self.start = start.copy()
+        self.last = start.copy()
+        self.diffs: list[tuple[np.ndarray, np.ndarray]] = []
+        self.fixed = False  # ended because no tried move raised the score
+        self.final: _Eval | None = None
+
+    def __len__(self) -> int:
+        return len(self.diffs) + 1
+
+    def add(self, states: np.ndarray, pairs: np.ndarray) -> None:
+        self.diffs.append((states, pairs))
+        self.last[states] = pairs
+
+    def policy(self, j: int) -> np.ndarray:
+        pi = self.start.copy()
+        for states, pairs in self.diffs[:j]:
+            pi[states] = pairs
+        return pi
+
+
+class _Memo:
+    """The policies of finished ascents, by digest; a hit is confirmed by comparing policies."""
+
+    def __init__(self) -> None:
+        self._index: dict[bytes, tuple[_Path, int]] = {}
+
+    @staticmethod
+    def _key(pi: np.ndarray) -> bytes:
+        return hashlib.blake2b(np.ascontiguousarray(pi).tobytes(), digest_size=16).digest()
+
+    def add(self, path: _Path) -> None:
+        pi = path.start.copy()
+        self._index.setdefault(self._key(pi), (path, 0))
+        for j, (states, pairs) in enumerate(path.diffs, start=1):
+            pi[states] = pairs
+            self._index.setdefault(self._key(pi), (path, j))
+
+    def find(self, pi: np.ndarray) -> tuple[_Path, int] | None:
+        hit = self._index.get(self._key(pi))
+        if hit is None or not np.array_equal(hit[0].policy(hit[1]), pi):
+            return None
+        return hit
 
 
 def _rises(new: float, old: float) -> bool:
@@ -235,41 +518,199 @@ class MAPPlanner(Planner):
             out.append((name, pi))
         return out
 
-    def _ascend(self, scorer: _Scorer, pi: np.ndarray) -> tuple[np.ndarray, _Eval, int]:
-        """Monotone ascent of (M1) from pairs ``pi``; returns (pairs, evaluation, steps)."""
+    def _candidates(self, scorer: _Scorer, cur: _Eval, pi: np.ndarray):
+        """The moves one step tries, in order, as ``(states (k,), new pairs (k,))``.
+
+        The MRF proposal (A2.2 on the gains ``g``, alpha-expansion from ``pi``), its halving
+        prefixes ordered by one-state surrogate gain, then the ``single_moves`` best one-state
+        moves with a positive surrogate gain. Generated lazily: a step usually accepts an early
+        one.
+        """
         prob = scorer.prob
-        cur = scorer.evaluate(pi)
-        steps = 0
-        while steps < self.max_iters:
-            local = scorer.local_structure(pi)
-            proposal = self._label(prob, cur.gain, pi)
-            candidates: list[np.ndarray] = []
-            changed = np.flatnonzero(proposal != pi)
-            if len(changed):
-                candidates.append(proposal)
-                order = changed[np.argsort(-(cur.gain + local)[proposal[changed]], kind="stable")]
-                k = len(order) // 2
-                while k >= 1:
-                    cand = pi.copy()
-                    cand[order[:k]] = proposal[order[:k]]
-                    candidates.append(cand)
-                    k //= 2
-            if self.single_moves:
-                one = cur.gain + local
-                one[pi] = -np.inf
-                top = np.argsort(-one, kind="stable")[: self.single_moves]
-                for p in top[one[top] > 0]:
-                    cand = pi.copy()
-                    cand[prob.pair_state[p]] = p
-                    candidates.append(cand)
-            for cand in candidates:
+        local = scorer.local_structure(pi)
+        proposal = self._label(prob, cur.gain, pi)
+        changed = np.flatnonzero(proposal != pi)
+        if len(changed):
+            yield changed, proposal[changed]
+            order = changed[np.argsort(-(cur.gain + local)[proposal[changed]], kind="stable")]
+            k = len(order) // 2
+            while k >= 1:
+                yield order[:k], proposal[order[:k]]
+                k //= 2
+        if self.single_moves:
+            one = cur.gain + local
+            one[pi] = -np.inf
+            top = np.argsort(-one, kind="stable")[: self.single_moves]
+            for p in top[one[top] > 0]:
+                yield prob.pair_state[p : p + 1], np.array([p])
+
+    def _step(self, scorer: _Scorer, cur: _Eval, pi: np.ndarray):
+        """One improvement step: the first candidate whose exact score (M1) rises, or None.
+
+        Each candidate's exact score decides. For the discounted objective a candidate that
+        changes at most ``_WOODBURY_MAX`` states is scored by the rank-k update
+        (:meth:`_Scorer.return_change`, columns of ``M`` from the current factorisation, shared
+        by nested candidates); it is rejected without refactorising when that score is below
+        the acceptance threshold by more than a round-off margin. Every other candidate, and
+        every candidate that may rise, is re-evaluated from a fresh factorisation, and the
+        fresh score decides, as when every candidate is re-solved.
+        """
+        threshold = cur.score + _RISE_RTOL * max(1.0, abs(cur.score))
+        cols: dict[int, np.ndarray] = {}
+        scale = max(1.0, abs(cur.score))
+        if cur.lu is not None:
+            scale = max(scale, float(np.abs(scorer.mu0) @ np.abs(cur.values)))
+        singles = 0
+        pending: list[tuple[np.ndarray, np.ndarray]] = []
+        gen = self._candidates(scorer, cur, pi)
+        while True:
+            if pending:
+                states, pairs = pending.pop(0)
+            else:
+                nxt = next(gen, None)
+                if nxt is None:
+                    return None
+                states, pairs = nxt
+            cand = pi.copy()
+            cand[states] = pairs
+            if cur.lu is not None and len(states) <= _WOODBURY_MAX:
+                if len(states) == 1:
+                    singles += 1
+                    if singles == 2:  # a step that gets past its first single move tries
+                        pending = list(gen)  # them all: one batched solve for the rest
+                        need = [int(st[0]) for st, _ in pending if int(st[0]) not in cols]
+                        _Scorer.columns(cur, need, cols)
+                _Scorer.columns(cur, [int(x) for x in states if int(x) not in cols], cols)
+                Y = np.stack([cols[int(x)] for x in states], axis=1)
+                change, mag = scorer.return_change(cur, pi, states, pairs, Y)
+                est = cur.ret + change + scorer.structure(cand)
+                if np.isfinite(est) and est < threshold - _UPDATE_RTOL * (scale + mag):
+                    continue  # certainly not a rise: no refactorisation
+            ev = scorer.evaluate(cand)
+            if _rises(ev.score, cur.score):
+                return cand, ev
+
+    def _step_batched(self, scorer: _Scorer, cur: _Eval, pi: np.ndarray):
+        """One improvement step of the discounted ascent, several exact moves per factorisation.
+
+        Tries the same moves as :meth:`_step` (the MRF proposal, its halving prefixes, the
+        ``single_moves`` best one-state moves, first rising one accepted) and so stops the
+        ascent on the same condition: none of them raises the exact score (M1). After accepting
+        a move of at most ``_WOODBURY_MAX`` states it keeps extending it on the same
+        factorisation of ``pi``, one state at a time, each extension kept only if the exact
+        score of the whole changed set rises (:class:`_Batch`, a rank-k update against ``pi``):
+        first the structure-graph neighbours of the changed states, switched to the action of
+        the changed neighbour (a front moving through a region, which :meth:`_step` takes one
+        factorisation per cell), then the rest of the proposal, then the one-state moves. The
+        step's policy is re-evaluated from a fresh factorisation; it is returned only if that
+        score rises too (else :meth:`_step` decides).
+        """
+        prob = scorer.prob
+        local = scorer.local_structure(pi)
+        surrogate = cur.gain + local
+        proposal = self._label(prob, cur.gain, pi)
+        changed = np.flatnonzero(proposal != pi)
+        order = changed[np.argsort(-surrogate[proposal[changed]], kind="stable")]
+        batch = _Batch(scorer, cur, pi)
+        ladder = [len(order)] if len(order) else []
+        k = len(order) // 2
+        while k >= 1:
+            ladder.append(k)
+            k //= 2
+        # rungs too large for the rank-k update (other than the whole proposal) are re-solved
+        # only when nothing else rises, so the ascent stops on the same condition as _step
+        deferred = [k for k in ladder[1:] if k > _WOODBURY_MAX]
+        start = -1
+        for k in [k for k in ladder if k not in deferred]:
+            states = order[:k]
+            verdict = batch.try_add(states, proposal[states]) if k <= _WOODBURY_MAX else None
+            if verdict:
+                start = k
+                break
+            if verdict is None:  # too many states for the rank-k update, or a round-off tie
+                cand = pi.copy()
+                cand[states] = proposal[states]
                 ev = scorer.evaluate(cand)
                 if _rises(ev.score, cur.score):
-                    pi, cur = cand, ev
-                    steps += 1
+                    return cand, ev
+        singles: list[tuple[int, int]] = []
+        if self.single_moves:
+            one = surrogate.copy()
+            one[pi] = -np.inf
+            top = np.argsort(-one, kind="stable")[: self.single_moves]
+            singles = [(int(prob.pair_state[p]), int(p)) for p in top[one[top] > 0]]
+        if start < 0:  # no prefix rises: the single moves, in _step's order, may start it
+            for st, p in singles:
+                verdict = batch.try_add(np.array([st]), np.array([p]))
+                if verdict:
                     break
+                if verdict is None:  # a round-off tie: the fresh factorisation decides
+                    cand = pi.copy()
+                    cand[st] = p
+                    ev = scorer.evaluate(cand)
+                    if _rises(ev.score, cur.score):
+                        return cand, ev
             else:
+                for k in deferred:
+                    cand = pi.copy()
+                    cand[order[:k]] = proposal[order[:k]]
+                    ev = scorer.evaluate(cand)
+                    if _rises(ev.score, cur.score):
+                        return cand, ev
+                return None
+        rest = [(int(x), int(proposal[x])) for x in order[max(start, 0) :]] + singles
+        batch.extend(rest, budget=2 * _WOODBURY_MAX)
+        cand = batch.policy()
+        ev = scorer.evaluate(cand)
+        if _rises(ev.score, cur.score):
+            return cand, ev
+        return self._step(scorer, cur, pi)  # pragma: no cover - only on round-off disagreement
+
+    def _ascend(
+        self, scorer: _Scorer, pi: np.ndarray, memo: _Memo | None = None
+    ) -> tuple[np.ndarray, _Eval, int]:
+        """Monotone ascent of (M1) from pairs ``pi``; returns (pairs, evaluation, steps).
+
+        ``memo`` holds the ascents of earlier starts: the ascent is a deterministic function of
+        the current policy, so once it reaches a policy an earlier start passed through, the
+        rest is that start's path (cut at this start's step budget) and is not recomputed.
+        """
+        memo = _Memo() if memo is None else memo
+        path = _Path(pi)
+        cur = scorer.evaluate(pi)
+        steps = 0
+        jumped = False
+        while steps < self.max_iters:
+            hit = None if jumped else memo.find(pi)
+            jumped = False
+            if hit is not None:
+                other, j = hit
+                target = min(len(other) - 1, j + self.max_iters - steps)
+                steps += target - j
+                for states, pairs in other.diffs[j:target]:
+                    path.add(states, pairs)
+                pi = path.last.copy()
+                if target == len(other) - 1:
+                    cur = other.final
+                    if other.fixed or steps >= self.max_iters:
+                        path.fixed = other.fixed
+                        break
+                else:
+                    cur = scorer.evaluate(pi)
+                    break  # the budget ends inside the other path
+                jumped = True  # the other path was cut by its budget: go on from its end
+                continue
+            step = self._step_batched if cur.lu is not None else self._step
+            nxt = step(scorer, cur, pi)
+            if nxt is None:
+                path.fixed = True
                 break
+            cand, cur = nxt
+            path.add(np.flatnonzero(cand != pi), cand[cand != pi])
+            pi = cand
+            steps += 1
+        path.final = cur
+        memo.add(path)
         return pi, cur, steps
 
     def _run(self, mdp, reward, edge_weights, horizon: int | None):
@@ -280,9 +721,10 @@ class MAPPlanner(Planner):
         scorer = _Scorer(mdp, prob, gamma, horizon)
         best = None
         start_scores: dict[str, float] = {}
+        memo = _Memo()
         for name, pi0 in self._start_policies(mdp, reward, edge_weights, prob, gamma, horizon):
             start_scores[name] = scorer.evaluate(pi0).score
-            pi, ev, steps = self._ascend(scorer, pi0)
+            pi, ev, steps = self._ascend(scorer, pi0, memo)
             logger.debug(
                 "map start %s: %.9g -> %.9g in %d steps", name, start_scores[name], ev.score, steps
             )
