@@ -69,6 +69,7 @@ from salnet.planning.planners import (
 logger = logging.getLogger(__name__)
 
 __all__ = [
+    "MAP_ASCENTS",
     "MAP_STARTS",
     "MAPPlanner",
     "RescaledAlphaExpansionPlanner",
@@ -77,6 +78,7 @@ __all__ = [
 ]
 
 MAP_STARTS = ("greedy", "algorithm2", "reward")
+MAP_ASCENTS = ("path", "batched")
 # An accepted step must raise the exact score by more than this, relative to its magnitude.
 _RISE_RTOL = 1e-12
 # Candidates changing at most this many states are scored by a rank-k update of the current
@@ -84,9 +86,10 @@ _RISE_RTOL = 1e-12
 _WOODBURY_MAX = 64
 # A rank-k score must fall below the acceptance threshold by more than this (relative to the
 # magnitude of the terms) for the candidate to be rejected without re-solving.
-_UPDATE_RTOL = 1e-11
+_UPDATE_RTOL = 1e-12
 # A batch stops growing after this many consecutive extensions that do not raise the score.
-_EXTEND_PATIENCE = 16
+_EXTEND_PATIENCE = 8
+_FRONT = True
 
 
 @dataclass(frozen=True)
@@ -310,9 +313,10 @@ class _Batch:
         )
         return K, a, d, all_states, acts, structure, self.cur.ret + change + structure, mag
 
-    def try_add(self, states: np.ndarray, pairs: np.ndarray) -> bool | None:
+    def try_add(self, states: np.ndarray, pairs: np.ndarray, *, force: bool = False) -> bool | None:
         """Adds (states, pairs) if the exact score rises: True / False; None when the rank-k
-        score is within round-off of the threshold (the caller re-solves)."""
+        score is within round-off of the threshold (the caller re-solves). ``force``: add
+        without the test (the caller has re-solved the batch with them and seen a rise)."""
         if any(int(x) in self.member for x in states):
             return False
         if len(self.states) + len(states) > _WOODBURY_MAX:
@@ -323,9 +327,11 @@ class _Batch:
         K, a, d, all_states, acts, structure, value, mag = trial
         threshold = self.score + _RISE_RTOL * max(1.0, abs(self.score))
         margin = _UPDATE_RTOL * (self.scale + mag)
-        if not np.isfinite(value) or abs(value - threshold) <= margin:
+        if not np.isfinite(value):
             return None
-        if value <= threshold:
+        if not force and abs(value - threshold) <= margin:
+            return None
+        if not force and value <= threshold:
             return False
         self.K, self.a, self.actions = K, a, acts
         self.d_idx, self.d_val, self.d_start = d
@@ -335,10 +341,11 @@ class _Batch:
         self.structure, self.score = structure, value
         return True
 
-    def extend(self, rest: list[tuple[int, int]], budget: int) -> None:
+    def extend(self, segments: list[list[tuple[int, int]]], budget: int) -> None:
         """Grows the batch: the front (edge neighbours of changed states, switched to the changed
-        neighbour's action) first, then ``rest`` (state, pair) in order; at most ``budget``
-        tries and ``_WOODBURY_MAX`` states, ``_EXTEND_PATIENCE`` consecutive misses."""
+        neighbour's action) first, then each segment's (state, pair) moves in order; at most
+        ``budget`` tries and ``_WOODBURY_MAX`` states; a segment is left after
+        ``_EXTEND_PATIENCE`` consecutive tries that do not raise the score."""
         adj, keys = self.scorer.adjacency, self.scorer.keys
         A = self.scorer.A
         tried: set[tuple[int, int]] = set()
@@ -356,31 +363,33 @@ class _Batch:
                     queue.append((u, i))
 
         for st in self.states:
-            push_front(st)
-        rest_iter = iter(rest)
+            if _FRONT:
+                push_front(st)
+        todo = [iter(seg) for seg in segments]
         misses = 0
-        while budget > 0 and len(self.states) < _WOODBURY_MAX:
+        while budget > 0 and len(self.states) < _WOODBURY_MAX and todo:
             if queue:
                 st, p = queue.pop(0)
             else:
-                nxt = next(rest_iter, None)
+                nxt = next(todo[0], None)
                 if nxt is None:
-                    break
+                    todo.pop(0)
+                    misses = 0
+                    continue
                 st, p = nxt
             if (st, p) in tried or st in self.member or int(self.pi[st]) == p:
                 continue
             tried.add((st, p))
             budget -= 1
-            if st not in self.cols:  # columns of the queued states in one solve
-                want = [st] + [u for u, _ in queue[:31] if u not in self.cols]
-                self.scorer.columns(self.cur, want, self.cols)
             if self.try_add(np.array([st]), np.array([p])):  # a round-off tie: not added
-                push_front(st)
+                if _FRONT:
+                    push_front(st)
                 misses = 0
             else:
                 misses += 1
                 if misses >= _EXTEND_PATIENCE:
-                    break
+                    todo.pop(0)
+                    misses = 0
 
 
 class _Path:
@@ -448,6 +457,14 @@ class MAPPlanner(Planner):
             its prefixes do not raise the score.
         discount: planning ``gamma``; default the MDP's own (the discount the model was learned
             with, which makes (M1) the likelihood's score).
+        ascent: ``"path"`` (default): each step accepts the first rising move of the list above
+            and re-proposes, exactly the ascent of earlier versions (same plans); moves of at
+            most ``_WOODBURY_MAX`` states are rejected by a rank-k update of the current
+            factorisation instead of a refactorisation. ``"batched"`` (discounted objective,
+            :meth:`plan_stationary`): after the first rising move a step keeps adding exact
+            moves on the same factorisation (:meth:`_step_batched`), 3-40x fewer steps; same
+            guarantees (exact score rises at every step, same stopping condition, never below a
+            start) but a different path, hence other local optima (``bench/bench_map.py``).
     """
 
     name = "map"
@@ -461,6 +478,7 @@ class MAPPlanner(Planner):
         single_moves: int = 16,
         *,
         discount: float | None = None,
+        ascent: str = "path",
     ) -> None:
         super().__init__(discount=discount)
         starts = tuple(starts) if not isinstance(starts, str) else (starts,)
@@ -480,13 +498,17 @@ class MAPPlanner(Planner):
                 raise ValueError(f"{name}: expected a non-negative integer, got {value!r}")
         self.backend, self.max_cycles = backend, int(max_cycles)
         self.max_iters, self.starts, self.single_moves = int(max_iters), starts, int(single_moves)
+        if ascent not in MAP_ASCENTS:
+            raise ValueError(f"ascent: expected one of {MAP_ASCENTS}, got {ascent!r}")
+        self.ascent = ascent
         # the inner solver is used by the (A2.2) steps; validate the backend now
         AlphaExpansionPlanner(backend=backend, max_cycles=max_cycles)
 
     def __repr__(self) -> str:
         return (
             f"MAPPlanner(backend={self.backend!r}, max_cycles={self.max_cycles}, "
-            f"max_iters={self.max_iters}, starts={self.starts}, discount={self.discount})"
+            f"max_iters={self.max_iters}, starts={self.starts}, ascent={self.ascent!r}, "
+            f"discount={self.discount})"
         )
 
     def _solve(self, scores, edges, weights, init):
@@ -632,7 +654,10 @@ class MAPPlanner(Planner):
                 cand[states] = proposal[states]
                 ev = scorer.evaluate(cand)
                 if _rises(ev.score, cur.score):
-                    return cand, ev
+                    if k > _WOODBURY_MAX or not batch.try_add(states, proposal[states], force=True):
+                        return cand, ev
+                    start = k
+                    break
         singles: list[tuple[int, int]] = []
         if self.single_moves:
             one = surrogate.copy()
@@ -649,7 +674,9 @@ class MAPPlanner(Planner):
                     cand[st] = p
                     ev = scorer.evaluate(cand)
                     if _rises(ev.score, cur.score):
-                        return cand, ev
+                        if not batch.try_add(np.array([st]), np.array([p]), force=True):
+                            return cand, ev
+                        break
             else:
                 for k in deferred:
                     cand = pi.copy()
@@ -658,8 +685,8 @@ class MAPPlanner(Planner):
                     if _rises(ev.score, cur.score):
                         return cand, ev
                 return None
-        rest = [(int(x), int(proposal[x])) for x in order[max(start, 0) :]] + singles
-        batch.extend(rest, budget=2 * _WOODBURY_MAX)
+        rest = [(int(x), int(proposal[x])) for x in order[max(start, 0) :]]
+        batch.extend([rest, singles] if start >= 0 else [singles, rest], budget=2 * _WOODBURY_MAX)
         cand = batch.policy()
         ev = scorer.evaluate(cand)
         if _rises(ev.score, cur.score):
@@ -700,7 +727,8 @@ class MAPPlanner(Planner):
                     break  # the budget ends inside the other path
                 jumped = True  # the other path was cut by its budget: go on from its end
                 continue
-            step = self._step_batched if cur.lu is not None else self._step
+            batched = self.ascent == "batched" and cur.lu is not None
+            step = self._step_batched if batched else self._step
             nxt = step(scorer, cur, pi)
             if nxt is None:
                 path.fixed = True
