@@ -163,3 +163,96 @@ def test_rescaled_planner_is_algorithm2_on_the_rescaled_weights(rng):
     a = planner.plan(mdp, reward, w, 5)
     b = AlphaExpansionPlanner(discount=1.0).plan(mdp, reward, w_step, 5)
     assert torch.equal(a.policy, b.policy) and torch.allclose(a.values, b.values)
+
+
+# --------------------------------------------------------------------------- fast ascent
+def _grid_case(rng, n=5, scale=1.0):
+    """A small random slip gridworld with a random reward and uniform structure weights."""
+    from salnet.envs import gridworld as gw
+
+    layout = gw.random_layout(n, n + 1, rng)
+    mdp = gw.make_gridworld_mdp(layout)
+    reward = torch.as_tensor(rng.normal(size=mdp.num_pairs))
+    w = torch.full((mdp.num_edges,), scale * float(rng.uniform(0.2, 2.0)), dtype=torch.float64)
+    return mdp, reward, w
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_path_ascent_equals_the_resolving_ascent(monkeypatch, seed):
+    """The default ascent is the earlier one: with the rank-k rejections switched off every
+    candidate is re-solved from a fresh factorisation, and the plans and scores agree."""
+    import salnet.planning.map_planner as mp
+
+    rng = np.random.default_rng(seed)
+    for scale in (0.3, 1.0, 3.0):
+        mdp, reward, w = _grid_case(rng, scale=scale)
+        fast = MAPPlanner().plan_stationary(mdp, reward, w)
+        with monkeypatch.context() as m:
+            m.setattr(mp, "_WOODBURY_MAX", 0)
+            ref = MAPPlanner().plan_stationary(mdp, reward, w)
+        assert torch.equal(fast.policy, ref.policy)
+        assert fast.iterations == ref.iterations
+        assert fast.score == pytest.approx(ref.score, rel=1e-12, abs=1e-9)
+
+
+def test_rank_k_return_change_matches_resolving(rng):
+    """_Scorer.return_change (Woodbury on k changed states) against a dense re-solve."""
+    import salnet.planning.map_planner as mp
+
+    mdp, reward, w = _grid_case(rng, n=6)
+    planner = MAPPlanner()
+    prob, gamma = planner._setup(mdp, reward, w)
+    scorer = mp._Scorer(mdp, prob, gamma, None)
+    S = mdp.num_states
+    pi = mdp.policy_pairs(torch.as_tensor(rng.integers(0, 4, size=S))).numpy()
+    cur = scorer.evaluate(pi)
+    T = prob.trans.toarray()
+    for k in (1, 2, 5, 17):
+        states = rng.choice(S, size=k, replace=False)
+        pairs = prob.state_ptr[states] + rng.integers(0, 4, size=k)
+        cols: dict[int, np.ndarray] = {}
+        mp._Scorer.columns(cur, [int(s) for s in states], cols)
+        Y = np.stack([cols[int(s)] for s in states], axis=1)
+        change, _ = scorer.return_change(cur, pi, states, pairs, Y)
+        new = pi.copy()
+        new[states] = pairs
+        v = np.linalg.solve(np.eye(S) - gamma * T[new], prob.reward[new])
+        assert change == pytest.approx(scorer.mu0 @ v - cur.ret, rel=1e-10, abs=1e-9)
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_batched_ascent_guarantees(seed):
+    """ascent='batched': the reported score is exact, never below a start, and no move of the
+    path ascent's list (proposal, prefixes, single moves) raises the score at its result."""
+    import salnet.planning.map_planner as mp
+
+    rng = np.random.default_rng(100 + seed)
+    mdp, reward, w = _grid_case(rng, n=6, scale=2.0)
+    res = MAPPlanner(ascent="batched").plan_stationary(mdp, reward, w)
+    assert res.converged
+    assert res.score == pytest.approx(
+        model_score(mdp, res.policy, reward, w), rel=1e-12, abs=1e-9
+    )
+    assert res.score >= max(res.start_scores.values()) - 1e-9
+    planner = MAPPlanner()
+    prob, gamma = planner._setup(mdp, reward, w)
+    scorer = mp._Scorer(mdp, prob, gamma, None)
+    pi = mdp.policy_pairs(res.policy).numpy()
+    assert planner._step(scorer, scorer.evaluate(pi), pi) is None
+
+
+def test_batched_equals_brute_force_maximum_in_most_cases(rng):
+    n, hits = 25, 0
+    for _ in range(n):
+        mdp, reward, w, brute = _case(rng)
+        res = MAPPlanner(ascent="batched").plan_stationary(mdp, reward, w)
+        best = max(brute(p) for p in all_policies(mdp.num_states, mdp.num_actions))
+        assert res.score == pytest.approx(brute(res.policy.numpy()), abs=1e-9)
+        assert res.score >= res.start_scores["greedy"] - 1e-12
+        hits += res.score >= best - 1e-9
+    assert hits >= 0.8 * n
+
+
+def test_ascent_validated():
+    with pytest.raises(ValueError, match="ascent"):
+        MAPPlanner(ascent="fast")
