@@ -230,9 +230,7 @@ def test_batched_ascent_guarantees(seed):
     mdp, reward, w = _grid_case(rng, n=6, scale=2.0)
     res = MAPPlanner(ascent="batched").plan_stationary(mdp, reward, w)
     assert res.converged
-    assert res.score == pytest.approx(
-        model_score(mdp, res.policy, reward, w), rel=1e-12, abs=1e-9
-    )
+    assert res.score == pytest.approx(model_score(mdp, res.policy, reward, w), rel=1e-12, abs=1e-9)
     assert res.score >= max(res.start_scores.values()) - 1e-9
     planner = MAPPlanner()
     prob, gamma = planner._setup(mdp, reward, w)
@@ -256,3 +254,21 @@ def test_batched_equals_brute_force_maximum_in_most_cases(rng):
 def test_ascent_validated():
     with pytest.raises(ValueError, match="ascent"):
         MAPPlanner(ascent="fast")
+
+
+@pytest.mark.parametrize("max_iters", [1, 2, 200])
+def test_shared_paths_of_later_starts_change_nothing(monkeypatch, rng, max_iters):
+    """Reusing an earlier start's path (the memo) gives the plans, scores and step counts of
+    ascending every start to the end."""
+    import salnet.planning.map_planner as mp
+
+    for _ in range(8):
+        mdp, reward, w, _ = _case(rng, S=6, lam_scale=3.0)
+        for ascent in mp.MAP_ASCENTS:
+            planner = MAPPlanner(max_iters=max_iters, ascent=ascent)
+            a = planner.plan_stationary(mdp, reward, w)
+            with monkeypatch.context() as m:
+                m.setattr(mp._Memo, "find", lambda self, pi: None)
+                b = planner.plan_stationary(mdp, reward, w)
+            assert torch.equal(a.policy, b.policy) and a.score == b.score
+            assert (a.iterations, a.converged) == (b.iterations, b.converged)
