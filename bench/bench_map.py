@@ -5,8 +5,10 @@ with) on gridworlds of ``salnet.envs.gridworld`` (the shipped 10x25 training map
 ``random_layout`` grids), with the weights SAL learns from the expert on that grid. Per size:
 
 * Algorithm 2 (``alpha_expansion``, MRF policy iteration), the ``map`` planner's default
-  ``ascent="path"`` (the earlier ascent, same plans) and ``ascent="batched"``, timed in turn in
-  this process (CPU time, medians) with their exact scores (M1) and the ratios to Algorithm 2;
+  ``ascent="path"`` (the earlier ascent, same plans), ``ascent="batched"`` and (up to 50x50) the
+  path ascent with every candidate re-solved from a fresh factorisation (``_WOODBURY_MAX = 0``:
+  the earlier code's work), timed in turn in this process (CPU time, medians), with their exact
+  scores (M1) and the ratios to Algorithm 2;
 * ``one_state+planned`` learning time with each ascent (``--planned`` sizes).
 
 A regression table compares the two ascents' scores on the learned weights times 0.3, 1 and 3.
@@ -36,6 +38,7 @@ from salnet.envs import gridworld as gw
 from salnet.learning import Demonstration, learn
 from salnet.learning.planned import learn_planned
 from salnet.planning import make_planner
+from salnet.planning import map_planner as mp
 
 
 def grid_problem(height: int, width: int):
@@ -62,11 +65,18 @@ def bench_planning(size: tuple[int, int], repeats: int, path: bool) -> dict[str,
     }
     if path:
         planners["map_path"] = make_planner("map")
+        planners["map_resolving"] = make_planner("map")  # every candidate re-solved
     results: dict[str, Any] = {}
 
     def call(name):
         def run():
-            results[name] = planners[name].plan_stationary(mdp, reward, w)
+            saved = mp._WOODBURY_MAX
+            if name == "map_resolving":
+                mp._WOODBURY_MAX = 0
+            try:
+                results[name] = planners[name].plan_stationary(mdp, reward, w)
+            finally:
+                mp._WOODBURY_MAX = saved
 
         return run
 
@@ -145,7 +155,12 @@ def markdown(data: dict[str, Any]) -> str:
         path = "map_path_s" in r
         lines.append(
             f"| {r['size']} | {r['states']} | {r['algorithm2_s']:.3f} s | "
-            + (f"{r['map_path_s']:.3f} s | {r['map_path_ratio']:.2f}x | " if path else "- | - | ")
+            + (
+                f"{r['map_resolving_s']:.3f} s | {r['map_resolving_ratio']:.2f}x | "
+                f"{r['map_path_s']:.3f} s | {r['map_path_ratio']:.2f}x | "
+                if path
+                else "- | - | - | - | "
+            )
             + f"{r['map_batched_s']:.3f} s | {r['map_batched_ratio']:.2f}x | "
             f"{r['algorithm2_score']:.2f} / "
             + (f"{r['map_path_score']:.2f}" if path else "-")
