@@ -6,7 +6,7 @@ with) on gridworlds of ``salnet.envs.gridworld`` (the shipped 10x25 training map
 
 * Algorithm 2 (``alpha_expansion``, MRF policy iteration), the ``map`` planner's default
   ``ascent="path"`` (the earlier ascent, same plans), ``ascent="batched"`` and (up to 50x50) the
-  path ascent with every candidate re-solved from a fresh factorisation (``_WOODBURY_MAX = 0``:
+  path ascent with every candidate re-solved from a fresh factorisation (``_PATH_WOODBURY_MAX = 0``:
   the earlier code's work), timed in turn in this process (CPU time, medians), with their exact
   scores (M1) and the ratios to Algorithm 2;
 * ``one_state+planned`` learning time with each ascent (``--planned`` sizes).
@@ -70,13 +70,13 @@ def bench_planning(size: tuple[int, int], repeats: int, path: bool) -> dict[str,
 
     def call(name):
         def run():
-            saved = mp._WOODBURY_MAX
+            saved = mp._PATH_WOODBURY_MAX
             if name == "map_resolving":
-                mp._WOODBURY_MAX = 0
+                mp._PATH_WOODBURY_MAX = 0
             try:
                 results[name] = planners[name].plan_stationary(mdp, reward, w)
             finally:
-                mp._WOODBURY_MAX = saved
+                mp._PATH_WOODBURY_MAX = saved
 
         return run
 

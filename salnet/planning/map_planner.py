@@ -81,9 +81,13 @@ MAP_STARTS = ("greedy", "algorithm2", "reward")
 MAP_ASCENTS = ("path", "batched")
 # An accepted step must raise the exact score by more than this, relative to its magnitude.
 _RISE_RTOL = 1e-12
-# Candidates changing at most this many states are scored by a rank-k update of the current
-# factorisation (discounted objective); larger ones are re-solved.
+# Largest change set scored by a rank-k update of the current factorisation (discounted
+# objective): k column solves cost about one factorisation at k ~ 10 on grids of 10^3-10^4
+# states, so the path ascent uses it to reject candidates of at most _PATH_WOODBURY_MAX states
+# (the small prefixes and the single moves), the batched ascent for sets of up to _WOODBURY_MAX
+# states grown one column at a time.
 _WOODBURY_MAX = 64
+_PATH_WOODBURY_MAX = 8
 # A rank-k score must fall below the acceptance threshold by more than this (relative to the
 # magnitude of the terms) for the candidate to be rejected without re-solving.
 _UPDATE_RTOL = 1e-12
@@ -196,6 +200,20 @@ class _Scorer:
                 cols[st] = cur.lu.solve(e)
                 e[st] = 0.0
 
+    def delta_rows(self, pi: np.ndarray, states: np.ndarray, pairs: np.ndarray):
+        """The rows ``D[i] = T[pairs[i]] - T[pi[states[i]]]`` (k, S) in coordinates: column
+        indices and values of all rows concatenated, and each row's first position."""
+        t = self.prob.trans
+        idx, val, start, n = [], [], [], 0
+        for st, p in zip(states, pairs):
+            o = int(pi[st])
+            lo, hi, olo, ohi = t.indptr[p], t.indptr[p + 1], t.indptr[o], t.indptr[o + 1]
+            idx += [t.indices[lo:hi], t.indices[olo:ohi]]
+            val += [t.data[lo:hi], -t.data[olo:ohi]]
+            start.append(n)
+            n += hi - lo + ohi - olo
+        return np.concatenate(idx), np.concatenate(val), np.array(start, dtype=np.int64)
+
     def return_change(
         self, cur: _Eval, pi: np.ndarray, states: np.ndarray, pairs: np.ndarray, cols: np.ndarray
     ) -> tuple[float, float]:
@@ -213,10 +231,11 @@ class _Scorer:
         k x k solve; no refactorisation. Returns ``(change, magnitude)``, ``magnitude =
         sum |d_C| |K^-1 a|`` the scale of its round-off.
         """
-        prob = self.prob
         a = cur.q[pairs] - cur.values[states]
-        dp = prob.trans[pairs] - prob.trans[pi[states]]  # (k, S) sparse
-        K = np.eye(len(states)) - self.gamma * np.asarray(dp @ cols)
+        idx, val, start = self.delta_rows(pi, states, pairs)
+        K = np.eye(len(states)) - self.gamma * np.add.reduceat(
+            cols[idx] * val[:, None], start, axis=0
+        )
         try:
             z = np.linalg.solve(K, a)
         except np.linalg.LinAlgError:
@@ -258,19 +277,6 @@ class _Batch:
         out[self.states] = self.pairs
         return out
 
-    def _rows(self, states: np.ndarray, pairs: np.ndarray):
-        """D rows of (states, pairs): T[pair] - T[pi[state]] as (idx, val, start)."""
-        t = self.scorer.prob.trans
-        idx, val, start, n = [], [], [], 0
-        for st, p in zip(states, pairs):
-            o = int(self.pi[st])
-            lo, hi, olo, ohi = t.indptr[p], t.indptr[p + 1], t.indptr[o], t.indptr[o + 1]
-            idx += [t.indices[lo:hi], t.indices[olo:ohi]]
-            val += [t.data[lo:hi], -t.data[olo:ohi]]
-            start.append(n)
-            n += hi - lo + ohi - olo
-        return np.concatenate(idx), np.concatenate(val), np.array(start, dtype=np.int64)
-
     def _trial(self, states: np.ndarray, pairs: np.ndarray):
         """K, a, D, actions, structure, score and its magnitude with (states, pairs) added."""
         g, n0, m = self.scorer.gamma, len(self.states), len(states)
@@ -279,7 +285,7 @@ class _Batch:
         Y = self.Y
         for i, st in enumerate(states):
             Y[:, n0 + i] = self.cols[int(st)]
-        idx, val, start = self._rows(states, pairs)
+        idx, val, start = self.scorer.delta_rows(self.pi, states, pairs)
         K = np.zeros((n, n))
         K[:n0, :n0] = self.K
         if n0:  # old rows, new columns: -gamma D_old Y_new
@@ -459,7 +465,7 @@ class MAPPlanner(Planner):
             with, which makes (M1) the likelihood's score).
         ascent: ``"path"`` (default): each step accepts the first rising move of the list above
             and re-proposes, exactly the ascent of earlier versions (same plans); moves of at
-            most ``_WOODBURY_MAX`` states are rejected by a rank-k update of the current
+            most ``_PATH_WOODBURY_MAX`` states are rejected by a rank-k update of the current
             factorisation instead of a refactorisation. ``"batched"`` (discounted objective,
             :meth:`plan_stationary`): after the first rising move a step keeps adding exact
             moves on the same factorisation (:meth:`_step_batched`), 3-40x fewer steps; same
@@ -570,7 +576,7 @@ class MAPPlanner(Planner):
         """One improvement step: the first candidate whose exact score (M1) rises, or None.
 
         Each candidate's exact score decides. For the discounted objective a candidate that
-        changes at most ``_WOODBURY_MAX`` states is scored by the rank-k update
+        changes at most ``_PATH_WOODBURY_MAX`` states is scored by the rank-k update
         (:meth:`_Scorer.return_change`, columns of ``M`` from the current factorisation, shared
         by nested candidates); it is rejected without refactorising when that score is below
         the acceptance threshold by more than a round-off margin. Every other candidate, and
@@ -595,7 +601,7 @@ class MAPPlanner(Planner):
                 states, pairs = nxt
             cand = pi.copy()
             cand[states] = pairs
-            if cur.lu is not None and len(states) <= _WOODBURY_MAX:
+            if cur.lu is not None and len(states) <= _PATH_WOODBURY_MAX:
                 if len(states) == 1:
                     singles += 1
                     if singles == 2:  # a step that gets past its first single move tries

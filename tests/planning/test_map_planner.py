@@ -188,7 +188,7 @@ def test_path_ascent_equals_the_resolving_ascent(monkeypatch, seed):
         mdp, reward, w = _grid_case(rng, scale=scale)
         fast = MAPPlanner().plan_stationary(mdp, reward, w)
         with monkeypatch.context() as m:
-            m.setattr(mp, "_WOODBURY_MAX", 0)
+            m.setattr(mp, "_PATH_WOODBURY_MAX", 0)
             ref = MAPPlanner().plan_stationary(mdp, reward, w)
         assert torch.equal(fast.policy, ref.policy)
         assert fast.iterations == ref.iterations
