@@ -272,3 +272,32 @@ def test_shared_paths_of_later_starts_change_nothing(monkeypatch, rng, max_iters
                 b = planner.plan_stationary(mdp, reward, w)
             assert torch.equal(a.policy, b.policy) and a.score == b.score
             assert (a.iterations, a.converged) == (b.iterations, b.converged)
+
+
+@pytest.mark.parametrize("horizon", [None, pytest.param(30, marks=pytest.mark.slow)])
+def test_plans_equal_the_earlier_implementation(horizon):
+    """Regression set: plans of the map planner before issue 18 (commit 5ad0e2c, which re-solved
+    every candidate with a pivoting LU), on the shipped 10x25 maps with fixed weights,
+    discounted and H = 30; tests/planning/data/map_regression.json."""
+    import json
+    from pathlib import Path
+
+    from salnet.envs import gridworld as gw
+
+    cases = json.loads((Path(__file__).parent / "data" / "map_regression.json").read_text())
+    mdps = {}
+    for case in [c for c in cases if c["horizon"] == horizon]:
+        if case["map"] not in mdps:
+            mdps[case["map"]] = gw.make_gridworld_mdp(gw.load_shipped_map(case["map"]))
+        mdp = mdps[case["map"]]
+        reward = mdp.features @ torch.tensor(case["theta"], dtype=torch.float64)
+        w = torch.full((mdp.num_edges,), case["lam"], dtype=torch.float64)
+        planner = make_planner("map")
+        if case["horizon"] is None:
+            res = planner.plan_stationary(mdp, reward, w)
+            policy = res.policy
+        else:
+            res = planner.plan(mdp, reward, w, case["horizon"])
+            policy = res.policy[0]
+        assert "".join(str(int(a)) for a in policy) == case["policy"], case
+        assert res.score == pytest.approx(case["score"], rel=1e-12, abs=1e-9)
