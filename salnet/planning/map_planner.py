@@ -35,6 +35,17 @@ moves the return part of (M1) by the occupancy-weighted advantage ``d^pi(s) A^pi
   result is never below the score of any start, e.g. the greedy policy's. Everything is
   deterministic (ties go to the lowest action, as in :mod:`salnet.planning.planners`).
 
+* **fast exact evaluation** (discounted objective): one sparse LU of ``I - gamma P_pi`` per
+  accepted policy, without pivoting (the matrix is strictly row diagonally dominant for
+  ``gamma < 1``); a candidate changing the states ``C`` (k,) is scored exactly against it by the
+  rank-k (Sherman-Morrison-Woodbury) update ``mu0 . (V' - V) = d_C^T K^-1 a_C``,
+  ``K = I_k - gamma D M[:, C]`` (``D`` the changed transition rows, ``a_C`` the advantages
+  ``A^pi(s, pi'(s))``; the performance-difference form ``sum_s d'(s) A^pi(s, pi'(s))`` with
+  ``d'_C = K^-T d_C``). ``ascent="path"`` (default) uses it to reject small candidates without
+  refactorising and otherwise re-solves, so its steps are those of re-solving every candidate;
+  ``ascent="batched"`` grows each accepted move by further exact moves on one factorisation.
+  A later start that reaches a policy on an earlier start's path reuses the rest of that path.
+
 The results carry ``score`` (M1 of the returned policy), ``start_scores`` (M1 of each start) and
 ``replaced_score``: the score of the start the returned policy was improved from.
 """
