@@ -245,7 +245,10 @@ def learn_planned(
     with torch.no_grad():
         reward = model.reward_of(train_mdp).detach()
         w = model.edge_weights_of(train_mdp).detach().clamp(min=0.0)  # as planned
-    plan = _plan_policy(planner, train_mdp, reward, w)
+    # the planner is deterministic: unless the model was refitted after the last plan (the budget
+    # ran out), the last plan is the final model's plan
+    if stop == "budget":
+        plan = _plan_policy(planner, train_mdp, reward, w)
     gaps = []
     for d in demos:
         proj = d.policy.copy()
