@@ -93,12 +93,13 @@ MAP_ASCENTS = ("path", "batched")
 # An accepted step must raise the exact score by more than this, relative to its magnitude.
 _RISE_RTOL = 1e-12
 # Largest change set scored by a rank-k update of the current factorisation (discounted
-# objective): k column solves cost about one factorisation at k ~ 10 on grids of 10^3-10^4
-# states, so the path ascent uses it to reject candidates of at most _PATH_WOODBURY_MAX states
-# (the small prefixes and the single moves), the batched ascent for sets of up to _WOODBURY_MAX
-# states grown one column at a time.
+# objective). One column of M costs ~1/12 of a factorisation on 10^3-10^4-state grids, but the
+# columns are shared by the nested prefixes (64, 32, ..., 1) and the single moves of a step, so
+# the path ascent rejects candidates of up to 64 states this way (measured: 8 took 1.2-1.7x as
+# many factorisations and more time at 10x25-50x50); the batched ascent grows sets of up to
+# _WOODBURY_MAX states one column at a time.
 _WOODBURY_MAX = 64
-_PATH_WOODBURY_MAX = 8
+_PATH_WOODBURY_MAX = 64
 # A rank-k score must fall below the acceptance threshold by more than this (relative to the
 # magnitude of the terms) for the candidate to be rejected without re-solving.
 _UPDATE_RTOL = 1e-12
