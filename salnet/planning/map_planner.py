@@ -617,7 +617,7 @@ class MAPPlanner(Planner):
                 if len(states) == 1:
                     singles += 1
                     if singles == 2:  # a step that gets past its first single move tries
-                        pending = list(gen)  # them all: one batched solve for the rest
+                        pending = list(gen)  # them all: their columns at once
                         need = [int(st[0]) for st, _ in pending if int(st[0]) not in cols]
                         _Scorer.columns(cur, need, cols)
                 _Scorer.columns(cur, [int(x) for x in states if int(x) not in cols], cols)
