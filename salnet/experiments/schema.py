@@ -212,7 +212,8 @@ class EvaluateConfig(RunConfig):
 
 def planner_options() -> dict[str, dict[str, Any]]:
     """Planner name -> its keyword options with their defaults (``discount`` aside), read from
-    the classes of :data:`salnet.planning.PLANNERS`: the schema of each ``planner`` option."""
+    the classes of :data:`salnet.planning.PLANNERS`: the schema of each ``planner`` option
+    (scalars, and tuples of scalars as lists, e.g. ``robust``'s candidate grids)."""
     import inspect
 
     from salnet.planning import PLANNERS
@@ -221,11 +222,17 @@ def planner_options() -> dict[str, dict[str, Any]]:
     for name, cls in PLANNERS.items():
         params = inspect.signature(cls).parameters.values()
         out[name] = {
-            p.name: p.default
+            p.name: list(p.default) if isinstance(p.default, tuple) else p.default
             for p in params
             if p.name != "discount"
             and p.default is not inspect.Parameter.empty
-            and isinstance(p.default, (bool, int, float, str, type(None)))
+            and (
+                isinstance(p.default, (bool, int, float, str, type(None)))
+                or (
+                    isinstance(p.default, tuple)
+                    and all(isinstance(x, (bool, int, float, str)) for x in p.default)
+                )
+            )
         }
     return out
 

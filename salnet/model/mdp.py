@@ -581,6 +581,23 @@ class StructuredMDP:
         new.initial = torch.as_tensor(mu0, dtype=torch.float64, device=self.device)
         return new
 
+    def with_features(self, features: ArrayLike, *, name: str = "features") -> StructuredMDP:
+        """A shallow copy whose per-pair reward features are ``features`` (P, K) (e.g. a noised
+        copy of the task: same dynamics, graph and ``mu0``).
+
+        Raises:
+            ValueError: naming ``name``, for a shape other than (P, K) or non-finite entries.
+        """
+        phi = _to_numpy(name, features)
+        if phi.shape != (self.num_pairs, self.num_features):
+            raise ValueError(
+                f"{name}: expected shape ({self.num_pairs}, {self.num_features}) (pairs, K), "
+                f"got {phi.shape}"
+            )
+        new = self.to(self.device)
+        new.features = torch.as_tensor(phi, dtype=torch.float64, device=self.device)
+        return new
+
     def equivalent_action_states(self) -> np.ndarray:
         """(S,) bool: states with several valid actions that are all equivalent.
 

@@ -24,6 +24,7 @@ from salnet.planning.planners import (
     StationaryPlanResult,
     make_planner,
 )
+from salnet.planning.robust import RobustPlanner, TemperedModel, policy_return
 from salnet.planning.with_model import DEFAULT_PLANNER, PLAN_STARTS, plan_with_model, planner_inputs
 
 __all__ = [
@@ -40,7 +41,9 @@ __all__ = [
     "Planner",
     "PottsGraph",
     "RescaledAlphaExpansionPlanner",
+    "RobustPlanner",
     "StationaryPlanResult",
+    "TemperedModel",
     "alpha_expansion",
     "exact_map",
     "icm",
@@ -49,5 +52,6 @@ __all__ = [
     "per_step_edge_weights",
     "plan_with_model",
     "planner_inputs",
+    "policy_return",
     "potts_energy",
 ]

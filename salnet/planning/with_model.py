@@ -102,7 +102,9 @@ def plan_with_model(
         model: a learned model (``reward_of``, ``edge_weights_of``, optional ``learning_start``).
         mdp: the test MDP.
         planner: a :class:`~salnet.planning.Planner`, a planner name, or ``None`` for
-            :data:`DEFAULT_PLANNER` (discount: the MDP's own).
+            :data:`DEFAULT_PLANNER` (discount: the MDP's own). A fitted
+            :class:`~salnet.planning.robust.RobustPlanner` plans its base planner on the
+            model tempered with its choice (``prepare_model``).
         horizon: planning steps; default ``mdp.horizon``; ``None`` for a discounted MDP plans
             the stationary policy.
         start: ``"model"``: the planner's score uses the model's learning ``mu0``
@@ -119,6 +121,9 @@ def plan_with_model(
         raise ValueError(f"start: expected one of {PLAN_STARTS}, got {start!r}")
     if planner is None or isinstance(planner, str):
         planner = make_planner(DEFAULT_PLANNER if planner is None else planner)
+    prepare = getattr(planner, "prepare_model", None)
+    if callable(prepare):  # planner=robust: its chosen (edge scale, temperature), its base
+        model, planner = prepare(model)
     reward, w, _ = planner_inputs(model, mdp)
     mu0 = getattr(model, "learning_start", None) if start == "model" else None
     if mu0 is not None and tuple(mu0.shape) == (mdp.num_states,):

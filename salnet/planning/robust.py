@@ -1,0 +1,579 @@
+"""Plans that survive feature noise: plan-time structure strength and reward temperature chosen
+on noised copies of the training task (``planner=robust``, issue 20).
+
+SAL's promise (Boularias, Kroemer & Peters 2012, section 4.1, Fig. 2) is robustness: learned on a
+clean map, planned on maps whose reward features are noisy, the edge term keeps the plan smooth
+where the per-state reward is corrupted. How strongly to trust the edge term and the reward at
+plan time is a choice the learner can make on its *own training task* once the user declares the
+noise to expect (a noise model, :mod:`salnet.envs.noise`):
+
+1. Draw ``draws`` noised copies ``M~`` of the training MDP at each level of the noise model, from
+   seeds of their own (:func:`validation_key`, never an evaluation seed).
+2. For each candidate ``(c, k)`` plan every copy with the base planner (Algorithm 2, ``map``,
+   ``greedy``, ...) on the tempered model
+
+       R_k(s, a) = R(phi~_k(s, a)),   phi~_k = phi~ with the features of the group scaled by k,
+       w_c(e)    = c * max(w(e), 0),                                                     (R1)
+
+   (for a linear reward, scaling the group's features is scaling its weights: ``k theta_j``).
+3. Score each plan by its exact return under the model's own **clean** reward on the training
+   MDP (no true reward is used),
+
+       J(c, k) = mean over copies of  sum_s mu0(s) V^{pi_{c,k}}(s),  V under R(phi) (clean),    (R2)
+
+   ``mu0`` the model's learning start (``model.learning_start``) or the MDP's; finite horizon:
+   ``V^t = r_pi_t + gamma T_pi_t V^{t+1}``; without a horizon the discounted stationary value.
+4. Choose ``argmax J``; ties go to the candidate listed first (candidates are ordered by ``c``
+   then by decreasing ``k``, so (0, 1), SAL's own reward planned with lambda = 0, wins ties,
+   then smaller ``c``). ``(0, 1)`` and ``(1, 1)`` (the paper's planner) are always candidates,
+   so on validation the choice matches or beats both.
+
+Then every test MDP is planned with the chosen ``(c, k)``. :meth:`RobustPlanner.record` is the
+JSON-friendly account (choice, validation table, noise model, seeds) that runs store.
+
+What it assumes: the declared noise model resembles the test-time noise, and the model's clean
+reward ranks plans as the true reward would (it is the model's own objective). It cannot help
+where no candidate beats (0, 1) on validation (then it is (0, 1)), and it costs
+``len(candidates) * len(levels) * draws`` plans of the training task.
+"""
+
+from __future__ import annotations
+
+import copy
+import logging
+import math
+import time
+import weakref
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+import torch
+
+from salnet.model.mdp import StructuredMDP
+from salnet.planning.planners import (
+    PLANNERS,
+    Planner,
+    PlanResult,
+    StationaryPlanResult,
+    make_planner,
+)
+
+logger = logging.getLogger(__name__)
+
+__all__ = [
+    "DEFAULT_EDGE_SCALES",
+    "DEFAULT_TEMPERATURES",
+    "VALIDATION_TAG",
+    "RobustPlanner",
+    "TemperedModel",
+    "policy_return",
+    "temperature_group",
+    "validation_key",
+]
+
+#: default plan-time edge scales ``c`` (0 and 1 are always added).
+DEFAULT_EDGE_SCALES: tuple[float, ...] = (0.0, 0.1, 0.3, 1.0)
+#: default reward temperatures ``k`` of the feature group (1 is always added).
+DEFAULT_TEMPERATURES: tuple[float, ...] = (1.0, 0.5, 0.3, 0.15)
+#: constant in every validation seed key (:func:`validation_key`); the evaluation keys of the
+#: env plug-ins (e.g. ``[seed, crc32(map), round(1e6 p), draw]``) have 4 entries, so a key of 6
+#: with a non-zero last entry never equals one (numpy pads shorter entropy with zeros).
+VALIDATION_TAG = 0x5A1_0020
+SEARCHES = ("auto", "grid", "coordinate")
+
+
+def validation_key(seed: int, level: float, draw: int) -> list[int]:
+    """Entropy of the generator of validation draw ``draw`` at ``level``:
+    ``[seed, VALIDATION_TAG, round(1e6 level), draw, VALIDATION_TAG, 1]``."""
+    return [int(seed), VALIDATION_TAG, round(float(level) * 1e6), int(draw), VALIDATION_TAG, 1]
+
+
+# --------------------------------------------------------------------------- the tempered model
+def temperature_group(model: Any, num_features: int) -> tuple[int, ...]:
+    """Default feature group of the temperature: every reward feature except the pinned
+    (fixed) coordinates of a linear reward (e.g. the gridworld's goal weight); all features
+    for a reward module without ``fixed_mask``."""
+    mask = getattr(getattr(model, "reward", None), "fixed_mask", None)
+    if isinstance(mask, torch.Tensor) and mask.shape == (num_features,):
+        return tuple(int(j) for j in np.flatnonzero(~mask.cpu().numpy()))
+    return tuple(range(num_features))
+
+
+class TemperedModel:
+    """``model`` with the features of ``group`` scaled by ``temperature`` in its reward and its
+    (clipped) edge weights scaled by ``edge_scale``: (R1). Plans like the model it wraps
+    (``learning_start`` and ``method`` pass through)."""
+
+    def __init__(
+        self, model: Any, *, edge_scale: float, temperature: float, group: Sequence[int]
+    ) -> None:
+        self.model, self.edge_scale, self.temperature = model, float(edge_scale), float(temperature)
+        self.group = tuple(int(j) for j in group)
+        self.method = getattr(model, "method", "model")
+        self.learning_start = getattr(model, "learning_start", None)
+
+    def tempered_mdp(self, mdp: StructuredMDP) -> StructuredMDP:
+        """``mdp`` with the group's features scaled by the temperature."""
+        if self.temperature == 1.0 or not self.group:
+            return mdp
+        phi = mdp.features.detach().clone()
+        phi[:, list(self.group)] *= self.temperature
+        return mdp.with_features(phi)
+
+    def reward_of(self, mdp: StructuredMDP) -> torch.Tensor:
+        return self.model.reward_of(self.tempered_mdp(mdp))
+
+    def edge_weights_of(self, mdp: StructuredMDP) -> torch.Tensor:
+        w = self.model.edge_weights_of(mdp)
+        return self.edge_scale * w.clamp(min=0.0)
+
+    def __repr__(self) -> str:
+        return (
+            f"TemperedModel({self.method}, edge_scale={self.edge_scale}, "
+            f"temperature={self.temperature}, group={list(self.group)})"
+        )
+
+
+# --------------------------------------------------------------------------- exact scoring (R2)
+def _pair_table(mdp: StructuredMDP) -> np.ndarray:
+    table = np.full((mdp.num_states, mdp.num_actions), -1, dtype=np.int64)
+    table[mdp.pair_state.cpu().numpy(), mdp.pair_action.cpu().numpy()] = np.arange(mdp.num_pairs)
+    return table
+
+
+def _trans(mdp: StructuredMDP) -> sp.csr_matrix:
+    return sp.csr_matrix(
+        (
+            mdp.trans_prob.cpu().numpy(),
+            (mdp.trans_pair.cpu().numpy(), mdp.trans_next.cpu().numpy()),
+        ),
+        shape=(mdp.num_pairs, mdp.num_states),
+    )
+
+
+def policy_return(
+    mdp: StructuredMDP,
+    policy: torch.Tensor | np.ndarray,
+    reward: torch.Tensor | np.ndarray,
+    *,
+    start: torch.Tensor | np.ndarray,
+    discount: float,
+) -> float:
+    """Exact return ``sum_s mu0(s) V^pi(s)`` of a deterministic policy, (R2).
+
+    Args:
+        mdp: dynamics (its features are not used).
+        policy: (H, S) actions (finite horizon H: ``V^H = 0``, ``V^t = r_{pi_t} + gamma
+            T_{pi_t} V^{t+1}``) or (S,) (stationary: ``V = (I - gamma P_pi)^-1 r_pi``, needs
+            ``discount < 1``).
+        reward: (P,) per-pair reward.
+        start: (S,) ``mu0`` (any mass).
+        discount: ``gamma``.
+
+    Raises:
+        ValueError: for wrong shapes, an invalid action, or a stationary policy with gamma >= 1.
+    """
+    pol = np.asarray(policy.cpu() if isinstance(policy, torch.Tensor) else policy, dtype=np.int64)
+    r = np.asarray(reward.detach().cpu() if isinstance(reward, torch.Tensor) else reward, float)
+    mu0 = np.asarray(start.cpu() if isinstance(start, torch.Tensor) else start, float)
+    S = mdp.num_states
+    if r.shape != (mdp.num_pairs,) or mu0.shape != (S,):
+        raise ValueError(
+            f"policy_return: reward {r.shape} / start {mu0.shape}, expected "
+            f"({mdp.num_pairs},) / ({S},)"
+        )
+    stationary = pol.ndim == 1
+    pol2 = pol[None] if stationary else pol
+    if pol2.ndim != 2 or pol2.shape[1] != S:
+        raise ValueError(f"policy_return: policy shape {pol.shape}, expected (H, {S}) or ({S},)")
+    pairs = _pair_table(mdp)[np.arange(S)[None, :], pol2]
+    if (pairs < 0).any():
+        raise ValueError("policy_return: the policy plays an invalid action")
+    T = _trans(mdp)
+    if stationary:
+        if not discount < 1.0:
+            raise ValueError(f"policy_return: a stationary policy needs gamma < 1, got {discount}")
+        p = pairs[0]
+        v = spla.spsolve((sp.identity(S, format="csc") - discount * T[p]).tocsc(), r[p])
+        return float(mu0 @ np.atleast_1d(v))
+    v = np.zeros(S)
+    for t in range(pairs.shape[0] - 1, -1, -1):
+        q = r + discount * (T @ v)
+        v = q[pairs[t]]
+    return float(mu0 @ v)
+
+
+# --------------------------------------------------------------------------- the planner
+def _grid(name: str, values: Sequence[float], must: Sequence[float], *, low: float) -> list[float]:
+    try:
+        vals = [float(v) for v in values]
+    except (TypeError, ValueError):
+        raise ValueError(f"{name}: expected a list of numbers, got {values!r}") from None
+    bad = [v for v in vals if not (math.isfinite(v) and v >= low)]
+    if bad or not vals:
+        raise ValueError(
+            f"{name}: expected a non-empty list of finite numbers >= {low}, got {vals}"
+        )
+    return sorted(set(vals) | set(must))
+
+
+class RobustPlanner(Planner):
+    """A base planner whose plan-time edge scale ``c`` and reward temperature ``k`` are chosen
+    on noised copies of the training task (module docstring, (R1)-(R2)).
+
+    Use: ``planner = make_planner("robust", base="alpha_expansion", discount=1.0)``, then
+    ``planner.fit(model, train_mdp, noise_model, seed=0, horizon=50)``, then plan test MDPs
+    through :func:`salnet.planning.plan_with_model` (or :meth:`plan_model`). Unfitted, or
+    without a noise model, it refuses to plan.
+
+    Args:
+        base: the wrapped planner (a key of :data:`PLANNERS` other than ``robust``).
+        edge_scales: candidate ``c >= 0`` (0 and 1 always added).
+        temperatures: candidate ``k > 0`` (1 always added).
+        draws: noised copies of the training task per noise level.
+        temperature_features: feature indices the temperature scales; ``None``:
+            :func:`temperature_group` (all but pinned coordinates).
+        search: ``grid`` (every candidate), ``coordinate`` (coordinate ascent from (0, 1):
+            best ``c`` at the current ``k``, then best ``k`` at that ``c``, until no change;
+            evaluates (0, 1) and (1, 1) first) or ``auto`` (grid up to ``max_grid``
+            candidates).
+        max_grid: the ``auto`` threshold.
+        start: ``model`` (score (R2) and plan under ``model.learning_start`` where it fits the
+            MDP) or ``mdp`` (the MDP's ``mu0``).
+        base_options: keyword options of the base planner.
+        discount: planning ``gamma`` of the base planner and of (R2); default the MDP's.
+
+    Raises:
+        ValueError: for bad options.
+    """
+
+    name = "robust"
+    needs_noise_model = True
+
+    def __init__(
+        self,
+        base: str = "alpha_expansion",
+        edge_scales: Sequence[float] = DEFAULT_EDGE_SCALES,
+        temperatures: Sequence[float] = DEFAULT_TEMPERATURES,
+        draws: int = 5,
+        temperature_features: Sequence[int] | None = None,
+        search: str = "auto",
+        max_grid: int = 64,
+        start: str = "model",
+        base_options: Mapping[str, Any] | None = None,
+        *,
+        discount: float | None = None,
+    ) -> None:
+        super().__init__(discount=discount)
+        if base == self.name or base not in PLANNERS:
+            raise ValueError(
+                f"base: expected one of {sorted(n for n in PLANNERS if n != self.name)}, "
+                f"got {base!r}"
+            )
+        self.base = base
+        self.base_planner = make_planner(base, discount=discount, **dict(base_options or {}))
+        self.base_options = dict(base_options or {})
+        self.edge_scales = _grid("edge_scales", edge_scales, (0.0, 1.0), low=0.0)
+        self.temperatures = _grid("temperatures", temperatures, (1.0,), low=1e-12)
+        if isinstance(draws, bool) or not isinstance(draws, (int, np.integer)) or draws < 1:
+            raise ValueError(f"draws: expected an integer >= 1, got {draws!r}")
+        self.draws = int(draws)
+        self.temperature_features = (
+            None if temperature_features is None else [int(j) for j in temperature_features]
+        )
+        if search not in SEARCHES:
+            raise ValueError(f"search: expected one of {SEARCHES}, got {search!r}")
+        self.search = search
+        if isinstance(max_grid, bool) or not isinstance(max_grid, int) or max_grid < 1:
+            raise ValueError(f"max_grid: expected an integer >= 1, got {max_grid!r}")
+        self.max_grid = max_grid
+        if start not in ("model", "mdp"):
+            raise ValueError(f"start: expected 'model' or 'mdp', got {start!r}")
+        self.start = start
+        self.choice: tuple[float, float] | None = None
+        self._record: dict[str, Any] | None = None
+        self._group: tuple[int, ...] = ()
+        self._fitted_for: Any = None
+
+    def __repr__(self) -> str:
+        state = "unfitted" if self.choice is None else f"choice={self.choice}"
+        return f"RobustPlanner(base={self.base!r}, {state}, discount={self.discount})"
+
+    def settings(self) -> dict[str, Any]:
+        """What identifies the plans (the choice itself is in :meth:`record`)."""
+        return {
+            "name": self.name,
+            "options": {
+                "base": self.base,
+                "base_settings": self.base_planner.settings(),
+                "edge_scales": list(self.edge_scales),
+                "temperatures": list(self.temperatures),
+                "draws": self.draws,
+                "temperature_features": self.temperature_features,
+                "search": self.search,
+                "start": self.start,
+            },
+            "discount": self.discount,
+        }
+
+    # ---------------------------------------------------------------- candidates
+    def candidates(self) -> list[tuple[float, float]]:
+        """Every ``(c, k)`` of the grid, in tie-breaking order (``c`` up, ``k`` down)."""
+        return [(c, k) for c in self.edge_scales for k in sorted(self.temperatures, reverse=True)]
+
+    @property
+    def fitted(self) -> bool:
+        return self.choice is not None
+
+    # ---------------------------------------------------------------- fitting
+    def fit(
+        self,
+        model: Any,
+        train_mdp: StructuredMDP,
+        noise_model: Any,
+        *,
+        seed: int = 0,
+        horizon: int | None = None,
+    ) -> RobustPlanner:
+        """Chooses ``(c, k)`` by (R2) on noised copies of ``train_mdp``; returns ``self``.
+
+        Args:
+            model: the learned model (``reward_of``, ``edge_weights_of``, optional
+                ``learning_start``).
+            train_mdp: the clean training MDP (its features, dynamics, ``mu0``).
+            noise_model: a :class:`salnet.envs.noise.NoiseModel` (``apply(mdp, level, rng)``,
+                ``levels``, ``settings()``).
+            seed: seeds the validation draws (:func:`validation_key`).
+            horizon: planning horizon; default ``train_mdp.horizon``; ``None`` plans the
+                stationary policy (discounted).
+
+        Raises:
+            ValueError: without a noise model, or for a bad horizon / feature group.
+        """
+        if noise_model is None or not callable(getattr(noise_model, "apply", None)):
+            raise ValueError(
+                "planner=robust needs a noise model (the test-time feature noise to expect, "
+                "salnet.envs.noise: GridworldNoise, FeatureNoise); got "
+                f"{type(noise_model).__name__}. Declare one, or use the base planner "
+                f"({self.base!r}) directly"
+            )
+        t0 = time.perf_counter()
+        K = train_mdp.num_features
+        group = (
+            temperature_group(model, K)
+            if self.temperature_features is None
+            else tuple(self.temperature_features)
+        )
+        if any(not 0 <= j < K for j in group):
+            raise ValueError(f"temperature_features: {list(group)} outside the {K} features")
+        H = train_mdp.horizon if horizon is None else int(horizon)
+        if H is not None and H < 1:
+            raise ValueError(f"horizon: expected an integer >= 1 or None, got {horizon!r}")
+        gamma = train_mdp.discount if self.discount is None else self.discount
+        mu0 = self._mu0(model, train_mdp)
+        with torch.no_grad():
+            clean = model.reward_of(train_mdp).detach()
+        levels = [float(p) for p in noise_model.levels]
+        copies = []  # (level, draw, noised MDP with mu0)
+        for p in levels:
+            for d in range(self.draws):
+                rng = np.random.default_rng(validation_key(seed, p, d))
+                copies.append((p, d, noise_model.apply(train_mdp, p, rng).with_initial(mu0)))
+        cache: dict[tuple[float, float], dict[str, Any]] = {}
+
+        def evaluate(c: float, k: float) -> float:
+            if (c, k) in cache:
+                return cache[(c, k)]["value"]
+            tm = TemperedModel(model, edge_scale=c, temperature=k, group=group)
+            per: dict[float, list[float]] = {p: [] for p in levels}
+            for p, _, m in copies:
+                with torch.no_grad():
+                    r = tm.reward_of(m).detach()
+                    w = tm.edge_weights_of(m).detach()
+                plan = (
+                    self.base_planner.plan_stationary(m, r, w)
+                    if H is None
+                    else self.base_planner.plan(m, r, w, H)
+                )
+                per[p].append(policy_return(m, plan.policy, clean, start=mu0, discount=gamma))
+            values = [v for p in levels for v in per[p]]
+            cache[(c, k)] = {
+                "edge_scale": c,
+                "temperature": k,
+                "value": float(np.mean(values)),
+                "stderr": float(np.std(values, ddof=1) / math.sqrt(len(values)))
+                if len(values) > 1
+                else float("nan"),
+                "per_level": {f"{p:g}": float(np.mean(per[p])) for p in levels},
+            }
+            return cache[(c, k)]["value"]
+
+        order = self.candidates()
+        rank = {ck: i for i, ck in enumerate(order)}
+        search = self.search
+        if search == "auto":
+            search = "grid" if len(order) <= self.max_grid else "coordinate"
+        if search == "grid":
+            for ck in order:
+                evaluate(*ck)
+        else:
+            evaluate(0.0, 1.0)
+            evaluate(1.0, 1.0)
+            c, k = 0.0, 1.0
+            for _ in range(len(order)):
+                c_new = self._best([(x, k) for x in self.edge_scales], evaluate, rank)[0]
+                k_new = self._best([(c_new, y) for y in self.temperatures], evaluate, rank)[1]
+                if (c_new, k_new) == (c, k):
+                    break
+                c, k = c_new, k_new
+        self.choice = self._best(list(cache), lambda c, k: cache[(c, k)]["value"], rank)
+        self._group = group
+        try:
+            self._fitted_for = weakref.ref(model)
+        except TypeError:
+            self._fitted_for = model
+        table = [cache[ck] for ck in sorted(cache, key=rank.__getitem__)]
+        chosen = cache[self.choice]
+        self._record = {
+            "planner": self.name,
+            "base": self.base,
+            "choice": {"edge_scale": self.choice[0], "temperature": self.choice[1]},
+            "value": chosen["value"],
+            "greedy_value": cache[(0.0, 1.0)]["value"],
+            "paper_value": cache[(1.0, 1.0)]["value"],
+            "temperature_features": list(group),
+            "noise_model": noise_model.settings() if hasattr(noise_model, "settings") else None,
+            "levels": levels,
+            "draws": self.draws,
+            "seed": int(seed),
+            "validation_keys": "salnet.planning.robust.validation_key(seed, level, draw)",
+            "search": search,
+            "horizon": H,
+            "discount": gamma,
+            "start": self.start,
+            "evaluated": len(cache),
+            "plans": len(cache) * len(copies),
+            "seconds": time.perf_counter() - t0,
+            "table": table,
+        }
+        logger.info(
+            "robust: chose edge_scale %g, temperature %g (validation %.4f; (0, 1): %.4f, "
+            "(1, 1): %.4f) from %d candidates x %d copies in %.1f s",
+            self.choice[0],
+            self.choice[1],
+            chosen["value"],
+            self._record["greedy_value"],
+            self._record["paper_value"],
+            len(cache),
+            len(copies),
+            self._record["seconds"],
+        )
+        return self
+
+    @staticmethod
+    def _best(cands, value, rank) -> tuple[float, float]:
+        best, best_v = None, -math.inf
+        for ck in sorted(set(cands), key=rank.__getitem__):
+            v = value(*ck)
+            if v > best_v:  # strict: ties keep the earlier candidate
+                best, best_v = ck, v
+        assert best is not None
+        return best
+
+    def fitted_copy(self, model: Any, train_mdp: StructuredMDP, noise_model: Any, **kwargs: Any):
+        """A copy of this (unfitted or fitted) planner fitted to ``model`` (:meth:`fit`)."""
+        new = copy.copy(self)
+        new.choice, new._record, new._fitted_for = None, None, None
+        return new.fit(model, train_mdp, noise_model, **kwargs)
+
+    def record(self) -> dict[str, Any]:
+        """JSON-friendly account of the fit: choice, validation ``table`` (one row per
+        candidate evaluated: value, stderr over copies, per-level means), noise model, seed.
+
+        Raises:
+            ValueError: if not fitted.
+        """
+        self._require_fit()
+        assert self._record is not None
+        return copy.deepcopy(self._record)
+
+    def _mu0(self, model: Any, mdp: StructuredMDP) -> torch.Tensor:
+        mu0 = getattr(model, "learning_start", None) if self.start == "model" else None
+        if mu0 is not None and tuple(mu0.shape) == (mdp.num_states,):
+            return mu0.detach().to(torch.float64).cpu()
+        return mdp.initial.detach().cpu()
+
+    def _require_fit(self) -> None:
+        if self.choice is None:
+            raise ValueError(
+                "planner=robust is not fitted: call fit(model, train_mdp, noise_model, seed=...) "
+                "first (it chooses the plan-time edge scale and reward temperature on noised "
+                "copies of the training task, so it needs a noise model)"
+            )
+
+    # ---------------------------------------------------------------- planning
+    def prepare_model(self, model: Any) -> tuple[TemperedModel, Planner]:
+        """``(tempered model, base planner)`` for :func:`salnet.planning.plan_with_model`.
+
+        Raises:
+            ValueError: if not fitted, or fitted for another model.
+        """
+        self._require_fit()
+        assert self.choice is not None
+        ref = self._fitted_for
+        fitted_model = ref() if isinstance(ref, weakref.ref) else ref
+        if fitted_model is not model:
+            raise ValueError(
+                "planner=robust was fitted for another model; fit it (or fitted_copy) for this one"
+            )
+        c, k = self.choice
+        return TemperedModel(model, edge_scale=c, temperature=k, group=self._group), (
+            self.base_planner
+        )
+
+    def plan_model(
+        self, model: Any, mdp: StructuredMDP, horizon: int | None = None
+    ) -> PlanResult | StationaryPlanResult:
+        """Plans ``model`` on ``mdp`` with the chosen ``(c, k)`` (``plan_with_model``)."""
+        from salnet.planning.with_model import plan_with_model
+
+        return plan_with_model(model, mdp, self, horizon=horizon, start=self.start)
+
+    def _raw(self, edge_weights: Any) -> Any:
+        self._require_fit()
+        assert self.choice is not None
+        c, k = self.choice
+        if k != 1.0 and self._group:
+            raise ValueError(
+                f"planner=robust chose reward temperature {k:g}, which rescales the model's "
+                "reward features; plan through salnet.plan_with_model(model, mdp, planner) (or "
+                "planner.plan_model), not with a bare reward vector"
+            )
+        w = (
+            torch.as_tensor(np.asarray(edge_weights, dtype=np.float64))
+            if not isinstance(edge_weights, torch.Tensor)
+            else edge_weights
+        )
+        return c * w
+
+    def plan(self, mdp, reward, edge_weights, horizon=None) -> PlanResult:  # type: ignore[override]
+        """The base planner's plan with the edge weights scaled by the chosen ``c`` (only when
+        the chosen temperature is 1; otherwise use :func:`~salnet.planning.plan_with_model`).
+
+        Raises:
+            ValueError: if not fitted or the chosen temperature is not 1.
+        """
+        return self.base_planner.plan(mdp, reward, self._raw(edge_weights), horizon)
+
+    def plan_stationary(self, mdp, reward, edge_weights, **kwargs) -> StationaryPlanResult:  # type: ignore[override]
+        """As :meth:`plan`, for the stationary discounted planner."""
+        return self.base_planner.plan_stationary(mdp, reward, self._raw(edge_weights), **kwargs)
+
+    def _solve(self, scores, edges, weights, init):  # pragma: no cover - never called
+        raise AssertionError("RobustPlanner delegates to its base planner")
+
+
+PLANNERS["robust"] = RobustPlanner
