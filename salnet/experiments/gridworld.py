@@ -49,6 +49,7 @@ import torch
 from tqdm.auto import tqdm
 
 from salnet.envs import gridworld as gw
+from salnet.envs.noise import GridworldNoise
 from salnet.evaluation.rollout import exact_expected_return, simulate
 from salnet.experiments.registry import ExperimentEnv, planner_protocol, register_env
 from salnet.experiments.runs import safe_name, save_figure, write_json
@@ -366,8 +367,13 @@ def plan_with_model(model: LearnedModel, mdp, planner: Planner, horizon: int):
     """Algorithm 2 with the model's reward and edge weights on ``mdp``.
 
     Negative edge weights (a learned preference for *disagreeing* neighbours, outside the Potts
-    model the planners solve) are clipped to 0 with a warning.
+    model the planners solve) are clipped to 0 with a warning. A fitted ``planner=robust``
+    (:class:`~salnet.planning.robust.RobustPlanner`) plans its base planner on the model tempered
+    with its choice.
     """
+    prepare = getattr(planner, "prepare_model", None)
+    if callable(prepare):
+        model, planner = prepare(model)
     with torch.no_grad():
         reward = model.reward_of(mdp).detach()
         edge_w = model.edge_weights_of(mdp).detach()
@@ -782,6 +788,9 @@ class GridworldEvalConfig:
         plan_horizon: planning horizon H of Algorithm 2 (paper: 50).
         start: trial start states, ``free`` (non-bad cells) or ``uniform`` (every cell).
         figure_noise_levels: levels at which policy-arrow figures are drawn (first draw).
+        robust_levels: the noise levels ``planner=robust`` expects and validates on, on noised
+            copies of the training map (:class:`salnet.envs.noise.GridworldNoise` with this
+            protocol's amplitude, mode and pool; seeds disjoint from the evaluation's).
     """
 
     maps: list[str] = field(default_factory=lambda: ["test1", "test2"])
@@ -797,6 +806,7 @@ class GridworldEvalConfig:
     plan_horizon: int = 50
     start: str = "free"
     figure_noise_levels: list[float] = field(default_factory=lambda: [0.0, 0.5, 1.0])
+    robust_levels: list[float] = field(default_factory=lambda: [0.4, 0.6, 0.8, 1.0])
 
 
 @dataclass
@@ -844,6 +854,54 @@ class GridworldEnv(ExperimentEnv):
     def _train_settings(self) -> dict[str, Any]:
         return {k: v for k, v in asdict(self.config).items() if k not in ("name", "eval")}
 
+    def noise_model(self) -> GridworldNoise:
+        """The Fig. 2 noise of ``env.eval`` (amplitude, mode, pool) at ``env.eval.robust_levels``:
+        what ``planner=robust`` validates on."""
+        e = self.config.eval
+        return GridworldNoise(
+            amplitude=e.noise_amplitude,
+            mode=e.noise_mode,
+            pool=e.noise_pool,
+            levels=tuple(e.robust_levels),
+        )
+
+    def train_mdp(self):
+        """The clean training MDP as :func:`train_gridworld` builds it."""
+        c = self.config
+        return gw.make_gridworld_mdp(
+            resolve_map(c.train_map),
+            discount=c.learning_discount,
+            slip=c.slip,
+            initial_scale=_mu0_scale(c.mu0_scale),
+            start=c.learning_start,
+            horizon=c.learning_horizon,
+        )
+
+    def fitted_planner(self, planner: Any, model: Any, *, seed: int, writer: Any = None) -> Any:
+        """``planner`` itself, or for ``planner=robust`` a copy fitted to ``model`` on noised
+        copies of the training map (cached per model: train and evaluate fit once)."""
+        if not getattr(planner, "needs_noise_model", False):
+            return planner
+        cache = self.__dict__.setdefault("_fitted", {})
+        key = (id(model), id(planner), int(seed))
+        if key not in cache:
+            fitted = planner.fitted_copy(
+                model,
+                self.train_mdp(),
+                self.noise_model(),
+                seed=seed,
+                horizon=self.config.eval.plan_horizon,
+            )
+            cache[key] = (model, fitted)  # the model is kept so that its id stays unique
+            if writer is not None:
+                from salnet.planning.robust import validation_figure
+
+                writer.add_figure("plan/robust_validation", validation_figure(fitted.record()))
+                choice = fitted.record()["choice"]
+                writer.add_scalar("plan/robust_edge_scale", choice["edge_scale"])
+                writer.add_scalar("plan/robust_temperature", choice["temperature"])
+        return cache[key][1]
+
     def validate(self, *, method: str | None = None) -> None:
         super().validate(method=method)
         c, e = self.config, self.config.eval
@@ -878,6 +936,7 @@ class GridworldEnv(ExperimentEnv):
                 f"env.eval.noise_amplitude: expected a finite number >= 0 (paper: 0.2), "
                 f"got {e.noise_amplitude!r}"
             )
+        self.noise_model()  # robust_levels and the noise settings, checked once
         bad = [p for p in e.figure_noise_levels if not 0.0 <= float(p) <= 1.0]
         if bad:
             raise ValueError(f"env.eval.figure_noise_levels: expected levels in [0, 1], got {bad}")
@@ -904,6 +963,9 @@ class GridworldEnv(ExperimentEnv):
             restarts=method.restarts,
         )
         c = self.config
+        planner = self.fitted_planner(planner, model, seed=seed, writer=writer)
+        if getattr(planner, "needs_noise_model", False):
+            metrics["robust"] = planner.record()
         layout, policy, expert, agreement = training_policy(
             model,
             train_map=c.train_map,
@@ -963,12 +1025,16 @@ class GridworldEnv(ExperimentEnv):
     def evaluate(self, models, *, planner, seed, out_dir, writer=None, progress=True):
         out = Path(out_dir)
         settings = asdict(self.config.eval)
-        records, summaries = [], {}
+        robust_levels = settings.pop("robust_levels")
+        records, summaries, robust = [], {}, {}
         for label, model in models.items():
+            model_planner = self.fitted_planner(planner, model, seed=seed, writer=writer)
+            if model_planner is not planner:
+                robust[label] = model_planner.record()
             res = evaluate_gridworld(
                 model,
                 **settings,
-                planner=planner,
+                planner=model_planner,
                 slip=self.config.slip,
                 true_weights=self.config.true_weights,
                 method=label,
@@ -1000,9 +1066,12 @@ class GridworldEnv(ExperimentEnv):
                 "seed": seed,
                 "planner_discount": getattr(planner, "discount", None),
                 **planner_protocol(planner),
+                **({"robust_levels": list(robust_levels)} if robust else {}),
             },
             "records": records,
         }
+        if robust:  # planner=robust: its choice and validation table per model
+            payload["robust"] = robust if len(models) > 1 else robust[next(iter(models))]
         write_json(out / "results.json", payload)
         from salnet.experiments.compare import write_csv
 
@@ -1011,9 +1080,12 @@ class GridworldEnv(ExperimentEnv):
         save_figure(curve, out / "noise_curve.png", dpi=120)
         if writer is not None:
             writer.add_figure("eval/noise_curve", curve)
-        return {
+        summary: dict[str, Any] = {
             "eval_mean": {f"{r['method']}/{r['map']}@{r['noise']:g}": r["mean"] for r in records}
         }
+        if robust:
+            summary["robust_choice"] = {k: v["choice"] for k, v in robust.items()}
+        return summary
 
 
 register_env(GridworldEnv)

@@ -140,7 +140,21 @@ class ExperimentEnv:
         from salnet.planning.planners import make_planner
 
         discount = self.planning_discount if planner.discount is None else planner.discount
-        return make_planner(self.planner_name(planner), discount=discount, **dict(planner.options))
+        built = make_planner(self.planner_name(planner), discount=discount, **dict(planner.options))
+        if getattr(built, "needs_noise_model", False) and self.noise_model() is None:
+            raise ValueError(
+                f"planner={built.name} chooses its plan-time settings on noised copies of the "
+                f"training task and needs a noise model; env={self.name} declares none "
+                "(ExperimentEnv.noise_model). Use its base planner "
+                f"(planner={getattr(built, 'base', 'alpha_expansion')}) instead"
+            )
+        return built
+
+    def noise_model(self) -> Any:
+        """The test-time feature noise this env declares (a
+        :class:`salnet.envs.noise.NoiseModel`), what ``planner=robust`` validates on; ``None``
+        (default): none, and ``planner=robust`` is refused at start-up."""
+        return None
 
     # -- work ----------------------------------------------------------------------------------
     def train(

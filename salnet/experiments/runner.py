@@ -179,7 +179,9 @@ def _planner(env: ExperimentEnv, cfg: RunConfig):
         planner = env.make_planner(cfg.planner)
         T = np.full((2, 2, 2), 0.5)
         tiny = StructuredMDP(T, np.eye(2)[None].repeat(2, 0), [[0, 1]], [0.5, 0.5], 0.9)
-        planner.plan(tiny, np.array([0.0, 1.0, 1.0, 0.0]), np.array([0.5]), 2)
+        # a planner fitted per model (planner=robust) is tried through its base planner
+        probe = getattr(planner, "base_planner", planner)
+        probe.plan(tiny, np.array([0.0, 1.0, 1.0, 0.0]), np.array([0.5]), 2)
         return planner
     except (ValueError, TypeError, KeyError) as exc:
         name = env.planner_name(cfg.planner)

@@ -71,6 +71,7 @@ __all__ = [
     "TemperedModel",
     "policy_return",
     "temperature_group",
+    "validation_figure",
     "validation_key",
 ]
 
@@ -574,6 +575,35 @@ class RobustPlanner(Planner):
 
     def _solve(self, scores, edges, weights, init):  # pragma: no cover - never called
         raise AssertionError("RobustPlanner delegates to its base planner")
+
+
+def validation_figure(record: Mapping[str, Any]) -> Any:
+    """Heatmap of the validation objective (R2) over ``(c, k)`` from :meth:`RobustPlanner.record`
+    (candidates not evaluated by a coordinate search are blank), the choice marked."""
+    from matplotlib.figure import Figure
+
+    rows = record["table"]
+    cs = sorted({r["edge_scale"] for r in rows})
+    ks = sorted({r["temperature"] for r in rows}, reverse=True)
+    grid = np.full((len(ks), len(cs)), np.nan)
+    for r in rows:
+        grid[ks.index(r["temperature"]), cs.index(r["edge_scale"])] = r["value"]
+    fig = Figure(figsize=(1.2 * len(cs) + 2.5, 0.8 * len(ks) + 1.5), layout="constrained")
+    ax = fig.subplots()
+    im = ax.imshow(grid, cmap="viridis", aspect="auto")
+    ax.set_xticks(range(len(cs)), [f"{c:g}" for c in cs])
+    ax.set_yticks(range(len(ks)), [f"{k:g}" for k in ks])
+    ax.set_xlabel("edge scale c")
+    ax.set_ylabel("reward temperature k")
+    ch = record["choice"]
+    ax.plot(cs.index(ch["edge_scale"]), ks.index(ch["temperature"]), "r*", markersize=14)
+    for i in range(len(ks)):
+        for j in range(len(cs)):
+            if np.isfinite(grid[i, j]):
+                ax.text(j, i, f"{grid[i, j]:.4g}", ha="center", va="center", color="w", fontsize=7)
+    ax.set_title("robust: validation return (clean model reward)")
+    fig.colorbar(im, ax=ax)
+    return fig
 
 
 PLANNERS["robust"] = RobustPlanner
