@@ -62,7 +62,9 @@ def test_planners_raise_only_value_or_type_errors(name, key, option, where, valu
         assert str(exc)
 
 
-@pytest.mark.parametrize("name", sorted(PLANNERS))
+@pytest.mark.parametrize(
+    "name", sorted(n for n in PLANNERS if not getattr(PLANNERS[n], "needs_noise_model", False))
+)
 def test_valid_inputs_plan(name):
     """The fuzzed problem itself is valid: every planner plans it (the exact planner, which
     refuses graphs this large, without edge weights)."""

@@ -28,6 +28,10 @@ from salnet.planning.planners import (
     make_planner,
 )
 
+# planners that plan a bare reward vector (planner=robust must be fitted to a model first:
+# tests/planning/test_robust.py)
+BARE = sorted(n for n in PLANNERS if not getattr(PLANNERS[n], "needs_noise_model", False))
+
 
 @pytest.fixture
 def rng() -> np.random.Generator:
@@ -139,7 +143,7 @@ def test_every_step_against_brute_force(seed):
 def test_values_agree_with_exact_expected_return(rng):
     tiny = Tiny(rng, S=7, A=3, mask=random_mask(rng, 7, 3), n_edges=10, gamma=0.8)
     w = torch.full((tiny.mdp.num_edges,), 0.7)
-    for name in PLANNERS:
+    for name in BARE:
         res = make_planner(name).plan(tiny.mdp, tiny.reward, w, 5)
         j = exact_expected_return(tiny.mdp, res.policy, tiny.reward, discount=0.8)
         assert j == pytest.approx(float(tiny.mdp.initial @ res.values[0]), abs=1e-12)
@@ -161,7 +165,7 @@ def test_action_sets_respected(rng):
     mask = random_mask(rng, S, A, single=3)
     tiny = Tiny(rng, S=S, A=A, mask=mask, n_edges=14)
     w = torch.full((tiny.mdp.num_edges,), 5.0)  # strong pull towards shared actions
-    for name in PLANNERS:
+    for name in BARE:
         res = make_planner(name).plan(tiny.mdp, tiny.reward, w, 3)
         pol = res.policy.numpy()
         assert pol.shape == (3, S) and res.policy.dtype == torch.long
@@ -171,7 +175,7 @@ def test_action_sets_respected(rng):
 def test_negative_edge_weights_rejected(rng):
     tiny = Tiny(rng, S=4, A=2, n_edges=3)
     w = torch.tensor([0.5, -0.1, 0.2])
-    for name in PLANNERS:
+    for name in BARE:
         with pytest.raises(ValueError, match="non-negative"):
             make_planner(name).plan(tiny.mdp, tiny.reward, w, 2)
         with pytest.raises(ValueError, match="non-negative"):
@@ -217,7 +221,7 @@ def chain_mdp(n: int, edge_weight: float = 0.0) -> tuple[StructuredMDP, torch.Te
 
 
 # Algorithm 2's planners (the MAP planner is stationary; tests/planning/test_map_planner.py)
-ALGORITHM2 = sorted(n for n in PLANNERS if n != "map")
+ALGORITHM2 = sorted(n for n in BARE if n != "map")
 
 
 @pytest.mark.parametrize("name", ALGORITHM2)
@@ -278,7 +282,7 @@ def test_one_step_ordering_property(seed, scale):
     rng = np.random.default_rng(seed)
     tiny = Tiny(rng, S=5, A=3, mask=random_mask(rng, 5, 3, single=1), n_edges=6)
     w = rng.uniform(0, scale, size=tiny.mdp.num_edges)
-    e = {n: make_planner(n).plan(tiny.mdp, tiny.reward, w, 1).energies.item() for n in PLANNERS}
+    e = {n: make_planner(n).plan(tiny.mdp, tiny.reward, w, 1).energies.item() for n in BARE}
     best = brute_force_optimum(tiny.R, tiny.edges, w)
     assert e["exact"] == pytest.approx(best, abs=1e-10)
     assert e["greedy"] <= e["icm"] + 1e-10
@@ -357,6 +361,7 @@ def test_registry():
         "icm",
         "exact",
         "map",
+        "robust",
     }
     for name, cls in PLANNERS.items():
         p = make_planner(name, discount=0.5)

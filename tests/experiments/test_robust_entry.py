@@ -1,0 +1,64 @@
+"""planner=robust through the entry points (issue 20): train.py with evaluate_after and
+evaluate.py on its checkpoint record the choice; an env without a noise model refuses it."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+from hydra_helpers import compose_config
+from omegaconf import OmegaConf
+
+TINY = [
+    "trainer.max_iter=2",
+    "trainer.check_separable=false",
+    "trainer.progress=false",
+    "logger=none",
+    "env.eval.noise_levels=[1.0]",
+    "env.eval.noise_draws=1",
+    "env.eval.num_trials=50",
+    "env.eval.maps=[test1]",
+    "env.eval.figure_noise_levels=[]",
+    "env.eval.plan_horizon=10",
+    "env.eval.trial_length=10",
+    "env.eval.robust_levels=[1.0]",
+    "planner=robust",
+    "planner.options.draws=1",
+    "planner.options.edge_scales=[0.3]",
+    "planner.options.temperatures=[0.3]",
+]
+
+
+def test_robust_train_and_evaluate_record_the_choice(entry, tmp_path):
+    train, evaluate = entry
+    cfg = compose_config("train", [*TINY, "evaluate_after=true"])
+    metrics = train.train(OmegaConf.to_object(cfg), tmp_path / "train")
+    rec = metrics["robust"]
+    assert rec["noise_model"]["kind"] == "gridworld" and rec["levels"] == [1.0]
+    assert {(r["edge_scale"], r["temperature"]) for r in rec["table"]} >= {(0.0, 1.0), (1.0, 1.0)}
+    assert metrics["robust_choice"]["sal"] == rec["choice"]
+    results = json.loads((tmp_path / "train" / "results.json").read_text())
+    assert results["robust"]["choice"] == rec["choice"]
+    assert results["protocol"]["planner"] == "robust"
+
+    ecfg = compose_config(
+        "evaluate",
+        [
+            f"checkpoint={tmp_path / 'train' / 'checkpoint.pt'}",
+            "progress=false",
+            *[o for o in TINY if not o.startswith("trainer.")],
+        ],
+    )
+    evaluate.evaluate(OmegaConf.to_object(ecfg), tmp_path / "eval")
+    out = json.loads((tmp_path / "eval" / "evaluation.json").read_text())
+    assert out["robust_choice"]["sal"] == rec["choice"]  # same seed: same validation draws
+    again = json.loads((tmp_path / "eval" / "results.json").read_text())
+    assert [r["value"] for r in again["robust"]["table"]] == [r["value"] for r in rec["table"]]
+
+
+def test_robust_refused_without_a_noise_model(entry, tmp_path):
+    train, _ = entry
+    pytest.importorskip("gymnasium")
+    cfg = compose_config("train", ["env=gym", "planner=robust", "logger=none"])
+    with pytest.raises(ValueError, match="needs a noise model"):
+        train.train(OmegaConf.to_object(cfg), tmp_path / "gym")

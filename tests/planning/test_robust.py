@@ -1,0 +1,269 @@
+"""Tests for salnet.planning.robust (planner=robust, issue 20): the choice maximises the
+validation objective (against an independent brute force), (0, 1) and (1, 1) are always
+candidates, validation draws never use an evaluation seed, determinism, refusals."""
+
+from __future__ import annotations
+
+import zlib
+
+import numpy as np
+import pytest
+import torch
+
+from salnet.envs import gridworld as gw
+from salnet.envs.noise import FeatureNoise, GridworldNoise
+from salnet.evaluation.rollout import exact_expected_return
+from salnet.experiments.gridworld import model_from_weights, noise_draw
+from salnet.learning import LearnedModel
+from salnet.model.kernels import LinearEdgeWeights, LinearReward
+from salnet.planning import RobustPlanner, make_planner, plan_with_model, policy_return
+from salnet.planning.robust import (
+    VALIDATION_TAG,
+    TemperedModel,
+    temperature_group,
+    validation_figure,
+    validation_key,
+)
+
+TINY_MAP = """
+.##..G
+.##...
+......
+...##.
+"""
+H = 8
+
+
+@pytest.fixture(scope="module")
+def layout() -> gw.GridLayout:
+    return gw.parse_map(TINY_MAP, name="tiny")
+
+
+@pytest.fixture(scope="module")
+def mdp(layout):
+    return gw.make_gridworld_mdp(layout)
+
+
+def sal_model(lam: float = 0.6) -> LearnedModel:
+    """SAL-like linear model with the goal weight pinned (fixed_mask), lambda > 0."""
+    reward = LinearReward(2, init=torch.tensor([1.0, -12.0], dtype=torch.float64), fixed={0: 1.0})
+    edge = LinearEdgeWeights(1, init=torch.tensor([lam], dtype=torch.float64))
+    model = LearnedModel(reward, edge, "sal")
+    return model
+
+
+def brute_force(model, mdp, noise, planner: RobustPlanner, seed: int, horizon: int):
+    """J(c, k) for every candidate, independently of RobustPlanner.fit: the temperature as
+    scaled weights (k theta_bad), the edge scale on the weights, exact_expected_return for (R2)."""
+    theta = model.theta.numpy()
+    lam = model.lam.numpy()
+    mu0 = mdp.initial
+    clean = torch.as_tensor(mdp.features.numpy() @ theta)
+    out = {}
+    for c, k in planner.candidates():
+        vals = []
+        for p in noise.levels:
+            for d in range(planner.draws):
+                m = noise.apply(mdp, p, np.random.default_rng(validation_key(seed, p, d)))
+                th = theta.copy()
+                th[1] *= k
+                r = torch.as_tensor(m.features.numpy() @ th)
+                w = torch.full((m.num_edges,), c * max(lam[0], 0.0), dtype=torch.float64)
+                pol = planner.base_planner.plan(m, r, w, horizon).policy
+                mass = float(mu0.sum())  # exact_expected_return takes a distribution
+                ret = exact_expected_return(mdp, pol, clean, start=mu0 / mass, discount=1.0)
+                vals.append(mass * ret)
+        out[(c, k)] = float(np.mean(vals))
+    return out
+
+
+@pytest.mark.parametrize("base", ["alpha_expansion", "greedy"])
+def test_choice_maximises_validation_objective(mdp, base):
+    model = sal_model()
+    noise = GridworldNoise(levels=(0.5, 1.0))
+    rp = make_planner(
+        "robust",
+        base=base,
+        edge_scales=[0.5, 2.0],
+        temperatures=[0.3],
+        draws=2,
+        discount=1.0,
+    )
+    rp.fit(model, mdp, noise, seed=3, horizon=H)
+    truth = brute_force(model, mdp, noise, rp, seed=3, horizon=H)
+    rec = rp.record()
+    table = {(r["edge_scale"], r["temperature"]): r["value"] for r in rec["table"]}
+    assert set(table) == set(truth) == set(rp.candidates())
+    for ck, v in truth.items():
+        assert table[ck] == pytest.approx(v, rel=1e-9, abs=1e-9)
+    best = max(truth.values())
+    assert truth[rp.choice] == pytest.approx(best)
+    # ties go to the earliest candidate in the documented order
+    first_best = next(ck for ck in rp.candidates() if truth[ck] >= best - 1e-9 * abs(best))
+    assert rp.choice == first_best
+    assert rec["value"] >= rec["greedy_value"] - 1e-9
+    assert rec["value"] >= rec["paper_value"] - 1e-9
+
+
+def test_greedy_and_paper_always_candidates():
+    rp = RobustPlanner(edge_scales=[0.5], temperatures=[0.2])
+    cands = rp.candidates()
+    assert (0.0, 1.0) in cands and (1.0, 1.0) in cands
+    assert cands[0] == (0.0, 1.0)  # wins ties
+    assert RobustPlanner().candidates()[0] == (0.0, 1.0)
+    assert len(RobustPlanner().candidates()) == 16
+
+
+def test_coordinate_search_evaluates_greedy_and_paper(mdp):
+    rp = RobustPlanner(
+        search="coordinate",
+        edge_scales=[0.3, 3.0],
+        temperatures=[0.5, 0.2],
+        draws=1,
+        discount=1.0,
+    )
+    rp.fit(sal_model(), mdp, GridworldNoise(levels=(1.0,)), seed=0, horizon=H)
+    rec = rp.record()
+    table = {(r["edge_scale"], r["temperature"]): r["value"] for r in rec["table"]}
+    assert (0.0, 1.0) in table and (1.0, 1.0) in table
+    assert rec["search"] == "coordinate"
+    assert table[rp.choice] == max(table.values())
+
+
+def test_validation_never_uses_an_evaluation_seed(mdp, layout):
+    """Every generator the fit draws from is seeded by validation_key, and none of those
+    streams equals an evaluation draw's stream (gridworld keys, any map, level or draw)."""
+    seen: list[np.ndarray] = []
+
+    class Spy(GridworldNoise):
+        def apply(self, mdp_, level, rng):
+            seen.append(rng.bit_generator.seed_seq.generate_state(8))
+            return super().apply(mdp_, level, rng)
+
+    seed = 0
+    noise = Spy(levels=tuple(round(0.1 * i, 1) for i in range(11)))
+    RobustPlanner(base="greedy", edge_scales=[0.0], temperatures=[1.0], draws=3).fit(
+        sal_model(), mdp, noise, seed=seed, horizon=2
+    )
+    assert len(seen) == 11 * 3
+    val = {s.tobytes() for s in seen}
+    assert len(val) == len(seen)
+    evaluation = set()
+    for label in ("train", "test1", "test2", "tiny"):
+        for p in [round(0.1 * i, 1) for i in range(11)]:
+            for d in range(30):
+                key = [seed, zlib.crc32(label.encode()), round(p * 1e6), d]
+                evaluation.add(np.random.SeedSequence(key).generate_state(8).tobytes())
+    assert not (val & evaluation)
+    # the key's shape: 6 entries with a non-zero last one (numpy pads shorter keys with zeros)
+    k = validation_key(seed, 0.5, 2)
+    assert len(k) == 6 and k[-1] != 0 and VALIDATION_TAG in k
+    # and no validation copy of the training map is an evaluation draw of it
+    nd = noise_draw(layout, map_label="tiny", noise=1.0, draw=0, seed=seed)
+    m = GridworldNoise().apply(mdp, 1.0, np.random.default_rng(validation_key(seed, 1.0, 0)))
+    assert not np.allclose(m.features[::4, 1].numpy(), nd.phi2.ravel())
+
+
+def test_deterministic_for_a_seed(mdp):
+    def fit(seed):
+        rp = RobustPlanner(draws=2, discount=1.0, edge_scales=[0.3], temperatures=[0.3])
+        rec = rp.fit(sal_model(), mdp, GridworldNoise(levels=(0.6, 1.0)), seed=seed, horizon=H)
+        out = rec.record()
+        out.pop("seconds")
+        return out
+
+    a, b, c = fit(7), fit(7), fit(8)
+    assert a == b
+    assert [r["value"] for r in a["table"]] != [r["value"] for r in c["table"]]
+
+
+def test_refusals(mdp):
+    rp = RobustPlanner(discount=1.0)
+    with pytest.raises(ValueError, match="needs a noise model"):
+        rp.fit(sal_model(), mdp, None, seed=0, horizon=H)
+    reward = torch.zeros(mdp.num_pairs, dtype=torch.float64)
+    w = torch.zeros(mdp.num_edges, dtype=torch.float64)
+    with pytest.raises(ValueError, match="not fitted"):
+        rp.plan(mdp, reward, w, H)
+    with pytest.raises(ValueError, match="not fitted"):
+        plan_with_model(sal_model(), mdp, rp, horizon=H)
+    with pytest.raises(ValueError, match="not fitted"):
+        rp.record()
+    with pytest.raises(ValueError, match="base"):
+        RobustPlanner(base="robust")
+    with pytest.raises(ValueError, match="edge_scales"):
+        RobustPlanner(edge_scales=[-1.0])
+    with pytest.raises(ValueError, match="temperatures"):
+        RobustPlanner(temperatures=[0.0])
+    with pytest.raises(ValueError, match="draws"):
+        RobustPlanner(draws=0)
+    with pytest.raises(ValueError, match="search"):
+        RobustPlanner(search="random")
+    # fitted with a temperature != 1: a bare reward vector cannot be tempered
+    model = sal_model()
+    rp = RobustPlanner(edge_scales=[0.0], temperatures=[1e-6], draws=1, discount=1.0)
+    rp.fit(model, mdp, GridworldNoise(levels=(1.0,)), seed=0, horizon=H)
+    if rp.choice[1] != 1.0:
+        with pytest.raises(ValueError, match="plan_with_model"):
+            rp.plan(mdp, reward, w, H)
+    with pytest.raises(ValueError, match="another model"):
+        plan_with_model(sal_model(), mdp, rp, horizon=H)
+
+
+def test_plan_with_model_uses_the_choice(mdp):
+    model = sal_model()
+    rp = RobustPlanner(draws=2, discount=1.0).fit(
+        model, mdp, GridworldNoise(levels=(1.0,)), seed=1, horizon=H
+    )
+    c, k = rp.choice
+    m = GridworldNoise().apply(mdp, 0.8, np.random.default_rng(99))
+    got = plan_with_model(model, m, rp, horizon=H).policy
+    th = model.theta.numpy().copy()
+    th[1] *= k
+    r = torch.as_tensor(m.features.numpy() @ th)
+    w = torch.full((m.num_edges,), c * float(model.lam[0]), dtype=torch.float64)
+    want = make_planner("alpha_expansion", discount=1.0).plan(m, r, w, H).policy
+    assert torch.equal(got, want)
+    assert torch.equal(rp.plan_model(model, m, H).policy, want)
+
+
+def test_temperature_group_and_tempered_model(mdp):
+    assert temperature_group(sal_model(), 2) == (1,)
+    assert temperature_group(model_from_weights([1.2, -18.0], [0.28]), 2) == (0, 1)
+    model = sal_model()
+    tm = TemperedModel(model, edge_scale=0.5, temperature=0.25, group=(1,))
+    th = model.theta.numpy() * np.array([1.0, 0.25])
+    assert torch.allclose(tm.reward_of(mdp), torch.as_tensor(mdp.features.numpy() @ th))
+    assert torch.allclose(tm.edge_weights_of(mdp), 0.5 * model.edge_weights_of(mdp))
+    neg = TemperedModel(sal_model(lam=-1.0), edge_scale=1.0, temperature=1.0, group=(1,))
+    assert float(neg.edge_weights_of(mdp).detach().min()) == 0.0
+
+
+def test_policy_return_matches_exact_expected_return(mdp, rng):
+    pol = torch.as_tensor(rng.integers(0, 4, size=(5, mdp.num_states)))
+    r = torch.as_tensor(rng.normal(size=mdp.num_pairs))
+    mu0 = mdp.initial / mdp.initial.sum()
+    want = exact_expected_return(mdp, pol, r, start=mu0, discount=0.9)
+    assert policy_return(mdp, pol, r, start=mu0, discount=0.9) == pytest.approx(want)
+    # stationary: the discounted value equals a long finite horizon
+    stat = pol[0]
+    long = exact_expected_return(mdp, stat[None].repeat(400, 1), r, start=mu0, discount=0.9)
+    assert policy_return(mdp, stat, r, start=mu0, discount=0.9) == pytest.approx(long, rel=1e-9)
+
+
+def test_stationary_fit_and_feature_noise(mdp):
+    """A discounted task without a horizon plans stationary policies; the generic noise."""
+    model = sal_model()
+    noise = FeatureNoise(features=(1,), mode="add_uniform", pool="zero", levels=(1.0,))
+    rp = RobustPlanner(base="greedy", draws=1, edge_scales=[0.0], temperatures=[0.5])
+    rp.fit(model, mdp, noise, seed=0)
+    assert rp.record()["horizon"] is None
+    res = plan_with_model(model, mdp, rp)
+    assert res.policy.shape == (mdp.num_states,)
+
+
+def test_validation_figure(mdp):
+    rp = RobustPlanner(base="greedy", draws=1, discount=1.0)
+    rp.fit(sal_model(), mdp, GridworldNoise(levels=(1.0,)), seed=0, horizon=2)
+    fig = validation_figure(rp.record())
+    assert fig.axes
