@@ -236,7 +236,8 @@ class RobustPlanner(Planner):
         temperatures: candidate ``k > 0`` (1 always added).
         draws: noised copies of the training task per noise level.
         temperature_features: feature indices the temperature scales; ``None``:
-            :func:`temperature_group` (all but pinned coordinates).
+            :func:`temperature_group` (all but pinned coordinates); ``"noise"``: the features
+            the noise model changes (``noise_model.features``).
         search: ``grid`` (every candidate), ``coordinate`` (coordinate ascent from (0, 1):
             best ``c`` at the current ``k``, then best ``k`` at that ``c``, until no change;
             evaluates (0, 1) and (1, 1) first) or ``auto`` (grid up to ``max_grid``
@@ -260,7 +261,7 @@ class RobustPlanner(Planner):
         edge_scales: Sequence[float] = DEFAULT_EDGE_SCALES,
         temperatures: Sequence[float] = DEFAULT_TEMPERATURES,
         draws: int = 5,
-        temperature_features: Sequence[int] | None = None,
+        temperature_features: Sequence[int] | str | None = None,
         search: str = "auto",
         max_grid: int = 64,
         start: str = "model",
@@ -282,9 +283,23 @@ class RobustPlanner(Planner):
         if isinstance(draws, bool) or not isinstance(draws, (int, np.integer)) or draws < 1:
             raise ValueError(f"draws: expected an integer >= 1, got {draws!r}")
         self.draws = int(draws)
-        self.temperature_features = (
-            None if temperature_features is None else [int(j) for j in temperature_features]
-        )
+        if isinstance(temperature_features, str):
+            if temperature_features != "noise":
+                raise ValueError(
+                    "temperature_features: expected a list of indices, 'noise' or None, got "
+                    f"{temperature_features!r}"
+                )
+            self.temperature_features: list[int] | str | None = "noise"
+        else:
+            try:
+                self.temperature_features = (
+                    None if temperature_features is None else [int(j) for j in temperature_features]
+                )
+            except (TypeError, ValueError):
+                raise ValueError(
+                    "temperature_features: expected a list of indices, 'noise' or None, got "
+                    f"{temperature_features!r}"
+                ) from None
         if search not in SEARCHES:
             raise ValueError(f"search: expected one of {SEARCHES}, got {search!r}")
         self.search = search
@@ -363,11 +378,12 @@ class RobustPlanner(Planner):
             )
         t0 = time.perf_counter()
         K = train_mdp.num_features
-        group = (
-            temperature_group(model, K)
-            if self.temperature_features is None
-            else tuple(self.temperature_features)
-        )
+        if self.temperature_features is None:
+            group = temperature_group(model, K)
+        elif self.temperature_features == "noise":
+            group = tuple(int(j) for j in noise_model.features)
+        else:
+            group = tuple(self.temperature_features)
         if any(not 0 <= j < K for j in group):
             raise ValueError(f"temperature_features: {list(group)} outside the {K} features")
         H = train_mdp.horizon if horizon is None else int(horizon)

@@ -1,0 +1,412 @@
+"""Plans that survive feature noise: ``planner=robust`` against each learner's own greedy plan.
+
+Issue 20. Every learner is trained once on the clean training task (the library's defaults),
+then planned on test tasks with test-time feature noise and scored by the **exact** expected
+true return of the plan (no Monte Carlo error; the only randomness is the noise draw, shared by
+every row: paired differences over the same draws). Rows per learner ``L``:
+
+* ``L greedy``: ``(c, k) = (0, 1)``, the learned reward planned without structure;
+* ``L a2``: ``(1, 1)``, the learned edge weights at full strength (Algorithm 2; SAL only);
+* ``L robust-edge``: :class:`salnet.planning.RobustPlanner` choosing ``c`` only (``k = 1``);
+* ``L robust-temp``: choosing ``k`` only (``c = 0``);
+* ``L robust``: choosing ``(c, k)`` over the default grid {0, 0.1, 0.3, 1} x {1, 0.5, 0.3, 0.15}.
+
+The robust rows are fitted on noised copies of the *training* task under the declared noise
+model at levels {0.4, 0.6, 0.8, 1.0} (``--val-draws`` copies each), seeds from
+``salnet.planning.robust.validation_key`` (never an evaluation seed), scored by the model's own
+clean reward (no true reward is used). The split robust-edge / robust-temp / robust tells which
+part of a gain is the edge term and which the temperature.
+
+Environments:
+
+* ``grid``: the Fig. 2 protocol (:mod:`salnet.experiments.gridworld`): training map ``train``,
+  test maps ``test1`` / ``test2``, noise :class:`salnet.envs.noise.GridworldNoise` (U[0, 0.2]
+  on a fraction p of the free cells; the evaluation draws of ``noise_draw``), trials from free
+  cells, Algorithm 2 over 50 steps with gamma = 1. Learners SAL, MaxEnt, MCE IRL.
+* toy_text through the Gymnasium bridge (:func:`salnet.envs.gym.from_gymnasium`, the API's
+  defaults): FrozenLake 4x4 / 8x8 (slippery), CliffWalking; the generic
+  :class:`salnet.envs.noise.FeatureNoise`: U[0, 0.2] added to the "bad" outcome feature (lowest
+  true weight, terminal first on ties) on a fraction p of the states where it is 0 on every
+  action; plans over the episode length with the MDP's gamma; robust temperature on the noised
+  feature (``temperature_features="noise"``). Learners SAL, MaxEnt.
+
+    .venv/bin/python bench/robust_planning.py            # ~6-8 min on one core
+    .venv/bin/python bench/robust_planning.py --quick    # ~1 min
+    .venv/bin/python bench/robust_planning.py --no-gym   # gridworld only
+
+Writes bench/results/robust_planning{,_quick}.{json,md}.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import math
+import platform
+import sys
+import time
+import warnings
+import zlib
+from pathlib import Path
+
+import numpy as np
+import torch
+
+import salnet
+from salnet.envs import gridworld as gw
+from salnet.envs.noise import FeatureNoise, GridworldNoise
+from salnet.evaluation import exact_expected_return
+from salnet.experiments.gridworld import noise_draw, train_gridworld
+from salnet.planning import RobustPlanner, TemperedModel, make_planner, plan_with_model
+
+logger = logging.getLogger("robust_planning")
+RESULTS = Path(__file__).resolve().parent / "results"
+VAL_LEVELS = (0.4, 0.6, 0.8, 1.0)
+VARIANTS = ("greedy", "a2", "robust-edge", "robust-temp", "robust")
+HIGH = 0.6
+
+
+def _fits(base: str, discount, draws: int, temperature_features) -> dict[str, RobustPlanner]:
+    common = {"base": base, "discount": discount, "draws": draws}
+    tf = {"temperature_features": temperature_features}
+    return {
+        "robust-edge": RobustPlanner(**common, temperatures=[1.0], **tf),
+        "robust-temp": RobustPlanner(**common, edge_scales=[0.0], **tf),
+        "robust": RobustPlanner(**common, **tf),
+    }
+
+
+def _rows(models, base, discount, train_mdp, noise, *, horizon, val_draws, seed, tf):
+    """Row label -> (planner-ready model, planner), the robust rows fitted; and fit records."""
+    rows, records = {}, {}
+    base_pl = make_planner(base, discount=discount)
+    for name, model in models.items():
+        has_edges = model.edge is not None
+        rows[f"{name} greedy"] = (
+            TemperedModel(model, edge_scale=0, temperature=1, group=()),
+            base_pl,
+        )
+        if has_edges:
+            rows[f"{name} a2"] = (
+                TemperedModel(model, edge_scale=1, temperature=1, group=()),
+                base_pl,
+            )
+        for label, rp in _fits(base, discount, val_draws, tf).items():
+            if label == "robust-edge" and not has_edges:
+                continue
+            t = time.perf_counter()
+            rp.fit(model, train_mdp, noise, seed=seed, horizon=horizon)
+            rec = rp.record()
+            rec["fit_seconds"] = time.perf_counter() - t
+            records[f"{name} {label}"] = rec
+            rows[f"{name} {label}"] = (model, rp)
+            logger.info("%s %s: choice %s (%.1f s)", name, label, rec["choice"], rec["seconds"])
+    return rows, records
+
+
+def _paired(a, b) -> tuple[float, float]:
+    d = np.asarray(a) - np.asarray(b)
+    se = float(np.std(d, ddof=1) / math.sqrt(len(d))) if len(d) > 1 else float("nan")
+    return float(d.mean()), se
+
+
+def _summarise(returns: dict, learners) -> list[dict]:
+    """One dict per (test, p, row): mean, paired diff vs the same learner's greedy and vs SAL
+    greedy."""
+    out = []
+    for (test, p, row), vals in returns.items():
+        learner = row.split(" ")[0]
+        own = _paired(vals, returns[(test, p, f"{learner} greedy")])
+        sal = _paired(vals, returns[(test, p, "SAL greedy")]) if "SAL" in learners else own
+        out.append(
+            {
+                "test": test,
+                "noise": p,
+                "row": row,
+                "mean": float(np.mean(vals)),
+                "vs_own_greedy": own[0],
+                "vs_own_greedy_se": own[1],
+                "vs_sal_greedy": sal[0],
+                "vs_sal_greedy_se": sal[1],
+            }
+        )
+    return out
+
+
+def _goals(rows: list[dict]) -> dict:
+    """Per row: worst (diff + 2 se) vs own greedy over every cell; mean diff at p >= HIGH."""
+    out = {}
+    for label in dict.fromkeys(r["row"] for r in rows):
+        mine = [r for r in rows if r["row"] == label]
+
+        def fin(x):
+            return x if math.isfinite(x) else 0.0
+
+        worst = min(r["vs_own_greedy"] + 2 * fin(r["vs_own_greedy_se"]) for r in mine)
+        hi = [r for r in mine if r["noise"] >= HIGH - 1e-9]
+        out[label] = {
+            "never_below_own_greedy_2se": bool(worst >= -1e-9),
+            "worst_diff_plus_2se": worst,
+            "high_vs_own_greedy": float(np.mean([r["vs_own_greedy"] for r in hi])),
+            "high_vs_own_greedy_se": float(
+                math.sqrt(sum(fin(r["vs_own_greedy_se"]) ** 2 for r in hi)) / len(hi)
+            ),
+            "high_vs_sal_greedy": float(np.mean([r["vs_sal_greedy"] for r in hi])),
+            "high_vs_sal_greedy_se": float(
+                math.sqrt(sum(fin(r["vs_sal_greedy_se"]) ** 2 for r in hi)) / len(hi)
+            ),
+            "high_mean": float(np.mean([r["mean"] for r in hi])),
+        }
+    return out
+
+
+# ---------------------------------------------------------------------------- gridworld
+def run_grid(args) -> dict:
+    learners = {"SAL": "sal", "MaxEnt": "maxent", "MCE": "mce_irl"}
+    if args.quick:
+        learners = {"SAL": "sal", "MaxEnt": "maxent"}
+    models, learn_info = {}, {}
+    for name, method in learners.items():
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            m, met = train_gridworld(method=method, progress=False, check_separable=False)
+        models[name] = m
+        learn_info[name] = {
+            "theta": met["reward_weights"],
+            "lambda": met["edge_weights"],
+            "seconds": met["wall_seconds"],
+        }
+    train_mdp = gw.make_gridworld_mdp(gw.load_shipped_map("train"))
+    noise = GridworldNoise(levels=VAL_LEVELS)
+    H = 50
+    rows, fits = _rows(
+        models,
+        "alpha_expansion",
+        1.0,
+        train_mdp,
+        noise,
+        horizon=H,
+        val_draws=args.val_draws,
+        seed=args.seed,
+        tf=None,
+    )
+    returns: dict = {}
+    plan_secs: dict = {}
+    for test in ("test1", "test2"):
+        layout = gw.load_shipped_map(test)
+        for p in args.levels:
+            for d in range(args.draws):
+                nd = noise_draw(layout, map_label=test, noise=p, draw=d, seed=args.seed)
+                for label, (model, pl) in rows.items():
+                    t = time.perf_counter()
+                    pol = plan_with_model(model, nd.mdp, pl, horizon=H).policy
+                    plan_secs.setdefault(label, []).append(time.perf_counter() - t)
+                    ret = exact_expected_return(nd.mdp, pol[:50], nd.true_reward)
+                    returns.setdefault((test, p, label), []).append(ret)
+            logger.info("grid %s p=%.1f done", test, p)
+    one_plan = float(np.median(plan_secs["SAL a2"])) if "SAL a2" in plan_secs else float("nan")
+    return {
+        "learners": learn_info,
+        "fits": fits,
+        "rows": _summarise(returns, learners),
+        "plan_seconds": {k: float(np.mean(v)) for k, v in plan_secs.items()},
+        "one_a2_plan_seconds": one_plan,
+        "noise_model": noise.settings(),
+    }
+
+
+# ---------------------------------------------------------------------------- toy_text
+GYM = (
+    ("frozenlake4", "FrozenLake-v1", {"is_slippery": True}),
+    ("frozenlake8", "FrozenLake-v1", {"is_slippery": True, "map_name": "8x8"}),
+    ("cliffwalking", "CliffWalking-v0", {}),
+)
+
+
+def _bad_kind(task) -> int:
+    w = np.asarray(task.true_weights)
+    terminal = np.array(["terminal" in n for n in task.feature_names])
+    return int(np.lexsort((~terminal, w))[0])
+
+
+def run_gym(label: str, env_id: str, kwargs: dict, args) -> dict:
+    import gymnasium as gym
+
+    from salnet.envs.gym import from_gymnasium
+
+    task = from_gymnasium(gym.make(env_id, **kwargs))
+    expert = salnet.solve(task.mdp, task.reward).policy
+    demo = salnet.Demonstration.full(task.mdp, expert)
+    H = int(task.episode_steps or 100)
+    fixed = task.pinned_weights()
+    models = {}
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        for name, method in (("SAL", "sal"), ("MaxEnt", "maxent")):
+            models[name] = salnet.learn(
+                task.mdp, demo, method=method, fixed_reward=fixed, check_separable=False
+            )
+    k = _bad_kind(task)
+    noise = FeatureNoise(features=(k,), mode="add_uniform", low=0.0, high=0.2, levels=VAL_LEVELS)
+    rows, fits = _rows(
+        models,
+        "alpha_expansion",
+        None,
+        task.mdp,
+        noise,
+        horizon=H,
+        val_draws=args.val_draws,
+        seed=args.seed,
+        tf="noise",
+    )
+    returns: dict = {}
+    for p in args.levels:
+        for d in range(args.draws if p > 0 else 1):
+            rng = np.random.default_rng([args.seed, zlib.crc32(label.encode()), round(p * 1e6), d])
+            mdp = noise.apply(task.mdp, p, rng)
+            for row, (model, pl) in rows.items():
+                pol = plan_with_model(model, mdp, pl, horizon=H).policy
+                ret = exact_expected_return(mdp, pol, task.reward)
+                returns.setdefault((label, p, row), []).append(ret)
+        logger.info("%s p=%.1f done", label, p)
+    return {
+        "env_id": env_id,
+        "horizon": H,
+        "bad_feature": task.feature_names[k],
+        "expert_return": exact_expected_return(task.mdp, expert, task.reward, horizon=H),
+        "fits": fits,
+        "rows": _summarise(returns, models),
+        "noise_model": noise.settings(),
+    }
+
+
+# ---------------------------------------------------------------------------- outputs
+def _fmt(m: float, se: float) -> str:
+    return f"{m:+.3f} ± {se:.3f}" if math.isfinite(se) else f"{m:+.3f}"
+
+
+def _env_markdown(name: str, res: dict) -> list[str]:
+    L = [f"## {name}", ""]
+    if "noise_model" in res:
+        L += [f"Noise model: `{json.dumps(res['noise_model'])}`.", ""]
+    goals = _goals(res["rows"])
+    L += [
+        (
+            f"Summary (p >= {HIGH}: mean over (test, p) cells of the paired difference; "
+            "✓: never below the same learner's greedy by more than 2 paired s.e. in any cell, p = 0 "
+            "included)."
+        ),
+        "",
+        (
+            "| row | choice (c, k) | validation s | mean return p >= 0.6 | vs own greedy p >= 0.6 "
+            "| vs SAL greedy p >= 0.6 | never below own greedy |"
+        ),
+        "|---|---|---:|---:|---:|---:|---|",
+    ]
+    for row, g in goals.items():
+        fit = res["fits"].get(row)
+        choice = (
+            f"({fit['choice']['edge_scale']:g}, {fit['choice']['temperature']:g})" if fit else ""
+        )
+        secs = f"{fit['seconds']:.1f}" if fit else ""
+        L.append(
+            f"| {row} | {choice} | {secs} | {g['high_mean']:.3f} | "
+            f"{_fmt(g['high_vs_own_greedy'], g['high_vs_own_greedy_se'])} | "
+            f"{_fmt(g['high_vs_sal_greedy'], g['high_vs_sal_greedy_se'])} | "
+            f"{'✓' if g['never_below_own_greedy_2se'] else '✗'} "
+            f"({g['worst_diff_plus_2se']:+.3f}) |"
+        )
+    tests = list(dict.fromkeys(r["test"] for r in res["rows"]))
+    for test in tests:
+        levels = sorted({r["noise"] for r in res["rows"] if r["test"] == test})
+        L += [
+            "",
+            f"**{test}**: mean return / paired difference to the same learner's greedy",
+            "",
+            "| row | " + " | ".join(f"p = {p:g}" for p in levels) + " |",
+            "|---|" + "---:|" * len(levels),
+        ]
+        for row in dict.fromkeys(r["row"] for r in res["rows"]):
+            cells = []
+            for p in levels:
+                r = next(
+                    x
+                    for x in res["rows"]
+                    if x["test"] == test and x["noise"] == p and x["row"] == row
+                )
+                cells.append(
+                    f"{r['mean']:.3f}<br>{_fmt(r['vs_own_greedy'], r['vs_own_greedy_se'])}"
+                )
+            L.append(f"| {row} | " + " | ".join(cells) + " |")
+    L.append("")
+    return L
+
+
+def write_markdown(path: Path, results: dict, command: str) -> None:
+    L = [
+        f"# Robust planning under feature noise (`{command}`)",
+        "",
+        (
+            f"Machine: {results['machine']}, {results['seconds']:.0f} s. Exact expected true returns; "
+            f"{results['args']['draws']} evaluation noise draws per (test, p) (paired ± s.e. over "
+            f"the draws); robust rows fitted on {results['args']['val_draws']} noised copies of the "
+            f"training task per level {list(VAL_LEVELS)} (validation seeds disjoint from the "
+            "evaluation's), by the model's own clean return."
+        ),
+        "",
+    ]
+    for name, res in results["envs"].items():
+        L += _env_markdown(name, res)
+    grid = results["envs"].get("grid")
+    if grid and math.isfinite(grid.get("one_a2_plan_seconds", float("nan"))):
+        fit = grid["fits"].get("SAL robust")
+        if fit:
+            L += [
+                (
+                    f"Validation cost on 10x25 (SAL robust): {fit['plans']} plans in "
+                    f"{fit['seconds']:.1f} s = {fit['seconds'] / grid['one_a2_plan_seconds']:.0f} "
+                    f"x one Algorithm 2 plan ({grid['one_a2_plan_seconds'] * 1e3:.0f} ms)."
+                ),
+                "",
+            ]
+    path.write_text("\n".join(L))
+
+
+def main(argv=None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--quick", action="store_true", help="3 levels, 4 draws, 2 validation draws")
+    ap.add_argument("--no-gym", action="store_true", help="gridworld only")
+    ap.add_argument("--draws", type=int, default=None)
+    ap.add_argument("--val-draws", type=int, default=None)
+    ap.add_argument("--seed", type=int, default=0)
+    args = ap.parse_args(argv)
+    args.levels = [0.0, 0.6, 1.0] if args.quick else [0.0, 0.2, 0.4, 0.6, 0.8, 1.0]
+    args.draws = args.draws or (4 if args.quick else 10)
+    args.val_draws = args.val_draws or (2 if args.quick else 5)
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(message)s")
+    logging.getLogger("salnet").setLevel(logging.WARNING)
+    torch.set_num_threads(1)
+    t0 = time.perf_counter()
+    envs = {"grid": run_grid(args)}
+    if not args.no_gym:
+        for label, env_id, kwargs in GYM[:1] if args.quick else GYM:
+            envs[label] = run_gym(label, env_id, kwargs, args)
+    results = {
+        "machine": f"{platform.machine()}, Python {platform.python_version()}, "
+        f"torch {torch.__version__}, 1 thread",
+        "seconds": time.perf_counter() - t0,
+        "args": {k: v for k, v in vars(args).items()},
+        "envs": envs,
+        "goals": {name: _goals(res["rows"]) for name, res in envs.items()},
+    }
+    stem = "robust_planning_quick" if args.quick else "robust_planning"
+    RESULTS.mkdir(exist_ok=True)
+    (RESULTS / f"{stem}.json").write_text(json.dumps(results, indent=1))
+    command = "python bench/robust_planning.py" + ("".join(f" {a}" for a in sys.argv[1:]))
+    write_markdown(RESULTS / f"{stem}.md", results, command)
+    print((RESULTS / f"{stem}.md").read_text())
+
+
+if __name__ == "__main__":
+    main()
