@@ -37,7 +37,7 @@ from salnet.learning.options import (
 from salnet.model.start import LEARNING_STARTS
 from salnet.planning.with_model import DEFAULT_PLANNER
 
-__all__ = ["GymConfig", "GymEnv", "GymEvalConfig"]
+__all__ = ["GymConfig", "GymEnv", "GymEvalConfig", "GymNoiseConfig"]
 
 
 @dataclass
@@ -52,6 +52,30 @@ class GymEvalConfig:
 
     horizon: int | None = None
     episodes: int = 1000
+
+
+@dataclass
+class GymNoiseConfig:
+    """The test-time feature noise this task declares (``env.noise``), what ``planner=robust``
+    validates on (:class:`salnet.envs.noise.FeatureNoise`; keys are its arguments).
+
+    Attributes:
+        kind: ``null`` (default: none declared; ``planner=robust`` is refused) or ``feature``.
+        features: reward-feature indices to noise; ``null``: the outcome kind with the lowest
+            true weight (terminal first on ties: the hole / cliff of toy_text).
+        mode, low, high, scale, pool, per, levels: as in :class:`~salnet.envs.noise.FeatureNoise`
+            (default: ``U[0, 0.2]`` added on a fraction of the states where the feature is 0).
+    """
+
+    kind: str | None = None
+    features: list[int] | None = None
+    mode: str = "add_uniform"
+    low: float = 0.0
+    high: float = 0.2
+    scale: float = 0.1
+    pool: str = "zero"
+    per: str = "state"
+    levels: list[float] = field(default_factory=lambda: [0.4, 0.6, 0.8, 1.0])
 
 
 @dataclass
@@ -82,6 +106,7 @@ class GymConfig:
             living reward is free and one optimal demonstration does not pin it; see the README).
         fixed_reward: explicit ``{index: value}`` weights held fixed instead of the pin above
             (empty: only the pin), e.g. ``+env.fixed_reward.2=1.0``.
+        noise: the declared test-time feature noise (``planner=robust``).
         eval: evaluation settings.
     """
 
@@ -98,6 +123,7 @@ class GymConfig:
     epsilon: float = 0.0
     pin_first_outcome: bool = True
     fixed_reward: dict[str, float] = field(default_factory=dict)
+    noise: GymNoiseConfig = field(default_factory=GymNoiseConfig)
     eval: GymEvalConfig = field(default_factory=GymEvalConfig)
 
 
@@ -169,6 +195,37 @@ class GymEnv(ExperimentEnv):
             return check_fixed_reward(out, task.mdp.num_features, name="env.fixed_reward")
         return task.pinned_weights() if c.pin_first_outcome else None
 
+    def noise_model(self, task=None):
+        """``env.noise`` as a :class:`~salnet.envs.noise.FeatureNoise` (``None`` without a
+        ``kind``)."""
+        from salnet.envs.noise import FeatureNoise
+
+        n = self.config.noise
+        if n.kind is None:
+            return None
+        check_choice("env.noise.kind", n.kind, ("feature",))
+        features = n.features
+        if features is None:
+            task = self.make()[1] if task is None else task
+            if task.true_weights is None:
+                raise ValueError("env.noise.features: give the indices (no true outcome weights)")
+            w = np.asarray(task.true_weights)
+            terminal = np.array(["terminal" in name for name in task.feature_names])
+            features = [int(np.lexsort((~terminal, w))[0])]
+        try:
+            return FeatureNoise(
+                features=features,
+                mode=n.mode,
+                low=n.low,
+                high=n.high,
+                scale=n.scale,
+                pool=n.pool,
+                per=n.per,
+                levels=n.levels,
+            )
+        except ValueError as exc:
+            raise ValueError(f"env.noise: {exc}") from None
+
     # -- plug-in interface -------------------------------------------------------------------
     def validate(self, *, method: str | None = None) -> None:
         super().validate(method=method)
@@ -193,6 +250,12 @@ class GymEnv(ExperimentEnv):
         else:
             task.mdp.with_initial(start, name="env.learning_start")
         self._horizon(task)
+        noise = self.noise_model(task)
+        if noise is not None and max(noise.features) >= task.mdp.num_features:
+            raise ValueError(
+                f"env.noise.features: {list(noise.features)} outside the task's "
+                f"{task.mdp.num_features} features {list(task.feature_names)}"
+            )
 
     def _learning_start(self):
         spec = self.config.learning_start
@@ -298,9 +361,15 @@ class GymEnv(ExperimentEnv):
 
         from salnet.planning import plan_with_model
 
-        returns = {}
+        returns, robust = {}, {}
         for label, model in models.items():
-            plan = plan_with_model(model, task.mdp, planner, horizon=H)
+            model_planner = planner
+            if getattr(planner, "needs_noise_model", False):  # planner=robust
+                model_planner = planner.fitted_copy(
+                    model, task.mdp, self.noise_model(task), seed=seed, horizon=H
+                )
+                robust[label] = model_planner.record()
+            plan = plan_with_model(model, task.mdp, model_planner, horizon=H)
             returns[label] = score(plan.policy)
             if writer is not None:
                 writer.add_scalar(f"eval/{label}/exact_return", returns[label]["exact"])
@@ -313,11 +382,16 @@ class GymEnv(ExperimentEnv):
             "returns": returns,
             "expert": expert,
         }
+        if robust:
+            payload["robust"] = robust
         write_json(Path(out_dir) / "results.json", payload)
-        return {
+        summary = {
             "returns": {k: v["exact"] for k, v in returns.items()},
             "expert_return": expert["exact"],
         }
+        if robust:
+            summary["robust_choice"] = {k: v["choice"] for k, v in robust.items()}
+        return summary
 
 
 register_env(GymEnv)

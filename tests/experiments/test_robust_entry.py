@@ -62,3 +62,30 @@ def test_robust_refused_without_a_noise_model(entry, tmp_path):
     cfg = compose_config("train", ["env=gym", "planner=robust", "logger=none"])
     with pytest.raises(ValueError, match="needs a noise model"):
         train.train(OmegaConf.to_object(cfg), tmp_path / "gym")
+
+
+def test_robust_on_gym_with_a_declared_noise_model(entry, tmp_path):
+    train, _ = entry
+    pytest.importorskip("gymnasium")
+    cfg = compose_config(
+        "train",
+        [
+            "env=gym",
+            "planner=robust",
+            "logger=none",
+            "evaluate_after=true",
+            "trainer.progress=false",
+            "env.eval.episodes=20",
+            "env.noise.kind=feature",
+            "env.noise.levels=[1.0]",
+            "planner.options.draws=1",
+            "planner.options.edge_scales=[0.3]",
+            "planner.options.temperatures=[0.3]",
+            "planner.options.temperature_features=noise",
+        ],
+    )
+    metrics = train.train(OmegaConf.to_object(cfg), tmp_path / "gym")
+    rec = json.loads((tmp_path / "gym" / "results.json").read_text())["robust"]["sal"]
+    assert rec["noise_model"]["kind"] == "feature" and rec["temperature_features"] == [1]
+    assert metrics["robust_choice"]["sal"] == rec["choice"]
+    assert len(rec["table"]) == 6  # c in {0, 0.3, 1} x k in {0.3, 1}
