@@ -129,6 +129,44 @@ def _summarise(returns: dict, learners) -> list[dict]:
                 "vs_own_greedy_se": own[1],
                 "vs_sal_greedy": sal[0],
                 "vs_sal_greedy_se": sal[1],
+                "returns": [float(x) for x in vals],  # per draw, paired across rows
+            }
+        )
+    return out
+
+
+def _contrasts(rows: list[dict]) -> list[dict]:
+    """Paired differences between robust rows over the cells p >= HIGH (mean over cells,
+    s.e. from the per-cell paired s.e.): which part of a gain is the edge term (robust vs
+    robust-temp: the edge scale at the chosen temperature; robust-edge vs greedy: the edge
+    scale alone) and SAL robust vs the other learners' robust."""
+    by = {(r["test"], r["noise"], r["row"]): r["returns"] for r in rows}
+    names = {r["row"] for r in rows}
+    learners = list(dict.fromkeys(r["row"].split(" ")[0] for r in rows))
+    pairs = []
+    for L in learners:
+        pairs += [
+            (f"{L} robust", f"{L} robust-temp", "edge term at the chosen temperature"),
+            (f"{L} robust-edge", f"{L} greedy", "edge term alone (k = 1)"),
+            (f"{L} robust-temp", f"{L} greedy", "temperature alone (c = 0)"),
+        ]
+    pairs += [
+        ("SAL robust", f"{L} robust", "SAL vs another learner") for L in learners if L != "SAL"
+    ]
+    out = []
+    cells = sorted({(r["test"], r["noise"]) for r in rows if r["noise"] >= HIGH - 1e-9})
+    for a, b, what in pairs:
+        if a not in names or b not in names:
+            continue
+        diffs = [_paired(by[(t, p, a)], by[(t, p, b)]) for t, p in cells]
+        se = [x[1] if math.isfinite(x[1]) else 0.0 for x in diffs]
+        out.append(
+            {
+                "a": a,
+                "b": b,
+                "what": what,
+                "high_diff": float(np.mean([x[0] for x in diffs])),
+                "high_se": float(math.sqrt(sum(v * v for v in se)) / len(se)),
             }
         )
     return out
@@ -317,6 +355,15 @@ def _env_markdown(name: str, res: dict) -> list[str]:
             f"{'✓' if g['never_below_own_greedy_2se'] else '✗'} "
             f"({g['worst_diff_plus_2se']:+.3f}) |"
         )
+    L += [
+        "",
+        f"Decomposition (paired over the same draws, mean over cells p >= {HIGH}):",
+        "",
+        "| row | minus | what | difference |",
+        "|---|---|---|---:|",
+    ]
+    for c in _contrasts(res["rows"]):
+        L.append(f"| {c['a']} | {c['b']} | {c['what']} | {_fmt(c['high_diff'], c['high_se'])} |")
     tests = list(dict.fromkeys(r["test"] for r in res["rows"]))
     for test in tests:
         levels = sorted({r["noise"] for r in res["rows"] if r["test"] == test})
@@ -399,6 +446,7 @@ def main(argv=None) -> None:
         "args": {k: v for k, v in vars(args).items()},
         "envs": envs,
         "goals": {name: _goals(res["rows"]) for name, res in envs.items()},
+        "contrasts": {name: _contrasts(res["rows"]) for name, res in envs.items()},
     }
     stem = "robust_planning_quick" if args.quick else "robust_planning"
     RESULTS.mkdir(exist_ok=True)
