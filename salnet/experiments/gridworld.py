@@ -1065,8 +1065,7 @@ class GridworldEnv(ExperimentEnv):
                 "true_weights": list(self.config.true_weights),
                 "seed": seed,
                 "planner_discount": getattr(planner, "discount", None),
-                **planner_protocol(planner),
-                **({"robust_levels": list(robust_levels)} if robust else {}),
+                **_protocol_of(planner, robust_levels if robust else None),
             },
             "records": records,
         }
@@ -1086,6 +1085,15 @@ class GridworldEnv(ExperimentEnv):
         if robust:
             summary["robust_choice"] = {k: v["choice"] for k, v in robust.items()}
         return summary
+
+
+def _protocol_of(planner: Any, robust_levels: Sequence[float] | None) -> dict[str, Any]:
+    """:func:`planner_protocol`, with ``planner=robust``'s validation levels among its options
+    (a planner key: ``compare --compare-planners`` puts such rows beside the others)."""
+    out = planner_protocol(planner)
+    if robust_levels is not None:
+        out["planner_options"] = {**out["planner_options"], "robust_levels": list(robust_levels)}
+    return out
 
 
 register_env(GridworldEnv)

@@ -17,7 +17,7 @@ from omegaconf import OmegaConf
 from salnet.experiments.compare import compare
 from salnet.experiments.runner import _planner, check_config
 from salnet.experiments.schema import TrainConfig, register_configs
-from salnet.planning import MAPPlanner
+from salnet.planning import MAPPlanner, RobustPlanner
 from salnet.planning.planners import AlphaExpansionPlanner
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -28,7 +28,11 @@ ROWS = {  # label: (method, planner, policy_set)
     "sal_planned_map": ("sal", "map", "one_state+planned"),
     "maxent": ("maxent", "alpha_expansion", "one_state"),
     "mce_irl": ("mce_irl", "alpha_expansion", "one_state"),
+    "sal_robust": ("sal", "robust", "one_state"),
+    "maxent_robust": ("maxent", "robust", "one_state"),
+    "mce_irl_robust": ("mce_irl", "robust", "one_state"),
 }
+BUILT = {"map": MAPPlanner, "robust": RobustPlanner}
 register_configs()
 
 
@@ -67,7 +71,7 @@ def test_row_composes_to_its_method_planner_and_label(row):
     assert typed.evaluate_after and typed.env.name == "gridworld"
     env = check_config(typed)
     built = _planner(env, typed)
-    assert isinstance(built, MAPPlanner if planner == "map" else AlphaExpansionPlanner)
+    assert isinstance(built, BUILT.get(planner, AlphaExpansionPlanner))
 
 
 @pytest.mark.slow
