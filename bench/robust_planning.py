@@ -20,7 +20,9 @@ part of a gain is the edge term and which the temperature.
 Environments:
 
 * ``grid``: the Fig. 2 protocol (:mod:`salnet.experiments.gridworld`): training map ``train``,
-  test maps ``test1`` / ``test2``, noise :class:`salnet.envs.noise.GridworldNoise` (U[0, 0.2]
+  test maps ``test1`` / ``test2`` (and, as ``grid_random_maps``, ``--random-maps`` random 10x25
+  layouts with two bad regions, :func:`salnet.envs.gridworld.random_layout`, seeds [20, i]; the
+  same models and robust fits), noise :class:`salnet.envs.noise.GridworldNoise` (U[0, 0.2]
   on a fraction p of the free cells; the evaluation draws of ``noise_draw``), trials from free
   cells, Algorithm 2 over 50 steps with gamma = 1. Learners SAL, MaxEnt, MCE IRL.
 * toy_text through the Gymnasium bridge (:func:`salnet.envs.gym.from_gymnasium`, the API's
@@ -229,10 +231,24 @@ def run_grid(args) -> dict:
         seed=args.seed,
         tf=None,
     )
+    shipped = [(t, gw.load_shipped_map(t)) for t in ("test1", "test2")]
+    others = [
+        (f"random{i}", gw.random_layout(10, 25, np.random.default_rng([20, i]), goal_size=2))
+        for i in range(args.random_maps)
+    ]
+    out = _eval_grid(rows, shipped, args, H)
+    out.update(learners=learn_info, fits=fits, noise_model=noise.settings())
+    if others:
+        other = _eval_grid(rows, others, args, H)
+        other.update(fits=fits, noise_model=noise.settings())
+        return {"grid": out, "grid_random_maps": other}
+    return {"grid": out}
+
+
+def _eval_grid(rows, tests, args, H) -> dict:
     returns: dict = {}
     plan_secs: dict = {}
-    for test in ("test1", "test2"):
-        layout = gw.load_shipped_map(test)
+    for test, layout in tests:
         for p in args.levels:
             for d in range(args.draws):
                 nd = noise_draw(layout, map_label=test, noise=p, draw=d, seed=args.seed)
@@ -244,13 +260,12 @@ def run_grid(args) -> dict:
                     returns.setdefault((test, p, label), []).append(ret)
             logger.info("grid %s p=%.1f done", test, p)
     one_plan = float(np.median(plan_secs["SAL a2"])) if "SAL a2" in plan_secs else float("nan")
+    learners = list(dict.fromkeys(r.split(" ")[0] for r in rows))
     return {
-        "learners": learn_info,
-        "fits": fits,
+        "maps": [t for t, _ in tests],
         "rows": _summarise(returns, learners),
         "plan_seconds": {k: float(np.mean(v)) for k, v in plan_secs.items()},
         "one_a2_plan_seconds": one_plan,
-        "noise_model": noise.settings(),
     }
 
 
@@ -427,15 +442,20 @@ def main(argv=None) -> None:
     ap.add_argument("--draws", type=int, default=None)
     ap.add_argument("--val-draws", type=int, default=None)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument(
+        "--random-maps", type=int, default=None, help="random 10x25 test maps (default 3; quick 0)"
+    )
     args = ap.parse_args(argv)
     args.levels = [0.0, 0.6, 1.0] if args.quick else [0.0, 0.2, 0.4, 0.6, 0.8, 1.0]
     args.draws = args.draws or (4 if args.quick else 10)
     args.val_draws = args.val_draws or (2 if args.quick else 5)
+    if args.random_maps is None:
+        args.random_maps = 0 if args.quick else 3
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(message)s")
     logging.getLogger("salnet").setLevel(logging.WARNING)
     torch.set_num_threads(1)
     t0 = time.perf_counter()
-    envs = {"grid": run_grid(args)}
+    envs = run_grid(args)
     if not args.no_gym:
         for label, env_id, kwargs in GYM[:1] if args.quick else GYM:
             envs[label] = run_gym(label, env_id, kwargs, args)
