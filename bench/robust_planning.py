@@ -24,7 +24,8 @@ Environments:
   layouts with two bad regions, :func:`salnet.envs.gridworld.random_layout`, seeds [20, i]; the
   same models and robust fits), noise :class:`salnet.envs.noise.GridworldNoise` (U[0, 0.2]
   on a fraction p of the free cells; the evaluation draws of ``noise_draw``), trials from free
-  cells, Algorithm 2 over 50 steps with gamma = 1. Learners SAL, MaxEnt, MCE IRL.
+  cells, Algorithm 2 over 50 steps with gamma = 1. Learners SAL, MaxEnt, MCE IRL, AMN and
+  logistic regression (``--quick``: SAL, MaxEnt).
 * toy_text through the Gymnasium bridge (:func:`salnet.envs.gym.from_gymnasium`, the API's
   defaults): FrozenLake 4x4 / 8x8 (slippery), CliffWalking; the generic
   :class:`salnet.envs.noise.FeatureNoise`: U[0, 0.2] added to the "bad" outcome feature (lowest
@@ -203,7 +204,13 @@ def _goals(rows: list[dict]) -> dict:
 
 # ---------------------------------------------------------------------------- gridworld
 def run_grid(args) -> dict:
-    learners = {"SAL": "sal", "MaxEnt": "maxent", "MCE": "mce_irl"}
+    learners = {
+        "SAL": "sal",
+        "MaxEnt": "maxent",
+        "MCE": "mce_irl",
+        "AMN": "amn",
+        "logreg": "logreg",
+    }
     if args.quick:
         learners = {"SAL": "sal", "MaxEnt": "maxent"}
     models, learn_info = {}, {}
