@@ -33,8 +33,8 @@ Environments:
   action; plans over the episode length with the MDP's gamma; robust temperature on the noised
   feature (``temperature_features="noise"``). Learners SAL, MaxEnt.
 
-    .venv/bin/python bench/robust_planning.py            # ~6-8 min on one core
-    .venv/bin/python bench/robust_planning.py --quick    # ~1 min
+    .venv/bin/python bench/robust_planning.py            # ~3 min on one core (9 shared)
+    .venv/bin/python bench/robust_planning.py --quick    # ~20-40 s
     .venv/bin/python bench/robust_planning.py --no-gym   # gridworld only
 
 Writes bench/results/robust_planning{,_quick}.{json,md}.
