@@ -414,7 +414,7 @@ def from_gymnasium(
                     ) from None
                 try:
                     p, r, nxt = float(p), float(r), int(nxt)
-                except (TypeError, ValueError):
+                except (TypeError, ValueError, OverflowError):  # int(inf) overflows
                     raise ValueError(
                         f"env.P[{s}][{a}]: expected (prob, next_state, reward, terminated) "
                         f"numbers, got {entry!r}"

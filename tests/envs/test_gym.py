@@ -257,6 +257,8 @@ def test_malformed_tabular_models_are_named():
         ({0: {0: [(1.0, 1, float("nan"), False)]}, 1: {0: [(1.0, 1, 0, True)]}}, "reward"),
         ({0: {}, 1: {0: [(1.0, 1, 0.0, True)]}}, r"no entry for state 0, action 0"),
         ({0: {0: [("a", 1, 0.0, False)]}, 1: {0: [(1.0, 1, 0.0, True)]}}, r"env.P\[0\]\[0\]"),
+        # an infinite next state (int(inf) overflows; found by the fuzz test below)
+        ({0: {0: [(1.0, float("inf"), 0.0, False)]}, 1: {0: [(1.0, 1, 0, True)]}}, "numbers"),
     ]
     for P, match in cases:
         with pytest.raises(ValueError, match=match):
