@@ -560,8 +560,9 @@ def learn(
         TypeError: for a reward or edge model that is not an ``nn.Module``.
     """
     start_spec = "env" if method == "mce_irl" and _is_auto(learning_start) else learning_start
-    mdp, demonstrations = _with_learning_start(mdp, demonstrations, start_spec)
-    validation = _validation_with_learning_start(validation, start_spec)
+    mdp, demonstrations, validation = _with_learning_start(
+        mdp, demonstrations, start_spec, validation
+    )
     first = mdp if isinstance(mdp, StructuredMDP) else mdp[0][0]
     fixed_reward = check_fixed_reward(fixed_reward, first.num_features)
     if isinstance(policy_set, str) and policy_set.endswith("planned"):
@@ -838,45 +839,33 @@ def _optimise(design, objective, l2_value, free, model, writer, tag, **options) 
     )
 
 
-def _with_learning_start(mdp, demonstrations, spec):
-    """``(mdp, demonstrations)`` with each MDP's ``mu0`` replaced by its learning start
-    (:func:`salnet.model.start.learning_start`) and its features checked; a list of
-    ``(MDP, demonstrations)`` pairs is transformed pair by pair."""
-    if isinstance(mdp, StructuredMDP):
-        check_feature_scale(mdp)
-        if demonstrations is None:
-            return mdp, demonstrations
-        mu0 = _learning_start(mdp, check_demonstrations(demonstrations), spec)
-        return (mdp if mu0 is mdp.initial else mdp.with_initial(mu0, name="learning_start")), (
-            demonstrations
-        )
-    if not isinstance(spec, str):
-        raise ValueError(  # noqa: TRY004 - a bad value of a setting, as everywhere in learn
-            "learning_start: an (S,) array needs a single MDP; with several (MDP, "
-            "demonstrations) pairs use 'auto', 'demonstrated' or 'env'"
-        )
-    try:
-        pairs = [tuple(t) for t in mdp]
-    except TypeError:
-        return mdp, demonstrations  # as_tasks names the problem
-    out = []
-    for pair in pairs:
-        if len(pair) == 2 and isinstance(pair[0], StructuredMDP):
-            pair = _with_learning_start(pair[0], pair[1], spec)
-        out.append(pair)
-    return out, demonstrations
+def _with_learning_start(mdp, demonstrations, spec, validation):
+    """``(mdp, demonstrations, validation)`` with every MDP's ``mu0`` replaced by its learning
+    start (:func:`salnet.model.start.learning_start`) and its features checked. Several
+    training pairs and the validation pairs come back as lists of ``(MDP, demonstrations)``
+    (:func:`as_tasks`, :func:`validation_tasks`); an ``(S,)`` array applies to the single
+    training MDP only (validation MDPs then keep their own ``mu0``)."""
 
+    def one(m: StructuredMDP, demos, rule) -> StructuredMDP:
+        check_feature_scale(m)
+        mu0 = _learning_start(m, demos, rule)
+        return m if mu0 is m.initial else m.with_initial(mu0, name="learning_start")
 
-def _validation_with_learning_start(validation, spec):
-    if validation is None or not isinstance(spec, str):
-        return validation
-    if (
-        isinstance(validation, tuple)
-        and len(validation) == 2
-        and isinstance(validation[0], StructuredMDP)
-    ):
-        return _with_learning_start(validation[0], validation[1], spec)
-    return _with_learning_start(validation, None, spec)[0]
+    named = isinstance(spec, str)
+    if isinstance(mdp, StructuredMDP) and demonstrations is not None:
+        mdp = one(mdp, check_demonstrations(demonstrations), spec)
+    else:
+        if not named:
+            raise ValueError(
+                "learning_start: an (S,) array needs a single MDP; with several (MDP, "
+                "demonstrations) pairs use 'auto', 'demonstrated' or 'env'"
+            )
+        mdp = [(one(m, d, spec), d) for m, d in as_tasks(mdp, demonstrations)]
+        demonstrations = None
+    if validation is not None:
+        rule = spec if named else "env"
+        validation = [(one(m, d, rule), d) for m, d in validation_tasks(validation)]
+    return mdp, demonstrations, validation
 
 
 def _is_auto(spec) -> bool:
