@@ -613,6 +613,8 @@ class StructuredMDP:
         first = np.repeat(ptr[:-1], counts)  # the first pair of each pair's state
         feats = self.features.cpu().numpy()
         same = np.all(feats == feats[first], axis=1)
+        if P and not np.logical_and.reduceat(same, ptr[:-1])[counts > 1].any():
+            return np.zeros(S, dtype=bool)  # every choice state has distinct features: done
         trans = sp.csr_matrix(
             (
                 self.trans_prob.cpu().numpy(),
