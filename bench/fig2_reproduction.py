@@ -69,6 +69,7 @@ from salnet.experiments.gridworld import (
     train_gridworld,
 )
 from salnet.experiments.runs import pinned_threads, write_csv
+from salnet.experiments.stats import standard_error
 from salnet.learning import LearnedModel
 
 logger = logging.getLogger("fig2_reproduction")
@@ -321,11 +322,6 @@ def self_check(seed: int) -> None:
     logger.info("self-check: per-draw loop reproduces evaluate_gridworld")
 
 
-def _se(x) -> float:
-    x = np.asarray(x, float)
-    return float(np.std(x, ddof=1) / math.sqrt(len(x))) if len(x) > 1 else float("nan")
-
-
 def aggregate(rows, specs, maps, levels):
     """Per-(spec, map, level) records and per-(variant, pair, map, level) paired differences."""
     by = {}
@@ -347,10 +343,10 @@ def aggregate(rows, specs, maps, levels):
                         "map": m,
                         "noise": p,
                         "mean": mean,
-                        "se": _se([r["mean"] for r in rs]),
+                        "se": standard_error([r["mean"] for r in rs]),
                         "se_pooled": math.sqrt(ss / (n - 1)) / math.sqrt(n),
                         "exact": float(np.mean([r["exact"] for r in rs])),
-                        "exact_se": _se([r["exact"] for r in rs]),
+                        "exact_se": standard_error([r["exact"] for r in rs]),
                         "theta1": s.theta[0],
                         "theta2": s.theta[1],
                         "lambda": s.lam[0] if s.lam else 0.0,
@@ -379,9 +375,9 @@ def aggregate(rows, specs, maps, levels):
                             "map": m,
                             "noise": p,
                             "mean": float(np.mean(dm)),
-                            "se": _se(dm),
+                            "se": standard_error(dm),
                             "exact": float(np.mean(de)),
-                            "exact_se": _se(de),
+                            "exact_se": standard_error(de),
                             "noise_draws": len(dm),
                         }
                     )

@@ -22,7 +22,7 @@ import warnings
 
 import numpy as np
 import torch
-from structure_benefit import ROWS, _paired  # bench/structure_benefit.py
+from structure_benefit import ROWS  # bench/structure_benefit.py
 
 from salnet.envs.grasp.objects import make_object
 from salnet.envs.grasp.scene import make_scene
@@ -32,6 +32,7 @@ from salnet.experiments.grasp import (
     train_grasp,
     training_scene,
 )
+from salnet.experiments.stats import paired_difference
 from salnet.planning import make_planner
 
 # SAL and SAL + planned with every planner, MaxEnt; no noised copies (the grasp MDP has no
@@ -99,7 +100,10 @@ def run_grasp(args) -> dict:
     }
     rows = []
     for label, _, _ in GRASP_ROWS:
-        me, gr = _paired(by[label], by["MaxEnt"]), _paired(by[label], by["SAL greedy"])
+        me, gr = (
+            paired_difference(by[label], by["MaxEnt"]),
+            paired_difference(by[label], by["SAL greedy"]),
+        )
         rows.append(
             {
                 "row": label,

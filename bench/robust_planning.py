@@ -61,6 +61,7 @@ from salnet.envs import gridworld as gw
 from salnet.envs.noise import FeatureNoise, GridworldNoise
 from salnet.evaluation import exact_expected_return
 from salnet.experiments.gridworld import noise_draw, train_gridworld
+from salnet.experiments.stats import paired_difference
 from salnet.planning import RobustPlanner, TemperedModel, make_planner, plan_with_model
 
 logger = logging.getLogger("robust_planning")
@@ -108,20 +109,16 @@ def _rows(models, base, discount, train_mdp, noise, *, horizon, val_draws, seed,
     return rows, records
 
 
-def _paired(a, b) -> tuple[float, float]:
-    d = np.asarray(a) - np.asarray(b)
-    se = float(np.std(d, ddof=1) / math.sqrt(len(d))) if len(d) > 1 else float("nan")
-    return float(d.mean()), se
-
-
 def _summarise(returns: dict, learners) -> list[dict]:
     """One dict per (test, p, row): mean, paired diff vs the same learner's greedy and vs SAL
     greedy."""
     out = []
     for (test, p, row), vals in returns.items():
         learner = row.split(" ")[0]
-        own = _paired(vals, returns[(test, p, f"{learner} greedy")])
-        sal = _paired(vals, returns[(test, p, "SAL greedy")]) if "SAL" in learners else own
+        own = paired_difference(vals, returns[(test, p, f"{learner} greedy")])
+        sal = (
+            paired_difference(vals, returns[(test, p, "SAL greedy")]) if "SAL" in learners else own
+        )
         out.append(
             {
                 "test": test,
@@ -161,7 +158,7 @@ def _contrasts(rows: list[dict]) -> list[dict]:
     for a, b, what in pairs:
         if a not in names or b not in names:
             continue
-        diffs = [_paired(by[(t, p, a)], by[(t, p, b)]) for t, p in cells]
+        diffs = [paired_difference(by[(t, p, a)], by[(t, p, b)]) for t, p in cells]
         se = [x[1] if math.isfinite(x[1]) else 0.0 for x in diffs]
         out.append(
             {

@@ -72,6 +72,7 @@ import torch
 import salnet
 from salnet.envs import gridworld as gw
 from salnet.evaluation import exact_expected_return
+from salnet.experiments.stats import paired_difference
 from salnet.learning.planned import training_consistency
 from salnet.learning.planned_copies import learn_noised
 from salnet.planning import make_planner, model_score
@@ -360,17 +361,11 @@ def evaluate(env: Env, models: dict, levels, draws: int, seed: int) -> tuple[dic
     }
 
 
-def _paired(a, b) -> tuple[float, float]:
-    d = np.asarray(a) - np.asarray(b)
-    se = float(np.std(d, ddof=1) / math.sqrt(len(d))) if len(d) > 1 else float("nan")
-    return float(d.mean()), se
-
-
 def summarise(returns: dict, levels) -> list[dict]:
     rows = []
     for (test, p, label), vals in returns.items():
-        me = _paired(vals, returns[(test, p, "MaxEnt")])
-        gr = _paired(vals, returns[(test, p, "SAL greedy")])
+        me = paired_difference(vals, returns[(test, p, "MaxEnt")])
+        gr = paired_difference(vals, returns[(test, p, "SAL greedy")])
         rows.append(
             {
                 "test": test,

@@ -38,7 +38,6 @@ from __future__ import annotations
 import argparse
 import json
 import logging
-import math
 import platform
 import sys
 import time
@@ -49,6 +48,7 @@ import numpy as np
 
 import salnet
 from salnet.evaluation import exact_expected_return
+from salnet.experiments.stats import paired_difference
 from salnet.planning import make_planner, plan_with_model
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
@@ -145,20 +145,14 @@ def run_env(label: str, env_id: str, kwargs: dict, levels, draws: int, seed: int
     }
 
 
-def _paired(a, b) -> tuple[float, float]:
-    d = np.asarray(a) - np.asarray(b)
-    se = float(np.std(d, ddof=1) / math.sqrt(len(d))) if len(d) > 1 else 0.0
-    return float(d.mean()), se
-
-
 def summarise(results: dict) -> dict:
     cells, failing = [], {r: [] for r in ROWS}
     for env, res in results.items():
         for p, rows in res["returns"].items():
             ref, mx = rows[REFERENCE], rows["MaxEnt"]
             for row in ROWS:
-                dg, sg = _paired(rows[row], ref)
-                dm, sm = _paired(rows[row], mx)
+                dg, sg = paired_difference(rows[row], ref)
+                dm, sm = paired_difference(rows[row], mx)
                 cells.append(
                     {
                         "env": env,

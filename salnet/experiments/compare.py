@@ -40,6 +40,7 @@ from typing import Any
 from salnet.experiments import runs
 from salnet.experiments.gridworld import error_bar, noise_curve_figure
 from salnet.experiments.runs import save_figure, write_text
+from salnet.experiments.stats import standard_error
 
 logger = logging.getLogger(__name__)
 
@@ -320,7 +321,7 @@ def paired_differences(
         if meth == reference or ref is None or len(ref["draw_means"]) != len(r["draw_means"]):
             continue
         d = np.asarray(ref["draw_means"]) - np.asarray(r["draw_means"])
-        se = float(d.std(ddof=1) / np.sqrt(len(d))) if len(d) > 1 else float("nan")
+        se = standard_error(d)
         out.append(
             {
                 "reference": reference,

@@ -38,7 +38,6 @@ from __future__ import annotations
 
 import json
 import logging
-import math
 import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
@@ -66,6 +65,7 @@ from salnet.envs.grasp.scene import GraspScene, make_scene
 from salnet.experiments.checkpoint import load_checkpoint, save_checkpoint
 from salnet.experiments.registry import ExperimentEnv, planner_protocol, register_env
 from salnet.experiments.runs import atomic_path, safe_name, write_csv, write_json
+from salnet.experiments.stats import mcnemar_exact, wilson_interval
 from salnet.learning import Demonstration, LearnedModel, learn
 from salnet.learning.options import check_choice, check_positive_int
 from salnet.model.kernels import FeatureBlockReward, KernelReward, unique_rows
@@ -96,32 +96,11 @@ __all__ = [
     "train_grasp",
     "train_grasp_method",
     "training_scene",
-    "wilson_interval",
     "write_csv",
 ]
 
 GRASP_METHODS = ("sal", "maxent", "amn", "logreg")
 _SEQUENTIAL = ("sal", "maxent")
-
-
-# --------------------------------------------------------------------------- statistics
-def wilson_interval(successes: int, n: int, z: float = 1.959964) -> tuple[float, float]:
-    """Wilson score interval for a binomial proportion (95 % for the default z).
-
-    ``(p + z^2/2n -+ z sqrt(p(1-p)/n + z^2/4n^2)) / (1 + z^2/n)`` with ``p = successes / n``.
-
-    Raises:
-        ValueError: unless ``0 <= successes <= n`` and ``n >= 1``.
-    """
-    if n < 1 or not 0 <= successes <= n:
-        raise ValueError(
-            f"wilson_interval: expected 0 <= successes <= n, n >= 1; got {successes}/{n}"
-        )
-    p = successes / n
-    denom = 1 + z * z / n
-    centre = (p + z * z / (2 * n)) / denom
-    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / denom
-    return max(0.0, centre - half), min(1.0, centre + half)
 
 
 # --------------------------------------------------------------------------- models
@@ -335,7 +314,6 @@ def paired_comparisons(
         One row per other method: ``reference``, ``method``, ``n`` paired clouds, ``only_ref``
         (b), ``only_other`` (c), ``rate_difference`` ((b - c) / n) and ``p_value``.
     """
-    from scipy.stats import binomtest
 
     def by_cloud(m):
         return {
@@ -355,7 +333,7 @@ def paired_comparisons(
         keys = sorted(set(ref) & set(other))
         b = sum(ref[k] and not other[k] for k in keys)
         c = sum(other[k] and not ref[k] for k in keys)
-        p = binomtest(b, b + c, 0.5).pvalue if b + c else 1.0
+        p = mcnemar_exact(b, c)
         rows.append(
             {
                 "reference": reference,

@@ -53,6 +53,7 @@ from salnet.envs.noise import GridworldNoise
 from salnet.evaluation.rollout import exact_expected_return, simulate
 from salnet.experiments.registry import ExperimentEnv, planner_protocol, register_env
 from salnet.experiments.runs import safe_name, save_figure, write_json
+from salnet.experiments.stats import standard_error
 from salnet.learning import Demonstration, LearnedModel, learn
 from salnet.learning.options import LEARNERS, check_choice, check_discount, check_positive_int
 from salnet.model.kernels import LinearEdgeWeights, LinearReward
@@ -492,10 +493,6 @@ def score_on_draw(
     )
 
 
-def _se(x: np.ndarray) -> float:
-    return float(np.std(x, ddof=1) / math.sqrt(len(x))) if len(x) > 1 else float("nan")
-
-
 def evaluate_gridworld(
     model: LearnedModel | tuple[Sequence[float], Sequence[float]],
     *,
@@ -644,9 +641,9 @@ def draw_record(
         "stderr": float(pooled.std(ddof=1) / math.sqrt(len(pooled)))
         if len(pooled) > 1
         else float("nan"),
-        "stderr_draws": _se(means),
+        "stderr_draws": standard_error(means),
         "exact": float(np.mean(exacts)),
-        "exact_stderr_draws": _se(exacts),
+        "exact_stderr_draws": standard_error(exacts),
         "plan_seconds": float(np.mean([s.plan_seconds for s in scores])),
         "num_trials": len(pooled),
         "noise_draws": len(scores),

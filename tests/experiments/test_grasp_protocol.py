@@ -18,19 +18,7 @@ from salnet.experiments.grasp import (
     run_grasp_experiment,
     summarise,
     train_grasp_method,
-    wilson_interval,
 )
-
-
-def test_wilson_interval_known_values():
-    lo, hi = wilson_interval(0, 10)
-    assert lo == 0.0 and hi == pytest.approx(0.27753, abs=1e-4)
-    lo, hi = wilson_interval(5, 10)
-    assert (lo, hi) == pytest.approx((0.23659, 0.76341), abs=1e-4)
-    lo, hi = wilson_interval(100, 100)
-    assert hi == 1.0 and lo == pytest.approx(0.96301, abs=1e-4)
-    with pytest.raises(ValueError, match="successes <= n"):
-        wilson_interval(3, 2)
 
 
 def test_summarise_rows():
