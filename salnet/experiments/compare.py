@@ -6,7 +6,7 @@ every job folder under the given folders (e.g. the multirun folder of
 ``python train.py -m experiment=fig2``) and writes to ``OUT`` (default: the first folder):
 
 * ``comparison.png``: one axes per test map, one line per method, error bars as in
-  :func:`salnet.experiments.gridworld.error_bar`;
+  :func:`salnet.experiments.curves.error_bar`;
 * ``comparison.csv``: one row per (method, map, noise) with every statistic;
 * ``comparison.md``: a markdown table, rows noise levels, columns map x method,
   ``mean ± error bar``, followed by the paired differences of :func:`paired_differences`.
@@ -31,251 +31,46 @@ only; ``--compare-planners`` accepts jobs planned by different planners (e.g.
 from __future__ import annotations
 
 import argparse
-import json
 import logging
-from collections.abc import Iterable, Sequence
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from salnet.experiments import runs
-from salnet.experiments.gridworld import error_bar, noise_curve_figure
-from salnet.experiments.runs import save_figure, write_text
+from salnet.experiments.curves import error_bar, noise_curve_figure
+from salnet.experiments.runs import (
+    CSV_FIELDS,
+    EXPERT,
+    PLANNER_KEYS,
+    collect_results,
+    expected_jobs,
+    save_figure,
+    write_records_csv,
+    write_text,
+)
 from salnet.experiments.stats import standard_error
 
 logger = logging.getLogger(__name__)
 
 __all__ = [
     "CSV_FIELDS",
+    "EXPERT",
+    "PLANNER_KEYS",
     "collect_results",
     "compare",
+    "expected_jobs",
     "markdown_table",
     "paired_differences",
     "paired_table",
     "write_csv",
 ]
 
-#: the method name of the expert reference that ``env=gym`` jobs record next to each method.
-EXPERT = "expert"
-
-#: the ``protocol`` keys of the planner (jobs may differ in them with ``compare_planners``).
-PLANNER_KEYS = ("planner", "planner_options", "planner_discount")
-
-CSV_FIELDS = (
-    "method",
-    "planner",
-    "map",
-    "noise",
-    "mean",
-    "stderr",
-    "stderr_draws",
-    "exact",
-    "exact_stderr_draws",
-    "plan_seconds",
-    "num_trials",
-    "noise_draws",
-    "edge_weights_clipped",
-)
-
-
-def _job_folders(folder: Path) -> list[Path]:
-    if folder.is_file():
-        return [folder.parent]
-    marks = {p.parent for name in ("results.json", "manifest.json") for p in folder.rglob(name)}
-    marks |= {p.parent for p in folder.rglob(".hydra") if p.is_dir()}
-    return sorted(marks)
-
-
-def expected_jobs(sweep_dir: str | Path) -> int | None:
-    """How many jobs the Hydra multirun in ``sweep_dir`` launched (from its ``multirun.yaml``:
-    the product of the choice counts of the sweep overrides); ``None`` if it cannot be told."""
-    path = Path(sweep_dir) / "multirun.yaml"
-    if not path.is_file():
-        return None
-    try:
-        from hydra.core.override_parser.overrides_parser import OverridesParser
-        from omegaconf import OmegaConf
-
-        cfg = OmegaConf.load(path)
-        merged = {
-            k: f"{k}={v}" for k, v in (OmegaConf.select(cfg, "hydra.sweeper.params") or {}).items()
-        }
-        for text in OmegaConf.select(cfg, "hydra.overrides.task") or []:
-            merged[text.split("=", 1)[0]] = text
-        count = 1
-        for o in OverridesParser.create().parse_overrides(list(merged.values())):
-            if o.is_sweep_override():
-                count *= len(list(o.sweep_string_iterator()))
-        return count
-    except Exception:  # noqa: BLE001 - an unusual sweeper: no count, no check
-        return None
-
-
-def _job_num(job: Path) -> int | None:
-    try:
-        from omegaconf import OmegaConf
-
-        return int(OmegaConf.select(OmegaConf.load(job / ".hydra" / "hydra.yaml"), "hydra.job.num"))
-    except Exception:  # noqa: BLE001 - not a Hydra job folder
-        return None
-
-
-def collect_results(
-    folders: Iterable[str | Path], *, allow_incomplete: bool = False, compare_planners: bool = False
-) -> list[dict[str, Any]]:
-    """All records of every complete job under ``folders`` (recursively), in path order, each
-    with the ``planner`` of its job's protocol.
-
-    Jobs must share one protocol, the planner included (name, options, discount), unless
-    ``compare_planners``, which lets them differ in the planner only.
-
-    Raises:
-        FileNotFoundError: if a folder does not exist or none holds a job.
-        ValueError: listing missing / incomplete / duplicated jobs and unreadable files (unless
-            ``allow_incomplete``, which logs them as a warning and skips those jobs).
-    """
-    from salnet.experiments.runs import read_manifest
-
-    folders = [Path(f) for f in folders]
-    jobs: list[Path] = []
-    for folder in folders:
-        if not folder.exists():
-            raise FileNotFoundError(f"compare: no such folder {str(folder)!r}")
-        jobs += _job_folders(folder)
-    if not jobs:
-        raise FileNotFoundError(
-            f"compare: no job folders (results.json) under {[str(f) for f in folders]}"
-        )
-    problems: list[str] = []
-    for folder in folders:  # jobs that never started leave no folder at all
-        n = expected_jobs(folder)
-        if n is not None:
-            seen = {_job_num(j) for j in jobs if j.parent == folder}
-            absent = sorted(set(range(n)) - seen)
-            if absent:
-                problems.append(
-                    f"missing: jobs {absent} of the {n} in {folder} have no folder (never started)"
-                )
-    records: list[dict[str, Any]] = []
-    owner: dict[tuple, Path] = {}
-    expert_of: dict[tuple, dict] = {}
-    horizon_of: dict[str, tuple[Any, Path]] = {}
-    first_protocol: tuple[Path, dict] | None = None
-    for job in jobs:
-        try:
-            manifest = read_manifest(job)
-        except ValueError as exc:
-            problems.append(f"unreadable: {exc}")
-            continue
-        result = job / "results.json"
-        if not result.is_file():
-            problems.append(f"missing: {job} has no results.json (interrupted or failed job)")
-            continue
-        if manifest is not None and manifest.get("status") != "finished":
-            problems.append(f"incomplete: {job} (manifest status {manifest.get('status')!r})")
-            continue
-        data = None
-        try:
-            data = json.loads(result.read_text())
-            recs = data["records"] if isinstance(data, dict) else data
-            keys = [(r["method"], r["map"], r["noise"]) for r in recs]
-        except (json.JSONDecodeError, UnicodeDecodeError, KeyError, TypeError) as exc:
-            old_gym = isinstance(data, dict) and "returns" in data and "records" not in data
-            hint = (
-                "; an env=gym result written before compare read gym runs: re-evaluate it "
-                "with evaluate.py"
-                if old_gym
-                else ""
-            )
-            problems.append(f"unreadable: {result} ({type(exc).__name__}: {exc}){hint}")
-            continue
-        protocol = data.get("protocol") if isinstance(data, dict) else None
-        if protocol is not None:
-            if first_protocol is None:
-                first_protocol = (job, protocol)
-            else:
-                ref = first_protocol[1]
-                diff = sorted(k for k in {*protocol, *ref} if protocol.get(k) != ref.get(k))
-                planners = [k for k in diff if k in PLANNER_KEYS]
-                if compare_planners:
-                    diff = [k for k in diff if k not in PLANNER_KEYS]
-                if diff and set(diff) <= set(PLANNER_KEYS):
-                    problems.append(
-                        f"mixed planners: {job} was planned with "
-                        f"{ {k: protocol.get(k) for k in planners} }, {first_protocol[0]} with "
-                        f"{ {k: ref.get(k) for k in planners} }; pass --compare-planners "
-                        "(compare_planners=True) to put different planners side by side"
-                    )
-                    continue
-                if diff:
-                    problems.append(
-                        f"mixed: {job} was evaluated with another protocol than "
-                        f"{first_protocol[0]} (differs in {diff})"
-                    )
-                    continue
-        other = next(
-            (
-                (r["map"], r["horizon"], horizon_of[r["map"]])
-                for r in recs
-                if r.get("horizon") is not None
-                and horizon_of.get(r["map"], (r["horizon"],))[0] != r["horizon"]
-            ),
-            None,
-        )
-        if other is not None:
-            problems.append(
-                f"mixed: {job} evaluated {other[0]} over horizon {other[1]}, {other[2][1]} over "
-                f"{other[2][0]} (set the same env.eval.horizon)"
-            )
-            continue
-        # the expert reference (env=gym) is written by every job of a map: one copy is kept,
-        # and copies that differ are a protocol mismatch, not a duplicate job
-        same_expert = {
-            k for k, r in zip(keys, recs) if k[0] == EXPERT and k in expert_of and expert_of[k] == r
-        }
-        differ = [
-            k
-            for k, r in zip(keys, recs)
-            if k[0] == EXPERT and k in expert_of and k not in same_expert
-        ]
-        if differ:
-            problems.append(
-                f"mixed: the expert of {differ[0][1]} in {job} differs from that in "
-                f"{owner[differ[0]]} (another environment version or evaluation)"
-            )
-            continue
-        recs = [r for k, r in zip(keys, recs) if k not in same_expert]
-        keys = [k for k in keys if k not in same_expert]
-        clash = sorted({str(owner[k]) for k in keys if k in owner})
-        if clash:
-            problems.append(
-                f"duplicated: {job} repeats cells of {clash} (same method, map and "
-                "noise level; pass one run per method)"
-            )
-            continue
-        owner.update(dict.fromkeys(keys, job))
-        expert_of.update({k: r for k, r in zip(keys, recs) if k[0] == EXPERT})
-        for r in recs:
-            if r.get("horizon") is not None:
-                horizon_of.setdefault(r["map"], (r["horizon"], job))
-        planner = (protocol or {}).get("planner")
-        records += [{**r, "planner": planner} if planner is not None else r for r in recs]
-        logger.info("compare: read %s", result)
-    if problems:
-        text = "compare: the sweep is not whole:\n  " + "\n  ".join(problems)
-        if not allow_incomplete:
-            raise ValueError(
-                text + "\n(re-run the missing jobs, e.g. with resume=true, or pass "
-                "--allow-incomplete to compare the complete ones only)"
-            )
-        logger.warning("%s\nusing the %d complete jobs only", text, len({*owner.values()}))
-    if not records:
-        raise ValueError("compare: no complete job to compare")
-    return records
+# CSV_FIELDS, EXPERT, PLANNER_KEYS, collect_results and expected_jobs: sweep reading, in
+# salnet.experiments.runs (shared with the env plug-ins); importable from here as before.
 
 
 def write_csv(path: str | Path, records: Sequence[dict[str, Any]]) -> Path:
     """Writes records with :data:`CSV_FIELDS` columns (missing values left empty)."""
-    return runs.write_csv(path, records, CSV_FIELDS)
+    return write_records_csv(path, records)
 
 
 def markdown_table(

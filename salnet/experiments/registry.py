@@ -112,14 +112,24 @@ class ExperimentEnv:
         self.config = config
 
     # -- start-up ------------------------------------------------------------------------------
+    def check_method(self, method: str) -> None:
+        """Refuses a learner this env does not support (:attr:`methods`).
+
+        Raises:
+            ValueError: naming ``method.name``, the env and the supported methods.
+        """
+        check_choice(f"method.name (env={self.name})", method, self.methods)
+
     def validate(self, *, method: str | None = None) -> None:
-        """Checks every env setting (and ``method`` if given) before any learning starts.
+        """The start-up checks that need more than the config's values (which its dataclass
+        checks itself, in ``__post_init__``): files exist, meshes load, ...; and ``method``
+        (if given) through :meth:`check_method`. Runs before any learning starts.
 
         Raises:
             ValueError: naming the setting (``env.<key>`` / ``method.name``).
         """
         if method is not None:
-            check_choice(f"method.name (env={self.name})", method, self.methods)
+            self.check_method(method)
 
     def planner_name(self, planner: Any) -> str:
         """The planner ``planner.name`` stands for (``default``: :attr:`default_planner`)."""

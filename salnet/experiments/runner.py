@@ -12,7 +12,6 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import logging
-import math
 import os
 import sys
 import time
@@ -37,12 +36,27 @@ from salnet.experiments.runs import (
     write_json,
     write_text,
 )
-from salnet.experiments.schema import EvaluateConfig, LoggerConfig, RunConfig, TrainConfig
-from salnet.learning.options import check_choice, check_l2, check_positive_int
+from salnet.experiments.schema import (
+    EvaluateConfig,
+    LoggerConfig,
+    RunConfig,
+    TrainConfig,
+    check_subdir,
+    walk_values,
+)
+from salnet.planning.planners import Planner
 
 logger = logging.getLogger(__name__)
 
-__all__ = ["check_config", "make_writer", "run_evaluate", "run_train", "user_errors"]
+__all__ = [
+    "build_planner",
+    "check_config",
+    "check_subdir",
+    "make_writer",
+    "run_evaluate",
+    "run_train",
+    "user_errors",
+]
 
 
 @contextlib.contextmanager
@@ -64,8 +78,8 @@ def user_errors(script: str) -> Iterator[None]:
 
 
 def make_writer(cfg: LoggerConfig, output_dir: Path):
-    """A SummaryWriter in ``output_dir / cfg.subdir`` (``None`` for ``logger=none``)."""
-    check_choice("logger.name", cfg.name, ("tensorboard", "none"))
+    """A SummaryWriter in ``output_dir / cfg.subdir`` (``None`` for ``logger=none``; the name
+    and folder are checked by :class:`~salnet.experiments.schema.LoggerConfig`)."""
     if cfg.name == "none":
         return None
     from torch.utils.tensorboard import SummaryWriter
@@ -73,76 +87,29 @@ def make_writer(cfg: LoggerConfig, output_dir: Path):
     return SummaryWriter(log_dir=str(Path(output_dir) / cfg.subdir))
 
 
-def _walk(obj: Any, prefix: str = ""):
-    if dataclasses.is_dataclass(obj):
-        for f in dataclasses.fields(obj):
-            yield from _walk(getattr(obj, f.name), f"{prefix}{f.name}.")
-    elif isinstance(obj, Mapping):
-        for k, v in obj.items():
-            yield from _walk(v, f"{prefix}{k}.")
-    elif isinstance(obj, (list, tuple)):
-        for i, v in enumerate(obj):
-            yield from _walk(v, f"{prefix[:-1]}[{i}].")
-    else:
-        yield prefix[:-1], obj
-
-
 def check_config(cfg: RunConfig) -> ExperimentEnv:
     """Start-up validation of a whole run config; returns the env plug-in.
 
-    Every number must be finite (the message names its key), counts positive, the method
-    supported by the env and the planner constructible; then the env checks its own settings.
+    The config dataclasses check their own values when built (``__post_init__``: every number
+    finite, counts positive, names known; :mod:`salnet.experiments.schema`). What is left
+    needs the env plug-in: the method supported by the env
+    (:meth:`~salnet.experiments.registry.ExperimentEnv.check_method`), module targets
+    importable, and the env's resources (:meth:`~salnet.experiments.registry.ExperimentEnv.validate`:
+    files, meshes).
 
     Raises:
         ValueError: naming the first bad setting.
     """
-    for key, value in _walk(cfg):
-        if isinstance(value, float) and not math.isfinite(value):
-            raise ValueError(f"{key}: expected a finite number, got {value!r}")
-    check_positive_int("threads", cfg.threads)
-    check_positive_int("seed", cfg.seed, minimum=0)
-    check_choice("logger.name", cfg.logger.name, ("tensorboard", "none"))
-    check_subdir("logger.subdir", cfg.logger.subdir)
     env = get_env(cfg.env)
     method = None
     if isinstance(cfg, TrainConfig):
-        from salnet.learning.options import OptimizerOptions
-        from salnet.learning.planned import LEARN_POLICY_SETS as POLICY_SETS
-
-        method = cfg.method.name
-        check_l2(cfg.method.l2, "method.l2")
-        check_choice("method.policy_set", cfg.method.policy_set, POLICY_SETS)
-        check_choice("trainer.name", cfg.trainer.name, ("lbfgs",))
-        t = cfg.trainer
-        try:
-            OptimizerOptions(max_iter=t.max_iter, tol_grad=t.tol_grad, tol_change=t.tol_change)
-        except ValueError as exc:
-            raise ValueError(f"trainer.{exc}") from None
         from salnet.experiments.modules import check_method_modules
 
+        method = cfg.method.name
+        env.check_method(method)
         check_method_modules(cfg.method, env)
     env.validate(method=method)
     return env
-
-
-def check_subdir(key: str, value: str) -> str:
-    """A folder name inside the run folder: relative, without ``..``, NUL or empty parts.
-
-    Raises:
-        ValueError: naming ``key`` and the value.
-    """
-    parts = str(value).replace("\\", "/").split("/")
-    if (
-        not value
-        or "\0" in str(value)
-        or str(value).startswith(("/", "~"))
-        or any(p in ("", ".", "..") for p in parts)
-    ):
-        raise ValueError(
-            f"{key}: expected a folder name inside the run folder (e.g. 'tensorboard'), "
-            f"got {value!r}"
-        )
-    return str(value)
 
 
 def input_files(env: ExperimentEnv, cfg: RunConfig) -> dict[str, Path]:
@@ -150,7 +117,7 @@ def input_files(env: ExperimentEnv, cfg: RunConfig) -> dict[str, Path]:
     checkpoints, ...) and the files the env reads beside them
     (:meth:`~salnet.experiments.registry.ExperimentEnv.input_files`, e.g. mesh labels)."""
     found: dict[str, Path] = {}
-    for key, value in _walk(cfg):
+    for key, value in walk_values(cfg):
         if (
             isinstance(value, str)
             and value
@@ -168,21 +135,16 @@ def _hash_inputs(files: Mapping[str, Path]) -> dict[str, dict[str, Any]]:
     return {k: {"path": str(p), "sha256": file_digest(p)} for k, p in sorted(files.items())}
 
 
-def _planner(env: ExperimentEnv, cfg: RunConfig):
-    """The env's planner, built and tried on a 2-state MDP so that options the constructor
-    accepts but planning refuses (e.g. an unknown backend) fail at start-up."""
-    import numpy as np
+def build_planner(env: ExperimentEnv, cfg: RunConfig) -> Planner:
+    """The env's planner of ``cfg.planner`` (:meth:`ExperimentEnv.make_planner`); the planner
+    constructors check every option, so a bad one fails here, at start-up.
 
-    from salnet.model.mdp import StructuredMDP
-
+    Raises:
+        ValueError: naming ``planner.name`` (and the env's planner it stands for) and
+            ``planner.options``, with the constructor's message.
+    """
     try:
-        planner = env.make_planner(cfg.planner)
-        T = np.full((2, 2, 2), 0.5)
-        tiny = StructuredMDP(T, np.eye(2)[None].repeat(2, 0), [[0, 1]], [0.5, 0.5], 0.9)
-        # a planner fitted per model (planner=robust) is tried through its base planner
-        probe = getattr(planner, "base_planner", planner)
-        probe.plan(tiny, np.array([0.0, 1.0, 1.0, 0.0]), np.array([0.5]), 2)
-        return planner
+        return env.make_planner(cfg.planner)
     except (ValueError, TypeError, KeyError) as exc:
         name = env.planner_name(cfg.planner)
         resolved = f" (the env's {name!r})" if name != cfg.planner.name else ""
@@ -196,7 +158,7 @@ def _divergence_hint(cfg: TrainConfig) -> str:
     """The settings most likely responsible for a diverged fit (extreme magnitudes first)."""
     suspects = [
         (k, v)
-        for k, v in _walk(cfg)
+        for k, v in walk_values(cfg)
         if isinstance(v, (int, float))
         and not isinstance(v, bool)
         and (abs(v) > 1e6 or 0 < abs(v) < 1e-9)
@@ -263,7 +225,7 @@ def _run(
     config = dataclasses.asdict(cfg)
     digest = config_hash(config)
     env = check_config(cfg)
-    planner = _planner(env, cfg)
+    planner = build_planner(env, cfg)
     inputs = _hash_inputs(input_files(env, cfg))
     identity = run_identity(digest, inputs)
     check_run_dir_allowed(out)

@@ -26,6 +26,10 @@ pinning and resumable jobs (used by ``train.py`` / ``evaluate.py``).
   safe file-name component.
 * :func:`pinned_threads`: torch *and* numpy / scipy BLAS / OpenMP thread counts (threadpoolctl),
   so the numbers do not depend on the launcher.
+* Sweep reading: :func:`collect_results` reads the ``results.json`` records of every complete
+  job of a sweep (refusing a sweep that is not whole, see :mod:`salnet.experiments.compare`),
+  :func:`write_records_csv` writes records as CSV; the env plug-ins and ``compare`` both use
+  them, so neither imports the other.
 """
 
 from __future__ import annotations
@@ -48,7 +52,7 @@ import sys
 import tempfile
 import time
 import uuid
-from collections.abc import Iterator, Mapping, Sequence
+from collections.abc import Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from datetime import datetime, timezone
 from pathlib import Path
@@ -785,3 +789,276 @@ def sigterm_as_exception() -> Iterator[None]:
 
 def elapsed(t0: float) -> float:
     return time.perf_counter() - t0
+
+
+# ---------------------------------------------------------------------------- sweep reading
+#: the method name of the expert reference that ``env=gym`` jobs record next to each method.
+EXPERT = "expert"
+
+#: the ``protocol`` keys of the planner (jobs may differ in them with ``compare_planners``).
+PLANNER_KEYS = ("planner", "planner_options", "planner_discount")
+
+#: the columns of a records CSV (``results.csv`` of a job, ``comparison.csv`` of a sweep).
+CSV_FIELDS = (
+    "method",
+    "planner",
+    "map",
+    "noise",
+    "mean",
+    "stderr",
+    "stderr_draws",
+    "exact",
+    "exact_stderr_draws",
+    "plan_seconds",
+    "num_trials",
+    "noise_draws",
+    "edge_weights_clipped",
+)
+
+
+def write_records_csv(path: str | Path, records: Sequence[Mapping[str, Any]]) -> Path:
+    """Writes evaluation records with :data:`CSV_FIELDS` columns (missing values left empty)."""
+    return write_csv(path, records, CSV_FIELDS)
+
+
+def job_folders(folder: Path) -> list[Path]:
+    """The job folders under ``folder`` (one with ``results.json``, ``manifest.json`` or
+    Hydra's ``.hydra/``), sorted; a file stands for its folder."""
+    if folder.is_file():
+        return [folder.parent]
+    marks = {p.parent for name in ("results.json", "manifest.json") for p in folder.rglob(name)}
+    marks |= {p.parent for p in folder.rglob(".hydra") if p.is_dir()}
+    return sorted(marks)
+
+
+def expected_jobs(sweep_dir: str | Path) -> int | None:
+    """How many jobs the Hydra multirun in ``sweep_dir`` launched (from its ``multirun.yaml``:
+    the product of the choice counts of the sweep overrides); ``None`` if it cannot be told."""
+    path = Path(sweep_dir) / "multirun.yaml"
+    if not path.is_file():
+        return None
+    try:
+        from hydra.core.override_parser.overrides_parser import OverridesParser
+        from omegaconf import OmegaConf
+
+        cfg = OmegaConf.load(path)
+        merged = {
+            k: f"{k}={v}" for k, v in (OmegaConf.select(cfg, "hydra.sweeper.params") or {}).items()
+        }
+        for text in OmegaConf.select(cfg, "hydra.overrides.task") or []:
+            merged[text.split("=", 1)[0]] = text
+        count = 1
+        for o in OverridesParser.create().parse_overrides(list(merged.values())):
+            if o.is_sweep_override():
+                count *= len(list(o.sweep_string_iterator()))
+        return count
+    except Exception:  # noqa: BLE001 - an unusual sweeper: no count, no check
+        return None
+
+
+def job_number(job: Path) -> int | None:
+    """``hydra.job.num`` of a Hydra job folder (``None`` for another folder)."""
+    try:
+        from omegaconf import OmegaConf
+
+        return int(OmegaConf.select(OmegaConf.load(job / ".hydra" / "hydra.yaml"), "hydra.job.num"))
+    except Exception:  # noqa: BLE001 - not a Hydra job folder
+        return None
+
+
+def _never_started(folders: Sequence[Path], jobs: Sequence[Path]) -> list[str]:
+    """Problems for the jobs of each multirun folder that left no folder at all."""
+    problems = []
+    for folder in folders:
+        n = expected_jobs(folder)
+        if n is not None:
+            seen = {job_number(j) for j in jobs if j.parent == folder}
+            absent = sorted(set(range(n)) - seen)
+            if absent:
+                problems.append(
+                    f"missing: jobs {absent} of the {n} in {folder} have no folder (never started)"
+                )
+    return problems
+
+
+@dataclass
+class _Job:
+    """The records of one readable, finished job."""
+
+    folder: Path
+    result: Path
+    recs: list[dict[str, Any]]
+    keys: list[tuple[Any, Any, Any]]
+    protocol: dict[str, Any] | None
+
+
+@dataclass
+class _SweepReader:
+    """Accumulates the records of the jobs of a sweep, listing every problem found."""
+
+    compare_planners: bool
+    problems: list[str] = field(default_factory=list)
+    records: list[dict[str, Any]] = field(default_factory=list)
+    owner: dict[tuple[Any, Any, Any], Path] = field(default_factory=dict)
+    expert_of: dict[tuple[Any, Any, Any], dict[str, Any]] = field(default_factory=dict)
+    horizon_of: dict[str, tuple[Any, Path]] = field(default_factory=dict)
+    first_protocol: tuple[Path, dict[str, Any]] | None = None
+
+    def read(self, job: Path) -> None:
+        loaded = self._load(job)
+        if loaded is None or not self._same_protocol(loaded) or not self._same_horizons(loaded):
+            return
+        self._accept(loaded)
+
+    def _load(self, job: Path) -> _Job | None:
+        try:
+            manifest = read_manifest(job)
+        except ValueError as exc:
+            self.problems.append(f"unreadable: {exc}")
+            return None
+        result = job / "results.json"
+        if not result.is_file():
+            self.problems.append(f"missing: {job} has no results.json (interrupted or failed job)")
+            return None
+        if manifest is not None and manifest.get("status") != "finished":
+            self.problems.append(f"incomplete: {job} (manifest status {manifest.get('status')!r})")
+            return None
+        data = None
+        try:
+            data = json.loads(result.read_text())
+            recs = data["records"] if isinstance(data, dict) else data
+            keys = [(r["method"], r["map"], r["noise"]) for r in recs]
+        except (json.JSONDecodeError, UnicodeDecodeError, KeyError, TypeError) as exc:
+            old_gym = isinstance(data, dict) and "returns" in data and "records" not in data
+            hint = (
+                "; an env=gym result written before compare read gym runs: re-evaluate it "
+                "with evaluate.py"
+                if old_gym
+                else ""
+            )
+            self.problems.append(f"unreadable: {result} ({type(exc).__name__}: {exc}){hint}")
+            return None
+        protocol = data.get("protocol") if isinstance(data, dict) else None
+        return _Job(job, result, recs, keys, protocol)
+
+    def _same_protocol(self, job: _Job) -> bool:
+        protocol = job.protocol
+        if protocol is None:
+            return True
+        if self.first_protocol is None:
+            self.first_protocol = (job.folder, protocol)
+            return True
+        first, ref = self.first_protocol
+        diff = sorted(k for k in {*protocol, *ref} if protocol.get(k) != ref.get(k))
+        planners = [k for k in diff if k in PLANNER_KEYS]
+        if self.compare_planners:
+            diff = [k for k in diff if k not in PLANNER_KEYS]
+        if diff and set(diff) <= set(PLANNER_KEYS):
+            self.problems.append(
+                f"mixed planners: {job.folder} was planned with "
+                f"{ {k: protocol.get(k) for k in planners} }, {first} with "
+                f"{ {k: ref.get(k) for k in planners} }; pass --compare-planners "
+                "(compare_planners=True) to put different planners side by side"
+            )
+            return False
+        if diff:
+            self.problems.append(
+                f"mixed: {job.folder} was evaluated with another protocol than "
+                f"{first} (differs in {diff})"
+            )
+            return False
+        return True
+
+    def _same_horizons(self, job: _Job) -> bool:
+        other = next(
+            (
+                (r["map"], r["horizon"], self.horizon_of[r["map"]])
+                for r in job.recs
+                if r.get("horizon") is not None
+                and self.horizon_of.get(r["map"], (r["horizon"],))[0] != r["horizon"]
+            ),
+            None,
+        )
+        if other is not None:
+            self.problems.append(
+                f"mixed: {job.folder} evaluated {other[0]} over horizon {other[1]}, "
+                f"{other[2][1]} over {other[2][0]} (set the same env.eval.horizon)"
+            )
+            return False
+        return True
+
+    def _accept(self, job: _Job) -> None:
+        # the expert reference (env=gym) is written by every job of a map: one copy is kept,
+        # and copies that differ are a protocol mismatch, not a duplicate job
+        keys, recs = job.keys, job.recs
+        same_expert = {
+            k
+            for k, r in zip(keys, recs)
+            if k[0] == EXPERT and k in self.expert_of and self.expert_of[k] == r
+        }
+        differ = [
+            k for k in keys if k[0] == EXPERT and k in self.expert_of and k not in same_expert
+        ]
+        if differ:
+            self.problems.append(
+                f"mixed: the expert of {differ[0][1]} in {job.folder} differs from that in "
+                f"{self.owner[differ[0]]} (another environment version or evaluation)"
+            )
+            return
+        recs = [r for k, r in zip(keys, recs) if k not in same_expert]
+        keys = [k for k in keys if k not in same_expert]
+        clash = sorted({str(self.owner[k]) for k in keys if k in self.owner})
+        if clash:
+            self.problems.append(
+                f"duplicated: {job.folder} repeats cells of {clash} (same method, map and "
+                "noise level; pass one run per method)"
+            )
+            return
+        self.owner.update(dict.fromkeys(keys, job.folder))
+        self.expert_of.update({k: r for k, r in zip(keys, recs) if k[0] == EXPERT})
+        for r in recs:
+            if r.get("horizon") is not None:
+                self.horizon_of.setdefault(r["map"], (r["horizon"], job.folder))
+        planner = (job.protocol or {}).get("planner")
+        self.records += [{**r, "planner": planner} if planner is not None else r for r in recs]
+        logger.info("compare: read %s", job.result)
+
+
+def collect_results(
+    folders: Iterable[str | Path], *, allow_incomplete: bool = False, compare_planners: bool = False
+) -> list[dict[str, Any]]:
+    """All records of every complete job under ``folders`` (recursively), in path order, each
+    with the ``planner`` of its job's protocol.
+
+    Jobs must share one protocol, the planner included (name, options, discount), unless
+    ``compare_planners``, which lets them differ in the planner only.
+
+    Raises:
+        FileNotFoundError: if a folder does not exist or none holds a job.
+        ValueError: listing missing / incomplete / duplicated jobs and unreadable files (unless
+            ``allow_incomplete``, which logs them as a warning and skips those jobs).
+    """
+    folders = [Path(f) for f in folders]
+    jobs: list[Path] = []
+    for folder in folders:
+        if not folder.exists():
+            raise FileNotFoundError(f"compare: no such folder {str(folder)!r}")
+        jobs += job_folders(folder)
+    if not jobs:
+        raise FileNotFoundError(
+            f"compare: no job folders (results.json) under {[str(f) for f in folders]}"
+        )
+    reader = _SweepReader(compare_planners, problems=_never_started(folders, jobs))
+    for job in jobs:
+        reader.read(job)
+    if reader.problems:
+        text = "compare: the sweep is not whole:\n  " + "\n  ".join(reader.problems)
+        if not allow_incomplete:
+            raise ValueError(
+                text + "\n(re-run the missing jobs, e.g. with resume=true, or pass "
+                "--allow-incomplete to compare the complete ones only)"
+            )
+        logger.warning("%s\nusing the %d complete jobs only", text, len({*reader.owner.values()}))
+    if not reader.records:
+        raise ValueError("compare: no complete job to compare")
+    return reader.records

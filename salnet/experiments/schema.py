@@ -22,6 +22,10 @@ logger      :class:`LoggerConfig`   TensorBoard on / off
 weights     :class:`WeightsConfig`  weights given directly to ``evaluate.py``
 ==========  ======================  =====================================================
 
+Every dataclass checks its own values in ``__post_init__`` (so ``OmegaConf.to_object`` fails at
+start-up with a ``ValueError`` naming the key, e.g. ``trainer.max_iter`` or ``env.slip``); what
+needs the env plug-in or a file (the method supported by the env, module targets importable,
+maps and meshes loading) is checked by :func:`salnet.experiments.runner.check_config`.
 Names are checked against the library at start-up (methods against
 :data:`salnet.learning.LEARNERS` and the env's ``methods``, planners against
 :data:`salnet.planning.PLANNERS`, policy sets against
@@ -30,8 +34,13 @@ Names are checked against the library at start-up (methods against
 
 from __future__ import annotations
 
+import dataclasses
+import math
+from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, field
 from typing import Any
+
+from salnet.checks import check_l2, check_positive_int
 
 __all__ = [
     "EvaluateConfig",
@@ -42,9 +51,65 @@ __all__ = [
     "TrainConfig",
     "TrainerConfig",
     "WeightsConfig",
+    "check_finite_fields",
+    "check_subdir",
     "planner_options",
     "register_configs",
+    "walk_values",
 ]
+
+
+def walk_values(obj: Any, prefix: str = "") -> Iterator[tuple[str, Any]]:
+    """``(dotted key, value)`` of every leaf of a config (dataclasses, mappings, lists;
+    ``key[i]`` for list items)."""
+    if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
+        for f in dataclasses.fields(obj):
+            yield from walk_values(getattr(obj, f.name), f"{prefix}{f.name}.")
+    elif isinstance(obj, Mapping):
+        for k, v in obj.items():
+            yield from walk_values(v, f"{prefix}{k}.")
+    elif isinstance(obj, (list, tuple)):
+        for i, v in enumerate(obj):
+            yield from walk_values(v, f"{prefix[:-1]}[{i}].")
+    else:
+        yield prefix[:-1], obj
+
+
+def check_finite_fields(obj: Any, prefix: str = "") -> None:
+    """Every float in a config (nested ones included) must be finite.
+
+    Raises:
+        ValueError: ``<prefix><key>: expected a finite number, got nan``.
+    """
+    for key, value in walk_values(obj, prefix):
+        if isinstance(value, float) and not math.isfinite(value):
+            raise ValueError(f"{key}: expected a finite number, got {value!r}")
+
+
+def check_subdir(key: str, value: str) -> str:
+    """A folder name inside the run folder: relative, without ``..``, NUL or empty parts.
+
+    Raises:
+        ValueError: naming ``key`` and the value.
+    """
+    parts = str(value).replace("\\", "/").split("/")
+    if (
+        not value
+        or "\0" in str(value)
+        or str(value).startswith(("/", "~"))
+        or any(p in ("", ".", "..") for p in parts)
+    ):
+        raise ValueError(
+            f"{key}: expected a folder name inside the run folder (e.g. 'tensorboard'), "
+            f"got {value!r}"
+        )
+    return str(value)
+
+
+def _check_choice(name: str, value: Any, choices: Any) -> None:
+    from salnet.learning.options import check_choice
+
+    check_choice(name, value, choices)
 
 
 @dataclass
@@ -73,6 +138,16 @@ class MethodConfig:
     edge_model: dict[str, Any] = field(default_factory=lambda: {"_target_": None})
     restarts: int = 1
 
+    def __post_init__(self) -> None:
+        from salnet.learning.options import LEARNERS
+        from salnet.learning.planned import LEARN_POLICY_SETS
+
+        check_finite_fields(self, "method.")
+        _check_choice("method.name", self.name, LEARNERS)
+        check_l2(self.l2, "method.l2")
+        _check_choice("method.policy_set", self.policy_set, LEARN_POLICY_SETS)
+        check_positive_int("method.restarts", self.restarts)
+
 
 @dataclass
 class PlannerConfig:
@@ -93,6 +168,10 @@ class PlannerConfig:
     discount: float | None = None
     options: dict[str, Any] = field(default_factory=dict)
 
+    def __post_init__(self) -> None:
+        # the name and options are the planner constructor's to check (make_planner), at start-up
+        check_finite_fields(self, "planner.")
+
 
 @dataclass
 class TrainerConfig:
@@ -112,6 +191,18 @@ class TrainerConfig:
     check_separable: bool = True
     progress: bool = True
 
+    def __post_init__(self) -> None:
+        from salnet.learning.options import OptimizerOptions
+
+        check_finite_fields(self, "trainer.")
+        _check_choice("trainer.name", self.name, ("lbfgs",))
+        try:
+            OptimizerOptions(
+                max_iter=self.max_iter, tol_grad=self.tol_grad, tol_change=self.tol_change
+            )
+        except ValueError as exc:
+            raise ValueError(f"trainer.{exc}") from None
+
 
 @dataclass
 class LoggerConfig:
@@ -124,6 +215,10 @@ class LoggerConfig:
 
     name: str = "tensorboard"
     subdir: str = "tensorboard"
+
+    def __post_init__(self) -> None:
+        _check_choice("logger.name", self.name, ("tensorboard", "none"))
+        check_subdir("logger.subdir", self.subdir)
 
 
 @dataclass
@@ -140,6 +235,9 @@ class WeightsConfig:
     method: str = "weights"
     reward: list[float] | None = None
     edge: list[float] = field(default_factory=list)
+
+    def __post_init__(self) -> None:
+        check_finite_fields(self, "weights.")
 
 
 @dataclass
@@ -167,6 +265,11 @@ class RunConfig:
     overwrite: bool = False
     resume: bool = False
     tags: list[str] = field(default_factory=list)
+
+    def __post_init__(self) -> None:
+        check_finite_fields(self)  # the env's own fields too (a plug-in config may not check)
+        check_positive_int("threads", self.threads)
+        check_positive_int("seed", self.seed, minimum=0)
 
 
 @dataclass

@@ -513,7 +513,8 @@ class MAPPlanner(Planner):
                 or not isinstance(value, (int, np.integer))
                 or value < (0 if name == "single_moves" else 1)
             ):
-                raise ValueError(f"{name}: expected a non-negative integer, got {value!r}")
+                low = 0 if name == "single_moves" else 1
+                raise ValueError(f"{name}: expected an integer >= {low}, got {value!r}")
         self.backend, self.max_cycles = backend, int(max_cycles)
         self.max_iters, self.starts, self.single_moves = int(max_iters), starts, int(single_moves)
         if ascent not in MAP_ASCENTS:

@@ -15,7 +15,7 @@ from omegaconf import OmegaConf
 
 from salnet.experiments.gridworld import GridworldConfig
 from salnet.experiments.registry import ENVS
-from salnet.experiments.runner import _planner, check_config
+from salnet.experiments.runner import build_planner, check_config
 from salnet.experiments.schema import (
     EvaluateConfig,
     TrainConfig,
@@ -55,7 +55,7 @@ def build(cfg: TrainConfig | EvaluateConfig) -> None:
     plug-in, method, trainer, every value) and the planner, built and tried."""
     env = check_config(cfg)
     assert type(env) is ENVS[cfg.env.name]
-    assert isinstance(_planner(env, cfg), Planner)
+    assert isinstance(build_planner(env, cfg), Planner)
     assert cfg.logger.name in ("tensorboard", "none")
     if isinstance(cfg, TrainConfig):
         assert cfg.method.name in LEARNERS and cfg.trainer.max_iter >= 1

@@ -15,7 +15,7 @@ from hydra.core.global_hydra import GlobalHydra
 from omegaconf import OmegaConf
 
 from salnet.experiments.compare import compare
-from salnet.experiments.runner import _planner, check_config
+from salnet.experiments.runner import build_planner, check_config
 from salnet.experiments.schema import TrainConfig, register_configs
 from salnet.planning import MAPPlanner, RobustPlanner
 from salnet.planning.planners import AlphaExpansionPlanner
@@ -70,7 +70,7 @@ def test_row_composes_to_its_method_planner_and_label(row):
     )
     assert typed.evaluate_after and typed.env.name == "gridworld"
     env = check_config(typed)
-    built = _planner(env, typed)
+    built = build_planner(env, typed)
     assert isinstance(built, BUILT.get(planner, AlphaExpansionPlanner))
 
 

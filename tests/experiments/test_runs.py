@@ -222,12 +222,12 @@ def test_resumed_sweep_reproduces_the_uninterrupted_one_and_launchers_agree(tmp_
 )
 def test_every_setting_is_validated_before_training(entry, tmp_path, override, match):
     train, _ = entry
-    cfg = OmegaConf.to_object(compose_config("train", [*TINY, override]))
+    composed = compose_config("train", [*TINY, override])
     if match is None:  # a valid option: runs
-        train.train(cfg, tmp_path / "ok")
+        train.train(OmegaConf.to_object(composed), tmp_path / "ok")
         return
-    with pytest.raises(ValueError, match=match):
-        train.train(cfg, tmp_path / "t")
+    with pytest.raises(ValueError, match=match):  # the config itself, or the runner's start-up
+        train.train(OmegaConf.to_object(composed), tmp_path / "t")
     assert not (tmp_path / "t").exists()  # nothing was started
 
 
