@@ -343,6 +343,36 @@ def _features(
 
 
 # ---------------------------------------------------------------------------- gymnasium
+def _outcome(entry: Any, s: int, a: int, S: int) -> tuple[float, int, float, bool]:
+    """One ``(prob, next_state, reward, terminated)`` entry of ``env.unwrapped.P[s][a]``,
+    checked: finite numbers, ``prob >= 0`` and (for ``prob > 0``) a next state in ``[0, S)``.
+
+    Raises:
+        ValueError: naming ``env.P[s][a]`` and the entry.
+    """
+    try:
+        p, nxt, r, done = entry[:4]
+    except (TypeError, ValueError):
+        raise ValueError(
+            f"env.P[{s}][{a}]: expected (prob, next_state, reward, terminated) tuples, "
+            f"got {entry!r}"
+        ) from None
+    try:
+        p, r, nxt = float(p), float(r), int(nxt)
+    except (TypeError, ValueError, OverflowError):  # int(inf) overflows
+        raise ValueError(
+            f"env.P[{s}][{a}]: expected (prob, next_state, reward, terminated) "
+            f"numbers, got {entry!r}"
+        ) from None
+    if not (np.isfinite(p) and np.isfinite(r)) or p < 0:
+        raise ValueError(
+            f"env.P[{s}][{a}]: probability {p} and reward {r} must be finite, the probability >= 0"
+        )
+    if p != 0 and not 0 <= nxt < S:
+        raise ValueError(f"env.P[{s}][{a}]: next state {nxt} outside [0, {S})")
+    return p, nxt, r, done
+
+
 def from_gymnasium(
     env: Any,
     *,
@@ -405,29 +435,9 @@ def from_gymnasium(
             except (KeyError, IndexError, TypeError):
                 raise ValueError(f"env.P: no entry for state {s}, action {a}") from None
             for entry in outcomes:
-                try:
-                    p, nxt, r, done = entry[:4]
-                except (TypeError, ValueError):
-                    raise ValueError(
-                        f"env.P[{s}][{a}]: expected (prob, next_state, reward, terminated) tuples, "
-                        f"got {entry!r}"
-                    ) from None
-                try:
-                    p, r, nxt = float(p), float(r), int(nxt)
-                except (TypeError, ValueError, OverflowError):  # int(inf) overflows
-                    raise ValueError(
-                        f"env.P[{s}][{a}]: expected (prob, next_state, reward, terminated) "
-                        f"numbers, got {entry!r}"
-                    ) from None
-                if not (np.isfinite(p) and np.isfinite(r)) or p < 0:
-                    raise ValueError(
-                        f"env.P[{s}][{a}]: probability {p} and reward {r} must be "
-                        f"finite, the probability >= 0"
-                    )
+                p, nxt, r, done = _outcome(entry, s, a, S)
                 if p == 0:
                     continue
-                if not 0 <= nxt < S:
-                    raise ValueError(f"env.P[{s}][{a}]: next state {nxt} outside [0, {S})")
                 rows.append(s * A + a)
                 cols.append(term if done else nxt)
                 probs.append(p)

@@ -32,6 +32,7 @@ import numpy as np
 from salnet.envs.gym import DEFAULT_DISCOUNT, DEFAULT_FEATURES
 from salnet.experiments.registry import ExperimentEnv, planner_protocol, register_env
 from salnet.experiments.runs import write_json
+from salnet.experiments.schema import check_finite_fields
 from salnet.learning.options import (
     check_choice,
     check_discount,
@@ -57,6 +58,9 @@ class GymEvalConfig:
 
     horizon: int | None = None
     episodes: int = 1000
+
+    def __post_init__(self) -> None:
+        check_positive_int("env.eval.episodes", self.episodes)
 
 
 @dataclass
@@ -133,6 +137,25 @@ class GymConfig:
     fixed_reward: dict[str, float] = field(default_factory=dict)
     noise: GymNoiseConfig = field(default_factory=GymNoiseConfig)
     eval: GymEvalConfig = field(default_factory=GymEvalConfig)
+
+    def __post_init__(self) -> None:
+        """Checks the values (what needs the environment itself: :meth:`GymEnv.validate`).
+
+        Raises:
+            ValueError: naming the first bad setting (``env.<key>``).
+        """
+        check_finite_fields(self, "env.")
+        check_choice("env.features", self.features, ("outcome", "state", "observation"))
+        if self.graph is not None:
+            check_choice("env.graph", self.graph, ("auto", "grid"))
+        check_discount("env.discount", self.discount)
+        if self.expert_discount is not None:
+            check_discount("env.expert_discount", self.expert_discount)
+        check_choice("env.demonstrations", self.demonstrations, ("full", "episodes"))
+        check_positive_int("env.episodes", self.episodes)
+        eps = check_finite("env.epsilon", self.epsilon)
+        if not 0.0 <= eps <= 1.0:
+            raise ValueError(f"env.epsilon: expected a probability in [0, 1], got {self.epsilon!r}")
 
 
 class GymEnv(ExperimentEnv):
@@ -268,20 +291,10 @@ class GymEnv(ExperimentEnv):
 
     # -- plug-in interface -------------------------------------------------------------------
     def validate(self, *, method: str | None = None) -> None:
+        """The checks that need the environment (the config's values check themselves,
+        :class:`GymConfig`): the id, ``make_kwargs`` and graph build a task, the fixed reward,
+        learning start, horizon and noise features fit it; and ``method``."""
         super().validate(method=method)
-        c = self.config
-        check_choice("env.features", c.features, ("outcome", "state", "observation"))
-        if c.graph is not None:
-            check_choice("env.graph", c.graph, ("auto", "grid"))
-        check_discount("env.discount", c.discount)
-        if c.expert_discount is not None:
-            check_discount("env.expert_discount", c.expert_discount)
-        check_choice("env.demonstrations", c.demonstrations, ("full", "episodes"))
-        check_positive_int("env.episodes", c.episodes)
-        eps = check_finite("env.epsilon", c.epsilon)
-        if not 0.0 <= eps <= 1.0:
-            raise ValueError(f"env.epsilon: expected a probability in [0, 1], got {c.epsilon!r}")
-        check_positive_int("env.eval.episodes", c.eval.episodes)
         _, task = self.make()  # the id, make_kwargs and graph, before any training
         self._fixed_reward(task)
         start = self._learning_start()

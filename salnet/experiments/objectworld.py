@@ -24,6 +24,7 @@ from salnet.envs import objectworld as ow
 from salnet.experiments.modules import method_modules
 from salnet.experiments.registry import ExperimentEnv, register_env
 from salnet.experiments.runs import write_json
+from salnet.experiments.schema import check_finite_fields
 from salnet.learning import Demonstration, learn
 from salnet.learning.options import check_choice
 
@@ -41,6 +42,10 @@ class ObjectworldEvalConfig:
     """
 
     transfer_seeds: list[int] = field(default_factory=lambda: [900, 901, 902])
+
+    def __post_init__(self) -> None:
+        for s in self.transfer_seeds:
+            check_positive_int("env seed", s, minimum=0)
 
 
 @dataclass
@@ -67,6 +72,29 @@ class ObjectworldConfig:
     validation_seed: int | None = 500
     eval: ObjectworldEvalConfig = field(default_factory=ObjectworldEvalConfig)
 
+    def __post_init__(self) -> None:
+        """Checks every value.
+
+        Raises:
+            ValueError: naming the first bad setting (``env.<key>``).
+        """
+        check_finite_fields(self, "env.")
+        check_positive_int("env.size", self.size, minimum=2)
+        check_positive_int("env.num_colours", self.num_colours, minimum=2)
+        check_positive_int("env.num_objects", self.num_objects)
+        if self.num_objects > self.size * self.size:
+            raise ValueError(
+                f"env.num_objects: {self.num_objects} exceeds the {self.size**2} cells"
+            )
+        if not 0.0 <= self.wind <= 1.0:
+            raise ValueError(f"env.wind: expected a probability in [0, 1], got {self.wind!r}")
+        check_discount("env.discount", self.discount)
+        check_choice("env.features", self.features, ("discrete", "continuous"))
+        if not self.train_seeds:
+            raise ValueError("env.train_seeds: expected at least one seed, got []")
+        for s in self.train_seeds:
+            check_positive_int("env seed", s, minimum=0)
+
 
 @register_env
 class ObjectworldEnv(ExperimentEnv):
@@ -75,23 +103,6 @@ class ObjectworldEnv(ExperimentEnv):
     name = "objectworld"
     Config = ObjectworldConfig
     module_options = True
-
-    def validate(self, *, method: str | None = None) -> None:
-        super().validate(method=method)
-        c = self.config
-        check_positive_int("env.size", c.size, minimum=2)
-        check_positive_int("env.num_colours", c.num_colours, minimum=2)
-        check_positive_int("env.num_objects", c.num_objects)
-        if c.num_objects > c.size * c.size:
-            raise ValueError(f"env.num_objects: {c.num_objects} exceeds the {c.size**2} cells")
-        if not 0.0 <= c.wind <= 1.0:
-            raise ValueError(f"env.wind: expected a probability in [0, 1], got {c.wind!r}")
-        check_discount("env.discount", c.discount)
-        check_choice("env.features", c.features, ("discrete", "continuous"))
-        if not c.train_seeds:
-            raise ValueError("env.train_seeds: expected at least one seed, got []")
-        for s in [*c.train_seeds, *c.eval.transfer_seeds]:
-            check_positive_int("env seed", s, minimum=0)
 
     def world(self, seed: int):
         """``(world, mdp, expert demonstration)`` of one seed."""

@@ -15,7 +15,7 @@ import logging
 import os
 import sys
 import time
-from collections.abc import Iterator, Mapping
+from collections.abc import Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -92,10 +92,9 @@ def check_config(cfg: RunConfig) -> ExperimentEnv:
 
     The config dataclasses check their own values when built (``__post_init__``: every number
     finite, counts positive, names known; :mod:`salnet.experiments.schema`). What is left
-    needs the env plug-in: the method supported by the env
-    (:meth:`~salnet.experiments.registry.ExperimentEnv.check_method`), module targets
-    importable, and the env's resources (:meth:`~salnet.experiments.registry.ExperimentEnv.validate`:
-    files, meshes).
+    needs the env plug-in: module targets importable, and the env's own start-up checks
+    (:meth:`~salnet.experiments.registry.ExperimentEnv.validate`: the method supported by the
+    env, files exist, meshes load).
 
     Raises:
         ValueError: naming the first bad setting.
@@ -106,7 +105,6 @@ def check_config(cfg: RunConfig) -> ExperimentEnv:
         from salnet.experiments.modules import check_method_modules
 
         method = cfg.method.name
-        env.check_method(method)
         check_method_modules(cfg.method, env)
     env.validate(method=method)
     return env
@@ -411,7 +409,7 @@ def _stored_env(path: str | Path) -> tuple[str, Mapping[str, Any] | None]:
 
 
 def check_checkpoint_tasks(
-    paths: list[str | Path], env_config: Any, *, allow_mismatch: bool = False
+    paths: Sequence[str | Path], env_config: Any, *, allow_mismatch: bool = False
 ) -> dict[str, list[str]]:
     """Checks that every checkpoint of ``paths`` was trained on the env and task of
     ``env_config`` (and all on the same task).
@@ -454,7 +452,7 @@ def check_checkpoint_tasks(
                 str(path),
                 ", ".join(f"env.{k}" for k in keys),
             )
-        elif keys:
+        elif keys and stored is not None:
             tasks[str(path)] = {k: stored[k] for k in keys if k in stored}
     found: dict[str, list[str]] = {}
     for path, task in tasks.items():

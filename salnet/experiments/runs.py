@@ -1038,17 +1038,17 @@ def collect_results(
         ValueError: listing missing / incomplete / duplicated jobs and unreadable files (unless
             ``allow_incomplete``, which logs them as a warning and skips those jobs).
     """
-    folders = [Path(f) for f in folders]
+    roots = [Path(f) for f in folders]
     jobs: list[Path] = []
-    for folder in folders:
+    for folder in roots:
         if not folder.exists():
             raise FileNotFoundError(f"compare: no such folder {str(folder)!r}")
         jobs += job_folders(folder)
     if not jobs:
         raise FileNotFoundError(
-            f"compare: no job folders (results.json) under {[str(f) for f in folders]}"
+            f"compare: no job folders (results.json) under {[str(f) for f in roots]}"
         )
-    reader = _SweepReader(compare_planners, problems=_never_started(folders, jobs))
+    reader = _SweepReader(compare_planners, problems=_never_started(roots, jobs))
     for job in jobs:
         reader.read(job)
     if reader.problems:

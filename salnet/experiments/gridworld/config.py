@@ -13,6 +13,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from typing import Literal
 
 from salnet.checks import check_discount, check_finite, check_positive_int
 from salnet.envs import gridworld as gw
@@ -26,10 +27,19 @@ __all__ = [
     "MAX_MU0_SCALE",
     "GridworldConfig",
     "GridworldEvalConfig",
+    "NoiseMode",
+    "NoisePool",
+    "Start",
     "check_eval_sizes",
     "check_expert_discount",
     "mu0_scale_value",
 ]
+
+#: the choices of ``noise_mode``, ``noise_pool`` and the start states (``start``,
+#: ``learning_start``), as :mod:`salnet.envs.gridworld` types them.
+NoiseMode = Literal["uniform", "additive"]
+NoisePool = Literal["free", "all"]
+Start = Literal["uniform", "free"]
 
 #: largest ``mu0_scale`` (beyond it occupancy measures and objectives overflow float64).
 MAX_MU0_SCALE = 1e12
@@ -37,7 +47,7 @@ MAX_MU0_SCALE = 1e12
 EXPERT_TOL, EXPERT_MAX_ITER = 1e-12, 100_000
 
 
-def mu0_scale_value(value: str | float) -> str | float:
+def mu0_scale_value(value: str | float) -> Literal["states"] | float:
     """``mu0_scale`` parsed: ``"states"`` (``mu0 = 1`` per start state, the paper's) or the
     total initial mass as a float in ``(0, MAX_MU0_SCALE]``.
 
@@ -46,7 +56,7 @@ def mu0_scale_value(value: str | float) -> str | float:
     """
     if isinstance(value, str):
         if value == "states":
-            return value
+            return "states"
         try:
             value = float(value)
         except ValueError:

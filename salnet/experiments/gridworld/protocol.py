@@ -19,7 +19,7 @@ import zlib
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 import torch
@@ -27,7 +27,7 @@ from tqdm.auto import tqdm
 
 from salnet.envs import gridworld as gw
 from salnet.evaluation.rollout import exact_expected_return, simulate
-from salnet.experiments.gridworld.config import check_eval_sizes
+from salnet.experiments.gridworld.config import NoiseMode, NoisePool, Start, check_eval_sizes
 from salnet.experiments.gridworld.task import GridworldTask, check_map, map_label, resolve_map
 from salnet.experiments.gridworld.train import model_from_weights
 from salnet.experiments.stats import standard_error
@@ -37,6 +37,9 @@ from salnet.planning.planners import Planner, PlanResult, make_planner
 from salnet.planning.with_model import plan_with_model as _plan_with_model
 
 logger = logging.getLogger(__name__)
+
+#: the noise levels of Fig. 2(e, f): 0, 10, ..., 100 % of the cells.
+DEFAULT_NOISE_LEVELS: tuple[float, ...] = tuple(round(0.1 * k, 1) for k in range(11))
 
 __all__ = [
     "DrawScore",
@@ -71,7 +74,7 @@ def plan_with_model(
     """:func:`salnet.planning.plan_with_model` over ``horizon`` steps (the one rule for
     negative edge weights: clipped to 0 with a warning; the planner scores with the model's
     own ``mu0``, which on the gridworld is the maps' ``mu0 = 1`` per state)."""
-    return _plan_with_model(model, mdp, planner, horizon=horizon)
+    return cast(PlanResult, _plan_with_model(model, mdp, planner, horizon=horizon))
 
 
 def task_policy(
@@ -191,9 +194,14 @@ def noise_draw(
     key = [int(seed), zlib.crc32(map_label.encode()), round(noise * 1e6), int(draw)]
     rng = np.random.default_rng(key)
     phi2 = gw.add_noise(
-        layout, noise, rng, amplitude=noise_amplitude, mode=noise_mode, pool=noise_pool
+        layout,
+        noise,
+        rng,
+        amplitude=noise_amplitude,
+        mode=cast(NoiseMode, noise_mode),
+        pool=cast(NoisePool, noise_pool),
     )
-    mdp = gw.make_gridworld_mdp(layout, phi2=phi2, slip=slip, start=start)
+    mdp = gw.make_gridworld_mdp(layout, phi2=phi2, slip=slip, start=cast(Start, start))
     r_true = gw.true_reward(layout, mdp, true_weights=true_weights)
     trial_seed = int(np.random.SeedSequence(key).generate_state(1, np.uint64)[0] >> 1)
     return NoiseDraw(map_label, float(noise), int(draw), layout, phi2, mdp, r_true, trial_seed)
@@ -360,7 +368,7 @@ def evaluate_gridworld(
     model: LearnedModel | tuple[Sequence[float], Sequence[float]],
     *,
     maps: Sequence[str | Path] = ("test1", "test2"),
-    noise_levels: Sequence[float] = tuple(round(0.1 * k, 1) for k in range(11)),
+    noise_levels: Sequence[float] = DEFAULT_NOISE_LEVELS,
     noise_draws: int = 10,
     noise_amplitude: float = 0.2,
     noise_mode: str = "uniform",

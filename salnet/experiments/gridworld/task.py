@@ -13,11 +13,12 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from functools import cached_property
 from pathlib import Path
+from typing import cast
 
 import numpy as np
 
 from salnet.envs import gridworld as gw
-from salnet.experiments.gridworld.config import GridworldConfig, mu0_scale_value
+from salnet.experiments.gridworld.config import GridworldConfig, Start, mu0_scale_value
 from salnet.model.demonstrations import Demonstration
 from salnet.model.mdp import StructuredMDP
 
@@ -98,7 +99,7 @@ class GridworldTask:
             discount=learning_discount,
             slip=slip,
             initial_scale=mu0_scale_value(mu0_scale),
-            start=learning_start,
+            start=cast(Start, learning_start),
             horizon=learning_horizon,
         )
         expert = gw.expert_policy(

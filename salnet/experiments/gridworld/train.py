@@ -173,6 +173,11 @@ def train_on_task(
             f"env.fixed_goal_weight={fixed_goal_weight!r} pins the goal weight of the linear "
             "reward; a reward module has none: set env.fixed_goal_weight=null"
         )
+    planned: dict[str, Any] = (
+        {}
+        if method == "mce_irl"
+        else {"policy_set": policy_set, "seed": seed, "check_separable": check_separable}
+    )
     start_time = time.perf_counter()
     model = learn(
         mdp,
@@ -181,11 +186,7 @@ def train_on_task(
         l2=l2,
         fixed_reward=fixed,
         **modules,
-        **(
-            {}
-            if method == "mce_irl"
-            else {"policy_set": policy_set, "seed": seed, "check_separable": check_separable}
-        ),
+        **planned,
         max_iter=max_iter,
         tol_grad=tol_grad,
         tol_change=tol_change,
