@@ -48,7 +48,7 @@ from salnet.experiments.runs import (
 
 logger = logging.getLogger(__name__)
 
-__all__ = ["SweepGuard", "descendants", "hydra_metadata"]
+__all__ = ["SweepGuard", "descendants", "hydra_metadata", "sweep_overrides"]
 
 #: seconds workers get to end after SIGTERM before SIGKILL.
 GRACE_SECONDS = 5.0
@@ -102,7 +102,10 @@ def _key(override: str) -> str:
     return override.lstrip("+~").split("=", 1)[0]
 
 
-def _sweep_overrides(cfg: Any) -> list[str]:
+def sweep_overrides(cfg: Any) -> list[str]:
+    """The overrides that define a multirun's jobs (sweeper params and task overrides, sorted),
+    without the flags of ``_FLAGS`` (``resume``, ``overwrite``, Hydra settings, the
+    launcher): two launches with the same list are the same sweep."""
     task = OmegaConf.select(cfg, "hydra.overrides.task") or []
     params = OmegaConf.select(cfg, "hydra.sweeper.params") or {}
     found = [f"{k}={v}" for k, v in params.items()] + [str(o) for o in task]
@@ -138,7 +141,7 @@ class SweepGuard(Callback):
                         "resume=true to re-run its unfinished jobs, or choose another "
                         "hydra.sweep.dir"
                     )
-                before, now = _sweep_overrides(OmegaConf.load(old)), _sweep_overrides(config)
+                before, now = sweep_overrides(OmegaConf.load(old)), sweep_overrides(config)
                 if before != now:
                     raise FileExistsError(
                         f"sweep folder {str(sweep)!r} holds another sweep (overrides {before}, "

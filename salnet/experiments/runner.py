@@ -41,6 +41,7 @@ from salnet.experiments.schema import (
     LoggerConfig,
     RunConfig,
     TrainConfig,
+    check_finite_fields,
     check_subdir,
     walk_values,
 )
@@ -92,13 +93,15 @@ def check_config(cfg: RunConfig) -> ExperimentEnv:
 
     The config dataclasses check their own values when built (``__post_init__``: every number
     finite, counts positive, names known; :mod:`salnet.experiments.schema`). What is left
-    needs the env plug-in: module targets importable, and the env's own start-up checks
-    (:meth:`~salnet.experiments.registry.ExperimentEnv.validate`: the method supported by the
-    env, files exist, meshes load).
+    needs the env plug-in: module targets importable, the env's own start-up checks
+    (:meth:`~salnet.experiments.registry.ExperimentEnv.validate`: files exist, meshes load) and
+    the method supported by the env
+    (:meth:`~salnet.experiments.registry.ExperimentEnv.check_method`).
 
     Raises:
         ValueError: naming the first bad setting.
     """
+    check_finite_fields(cfg.env, "env.")  # (a plug-in config that does not check itself)
     env = get_env(cfg.env)
     method = None
     if isinstance(cfg, TrainConfig):
@@ -107,6 +110,8 @@ def check_config(cfg: RunConfig) -> ExperimentEnv:
         method = cfg.method.name
         check_method_modules(cfg.method, env)
     env.validate(method=method)
+    if method is not None:  # (after validate: a plug-in may explain its refusal better)
+        env.check_method(method)
     return env
 
 

@@ -267,7 +267,9 @@ class RunConfig:
     tags: list[str] = field(default_factory=list)
 
     def __post_init__(self) -> None:
-        check_finite_fields(self)  # the env's own fields too (a plug-in config may not check)
+        # (the env's fields: its config's own __post_init__, or check_config for a plug-in
+        # config without one)
+        check_finite_fields({k: v for k, v in vars(self).items() if k != "env"})
         check_positive_int("threads", self.threads)
         check_positive_int("seed", self.seed, minimum=0)
 

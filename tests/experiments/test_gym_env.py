@@ -91,9 +91,9 @@ def test_noisy_recorded_episodes_and_every_planner(entry, tmp_path):
 )
 def test_bad_settings_fail_at_start_up(entry, tmp_path, override, match):
     train, _ = entry
-    cfg = OmegaConf.to_object(compose_config("train", ["env=gym", override, *FAST]))
-    with pytest.raises(ValueError, match=match):
-        train.train(cfg, tmp_path / "t")
+    composed = compose_config("train", ["env=gym", override, *FAST])
+    with pytest.raises(ValueError, match=match):  # the config itself, or the runner's start-up
+        train.train(OmegaConf.to_object(composed), tmp_path / "t")
     assert not (tmp_path / "t" / "checkpoint.pt").exists()
 
 

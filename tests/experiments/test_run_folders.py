@@ -17,7 +17,7 @@ import time
 from pathlib import Path
 
 import pytest
-from hydra_helpers import ROOT, compose_config
+from hydra_helpers import ROOT, SCRIPT_ENV, SMOKE_TRAIN, run_script, typed_config
 from omegaconf import OmegaConf
 
 from salnet.experiments.checkpoint import save_checkpoint
@@ -35,12 +35,7 @@ from salnet.experiments.runs import (
     write_text,
 )
 
-TINY = [
-    "trainer.max_iter=3",
-    "trainer.check_separable=false",
-    "trainer.progress=false",
-    "logger=none",
-]
+TINY = SMOKE_TRAIN
 TINY_EVAL = [
     "env.eval.noise_levels=[0.5]",
     "env.eval.noise_draws=1",
@@ -50,11 +45,8 @@ TINY_EVAL = [
     "progress=false",
     "logger=none",
 ]
-ENV = {**os.environ, "HYDRA_FULL_ERROR": "1", "PYTHONWARNINGS": "ignore"}
-
-
-def _cfg(name: str, overrides: list[str]):
-    return OmegaConf.to_object(compose_config(name, overrides))
+ENV = SCRIPT_ENV
+_cfg = typed_config
 
 
 def _tree(folder: Path) -> dict[str, bytes]:
@@ -66,15 +58,7 @@ def _tree(folder: Path) -> dict[str, bytes]:
 
 
 def _script(*args: str, cwd: Path = ROOT, timeout: float = 300) -> subprocess.CompletedProcess:
-    return subprocess.run(
-        [sys.executable, *args],
-        cwd=cwd,
-        env=ENV,
-        capture_output=True,
-        text=True,
-        timeout=timeout,
-        check=False,
-    )
+    return run_script(*args, cwd=cwd, timeout=timeout)
 
 
 def _fake_run(folder: Path, outputs: dict[str, str]) -> None:
@@ -577,7 +561,7 @@ def test_sigterm_ends_the_whole_sweep(tmp_path, launcher):
 
 
 def test_a_resumed_sweep_is_the_same_sweep_whatever_the_launcher_and_flags():
-    from salnet.experiments.hydra_glue import _sweep_overrides
+    from salnet.experiments.hydra_glue import sweep_overrides
 
     def cfg(task, params=None):
         return OmegaConf.create(
@@ -586,6 +570,6 @@ def test_a_resumed_sweep_is_the_same_sweep_whatever_the_launcher_and_flags():
 
     first = cfg(["method=sal,maxent", "trainer.max_iter=3"])
     again = cfg(["trainer.max_iter=3", "method=sal,maxent", "resume=true", "hydra/launcher=joblib"])
-    assert _sweep_overrides(first) == _sweep_overrides(again)
-    assert _sweep_overrides(first) != _sweep_overrides(cfg(["method=sal", "trainer.max_iter=3"]))
-    assert _sweep_overrides(cfg([], {"+fig2_row": "sal,maxent"})) == ["+fig2_row=sal,maxent"]
+    assert sweep_overrides(first) == sweep_overrides(again)
+    assert sweep_overrides(first) != sweep_overrides(cfg(["method=sal", "trainer.max_iter=3"]))
+    assert sweep_overrides(cfg([], {"+fig2_row": "sal,maxent"})) == ["+fig2_row=sal,maxent"]

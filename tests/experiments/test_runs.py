@@ -5,7 +5,6 @@ numbers from the basic and joblib launchers."""
 from __future__ import annotations
 
 import json
-import os
 import signal
 import subprocess
 import sys
@@ -14,7 +13,14 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import pytest
-from hydra_helpers import ROOT, compose_config
+from hydra_helpers import (
+    ROOT,
+    SCRIPT_ENV,
+    SMOKE_EVAL,
+    SMOKE_TRAIN,
+    compose_config,
+    run_script,
+)
 from omegaconf import OmegaConf
 
 from salnet.experiments.gridworld import model_from_weights
@@ -26,27 +32,14 @@ from salnet.experiments.runs import (
     read_manifest,
 )
 
-TINY = [
-    "trainer.max_iter=3",
-    "trainer.check_separable=false",
-    "trainer.progress=false",
-    "logger=none",
-]
-TINY_EVAL = [
-    "env.eval.noise_levels=[0.0,0.5]",
-    "env.eval.noise_draws=2",
-    "env.eval.num_trials=400",
-    "env.eval.maps=[test1]",
-    "env.eval.figure_noise_levels=[]",
-]
-ENV = {**os.environ, "HYDRA_FULL_ERROR": "1", "PYTHONWARNINGS": "ignore"}
+TINY, TINY_EVAL = SMOKE_TRAIN, SMOKE_EVAL
 
 
 def _popen(*args: str, cwd: Path = ROOT) -> subprocess.Popen:
     return subprocess.Popen(
         [sys.executable, *args],
         cwd=cwd,
-        env=ENV,
+        env=SCRIPT_ENV,
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
@@ -54,17 +47,7 @@ def _popen(*args: str, cwd: Path = ROOT) -> subprocess.Popen:
 
 
 def _run(*args: str, cwd: Path = ROOT) -> subprocess.CompletedProcess:
-    res = subprocess.run(
-        [sys.executable, *args],
-        cwd=cwd,
-        env=ENV,
-        capture_output=True,
-        text=True,
-        timeout=300,
-        check=False,
-    )
-    assert res.returncode == 0, res.stderr[-3000:]
-    return res
+    return run_script(*args, cwd=cwd, check=True)
 
 
 def _strip(records):

@@ -4,18 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from hydra_helpers import compose_config
-from omegaconf import OmegaConf
 
 from salnet.envs import gridworld as gw
 from salnet.learning import Demonstration, learn
-
-
-def _cfg(name, overrides):
-    return OmegaConf.to_object(compose_config(name, overrides))
-
-
-TINY = ["trainer.max_iter=2", "trainer.check_separable=false", "trainer.progress=false"]
 
 
 @pytest.mark.parametrize(
@@ -29,17 +20,17 @@ TINY = ["trainer.max_iter=2", "trainer.check_separable=false", "trainer.progress
         ("logger.subdir=/tmp/tb", r"logger.subdir: expected a folder name inside the run"),
     ],
 )
-def test_gridworld_settings_refused_before_training(entry, tmp_path, override, match):
+def test_gridworld_settings_refused_before_training(entry, smoke, tmp_path, override, match):
     train, _ = entry
-    with pytest.raises(ValueError, match=match):
-        train.train(_cfg("train", [*TINY, override]), tmp_path / "t")
+    with pytest.raises(ValueError, match=match):  # by the config itself, before any work
+        train.train(smoke.train_config(override), tmp_path / "t")
     assert not (tmp_path / "t").exists()
 
 
-def test_gym_make_kwargs_name_the_key(entry, tmp_path):
+def test_gym_make_kwargs_name_the_key(entry, smoke, tmp_path):
     pytest.importorskip("gymnasium")
     train, _ = entry
-    cfg = _cfg("train", [*TINY, "env=gym", "++env.make_kwargs.map_name=9x9"])
+    cfg = smoke.train_config("env=gym", "++env.make_kwargs.map_name=9x9")
     with pytest.raises(ValueError, match=r"env.make_kwargs: \{'map_name': '9x9'\} rejected"):
         train.train(cfg, tmp_path / "t")
     assert not (tmp_path / "t").exists()

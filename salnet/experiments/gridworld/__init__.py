@@ -170,8 +170,9 @@ class GridworldEnv(ExperimentEnv):
 
     def validate(self, *, method: str | None = None) -> None:
         """The checks that need files: the training and test maps load (every other setting
-        is checked by :class:`GridworldConfig` itself), and ``method`` (:meth:`check_method`)."""
-        super().validate(method=method)
+        is checked by :class:`GridworldConfig` itself; ``method`` by the runner, with
+        :meth:`check_method`)."""
+        del method
         check_map("env.train_map", self.config.train_map)
         for m in self.config.eval.maps:
             check_map("env.eval.maps", m)

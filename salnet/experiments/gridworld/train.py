@@ -153,8 +153,8 @@ def train_on_task(
     restarts: int = 1,
 ) -> tuple[LearnedModel, dict[str, Any]]:
     """:func:`train_gridworld` on an already built :class:`GridworldTask` (the plug-in builds
-    its task once per run); the other keywords are :func:`train_gridworld`'s."""
-    check_choice("method", method, LEARNERS)
+    its task once per run); the other keywords are :func:`train_gridworld`'s (the learner
+    checks ``method``)."""
     mdp = task.mdp
     fixed = None if fixed_goal_weight is None else {0: float(fixed_goal_weight)}
     modules = learner_modules(

@@ -1,0 +1,124 @@
+"""The done-criterion of issue 17 for the gridworld plug-in: following the Hydra ``cfg`` from
+``train.py`` through the plug-in's calls climbs back up to an already-visited module at most 8
+times.
+
+How it is counted (:func:`trace_cfg_path`): ``python train.py env=gridworld`` (the smoke config)
+runs in-process under ``sys.setprofile`` from the moment ``main()`` is entered. Every call made
+*by* code that holds the config (``train.py`` and ``salnet.experiments.*``, the plug-in
+packages ``salnet.experiments.gridworld`` / ``salnet.experiments.grasp`` counted as one module
+each) *into another salnet module* is a hop. A **stop** is each distinct hop, counted once
+(at module granularity: ``(calling module, called module)``, so loops and repeated calls of one
+hop count once); a **climb** is a stop into a module the path has already visited (as caller
+or callee). ``python tests/experiments/test_layering.py [--functions]`` prints the path;
+``--functions`` counts hops per calling *function* instead (finer, and it grows with every
+helper a module is split into).
+
+Measured (issue 17): on main at c9dd7d6, before the gridworld package, 24 stops and 8 climbs by
+module (35 / 19 by function); with the package, configs that check themselves and the task
+built once, 23 stops and 7 climbs (38 / 22 by function: the checks now run in the config
+dataclasses, one hop per class). The issue's own 38 stops / 15 climbs were counted by hand.
+"""
+
+from __future__ import annotations
+
+import logging
+import runpy
+import sys
+from pathlib import Path
+from types import FrameType
+from typing import Any
+
+from hydra.core.global_hydra import GlobalHydra
+from hydra_helpers import ROOT, SMOKE_TRAIN
+
+PLUGIN_PACKAGES = ("salnet.experiments.gridworld", "salnet.experiments.grasp")
+MAX_CLIMBS = 8
+
+
+def _module(frame: FrameType) -> str:
+    name = str(frame.f_globals.get("__name__", ""))
+    for package in PLUGIN_PACKAGES:
+        if name.startswith(package + "."):
+            return package
+    return name
+
+
+def _holds_cfg(module: str) -> bool:
+    return module == "__main__" or module.startswith("salnet.experiments")
+
+
+def trace_cfg_path(
+    overrides: list[str], run_dir: Path, *, functions: bool = False
+) -> dict[tuple[str, ...], bool]:
+    """``{hop: is_climb}`` in first-visit order for ``python train.py *overrides`` (module
+    docstring); ``functions``: hops keyed by the calling function too."""
+    hops: dict[tuple[str, ...], bool] = {}
+    visited: set[str] = set()
+    started = False
+
+    def profile(frame: FrameType, event: str, arg: Any) -> None:
+        nonlocal started
+        del arg
+        if event != "call":
+            return
+        if not started:
+            started = frame.f_code.co_name == "main" and frame.f_globals["__name__"] == "__main__"
+            return
+        callee, back = _module(frame), frame.f_back
+        if back is None or not callee.startswith("salnet"):
+            return
+        caller = _module(back)
+        if caller == callee or not _holds_cfg(caller):
+            return
+        hop = (caller, back.f_code.co_qualname, callee) if functions else (caller, callee)
+        if hop not in hops:
+            hops[hop] = callee in visited
+            visited.update((caller, callee))
+
+    argv, root = sys.argv, logging.getLogger()
+    handlers, level = list(root.handlers), root.level  # Hydra's job logging replaces them
+    sys.argv = ["train.py", *overrides, f"hydra.run.dir={run_dir}"]
+    GlobalHydra.instance().clear()
+    sys.setprofile(profile)
+    try:
+        runpy.run_path(str(ROOT / "train.py"), run_name="__main__")
+    except SystemExit as exc:
+        if exc.code not in (0, None):
+            raise
+    finally:
+        sys.setprofile(None)
+        sys.argv = argv
+        GlobalHydra.instance().clear()
+        for h in root.handlers[:]:
+            if h not in handlers:
+                root.removeHandler(h)
+                h.close()
+        for h in handlers:
+            if h not in root.handlers:
+                root.addHandler(h)
+        root.setLevel(level)
+    return hops
+
+
+def test_gridworld_cfg_path_climbs_back_at_most_8_times(tmp_path, monkeypatch):
+    monkeypatch.syspath_prepend(str(ROOT))
+    monkeypatch.chdir(ROOT)
+    hops = trace_cfg_path(["env=gridworld", *SMOKE_TRAIN], tmp_path / "run")
+    assert (tmp_path / "run" / "manifest.json").is_file()  # the run itself went through
+    assert any(h[-1] == "salnet.learning.sal" for h in hops)  # and reached the learner
+    climbs = [h for h, climb in hops.items() if climb]
+    assert len(climbs) <= MAX_CLIMBS, climbs
+
+
+if __name__ == "__main__":
+    import tempfile
+
+    sys.path.insert(0, str(ROOT))
+    by_function = "--functions" in sys.argv
+    with tempfile.TemporaryDirectory() as tmp:
+        found = trace_cfg_path(
+            ["env=gridworld", *SMOKE_TRAIN], Path(tmp) / "run", functions=by_function
+        )
+    for hop, climb in found.items():
+        print("climb" if climb else "stop ", " -> ".join(hop))
+    print(f"{len(found)} stops, {sum(found.values())} climbs")
