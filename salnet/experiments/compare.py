@@ -169,7 +169,7 @@ def paired_table(diffs: Sequence[dict[str, Any]], *, high_noise: float = 0.6) ->
 def _reference(records: Sequence[dict[str, Any]]) -> str:
     """The method the paired differences are taken against: ``sal``, else the first method whose
     name starts with ``sal`` (e.g. ``sal_paper``), else the first method."""
-    methods = list(dict.fromkeys(r["method"] for r in records))
+    methods = [str(m) for m in dict.fromkeys(r["method"] for r in records)]
     return next(
         (m for m in methods if m == "sal"),
         next((m for m in methods if m.startswith("sal")), methods[0]),

@@ -29,12 +29,17 @@ from __future__ import annotations
 
 import importlib
 import os
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, ClassVar
+from typing import TYPE_CHECKING, Any, ClassVar, overload
 
 from salnet.learning.options import LEARNERS, check_choice
+
+if TYPE_CHECKING:
+    from salnet.envs.noise import NoiseModel
+    from salnet.experiments.schema import MethodConfig, PlannerConfig, TrainerConfig, WeightsConfig
+    from salnet.planning.planners import Planner
 
 __all__ = [
     "BUILTIN",
@@ -131,7 +136,7 @@ class ExperimentEnv:
         if method is not None:
             self.check_method(method)
 
-    def planner_name(self, planner: Any) -> str:
+    def planner_name(self, planner: PlannerConfig) -> str:
         """The planner ``planner.name`` stands for (``default``: :attr:`default_planner`)."""
         return self.default_planner if planner.name == "default" else planner.name
 
@@ -142,7 +147,7 @@ class ExperimentEnv:
         itself. Default: none."""
         return {}
 
-    def make_planner(self, planner: Any):
+    def make_planner(self, planner: PlannerConfig) -> Planner:
         """The planner of the ``planner`` group (:class:`~salnet.experiments.schema.PlannerConfig`),
         built with :func:`~salnet.planning.planners.make_planner` (bad options fail here);
         ``planner.name=default`` is :attr:`default_planner`, ``planner.discount=null`` is
@@ -160,7 +165,7 @@ class ExperimentEnv:
             )
         return built
 
-    def noise_model(self) -> Any:
+    def noise_model(self) -> NoiseModel | None:
         """The test-time feature noise this env declares (a
         :class:`salnet.envs.noise.NoiseModel`), what ``planner=robust`` validates on; ``None``
         (default): none, and ``planner=robust`` is refused at start-up."""
@@ -170,9 +175,9 @@ class ExperimentEnv:
     def train(
         self,
         *,
-        method: Any,
-        trainer: Any,
-        planner: Any,
+        method: MethodConfig,
+        trainer: TrainerConfig,
+        planner: Planner,
         seed: int,
         out_dir: Path,
         writer: Any = None,
@@ -182,7 +187,7 @@ class ExperimentEnv:
         (figures) into ``out_dir``."""
         raise NotImplementedError
 
-    def untrained_models(self, weights: Any) -> dict[str, Any]:
+    def untrained_models(self, weights: WeightsConfig) -> dict[str, Any]:
         """Models for ``evaluate.py`` without a checkpoint (e.g. from ``weights.reward``).
 
         Raises:
@@ -194,7 +199,7 @@ class ExperimentEnv:
         self,
         models: Mapping[str, Any],
         *,
-        planner: Any,
+        planner: Planner,
         seed: int,
         out_dir: Path,
         writer: Any = None,
@@ -224,7 +229,18 @@ class ExperimentEnv:
         return str(model.method)
 
 
-def register_env(cls: type[ExperimentEnv] | None = None, *, store_config: bool = False):
+EnvClass = type[ExperimentEnv]
+
+
+@overload
+def register_env(cls: EnvClass, *, store_config: bool = False) -> EnvClass: ...
+@overload
+def register_env(
+    cls: None = None, *, store_config: bool = False
+) -> Callable[[EnvClass], EnvClass]: ...
+def register_env(
+    cls: EnvClass | None = None, *, store_config: bool = False
+) -> EnvClass | Callable[[EnvClass], EnvClass]:
     """Registers an :class:`ExperimentEnv` subclass under ``cls.name`` (usable as a decorator).
 
     Its ``Config`` is stored in Hydra's ``ConfigStore`` (when Hydra is installed) as

@@ -15,7 +15,7 @@ import logging
 import os
 import sys
 import time
-from collections.abc import Iterator, Mapping, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -78,7 +78,7 @@ def user_errors(script: str) -> Iterator[None]:
         sys.exit(f"{script}: error: {exc}\n(HYDRA_FULL_ERROR=1 for the stack trace)")
 
 
-def make_writer(cfg: LoggerConfig, output_dir: Path):
+def make_writer(cfg: LoggerConfig, output_dir: str | Path) -> Any:
     """A SummaryWriter in ``output_dir / cfg.subdir`` (``None`` for ``logger=none``; the name
     and folder are checked by :class:`~salnet.experiments.schema.LoggerConfig`)."""
     if cfg.name == "none":
@@ -216,7 +216,7 @@ def _run(
     kind: str,
     cfg: RunConfig,
     output_dir: str | Path,
-    body,
+    body: Body,
     *,
     metadata: Mapping[str, str] | None = None,
 ) -> dict[str, Any]:
@@ -253,7 +253,21 @@ def _run(
     return summary
 
 
-def _body(cfg, env, planner, out, manifest, body, config, metadata) -> dict[str, Any]:
+#: what :func:`run_train` / :func:`run_evaluate` run inside the accepted run folder:
+#: ``body(env, planner, out_dir, writer, config) -> summary``.
+Body = Callable[[ExperimentEnv, Planner, Path, Any, dict[str, Any]], dict[str, Any]]
+
+
+def _body(
+    cfg: RunConfig,
+    env: ExperimentEnv,
+    planner: Planner,
+    out: Path,
+    manifest: Manifest,
+    body: Body,
+    config: dict[str, Any],
+    metadata: Mapping[str, str] | None,
+) -> dict[str, Any]:
     writer = None
     try:
         with sigterm_as_exception(), pinned_threads(cfg.threads):
@@ -283,7 +297,9 @@ def run_train(
     path -> text) written into ``output_dir`` once the run is accepted (the entry script's
     ``.hydra/*.yaml``)."""
 
-    def body(env, planner, out, writer, config):
+    def body(
+        env: ExperimentEnv, planner: Planner, out: Path, writer: Any, config: dict[str, Any]
+    ) -> dict[str, Any]:
         t0 = time.perf_counter()
         try:
             model, metrics = env.train(
@@ -500,7 +516,10 @@ def run_evaluate(
             raise ValueError(f"checkpoints: two checkpoints of method {label!r} ({path})")
         models[label] = model
 
-    def body(env, planner, out, writer, config):
+    def body(
+        env: ExperimentEnv, planner: Planner, out: Path, writer: Any, config: dict[str, Any]
+    ) -> dict[str, Any]:
+        del config
         todo = models or env.untrained_models(cfg.weights)
         summary = env.evaluate(
             todo, planner=planner, seed=cfg.seed, out_dir=out, writer=writer, progress=cfg.progress

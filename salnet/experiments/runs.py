@@ -774,7 +774,7 @@ def sigterm_as_exception() -> Iterator[None]:
     try:
         previous = signal.getsignal(signal.SIGTERM)
 
-        def handler(signum, frame):
+        def handler(signum: int, frame: Any) -> None:
             raise Terminated(f"terminated by signal {signum}")
 
         signal.signal(signal.SIGTERM, handler)

@@ -17,11 +17,6 @@ from salnet.model.likelihood import policy_values
 N, S_, E, W = range(4)
 
 
-@pytest.fixture
-def rng() -> np.random.Generator:
-    return np.random.default_rng(12345)
-
-
 @pytest.fixture(scope="module")
 def train() -> gw.GridLayout:
     return gw.load_shipped_map("train")

@@ -23,11 +23,6 @@ from salnet.planning import (
 )
 
 
-@pytest.fixture
-def rng() -> np.random.Generator:
-    return np.random.default_rng(20120924)
-
-
 def _case(rng, S=5, A=3, horizon=None, lam_scale=2.0, gamma=0.9):
     T, phi, edges, mu0 = random_tabular(rng, S, A, 2)
     mdp = StructuredMDP(T, phi, edges, mu0, gamma, horizon=horizon)

@@ -33,11 +33,6 @@ from salnet.planning.planners import (
 BARE = sorted(n for n in PLANNERS if not getattr(PLANNERS[n], "needs_noise_model", False))
 
 
-@pytest.fixture
-def rng() -> np.random.Generator:
-    return np.random.default_rng(20120924)
-
-
 class Tiny:
     """A small MDP together with its dense description."""
 
@@ -438,9 +433,20 @@ def test_plan_stationary_returns_the_best_policy_of_a_cycle(rng):
         ("icm", {"max_iters": 0}, "max_iters"),
         ("exact", {"max_labellings": -1}, "max_labellings"),
         ("greedy", {"discount": 1.5}, "discount"),
+        ("map", {"backend": "bogus"}, "backend"),
+        ("map", {"max_iters": 0}, r"max_iters: expected an integer >= 1"),
+        ("map", {"single_moves": -1}, r"single_moves: expected an integer >= 0"),
+        ("map", {"ascent": "sideways"}, "ascent"),
+        ("robust", {"base": "robust"}, "base"),
+        ("robust", {"base_options": {"backend": "bogus"}}, "backend"),
+        ("robust", {"draws": 0}, "draws"),
+        ("robust", {"edge_scales": []}, "edge_scales"),
+        ("robust", {"search": "everywhere"}, "search"),
     ],
 )
 def test_planner_options_are_refused_at_construction(name, options, match):
+    """Every option is checked by the constructor (what the entry points rely on: the planner
+    is built at start-up and never tried on a probe problem)."""
     with pytest.raises(ValueError, match=match):
         make_planner(name, **options)
 

@@ -153,6 +153,7 @@ class GridworldEnv(ExperimentEnv):
         if not getattr(planner, "needs_noise_model", False):
             return planner
         key = (id(model), id(planner), int(seed))
+        fitted_planners: dict[tuple[int, int, int], tuple[LearnedModel, Planner]]
         fitted_planners = self.__dict__.setdefault("_fitted", {})
         if key not in fitted_planners:
             fitted = planner.fitted_copy(  # type: ignore[attr-defined]
