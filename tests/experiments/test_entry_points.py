@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
-from hydra_helpers import ROOT, compose_config
+from hydra_helpers import ROOT, compose_config, run_script
 from omegaconf import OmegaConf
 
 from salnet.experiments import (
@@ -36,16 +36,7 @@ TINY_EVAL = [
 
 
 def _run(*args: str, timeout: float = 120) -> subprocess.CompletedProcess:
-    env = {**os.environ, "HYDRA_FULL_ERROR": "1", "PYTHONWARNINGS": "ignore"}
-    return subprocess.run(
-        [sys.executable, *args],
-        cwd=ROOT,
-        env=env,
-        capture_output=True,
-        text=True,
-        timeout=timeout,
-        check=False,
-    )
+    return run_script(*args, timeout=timeout)
 
 
 def _check_results(run_dir: Path, method: str, n_records: int) -> list[dict]:
