@@ -54,7 +54,11 @@ def compose_config(name: str, overrides: list[str] | tuple[str, ...]) -> DictCon
 
 def typed_config(name: str, overrides: list[str] | tuple[str, ...]) -> Any:
     """:func:`compose_config` converted to its dataclass (``TrainConfig`` / ``EvaluateConfig``),
-    which checks every value (a bad one raises ``ValueError`` here)."""
+    which checks every value (a bad one raises ``ValueError`` here). The schemas are registered
+    first (what importing ``train.py`` does)."""
+    from salnet.experiments.schema import register_configs
+
+    register_configs()
     return OmegaConf.to_object(compose_config(name, overrides))
 
 
