@@ -42,7 +42,9 @@ def test_a_run_loads_the_map_and_solves_the_expert_once(smoke, tmp_path, monkeyp
         model, planner=make_planner("alpha_expansion", discount=1.0)
     )
     assert agreement == metrics["train_expert_agreement"]
-    assert (want_expert == env.task.expert).all()
+    assert (want_expert == env.task.expert).all() and layout.name == env.task.layout.name
+    task_policy, _ = gp.task_policy(model, env.task, make_planner("alpha_expansion", discount=1.0))
+    assert (policy == task_policy).all()
 
 
 @pytest.mark.parametrize(
