@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import importlib
 import os
+from abc import ABC, abstractmethod
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -70,7 +71,7 @@ class EnvConfigBase:
     name: str = "???"
 
 
-class ExperimentEnv:
+class ExperimentEnv(ABC):
     """Base class of an environment plug-in (see the module docstring).
 
     Class attributes:
@@ -97,6 +98,8 @@ class ExperimentEnv:
             otherwise configuring them is refused at start-up.
 
     The constructor takes an instance of ``Config``; library code never sees a ``DictConfig``.
+    :meth:`train` and :meth:`evaluate` are abstract (a plug-in without them cannot be built);
+    every other hook has a default.
     """
 
     name: ClassVar[str] = ""
@@ -172,6 +175,7 @@ class ExperimentEnv:
         return None
 
     # -- work ----------------------------------------------------------------------------------
+    @abstractmethod
     def train(
         self,
         *,
@@ -195,6 +199,7 @@ class ExperimentEnv:
         """
         raise ValueError(f"env={self.name}: give checkpoint=PATH (a train.py checkpoint.pt)")
 
+    @abstractmethod
     def evaluate(
         self,
         models: Mapping[str, Any],

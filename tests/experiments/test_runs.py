@@ -231,6 +231,9 @@ class _DivergingEnv(ExperimentEnv):
         model = model_from_weights([float("nan"), 1.0], method=method.name)
         return model, {}
 
+    def evaluate(self, models, *, planner, seed, out_dir, writer=None, progress=True):
+        raise AssertionError("never evaluated: the fit diverges")
+
 
 def test_divergence_names_the_setting(entry, tmp_path):
     train, _ = entry
