@@ -34,6 +34,7 @@ import torch
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _report import interleaved_medians, machine_info, machine_line, write_results
 
+from salnet.api import PlannerInTheLoop
 from salnet.envs import gridworld as gw
 from salnet.learning import Demonstration, learn
 from salnet.learning.planned import learn_planned
@@ -100,7 +101,7 @@ def bench_planned(size: tuple[int, int], ascents: list[str]) -> list[dict[str, A
     rows = []
     for ascent in ascents:
         t0, c0 = time.perf_counter(), time.process_time()
-        model = learn_planned(mdp, demo, planner_options={"ascent": ascent})
+        model = learn_planned(mdp, demo, planner=PlannerInTheLoop(ascent=ascent))
         rows.append(
             {
                 "size": f"{size[0]}x{size[1]}",

@@ -31,7 +31,7 @@ from _report import interleaved_medians, machine_info, machine_line, write_resul
 
 from salnet.envs import gridworld as gw
 from salnet.learning import Demonstration, learn
-from salnet.learning.sal import _FixedDesign, _prior
+from salnet.learning.design import FixedDesign, model_prior
 from salnet.model.likelihood import PolicyNeighbourhood
 from salnet.model.nets import MLPReward
 
@@ -43,12 +43,12 @@ def case(layout, repeats: int) -> dict:
     lin = learn(mdp, demo, max_iter=1, check_separable=False)
     params = [p for p in lin.parameters() if p.requires_grad]
     designs = (lin.reward.design_matrix(mdp.features), lin.edge.design_matrix(mdp.edge_features))
-    design = _FixedDesign.build(
+    design = FixedDesign.build(
         params,
         [hood],
         lambda: (lin.reward.coefficients(), lin.edge.coefficients()),
         designs,
-        lambda: _prior(lin.reward, lin.edge),
+        lambda: model_prior(lin.reward, lin.edge),
     )
     fun, x = design.objective(1e-2), design.x0.copy()
     net, enet = MLPReward(2, hidden=32, seed=0), MLPReward(1, hidden=4, seed=1)

@@ -70,11 +70,11 @@ import numpy as np
 import torch
 
 import salnet
+from salnet.api import learn_noised
 from salnet.envs import gridworld as gw
 from salnet.evaluation import exact_expected_return
 from salnet.experiments.stats import paired_difference
 from salnet.learning.planned import training_consistency
-from salnet.learning.planned_copies import learn_noised
 from salnet.planning import make_planner, model_score
 
 logger = logging.getLogger("structure_benefit")

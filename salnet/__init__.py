@@ -11,12 +11,27 @@ Example:
     >>> model = salnet.learn(mdp, salnet.Demonstration.full(mdp, [1, 1]), method="mce_irl")
     >>> sorted(salnet.LEARNERS) == sorted(["sal", "maxent", "amn", "logreg", "mce_irl"])
     True
+    >>> model = salnet.learn(mdp, salnet.Demonstration.full(mdp, [1, 1]),
+    ...                      prior=salnet.PriorOptions(l2=0.1), max_iter=50)
+    >>> model.result.converged
+    True
 """
 
+from salnet.api import PlannerInTheLoop, learn
 from salnet.evaluation import exact_expected_return, simulate
-from salnet.learning import LEARNERS, Demonstration, LearnedModel, learn, learn_mce_irl
+from salnet.learning import (
+    LEARNERS,
+    LearnedModel,
+    LearnOptions,
+    ModelOptions,
+    NeighbourhoodOptions,
+    OptimizerOptions,
+    PriorOptions,
+    learn_mce_irl,
+)
 from salnet.model import (
     KERNELS,
+    Demonstration,
     KernelEdgeWeights,
     KernelReward,
     LinearEdgeWeights,
@@ -36,10 +51,16 @@ __all__ = [
     "Demonstration",
     "KernelEdgeWeights",
     "KernelReward",
+    "LearnOptions",
     "LearnedModel",
     "LinearEdgeWeights",
     "LinearReward",
+    "ModelOptions",
+    "NeighbourhoodOptions",
+    "OptimizerOptions",
+    "PlannerInTheLoop",
     "PolicyNeighbourhood",
+    "PriorOptions",
     "StructuredMDP",
     "alpha_expansion",
     "exact_expected_return",

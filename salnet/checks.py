@@ -1,10 +1,10 @@
-"""Scalar setting checks shared by every layer of salnet (model, planning, evaluation, learning,
-experiments): each rule exists once, here.
+"""Setting checks shared by every layer of salnet (model, planning, evaluation, learning,
+experiments): each rule exists once, here, and this is the only checks module.
 
-Each check raises a ``ValueError`` naming the setting, the value found and what was expected;
-bools are never numbers here (``max_iter=True`` is refused). This module imports nothing of
-salnet, so the core layers use it without importing the learners;
-:mod:`salnet.learning.options` re-exports the checks for the learners and experiments.
+Each check raises a ``ValueError`` (``TypeError`` for a wrong kind of object) naming the
+setting, the value found and what was expected; bools are never numbers here (``max_iter=True``
+is refused). This module imports nothing of salnet (it is the lowest layer), so every layer uses
+it without importing the learners.
 
 Example:
     >>> from salnet.checks import check_discount, check_positive_int
@@ -22,9 +22,19 @@ from __future__ import annotations
 
 import math
 import numbers
+from collections.abc import Mapping, Sequence
 from typing import Any
 
-__all__ = ["check_discount", "check_finite", "check_l2", "check_positive_int", "is_real"]
+__all__ = [
+    "check_choice",
+    "check_discount",
+    "check_finite",
+    "check_fixed_reward",
+    "check_flag",
+    "check_l2",
+    "check_positive_int",
+    "is_real",
+]
 
 
 def is_real(value: Any) -> bool:
@@ -67,3 +77,40 @@ def check_discount(name: str, value: Any, *, allow_one: bool = False) -> float:
     ):
         raise ValueError(f"{name}: expected a number in [0, {hi}, got {value!r}")
     return float(value)
+
+
+def check_choice(name: str, value: Any, choices: Sequence[str] | Mapping[str, Any]) -> str:
+    """``value`` if it is one of ``choices`` (the message lists them)."""
+    options = list(choices)
+    if not isinstance(value, str) or value not in options:
+        raise ValueError(f"{name}: expected one of {sorted(options)}, got {value!r}")
+    return value
+
+
+def check_fixed_reward(
+    fixed: Mapping[Any, Any] | None, num_features: int | None = None, name: str = "fixed_reward"
+) -> dict[int, float] | None:
+    """``{index: value}`` pinned reward coordinates: integer indices (in ``[0, K)`` when
+    ``num_features`` is given) and finite values."""
+    if fixed is None:
+        return None
+    if not isinstance(fixed, Mapping):
+        raise TypeError(f"{name}: expected a mapping {{index: value}}, got {type(fixed).__name__}")
+    out = {}
+    for k, v in fixed.items():
+        idx = check_positive_int(f"{name} index", k, minimum=0)
+        if num_features is not None and idx >= num_features:
+            raise ValueError(f"{name}: index {idx} outside [0, {num_features})")
+        out[idx] = check_finite(f"{name}[{idx}]", v)
+    return out
+
+
+def check_flag(name: str, value: Any, *, allow_none: bool = False) -> bool | None:
+    """``value`` as a bool: ``True`` / ``False`` (numpy bools too; ``None`` with
+    ``allow_none``). Numbers and strings are refused (``"false"`` is not false)."""
+    if value is None and allow_none:
+        return None
+    if isinstance(value, bool) or type(value).__name__ == "bool_":
+        return bool(value)
+    expected = "True, False or None" if allow_none else "True or False"
+    raise ValueError(f"{name}: expected {expected}, got {value!r}")

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 import torch
 
-from salnet.checks import check_discount, check_positive_int
+from salnet.checks import check_positive_int
 from salnet.envs import gridworld as gw
 from salnet.evaluation import exact_expected_return, simulate
 from salnet.learning import lbfgs, options
@@ -37,9 +37,18 @@ def test_check_positive_int(value, ok):
             check_positive_int("n", value)
 
 
-def test_learning_options_reexport_the_one_implementation():
-    assert options.check_positive_int is check_positive_int
-    assert options.check_discount is check_discount
+def test_checks_live_in_one_module_and_options_re_export_none():
+    import salnet.checks
+
+    for name in ("check_choice", "check_fixed_reward", "check_flag", "check_l2"):
+        assert callable(getattr(salnet.checks, name))
+    assert not [n for n in options.__all__ if n.startswith("check_")]  # no re-exports
+    defined_here = [
+        n
+        for n in dir(options)
+        if getattr(getattr(options, n), "__module__", "") == options.__name__
+    ]
+    assert not [n for n in defined_here if n.startswith("check_")]
 
 
 def _small():

@@ -225,7 +225,7 @@ class BridgedMDP:
         Raises:
             ValueError: for ``temperature <= 0``, a reward of the wrong shape or a bad discount.
         """
-        from salnet.learning.mce_irl import soft_value_iteration
+        from salnet.model.soft import soft_value_iteration
 
         tau = float(temperature)
         if not (np.isfinite(tau) and tau > 0):

@@ -47,6 +47,8 @@ from typing import Any
 import numpy as np
 import torch
 
+from salnet.api import learn
+from salnet.checks import check_choice, check_positive_int
 from salnet.envs.grasp.features import local_pca
 from salnet.envs.grasp.hand import closing_direction
 from salnet.envs.grasp.mdp import (
@@ -66,8 +68,7 @@ from salnet.experiments.checkpoint import load_checkpoint, save_checkpoint
 from salnet.experiments.registry import ExperimentEnv, planner_protocol, register_env
 from salnet.experiments.runs import atomic_path, safe_name, write_csv, write_json
 from salnet.experiments.stats import mcnemar_exact, wilson_interval
-from salnet.learning import Demonstration, LearnedModel, learn
-from salnet.learning.options import check_choice, check_positive_int
+from salnet.learning import Demonstration, LearnedModel
 from salnet.model.kernels import FeatureBlockReward, KernelReward, unique_rows
 from salnet.planning import make_planner, planner_inputs
 

@@ -48,14 +48,15 @@ import numpy as np
 import torch
 from tqdm.auto import tqdm
 
+from salnet.api import learn
+from salnet.checks import check_choice, check_discount, check_positive_int
 from salnet.envs import gridworld as gw
 from salnet.envs.noise import GridworldNoise
 from salnet.evaluation.rollout import exact_expected_return, simulate
 from salnet.experiments.registry import ExperimentEnv, planner_protocol, register_env
 from salnet.experiments.runs import safe_name, save_figure, write_json
 from salnet.experiments.stats import standard_error
-from salnet.learning import Demonstration, LearnedModel, learn
-from salnet.learning.options import LEARNERS, check_choice, check_discount, check_positive_int
+from salnet.learning import LEARNERS, Demonstration, LearnedModel
 from salnet.model.kernels import LinearEdgeWeights, LinearReward
 from salnet.planning.planners import Planner, make_planner
 from salnet.planning.with_model import plan_with_model as _plan_with_model

@@ -29,16 +29,16 @@ from typing import Any
 
 import numpy as np
 
-from salnet.envs.gym import DEFAULT_DISCOUNT, DEFAULT_FEATURES
-from salnet.experiments.registry import ExperimentEnv, planner_protocol, register_env
-from salnet.experiments.runs import write_json
-from salnet.learning.options import (
+from salnet.checks import (
     check_choice,
     check_discount,
     check_finite,
     check_fixed_reward,
     check_positive_int,
 )
+from salnet.envs.gym import DEFAULT_DISCOUNT, DEFAULT_FEATURES
+from salnet.experiments.registry import ExperimentEnv, planner_protocol, register_env
+from salnet.experiments.runs import write_json
 from salnet.model.start import LEARNING_STARTS
 from salnet.planning.with_model import DEFAULT_PLANNER
 

@@ -19,13 +19,13 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from salnet.checks import check_discount, check_positive_int
+from salnet.api import learn
+from salnet.checks import check_choice, check_discount, check_positive_int
 from salnet.envs import objectworld as ow
 from salnet.experiments.modules import method_modules
 from salnet.experiments.registry import ExperimentEnv, register_env
 from salnet.experiments.runs import write_json
-from salnet.learning import Demonstration, learn
-from salnet.learning.options import check_choice
+from salnet.learning import Demonstration
 
 logger = logging.getLogger(__name__)
 

@@ -34,7 +34,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, ClassVar
 
-from salnet.learning.options import LEARNERS, check_choice
+from salnet.checks import check_choice
+from salnet.learning import LEARNERS
 
 __all__ = [
     "BUILTIN",

@@ -20,6 +20,7 @@ from collections.abc import Iterator, Mapping
 from pathlib import Path
 from typing import Any
 
+from salnet.checks import check_choice, check_l2, check_positive_int
 from salnet.experiments.registry import ENVS, ExperimentEnv, get_env
 from salnet.experiments.runs import (
     Manifest,
@@ -38,7 +39,6 @@ from salnet.experiments.runs import (
     write_text,
 )
 from salnet.experiments.schema import EvaluateConfig, LoggerConfig, RunConfig, TrainConfig
-from salnet.learning.options import check_choice, check_l2, check_positive_int
 
 logger = logging.getLogger(__name__)
 
@@ -106,8 +106,8 @@ def check_config(cfg: RunConfig) -> ExperimentEnv:
     env = get_env(cfg.env)
     method = None
     if isinstance(cfg, TrainConfig):
+        from salnet.learning.options import LEARN_POLICY_SETS as POLICY_SETS
         from salnet.learning.options import OptimizerOptions
-        from salnet.learning.planned import LEARN_POLICY_SETS as POLICY_SETS
 
         method = cfg.method.name
         check_l2(cfg.method.l2, "method.l2")

@@ -26,6 +26,7 @@ from scipy.optimize import linprog, minimize
 from tqdm.auto import tqdm
 
 from salnet.checks import check_positive_int
+from salnet.learning.metrics import Metrics
 
 logger = logging.getLogger(__name__)
 
@@ -72,7 +73,7 @@ def fit(
     tol_grad: float = 1e-7,
     tol_change: float = 1e-12,
     history_size: int = 20,
-    writer=None,
+    metrics: Metrics | None = None,
     tag: str = "train",
     progress: bool = False,
     log_every: int = 1,
@@ -86,7 +87,7 @@ def fit(
         max_iter: iteration limit.
         tol_grad: stop when ``max |grad| <= tol_grad``.
         tol_change: stop when ``|f_k - f_{k-1}| <= tol_change * max(1, |f_k|)``.
-        writer: optional ``torch.utils.tensorboard.SummaryWriter``; logs ``{tag}/objective``,
+        metrics: optional sink (:mod:`salnet.learning.metrics`); records ``{tag}/objective``,
             ``{tag}/grad_norm`` and ``{tag}/seconds`` per iteration.
         progress: show a tqdm progress bar.
         on_iteration: called with the iteration number after each iteration (for extra logging).
@@ -135,10 +136,8 @@ def fit(
         g = float(_flat_grad(params).abs().max())
         seconds = time.perf_counter() - start
         history.append({"iteration": it, "objective": f, "grad_norm": g, "seconds": seconds})
-        if writer is not None and it % log_every == 0:
-            writer.add_scalar(f"{tag}/objective", f, it)
-            writer.add_scalar(f"{tag}/grad_norm", g, it)
-            writer.add_scalar(f"{tag}/seconds", seconds, it)
+        if metrics is not None and it % log_every == 0:
+            _record(metrics, tag, it, f, g, seconds)
         if on_iteration is not None:
             on_iteration(it)
         bar.update(1)
@@ -170,6 +169,13 @@ def fit(
     return result
 
 
+def _record(metrics: Metrics, tag: str, it: int, f: float, g: float, seconds: float) -> None:
+    """The per-iteration scalars of one fit: ``{tag}/objective``, ``/grad_norm``, ``/seconds``."""
+    metrics.record(f"{tag}/objective", f, it)
+    metrics.record(f"{tag}/grad_norm", g, it)
+    metrics.record(f"{tag}/seconds", seconds, it)
+
+
 def _close_bar(bar: tqdm, reason: str) -> None:
     """Leaves the bar at its final count with the stop reason (a fit of a few milliseconds
     otherwise never draws past 0 before the bar is erased)."""
@@ -186,7 +192,7 @@ def fit_arrays(
     tol_grad: float = 1e-7,
     tol_change: float = 1e-12,
     history_size: int = 20,
-    writer=None,
+    metrics: Metrics | None = None,
     tag: str = "train",
     progress: bool = False,
     on_iteration: Callable[[int, np.ndarray], None] | None = None,
@@ -236,10 +242,8 @@ def fit_arrays(
         f, g = cache["f"], float(np.abs(cache["g"]).max(initial=0.0))
         seconds = time.perf_counter() - start
         history.append({"iteration": it, "objective": f, "grad_norm": g, "seconds": seconds})
-        if writer is not None:
-            writer.add_scalar(f"{tag}/objective", f, it)
-            writer.add_scalar(f"{tag}/grad_norm", g, it)
-            writer.add_scalar(f"{tag}/seconds", seconds, it)
+        if metrics is not None:
+            _record(metrics, tag, it, f, g, seconds)
         if on_iteration is not None:
             on_iteration(it, x)
         bar.update(1)

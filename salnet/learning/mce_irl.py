@@ -26,299 +26,70 @@ when ``S^E = S``, so ``grad L = F^E - F^soft`` (moment matching): ``F^E = sum_s 
 phi(s, pi^E(s))`` and ``F^soft = sum_p D(p) phi(p)`` with ``D`` the discounted state-action
 visitation of the soft policy from ``mu0`` (:func:`mce_occupancy`).
 
-Index conventions: everything is stored over the state-action *pairs* of
-:class:`~salnet.model.mdp.StructuredMDP` (``Q[p]``, ``log_policy[p]``, ``V[s]``); with a finite
-horizon H the arrays gain a leading time index, ``Q[t, p]``, ``V[t, s]``, ``log_policy[t, p]``,
-``t = 0..H-1``. No dense ``S x A x S`` tensor is formed.
-
-Solvers. Discounted (``horizon=None``): soft *policy* iteration, i.e. Newton's method on the soft
-Bellman equation: given the current soft policy, solve ``(I - gamma P_pi) V = sum_a pi (R -
-log pi)`` exactly (sparse LU), re-derive the policy, and stop when the Bellman residual
-``max_s |(B V)(s) - V(s)| <= tol * max(1, max_s |(B V)(s)|)`` (relative to the values' scale:
-float64 cannot resolve an absolute residual below ``~eps |V| / (1 - gamma)``). Gradients through the fixed point are exact by implicit
-differentiation: ``dQ/dR = (I - gamma T Pi)^-1``, whose vector-Jacobian product is one more sparse
-solve with the same matrix (see :class:`_SoftQ`). Finite horizon: the backward recursion
-``V[H] = 0``, ``Q[t] = R + gamma T V[t+1]``, ``V[t] = logsumexp Q[t]`` with plain autograd.
+The soft value iteration and the visitation (:func:`soft_value_iteration`,
+:func:`mce_occupancy`; index conventions and solvers there) live in :mod:`salnet.model.soft`,
+below the learners, so the environments use them without importing learning; they stay
+importable from here.
 """
 
 from __future__ import annotations
 
 import logging
 from collections.abc import Mapping, Sequence
+from typing import Any
 
 import numpy as np
-import scipy.sparse as sp
-import scipy.sparse.linalg as spla
 import torch
 
-from salnet.checks import check_discount, check_positive_int
-from salnet.learning.demonstrations import Demonstration
-from salnet.learning.lbfgs import fit
+from salnet.checks import check_fixed_reward
+from salnet.learning.lbfgs import FitResult, fit
+from salnet.learning.metrics import Metrics, as_metrics
+from salnet.learning.model import LearnedModel
 from salnet.learning.modules import check_module, module_output, regularizer, trainable
-from salnet.learning.options import OptimizerOptions
-from salnet.learning.sal import LearnedModel
+from salnet.learning.options import LearnOptions, ModelOptions, NeighbourhoodOptions
+from salnet.learning.selection import fit_and_select, l2_candidates
+from salnet.learning.tasks import CheckedTask, LearningData, Task, prepare
+from salnet.model.demonstrations import Demonstration
 from salnet.model.kernels import LinearReward
 from salnet.model.likelihood import occupancy
 from salnet.model.mdp import StructuredMDP
+from salnet.model.soft import (
+    mce_occupancy,
+    resolve_objective,
+    segment_logsumexp,
+    soft_value_iteration,
+)
 
 logger = logging.getLogger(__name__)
 
-__all__ = ["learn_mce_irl", "mce_occupancy", "segment_logsumexp", "soft_value_iteration"]
+__all__ = [
+    "STATE_WEIGHTINGS",
+    "expert_state_weights",
+    "fit_mce_irl",
+    "learn_mce_irl",
+    "mce_irl_learner",
+    "mce_occupancy",
+    "segment_logsumexp",
+    "soft_value_iteration",
+]
+
+#: how the demonstrated states are weighted in the causal log-likelihood.
+STATE_WEIGHTINGS: tuple[str, ...] = ("occupancy", "empirical")
+
+ExpertWeights = tuple[torch.Tensor, torch.Tensor]
 
 
-# ---------------------------------------------------------------------------- helpers
-def segment_logsumexp(mdp: StructuredMDP, values: torch.Tensor) -> torch.Tensor:
-    """``V[s] = log sum_{p in pairs(s)} exp values[p]`` for (P,) ``values``; returns (S,).
-
-    A scatter ``amax`` per state keeps it stable; differentiable in ``values``.
-    """
-    ps = mdp.pair_state
-    m = values.new_full((mdp.num_states,), -torch.inf)
-    m = m.scatter_reduce(0, ps, values.detach(), "amax", include_self=True)
-    s = values.new_zeros(mdp.num_states).index_add(0, ps, torch.exp(values - m[ps]))
-    return m + torch.log(s)
-
-
-def _resolve(
-    mdp: StructuredMDP, discount: float | None, horizon: int | None
-) -> tuple[float, int | None]:
-    gamma = mdp.discount if discount is None else discount
-    H = mdp.horizon if horizon is None else horizon
-    if H is None:
-        return check_discount("discount (without a horizon)", gamma), None
-    return (
-        check_discount("discount (with a horizon)", gamma, allow_one=True),
-        check_positive_int("horizon", H),
-    )
-
-
-def _soft_transition(mdp: StructuredMDP, policy: np.ndarray) -> sp.csc_matrix:
-    """``P_pi[s, s'] = sum_{p in pairs(s)} pi(p) T(p, s')`` (S x S, sparse)."""
-    tp = mdp.trans_pair.cpu().numpy()
-    rows = mdp.pair_state.cpu().numpy()[tp]
-    vals = policy[tp] * mdp.trans_prob.cpu().numpy()
-    S = mdp.num_states
-    return sp.csc_matrix((vals, (rows, mdp.trans_next.cpu().numpy())), shape=(S, S))
-
-
-def _solve(A: sp.csc_matrix, b: np.ndarray) -> np.ndarray:
-    return np.atleast_1d(spla.spsolve(A, b))
-
-
-def _check_reward(mdp: StructuredMDP, reward: torch.Tensor) -> torch.Tensor:
-    if isinstance(reward, torch.Tensor):
-        r = reward.to(device=mdp.device, dtype=torch.float64)  # keeps the autograd graph
-    else:
-        r = torch.as_tensor(np.asarray(reward, dtype=np.float64), device=mdp.device)
-    if r.shape != (mdp.num_pairs,):
-        raise ValueError(
-            f"reward: expected shape ({mdp.num_pairs},) (one value per state-action pair), got "
-            f"{tuple(r.shape)}"
-        )
-    if not bool(torch.isfinite(r).all()):
-        raise ValueError("reward: contains NaN or inf")
-    return r
-
-
-def _newton_soft_q(
-    mdp: StructuredMDP, reward: np.ndarray, gamma: float, tol: float, max_iter: int
-) -> tuple[np.ndarray, np.ndarray]:
-    """Discounted soft Bellman fixed point by soft policy iteration (numpy). Returns (Q, pi)."""
-    S = mdp.num_states
-    ps = mdp.pair_state.cpu().numpy()
-    tp, tn = mdp.trans_pair.cpu().numpy(), mdp.trans_next.cpu().numpy()
-    tv = mdp.trans_prob.cpu().numpy()
-    eye = sp.identity(S, format="csc")
-
-    def backup(V: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        Q = reward + gamma * np.bincount(tp, weights=tv * V[tn], minlength=len(reward))
-        m = np.full(S, -np.inf)
-        np.maximum.at(m, ps, Q)
-        return Q, m + np.log(np.bincount(ps, weights=np.exp(Q - m[ps]), minlength=S))
-
-    V = np.zeros(S)
-    resid, bound = np.inf, tol
-    for it in range(1, max_iter + 1):
-        Q, BV = backup(V)
-        resid = float(np.abs(BV - V).max())
-        # relative (scale-aware) tolerance: float64 cannot resolve a residual much below
-        # eps * |V| / (1 - gamma), so an absolute 1e-10 fails once values reach ~1e3
-        bound = tol * max(1.0, float(np.abs(BV).max()))
-        if resid <= bound:
-            logger.debug("soft policy iteration: residual %.2e after %d iterations", resid, it)
-            return Q, np.exp(Q - BV[ps])
-        log_pi = Q - BV[ps]
-        pi = np.exp(log_pi)
-        b = np.bincount(ps, weights=pi * (reward - log_pi), minlength=S)
-        V_new = _solve(eye - gamma * _soft_transition(mdp, pi), b)
-        if not np.all(np.isfinite(V_new)):  # numerically singular: fall back to a plain backup
-            V_new = BV
-        V = V_new
-    raise RuntimeError(
-        f"soft_value_iteration: Bellman residual {resid:.3g} > tol * max(1, max|V|) = {bound:.3g} "
-        f"after {max_iter} soft policy iterations"
-    )
-
-
-class _SoftQ(torch.autograd.Function):
-    """Discounted soft Q (P,) as a function of the reward (P,), differentiated implicitly.
-
-    At the fixed point ``dQ = dR + gamma T Pi dQ`` (``Pi[s, p] = pi(p) [state(p) = s]``), so the
-    vector-Jacobian product ``y = (I - gamma T Pi)^-T g`` is ``y = g + gamma pi * z[state]`` with
-    ``(I - gamma P_pi^T) z = T^T g``: one sparse solve.
-    """
-
-    @staticmethod
-    def forward(ctx, reward, mdp, gamma, tol, max_iter):  # type: ignore[override]
-        Q, pi = _newton_soft_q(mdp, reward.detach().cpu().numpy(), gamma, tol, max_iter)
-        ctx.mdp, ctx.gamma, ctx.pi = mdp, gamma, pi
-        return torch.as_tensor(Q, dtype=reward.dtype, device=reward.device)
-
-    @staticmethod
-    def backward(ctx, grad_q):  # type: ignore[override]
-        mdp, gamma, pi = ctx.mdp, ctx.gamma, ctx.pi
-        g = grad_q.detach().cpu().numpy().astype(np.float64)
-        if gamma == 0.0:
-            return grad_q, None, None, None, None
-        tp, tn = mdp.trans_pair.cpu().numpy(), mdp.trans_next.cpu().numpy()
-        rhs = np.bincount(
-            tn, weights=mdp.trans_prob.cpu().numpy() * g[tp], minlength=mdp.num_states
-        )
-        A = sp.identity(mdp.num_states, format="csc") - gamma * _soft_transition(mdp, pi).T.tocsc()
-        z = _solve(A, rhs)
-        y = g + gamma * pi * z[mdp.pair_state.cpu().numpy()]
-        return torch.as_tensor(y, dtype=grad_q.dtype, device=grad_q.device), None, None, None, None
-
-
-# ---------------------------------------------------------------------------- public maths
-def soft_value_iteration(
-    mdp: StructuredMDP,
-    reward: torch.Tensor,
-    *,
-    discount: float | None = None,
-    horizon: int | None = None,
-    tol: float = 1e-10,
-    max_iter: int = 200,
-) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-    """Soft (log-sum-exp) value iteration of maximum causal entropy (Ziebart et al. 2008, 2010).
-
-    Discounted, stationary (``horizon`` resolves to ``None``; the gridworld's case, matching how
-    SAL's expert is defined): the fixed point of
-
-        Q[p] = R[p] + gamma sum_s' T(p, s') V[s'],     V[s] = log sum_{p in pairs(s)} exp Q[p],
-
-    found by soft policy iteration (Newton's method; see the module docstring) until the Bellman
-    residual ``max_s |logsumexp(Q)[s] - V[s]| <= tol * max(1, max_s |logsumexp(Q)[s]|)``
-    (relative to the values' scale), so ``|V - V*| <= tol max(1, |V|_inf) / (1 - gamma)``.
-
-    Finite horizon H: time-indexed ``V[H] = 0``, ``Q[t] = R + gamma T V[t+1]``,
-    ``V[t] = logsumexp Q[t]`` for ``t = H-1, ..., 0`` (exact; ``tol`` and ``max_iter`` unused).
-
-    Only valid actions enter the log-sum-exp (pairs of each state, ``mdp.state_ptr``).
-
-    Args:
-        mdp: the MDP (its transitions; ``initial`` is not used).
-        reward: per-pair reward ``R[p]``, shape (P,).
-        discount: ``gamma``; ``None`` for ``mdp.discount``.
-        horizon: ``None`` for ``mdp.horizon`` (``None`` there means discounted).
-        tol: relative Bellman-residual tolerance of the discounted solver (scaled by
-            ``max(1, max |V|)``).
-        max_iter: soft policy iterations allowed (Newton converges in a handful).
+def expert_state_weights(
+    mdp: StructuredMDP, demo: Demonstration, gamma: float, H: int | None
+) -> ExpertWeights:
+    """The pairs the expert plays at its demonstrated states and their weights in the causal
+    log-likelihood: the expert's exact discounted occupancy ``mu^E(s)`` from ``mu0``
+    (:func:`salnet.model.likelihood.occupancy`), or with a finite horizon ``H`` the time-indexed
+    ``w_t(s) = gamma^t d^E_t(s)``.
 
     Returns:
-        ``(Q, V, log_policy)``: discounted (P,), (S,), (P,); finite horizon (H, P), (H, S),
-        (H, P) indexed ``[t, ...]``. ``log_policy[p] = Q[p] - V[state(p)]``. Differentiable in
-        ``reward`` (implicit differentiation at the discounted fixed point).
-
-    Raises:
-        ValueError: for a reward of the wrong shape, a bad discount/horizon or ``tol <= 0``.
-        RuntimeError: if the discounted solver does not reach ``tol`` within ``max_iter``.
+        ``(pairs (n,), weights)``: weights (n,) (discounted) or (H, n) (finite horizon).
     """
-    r = _check_reward(mdp, reward)
-    gamma, H = _resolve(mdp, discount, horizon)
-    if not (tol > 0 and np.isfinite(tol)):
-        raise ValueError(f"tol: expected a positive number, got {tol}")
-    max_iter = check_positive_int("max_iter", max_iter)
-    ps = mdp.pair_state
-    if H is None:
-        Q = _SoftQ.apply(r, mdp, gamma, float(tol), int(max_iter))
-        V = segment_logsumexp(mdp, Q)
-        return Q, V, Q - V[ps]
-    V_next = r.new_zeros(mdp.num_states)
-    Qs, Vs = [], []
-    for _ in range(H):
-        Q = r + gamma * mdp.expected_next(V_next)
-        V_next = segment_logsumexp(mdp, Q)
-        Qs.append(Q)
-        Vs.append(V_next)
-    Q, V = torch.stack(Qs[::-1]), torch.stack(Vs[::-1])
-    return Q, V, Q - V[:, ps]
-
-
-def mce_occupancy(
-    mdp: StructuredMDP, log_policy: torch.Tensor, *, discount: float | None = None
-) -> torch.Tensor:
-    """Discounted state-action visitation ``D[p]`` of a stochastic policy from ``mu0``.
-
-    Stationary ``log_policy`` (P,): ``d = mu0 + gamma P_pi^T d`` solved exactly (sparse LU), with
-    ``P_pi[s, s'] = sum_{p in pairs(s)} pi(p) T(p, s')``, then ``D[p] = pi(p) d[state(p)]``.
-    Time-indexed ``log_policy`` (H, P) (finite horizon): ``d_0 = mu0``,
-    ``d_{t+1} = P_{pi_t}^T d_t``, ``D = sum_{t<H} gamma^t pi_t d_t[state]``. This is the forward
-    pass of Ziebart et al. (2008), Algorithm 1, over pairs. ``sum_p D[p] = |mu0| / (1 - gamma)``
-    (discounted) or ``|mu0| sum_{t<H} gamma^t``.
-
-    Args:
-        mdp: the MDP (transitions and ``initial``).
-        log_policy: (P,) or (H, P) log action probabilities, normalised over each state's pairs.
-        discount: ``gamma``; ``None`` for ``mdp.discount``.
-
-    Returns:
-        (P,) float64 visitation (a constant: not differentiable).
-
-    Raises:
-        ValueError: for a wrong shape, a policy not normalised per state, or a bad discount.
-    """
-    lp = torch.as_tensor(log_policy, dtype=torch.float64).detach()
-    if lp.dim() not in (1, 2) or lp.shape[-1] != mdp.num_pairs:
-        raise ValueError(
-            f"log_policy: expected shape ({mdp.num_pairs},) or (H, {mdp.num_pairs}), got "
-            f"{tuple(lp.shape)}"
-        )
-    H = None if lp.dim() == 1 else lp.shape[0]
-    gamma = _resolve(mdp, discount, H)[0] if H is not None else _resolve_discounted(mdp, discount)
-    pi = torch.exp(lp).cpu().numpy().reshape(-1, mdp.num_pairs)
-    ps = mdp.pair_state.cpu().numpy()
-    sums = np.stack([np.bincount(ps, weights=row, minlength=mdp.num_states) for row in pi])
-    if np.abs(sums - 1).max() > 1e-6:
-        t, s = np.unravel_index(np.argmax(np.abs(sums - 1)), sums.shape)
-        raise ValueError(
-            f"log_policy: action probabilities of state {s}"
-            f"{f' at t = {t}' if H is not None else ''} sum to {sums[t, s]:.6g}, expected 1"
-        )
-    mu0 = mdp.initial.cpu().numpy()
-    if H is None:
-        A = (
-            sp.identity(mdp.num_states, format="csc")
-            - gamma * _soft_transition(mdp, pi[0]).T.tocsc()
-        )
-        D = pi[0] * _solve(A, mu0)[ps]
-    else:
-        D, d = np.zeros(mdp.num_pairs), mu0.copy()
-        for t in range(H):
-            D += gamma**t * pi[t] * d[ps]
-            d = _soft_transition(mdp, pi[t]).T @ d
-    return torch.as_tensor(D, dtype=torch.float64, device=mdp.device)
-
-
-def _resolve_discounted(mdp: StructuredMDP, discount: float | None) -> float:
-    gamma = mdp.discount if discount is None else float(discount)
-    if not 0.0 <= gamma < 1.0:
-        raise ValueError(f"discount: expected gamma in [0, 1) for a stationary policy, got {gamma}")
-    return gamma
-
-
-def _expert_weights(mdp: StructuredMDP, demo: Demonstration, gamma: float, H: int | None):
-    """The MDP's own ``gamma`` and ``H``. Pairs of the demonstrated states and their weights: (n,) pairs, (n,) or (H, n) weights."""
     pairs = mdp.policy_pairs(demo.policy)
     states = torch.as_tensor(demo.states, dtype=torch.long, device=mdp.device)
     if H is None:
@@ -332,23 +103,190 @@ def _expert_weights(mdp: StructuredMDP, demo: Demonstration, gamma: float, H: in
     return pairs[states], w[:, states]
 
 
-# ---------------------------------------------------------------------------- learner
+def _expert_of(m: StructuredMDP, demos: list[Demonstration], weighting: str) -> list[ExpertWeights]:
+    gamma, H = resolve_objective(m, None, None)
+    return [
+        d.empirical_weights(m, gamma, H)
+        if weighting == "empirical"
+        else expert_state_weights(m, d, gamma, H)
+        for d in demos
+    ]
+
+
+def _reward_model(
+    options: ModelOptions, fixed: Mapping[int, float] | None, K: int
+) -> torch.nn.Module:
+    if options.reward_model is None:
+        return LinearReward(K, fixed=fixed)
+    reward = check_module("reward_model", options.reward_model)
+    if fixed:
+        raise ValueError(
+            "fixed_reward: applies to the linear reward, not to a reward_model "
+            f"({type(options.reward_model).__name__}); fix coordinates in the module"
+        )
+    return reward
+
+
+def fit_mce_irl(
+    data: LearningData,
+    options: LearnOptions,
+    metrics: Metrics | None = None,
+    *,
+    svi_tol: float = 1e-10,
+    svi_max_iter: int = 200,
+    state_weighting: str = "occupancy",
+) -> LearnedModel:
+    """Maximum causal entropy IRL on prepared data (:func:`learn_mce_irl` documents the
+    objective); the prior, optimiser and reward-model options of ``options`` apply.
+
+    Args:
+        data: the training and held-out pairs (:func:`salnet.learning.tasks.prepare`).
+        options: the settings (model kernels, edges and neighbourhoods do not apply: see
+            :func:`mce_irl_learner`).
+        metrics: optional sink of the ``train/*`` scalars.
+        svi_tol, svi_max_iter, state_weighting: as in :func:`learn_mce_irl`.
+    """
+    l2s = l2_candidates(options.prior.l2, data.validation or None)
+    if state_weighting not in STATE_WEIGHTINGS:
+        raise ValueError(
+            f"state_weighting: expected 'occupancy' or 'empirical', got {state_weighting!r}"
+        )
+    tasks, held = data.tasks, data.validation
+    expert = [_expert_of(m, d, state_weighting) for m, d in tasks]
+    held_expert = [_expert_of(m, d, state_weighting) for m, d in held]
+    fixed = options.prior.fixed_reward  # indices checked by LinearReward
+    reward = _reward_model(options.model, fixed, data.first.num_features)
+    model = LearnedModel(reward, None, method="mce_irl").to(
+        device=data.first.device, dtype=torch.float64
+    )
+    if data.single:
+        model.learning_start = data.first.initial
+
+    def log_lik(pairs: list[CheckedTask], weights: list[list[ExpertWeights]]) -> torch.Tensor:
+        total: Any = 0.0
+        for (m, _), ex in zip(pairs, weights):
+            r = module_output("reward_model", reward, m.features, m.num_pairs)
+            _, _, log_pi = soft_value_iteration(m, r, tol=svi_tol, max_iter=svi_max_iter)
+            total = total + sum((w * log_pi[..., p]).sum() for p, w in ex)
+        return total  # type: ignore[no-any-return]  # a tensor: at least one pair
+
+    free = trainable([reward])
+    o = options.optimizer
+
+    def optimise(l2_value: float, tag: str) -> FitResult:
+        return fit(
+            lambda: -log_lik(tasks, expert) + 0.5 * l2_value * regularizer(reward),
+            free,
+            max_iter=o.max_iter,
+            tol_grad=o.tol_grad,
+            tol_change=o.tol_change,
+            metrics=metrics,
+            tag=tag,
+            progress=o.progress,
+        )
+
+    def heldout() -> float:
+        with torch.no_grad():
+            return float(log_lik(held, held_expert))
+
+    try:
+        fit_and_select(
+            model,
+            free,
+            [("reward_model", reward)],
+            l2s,
+            o.restarts,
+            options.seed,
+            optimise,
+            heldout if held else None,
+        )
+    except RuntimeError as exc:
+        if max(l2s) > 0 or fixed or options.model.reward_model is not None:
+            raise
+        raise ValueError(
+            f"mce_irl with l2=0 and every reward weight free: the fit drove the reward scale to "
+            f"theta = {np.round(model.theta.detach().cpu().numpy(), 3).tolist()} where the soft "
+            f"Bellman iteration no longer converges ({exc}); a (near-)deterministic expert makes "
+            "MCE IRL's likelihood grow without bound in the scale: set l2 > 0 (e.g. "
+            "method.l2=0.01) or pin a weight (fixed_reward={0: 1.0}, env.fixed_goal_weight=1.0)"
+        ) from None
+    if options.model.reward_model is None:
+        logger.info("mce_irl: theta = %s", np.round(model.theta.cpu().numpy(), 4).tolist())
+    return model
+
+
+def _inapplicable(options: LearnOptions, planner: object) -> list[str]:
+    """The settings given that MCE IRL does not have (left at their defaults they are fine;
+    ``check_separable`` is accepted and not applicable, as for any nonlinear model)."""
+    m, nb = options.model, options.neighbourhood
+    m0, nb0 = ModelOptions(), NeighbourhoodOptions()
+    given = {
+        "reward_kernel": m.reward_kernel != m0.reward_kernel,
+        "reward_kernel_params": m.reward_kernel_params is not None,
+        "edge_model": m.edge_model is not None,
+        "representer": m.representer,
+        "edge_kernel": m.edge_kernel != m0.edge_kernel,
+        "init_model": m.init_model is not None,
+        "policy_set": nb.policy_set != nb0.policy_set,
+        "num_samples": nb.num_samples != nb0.num_samples,
+        "deviations": nb.deviations != nb0.deviations,
+        "dense_limit": nb.dense_limit is not None,
+        "max_rounds": nb.max_rounds != nb0.max_rounds,
+        "neighbourhoods": nb.neighbourhoods is not None,
+        "fixed_design": options.optimizer.fixed_design is not None,
+        "planner": planner is not None,
+    }
+    return [k for k, v in given.items() if v]
+
+
+def mce_irl_learner(
+    mdp: StructuredMDP | Sequence[Task],
+    demonstrations: Demonstration | Sequence[Demonstration] | None,
+    options: LearnOptions,
+    *,
+    validation: Any = None,
+    metrics: Metrics | None = None,
+    planner: object = None,
+) -> LearnedModel:
+    """``LEARNERS["mce_irl"]``: :func:`fit_mce_irl` with the options MCE IRL has, the others
+    refused by name; ``learning_start="auto"`` is the MDP's own ``mu0`` (``"env"``).
+
+    Raises:
+        ValueError: naming every kernel, edge, neighbourhood or planner setting given that
+            does not apply.
+    """
+    bad = _inapplicable(options, planner)
+    if bad:
+        raise ValueError(
+            f"method='mce_irl': {bad} do not apply (MCE IRL learns a reward over trajectories, "
+            "without a structure term; give a reward_model for a nonlinear reward); leave them "
+            "at their defaults"
+        )
+    start = options.neighbourhood.learning_start
+    if isinstance(start, str) and start == "auto":
+        start = "env"
+    data = prepare(mdp, demonstrations, validation, start)
+    check_fixed_reward(options.prior.fixed_reward, data.first.num_features)
+    return fit_mce_irl(data, options, metrics)
+
+
 def learn_mce_irl(
-    mdp: StructuredMDP | Sequence[tuple],
+    mdp: StructuredMDP | Sequence[Task],
     demonstrations: Demonstration | Sequence[Demonstration] | None = None,
     *,
     l2: float | Sequence[float] = 1e-2,
     fixed_reward: Mapping[int, float] | None = None,
     reward_model: torch.nn.Module | None = None,
     restarts: int = 1,
-    validation: tuple | None = None,
+    validation: Any = None,
     seed: int = 0,
     max_iter: int = 200,
     tol_grad: float = 1e-7,
     tol_change: float = 1e-12,
     svi_tol: float = 1e-10,
     svi_max_iter: int = 200,
-    writer=None,
+    writer: Any = None,
+    metrics: Metrics | None = None,
     progress: bool = False,
     state_weighting: str = "occupancy",
 ) -> LearnedModel:
@@ -391,7 +329,10 @@ def learn_mce_irl(
         max_iter, tol_grad, tol_change: L-BFGS stopping rules (:func:`salnet.learning.lbfgs.fit`).
         svi_tol, svi_max_iter: relative tolerance and iteration limit of
             :func:`soft_value_iteration`.
-        writer: optional SummaryWriter (tags ``train/*``).
+        writer: optional SummaryWriter (tags ``train/*``), wrapped into
+            :class:`~salnet.learning.metrics.TensorBoardMetrics`.
+        metrics: optional metrics sink instead of ``writer``
+            (:class:`~salnet.learning.metrics.Metrics`).
         progress: tqdm progress bar.
         state_weighting: ``"occupancy"`` (the weights above) or ``"empirical"``: every observed
             ``(s_t, a_t)`` weighted by ``gamma^t / N`` over the N trajectories
@@ -410,89 +351,27 @@ def learn_mce_irl(
         TypeError: for something in ``demonstrations`` that is not a :class:`Demonstration`, or
             a ``reward_model`` that is not an ``nn.Module``.
     """
-    from salnet.learning.sal import as_tasks, fit_and_select, l2_candidates, validation_tasks
-
-    l2s = l2_candidates(l2, validation)
-    restarts = check_positive_int("restarts", restarts)
-    seed = check_positive_int("seed", seed, minimum=0)
-    OptimizerOptions(max_iter=max_iter, tol_grad=tol_grad, tol_change=tol_change)
-    tasks = as_tasks(mdp, demonstrations)
-    held = validation_tasks(validation)
-    if state_weighting not in ("occupancy", "empirical"):
-        raise ValueError(
-            f"state_weighting: expected 'occupancy' or 'empirical', got {state_weighting!r}"
-        )
-
-    def expert_of(m: StructuredMDP, demos) -> list:
-        gamma, H = _resolve(m, None, None)
-        return [
-            d.empirical_weights(m, gamma, H)
-            if state_weighting == "empirical"
-            else _expert_weights(m, d, gamma, H)
-            for d in demos
-        ]
-
-    expert = [expert_of(m, d) for m, d in tasks]
-    held_expert = [expert_of(m, d) for m, d in held]
-    device = tasks[0][0].device
-    if reward_model is not None:
-        reward = check_module("reward_model", reward_model)
-        if fixed_reward:
-            raise ValueError(
-                "fixed_reward: applies to the linear reward, not to a reward_model "
-                f"({type(reward_model).__name__}); fix coordinates in the module"
-            )
-    else:
-        reward = LinearReward(tasks[0][0].num_features, fixed=fixed_reward)
-    model = LearnedModel(reward, None, method="mce_irl").to(device=device, dtype=torch.float64)
-
-    def log_lik(pairs, weights) -> torch.Tensor:
-        total = 0.0
-        for (m, _), ex in zip(pairs, weights):
-            r = module_output("reward_model", reward, m.features, m.num_pairs)
-            _, _, log_pi = soft_value_iteration(m, r, tol=svi_tol, max_iter=svi_max_iter)
-            total = total + sum((w * log_pi[..., p]).sum() for p, w in ex)
-        return total
-
-    free = trainable([reward])
-
-    def optimise(l2_value: float, tag: str):
-        return fit(
-            lambda: -log_lik(tasks, expert) + 0.5 * l2_value * regularizer(reward),
-            free,
-            max_iter=max_iter,
-            tol_grad=tol_grad,
-            tol_change=tol_change,
-            writer=writer,
-            tag=tag,
-            progress=progress,
-        )
-
-    def heldout() -> float:
-        with torch.no_grad():
-            return float(log_lik(held, held_expert))
-
-    try:
-        fit_and_select(
-            model,
-            free,
-            [("reward_model", reward)],
-            l2s,
-            restarts,
-            seed,
-            optimise,
-            heldout if held else None,
-        )
-    except RuntimeError as exc:
-        if max(l2s) > 0 or fixed_reward or reward_model is not None:
-            raise
-        raise ValueError(
-            f"mce_irl with l2=0 and every reward weight free: the fit drove the reward scale to "
-            f"theta = {np.round(model.theta.detach().cpu().numpy(), 3).tolist()} where the soft "
-            f"Bellman iteration no longer converges ({exc}); a (near-)deterministic expert makes "
-            "MCE IRL's likelihood grow without bound in the scale: set l2 > 0 (e.g. "
-            "method.l2=0.01) or pin a weight (fixed_reward={0: 1.0}, env.fixed_goal_weight=1.0)"
-        ) from None
-    if reward_model is None:
-        logger.info("mce_irl: theta = %s", np.round(model.theta.cpu().numpy(), 4).tolist())
-    return model
+    options = LearnOptions.build(
+        method="mce_irl",
+        seed=seed,
+        flat={
+            "l2": l2,
+            "fixed_reward": fixed_reward,
+            "reward_model": reward_model,
+            "restarts": restarts,
+            "max_iter": max_iter,
+            "tol_grad": tol_grad,
+            "tol_change": tol_change,
+            "progress": progress,
+        },
+        where="learn_mce_irl()",
+    )
+    data = prepare(mdp, demonstrations, validation, "env")
+    return fit_mce_irl(
+        data,
+        options,
+        as_metrics(metrics, writer),
+        svi_tol=svi_tol,
+        svi_max_iter=svi_max_iter,
+        state_weighting=state_weighting,
+    )

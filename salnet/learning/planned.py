@@ -8,8 +8,10 @@ expert. The planned neighbourhood adds those policies to ``Z`` as cutting planes
 
 1. fit with ``Z`` = the one-state set (so the loop never starts from all-tied parameters, where
    every policy scores 0 and the planner returns "action 0 everywhere");
-2. plan the model's MAP policy on the training MDP (:class:`~salnet.planning.MAPPlanner`, on the
-   learning objective: the MDP's discount and horizon, clipped non-negative edge weights);
+2. plan the model's MAP policy on the training MDP with the planner the caller gives (a
+   :class:`LoopPlanner`; :func:`salnet.learn` supplies the default,
+   :class:`salnet.api.PlannerInTheLoop` around :class:`~salnet.planning.MAPPlanner`), on the
+   learning objective: the MDP's discount and horizon, clipped non-negative edge weights;
 3. project it on the demonstrated states (``pi'(s)`` = the plan at ``s`` in ``S^E``, the expert's
    completed action elsewhere: deviations are only taken at ``S^E``, as in the one-state set);
 4. stop if that is the expert or already in ``Z`` (for every demonstration), or after
@@ -19,6 +21,8 @@ expert. The planned neighbourhood adds those policies to ``Z`` as cutting planes
 ``policy_set="one_state+planned"`` keeps the one-state set in ``Z``; ``policy_set="planned"``
 uses ``Z`` = the expert plus the planned policies only (step 1 still fits the one-state set to
 start the loop). :func:`training_consistency` measures how often a plan reproduces the expert.
+
+Learning does not import planning: :func:`learn_planned` receives its planner.
 """
 
 from __future__ import annotations
@@ -26,14 +30,18 @@ from __future__ import annotations
 import logging
 import time
 from collections.abc import Sequence
-from typing import Any
+from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 import torch
 
-from salnet.checks import check_positive_int
-from salnet.learning.demonstrations import Demonstration
-from salnet.model.likelihood import POLICY_SETS, PolicyNeighbourhood, occupancy
+from salnet.learning.metrics import Metrics, as_metrics
+from salnet.learning.model import LearnedModel
+from salnet.learning.options import LEARN_POLICY_SETS, PLANNED_POLICY_SETS, LearnOptions
+from salnet.learning.sal import METHODS, fit_table1, with_discount
+from salnet.learning.tasks import LearningData, prepare
+from salnet.model.demonstrations import Demonstration
+from salnet.model.likelihood import PolicyNeighbourhood, occupancy
 from salnet.model.mdp import ArrayLike, StructuredMDP
 
 logger = logging.getLogger(__name__)
@@ -41,14 +49,35 @@ logger = logging.getLogger(__name__)
 __all__ = [
     "LEARN_POLICY_SETS",
     "PLANNED_POLICY_SETS",
+    "LoopPlanner",
     "PlannedNeighbourhood",
     "learn_planned",
+    "planned_loop",
     "training_consistency",
 ]
 
-PLANNED_POLICY_SETS = ("planned", "one_state+planned")
-LEARN_POLICY_SETS = (*POLICY_SETS, *PLANNED_POLICY_SETS)
-"""Every ``policy_set`` :func:`salnet.learning.learn` accepts."""
+
+@runtime_checkable
+class LoopPlanner(Protocol):
+    """What the planned loop needs from a planner (:class:`salnet.api.PlannerInTheLoop` wraps
+    any :class:`~salnet.planning.Planner`).
+
+    ``reward`` is (P,) per pair and ``edge_weights`` (E,), already clipped non-negative.
+    """
+
+    def plan_policy(
+        self, mdp: StructuredMDP, reward: torch.Tensor, edge_weights: torch.Tensor
+    ) -> np.ndarray:
+        """The model's MAP policy (S,) of actions (a finite-horizon plan's first decision row)."""
+
+    def score(
+        self,
+        mdp: StructuredMDP,
+        policy: np.ndarray,
+        reward: torch.Tensor,
+        edge_weights: torch.Tensor,
+    ) -> float:
+        """The exact score (M1) of a deterministic stationary policy (S,) under ``mdp.initial``."""
 
 
 class PlannedNeighbourhood:
@@ -151,85 +180,95 @@ class PlannedNeighbourhood:
         return -torch.logsumexp(torch.cat([dev.new_zeros(1), dev]), 0)
 
 
-def _plan_policy(planner, mdp: StructuredMDP, reward: torch.Tensor, w: torch.Tensor) -> np.ndarray:
-    w = w.clamp(min=0.0)
-    if mdp.horizon is None:
-        return planner.plan_stationary(mdp, reward, w).policy.cpu().numpy()
-    return planner.plan(mdp, reward, w).policy[0].cpu().numpy()
+def _check_planner(planner: Any, policy_set: str) -> LoopPlanner:
+    if planner is None:
+        raise ValueError(
+            f"planner: policy_set={policy_set!r} plans the model in the loop and needs a planner; "
+            "give planner=salnet.api.PlannerInTheLoop() (any salnet.planning planner inside) or "
+            "call salnet.learn, which supplies the default MAP planner"
+        )
+    if not isinstance(planner, LoopPlanner):
+        raise TypeError(
+            f"planner: expected a LoopPlanner (plan_policy and score; wrap a planner in "
+            f"salnet.api.PlannerInTheLoop), got {type(planner).__name__}"
+        )
+    return planner
 
 
-def learn_planned(
-    mdp: StructuredMDP,
-    demonstrations: Demonstration | Sequence[Demonstration],
+def _projected(plan: np.ndarray, demo: Demonstration) -> np.ndarray:
+    """``pi'(s)`` = the plan at the demonstrated states, the expert's action elsewhere."""
+    proj = demo.policy.copy()
+    proj[demo.states] = plan[demo.states]
+    return proj
+
+
+def _model_parts(model: LearnedModel, mdp: StructuredMDP) -> tuple[torch.Tensor, torch.Tensor]:
+    """The model's reward (P,) and clipped non-negative edge weights (E,), as planned."""
+    with torch.no_grad():
+        reward = model.reward_of(mdp).detach()
+        w = model.edge_weights_of(mdp).detach().clamp(min=0.0)
+    return reward, w
+
+
+def planned_loop(
+    data: LearningData,
+    options: LearnOptions,
     *,
-    policy_set: str = "one_state+planned",
-    max_rounds: int = 10,
-    planner_options: dict[str, Any] | None = None,
-    **learn_kwargs: Any,
-):
-    """SAL (or a Table 1 special case) learned with the planner-in-the-loop neighbourhood.
+    planner: Any,
+    metrics: Metrics | None = None,
+) -> LearnedModel:
+    """The planner-in-the-loop learner on prepared data (the module docstring's steps 1-4);
+    :func:`learn_planned` documents the report in ``model.planned``.
 
     Args:
-        mdp, demonstrations: as in :func:`salnet.learning.learn`.
-        policy_set: ``"one_state+planned"`` (one-state set plus planned policies) or
-            ``"planned"`` (planned policies only; the loop is still started from a one-state fit).
-        max_rounds: budget of planner calls after the initial fit.
-        planner_options: keyword arguments of :class:`~salnet.planning.MAPPlanner`.
-        **learn_kwargs: any other :func:`salnet.learning.learn` option (``method``, ``l2``, ...);
-            ``policy_set`` options of the base set do not apply.
-
-    Returns:
-        The :class:`~salnet.learning.LearnedModel` of the last fit, with ``model.planned`` a
-        JSON-friendly report: ``rounds`` (planner calls), ``added`` (policies added to Z),
-        ``stop_reason`` (``"expert"``: every plan is the expert, ``"in_z"``: a plan already in
-        Z, ``"budget"``), ``plan_minus_expert`` (the largest exact score (M1) by which the final
-        model's MAP plan, projected on each demonstration, beats the expert: > 0 means the model
-        still prefers its own plan, which the one-state likelihood cannot see), ``seconds`` and
-        ``policies`` (the added policies, actions per demo).
+        data: one training pair, no held-out pairs (:func:`salnet.learning.tasks.prepare`).
+        options: ``options.neighbourhood.policy_set`` is ``"planned"`` or
+            ``"one_state+planned"``; ``max_rounds`` is the budget of planner calls.
+        planner: a :class:`LoopPlanner`.
+        metrics: optional sink of the ``train/*`` scalars (every refit writes them again).
 
     Raises:
-        ValueError: for an unknown ``policy_set``, a bad ``max_rounds`` or any
-            :func:`~salnet.learning.learn` error.
+        ValueError: for several MDPs, a validation pair, ready-made neighbourhoods or a warm
+            start (the loop sets those itself), or no planner.
     """
-    from salnet.learning.sal import METHODS, learn, with_discount
-    from salnet.model.start import learning_start
-    from salnet.planning.map_planner import MAPPlanner, model_score
-
+    begin = time.perf_counter()
+    nb = options.neighbourhood
+    policy_set = nb.policy_set
     if policy_set not in PLANNED_POLICY_SETS:
         raise ValueError(f"policy_set: expected one of {PLANNED_POLICY_SETS}, got {policy_set!r}")
-    max_rounds = check_positive_int("max_rounds", max_rounds, minimum=0)
-    for key in ("neighbourhoods", "init_model"):
-        if learn_kwargs.pop(key, None) is not None:
+    if not data.single or data.validation:
+        raise ValueError(
+            f"policy_set={policy_set!r}: the planned loop learns from one MDP without "
+            "validation; use policy_set='one_state' for several MDPs or model selection"
+        )
+    for key, value in (
+        ("neighbourhoods", nb.neighbourhoods),
+        ("init_model", options.model.init_model),
+    ):
+        if value is not None:
             raise ValueError(f"learn_planned: {key!r} is set by the planned loop itself")
-    begin = time.perf_counter()
-    demos = [demonstrations] if isinstance(demonstrations, Demonstration) else list(demonstrations)
-    # the planned policies are scored under the model's own learning mu0, as the likelihood is
-    mu0 = learning_start(mdp, demos, learn_kwargs.get("learning_start", "auto"))
-    if mu0 is not mdp.initial:
-        mdp = mdp.with_initial(mu0, name="learning_start")
-    model = learn(mdp, demos, policy_set="one_state", **learn_kwargs)
-    method = learn_kwargs.get("method", "sal")
-    train_mdp = with_discount(mdp, 0.0) if METHODS[method].myopic else mdp
-    hoods = []
-    for d in demos:
-        base = (
+    loop_planner = _check_planner(planner, policy_set)
+    mdp, demos = data.tasks[0]
+    base = options.replace(policy_set="one_state")
+    model = fit_table1(data, base, metrics)
+    train_mdp = with_discount(mdp, 0.0) if METHODS[options.method].myopic else mdp
+    hoods = [
+        PlannedNeighbourhood(
+            train_mdp,
+            d.policy,
             PolicyNeighbourhood(train_mdp, d.policy, "one_state", states=d.states)
             if policy_set == "one_state+planned"
-            else None
+            else None,
         )
-        hoods.append(PlannedNeighbourhood(train_mdp, d.policy, base))
-    planner = MAPPlanner(**dict(planner_options or {}))
+        for d in demos
+    ]
     rounds, added, stop = 0, 0, "budget"
-    while rounds < max_rounds:
+    while rounds < nb.max_rounds:
         rounds += 1
-        with torch.no_grad():
-            reward = model.reward_of(train_mdp).detach()
-            w = model.edge_weights_of(train_mdp).detach()
-        plan = _plan_policy(planner, train_mdp, reward, w)
+        plan = loop_planner.plan_policy(train_mdp, *_model_parts(model, train_mdp))
         new, at_expert = 0, 0
         for d, h in zip(demos, hoods):
-            proj = d.policy.copy()
-            proj[d.states] = plan[d.states]
+            proj = _projected(plan, d)
             if np.array_equal(proj, d.policy):
                 at_expert += 1
             elif h.add(proj):
@@ -238,29 +277,18 @@ def learn_planned(
             stop = "expert" if at_expert == len(demos) else "in_z"
             break
         added += new
-        model = learn(
-            mdp,
-            demos,
-            policy_set="one_state",
-            neighbourhoods=hoods,
-            init_model=model,
-            **learn_kwargs,
-        )
+        model = fit_table1(data, base.replace(neighbourhoods=hoods, init_model=model), metrics)
     # does the final model still prefer its own plan to the expert? (score (M1), exact)
-    with torch.no_grad():
-        reward = model.reward_of(train_mdp).detach()
-        w = model.edge_weights_of(train_mdp).detach().clamp(min=0.0)  # as planned
+    reward, w = _model_parts(model, train_mdp)
     # the planner is deterministic: unless the model was refitted after the last plan (the budget
     # ran out), the last plan is the final model's plan
     if stop == "budget":
-        plan = _plan_policy(planner, train_mdp, reward, w)
-    gaps = []
-    for d in demos:
-        proj = d.policy.copy()
-        proj[d.states] = plan[d.states]
-        gaps.append(
-            model_score(train_mdp, proj, reward, w) - model_score(train_mdp, d.policy, reward, w)
-        )
+        plan = loop_planner.plan_policy(train_mdp, reward, w)
+    gaps = [
+        loop_planner.score(train_mdp, _projected(plan, d), reward, w)
+        - loop_planner.score(train_mdp, d.policy, reward, w)
+        for d in demos
+    ]
     model.planned = {
         "policy_set": policy_set,
         "rounds": rounds,
@@ -274,6 +302,59 @@ def learn_planned(
         "planned neighbourhood: %d rounds, %d policies added, stopped: %s", rounds, added, stop
     )
     return model
+
+
+def learn_planned(
+    mdp: StructuredMDP,
+    demonstrations: Demonstration | Sequence[Demonstration],
+    *,
+    planner: Any = None,
+    policy_set: str = "one_state+planned",
+    max_rounds: int = 10,
+    metrics: Metrics | None = None,
+    writer: Any = None,
+    **learn_kwargs: Any,
+) -> LearnedModel:
+    """SAL (or a Table 1 special case) learned with the planner-in-the-loop neighbourhood.
+
+    Args:
+        mdp, demonstrations: as in :func:`salnet.learning.learn` (one MDP).
+        planner: a :class:`LoopPlanner`, e.g. ``salnet.api.PlannerInTheLoop()`` (the default
+            :class:`~salnet.planning.MAPPlanner`) or ``PlannerInTheLoop(MAPPlanner(**options))``;
+            required (``None`` is refused with a ValueError saying so).
+        policy_set: ``"one_state+planned"`` (one-state set plus planned policies) or
+            ``"planned"`` (planned policies only; the loop is still started from a one-state fit).
+        max_rounds: budget of planner calls after the initial fit.
+        metrics, writer: optional metrics sink, or a SummaryWriter wrapped into one.
+        **learn_kwargs: any other flat keyword of :func:`salnet.learning.learn` (``method``,
+            ``l2``, ...); ``policy_set`` options of the base set do not apply.
+
+    Returns:
+        The :class:`~salnet.learning.LearnedModel` of the last fit, with ``model.planned`` a
+        JSON-friendly report: ``rounds`` (planner calls), ``added`` (policies added to Z),
+        ``stop_reason`` (``"expert"``: every plan is the expert, ``"in_z"``: a plan already in
+        Z, ``"budget"``), ``plan_minus_expert`` (the largest exact score (M1) by which the final
+        model's MAP plan, projected on each demonstration, beats the expert: > 0 means the model
+        still prefers its own plan, which the one-state likelihood cannot see), ``seconds`` and
+        ``policies`` (the added policies, actions per demo).
+
+    Raises:
+        ValueError: for an unknown ``policy_set``, a bad ``max_rounds``, no planner or any
+            :func:`~salnet.learning.learn` error.
+    """
+    if policy_set not in PLANNED_POLICY_SETS:
+        raise ValueError(f"policy_set: expected one of {PLANNED_POLICY_SETS}, got {policy_set!r}")
+    method = learn_kwargs.pop("method", "sal")
+    seed = learn_kwargs.pop("seed", 0)
+    validation = learn_kwargs.pop("validation", None)
+    options = LearnOptions.build(
+        method=method,
+        seed=seed,
+        flat={**learn_kwargs, "policy_set": policy_set, "max_rounds": max_rounds},
+        where="learn_planned()",
+    )
+    data = prepare(mdp, demonstrations, validation, options.neighbourhood.learning_start)
+    return planned_loop(data, options, planner=planner, metrics=as_metrics(metrics, writer))
 
 
 def training_consistency(

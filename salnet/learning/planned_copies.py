@@ -30,7 +30,9 @@ import scipy.sparse as sp
 import torch
 
 from salnet.checks import check_positive_int
-from salnet.learning.demonstrations import Demonstration
+from salnet.learning.learners import learn
+from salnet.learning.model import LearnedModel
+from salnet.model.demonstrations import Demonstration
 from salnet.model.mdp import StructuredMDP
 
 logger = logging.getLogger(__name__)
@@ -168,13 +170,16 @@ def learn_noised(
     seed: int = 0,
     include_clean: bool = True,
     collapse_ratio: float = 0.1,
+    planner: Any = None,
     **learn_kwargs: Any,
-):
+) -> LearnedModel:
     """:func:`salnet.learning.learn` on :func:`noised_training_set`, with collapse detection.
 
     A clean fit (``learn(mdp, demonstration, **learn_kwargs)``) is run as the reference. The fit
     on the copies is reported as **collapsed** when the range ``max R - min R`` of its reward on
-    the clean MDP is below ``collapse_ratio`` times the clean fit's.
+    the clean MDP is below ``collapse_ratio`` times the clean fit's. ``planner`` (a
+    :class:`~salnet.learning.planned.LoopPlanner`) is passed to both fits for a planned
+    ``policy_set`` (:func:`salnet.api.learn_noised` supplies the default).
 
     Returns:
         The :class:`~salnet.learning.LearnedModel` fitted on the copies, with ``model.noised`` a
@@ -182,15 +187,13 @@ def learn_noised(
         ``reward_range``, ``clean_reward_range``, ``range_ratio``, ``collapsed`` and the clean
         fit's ``clean_reward_weights`` (where primal weights exist).
     """
-    from salnet.learning.sal import learn
-
     if not (isinstance(collapse_ratio, (int, float)) and 0 < collapse_ratio < 1):
         raise ValueError(f"collapse_ratio: expected a number in (0, 1), got {collapse_ratio!r}")
     union, demos = noised_training_set(
         mdp, demonstration, make_copy, copies=copies, seed=seed, include_clean=include_clean
     )
-    clean = learn(mdp, demonstration, **learn_kwargs)
-    model = learn(union, demos, **learn_kwargs)
+    clean = learn(mdp, demonstration, planner=planner, **learn_kwargs)
+    model = learn(union, demos, planner=planner, **learn_kwargs)
     with torch.no_grad():
         r_clean = clean.reward_of(mdp)
         r_model = model.reward_of(mdp)

@@ -376,7 +376,7 @@ FAST_CASES = {
 @pytest.mark.parametrize("case", sorted(FAST_CASES))
 def test_fixed_design_objective_and_gradient_equal_the_autograd_path(rng, case):
     """The closed-form objective/gradient against autograd through PolicyNeighbourhood."""
-    from salnet.learning.sal import _FixedDesign, _prior
+    from salnet.learning.design import FixedDesign, model_prior
 
     build, kwargs = FAST_CASES[case]
     mdp, policies = build(rng)
@@ -417,8 +417,8 @@ def test_fixed_design_objective_and_gradient_equal_the_autograd_path(rng, case):
         if model.edge is not None
         else torch.zeros(mdp.num_edges, 0, dtype=torch.float64),
     )
-    design = _FixedDesign.build(
-        params, hoods, coefficients, designs, lambda: _prior(model.reward, model.edge)
+    design = FixedDesign.build(
+        params, hoods, coefficients, designs, lambda: model_prior(model.reward, model.edge)
     )
     assert design is not None
     fun = design.objective(l2)
@@ -429,7 +429,7 @@ def test_fixed_design_objective_and_gradient_equal_the_autograd_path(rng, case):
             p.data.copy_(torch.tensor(chunk).reshape(p.shape))
             p.grad = None
         r, w = parts()
-        loss = -sum(h(r, w) for h in hoods) + 0.5 * l2 * _prior(model.reward, model.edge)
+        loss = -sum(h(r, w) for h in hoods) + 0.5 * l2 * model_prior(model.reward, model.edge)
         loss.backward()
         grad = torch.cat([p.grad.reshape(-1) for p in params]).numpy()
         f, g = fun(x)

@@ -362,9 +362,9 @@ def test_deep_mce_irl_gradient_is_exact_and_restarts_work():
     net = MLPReward(2, hidden=3, seed=0)
     model = learn_mce_irl(mdp, demo, reward_model=net, l2=0.1, tol_grad=1e-9, restarts=2)
     assert len(model.selection["candidates"]) == 2
-    from salnet.learning.mce_irl import _expert_weights, soft_value_iteration
+    from salnet.learning.mce_irl import expert_state_weights, soft_value_iteration
 
-    (p, w) = _expert_weights(mdp, demo, mdp.discount, None)
+    (p, w) = expert_state_weights(mdp, demo, mdp.discount, None)
     params = [q for q in net.parameters()]
     _, _, log_pi = soft_value_iteration(mdp, model.reward_of(mdp))
     loss = -(w * log_pi[p]).sum() + 0.05 * sum(q.pow(2).sum() for q in params)
@@ -430,9 +430,9 @@ def test_the_planned_neighbourhood_takes_a_module():
     mdp = gw.make_gridworld_mdp(layout)
     demo = Demonstration.full(mdp, gw.expert_policy(layout))
     net = MLPReward(2, hidden=4)
-    model = learn(
+    model = salnet.learn(
         mdp, demo, policy_set="one_state+planned", reward_model=net, l2=1e-2, check_separable=False
     )
     assert model.reward is net and model.planned["rounds"] >= 1
     with pytest.raises(ValueError, match="the planned loop learns from one MDP"):
-        learn([(mdp, demo), (mdp, demo)], policy_set="planned")
+        salnet.learn([(mdp, demo), (mdp, demo)], policy_set="planned")

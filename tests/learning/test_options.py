@@ -1,5 +1,6 @@
-"""One learner interface: ``salnet.learn(method=...)`` takes every method, and the shared option
-checks of :mod:`salnet.learning.options` give one rule per setting for every learner."""
+"""One learner interface: ``salnet.learn(method=...)`` takes every method, and the option classes
+of :mod:`salnet.learning.options` (checked by :mod:`salnet.checks`) give one rule per setting for
+every learner."""
 
 from __future__ import annotations
 
@@ -9,14 +10,9 @@ import torch
 from tabular import random_tabular
 
 import salnet
+from salnet.checks import check_discount, check_fixed_reward, check_positive_int
 from salnet.learning import LEARNERS, Demonstration, learn, learn_mce_irl
-from salnet.learning.options import (
-    OptimizerOptions,
-    PriorOptions,
-    check_discount,
-    check_fixed_reward,
-    check_positive_int,
-)
+from salnet.learning.options import OptimizerOptions, PriorOptions
 
 
 @pytest.fixture

@@ -11,8 +11,10 @@ import torch
 from scipy.special import logsumexp
 from tabular import brute_score, random_tabular
 
+import salnet
 from salnet import StructuredMDP
-from salnet.learning import Demonstration, learn
+from salnet.api import PlannerInTheLoop
+from salnet.learning import Demonstration
 from salnet.learning.planned import PlannedNeighbourhood, learn_planned, training_consistency
 from salnet.model.likelihood import PolicyNeighbourhood
 
@@ -107,7 +109,7 @@ def _misspecified(rng, S=7, A=3):
 def test_learn_planned_loop(rng, policy_set):
     mdp, expert = _misspecified(rng)
     demo = Demonstration.full(mdp, expert)
-    model = learn(mdp, demo, policy_set=policy_set, l2=0.1, check_separable=False)
+    model = salnet.learn(mdp, demo, policy_set=policy_set, l2=0.1, check_separable=False)
     rep = model.planned
     assert rep["policy_set"] == policy_set and rep["stop_reason"] in ("expert", "in_z", "budget")
     assert 1 <= rep["added"] == len(rep["policies"][0]) <= rep["rounds"] <= 10
@@ -122,19 +124,28 @@ def test_learn_planned_loop(rng, policy_set):
     plan = make_planner("map").plan_stationary(own, r, w).policy
     gap = model_score(own, plan, r, w) - model_score(own, expert, r, w)
     assert rep["plan_minus_expert"] == pytest.approx(gap, abs=1e-9)
-    direct = learn_planned(mdp, demo, policy_set=policy_set, l2=0.1, check_separable=False)
+    planner = PlannerInTheLoop()
+    direct = learn_planned(
+        mdp, demo, planner=planner, policy_set=policy_set, l2=0.1, check_separable=False
+    )
     assert torch.equal(direct.theta, model.theta)  # deterministic
     zero = learn_planned(
-        mdp, demo, policy_set=policy_set, max_rounds=0, l2=0.1, check_separable=False
+        mdp,
+        demo,
+        planner=planner,
+        policy_set=policy_set,
+        max_rounds=0,
+        l2=0.1,
+        check_separable=False,
     )
-    one = learn(mdp, demo, policy_set="one_state", l2=0.1, check_separable=False)
+    one = salnet.learn(mdp, demo, policy_set="one_state", l2=0.1, check_separable=False)
     assert torch.equal(zero.theta, one.theta) and zero.planned["stop_reason"] == "budget"
 
 
 def test_partial_demonstration_projects_plans_on_demonstrated_states(rng):
     mdp, expert = _misspecified(rng)
     demo = Demonstration.from_trajectories(mdp, [[(0, expert[0]), (2, expert[2]), (3, expert[3])]])
-    model = learn(
+    model = salnet.learn(
         mdp,
         demo,
         policy_set="one_state+planned",
@@ -155,6 +166,29 @@ def test_learn_planned_validates(rng):
         learn_planned(mdp, demo, policy_set="sampled+planned")
     with pytest.raises(ValueError, match="max_rounds"):
         learn_planned(mdp, demo, max_rounds=-1)
+    with pytest.raises(ValueError, match=r"planner: policy_set='one_state\+planned' plans"):
+        learn_planned(mdp, demo)  # learning imports no planner: the caller gives one
+    with pytest.raises(TypeError, match="planner: expected a LoopPlanner"):
+        learn_planned(mdp, demo, planner=salnet.make_planner("map"))
+
+
+def test_learning_takes_its_planner_from_the_caller(rng):
+    """salnet.learning.learn plans with the planner it is given (refused when missing or unused);
+    salnet.learn (salnet.api) supplies the default MAP planner: the same model."""
+    mdp, expert = _misspecified(rng)
+    demo = Demonstration.full(mdp, expert)
+    with pytest.raises(ValueError, match="needs a planner"):
+        salnet.learning.learn(mdp, demo, policy_set="planned")
+    with pytest.raises(ValueError, match="planner: used by the planned policy sets only"):
+        salnet.learning.learn(mdp, demo, planner=PlannerInTheLoop())
+    given = salnet.learning.learn(
+        mdp, demo, policy_set="planned", l2=0.1, planner=PlannerInTheLoop(max_iters=200)
+    )
+    default = salnet.learn(
+        mdp, demo, neighbourhood=salnet.NeighbourhoodOptions(policy_set="planned"), l2=0.1
+    )
+    assert torch.equal(given.theta, default.theta) and torch.equal(given.lam, default.lam)
+    assert given.planned["rounds"] == default.planned["rounds"]
 
 
 def test_training_consistency_hand_checked(rng):

@@ -27,11 +27,14 @@ def path_mdp():
     )
 
 
-def test_old_and_new_import_paths_are_one_class():
-    from salnet.learning.demonstrations import Demonstration as old
+def test_the_public_names_are_one_class_and_the_old_shim_is_gone():
+    import importlib
+
     from salnet.model.demonstrations import Demonstration as new
 
-    assert old is new is salnet.Demonstration is salnet.learning.Demonstration
+    assert new is salnet.Demonstration is salnet.learning.Demonstration
+    with pytest.raises(ModuleNotFoundError):
+        importlib.import_module("salnet.learning.demonstrations")
 
 
 def test_noisy_single_trajectory_is_reduced_by_majority_vote(path_mdp):
