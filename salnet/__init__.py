@@ -17,7 +17,7 @@ Example:
     True
 """
 
-from salnet.api import PlannerInTheLoop, learn
+from salnet.api import PlannerInTheLoop, learn, learn_with
 from salnet.evaluation import exact_expected_return, simulate
 from salnet.learning import (
     LEARNERS,
@@ -66,6 +66,7 @@ __all__ = [
     "exact_expected_return",
     "learn",
     "learn_mce_irl",
+    "learn_with",
     "log_partition_all",
     "make_planner",
     "plan_with_model",

@@ -28,8 +28,10 @@ import numpy as np
 import torch
 
 from salnet.learning.learners import learn as learn_without_planner
+from salnet.learning.learners import learn_with as learn_with_without_planner
+from salnet.learning.metrics import Metrics
 from salnet.learning.model import LearnedModel
-from salnet.learning.options import PLANNED_POLICY_SETS, NeighbourhoodOptions
+from salnet.learning.options import PLANNED_POLICY_SETS, LearnOptions, NeighbourhoodOptions
 from salnet.learning.planned import LoopPlanner
 from salnet.learning.planned_copies import learn_noised as learn_noised_without_planner
 from salnet.learning.tasks import Task
@@ -38,7 +40,7 @@ from salnet.model.mdp import StructuredMDP
 from salnet.planning.map_planner import MAPPlanner, model_score
 from salnet.planning.planners import Planner
 
-__all__ = ["PlannerInTheLoop", "default_loop_planner", "learn", "learn_noised"]
+__all__ = ["PlannerInTheLoop", "default_loop_planner", "learn", "learn_noised", "learn_with"]
 
 
 class PlannerInTheLoop:
@@ -121,6 +123,25 @@ def learn(
     if planner is None and _plans(kwargs.get("policy_set"), kwargs.get("neighbourhood")):
         planner = default_loop_planner()
     return learn_without_planner(mdp, demonstrations, planner=planner, **kwargs)
+
+
+def learn_with(
+    mdp: StructuredMDP | Sequence[Task],
+    demonstrations: Demonstration | Sequence[Demonstration] | None = None,
+    options: LearnOptions | None = None,
+    *,
+    validation: Any = None,
+    metrics: Metrics | None = None,
+    planner: LoopPlanner | None = None,
+) -> LearnedModel:
+    """:func:`salnet.learning.learn_with` (one :class:`~salnet.learning.options.LearnOptions`,
+    e.g. from ``LearnOptions.from_mapping(config)``) with the default planner for the planned
+    policy sets (as :func:`learn`)."""
+    if planner is None and options is not None and options.neighbourhood.planned:
+        planner = default_loop_planner()
+    return learn_with_without_planner(
+        mdp, demonstrations, options, validation=validation, metrics=metrics, planner=planner
+    )
 
 
 def learn_noised(

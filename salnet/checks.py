@@ -25,6 +25,8 @@ import numbers
 from collections.abc import Mapping, Sequence
 from typing import Any
 
+import numpy as np
+
 __all__ = [
     "check_choice",
     "check_discount",
@@ -110,7 +112,7 @@ def check_flag(name: str, value: Any, *, allow_none: bool = False) -> bool | Non
     ``allow_none``). Numbers and strings are refused (``"false"`` is not false)."""
     if value is None and allow_none:
         return None
-    if isinstance(value, bool) or type(value).__name__ == "bool_":
+    if isinstance(value, (bool, np.bool_)):
         return bool(value)
     expected = "True, False or None" if allow_none else "True or False"
     raise ValueError(f"{name}: expected {expected}, got {value!r}")
