@@ -13,6 +13,8 @@ from __future__ import annotations
 
 import logging
 import math
+from collections.abc import Callable, Sequence
+from typing import Any, cast
 
 import numpy as np
 import torch
@@ -46,12 +48,28 @@ class FixedDesign:
     i.e. minus Eq. 5's log-likelihood plus the prior, with no autograd graph per evaluation.
     """
 
-    def __init__(self, params, G, c, segments, b, H, x0) -> None:
+    def __init__(
+        self,
+        params: Sequence[torch.Tensor],
+        G: np.ndarray,
+        c: np.ndarray,
+        segments: list[tuple[int, int]],
+        b: np.ndarray,
+        H: np.ndarray,
+        x0: np.ndarray,
+    ) -> None:
         self.params, self.G, self.c, self.segments = params, G, c, segments
         self.b, self.H, self.x0 = b, H, x0
 
     @classmethod
-    def build(cls, params, hoods, coefficients, designs, prior) -> FixedDesign | None:
+    def build(
+        cls,
+        params: Sequence[torch.Tensor],
+        hoods: Sequence[Any],
+        coefficients: Callable[[], tuple[torch.Tensor, torch.Tensor | None]],
+        designs: Any,
+        prior: Callable[[], torch.Tensor | float],
+    ) -> FixedDesign | None:
         """The design of ``R = X_R a(x)``, ``w = X_w b(x)``.
 
         ``coefficients()`` returns the current ``(a, b)`` (``b`` is ``None`` without an edge
@@ -148,9 +166,9 @@ class FixedDesign:
 
     def scores(self, x: np.ndarray) -> np.ndarray:
         """All deviation scores (N,) at ``x``."""
-        return self.G @ x + self.c
+        return cast(np.ndarray, self.G @ x + self.c)
 
-    def objective(self, l2: float):
+    def objective(self, l2: float) -> Callable[[np.ndarray], tuple[float, np.ndarray]]:
         """``x -> (f(x), df/dx)`` (see the class docstring)."""
         G, b, H = self.G, self.b, self.H
 
@@ -182,7 +200,7 @@ class FixedDesign:
             p = e / (math.exp(-m) + float(e.sum()))
             gp = Gs.T @ p
             out = out + (Gs * p[:, None]).T @ Gs - np.outer(gp, gp)
-        return out
+        return cast(np.ndarray, out)
 
     def polish(self, x: np.ndarray, l2: float, result: FitResult, steps: int = 8) -> np.ndarray:
         """Newton steps from L-BFGS's converged ``x`` to the optimum at float64 precision.
@@ -219,7 +237,11 @@ class FixedDesign:
 
 
 def check_separability(
-    model: LearnedModel, hoods, all_scores, l2: float, design: FixedDesign | None = None
+    model: LearnedModel,
+    hoods: Sequence[Any],
+    all_scores: Callable[[], torch.Tensor],
+    l2: float,
+    design: FixedDesign | None = None,
 ) -> bool | None:
     """True / False from the exact LP; ``None`` when the check was skipped or the LP failed.
 

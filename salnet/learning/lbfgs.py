@@ -19,6 +19,7 @@ import math
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from typing import Any, cast
 
 import numpy as np
 import torch
@@ -56,7 +57,7 @@ class FitResult:
     seconds: float
     converged: bool
     stop_reason: str
-    history: list[dict] = field(default_factory=list)
+    history: list[dict[str, float]] = field(default_factory=list)
 
 
 def _flat_grad(params: Sequence[torch.Tensor]) -> torch.Tensor:
@@ -105,19 +106,19 @@ def fit(
         tolerance_change=0.0,
     )
 
-    cache: dict[str, torch.Tensor | None] = {"x": None, "loss": None}
+    cache: dict[str, torch.Tensor] = {}
 
     def closure() -> torch.Tensor:
         # Memoised on the parameter values: L-BFGS re-evaluates the point it accepted at the
         # start of the next step, and we read the loss and gradient there too.
         x = torch.cat([p.detach().reshape(-1) for p in params])
-        if cache["x"] is not None and torch.equal(x, cache["x"]):
+        if "x" in cache and torch.equal(x, cache["x"]):
             return cache["loss"]
         opt.zero_grad()
         loss = objective()
         if not torch.isfinite(loss):
             raise FloatingPointError(f"objective became {float(loss)}; check features and weights")
-        loss.backward()
+        loss.backward()  # type: ignore[no-untyped-call]  # torch stubs: backward is untyped
         cache["x"], cache["loss"] = x, loss.detach()
         return loss
 
@@ -129,7 +130,7 @@ def fit(
     bar = tqdm(total=max_iter, desc="L-BFGS", disable=not progress, leave=True, mininterval=0.05)
     while reason == "max_iter" and it < max_iter:
         before = torch.cat([p.detach().reshape(-1) for p in params])
-        opt.step(closure)
+        opt.step(closure)  # type: ignore[no-untyped-call]  # torch stubs: LBFGS.step is untyped
         it += 1
         moved = not torch.equal(before, torch.cat([p.detach().reshape(-1) for p in params]))
         f = float(closure().detach())  # loss and gradient at the accepted point (usually cached)
@@ -213,7 +214,7 @@ def fit_arrays(
         ``(x, result)``: the minimiser found and the :class:`FitResult`.
     """
     max_iter = check_positive_int("max_iter", max_iter)
-    cache: dict = {}
+    cache: dict[str, Any] = {}
 
     def wrapped(x: np.ndarray) -> tuple[float, np.ndarray]:
         f, g = fun(x)
@@ -234,7 +235,7 @@ def fit_arrays(
     ]
     bar = tqdm(total=max_iter, desc="L-BFGS", disable=not progress, leave=True, mininterval=0.05)
 
-    def callback(intermediate_result) -> None:  # scipy passes an OptimizeResult by this name
+    def callback(intermediate_result: Any) -> None:  # scipy passes an OptimizeResult by this name
         x = intermediate_result.x
         if not np.array_equal(x, cache["x"]):
             wrapped(x)
@@ -362,4 +363,4 @@ def separating_direction(
         raise RuntimeError(f"HiGHS could not solve the separability LP: {res.message}")
     if res.fun > -tol * math.sqrt(len(G)):
         return None
-    return res.x
+    return cast(np.ndarray, res.x)

@@ -9,7 +9,7 @@ report of the fit that chose their parameters. Planning with it is
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, cast
 
 import torch
 from torch import nn
@@ -69,14 +69,14 @@ class LearnedModel(nn.Module):
     @property
     def theta(self) -> torch.Tensor:
         """Primal reward weights (linear kernels), detached."""
-        return self.reward.theta.detach()
+        return cast(torch.Tensor, self.reward.theta).detach()
 
     @property
     def lam(self) -> torch.Tensor:
         """Primal edge weights (linear kernels); zeros of unknown length if there is no edge model."""
         if self.edge is None:
             return torch.zeros(0, dtype=torch.float64)
-        return self.edge.theta.detach()
+        return cast(torch.Tensor, self.edge.theta).detach()
 
     def summary(self) -> dict[str, Any]:
         """JSON-friendly description: method, primal weights where they exist, fit statistics."""

@@ -21,7 +21,7 @@ import json
 import logging
 import weakref
 from collections.abc import Mapping, Sequence
-from typing import Any
+from typing import Any, cast
 
 import torch
 from torch import nn
@@ -83,14 +83,14 @@ def regularizer(module: nn.Module) -> torch.Tensor | float:
     else ``sum ||p||^2`` over its trainable parameters."""
     own = getattr(module, "regularizer", None)
     if callable(own):
-        return own()
+        return cast("torch.Tensor | float", own())
     params = [p for p in module.parameters() if p.requires_grad]
     if not params:
         return 0.0
     return sum(p.pow(2).sum() for p in params)
 
 
-def _takes_generator(fn) -> bool:
+def _takes_generator(fn: Any) -> bool:
     try:
         return "generator" in inspect.signature(fn).parameters
     except (TypeError, ValueError):
@@ -143,7 +143,7 @@ def trainable(modules: Sequence[nn.Module | None]) -> list[nn.Parameter]:
 
 # ---------------------------------------------------------------------------- built from config
 #: constructor arguments of the modules :func:`build_module` made (what a checkpoint stores)
-_BUILT_ARGS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+_BUILT_ARGS: weakref.WeakKeyDictionary[nn.Module, dict[str, Any]] = weakref.WeakKeyDictionary()
 
 
 def import_target(name: str, target: Any) -> Any:

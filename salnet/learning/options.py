@@ -406,7 +406,7 @@ class LearnOptions:
 
     def replace(self, **flat: Any) -> LearnOptions:
         """A copy with flat keywords (and ``method`` / ``seed``) changed, each in its group."""
-        top = {k: flat.pop(k) for k in ("method", "seed") if k in flat}
+        top: dict[str, Any] = {k: flat.pop(k) for k in ("method", "seed") if k in flat}
         unknown = sorted(set(flat) - set(FLAT_KEYWORDS))
         if unknown:
             raise TypeError(f"replace: unknown setting {unknown[0]!r}")

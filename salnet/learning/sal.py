@@ -33,7 +33,7 @@ from __future__ import annotations
 import logging
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 import torch
@@ -49,6 +49,7 @@ from salnet.learning.options import LearnOptions, ModelOptions, NeighbourhoodOpt
 from salnet.learning.selection import fit_and_select, l2_candidates
 from salnet.learning.tasks import CheckedTask, LearningData
 from salnet.model.kernels import (
+    AffineModel,
     KernelEdgeWeights,
     KernelReward,
     LinearEdgeWeights,
@@ -56,7 +57,7 @@ from salnet.model.kernels import (
     is_affine,
     unique_rows,
 )
-from salnet.model.likelihood import POLICY_SETS, PolicyNeighbourhood
+from salnet.model.likelihood import POLICY_SETS, PolicyNeighbourhood, PolicySet
 from salnet.model.mdp import StructuredMDP
 
 logger = logging.getLogger(__name__)
@@ -201,6 +202,9 @@ def _neighbourhoods(
     the pair each belongs to."""
     out: list[Any] = []
     owner: list[int] = []
+    dense: dict[str, Any] = (
+        {} if options.dense_limit is None else {"dense_limit": options.dense_limit}
+    )
     for k, (m, demos) in enumerate(pairs):
         train_mdp = with_discount(m, 0.0) if spec.myopic else m
         if ready is not None:
@@ -212,12 +216,12 @@ def _neighbourhoods(
                 PolicyNeighbourhood(
                     train_mdp,
                     d.policy,
-                    options.policy_set,
+                    cast(PolicySet, options.policy_set),  # checked by NeighbourhoodOptions
                     states=d.states,
                     num_samples=options.num_samples,
                     deviations=options.deviations,
                     generator=generator,
-                    **({} if options.dense_limit is None else {"dense_limit": options.dense_limit}),
+                    **dense,
                 )
             )
             owner.append(k)
@@ -370,30 +374,35 @@ class _Parts:
     """``k -> (R_k (P_k,), w_k (E_k,))`` of pair ``k``: design @ coefficients for affine models
     (the design computed once), the modules' own ``forward`` otherwise."""
 
-    def __init__(self, reward, edge, affine: bool, tasks) -> None:
+    def __init__(
+        self, reward: nn.Module, edge: nn.Module | None, affine: bool, tasks: list[CheckedTask]
+    ) -> None:
         self.reward, self.edge, self.affine, self.tasks = reward, edge, affine, tasks
-        self.designs = []
+        self.designs: list[tuple[torch.Tensor, torch.Tensor]] = []
         if affine:
-            for m, _ in tasks:
-                X_r = reward.design_matrix(m.features)
-                X_w = (
-                    edge.design_matrix(m.edge_features)
-                    if edge is not None
-                    else torch.zeros(m.num_edges, 0, dtype=torch.float64, device=m.device)
-                )
-                for name, X in (("reward_model", X_r), ("edge_model", X_w)):
-                    if X.requires_grad:
-                        raise ValueError(
-                            f"{name}: declared affine (AffineModel) but its design_matrix "
-                            "depends on the parameters; the fixed design would freeze them. Do "
-                            "not subclass AffineModel (the autograd path trains any module)"
-                        )
-                self.designs.append((X_r.to(torch.float64), X_w.to(torch.float64)))
+            self._design_matrices(cast(AffineModel, reward), cast("AffineModel | None", edge))
+
+    def _design_matrices(self, reward: AffineModel, edge: AffineModel | None) -> None:
+        """``(X_R (P, D_R), X_w (E, D_w))`` of every pair (``D_w = 0`` without an edge model)."""
+        for m, _ in self.tasks:
+            X_r = reward.design_matrix(m.features)
+            X_w = (
+                edge.design_matrix(m.edge_features)
+                if edge is not None
+                else torch.zeros(m.num_edges, 0, dtype=torch.float64, device=m.device)
+            )
+            for name, X in (("reward_model", X_r), ("edge_model", X_w)):
+                if X.requires_grad:
+                    raise ValueError(
+                        f"{name}: declared affine (AffineModel) but its design_matrix "
+                        "depends on the parameters; the fixed design would freeze them. Do "
+                        "not subclass AffineModel (the autograd path trains any module)"
+                    )
+            self.designs.append((X_r.to(torch.float64), X_w.to(torch.float64)))
 
     def coefficients(self) -> tuple[torch.Tensor, torch.Tensor | None]:
-        return self.reward.coefficients(), (
-            self.edge.coefficients() if self.edge is not None else None
-        )
+        reward, edge = cast(AffineModel, self.reward), cast("AffineModel | None", self.edge)
+        return reward.coefficients(), (edge.coefficients() if edge is not None else None)
 
     def __call__(self, k: int) -> tuple[torch.Tensor, torch.Tensor]:
         m = self.tasks[k][0]

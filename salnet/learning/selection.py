@@ -10,13 +10,15 @@ in ``LearnedModel.selection``.
 from __future__ import annotations
 
 import logging
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
+from typing import Any
 
 import numpy as np
 import torch
 from torch import nn
 
 from salnet.checks import check_l2
+from salnet.learning.lbfgs import FitResult
 from salnet.learning.model import LearnedModel
 from salnet.learning.modules import reinitialize
 from salnet.model.kernels import is_affine
@@ -26,7 +28,7 @@ logger = logging.getLogger(__name__)
 __all__ = ["choose_fit", "fit_and_select", "l2_candidates", "restart_seeds", "selection_report"]
 
 
-def l2_candidates(l2: float | Sequence[float], validation) -> list[float]:
+def l2_candidates(l2: float | Sequence[float], validation: object) -> list[float]:
     """``l2`` as a list of candidate prior strengths (several need a ``validation`` pair)."""
     values = [l2] if not isinstance(l2, (Sequence, np.ndarray)) or isinstance(l2, str) else l2
     values = [check_l2(v) for v in values]
@@ -47,7 +49,7 @@ def restart_seeds(seed: int, restarts: int) -> list[int]:
     return [int(s) for s in torch.randint(0, 2**62, (max(restarts - 1, 0),), generator=gen)]
 
 
-def choose_fit(fits: list[dict], criterion: str) -> int:
+def choose_fit(fits: list[dict[str, Any]], criterion: str) -> int:
     """Index of the chosen fit: the highest held-out log-likelihood (ties: the lower training
     objective) or, without a held-out pair, the lowest training objective."""
     if criterion == "held-out log-likelihood":
@@ -57,7 +59,9 @@ def choose_fit(fits: list[dict], criterion: str) -> int:
     return min(range(len(fits)), key=lambda i: fits[i]["objective"])
 
 
-def selection_report(fits: list[dict], chosen: int, criterion: str, restarts: int, note: str):
+def selection_report(
+    fits: list[dict[str, Any]], chosen: int, criterion: str, restarts: int, note: str
+) -> dict[str, Any]:
     """The JSON-friendly ``LearnedModel.selection``: candidates, the chosen one and why."""
     c = fits[chosen]
     if criterion == "held-out log-likelihood":
@@ -88,8 +92,8 @@ def fit_and_select(
     l2s: Sequence[float],
     restarts: int,
     seed: int,
-    optimise,
-    heldout=None,
+    optimise: Callable[[float, str], FitResult],
+    heldout: Callable[[], float] | None = None,
 ) -> None:
     """Fits every ``l2`` candidate from every restart and keeps the chosen fit in ``model``.
 
@@ -117,7 +121,9 @@ def fit_and_select(
             if m is not None and not is_affine(m):
                 reinitialize(name, m, s)
         inits.append([p.detach().clone() for p in free])
-    fits, states, results = [], [], []
+    fits: list[dict[str, Any]] = []
+    states: list[list[torch.Tensor]] = []
+    results: list[FitResult] = []
     criterion = "held-out log-likelihood" if heldout is not None else "training objective"
     for l2_value in l2s:
         for r, init in enumerate(inits):

@@ -37,6 +37,7 @@ Finite horizon: the backward recursion ``V[H] = 0``, ``Q[t] = R + gamma T V[t+1]
 from __future__ import annotations
 
 import logging
+from typing import Any, cast
 
 import numpy as np
 import scipy.sparse as sp
@@ -156,13 +157,20 @@ class _SoftQ(torch.autograd.Function):
     """
 
     @staticmethod
-    def forward(ctx, reward, mdp, gamma, tol, max_iter):  # type: ignore[override]
+    def forward(
+        ctx: Any,
+        reward: torch.Tensor,
+        mdp: StructuredMDP,
+        gamma: float,
+        tol: float,
+        max_iter: int,
+    ) -> torch.Tensor:
         Q, pi = _newton_soft_q(mdp, reward.detach().cpu().numpy(), gamma, tol, max_iter)
         ctx.mdp, ctx.gamma, ctx.pi = mdp, gamma, pi
         return torch.as_tensor(Q, dtype=reward.dtype, device=reward.device)
 
     @staticmethod
-    def backward(ctx, grad_q):  # type: ignore[override]
+    def backward(ctx: Any, grad_q: torch.Tensor) -> tuple[torch.Tensor, None, None, None, None]:
         mdp, gamma, pi = ctx.mdp, ctx.gamma, ctx.pi
         g = grad_q.detach().cpu().numpy().astype(np.float64)
         if gamma == 0.0:
@@ -228,7 +236,10 @@ def soft_value_iteration(
     max_iter = check_positive_int("max_iter", max_iter)
     ps = mdp.pair_state
     if H is None:
-        Q = _SoftQ.apply(r, mdp, gamma, float(tol), int(max_iter))
+        Q = cast(  # torch stubs: Function.apply is untyped
+            torch.Tensor,
+            _SoftQ.apply(r, mdp, gamma, float(tol), int(max_iter)),  # type: ignore[no-untyped-call]
+        )
         V = segment_logsumexp(mdp, Q)
         return Q, V, Q - V[ps]
     V_next = r.new_zeros(mdp.num_states)
@@ -281,10 +292,11 @@ def mce_occupancy(
     ps = mdp.pair_state.cpu().numpy()
     sums = np.stack([np.bincount(ps, weights=row, minlength=mdp.num_states) for row in pi])
     if np.abs(sums - 1).max() > 1e-6:
-        t, s = np.unravel_index(np.argmax(np.abs(sums - 1)), sums.shape)
+        bad_t, bad_s = np.unravel_index(np.argmax(np.abs(sums - 1)), sums.shape)
         raise ValueError(
-            f"log_policy: action probabilities of state {s}"
-            f"{f' at t = {t}' if H is not None else ''} sum to {sums[t, s]:.6g}, expected 1"
+            f"log_policy: action probabilities of state {bad_s}"
+            f"{f' at t = {bad_t}' if H is not None else ''} sum to {sums[bad_t, bad_s]:.6g}, "
+            "expected 1"
         )
     mu0 = mdp.initial.cpu().numpy()
     if H is None:
