@@ -35,7 +35,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, ClassVar, overload
 
-from salnet.learning.options import LEARNERS, check_choice
+from salnet.checks import check_choice
+from salnet.learning import LEARNERS
 
 if TYPE_CHECKING:
     from salnet.envs.noise import NoiseModel
@@ -104,7 +105,7 @@ class ExperimentEnv(ABC):
 
     name: ClassVar[str] = ""
     Config: ClassVar[type] = EnvConfigBase
-    methods: ClassVar[tuple[str, ...]] = LEARNERS
+    methods: ClassVar[tuple[str, ...]] = tuple(LEARNERS)
     trains_untrained_models: ClassVar[bool] = False
     default_planner: ClassVar[str] = "alpha_expansion"
     planning_discount: ClassVar[float | None] = 1.0

@@ -40,7 +40,7 @@ from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
-from salnet.checks import check_l2, check_positive_int
+from salnet.checks import check_choice, check_l2, check_positive_int
 
 __all__ = [
     "EvaluateConfig",
@@ -106,12 +106,6 @@ def check_subdir(key: str, value: str) -> str:
     return str(value)
 
 
-def _check_choice(name: str, value: Any, choices: Any) -> None:
-    from salnet.learning.options import check_choice
-
-    check_choice(name, value, choices)
-
-
 @dataclass
 class MethodConfig:
     """The learner (``method`` group; keys are keywords of :func:`salnet.learning.learn`).
@@ -139,13 +133,13 @@ class MethodConfig:
     restarts: int = 1
 
     def __post_init__(self) -> None:
-        from salnet.learning.options import LEARNERS
-        from salnet.learning.planned import LEARN_POLICY_SETS
+        from salnet.learning import LEARNERS
+        from salnet.learning.options import LEARN_POLICY_SETS
 
         check_finite_fields(self, "method.")
-        _check_choice("method.name", self.name, LEARNERS)
+        check_choice("method.name", self.name, LEARNERS)
         check_l2(self.l2, "method.l2")
-        _check_choice("method.policy_set", self.policy_set, LEARN_POLICY_SETS)
+        check_choice("method.policy_set", self.policy_set, LEARN_POLICY_SETS)
         check_positive_int("method.restarts", self.restarts)
 
 
@@ -195,7 +189,7 @@ class TrainerConfig:
         from salnet.learning.options import OptimizerOptions
 
         check_finite_fields(self, "trainer.")
-        _check_choice("trainer.name", self.name, ("lbfgs",))
+        check_choice("trainer.name", self.name, ("lbfgs",))
         try:
             OptimizerOptions(
                 max_iter=self.max_iter, tol_grad=self.tol_grad, tol_change=self.tol_change
@@ -217,7 +211,7 @@ class LoggerConfig:
     subdir: str = "tensorboard"
 
     def __post_init__(self) -> None:
-        _check_choice("logger.name", self.name, ("tensorboard", "none"))
+        check_choice("logger.name", self.name, ("tensorboard", "none"))
         check_subdir("logger.subdir", self.subdir)
 
 

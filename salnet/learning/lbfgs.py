@@ -19,6 +19,7 @@ import math
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from typing import Any, cast
 
 import numpy as np
 import torch
@@ -26,6 +27,7 @@ from scipy.optimize import linprog, minimize
 from tqdm.auto import tqdm
 
 from salnet.checks import check_positive_int
+from salnet.learning.metrics import Metrics
 
 logger = logging.getLogger(__name__)
 
@@ -55,7 +57,7 @@ class FitResult:
     seconds: float
     converged: bool
     stop_reason: str
-    history: list[dict] = field(default_factory=list)
+    history: list[dict[str, float]] = field(default_factory=list)
 
 
 def _flat_grad(params: Sequence[torch.Tensor]) -> torch.Tensor:
@@ -72,7 +74,7 @@ def fit(
     tol_grad: float = 1e-7,
     tol_change: float = 1e-12,
     history_size: int = 20,
-    writer=None,
+    metrics: Metrics | None = None,
     tag: str = "train",
     progress: bool = False,
     log_every: int = 1,
@@ -86,7 +88,7 @@ def fit(
         max_iter: iteration limit.
         tol_grad: stop when ``max |grad| <= tol_grad``.
         tol_change: stop when ``|f_k - f_{k-1}| <= tol_change * max(1, |f_k|)``.
-        writer: optional ``torch.utils.tensorboard.SummaryWriter``; logs ``{tag}/objective``,
+        metrics: optional sink (:mod:`salnet.learning.metrics`); records ``{tag}/objective``,
             ``{tag}/grad_norm`` and ``{tag}/seconds`` per iteration.
         progress: show a tqdm progress bar.
         on_iteration: called with the iteration number after each iteration (for extra logging).
@@ -104,19 +106,19 @@ def fit(
         tolerance_change=0.0,
     )
 
-    cache: dict[str, torch.Tensor | None] = {"x": None, "loss": None}
+    cache: dict[str, torch.Tensor] = {}
 
     def closure() -> torch.Tensor:
         # Memoised on the parameter values: L-BFGS re-evaluates the point it accepted at the
         # start of the next step, and we read the loss and gradient there too.
         x = torch.cat([p.detach().reshape(-1) for p in params])
-        if cache["x"] is not None and torch.equal(x, cache["x"]):
+        if "x" in cache and torch.equal(x, cache["x"]):
             return cache["loss"]
         opt.zero_grad()
         loss = objective()
         if not torch.isfinite(loss):
             raise FloatingPointError(f"objective became {float(loss)}; check features and weights")
-        loss.backward()
+        loss.backward()  # type: ignore[no-untyped-call]  # torch stubs: backward is untyped
         cache["x"], cache["loss"] = x, loss.detach()
         return loss
 
@@ -128,17 +130,15 @@ def fit(
     bar = tqdm(total=max_iter, desc="L-BFGS", disable=not progress, leave=True, mininterval=0.05)
     while reason == "max_iter" and it < max_iter:
         before = torch.cat([p.detach().reshape(-1) for p in params])
-        opt.step(closure)
+        opt.step(closure)  # type: ignore[no-untyped-call]  # torch stubs: LBFGS.step is untyped
         it += 1
         moved = not torch.equal(before, torch.cat([p.detach().reshape(-1) for p in params]))
         f = float(closure().detach())  # loss and gradient at the accepted point (usually cached)
         g = float(_flat_grad(params).abs().max())
         seconds = time.perf_counter() - start
         history.append({"iteration": it, "objective": f, "grad_norm": g, "seconds": seconds})
-        if writer is not None and it % log_every == 0:
-            writer.add_scalar(f"{tag}/objective", f, it)
-            writer.add_scalar(f"{tag}/grad_norm", g, it)
-            writer.add_scalar(f"{tag}/seconds", seconds, it)
+        if metrics is not None and it % log_every == 0:
+            _record(metrics, tag, it, f, g, seconds)
         if on_iteration is not None:
             on_iteration(it)
         bar.update(1)
@@ -170,6 +170,13 @@ def fit(
     return result
 
 
+def _record(metrics: Metrics, tag: str, it: int, f: float, g: float, seconds: float) -> None:
+    """The per-iteration scalars of one fit: ``{tag}/objective``, ``/grad_norm``, ``/seconds``."""
+    metrics.record(f"{tag}/objective", f, it)
+    metrics.record(f"{tag}/grad_norm", g, it)
+    metrics.record(f"{tag}/seconds", seconds, it)
+
+
 def _close_bar(bar: tqdm, reason: str) -> None:
     """Leaves the bar at its final count with the stop reason (a fit of a few milliseconds
     otherwise never draws past 0 before the bar is erased)."""
@@ -186,7 +193,7 @@ def fit_arrays(
     tol_grad: float = 1e-7,
     tol_change: float = 1e-12,
     history_size: int = 20,
-    writer=None,
+    metrics: Metrics | None = None,
     tag: str = "train",
     progress: bool = False,
     on_iteration: Callable[[int, np.ndarray], None] | None = None,
@@ -207,7 +214,7 @@ def fit_arrays(
         ``(x, result)``: the minimiser found and the :class:`FitResult`.
     """
     max_iter = check_positive_int("max_iter", max_iter)
-    cache: dict = {}
+    cache: dict[str, Any] = {}
 
     def wrapped(x: np.ndarray) -> tuple[float, np.ndarray]:
         f, g = fun(x)
@@ -228,7 +235,7 @@ def fit_arrays(
     ]
     bar = tqdm(total=max_iter, desc="L-BFGS", disable=not progress, leave=True, mininterval=0.05)
 
-    def callback(intermediate_result) -> None:  # scipy passes an OptimizeResult by this name
+    def callback(intermediate_result: Any) -> None:  # scipy passes an OptimizeResult by this name
         x = intermediate_result.x
         if not np.array_equal(x, cache["x"]):
             wrapped(x)
@@ -236,10 +243,8 @@ def fit_arrays(
         f, g = cache["f"], float(np.abs(cache["g"]).max(initial=0.0))
         seconds = time.perf_counter() - start
         history.append({"iteration": it, "objective": f, "grad_norm": g, "seconds": seconds})
-        if writer is not None:
-            writer.add_scalar(f"{tag}/objective", f, it)
-            writer.add_scalar(f"{tag}/grad_norm", g, it)
-            writer.add_scalar(f"{tag}/seconds", seconds, it)
+        if metrics is not None:
+            _record(metrics, tag, it, f, g, seconds)
         if on_iteration is not None:
             on_iteration(it, x)
         bar.update(1)
@@ -358,4 +363,4 @@ def separating_direction(
         raise RuntimeError(f"HiGHS could not solve the separability LP: {res.message}")
     if res.fun > -tol * math.sqrt(len(G)):
         return None
-    return res.x
+    return cast(np.ndarray, res.x)

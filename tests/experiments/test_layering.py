@@ -13,10 +13,11 @@ or callee). ``python tests/experiments/test_layering.py [--functions]`` prints t
 ``--functions`` counts hops per calling *function* instead (finer, and it grows with every
 helper a module is split into).
 
-Measured (issue 17): on main at c9dd7d6, before the gridworld package, 24 stops and 8 climbs by
-module (35 / 19 by function); with the package, configs that check themselves and the task
-built once, 23 stops and 7 climbs (38 / 22 by function: the checks now run in the config
-dataclasses, one hop per class). The issue's own 38 stops / 15 climbs were counted by hand.
+Measured (issue 17; module / function counts): main at c9dd7d6 24 stops, 8 climbs / 35, 19;
+main at 8c225a6 (learn17 merged) 24, 7 / 35, 18; with the gridworld package, configs that check
+themselves and the task built once, 23, 6 / 39, 22 (by function it grows: the checks now run
+in the config dataclasses, one hop per class, and each helper counts). The issue's own 38 stops
+/ 15 climbs were counted by hand.
 """
 
 from __future__ import annotations
@@ -105,7 +106,7 @@ def test_gridworld_cfg_path_climbs_back_at_most_8_times(tmp_path, monkeypatch):
     monkeypatch.chdir(ROOT)
     hops = trace_cfg_path(["env=gridworld", *SMOKE_TRAIN], tmp_path / "run")
     assert (tmp_path / "run" / "manifest.json").is_file()  # the run itself went through
-    assert any(h[-1] == "salnet.learning.sal" for h in hops)  # and reached the learner
+    assert any(h[-1] == "salnet.api" for h in hops)  # and reached the learner
     climbs = [h for h, climb in hops.items() if climb]
     assert len(climbs) <= MAX_CLIMBS, climbs
 

@@ -15,11 +15,10 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Literal
 
-from salnet.checks import check_discount, check_finite, check_positive_int
+from salnet.checks import check_choice, check_discount, check_finite, check_positive_int
 from salnet.envs import gridworld as gw
 from salnet.envs.noise import GridworldNoise
 from salnet.experiments.schema import check_finite_fields
-from salnet.learning.options import check_choice
 
 __all__ = [
     "EXPERT_MAX_ITER",

@@ -15,11 +15,12 @@ import numpy as np
 import torch
 from torch import nn
 
+from salnet.api import learn
+from salnet.checks import check_choice
 from salnet.envs import gridworld as gw
 from salnet.experiments.gridworld.task import GridworldTask
-from salnet.learning import LearnedModel, learn
+from salnet.learning import LEARNERS, LearnedModel
 from salnet.learning.modules import build_module
-from salnet.learning.options import LEARNERS, check_choice
 from salnet.model.kernels import LinearEdgeWeights, LinearReward
 
 logger = logging.getLogger(__name__)
