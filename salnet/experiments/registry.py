@@ -29,13 +29,19 @@ from __future__ import annotations
 
 import importlib
 import os
-from collections.abc import Mapping
+from abc import ABC, abstractmethod
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, ClassVar
+from typing import TYPE_CHECKING, Any, ClassVar, overload
 
 from salnet.checks import check_choice
 from salnet.learning import LEARNERS
+
+if TYPE_CHECKING:
+    from salnet.envs.noise import NoiseModel
+    from salnet.experiments.schema import MethodConfig, PlannerConfig, TrainerConfig, WeightsConfig
+    from salnet.planning.planners import Planner
 
 __all__ = [
     "BUILTIN",
@@ -66,7 +72,7 @@ class EnvConfigBase:
     name: str = "???"
 
 
-class ExperimentEnv:
+class ExperimentEnv(ABC):
     """Base class of an environment plug-in (see the module docstring).
 
     Class attributes:
@@ -93,11 +99,13 @@ class ExperimentEnv:
             otherwise configuring them is refused at start-up.
 
     The constructor takes an instance of ``Config``; library code never sees a ``DictConfig``.
+    :meth:`train` and :meth:`evaluate` are abstract (a plug-in without them cannot be built);
+    every other hook has a default.
     """
 
     name: ClassVar[str] = ""
     Config: ClassVar[type] = EnvConfigBase
-    methods: ClassVar[tuple[str, ...]] = LEARNERS
+    methods: ClassVar[tuple[str, ...]] = tuple(LEARNERS)
     trains_untrained_models: ClassVar[bool] = False
     default_planner: ClassVar[str] = "alpha_expansion"
     planning_discount: ClassVar[float | None] = 1.0
@@ -113,16 +121,26 @@ class ExperimentEnv:
         self.config = config
 
     # -- start-up ------------------------------------------------------------------------------
+    def check_method(self, method: str) -> None:
+        """Refuses a learner this env does not support (:attr:`methods`).
+
+        Raises:
+            ValueError: naming ``method.name``, the env and the supported methods.
+        """
+        check_choice(f"method.name (env={self.name})", method, self.methods)
+
     def validate(self, *, method: str | None = None) -> None:
-        """Checks every env setting (and ``method`` if given) before any learning starts.
+        """The start-up checks that need more than the config's values (which its dataclass
+        checks itself, in ``__post_init__``): files exist, meshes load, ...; and ``method``
+        (if given) through :meth:`check_method`. Runs before any learning starts.
 
         Raises:
             ValueError: naming the setting (``env.<key>`` / ``method.name``).
         """
         if method is not None:
-            check_choice(f"method.name (env={self.name})", method, self.methods)
+            self.check_method(method)
 
-    def planner_name(self, planner: Any) -> str:
+    def planner_name(self, planner: PlannerConfig) -> str:
         """The planner ``planner.name`` stands for (``default``: :attr:`default_planner`)."""
         return self.default_planner if planner.name == "default" else planner.name
 
@@ -133,7 +151,7 @@ class ExperimentEnv:
         itself. Default: none."""
         return {}
 
-    def make_planner(self, planner: Any):
+    def make_planner(self, planner: PlannerConfig) -> Planner:
         """The planner of the ``planner`` group (:class:`~salnet.experiments.schema.PlannerConfig`),
         built with :func:`~salnet.planning.planners.make_planner` (bad options fail here);
         ``planner.name=default`` is :attr:`default_planner`, ``planner.discount=null`` is
@@ -151,19 +169,20 @@ class ExperimentEnv:
             )
         return built
 
-    def noise_model(self) -> Any:
+    def noise_model(self) -> NoiseModel | None:
         """The test-time feature noise this env declares (a
         :class:`salnet.envs.noise.NoiseModel`), what ``planner=robust`` validates on; ``None``
         (default): none, and ``planner=robust`` is refused at start-up."""
         return None
 
     # -- work ----------------------------------------------------------------------------------
+    @abstractmethod
     def train(
         self,
         *,
-        method: Any,
-        trainer: Any,
-        planner: Any,
+        method: MethodConfig,
+        trainer: TrainerConfig,
+        planner: Planner,
         seed: int,
         out_dir: Path,
         writer: Any = None,
@@ -173,7 +192,7 @@ class ExperimentEnv:
         (figures) into ``out_dir``."""
         raise NotImplementedError
 
-    def untrained_models(self, weights: Any) -> dict[str, Any]:
+    def untrained_models(self, weights: WeightsConfig) -> dict[str, Any]:
         """Models for ``evaluate.py`` without a checkpoint (e.g. from ``weights.reward``).
 
         Raises:
@@ -181,11 +200,12 @@ class ExperimentEnv:
         """
         raise ValueError(f"env={self.name}: give checkpoint=PATH (a train.py checkpoint.pt)")
 
+    @abstractmethod
     def evaluate(
         self,
         models: Mapping[str, Any],
         *,
-        planner: Any,
+        planner: Planner,
         seed: int,
         out_dir: Path,
         writer: Any = None,
@@ -215,7 +235,18 @@ class ExperimentEnv:
         return str(model.method)
 
 
-def register_env(cls: type[ExperimentEnv] | None = None, *, store_config: bool = False):
+EnvClass = type[ExperimentEnv]
+
+
+@overload
+def register_env(cls: EnvClass, *, store_config: bool = False) -> EnvClass: ...
+@overload
+def register_env(
+    cls: None = None, *, store_config: bool = False
+) -> Callable[[EnvClass], EnvClass]: ...
+def register_env(
+    cls: EnvClass | None = None, *, store_config: bool = False
+) -> EnvClass | Callable[[EnvClass], EnvClass]:
     """Registers an :class:`ExperimentEnv` subclass under ``cls.name`` (usable as a decorator).
 
     Its ``Config`` is stored in Hydra's ``ConfigStore`` (when Hydra is installed) as

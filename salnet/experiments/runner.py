@@ -12,15 +12,13 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import logging
-import math
 import os
 import sys
 import time
-from collections.abc import Iterator, Mapping
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from salnet.checks import check_choice, check_l2, check_positive_int
 from salnet.experiments.registry import ENVS, ExperimentEnv, get_env
 from salnet.experiments.runs import (
     Manifest,
@@ -38,11 +36,28 @@ from salnet.experiments.runs import (
     write_json,
     write_text,
 )
-from salnet.experiments.schema import EvaluateConfig, LoggerConfig, RunConfig, TrainConfig
+from salnet.experiments.schema import (
+    EvaluateConfig,
+    LoggerConfig,
+    RunConfig,
+    TrainConfig,
+    check_finite_fields,
+    check_subdir,
+    walk_values,
+)
+from salnet.planning.planners import Planner
 
 logger = logging.getLogger(__name__)
 
-__all__ = ["check_config", "make_writer", "run_evaluate", "run_train", "user_errors"]
+__all__ = [
+    "build_planner",
+    "check_config",
+    "check_subdir",
+    "make_writer",
+    "run_evaluate",
+    "run_train",
+    "user_errors",
+]
 
 
 @contextlib.contextmanager
@@ -63,9 +78,9 @@ def user_errors(script: str) -> Iterator[None]:
         sys.exit(f"{script}: error: {exc}\n(HYDRA_FULL_ERROR=1 for the stack trace)")
 
 
-def make_writer(cfg: LoggerConfig, output_dir: Path):
-    """A SummaryWriter in ``output_dir / cfg.subdir`` (``None`` for ``logger=none``)."""
-    check_choice("logger.name", cfg.name, ("tensorboard", "none"))
+def make_writer(cfg: LoggerConfig, output_dir: str | Path) -> Any:
+    """A SummaryWriter in ``output_dir / cfg.subdir`` (``None`` for ``logger=none``; the name
+    and folder are checked by :class:`~salnet.experiments.schema.LoggerConfig`)."""
     if cfg.name == "none":
         return None
     from torch.utils.tensorboard import SummaryWriter
@@ -73,76 +88,31 @@ def make_writer(cfg: LoggerConfig, output_dir: Path):
     return SummaryWriter(log_dir=str(Path(output_dir) / cfg.subdir))
 
 
-def _walk(obj: Any, prefix: str = ""):
-    if dataclasses.is_dataclass(obj):
-        for f in dataclasses.fields(obj):
-            yield from _walk(getattr(obj, f.name), f"{prefix}{f.name}.")
-    elif isinstance(obj, Mapping):
-        for k, v in obj.items():
-            yield from _walk(v, f"{prefix}{k}.")
-    elif isinstance(obj, (list, tuple)):
-        for i, v in enumerate(obj):
-            yield from _walk(v, f"{prefix[:-1]}[{i}].")
-    else:
-        yield prefix[:-1], obj
-
-
 def check_config(cfg: RunConfig) -> ExperimentEnv:
     """Start-up validation of a whole run config; returns the env plug-in.
 
-    Every number must be finite (the message names its key), counts positive, the method
-    supported by the env and the planner constructible; then the env checks its own settings.
+    The config dataclasses check their own values when built (``__post_init__``: every number
+    finite, counts positive, names known; :mod:`salnet.experiments.schema`). What is left
+    needs the env plug-in: module targets importable, the env's own start-up checks
+    (:meth:`~salnet.experiments.registry.ExperimentEnv.validate`: files exist, meshes load) and
+    the method supported by the env
+    (:meth:`~salnet.experiments.registry.ExperimentEnv.check_method`).
 
     Raises:
         ValueError: naming the first bad setting.
     """
-    for key, value in _walk(cfg):
-        if isinstance(value, float) and not math.isfinite(value):
-            raise ValueError(f"{key}: expected a finite number, got {value!r}")
-    check_positive_int("threads", cfg.threads)
-    check_positive_int("seed", cfg.seed, minimum=0)
-    check_choice("logger.name", cfg.logger.name, ("tensorboard", "none"))
-    check_subdir("logger.subdir", cfg.logger.subdir)
+    check_finite_fields(cfg.env, "env.")  # (a plug-in config that does not check itself)
     env = get_env(cfg.env)
     method = None
     if isinstance(cfg, TrainConfig):
-        from salnet.learning.options import LEARN_POLICY_SETS as POLICY_SETS
-        from salnet.learning.options import OptimizerOptions
-
-        method = cfg.method.name
-        check_l2(cfg.method.l2, "method.l2")
-        check_choice("method.policy_set", cfg.method.policy_set, POLICY_SETS)
-        check_choice("trainer.name", cfg.trainer.name, ("lbfgs",))
-        t = cfg.trainer
-        try:
-            OptimizerOptions(max_iter=t.max_iter, tol_grad=t.tol_grad, tol_change=t.tol_change)
-        except ValueError as exc:
-            raise ValueError(f"trainer.{exc}") from None
         from salnet.experiments.modules import check_method_modules
 
+        method = cfg.method.name
         check_method_modules(cfg.method, env)
     env.validate(method=method)
+    if method is not None:  # (after validate: a plug-in may explain its refusal better)
+        env.check_method(method)
     return env
-
-
-def check_subdir(key: str, value: str) -> str:
-    """A folder name inside the run folder: relative, without ``..``, NUL or empty parts.
-
-    Raises:
-        ValueError: naming ``key`` and the value.
-    """
-    parts = str(value).replace("\\", "/").split("/")
-    if (
-        not value
-        or "\0" in str(value)
-        or str(value).startswith(("/", "~"))
-        or any(p in ("", ".", "..") for p in parts)
-    ):
-        raise ValueError(
-            f"{key}: expected a folder name inside the run folder (e.g. 'tensorboard'), "
-            f"got {value!r}"
-        )
-    return str(value)
 
 
 def input_files(env: ExperimentEnv, cfg: RunConfig) -> dict[str, Path]:
@@ -150,7 +120,7 @@ def input_files(env: ExperimentEnv, cfg: RunConfig) -> dict[str, Path]:
     checkpoints, ...) and the files the env reads beside them
     (:meth:`~salnet.experiments.registry.ExperimentEnv.input_files`, e.g. mesh labels)."""
     found: dict[str, Path] = {}
-    for key, value in _walk(cfg):
+    for key, value in walk_values(cfg):
         if (
             isinstance(value, str)
             and value
@@ -168,21 +138,16 @@ def _hash_inputs(files: Mapping[str, Path]) -> dict[str, dict[str, Any]]:
     return {k: {"path": str(p), "sha256": file_digest(p)} for k, p in sorted(files.items())}
 
 
-def _planner(env: ExperimentEnv, cfg: RunConfig):
-    """The env's planner, built and tried on a 2-state MDP so that options the constructor
-    accepts but planning refuses (e.g. an unknown backend) fail at start-up."""
-    import numpy as np
+def build_planner(env: ExperimentEnv, cfg: RunConfig) -> Planner:
+    """The env's planner of ``cfg.planner`` (:meth:`ExperimentEnv.make_planner`); the planner
+    constructors check every option, so a bad one fails here, at start-up.
 
-    from salnet.model.mdp import StructuredMDP
-
+    Raises:
+        ValueError: naming ``planner.name`` (and the env's planner it stands for) and
+            ``planner.options``, with the constructor's message.
+    """
     try:
-        planner = env.make_planner(cfg.planner)
-        T = np.full((2, 2, 2), 0.5)
-        tiny = StructuredMDP(T, np.eye(2)[None].repeat(2, 0), [[0, 1]], [0.5, 0.5], 0.9)
-        # a planner fitted per model (planner=robust) is tried through its base planner
-        probe = getattr(planner, "base_planner", planner)
-        probe.plan(tiny, np.array([0.0, 1.0, 1.0, 0.0]), np.array([0.5]), 2)
-        return planner
+        return env.make_planner(cfg.planner)
     except (ValueError, TypeError, KeyError) as exc:
         name = env.planner_name(cfg.planner)
         resolved = f" (the env's {name!r})" if name != cfg.planner.name else ""
@@ -196,7 +161,7 @@ def _divergence_hint(cfg: TrainConfig) -> str:
     """The settings most likely responsible for a diverged fit (extreme magnitudes first)."""
     suspects = [
         (k, v)
-        for k, v in _walk(cfg)
+        for k, v in walk_values(cfg)
         if isinstance(v, (int, float))
         and not isinstance(v, bool)
         and (abs(v) > 1e6 or 0 < abs(v) < 1e-9)
@@ -251,7 +216,7 @@ def _run(
     kind: str,
     cfg: RunConfig,
     output_dir: str | Path,
-    body,
+    body: Body,
     *,
     metadata: Mapping[str, str] | None = None,
 ) -> dict[str, Any]:
@@ -263,7 +228,7 @@ def _run(
     config = dataclasses.asdict(cfg)
     digest = config_hash(config)
     env = check_config(cfg)
-    planner = _planner(env, cfg)
+    planner = build_planner(env, cfg)
     inputs = _hash_inputs(input_files(env, cfg))
     identity = run_identity(digest, inputs)
     check_run_dir_allowed(out)
@@ -288,7 +253,21 @@ def _run(
     return summary
 
 
-def _body(cfg, env, planner, out, manifest, body, config, metadata) -> dict[str, Any]:
+#: what :func:`run_train` / :func:`run_evaluate` run inside the accepted run folder:
+#: ``body(env, planner, out_dir, writer, config) -> summary``.
+Body = Callable[[ExperimentEnv, Planner, Path, Any, dict[str, Any]], dict[str, Any]]
+
+
+def _body(
+    cfg: RunConfig,
+    env: ExperimentEnv,
+    planner: Planner,
+    out: Path,
+    manifest: Manifest,
+    body: Body,
+    config: dict[str, Any],
+    metadata: Mapping[str, str] | None,
+) -> dict[str, Any]:
     writer = None
     try:
         with sigterm_as_exception(), pinned_threads(cfg.threads):
@@ -318,7 +297,9 @@ def run_train(
     path -> text) written into ``output_dir`` once the run is accepted (the entry script's
     ``.hydra/*.yaml``)."""
 
-    def body(env, planner, out, writer, config):
+    def body(
+        env: ExperimentEnv, planner: Planner, out: Path, writer: Any, config: dict[str, Any]
+    ) -> dict[str, Any]:
         t0 = time.perf_counter()
         try:
             model, metrics = env.train(
@@ -449,7 +430,7 @@ def _stored_env(path: str | Path) -> tuple[str, Mapping[str, Any] | None]:
 
 
 def check_checkpoint_tasks(
-    paths: list[str | Path], env_config: Any, *, allow_mismatch: bool = False
+    paths: Sequence[str | Path], env_config: Any, *, allow_mismatch: bool = False
 ) -> dict[str, list[str]]:
     """Checks that every checkpoint of ``paths`` was trained on the env and task of
     ``env_config`` (and all on the same task).
@@ -492,7 +473,7 @@ def check_checkpoint_tasks(
                 str(path),
                 ", ".join(f"env.{k}" for k in keys),
             )
-        elif keys:
+        elif keys and stored is not None:
             tasks[str(path)] = {k: stored[k] for k in keys if k in stored}
     found: dict[str, list[str]] = {}
     for path, task in tasks.items():
@@ -535,7 +516,10 @@ def run_evaluate(
             raise ValueError(f"checkpoints: two checkpoints of method {label!r} ({path})")
         models[label] = model
 
-    def body(env, planner, out, writer, config):
+    def body(
+        env: ExperimentEnv, planner: Planner, out: Path, writer: Any, config: dict[str, Any]
+    ) -> dict[str, Any]:
+        del config
         todo = models or env.untrained_models(cfg.weights)
         summary = env.evaluate(
             todo, planner=planner, seed=cfg.seed, out_dir=out, writer=writer, progress=cfg.progress

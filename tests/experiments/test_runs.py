@@ -5,7 +5,6 @@ numbers from the basic and joblib launchers."""
 from __future__ import annotations
 
 import json
-import os
 import signal
 import subprocess
 import sys
@@ -14,7 +13,14 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import pytest
-from hydra_helpers import ROOT, compose_config
+from hydra_helpers import (
+    ROOT,
+    SCRIPT_ENV,
+    SMOKE_EVAL,
+    SMOKE_TRAIN,
+    compose_config,
+    run_script,
+)
 from omegaconf import OmegaConf
 
 from salnet.experiments.gridworld import model_from_weights
@@ -26,27 +32,14 @@ from salnet.experiments.runs import (
     read_manifest,
 )
 
-TINY = [
-    "trainer.max_iter=3",
-    "trainer.check_separable=false",
-    "trainer.progress=false",
-    "logger=none",
-]
-TINY_EVAL = [
-    "env.eval.noise_levels=[0.0,0.5]",
-    "env.eval.noise_draws=2",
-    "env.eval.num_trials=400",
-    "env.eval.maps=[test1]",
-    "env.eval.figure_noise_levels=[]",
-]
-ENV = {**os.environ, "HYDRA_FULL_ERROR": "1", "PYTHONWARNINGS": "ignore"}
+TINY, TINY_EVAL = SMOKE_TRAIN, SMOKE_EVAL
 
 
 def _popen(*args: str, cwd: Path = ROOT) -> subprocess.Popen:
     return subprocess.Popen(
         [sys.executable, *args],
         cwd=cwd,
-        env=ENV,
+        env=SCRIPT_ENV,
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
@@ -54,17 +47,7 @@ def _popen(*args: str, cwd: Path = ROOT) -> subprocess.Popen:
 
 
 def _run(*args: str, cwd: Path = ROOT) -> subprocess.CompletedProcess:
-    res = subprocess.run(
-        [sys.executable, *args],
-        cwd=cwd,
-        env=ENV,
-        capture_output=True,
-        text=True,
-        timeout=300,
-        check=False,
-    )
-    assert res.returncode == 0, res.stderr[-3000:]
-    return res
+    return run_script(*args, cwd=cwd, check=True)
 
 
 def _strip(records):
@@ -222,12 +205,12 @@ def test_resumed_sweep_reproduces_the_uninterrupted_one_and_launchers_agree(tmp_
 )
 def test_every_setting_is_validated_before_training(entry, tmp_path, override, match):
     train, _ = entry
-    cfg = OmegaConf.to_object(compose_config("train", [*TINY, override]))
+    composed = compose_config("train", [*TINY, override])
     if match is None:  # a valid option: runs
-        train.train(cfg, tmp_path / "ok")
+        train.train(OmegaConf.to_object(composed), tmp_path / "ok")
         return
-    with pytest.raises(ValueError, match=match):
-        train.train(cfg, tmp_path / "t")
+    with pytest.raises(ValueError, match=match):  # the config itself, or the runner's start-up
+        train.train(OmegaConf.to_object(composed), tmp_path / "t")
     assert not (tmp_path / "t").exists()  # nothing was started
 
 
@@ -247,6 +230,9 @@ class _DivergingEnv(ExperimentEnv):
     def train(self, *, method, trainer, planner, seed, out_dir, writer=None):
         model = model_from_weights([float("nan"), 1.0], method=method.name)
         return model, {}
+
+    def evaluate(self, models, *, planner, seed, out_dir, writer=None, progress=True):
+        raise AssertionError("never evaluated: the fit diverges")
 
 
 def test_divergence_names_the_setting(entry, tmp_path):
