@@ -80,7 +80,8 @@ def train_gridworld(
         method: ``sal``, ``maxent``, ``amn``, ``logreg`` (Table 1) or ``mce_irl``.
         l2: prior strength.
         fixed_goal_weight: pins ``theta_1`` (goal) to this value; ``None`` learns it.
-        policy_set: likelihood normaliser (``one_state``: the paper's); ignored by ``mce_irl``.
+        policy_set: likelihood normaliser (``one_state``: the paper's); ``mce_irl`` has none and
+            refuses any other value.
         learning_discount: ``gamma`` of the training MDP (paper: 0.95).
         learning_horizon: ``None`` (discounted) or a finite learning horizon.
         mu0_scale: ``"states"`` (``mu0 = 1`` per start state, the paper's) or a total mass.
@@ -174,11 +175,6 @@ def train_on_task(
             f"env.fixed_goal_weight={fixed_goal_weight!r} pins the goal weight of the linear "
             "reward; a reward module has none: set env.fixed_goal_weight=null"
         )
-    planned: dict[str, Any] = (
-        {}
-        if method == "mce_irl"
-        else {"policy_set": policy_set, "seed": seed, "check_separable": check_separable}
-    )
     start_time = time.perf_counter()
     model = learn(
         mdp,
@@ -187,7 +183,9 @@ def train_on_task(
         l2=l2,
         fixed_reward=fixed,
         **modules,
-        **planned,
+        policy_set=policy_set,
+        seed=seed,
+        check_separable=check_separable,
         max_iter=max_iter,
         tol_grad=tol_grad,
         tol_change=tol_change,
