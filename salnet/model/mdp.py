@@ -49,7 +49,9 @@ def _to_numpy(name: str, value: ArrayLike, dtype=np.float64, *, finite: bool = T
     try:
         arr = np.asarray(value, dtype=dtype)
     except (TypeError, ValueError) as exc:
-        raise ValueError(f"{name}: could not convert to a {np.dtype(dtype).name} array ({exc})")
+        raise ValueError(
+            f"{name}: could not convert to a {np.dtype(dtype).name} array ({exc})"
+        ) from None
     if finite and arr.dtype.kind == "f" and not np.all(np.isfinite(arr)):
         bad = np.argwhere(~np.isfinite(arr))[0]
         raise ValueError(
@@ -325,7 +327,8 @@ class StructuredMDP:
         inverse = np.empty(P, dtype=np.int64)
         inverse[order] = np.arange(P)
         obj = cls.__new__(cls)
-        obj._build(
+        cls._build(
+            obj,
             pair_state=ps[order],
             pair_action=pa[order],
             num_states=S,
@@ -396,108 +399,17 @@ class StructuredMDP:
         initial_scale: float,
     ) -> None:
         S, A, P = num_states, num_actions, len(pair_state)
-        if S < 1 or A < 1:
-            raise ValueError(f"MDP needs at least one state and one action, got S={S}, A={A}")
-        keys = pair_state * A + pair_action
-        if P > 1 and np.any(np.diff(keys) <= 0):
-            i = int(np.argmin(np.diff(keys)))
-            raise ValueError(
-                f"pairs: duplicate state-action pair (state {pair_state[i]}, action "
-                f"{pair_action[i]})"
-            )
-        counts = np.bincount(pair_state, minlength=S)
-        if np.any(counts == 0):
-            s = int(np.argmin(counts))
-            raise ValueError(f"action_mask: state {s} has no valid action; every state needs one")
-        # transitions
-        if len(trans_next) and (trans_next.min() < 0 or trans_next.max() >= S):
-            bad = int(np.argmax((trans_next < 0) | (trans_next >= S)))
-            raise ValueError(
-                f"transitions: next-state index {trans_next[bad]} out of range [0, {S}) "
-                f"for (state {pair_state[trans_pair[bad]]}, action {pair_action[trans_pair[bad]]})"
-            )
-        if np.any(trans_prob < 0):
-            bad = int(np.argmax(trans_prob < 0))
-            raise ValueError(
-                f"transitions: negative probability {trans_prob[bad]} for (state "
-                f"{pair_state[trans_pair[bad]]}, action {pair_action[trans_pair[bad]]})"
-            )
-        nz = trans_prob != 0
-        trans_pair, trans_next, trans_prob = trans_pair[nz], trans_next[nz], trans_prob[nz]
-        row_sum = np.bincount(trans_pair, weights=trans_prob, minlength=P)
-        if np.any(np.abs(row_sum - 1) > _PROB_ATOL):
-            p = int(np.argmax(np.abs(row_sum - 1)))
-            raise ValueError(
-                f"transitions: T[{pair_state[p]}, {pair_action[p]}, :] sums to {row_sum[p]:.6g}, "
-                f"expected 1"
-            )
+        keys, counts = _checked_pairs(pair_state, pair_action, S, A)
+        trans_pair, trans_next, trans_prob = _checked_transitions(
+            pair_state, pair_action, trans_pair, trans_next, trans_prob, S
+        )
         order = np.lexsort((trans_next, trans_pair))
-        # features
         if features.ndim != 2 or features.shape[0] != P:
             raise ValueError(f"features: expected {P} rows (one per pair), got {features.shape}")
-        # edges
-        e = _to_index("edges", edges)
-        if e.size == 0:
-            e = np.zeros((0, 2), dtype=np.int64)
-        if e.ndim != 2 or e.shape[1] != 2:
-            raise ValueError(f"edges: expected shape (E, 2), got {e.shape}")
-        if len(e) and (e.min() < 0 or e.max() >= S):
-            bad = int(np.argmax((e < 0).any(1) | (e >= S).any(1)))
-            raise ValueError(
-                f"edges: edge {bad} = {tuple(e[bad].tolist())} has a state outside [0, {S})"
-            )
-        loops = np.nonzero(e[:, 0] == e[:, 1])[0]
-        if len(loops):
-            raise ValueError(
-                f"edges: edge {loops[0]} = {tuple(e[loops[0]].tolist())} is a self-loop"
-            )
-        canon = np.sort(e, axis=1)
-        _, first, cnt = np.unique(canon, axis=0, return_index=True, return_counts=True)
-        if np.any(cnt > 1):
-            dup = canon[first[np.argmax(cnt > 1)]]
-            raise ValueError(
-                f"edges: duplicate edge {tuple(int(x) for x in dup)}; list each undirected edge once"
-            )
-        if edge_features is None:
-            psi = np.ones((len(canon), 1))
-        else:
-            psi = _to_numpy("edge_features", edge_features)
-            if psi.ndim == 1:
-                psi = psi[:, None]
-            if psi.ndim != 2 or psi.shape[0] != len(canon):
-                raise ValueError(
-                    f"edge_features: expected shape (E, L) with E = {len(canon)}, got {psi.shape}"
-                )
-        # initial distribution
-        mu0 = _to_numpy("initial", initial)
-        if mu0.shape != (S,):
-            raise ValueError(f"initial: expected shape ({S},), got {mu0.shape}")
-        if np.any(mu0 < 0):
-            s = int(np.argmin(mu0))
-            raise ValueError(f"initial: negative mass {mu0[s]} at state {s}")
-        if (
-            not isinstance(initial_scale, (int, float, np.number))
-            or not np.isfinite(initial_scale)
-            or initial_scale <= 0
-        ):
-            raise ValueError(f"initial_scale: expected a positive number, got {initial_scale}")
-        if abs(mu0.sum() - initial_scale) > 1e-6 * max(1.0, initial_scale):
-            raise ValueError(
-                f"initial: sums to {mu0.sum():.6g}, expected {initial_scale:g} "
-                f"(a distribution{' scaled by initial_scale' if initial_scale != 1 else ''})"
-            )
-        # discount / horizon
-        gamma = _real("discount", discount)
-        if horizon is None:
-            if not 0.0 <= gamma < 1.0:
-                raise ValueError(
-                    f"discount: expected gamma in [0, 1) for the infinite-horizon objective, got "
-                    f"{gamma}; pass horizon=H for an undiscounted finite-horizon objective"
-                )
-        else:
-            horizon = _count("horizon", horizon)
-            if not 0.0 <= gamma <= 1.0:
-                raise ValueError(f"discount: expected gamma in [0, 1] with a horizon, got {gamma}")
+        canon = _checked_edges(edges, S)
+        psi = _checked_edge_features(edge_features, len(canon))
+        mu0 = _checked_initial(initial, S, initial_scale)
+        gamma, horizon = _checked_objective(discount, horizon)
 
         self.num_states, self.num_actions, self.num_pairs = S, A, P
         self.discount, self.horizon = gamma, horizon
@@ -919,3 +831,134 @@ def weakly_connected_components(mdp: StructuredMDP) -> tuple[int, np.ndarray]:
     structure = sp.csr_matrix((np.ones(len(e), bool), (e[:, 0], e[:, 1])), shape=(S, S))
     union = (structure + mdp.transition_graph()).astype(bool)
     return connected_components(union, directed=True, connection="weak")
+
+
+def _checked_pairs(
+    pair_state: np.ndarray, pair_action: np.ndarray, S: int, A: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """``(keys, counts)``: the sorted pair keys ``s * A + a`` and the valid actions per state;
+    refuses an empty MDP, duplicate pairs and states without an action."""
+    P = len(pair_state)
+    if S < 1 or A < 1:
+        raise ValueError(f"MDP needs at least one state and one action, got S={S}, A={A}")
+    keys = pair_state * A + pair_action
+    if P > 1 and np.any(np.diff(keys) <= 0):
+        i = int(np.argmin(np.diff(keys)))
+        raise ValueError(
+            f"pairs: duplicate state-action pair (state {pair_state[i]}, action {pair_action[i]})"
+        )
+    counts = np.bincount(pair_state, minlength=S)
+    if np.any(counts == 0):
+        s = int(np.argmin(counts))
+        raise ValueError(f"action_mask: state {s} has no valid action; every state needs one")
+    return keys, counts
+
+
+def _checked_transitions(
+    pair_state: np.ndarray,
+    pair_action: np.ndarray,
+    trans_pair: np.ndarray,
+    trans_next: np.ndarray,
+    trans_prob: np.ndarray,
+    S: int,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The non-zero sparse transitions, after checking indices, signs and row sums."""
+    P = len(pair_state)
+    if len(trans_next) and (trans_next.min() < 0 or trans_next.max() >= S):
+        bad = int(np.argmax((trans_next < 0) | (trans_next >= S)))
+        raise ValueError(
+            f"transitions: next-state index {trans_next[bad]} out of range [0, {S}) "
+            f"for (state {pair_state[trans_pair[bad]]}, action {pair_action[trans_pair[bad]]})"
+        )
+    if np.any(trans_prob < 0):
+        bad = int(np.argmax(trans_prob < 0))
+        raise ValueError(
+            f"transitions: negative probability {trans_prob[bad]} for (state "
+            f"{pair_state[trans_pair[bad]]}, action {pair_action[trans_pair[bad]]})"
+        )
+    nz = trans_prob != 0
+    trans_pair, trans_next, trans_prob = trans_pair[nz], trans_next[nz], trans_prob[nz]
+    row_sum = np.bincount(trans_pair, weights=trans_prob, minlength=P)
+    if np.any(np.abs(row_sum - 1) > _PROB_ATOL):
+        p = int(np.argmax(np.abs(row_sum - 1)))
+        raise ValueError(
+            f"transitions: T[{pair_state[p]}, {pair_action[p]}, :] sums to {row_sum[p]:.6g}, "
+            f"expected 1"
+        )
+    return trans_pair, trans_next, trans_prob
+
+
+def _checked_edges(edges: ArrayLike, S: int) -> np.ndarray:
+    """(E, 2) the undirected edges with ``u < v``; refuses out-of-range states, self-loops and
+    duplicates."""
+    e = _to_index("edges", edges)
+    if e.size == 0:
+        e = np.zeros((0, 2), dtype=np.int64)
+    if e.ndim != 2 or e.shape[1] != 2:
+        raise ValueError(f"edges: expected shape (E, 2), got {e.shape}")
+    if len(e) and (e.min() < 0 or e.max() >= S):
+        bad = int(np.argmax((e < 0).any(1) | (e >= S).any(1)))
+        raise ValueError(
+            f"edges: edge {bad} = {tuple(e[bad].tolist())} has a state outside [0, {S})"
+        )
+    loops = np.nonzero(e[:, 0] == e[:, 1])[0]
+    if len(loops):
+        raise ValueError(f"edges: edge {loops[0]} = {tuple(e[loops[0]].tolist())} is a self-loop")
+    canon = np.sort(e, axis=1)
+    _, first, cnt = np.unique(canon, axis=0, return_index=True, return_counts=True)
+    if np.any(cnt > 1):
+        dup = canon[first[np.argmax(cnt > 1)]]
+        raise ValueError(
+            f"edges: duplicate edge {tuple(int(x) for x in dup)}; list each undirected edge once"
+        )
+    return canon
+
+
+def _checked_edge_features(edge_features: ArrayLike | None, E: int) -> np.ndarray:
+    """(E, L) edge features ``psi`` (a constant 1 when ``None``)."""
+    if edge_features is None:
+        return np.ones((E, 1))
+    psi = _to_numpy("edge_features", edge_features)
+    if psi.ndim == 1:
+        psi = psi[:, None]
+    if psi.ndim != 2 or psi.shape[0] != E:
+        raise ValueError(f"edge_features: expected shape (E, L) with E = {E}, got {psi.shape}")
+    return psi
+
+
+def _checked_initial(initial: ArrayLike, S: int, initial_scale: float) -> np.ndarray:
+    """(S,) the start distribution ``mu0``, non-negative and summing to ``initial_scale``."""
+    mu0 = _to_numpy("initial", initial)
+    if mu0.shape != (S,):
+        raise ValueError(f"initial: expected shape ({S},), got {mu0.shape}")
+    if np.any(mu0 < 0):
+        s = int(np.argmin(mu0))
+        raise ValueError(f"initial: negative mass {mu0[s]} at state {s}")
+    if (
+        not isinstance(initial_scale, (int, float, np.number))
+        or not np.isfinite(initial_scale)
+        or initial_scale <= 0
+    ):
+        raise ValueError(f"initial_scale: expected a positive number, got {initial_scale}")
+    if abs(mu0.sum() - initial_scale) > 1e-6 * max(1.0, initial_scale):
+        raise ValueError(
+            f"initial: sums to {mu0.sum():.6g}, expected {initial_scale:g} "
+            f"(a distribution{' scaled by initial_scale' if initial_scale != 1 else ''})"
+        )
+    return mu0
+
+
+def _checked_objective(discount: float, horizon: int | None) -> tuple[float, int | None]:
+    """``(gamma, horizon)``: gamma in [0, 1) without a horizon, in [0, 1] with one."""
+    gamma = _real("discount", discount)
+    if horizon is None:
+        if not 0.0 <= gamma < 1.0:
+            raise ValueError(
+                f"discount: expected gamma in [0, 1) for the infinite-horizon objective, got "
+                f"{gamma}; pass horizon=H for an undiscounted finite-horizon objective"
+            )
+        return gamma, None
+    horizon = _count("horizon", horizon)
+    if not 0.0 <= gamma <= 1.0:
+        raise ValueError(f"discount: expected gamma in [0, 1] with a horizon, got {gamma}")
+    return gamma, horizon
