@@ -647,8 +647,7 @@ class MAPPlanner(Planner):
         score rises too (else :meth:`_step` decides).
         """
         prob = scorer.prob
-        local = scorer.local_structure(pi)
-        surrogate = cur.gain + local
+        surrogate = cur.gain + scorer.local_structure(pi)
         proposal = self._label(prob, cur.gain, pi)
         changed = np.flatnonzero(proposal != pi)
         order = changed[np.argsort(-surrogate[proposal[changed]], kind="stable")]
@@ -661,22 +660,10 @@ class MAPPlanner(Planner):
         # rungs too large for the rank-k update (other than the whole proposal) are re-solved
         # only when nothing else rises, so the ascent stops on the same condition as _step
         deferred = [k for k in ladder[1:] if k > _WOODBURY_MAX]
-        start = -1
-        for k in [k for k in ladder if k not in deferred]:
-            states = order[:k]
-            verdict = batch.try_add(states, proposal[states]) if k <= _WOODBURY_MAX else None
-            if verdict:
-                start = k
-                break
-            if verdict is None:  # too many states for the rank-k update, or a round-off tie
-                cand = pi.copy()
-                cand[states] = proposal[states]
-                ev = scorer.evaluate(cand)
-                if _rises(ev.score, cur.score):
-                    if k > _WOODBURY_MAX or not batch.try_add(states, proposal[states], force=True):
-                        return cand, ev
-                    start = k
-                    break
+        rungs = [k for k in ladder if k not in deferred]
+        start, found = self._batched_prefix(scorer, cur, pi, batch, order, proposal, rungs)
+        if found is not None:
+            return found
         singles: list[tuple[int, int]] = []
         if self.single_moves:
             one = surrogate.copy()
@@ -684,19 +671,10 @@ class MAPPlanner(Planner):
             top = np.argsort(-one, kind="stable")[: self.single_moves]
             singles = [(int(prob.pair_state[p]), int(p)) for p in top[one[top] > 0]]
         if start < 0:  # no prefix rises: the single moves, in _step's order, may start it
-            for st, p in singles:
-                verdict = batch.try_add(np.array([st]), np.array([p]))
-                if verdict:
-                    break
-                if verdict is None:  # a round-off tie: the fresh factorisation decides
-                    cand = pi.copy()
-                    cand[st] = p
-                    ev = scorer.evaluate(cand)
-                    if _rises(ev.score, cur.score):
-                        if not batch.try_add(np.array([st]), np.array([p]), force=True):
-                            return cand, ev
-                        break
-            else:
+            started, found = self._batched_single(scorer, cur, pi, batch, singles)
+            if found is not None:
+                return found
+            if not started:
                 for k in deferred:
                     cand = pi.copy()
                     cand[order[:k]] = proposal[order[:k]]
@@ -711,6 +689,59 @@ class MAPPlanner(Planner):
         if _rises(ev.score, cur.score):
             return cand, ev
         return self._step(scorer, cur, pi)  # pragma: no cover - only on round-off disagreement
+
+    @staticmethod
+    def _batched_prefix(
+        scorer: _Scorer,
+        cur: _Eval,
+        pi: np.ndarray,
+        batch: _Batch,
+        order: np.ndarray,
+        proposal: np.ndarray,
+        rungs: list[int],
+    ) -> tuple[int, tuple[np.ndarray, _Eval] | None]:
+        """:meth:`_step_batched`'s first move among the proposal's prefixes ``order[:k]``:
+        ``(k, None)`` when the batch starts from the first rising prefix, ``(-1, step)`` when a
+        re-solved prefix rises but the batch cannot take it, ``(-1, None)`` when none rises."""
+        for k in rungs:
+            states = order[:k]
+            verdict = batch.try_add(states, proposal[states]) if k <= _WOODBURY_MAX else None
+            if verdict:
+                return k, None
+            if verdict is None:  # too many states for the rank-k update, or a round-off tie
+                cand = pi.copy()
+                cand[states] = proposal[states]
+                ev = scorer.evaluate(cand)
+                if _rises(ev.score, cur.score):
+                    if k > _WOODBURY_MAX or not batch.try_add(states, proposal[states], force=True):
+                        return -1, (cand, ev)
+                    return k, None
+        return -1, None
+
+    @staticmethod
+    def _batched_single(
+        scorer: _Scorer,
+        cur: _Eval,
+        pi: np.ndarray,
+        batch: _Batch,
+        singles: list[tuple[int, int]],
+    ) -> tuple[bool, tuple[np.ndarray, _Eval] | None]:
+        """:meth:`_step_batched`'s first move among the one-state moves, in :meth:`_step`'s
+        order: ``(True, None)`` when the batch starts from one, ``(False, step)`` when a
+        re-solved one rises but the batch cannot take it, ``(False, None)`` when none rises."""
+        for st, p in singles:
+            verdict = batch.try_add(np.array([st]), np.array([p]))
+            if verdict:
+                return True, None
+            if verdict is None:  # a round-off tie: the fresh factorisation decides
+                cand = pi.copy()
+                cand[st] = p
+                ev = scorer.evaluate(cand)
+                if _rises(ev.score, cur.score):
+                    if not batch.try_add(np.array([st]), np.array([p]), force=True):
+                        return False, (cand, ev)
+                    return True, None
+        return False, None
 
     def _ascend(
         self, scorer: _Scorer, pi: np.ndarray, memo: _Memo | None = None

@@ -44,7 +44,7 @@ import logging
 import math
 import time
 import weakref
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
 import numpy as np
@@ -345,6 +345,43 @@ class RobustPlanner(Planner):
         return self.choice is not None
 
     # ---------------------------------------------------------------- fitting
+    def _temperature_group(self, model: Any, K: int, noise_model: Any) -> tuple[int, ...]:
+        """The reward features the temperature ``k`` scales (``temperature_features``)."""
+        if self.temperature_features is None:
+            group = temperature_group(model, K)
+        elif self.temperature_features == "noise":
+            group = tuple(int(j) for j in noise_model.features)
+        else:
+            group = tuple(self.temperature_features)
+        if any(not 0 <= j < K for j in group):
+            raise ValueError(f"temperature_features: {list(group)} outside the {K} features")
+        return group
+
+    def _search(
+        self,
+        order: list[tuple[float, float]],
+        evaluate: Callable[[float, float], float],
+        rank: dict[tuple[float, float], int],
+    ) -> str:
+        """Evaluates the candidates (R2) by ``search``; returns the search used."""
+        search = self.search
+        if search == "auto":
+            search = "grid" if len(order) <= self.max_grid else "coordinate"
+        if search == "grid":
+            for ck in order:
+                evaluate(*ck)
+            return search
+        evaluate(0.0, 1.0)
+        evaluate(1.0, 1.0)
+        c, k = 0.0, 1.0
+        for _ in range(len(order)):
+            c_new = self._best([(x, k) for x in self.edge_scales], evaluate, rank)[0]
+            k_new = self._best([(c_new, y) for y in self.temperatures], evaluate, rank)[1]
+            if (c_new, k_new) == (c, k):
+                break
+            c, k = c_new, k_new
+        return search
+
     def fit(
         self,
         model: Any,
@@ -377,15 +414,7 @@ class RobustPlanner(Planner):
                 f"({self.base!r}) directly"
             )
         t0 = time.perf_counter()
-        K = train_mdp.num_features
-        if self.temperature_features is None:
-            group = temperature_group(model, K)
-        elif self.temperature_features == "noise":
-            group = tuple(int(j) for j in noise_model.features)
-        else:
-            group = tuple(self.temperature_features)
-        if any(not 0 <= j < K for j in group):
-            raise ValueError(f"temperature_features: {list(group)} outside the {K} features")
+        group = self._temperature_group(model, train_mdp.num_features, noise_model)
         H = train_mdp.horizon if horizon is None else int(horizon)
         if H is not None and H < 1:
             raise ValueError(f"horizon: expected an integer >= 1 or None, got {horizon!r}")
@@ -430,22 +459,7 @@ class RobustPlanner(Planner):
 
         order = self.candidates()
         rank = {ck: i for i, ck in enumerate(order)}
-        search = self.search
-        if search == "auto":
-            search = "grid" if len(order) <= self.max_grid else "coordinate"
-        if search == "grid":
-            for ck in order:
-                evaluate(*ck)
-        else:
-            evaluate(0.0, 1.0)
-            evaluate(1.0, 1.0)
-            c, k = 0.0, 1.0
-            for _ in range(len(order)):
-                c_new = self._best([(x, k) for x in self.edge_scales], evaluate, rank)[0]
-                k_new = self._best([(c_new, y) for y in self.temperatures], evaluate, rank)[1]
-                if (c_new, k_new) == (c, k):
-                    break
-                c, k = c_new, k_new
+        search = self._search(order, evaluate, rank)
         self.choice = self._best(list(cache), lambda c, k: cache[(c, k)]["value"], rank)
         self._group = group
         try:
@@ -503,7 +517,7 @@ class RobustPlanner(Planner):
     def fitted_copy(self, model: Any, train_mdp: StructuredMDP, noise_model: Any, **kwargs: Any):
         """A copy of this (unfitted or fitted) planner fitted to ``model`` (:meth:`fit`)."""
         new = copy.copy(self)
-        new.choice, new._record, new._fitted_for = None, None, None
+        vars(new).update(choice=None, _record=None, _fitted_for=None)
         return new.fit(model, train_mdp, noise_model, **kwargs)
 
     def record(self) -> dict[str, Any]:
