@@ -20,6 +20,7 @@ from salnet.envs.grasp.hand import (
     finger_trajectories,
     roll_angles,
 )
+from salnet.envs.grasp.heuristics import ROLL_RULES, roll_heuristic
 from salnet.envs.grasp.mdp import (
     GraspMDP,
     LabelMDP,
@@ -35,6 +36,7 @@ from salnet.envs.grasp.truth import grasp_success, nearest_handle
 
 __all__ = [
     "FAMILIES",
+    "ROLL_RULES",
     "GraspMDP",
     "GraspObject",
     "GraspScene",
@@ -57,6 +59,7 @@ __all__ = [
     "nearest_handle",
     "render_point_cloud",
     "roll_angles",
+    "roll_heuristic",
     "select_demo_grasps",
     "subsample",
 ]

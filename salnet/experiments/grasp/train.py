@@ -1,0 +1,176 @@
+"""Training of the four Fig. 4 methods on the grasp task (section 4.2, Table 1 rows).
+
+* ``sal``: R1 (quadratic kernel on the eigenvalue columns, gated at t = 1) + R2 (Hamming kernel
+  on the collision bits, gated at the close pairs) + a constant-feature edge weight, learned on
+  the :class:`~salnet.envs.grasp.mdp.GraspMDP` from the demonstrated trajectories (one-state
+  policy set).
+* ``maxent``: the same without the structure term (lambda = 0).
+* ``amn`` / ``logreg``: trained as the classifiers the paper describes ("For AMN and Logistic
+  Regression, only the reward R1 at time-step 1 is learned") on the
+  :class:`~salnet.envs.grasp.mdp.LabelMDP`, from the full labelling of the training cloud.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import torch
+
+from salnet.envs.grasp.mdp import (
+    BITS,
+    EIG,
+    GATE1,
+    GATE2,
+    build_grasp_mdp,
+    build_label_mdp,
+    grasp_demonstrations,
+)
+from salnet.envs.grasp.scene import GraspScene
+from salnet.experiments.grasp.config import SEQUENTIAL_METHODS, check_grasp_options
+from salnet.learning import Demonstration, LearnedModel, learn
+from salnet.model.kernels import FeatureBlockReward, KernelReward, unique_rows
+from salnet.model.mdp import StructuredMDP
+
+logger = logging.getLogger(__name__)
+
+__all__ = ["GraspModel", "stage_reward_model", "train_grasp", "train_grasp_method"]
+
+
+def stage_reward_model(
+    mdp: StructuredMDP, demos: Sequence[Demonstration], *, r2: bool = True, c: float = 1.0
+) -> FeatureBlockReward:
+    """R1 (quadratic kernel on the eig columns, gate1) [+ R2 (Hamming on the bits, gate2)].
+
+    Kernel supports are the representer points of each stage: the distinct eig (bits) rows of
+    the demonstrated pairs whose gate1 (gate2) is on.
+
+    Raises:
+        ValueError: if no demonstrated pair has a gate on (nothing to build a support from).
+    """
+    pairs = torch.cat([mdp.pair_index(d.states, d.policy[d.states]) for d in demos])
+    x = mdp.features[pairs]
+    parts: list[tuple[Any, list[int], int | None]] = []
+    for cols, gate, kernel, params in (
+        (EIG, GATE1, "quadratic", {"c": c}),
+        (BITS, GATE2, "hamming", None),
+    )[: 2 if r2 else 1]:
+        rows = x[x[:, gate] > 0][:, cols]
+        if len(rows) == 0:
+            raise ValueError(f"stage_reward_model: no demonstrated pair has gate column {gate} on")
+        parts.append((KernelReward(unique_rows(rows), kernel, params), cols, gate))
+    return FeatureBlockReward(parts)
+
+
+@dataclass
+class GraspModel:
+    """A learned grasp model: the method, the learned reward/edges and the feature transform."""
+
+    method: str
+    model: LearnedModel
+    eig_transform: tuple[np.ndarray, np.ndarray]
+    train_seconds: float
+    k_points: int = 6
+    roll_heuristic: str = "fewest_collisions"
+    k_orient: int = 2
+
+
+def train_grasp_method(
+    method: str,
+    scene: GraspScene,
+    grasps: list[tuple[int, int]],
+    *,
+    l2: float = 1e-2,
+    k_points: int = 6,
+    kernel_c: float = 1.0,
+    roll_heuristic: str = "fewest_collisions",
+    max_iter: int = 200,
+    k_orient: int = 2,
+    policy_set: str = "one_state",
+    writer: Any = None,
+) -> GraspModel:
+    """Trains one method on the training scene (see the module docstring).
+
+    Args:
+        method: one of :data:`GRASP_METHODS`.
+        scene: the training object's scene (needs ground truth for ``amn`` / ``logreg``).
+        grasps: the demonstrated (point, roll) grasps (``sal`` / ``maxent``).
+        l2: prior strength of :func:`salnet.learn`.
+        k_points: kNN of the structure graph.
+        k_orient: angular kNN over rolls (paper: 2).
+        kernel_c: offset of the quadratic kernel.
+        roll_heuristic: roll choice of the classifiers at test time.
+        max_iter: L-BFGS iterations.
+        policy_set: policy set of ``sal`` / ``maxent`` (:func:`salnet.learn`; e.g.
+            ``"one_state+planned"``, the planner-in-the-loop neighbourhood of issue 9).
+        writer: optional SummaryWriter: the per-iteration ``train/*`` curves and weights of
+            :func:`salnet.learn`, as every env logs them.
+
+    Raises:
+        ValueError: unknown method or heuristic, missing ground truth, bad grasps.
+    """
+    check_grasp_options(method=method, k_orient=k_orient, roll_heuristic=roll_heuristic)
+    eig = np.asarray(scene.eigenvalues, dtype=np.float64)
+    transform = (eig.mean(0), np.maximum(eig.std(0), 1e-9))
+    start = time.perf_counter()
+    if method in SEQUENTIAL_METHODS:
+        g = build_grasp_mdp(scene, k_points=k_points, k_orient=k_orient, eig_transform=transform)
+        demos = grasp_demonstrations(g, grasps)
+        reward = stage_reward_model(g.mdp, demos, c=kernel_c)
+        model = learn(
+            g.mdp,
+            demos,
+            method=method,
+            reward_model=reward,
+            l2=l2,
+            max_iter=max_iter,
+            check_separable=False,
+            policy_set=policy_set,
+            writer=writer,
+        )
+    else:
+        if scene.success is None:
+            raise ValueError(f"{method}: the training scene needs ground truth (success table)")
+        lab = build_label_mdp(scene, k_points=k_points, eig_transform=transform)
+        labels = np.asarray(scene.success).any(1).astype(np.int64)  # 1 = grasp
+        demo = Demonstration.full(lab.mdp, np.asarray(labels))
+        reward = stage_reward_model(lab.mdp, [demo], r2=False, c=kernel_c)
+        model = learn(
+            lab.mdp,
+            demo,
+            method=method,
+            reward_model=reward,
+            l2=l2,
+            max_iter=max_iter,
+            check_separable=False,
+            writer=writer,
+        )
+    seconds = time.perf_counter() - start
+    logger.info("%s trained in %.2f s: %s", method, seconds, model.summary())
+    return GraspModel(method, model, transform, seconds, k_points, roll_heuristic, k_orient)
+
+
+def train_grasp(
+    method: str, scene: GraspScene, grasps: list[tuple[int, int]], **options: Any
+) -> tuple[GraspModel, dict[str, Any]]:
+    """:func:`train_grasp_method` (same arguments) plus JSON-friendly metrics: ``method``,
+    ``iterations``, ``objective``, ``grad_norm``, ``train_seconds``, ``converged``,
+    ``stop_reason``, ``n_points``, ``n_demos``."""
+    gm = train_grasp_method(method, scene, grasps, **options)
+    s = gm.model.summary()
+    metrics = {
+        "method": method,
+        "iterations": s.get("iterations"),
+        "objective": s.get("objective"),
+        "grad_norm": s.get("grad_norm"),
+        "train_seconds": gm.train_seconds,
+        "converged": s.get("converged"),
+        "stop_reason": s.get("stop_reason"),
+        "n_points": scene.n_points,
+        "n_demos": len(grasps),
+    }
+    return gm, metrics
