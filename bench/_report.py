@@ -1,45 +1,20 @@
-"""Shared by bench_planning.py and bench_mrf.py: machine record, interleaved timing, results."""
+"""Shared by the timing benchmarks: machine record (from :mod:`salnet.experiments.studies.common`),
+interleaved timing, results."""
 
 from __future__ import annotations
 
 import json
-import os
-import platform
 import statistics
 import time
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from salnet.experiments.studies.common import machine_info, machine_line
+
+__all__ = ["RESULTS", "interleaved_medians", "machine_info", "machine_line", "write_results"]
+
 RESULTS = Path(__file__).resolve().parent / "results"
-
-
-def machine_info() -> dict[str, Any]:
-    """Platform, CPU, thread settings and library versions of this process."""
-    import maxflow
-    import numpy as np
-    import scipy
-    import torch
-
-    try:
-        from threadpoolctl import threadpool_info
-
-        blas = [(i.get("internal_api"), i.get("num_threads")) for i in threadpool_info()]
-    except ImportError:  # pragma: no cover - threadpoolctl is in the venv
-        blas = []
-    return {
-        "platform": platform.platform(),
-        "processor": platform.processor() or platform.machine(),
-        "cpu_count": os.cpu_count(),
-        "torch_threads": torch.get_num_threads(),
-        "blas_threads": blas,
-        "python": platform.python_version(),
-        "numpy": np.__version__,
-        "scipy": scipy.__version__,
-        "torch": torch.__version__,
-        "pymaxflow": getattr(maxflow, "__version__", "?"),
-        "date": time.strftime("%Y-%m-%d %H:%M:%S %Z"),
-    }
 
 
 def interleaved_medians(
@@ -71,12 +46,3 @@ def write_results(name: str, data: dict[str, Any], markdown: str) -> tuple[Path,
     js.write_text(json.dumps(data, indent=2) + "\n")
     md.write_text(markdown)
     return js, md
-
-
-def machine_line(info: dict[str, Any]) -> str:
-    return (
-        f"{info['processor']}, {info['cpu_count']} CPU(s), torch threads "
-        f"{info['torch_threads']}, BLAS {info['blas_threads']}; {info['platform']}; "
-        f"numpy {info['numpy']}, torch {info['torch']}, PyMaxflow {info['pymaxflow']}; "
-        f"{info['date']}"
-    )

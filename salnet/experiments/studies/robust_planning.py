@@ -1,0 +1,564 @@
+"""Plans that survive feature noise: ``planner=robust`` against each learner's own greedy plan.
+
+Issue 20. Every learner is trained once on the clean training task (the library's defaults),
+then planned on test tasks with test-time feature noise and scored by the **exact** expected
+true return of the plan (no Monte Carlo error; the only randomness is the noise draw, shared by
+every row: paired differences over the same draws). Rows per learner ``L``:
+
+* ``L greedy``: ``(c, k) = (0, 1)``, the learned reward planned without structure;
+* ``L a2``: ``(1, 1)``, the learned edge weights at full strength (Algorithm 2; SAL only);
+* ``L robust-edge``: :class:`salnet.planning.RobustPlanner` choosing ``c`` only (``k = 1``);
+* ``L robust-temp``: choosing ``k`` only (``c = 0``);
+* ``L robust``: choosing ``(c, k)`` over the default grid {0, 0.1, 0.3, 1} x {1, 0.5, 0.3, 0.15}.
+
+The robust rows are fitted on noised copies of the *training* task under the declared noise
+model at levels {0.4, 0.6, 0.8, 1.0} (``--val-draws`` copies each), seeds from
+``salnet.planning.robust.validation_key`` (never an evaluation seed), scored by the model's own
+clean reward (no true reward is used). The split robust-edge / robust-temp / robust tells which
+part of a gain is the edge term and which the temperature.
+
+Environments:
+
+* ``grid``: the Fig. 2 protocol (:mod:`salnet.experiments.gridworld`): training map ``train``,
+  test maps ``test1`` / ``test2`` (and, as ``grid_random_maps``, ``--random-maps`` random 10x25
+  layouts with two bad regions, :func:`salnet.envs.gridworld.random_layout`, seeds [20, i]; the
+  same models and robust fits), noise :class:`salnet.envs.noise.GridworldNoise` (U[0, 0.2]
+  on a fraction p of the free cells; the evaluation draws of ``noise_draw``), trials from free
+  cells, Algorithm 2 over 50 steps with gamma = 1. Learners SAL, MaxEnt, MCE IRL, AMN and
+  logistic regression (``--quick``: SAL, MaxEnt).
+* toy_text through the Gymnasium bridge (:func:`salnet.envs.gym.from_gymnasium`, the API's
+  defaults): FrozenLake 4x4 / 8x8 (slippery), CliffWalking; the generic
+  :class:`salnet.envs.noise.FeatureNoise`: U[0, 0.2] added to the "bad" outcome feature (lowest
+  true weight, terminal first on ties) on a fraction p of the states where it is 0 on every
+  action; plans over the episode length with the MDP's gamma; robust temperature on the noised
+  feature (``temperature_features="noise"``). Learners SAL, MaxEnt.
+
+    .venv/bin/python -m salnet.experiments.studies.robust_planning           # ~3 min on one core
+    .venv/bin/python -m salnet.experiments.studies.robust_planning --quick   # ~20-40 s
+    .venv/bin/python -m salnet.experiments.studies.robust_planning --no-gym  # gridworld only
+
+Writes ``robust_planning{,_quick}.{json,md}`` into ``--out`` (default ``bench/results/``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import math
+import platform
+import sys
+import time
+import warnings
+import zlib
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+import salnet
+from salnet.envs import gridworld as gw
+from salnet.envs.noise import FeatureNoise, GridworldNoise
+from salnet.evaluation import exact_expected_return
+from salnet.experiments.gridworld import noise_draw, train_gridworld
+from salnet.experiments.stats import paired_difference
+from salnet.experiments.studies.common import (
+    bad_kind,
+    check_nonnegative_int,
+    command_line,
+    default_results_dir,
+)
+from salnet.planning import RobustPlanner, TemperedModel, make_planner, plan_with_model
+
+logger = logging.getLogger(__name__)
+VAL_LEVELS = (0.4, 0.6, 0.8, 1.0)
+VARIANTS = ("greedy", "a2", "robust-edge", "robust-temp", "robust")
+HIGH = 0.6
+
+
+def _fits(base: str, discount, draws: int, temperature_features) -> dict[str, RobustPlanner]:
+    common = {"base": base, "discount": discount, "draws": draws}
+    tf = {"temperature_features": temperature_features}
+    return {
+        "robust-edge": RobustPlanner(**common, temperatures=[1.0], **tf),
+        "robust-temp": RobustPlanner(**common, edge_scales=[0.0], **tf),
+        "robust": RobustPlanner(**common, **tf),
+    }
+
+
+def _rows(models, base, discount, train_mdp, noise, *, horizon, val_draws, seed, tf):
+    """Row label -> (planner-ready model, planner), the robust rows fitted; and fit records."""
+    rows, records = {}, {}
+    base_pl = make_planner(base, discount=discount)
+    for name, model in models.items():
+        has_edges = model.edge is not None
+        rows[f"{name} greedy"] = (
+            TemperedModel(model, edge_scale=0, temperature=1, group=()),
+            base_pl,
+        )
+        if has_edges:
+            rows[f"{name} a2"] = (
+                TemperedModel(model, edge_scale=1, temperature=1, group=()),
+                base_pl,
+            )
+        for label, rp in _fits(base, discount, val_draws, tf).items():
+            if label == "robust-edge" and not has_edges:
+                continue
+            t = time.perf_counter()
+            rp.fit(model, train_mdp, noise, seed=seed, horizon=horizon)
+            rec = rp.record()
+            rec["fit_seconds"] = time.perf_counter() - t
+            records[f"{name} {label}"] = rec
+            rows[f"{name} {label}"] = (model, rp)
+            logger.info("%s %s: choice %s (%.1f s)", name, label, rec["choice"], rec["seconds"])
+    return rows, records
+
+
+def _summarise(returns: dict, learners) -> list[dict]:
+    """One dict per (test, p, row): mean, paired diff vs the same learner's greedy and vs SAL
+    greedy."""
+    out = []
+    for (test, p, row), vals in returns.items():
+        learner = row.split(" ")[0]
+        own = paired_difference(vals, returns[(test, p, f"{learner} greedy")])
+        sal = (
+            paired_difference(vals, returns[(test, p, "SAL greedy")]) if "SAL" in learners else own
+        )
+        out.append(
+            {
+                "test": test,
+                "noise": p,
+                "row": row,
+                "mean": float(np.mean(vals)),
+                "vs_own_greedy": own[0],
+                "vs_own_greedy_se": own[1],
+                "vs_sal_greedy": sal[0],
+                "vs_sal_greedy_se": sal[1],
+                "returns": [float(x) for x in vals],  # per draw, paired across rows
+            }
+        )
+    return out
+
+
+def _contrasts(rows: list[dict]) -> list[dict]:
+    """Paired differences between robust rows over the cells p >= HIGH (mean over cells,
+    s.e. from the per-cell paired s.e.): which part of a gain is the edge term (robust vs
+    robust-temp: the edge scale at the chosen temperature; robust-edge vs greedy: the edge
+    scale alone) and SAL robust vs the other learners' robust."""
+    by = {(r["test"], r["noise"], r["row"]): r["returns"] for r in rows}
+    names = {r["row"] for r in rows}
+    learners = list(dict.fromkeys(r["row"].split(" ")[0] for r in rows))
+    pairs = []
+    for L in learners:
+        pairs += [
+            (f"{L} robust", f"{L} robust-temp", "edge term at the chosen temperature"),
+            (f"{L} robust-edge", f"{L} greedy", "edge term alone (k = 1)"),
+            (f"{L} robust-temp", f"{L} greedy", "temperature alone (c = 0)"),
+        ]
+    pairs += [
+        ("SAL robust", f"{L} robust", "SAL vs another learner") for L in learners if L != "SAL"
+    ]
+    out = []
+    cells = sorted({(r["test"], r["noise"]) for r in rows if r["noise"] >= HIGH - 1e-9})
+    for a, b, what in pairs:
+        if a not in names or b not in names:
+            continue
+        diffs = [paired_difference(by[(t, p, a)], by[(t, p, b)]) for t, p in cells]
+        se = [x[1] if math.isfinite(x[1]) else 0.0 for x in diffs]
+        out.append(
+            {
+                "a": a,
+                "b": b,
+                "what": what,
+                "high_diff": float(np.mean([x[0] for x in diffs])),
+                "high_se": float(math.sqrt(sum(v * v for v in se)) / len(se)),
+            }
+        )
+    return out
+
+
+def _goals(rows: list[dict]) -> dict:
+    """Per row: worst (diff + 2 se) vs own greedy over every cell; mean diff at p >= HIGH."""
+    out = {}
+    for label in dict.fromkeys(r["row"] for r in rows):
+        mine = [r for r in rows if r["row"] == label]
+
+        def fin(x):
+            return x if math.isfinite(x) else 0.0
+
+        worst = min(r["vs_own_greedy"] + 2 * fin(r["vs_own_greedy_se"]) for r in mine)
+        hi = [r for r in mine if r["noise"] >= HIGH - 1e-9]
+        out[label] = {
+            "never_below_own_greedy_2se": bool(worst >= -1e-9),
+            "worst_diff_plus_2se": worst,
+            "high_vs_own_greedy": float(np.mean([r["vs_own_greedy"] for r in hi])),
+            "high_vs_own_greedy_se": float(
+                math.sqrt(sum(fin(r["vs_own_greedy_se"]) ** 2 for r in hi)) / len(hi)
+            ),
+            "high_vs_sal_greedy": float(np.mean([r["vs_sal_greedy"] for r in hi])),
+            "high_vs_sal_greedy_se": float(
+                math.sqrt(sum(fin(r["vs_sal_greedy_se"]) ** 2 for r in hi)) / len(hi)
+            ),
+            "high_mean": float(np.mean([r["mean"] for r in hi])),
+        }
+    return out
+
+
+# ---------------------------------------------------------------------------- gridworld
+def run_grid(args) -> dict:
+    learners = {
+        "SAL": "sal",
+        "MaxEnt": "maxent",
+        "MCE": "mce_irl",
+        "AMN": "amn",
+        "logreg": "logreg",
+    }
+    if args.quick:
+        learners = {"SAL": "sal", "MaxEnt": "maxent"}
+    models, learn_info = {}, {}
+    for name, method in learners.items():
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            m, met = train_gridworld(method=method, progress=False, check_separable=False)
+        models[name] = m
+        learn_info[name] = {
+            "theta": met["reward_weights"],
+            "lambda": met["edge_weights"],
+            "seconds": met["wall_seconds"],
+        }
+    train_mdp = gw.make_gridworld_mdp(gw.load_shipped_map("train"))
+    noise = GridworldNoise(levels=VAL_LEVELS)
+    H = 50
+    rows, fits = _rows(
+        models,
+        "alpha_expansion",
+        1.0,
+        train_mdp,
+        noise,
+        horizon=H,
+        val_draws=args.val_draws,
+        seed=args.seed,
+        tf=None,
+    )
+    shipped = [(t, gw.load_shipped_map(t)) for t in ("test1", "test2")]
+    others = [
+        (f"random{i}", gw.random_layout(10, 25, np.random.default_rng([20, i]), goal_size=2))
+        for i in range(args.random_maps)
+    ]
+    out = _eval_grid(rows, shipped, args, H)
+    out.update(learners=learn_info, fits=fits, noise_model=noise.settings())
+    if others:
+        other = _eval_grid(rows, others, args, H)
+        other.update(fits=fits, noise_model=noise.settings())
+        return {"grid": out, "grid_random_maps": other}
+    return {"grid": out}
+
+
+def _eval_grid(rows, tests, args, H) -> dict:
+    returns: dict = {}
+    plan_secs: dict = {}
+    for test, layout in tests:
+        for p in args.levels:
+            for d in range(args.draws):
+                nd = noise_draw(layout, map_label=test, noise=p, draw=d, seed=args.seed)
+                for label, (model, pl) in rows.items():
+                    t = time.perf_counter()
+                    pol = plan_with_model(model, nd.mdp, pl, horizon=H).policy
+                    plan_secs.setdefault(label, []).append(time.perf_counter() - t)
+                    ret = exact_expected_return(nd.mdp, pol[:50], nd.true_reward)
+                    returns.setdefault((test, p, label), []).append(ret)
+            logger.info("grid %s p=%.1f done", test, p)
+    one_plan = float(np.median(plan_secs["SAL a2"])) if "SAL a2" in plan_secs else float("nan")
+    learners = list(dict.fromkeys(r.split(" ")[0] for r in rows))
+    return {
+        "maps": [t for t, _ in tests],
+        "rows": _summarise(returns, learners),
+        "plan_seconds": {k: float(np.mean(v)) for k, v in plan_secs.items()},
+        "one_a2_plan_seconds": one_plan,
+    }
+
+
+# ---------------------------------------------------------------------------- toy_text
+GYM = (
+    ("frozenlake4", "FrozenLake-v1", {"is_slippery": True}),
+    ("frozenlake8", "FrozenLake-v1", {"is_slippery": True, "map_name": "8x8"}),
+    ("cliffwalking", "CliffWalking-v0", {}),
+)
+
+
+def run_gym(label: str, env_id: str, kwargs: dict, args) -> dict:
+    import gymnasium as gym
+
+    from salnet.envs.gym import from_gymnasium
+
+    task = from_gymnasium(gym.make(env_id, **kwargs))
+    expert = salnet.solve(task.mdp, task.reward).policy
+    demo = salnet.Demonstration.full(task.mdp, expert)
+    H = int(task.episode_steps or 100)
+    fixed = task.pinned_weights()
+    models = {}
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        for name, method in (("SAL", "sal"), ("MaxEnt", "maxent")):
+            models[name] = salnet.learn(
+                task.mdp, demo, method=method, fixed_reward=fixed, check_separable=False
+            )
+    k = bad_kind(task)
+    noise = FeatureNoise(features=(k,), mode="add_uniform", low=0.0, high=0.2, levels=VAL_LEVELS)
+    rows, fits = _rows(
+        models,
+        "alpha_expansion",
+        None,
+        task.mdp,
+        noise,
+        horizon=H,
+        val_draws=args.val_draws,
+        seed=args.seed,
+        tf="noise",
+    )
+    returns: dict = {}
+    for p in args.levels:
+        for d in range(args.draws if p > 0 else 1):
+            rng = np.random.default_rng([args.seed, zlib.crc32(label.encode()), round(p * 1e6), d])
+            mdp = noise.apply(task.mdp, p, rng)
+            for row, (model, pl) in rows.items():
+                pol = plan_with_model(model, mdp, pl, horizon=H).policy
+                ret = exact_expected_return(mdp, pol, task.reward)
+                returns.setdefault((label, p, row), []).append(ret)
+        logger.info("%s p=%.1f done", label, p)
+    return {
+        "env_id": env_id,
+        "horizon": H,
+        "bad_feature": task.feature_names[k],
+        "expert_return": exact_expected_return(task.mdp, expert, task.reward, horizon=H),
+        "fits": fits,
+        "rows": _summarise(returns, models),
+        "noise_model": noise.settings(),
+    }
+
+
+# ---------------------------------------------------------------------------- outputs
+def _fmt(m: float, se: float) -> str:
+    return f"{m:+.3f} ± {se:.3f}" if math.isfinite(se) else f"{m:+.3f}"
+
+
+def _env_markdown(name: str, res: dict) -> list[str]:
+    L = [f"## {name}", ""]
+    if "noise_model" in res:
+        L += [f"Noise model: `{json.dumps(res['noise_model'])}`.", ""]
+    goals = _goals(res["rows"])
+    L += [
+        (
+            f"Summary (p >= {HIGH}: mean over (test, p) cells of the paired difference; "
+            "✓: never below the same learner's greedy by more than 2 paired s.e. in any cell, p = 0 "
+            "included)."
+        ),
+        "",
+        (
+            "| row | choice (c, k) | validation s | mean return p >= 0.6 | vs own greedy p >= 0.6 "
+            "| vs SAL greedy p >= 0.6 | never below own greedy |"
+        ),
+        "|---|---|---:|---:|---:|---:|---|",
+    ]
+    for row, g in goals.items():
+        fit = res["fits"].get(row)
+        choice = (
+            f"({fit['choice']['edge_scale']:g}, {fit['choice']['temperature']:g})" if fit else ""
+        )
+        secs = f"{fit['seconds']:.1f}" if fit else ""
+        L.append(
+            f"| {row} | {choice} | {secs} | {g['high_mean']:.3f} | "
+            f"{_fmt(g['high_vs_own_greedy'], g['high_vs_own_greedy_se'])} | "
+            f"{_fmt(g['high_vs_sal_greedy'], g['high_vs_sal_greedy_se'])} | "
+            f"{'✓' if g['never_below_own_greedy_2se'] else '✗'} "
+            f"({g['worst_diff_plus_2se']:+.3f}) |"
+        )
+    L += [
+        "",
+        f"Decomposition (paired over the same draws, mean over cells p >= {HIGH}):",
+        "",
+        "| row | minus | what | difference |",
+        "|---|---|---|---:|",
+    ]
+    for c in _contrasts(res["rows"]):
+        L.append(f"| {c['a']} | {c['b']} | {c['what']} | {_fmt(c['high_diff'], c['high_se'])} |")
+    tests = list(dict.fromkeys(r["test"] for r in res["rows"]))
+    for test in tests:
+        levels = sorted({r["noise"] for r in res["rows"] if r["test"] == test})
+        L += [
+            "",
+            f"**{test}**: mean return / paired difference to the same learner's greedy",
+            "",
+            "| row | " + " | ".join(f"p = {p:g}" for p in levels) + " |",
+            "|---|" + "---:|" * len(levels),
+        ]
+        for row in dict.fromkeys(r["row"] for r in res["rows"]):
+            cells = []
+            for p in levels:
+                r = next(
+                    x
+                    for x in res["rows"]
+                    if x["test"] == test and x["noise"] == p and x["row"] == row
+                )
+                cells.append(
+                    f"{r['mean']:.3f}<br>{_fmt(r['vs_own_greedy'], r['vs_own_greedy_se'])}"
+                )
+            L.append(f"| {row} | " + " | ".join(cells) + " |")
+    L.append("")
+    return L
+
+
+def write_markdown(path: Path, results: dict, command: str) -> None:
+    L = [
+        f"# Robust planning under feature noise (`{command}`)",
+        "",
+        (
+            f"Machine: {results['machine']}, {results['seconds']:.0f} s. Exact expected true returns; "
+            f"{results['args']['draws']} evaluation noise draws per (test, p) (paired ± s.e. over "
+            f"the draws); robust rows fitted on {results['args']['val_draws']} noised copies of the "
+            f"training task per level {list(VAL_LEVELS)} (validation seeds disjoint from the "
+            "evaluation's), by the model's own clean return."
+        ),
+        "",
+    ]
+    for name, res in results["envs"].items():
+        L += _env_markdown(name, res)
+    grid = results["envs"].get("grid")
+    if grid and math.isfinite(grid.get("one_a2_plan_seconds", float("nan"))):
+        fit = grid["fits"].get("SAL robust")
+        if fit:
+            L += [
+                (
+                    f"Validation cost on 10x25 (SAL robust): {fit['plans']} plans in "
+                    f"{fit['seconds']:.1f} s = {fit['seconds'] / grid['one_a2_plan_seconds']:.0f} "
+                    f"x one Algorithm 2 plan ({grid['one_a2_plan_seconds'] * 1e3:.0f} ms)."
+                ),
+                "",
+            ]
+    path.write_text("\n".join(L))
+
+
+@dataclass
+class RobustPlanningOptions:
+    """Settings of the robust-planning study (the command line's flags).
+
+    Attributes:
+        quick: 3 levels, 4 draws, 2 validation draws, SAL and MaxEnt, FrozenLake 4x4 only.
+        no_gym: gridworld only.
+        draws: evaluation noise draws per (test, p) (``None``: 4 quick, 10 otherwise).
+        val_draws: noised training copies per validation level (``None``: 2 quick, 5 otherwise).
+        seed: seed of the evaluation draws and the robust fits.
+        random_maps: random 10x25 test maps (``None``: 0 quick, 3 otherwise).
+        out: results folder.
+        argv: the command-line words (recorded in the Markdown).
+        levels: the evaluation noise levels (set from ``quick``).
+    """
+
+    quick: bool = False
+    no_gym: bool = False
+    draws: int | None = None
+    val_draws: int | None = None
+    seed: int = 0
+    random_maps: int | None = None
+    out: Path = field(default_factory=default_results_dir)
+    argv: list[str] = field(default_factory=list)
+    levels: list[float] = field(init=False)
+
+    def __post_init__(self) -> None:
+        self.levels = [0.0, 0.6, 1.0] if self.quick else [0.0, 0.2, 0.4, 0.6, 0.8, 1.0]
+        if self.draws is None:
+            self.draws = 4 if self.quick else 10
+        if self.val_draws is None:
+            self.val_draws = 2 if self.quick else 5
+        if self.random_maps is None:
+            self.random_maps = 0 if self.quick else 3
+        check_nonnegative_int("draws", self.draws, minimum=1)
+        check_nonnegative_int("val_draws", self.val_draws, minimum=1)
+        check_nonnegative_int("random_maps", self.random_maps)
+        check_nonnegative_int("seed", self.seed)
+        self.out = Path(self.out)
+
+    def record(self) -> dict[str, Any]:
+        """The settings as written to the results (``args``)."""
+        keys = ("quick", "no_gym", "draws", "val_draws", "seed", "random_maps", "levels")
+        return {k: getattr(self, k) for k in keys}
+
+    @property
+    def stem(self) -> str:
+        """File stem of the results."""
+        return "robust_planning_quick" if self.quick else "robust_planning"
+
+
+def run(options: RobustPlanningOptions) -> dict[str, Any]:
+    """Trains, fits and evaluates every environment.
+
+    Returns:
+        ``{"machine", "seconds", "args", "envs", "goals", "contrasts"}`` (JSON-serialisable).
+    """
+    t0 = time.perf_counter()
+    envs = run_grid(options)
+    if not options.no_gym:
+        for label, env_id, kwargs in GYM[:1] if options.quick else GYM:
+            envs[label] = run_gym(label, env_id, kwargs, options)
+    return {
+        "machine": f"{platform.machine()}, Python {platform.python_version()}, "
+        f"torch {torch.__version__}, 1 thread",
+        "seconds": time.perf_counter() - t0,
+        "args": options.record(),
+        "envs": envs,
+        "goals": {name: _goals(res["rows"]) for name, res in envs.items()},
+        "contrasts": {name: _contrasts(res["rows"]) for name, res in envs.items()},
+    }
+
+
+def write(results: dict[str, Any], options: RobustPlanningOptions) -> Path:
+    """``<stem>.{json,md}`` in ``options.out``; returns the Markdown's path."""
+    options.out.mkdir(parents=True, exist_ok=True)
+    (options.out / f"{options.stem}.json").write_text(json.dumps(results, indent=1))
+    md = options.out / f"{options.stem}.md"
+    write_markdown(md, results, command_line("robust_planning", options.argv))
+    return md
+
+
+def parse_args(argv: Sequence[str] | None = None) -> RobustPlanningOptions:
+    """The command line as :class:`RobustPlanningOptions`."""
+    ap = argparse.ArgumentParser(description=(__doc__ or "").split("\n")[0])
+    ap.add_argument("--quick", action="store_true", help="3 levels, 4 draws, 2 validation draws")
+    ap.add_argument("--no-gym", action="store_true", help="gridworld only")
+    ap.add_argument("--draws", type=int, default=None)
+    ap.add_argument("--val-draws", type=int, default=None)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument(
+        "--random-maps", type=int, default=None, help="random 10x25 test maps (default 3; quick 0)"
+    )
+    ap.add_argument("--out", type=Path, default=None, help="results folder (bench/results/)")
+    words = list(argv) if argv is not None else sys.argv[1:]
+    a = ap.parse_args(words)
+    return RobustPlanningOptions(
+        quick=a.quick,
+        no_gym=a.no_gym,
+        draws=a.draws,
+        val_draws=a.val_draws,
+        seed=a.seed,
+        random_maps=a.random_maps,
+        out=a.out if a.out is not None else default_results_dir(),
+        argv=words,
+    )
+
+
+def main(argv: Sequence[str] | None = None) -> None:
+    """``python -m salnet.experiments.studies.robust_planning [flags]``."""
+    options = parse_args(argv)
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(message)s")
+    logging.getLogger("salnet").setLevel(logging.WARNING)
+    logger.setLevel(logging.INFO)
+    torch.set_num_threads(1)
+    md = write(run(options), options)
+    print(md.read_text())
+
+
+if __name__ == "__main__":
+    main()
