@@ -153,8 +153,10 @@ def build_specs(
     trained: list[dict] = []
     # (variant, l2, fixed theta1, learning objective): the default learns with the discounted
     # likelihood (gamma = 0.95); "H50" learns with the planning objective (H = 50, gamma = 1).
-    discounted = {"learning_discount": 0.95, "learning_horizon": None}
-    settings = [(f"l2_free_{l2:g}", l2, None, discounted) for l2 in l2_free]
+    discounted: dict[str, Any] = {"learning_discount": 0.95, "learning_horizon": None}
+    settings: list[tuple[str, float, float | None, dict[str, Any]]] = [
+        (f"l2_free_{l2:g}", l2, None, discounted) for l2 in l2_free
+    ]
     settings.append((f"fixed_theta1_l2_{l2_fixed:g}", l2_fixed, 1.0, discounted))
     settings.append(
         (

@@ -139,7 +139,8 @@ def _plan_rows(
 ) -> tuple[list[dict[str, Any]], dict[str, list[float]]]:
     """Every row planned on the same test clouds: per-cloud records and planning seconds."""
     planners = {p: make_planner(p) for p in {r[2] for r in GRASP_ROWS}}
-    records, plan_secs = [], {r[0]: [] for r in GRASP_ROWS}
+    records: list[dict[str, Any]] = []
+    plan_secs: dict[str, list[float]] = {r[0]: [] for r in GRASP_ROWS}
     draws = iter_test_scenes(
         resolve_test_objects(FAMILIES),
         n_test_objects=options.grasp_objects,
@@ -183,7 +184,7 @@ def run(options: GraspStructureOptions) -> dict[str, Any]:
         label: [float(bool(r["success"])) for r in records if r["method"] == label]
         for label, _, _ in GRASP_ROWS
     }
-    rows = []
+    rows: list[dict[str, Any]] = []
     for label, _, _ in GRASP_ROWS:
         me, gr = (
             paired_difference(by[label], by["MaxEnt"]),

@@ -83,7 +83,7 @@ class GridworldModulesOptions:
 
 def _fits(mdp: salnet.StructuredMDP, demo: Demonstration) -> dict[str, Callable[[], LearnedModel]]:
     """Row label -> the fit of that row."""
-    kw = {"check_separable": False}
+    kw: dict[str, Any] = {"check_separable": False}
     fits: dict[str, Callable[[], LearnedModel]] = {
         "linear SAL, goal weight pinned (l2 1e-2)": lambda: learn(
             mdp, demo, l2=1e-2, fixed_reward={0: 1.0}, **kw
@@ -93,10 +93,14 @@ def _fits(mdp: salnet.StructuredMDP, demo: Demonstration) -> dict[str, Callable[
             mdp, demo, reward_model=Masquerade(2), l2=1e-2, **kw
         ),
     }
-    for l2 in (1e-3, 1e-2, 1e-1):
-        fits[f"MLPReward 2-16-1 (l2 {l2:g}, restarts 2)"] = lambda l2=l2: learn(
+
+    def mlp(l2: float) -> Callable[[], LearnedModel]:
+        return lambda: learn(
             mdp, demo, reward_model=MLPReward(2, hidden=16, seed=0), l2=l2, restarts=2, **kw
         )
+
+    for l2 in (1e-3, 1e-2, 1e-1):
+        fits[f"MLPReward 2-16-1 (l2 {l2:g}, restarts 2)"] = mlp(l2)
     return fits
 
 

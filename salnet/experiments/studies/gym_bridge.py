@@ -27,6 +27,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 import salnet
 from salnet.experiments.studies.common import check_nonnegative_int, default_results_dir
 
@@ -68,10 +70,12 @@ def run(options: GymBridgeOptions) -> list[dict[str, Any]]:
     for env_id, kwargs in ENVS:
         env = gym.make(env_id, **kwargs)
         task = from_gymnasium(env, discount=0.95)
-        expert = salnet.solve(task.mdp, task.reward).policy
+        expert: Any = salnet.solve(task.mdp, task.reward).policy
         demo = salnet.Demonstration.full(task.mdp, expert)
         policies = {("expert", "solve"): expert}
-        true_step = {0: float(task.true_weights[0])}  # the env=gym plug-in's default pin
+        true_step = {
+            0: float(np.asarray(task.true_weights)[0])
+        }  # the env=gym plug-in's default pin
         for method, pin in [("sal", true_step), ("maxent", true_step), ("sal", None)]:
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")  # the separability warning (full optimal expert)

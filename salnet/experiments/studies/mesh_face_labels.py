@@ -65,9 +65,9 @@ def family_row(family: str, *, seeds: int = 5, n_points: int = 1000) -> dict[str
     for seed in range(seeds):
         scene = make_scene(family, np.random.default_rng(seed), n_points=n_points)
         faces_only = load_object(scene.obj.mesh, face_part=scene.obj.face_part)
-        exact = grasp_success(scene.obj, scene.points, scene.normals, part=scene.part)
-        derived = grasp_success(faces_only, scene.points, scene.normals, part=scene.part)
-        h = scene.part == HANDLE
+        exact: Any = grasp_success(scene.obj, scene.points, scene.normals, part=scene.part)
+        derived: Any = grasp_success(faces_only, scene.points, scene.normals, part=scene.part)
+        h: Any = scene.part == HANDLE
         cells += exact[h].size
         agree += int((exact[h] == derived[h]).sum())
         succ_lines += int(exact.sum())

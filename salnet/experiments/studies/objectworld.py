@@ -93,7 +93,7 @@ def run_row(row: str, train, held, transfer, args, seed: int) -> dict:
     model_name, method = row.split(":")
     kwargs = _model_kwargs(model_name, method, train, args.sigma, seed)
     pairs = [(m, d) for _, m, d in train]
-    extra = {} if method == "mce_irl" else {"check_separable": False}
+    extra: dict[str, Any] = {} if method == "mce_irl" else {"check_separable": False}
     t = time.perf_counter()
     model = salnet.learn(
         pairs,
@@ -245,7 +245,7 @@ def run_init(args: ObjectworldOptions) -> list[dict[str, Any]]:
                     "init_seed": s,
                     "train_evd": max(ow.expected_value_difference(w, m, model.reward_of(m)), 0.0),
                     "transfer_evd": statistics.fmean(max(e, 0.0) for e in te),
-                    "objective": model.result.objective,
+                    "objective": model.result.objective if model.result else float("nan"),
                 }
             )
             logger.info("%s", json.dumps(init[-1]))

@@ -282,7 +282,7 @@ def _eval_grid(rows, tests, args, H) -> dict:
 
 
 # ---------------------------------------------------------------------------- toy_text
-GYM = (
+GYM: tuple[tuple[str, str, dict[str, Any]], ...] = (
     ("frozenlake4", "FrozenLake-v1", {"is_slippery": True}),
     ("frozenlake8", "FrozenLake-v1", {"is_slippery": True, "map_name": "8x8"}),
     ("cliffwalking", "CliffWalking-v0", {}),
@@ -295,7 +295,7 @@ def run_gym(label: str, env_id: str, kwargs: dict, args) -> dict:
     from salnet.envs.gym import from_gymnasium
 
     task = from_gymnasium(gym.make(env_id, **kwargs))
-    expert = salnet.solve(task.mdp, task.reward).policy
+    expert: Any = salnet.solve(task.mdp, task.reward).policy
     demo = salnet.Demonstration.full(task.mdp, expert)
     H = int(task.episode_steps or 100)
     fixed = task.pinned_weights()

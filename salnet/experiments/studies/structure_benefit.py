@@ -56,6 +56,7 @@ Paper: Boularias, Kroemer & Peters (2012), sections 3.4 (Algorithm 2) and 4.1 (F
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import logging
 import math
@@ -168,9 +169,9 @@ def gym_env(env_id: str, label: str, **kwargs) -> Env:
 
     env = gym.make(env_id, **kwargs)
     # the bridge as these tables were measured (before issue 15: holes keep their 4 actions and
-    # edges); bench/user_defaults.py measures the current defaults
+    # edges); salnet.experiments.studies.user_defaults measures the current defaults
     task = from_gymnasium(env, discount=0.95, reduce_equivalent=False)
-    expert = salnet.solve(task.mdp, task.reward).policy
+    expert: Any = salnet.solve(task.mdp, task.reward).policy
     H = int(task.episode_steps or 100)
     safe, rule = safe_states(task, expert.cpu().numpy())
     logger.info("%s: %d of %d states safe (%s)", label, len(safe), task.num_env_states, rule)
@@ -192,7 +193,7 @@ def gym_env(env_id: str, label: str, **kwargs) -> Env:
     )
 
 
-GYM = (
+GYM: tuple[tuple[str, str, dict[str, Any]], ...] = (
     ("FrozenLake-v1", "frozenlake4", {"is_slippery": True}),
     ("FrozenLake-v1", "frozenlake8", {"is_slippery": True, "map_name": "8x8"}),
     ("CliffWalking-v0", "cliffwalking", {}),
@@ -205,8 +206,8 @@ def learn_models(env: Env, l2: float) -> tuple[dict, dict]:
     models, info = {}, {}
     # learned under the MDP's own mu0 (the environment's start on toy_text; 1 per state on the
     # grid), the protocol these tables were measured with before issue 15 changed learn()'s
-    # default; what the new defaults give is bench/user_defaults.py
-    common = {
+    # default; what the new defaults give is studies.user_defaults
+    common: dict[str, Any] = {
         "l2": l2,
         "fixed_reward": env.fixed,
         "check_separable": False,
@@ -492,7 +493,7 @@ def write_figure(path: Path, results: dict) -> None:
 def timing(repeats: int = 7) -> dict:
     """Medians on the 10x25 grid, each against its baseline in the same process."""
     env = grid_env()
-    common = {"l2": 1e-2, "fixed_reward": env.fixed, "check_separable": False}
+    common: dict[str, Any] = {"l2": 1e-2, "fixed_reward": env.fixed, "check_separable": False}
     mdp, r_true = env.tests[0][1](0.5, np.random.default_rng(0))
     del r_true
     sal = salnet.learn(env.train, env.demo, method="sal", **common)
@@ -600,7 +601,7 @@ def _factories(quick: bool) -> dict[str, tuple[Callable[[], Env], list[float], f
     }
     for env_id, label, kw in GYM:
         factories[label] = (
-            (lambda e=env_id, lab=label, k=kw: gym_env(e, lab, **k)),
+            functools.partial(gym_env, env_id, label, **kw),
             gym_levels,
             1.0,
         )

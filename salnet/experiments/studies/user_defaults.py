@@ -67,7 +67,7 @@ logger = logging.getLogger(__name__)
 PLANNERS = ("greedy", "alpha_expansion", "alpha_expansion_rescaled", "map")
 ROWS = tuple(f"SAL {p}" for p in PLANNERS) + ("SAL env-start a2", "MaxEnt")
 REFERENCE = "SAL greedy"
-NAMED = (
+NAMED: tuple[tuple[str, str, dict[str, Any]], ...] = (
     ("frozenlake4", "FrozenLake-v1", {"is_slippery": True}),
     ("frozenlake8", "FrozenLake-v1", {"is_slippery": True, "map_name": "8x8"}),
     ("cliffwalking", "CliffWalking-v0", {}),
@@ -94,7 +94,7 @@ def run_env(label: str, env_id: str, kwargs: dict, levels, draws: int, seed: int
 
     env = gym.make(env_id, **kwargs)
     task = from_gymnasium(env)  # the API's defaults (= env=gym's)
-    expert = salnet.solve(task.mdp, task.reward).policy
+    expert: Any = salnet.solve(task.mdp, task.reward).policy
     demo = salnet.Demonstration.full(task.mdp, expert)
     H = int(task.episode_steps or 100)
     fixed = task.pinned_weights()
@@ -152,7 +152,8 @@ def run_env(label: str, env_id: str, kwargs: dict, levels, draws: int, seed: int
 
 
 def summarise(results: dict) -> dict:
-    cells, failing = [], {r: [] for r in ROWS}
+    cells: list[dict[str, Any]] = []
+    failing: dict[str, list[str]] = {r: [] for r in ROWS}
     for env, res in results.items():
         for p, rows in res["returns"].items():
             ref, mx = rows[REFERENCE], rows["MaxEnt"]
@@ -289,7 +290,8 @@ def run(options: UserDefaultsOptions) -> dict[str, Any]:
     """
     t0 = time.perf_counter()
     if options.quick:
-        envs, draws, levels = NAMED[:1] + tuple(random_maps(2)), 3, (0.0, 1.0)
+        envs, draws = NAMED[:1] + tuple(random_maps(2)), 3
+        levels: tuple[float, ...] = (0.0, 1.0)
     else:
         envs = NAMED + tuple(random_maps(options.random))
         draws, levels = options.draws, (0.0, 0.5, 1.0)

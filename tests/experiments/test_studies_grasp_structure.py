@@ -1,24 +1,34 @@
-"""bench/grasp_structure.py (``structure_benefit.py --envs grasp``): every row plans on the same
-clouds, and its rates and paired differences recount from the per-cloud episodes."""
+"""salnet.experiments.studies.grasp_structure (``structure_benefit --envs grasp``): every row
+plans on the same clouds, and its rates and paired differences recount from the per-cloud
+episodes; the clouds are the Fig. 4 protocol's (``iter_test_scenes``)."""
 
 from __future__ import annotations
-
-import argparse
-import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))
-import grasp_structure as gs
+from salnet.experiments.studies import grasp_structure as gs
 
 pytest.importorskip("embreex")
 
 
+@pytest.mark.parametrize(
+    ("key", "value", "match"),
+    [
+        ("grasp_objects", 0, "grasp_objects: expected an integer >= 1, got 0"),
+        ("grasp_objects", 10, "grasp_objects: expected at most 9, got 10"),
+        ("grasp_views", True, "grasp_views: expected an integer >= 1, got True"),
+        ("l2", -1.0, "l2: expected a number > 0, got -1.0"),
+    ],
+)
+def test_options_reject_bad_values(key, value, match):
+    with pytest.raises(ValueError, match=match):
+        gs.GraspStructureOptions(**{key: value})
+
+
 @pytest.mark.slow
 def test_reduced_grasp_rows_recount_from_episodes():
-    res = gs.run_grasp(argparse.Namespace(seed=0, l2=1e-2, grasp_objects=1, grasp_views=1))
+    res = gs.run(gs.GraspStructureOptions(seed=0, l2=1e-2, grasp_objects=1, grasp_views=1))
     eps = res["episodes"]
     clouds = {(e["family"], e["object"], e["view"]) for e in eps}
     assert len(clouds) == res["protocol"]["clouds"] == len(gs.FAMILIES)

@@ -1,19 +1,16 @@
-"""bench/structure_benefit.py's test-time noise (issue 9): which states are "safe", and that the
-spurious bad feature lands only there, checked pair by pair against the MDP's features."""
+"""The structure studies' test-time noise (issue 9, :mod:`salnet.experiments.studies.common`):
+which states are "safe", and that the spurious bad feature lands only there, checked pair by
+pair against the MDP's features."""
 
 from __future__ import annotations
-
-import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
 
-pytest.importorskip("gymnasium")
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))
-import structure_benefit as sb
-
 import salnet
+from salnet.experiments.studies import common as sb
+
+pytest.importorskip("gymnasium")
 from salnet.envs.gym import from_gymnasium
 
 
@@ -25,7 +22,7 @@ def _task(env_id, **kw):
 
 
 def _brute_safe(task, expert, rule):
-    k = sb._bad_kind(task)
+    k = sb.bad_kind(task)
     f = task.mdp.features.cpu().numpy()
     ps, pa = task.mdp.pair_state.cpu().numpy(), task.mdp.pair_action.cpu().numpy()
     out = []
@@ -58,11 +55,11 @@ def test_safe_states_match_brute_force(env_id, kw, rule):
 def test_taxi_noise_lands_on_safe_states_only():
     task, expert = _task("Taxi-v3")
     safe, _ = sb.safe_states(task, expert)
-    k = sb._bad_kind(task)
+    k = sb.bad_kind(task)
     clean = task.mdp.features.cpu().numpy()
     ps = task.mdp.pair_state.cpu().numpy()
     for p in (0.0, 0.5, 1.0):
-        noised = sb._noised_features(task, p, np.random.default_rng(3), safe)
+        noised = sb.noised_features(task, p, np.random.default_rng(3), safe)
         diff = noised - clean
         assert np.all(np.delete(diff, k, axis=1) == 0)
         hit = np.unique(ps[diff[:, k] != 0])

@@ -1,0 +1,96 @@
+"""The studies of salnet.experiments.studies (issue 17 item 3): importable without the optional
+ecosystems, options that reject bad values naming the field, command lines that parse, the
+README's study commands, and one small study run end to end into ``tmp_path``."""
+
+from __future__ import annotations
+
+import importlib
+import json
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from salnet.experiments.studies import STUDIES
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def test_every_study_imports_without_gymnasium():
+    code = (
+        "import sys; sys.modules['gymnasium'] = None; sys.modules['seals'] = None\n"
+        "import importlib, salnet.experiments.studies as s\n"
+        "for n in s.STUDIES: importlib.import_module('salnet.experiments.studies.' + n)\n"
+        "print('ok')"
+    )
+    res = subprocess.run(
+        [sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, check=False
+    )
+    assert res.returncode == 0 and res.stdout.strip() == "ok", res.stderr[-2000:]
+
+
+@pytest.mark.parametrize("name", STUDIES)
+def test_every_study_has_options_run_write_and_main(name):
+    mod = importlib.import_module(f"salnet.experiments.studies.{name}")
+    assert callable(mod.run) and callable(mod.write) and callable(mod.main)
+    with pytest.raises(SystemExit) as exc:
+        mod.main(["--help"])
+    assert exc.value.code == 0
+
+
+@pytest.mark.parametrize(
+    ("module", "options", "kwargs", "match"),
+    [
+        ("structure_benefit", "StructureBenefitOptions", {"envs": ["nope"]}, "envs: unknown"),
+        ("structure_benefit", "StructureBenefitOptions", {"draws": 0}, "draws: expected an"),
+        ("structure_benefit", "StructureBenefitOptions", {"l2": 0.0}, "l2: expected a finite"),
+        ("fig2_reproduction", "Fig2Options", {"maps": []}, "maps: expected at least one"),
+        ("fig2_reproduction", "Fig2Options", {"noise_levels": [1.5]}, "noise_levels: expected"),
+        ("fig2_reproduction", "Fig2Options", {"num_trials": 3}, "num_trials: expected an"),
+        ("robust_planning", "RobustPlanningOptions", {"val_draws": 0}, "val_draws: expected"),
+        ("user_defaults", "UserDefaultsOptions", {"random": -1}, "random: expected an"),
+        ("objectworld", "ObjectworldOptions", {"rows": "mlp:nope"}, "rows: unknown row"),
+        ("objectworld", "ObjectworldOptions", {"conditions": "full"}, "conditions: expected"),
+        ("gym_bridge", "GymBridgeOptions", {"episodes": 1}, "episodes: expected an"),
+        ("mesh_face_labels", "MeshFaceLabelsOptions", {"seeds": 0}, "seeds: expected an"),
+    ],
+)
+def test_options_reject_bad_values(module, options, kwargs, match):
+    cls = getattr(importlib.import_module(f"salnet.experiments.studies.{module}"), options)
+    with pytest.raises(ValueError, match=match):
+        cls(**kwargs)
+
+
+def test_structure_benefit_flags_map_onto_options():
+    from salnet.experiments.studies.structure_benefit import parse_args
+
+    opt = parse_args(["--envs", "grid, taxi", "--draws", "3", "--out", "x"])
+    assert opt.envs == ["grid", "taxi"] and opt.n_draws == 3 and opt.out == Path("x")
+    assert opt.argv == ["--envs", "grid, taxi", "--draws", "3", "--out", "x"]
+    assert parse_args(["--quick"]).n_draws == 4 and parse_args([]).n_draws == 10
+
+
+def test_readme_runs_the_studies_as_modules():
+    readme = (ROOT / "README.md").read_text()
+    named = set(re.findall(r"python -m salnet\.experiments\.studies\.(\w+)", readme))
+    assert named and named <= set(STUDIES)
+    # bench/ keeps timing scripts only; the README never runs a study from there
+    scripts = set(re.findall(r"python bench/(\w+)\.py", readme))
+    assert not scripts & set(STUDIES), scripts & set(STUDIES)
+    assert all((ROOT / "bench" / f"{s}.py").is_file() for s in scripts)
+    assert not any((ROOT / "bench" / f"{s}.py").exists() for s in STUDIES)
+
+
+@pytest.mark.slow
+def test_a_small_study_writes_the_records_it_returns(tmp_path):
+    pytest.importorskip("embreex")
+    from salnet.experiments.studies import mesh_face_labels as mfl
+
+    options = mfl.MeshFaceLabelsOptions(seeds=1, n_points=200, out=tmp_path)
+    rows = mfl.run(options)
+    js, md = mfl.write(rows, options)
+    assert json.loads(js.read_text()) == rows
+    assert [r["family"] for r in rows] == ["mug", "pitcher", "pot", "bucket"]
+    assert md.read_text().count("\n") == 2 + len(rows)
