@@ -123,7 +123,9 @@ class Spec:
         return self.lam[0] / self.theta[0] if self.lam else 0.0
 
 
-def _spec(variant, role, theta, lam, planner) -> Spec:
+def _spec(
+    variant: str, role: str, theta: Sequence[float], lam: Sequence[float], planner: str
+) -> Spec:
     theta, lam = tuple(float(x) for x in theta), tuple(float(x) for x in lam)
     return Spec(
         variant,
@@ -135,7 +137,12 @@ def _spec(variant, role, theta, lam, planner) -> Spec:
     )
 
 
-def variant_specs(variant: str, sal_theta, sal_lam, me_theta) -> list[Spec]:
+def variant_specs(
+    variant: str,
+    sal_theta: Sequence[float],
+    sal_lam: Sequence[float],
+    me_theta: Sequence[float],
+) -> list[Spec]:
     """The four roles of one variant from SAL's (theta, lambda) and MaxEnt's theta."""
     lam_for_me = (sal_lam[0] / sal_theta[0] * me_theta[0],)  # same lambda / theta_1 as SAL
     return [
@@ -215,24 +222,24 @@ def build_specs(
 
 
 def run_draws(
-    specs,
+    specs: Sequence[Spec],
     *,
-    maps,
-    levels,
-    draws,
-    num_trials,
-    seed,
-    plan_horizon=50,
-    plan_discount=1.0,
-    trial_length=50,
-    amplitude=0.2,
-    mode="uniform",
-    pool="free",
-    start="free",
-    slip=0.05,
-    planner_options=None,
-    progress=True,
-):
+    maps: Sequence[str],
+    levels: Sequence[float],
+    draws: int,
+    num_trials: int,
+    seed: int,
+    plan_horizon: int = 50,
+    plan_discount: float = 1.0,
+    trial_length: int = 50,
+    amplitude: float = 0.2,
+    mode: str = "uniform",
+    pool: str = "free",
+    start: str = "free",
+    slip: float = 0.05,
+    planner_options: dict[str, dict[str, Any]] | None = None,
+    progress: bool = True,
+) -> list[dict[str, Any]]:
     """Per-draw Monte Carlo means and exact expectations of every spec (common random numbers).
 
     Mirrors evaluate_gridworld's loop body for each (map, level, draw) and re-seeds the trial
@@ -268,6 +275,7 @@ def run_draws(
                     true_weights=gw.TRUE_WEIGHTS,
                 )
                 for s in specs:
+                    assert s.model is not None, s.key  # specs built here carry their model
                     sc = score_on_draw(
                         s.model,
                         nd,
@@ -333,9 +341,14 @@ def self_check(seed: int) -> None:
     logger.info("self-check: per-draw loop reproduces evaluate_gridworld")
 
 
-def aggregate(rows, specs, maps, levels):
+def aggregate(
+    rows: Sequence[dict[str, Any]],
+    specs: Sequence[Spec],
+    maps: Sequence[str],
+    levels: Sequence[float],
+) -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:
     """Per-(spec, map, level) records and per-(variant, pair, map, level) paired differences."""
-    by = {}
+    by: dict[tuple[str, str, float], list[dict[str, Any]]] = {}
     for r in rows:
         by.setdefault((r["key"], r["map"], r["noise"]), []).append(r)
     recs, diffs = [], []
@@ -395,7 +408,9 @@ def aggregate(rows, specs, maps, levels):
     return recs, diffs
 
 
-def high_noise(diffs, variant, pair, m, threshold=0.6):
+def high_noise(
+    diffs: Sequence[dict[str, Any]], variant: str, pair: str, m: str, threshold: float = 0.6
+) -> tuple[float, float, int, int, int]:
     ds = [
         d
         for d in diffs
@@ -413,7 +428,7 @@ def high_noise(diffs, variant, pair, m, threshold=0.6):
     return mean, se, wins, losses, len(ds)
 
 
-def verdict(mean, se) -> str:
+def verdict(mean: float, se: float) -> str:
     if mean > 2 * se:
         return "SAL better"
     if mean < -2 * se:
@@ -444,9 +459,21 @@ CSV_FIELDS = (
 )
 
 
-def write_markdown(path, recs, diffs, specs, trained, maps, levels, args, runtime, command):
+def write_markdown(
+    path: str | Path,
+    recs: Sequence[dict[str, Any]],
+    diffs: Sequence[dict[str, Any]],
+    specs: Sequence[Spec],
+    trained: Sequence[dict[str, Any]],
+    maps: Sequence[str],
+    levels: Sequence[float],
+    args: Fig2Options,
+    runtime: float,
+    command: str,
+) -> None:
+    """The Markdown report (``args``: the run's options)."""
     variants = list(dict.fromkeys(s.variant for s in specs if s.role != "reference"))
-    cell = {(r["variant"], r["role"], r["map"], r["noise"]): r for r in recs + diffs}
+    cell = {(r["variant"], r["role"], r["map"], r["noise"]): r for r in [*recs, *diffs]}
     L = []
     L.append("# Honest reproduction of Fig. 2(e, f): SAL vs MaxEnt IRL\n")
     L.append(
@@ -555,11 +582,11 @@ def write_markdown(path, recs, diffs, specs, trained, maps, levels, args, runtim
             L.append("|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
             for p in levels:
 
-                def f(role, vv=v, m=m, p=p):
+                def f(role: str, vv: str = v, m: str = m, p: float = p) -> str:
                     r = cell[(vv, role, m, p)]
                     return f"{r['mean']:.3f} ± {r['se']:.3f}"
 
-                def g(pair, v=v, m=m, p=p):
+                def g(pair: str, v: str = v, m: str = m, p: float = p) -> str:
                     r = cell[(v, pair, m, p)]
                     return f"{r['mean']:+.3f} ± {r['se']:.3f}"
 
@@ -574,7 +601,10 @@ def write_markdown(path, recs, diffs, specs, trained, maps, levels, args, runtim
     Path(path).write_text("\n".join(L) + "\n")
 
 
-def write_figure(path, recs, variants, maps):
+def write_figure(
+    path: Path, recs: Sequence[dict[str, Any]], variants: Sequence[str], maps: Sequence[str]
+) -> None:
+    """Fig. 2(e, f) as measured: one panel per (variant, map)."""
     from matplotlib.figure import Figure
 
     from salnet.experiments.runs import save_figure

@@ -56,7 +56,7 @@ logger = logging.getLogger(__name__)
 ROWS = [f"{m}:{k}" for k in ("sal", "maxent", "mce_irl") for m in ("linear", "rbf", "mlp")]
 
 
-def _task(seed: int, demos: str, size: int, objects: int):
+def _task(seed: int, demos: str, size: int, objects: int) -> tuple[Any, Any, salnet.Demonstration]:
     world = ow.make_world(size, 2, objects, seed=seed)
     mdp = ow.make_mdp(world)
     expert = ow.expert_policy(world, mdp)
@@ -75,7 +75,9 @@ def _task(seed: int, demos: str, size: int, objects: int):
     return world, mdp, salnet.Demonstration.from_trajectories(mdp, trajs)
 
 
-def _model_kwargs(model: str, method: str, tasks, sigma: float, seed: int) -> dict:
+def _model_kwargs(
+    model: str, method: str, tasks: Sequence[tuple[Any, Any, Any]], sigma: float, seed: int
+) -> dict[str, Any]:
     K = tasks[0][1].num_features
     if model == "linear":
         return {}
@@ -89,7 +91,15 @@ def _model_kwargs(model: str, method: str, tasks, sigma: float, seed: int) -> di
     return {"reward_model": KernelReward(unique_rows(torch.cat(rows)), "rbf", {"sigma": sigma})}
 
 
-def run_row(row: str, train, held, transfer, args, seed: int) -> dict:
+def run_row(
+    row: str,
+    train: Sequence[tuple[Any, Any, Any]],
+    held: tuple[Any, Any, Any],
+    transfer: Sequence[tuple[Any, Any, Any]],
+    args: ObjectworldOptions,
+    seed: int,
+) -> dict[str, Any]:
+    """Learns one ``model:method`` row on the training world(s); its EVDs and time."""
     model_name, method = row.split(":")
     kwargs = _model_kwargs(model_name, method, train, args.sigma, seed)
     pairs = [(m, d) for _, m, d in train]

@@ -51,7 +51,7 @@ import sys
 import time
 import warnings
 import zlib
-from collections.abc import Sequence
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -79,8 +79,10 @@ VARIANTS = ("greedy", "a2", "robust-edge", "robust-temp", "robust")
 HIGH = 0.6
 
 
-def _fits(base: str, discount, draws: int, temperature_features) -> dict[str, RobustPlanner]:
-    common = {"base": base, "discount": discount, "draws": draws}
+def _fits(
+    base: str, discount: float | None, draws: int, temperature_features: Any
+) -> dict[str, RobustPlanner]:
+    common: dict[str, Any] = {"base": base, "discount": discount, "draws": draws}
     tf = {"temperature_features": temperature_features}
     return {
         "robust-edge": RobustPlanner(**common, temperatures=[1.0], **tf),
@@ -89,7 +91,18 @@ def _fits(base: str, discount, draws: int, temperature_features) -> dict[str, Ro
     }
 
 
-def _rows(models, base, discount, train_mdp, noise, *, horizon, val_draws, seed, tf):
+def _rows(
+    models: dict[str, Any],
+    base: str,
+    discount: float | None,
+    train_mdp: Any,
+    noise: Any,
+    *,
+    horizon: int,
+    val_draws: int,
+    seed: int,
+    tf: Any,
+) -> tuple[dict[str, tuple[Any, Any]], dict[str, Any]]:
     """Row label -> (planner-ready model, planner), the robust rows fitted; and fit records."""
     rows, records = {}, {}
     base_pl = make_planner(base, discount=discount)
@@ -117,7 +130,7 @@ def _rows(models, base, discount, train_mdp, noise, *, horizon, val_draws, seed,
     return rows, records
 
 
-def _summarise(returns: dict, learners) -> list[dict]:
+def _summarise(returns: dict, learners: Iterable[str]) -> list[dict]:
     """One dict per (test, p, row): mean, paired diff vs the same learner's greedy and vs SAL
     greedy."""
     out = []
@@ -186,7 +199,7 @@ def _goals(rows: list[dict]) -> dict:
     for label in dict.fromkeys(r["row"] for r in rows):
         mine = [r for r in rows if r["row"] == label]
 
-        def fin(x):
+        def fin(x: float) -> float:
             return x if math.isfinite(x) else 0.0
 
         worst = min(r["vs_own_greedy"] + 2 * fin(r["vs_own_greedy_se"]) for r in mine)
@@ -208,7 +221,8 @@ def _goals(rows: list[dict]) -> dict:
 
 
 # ---------------------------------------------------------------------------- gridworld
-def run_grid(args) -> dict:
+def run_grid(args: RobustPlanningOptions) -> dict:
+    """The gridworld rows: learners trained, robust planners fitted, test maps evaluated."""
     learners = {
         "SAL": "sal",
         "MaxEnt": "maxent",
@@ -239,14 +253,14 @@ def run_grid(args) -> dict:
         train_mdp,
         noise,
         horizon=H,
-        val_draws=args.val_draws,
+        val_draws=args.n_val_draws,
         seed=args.seed,
         tf=None,
     )
     shipped = [(t, gw.load_shipped_map(t)) for t in ("test1", "test2")]
     others = [
         (f"random{i}", gw.random_layout(10, 25, np.random.default_rng([20, i]), goal_size=2))
-        for i in range(args.random_maps)
+        for i in range(args.n_random_maps)
     ]
     out = _eval_grid(rows, shipped, args, H)
     out.update(learners=learn_info, fits=fits, noise_model=noise.settings())
@@ -257,12 +271,17 @@ def run_grid(args) -> dict:
     return {"grid": out}
 
 
-def _eval_grid(rows, tests, args, H) -> dict:
+def _eval_grid(
+    rows: dict[str, tuple[Any, Any]],
+    tests: Sequence[tuple[str, Any]],
+    args: RobustPlanningOptions,
+    H: int,
+) -> dict:
     returns: dict = {}
     plan_secs: dict = {}
     for test, layout in tests:
         for p in args.levels:
-            for d in range(args.draws):
+            for d in range(args.n_draws):
                 nd = noise_draw(layout, map_label=test, noise=p, draw=d, seed=args.seed)
                 for label, (model, pl) in rows.items():
                     t = time.perf_counter()
@@ -289,7 +308,8 @@ GYM: tuple[tuple[str, str, dict[str, Any]], ...] = (
 )
 
 
-def run_gym(label: str, env_id: str, kwargs: dict, args) -> dict:
+def run_gym(label: str, env_id: str, kwargs: dict, args: RobustPlanningOptions) -> dict:
+    """One toy_text environment's rows (SAL, MaxEnt) under the generic feature noise."""
     import gymnasium as gym
 
     from salnet.envs.gym import from_gymnasium
@@ -315,13 +335,13 @@ def run_gym(label: str, env_id: str, kwargs: dict, args) -> dict:
         task.mdp,
         noise,
         horizon=H,
-        val_draws=args.val_draws,
+        val_draws=args.n_val_draws,
         seed=args.seed,
         tf="noise",
     )
     returns: dict = {}
     for p in args.levels:
-        for d in range(args.draws if p > 0 else 1):
+        for d in range(args.n_draws if p > 0 else 1):
             rng = np.random.default_rng([args.seed, zlib.crc32(label.encode()), round(p * 1e6), d])
             mdp = noise.apply(task.mdp, p, rng)
             for row, (model, pl) in rows.items():
@@ -469,22 +489,38 @@ class RobustPlanningOptions:
 
     def __post_init__(self) -> None:
         self.levels = [0.0, 0.6, 1.0] if self.quick else [0.0, 0.2, 0.4, 0.6, 0.8, 1.0]
-        if self.draws is None:
-            self.draws = 4 if self.quick else 10
-        if self.val_draws is None:
-            self.val_draws = 2 if self.quick else 5
-        if self.random_maps is None:
-            self.random_maps = 0 if self.quick else 3
-        check_nonnegative_int("draws", self.draws, minimum=1)
-        check_nonnegative_int("val_draws", self.val_draws, minimum=1)
-        check_nonnegative_int("random_maps", self.random_maps)
+        check_nonnegative_int("draws", self.n_draws, minimum=1)
+        check_nonnegative_int("val_draws", self.n_val_draws, minimum=1)
+        check_nonnegative_int("random_maps", self.n_random_maps)
         check_nonnegative_int("seed", self.seed)
         self.out = Path(self.out)
 
+    @property
+    def n_draws(self) -> int:
+        """Evaluation noise draws per (test, p)."""
+        return self.draws if self.draws is not None else (4 if self.quick else 10)
+
+    @property
+    def n_val_draws(self) -> int:
+        """Noised training copies per validation level."""
+        return self.val_draws if self.val_draws is not None else (2 if self.quick else 5)
+
+    @property
+    def n_random_maps(self) -> int:
+        """Random 10x25 test maps."""
+        return self.random_maps if self.random_maps is not None else (0 if self.quick else 3)
+
     def record(self) -> dict[str, Any]:
-        """The settings as written to the results (``args``)."""
-        keys = ("quick", "no_gym", "draws", "val_draws", "seed", "random_maps", "levels")
-        return {k: getattr(self, k) for k in keys}
+        """The settings as written to the results (``args``, the defaults resolved)."""
+        return {
+            "quick": self.quick,
+            "no_gym": self.no_gym,
+            "draws": self.n_draws,
+            "val_draws": self.n_val_draws,
+            "seed": self.seed,
+            "random_maps": self.n_random_maps,
+            "levels": self.levels,
+        }
 
     @property
     def stem(self) -> str:

@@ -141,10 +141,10 @@ def grid_env() -> Env:
     mdp = gw.make_gridworld_mdp(layout)
     expert = gw.expert_policy(layout)
 
-    def test(name):
+    def test(name: str) -> tuple[str, Callable[[float, np.random.Generator], tuple]]:
         lay = gw.load_shipped_map(name)
 
-        def make(p, rng):
+        def make(p: float, rng: np.random.Generator) -> tuple:
             tm = gw.make_gridworld_mdp(lay, phi2=gw.add_noise(lay, p, rng), start="free")
             return tm, gw.true_reward(lay, tm)
 
@@ -162,7 +162,8 @@ def grid_env() -> Env:
     )
 
 
-def gym_env(env_id: str, label: str, **kwargs) -> Env:
+def gym_env(env_id: str, label: str, **kwargs: Any) -> Env:
+    """A toy_text environment through the Gymnasium bridge, with the safe-state test noise."""
     import gymnasium as gym
 
     from salnet.envs.gym import from_gymnasium
@@ -176,7 +177,7 @@ def gym_env(env_id: str, label: str, **kwargs) -> Env:
     safe, rule = safe_states(task, expert.cpu().numpy())
     logger.info("%s: %d of %d states safe (%s)", label, len(safe), task.num_env_states, rule)
 
-    def make(p, rng):
+    def make(p: float, rng: np.random.Generator) -> tuple:
         return with_features(task.mdp, noised_features(task, p, rng, safe)), task.reward
 
     return Env(
@@ -214,7 +215,7 @@ def learn_models(env: Env, l2: float) -> tuple[dict, dict]:
         "learning_start": "env",
     }
 
-    def copy(rng):
+    def copy(rng: np.random.Generator) -> salnet.StructuredMDP:
         k = int(rng.integers(len(COPY_LEVELS)))
         return env.copy(COPY_LEVELS[k], rng)
 
@@ -268,7 +269,10 @@ def learn_models(env: Env, l2: float) -> tuple[dict, dict]:
     return models, info
 
 
-def plan(model, mdp, planner: str, horizon: int, discount: float | None):
+def plan(
+    model: Any, mdp: salnet.StructuredMDP, planner: str, horizon: int, discount: float | None
+) -> Any:
+    """``planner`` on ``mdp`` with the model's reward and edge weights (clipped at 0)."""
     with torch.no_grad():
         r = model.reward_of(mdp).detach()
         w = model.edge_weights_of(mdp).detach().clamp(min=0.0)
@@ -277,7 +281,10 @@ def plan(model, mdp, planner: str, horizon: int, discount: float | None):
 
 
 # ---------------------------------------------------------------------------- evaluation
-def evaluate(env: Env, models: dict, levels, draws: int, seed: int) -> tuple[dict, dict]:
+def evaluate(
+    env: Env, models: dict, levels: Sequence[float], draws: int, seed: int
+) -> tuple[dict, dict]:
+    """Every row on the same noise draws; training consistency and score gaps."""
     returns: dict = {}  # (test, p, row) -> list over draws
     plan_secs: dict = {}
     for ti, (tname, make) in enumerate(env.tests):
@@ -313,7 +320,8 @@ def evaluate(env: Env, models: dict, levels, draws: int, seed: int) -> tuple[dic
     }
 
 
-def summarise(returns: dict, levels) -> list[dict]:
+def summarise(returns: dict, levels: Sequence[float]) -> list[dict]:
+    """Per (test, p, row): mean and paired differences to MaxEnt and to SAL greedy."""
     rows = []
     for (test, p, label), vals in returns.items():
         me = paired_difference(vals, returns[(test, p, "MaxEnt")])
@@ -359,7 +367,7 @@ def goal_check(rows: list[dict], high: float) -> dict:
 
 
 # ---------------------------------------------------------------------------- outputs
-def _fmt(m, se) -> str:
+def _fmt(m: float, se: float) -> str:
     return f"{m:+.3f} ± {se:.3f}" if math.isfinite(se) else f"{m:+.3f}"
 
 
@@ -498,7 +506,7 @@ def timing(repeats: int = 7) -> dict:
     del r_true
     sal = salnet.learn(env.train, env.demo, method="sal", **common)
 
-    def med(f) -> float:
+    def med(f: Callable[[], Any]) -> float:
         out = []
         for _ in range(repeats):
             t = time.perf_counter()

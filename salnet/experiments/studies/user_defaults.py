@@ -87,7 +87,10 @@ def random_maps(n: int) -> list[tuple[str, str, dict]]:
     return out
 
 
-def run_env(label: str, env_id: str, kwargs: dict, levels, draws: int, seed: int) -> dict:
+def run_env(
+    label: str, env_id: str, kwargs: dict, levels: Sequence[float], draws: int, seed: int
+) -> dict:
+    """One environment: SAL, SAL env-start and MaxEnt learned once, every row planned."""
     import gymnasium as gym
 
     from salnet.envs.gym import from_gymnasium
