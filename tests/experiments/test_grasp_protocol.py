@@ -14,7 +14,6 @@ from salnet.experiments.grasp import (
     GRASP_METHODS,
     evaluate_scene,
     paired_comparisons,
-    roll_heuristic,
     run_grasp_experiment,
     summarise,
     train_grasp_method,
@@ -81,21 +80,6 @@ def test_grasp_training_logs_per_iteration_curves(small):
     gm = train_grasp_method("sal", scene, grasps, max_iter=15, writer=w)
     assert len(w.tags["train/objective"]) == gm.model.result.iterations > 1
     assert "train/grad_norm" in w.tags
-
-
-def test_roll_heuristics(small):
-    scene, _ = small
-    for rule in ("fewest_collisions", "pca"):
-        o = roll_heuristic(scene, 3, rule)
-        assert 0 <= o < scene.n_orient
-    # hand-built bits: roll 5 has the fewest set bits (2), rolls 1 and 6 tie at 3
-    from types import SimpleNamespace
-
-    bits = np.zeros((1, 8, 30), bool)
-    for roll, count in enumerate([9, 3, 8, 7, 10, 2, 3, 12]):
-        bits[0, roll, :count] = True
-    fake = SimpleNamespace(points=np.zeros((1, 3)), collision=bits)
-    assert roll_heuristic(fake, 0) == 5
 
 
 def test_bad_method_and_counts(small, tmp_path):
@@ -168,36 +152,6 @@ def test_sal_reproduces_a_demonstrated_grasp_on_its_training_scene():
     assert (ev["point"], ev["roll"]) in grasps and ev["success"] is True
 
 
-def test_pca_roll_heuristic_closes_across_a_straight_bar():
-    """A bar along x seen from +z: the PCA rule must pick a roll whose closing axis is (nearly)
-    along y, i.e. across the bar (hand-checked: with 8 rolls the best axis is within 22.5° of y)."""
-    from types import SimpleNamespace
-
-    from salnet.envs.grasp.hand import closing_direction, roll_angles
-
-    xs = np.linspace(-0.05, 0.05, 101)
-    cloud = np.stack([xs, np.zeros_like(xs), np.zeros_like(xs)], 1)
-    cloud = np.concatenate([cloud, cloud + [0, 0.002, 0], cloud - [0, 0.002, 0]])  # 4 mm wide
-    rolls = roll_angles(8)
-    scene = SimpleNamespace(
-        points=np.array([[0.0, 0.0, 0.0]]),
-        normals=np.array([[0.0, 0.0, 1.0]]),
-        cloud=cloud,
-        rolls=rolls,
-        collision=np.zeros((1, 8, 30), bool),
-    )
-    roll = roll_heuristic(scene, 0, "pca")
-    axis = closing_direction(np.array([0.0, 0.0, 1.0]), rolls[roll])
-    assert (
-        abs(axis[0]) <= np.sin(np.deg2rad(22.5)) + 1e-9
-        and abs(axis[1]) >= np.cos(np.deg2rad(22.5)) - 1e-9
-    )
-    with pytest.raises(ValueError, match="unknown rule"):
-        roll_heuristic(scene, 0, "bogus")
-    with pytest.raises(ValueError, match="outside"):
-        roll_heuristic(scene, 5, "pca")
-
-
 def test_paired_comparisons_hand_counted():
     """Five clouds only SAL solves, none only MaxEnt: b = 5, c = 0, exact two-sided McNemar
     p = 2 * 0.5**5 = 0.0625 (hand-computed); logreg ties SAL everywhere: p = 1."""
@@ -239,3 +193,53 @@ def test_grasp_simulation_imports_no_learning_planning_or_experiments():
             ]
     assert bad == []
     assert not hasattr(sim, "run_grasp_experiment") and not hasattr(sim, "evaluate_scene")
+
+
+def test_iter_test_scenes_draws_the_protocol_clouds_in_order():
+    """One SeedSequence child per entry, one per object, views from the object's generator: an
+    independent re-derivation of the draws, and fewer objects give a prefix of the clouds."""
+    from salnet.envs.grasp import make_object
+    from salnet.experiments.grasp import TEST_SEED_SALT, iter_test_scenes, resolve_test_objects
+
+    objects = resolve_test_objects(["mug", "pot"])
+    kw = {"views_per_object": 2, "n_points": 60, "n_orient": 4, "seed": 5}
+    draws = list(iter_test_scenes(objects, n_test_objects=2, **kw))
+    assert [(d.family, d.object, d.view) for d in draws] == [
+        (f, o, v) for f in ("mug", "pot") for o in range(2) for v in range(2)
+    ]
+    fam_seq = np.random.SeedSequence([5, TEST_SEED_SALT]).spawn(2)[1]
+    rng = np.random.default_rng(fam_seq.spawn(2)[1])
+    obj = make_object("pot", rng)
+    make_scene(obj, rng, n_points=60, n_orient=4)  # view 0
+    expected = make_scene(obj, rng, n_points=60, n_orient=4)  # view 1
+    np.testing.assert_array_equal(draws[-1].scene.points, expected.points)
+    fewer = list(iter_test_scenes(objects, n_test_objects=1, **kw))
+    np.testing.assert_array_equal(fewer[2].scene.points, draws[4].scene.points)  # pot 0 view 0
+    assert all(d.seconds >= 0 for d in draws)
+
+
+def test_grasp_figures_leave_pyplot_and_the_backend_alone(tmp_path):
+    """The figures are matplotlib.figure.Figure objects: library code never imports pyplot."""
+    import subprocess
+    import sys
+
+    code = (
+        "import sys, matplotlib; get = lambda: dict.__getitem__(matplotlib.rcParams, 'backend')\n"
+        "before = get()  # (matplotlib.get_backend() would itself resolve it through pyplot)\n"
+        "from salnet.experiments.grasp import plot_fig4\n"
+        "rows = [{'method': 'sal', 'family': 'mug', 'rate': 0.5, 'ci_low': 0.2, 'ci_high': 0.8}]\n"
+        f"plot_fig4(rows, __import__('pathlib').Path({str(tmp_path / 'f.png')!r}), ['sal'])\n"
+        "assert 'matplotlib.pyplot' not in sys.modules, 'pyplot imported'\n"
+        "assert get() == before, (get(), before)\n"
+        "print('ok')"
+    )
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=False)
+    assert res.returncode == 0 and res.stdout.strip() == "ok", res.stderr[-2000:]
+    assert (tmp_path / "f.png").stat().st_size > 0
+
+
+def test_roll_heuristic_is_still_importable_from_the_experiment():
+    import salnet.envs.grasp
+    import salnet.experiments.grasp
+
+    assert salnet.experiments.grasp.roll_heuristic is salnet.envs.grasp.roll_heuristic
