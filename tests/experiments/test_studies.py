@@ -94,3 +94,44 @@ def test_a_small_study_writes_the_records_it_returns(tmp_path):
     assert json.loads(js.read_text()) == rows
     assert [r["family"] for r in rows] == ["mug", "pitcher", "pot", "bucket"]
     assert md.read_text().count("\n") == 2 + len(rows)
+
+
+def test_structure_benefit_writes_a_grasp_only_result_without_a_figure(tmp_path):
+    """``--envs grasp`` into an empty folder: JSON and Markdown, no (empty) PNG panel grid."""
+    from salnet.experiments.studies.structure_benefit import StructureBenefitOptions, write
+
+    grasp = {
+        "kind": "grasp",
+        "models": {"sal": {"learn_seconds": 1.0, "lambda": [0.5], "planned": {}}},
+        "grasp_rows": [
+            {
+                "row": "SAL a2",
+                "n": 4,
+                "successes": 2,
+                "rate": 0.5,
+                "vs_maxent": 0.25,
+                "vs_maxent_se": 0.25,
+                "vs_greedy": 0.0,
+                "vs_greedy_se": 0.0,
+                "no_grasp": 1,
+                "plan_seconds": 0.1,
+                "same_grasp_as_greedy": 1.0,
+            }
+        ],
+        "mcnemar_vs_maxent": [{"method": "SAL a2", "p_value": 1.0}],
+        "protocol": {
+            "clouds": 4,
+            "full_protocol_clouds": 108,
+            "objects_per_family": 1,
+            "views_per_object": 1,
+            "seed": 0,
+            "train": "mug",
+        },
+        "seconds": 2.0,
+    }
+    options = StructureBenefitOptions(envs=["grasp"], out=tmp_path)
+    results = {"command": "c", "envs": {"grasp": grasp}, "commands": {"grasp": "c"}, "seconds": 2}
+    path = write(results, options)
+    assert json.loads(path.read_text())["envs"]["grasp"]["grasp_rows"][0]["rate"] == 0.5
+    assert "| SAL a2 | 2/4 = 0.500 |" in (tmp_path / "structure_benefit.md").read_text()
+    assert not (tmp_path / "structure_benefit.png").exists()

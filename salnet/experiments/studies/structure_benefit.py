@@ -471,7 +471,12 @@ def write_markdown(path: Path, results: dict, args: StructureBenefitOptions, com
     path.write_text("\n".join(L) + "\n")
 
 
-def write_figure(path: Path, results: dict) -> None:
+def write_figure(path: Path, results: dict) -> bool:
+    """Mean exact return against the noise level, one panel per (env, test) (grasp has none).
+
+    Returns:
+        Whether a figure was written (``False``: no panel, e.g. a grasp-only results file).
+    """
     from matplotlib.figure import Figure
 
     from salnet.experiments.runs import save_figure
@@ -482,6 +487,8 @@ def write_figure(path: Path, results: dict) -> None:
         if res.get("kind") != "grasp"
         for t in sorted({r["test"] for r in res["rows"]})
     ]
+    if not panels:
+        return False
     show = ("SAL a2", "SAL map", "SAL greedy", "SAL+planned map", "MaxEnt", "MCE IRL")
     fig = Figure(figsize=(3.6 * len(panels), 3.2))
     axes = fig.subplots(1, len(panels), squeeze=False)
@@ -496,6 +503,7 @@ def write_figure(path: Path, results: dict) -> None:
     axes[0][-1].legend(fontsize=7)
     fig.tight_layout()
     save_figure(fig, path, dpi=110)
+    return True
 
 
 def timing(repeats: int = 7) -> dict:
