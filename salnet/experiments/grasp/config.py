@@ -11,10 +11,9 @@ import inspect
 from dataclasses import dataclass, field
 from typing import Any
 
-from salnet.checks import check_positive_int
+from salnet.checks import check_choice, check_positive_int
 from salnet.envs.grasp.heuristics import ROLL_RULES
 from salnet.envs.grasp.objects import load_object
-from salnet.learning.options import check_choice
 
 __all__ = [
     "GRASP_METHODS",

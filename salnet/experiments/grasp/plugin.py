@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from salnet.checks import check_positive_int
+from salnet.checks import check_choice, check_positive_int
 from salnet.envs.grasp.objects import FAMILIES
 from salnet.envs.grasp.scene import GraspScene
 from salnet.experiments.checkpoint import load_checkpoint, save_checkpoint
@@ -37,7 +37,6 @@ from salnet.experiments.grasp.task import GraspTask, build_task
 from salnet.experiments.grasp.train import GraspModel, train_grasp
 from salnet.experiments.registry import ExperimentEnv
 from salnet.experiments.runs import safe_name
-from salnet.learning.options import check_choice
 
 logger = logging.getLogger(__name__)
 

@@ -21,6 +21,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from salnet.api import learn
 from salnet.envs.grasp.mdp import (
     BITS,
     EIG,
@@ -32,7 +33,7 @@ from salnet.envs.grasp.mdp import (
 )
 from salnet.envs.grasp.scene import GraspScene
 from salnet.experiments.grasp.config import SEQUENTIAL_METHODS, check_grasp_options
-from salnet.learning import Demonstration, LearnedModel, learn
+from salnet.learning import Demonstration, LearnedModel
 from salnet.model.kernels import FeatureBlockReward, KernelReward, unique_rows
 from salnet.model.mdp import StructuredMDP
 

@@ -73,6 +73,7 @@ import numpy as np
 import torch
 
 import salnet
+from salnet.api import learn_noised
 from salnet.envs import gridworld as gw
 from salnet.evaluation import exact_expected_return
 from salnet.experiments.stats import paired_difference
@@ -86,7 +87,6 @@ from salnet.experiments.studies.common import (
     with_features,
 )
 from salnet.learning.planned import training_consistency
-from salnet.learning.planned_copies import learn_noised
 from salnet.planning import make_planner, model_score
 
 logger = logging.getLogger(__name__)
