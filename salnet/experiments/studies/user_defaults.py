@@ -4,7 +4,7 @@ Every task is built the way ``train.py env=gym env.id=...`` and the README's API
 it (one code path: :func:`salnet.envs.gym.from_gymnasium` with its defaults, the full optimal
 expert of the true reward, ``fixed_reward=task.pinned_weights()``), learned once on the clean
 MDP and planned on test MDPs whose features carry the toy_text noise of
-``bench/structure_benefit.py`` (a spurious "bad" feature U[0, 0.2] on a fraction p of the safe
+the structure-benefit study (:mod:`salnet.experiments.studies.common`: a spurious "bad" feature U[0, 0.2] on a fraction p of the safe
 states; p = 0 is the clean task). Plans over the environment's episode length (100 steps where
 it has none), planning discount the MDP's own (0.95); scored by the **exact** undiscounted
 episode return from the environment's start distribution (what ``evaluate.py`` reports).
@@ -27,10 +27,10 @@ greedy and to MaxEnt with its s.e. over the draws; the goal check: a row fails w
 below SAL greedy by more than 2 paired s.e. in any (env, p) cell (with zero s.e.: by more than
 1e-9).
 
-    .venv/bin/python bench/user_defaults.py              # ~10 min on one core
-    .venv/bin/python bench/user_defaults.py --quick      # FrozenLake 4x4 + 2 random maps, 3 draws
+    .venv/bin/python -m salnet.experiments.studies.user_defaults          # ~10-25 min, 1 core
+    .venv/bin/python -m salnet.experiments.studies.user_defaults --quick  # 4x4 + 2 random maps
 
-Writes bench/results/user_defaults{,_quick}.{json,md}.
+Writes ``user_defaults{,_quick}.{json,md}`` into ``--out`` (default ``bench/results/``).
 """
 
 from __future__ import annotations
@@ -42,24 +42,32 @@ import platform
 import sys
 import time
 import warnings
+from collections.abc import Sequence
+from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 import salnet
 from salnet.evaluation import exact_expected_return
 from salnet.experiments.stats import paired_difference
+from salnet.experiments.studies.common import (
+    check_nonnegative_int,
+    command_line,
+    default_results_dir,
+    noised_features,
+    safe_states,
+    with_features,
+)
 from salnet.planning import make_planner, plan_with_model
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from structure_benefit import _noised_features, _with_features, safe_states
-
-logger = logging.getLogger("user_defaults")
+logger = logging.getLogger(__name__)
 
 PLANNERS = ("greedy", "alpha_expansion", "alpha_expansion_rescaled", "map")
 ROWS = tuple(f"SAL {p}" for p in PLANNERS) + ("SAL env-start a2", "MaxEnt")
 REFERENCE = "SAL greedy"
-NAMED = (
+NAMED: tuple[tuple[str, str, dict[str, Any]], ...] = (
     ("frozenlake4", "FrozenLake-v1", {"is_slippery": True}),
     ("frozenlake8", "FrozenLake-v1", {"is_slippery": True, "map_name": "8x8"}),
     ("cliffwalking", "CliffWalking-v0", {}),
@@ -79,14 +87,17 @@ def random_maps(n: int) -> list[tuple[str, str, dict]]:
     return out
 
 
-def run_env(label: str, env_id: str, kwargs: dict, levels, draws: int, seed: int) -> dict:
+def run_env(
+    label: str, env_id: str, kwargs: dict, levels: Sequence[float], draws: int, seed: int
+) -> dict:
+    """One environment: SAL, SAL env-start and MaxEnt learned once, every row planned."""
     import gymnasium as gym
 
     from salnet.envs.gym import from_gymnasium
 
     env = gym.make(env_id, **kwargs)
     task = from_gymnasium(env)  # the API's defaults (= env=gym's)
-    expert = salnet.solve(task.mdp, task.reward).policy
+    expert: Any = salnet.solve(task.mdp, task.reward).policy
     demo = salnet.Demonstration.full(task.mdp, expert)
     H = int(task.episode_steps or 100)
     fixed = task.pinned_weights()
@@ -118,9 +129,7 @@ def run_env(label: str, env_id: str, kwargs: dict, levels, draws: int, seed: int
         for d in range(draws if p > 0 else 1):
             rng = np.random.default_rng([seed, round(p * 1e6), d])
             mdp = (
-                task.mdp
-                if p == 0
-                else _with_features(task.mdp, _noised_features(task, p, rng, safe))
+                task.mdp if p == 0 else with_features(task.mdp, noised_features(task, p, rng, safe))
             )
             for row, (model, planner, start) in jobs.items():
                 t = time.perf_counter()
@@ -146,7 +155,8 @@ def run_env(label: str, env_id: str, kwargs: dict, levels, draws: int, seed: int
 
 
 def summarise(results: dict) -> dict:
-    cells, failing = [], {r: [] for r in ROWS}
+    cells: list[dict[str, Any]] = []
+    failing: dict[str, list[str]] = {r: [] for r in ROWS}
     for env, res in results.items():
         for p, rows in res["returns"].items():
             ref, mx = rows[REFERENCE], rows["MaxEnt"]
@@ -180,7 +190,7 @@ def write_markdown(path: Path, payload: dict) -> None:
     envs = list(res)
     levels = sorted({c["noise"] for c in summ["cells"]})
     lines = [
-        "# What a user gets with the defaults (bench/user_defaults.py)",
+        "# What a user gets with the defaults (salnet.experiments.studies.user_defaults)",
         "",
         f"Command: `{payload['command']}`; {payload['machine']}; {payload['seconds']:.0f} s.",
         "",
@@ -240,8 +250,85 @@ def write_markdown(path: Path, payload: dict) -> None:
     path.write_text("\n".join(lines))
 
 
-def main(argv=None) -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+@dataclass
+class UserDefaultsOptions:
+    """Settings of the user-defaults study (the command line's flags).
+
+    Attributes:
+        quick: FrozenLake 4x4 and 2 random maps, 3 draws, levels 0 and 1.
+        random: random FrozenLake maps (full run).
+        draws: noise draws per (env, p > 0) (full run).
+        seed: seed of the noise draws.
+        report_only: rewrite the Markdown from the existing JSON (no rerun).
+        out: results folder.
+        argv: the command-line words.
+    """
+
+    quick: bool = False
+    random: int = 6
+    draws: int = 10
+    seed: int = 0
+    report_only: bool = False
+    out: Path = field(default_factory=default_results_dir)
+    argv: list[str] = field(default_factory=list)
+
+    def __post_init__(self) -> None:
+        check_nonnegative_int("random", self.random)
+        check_nonnegative_int("draws", self.draws, minimum=1)
+        check_nonnegative_int("seed", self.seed)
+        self.out = Path(self.out)
+
+    @property
+    def stem(self) -> str:
+        """File stem of the results."""
+        return "user_defaults_quick" if self.quick else "user_defaults"
+
+
+def run(options: UserDefaultsOptions) -> dict[str, Any]:
+    """Learns and plans every environment with the defaults.
+
+    Returns:
+        ``{"command", "machine", "seconds", "levels", "draws", "results", "summary"}``
+        (JSON-serialisable with :func:`~salnet.experiments.runs.json_default`).
+    """
+    t0 = time.perf_counter()
+    if options.quick:
+        envs, draws = NAMED[:1] + tuple(random_maps(2)), 3
+        levels: tuple[float, ...] = (0.0, 1.0)
+    else:
+        envs = NAMED + tuple(random_maps(options.random))
+        draws, levels = options.draws, (0.0, 0.5, 1.0)
+    results = {}
+    for label, env_id, kwargs in envs:
+        results[label] = run_env(label, env_id, kwargs, levels, draws, options.seed)
+    payload: dict[str, Any] = {
+        "command": command_line("user_defaults", options.argv),
+        "machine": f"{platform.machine()} {platform.python_version()}, torch 1 thread",
+        "seconds": time.perf_counter() - t0,
+        "levels": list(levels),
+        "draws": draws,
+        "results": results,
+    }
+    payload["summary"] = summarise(results)
+    return payload
+
+
+def write(payload: dict[str, Any], options: UserDefaultsOptions) -> Path:
+    """``<stem>.{json,md}`` in ``options.out``; returns the Markdown's path."""
+    from salnet.experiments.runs import json_default, write_text
+
+    options.out.mkdir(parents=True, exist_ok=True)
+    write_text(
+        options.out / f"{options.stem}.json", json.dumps(payload, indent=1, default=json_default)
+    )
+    md = options.out / f"{options.stem}.md"
+    write_markdown(md, payload)
+    return md
+
+
+def parse_args(argv: Sequence[str] | None = None) -> UserDefaultsOptions:
+    """The command line as :class:`UserDefaultsOptions`."""
+    ap = argparse.ArgumentParser(description=(__doc__ or "").splitlines()[0])
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--random", type=int, default=6, help="random FrozenLake maps")
     ap.add_argument("--draws", type=int, default=10)
@@ -251,41 +338,38 @@ def main(argv=None) -> None:
         action="store_true",
         help="rewrite the Markdown from the existing JSON (no rerun)",
     )
-    args = ap.parse_args(argv)
-    out = Path(__file__).resolve().parent / "results"
-    stem = "user_defaults_quick" if args.quick else "user_defaults"
-    if args.report_only:
-        payload = json.loads((out / f"{stem}.json").read_text())
+    ap.add_argument("--out", type=Path, default=None, help="results folder (bench/results/)")
+    words = list(argv) if argv is not None else sys.argv[1:]
+    a = ap.parse_args(words)
+    return UserDefaultsOptions(
+        quick=a.quick,
+        random=a.random,
+        draws=a.draws,
+        seed=a.seed,
+        report_only=a.report_only,
+        out=a.out if a.out is not None else default_results_dir(),
+        argv=words,
+    )
+
+
+def main(argv: Sequence[str] | None = None) -> None:
+    """``python -m salnet.experiments.studies.user_defaults [flags]``."""
+    options = parse_args(argv)
+    if options.report_only:
+        path = options.out / f"{options.stem}.json"
+        payload = json.loads(path.read_text())
         payload["summary"] = summarise(payload["results"])
-        write_markdown(out / f"{stem}.md", payload)
-        print((out / f"{stem}.md").read_text())
+        md = options.out / f"{options.stem}.md"
+        write_markdown(md, payload)
+        print(md.read_text())
         return
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(message)s")
+    logger.setLevel(logging.INFO)
     import torch
 
     torch.set_num_threads(1)
-    t0 = time.perf_counter()
-    if args.quick:
-        envs, draws, levels = NAMED[:1] + tuple(random_maps(2)), 3, (0.0, 1.0)
-    else:
-        envs, draws, levels = NAMED + tuple(random_maps(args.random)), args.draws, (0.0, 0.5, 1.0)
-    results = {}
-    for label, env_id, kwargs in envs:
-        results[label] = run_env(label, env_id, kwargs, levels, draws, args.seed)
-    payload = {
-        "command": "python bench/user_defaults.py" + (" --quick" if args.quick else ""),
-        "machine": f"{platform.machine()} {platform.python_version()}, torch 1 thread",
-        "seconds": time.perf_counter() - t0,
-        "levels": list(levels),
-        "draws": draws,
-        "results": results,
-    }
-    payload["summary"] = summarise(results)
-    from salnet.experiments.runs import json_default, write_text
-
-    write_text(out / f"{stem}.json", json.dumps(payload, indent=1, default=json_default))
-    write_markdown(out / f"{stem}.md", payload)
-    print((out / f"{stem}.md").read_text())
+    md = write(run(options), options)
+    print(md.read_text())
 
 
 if __name__ == "__main__":

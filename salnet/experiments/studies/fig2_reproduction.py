@@ -40,22 +40,26 @@ paired differences can be formed; a self-check at start-up asserts that it repro
 
 Usage (from the repository root):
 
-    .venv/bin/python bench/fig2_reproduction.py                       # full eval/fig2 protocol
-    .venv/bin/python bench/fig2_reproduction.py --num-trials 20000 --noise-levels 0 0.2 0.4 0.6 0.8 1
+    .venv/bin/python -m salnet.experiments.studies.fig2_reproduction    # full eval/fig2 protocol
+    .venv/bin/python -m salnet.experiments.studies.fig2_reproduction --num-trials 20000 \
+        --noise-levels 0 0.2 0.4 0.6 0.8 1
 
-Writes ``bench/results/fig2_reproduction.{md,csv,png}``.
+Writes ``bench/results/fig2_reproduction.{json,md,csv,png}`` (``--out``: the path stem).
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import logging
 import math
 import platform
 import sys
 import time
-from dataclasses import dataclass
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -70,9 +74,14 @@ from salnet.experiments.gridworld import (
 )
 from salnet.experiments.runs import pinned_threads, write_csv
 from salnet.experiments.stats import standard_error
+from salnet.experiments.studies.common import (
+    check_nonnegative_int,
+    command_line,
+    default_results_dir,
+)
 from salnet.learning import LearnedModel
 
-logger = logging.getLogger("fig2_reproduction")
+logger = logging.getLogger(__name__)
 
 ROLES = ("sal", "maxent", "sal_greedy", "maxent_mrf")
 ROLE_LABEL = {
@@ -99,7 +108,7 @@ class Spec:
     theta: tuple[float, ...]
     lam: tuple[float, ...]
     planner: str
-    model: LearnedModel
+    model: LearnedModel | None = None  # None: a record read back from the results
 
     @property
     def key(self) -> str:
@@ -114,7 +123,9 @@ class Spec:
         return self.lam[0] / self.theta[0] if self.lam else 0.0
 
 
-def _spec(variant, role, theta, lam, planner) -> Spec:
+def _spec(
+    variant: str, role: str, theta: Sequence[float], lam: Sequence[float], planner: str
+) -> Spec:
     theta, lam = tuple(float(x) for x in theta), tuple(float(x) for x in lam)
     return Spec(
         variant,
@@ -126,7 +137,12 @@ def _spec(variant, role, theta, lam, planner) -> Spec:
     )
 
 
-def variant_specs(variant: str, sal_theta, sal_lam, me_theta) -> list[Spec]:
+def variant_specs(
+    variant: str,
+    sal_theta: Sequence[float],
+    sal_lam: Sequence[float],
+    me_theta: Sequence[float],
+) -> list[Spec]:
     """The four roles of one variant from SAL's (theta, lambda) and MaxEnt's theta."""
     lam_for_me = (sal_lam[0] / sal_theta[0] * me_theta[0],)  # same lambda / theta_1 as SAL
     return [
@@ -144,8 +160,10 @@ def build_specs(
     trained: list[dict] = []
     # (variant, l2, fixed theta1, learning objective): the default learns with the discounted
     # likelihood (gamma = 0.95); "H50" learns with the planning objective (H = 50, gamma = 1).
-    discounted = {"learning_discount": 0.95, "learning_horizon": None}
-    settings = [(f"l2_free_{l2:g}", l2, None, discounted) for l2 in l2_free]
+    discounted: dict[str, Any] = {"learning_discount": 0.95, "learning_horizon": None}
+    settings: list[tuple[str, float, float | None, dict[str, Any]]] = [
+        (f"l2_free_{l2:g}", l2, None, discounted) for l2 in l2_free
+    ]
     settings.append((f"fixed_theta1_l2_{l2_fixed:g}", l2_fixed, 1.0, discounted))
     settings.append(
         (
@@ -204,24 +222,24 @@ def build_specs(
 
 
 def run_draws(
-    specs,
+    specs: Sequence[Spec],
     *,
-    maps,
-    levels,
-    draws,
-    num_trials,
-    seed,
-    plan_horizon=50,
-    plan_discount=1.0,
-    trial_length=50,
-    amplitude=0.2,
-    mode="uniform",
-    pool="free",
-    start="free",
-    slip=0.05,
-    planner_options=None,
-    progress=True,
-):
+    maps: Sequence[str],
+    levels: Sequence[float],
+    draws: int,
+    num_trials: int,
+    seed: int,
+    plan_horizon: int = 50,
+    plan_discount: float = 1.0,
+    trial_length: int = 50,
+    amplitude: float = 0.2,
+    mode: str = "uniform",
+    pool: str = "free",
+    start: str = "free",
+    slip: float = 0.05,
+    planner_options: dict[str, dict[str, Any]] | None = None,
+    progress: bool = True,
+) -> list[dict[str, Any]]:
     """Per-draw Monte Carlo means and exact expectations of every spec (common random numbers).
 
     Mirrors evaluate_gridworld's loop body for each (map, level, draw) and re-seeds the trial
@@ -257,6 +275,7 @@ def run_draws(
                     true_weights=gw.TRUE_WEIGHTS,
                 )
                 for s in specs:
+                    assert s.model is not None, s.key  # specs built here carry their model
                     sc = score_on_draw(
                         s.model,
                         nd,
@@ -322,9 +341,14 @@ def self_check(seed: int) -> None:
     logger.info("self-check: per-draw loop reproduces evaluate_gridworld")
 
 
-def aggregate(rows, specs, maps, levels):
+def aggregate(
+    rows: Sequence[dict[str, Any]],
+    specs: Sequence[Spec],
+    maps: Sequence[str],
+    levels: Sequence[float],
+) -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:
     """Per-(spec, map, level) records and per-(variant, pair, map, level) paired differences."""
-    by = {}
+    by: dict[tuple[str, str, float], list[dict[str, Any]]] = {}
     for r in rows:
         by.setdefault((r["key"], r["map"], r["noise"]), []).append(r)
     recs, diffs = [], []
@@ -384,7 +408,9 @@ def aggregate(rows, specs, maps, levels):
     return recs, diffs
 
 
-def high_noise(diffs, variant, pair, m, threshold=0.6):
+def high_noise(
+    diffs: Sequence[dict[str, Any]], variant: str, pair: str, m: str, threshold: float = 0.6
+) -> tuple[float, float, int, int, int]:
     ds = [
         d
         for d in diffs
@@ -402,7 +428,7 @@ def high_noise(diffs, variant, pair, m, threshold=0.6):
     return mean, se, wins, losses, len(ds)
 
 
-def verdict(mean, se) -> str:
+def verdict(mean: float, se: float) -> str:
     if mean > 2 * se:
         return "SAL better"
     if mean < -2 * se:
@@ -433,9 +459,21 @@ CSV_FIELDS = (
 )
 
 
-def write_markdown(path, recs, diffs, specs, trained, maps, levels, args, runtime, command):
+def write_markdown(
+    path: str | Path,
+    recs: Sequence[dict[str, Any]],
+    diffs: Sequence[dict[str, Any]],
+    specs: Sequence[Spec],
+    trained: Sequence[dict[str, Any]],
+    maps: Sequence[str],
+    levels: Sequence[float],
+    args: Fig2Options,
+    runtime: float,
+    command: str,
+) -> None:
+    """The Markdown report (``args``: the run's options)."""
     variants = list(dict.fromkeys(s.variant for s in specs if s.role != "reference"))
-    cell = {(r["variant"], r["role"], r["map"], r["noise"]): r for r in recs + diffs}
+    cell = {(r["variant"], r["role"], r["map"], r["noise"]): r for r in [*recs, *diffs]}
     L = []
     L.append("# Honest reproduction of Fig. 2(e, f): SAL vs MaxEnt IRL\n")
     L.append(
@@ -544,11 +582,11 @@ def write_markdown(path, recs, diffs, specs, trained, maps, levels, args, runtim
             L.append("|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
             for p in levels:
 
-                def f(role, vv=v, m=m, p=p):
+                def f(role: str, vv: str = v, m: str = m, p: float = p) -> str:
                     r = cell[(vv, role, m, p)]
                     return f"{r['mean']:.3f} ± {r['se']:.3f}"
 
-                def g(pair, v=v, m=m, p=p):
+                def g(pair: str, v: str = v, m: str = m, p: float = p) -> str:
                     r = cell[(v, pair, m, p)]
                     return f"{r['mean']:+.3f} ± {r['se']:.3f}"
 
@@ -563,11 +601,13 @@ def write_markdown(path, recs, diffs, specs, trained, maps, levels, args, runtim
     Path(path).write_text("\n".join(L) + "\n")
 
 
-def write_figure(path, recs, variants, maps):
-    import matplotlib
+def write_figure(
+    path: Path, recs: Sequence[dict[str, Any]], variants: Sequence[str], maps: Sequence[str]
+) -> None:
+    """Fig. 2(e, f) as measured: one panel per (variant, map)."""
+    from matplotlib.figure import Figure
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from salnet.experiments.runs import save_figure
 
     styles = {
         "sal": ("C0", "-", "o"),
@@ -575,14 +615,8 @@ def write_figure(path, recs, variants, maps):
         "sal_greedy": ("C0", "--", "^"),
         "maxent_mrf": ("C3", "--", "v"),
     }
-    fig, axes = plt.subplots(
-        len(variants),
-        len(maps),
-        figsize=(5.2 * len(maps), 3.3 * len(variants)),
-        squeeze=False,
-        sharex=True,
-        constrained_layout=True,
-    )
+    fig = Figure(figsize=(5.2 * len(maps), 3.3 * len(variants)), constrained_layout=True)
+    axes = fig.subplots(len(variants), len(maps), squeeze=False, sharex=True)
     for i, v in enumerate(variants):
         for j, m in enumerate(maps):
             ax = axes[i][j]
@@ -622,11 +656,123 @@ def write_figure(path, recs, variants, maps):
             if i == len(variants) - 1:
                 ax.set_xlabel("noisy states (%)")
     axes[0][0].legend(fontsize=6, loc="lower left")
-    fig.savefig(path, dpi=110)
+    save_figure(fig, path, dpi=110)
 
 
-def main(argv=None) -> None:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+@dataclass
+class Fig2Options:
+    """Settings of the Fig. 2(e, f) reproduction (the command line's flags).
+
+    Attributes:
+        maps: test maps (shipped names or map files).
+        noise_levels: fractions of noised free cells.
+        noise_draws: noise draws per (map, level).
+        num_trials: Monte Carlo trials per (map, level), split over the draws.
+        seed: seed of the noise draws and trials.
+        l2_free: prior strengths of the ``l2_free`` variants (theta_1 free).
+        l2_fixed: prior strength of the ``fixed`` variants (theta_1 = 1).
+        max_iter: L-BFGS iterations.
+        out: path stem of the results (``.json``, ``.md``, ``.csv``, ``.png``).
+        no_self_check: skip the start-up check against ``evaluate_gridworld``.
+        argv: the command-line words (recorded in the Markdown).
+    """
+
+    maps: list[str] = field(default_factory=lambda: ["test1", "test2"])
+    noise_levels: list[float] = field(
+        default_factory=lambda: [round(0.1 * k, 1) for k in range(11)]
+    )
+    noise_draws: int = 10
+    num_trials: int = 100_000
+    seed: int = 0
+    l2_free: list[float] = field(default_factory=lambda: [0.01, 0.001])
+    l2_fixed: float = 0.01
+    max_iter: int = 200
+    out: Path = field(default_factory=lambda: default_results_dir() / "fig2_reproduction")
+    no_self_check: bool = False
+    argv: list[str] = field(default_factory=list)
+
+    def __post_init__(self) -> None:
+        if not self.maps:
+            raise ValueError("maps: expected at least one map")
+        if not self.noise_levels or any(not 0.0 <= float(p) <= 1.0 for p in self.noise_levels):
+            raise ValueError(f"noise_levels: expected fractions in [0, 1], got {self.noise_levels}")
+        check_nonnegative_int("noise_draws", self.noise_draws, minimum=1)
+        check_nonnegative_int("num_trials", self.num_trials, minimum=self.noise_draws)
+        check_nonnegative_int("seed", self.seed)
+        check_nonnegative_int("max_iter", self.max_iter, minimum=1)
+        for name, value in [*(("l2_free", v) for v in self.l2_free), ("l2_fixed", self.l2_fixed)]:
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or value <= 0:
+                raise ValueError(f"{name}: expected numbers > 0, got {value!r}")
+        self.out = Path(self.out)
+
+
+def run(options: Fig2Options) -> dict[str, Any]:
+    """The benchmark: trains the variants, scores every spec on the same draws.
+
+    Returns:
+        ``{"command", "runtime_seconds", "maps", "levels", "specs", "trained", "records",
+        "diffs"}`` (JSON-serialisable; ``specs`` without their models).
+    """
+    command = command_line("fig2_reproduction", options.argv)
+    t0 = time.perf_counter()
+    if not options.no_self_check:
+        self_check(options.seed)
+    specs, trained = build_specs(list(options.l2_free), options.l2_fixed, options.max_iter)
+    levels = [float(p) for p in options.noise_levels]
+    rows = run_draws(
+        specs,
+        maps=options.maps,
+        levels=levels,
+        draws=options.noise_draws,
+        num_trials=options.num_trials,
+        seed=options.seed,
+    )
+    recs, diffs = aggregate(rows, specs, options.maps, levels)
+    return {
+        "command": command,
+        "runtime_seconds": time.perf_counter() - t0,
+        "maps": [str(m) for m in options.maps],
+        "levels": levels,
+        "specs": [{k: v for k, v in asdict(s).items() if k != "model"} for s in specs],
+        "trained": trained,
+        "records": recs,
+        "diffs": diffs,
+    }
+
+
+def write(results: dict[str, Any], options: Fig2Options) -> Path:
+    """``<out>.{json,csv,md,png}``; returns the Markdown's path."""
+    from salnet.experiments.runs import json_default
+
+    out = options.out
+    out.parent.mkdir(parents=True, exist_ok=True)
+    specs = [
+        Spec(s["variant"], s["role"], tuple(s["theta"]), tuple(s["lam"]), s["planner"])
+        for s in results["specs"]
+    ]
+    recs, diffs, maps = results["records"], results["diffs"], results["maps"]
+    out.with_suffix(".json").write_text(json.dumps(results, indent=1, default=json_default))
+    write_csv(out.with_suffix(".csv"), recs + diffs, CSV_FIELDS)
+    write_markdown(
+        out.with_suffix(".md"),
+        recs,
+        diffs,
+        specs,
+        results["trained"],
+        maps,
+        results["levels"],
+        options,
+        results["runtime_seconds"],
+        results["command"],
+    )
+    variants = list(dict.fromkeys(s.variant for s in specs if s.role != "reference"))
+    write_figure(out.with_suffix(".png"), recs, variants, maps)
+    return out.with_suffix(".md")
+
+
+def parse_args(argv: Sequence[str] | None = None) -> Fig2Options:
+    """The command line as :class:`Fig2Options`."""
+    ap = argparse.ArgumentParser(description=(__doc__ or "").split("\n")[0])
     ap.add_argument("--maps", nargs="+", default=["test1", "test2"])
     ap.add_argument(
         "--noise-levels", nargs="+", type=float, default=[round(0.1 * k, 1) for k in range(11)]
@@ -637,53 +783,39 @@ def main(argv=None) -> None:
     ap.add_argument("--l2-free", nargs="+", type=float, default=[0.01, 0.001])
     ap.add_argument("--l2-fixed", type=float, default=0.01)
     ap.add_argument("--max-iter", type=int, default=200)
-    ap.add_argument("--out", default="bench/results/fig2_reproduction")
+    ap.add_argument(
+        "--out", type=Path, default=None, help="path stem (bench/results/fig2_reproduction)"
+    )
     ap.add_argument("--no-self-check", action="store_true")
-    args = ap.parse_args(argv)
-    with pinned_threads(1):  # torch and the numpy / scipy BLAS pools (issue 10)
-        run(args)
+    words = list(argv) if argv is not None else sys.argv[1:]
+    a = ap.parse_args(words)
+    return Fig2Options(
+        maps=a.maps,
+        noise_levels=a.noise_levels,
+        noise_draws=a.noise_draws,
+        num_trials=a.num_trials,
+        seed=a.seed,
+        l2_free=a.l2_free,
+        l2_fixed=a.l2_fixed,
+        max_iter=a.max_iter,
+        out=a.out if a.out is not None else default_results_dir() / "fig2_reproduction",
+        no_self_check=a.no_self_check,
+        argv=words,
+    )
 
 
-def run(args) -> None:
-    """The benchmark for parsed ``args`` (see :func:`main`)."""
+def main(argv: Sequence[str] | None = None) -> None:
+    """``python -m salnet.experiments.studies.fig2_reproduction [flags]``."""
+    options = parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(message)s")
     logging.getLogger("salnet").setLevel(logging.ERROR)  # separability warnings: expected
-    command = "python " + " ".join(["bench/fig2_reproduction.py", *sys.argv[1:]])
-    t0 = time.perf_counter()
-    if not args.no_self_check:
-        self_check(args.seed)
-    specs, trained = build_specs(args.l2_free, args.l2_fixed, args.max_iter)
-    levels = [float(p) for p in args.noise_levels]
-    rows = run_draws(
-        specs,
-        maps=args.maps,
-        levels=levels,
-        draws=args.noise_draws,
-        num_trials=args.num_trials,
-        seed=args.seed,
-    )
-    recs, diffs = aggregate(rows, specs, args.maps, levels)
-    runtime = time.perf_counter() - t0
-    out = Path(args.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    write_csv(out.with_suffix(".csv"), recs + diffs, CSV_FIELDS)
-    write_markdown(
-        out.with_suffix(".md"),
-        recs,
-        diffs,
-        specs,
-        trained,
-        args.maps,
-        levels,
-        args,
-        runtime,
-        command,
-    )
-    variants = list(dict.fromkeys(s.variant for s in specs if s.role != "reference"))
-    write_figure(out.with_suffix(".png"), recs, variants, args.maps)
-    text = out.with_suffix(".md").read_text()
+    logger.setLevel(logging.INFO)
+    with pinned_threads(1):  # torch and the numpy / scipy BLAS pools (issue 10)
+        results = run(options)
+    md = write(results, options)
+    text = md.read_text()
     print(text[text.index("## Summary") : text.index("## Variant")])
-    logger.info("wrote %s.{md,csv,png} in %.0f s", out, runtime)
+    logger.info("wrote %s.{json,md,csv,png} in %.0f s", options.out, results["runtime_seconds"])
 
 
 if __name__ == "__main__":

@@ -33,11 +33,11 @@ Environments:
   action; plans over the episode length with the MDP's gamma; robust temperature on the noised
   feature (``temperature_features="noise"``). Learners SAL, MaxEnt.
 
-    .venv/bin/python bench/robust_planning.py            # ~3 min on one core (9 shared)
-    .venv/bin/python bench/robust_planning.py --quick    # ~20-40 s
-    .venv/bin/python bench/robust_planning.py --no-gym   # gridworld only
+    .venv/bin/python -m salnet.experiments.studies.robust_planning           # ~3 min on one core
+    .venv/bin/python -m salnet.experiments.studies.robust_planning --quick   # ~20-40 s
+    .venv/bin/python -m salnet.experiments.studies.robust_planning --no-gym  # gridworld only
 
-Writes bench/results/robust_planning{,_quick}.{json,md}.
+Writes ``robust_planning{,_quick}.{json,md}`` into ``--out`` (default ``bench/results/``).
 """
 
 from __future__ import annotations
@@ -51,7 +51,10 @@ import sys
 import time
 import warnings
 import zlib
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import torch
@@ -62,17 +65,24 @@ from salnet.envs.noise import FeatureNoise, GridworldNoise
 from salnet.evaluation import exact_expected_return
 from salnet.experiments.gridworld import noise_draw, train_gridworld
 from salnet.experiments.stats import paired_difference
+from salnet.experiments.studies.common import (
+    bad_kind,
+    check_nonnegative_int,
+    command_line,
+    default_results_dir,
+)
 from salnet.planning import RobustPlanner, TemperedModel, make_planner, plan_with_model
 
-logger = logging.getLogger("robust_planning")
-RESULTS = Path(__file__).resolve().parent / "results"
+logger = logging.getLogger(__name__)
 VAL_LEVELS = (0.4, 0.6, 0.8, 1.0)
 VARIANTS = ("greedy", "a2", "robust-edge", "robust-temp", "robust")
 HIGH = 0.6
 
 
-def _fits(base: str, discount, draws: int, temperature_features) -> dict[str, RobustPlanner]:
-    common = {"base": base, "discount": discount, "draws": draws}
+def _fits(
+    base: str, discount: float | None, draws: int, temperature_features: Any
+) -> dict[str, RobustPlanner]:
+    common: dict[str, Any] = {"base": base, "discount": discount, "draws": draws}
     tf = {"temperature_features": temperature_features}
     return {
         "robust-edge": RobustPlanner(**common, temperatures=[1.0], **tf),
@@ -81,7 +91,18 @@ def _fits(base: str, discount, draws: int, temperature_features) -> dict[str, Ro
     }
 
 
-def _rows(models, base, discount, train_mdp, noise, *, horizon, val_draws, seed, tf):
+def _rows(
+    models: dict[str, Any],
+    base: str,
+    discount: float | None,
+    train_mdp: Any,
+    noise: Any,
+    *,
+    horizon: int,
+    val_draws: int,
+    seed: int,
+    tf: Any,
+) -> tuple[dict[str, tuple[Any, Any]], dict[str, Any]]:
     """Row label -> (planner-ready model, planner), the robust rows fitted; and fit records."""
     rows, records = {}, {}
     base_pl = make_planner(base, discount=discount)
@@ -109,7 +130,7 @@ def _rows(models, base, discount, train_mdp, noise, *, horizon, val_draws, seed,
     return rows, records
 
 
-def _summarise(returns: dict, learners) -> list[dict]:
+def _summarise(returns: dict, learners: Iterable[str]) -> list[dict]:
     """One dict per (test, p, row): mean, paired diff vs the same learner's greedy and vs SAL
     greedy."""
     out = []
@@ -178,7 +199,7 @@ def _goals(rows: list[dict]) -> dict:
     for label in dict.fromkeys(r["row"] for r in rows):
         mine = [r for r in rows if r["row"] == label]
 
-        def fin(x):
+        def fin(x: float) -> float:
             return x if math.isfinite(x) else 0.0
 
         worst = min(r["vs_own_greedy"] + 2 * fin(r["vs_own_greedy_se"]) for r in mine)
@@ -200,7 +221,8 @@ def _goals(rows: list[dict]) -> dict:
 
 
 # ---------------------------------------------------------------------------- gridworld
-def run_grid(args) -> dict:
+def run_grid(args: RobustPlanningOptions) -> dict:
+    """The gridworld rows: learners trained, robust planners fitted, test maps evaluated."""
     learners = {
         "SAL": "sal",
         "MaxEnt": "maxent",
@@ -231,14 +253,14 @@ def run_grid(args) -> dict:
         train_mdp,
         noise,
         horizon=H,
-        val_draws=args.val_draws,
+        val_draws=args.n_val_draws,
         seed=args.seed,
         tf=None,
     )
     shipped = [(t, gw.load_shipped_map(t)) for t in ("test1", "test2")]
     others = [
         (f"random{i}", gw.random_layout(10, 25, np.random.default_rng([20, i]), goal_size=2))
-        for i in range(args.random_maps)
+        for i in range(args.n_random_maps)
     ]
     out = _eval_grid(rows, shipped, args, H)
     out.update(learners=learn_info, fits=fits, noise_model=noise.settings())
@@ -249,12 +271,17 @@ def run_grid(args) -> dict:
     return {"grid": out}
 
 
-def _eval_grid(rows, tests, args, H) -> dict:
+def _eval_grid(
+    rows: dict[str, tuple[Any, Any]],
+    tests: Sequence[tuple[str, Any]],
+    args: RobustPlanningOptions,
+    H: int,
+) -> dict:
     returns: dict = {}
     plan_secs: dict = {}
     for test, layout in tests:
         for p in args.levels:
-            for d in range(args.draws):
+            for d in range(args.n_draws):
                 nd = noise_draw(layout, map_label=test, noise=p, draw=d, seed=args.seed)
                 for label, (model, pl) in rows.items():
                     t = time.perf_counter()
@@ -274,26 +301,21 @@ def _eval_grid(rows, tests, args, H) -> dict:
 
 
 # ---------------------------------------------------------------------------- toy_text
-GYM = (
+GYM: tuple[tuple[str, str, dict[str, Any]], ...] = (
     ("frozenlake4", "FrozenLake-v1", {"is_slippery": True}),
     ("frozenlake8", "FrozenLake-v1", {"is_slippery": True, "map_name": "8x8"}),
     ("cliffwalking", "CliffWalking-v0", {}),
 )
 
 
-def _bad_kind(task) -> int:
-    w = np.asarray(task.true_weights)
-    terminal = np.array(["terminal" in n for n in task.feature_names])
-    return int(np.lexsort((~terminal, w))[0])
-
-
-def run_gym(label: str, env_id: str, kwargs: dict, args) -> dict:
+def run_gym(label: str, env_id: str, kwargs: dict, args: RobustPlanningOptions) -> dict:
+    """One toy_text environment's rows (SAL, MaxEnt) under the generic feature noise."""
     import gymnasium as gym
 
     from salnet.envs.gym import from_gymnasium
 
     task = from_gymnasium(gym.make(env_id, **kwargs))
-    expert = salnet.solve(task.mdp, task.reward).policy
+    expert: Any = salnet.solve(task.mdp, task.reward).policy
     demo = salnet.Demonstration.full(task.mdp, expert)
     H = int(task.episode_steps or 100)
     fixed = task.pinned_weights()
@@ -304,7 +326,7 @@ def run_gym(label: str, env_id: str, kwargs: dict, args) -> dict:
             models[name] = salnet.learn(
                 task.mdp, demo, method=method, fixed_reward=fixed, check_separable=False
             )
-    k = _bad_kind(task)
+    k = bad_kind(task)
     noise = FeatureNoise(features=(k,), mode="add_uniform", low=0.0, high=0.2, levels=VAL_LEVELS)
     rows, fits = _rows(
         models,
@@ -313,13 +335,13 @@ def run_gym(label: str, env_id: str, kwargs: dict, args) -> dict:
         task.mdp,
         noise,
         horizon=H,
-        val_draws=args.val_draws,
+        val_draws=args.n_val_draws,
         seed=args.seed,
         tf="noise",
     )
     returns: dict = {}
     for p in args.levels:
-        for d in range(args.draws if p > 0 else 1):
+        for d in range(args.n_draws if p > 0 else 1):
             rng = np.random.default_rng([args.seed, zlib.crc32(label.encode()), round(p * 1e6), d])
             mdp = noise.apply(task.mdp, p, rng)
             for row, (model, pl) in rows.items():
@@ -439,8 +461,107 @@ def write_markdown(path: Path, results: dict, command: str) -> None:
     path.write_text("\n".join(L))
 
 
-def main(argv=None) -> None:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+@dataclass
+class RobustPlanningOptions:
+    """Settings of the robust-planning study (the command line's flags).
+
+    Attributes:
+        quick: 3 levels, 4 draws, 2 validation draws, SAL and MaxEnt, FrozenLake 4x4 only.
+        no_gym: gridworld only.
+        draws: evaluation noise draws per (test, p) (``None``: 4 quick, 10 otherwise).
+        val_draws: noised training copies per validation level (``None``: 2 quick, 5 otherwise).
+        seed: seed of the evaluation draws and the robust fits.
+        random_maps: random 10x25 test maps (``None``: 0 quick, 3 otherwise).
+        out: results folder.
+        argv: the command-line words (recorded in the Markdown).
+        levels: the evaluation noise levels (set from ``quick``).
+    """
+
+    quick: bool = False
+    no_gym: bool = False
+    draws: int | None = None
+    val_draws: int | None = None
+    seed: int = 0
+    random_maps: int | None = None
+    out: Path = field(default_factory=default_results_dir)
+    argv: list[str] = field(default_factory=list)
+    levels: list[float] = field(init=False)
+
+    def __post_init__(self) -> None:
+        self.levels = [0.0, 0.6, 1.0] if self.quick else [0.0, 0.2, 0.4, 0.6, 0.8, 1.0]
+        check_nonnegative_int("draws", self.n_draws, minimum=1)
+        check_nonnegative_int("val_draws", self.n_val_draws, minimum=1)
+        check_nonnegative_int("random_maps", self.n_random_maps)
+        check_nonnegative_int("seed", self.seed)
+        self.out = Path(self.out)
+
+    @property
+    def n_draws(self) -> int:
+        """Evaluation noise draws per (test, p)."""
+        return self.draws if self.draws is not None else (4 if self.quick else 10)
+
+    @property
+    def n_val_draws(self) -> int:
+        """Noised training copies per validation level."""
+        return self.val_draws if self.val_draws is not None else (2 if self.quick else 5)
+
+    @property
+    def n_random_maps(self) -> int:
+        """Random 10x25 test maps."""
+        return self.random_maps if self.random_maps is not None else (0 if self.quick else 3)
+
+    def record(self) -> dict[str, Any]:
+        """The settings as written to the results (``args``, the defaults resolved)."""
+        return {
+            "quick": self.quick,
+            "no_gym": self.no_gym,
+            "draws": self.n_draws,
+            "val_draws": self.n_val_draws,
+            "seed": self.seed,
+            "random_maps": self.n_random_maps,
+            "levels": self.levels,
+        }
+
+    @property
+    def stem(self) -> str:
+        """File stem of the results."""
+        return "robust_planning_quick" if self.quick else "robust_planning"
+
+
+def run(options: RobustPlanningOptions) -> dict[str, Any]:
+    """Trains, fits and evaluates every environment.
+
+    Returns:
+        ``{"machine", "seconds", "args", "envs", "goals", "contrasts"}`` (JSON-serialisable).
+    """
+    t0 = time.perf_counter()
+    envs = run_grid(options)
+    if not options.no_gym:
+        for label, env_id, kwargs in GYM[:1] if options.quick else GYM:
+            envs[label] = run_gym(label, env_id, kwargs, options)
+    return {
+        "machine": f"{platform.machine()}, Python {platform.python_version()}, "
+        f"torch {torch.__version__}, 1 thread",
+        "seconds": time.perf_counter() - t0,
+        "args": options.record(),
+        "envs": envs,
+        "goals": {name: _goals(res["rows"]) for name, res in envs.items()},
+        "contrasts": {name: _contrasts(res["rows"]) for name, res in envs.items()},
+    }
+
+
+def write(results: dict[str, Any], options: RobustPlanningOptions) -> Path:
+    """``<stem>.{json,md}`` in ``options.out``; returns the Markdown's path."""
+    options.out.mkdir(parents=True, exist_ok=True)
+    (options.out / f"{options.stem}.json").write_text(json.dumps(results, indent=1))
+    md = options.out / f"{options.stem}.md"
+    write_markdown(md, results, command_line("robust_planning", options.argv))
+    return md
+
+
+def parse_args(argv: Sequence[str] | None = None) -> RobustPlanningOptions:
+    """The command line as :class:`RobustPlanningOptions`."""
+    ap = argparse.ArgumentParser(description=(__doc__ or "").split("\n")[0])
     ap.add_argument("--quick", action="store_true", help="3 levels, 4 draws, 2 validation draws")
     ap.add_argument("--no-gym", action="store_true", help="gridworld only")
     ap.add_argument("--draws", type=int, default=None)
@@ -449,35 +570,30 @@ def main(argv=None) -> None:
     ap.add_argument(
         "--random-maps", type=int, default=None, help="random 10x25 test maps (default 3; quick 0)"
     )
-    args = ap.parse_args(argv)
-    args.levels = [0.0, 0.6, 1.0] if args.quick else [0.0, 0.2, 0.4, 0.6, 0.8, 1.0]
-    args.draws = args.draws or (4 if args.quick else 10)
-    args.val_draws = args.val_draws or (2 if args.quick else 5)
-    if args.random_maps is None:
-        args.random_maps = 0 if args.quick else 3
+    ap.add_argument("--out", type=Path, default=None, help="results folder (bench/results/)")
+    words = list(argv) if argv is not None else sys.argv[1:]
+    a = ap.parse_args(words)
+    return RobustPlanningOptions(
+        quick=a.quick,
+        no_gym=a.no_gym,
+        draws=a.draws,
+        val_draws=a.val_draws,
+        seed=a.seed,
+        random_maps=a.random_maps,
+        out=a.out if a.out is not None else default_results_dir(),
+        argv=words,
+    )
+
+
+def main(argv: Sequence[str] | None = None) -> None:
+    """``python -m salnet.experiments.studies.robust_planning [flags]``."""
+    options = parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(message)s")
     logging.getLogger("salnet").setLevel(logging.WARNING)
+    logger.setLevel(logging.INFO)
     torch.set_num_threads(1)
-    t0 = time.perf_counter()
-    envs = run_grid(args)
-    if not args.no_gym:
-        for label, env_id, kwargs in GYM[:1] if args.quick else GYM:
-            envs[label] = run_gym(label, env_id, kwargs, args)
-    results = {
-        "machine": f"{platform.machine()}, Python {platform.python_version()}, "
-        f"torch {torch.__version__}, 1 thread",
-        "seconds": time.perf_counter() - t0,
-        "args": {k: v for k, v in vars(args).items()},
-        "envs": envs,
-        "goals": {name: _goals(res["rows"]) for name, res in envs.items()},
-        "contrasts": {name: _contrasts(res["rows"]) for name, res in envs.items()},
-    }
-    stem = "robust_planning_quick" if args.quick else "robust_planning"
-    RESULTS.mkdir(exist_ok=True)
-    (RESULTS / f"{stem}.json").write_text(json.dumps(results, indent=1))
-    command = "python bench/robust_planning.py" + ("".join(f" {a}" for a in sys.argv[1:]))
-    write_markdown(RESULTS / f"{stem}.md", results, command)
-    print((RESULTS / f"{stem}.md").read_text())
+    md = write(run(options), options)
+    print(md.read_text())
 
 
 if __name__ == "__main__":

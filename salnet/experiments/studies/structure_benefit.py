@@ -15,7 +15,7 @@ Environments:
   features, gamma 0.95, the optimal expert demonstrated in full, the step weight pinned to 0):
   FrozenLake 4x4 and 8x8 (slippery), CliffWalking, Taxi; test-time noise: a spurious "bad"
   feature (the outcome kind with the lowest reward, terminal first on ties) of U[0, 0.2] on a
-  fraction p of the safe states (:func:`safe_states`: those whose actions never lead to the bad
+  fraction p of the safe states (:func:`~salnet.experiments.studies.common.safe_states`: those whose actions never lead to the bad
   outcome; where there are none -- Taxi, every state has an illegal pickup/dropoff -- those
   whose expert action does not), on every action of the state; plans over the environment's episode length (100 steps where the
   environment has no limit) with the MDP's gamma = 0.95 (with gamma = 1 and the step weight
@@ -29,7 +29,7 @@ neighbourhood (``sal_planned``: ``policy_set="one_state+planned"``), on noised c
 with the per-step lambda (``a2_rescaled``), the MAP planner (``map``) and lambda = 0
 (``greedy``); MaxEnt and MCE IRL planned greedily.
 
-* ``grasp`` (``--envs grasp`` only, :mod:`grasp_structure`): a reduced Fig. 4 protocol (36 of
+* ``grasp`` (``--envs grasp`` only, :mod:`~salnet.experiments.studies.grasp_structure`): a reduced Fig. 4 protocol (36 of
   the 108 test clouds by default), success rates with per-cloud paired differences.
 
 Reported per (env, p, row): mean exact return over the draws, the paired difference to MaxEnt
@@ -39,22 +39,24 @@ expert's action, per planner), the model's own score (M1, under the learning obj
 that training plan minus the expert's (> 0: the model prefers the plan), learning seconds; per
 row: mean planning seconds.
 
-    .venv/bin/python bench/structure_benefit.py            # ~13 min on one core
-    .venv/bin/python bench/structure_benefit.py --quick    # ~0.5-1 min
-    .venv/bin/python bench/structure_benefit.py --no-gym   # gridworld only
-    .venv/bin/python bench/structure_benefit.py --timing-only   # 10x25 timing medians
-    .venv/bin/python bench/structure_benefit.py --envs taxi     # rerun one env (~10 min), merged
-    .venv/bin/python bench/structure_benefit.py --envs grasp    # the grasp part (~4 min), merged
+    .venv/bin/python -m salnet.experiments.studies.structure_benefit            # ~13 min, 1 core
+    .venv/bin/python -m salnet.experiments.studies.structure_benefit --quick    # ~0.5-1 min
+    .venv/bin/python -m salnet.experiments.studies.structure_benefit --no-gym   # gridworld only
+    .venv/bin/python -m salnet.experiments.studies.structure_benefit --timing-only  # 10x25 medians
+    .venv/bin/python -m salnet.experiments.studies.structure_benefit --envs taxi   # one env, merged
+    .venv/bin/python -m salnet.experiments.studies.structure_benefit --envs grasp  # grasp, merged
 
 ``--envs a,b`` reruns only those environments and replaces their entries in the existing JSON
 (re-read just before writing), then rewrites the Markdown and PNG from the merged JSON.
 
-Writes bench/results/structure_benefit{,_quick}.{json,md,png}.
+Writes ``structure_benefit{,_quick}.{json,md,png}`` into ``--out`` (default ``bench/results/``).
+Paper: Boularias, Kroemer & Peters (2012), sections 3.4 (Algorithm 2) and 4.1 (Fig. 2 protocol).
 """
 
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import logging
 import math
@@ -62,9 +64,10 @@ import platform
 import sys
 import time
 import warnings
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import torch
@@ -74,26 +77,44 @@ from salnet.api import learn_noised
 from salnet.envs import gridworld as gw
 from salnet.evaluation import exact_expected_return
 from salnet.experiments.stats import paired_difference
+from salnet.experiments.studies.common import (
+    STRUCTURE_ROWS,
+    check_nonnegative_int,
+    command_line,
+    default_results_dir,
+    noised_features,
+    safe_states,
+    with_features,
+)
 from salnet.learning.planned import training_consistency
 from salnet.planning import make_planner, model_score
 
-logger = logging.getLogger("structure_benefit")
+logger = logging.getLogger(__name__)
+
+__all__ = [
+    "COPY_LEVELS",
+    "GYM",
+    "MODELS",
+    "ROWS",
+    "Env",
+    "StructureBenefitOptions",
+    "evaluate",
+    "goal_check",
+    "grid_env",
+    "gym_env",
+    "learn_models",
+    "main",
+    "plan",
+    "run",
+    "summarise",
+    "timing",
+    "write",
+    "write_markdown",
+    "write_timing",
+]
 
 MODELS = ("sal", "sal_planned", "sal_noised", "sal_planned_noised", "maxent", "mce_irl")
-ROWS = (  # (label, model, planner)
-    ("SAL a2", "sal", "alpha_expansion"),
-    ("SAL a2_rescaled", "sal", "alpha_expansion_rescaled"),
-    ("SAL map", "sal", "map"),
-    ("SAL greedy", "sal", "greedy"),
-    ("SAL+planned a2", "sal_planned", "alpha_expansion"),
-    ("SAL+planned map", "sal_planned", "map"),
-    ("SAL+planned greedy", "sal_planned", "greedy"),
-    ("SAL+noised a2", "sal_noised", "alpha_expansion"),
-    ("SAL+noised map", "sal_noised", "map"),
-    ("SAL+planned+noised map", "sal_planned_noised", "map"),
-    ("MaxEnt", "maxent", "greedy"),
-    ("MCE IRL", "mce_irl", "greedy"),
-)
+ROWS = STRUCTURE_ROWS  # (label, model, planner)
 COPY_LEVELS = (0.25, 0.5, 0.75, 1.0)
 
 
@@ -120,10 +141,10 @@ def grid_env() -> Env:
     mdp = gw.make_gridworld_mdp(layout)
     expert = gw.expert_policy(layout)
 
-    def test(name):
+    def test(name: str) -> tuple[str, Callable[[float, np.random.Generator], tuple]]:
         lay = gw.load_shipped_map(name)
 
-        def make(p, rng):
+        def make(p: float, rng: np.random.Generator) -> tuple:
             tm = gw.make_gridworld_mdp(lay, phi2=gw.add_noise(lay, p, rng), start="free")
             return tm, gw.true_reward(lay, tm)
 
@@ -141,91 +162,23 @@ def grid_env() -> Env:
     )
 
 
-def _bad_kind(task) -> int:
-    w = np.asarray(task.true_weights)
-    terminal = np.array(["terminal" in n for n in task.feature_names])
-    return int(np.lexsort((~terminal, w))[0])
-
-
-def safe_states(task, expert: np.ndarray) -> tuple[np.ndarray, str]:
-    """Environment states eligible for the spurious bad feature, and the rule that chose them.
-
-    ``"all_actions"``: states none of whose actions can lead to the bad outcome kind (FrozenLake,
-    CliffWalking). Where that set is empty -- in Taxi every state has an illegal pickup/dropoff,
-    the bad kind -- ``"expert_action"``: states whose optimal (expert) action's outcome is not
-    bad, so the noise lands on states the expert crosses safely, as on the gridworld's free cells.
-    """
-    mdp, k = task.mdp, _bad_kind(task)
-    feats = mdp.features.cpu().numpy()
-    ps = mdp.pair_state.cpu().numpy()
-    pa = mdp.pair_action.cpu().numpy()
-    S = task.num_env_states
-    risky = np.zeros(mdp.num_states, bool)
-    np.logical_or.at(risky, ps, feats[:, k] > 0)
-    safe = np.flatnonzero(~risky[:S])
-    if len(safe):
-        return safe, "all_actions"
-    on_expert = pa == np.asarray(expert)[ps]
-    bad_expert = np.zeros(mdp.num_states, bool)
-    np.logical_or.at(bad_expert, ps[on_expert], feats[on_expert, k] > 0)
-    return np.flatnonzero(~bad_expert[:S]), "expert_action"
-
-
-def _noised_features(task, p: float, rng: np.random.Generator, safe: np.ndarray) -> np.ndarray:
-    """(P, K) features with U[0, 0.2] added to the bad kind on a fraction p of ``safe``."""
-    mdp, k = task.mdp, _bad_kind(task)
-    feats = mdp.features.cpu().numpy().copy()
-    ps = mdp.pair_state.cpu().numpy()
-    n = round(p * len(safe))
-    cells = rng.choice(safe, size=n, replace=False)
-    noise = np.zeros(mdp.num_states)
-    noise[cells] = rng.uniform(0.0, 0.2, size=n)
-    feats[:, k] += noise[ps]
-    return feats
-
-
-def _with_features(mdp, feats):
-    return salnet.StructuredMDP.from_pairs(
-        mdp.pair_state,
-        mdp.pair_action,
-        _trans(mdp),
-        feats,
-        mdp.edges,
-        mdp.initial,
-        mdp.discount,
-        mdp.edge_features,
-        num_states=mdp.num_states,
-        num_actions=mdp.num_actions,
-        horizon=mdp.horizon,
-        initial_scale=float(mdp.initial.sum()),
-    )
-
-
-def _trans(mdp):
-    import scipy.sparse as sp
-
-    return sp.csr_matrix(
-        (mdp.trans_prob.numpy(), (mdp.trans_pair.numpy(), mdp.trans_next.numpy())),
-        shape=(mdp.num_pairs, mdp.num_states),
-    )
-
-
-def gym_env(env_id: str, label: str, **kwargs) -> Env:
+def gym_env(env_id: str, label: str, **kwargs: Any) -> Env:
+    """A toy_text environment through the Gymnasium bridge, with the safe-state test noise."""
     import gymnasium as gym
 
     from salnet.envs.gym import from_gymnasium
 
     env = gym.make(env_id, **kwargs)
     # the bridge as these tables were measured (before issue 15: holes keep their 4 actions and
-    # edges); bench/user_defaults.py measures the current defaults
+    # edges); salnet.experiments.studies.user_defaults measures the current defaults
     task = from_gymnasium(env, discount=0.95, reduce_equivalent=False)
-    expert = salnet.solve(task.mdp, task.reward).policy
+    expert: Any = salnet.solve(task.mdp, task.reward).policy
     H = int(task.episode_steps or 100)
     safe, rule = safe_states(task, expert.cpu().numpy())
     logger.info("%s: %d of %d states safe (%s)", label, len(safe), task.num_env_states, rule)
 
-    def make(p, rng):
-        return _with_features(task.mdp, _noised_features(task, p, rng, safe)), task.reward
+    def make(p: float, rng: np.random.Generator) -> tuple:
+        return with_features(task.mdp, noised_features(task, p, rng, safe)), task.reward
 
     return Env(
         name=label,
@@ -233,7 +186,7 @@ def gym_env(env_id: str, label: str, **kwargs) -> Env:
         demo=salnet.Demonstration.full(task.mdp, expert),
         fixed={0: 0.0},
         horizon=H,
-        copy=lambda p, rng: _with_features(task.mdp, _noised_features(task, p, rng, safe)),
+        copy=lambda p, rng: with_features(task.mdp, noised_features(task, p, rng, safe)),
         tests=[(label, make)],
         train_plan_mdp=task.mdp,
         plan_discount=None,
@@ -241,7 +194,7 @@ def gym_env(env_id: str, label: str, **kwargs) -> Env:
     )
 
 
-GYM = (
+GYM: tuple[tuple[str, str, dict[str, Any]], ...] = (
     ("FrozenLake-v1", "frozenlake4", {"is_slippery": True}),
     ("FrozenLake-v1", "frozenlake8", {"is_slippery": True, "map_name": "8x8"}),
     ("CliffWalking-v0", "cliffwalking", {}),
@@ -254,15 +207,15 @@ def learn_models(env: Env, l2: float) -> tuple[dict, dict]:
     models, info = {}, {}
     # learned under the MDP's own mu0 (the environment's start on toy_text; 1 per state on the
     # grid), the protocol these tables were measured with before issue 15 changed learn()'s
-    # default; what the new defaults give is bench/user_defaults.py
-    common = {
+    # default; what the new defaults give is studies.user_defaults
+    common: dict[str, Any] = {
         "l2": l2,
         "fixed_reward": env.fixed,
         "check_separable": False,
         "learning_start": "env",
     }
 
-    def copy(rng):
+    def copy(rng: np.random.Generator) -> salnet.StructuredMDP:
         k = int(rng.integers(len(COPY_LEVELS)))
         return env.copy(COPY_LEVELS[k], rng)
 
@@ -316,7 +269,10 @@ def learn_models(env: Env, l2: float) -> tuple[dict, dict]:
     return models, info
 
 
-def plan(model, mdp, planner: str, horizon: int, discount: float | None):
+def plan(
+    model: Any, mdp: salnet.StructuredMDP, planner: str, horizon: int, discount: float | None
+) -> Any:
+    """``planner`` on ``mdp`` with the model's reward and edge weights (clipped at 0)."""
     with torch.no_grad():
         r = model.reward_of(mdp).detach()
         w = model.edge_weights_of(mdp).detach().clamp(min=0.0)
@@ -325,7 +281,10 @@ def plan(model, mdp, planner: str, horizon: int, discount: float | None):
 
 
 # ---------------------------------------------------------------------------- evaluation
-def evaluate(env: Env, models: dict, levels, draws: int, seed: int) -> tuple[dict, dict]:
+def evaluate(
+    env: Env, models: dict, levels: Sequence[float], draws: int, seed: int
+) -> tuple[dict, dict]:
+    """Every row on the same noise draws; training consistency and score gaps."""
     returns: dict = {}  # (test, p, row) -> list over draws
     plan_secs: dict = {}
     for ti, (tname, make) in enumerate(env.tests):
@@ -361,7 +320,8 @@ def evaluate(env: Env, models: dict, levels, draws: int, seed: int) -> tuple[dic
     }
 
 
-def summarise(returns: dict, levels) -> list[dict]:
+def summarise(returns: dict, levels: Sequence[float]) -> list[dict]:
+    """Per (test, p, row): mean and paired differences to MaxEnt and to SAL greedy."""
     rows = []
     for (test, p, label), vals in returns.items():
         me = paired_difference(vals, returns[(test, p, "MaxEnt")])
@@ -407,18 +367,19 @@ def goal_check(rows: list[dict], high: float) -> dict:
 
 
 # ---------------------------------------------------------------------------- outputs
-def _fmt(m, se) -> str:
+def _fmt(m: float, se: float) -> str:
     return f"{m:+.3f} ± {se:.3f}" if math.isfinite(se) else f"{m:+.3f}"
 
 
-def write_markdown(path: Path, results: dict, args, command: str) -> None:
+def write_markdown(path: Path, results: dict, args: StructureBenefitOptions, command: str) -> None:
+    """The Markdown tables of ``results`` (``args``: the run's options)."""
     L = [
         f"# Does the learned structure help? (`{command}`)",
         "",
         (
             f"Machine: {platform.machine()}, Python {platform.python_version()}, torch "
             f"{torch.__version__}, {results['seconds']:.0f} s. Exact expected returns; paired "
-            f"differences over {args.draws} noise draws per (test, p) (± s.e. over the draws)."
+            f"differences over {args.n_draws} noise draws per (test, p) (± s.e. over the draws)."
         ),
         "",
     ]
@@ -442,7 +403,7 @@ def write_markdown(path: Path, results: dict, args, command: str) -> None:
                 "",
             ]
         if res.get("kind") == "grasp":
-            from grasp_structure import grasp_markdown
+            from salnet.experiments.studies.grasp_structure import grasp_markdown
 
             L += [*grasp_markdown(res), ""]
             continue
@@ -510,11 +471,15 @@ def write_markdown(path: Path, results: dict, args, command: str) -> None:
     path.write_text("\n".join(L) + "\n")
 
 
-def write_figure(path: Path, results: dict) -> None:
-    import matplotlib
+def write_figure(path: Path, results: dict) -> bool:
+    """Mean exact return against the noise level, one panel per (env, test) (grasp has none).
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    Returns:
+        Whether a figure was written (``False``: no panel, e.g. a grasp-only results file).
+    """
+    from matplotlib.figure import Figure
+
+    from salnet.experiments.runs import save_figure
 
     panels = [
         (e, t)
@@ -522,8 +487,11 @@ def write_figure(path: Path, results: dict) -> None:
         if res.get("kind") != "grasp"
         for t in sorted({r["test"] for r in res["rows"]})
     ]
+    if not panels:
+        return False
     show = ("SAL a2", "SAL map", "SAL greedy", "SAL+planned map", "MaxEnt", "MCE IRL")
-    fig, axes = plt.subplots(1, len(panels), figsize=(3.6 * len(panels), 3.2), squeeze=False)
+    fig = Figure(figsize=(3.6 * len(panels), 3.2))
+    axes = fig.subplots(1, len(panels), squeeze=False)
     for ax, (e, t) in zip(axes[0], panels):
         rows = [r for r in results["envs"][e]["rows"] if r["test"] == t]
         for label in show:
@@ -534,19 +502,19 @@ def write_figure(path: Path, results: dict) -> None:
     axes[0][0].set_ylabel("exact expected return")
     axes[0][-1].legend(fontsize=7)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    save_figure(fig, path, dpi=110)
+    return True
 
 
 def timing(repeats: int = 7) -> dict:
     """Medians on the 10x25 grid, each against its baseline in the same process."""
     env = grid_env()
-    common = {"l2": 1e-2, "fixed_reward": env.fixed, "check_separable": False}
+    common: dict[str, Any] = {"l2": 1e-2, "fixed_reward": env.fixed, "check_separable": False}
     mdp, r_true = env.tests[0][1](0.5, np.random.default_rng(0))
     del r_true
     sal = salnet.learn(env.train, env.demo, method="sal", **common)
 
-    def med(f) -> float:
+    def med(f: Callable[[], Any]) -> float:
         out = []
         for _ in range(repeats):
             t = time.perf_counter()
@@ -575,8 +543,190 @@ def timing(repeats: int = 7) -> dict:
     }
 
 
-def main(argv=None) -> None:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+# ---------------------------------------------------------------------------- the study
+#: every environment ``--envs`` accepts.
+ENV_NAMES = ("grid", *(g[1] for g in GYM), "grasp")
+
+
+@dataclass
+class StructureBenefitOptions:
+    """Settings of the structure-benefit study (the command line's flags).
+
+    Attributes:
+        quick: 3 noise levels, 4 draws, 4x4 FrozenLake and CliffWalking only.
+        no_gym: gridworld only.
+        envs: environments to (re)run (subset of :data:`ENV_NAMES`); their entries replace those
+            of the existing JSON, every other environment's are kept. ``None``: the default set.
+        grasp_objects: grasp: test objects per family (1..9; the Fig. 4 protocol: 9).
+        grasp_views: grasp: views per test object (the Fig. 4 protocol: 3).
+        draws: noise draws per (test, p) (``None``: 4 quick, 10 otherwise).
+        l2: prior strength of every learner.
+        seed: seed of the noise draws (and the grasp test clouds).
+        timing_only: only the 10x25 timing medians.
+        out: results folder.
+        argv: the command-line words (recorded in the results' command).
+    """
+
+    quick: bool = False
+    no_gym: bool = False
+    envs: list[str] | None = None
+    grasp_objects: int = 9
+    grasp_views: int = 1
+    draws: int | None = None
+    l2: float = 1e-2
+    seed: int = 0
+    timing_only: bool = False
+    out: Path = field(default_factory=default_results_dir)
+    argv: list[str] = field(default_factory=list)
+
+    def __post_init__(self) -> None:
+        if self.envs is not None:
+            unknown = sorted(set(self.envs) - set(ENV_NAMES))
+            if unknown or not self.envs:
+                raise ValueError(
+                    f"envs: unknown environment(s) {unknown}; expected a comma-separated "
+                    f"subset of {sorted(ENV_NAMES)}, got {self.envs!r}"
+                )
+        check_nonnegative_int("grasp_objects", self.grasp_objects, minimum=1)
+        if self.grasp_objects > 9:
+            raise ValueError(f"grasp_objects: expected at most 9, got {self.grasp_objects}")
+        check_nonnegative_int("grasp_views", self.grasp_views, minimum=1)
+        if self.draws is not None:
+            check_nonnegative_int("draws", self.draws, minimum=1)
+        if not (isinstance(self.l2, (int, float)) and math.isfinite(self.l2) and self.l2 > 0):
+            raise ValueError(f"l2: expected a finite number > 0, got {self.l2!r}")
+        check_nonnegative_int("seed", self.seed)
+        self.out = Path(self.out)
+
+    @property
+    def n_draws(self) -> int:
+        """The noise draws per (test, p)."""
+        return self.draws or (4 if self.quick else 10)
+
+    @property
+    def stem(self) -> str:
+        """File stem of the results."""
+        return "structure_benefit_quick" if self.quick else "structure_benefit"
+
+
+def _factories(quick: bool) -> dict[str, tuple[Callable[[], Env], list[float], float]]:
+    grid_levels = [0.0, 0.5, 1.0] if quick else [0.0, 0.2, 0.4, 0.6, 0.8, 1.0]
+    gym_levels = [0.0, 0.5, 1.0]
+    factories: dict[str, tuple[Callable[[], Env], list[float], float]] = {
+        "grid": (grid_env, grid_levels, 0.6)
+    }
+    for env_id, label, kw in GYM:
+        factories[label] = (
+            functools.partial(gym_env, env_id, label, **kw),
+            gym_levels,
+            1.0,
+        )
+    return factories
+
+
+def chosen_envs(options: StructureBenefitOptions) -> list[str]:
+    """The environments a run measures (toy_text ones dropped, with a warning, without
+    gymnasium)."""
+    if options.envs:
+        chosen = list(options.envs)
+    else:
+        chosen = ["grid"]
+        if not options.no_gym:
+            chosen += ["frozenlake4", "cliffwalking"] if options.quick else [g[1] for g in GYM]
+    if any(c not in ("grid", "grasp") for c in chosen):
+        try:
+            import gymnasium  # noqa: F401
+        except ImportError:
+            logger.warning("gymnasium not installed: toy_text environments skipped")
+            chosen = [c for c in chosen if c in ("grid", "grasp")]
+    return chosen
+
+
+def run_env(name: str, options: StructureBenefitOptions) -> dict[str, Any]:
+    """The results of one environment (learned models, rows, goal check)."""
+    if name == "grasp":
+        from salnet.experiments.studies.grasp_structure import GraspStructureOptions
+        from salnet.experiments.studies.grasp_structure import run as run_grasp
+
+        return run_grasp(
+            GraspStructureOptions(
+                seed=options.seed,
+                l2=options.l2,
+                grasp_objects=options.grasp_objects,
+                grasp_views=options.grasp_views,
+            )
+        )
+    factory, levels, high = _factories(options.quick)[name]
+    env = factory()
+    models, info = learn_models(env, options.l2)
+    returns, extra = evaluate(env, models, levels, options.n_draws, options.seed)
+    rows = summarise(returns, levels)
+    return {
+        "models": info,
+        "rows": rows,
+        "extra": extra,
+        "high": high,
+        "goal": goal_check(rows, high),
+        "notes": env.notes,
+    }
+
+
+def run(options: StructureBenefitOptions) -> dict[str, Any]:
+    """Measures the chosen environments.
+
+    Returns:
+        ``{"command", "envs": {name: results}, "seconds"}`` (with ``"commands"``: name ->
+        command when ``options.envs`` names them), JSON-serialisable.
+    """
+    begin = time.perf_counter()
+    command = command_line("structure_benefit", options.argv)
+    results: dict[str, Any] = {"command": command, "envs": {}}
+    for name in chosen_envs(options):
+        t0 = time.perf_counter()
+        results["envs"][name] = run_env(name, options)
+        results["envs"][name]["seconds"] = time.perf_counter() - t0
+        if options.envs:
+            results.setdefault("commands", {})[name] = command
+    results["seconds"] = time.perf_counter() - begin
+    return results
+
+
+def write(results: dict[str, Any], options: StructureBenefitOptions) -> Path:
+    """Writes ``<stem>.{json,md,png}``; with ``options.envs`` the run's environments replace
+    theirs in the JSON on disk (re-read now) and every other entry is kept. Returns the JSON."""
+    out = options.out
+    out.mkdir(parents=True, exist_ok=True)
+    path = out / f"{options.stem}.json"
+    if options.envs and path.exists():  # merge into what is on disk now
+        merged = json.loads(path.read_text())
+        merged["envs"].update(results["envs"])
+        merged.setdefault("commands", {}).update(results.get("commands", {}))
+        results = merged
+    path.write_text(json.dumps(results, indent=1, default=float))
+    write_markdown(out / f"{options.stem}.md", results, options, results["command"])
+    write_figure(out / f"{options.stem}.png", results)
+    return path
+
+
+def write_timing(t: dict[str, Any], out: Path) -> None:
+    """``structure_benefit_timing.{json,md}`` of :func:`timing`."""
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "structure_benefit_timing.json").write_text(json.dumps(t, indent=1))
+    (out / "structure_benefit_timing.md").write_text(
+        f"10x25 gridworld, medians of {t['repeats']} (`python -m "
+        "salnet.experiments.studies.structure_benefit --timing-only`, one thread)\n\n"
+        "| what | median s | ratio |\n|---|---:|---:|\n"
+        f"| learn SAL, one-state set (baseline) | {t['learn_one_state_s']:.3f} | 1 |\n"
+        f"| learn SAL, one-state + planned | {t['learn_planned_s']:.3f} | "
+        f"{t['learn_ratio']:.1f} |\n"
+        f"| plan H = 50, Algorithm 2 (baseline) | {t['plan_alpha_expansion_s']:.3f} | 1 |\n"
+        f"| plan H = 50, MAP (3 starts) | {t['plan_map_s']:.3f} | {t['plan_ratio']:.1f} |\n"
+    )
+
+
+def parse_args(argv: Sequence[str] | None = None) -> StructureBenefitOptions:
+    """The command line as :class:`StructureBenefitOptions`."""
+    ap = argparse.ArgumentParser(description=(__doc__ or "").split("\n")[0])
     ap.add_argument(
         "--quick",
         action="store_true",
@@ -608,100 +758,49 @@ def main(argv=None) -> None:
     ap.add_argument(
         "--timing-only",
         action="store_true",
-        help="only the 10x25 timing medians (bench/results/structure_benefit_timing.{json,md})",
+        help="only the 10x25 timing medians (structure_benefit_timing.{json,md})",
     )
-    args = ap.parse_args(argv)
+    ap.add_argument("--out", type=Path, default=None, help="results folder (bench/results/)")
+    words = list(argv) if argv is not None else None
+    a = ap.parse_args(words)
+    envs = [e.strip() for e in a.envs.split(",") if e.strip()] if a.envs else None
+    return StructureBenefitOptions(
+        quick=a.quick,
+        no_gym=a.no_gym,
+        envs=envs,
+        grasp_objects=a.grasp_objects,
+        grasp_views=a.grasp_views,
+        draws=a.draws,
+        l2=a.l2,
+        seed=a.seed,
+        timing_only=a.timing_only,
+        out=a.out if a.out is not None else default_results_dir(),
+        argv=_argv_words(words),
+    )
+
+
+def _argv_words(words: list[str] | None) -> list[str]:
+    return list(words) if words is not None else sys.argv[1:]
+
+
+def main(argv: Sequence[str] | None = None) -> None:
+    """``python -m salnet.experiments.studies.structure_benefit [flags]``."""
+    options = parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(message)s")
     logging.getLogger("salnet").setLevel(logging.ERROR)
+    logger.setLevel(logging.INFO)
     torch.set_num_threads(1)
-    out = Path(__file__).parent / "results"
-    out.mkdir(exist_ok=True)
-    if args.timing_only:
+    if options.timing_only:
         t = timing()
-        (out / "structure_benefit_timing.json").write_text(json.dumps(t, indent=1))
-        (out / "structure_benefit_timing.md").write_text(
-            f"10x25 gridworld, medians of {t['repeats']} (`python bench/structure_benefit.py "
-            "--timing-only`, one thread)\n\n| what | median s | ratio |\n|---|---:|---:|\n"
-            f"| learn SAL, one-state set (baseline) | {t['learn_one_state_s']:.3f} | 1 |\n"
-            f"| learn SAL, one-state + planned | {t['learn_planned_s']:.3f} | "
-            f"{t['learn_ratio']:.1f} |\n"
-            f"| plan H = 50, Algorithm 2 (baseline) | {t['plan_alpha_expansion_s']:.3f} | 1 |\n"
-            f"| plan H = 50, MAP (3 starts) | {t['plan_map_s']:.3f} | {t['plan_ratio']:.1f} |\n"
-        )
+        write_timing(t, options.out)
         logger.info("timing: %s", t)
         return
-    args.draws = args.draws or (4 if args.quick else 10)
-    grid_levels = [0.0, 0.5, 1.0] if args.quick else [0.0, 0.2, 0.4, 0.6, 0.8, 1.0]
-    gym_levels = [0.0, 0.5, 1.0]
     begin = time.perf_counter()
-    factories: dict[str, tuple[Callable[[], Env], list[float], float]] = {
-        "grid": (grid_env, grid_levels, 0.6)
-    }
-    for env_id, label, kw in GYM:
-        factories[label] = (
-            (lambda e=env_id, lab=label, k=kw: gym_env(e, lab, **k)),
-            gym_levels,
-            1.0,
-        )
-    if args.envs:
-        chosen = [e.strip() for e in args.envs.split(",") if e.strip()]
-        unknown = sorted(set(chosen) - set(factories) - {"grasp"})
-        if unknown:
-            raise ValueError(
-                f"--envs: unknown environment(s) {unknown}; expected a comma-separated "
-                f"subset of {sorted([*factories, 'grasp'])}"
-            )
-    else:
-        chosen = ["grid"]
-        if not args.no_gym:
-            chosen += ["frozenlake4", "cliffwalking"] if args.quick else [g[1] for g in GYM]
-    if any(c != "grid" and c != "grasp" for c in chosen):
-        try:
-            import gymnasium  # noqa: F401
-        except ImportError:
-            logger.warning("gymnasium not installed: toy_text environments skipped")
-            chosen = [c for c in chosen if c in ("grid", "grasp")]
-    stem = "structure_benefit_quick" if args.quick else "structure_benefit"
-    command = " ".join(["python", "bench/structure_benefit.py", *(argv or sys.argv[1:])])
-    results = {"command": command, "envs": {}}
-    if args.envs and (out / f"{stem}.json").exists():
-        # rerun only the chosen environments; every other environment's rows are kept as written
-        results = json.loads((out / f"{stem}.json").read_text())
-        results.setdefault("commands", {})
-    for name in chosen:
-        t0 = time.perf_counter()
-        if name == "grasp":
-            from grasp_structure import run_grasp  # bench/grasp_structure.py
-
-            results["envs"]["grasp"] = run_grasp(args)
-        else:
-            factory, levels, high = factories[name]
-            env = factory()
-            models, info = learn_models(env, args.l2)
-            returns, extra = evaluate(env, models, levels, args.draws, args.seed)
-            rows = summarise(returns, levels)
-            results["envs"][name] = {
-                "models": info,
-                "rows": rows,
-                "extra": extra,
-                "high": high,
-                "goal": goal_check(rows, high),
-                "notes": env.notes,
-            }
-        results["envs"][name]["seconds"] = time.perf_counter() - t0
-        if args.envs:
-            results.setdefault("commands", {})[name] = command
-    if not args.envs:
-        results["seconds"] = time.perf_counter() - begin
-    elif (out / f"{stem}.json").exists():  # merge into what is on disk now (another run may have
-        merged = json.loads((out / f"{stem}.json").read_text())  # written since this one began)
-        merged["envs"].update({n: results["envs"][n] for n in chosen})
-        merged.setdefault("commands", {}).update({n: command for n in chosen})
-        results = merged
-    (out / f"{stem}.json").write_text(json.dumps(results, indent=1, default=float))
-    write_markdown(out / f"{stem}.md", results, args, results["command"])
-    write_figure(out / f"{stem}.png", results)
-    logger.info("wrote %s.{json,md,png} in %.0f s", out / stem, time.perf_counter() - begin)
+    results = run(options)
+    path = write(results, options)
+    logger.info(
+        "wrote %s.{json,md,png} in %.0f s", path.with_suffix(""), time.perf_counter() - begin
+    )
 
 
 if __name__ == "__main__":
