@@ -417,3 +417,40 @@ def test_a_mesh_manifest_carries_per_mesh_scale_up_axis_and_labels(entry, tmp_pa
     evaluate.evaluate(cfg, tmp_path / "e")
     data = json.loads((tmp_path / "e" / "results.json").read_text())
     assert {r["family"] for r in data["episodes"]} == {"mug_cm", "upright", "mug_m"}
+
+
+@pytest.mark.parametrize("method", ["sal", "logreg"])
+def test_grasp_training_passes_every_trainer_and_method_setting(
+    entry, tmp_path, monkeypatch, method
+):
+    # env=grasp used to drop policy_set, tol_grad, tol_change, check_separable and progress:
+    # the learner must receive what the config says.
+    import salnet.experiments.grasp.train as grasp_train
+
+    seen = []
+    real = grasp_train.learn
+
+    def spy(*args, **kwargs):
+        seen.append(kwargs)
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(grasp_train, "learn", spy)
+    overrides = [
+        *TINY,
+        f"method={method}",
+        "trainer.max_iter=7",
+        "trainer.tol_grad=1e-5",
+        "trainer.tol_change=1e-9",
+        "trainer.check_separable=false",
+        "trainer.progress=false",
+        "logger=none",
+    ]
+    cfg = OmegaConf.to_object(compose_config("train", overrides))
+    entry[0].train(cfg, tmp_path / "run")
+    (kw,) = seen
+    assert kw["max_iter"] == 7 and kw["tol_grad"] == 1e-5 and kw["tol_change"] == 1e-9
+    assert kw["check_separable"] is False and kw["progress"] is False
+    assert kw["policy_set"] == cfg.method.policy_set
+    # an unknown policy set is refused by name when the config is built, not dropped
+    with pytest.raises(ValueError, match="method.policy_set"):
+        OmegaConf.to_object(compose_config("train", [*overrides, "method.policy_set=bogus"]))

@@ -119,6 +119,7 @@ class GraspEnv(ExperimentEnv):
         l2: float,
         max_iter: int,
         writer: Any = None,
+        **fit: Any,
     ) -> tuple[GraspModel, dict[str, Any]]:
         c = self.config
         return train_grasp(
@@ -132,6 +133,7 @@ class GraspEnv(ExperimentEnv):
             kernel_c=c.kernel_c,
             roll_heuristic=c.roll_heuristic,
             max_iter=max_iter,
+            **fit,
         )
 
     def train(
@@ -147,7 +149,17 @@ class GraspEnv(ExperimentEnv):
         c = self.config
         scene, grasps = self.task.scene, self.task.grasps
         gm, metrics = self._train(
-            method.name, scene, grasps, l2=method.l2, max_iter=trainer.max_iter, writer=writer
+            method.name,
+            scene,
+            grasps,
+            l2=method.l2,
+            max_iter=trainer.max_iter,
+            writer=writer,
+            policy_set=method.policy_set,
+            tol_grad=trainer.tol_grad,
+            tol_change=trainer.tol_change,
+            check_separable=trainer.check_separable,
+            progress=trainer.progress,
         )
         metrics["demo_grasps"] = [list(x) for x in grasps]
         picture = (

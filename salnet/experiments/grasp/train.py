@@ -92,6 +92,10 @@ def train_grasp_method(
     max_iter: int = 200,
     k_orient: int = 2,
     policy_set: str = "one_state",
+    tol_grad: float = 1e-7,
+    tol_change: float = 1e-12,
+    check_separable: bool = True,
+    progress: bool = False,
     writer: Any = None,
 ) -> GraspModel:
     """Trains one method on the training scene (see the module docstring).
@@ -108,6 +112,10 @@ def train_grasp_method(
         max_iter: L-BFGS iterations.
         policy_set: policy set of ``sal`` / ``maxent`` (:func:`salnet.learn`; e.g.
             ``"one_state+planned"``, the planner-in-the-loop neighbourhood of issue 9).
+        tol_grad, tol_change: L-BFGS stopping rules (:func:`salnet.learn`).
+        check_separable: run the exact separability LP and warn when the expert is separable
+            (the grasp kernels' experts usually are: the prior ``l2`` then sets the scale).
+        progress: tqdm progress bar of the fit.
         writer: optional SummaryWriter: the per-iteration ``train/*`` curves and weights of
             :func:`salnet.learn`, as every env logs them.
 
@@ -117,6 +125,14 @@ def train_grasp_method(
     check_grasp_options(method=method, k_orient=k_orient, roll_heuristic=roll_heuristic)
     eig = np.asarray(scene.eigenvalues, dtype=np.float64)
     transform = (eig.mean(0), np.maximum(eig.std(0), 1e-9))
+    fit: dict[str, Any] = {
+        "max_iter": max_iter,
+        "tol_grad": tol_grad,
+        "tol_change": tol_change,
+        "check_separable": check_separable,
+        "progress": progress,
+        "writer": writer,
+    }
     start = time.perf_counter()
     if method in SEQUENTIAL_METHODS:
         g = build_grasp_mdp(scene, k_points=k_points, k_orient=k_orient, eig_transform=transform)
@@ -128,10 +144,8 @@ def train_grasp_method(
             method=method,
             reward_model=reward,
             l2=l2,
-            max_iter=max_iter,
-            check_separable=False,
             policy_set=policy_set,
-            writer=writer,
+            **fit,
         )
     else:
         if scene.success is None:
@@ -146,9 +160,8 @@ def train_grasp_method(
             method=method,
             reward_model=reward,
             l2=l2,
-            max_iter=max_iter,
-            check_separable=False,
-            writer=writer,
+            policy_set=policy_set,
+            **fit,
         )
     seconds = time.perf_counter() - start
     logger.info("%s trained in %.2f s: %s", method, seconds, model.summary())
