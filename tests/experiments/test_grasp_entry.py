@@ -84,14 +84,16 @@ def test_bad_grasp_key_or_type_fails(override):
     ],
 )
 def test_bad_grasp_settings_fail_at_start_up(entry, tmp_path, override, match):
-    """Validation happens before any training: no run folder is even created."""
+    """Validation happens before any training: no run folder is even created. Value checks
+    fire when the typed config is built (``__post_init__``), resource checks (files, meshes)
+    and the method when the run starts."""
     train, evaluate = entry
-    cfg = OmegaConf.to_object(compose_config("train", [*TINY, override, "logger=none"]))
     with pytest.raises(ValueError, match=match):
+        cfg = OmegaConf.to_object(compose_config("train", [*TINY, override, "logger=none"]))
         train.train(cfg, tmp_path / "t")
     if not override.startswith("method"):
-        cfg = OmegaConf.to_object(compose_config("evaluate", [*TINY, override, "logger=none"]))
         with pytest.raises(ValueError, match=match):
+            cfg = OmegaConf.to_object(compose_config("evaluate", [*TINY, override, "logger=none"]))
             evaluate.evaluate(cfg, tmp_path / "e")
     assert not (tmp_path / "t").exists() and not (tmp_path / "e").exists()
 

@@ -11,9 +11,9 @@ import inspect
 from dataclasses import dataclass, field
 from typing import Any
 
-from salnet.checks import check_choice, check_positive_int
+from salnet.checks import check_choice, check_finite, check_l2, check_positive_int
 from salnet.envs.grasp.heuristics import ROLL_RULES
-from salnet.envs.grasp.objects import load_object
+from salnet.envs.grasp.objects import FAMILIES, load_object
 
 __all__ = [
     "GRASP_METHODS",
@@ -91,6 +91,15 @@ class GraspEvalConfig:
     max_iter: int = 200
     plots: bool = True
 
+    def __post_init__(self) -> None:
+        for key in ("n_test_objects", "views_per_object", "max_iter"):
+            check_positive_int(f"env.eval.{key}", getattr(self, key))
+        if not self.methods:
+            raise ValueError("env.eval.methods: expected at least one method, got []")
+        for m in self.methods:
+            check_choice("env.eval.methods", m, GRASP_METHODS)
+        check_l2(self.l2, name="env.eval.l2")
+
 
 @dataclass
 class GraspConfig:
@@ -122,3 +131,14 @@ class GraspConfig:
     roll_heuristic: str = "fewest_collisions"
     kernel_c: float = 1.0
     eval: GraspEvalConfig = field(default_factory=GraspEvalConfig)
+
+    def __post_init__(self) -> None:
+        check_choice("env.train_family", self.train_family, FAMILIES)
+        for key in ("n_points", "n_orient", "k_points", "n_demos"):
+            check_positive_int(f"env.{key}", getattr(self, key))
+        check_positive_int("env.train_seed", self.train_seed, minimum=0)
+        try:
+            check_grasp_options(k_orient=self.k_orient, roll_heuristic=self.roll_heuristic)
+        except ValueError as exc:
+            raise ValueError(f"env.{exc}") from None
+        check_finite("env.kernel_c", self.kernel_c)

@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from salnet.checks import check_choice, check_positive_int
+from salnet.checks import check_positive_int
 from salnet.envs.grasp.objects import FAMILIES
 from salnet.envs.grasp.scene import GraspScene
 from salnet.experiments.checkpoint import load_checkpoint, save_checkpoint
@@ -23,7 +23,6 @@ from salnet.experiments.grasp.config import (
     GRASP_METHODS,
     GraspConfig,
     GraspEvalConfig,
-    check_grasp_options,
 )
 from salnet.experiments.grasp.meshes import (
     MANIFEST_SUFFIXES,
@@ -81,20 +80,7 @@ class GraspEnv(ExperimentEnv):
                 "MDP is layered (horizon 3) and the paper compares SAL with MaxEnt, AMN and logreg"
             )
         super().validate(method=method)
-        c, e = self.config, self.config.eval
-        check_choice("env.train_family", c.train_family, FAMILIES)
-        for key in ("n_points", "n_orient", "k_points", "n_demos"):
-            check_positive_int(f"env.{key}", getattr(c, key))
-        try:
-            check_grasp_options(k_orient=c.k_orient, roll_heuristic=c.roll_heuristic)
-        except ValueError as exc:
-            raise ValueError(f"env.{exc}") from None
-        for key in ("n_test_objects", "views_per_object", "max_iter"):
-            check_positive_int(f"env.eval.{key}", getattr(e, key))
-        if not e.methods:
-            raise ValueError("env.eval.methods: expected at least one method")
-        for m in e.methods:
-            check_choice("env.eval.methods", m, GRASP_METHODS)
+        e = self.config.eval
         resolve_test_objects(e.test_objects, e.mesh_options, name="env.eval.test_objects")
 
     @cached_property
