@@ -31,6 +31,7 @@ import numpy as np
 
 import salnet
 from salnet.experiments.studies.common import check_nonnegative_int, default_results_dir
+from salnet.planning import planner_inputs
 
 __all__ = ["ENVS", "EPISODES", "GymBridgeOptions", "H", "main", "markdown", "run", "write"]
 
@@ -80,17 +81,13 @@ def run(options: GymBridgeOptions) -> list[dict[str, Any]]:
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")  # the separability warning (full optimal expert)
                 model = salnet.learn(task.mdp, demo, method=method, fixed_reward=pin)
-            r = model.reward_of(task.mdp).detach()
-            plan = salnet.make_planner("alpha_expansion").plan(
-                task.mdp, r, model.edge_weights_of(task.mdp).detach(), horizon=H
-            )
+            r, w, _ = planner_inputs(model, task.mdp)
+            plan = salnet.make_planner("alpha_expansion").plan(task.mdp, r, w, horizon=H)
             label = method if pin else f"{method} (no pin)"
             policies[(label, "alpha_expansion")] = plan.policy
             if method == "sal":  # the same reward planned without the structure term
                 policies[(label, "greedy")] = (
-                    salnet.make_planner("greedy")
-                    .plan(task.mdp, r, model.edge_weights_of(task.mdp).detach(), horizon=H)
-                    .policy
+                    salnet.make_planner("greedy").plan(task.mdp, r, w, horizon=H).policy
                 )
             policies[(label, "solve")] = salnet.solve(task.mdp, r).policy
         for (method, how), pol in policies.items():

@@ -87,7 +87,7 @@ from salnet.experiments.studies.common import (
     with_features,
 )
 from salnet.learning.planned import training_consistency
-from salnet.planning import make_planner, model_score
+from salnet.planning import make_planner, model_score, planner_inputs
 
 logger = logging.getLogger(__name__)
 
@@ -272,10 +272,9 @@ def learn_models(env: Env, l2: float) -> tuple[dict, dict]:
 def plan(
     model: Any, mdp: salnet.StructuredMDP, planner: str, horizon: int, discount: float | None
 ) -> Any:
-    """``planner`` on ``mdp`` with the model's reward and edge weights (clipped at 0)."""
-    with torch.no_grad():
-        r = model.reward_of(mdp).detach()
-        w = model.edge_weights_of(mdp).detach().clamp(min=0.0)
+    """``planner`` on ``mdp`` with the model's reward and edge weights (clipped at 0: the one
+    rule of :func:`salnet.planning.planner_inputs`)."""
+    r, w, _ = planner_inputs(model, mdp)
     pl = make_planner(planner, discount=discount)
     return pl.plan(mdp, r, w, horizon)
 
@@ -307,9 +306,7 @@ def evaluate(
         # the model's own score (M1) under the learning objective (the training MDP, its mu0 and
         # discount: the likelihood's score) of the plan's first decision minus the expert's
         # (> 0: the model prefers the plan)
-        with torch.no_grad():
-            r = models[mname].reward_of(env.train).detach()
-            w = models[mname].edge_weights_of(env.train).detach().clamp(min=0.0)
+        r, w, _ = planner_inputs(models[mname], env.train)
         gap[label] = model_score(env.train, res.policy[0], r, w) - model_score(
             env.train, env.demo.policy, r, w
         )
