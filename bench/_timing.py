@@ -9,7 +9,8 @@ from typing import Any
 
 
 def median_time(fn: Callable[[], Any], repeats: int, *, warmup: bool = True) -> tuple[float, Any]:
-    """Median seconds of ``repeats`` calls of ``fn`` (after one warm-up call) and its last result."""
+    """Median seconds of ``repeats`` calls of ``fn`` (after one warm-up call) and its last
+    result."""
     result = fn() if warmup else None
     times = []
     for _ in range(max(1, repeats)):

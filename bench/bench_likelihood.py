@@ -79,18 +79,21 @@ def main() -> None:
     )[0]
     learn_sal_lp = median_time(lambda: learn(mdp, demo, method="sal"), args.repeats)[0]
     print(
-        f"10x25 gridworld: S={mdp.num_states}, neighbours={hood.num_deviations}, torch threads={args.threads}"
+        f"10x25 gridworld: S={mdp.num_states}, neighbours={hood.num_deviations}, torch "
+        f"threads={args.threads}"
     )
     print(f"{'what':48s} {'median s':>10s} {'ratio':>10s}")
     print(f"{'likelihood+grad, naive re-solve (baseline)':48s} {t_naive:10.5f} {1.0:10.1f}")
     print(f"{'likelihood+grad, fast path':48s} {t_fast:10.6f} {t_naive / t_fast:10.1f}x faster")
     print(f"{'neighbourhood precompute (once per expert)':48s} {build:10.5f}")
     print(
-        f"{'learn SAL (L-BFGS, incl. precompute)':48s} {learn_sal:10.4f} {173 / learn_sal:10.0f}x vs paper 173 s"
+        f"{'learn SAL (L-BFGS, incl. precompute)':48s} {learn_sal:10.4f} {173 / learn_sal:10.0f}x "
+        "vs paper 173 s"
     )
     print(f"{'learn SAL + separability LP':48s} {learn_sal_lp:10.4f}")
     print(
-        f"{'learn MaxEnt (L-BFGS, incl. precompute)':48s} {learn_me:10.4f} {4 / learn_me:10.0f}x vs paper 4 s"
+        f"{'learn MaxEnt (L-BFGS, incl. precompute)':48s} {learn_me:10.4f} {4 / learn_me:10.0f}x "
+        "vs paper 4 s"
     )
 
 

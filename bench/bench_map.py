@@ -189,7 +189,8 @@ def markdown(data: dict[str, Any]) -> str:
         lines += [
             "",
             (
-                f"Regression, batched against path (exact score M1): {better} better, {worse} worse, "
+                f"Regression, batched against path (exact score M1): {better} better, {worse} "
+                "worse, "
                 f"{len(data['regression']) - better - worse} equal of {len(data['regression'])}."
             ),
             "",

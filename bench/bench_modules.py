@@ -101,7 +101,8 @@ def main() -> None:
     for name, r in rows.items():
         f, a, m = r["fixed design"], r["autograd linear"], r["autograd MLP"]
         lines.append(
-            f"| {name} | {r['states']} | {f:.2f} | {a:.2f} | {m:.2f} | {m / f:.1f}x | {m / a:.2f}x |"
+            f"| {name} | {r['states']} | {f:.2f} | {a:.2f} | {m:.2f} | {m / f:.1f}x | "
+            f"{m / a:.2f}x |"
         )
     js, md = write_results(
         "bench_modules", {"machine": info, "rows": rows}, "\n".join(lines) + "\n"

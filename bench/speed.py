@@ -107,7 +107,7 @@ def interleaved(fns, repeats: int) -> list[tuple[float, object]]:
             t = time.perf_counter()
             results[i] = fn()
             times[i].append(time.perf_counter() - t)
-    return [(statistics.median(t), r) for t, r in zip(times, results)]
+    return [(statistics.median(t), r) for t, r in zip(times, results, strict=False)]
 
 
 def rel_diff(a, b) -> float:
@@ -217,7 +217,9 @@ def likelihood_eval(repeats: int) -> list[dict]:
             "baseline_seconds": t_naive,
             "ratio": t_fast / t_naive,
             "loglik_abs_diff": abs(lf - ln),
-            "grad_max_abs_diff": max(float((a - b).abs().max()) for a, b in zip(gf, gn)),
+            "grad_max_abs_diff": max(
+                float((a - b).abs().max()) for a, b in zip(gf, gn, strict=False)
+            ),
         }
     ]
 
@@ -444,7 +446,8 @@ def markdown(report: dict) -> str:
         "# salnet speed (issue 11)",
         "",
         (
-            f"`.venv/bin/python bench/speed.py{' --quick' if report['quick'] else ''}` on {m['processor']}, "
+            f"`.venv/bin/python bench/speed.py{' --quick' if report['quick'] else ''}` on "
+            f"{m['processor']}, "
             f"{m['cpu_count']} cores, torch threads {m['torch_threads']}, BLAS threads "
             f"{m['blas_threads']}, load average {', '.join(f'{x:.1f}' for x in m['load_average'])} "
             f"at the start; medians, baselines in the same process."

@@ -46,7 +46,7 @@ def noise_curve_figure(
     methods = list(dict.fromkeys(r["method"] for r in records))
     fig = Figure(figsize=(5.0 * len(maps), 3.8), layout="constrained")
     axes = fig.subplots(1, len(maps), squeeze=False)[0]
-    for ax, m in zip(axes, maps):
+    for ax, m in zip(axes, maps, strict=False):
         for meth in methods:
             rows = sorted(
                 (r for r in records if r["map"] == m and r["method"] == meth),

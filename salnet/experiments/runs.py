@@ -993,7 +993,7 @@ class _SweepReader:
         keys, recs = job.keys, job.recs
         same_expert = {
             k
-            for k, r in zip(keys, recs)
+            for k, r in zip(keys, recs, strict=False)
             if k[0] == EXPERT and k in self.expert_of and self.expert_of[k] == r
         }
         differ = [
@@ -1005,7 +1005,7 @@ class _SweepReader:
                 f"{self.owner[differ[0]]} (another environment version or evaluation)"
             )
             return
-        recs = [r for k, r in zip(keys, recs) if k not in same_expert]
+        recs = [r for k, r in zip(keys, recs, strict=False) if k not in same_expert]
         keys = [k for k in keys if k not in same_expert]
         clash = sorted({str(self.owner[k]) for k in keys if k in self.owner})
         if clash:
@@ -1015,7 +1015,7 @@ class _SweepReader:
             )
             return
         self.owner.update(dict.fromkeys(keys, job.folder))
-        self.expert_of.update({k: r for k, r in zip(keys, recs) if k[0] == EXPERT})
+        self.expert_of.update({k: r for k, r in zip(keys, recs, strict=False) if k[0] == EXPERT})
         for r in recs:
             if r.get("horizon") is not None:
                 self.horizon_of.setdefault(r["map"], (r["horizon"], job.folder))

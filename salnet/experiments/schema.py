@@ -150,7 +150,8 @@ class PlannerConfig:
     Attributes:
         name: a key of :data:`salnet.planning.PLANNERS` (``alpha_expansion``: the paper's), or
             ``default``: the env's own (:attr:`ExperimentEnv.default_planner`: Algorithm 2 for
-            the gridworld and grasp experiments, :data:`salnet.planning.DEFAULT_PLANNER` for ``env=gym``).
+            the gridworld and grasp experiments, :data:`salnet.planning.DEFAULT_PLANNER` for
+            ``env=gym``).
         discount: planning ``gamma``; ``None`` (default): the env's
             (:attr:`ExperimentEnv.planning_discount`: 1 for the paper's experiments, the test
             MDP's own for ``env=gym``, as in the API).

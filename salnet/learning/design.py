@@ -87,7 +87,7 @@ class FixedDesign:
         per_hood = isinstance(designs, list)
 
         def put(x: torch.Tensor) -> None:
-            for p, chunk in zip(params, torch.split(x, sizes)):
+            for p, chunk in zip(params, torch.split(x, sizes), strict=False):
                 p.data.copy_(chunk.reshape(p.shape))
 
         def coef() -> torch.Tensor:
@@ -105,7 +105,7 @@ class FixedDesign:
             return float(q.detach()), torch.cat(
                 [
                     (g if g is not None else torch.zeros_like(p)).reshape(-1).detach().cpu()
-                    for g, p in zip(grads, params)
+                    for g, p in zip(grads, params, strict=False)
                 ]
             )
 
@@ -232,7 +232,9 @@ class FixedDesign:
     def assign(self, x: np.ndarray) -> None:
         """Writes ``x`` into the model's parameters."""
         xt = torch.as_tensor(x, dtype=torch.float64)
-        for p, chunk in zip(self.params, torch.split(xt, [p.numel() for p in self.params])):
+        for p, chunk in zip(
+            self.params, torch.split(xt, [p.numel() for p in self.params]), strict=False
+        ):
             p.data.copy_(chunk.reshape(p.shape).to(p.device, p.dtype))
 
 
@@ -260,7 +262,7 @@ def check_separability(
     def scores(x: torch.Tensor) -> torch.Tensor:
         if design is not None:
             return torch.from_numpy(design.scores(x.cpu().numpy()))
-        for p, chunk in zip(params, torch.split(x, sizes)):
+        for p, chunk in zip(params, torch.split(x, sizes), strict=False):
             p.data.copy_(chunk.reshape(p.shape).to(p.device))
         return all_scores()
 
@@ -270,7 +272,7 @@ def check_separability(
         logger.warning("separability LP failed (%s): unknown", exc)
         return None
     finally:
-        for p, s in zip(params, saved):
+        for p, s in zip(params, saved, strict=False):
             p.data.copy_(s)
     if direction is None:
         return False

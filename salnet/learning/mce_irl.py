@@ -164,7 +164,7 @@ def fit_mce_irl(
 
     def log_lik(pairs: list[CheckedTask], weights: list[list[ExpertWeights]]) -> torch.Tensor:
         total: Any = 0.0
-        for (m, _), ex in zip(pairs, weights):
+        for (m, _), ex in zip(pairs, weights, strict=False):
             r = module_output("reward_model", reward, m.features, m.num_pairs)
             _, _, log_pi = soft_value_iteration(m, r, tol=svi_tol, max_iter=svi_max_iter)
             total = total + sum((w * log_pi[..., p]).sum() for p, w in ex)

@@ -73,7 +73,8 @@ class LearnedModel(nn.Module):
 
     @property
     def lam(self) -> torch.Tensor:
-        """Primal edge weights (linear kernels); zeros of unknown length if there is no edge model."""
+        """Primal edge weights (linear kernels); zeros of unknown length if there is no edge
+        model."""
         if self.edge is None:
             return torch.zeros(0, dtype=torch.float64)
         return cast(torch.Tensor, self.edge.theta).detach()

@@ -43,7 +43,8 @@ __all__ = [
 
 
 def check_module(name: str, module: object) -> nn.Module:
-    """``module`` if it is an ``nn.Module`` with a ``forward`` (ValueError / TypeError otherwise)."""
+    """``module`` if it is an ``nn.Module`` with a ``forward`` (ValueError / TypeError
+    otherwise)."""
     if not isinstance(module, nn.Module):
         raise TypeError(
             f"{name}: expected a torch.nn.Module mapping features (..., K) to values (...), got "

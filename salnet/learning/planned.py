@@ -168,7 +168,9 @@ class PlannedNeighbourhood:
             parts.append(self.base.deviation_design(R, W))
         if self._added:
             own = self._occ @ R[self.pairs] + self._agree @ W  # (D,)
-            for pairs, occ, agree in zip(self._added, self._added_occ, self._added_agree):
+            for pairs, occ, agree in zip(
+                self._added, self._added_occ, self._added_agree, strict=False
+            ):
                 parts.append((occ @ R[pairs] + agree @ W - own)[None])
         if not parts:
             return R.new_zeros(0, R.shape[1])
@@ -267,7 +269,7 @@ def planned_loop(
         rounds += 1
         plan = loop_planner.plan_policy(train_mdp, *_model_parts(model, train_mdp))
         new, at_expert = 0, 0
-        for d, h in zip(demos, hoods):
+        for d, h in zip(demos, hoods, strict=False):
             proj = _projected(plan, d)
             if np.array_equal(proj, d.policy):
                 at_expert += 1

@@ -21,7 +21,8 @@ The objective minimised here is
 (Eq. 5 with an isotropic Gaussian prior in the RKHS; for linear kernels ``||theta||^2 +
 ||lambda||^2``), by :func:`fit_table1` on a fixed policy neighbourhood; the planner-in-the-loop
 neighbourhood is :mod:`salnet.learning.planned` and the public entry point, with the registry of
-every learner, :func:`salnet.learning.learn`. The reward and edge models may be any ``torch.nn.Module`` (deep SAL): modules
+every learner, :func:`salnet.learning.learn`. The reward and edge models may be any
+``torch.nn.Module`` (deep SAL): modules
 declared affine in their parameters (:class:`~salnet.model.kernels.AffineModel`) are optimised on
 a fixed deviation design, every other module through autograd over all its parameters with the
 prior ``(l2 / 2) sum ||p||^2`` (or the module's own ``regularizer()``); see
@@ -104,7 +105,8 @@ def _make_reward(
         return LinearReward(mdp.num_features, fixed=fixed)
     if fixed:
         raise ValueError(
-            "fixed_reward: fixed coordinates need the primal linear reward (reward_kernel='linear', "
+            "fixed_reward: fixed coordinates need the primal linear reward "
+            "(reward_kernel='linear', "
             "representer=False)"
         )
     rows = []
@@ -253,7 +255,7 @@ class _Likelihood:
     def log_lik(self, hoods: list[Any], owner: list[int], offset: int) -> torch.Tensor:
         parts: dict[int, tuple[torch.Tensor, torch.Tensor]] = {}
         total: Any = 0.0
-        for h, k in zip(hoods, owner):
+        for h, k in zip(hoods, owner, strict=False):
             if k not in parts:
                 parts[k] = self.parts(k + offset)
             total = total + h(*parts[k])
@@ -271,7 +273,10 @@ class _Likelihood:
 
     def all_scores(self) -> torch.Tensor:
         return torch.cat(
-            [h.deviation_scores(*self.parts(k)) for h, k in zip(self.hoods, self.owner)]
+            [
+                h.deviation_scores(*self.parts(k))
+                for h, k in zip(self.hoods, self.owner, strict=False)
+            ]
         )
 
     def design(self, free: list[nn.Parameter]) -> FixedDesign:

@@ -153,5 +153,5 @@ def fit_and_select(
 
 def _put(params: Sequence[torch.Tensor], values: Sequence[torch.Tensor]) -> None:
     with torch.no_grad():
-        for p, v in zip(params, values):
+        for p, v in zip(params, values, strict=False):
             p.copy_(v)

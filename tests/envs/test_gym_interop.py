@@ -177,7 +177,7 @@ def test_learned_model_exports_a_soft_policy_that_sb3_evaluates(lake):
         SoftTabularPolicy(np.array([[0.5, 0.4]]))
 
 
-# ---------------------------------------------------------------------------- TabularPolicy protocol
+# --------------------------------------------------------------------------- TabularPolicy protocol
 def test_tabular_policy_is_evaluated_by_sb3_and_recorded_by_imitation(lake):
     _needs_imitation()
     from imitation.data import rollout as il_rollout
@@ -256,7 +256,9 @@ def test_imitation_transitions_become_the_demonstration_of_their_trajectories(
         np.testing.assert_array_equal(demo.steps, ref.steps)  # time steps from the dones
         assert demo.episodes == ref.episodes == len(lake_trajectories)
         for a, b in zip(
-            demo.empirical_weights(lake.mdp, 0.95), ref.empirical_weights(lake.mdp, 0.95)
+            demo.empirical_weights(lake.mdp, 0.95),
+            ref.empirical_weights(lake.mdp, 0.95),
+            strict=False,
         ):
             torch.testing.assert_close(a, b)
     minimal = types.TransitionsMinimal(obs=trans.obs, acts=trans.acts, infos=trans.infos)

@@ -93,7 +93,9 @@ def test_train_then_evaluate_in_process(entry, tmp_path):
     )
     summary = evaluate.evaluate(OmegaConf.to_object(ecfg), tmp_path / "eval")
     recs = json.loads((tmp_path / "eval" / "results.json").read_text())["records"]
-    assert summary["eval_mean"] == {f"sal/test1@{p:g}": r["mean"] for p, r in zip((0, 0.5), recs)}
+    assert summary["eval_mean"] == {
+        f"sal/test1@{p:g}": r["mean"] for p, r in zip((0, 0.5), recs, strict=False)
+    }
 
     # the same seed gives the same noise maps and trials: identical numbers (but for timings)
     def strip(rs):

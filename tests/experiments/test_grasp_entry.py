@@ -189,7 +189,8 @@ def test_grasp_checkpoint_round_trip(tmp_path, kernel_c):
     save_checkpoint(tmp_path / "grid.pt", model_from_weights([1.0, -2.0]), env="gridworld")
     with pytest.raises(
         ValueError,
-        match="grid.pt' was trained on env=gridworld, not env=grasp; evaluate it with env=gridworld",
+        match="grid.pt' was trained on env=gridworld, not env=grasp; evaluate it with "
+        "env=gridworld",
     ):
         env.load(tmp_path / "grid.pt")
 
@@ -242,7 +243,9 @@ def test_train_and_evaluate_smoke(entry, tmp_path):
                 *TINY,
                 "progress=false",
                 "logger=none",
-                f"checkpoints=[{tmp_path / 'sal' / 'checkpoint.pt'},{tmp_path / 'logreg' / 'checkpoint.pt'}]",
+                "checkpoints=[{},{}]".format(
+                    tmp_path / "sal" / "checkpoint.pt", tmp_path / "logreg" / "checkpoint.pt"
+                ),
             ],
         )
     )

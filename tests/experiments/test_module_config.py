@@ -102,7 +102,7 @@ def test_checkpoint_of_a_user_module_and_its_errors(tmp_path):
     path = save_checkpoint(tmp_path / "ok.pt", model)
     back = load_checkpoint(path)
     assert isinstance(back.reward, _Shifted) and back.reward.hparams["shift"] == 0.5
-    for p, q in zip(net.parameters(), back.reward.parameters()):
+    for p, q in zip(net.parameters(), back.reward.parameters(), strict=False):
         assert torch.equal(p.detach().double(), q.detach())
 
     class Local(torch.nn.Module):

@@ -247,7 +247,7 @@ def test_an_unwritable_folder_is_a_clear_error(tmp_path, monkeypatch):
         RunLock(tmp_path / "run").acquire()
 
 
-# ---------------------------------------------------------------- item 3: nothing before the decision
+# -------------------------------------------------------------- item 3: nothing before the decision
 def test_a_refused_run_rewrites_no_metadata(entry, tmp_path):
     """Hydra rewrote ``.hydra/overrides.yaml`` (``method=maxent`` beside a SAL checkpoint)."""
     train, _ = entry
@@ -386,7 +386,7 @@ def test_traversal_labels_from_checkpoints_stay_in_the_run_folder(entry, tmp_pat
     assert set(json.loads((run / "results.json").read_text())["method"]) == set(labels)
 
 
-# ---------------------------------------------------------------- item 6: the planner is in the number
+# ------------------------------------------------------------- item 6: the planner is in the number
 def _job(root: Path, name: str, planner: str) -> None:
     job = root / name
     recs = [

@@ -7,7 +7,8 @@
 every case and compares with ``==`` (bit-identical). Regenerate (only on purpose, when an
 algorithm changes) with::
 
-    PYTHONPATH=$PWD .venv/bin/python tests/learning/learn_golden.py tests/learning/data/learn_golden.json
+    PYTHONPATH=$PWD .venv/bin/python tests/learning/learn_golden.py
+    tests/learning/data/learn_golden.json
 """
 
 from __future__ import annotations

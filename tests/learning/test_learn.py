@@ -349,7 +349,7 @@ def test_summary_writer_receives_scalars(grid, tmp_path):
     )
 
 
-# ---------------------------------------------------------------------------- fixed-design fast path
+# --------------------------------------------------------------------------- fixed-design fast path
 def _layered(rng):
     T, phi, edges, mu0, mask = layered_tabular(rng)
     mdp = StructuredMDP(T, phi, edges, mu0, 1.0, action_mask=mask, horizon=3)
@@ -425,7 +425,7 @@ def test_fixed_design_objective_and_gradient_equal_the_autograd_path(rng, case):
     sizes = [p.numel() for p in params]
     for _ in range(3):
         x = rng.normal(size=sum(sizes))
-        for p, chunk in zip(params, np.split(x, np.cumsum(sizes)[:-1])):
+        for p, chunk in zip(params, np.split(x, np.cumsum(sizes)[:-1]), strict=False):
             p.data.copy_(torch.tensor(chunk).reshape(p.shape))
             p.grad = None
         r, w = parts()

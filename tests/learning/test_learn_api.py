@@ -93,7 +93,9 @@ def test_option_objects_learn_the_flat_keywords_model(small):
     bundled = learn_with(mdp, demo, bundle)
     again = learn(mdp, demo, **bundle.flat())
     for other in (typed, mixed, bundled, again):
-        for (k, a), (_, b) in zip(flat.state_dict().items(), other.state_dict().items()):
+        for (k, a), (_, b) in zip(
+            flat.state_dict().items(), other.state_dict().items(), strict=False
+        ):
             assert torch.equal(a, b), k
         assert other.result.objective == flat.result.objective
 

@@ -1,4 +1,5 @@
-"""Maximum causal entropy IRL: soft value iteration, visitation, gradient, moment matching, recovery."""
+"""Maximum causal entropy IRL: soft value iteration, visitation, gradient, moment matching,
+recovery."""
 
 from __future__ import annotations
 
@@ -211,7 +212,8 @@ def test_regularised_optimum_and_fixed_coordinates_are_stationary(tiny):
 
 
 def test_recovery_on_the_shipped_training_gridworld():
-    """The greedy policy of the learned reward agrees with the expert on 99.2 % of the 250 states."""
+    """The greedy policy of the learned reward agrees with the expert on 99.2 % of the 250
+    states."""
     layout = gw.load_shipped_map("train")
     mdp = gw.make_gridworld_mdp(layout)
     expert = gw.expert_policy(layout)

@@ -94,7 +94,7 @@ def test_nets_map_features_to_one_value_per_row():
     state = torch.random.get_rng_state()
     a, b = MLPReward(3, seed=5), MLPReward(3, seed=5)
     assert torch.equal(torch.random.get_rng_state(), state)
-    for p, q in zip(a.parameters(), b.parameters()):
+    for p, q in zip(a.parameters(), b.parameters(), strict=False):
         assert torch.equal(p, q)
     fcn = FCNReward(2, 4, 5, hidden=(6,))  # 4 cells wide, 5 actions, any height
     y = torch.randn(3 * 4 * 5, 2, dtype=torch.float64)
@@ -204,8 +204,8 @@ def test_likelihood_gradient_through_nonlinear_modules_matches_finite_difference
     ]
 
     def objective(*ps):
-        pr = dict(zip(names_r, ps[: len(names_r)]))
-        pe = dict(zip(names_e, ps[len(names_r) :]))
+        pr = dict(zip(names_r, ps[: len(names_r)], strict=False))
+        pe = dict(zip(names_e, ps[len(names_r) :], strict=False))
         r = torch.func.functional_call(reward, pr, (mdp.features,))
         w = torch.func.functional_call(edge, pe, (mdp.edge_features,))
         return -hood(r, w) + 0.05 * sum(p.pow(2).sum() for p in ps)
@@ -246,7 +246,7 @@ def test_restarts_are_seeded_and_keep_the_best_fit():
     assert a.result.objective == min(objs) and "lowest training objective" in sel["why"]
     assert "not concave" in sel["why"]
     assert [c["objective"] for c in b.selection["candidates"]] == objs  # reproducible
-    for p, q in zip(a.parameters(), b.parameters()):
+    for p, q in zip(a.parameters(), b.parameters(), strict=False):
         assert torch.equal(p, q)
     # the chosen parameters are the chosen fit's: its objective is re-obtained exactly
     hood = PolicyNeighbourhood(mdp, demo.policy)
@@ -265,7 +265,7 @@ def test_reinitialize_plain_torch_modules_without_touching_the_global_rng():
     reinitialize("reward_model", net, 11)
     first = [p.detach().clone() for p in net.parameters()]
     reinitialize("reward_model", net, 11)
-    assert all(torch.equal(p, q) for p, q in zip(first, net.parameters()))
+    assert all(torch.equal(p, q) for p, q in zip(first, net.parameters(), strict=False))
     assert torch.equal(torch.random.get_rng_state(), state)
 
     class Fixed(nn.Module):
@@ -280,7 +280,7 @@ def test_reinitialize_plain_torch_modules_without_touching_the_global_rng():
         reinitialize("reward_model", Fixed(), 0)
 
 
-# ---------------------------------------------------------------------------- several MDPs, selection
+# -------------------------------------------------------------------------- several MDPs, selection
 def test_several_mdps_add_their_log_likelihoods():
     (m1, d1), (m2, d2) = _tabular(seed=3), _tabular(seed=4, S=7)
     for kw in ({}, {"reward_model": MLPReward(3, hidden=3, seed=0)}):

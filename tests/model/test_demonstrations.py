@@ -53,7 +53,7 @@ def test_noisy_single_trajectory_is_reduced_by_majority_vote(path_mdp):
 
 def test_gymnasium_style_episodes_and_trajectory_objects_agree(path_mdp):
     obs, acts = [0, 2, 0, 3], [1, 2, 1]  # T + 1 observations, T actions
-    rows = Demonstration.from_trajectories(path_mdp, [list(zip(obs, acts))])
+    rows = Demonstration.from_trajectories(path_mdp, [list(zip(obs, acts, strict=False))])
     variants = [
         Demonstration.from_episodes(path_mdp, [(obs, acts)]),
         Demonstration.from_episodes(path_mdp, [(np.array(obs)[:, None], np.array(acts))]),
@@ -112,7 +112,7 @@ def test_empirical_weights_by_hand(path_mdp):
     demo = Demonstration.from_trajectories(path_mdp, [[(0, 1), (2, 2), (0, 1)], [(0, 1)]])
     pairs, w = demo.empirical_weights(path_mdp, 0.5)
     p01, p22 = path_mdp.pair_index([0, 2], [1, 2]).tolist()
-    got = dict(zip(pairs.tolist(), w.tolist()))
+    got = dict(zip(pairs.tolist(), w.tolist(), strict=False))
     assert got == pytest.approx({p01: (1 + 0.25 + 1) / 2, p22: 0.5 / 2})
     pairs, w = demo.empirical_weights(path_mdp, 0.5, horizon=2)
     assert w.shape == (2, 2)

@@ -66,7 +66,7 @@ def test_one_state_deviation_returns_match_resolving(rng):
     base = brute_score(T, phi, edges, mu0, gamma, theta, lam, pi)
     states = mdp.pair_state[hood.nb_pair].numpy()
     actions = mdp.pair_action[hood.nb_pair].numpy()
-    for n, (s, a) in enumerate(zip(states, actions)):
+    for n, (s, a) in enumerate(zip(states, actions, strict=False)):
         q = pi.copy()
         q[s] = a
         assert fast[n] == pytest.approx(
@@ -268,7 +268,7 @@ def test_deviation_design_is_the_linear_map_of_the_deviation_scores(rng, policy_
         hood.deviation_design(R * float("nan"), W)
 
 
-# ---------------------------------------------------------------------------- sparse discounted path
+# --------------------------------------------------------------------------- sparse discounted path
 @settings(max_examples=20, deadline=None)
 @given(
     seed=st.integers(0, 10_000),
@@ -312,7 +312,7 @@ def test_sparse_one_state_path_equals_the_dense_inverse(seed, S, A, gamma, spars
                 hood.occupancy.numpy(),
             )
         )
-    for a, b in zip(*outs):
+    for a, b in zip(*outs, strict=False):
         np.testing.assert_allclose(a, b, rtol=1e-9, atol=1e-9)
     # and both equal re-solving every neighbour (brute force)
     if states is None:

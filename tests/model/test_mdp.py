@@ -169,7 +169,7 @@ def test_dense_and_per_pair_layouts_round_trip(rng):
     R = rng.normal(size=(S, A))
     r = mdp.pair_vector(R)
     ps, pa = mdp.pair_state.numpy(), mdp.pair_action.numpy()
-    np.testing.assert_array_equal(r.numpy(), [R[s, a] for s, a in zip(ps, pa)])
+    np.testing.assert_array_equal(r.numpy(), [R[s, a] for s, a in zip(ps, pa, strict=False)])
     assert torch.equal(mdp.pair_vector(r), r)  # (P,) passes through
     np.testing.assert_array_equal(mdp.pair_vector(R[:, 0]).numpy(), R[ps, 0])  # state reward
     dense = mdp.to_dense(r, fill=np.nan).numpy()

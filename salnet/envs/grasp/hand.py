@@ -241,7 +241,7 @@ class _DistanceField:
         eps = 1e-4 * self.h
         flat = np.zeros(gx.shape, dtype=np.int32)
         nodes = []
-        for g, n, stride in zip((gx, gy, gz), self.shape, self.strides):
+        for g, n, stride in zip((gx, gy, gz), self.shape, self.strides, strict=False):
             node = (g + np.float32(0.5)).astype(np.int32)  # = rint inside the grid
             np.clip(node, 0, int(n) - 1, out=node)
             flat += node * np.int32(stride)
@@ -252,7 +252,9 @@ class _DistanceField:
         if len(unsure) == 0:
             return hit, unsure
         dn = self.dist[flat[unsure]].astype(np.float64)
-        off = np.stack([g[unsure] - node[unsure] for g, node in zip((gx, gy, gz), nodes)], axis=1)
+        off = np.stack(
+            [g[unsure] - node[unsure] for g, node in zip((gx, gy, gz), nodes, strict=False)], axis=1
+        )
         r = np.sqrt(np.einsum("ij,ij->i", off, off, dtype=np.float64)) * self.h
         sure_hit = dn + r + eps < self.threshold
         hit[unsure[sure_hit]] = True
@@ -353,7 +355,9 @@ def collision_bits_reference(
     cloud = np.asarray(cloud, dtype=np.float64)
     out = np.zeros((len(points), n_orient, g.n_bits), dtype=bool)
     total = sum(g.link_lengths)
-    for i, (p, n) in enumerate(zip(np.asarray(points, float), np.asarray(normals, float))):
+    for i, (p, n) in enumerate(
+        zip(np.asarray(points, float), np.asarray(normals, float), strict=False)
+    ):
         a = -n / np.linalg.norm(n)
         e0 = reference_axis(a)
         palm = p + g.standoff * n

@@ -170,7 +170,8 @@ class GraspMDP:
         """Raises ``ValueError`` unless ``0 <= point < N`` and ``0 <= roll < O``."""
         if not (isinstance(point, (int, np.integer)) and 0 <= point < self.n_points):
             raise ValueError(
-                f"grasp: point {point!r} does not exist; the scene has points 0..{self.n_points - 1}"
+                f"grasp: point {point!r} does not exist; the scene has points "
+                f"0..{self.n_points - 1}"
             )
         if not (isinstance(roll, (int, np.integer)) and 0 <= roll < self.n_orient):
             raise ValueError(

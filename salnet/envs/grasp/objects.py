@@ -458,7 +458,7 @@ def _assemble(
 ) -> GraspObject:
     verts, faces, part = [body[0]], [body[1]], [np.full(len(body[1]), BODY)]
     offset = len(body[0])
-    for line, r in zip(lines, radii):
+    for line, r in zip(lines, radii, strict=False):
         v, f = sweep_tube(line, r)
         verts.append(v)
         faces.append(f + offset)

@@ -267,7 +267,8 @@ def farthest_point_indices(points: np.ndarray, k: int, start: int) -> np.ndarray
     """Greedy farthest-point sampling: (k,) indices into (N, 3) ``points``.
 
     Squared distances use ``|p|^2 - 2 p.q + |q|^2`` on planar coordinate arrays
-    (no BLAS call per step); points are centred first, which keeps the cancellation error negligible.
+    (no BLAS call per step); points are centred first, which keeps the cancellation error
+    negligible.
     """
     pts = np.asarray(points, dtype=np.float64)
     x, y, z = (np.ascontiguousarray(c) for c in (pts - pts.mean(axis=0)).T)

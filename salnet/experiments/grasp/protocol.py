@@ -105,7 +105,7 @@ def iter_test_scenes(
     """
     jobs: list[tuple[str, int, np.random.SeedSequence]] = []
     root = np.random.SeedSequence([seed, TEST_SEED_SALT])
-    for fam, fseq in zip(objects, root.spawn(len(objects))):
+    for fam, fseq in zip(objects, root.spawn(len(objects)), strict=False):
         jobs.extend((fam, o, oseq) for o, oseq in enumerate(fseq.spawn(n_test_objects)))
     iterator: Any = jobs
     if progress:

@@ -80,7 +80,8 @@ def check_expert_discount(gamma: float) -> None:
         top = math.exp(math.log(EXPERT_TOL) / EXPERT_MAX_ITER)
         raise ValueError(
             f"env.expert_discount: {gamma!r} means an effective horizon 1/(1-gamma) = "
-            f"{1 / (1 - gamma):.3g} steps, and the expert's value iteration would need ~{needed:.3g} "
+            f"{1 / (1 - gamma):.3g} steps, and the expert's value iteration would need "
+            f"~{needed:.3g} "
             f"sweeps (limit {EXPERT_MAX_ITER}); use at most {math.floor(top * 1e4) / 1e4} "
             "(horizon ~3600; paper: 0.95)"
         )

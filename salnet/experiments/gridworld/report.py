@@ -2,7 +2,8 @@
 
 Pyplot-free: every figure is a standalone :class:`matplotlib.figure.Figure` (no GUI backend, no
 ``matplotlib.use``): the policy arrows of Fig. 2(b-d) (:func:`snapshot_figure`, training-map
-figures) and the noise curves of Fig. 2(e, f) (:func:`~salnet.experiments.curves.noise_curve_figure`,
+figures) and the noise curves of Fig. 2(e, f)
+(:func:`~salnet.experiments.curves.noise_curve_figure`,
 shared with :mod:`salnet.experiments.compare`).
 """
 

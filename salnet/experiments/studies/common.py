@@ -61,7 +61,8 @@ def default_results_dir() -> Path:
 
 
 def command_line(study: str, argv: Sequence[str] | None) -> str:
-    """The command that reproduces a result: ``python -m salnet.experiments.studies.<study> ...``."""
+    """The command that reproduces a result: ``python -m salnet.experiments.studies.<study>
+    ...``."""
     words = ["python", "-m", f"salnet.experiments.studies.{study}", *(argv or [])]
     return " ".join(shlex.quote(w) if w else "''" for w in words)
 

@@ -301,7 +301,8 @@ def run_draws(
                 if progress and (done % 10 == 0 or done == total):
                     el = time.perf_counter() - t0
                     print(
-                        f"  {done}/{total} draws, {el:.0f}s elapsed, ~{el / done * (total - done):.0f}s left",
+                        f"  {done}/{total} draws, {el:.0f}s elapsed, "
+                        f"~{el / done * (total - done):.0f}s left",
                         file=sys.stderr,
                         flush=True,
                     )
@@ -389,8 +390,8 @@ def aggregate(
                 for p in levels:
                     ra = sorted(by[(f"{v}/{a}", m, p)], key=lambda r: r["draw"])
                     rb = sorted(by[(f"{v}/{b}", m, p)], key=lambda r: r["draw"])
-                    dm = [x["mean"] - y["mean"] for x, y in zip(ra, rb)]
-                    de = [x["exact"] - y["exact"] for x, y in zip(ra, rb)]
+                    dm = [x["mean"] - y["mean"] for x, y in zip(ra, rb, strict=False)]
+                    de = [x["exact"] - y["exact"] for x, y in zip(ra, rb, strict=False)]
                     diffs.append(
                         {
                             "kind": "paired_diff",

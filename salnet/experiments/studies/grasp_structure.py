@@ -1,4 +1,5 @@
-"""The grasp part of the structure-benefit study (``structure_benefit --envs grasp``, issue 9 item 6).
+"""The grasp part of the structure-benefit study (``structure_benefit --envs grasp``, issue 9 item
+6).
 
 A **reduced** Fig. 4 protocol (:mod:`salnet.experiments.grasp`): the default training object
 (mug, seed 0, 2000 points, 8 rolls, 6 demonstrated grasps), then test clouds drawn by
@@ -213,6 +214,7 @@ def run(options: GraspStructureOptions) -> dict[str, Any]:
                     for a, b in zip(
                         [r for r in records if r["method"] == label],
                         [r for r in records if r["method"] == "SAL greedy"],
+                        strict=False,
                     )
                 ]
             )

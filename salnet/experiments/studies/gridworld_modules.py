@@ -151,7 +151,8 @@ def markdown(data: dict[str, Any]) -> str:
         ),
         "",
         (
-            "Exact 50-step return at noise 0 from the free cells, alpha-expansion plan (horizon 50, "
+            "Exact 50-step return at noise 0 from the free cells, alpha-expansion plan (horizon "
+            "50, "
             f"planning discount 1). {machine_line(info)}."
         ),
         "",

@@ -5,7 +5,8 @@ re-loaded with ``load_object(mesh, face_part=...)`` (no centrelines), so grasp_s
 the handle axis locally from the labelled faces (truth.handle_axes). Reports the fraction of
 (handle point, roll) cells of the success table on which both routes agree, and the success
 rate of each route, the angle between the derived and the exact handle axis at the handle
-points, and the exact closing-axis/tangent angle of the disagreeing cells. Writes ``mesh_face_labels.{json,md}``
+points, and the exact closing-axis/tangent angle of the disagreeing cells. Writes
+``mesh_face_labels.{json,md}``
 into ``--out`` (default ``bench/results/``).
 
     .venv/bin/python -m salnet.experiments.studies.mesh_face_labels

@@ -373,7 +373,8 @@ def _env_markdown(name: str, res: dict) -> list[str]:
     L += [
         (
             f"Summary (p >= {HIGH}: mean over (test, p) cells of the paired difference; "
-            "✓: never below the same learner's greedy by more than 2 paired s.e. in any cell, p = 0 "
+            "✓: never below the same learner's greedy by more than 2 paired s.e. in any cell, p = "
+            "0 "
             "included)."
         ),
         "",
@@ -436,9 +437,11 @@ def write_markdown(path: Path, results: dict, command: str) -> None:
         f"# Robust planning under feature noise (`{command}`)",
         "",
         (
-            f"Machine: {results['machine']}, {results['seconds']:.0f} s. Exact expected true returns; "
+            f"Machine: {results['machine']}, {results['seconds']:.0f} s. Exact expected true "
+            "returns; "
             f"{results['args']['draws']} evaluation noise draws per (test, p) (paired ± s.e. over "
-            f"the draws); robust rows fitted on {results['args']['val_draws']} noised copies of the "
+            f"the draws); robust rows fitted on {results['args']['val_draws']} noised copies of "
+            "the "
             f"training task per level {list(VAL_LEVELS)} (validation seeds disjoint from the "
             "evaluation's), by the model's own clean return."
         ),

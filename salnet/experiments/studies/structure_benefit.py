@@ -15,9 +15,11 @@ Environments:
   features, gamma 0.95, the optimal expert demonstrated in full, the step weight pinned to 0):
   FrozenLake 4x4 and 8x8 (slippery), CliffWalking, Taxi; test-time noise: a spurious "bad"
   feature (the outcome kind with the lowest reward, terminal first on ties) of U[0, 0.2] on a
-  fraction p of the safe states (:func:`~salnet.experiments.studies.common.safe_states`: those whose actions never lead to the bad
+  fraction p of the safe states (:func:`~salnet.experiments.studies.common.safe_states`: those
+  whose actions never lead to the bad
   outcome; where there are none -- Taxi, every state has an illegal pickup/dropoff -- those
-  whose expert action does not), on every action of the state; plans over the environment's episode length (100 steps where the
+  whose expert action does not), on every action of the state; plans over the environment's episode
+  length (100 steps where the
   environment has no limit) with the MDP's gamma = 0.95 (with gamma = 1 and the step weight
   pinned to 0, every policy that reaches the goal within the horizon ties, and the tie-breaking
   reaches it at the last step: CliffWalking -100 for every method).
@@ -29,7 +31,8 @@ neighbourhood (``sal_planned``: ``policy_set="one_state+planned"``), on noised c
 with the per-step lambda (``a2_rescaled``), the MAP planner (``map``) and lambda = 0
 (``greedy``); MaxEnt and MCE IRL planned greedily.
 
-* ``grasp`` (``--envs grasp`` only, :mod:`~salnet.experiments.studies.grasp_structure`): a reduced Fig. 4 protocol (36 of
+* ``grasp`` (``--envs grasp`` only, :mod:`~salnet.experiments.studies.grasp_structure`): a reduced
+Fig. 4 protocol (36 of
   the 108 test clouds by default), success rates with per-cloud paired differences.
 
 Reported per (env, p, row): mean exact return over the draws, the paired difference to MaxEnt
@@ -406,7 +409,8 @@ def write_markdown(path: Path, results: dict, args: StructureBenefitOptions, com
             continue
         L += [
             (
-                "| model | learn s | lambda/‖theta‖ | theta | planned rounds/added/stop, MAP plan - expert score | "
+                "| model | learn s | lambda/‖theta‖ | theta | planned rounds/added/stop, MAP plan "
+                "- expert score | "
                 "noised collapsed (range ratio) |"
             ),
             "|---|---:|---:|---|---|---|",
@@ -489,7 +493,7 @@ def write_figure(path: Path, results: dict) -> bool:
     show = ("SAL a2", "SAL map", "SAL greedy", "SAL+planned map", "MaxEnt", "MCE IRL")
     fig = Figure(figsize=(3.6 * len(panels), 3.2))
     axes = fig.subplots(1, len(panels), squeeze=False)
-    for ax, (e, t) in zip(axes[0], panels):
+    for ax, (e, t) in zip(axes[0], panels, strict=False):
         rows = [r for r in results["envs"][e]["rows"] if r["test"] == t]
         for label in show:
             pts = sorted((r["noise"], r["mean"]) for r in rows if r["row"] == label)

@@ -4,7 +4,8 @@ Every task is built the way ``train.py env=gym env.id=...`` and the README's API
 it (one code path: :func:`salnet.envs.gym.from_gymnasium` with its defaults, the full optimal
 expert of the true reward, ``fixed_reward=task.pinned_weights()``), learned once on the clean
 MDP and planned on test MDPs whose features carry the toy_text noise of
-the structure-benefit study (:mod:`salnet.experiments.studies.common`: a spurious "bad" feature U[0, 0.2] on a fraction p of the safe
+the structure-benefit study (:mod:`salnet.experiments.studies.common`: a spurious "bad" feature
+U[0, 0.2] on a fraction p of the safe
 states; p = 0 is the clean task). Plans over the environment's episode length (100 steps where
 it has none), planning discount the MDP's own (0.95); scored by the **exact** undiscounted
 episode return from the environment's start distribution (what ``evaluate.py`` reports).
@@ -225,13 +226,17 @@ def write_markdown(path: Path, payload: dict) -> None:
     lines += [
         "## Summary per row",
         "",
-        "| row | worst cell vs SAL greedy (paired diff ± s.e.) | cells below SAL greedy (> 2 s.e.) |",
+        (
+            "| row | worst cell vs SAL greedy (paired diff ± s.e.) "
+            "| cells below SAL greedy (> 2 s.e.) |"
+        ),
         "|---|---|---|",
     ]
     for row in ROWS:
         fails, w = summ["failing"][row], summ["worst_vs_greedy"][row]
         lines.append(
-            f"| {row} | {w['vs_greedy']:+.3f} ± {w['vs_greedy_se']:.3f} ({w['env']} p={w['noise']:g}) | "
+            f"| {row} | {w['vs_greedy']:+.3f} ± {w['vs_greedy_se']:.3f} ({w['env']} "
+            f"p={w['noise']:g}) | "
             f"{len(fails)}{': ' + ', '.join(fails[:6]) if fails else ''}"
             f"{' ...' if len(fails) > 6 else ''} |"
         )

@@ -209,7 +209,7 @@ def test_demonstrations_one_per_trajectory(mug):
     assert len({i for i, _ in grasps}) == 6 and all(mug.success[i, o] for i, o in grasps)
     demos = grasp_demonstrations(g, grasps)
     assert len(demos) == 6
-    for (i, o), d in zip(grasps, demos):
+    for (i, o), d in zip(grasps, demos, strict=False):
         np.testing.assert_array_equal(
             d.states, [g.s0, g.point_state(i), int(g.point_roll_state(i, o))]
         )
