@@ -94,6 +94,8 @@ class ExperimentEnv(ABC):
             ``evaluate.py`` refuses a checkpoint trained with other values of these, naming
             each and the overrides that match it (``allow_env_mismatch=true`` evaluates it
             anyway); default none (models that transfer, e.g. the gridworld's to its test maps).
+        method_hints: why a learner outside :attr:`methods` does not apply here, as
+            ``{method: explanation}``; :meth:`check_method` adds it to its refusal.
         module_options: whether :meth:`train` takes ``method.reward_model`` /
             ``method.edge_model`` / ``method.restarts`` (:mod:`salnet.experiments.modules`);
             otherwise configuring them is refused at start-up.
@@ -106,6 +108,7 @@ class ExperimentEnv(ABC):
     name: ClassVar[str] = ""
     Config: ClassVar[type] = EnvConfigBase
     methods: ClassVar[tuple[str, ...]] = tuple(LEARNERS)
+    method_hints: ClassVar[dict[str, str]] = {}
     trains_untrained_models: ClassVar[bool] = False
     default_planner: ClassVar[str] = "alpha_expansion"
     planning_discount: ClassVar[float | None] = 1.0
@@ -127,6 +130,11 @@ class ExperimentEnv(ABC):
         Raises:
             ValueError: naming ``method.name``, the env and the supported methods.
         """
+        if method in self.method_hints and method not in self.methods:
+            raise ValueError(
+                f"env={self.name}: method {method!r} is not supported; expected one of "
+                f"{tuple(self.methods)}. {self.method_hints[method]}"
+            )
         check_choice(f"method.name (env={self.name})", method, self.methods)
 
     def validate(self, *, method: str | None = None) -> None:

@@ -109,9 +109,9 @@ def check_config(cfg: RunConfig) -> ExperimentEnv:
 
         method = cfg.method.name
         check_method_modules(cfg.method, env)
-    env.validate(method=method)
-    if method is not None:  # (after validate: a plug-in may explain its refusal better)
+    if method is not None:  # the learner first (cheap), then the env's resources
         env.check_method(method)
+    env.validate()
     return env
 
 

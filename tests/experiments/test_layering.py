@@ -1,15 +1,15 @@
-"""The done-criterion of issue 17 for the gridworld plug-in: following the Hydra ``cfg`` from
+"""The done-criterion of issue 17 for every env plug-in: following the Hydra ``cfg`` from
 ``train.py`` through the plug-in's calls climbs back up to an already-visited module at most 8
 times.
 
-How it is counted (:func:`trace_cfg_path`): ``python train.py env=gridworld`` (the smoke config)
+How it is counted (:func:`trace_cfg_path`): ``python train.py env=<plug-in>`` (the smoke config)
 runs in-process under ``sys.setprofile`` from the moment ``main()`` is entered. Every call made
 *by* code that holds the config (``train.py`` and ``salnet.experiments.*``, the plug-in
 packages ``salnet.experiments.gridworld`` / ``salnet.experiments.grasp`` counted as one module
 each) *into another salnet module* is a hop. A **stop** is each distinct hop, counted once
 (at module granularity: ``(calling module, called module)``, so loops and repeated calls of one
 hop count once); a **climb** is a stop into a module the path has already visited (as caller
-or callee). ``python tests/experiments/test_layering.py [--functions]`` prints the path;
+or callee). ``python tests/experiments/test_layering.py [gridworld|grasp|gym] [--functions]`` prints the path;
 ``--functions`` counts hops per calling *function* instead (finer, and it grows with every
 helper a module is split into).
 
@@ -17,7 +17,9 @@ Measured (issue 17; module / function counts): main at c9dd7d6 24 stops, 8 climb
 main at 8c225a6 (learn17 merged) 24, 7 / 35, 18; with the gridworld package, configs that check
 themselves and the task built once, 23, 6 / 39, 22 (by function it grows: the checks now run
 in the config dataclasses, one hop per class, and each helper counts). The issue's own 38 stops
-/ 15 climbs were counted by hand.
+/ 15 climbs were counted by hand. After the grasp package and the declarative
+``ExperimentEnv.method_hints`` (grasp no longer overrides the method check): grasp 24 stops, 8
+climbs (9 before) / 40, 24; gym 24, 8 / 38, 22; gridworld 23, 6.
 """
 
 from __future__ import annotations
@@ -29,6 +31,7 @@ from pathlib import Path
 from types import FrameType
 from typing import Any
 
+import pytest
 from hydra.core.global_hydra import GlobalHydra
 from hydra_helpers import ROOT, SMOKE_TRAIN
 
@@ -101,10 +104,21 @@ def trace_cfg_path(
     return hops
 
 
-def test_gridworld_cfg_path_climbs_back_at_most_8_times(tmp_path, monkeypatch):
+#: each plug-in's smoke training run (grasp: a 150-point cloud; gym: FrozenLake 4x4).
+PLUGIN_RUNS = {
+    "gridworld": ["env=gridworld"],
+    "grasp": ["env=grasp", "env.n_points=150"],
+    "gym": ["env=gym", "env.id=FrozenLake-v1"],
+}
+
+
+@pytest.mark.parametrize("plugin", sorted(PLUGIN_RUNS))
+def test_cfg_path_climbs_back_at_most_8_times(plugin, tmp_path, monkeypatch):
+    if plugin == "gym":
+        pytest.importorskip("gymnasium")
     monkeypatch.syspath_prepend(str(ROOT))
     monkeypatch.chdir(ROOT)
-    hops = trace_cfg_path(["env=gridworld", *SMOKE_TRAIN], tmp_path / "run")
+    hops = trace_cfg_path([*PLUGIN_RUNS[plugin], *SMOKE_TRAIN], tmp_path / "run")
     assert (tmp_path / "run" / "manifest.json").is_file()  # the run itself went through
     assert any(h[-1] == "salnet.api" for h in hops)  # and reached the learner
     climbs = [h for h, climb in hops.items() if climb]
@@ -116,9 +130,10 @@ if __name__ == "__main__":
 
     sys.path.insert(0, str(ROOT))
     by_function = "--functions" in sys.argv
+    name = next((a for a in sys.argv[1:] if a in PLUGIN_RUNS), "gridworld")
     with tempfile.TemporaryDirectory() as tmp:
         found = trace_cfg_path(
-            ["env=gridworld", *SMOKE_TRAIN], Path(tmp) / "run", functions=by_function
+            [*PLUGIN_RUNS[name], *SMOKE_TRAIN], Path(tmp) / "run", functions=by_function
         )
     for hop, climb in found.items():
         print("climb" if climb else "stop ", " -> ".join(hop))

@@ -11,7 +11,7 @@ import logging
 from collections.abc import Mapping, Sequence
 from functools import cached_property
 from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 
@@ -49,6 +49,10 @@ class GraspEnv(ExperimentEnv):
     config: GraspConfig
     Config = GraspConfig
     methods = GRASP_METHODS
+    method_hints: ClassVar[dict[str, str]] = {
+        "mce_irl": "MCE IRL needs trajectories through a stationary MDP; the grasp MDP is layered "
+        "(horizon 3) and the paper compares SAL with MaxEnt, AMN and logreg"
+    }
     trains_untrained_models = True
 
     def input_files(self) -> dict[str, Path]:
@@ -73,13 +77,10 @@ class GraspEnv(ExperimentEnv):
         return found
 
     def validate(self, *, method: str | None = None) -> None:
-        if method == "mce_irl":
-            raise ValueError(
-                "env=grasp: method 'mce_irl' is not supported; expected one of "
-                f"{GRASP_METHODS}. MCE IRL needs trajectories through a stationary MDP; the grasp "
-                "MDP is layered (horizon 3) and the paper compares SAL with MaxEnt, AMN and logreg"
-            )
-        super().validate(method=method)
+        """The test objects resolve (families, mesh files and manifests load); ``method``
+        through :meth:`check_method`."""
+        if method is not None:
+            self.check_method(method)
         e = self.config.eval
         resolve_test_objects(e.test_objects, e.mesh_options, name="env.eval.test_objects")
 
