@@ -10,7 +10,8 @@ each) *into another salnet module* is a hop. A **stop** is each distinct hop, co
 (at module granularity: ``(calling module, called module)``, so loops and repeated calls of one
 hop count once); a **climb** is a stop into a module the path has already visited (as caller
 or callee).
-``python tests/experiments/test_layering.py [gridworld|grasp|gym] [--functions]`` prints the path; ``--functions`` counts hops per calling *function* instead (finer, and it grows with every
+``python tests/experiments/test_layering.py [gridworld|grasp|gym] [--functions]`` prints the
+path; ``--functions`` counts hops per calling *function* instead (finer, and it grows with every
 helper a module is split into).
 
 Measured (issue 17; module / function counts): main at c9dd7d6 24 stops, 8 climbs / 35, 19;
