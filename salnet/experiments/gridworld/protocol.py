@@ -14,7 +14,6 @@ reuse to score several models on the same draws). Statistics and seeds: the pack
 from __future__ import annotations
 
 import logging
-import math
 import zlib
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
@@ -250,9 +249,7 @@ def draw_record(
         "map": map_label,
         "noise": float(noise),
         "mean": float(pooled.mean()),
-        "stderr": float(pooled.std(ddof=1) / math.sqrt(len(pooled)))
-        if len(pooled) > 1
-        else float("nan"),
+        "stderr": standard_error(pooled),
         "stderr_draws": standard_error(means),
         "exact": float(np.mean(exacts)),
         "exact_stderr_draws": standard_error(exacts),
