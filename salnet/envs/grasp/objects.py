@@ -320,6 +320,7 @@ def load_object(
             mesh seems to be in and the ``scale`` that fixes it).
         TypeError: If ``path`` is neither a path nor a ``trimesh.Trimesh``.
     """
+    loaded: trimesh.Geometry  # trimesh.load may give a Scene or a point cloud; checked below
     if isinstance(path, trimesh.Trimesh):
         loaded = trimesh.Trimesh(np.array(path.vertices), np.array(path.faces), process=False)
         name = "the given trimesh.Trimesh"

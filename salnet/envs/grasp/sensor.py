@@ -20,9 +20,11 @@ from __future__ import annotations
 import logging
 import warnings
 from dataclasses import dataclass
+from typing import Protocol
 
 import numpy as np
 import trimesh
+from numpy.typing import ArrayLike
 
 from salnet.envs.grasp.objects import GraspObject
 
@@ -31,6 +33,16 @@ logger = logging.getLogger(__name__)
 
 class EmbreeUnavailableError(RuntimeError):
     """Raised when the Embree ray engine (package ``embreex``) cannot be used."""
+
+
+class RayIntersector(Protocol):
+    """What :func:`make_intersector` returns: trimesh's Embree or pure-numpy intersector."""
+
+    def intersects_location(
+        self, ray_origins: ArrayLike, ray_directions: ArrayLike, *, multiple_hits: bool = ...
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(K, 3) hit locations, (K,) ray index and (K,) triangle index of each hit."""
+        ...
 
 
 @dataclass(frozen=True)
@@ -68,7 +80,7 @@ class PointCloud:
         )
 
 
-def make_intersector(mesh: trimesh.Trimesh, *, allow_slow: bool = False) -> object:
+def make_intersector(mesh: trimesh.Trimesh, *, allow_slow: bool = False) -> RayIntersector:
     """Embree ray intersector for ``mesh``.
 
     trimesh silently falls back to its pure-numpy intersector (thousands of times

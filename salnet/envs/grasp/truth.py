@@ -95,6 +95,7 @@ def on_handle(
                 "on_handle: the object has neither handle centrelines nor faces "
                 "labelled handle (face_part)"
             )
+        assert obj.face_part is not None  # has_face_labels implies it
         _, dist, tri = obj.mesh.nearest.on_surface(pts)
         return (obj.face_part[np.asarray(tri, dtype=np.int64)] == HANDLE) & (dist <= tolerance)
     d, _, h = nearest_handle(pts, obj.handle_centrelines)
@@ -121,6 +122,7 @@ def handle_axes(obj: GraspObject, points: np.ndarray, *, axis_radius: float = 0.
         raise ValueError("handle_axes: no face of the object is labelled handle (face_part == 1)")
     if not (isinstance(axis_radius, (int, float)) and np.isfinite(axis_radius) and axis_radius > 0):
         raise ValueError(f"axis_radius: expected a positive number of metres, got {axis_radius!r}")
+    assert obj.face_part is not None  # has_face_labels implies it
     faces = np.nonzero(obj.face_part == HANDLE)[0]
     centroids = np.asarray(obj.mesh.triangles_center)[faces]
     normals = np.asarray(obj.mesh.face_normals)[faces]
