@@ -248,7 +248,7 @@ def mesh_labels_path(mesh_path: str | Path) -> Path:
 def _read_face_labels(path: Path, name: str) -> np.ndarray:
     """A face-label file as a 1-D integer array (values are checked by ``load_object``)."""
     try:
-        labels = np.load(path, allow_pickle=False)
+        labels: np.ndarray = np.load(path, allow_pickle=False)
     except (OSError, ValueError) as exc:
         raise ValueError(
             f"{name}: face-label file {str(path)!r} is not a readable .npy array ({exc})"

@@ -278,7 +278,7 @@ def run_grasp_experiment(
     roll_heuristic: str = "fewest_collisions",
     plots: bool = True,
     max_iter: int = 200,
-) -> dict:
+) -> dict[str, Any]:
     """Trains every method on one object and runs :func:`evaluate_grasp` (Table 2, Fig. 4) in
     one call: what ``evaluate.py env=grasp`` does, without Hydra.
 

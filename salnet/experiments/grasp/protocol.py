@@ -185,8 +185,8 @@ def evaluate_scene(
 
 
 def paired_comparisons(
-    records: Sequence[dict], methods: Sequence[str], reference: str = "sal"
-) -> list[dict]:
+    records: Sequence[dict[str, Any]], methods: Sequence[str], reference: str = "sal"
+) -> list[dict[str, Any]]:
     """``reference`` against every other method on the *same* test clouds (exact McNemar test).
 
     Every method is evaluated on identical clouds, so per-cloud pairs are far more informative
@@ -232,7 +232,7 @@ def paired_comparisons(
     return rows
 
 
-def summarise(records: Sequence[dict], methods: Sequence[str]) -> list[dict]:
+def summarise(records: Sequence[dict[str, Any]], methods: Sequence[str]) -> list[dict[str, Any]]:
     """Success rate per method and family (plus ``"all"``) with Wilson 95 % intervals."""
     out = []
     families = sorted({r["family"] for r in records})
@@ -445,7 +445,7 @@ def _write_results(
         writer.add_scalar("eval/grasp/seconds", result["timing"]["total_seconds"], 0)
 
 
-def format_summary(summary: Sequence[dict]) -> str:
+def format_summary(summary: Sequence[dict[str, Any]]) -> str:
     """A plain-text table of :func:`summarise` rows."""
     lines = [f"{'method':<8}{'family':<9}{'n':>4}{'succ':>6}{'rate':>7}   95% CI"]
     for r in summary:
