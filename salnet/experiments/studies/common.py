@@ -167,7 +167,7 @@ def noised_features(task: Any, p: float, rng: np.random.Generator, safe: np.ndar
     """``(P, K)`` features with U[0, 0.2] added to the bad kind on a fraction ``p`` of ``safe``
     (the same draw on every action of a state)."""
     mdp, k = task.mdp, bad_kind(task)
-    feats = mdp.features.cpu().numpy().copy()
+    feats: np.ndarray = mdp.features.cpu().numpy().copy()
     ps = mdp.pair_state.cpu().numpy()
     n = round(p * len(safe))
     cells = rng.choice(safe, size=n, replace=False)

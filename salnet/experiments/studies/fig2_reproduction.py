@@ -155,9 +155,9 @@ def variant_specs(
 
 def build_specs(
     l2_free: list[float], l2_fixed: float, max_iter: int
-) -> tuple[list[Spec], list[dict]]:
+) -> tuple[list[Spec], list[dict[str, Any]]]:
     specs = variant_specs("paper", (1.2, -18.0), (0.28,), (1.2, -20.7))
-    trained: list[dict] = []
+    trained: list[dict[str, Any]] = []
     # (variant, l2, fixed theta1, learning objective): the default learns with the discounted
     # likelihood (gamma = 0.95); "H50" learns with the planning objective (H = 50, gamma = 1).
     discounted: dict[str, Any] = {"learning_discount": 0.95, "learning_horizon": None}

@@ -245,7 +245,7 @@ def run(options: GraspStructureOptions) -> dict[str, Any]:
     }
 
 
-def grasp_markdown(res: dict) -> list[str]:
+def grasp_markdown(res: dict[str, Any]) -> list[str]:
     """Markdown lines of the grasp part."""
     pr = res["protocol"]
     L = [

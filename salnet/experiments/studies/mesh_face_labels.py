@@ -36,7 +36,8 @@ __all__ = ["MeshFaceLabelsOptions", "family_row", "main", "markdown", "run", "wr
 
 
 def _degrees(cos: np.ndarray) -> np.ndarray:
-    return np.degrees(np.arccos(np.clip(np.abs(cos), 0.0, 1.0)))
+    deg: np.ndarray = np.degrees(np.arccos(np.clip(np.abs(cos), 0.0, 1.0)))
+    return deg
 
 
 @dataclass

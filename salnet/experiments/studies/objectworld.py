@@ -133,7 +133,9 @@ def run_row(
     }
 
 
-def _summary(records: list[dict], rows: list[str], condition: str) -> list[dict]:
+def _summary(
+    records: list[dict[str, Any]], rows: list[str], condition: str
+) -> list[dict[str, Any]]:
     out = []
     for row in rows:
         rs = [r for r in records if r["row"] == row and r["condition"] == condition]

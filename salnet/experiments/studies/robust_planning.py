@@ -77,6 +77,8 @@ logger = logging.getLogger(__name__)
 VAL_LEVELS = (0.4, 0.6, 0.8, 1.0)
 VARIANTS = ("greedy", "a2", "robust-edge", "robust-temp", "robust")
 HIGH = 0.6
+# (test, p, row) -> exact return per noise draw
+CellReturns = dict[tuple[str, float, str], list[float]]
 
 
 def _fits(
@@ -130,7 +132,7 @@ def _rows(
     return rows, records
 
 
-def _summarise(returns: dict, learners: Iterable[str]) -> list[dict]:
+def _summarise(returns: CellReturns, learners: Iterable[str]) -> list[dict[str, Any]]:
     """One dict per (test, p, row): mean, paired diff vs the same learner's greedy and vs SAL
     greedy."""
     out = []
@@ -156,7 +158,7 @@ def _summarise(returns: dict, learners: Iterable[str]) -> list[dict]:
     return out
 
 
-def _contrasts(rows: list[dict]) -> list[dict]:
+def _contrasts(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
     """Paired differences between robust rows over the cells p >= HIGH (mean over cells,
     s.e. from the per-cell paired s.e.): which part of a gain is the edge term (robust vs
     robust-temp: the edge scale at the chosen temperature; robust-edge vs greedy: the edge
@@ -193,7 +195,7 @@ def _contrasts(rows: list[dict]) -> list[dict]:
     return out
 
 
-def _goals(rows: list[dict]) -> dict:
+def _goals(rows: list[dict[str, Any]]) -> dict[str, dict[str, Any]]:
     """Per row: worst (diff + 2 se) vs own greedy over every cell; mean diff at p >= HIGH."""
     out = {}
     for label in dict.fromkeys(r["row"] for r in rows):
@@ -221,7 +223,7 @@ def _goals(rows: list[dict]) -> dict:
 
 
 # ---------------------------------------------------------------------------- gridworld
-def run_grid(args: RobustPlanningOptions) -> dict:
+def run_grid(args: RobustPlanningOptions) -> dict[str, Any]:
     """The gridworld rows: learners trained, robust planners fitted, test maps evaluated."""
     learners = {
         "SAL": "sal",
@@ -276,9 +278,9 @@ def _eval_grid(
     tests: Sequence[tuple[str, Any]],
     args: RobustPlanningOptions,
     H: int,
-) -> dict:
-    returns: dict = {}
-    plan_secs: dict = {}
+) -> dict[str, Any]:
+    returns: CellReturns = {}
+    plan_secs: dict[str, list[float]] = {}
     for test, layout in tests:
         for p in args.levels:
             for d in range(args.n_draws):
@@ -308,7 +310,9 @@ GYM: tuple[tuple[str, str, dict[str, Any]], ...] = (
 )
 
 
-def run_gym(label: str, env_id: str, kwargs: dict, args: RobustPlanningOptions) -> dict:
+def run_gym(
+    label: str, env_id: str, kwargs: dict[str, Any], args: RobustPlanningOptions
+) -> dict[str, Any]:
     """One toy_text environment's rows (SAL, MaxEnt) under the generic feature noise."""
     import gymnasium as gym
 
@@ -339,7 +343,7 @@ def run_gym(label: str, env_id: str, kwargs: dict, args: RobustPlanningOptions) 
         seed=args.seed,
         tf="noise",
     )
-    returns: dict = {}
+    returns: CellReturns = {}
     for p in args.levels:
         for d in range(args.n_draws if p > 0 else 1):
             rng = np.random.default_rng([args.seed, zlib.crc32(label.encode()), round(p * 1e6), d])
@@ -365,7 +369,7 @@ def _fmt(m: float, se: float) -> str:
     return f"{m:+.3f} ± {se:.3f}" if math.isfinite(se) else f"{m:+.3f}"
 
 
-def _env_markdown(name: str, res: dict) -> list[str]:
+def _env_markdown(name: str, res: dict[str, Any]) -> list[str]:
     L = [f"## {name}", ""]
     if "noise_model" in res:
         L += [f"Noise model: `{json.dumps(res['noise_model'])}`.", ""]
@@ -432,7 +436,7 @@ def _env_markdown(name: str, res: dict) -> list[str]:
     return L
 
 
-def write_markdown(path: Path, results: dict, command: str) -> None:
+def write_markdown(path: Path, results: dict[str, Any], command: str) -> None:
     L = [
         f"# Robust planning under feature noise (`{command}`)",
         "",

@@ -119,6 +119,10 @@ __all__ = [
 MODELS = ("sal", "sal_planned", "sal_noised", "sal_planned_noised", "maxent", "mce_irl")
 ROWS = STRUCTURE_ROWS  # (label, model, planner)
 COPY_LEVELS = (0.25, 0.5, 0.75, 1.0)
+# a test MDP and its true reward (P,) at noise level p
+TestMaker = Callable[[float, np.random.Generator], tuple[salnet.StructuredMDP, torch.Tensor]]
+# (test, p, row) -> exact return per noise draw
+CellReturns = dict[tuple[str, float, str], list[float]]
 
 
 @dataclass
@@ -131,11 +135,12 @@ class Env:
     fixed: dict[int, float]
     horizon: int
     copy: Callable[[float, np.random.Generator], salnet.StructuredMDP]
-    tests: list[tuple[str, Callable[[float, np.random.Generator], tuple]]]
+    tests: list[tuple[str, TestMaker]]
     # each test: name, f(p, rng) -> (test MDP, true reward (P,))
     train_plan_mdp: salnet.StructuredMDP  # where training consistency is planned
     plan_discount: float | None = 1.0  # None: the MDP's own discount
-    notes: dict = field(default_factory=dict)  # written to the JSON (e.g. the safe-state rule)
+    # written to the JSON (e.g. the safe-state rule)
+    notes: dict[str, Any] = field(default_factory=dict)
 
 
 # ---------------------------------------------------------------------------- environments
@@ -144,10 +149,10 @@ def grid_env() -> Env:
     mdp = gw.make_gridworld_mdp(layout)
     expert = gw.expert_policy(layout)
 
-    def test(name: str) -> tuple[str, Callable[[float, np.random.Generator], tuple]]:
+    def test(name: str) -> tuple[str, TestMaker]:
         lay = gw.load_shipped_map(name)
 
-        def make(p: float, rng: np.random.Generator) -> tuple:
+        def make(p: float, rng: np.random.Generator) -> tuple[salnet.StructuredMDP, torch.Tensor]:
             tm = gw.make_gridworld_mdp(lay, phi2=gw.add_noise(lay, p, rng), start="free")
             return tm, gw.true_reward(lay, tm)
 
@@ -180,7 +185,7 @@ def gym_env(env_id: str, label: str, **kwargs: Any) -> Env:
     safe, rule = safe_states(task, expert.cpu().numpy())
     logger.info("%s: %d of %d states safe (%s)", label, len(safe), task.num_env_states, rule)
 
-    def make(p: float, rng: np.random.Generator) -> tuple:
+    def make(p: float, rng: np.random.Generator) -> tuple[salnet.StructuredMDP, torch.Tensor]:
         return with_features(task.mdp, noised_features(task, p, rng, safe)), task.reward
 
     return Env(
@@ -206,8 +211,11 @@ GYM: tuple[tuple[str, str, dict[str, Any]], ...] = (
 
 
 # ---------------------------------------------------------------------------- learning
-def learn_models(env: Env, l2: float) -> tuple[dict, dict]:
-    models, info = {}, {}
+def learn_models(
+    env: Env, l2: float
+) -> tuple[dict[str, salnet.LearnedModel], dict[str, dict[str, Any]]]:
+    models: dict[str, salnet.LearnedModel] = {}
+    info: dict[str, dict[str, Any]] = {}
     # learned under the MDP's own mu0 (the environment's start on toy_text; 1 per state on the
     # grid), the protocol these tables were measured with before issue 15 changed learn()'s
     # default; what the new defaults give is studies.user_defaults
@@ -222,7 +230,7 @@ def learn_models(env: Env, l2: float) -> tuple[dict, dict]:
         k = int(rng.integers(len(COPY_LEVELS)))
         return env.copy(COPY_LEVELS[k], rng)
 
-    jobs = {
+    jobs: dict[str, Callable[[], salnet.LearnedModel]] = {
         "sal": lambda: salnet.learn(env.train, env.demo, method="sal", **common),
         "sal_planned": lambda: salnet.learn(
             env.train, env.demo, method="sal", policy_set="one_state+planned", **common
@@ -284,11 +292,11 @@ def plan(
 
 # ---------------------------------------------------------------------------- evaluation
 def evaluate(
-    env: Env, models: dict, levels: Sequence[float], draws: int, seed: int
-) -> tuple[dict, dict]:
+    env: Env, models: dict[str, salnet.LearnedModel], levels: Sequence[float], draws: int, seed: int
+) -> tuple[CellReturns, dict[str, Any]]:
     """Every row on the same noise draws; training consistency and score gaps."""
-    returns: dict = {}  # (test, p, row) -> list over draws
-    plan_secs: dict = {}
+    returns: CellReturns = {}
+    plan_secs: dict[str, list[float]] = {}
     for ti, (tname, make) in enumerate(env.tests):
         for p in levels:
             for d in range(draws):
@@ -320,7 +328,7 @@ def evaluate(
     }
 
 
-def summarise(returns: dict, levels: Sequence[float]) -> list[dict]:
+def summarise(returns: CellReturns, levels: Sequence[float]) -> list[dict[str, Any]]:
     """Per (test, p, row): mean and paired differences to MaxEnt and to SAL greedy."""
     rows = []
     for (test, p, label), vals in returns.items():
@@ -341,7 +349,7 @@ def summarise(returns: dict, levels: Sequence[float]) -> list[dict]:
     return rows
 
 
-def goal_check(rows: list[dict], high: float) -> dict:
+def goal_check(rows: list[dict[str, Any]], high: float) -> dict[str, dict[str, Any]]:
     """Per row: worst (diff + 2 se) vs SAL greedy over all cells, and the mean high-noise diff."""
     out = {}
     for label, _, _ in ROWS:
@@ -371,7 +379,9 @@ def _fmt(m: float, se: float) -> str:
     return f"{m:+.3f} ± {se:.3f}" if math.isfinite(se) else f"{m:+.3f}"
 
 
-def write_markdown(path: Path, results: dict, args: StructureBenefitOptions, command: str) -> None:
+def write_markdown(
+    path: Path, results: dict[str, Any], args: StructureBenefitOptions, command: str
+) -> None:
     """The Markdown tables of ``results`` (``args``: the run's options)."""
     L = [
         f"# Does the learned structure help? (`{command}`)",
@@ -472,7 +482,7 @@ def write_markdown(path: Path, results: dict, args: StructureBenefitOptions, com
     path.write_text("\n".join(L) + "\n")
 
 
-def write_figure(path: Path, results: dict) -> bool:
+def write_figure(path: Path, results: dict[str, Any]) -> bool:
     """Mean exact return against the noise level, one panel per (env, test) (grasp has none).
 
     Returns:
@@ -507,7 +517,7 @@ def write_figure(path: Path, results: dict) -> bool:
     return True
 
 
-def timing(repeats: int = 7) -> dict:
+def timing(repeats: int = 7) -> dict[str, Any]:
     """Medians on the 10x25 grid, each against its baseline in the same process."""
     env = grid_env()
     common: dict[str, Any] = {"l2": 1e-2, "fixed_reward": env.fixed, "check_separable": False}

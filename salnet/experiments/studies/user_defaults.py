@@ -76,7 +76,7 @@ NAMED: tuple[tuple[str, str, dict[str, Any]], ...] = (
 )
 
 
-def random_maps(n: int) -> list[tuple[str, str, dict]]:
+def random_maps(n: int) -> list[tuple[str, str, dict[str, Any]]]:
     from gymnasium.envs.toy_text.frozen_lake import generate_random_map
 
     sizes = [5, 6, 7, 8, 9, 10]
@@ -89,8 +89,13 @@ def random_maps(n: int) -> list[tuple[str, str, dict]]:
 
 
 def run_env(
-    label: str, env_id: str, kwargs: dict, levels: Sequence[float], draws: int, seed: int
-) -> dict:
+    label: str,
+    env_id: str,
+    kwargs: dict[str, Any],
+    levels: Sequence[float],
+    draws: int,
+    seed: int,
+) -> dict[str, Any]:
     """One environment: SAL, SAL env-start and MaxEnt learned once, every row planned."""
     import gymnasium as gym
 
@@ -124,8 +129,8 @@ def run_env(
     jobs["MaxEnt"] = (maxent, planners["greedy"], "model")
     safe, rule = safe_states(task, expert.cpu().numpy())
     expert_return = exact_expected_return(task.mdp, expert, task.reward, horizon=H)
-    returns: dict = {}
-    secs: dict = {}
+    returns: dict[str, dict[str, list[float]]] = {}
+    secs: dict[str, list[float]] = {}
     for p in levels:
         for d in range(draws if p > 0 else 1):
             rng = np.random.default_rng([seed, round(p * 1e6), d])
@@ -155,7 +160,7 @@ def run_env(
     }
 
 
-def summarise(results: dict) -> dict:
+def summarise(results: dict[str, Any]) -> dict[str, Any]:
     cells: list[dict[str, Any]] = []
     failing: dict[str, list[str]] = {r: [] for r in ROWS}
     for env, res in results.items():
@@ -186,7 +191,7 @@ def summarise(results: dict) -> dict:
     return {"cells": cells, "failing": failing, "worst_vs_greedy": worst}
 
 
-def write_markdown(path: Path, payload: dict) -> None:
+def write_markdown(path: Path, payload: dict[str, Any]) -> None:
     res, summ = payload["results"], payload["summary"]
     envs = list(res)
     levels = sorted({c["noise"] for c in summ["cells"]})
