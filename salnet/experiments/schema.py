@@ -53,10 +53,35 @@ __all__ = [
     "WeightsConfig",
     "check_finite_fields",
     "check_subdir",
+    "learn_settings",
     "planner_options",
     "register_configs",
     "walk_values",
 ]
+
+
+#: fields of the ``method`` / ``trainer`` groups that are not learner keywords: the trainer's
+#: name, and the module specs a plug-in instantiates itself (:mod:`salnet.experiments.modules`).
+NOT_LEARN_SETTINGS: dict[str, tuple[str, ...]] = {
+    "method": ("name", "reward_model", "edge_model"),
+    "trainer": ("name",),
+}
+
+
+def learn_settings(method: MethodConfig, trainer: TrainerConfig) -> dict[str, Any]:
+    """The ``method`` and ``trainer`` groups as :func:`salnet.learn` keywords: ``method.name``
+    as ``method``, then every other field under its own name except :data:`NOT_LEARN_SETTINGS`.
+
+    One mapping for every plug-in, so no setting is dropped on the way to the learner;
+    :meth:`salnet.learning.options.LearnOptions.from_mapping` accepts exactly these keys (a
+    config field the learner does not know fails there, tested).
+    """
+    out: dict[str, Any] = {"method": method.name}
+    for group, obj in (("method", method), ("trainer", trainer)):
+        for f in dataclasses.fields(obj):
+            if f.name not in NOT_LEARN_SETTINGS[group]:
+                out[f.name] = getattr(obj, f.name)
+    return out
 
 
 def walk_values(obj: Any, prefix: str = "") -> Iterator[tuple[str, Any]]:

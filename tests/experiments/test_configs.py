@@ -203,3 +203,36 @@ def test_gridworld_evaluation_needs_a_model():
     env = check_config(cfg)
     with pytest.raises(ValueError, match="checkpoint=PATH"):
         env.untrained_models(cfg.weights)
+
+
+def test_method_and_trainer_groups_map_onto_the_learner_options_key_for_key():
+    # issue 17: one mapping from the config to the learner for every plug-in; a config field
+    # the learner does not know would be refused by LearnOptions.from_mapping, not dropped.
+    import dataclasses
+
+    from salnet.experiments.schema import (
+        NOT_LEARN_SETTINGS,
+        MethodConfig,
+        TrainerConfig,
+        learn_settings,
+    )
+    from salnet.learning.options import LearnOptions
+
+    method = MethodConfig(name="amn", l2=0.3, policy_set="all", restarts=2)
+    trainer = TrainerConfig(max_iter=9, tol_grad=1e-4, tol_change=1e-8, check_separable=False)
+    settings = learn_settings(method, trainer)
+    fields = {f.name for f in dataclasses.fields(MethodConfig)} | {
+        f.name for f in dataclasses.fields(TrainerConfig)
+    }
+    skipped = set(NOT_LEARN_SETTINGS["method"]) | set(NOT_LEARN_SETTINGS["trainer"])
+    assert set(settings) == (fields - skipped) | {"method"}
+    opts = LearnOptions.from_mapping(settings)
+    assert (opts.method, opts.prior.l2, opts.neighbourhood.policy_set) == ("amn", 0.3, "all")
+    assert (opts.optimizer.max_iter, opts.optimizer.tol_grad, opts.optimizer.restarts) == (
+        9,
+        1e-4,
+        2,
+    )
+    assert opts.optimizer.tol_change == 1e-8 and opts.optimizer.check_separable is False
+    with pytest.raises(ValueError, match="not a learn setting"):
+        LearnOptions.from_mapping({**settings, "momentum": 0.9})

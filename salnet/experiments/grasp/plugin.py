@@ -36,6 +36,7 @@ from salnet.experiments.grasp.task import GraspTask, build_task
 from salnet.experiments.grasp.train import GraspModel, train_grasp
 from salnet.experiments.registry import ExperimentEnv
 from salnet.experiments.runs import safe_name
+from salnet.experiments.schema import learn_settings
 
 logger = logging.getLogger(__name__)
 
@@ -135,19 +136,8 @@ class GraspEnv(ExperimentEnv):
     ) -> tuple[GraspModel, dict[str, Any]]:
         c = self.config
         scene, grasps = self.task.scene, self.task.grasps
-        gm, metrics = self._train(
-            method.name,
-            scene,
-            grasps,
-            l2=method.l2,
-            max_iter=trainer.max_iter,
-            writer=writer,
-            policy_set=method.policy_set,
-            tol_grad=trainer.tol_grad,
-            tol_change=trainer.tol_change,
-            check_separable=trainer.check_separable,
-            progress=trainer.progress,
-        )
+        settings = learn_settings(method, trainer)
+        gm, metrics = self._train(settings.pop("method"), scene, grasps, writer=writer, **settings)
         metrics["demo_grasps"] = [list(x) for x in grasps]
         picture = (
             Path(out_dir) / f"q0_{safe_name(method.name)}_train_{safe_name(c.train_family)}.png"

@@ -96,6 +96,7 @@ def train_grasp_method(
     tol_change: float = 1e-12,
     check_separable: bool = True,
     progress: bool = False,
+    restarts: int = 1,
     writer: Any = None,
 ) -> GraspModel:
     """Trains one method on the training scene (see the module docstring).
@@ -116,6 +117,7 @@ def train_grasp_method(
         check_separable: run the exact separability LP and warn when the expert is separable
             (the grasp kernels' experts usually are: the prior ``l2`` then sets the scale).
         progress: tqdm progress bar of the fit.
+        restarts: fits from seeded re-initialisations (the grasp kernels are affine: one fit).
         writer: optional SummaryWriter: the per-iteration ``train/*`` curves and weights of
             :func:`salnet.learn`, as every env logs them.
 
@@ -131,6 +133,7 @@ def train_grasp_method(
         "tol_change": tol_change,
         "check_separable": check_separable,
         "progress": progress,
+        "restarts": restarts,
         "writer": writer,
     }
     start = time.perf_counter()

@@ -82,6 +82,7 @@ from salnet.experiments.gridworld.report import (
 from salnet.experiments.gridworld.task import GridworldTask, check_map, resolve_map
 from salnet.experiments.gridworld.train import model_from_weights, train_gridworld, train_on_task
 from salnet.experiments.registry import ExperimentEnv, planner_protocol, register_env
+from salnet.experiments.schema import learn_settings
 from salnet.learning import LearnedModel
 from salnet.model.mdp import StructuredMDP
 
@@ -188,23 +189,15 @@ class GridworldEnv(ExperimentEnv):
         out_dir: Path,
         writer: Any = None,
     ) -> tuple[LearnedModel, dict[str, Any]]:
-        t, c = trainer, self.config
+        c = self.config
         model, metrics = train_on_task(
             self.task,
-            method=method.name,
-            l2=method.l2,
+            **learn_settings(method, trainer),
             fixed_goal_weight=c.fixed_goal_weight,
-            policy_set=method.policy_set,
-            max_iter=t.max_iter,
-            tol_grad=t.tol_grad,
-            tol_change=t.tol_change,
-            check_separable=t.check_separable,
             seed=seed,
             writer=writer,
-            progress=t.progress,
             reward_model=dict(method.reward_model),
             edge_model=dict(method.edge_model),
-            restarts=method.restarts,
         )
         planner = self.fitted_planner(planner, model, seed=seed, writer=writer)
         if getattr(planner, "needs_noise_model", False):
