@@ -26,7 +26,7 @@ import json
 import logging
 from collections.abc import Mapping
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import torch
 from torch import nn
@@ -35,6 +35,7 @@ from salnet.experiments.runs import atomic_path
 from salnet.learning import LearnedModel
 from salnet.learning.modules import build_module, module_args, module_target
 from salnet.model.kernels import (
+    AffineModel,
     FeatureBlockReward,
     KernelEdgeWeights,
     KernelReward,
@@ -74,6 +75,7 @@ def module_spec(module: nn.Module) -> dict[str, Any]:
         FeatureBlockReward: "feature_block",
     }.get(type(module))
     if kind in _LINEAR:
+        assert isinstance(module, LinearReward)  # kind is its exact type's
         mask, values = module.fixed_mask.cpu(), module.fixed_values.cpu()
         return {
             "type": kind,
@@ -81,6 +83,7 @@ def module_spec(module: nn.Module) -> dict[str, Any]:
             "fixed": {int(k): float(values[k]) for k in torch.nonzero(mask).flatten().tolist()},
         }
     if kind in _KERNEL:
+        assert isinstance(module, KernelReward)
         return {
             "type": kind,
             "kernel": module.kernel_name,
@@ -88,6 +91,7 @@ def module_spec(module: nn.Module) -> dict[str, Any]:
             "support_shape": list(module.support.shape),
         }
     if kind == "feature_block":
+        assert isinstance(module, FeatureBlockReward)
         return {
             "type": kind,
             "parts": [
@@ -132,7 +136,10 @@ def module_from_spec(spec: Mapping[str, Any]) -> nn.Module:
             return _KERNEL[kind](support, spec["kernel"], dict(spec.get("params") or {}) or None)
         if kind == "feature_block":
             return FeatureBlockReward(
-                [(module_from_spec(p["module"]), p["cols"], p["gate"]) for p in spec["parts"]]
+                [
+                    (cast(AffineModel, module_from_spec(p["module"])), p["cols"], p["gate"])
+                    for p in spec["parts"]  # module_spec writes linear / kernel parts only
+                ]
             )
         if kind == "module":
             args = dict(spec.get("args") or {})
@@ -157,6 +164,7 @@ def save_checkpoint(
         ValueError: for modules the format does not support (:func:`module_spec`).
     """
     path = Path(path)
+    start = getattr(model, "learning_start", None)
     payload = {
         "format": FORMAT,
         "env": env,
@@ -164,9 +172,7 @@ def save_checkpoint(
         "reward": module_spec(model.reward),
         "edge": None if model.edge is None else module_spec(model.edge),
         "state_dict": {k: v.detach().cpu() for k, v in model.state_dict().items()},
-        "learning_start": None
-        if getattr(model, "learning_start", None) is None
-        else model.learning_start.detach().cpu(),
+        "learning_start": None if start is None else start.detach().cpu(),
         "extras": dict(extras or {}),
         "summary": model.summary(),
         "config": dict(config or {}),
@@ -234,6 +240,7 @@ def read_checkpoint(path: str | Path) -> dict[str, Any]:
             payload = _upgrade_v1(payload)
         except (KeyError, TypeError, AttributeError, ValueError) as exc:
             raise ValueError(f"checkpoint {str(path)!r}: {exc}") from None
+    assert isinstance(payload, dict)  # anything else has no format and was refused above
     return payload
 
 

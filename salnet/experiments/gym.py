@@ -23,9 +23,10 @@ gymnasium is imported only when this env is used (the ``gym`` extra, ``pip insta
 from __future__ import annotations
 
 import time
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any, cast
 
 import numpy as np
 
@@ -36,12 +37,22 @@ from salnet.checks import (
     check_fixed_reward,
     check_positive_int,
 )
-from salnet.envs.gym import DEFAULT_DISCOUNT, DEFAULT_FEATURES
+from salnet.envs.gym import DEFAULT_DISCOUNT, DEFAULT_FEATURES, BridgedMDP
 from salnet.experiments.registry import ExperimentEnv, planner_protocol, register_env
 from salnet.experiments.runs import write_json
 from salnet.experiments.schema import check_finite_fields
 from salnet.model.start import LEARNING_STARTS
 from salnet.planning.with_model import DEFAULT_PLANNER
+
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
+
+    from salnet.envs.noise import FeatureNoise
+    from salnet.experiments.schema import MethodConfig, TrainerConfig
+    from salnet.learning import LearnedModel
+    from salnet.model.demonstrations import Demonstration
+    from salnet.planning.planners import Planner
+    from salnet.planning.robust import RobustPlanner
 
 __all__ = ["GymConfig", "GymEnv", "GymEvalConfig", "GymNoiseConfig"]
 
@@ -170,9 +181,10 @@ class GymEnv(ExperimentEnv):
     # the learned weights belong to these: the features, actions and graph of one environment
     task_keys = ("id", "make_kwargs", "features", "graph")
     module_options = True
+    config: GymConfig
 
     # -- helpers -----------------------------------------------------------------------------
-    def make(self):
+    def make(self) -> tuple[Any, BridgedMDP]:
         """``(env, task)``: the Gymnasium environment and its :class:`BridgedMDP`."""
         try:
             import gymnasium
@@ -209,7 +221,7 @@ class GymEnv(ExperimentEnv):
             raise ValueError(f"env.id: {c.id} is not a tabular environment ({exc})") from None
         return env, task
 
-    def _seals(self, env):
+    def _seals(self, env: Any) -> tuple[Any, BridgedMDP]:
         """A seals tabular model (``transition_matrix``, no ``unwrapped.P``): the task by
         :func:`salnet.envs.gym.from_seals`, the environment wrapped so that its observations
         are state indices (``ExposePOMDPStateWrapper``), for recorded episodes and rollouts."""
@@ -229,7 +241,7 @@ class GymEnv(ExperimentEnv):
         kwargs = dict(self.config.make_kwargs)
         return " ".join([self.config.id, *(f"{k}={kwargs[k]}" for k in sorted(kwargs))])
 
-    def _horizon(self, task) -> int:
+    def _horizon(self, task: BridgedMDP) -> int:
         h = self.config.eval.horizon
         if h is None:
             if task.episode_steps is None:
@@ -239,14 +251,14 @@ class GymEnv(ExperimentEnv):
             return int(task.episode_steps)
         return check_positive_int("env.eval.horizon", h)
 
-    def _expert(self, task):
+    def _expert(self, task: BridgedMDP) -> np.ndarray:
         import salnet
 
         c = self.config
         gamma = c.discount if c.expert_discount is None else c.expert_discount
         return salnet.solve(task.mdp, task.reward, discount=gamma).policy.numpy()
 
-    def _fixed_reward(self, task) -> dict[int, float] | None:
+    def _fixed_reward(self, task: BridgedMDP) -> dict[int, float] | None:
         c = self.config
         if c.fixed_reward:
             out = {}
@@ -258,7 +270,7 @@ class GymEnv(ExperimentEnv):
             return check_fixed_reward(out, task.mdp.num_features, name="env.fixed_reward")
         return task.pinned_weights() if c.pin_first_outcome else None
 
-    def noise_model(self, task=None):
+    def noise_model(self, task: BridgedMDP | None = None) -> FeatureNoise | None:
         """``env.noise`` as a :class:`~salnet.envs.noise.FeatureNoise` (``None`` without a
         ``kind``)."""
         from salnet.envs.noise import FeatureNoise
@@ -310,7 +322,7 @@ class GymEnv(ExperimentEnv):
                 f"{task.mdp.num_features} features {list(task.feature_names)}"
             )
 
-    def _learning_start(self):
+    def _learning_start(self) -> str | np.ndarray:
         spec = self.config.learning_start
         if isinstance(spec, str):
             return spec
@@ -322,7 +334,7 @@ class GymEnv(ExperimentEnv):
                 f"masses, got {spec!r}"
             ) from None
 
-    def demonstrations(self, env, task, seed: int):
+    def demonstrations(self, env: Any, task: BridgedMDP, seed: int) -> Demonstration:
         """The expert's demonstration (``full``) or its recorded ``env.step`` episodes."""
         import salnet
 
@@ -349,7 +361,16 @@ class GymEnv(ExperimentEnv):
             episodes.append((observations, actions))
         return salnet.Demonstration.from_episodes(task.mdp, episodes)
 
-    def train(self, *, method, trainer, planner, seed, out_dir, writer=None):
+    def train(
+        self,
+        *,
+        method: MethodConfig,
+        trainer: TrainerConfig,
+        planner: Planner,
+        seed: int,
+        out_dir: Path,
+        writer: Any = None,
+    ) -> tuple[LearnedModel, dict[str, Any]]:
         import salnet
         from salnet.experiments.modules import method_modules
 
@@ -397,14 +418,23 @@ class GymEnv(ExperimentEnv):
             "train_expert_agreement": agreement,
         }
 
-    def evaluate(self, models, *, planner, seed, out_dir, writer=None, progress=True):
+    def evaluate(
+        self,
+        models: Mapping[str, Any],
+        *,
+        planner: Planner,
+        seed: int,
+        out_dir: Path,
+        writer: Any = None,
+        progress: bool = True,
+    ) -> dict[str, Any]:
         from salnet.envs.gym import rollout
 
         env, task = self.make()
         H = self._horizon(task)
         E = self.config.eval.episodes
 
-        def score(policy) -> dict[str, float]:
+        def score(policy: Any) -> dict[str, float]:
             stats = rollout(env, task.policy(policy), episodes=E, seed=seed, max_steps=H)
             return {
                 "exact": task.expected_return(policy, horizon=H),
@@ -419,10 +449,11 @@ class GymEnv(ExperimentEnv):
             t0 = time.perf_counter()
             model_planner = planner
             if getattr(planner, "needs_noise_model", False):  # planner=robust: fit per model
-                model_planner = planner.fitted_copy(
+                fitted = cast("RobustPlanner", planner).fitted_copy(
                     model, task.mdp, self.noise_model(task), seed=seed, horizon=H
                 )
-                robust[label] = model_planner.record()
+                model_planner = fitted
+                robust[label] = fitted.record()
             plan = plan_with_model(model, task.mdp, model_planner, horizon=H)
             seconds = time.perf_counter() - t0
             returns[label] = {**score(plan.policy), "plan_seconds": seconds}
@@ -496,7 +527,7 @@ def grid_shape(env: Any) -> tuple[int, int] | None:
     return int(shape[0]), int(shape[1])
 
 
-def policy_figure(policy: Any, shape: tuple[int, int], *, title: str = ""):
+def policy_figure(policy: Any, shape: tuple[int, int], *, title: str = "") -> Figure:
     """A pyplot-free figure of a grid policy (row-major states): each cell shows its action
     index in the environment's own order (FrozenLake: 0 left, 1 down, 2 right, 3 up;
     CliffWalking: 0 up, 1 right, 2 down, 3 left)."""

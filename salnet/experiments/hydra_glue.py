@@ -59,7 +59,8 @@ _FLAGS = ("resume", "overwrite", "progress", "tags", "hydra.", "hydra/")
 def hydra_metadata(cfg: DictConfig) -> dict[str, str]:
     """What Hydra's ``output_subdir`` would hold (``.hydra/config.yaml``, ``hydra.yaml``,
     ``overrides.yaml``), as texts for the runner to write once the run is accepted."""
-    hydra_cfg = HydraConfig.instance().cfg
+    # a DictConfig with the `hydra` node inside a run (hydra types it HydraConf | None)
+    hydra_cfg: Any = HydraConfig.instance().cfg
     return {
         ".hydra/config.yaml": OmegaConf.to_yaml(cfg),
         ".hydra/hydra.yaml": OmegaConf.to_yaml(hydra_cfg),

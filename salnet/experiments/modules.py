@@ -19,7 +19,7 @@ checkpoint stores the target, its arguments and the ``state_dict``
 from __future__ import annotations
 
 from collections.abc import Mapping
-from typing import Any
+from typing import Any, TypeGuard
 
 from torch import nn
 
@@ -32,7 +32,7 @@ __all__ = ["MODULE_KEYS", "check_method_modules", "method_modules", "module_conf
 MODULE_KEYS = ("reward_model", "edge_model")
 
 
-def module_configured(spec: Mapping[str, Any] | None) -> bool:
+def module_configured(spec: Mapping[str, Any] | None) -> TypeGuard[Mapping[str, Any]]:
     """Whether a ``method.<key>`` entry names a module (``_target_`` not null)."""
     return spec is not None and spec.get("_target_") is not None
 
@@ -61,7 +61,7 @@ def method_modules(
     *,
     reward_context: Mapping[str, Any],
     edge_context: Mapping[str, Any],
-) -> dict[str, nn.Module | int]:
+) -> dict[str, Any]:
     """``learn`` keywords from the ``method`` config: the built modules and ``restarts``.
 
     Args:
@@ -71,7 +71,7 @@ def method_modules(
 
     Returns:
         ``{"reward_model": module, "edge_model": module, "restarts": k}`` with only the
-        configured modules.
+        configured modules (``nn.Module`` s and an ``int``: keywords of ``learn``).
     """
     out: dict[str, nn.Module | int] = {"restarts": int(getattr(method, "restarts", 1))}
     for key, context in (("reward_model", reward_context), ("edge_model", edge_context)):

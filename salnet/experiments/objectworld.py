@@ -15,9 +15,10 @@ from __future__ import annotations
 
 import logging
 import statistics
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any, Literal, cast
 
 from salnet.api import learn
 from salnet.checks import check_choice, check_discount, check_positive_int
@@ -27,6 +28,12 @@ from salnet.experiments.registry import ExperimentEnv, register_env
 from salnet.experiments.runs import write_json
 from salnet.experiments.schema import check_finite_fields
 from salnet.learning import Demonstration
+from salnet.model.mdp import StructuredMDP
+
+if TYPE_CHECKING:
+    from salnet.experiments.schema import MethodConfig, TrainerConfig
+    from salnet.learning import LearnedModel
+    from salnet.planning.planners import Planner
 
 logger = logging.getLogger(__name__)
 
@@ -103,15 +110,26 @@ class ObjectworldEnv(ExperimentEnv):
     name = "objectworld"
     Config = ObjectworldConfig
     module_options = True
+    config: ObjectworldConfig
 
-    def world(self, seed: int):
+    def world(self, seed: int) -> tuple[ow.ObjectWorld, StructuredMDP, Demonstration]:
         """``(world, mdp, expert demonstration)`` of one seed."""
         c = self.config
         w = ow.make_world(c.size, c.num_colours, c.num_objects, c.wind, seed=int(seed))
-        mdp = ow.make_mdp(w, features=c.features, discount=c.discount)
+        features = cast(Literal["discrete", "continuous"], c.features)  # checked by the config
+        mdp = ow.make_mdp(w, features=features, discount=c.discount)
         return w, mdp, Demonstration.full(mdp, ow.expert_policy(w, mdp))
 
-    def train(self, *, method, trainer, planner, seed, out_dir, writer=None):
+    def train(
+        self,
+        *,
+        method: MethodConfig,
+        trainer: TrainerConfig,
+        planner: Planner,
+        seed: int,
+        out_dir: Path,
+        writer: Any = None,
+    ) -> tuple[LearnedModel, dict[str, Any]]:
         c = self.config
         tasks = [self.world(s) for s in c.train_seeds]
         held = self.world(c.validation_seed) if c.validation_seed is not None else None
@@ -121,7 +139,7 @@ class ObjectworldEnv(ExperimentEnv):
             reward_context={"in_features": mdp.num_features},
             edge_context={"in_features": mdp.num_edge_features},
         )
-        extra = (
+        extra: dict[str, Any] = (
             {}
             if method.name == "mce_irl"
             else {
@@ -157,13 +175,22 @@ class ObjectworldEnv(ExperimentEnv):
             metrics["selection"] = {k: v for k, v in model.selection.items() if k != "candidates"}
         return model, metrics
 
-    def evaluate(self, models, *, planner, seed, out_dir, writer=None, progress=True):
+    def evaluate(
+        self,
+        models: Mapping[str, Any],
+        *,
+        planner: Planner,
+        seed: int,
+        out_dir: Path,
+        writer: Any = None,
+        progress: bool = True,
+    ) -> dict[str, Any]:
         c = self.config
         train = [self.world(s) for s in c.train_seeds]
         transfer = [self.world(s) for s in c.eval.transfer_seeds]
         records = {}
         for label, model in models.items():
-            rec = {
+            rec: dict[str, Any] = {
                 "train_evd": [
                     ow.expected_value_difference(w, m, model.reward_of(m).detach())
                     for w, m, _ in train

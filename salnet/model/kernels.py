@@ -27,7 +27,8 @@ Kernels (``x`` of shape (N, K), ``y`` of shape (M, K), result (N, M)):
 
 from __future__ import annotations
 
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Iterable, Mapping
+from typing import cast
 
 import torch
 from torch import nn
@@ -108,7 +109,9 @@ def unique_rows(x: torch.Tensor) -> torch.Tensor:
     return torch.unique(x, dim=0)
 
 
-def _kernel_fn(name: str, params: Mapping[str, float] | None) -> Callable:
+def _kernel_fn(
+    name: str, params: Mapping[str, float] | None
+) -> Callable[[torch.Tensor, torch.Tensor], torch.Tensor]:
     if name not in KERNELS:
         raise ValueError(f"kernel: unknown kernel {name!r}; expected one of {sorted(KERNELS)}")
     fn, kw = KERNELS[name], dict(params or {})
@@ -168,6 +171,10 @@ class LinearReward(AffineModel):
             weight, a normalisation); they are excluded from the prior.
     """
 
+    # buffers (register_buffer), typed here for nn.Module's untyped attribute lookup
+    fixed_mask: torch.Tensor
+    fixed_values: torch.Tensor
+
     def __init__(
         self,
         num_features: int,
@@ -221,6 +228,8 @@ class KernelReward(AffineModel):
         kernel: one of :data:`KERNELS`.
         kernel_params: keyword arguments of the kernel (``c`` for quadratic, ``sigma`` for rbf).
     """
+
+    support: torch.Tensor  # a buffer (register_buffer)
 
     def __init__(
         self,
@@ -316,15 +325,20 @@ class FeatureBlockReward(AffineModel):
     def weights(self) -> torch.Tensor:  # type: ignore[override]
         return self.coefficients()
 
+    def _models(self) -> Iterable[AffineModel]:
+        # the ModuleList of the components (nn.ModuleList is untyped: its items are Modules)
+        return cast("Iterable[AffineModel]", self.parts)
+
     def coefficients(self) -> torch.Tensor:
-        return torch.cat([m.coefficients() for m in self.parts])
+        return torch.cat([m.coefficients() for m in self._models()])
 
     def design_matrix(self, x: torch.Tensor) -> torch.Tensor:
         blocks = []
-        for m, cols, gate in zip(self.parts, self.cols, self.gates):
+        for m, cols, gate in zip(self._models(), self.cols, self.gates):
             d = m.design_matrix(x[:, cols])
             blocks.append(d if gate is None else x[:, gate : gate + 1] * d)
         return torch.cat(blocks, 1)
 
     def squared_norm(self) -> torch.Tensor:
-        return sum(m.squared_norm() for m in self.parts)
+        # at least one component (checked in __init__): a tensor, never sum's start value 0
+        return cast(torch.Tensor, sum(m.squared_norm() for m in self._models()))

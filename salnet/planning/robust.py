@@ -514,7 +514,9 @@ class RobustPlanner(Planner):
         assert best is not None
         return best
 
-    def fitted_copy(self, model: Any, train_mdp: StructuredMDP, noise_model: Any, **kwargs: Any):
+    def fitted_copy(
+        self, model: Any, train_mdp: StructuredMDP, noise_model: Any, **kwargs: Any
+    ) -> RobustPlanner:
         """A copy of this (unfitted or fitted) planner fitted to ``model`` (:meth:`fit`)."""
         new = copy.copy(self)
         vars(new).update(choice=None, _record=None, _fitted_for=None)
