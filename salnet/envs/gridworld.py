@@ -34,7 +34,7 @@ import logging
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, Literal
+from typing import TYPE_CHECKING, Literal, cast
 
 import numpy as np
 import scipy.sparse as sp
@@ -333,7 +333,8 @@ def random_layout(
             f"random_layout: expected height, width, goal_size >= 1 and n_regions >= 0, got "
             f"{height}x{width}, goal_size={goal_size}, n_regions={n_regions}"
         )
-    lo, hi = (region_fraction, region_fraction) if np.isscalar(region_fraction) else region_fraction
+    pair = (region_fraction, region_fraction) if np.isscalar(region_fraction) else region_fraction
+    lo, hi = cast("tuple[float, float]", pair)  # np.isscalar does not narrow the union
     if not 0 < lo <= hi <= 1:
         raise ValueError(f"random_layout: expected 0 < region_fraction <= 1, got {region_fraction}")
     if shape not in ("rect", "blob"):
@@ -740,7 +741,9 @@ def policy_arrows_figure(
         fig = Figure(figsize=(max(4.0, 0.4 * W), max(2.0, 0.4 * H)), layout="constrained")
         ax = fig.add_subplot()
     else:
-        fig = ax.figure
+        # the axes' figure (a SubFigure for axes placed in one; colorbar and the caller's use
+        # are the same)
+        fig = cast("Figure", ax.figure)
     im = ax.imshow(phi2, cmap=cmap, vmin=0.0, vmax=1.0, origin="upper", interpolation="nearest")
     fig.colorbar(im, ax=ax, label=r"$\phi_2$", shrink=0.8)
     rows, cols = np.divmod(np.arange(H * W), W)

@@ -409,7 +409,7 @@ def from_gymnasium(
         ValueError: for inconsistent probabilities or bad feature / graph / initial arguments.
     """
     u = getattr(env, "unwrapped", env)
-    model = getattr(u, "P", None)
+    model: Any = getattr(u, "P", None)  # P[s][a]: the tabular model, checked next
     if not hasattr(model, "__getitem__"):
         raise TypeError(
             f"env: expected a discrete environment with a tabular model env.unwrapped.P "
@@ -453,7 +453,7 @@ def from_gymnasium(
     trans = sp.csr_matrix((probs, (rows, cols)), shape=(P, S + 1))  # sums duplicates
     true_w = None
     if isinstance(features, str) and features == "outcome":
-        order = sorted(kinds, key=kinds.get)
+        order = sorted(kinds, key=kinds.__getitem__)
         phi = (
             sp.csr_matrix((kind_probs, (kind_rows, kind_cols)), shape=(S * A, len(kinds)))
             .toarray()
@@ -493,13 +493,13 @@ def from_gymnasium(
     )
     spec = getattr(env, "spec", None)
     steps = getattr(spec, "max_episode_steps", None)
-    r = mdp.pair_vector(np.append(reward.reshape(-1), 0.0))
+    pair_reward = mdp.pair_vector(np.append(reward.reshape(-1), 0.0))
     reduced = None
     if reduce_equivalent:
         reduced = mdp.equivalent_action_states()
         mdp, kept = mdp.without_equivalent_actions()
-        r = r[torch.as_tensor(kept)]
-    return BridgedMDP(mdp, r, term, steps, names, true_w, reduced=reduced)
+        pair_reward = pair_reward[torch.as_tensor(kept)]
+    return BridgedMDP(mdp, pair_reward, term, steps, names, true_w, reduced=reduced)
 
 
 # ---------------------------------------------------------------------------- seals
@@ -886,7 +886,7 @@ class RolloutStats:
 
 def rollout(
     env: Any,
-    policy: TabularPolicy | Callable[[Any, int], Any],
+    policy: TabularPolicy | SoftTabularPolicy | Callable[[Any, int], Any],
     *,
     episodes: int,
     seed: int,
@@ -912,11 +912,13 @@ def rollout(
     episodes = check_positive_int("episodes", episodes)
     if max_steps is None and getattr(getattr(env, "spec", None), "max_episode_steps", None) is None:
         raise ValueError("max_steps: the environment has no TimeLimit; pass max_steps=H")
+    act: Callable[[Any, int], Any]
     if isinstance(policy, SoftTabularPolicy):
 
-        def act(obs, t):
+        def act_soft(obs: Any, t: int) -> int:
             return int(policy.predict(np.array([obs]), (np.array([t]),))[0][0])
 
+        act = act_soft
     else:
         act = policy.predict if isinstance(policy, TabularPolicy) else policy
     returns, lengths = np.zeros(episodes), np.zeros(episodes, dtype=np.int64)

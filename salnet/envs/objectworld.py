@@ -179,9 +179,10 @@ def _transitions(world: ObjectWorld) -> np.ndarray:
     T = np.zeros((S, A, S))
     s_idx = np.arange(S)
     for a in range(A):
-        np.add.at(T, (s_idx, a, nxt[:, a]), 1.0 - world.wind)
+        # numpy's stubs do not take a tuple index in ufunc.at (numpy does)
+        np.add.at(T, (s_idx, a, nxt[:, a]), 1.0 - world.wind)  # type: ignore[arg-type]
         for b in range(A):
-            np.add.at(T, (s_idx, a, nxt[:, b]), world.wind / A)
+            np.add.at(T, (s_idx, a, nxt[:, b]), world.wind / A)  # type: ignore[arg-type]
     return T
 
 
