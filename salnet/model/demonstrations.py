@@ -398,9 +398,11 @@ class Demonstration:
                     "with dones"
                 )
             rows, cols = np.nonzero(self.weights > 0)
-            pairs = mdp.pair_index(self.states[rows], cols, name="weights")
-            w = torch.as_tensor(self.weights[rows, cols], dtype=torch.float64, device=mdp.device)
-            return pairs.to(mdp.device), w
+            occ_pairs = mdp.pair_index(self.states[rows], cols, name="weights")
+            occ_w = torch.as_tensor(
+                self.weights[rows, cols], dtype=torch.float64, device=mdp.device
+            )
+            return occ_pairs.to(mdp.device), occ_w
         if self.steps is None or self.episodes == 0:
             what = (
                 "transitions without dones (no time steps)"
@@ -417,7 +419,7 @@ class Demonstration:
         uniq, inv = np.unique(pairs, return_inverse=True)
         g = np.asarray(discount, dtype=np.float64) ** t / self.episodes
         if horizon is None:
-            w = np.bincount(inv, weights=g, minlength=len(uniq))
+            w: np.ndarray = np.bincount(inv, weights=g, minlength=len(uniq))  # float64
         else:
             keep = t < horizon
             w = np.zeros((horizon, len(uniq)))

@@ -207,9 +207,9 @@ def _batched_occupancy(
     """
     S, out = mdp.num_states, []
     if S > DENSE_LIMIT:
-        rows = [occupancy(mdp, p) for p in pair_batch]
+        occs = [occupancy(mdp, p) for p in pair_batch]
         return (
-            torch.stack(rows) if rows else torch.zeros(0, S, dtype=torch.float64, device=mdp.device)
+            torch.stack(occs) if occs else torch.zeros(0, S, dtype=torch.float64, device=mdp.device)
         )
     chunk = max(1, int(chunk_bytes // (8 * S * S)))
     mu0 = mdp.initial
@@ -433,7 +433,7 @@ class PolicyNeighbourhood:
     # -------------------------------------------------------------- one-state (fast, exact)
     def _build_one_state(self, dense_limit: int, sparse_inverse: str) -> None:
         mdp, S = self.mdp, self.mdp.num_states
-        self._lu = None
+        self._lu: spla.SuperLU | None = None
         in_dev = torch.zeros(S, dtype=torch.bool, device=mdp.device)
         in_dev[torch.as_tensor(self.states, dtype=torch.long, device=mdp.device)] = True
         own = torch.zeros(mdp.num_pairs, dtype=torch.bool, device=mdp.device)
@@ -531,11 +531,12 @@ class PolicyNeighbourhood:
             Q = reward[self.nb_pair] + mdp.discount * mdp.expected_next(V)[self.nb_pair]
             return V[self.nb_state], Q
         # layered finite horizon: V^t for t = H..0, read at each state's own time step
+        assert mdp.horizon is not None  # _layered is set for finite-horizon MDPs only
         r_pi = reward[self.pairs]
-        Vs = [torch.zeros_like(r_pi)]
+        backward = [torch.zeros_like(r_pi)]
         for _ in range(mdp.horizon):
-            Vs.append(r_pi + mdp.discount * mdp.expected_next(Vs[-1])[self.pairs])
-        Vs = torch.stack(Vs[::-1])  # Vs[t] = V^t, t = 0..H
+            backward.append(r_pi + mdp.discount * mdp.expected_next(backward[-1])[self.pairs])
+        Vs = torch.stack(backward[::-1])  # Vs[t] = V^t, t = 0..H
         t = self._time[self.nb_state].clamp(min=0)
         nxt = torch.stack(
             [mdp.expected_next(Vs[i])[self.nb_pair] for i in range(1, mdp.horizon + 1)]

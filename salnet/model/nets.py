@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from typing import Any, cast
 
 import torch
 from torch import nn
@@ -51,7 +52,7 @@ def _uniform_(t: torch.Tensor, bound: float, generator: torch.Generator) -> None
         t.copy_((bound * draw).to(t.device, t.dtype))
 
 
-def _reset_layer(layer: nn.Module, generator: torch.Generator) -> None:
+def _reset_layer(layer: nn.Linear | nn.Conv2d, generator: torch.Generator) -> None:
     """PyTorch's default ``Linear`` / ``Conv2d`` scale, ``U(-1/sqrt(fan_in), 1/sqrt(fan_in))``,
     drawn from ``generator``."""
     fan_in = layer.weight[0].numel()
@@ -97,7 +98,7 @@ class MLPReward(nn.Module):
             raise ValueError(f"in_features: expected a positive integer, got {in_features!r}")
         sizes = _check_hidden(hidden)
         act = ACTIVATIONS[_check_activation(activation)]
-        self.hparams = {
+        self.hparams: dict[str, Any] = {
             "in_features": in_features,
             "hidden": sizes,
             "activation": activation,
@@ -131,7 +132,8 @@ class MLPReward(nn.Module):
             raise ValueError(
                 f"features: expected shape (..., {self.in_features}), got {tuple(x.shape)}"
             )
-        return self.net(x.to(self.net[0].weight.dtype))[..., 0]
+        first = cast(nn.Linear, self.net[0])  # nn.Sequential indexes as a Module
+        return self.net(x.to(first.weight.dtype))[..., 0]
 
 
 class FCNReward(nn.Module):
@@ -185,7 +187,7 @@ class FCNReward(nn.Module):
             raise ValueError(f"kernel_size: expected an odd positive integer, got {kernel_size!r}")
         sizes = _check_hidden(hidden)
         act = ACTIVATIONS[_check_activation(activation)]
-        self.hparams = {
+        self.hparams: dict[str, Any] = {
             "in_features": in_features,
             "width": width,
             "num_actions": num_actions,
@@ -233,6 +235,7 @@ class FCNReward(nn.Module):
                 f"{A} actions per cell, pairs ordered state * {A} + action), got {tuple(x.shape)}"
             )
         lead = x.shape[:-2]
-        maps = x.to(self.net[0].weight.dtype).reshape(-1, H, W, A * K).permute(0, 3, 1, 2)
+        first = cast(nn.Conv2d, self.net[0])  # nn.Sequential indexes as a Module
+        maps = x.to(first.weight.dtype).reshape(-1, H, W, A * K).permute(0, 3, 1, 2)
         out = self.net(maps)  # (N, A, H, W)
         return out.permute(0, 2, 3, 1).reshape(*lead, H * W * A)

@@ -33,6 +33,7 @@ blocks would need more than ``memory_limit`` bytes, then ``"columns"``.
 from __future__ import annotations
 
 import logging
+from typing import Any
 
 import numpy as np
 import scipy.sparse as sp
@@ -118,7 +119,7 @@ def _levels(A: sp.csr_matrix, rows: np.ndarray, cols: np.ndarray, level: np.ndar
         if len(idx):
             out[idx] = block[local[rows[idx]], local[cols[idx]]]
 
-    g = [np.linalg.inv(diag[0])]
+    g: list[Any] = [np.linalg.inv(diag[0])]  # arrays, set to None once passed (below)
     for i in range(1, L):
         g.append(np.linalg.inv(diag[i] - lower[i - 1] @ g[i - 1] @ upper[i - 1]))
     G = g[L - 1]
@@ -196,7 +197,11 @@ def inverse_entries(
     if method == "auto":
         method = "dense" if n <= dense_limit else "levels"
     if method == "dense":
-        dense = A.toarray() if sp.issparse(A) else np.asarray(A, dtype=np.float64)
+        dense = (
+            A.toarray()  # type: ignore[union-attr]  # scipy: sp.issparse does not narrow
+            if sp.issparse(A)
+            else np.asarray(A, dtype=np.float64)
+        )
         return np.linalg.inv(dense)[rows, cols]
     A = sp.csr_matrix(A, dtype=np.float64)
     if method == "levels":
