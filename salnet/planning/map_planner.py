@@ -115,7 +115,7 @@ class _Eval:
     score: float
     gain: np.ndarray  # (P,) first-order gain g(s, a) of switching state(p) to pair p
     values: np.ndarray  # (S,) discounted V^pi, or (H + 1, S) V^t for a finite horizon
-    q: np.ndarray | None  # (H, P) Q^t for a finite horizon, else (P,) discounted Q^pi
+    q: np.ndarray  # (H, P) Q^t for a finite horizon, else (P,) discounted Q^pi
     occupancy: np.ndarray | None = None  # (S,) discounted d^pi = (I - gamma P_pi^T)^-1 mu0
     lu: Any = None  # SuperLU of I - gamma P_pi (discounted), reused by the rank-k updates
     ret: float = 0.0  # mu0 . V^pi, the return part of the score
@@ -252,6 +252,7 @@ class _Scorer:
             z = np.linalg.solve(K, a)
         except np.linalg.LinAlgError:
             return float("nan"), float("inf")
+        assert cur.occupancy is not None  # discounted evaluation (the one with an lu)
         dc = cur.occupancy[states]
         return float(dc @ z), float(np.abs(dc) @ np.abs(z))
 
@@ -322,6 +323,7 @@ class _Batch:
         except np.linalg.LinAlgError:
             return None
         all_states = self.states + [int(x) for x in states]
+        assert self.cur.occupancy is not None  # batches extend discounted evaluations only
         dc = self.cur.occupancy[all_states]
         change, mag = float(dc @ z), float(np.abs(dc) @ np.abs(z))
         d = (
@@ -545,7 +547,7 @@ class MAPPlanner(Planner):
                 pi = self._label(prob, prob.reward, None)
             else:
                 cls = GreedyPlanner if name == "greedy" else AlphaExpansionPlanner
-                kw = (
+                kw: dict[str, Any] = (
                     {}
                     if name == "greedy"
                     else {"backend": self.backend, "max_cycles": self.max_cycles}
@@ -768,6 +770,7 @@ class MAPPlanner(Planner):
                     path.add(states, pairs)
                 pi = path.last.copy()
                 if target == len(other) - 1:
+                    assert other.final is not None  # memoised paths are finished ones
                     cur = other.final
                     if other.fixed or steps >= self.max_iters:
                         path.fixed = other.fixed

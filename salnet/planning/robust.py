@@ -45,7 +45,7 @@ import math
 import time
 import weakref
 from collections.abc import Callable, Mapping, Sequence
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 import scipy.sparse as sp
@@ -289,7 +289,7 @@ class RobustPlanner(Planner):
                     "temperature_features: expected a list of indices, 'noise' or None, got "
                     f"{temperature_features!r}"
                 )
-            self.temperature_features: list[int] | str | None = "noise"
+            self.temperature_features: list[int] | Literal["noise"] | None = "noise"
         else:
             try:
                 self.temperature_features = (

@@ -123,7 +123,8 @@ def plan_with_model(
         planner = make_planner(DEFAULT_PLANNER if planner is None else planner)
     prepare = getattr(planner, "prepare_model", None)
     if callable(prepare):  # planner=robust: its chosen (edge scale, temperature), its base
-        model, planner = prepare(model)
+        prepared: tuple[Any, Planner] = prepare(model)
+        model, planner = prepared
     reward, w, _ = planner_inputs(model, mdp)
     mu0 = getattr(model, "learning_start", None) if start == "model" else None
     if mu0 is not None and tuple(mu0.shape) == (mdp.num_states,):
