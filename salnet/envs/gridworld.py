@@ -129,7 +129,7 @@ class GridLayout:
 
     @property
     def shape(self) -> tuple[int, int]:
-        return self.bad.shape  # type: ignore[return-value]
+        return self.bad.shape
 
     @property
     def height(self) -> int:

@@ -800,7 +800,9 @@ class TabularPolicy:
         """``policy(obs, state, episode_start) -> (actions, state)``: :meth:`predict` in its SB3
         form (kept for older code; the policy itself is accepted by imitation and SB3)."""
 
-        def policy(obs, state=None, episode_start=None):
+        def policy(
+            obs: Any, state: Any = None, episode_start: Any = None
+        ) -> tuple[np.ndarray, tuple[np.ndarray]]:
             return self.predict(obs, state=state, episode_start=episode_start)
 
         return policy

@@ -186,7 +186,15 @@ def simulate(
     return RolloutResult(mean=mean, stderr=stderr, returns=returns, start_states=start_states)
 
 
-def _simulate_torch(mdp, pairs, r, start_cdf, N, gamma, generator):
+def _simulate_torch(
+    mdp: StructuredMDP,
+    pairs: torch.Tensor,
+    r: torch.Tensor,
+    start_cdf: torch.Tensor,
+    N: int,
+    gamma: float,
+    generator: torch.Generator,
+) -> tuple[torch.Tensor, torch.Tensor]:
     """The rollout in torch (any device): uniforms from ``torch.rand`` on the generator."""
     dev = pairs.device
     H = pairs.shape[0]
@@ -208,7 +216,15 @@ def _simulate_torch(mdp, pairs, r, start_cdf, N, gamma, generator):
 _CHUNK = 1 << 14
 
 
-def _simulate_numpy(mdp, pairs, r, start_cdf, N, gamma, generator):
+def _simulate_numpy(
+    mdp: StructuredMDP,
+    pairs: torch.Tensor,
+    r: torch.Tensor,
+    start_cdf: torch.Tensor,
+    N: int,
+    gamma: float,
+    generator: torch.Generator,
+) -> tuple[torch.Tensor, torch.Tensor]:
     """The rollout in numpy (CPU), the same inverse-CDF sampling as :class:`_TransitionSampler`.
 
     Uniforms: a 62-bit seed drawn from the torch ``generator`` seeds a numpy PCG64 stream read
@@ -277,7 +293,7 @@ class _NumpySampler:
             self.next_flat = nxt
             self.last = ptr[1:] - 1
 
-    def step(self, pair_of_state: np.ndarray):
+    def step(self, pair_of_state: np.ndarray) -> tuple[np.ndarray, np.ndarray] | np.ndarray:
         """Per-state tables of one time step: the pairs (S,) the policy plays."""
         if self.dense:
             return (
@@ -286,7 +302,9 @@ class _NumpySampler:
             )
         return pair_of_state
 
-    def sample(self, tables, s: np.ndarray, u: np.ndarray) -> np.ndarray:
+    def sample(
+        self, tables: tuple[np.ndarray, np.ndarray] | np.ndarray, s: np.ndarray, u: np.ndarray
+    ) -> np.ndarray:
         """Next states (n,) from states ``s`` (n,) and uniforms ``u`` (n,) in [0, 1)."""
         if self.dense:
             thresholds, nxt = tables

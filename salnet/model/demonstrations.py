@@ -361,7 +361,9 @@ class Demonstration:
         return cls(policy, states.astype(np.int64), weights=occ[states].copy())
 
     @classmethod
-    def from_episodes(cls, mdp: StructuredMDP, episodes: Iterable[Any], **options) -> Demonstration:
+    def from_episodes(
+        cls, mdp: StructuredMDP, episodes: Iterable[Any], **options: Any
+    ) -> Demonstration:
         """Gymnasium-style episodes: each an ``(observations, actions)`` pair (T + 1 or T
         observations, T actions), a mapping or an imitation ``Trajectory``.
 

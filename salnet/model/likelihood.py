@@ -34,7 +34,7 @@ from __future__ import annotations
 import logging
 import math
 from dataclasses import dataclass
-from typing import Literal
+from typing import Any, Literal
 
 import numpy as np
 import scipy.sparse as sp
@@ -70,7 +70,9 @@ __all__ = [
 
 
 # ---------------------------------------------------------------------------- validation
-def _per_item(name: str, value: ArrayLike, size: int, what: str, device) -> torch.Tensor:
+def _per_item(
+    name: str, value: ArrayLike, size: int, what: str, device: torch.device
+) -> torch.Tensor:
     """A finite float64 tensor of shape (size,) on ``device``, or a ValueError naming ``name``.
 
     Tensors keep their autograd graph (only dtype and device are converted).
@@ -162,13 +164,13 @@ class _SparseSolve(torch.autograd.Function):
     (``grad_b = A^-T grad_x``, the transposed solve with the same factor). ``b``: (S,) or (S, D)."""
 
     @staticmethod
-    def forward(ctx, b, lu):  # type: ignore[override]
+    def forward(ctx: Any, b: torch.Tensor, lu: spla.SuperLU) -> torch.Tensor:
         ctx.lu = lu
         x = lu.solve(np.ascontiguousarray(b.detach().cpu().numpy()))
         return torch.as_tensor(x, dtype=b.dtype, device=b.device)
 
     @staticmethod
-    def backward(ctx, g):  # type: ignore[override]
+    def backward(ctx: Any, g: torch.Tensor) -> tuple[torch.Tensor, None]:
         y = ctx.lu.solve(np.ascontiguousarray(g.detach().cpu().numpy()), trans="T")
         return torch.as_tensor(y, dtype=g.dtype, device=g.device), None
 
@@ -628,7 +630,7 @@ def policy_log_prob(
     reward_weights: ArrayLike,
     edge_weights: ArrayLike,
     policy_set: PolicySet = "one_state",
-    **kwargs,
+    **kwargs: Any,
 ) -> float:
     """Exact ``log P(policy)`` of Eq. 3 for linear kernels.
 
@@ -683,7 +685,7 @@ def policy_log_prob(
     return out
 
 
-def _as_weights(name: str, value: ArrayLike, size: int, device) -> torch.Tensor:
+def _as_weights(name: str, value: ArrayLike, size: int, device: torch.device) -> torch.Tensor:
     t = torch.as_tensor(
         np.asarray(value, dtype=np.float64) if not isinstance(value, torch.Tensor) else value
     )

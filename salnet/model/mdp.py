@@ -24,11 +24,13 @@ from __future__ import annotations
 import logging
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import networkx as nx
 import numpy as np
 import scipy.sparse as sp
 import torch
+from numpy.typing import DTypeLike
 from scipy.sparse.csgraph import connected_components
 
 logger = logging.getLogger(__name__)
@@ -39,7 +41,9 @@ _PROB_ATOL = 1e-6
 __all__ = ["StructuredMDP", "weakly_connected_components"]
 
 
-def _to_numpy(name: str, value: ArrayLike, dtype=np.float64, *, finite: bool = True) -> np.ndarray:
+def _to_numpy(
+    name: str, value: ArrayLike, dtype: DTypeLike = np.float64, *, finite: bool = True
+) -> np.ndarray:
     if isinstance(value, torch.Tensor):
         if value.is_sparse:
             value = value.to_dense()
@@ -61,7 +65,7 @@ def _to_numpy(name: str, value: ArrayLike, dtype=np.float64, *, finite: bool = T
     return arr
 
 
-def _real(name: str, value) -> float:
+def _real(name: str, value: Any) -> float:
     """A real scalar (Python/numpy number or 0-d real array/tensor) as float, else ValueError."""
     arr = value.detach().cpu().numpy() if isinstance(value, torch.Tensor) else value
     if isinstance(arr, np.ndarray):
@@ -76,7 +80,7 @@ def _real(name: str, value) -> float:
     return float(arr)
 
 
-def _count(name: str, value) -> int:
+def _count(name: str, value: Any) -> int:
     """A positive integer (integral floats accepted), else ValueError naming ``name``."""
     x = _real(name, value)
     if not np.isfinite(x) or x != int(x) or x < 1:
@@ -117,7 +121,9 @@ def _to_index(name: str, value: ArrayLike) -> np.ndarray:
     return arr.astype(np.int64)
 
 
-def _pair_transitions(transitions, P: int, S: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _pair_transitions(
+    transitions: sp.spmatrix | ArrayLike, P: int, S: int
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """COO triplets ``(pair, next_state, prob)`` from per-pair transitions.
 
     ``transitions`` is a scipy sparse or dense (P, S) matrix of next-state distributions, or an
@@ -355,7 +361,7 @@ class StructuredMDP:
         initial: ArrayLike,
         discount: float,
         edge_feature_keys: Sequence[str] | None = None,
-        **kwargs,
+        **kwargs: Any,
     ) -> StructuredMDP:
         """Builds an MDP whose structure graph is a networkx graph over nodes ``0..S-1``.
 

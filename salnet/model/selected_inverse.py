@@ -68,7 +68,9 @@ def bfs_levels(graph: sp.spmatrix) -> np.ndarray:
     return level + offset[labels]
 
 
-def _blocks(A: sp.coo_matrix, level: np.ndarray, local: np.ndarray, width: np.ndarray):
+def _blocks(
+    A: sp.coo_matrix, level: np.ndarray, local: np.ndarray, width: np.ndarray
+) -> tuple[list[np.ndarray], list[np.ndarray], list[np.ndarray]]:
     """Dense diagonal, upper and lower blocks of the level-ordered ``A`` (lists of arrays)."""
     L = len(width)
     lr, lc = level[A.row], level[A.col]

@@ -82,7 +82,9 @@ def _greedy_pairs(mdp: StructuredMDP, q: np.ndarray, tie_rtol: float) -> np.ndar
     return np.minimum.reduceat(np.where(tied, np.arange(P), P), start)
 
 
-def _check_options(mdp: StructuredMDP, discount, horizon, tie_rtol) -> tuple[float, int | None]:
+def _check_options(
+    mdp: StructuredMDP, discount: float | None, horizon: int | None, tie_rtol: float
+) -> tuple[float, int | None]:
     gamma = check_discount(
         "discount", mdp.discount if discount is None else discount, allow_one=True
     )

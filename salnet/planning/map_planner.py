@@ -55,7 +55,7 @@ from __future__ import annotations
 import hashlib
 import logging
 import time
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -212,7 +212,9 @@ class _Scorer:
                 cols[st] = cur.lu.solve(e)
                 e[st] = 0.0
 
-    def delta_rows(self, pi: np.ndarray, states: np.ndarray, pairs: np.ndarray):
+    def delta_rows(
+        self, pi: np.ndarray, states: np.ndarray, pairs: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The rows ``D[i] = T[pairs[i]] - T[pi[states[i]]]`` (k, S) in coordinates: column
         indices and values of all rows concatenated, and each row's first position."""
         t = self.prob.trans
@@ -257,6 +259,20 @@ class _Scorer:
         return float(dc @ z), float(np.abs(dc) @ np.abs(z))
 
 
+#: :meth:`_Batch._trial`'s result: K, a, D (coordinates, values, row starts), the changed
+#: states, the batch policy's actions, structure term, exact score and its round-off magnitude.
+_Trial = tuple[
+    np.ndarray,
+    np.ndarray,
+    tuple[np.ndarray, np.ndarray, np.ndarray],
+    list[int],
+    np.ndarray,
+    float,
+    float,
+    float,
+]
+
+
 class _Batch:
     """A set of state changes against one factorised policy, scored exactly as it grows.
 
@@ -290,7 +306,7 @@ class _Batch:
         out[self.states] = self.pairs
         return out
 
-    def _trial(self, states: np.ndarray, pairs: np.ndarray):
+    def _trial(self, states: np.ndarray, pairs: np.ndarray) -> _Trial | None:
         """K, a, D, actions, structure, score and its magnitude with (states, pairs) added."""
         g, n0, m = self.scorer.gamma, len(self.states), len(states)
         n = n0 + m
@@ -532,14 +548,22 @@ class MAPPlanner(Planner):
             f"discount={self.discount})"
         )
 
-    def _solve(self, scores, edges, weights, init):
+    def _solve(
+        self, scores: np.ndarray, edges: np.ndarray, weights: np.ndarray, init: np.ndarray
+    ) -> np.ndarray:
         return alpha_expansion(
             scores, edges, weights, init=init, backend=self.backend, max_cycles=self.max_cycles
         )
 
     # ---------------------------------------------------------------- starts and ascent
     def _start_policies(
-        self, mdp, reward, edge_weights, prob: _Problem, gamma: float, horizon: int | None
+        self,
+        mdp: StructuredMDP,
+        reward: torch.Tensor | np.ndarray,
+        edge_weights: torch.Tensor | np.ndarray,
+        prob: _Problem,
+        gamma: float,
+        horizon: int | None,
     ) -> list[tuple[str, np.ndarray]]:
         out = []
         for name in self.starts:
@@ -561,7 +585,9 @@ class MAPPlanner(Planner):
             out.append((name, pi))
         return out
 
-    def _candidates(self, scorer: _Scorer, cur: _Eval, pi: np.ndarray):
+    def _candidates(
+        self, scorer: _Scorer, cur: _Eval, pi: np.ndarray
+    ) -> Iterator[tuple[np.ndarray, np.ndarray]]:
         """The moves one step tries, in order, as ``(states (k,), new pairs (k,))``.
 
         The MRF proposal (A2.2 on the gains ``g``, alpha-expansion from ``pi``), its halving
@@ -587,7 +613,7 @@ class MAPPlanner(Planner):
             for p in top[one[top] > 0]:
                 yield prob.pair_state[p : p + 1], np.array([p])
 
-    def _step(self, scorer: _Scorer, cur: _Eval, pi: np.ndarray):
+    def _step(self, scorer: _Scorer, cur: _Eval, pi: np.ndarray) -> tuple[np.ndarray, _Eval] | None:
         """One improvement step: the first candidate whose exact score (M1) rises, or None.
 
         Each candidate's exact score decides. For the discounted objective a candidate that
@@ -633,7 +659,9 @@ class MAPPlanner(Planner):
             if _rises(ev.score, cur.score):
                 return cand, ev
 
-    def _step_batched(self, scorer: _Scorer, cur: _Eval, pi: np.ndarray):
+    def _step_batched(
+        self, scorer: _Scorer, cur: _Eval, pi: np.ndarray
+    ) -> tuple[np.ndarray, _Eval] | None:
         """One improvement step of the discounted ascent, several exact moves per factorisation.
 
         Tries the same moves as :meth:`_step` (the MRF proposal, its halving prefixes, the
@@ -794,7 +822,13 @@ class MAPPlanner(Planner):
         memo.add(path)
         return pi, cur, steps
 
-    def _run(self, mdp, reward, edge_weights, horizon: int | None):
+    def _run(
+        self,
+        mdp: StructuredMDP,
+        reward: torch.Tensor | np.ndarray,
+        edge_weights: torch.Tensor | np.ndarray,
+        horizon: int | None,
+    ) -> tuple[_Problem, float, tuple[np.ndarray, _Eval, int, float], dict[str, float]]:
         prob, gamma = self._setup(mdp, reward, edge_weights)
         if horizon is None and not gamma < 1.0:
             raise ValueError(f"discount: plan_stationary needs gamma < 1, got {gamma}")
@@ -811,6 +845,7 @@ class MAPPlanner(Planner):
             )
             if best is None or _rises(ev.score, best[1].score):
                 best = (pi, ev, steps, start_scores[name])
+        assert best is not None  # starts is non-empty (checked in __init__)
         return prob, gamma, best, start_scores
 
     # ---------------------------------------------------------------- public API
@@ -1028,10 +1063,23 @@ class RescaledAlphaExpansionPlanner(AlphaExpansionPlanner):
             policy = greedy.plan(mdp, reward, edge_weights).policy[0]
         return per_step_edge_weights(mdp, edge_weights, policy, min_occupancy=self.min_occupancy)
 
-    def plan(self, mdp, reward, edge_weights, horizon=None) -> PlanResult:
+    def plan(
+        self,
+        mdp: StructuredMDP,
+        reward: torch.Tensor | np.ndarray,
+        edge_weights: torch.Tensor | np.ndarray,
+        horizon: int | None = None,
+    ) -> PlanResult:
         return super().plan(mdp, reward, self.rescale(mdp, reward, edge_weights), horizon)
 
-    def plan_stationary(self, mdp, reward, edge_weights, *, max_iters: int = 100):
+    def plan_stationary(
+        self,
+        mdp: StructuredMDP,
+        reward: torch.Tensor | np.ndarray,
+        edge_weights: torch.Tensor | np.ndarray,
+        *,
+        max_iters: int = 100,
+    ) -> StationaryPlanResult:
         return super().plan_stationary(
             mdp, reward, self.rescale(mdp, reward, edge_weights), max_iters=max_iters
         )

@@ -505,7 +505,11 @@ class RobustPlanner(Planner):
         return self
 
     @staticmethod
-    def _best(cands, value, rank) -> tuple[float, float]:
+    def _best(
+        cands: Sequence[tuple[float, float]],
+        value: Callable[[float, float], float],
+        rank: Mapping[tuple[float, float], int],
+    ) -> tuple[float, float]:
         best, best_v = None, -math.inf
         for ck in sorted(set(cands), key=rank.__getitem__):
             v = value(*ck)
@@ -592,7 +596,13 @@ class RobustPlanner(Planner):
         )
         return c * w
 
-    def plan(self, mdp, reward, edge_weights, horizon=None) -> PlanResult:  # type: ignore[override]
+    def plan(
+        self,
+        mdp: StructuredMDP,
+        reward: torch.Tensor | np.ndarray,
+        edge_weights: torch.Tensor | np.ndarray,
+        horizon: int | None = None,
+    ) -> PlanResult:
         """The base planner's plan with the edge weights scaled by the chosen ``c`` (only when
         the chosen temperature is 1; otherwise use :func:`~salnet.planning.plan_with_model`).
 
@@ -601,11 +611,19 @@ class RobustPlanner(Planner):
         """
         return self.base_planner.plan(mdp, reward, self._raw(edge_weights), horizon)
 
-    def plan_stationary(self, mdp, reward, edge_weights, **kwargs) -> StationaryPlanResult:  # type: ignore[override]
+    def plan_stationary(
+        self,
+        mdp: StructuredMDP,
+        reward: torch.Tensor | np.ndarray,
+        edge_weights: torch.Tensor | np.ndarray,
+        **kwargs: Any,
+    ) -> StationaryPlanResult:
         """As :meth:`plan`, for the stationary discounted planner."""
         return self.base_planner.plan_stationary(mdp, reward, self._raw(edge_weights), **kwargs)
 
-    def _solve(self, scores, edges, weights, init):  # pragma: no cover - never called
+    def _solve(  # pragma: no cover - never called
+        self, scores: np.ndarray, edges: np.ndarray, weights: np.ndarray, init: np.ndarray
+    ) -> np.ndarray:
         raise AssertionError("RobustPlanner delegates to its base planner")
 
 
