@@ -858,7 +858,7 @@ class SoftTabularPolicy:
     def predict(
         self,
         observation: Any,
-        state: tuple | None = None,
+        state: tuple[Any, ...] | None = None,
         episode_start: Any = None,
         deterministic: bool = False,
     ) -> tuple[np.ndarray, tuple[np.ndarray]]:

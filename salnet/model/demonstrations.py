@@ -81,7 +81,9 @@ class Demonstration:
     weights: np.ndarray | None = None
 
     @classmethod
-    def full(cls, mdp: StructuredMDP, policy: Sequence[int] | np.ndarray) -> Demonstration:
+    def full(
+        cls, mdp: StructuredMDP, policy: Sequence[int] | np.ndarray | torch.Tensor
+    ) -> Demonstration:
         """The whole expert policy ``pi^E`` is known: ``S^E = S``."""
         if isinstance(policy, torch.Tensor):
             policy = policy.detach().cpu().numpy()

@@ -27,7 +27,7 @@ Kernels (``x`` of shape (N, K), ``y`` of shape (M, K), result (N, M)):
 
 from __future__ import annotations
 
-from collections.abc import Callable, Iterable, Mapping
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from typing import cast
 
 import torch
@@ -313,7 +313,7 @@ class FeatureBlockReward(AffineModel):
             :class:`KernelReward` over ``len(cols)`` features.
     """
 
-    def __init__(self, components: list[tuple[AffineModel, list[int], int | None]]) -> None:
+    def __init__(self, components: Sequence[tuple[AffineModel, Sequence[int], int | None]]) -> None:
         super().__init__()
         if not components:
             raise ValueError("components: expected at least one (model, cols, gate) triple")

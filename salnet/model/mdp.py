@@ -35,7 +35,7 @@ from scipy.sparse.csgraph import connected_components
 
 logger = logging.getLogger(__name__)
 
-ArrayLike = np.ndarray | torch.Tensor | Sequence
+ArrayLike = np.ndarray | torch.Tensor | Sequence[Any]
 _PROB_ATOL = 1e-6
 
 __all__ = ["StructuredMDP", "weakly_connected_components"]

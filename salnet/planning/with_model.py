@@ -37,7 +37,7 @@ __all__ = ["DEFAULT_PLANNER", "PLAN_STARTS", "plan_with_model", "planner_inputs"
 DEFAULT_PLANNER = "greedy"
 #: which ``mu0`` the planner's score uses.
 PLAN_STARTS: tuple[str, ...] = ("model", "mdp")
-_WARNED: weakref.WeakSet = weakref.WeakSet()  # models whose clipping was already reported
+_WARNED: weakref.WeakSet[Any] = weakref.WeakSet()  # models whose clipping was already reported
 
 
 def planner_inputs(model: Any, mdp: StructuredMDP) -> tuple[torch.Tensor, torch.Tensor, int]:
