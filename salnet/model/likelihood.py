@@ -34,7 +34,7 @@ from __future__ import annotations
 import logging
 import math
 from dataclasses import dataclass
-from typing import Literal
+from typing import Any, Literal
 
 import numpy as np
 import scipy.sparse as sp
@@ -70,7 +70,9 @@ __all__ = [
 
 
 # ---------------------------------------------------------------------------- validation
-def _per_item(name: str, value: ArrayLike, size: int, what: str, device) -> torch.Tensor:
+def _per_item(
+    name: str, value: ArrayLike, size: int, what: str, device: torch.device
+) -> torch.Tensor:
     """A finite float64 tensor of shape (size,) on ``device``, or a ValueError naming ``name``.
 
     Tensors keep their autograd graph (only dtype and device are converted).
@@ -162,13 +164,13 @@ class _SparseSolve(torch.autograd.Function):
     (``grad_b = A^-T grad_x``, the transposed solve with the same factor). ``b``: (S,) or (S, D)."""
 
     @staticmethod
-    def forward(ctx, b, lu):  # type: ignore[override]
+    def forward(ctx: Any, b: torch.Tensor, lu: spla.SuperLU) -> torch.Tensor:
         ctx.lu = lu
         x = lu.solve(np.ascontiguousarray(b.detach().cpu().numpy()))
         return torch.as_tensor(x, dtype=b.dtype, device=b.device)
 
     @staticmethod
-    def backward(ctx, g):  # type: ignore[override]
+    def backward(ctx: Any, g: torch.Tensor) -> tuple[torch.Tensor, None]:
         y = ctx.lu.solve(np.ascontiguousarray(g.detach().cpu().numpy()), trans="T")
         return torch.as_tensor(y, dtype=g.dtype, device=g.device), None
 
@@ -207,9 +209,9 @@ def _batched_occupancy(
     """
     S, out = mdp.num_states, []
     if S > DENSE_LIMIT:
-        rows = [occupancy(mdp, p) for p in pair_batch]
+        occs = [occupancy(mdp, p) for p in pair_batch]
         return (
-            torch.stack(rows) if rows else torch.zeros(0, S, dtype=torch.float64, device=mdp.device)
+            torch.stack(occs) if occs else torch.zeros(0, S, dtype=torch.float64, device=mdp.device)
         )
     chunk = max(1, int(chunk_bytes // (8 * S * S)))
     mu0 = mdp.initial
@@ -433,7 +435,7 @@ class PolicyNeighbourhood:
     # -------------------------------------------------------------- one-state (fast, exact)
     def _build_one_state(self, dense_limit: int, sparse_inverse: str) -> None:
         mdp, S = self.mdp, self.mdp.num_states
-        self._lu = None
+        self._lu: spla.SuperLU | None = None
         in_dev = torch.zeros(S, dtype=torch.bool, device=mdp.device)
         in_dev[torch.as_tensor(self.states, dtype=torch.long, device=mdp.device)] = True
         own = torch.zeros(mdp.num_pairs, dtype=torch.bool, device=mdp.device)
@@ -531,11 +533,12 @@ class PolicyNeighbourhood:
             Q = reward[self.nb_pair] + mdp.discount * mdp.expected_next(V)[self.nb_pair]
             return V[self.nb_state], Q
         # layered finite horizon: V^t for t = H..0, read at each state's own time step
+        assert mdp.horizon is not None  # _layered is set for finite-horizon MDPs only
         r_pi = reward[self.pairs]
-        Vs = [torch.zeros_like(r_pi)]
+        backward = [torch.zeros_like(r_pi)]
         for _ in range(mdp.horizon):
-            Vs.append(r_pi + mdp.discount * mdp.expected_next(Vs[-1])[self.pairs])
-        Vs = torch.stack(Vs[::-1])  # Vs[t] = V^t, t = 0..H
+            backward.append(r_pi + mdp.discount * mdp.expected_next(backward[-1])[self.pairs])
+        Vs = torch.stack(backward[::-1])  # Vs[t] = V^t, t = 0..H
         t = self._time[self.nb_state].clamp(min=0)
         nxt = torch.stack(
             [mdp.expected_next(Vs[i])[self.nb_pair] for i in range(1, mdp.horizon + 1)]
@@ -627,7 +630,7 @@ def policy_log_prob(
     reward_weights: ArrayLike,
     edge_weights: ArrayLike,
     policy_set: PolicySet = "one_state",
-    **kwargs,
+    **kwargs: Any,
 ) -> float:
     """Exact ``log P(policy)`` of Eq. 3 for linear kernels.
 
@@ -682,7 +685,7 @@ def policy_log_prob(
     return out
 
 
-def _as_weights(name: str, value: ArrayLike, size: int, device) -> torch.Tensor:
+def _as_weights(name: str, value: ArrayLike, size: int, device: torch.device) -> torch.Tensor:
     t = torch.as_tensor(
         np.asarray(value, dtype=np.float64) if not isinstance(value, torch.Tensor) else value
     )
