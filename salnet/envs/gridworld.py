@@ -7,7 +7,8 @@ keyword argument:
   (row-major, row 0 at the top). Actions ``0..3`` are N, S, E, W (:data:`ACTIONS`); N is
   ``row - 1``.
 * **Transitions** ``T[s, a, s']`` (:func:`transition_pairs`: sparse per pair, (S * 4, S);
-  :func:`transition_matrix`: dense (S, 4, S), for small grids): with probability ``1 - slip`` the intended
+  :func:`transition_matrix`: dense (S, 4, S), for small grids): with probability ``1 - slip`` the
+  intended
   move, otherwise a move in one of the four directions chosen uniformly (so the intended one has
   total probability ``1 - slip + slip / 4``). The paper's "randomly moved to one of the four
   adjacent states with probability 5%" gives ``slip = 0.05``. Moves into the border leave the

@@ -1,4 +1,5 @@
-"""Gymnasium and seals bridge: structured MDPs from discrete environments, policies for ``env.step``.
+"""Gymnasium and seals bridge: structured MDPs from discrete environments, policies for
+``env.step``.
 
 Nothing here imports gymnasium, seals or imitation at module level: environments are read by
 duck typing (``env.unwrapped.P`` for Gymnasium's toy-text environments, ``transition_matrix`` /
@@ -638,7 +639,8 @@ def to_seals(bridged: BridgedMDP) -> Any:
     start distribution and horizon exactly when every state has either all its actions valid
     or only its action 0 (the terminal state, a state reduced by ``reduce_equivalent``: true of
     every :func:`from_gymnasium` / :func:`from_seals` task; tested, also on random MDPs), and
-    no two valid actions of a state are equivalent; the features are ``from_seals``' own (seals stores none per action), and the
+    no two valid actions of a state are equivalent; the features are ``from_seals``' own (seals
+    stores none per action), and the
     terminal state becomes an ordinary absorbing state. Needs seals (the ``gym`` extra).
     """
     from seals.base_envs import TabularModelPOMDP
@@ -734,7 +736,8 @@ class TabularPolicy:
         )
         if a.ndim not in (1, 2) or a.size == 0 or a.dtype.kind not in "iu":
             raise ValueError(
-                f"actions: expected integer actions of shape (S,) or (H, S), got {a.dtype} {a.shape}"
+                f"actions: expected integer actions of shape (S,) or (H, S), got {a.dtype} "
+                f"{a.shape}"
             )
         if num_states is not None and a.shape[-1] != num_states:
             raise ValueError(
@@ -791,7 +794,9 @@ class TabularPolicy:
             None if state is _UNSET else state,
             None if episode_start is _UNSET else episode_start,
         )
-        acts = np.array([self._row(ti)[si] for si, ti in zip(s, steps)], dtype=np.int64)
+        acts = np.array(
+            [self._row(ti)[si] for si, ti in zip(s, steps, strict=False)], dtype=np.int64
+        )
         return acts, (steps + 1,)
 
     __call__ = predict
@@ -868,7 +873,7 @@ class SoftTabularPolicy:
         s = _state_indices(observation, self.num_states).reshape(-1)
         steps = _steps_of(len(s), state, episode_start)
         acts = np.empty(len(s), dtype=np.int64)
-        for i, (si, ti) in enumerate(zip(s, steps)):
+        for i, (si, ti) in enumerate(zip(s, steps, strict=False)):
             p = self.action_probabilities(int(si), int(ti))
             acts[i] = int(np.argmax(p)) if deterministic else int(self.rng.choice(len(p), p=p))
         return acts, (steps + 1,)
@@ -878,7 +883,8 @@ class SoftTabularPolicy:
 
 @dataclass(frozen=True)
 class RolloutStats:
-    """Returns of seeded ``env.step`` episodes: ``mean``, ``stderr`` (ddof 1) and (N,) ``returns``."""
+    """Returns of seeded ``env.step`` episodes: ``mean``, ``stderr`` (ddof 1) and (N,)
+    ``returns``."""
 
     mean: float
     stderr: float

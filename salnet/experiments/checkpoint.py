@@ -96,7 +96,7 @@ def module_spec(module: nn.Module) -> dict[str, Any]:
             "type": kind,
             "parts": [
                 {"module": module_spec(p), "cols": list(c), "gate": g}
-                for p, c, g in zip(module.parts, module.cols, module.gates)
+                for p, c, g in zip(module.parts, module.cols, module.gates, strict=False)
             ],
         }
     target, args = module_target(module), module_args(module)

@@ -9,7 +9,8 @@ therefore set ``hydra.output_subdir: null`` (Hydra writes no ``.hydra``; the ent
 :func:`hydra_metadata` to the runner, which writes it after its checks) and register
 :class:`SweepGuard` (``hydra.callbacks``), which before the sweeper starts:
 
-* refuses a sweep folder that can never be one (:func:`~salnet.experiments.runs.check_run_dir_allowed`);
+* refuses a sweep folder that can never be one
+  (:func:`~salnet.experiments.runs.check_run_dir_allowed`);
 * takes the sweep folder's :class:`~salnet.experiments.runs.RunLock` for the whole sweep (a
   second sweep into the same folder is refused while the first runs);
 * refuses a folder that already holds a sweep (``multirun.yaml``) unless ``resume=true`` or

@@ -1,4 +1,5 @@
-"""The model: structured MDPs, kernel modules and the exact SAL likelihood (paper sections 2-3.5)."""
+"""The model: structured MDPs, kernel modules and the exact SAL likelihood (paper sections
+2-3.5)."""
 
 from salnet.model.demonstrations import Demonstration
 from salnet.model.kernels import (

@@ -147,7 +147,8 @@ class Demonstration:
             )
         if isinstance(trajectories, (str, bytes)) or not isinstance(trajectories, Iterable):
             raise TypeError(
-                f"trajectories: expected an iterable of trajectories, got {type(trajectories).__name__}"
+                f"trajectories: expected an iterable of trajectories, got "
+                f"{type(trajectories).__name__}"
             )
         rows, n_episodes = [], 0
         for i, traj in enumerate(trajectories):
@@ -322,7 +323,8 @@ class Demonstration:
             occ = np.asarray(occ, dtype=np.float64)
         except (TypeError, ValueError):
             raise ValueError(
-                f"occupancy: expected a numeric (S, A) or (S,) array, got {type(occupancy).__name__}"
+                f"occupancy: expected a numeric (S, A) or (S,) array, got "
+                f"{type(occupancy).__name__}"
             ) from None
         S, A = mdp.num_states, mdp.num_actions
         if occ.shape not in ((S, A), (S,)):

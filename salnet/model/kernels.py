@@ -334,7 +334,7 @@ class FeatureBlockReward(AffineModel):
 
     def design_matrix(self, x: torch.Tensor) -> torch.Tensor:
         blocks = []
-        for m, cols, gate in zip(self._models(), self.cols, self.gates):
+        for m, cols, gate in zip(self._models(), self.cols, self.gates, strict=False):
             d = m.design_matrix(x[:, cols])
             blocks.append(d if gate is None else x[:, gate : gate + 1] * d)
         return torch.cat(blocks, 1)

@@ -99,7 +99,8 @@ def _check_pairs(mdp: StructuredMDP, pairs: torch.Tensor) -> torch.Tensor:
     pairs = torch.as_tensor(pairs)
     if pairs.shape != (mdp.num_states,) or pairs.dtype.is_floating_point:
         raise ValueError(
-            f"pairs: expected integer pair indices of shape ({mdp.num_states},) (one per state; see "
+            f"pairs: expected integer pair indices of shape ({mdp.num_states},) (one per state; "
+            "see "
             f"StructuredMDP.policy_pairs), got {pairs.dtype} {tuple(pairs.shape)}"
         )
     if pairs.numel() and (pairs.min() < 0 or pairs.max() >= mdp.num_pairs):
@@ -244,7 +245,8 @@ def _batched_occupancy(
 
 @dataclass(frozen=True)
 class _Explicit:
-    """Policies with precomputed occupancies: score_b = sum_s occ[b,s] R[pairs[b,s]] + agree[b].w."""
+    """Policies with precomputed occupancies: score_b = sum_s occ[b,s] R[pairs[b,s]] +
+    agree[b].w."""
 
     pairs: torch.Tensor  # (B, S)
     occ: torch.Tensor  # (B, S)
@@ -284,7 +286,8 @@ def enumerate_policies(
     if total > max_policies:
         raise ValueError(
             f"policy_set='all': {total:.3g} policies on {len(states)} states exceed "
-            f"max_policies={max_policies}; use policy_set='one_state' or 'sampled', or raise the limit"
+            f"max_policies={max_policies}; use policy_set='one_state' or 'sampled', or raise the "
+            "limit"
         )
     grids = np.meshgrid(*[np.arange(c) for c in counts], indexing="ij")
     offsets = np.stack([g.ravel() for g in grids], axis=1) if len(states) else np.zeros((1, 0), int)
@@ -550,7 +553,8 @@ class PolicyNeighbourhood:
         """``score(pi') - score(pi)`` (N,) for every other policy ``pi'`` of the set.
 
         Raises:
-            ValueError: ``reward`` is not a finite (P,) vector or ``edge_weights`` a finite (E,) one.
+            ValueError: ``reward`` is not a finite (P,) vector or ``edge_weights`` a finite (E,)
+                one.
         """
         reward, edge_weights = self._check(reward, edge_weights)
         return self._linear_scores(reward, edge_weights)
@@ -638,7 +642,8 @@ def policy_log_prob(
         mdp: the structured MDP.
         policy: (S,) integer actions.
         reward_weights: primal ``theta`` (K,): ``R(s, a) = theta . phi(s, a)``.
-        edge_weights: primal ``lambda`` (L,): edge ``e`` earns ``lambda . psi(e)`` when its ends agree.
+        edge_weights: primal ``lambda`` (L,): edge ``e`` earns ``lambda . psi(e)`` when its ends
+            agree.
         policy_set: the set Z sums over: ``"all"`` (every policy, enumerated and factorised over
             the components of Algorithm 1), ``"one_state"`` (the policy and its one-state
             deviations) or ``"sampled"``.

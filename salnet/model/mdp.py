@@ -633,7 +633,8 @@ class StructuredMDP:
         if bool(bad_a.any()):
             i = int(bad_a.nonzero()[0, 0])
             raise ValueError(
-                f"{name}: action {int(a[i])} at state {int(s[i])} is outside [0, {self.num_actions})"
+                f"{name}: action {int(a[i])} at state {int(s[i])} is outside [0, "
+                f"{self.num_actions})"
             )
         key = s * self.num_actions + a
         idx = torch.searchsorted(self.pair_keys, key).clamp(max=self.num_pairs - 1)
@@ -683,7 +684,8 @@ class StructuredMDP:
     def to_dense(
         self, values: ArrayLike, *, fill: float = 0.0, name: str = "values"
     ) -> torch.Tensor:
-        """Dense ``(S, A, ...)`` table of per-pair ``values`` (P, ...); invalid actions get ``fill``.
+        """Dense ``(S, A, ...)`` table of per-pair ``values`` (P, ...); invalid actions get
+        ``fill``.
 
         The inverse of :meth:`pair_vector` on valid actions; only for MDPs where S*A is small.
         """

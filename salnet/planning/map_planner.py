@@ -219,7 +219,7 @@ class _Scorer:
         indices and values of all rows concatenated, and each row's first position."""
         t = self.prob.trans
         idx, val, start, n = [], [], [], 0
-        for st, p in zip(states, pairs):
+        for st, p in zip(states, pairs, strict=False):
             o = int(pi[st])
             lo, hi, olo, ohi = t.indptr[p], t.indptr[p + 1], t.indptr[o], t.indptr[o + 1]
             idx += [t.indices[lo:hi], t.indices[olo:ohi]]
@@ -328,7 +328,7 @@ class _Batch:
         acts = self.actions.copy()
         structure = self.structure
         prob, adj = self.scorer.prob, self.scorer.adjacency
-        for st, p in zip(states, pairs):
+        for st, p in zip(states, pairs, strict=False):
             nb = adj.indices[adj.indptr[st] : adj.indptr[st + 1]]
             w = adj.data[adj.indptr[st] : adj.indptr[st + 1]]
             new_a = prob.pair_action[p]
@@ -486,7 +486,8 @@ class MAPPlanner(Planner):
     See the module docstring for the objective, the improvement step and its guarantee.
 
     Args:
-        backend, max_cycles: alpha-expansion options (see :func:`~salnet.planning.mrf.alpha_expansion`).
+        backend, max_cycles: alpha-expansion options (see
+            :func:`~salnet.planning.mrf.alpha_expansion`).
         max_iters: maximum accepted improvement steps per start.
         starts: names from :data:`MAP_STARTS`, tried in order.
         single_moves: one-state moves tried (best first-order gain first) when the MRF step and

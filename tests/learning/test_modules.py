@@ -378,7 +378,8 @@ def test_mlp_on_linear_truth_plans_as_well_as_the_linear_fit():
     """Gridworld (true reward linear in the features): the policy optimal for an MLP SAL reward
     learned on the training map does as well on the test maps as linear SAL's (the issue's
     masquerading MLP, frozen by the old fixed design, planned -29 / -312 / -27 against an
-    expert's 27 / 26 / 26; salnet.experiments.studies.gridworld_modules has the Algorithm 2 plans)."""
+    expert's 27 / 26 / 26; salnet.experiments.studies.gridworld_modules has the Algorithm 2
+    plans)."""
     from salnet.envs import gridworld as gw
     from salnet.evaluation import exact_expected_return
 

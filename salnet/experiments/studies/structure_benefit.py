@@ -16,11 +16,10 @@ Environments:
   FrozenLake 4x4 and 8x8 (slippery), CliffWalking, Taxi; test-time noise: a spurious "bad"
   feature (the outcome kind with the lowest reward, terminal first on ties) of U[0, 0.2] on a
   fraction p of the safe states (:func:`~salnet.experiments.studies.common.safe_states`: those
-  whose actions never lead to the bad
-  outcome; where there are none -- Taxi, every state has an illegal pickup/dropoff -- those
-  whose expert action does not), on every action of the state; plans over the environment's episode
-  length (100 steps where the
-  environment has no limit) with the MDP's gamma = 0.95 (with gamma = 1 and the step weight
+  whose actions never lead to the bad outcome; where there are none -- Taxi, every state has an
+  illegal pickup/dropoff -- those whose expert action does not), on every action of the state;
+  plans over the environment's episode length (100 steps where the environment has no limit)
+  with the MDP's gamma = 0.95 (with gamma = 1 and the step weight
   pinned to 0, every policy that reaches the goal within the horizon ties, and the tie-breaking
   reaches it at the last step: CliffWalking -100 for every method).
 
@@ -31,9 +30,9 @@ neighbourhood (``sal_planned``: ``policy_set="one_state+planned"``), on noised c
 with the per-step lambda (``a2_rescaled``), the MAP planner (``map``) and lambda = 0
 (``greedy``); MaxEnt and MCE IRL planned greedily.
 
-* ``grasp`` (``--envs grasp`` only, :mod:`~salnet.experiments.studies.grasp_structure`): a reduced
-Fig. 4 protocol (36 of
-  the 108 test clouds by default), success rates with per-cloud paired differences.
+* ``grasp`` (``--envs grasp`` only, :mod:`~salnet.experiments.studies.grasp_structure`): a
+  reduced Fig. 4 protocol (36 of the 108 test clouds by default), success rates with per-cloud
+  paired differences.
 
 Reported per (env, p, row): mean exact return over the draws, the paired difference to MaxEnt
 and to SAL-greedy with its s.e. over the draws; per (env, model): lambda / ||theta||, training
