@@ -73,7 +73,9 @@ SCIPY_CAPACITY_BITS = 30
 """The scipy backend maps capacities to integers no larger than ``2**30``."""
 
 DEFAULT_TIE_RTOL = 1e-11
-"""Default relative tie-breaking charge of :func:`alpha_expansion` and :func:`expansion_move`."""
+"""Default relative tie tolerance of :func:`alpha_expansion` and :func:`expansion_move`: a
+node's scores within ``DEFAULT_TIE_RTOL * (|a| + |b|)`` of each other are merged into an exact
+tie before the moves (:func:`_merge_ties`)."""
 
 BinarySolver = Callable[[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray], np.ndarray]
 
@@ -497,17 +499,22 @@ class _Expansion:
     Only the difference ``d = cost1 - cost0`` matters, so constants are dropped.
 
     Summed over the neighbours v of an active node u, with ``N[l, u]`` the weight of u's
-    neighbours labelled l and ``deg[u]`` all of u's weight, these terms are
+    neighbours labelled l and ``O[u]`` the weight of those not labelled ``y_u``, these terms are
 
-        d[u] = s[u, y_u] - s[u, alpha] - N[alpha, u] - (deg[u] - N[y_u, u] - N[alpha, u]) / 2
+        d[u] = (s[u, y_u] - s[u, alpha]) - (O[u] + N[alpha, u]) / 2
                + (F[alpha, u] + G[alpha, u]) / 2,
 
-    where the last line corrects the neighbours held fixed because alpha is forbidden there
+    where the last term corrects the neighbours held fixed because alpha is forbidden there
     (``F``: their weight, ``G``: their weight with u's label; both zero where alpha is allowed
-    everywhere). ``N`` and everything without alpha depend on the labelling alone and are
-    refreshed only when a move is accepted, so a move costs a few length-S operations and its
-    max-flow. The problem is posed on all S nodes with all E edges (pair weight 0 and
-    ``d = 0`` where a node is not active), so the edge index arrays are fixed for the run.
+    everywhere). The score difference and the edge part are computed apart and added once, so
+    that a node whose two scores are equal (see :func:`_merge_ties`) gets exactly the edge
+    part, with no round-off from the scores' magnitude. ``N``, ``O`` and everything without
+    alpha depend on the labelling alone and are refreshed only when a move is accepted, so a
+    move costs a few length-S operations and its max-flow. The problem is posed on all S nodes
+    with all E edges (pair weight 0 and ``d = 0`` where a node is not active), so the edge
+    index arrays are fixed for the run.
+
+    ``scores`` are the tie-merged scores (:func:`_merge_ties`); every gain is of (1) on them.
     """
 
     def __init__(
@@ -516,28 +523,24 @@ class _Expansion:
         g: _Graph,
         labels: np.ndarray,
         solver: BinarySolver,
-        tie_rtol: float,
+        tie_rtol: float = 0.0,
     ) -> None:
         self.g = g
+        self.tie_rtol = tie_rtol
         n_labels = scores.shape[1]
         self.n_labels = n_labels
         self.s_t = np.ascontiguousarray(scores.T)  # (L, S)
         self.allowed_t = self.s_t > -np.inf
-        self.charge_t = np.abs(self.s_t)  # scaled by tie_rtol below, once forbidden are 0
-        self.tie_deg = tie_rtol * g.deg_w
         # per label with forbidden nodes: the directed edges into them, and the weight at
         # each node of its neighbours where the label is forbidden (halved)
         self.forbidden_v: dict[int, np.ndarray] = {}
         self.half_f: dict[int, np.ndarray] = {}
         if not self.allowed_t.all():
             forbidden = ~self.allowed_t
-            self.charge_t[forbidden] = 0.0
             for a in np.flatnonzero(forbidden.any(axis=1)).tolist():
                 f_v = forbidden[a][g.v]
                 self.forbidden_v[a] = f_v
                 self.half_f[a] = np.bincount(g.u, g.half_w2 * f_v, minlength=g.n_nodes)
-        self.charge_t *= tie_rtol
-        self.tie_rtol = tie_rtol
         self.solver = solver
         self.nodes, self.zeros = g.nodes, g.zeros
         self.set_labels(labels)
@@ -546,11 +549,16 @@ class _Expansion:
         """Caches everything that depends on the labelling but not on alpha."""
         g = self.g
         n = g.n_nodes
+        n_edges = len(g.ei)
         self.y = labels
         labels_n = labels * n  # row offsets of the labels in the flattened (L, S) arrays
         y_v = labels_n[g.v]  # of each directed edge's target: (y_j, then y_i) times S
-        self.same = y_v[: len(g.ei)] == y_v[len(g.ei) :]
+        self.same = y_v[:n_edges] == y_v[n_edges:]
         self.pair_w = np.where(self.same, g.w, g.half_w)
+        # O[u] / 2: half the weight of u's neighbours with another label (summed directly,
+        # not as deg - N[y], so that it is exactly 0 where all neighbours agree)
+        same2 = np.concatenate((self.same, self.same))
+        self.half_other = np.bincount(g.u, g.half_w2 * ~same2, minlength=n)
         # N[l, u] / 2: half the weight of u's neighbours labelled l, one bincount over the
         # directed edges u -> v
         y_v += g.u
@@ -559,60 +567,132 @@ class _Expansion:
         )
         labels_n += self.nodes  # (y_u, u) in the flattened (L, S) arrays
         self.s_cur = self.s_t.ravel()[labels_n]
-        self.base = self.s_cur - (g.half_deg - self.half_n.ravel()[labels_n])
-        self.charge_cur = self.tie_rtol * np.abs(self.s_cur) + self.tie_deg
 
     def problem(self, alpha: int):
-        """``(active (S,), d (S,), pair_w (E,), charge (S,))`` of the move ``alpha``.
+        """``(active (S,), d (S,), pair_w (E,))`` of the move ``alpha``.
 
         ``d[s]`` is the extra cost of switching s (0 where not active), ``pair_w[e]`` the cost
-        of cutting edge e (0 unless both ends are active), ``charge[s]`` the tie charge.
+        of cutting edge e (0 unless both ends are active).
         """
         g = self.g
         active = self.y != alpha
-        d = self.base - self.s_t[alpha]  # +inf where alpha is forbidden, masked below
-        d -= self.half_n[alpha]
+        edge = self.half_other + self.half_n[alpha]
         f_v = self.forbidden_v.get(alpha)
         if f_v is not None:
             active &= self.allowed_t[alpha]
             same_v = np.concatenate((self.same, self.same)) & f_v
-            d += self.half_f[alpha] + np.bincount(g.u, g.half_w2 * same_v, minlength=g.n_nodes)
+            edge -= self.half_f[alpha]
+            edge -= np.bincount(g.u, g.half_w2 * same_v, minlength=g.n_nodes)
+        d = self.s_cur - self.s_t[alpha]  # +inf where alpha is forbidden, masked below
+        d -= edge
         d = np.where(active, d, 0.0)
         pair_w = self.pair_w * (active[g.ei] & active[g.ej])
-        return active, d, pair_w, self.charge_cur + self.charge_t[alpha]
+        return active, d, pair_w
 
-    def move(self, alpha: int) -> tuple[np.ndarray, float, float] | None:
-        """The tie-broken move: ``(switch (S,) bool, gain, tolerance)``, or None if no node
-        switches.
+    def move(self, alpha: int) -> tuple[np.ndarray, float] | None:
+        """The move's cut: ``(switch (S,) bool, excess)``, or None if no node switches.
 
-        Switching node i is charged an extra ``tie_rtol * (|s_y| + |s_alpha| + its weights)``,
-        so that of several (near-)optimal cuts -- whose order round-off decides when scores
-        tie in exact arithmetic -- the one switching only nodes with a clear gain is
-        returned, deterministically. ``gain`` is the change of (1) (without the charge) and
-        ``tolerance`` the total charge of the switched nodes; ``gain > tolerance`` iff the
-        charged binary optimum is negative. With PyMaxflow the gain is read off the flow value
-        (the optimum of the move's own binary problem), otherwise summed over the switched
-        nodes and the edges they cut.
+        The cut is the max-flow's minimal one (Boykov-Kolmogorov leaves a node that no
+        residual path joins to the sink on the source side: x = 0). ``excess`` is the
+        move's gain on (1) minus its tie tolerance, with an exact sign (:meth:`excess`); the
+        run accepts the move iff ``excess > 0``. When no node has ``d < 0``, ``B(x) >= 0 =
+        B(0)`` for every x and the max-flow is skipped: no move gains.
         """
-        active, d, pair_w, charge = self.problem(alpha)
+        active, d, pair_w = self.problem(alpha)
+        if not (d < 0.0).any():
+            return None
         g = self.g
         if self.solver is solve_binary_pymaxflow:
-            d += charge  # the charged cost; >= 0 where not active: such a node keeps x = 0
-            x, value = _pymaxflow_cut(d, self.zeros, g.ei32, g.ej32, pair_w)
-            x &= active
-            if not np.count_nonzero(x):
-                return None
-            # the flow value is the charged optimum min_x B(x) + charge(x) (B(0) = 0): report
-            # the move as gain = charge(x) - value against tolerance charge(x)
-            tol = float(charge @ x)
-            return x, tol - value, tol
-        cost1 = d + charge  # > 0 where not active: such a node (no pair weights) keeps x = 0
-        x = self.solver(self.zeros, cost1, g.ei, g.ej, pair_w)
+            x = _pymaxflow_cut(d, self.zeros, g.ei32, g.ej32, pair_w)
+        else:
+            x = self.solver(self.zeros, d, g.ei, g.ej, pair_w)
         x &= active
         if not np.count_nonzero(x):
             return None
-        gain = -float(d @ x + pair_w @ (x[g.ei] ^ x[g.ej]))
-        return x, gain, float(charge @ x)
+        if self.tie_rtol > 0.0:
+            x = self.trim(x, alpha, d, pair_w)
+            if not np.count_nonzero(x):
+                return None
+        return x, self.excess(x, alpha)
+
+    def trim(self, x: np.ndarray, alpha: int, d: np.ndarray, pair_w: np.ndarray) -> np.ndarray:
+        """The tie rule of the cut: of the nodes ``x`` that switch, those that still switch when
+        switching node s costs ``tie_rtol * (|s[s, y_s]| + |s[s, alpha]| + its edge weights)``
+        more, re-solved on the subgraph of ``x`` with every other node kept.
+
+        Of several (near-)optimal cuts -- whose order round-off decides when a set of nodes
+        ties in exact arithmetic -- this keeps the one switching only nodes with a clear gain.
+        It equals the cut of the whole graph with the same charges: with ``B`` submodular
+        and the charge ``c >= 0`` modular, the minimal minimiser of ``B + c`` lies inside the
+        minimal minimiser ``X`` of ``B`` (for ``Y`` that of ``B + c``: ``B(X & Y) <= B(Y)``
+        by submodularity and the optimality of ``X``, and ``c(X & Y) <= c(Y)``, so ``X & Y``
+        is optimal for ``B + c`` too). The charge thus never enters the max-flow of the whole
+        graph, and nodes without a terminal edge of their own are not charged: there a
+        charge would be a new tiny terminal capacity that the max-flow routes node by node
+        (the charge on every cut made the flows 10-100x slower on tie-heavy grids).
+        """
+        g = self.g
+        nodes = np.flatnonzero(x)
+        local = np.cumsum(x) - 1
+        inner = np.flatnonzero(x[g.ei] & x[g.ej])
+        # an edge from a switching node to a kept one is cut when the node switches
+        out_i = x[g.ei] & ~x[g.ej]
+        out_j = x[g.ej] & ~x[g.ei]
+        cut = np.bincount(g.ei, pair_w * out_i, minlength=g.n_nodes)
+        cut += np.bincount(g.ej, pair_w * out_j, minlength=g.n_nodes)
+        s_a = self.s_t[alpha][nodes]
+        cost1 = d[nodes] + cut[nodes]
+        # a node without a terminal edge (cost 0: equal scores, no edge terms of its own) is
+        # not charged: it switches only for its pair edges, and a charge there would be a new
+        # tiny terminal capacity that the max-flow must route node by node (the slow case)
+        charge = np.abs(self.s_cur[nodes]) + np.abs(s_a) + g.deg_w[nodes]
+        cost1 += np.where(cost1 != 0.0, self.tie_rtol * charge, 0.0)
+        li, lj = local[g.ei[inner]], local[g.ej[inner]]
+        pw = np.ascontiguousarray(pair_w[inner])
+        if not (cost1 < 0.0).any():
+            return np.zeros_like(x)
+        zeros = np.zeros(len(nodes))
+        if self.solver is solve_binary_pymaxflow:
+            sub = _pymaxflow_cut(cost1, zeros, li.astype(np.uint32), lj.astype(np.uint32), pw)
+        else:
+            sub = self.solver(zeros, cost1, li, lj, pw)
+        out = np.zeros_like(x)
+        out[nodes[sub]] = True
+        return out
+
+    def excess(self, x: np.ndarray, alpha: int) -> float:
+        """``gain - tie_rtol * scale`` of switching the nodes ``x`` to ``alpha``, exact sign.
+
+        ``gain = sum_{s in x} (s[s, alpha] - s[s, y_s]) + sum_e w_e ([z_i == z_j] - [y_i ==
+        y_j])`` is the change of (1), computed directly from the scores and weights (never as
+        a difference of two totals of (1), nor from the flow value, whose round-off grows
+        with the number of augmentations); ``scale`` is the magnitude of its terms, ``sum_{s
+        in x} (|s[s, alpha]| + |s[s, y_s]|) + sum_e w_e`` over the edges at switched nodes.
+        A move must gain more than ``tie_rtol`` times its own terms: a labelling that ties
+        with the current one in exact arithmetic, but wins by round-off, is not taken (a set
+        of nodes whose scores and weights cancel exactly, e.g.), and each accepted move
+        raises (1) by a positive amount, so the run cannot cycle. Where the float sum is
+        within a safe bound of its rounding error (``64 eps scale``; numpy's pairwise
+        summation errs by ``O(log n) eps scale``), it is recomputed by :func:`math.fsum`,
+        which rounds the exact sum of the float terms once: the sign is exact.
+        """
+        g = self.g
+        nodes = np.flatnonzero(x)
+        s_new = self.s_t[alpha][nodes]
+        s_old = self.s_cur[nodes]
+        touched = np.flatnonzero(x[g.ei] | x[g.ej])
+        ti, tj = g.ei[touched], g.ej[touched]
+        z_i = np.where(x[ti], alpha, self.y[ti])
+        z_j = np.where(x[tj], alpha, self.y[tj])
+        sign = (z_i == z_j).astype(np.float64) - self.same[touched]
+        w_terms = g.w[touched] * sign
+        scale = float(np.abs(s_new).sum() + np.abs(s_old).sum() + g.w[touched].sum())
+        tol = self.tie_rtol * scale
+        value = float((s_new - s_old).sum() + w_terms.sum()) - tol
+        if abs(value) > 64.0 * np.finfo(np.float64).eps * scale:
+            return value
+        terms = np.concatenate((s_new, -s_old, w_terms, [-tol])).tolist()
+        return math.fsum(terms)
 
 
 def _pymaxflow_cut(
@@ -621,15 +701,15 @@ def _pymaxflow_cut(
     pair_i: np.ndarray,
     pair_j: np.ndarray,
     pair_w: np.ndarray,
-) -> tuple[np.ndarray, float]:
+) -> np.ndarray:
     """:func:`solve_binary_pymaxflow` with ``cost0 = 0`` on validated contiguous input.
 
-    Returns ``(x, min_x B(x))``. The terminal weights are passed signed (source ``cost1``, sink
-    0; Kolmogorov's ``add_tweights`` accepts negative weights and counts their minimum in the
-    flow), so the flow value is the optimum of (2) itself. ``pair_i``, ``pair_j`` are uint32
-    node indices in ``[0, n)``: PyMaxflow's unchecked ``_add_edges`` (the loop behind
-    ``add_edges``, without its per-call bounds checks) is used when present, the public
-    ``add_edges`` otherwise.
+    Returns the minimising ``x`` (n,) bool. The terminal weights are passed signed (source
+    ``cost1``, sink 0; Kolmogorov's ``add_tweights`` accepts negative weights and counts their
+    minimum in the flow); a node with ``cost1 = 0`` gets no terminal edge. ``pair_i``,
+    ``pair_j`` are uint32 node indices in ``[0, n)``: PyMaxflow's unchecked ``_add_edges``
+    (the loop behind ``add_edges``, without its per-call bounds checks) is used when present,
+    the public ``add_edges`` otherwise.
     """
     graph_type = _maxflow_graph_type()
     n = len(cost1)
@@ -641,8 +721,8 @@ def _pymaxflow_cut(
         else:
             _ADD_EDGES(graph, pair_i, pair_j, pair_w, pair_w)
     graph.add_grid_tedges(nodes, cost1, zeros)
-    value = float(graph.maxflow())
-    return np.asarray(graph.get_grid_segments(nodes), dtype=bool), value
+    graph.maxflow()
+    return np.asarray(graph.get_grid_segments(nodes), dtype=bool)
 
 
 _ADD_EDGES: Callable | None = None  # PyMaxflow's unchecked edge loop, once imported
@@ -667,12 +747,12 @@ def _expansion_binary_problem(
     """The binary problem (2) that :class:`_Expansion` solves for one move, compacted.
 
     Returns:
-        ``(active_nodes, cost0, cost1, pair_i, pair_j, pair_w)`` with ``cost0 = 0``, without
-        the tie charge, pair indices local to ``active_nodes``.
+        ``(active_nodes, cost0, cost1, pair_i, pair_j, pair_w)`` with ``cost0 = 0``, of the
+        scores as given (no tie merging), pair indices local to ``active_nodes``.
     """
     g = _Graph.of(len(labels), edges, w)
-    ex = _Expansion(scores, g, labels, solve_binary_pymaxflow, 0.0)
-    active, d, pair_w, _ = ex.problem(alpha)
+    ex = _Expansion(scores, g, labels, solve_binary_pymaxflow)
+    active, d, pair_w = ex.problem(alpha)
     local = np.cumsum(active) - 1
     both = active[g.ei] & active[g.ej]
     nodes = np.flatnonzero(active)
@@ -684,6 +764,41 @@ def _expansion_binary_problem(
         local[g.ej[both]],
         pair_w[both],
     )
+
+
+def _merge_ties(scores: np.ndarray, tie_rtol: float) -> np.ndarray:
+    """(S, L) scores with each node's near-equal scores made exactly equal: the exact tie rule.
+
+    Per row, in decreasing order, a score ``v`` within ``tie_rtol * (|lead| + |v|)`` of the
+    group's lead (its largest score) joins the group and takes the lead's value; the first
+    score outside starts the next group. Scores that tie in exact arithmetic but differ by
+    round-off (a few ulps) therefore become bitwise equal, so that which of them a move
+    prefers no longer depends on the round-off: the moves see an exact tie, and an exact tie
+    never pays (a move is accepted only for a strictly positive exact gain). Each score moves
+    by at most ``tie_rtol (|lead| + |v|)``. ``-inf`` stays ``-inf``; ``tie_rtol = 0`` returns
+    ``scores`` itself. Returns a new array only when something was merged.
+    """
+    if tie_rtol == 0.0 or scores.shape[1] < 2:
+        return scores
+    order = np.argsort(-scores, axis=1, kind="stable")
+    ranked = np.take_along_axis(scores, order, axis=1)
+    lead = ranked[:, 0].copy()
+    merged = ranked.copy()
+    any_merged = False
+    with np.errstate(invalid="ignore"):  # -inf - -inf: never a tie
+        for k in range(1, scores.shape[1]):
+            v = ranked[:, k]
+            tie = (lead - v <= tie_rtol * (np.abs(lead) + np.abs(v))) & (v > -np.inf)
+            tie &= v != lead
+            if tie.any():
+                any_merged = True
+                merged[tie, k] = lead[tie]
+            lead = np.where(tie | (v == lead), lead, v)
+    if not any_merged:
+        return scores
+    out = np.empty_like(scores)
+    np.put_along_axis(out, order, merged, axis=1)
+    return out
 
 
 def _tied_argmax(scores: np.ndarray, tie_rtol: float) -> np.ndarray:
@@ -761,11 +876,12 @@ def expansion_move(
     """Computes one optimal alpha-expansion move (BVZ 2001, section 4).
 
     Among all labellings ``z`` with ``z_s in {labels[s], alpha}`` and ``z_s = labels[s]``
-    wherever alpha is forbidden, returns one maximising (1) (exactly for
-    ``"pymaxflow"``, within the bound of :func:`solve_binary_scipy` for ``"scipy"``) up to the
-    tie-breaking charge: switching node s costs ``tie_rtol * (|scores[s, labels[s]]| +
-    |scores[s, alpha]| + sum of its edge weights)``, so near-ties keep the current label.
-    The move is not filtered: it may equal ``labels``.
+    wherever alpha is forbidden, returns one maximising (1) (up to float round-off for
+    ``"pymaxflow"``, within the bound of :func:`solve_binary_scipy` for ``"scipy"``) for the
+    scores with their near-ties merged (:func:`_merge_ties`: a node's scores within
+    ``tie_rtol * (|a| + |b|)`` of each other count as equal), up to the tie charge of the
+    switching nodes (see :func:`alpha_expansion`, points (b) and (c)): near-ties keep the
+    current label. The move is not filtered: it may equal ``labels``, or gain nothing.
 
     Args:
         scores: (S, L) float array or tensor; ``-inf`` marks a forbidden label.
@@ -774,8 +890,7 @@ def expansion_move(
         labels: (S,) current labels, all allowed.
         alpha: the expanding label in ``[0, L)``.
         backend: ``"pymaxflow"`` or ``"scipy"``.
-        tie_rtol: relative tie-breaking charge in ``[0, 1e-3)``; 0 disables it (round-off
-            then decides exact ties).
+        tie_rtol: relative tie tolerance of the scores in ``[0, 1e-3)``; 0 disables merging.
 
     Returns:
         (S,) int64 labels after the move.
@@ -794,6 +909,7 @@ def expansion_move(
     if not 0 <= alpha < s.shape[1]:
         raise ValueError(f"alpha must be a label in [0, {s.shape[1]}), got {alpha}")
     _check_magnitude(s, w)
+    s = _merge_ties(s, tie_rtol)
     moved = _Expansion(s, _Graph.of(len(y), e, w), y.copy(), solver, tie_rtol).move(int(alpha))
     if moved is not None:
         y[moved[0]] = alpha
@@ -820,15 +936,23 @@ def alpha_expansion(
     and ``V(y) = sum_e w_e [y_i != y_j]``, ``D(y) + V(y) <= D(y*) + 2 V(y*)``
     (BVZ Theorem 6.1); with two labels it is exactly optimal.
 
-    Ties and round-off: a move is accepted only if its gain -- the optimum of the move's own
-    binary problem (the flow value with PyMaxflow; a sum over the nodes and edges it changes
-    with scipy), never a difference of two totals of (1) -- exceeds the tie-breaking charge of
-    the nodes it switches (``tie_rtol`` times their own terms, see :func:`expansion_move`).
-    The tolerance is therefore scaled to each move's own terms: one huge score elsewhere does
-    not hide an O(1) improvement, and labellings that tie in exact arithmetic (but differ by
-    round-off) are resolved the same way whatever the round-off, so the result does not jump
-    when the inputs move by a few ulps. The optimality statements above hold up to these
-    charges (at most ``tie_rtol`` of the magnitude of the switched nodes' terms per move).
+    Ties and round-off: (a) in the labels, each node's scores within ``tie_rtol * (|a| +
+    |b|)`` of each other are made exactly equal (:func:`_merge_ties`), so scores that tie in
+    exact arithmetic but differ by a few ulps are exact ties whatever the round-off. (b) Each
+    move's max-flow is solved without any tie term, so it costs what PyMaxflow's own loop pays;
+    of its optimal cuts the max-flow's minimal one is taken. (c) That cut is re-solved on the
+    subgraph of its switching nodes with a tie charge of ``tie_rtol * (|score(current)| +
+    |score(alpha)| + edge weights)`` on each of them that has a terminal edge
+    (:meth:`_Expansion.trim`; equal to the charged cut of the whole graph, by submodularity):
+    of several near-optimal cuts, round-off no longer decides which is returned. (d) A move is
+    accepted only if its gain -- summed over the nodes it switches and the edges it changes,
+    never a difference of two totals of (1) nor the flow value -- exceeds ``tie_rtol`` times
+    those terms, with an exact sign (:meth:`_Expansion.excess`). Every accepted move
+    therefore raises (1) of the merged scores by a positive amount: the run cannot cycle. The
+    tolerances are scaled to each node's and move's own terms, so one huge score elsewhere
+    does not hide an O(1) improvement, and the result does not jump when the inputs move by a
+    few ulps. The optimality statements above hold up to these tolerances (at most
+    ``tie_rtol`` of the magnitude of the terms involved).
 
     Args:
         scores: (S, L) float array or tensor, ``scores[s, l]`` the node potential
@@ -842,10 +966,9 @@ def alpha_expansion(
         backend: min-cut backend, ``"pymaxflow"`` (float, exact; GPL) or
             ``"scipy"`` (integer capacities, see :func:`solve_binary_scipy`).
         max_cycles: maximum number of passes over all labels.
-        tie_rtol: relative tie-breaking charge in ``[0, 1e-3)``; 0 disables it: round-off
-            then decides exact ties, and on tie-heavy problems a cycle of moves with ~1e-17
-            gains can then run until ``max_cycles`` (same labelling energy; the default charge
-            prevents it).
+        tie_rtol: relative tie tolerance of each node's scores in ``[0, 1e-3)``; 0 disables
+            merging: exact ties are then the bitwise-equal scores only, and which of two
+            ulp-apart scores wins depends on their round-off (the run still cannot cycle).
 
     Returns:
         (S,) int64 labels.
@@ -919,7 +1042,9 @@ class PottsGraph:
         if not len(s) * float(np.abs(s).max()) + self._weight_sum <= _MAX_MAGNITUDE:
             s = _check_scores(s, need_finite_row=True)
             _check_magnitude(s, self.edge_weights)
-        return _run_expansion(s, self._graph, init, solver, max_cycles, tie_rtol)
+        return _run_expansion(
+            _merge_ties(s, tie_rtol), self._graph, init, solver, max_cycles, tie_rtol
+        )
 
     def _alpha_expansion(self, s, init, backend, max_cycles, tie_rtol) -> np.ndarray:
         solver = _check_backend(backend)
@@ -931,7 +1056,9 @@ class PottsGraph:
             y = _tied_argmax(s, tie_rtol)
         else:
             y = _check_labels(init, s, "init", require_valid=True)
-        return _run_expansion(s, self._graph, y, solver, max_cycles, tie_rtol)
+        return _run_expansion(
+            _merge_ties(s, tie_rtol), self._graph, y, solver, max_cycles, tie_rtol
+        )
 
 
 def _run_expansion(
@@ -942,7 +1069,9 @@ def _run_expansion(
     max_cycles: int,
     tie_rtol: float,
 ) -> np.ndarray:
-    """The cycle of :func:`alpha_expansion` on validated input; ``y`` is updated in place."""
+    """The cycle of :func:`alpha_expansion` on validated, tie-merged input; ``y`` is updated
+    in place. A move is accepted iff its gain exceeds ``tie_rtol`` times its terms (exact
+    sign), so (1) strictly increases and no labelling repeats."""
     ex = _Expansion(s, g, y, solver, tie_rtol)
     n_labels = s.shape[1]
     debug = logger.isEnabledFor(logging.DEBUG)
@@ -950,8 +1079,8 @@ def _run_expansion(
     for cycle in range(max_cycles):
         for alpha in range(n_labels):
             moved = ex.move(alpha)
-            if moved is not None and moved[1] > moved[2]:
-                switch, gain, _ = moved
+            if moved is not None and moved[1] > 0.0:
+                switch, gain = moved  # gain: beyond the tie tolerance
                 if debug:
                     logger.debug(
                         "cycle %d alpha %d: %d node(s) switch, gain %.9g",

@@ -406,6 +406,11 @@ class Planner(ABC):
         pi = _segment_argmax(
             qb, prob.state_ptr, prob.pair_state, 0.0 if tie_tol is None else tie_tol
         )
+        if tie_tol is not None:
+            # the exact tie rule in the labels: a pair within tie_tol of its state's best
+            # takes the best's value, so the inference step sees an exact tie there
+            best = qb[pi][prob.pair_state]
+            qb = np.where(qb >= best - tie_tol, best, qb)
         if current is not None:
             tol = _KEEP_RTOL * max(1.0, float(np.abs(qb).max()))
             keep = qb[current] >= qb[pi] - tol
