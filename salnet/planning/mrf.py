@@ -602,37 +602,57 @@ class _Expansion:
         if not (d < 0.0).any():
             return None
         g = self.g
+        graph = None
         if self.solver is solve_binary_pymaxflow:
-            x = _pymaxflow_cut(d, self.zeros, g.ei32, g.ej32, pair_w)
+            graph, x = _pymaxflow_cut(d, self.zeros, g.ei32, g.ej32, pair_w, keep=True)
         else:
             x = self.solver(self.zeros, d, g.ei, g.ej, pair_w)
         x &= active
         if not np.count_nonzero(x):
             return None
         if self.tie_rtol > 0.0:
-            x = self.trim(x, alpha, d, pair_w)
+            x = self.trim(x, alpha, d, pair_w, graph)
             if not np.count_nonzero(x):
                 return None
         return x, self.excess(x, alpha)
 
-    def trim(self, x: np.ndarray, alpha: int, d: np.ndarray, pair_w: np.ndarray) -> np.ndarray:
+    def charges(self, nodes: np.ndarray, alpha: int, d: np.ndarray) -> np.ndarray:
+        """Tie charges of switching ``nodes``: ``tie_rtol * (|s[s, y_s]| + |s[s, alpha]| + its
+        edge weights)``, 0 where ``d = 0``. A node with ``d = 0`` (equal scores, no edge terms
+        of its own) has no terminal edge: it switches only for its pair edges, and a charge
+        there would be a new tiny terminal capacity that the max-flow must route node by node
+        (the charge on every node made the cuts 10-100x slower on tie-heavy grids)."""
+        charge = np.abs(self.s_cur[nodes]) + np.abs(self.s_t[alpha][nodes]) + self.g.deg_w[nodes]
+        return np.where(d[nodes] != 0.0, self.tie_rtol * charge, 0.0)
+
+    def trim(
+        self, x: np.ndarray, alpha: int, d: np.ndarray, pair_w: np.ndarray, graph: Any = None
+    ) -> np.ndarray:
         """The tie rule of the cut: of the nodes ``x`` that switch, those that still switch when
-        switching node s costs ``tie_rtol * (|s[s, y_s]| + |s[s, alpha]| + its edge weights)``
-        more, re-solved on the subgraph of ``x`` with every other node kept.
+        switching costs the tie charge (:meth:`charges`) more.
 
         Of several (near-)optimal cuts -- whose order round-off decides when a set of nodes
         ties in exact arithmetic -- this keeps the one switching only nodes with a clear gain.
-        It equals the cut of the whole graph with the same charges: with ``B`` submodular
-        and the charge ``c >= 0`` modular, the minimal minimiser of ``B + c`` lies inside the
-        minimal minimiser ``X`` of ``B`` (for ``Y`` that of ``B + c``: ``B(X & Y) <= B(Y)``
-        by submodularity and the optimality of ``X``, and ``c(X & Y) <= c(Y)``, so ``X & Y``
-        is optimal for ``B + c`` too). The charge thus never enters the max-flow of the whole
-        graph, and nodes without a terminal edge of their own are not charged: there a
-        charge would be a new tiny terminal capacity that the max-flow routes node by node
-        (the charge on every cut made the flows 10-100x slower on tie-heavy grids).
+        With ``B`` submodular and the charge ``c >= 0`` modular, the minimal minimiser of ``B +
+        c`` lies inside the minimal minimiser ``X`` of ``B`` (for ``Y`` that of ``B + c``:
+        ``B(X & Y) <= B(Y)`` by submodularity and the optimality of ``X``, and ``c(X & Y) <=
+        c(Y)``, so ``X & Y`` is optimal for ``B + c`` too). So the charge needs to be put
+        only on ``X``, after the uncharged max-flow: with PyMaxflow, ``graph`` (the solved
+        max-flow of the move) gets the charges on its terminal edges and the flow is resumed
+        from its search trees (Kohli & Torr 2005, ``maxflow(reuse_trees=True)``); otherwise
+        the subgraph of ``X`` is solved with every other node kept.
         """
-        g = self.g
         nodes = np.flatnonzero(x)
+        charge = self.charges(nodes, alpha, d)
+        if not charge.any():
+            return x
+        if graph is not None:
+            ids = nodes.astype(np.int64)  # PyMaxflow's node ids are the node indices
+            graph.add_grid_tedges(ids, charge, np.zeros(len(ids)))
+            graph.mark_grid_nodes(ids)
+            graph.maxflow(reuse_trees=True)
+            return np.asarray(graph.get_grid_segments(self.nodes), dtype=bool) & x
+        g = self.g
         local = np.cumsum(x) - 1
         inner = np.flatnonzero(x[g.ei] & x[g.ej])
         # an edge from a switching node to a kept one is cut when the node switches
@@ -640,22 +660,11 @@ class _Expansion:
         out_j = x[g.ej] & ~x[g.ei]
         cut = np.bincount(g.ei, pair_w * out_i, minlength=g.n_nodes)
         cut += np.bincount(g.ej, pair_w * out_j, minlength=g.n_nodes)
-        s_a = self.s_t[alpha][nodes]
-        cost1 = d[nodes] + cut[nodes]
-        # a node without a terminal edge (cost 0: equal scores, no edge terms of its own) is
-        # not charged: it switches only for its pair edges, and a charge there would be a new
-        # tiny terminal capacity that the max-flow must route node by node (the slow case)
-        charge = np.abs(self.s_cur[nodes]) + np.abs(s_a) + g.deg_w[nodes]
-        cost1 += np.where(cost1 != 0.0, self.tie_rtol * charge, 0.0)
-        li, lj = local[g.ei[inner]], local[g.ej[inner]]
-        pw = np.ascontiguousarray(pair_w[inner])
+        cost1 = d[nodes] + cut[nodes] + charge
         if not (cost1 < 0.0).any():
             return np.zeros_like(x)
-        zeros = np.zeros(len(nodes))
-        if self.solver is solve_binary_pymaxflow:
-            sub = _pymaxflow_cut(cost1, zeros, li.astype(np.uint32), lj.astype(np.uint32), pw)
-        else:
-            sub = self.solver(zeros, cost1, li, lj, pw)
+        li, lj = local[g.ei[inner]], local[g.ej[inner]]
+        sub = self.solver(np.zeros(len(nodes)), cost1, li, lj, pair_w[inner])
         out = np.zeros_like(x)
         out[nodes[sub]] = True
         return out
@@ -701,10 +710,13 @@ def _pymaxflow_cut(
     pair_i: np.ndarray,
     pair_j: np.ndarray,
     pair_w: np.ndarray,
-) -> np.ndarray:
+    *,
+    keep: bool = False,
+) -> Any:
     """:func:`solve_binary_pymaxflow` with ``cost0 = 0`` on validated contiguous input.
 
-    Returns the minimising ``x`` (n,) bool. The terminal weights are passed signed (source
+    Returns the minimising ``x`` (n,) bool, or ``(graph, x)`` with ``keep=True`` (the solved
+    PyMaxflow graph, node ids ``0..n-1``, for a resumed flow). The terminal weights are passed signed (source
     ``cost1``, sink 0; Kolmogorov's ``add_tweights`` accepts negative weights and counts their
     minimum in the flow); a node with ``cost1 = 0`` gets no terminal edge. ``pair_i``,
     ``pair_j`` are uint32 node indices in ``[0, n)``: PyMaxflow's unchecked ``_add_edges``
@@ -722,7 +734,8 @@ def _pymaxflow_cut(
             _ADD_EDGES(graph, pair_i, pair_j, pair_w, pair_w)
     graph.add_grid_tedges(nodes, cost1, zeros)
     graph.maxflow()
-    return np.asarray(graph.get_grid_segments(nodes), dtype=bool)
+    x = np.asarray(graph.get_grid_segments(nodes), dtype=bool)
+    return (graph, x) if keep else x
 
 
 _ADD_EDGES: Callable | None = None  # PyMaxflow's unchecked edge loop, once imported

@@ -9,6 +9,7 @@ of all keep/switch choices of a move (expansion optimality), of all labellings
 from __future__ import annotations
 
 import itertools
+import logging
 import math
 
 import maxflow.fastmin
@@ -844,3 +845,144 @@ def test_alpha_expansion_options_are_checked_without_solving(kwargs, match):
     with pytest.raises(ValueError, match=match):
         alpha_expansion(np.zeros((2, 2)), [(0, 1)], [1.0], **kwargs)
     assert check_alpha_expansion_options("scipy", 3.0, 0.0) == ("scipy", 3, 0.0)
+
+
+# --------------------------------------------------------------------------- #
+# The exact tie rule (issue 18): merged labels, trimmed cuts, exact acceptance #
+# --------------------------------------------------------------------------- #
+@HYP
+@given(
+    scores=arrays(
+        np.float64,
+        st.tuples(st.integers(1, 5), st.integers(1, 5)),
+        elements=st.sampled_from([-np.inf, -3.0, -1.0, 0.0, 0.5, 2.0, 1e13]),
+    ),
+    ulps=st.integers(0, 8),
+)
+def test_merge_ties_makes_near_equal_scores_bitwise_equal(scores, ulps):
+    """Brute force over each row's pairs: scores within the tolerance of their group's lead end
+    equal, order is kept, nothing moves by more than the tolerance, -inf stays, idempotent."""
+    sign = np.sign(np.sin(np.arange(scores.size))).reshape(scores.shape)
+    finite = np.isfinite(scores)
+    noisy = scores + np.where(finite, ulps * np.spacing(np.abs(scores)) * sign, 0.0)
+    merged = mrf._merge_ties(noisy, mrf.DEFAULT_TIE_RTOL)
+    assert np.array_equal(np.isneginf(merged), np.isneginf(noisy))
+    tol = mrf.DEFAULT_TIE_RTOL * 2 * np.abs(np.where(finite, noisy, 0.0)).max(initial=0.0)
+    moved = np.abs(merged[finite] - noisy[finite])
+    assert np.all(moved <= tol)
+    for row, m in zip(scores, merged):
+        for a, b in itertools.combinations(range(len(row)), 2):
+            if np.isfinite(row[a]) and np.isfinite(row[b]):
+                # equal before the noise <=> bitwise equal after merging (the values are far
+                # apart otherwise)
+                assert (row[a] == row[b]) == (m[a] == m[b])
+    assert np.array_equal(mrf._merge_ties(merged, mrf.DEFAULT_TIE_RTOL), merged)
+    assert mrf._merge_ties(noisy, 0.0) is noisy
+
+
+def charged_minimum_bruteforce(cost1, pi, pj, pw, charge):
+    """min over x of B(x) + charge . x, by enumeration."""
+    zeros = np.zeros(len(cost1))
+    return min(
+        binary_energy(zeros, cost1 + charge, pi, pj, pw, np.array(x, dtype=bool))
+        for x in itertools.product([False, True], repeat=len(cost1))
+    )
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+@HYP
+@given(problem=potts_problems(max_nodes=7), data=st.data())
+def test_trimmed_cut_is_the_charged_optimum(backend, problem, data):
+    """The uncharged cut re-solved with the charges on its switching nodes only (the PyMaxflow
+    flow resumed, or the scipy subgraph) is optimal for the problem charged everywhere:
+    the submodular nesting of minimisers, checked by enumeration."""
+    scores, edges, weights = problem
+    labels = np.array(
+        [data.draw(st.sampled_from(np.flatnonzero(np.isfinite(r)).tolist())) for r in scores]
+    )
+    alpha = data.draw(st.integers(0, scores.shape[1] - 1))
+    rtol = data.draw(st.sampled_from([1e-11, 1e-4, 0.05 * 1e-3 * 19]))  # up to ~1e-3
+    g = mrf._Graph.of(len(scores), edges, weights)
+    ex = mrf._Expansion(scores, g, labels, mrf.BACKENDS[backend], rtol)
+    active, d, pair_w = ex.problem(alpha)
+    moved = ex.move(alpha)
+    x = np.zeros(len(scores), dtype=bool) if moved is None else moved[0]
+    nodes = np.flatnonzero(active)
+    both = active[g.ei] & active[g.ej]
+    local = np.cumsum(active) - 1
+    pi, pj, pw = local[g.ei[both]], local[g.ej[both]], pair_w[both]
+    charge = ex.charges(nodes, alpha, d)
+    best = charged_minimum_bruteforce(d[nodes], pi, pj, pw, charge)
+    got = binary_energy(np.zeros(len(nodes)), d[nodes] + charge, pi, pj, pw, x[nodes])
+    slack = 1e-9 + 4e-9 * magnitude(scores, weights)
+    if moved is None or moved[1] > 0:  # a returned move: the charged optimum
+        assert got <= best + slack
+    assert not (x & ~active).any()
+
+
+def ulp_tie_grid(rng, height, width, values, n_labels, weight):
+    """A grid whose scores tie exactly in many places, each perturbed by a few ulps."""
+    edges = grid_edges(height, width)
+    base = rng.choice(values, size=(height * width, n_labels))
+    noise = rng.integers(-4, 5, size=base.shape) * np.spacing(np.abs(base))
+    return base, base + noise, edges, np.full(len(edges), weight)
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+@pytest.mark.parametrize("tie_rtol", [0.0, mrf.DEFAULT_TIE_RTOL])
+def test_exact_tie_instances_terminate_without_cycling(backend, tie_rtol, caplog):
+    """Plateaus of exactly tied labels (with ulp noise): without the old charge the expansion
+    cycled between two labellings with ~1e-12 flow-value gains. Every accepted move now raises
+    (1) strictly (exact sign), so the energies over max_cycles = 1, 2, ... strictly increase
+    until the labelling is fixed, and the run ends by convergence, not at max_cycles."""
+    rng = np.random.default_rng(18)
+    for k in range(6):
+        _, scores, edges, weights = ulp_tie_grid(
+            rng, 7, 8, [0.0, 0.0, 0.0, 1.3, -0.7], 4, [0.5, 0.9, 1.3][k % 3]
+        )
+        if tie_rtol == 0.0:
+            # exact values as each node's own set, so ties are bitwise: merging cannot help
+            scores = np.round(scores, 1)
+        y_prev = None
+        values = []
+        for cycles in range(1, 8):
+            y = alpha_expansion(
+                scores, edges, weights, backend=backend, max_cycles=cycles, tie_rtol=tie_rtol
+            )
+            values.append(gain_fsum(scores, edges, weights, argmax_init(scores), y))
+            if y_prev is not None and np.array_equal(y, y_prev):
+                break
+            y_prev = y
+        else:
+            pytest.fail("the labelling still changed after 7 cycles")
+        assert all(b > a for a, b in itertools.pairwise(values[:-1])), values
+        with caplog.at_level(logging.INFO, logger="salnet.planning.mrf"):
+            caplog.clear()
+            alpha_expansion(scores, edges, weights, backend=backend, tie_rtol=tie_rtol)
+        assert "max_cycles" not in caplog.text
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_exact_tie_instances_are_deterministic_and_expansion_optimal(backend):
+    """Small tie-heavy grids: no expansion move (enumerated) improves the labelling beyond its
+    tie tolerance, and with PyMaxflow the labelling is the same under every ulp perturbation
+    of the scores. (The scipy backend rounds capacities to ~1e-9 of the move's scale, above
+    the tie tolerance, so near-ties of sets can go either way there.)"""
+    rng = np.random.default_rng(1812)
+    for _ in range(4):
+        base, _, edges, weights = ulp_tie_grid(rng, 3, 4, [0.0, 0.0, 0.6, -0.45], 3, 0.3)
+        ref = alpha_expansion(base, edges, weights, backend=backend)
+        for _ in range(5 if backend == "pymaxflow" else 0):
+            noise = rng.integers(-4, 5, size=base.shape) * np.spacing(np.abs(base))
+            got = alpha_expansion(base + noise, edges, weights, backend=backend)
+            assert got.tolist() == ref.tolist()
+        deg = np.bincount(edges.ravel(), np.repeat(weights, 2), minlength=len(base))
+        n = len(base)
+        for alpha in range(3):
+            for z in expansion_candidates(base, ref, alpha):
+                switched = z != ref
+                terms = (np.abs(base[np.arange(n), ref]) + np.abs(base[:, alpha]) + deg)[switched]
+                slack = mrf.DEFAULT_TIE_RTOL * float(terms.sum())
+                if backend == "scipy":
+                    slack += 1e-8 * float((np.abs(base).sum(axis=1) + deg)[switched].sum())
+                assert gain_fsum(base, edges, weights, ref, z) <= slack + 1e-12

@@ -56,3 +56,78 @@ def test_fig2_plan_is_stable_to_weight_round_off_on_the_whole_protocol():
     assert_stable(
         ("test1", "test2"), tuple(round(0.1 * k, 1) for k in range(11)), perturb_lambda=True
     )
+
+
+def _gridworld_mrf_steps(n: int, seed: int, horizon: int):
+    """The (A2.2) problems Algorithm 2 solves on a random n x n Fig. 2 gridworld with the
+    learned weights: (scores, edges, weights, init) of every alpha-expansion call."""
+    import numpy as np
+    import torch
+
+    from salnet.envs import gridworld as gw
+    from salnet.planning import planners
+
+    layout = gw.random_layout(n, n, np.random.default_rng(seed))
+    mdp = gw.make_gridworld_mdp(layout, discount=0.95)
+    reward = mdp.features @ torch.tensor([1.0, THETA2], dtype=torch.float64)
+    weights = torch.full((mdp.num_edges,), LAMBDA, dtype=torch.float64)
+    calls = []
+    planner = planners.AlphaExpansionPlanner(discount=1.0)
+    solve = planner._solve
+
+    def record(scores, edges, w, init):
+        calls.append((scores.copy(), edges.copy(), w.copy(), init.copy()))
+        return solve(scores, edges, w, init)
+
+    planner._solve = record
+    plan = planner.plan(mdp, reward, weights, horizon)
+    return calls, plan
+
+
+def test_exact_tie_plateaus_converge_without_cycling(caplog):
+    """Issue 18: on this 12x12 gridworld (plateaus of exactly tied actions) the expansion
+    without the old per-cut charge (tie_rtol = 0) cycled between two labellings with 1.6e-15
+    flow-value gains until max_cycles. Moves are now accepted for an exactly positive gain
+    only: with and without the tie tolerance the run converges, to the labelling energy the
+    charged run reached."""
+    import logging
+
+    from salnet.planning.mrf import alpha_expansion, potts_energy
+
+    calls, _ = _gridworld_mrf_steps(12, 1, 2)
+    assert calls
+    for scores, edges, w, init in calls:
+        energies = []
+        for tie_rtol in (0.0, 1e-11):
+            with caplog.at_level(logging.INFO, logger="salnet.planning.mrf"):
+                caplog.clear()
+                y = alpha_expansion(scores, edges, w, init=init, tie_rtol=tie_rtol, max_cycles=20)
+            assert "max_cycles" not in caplog.text
+            energies.append(potts_energy(scores, edges, w, y))
+        assert energies[0] == pytest.approx(energies[1], rel=1e-12)
+
+
+def test_tie_heavy_plan_is_deterministic_under_ulp_noise_of_the_weights():
+    """A 30x30 Fig. 2-type gridworld, H = 5: the plan is the same when lambda moves by 1e-12
+    relative or theta2 by 2 ulps (the tie rule decides, not round-off)."""
+    import numpy as np
+    import torch
+
+    from salnet.envs import gridworld as gw
+    from salnet.planning.planners import AlphaExpansionPlanner
+
+    layout = gw.random_layout(30, 30, np.random.default_rng(0))
+    mdp = gw.make_gridworld_mdp(layout, discount=0.95)
+
+    def plan(theta2, lam):
+        reward = mdp.features @ torch.tensor([1.0, theta2], dtype=torch.float64)
+        weights = torch.full((mdp.num_edges,), lam, dtype=torch.float64)
+        return AlphaExpansionPlanner(discount=1.0).plan(mdp, reward, weights, 5).policy
+
+    ref = plan(THETA2, LAMBDA)
+    for theta2, lam in [
+        (-16.0713015661412, LAMBDA),
+        (THETA2, LAMBDA * (1 + 1e-12)),
+        (THETA2, LAMBDA * (1 - 1e-12)),
+    ]:
+        assert torch.equal(plan(theta2, lam), ref)
