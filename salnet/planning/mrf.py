@@ -448,8 +448,9 @@ class _Graph:
     half_w2: np.ndarray  # (2E,) half the weights of the directed edges
     deg_w: np.ndarray  # (S,) sum of the weights at each node
     half_deg: np.ndarray  # (S,) deg_w / 2
-    ei32: np.ndarray  # (E,) ei as uint32, for PyMaxflow
-    ej32: np.ndarray  # (E,) ej as uint32
+    flow_order: np.ndarray  # (E,) the order the edges are given to PyMaxflow in (see of())
+    ei32: np.ndarray  # (E,) ei[flow_order] as uint32, for PyMaxflow
+    ej32: np.ndarray  # (E,) ej[flow_order] as uint32
     nodes: np.ndarray  # (S,) arange
     zeros: np.ndarray  # (S,) zeros (read-only use)
 
@@ -461,6 +462,11 @@ class _Graph:
         u, v = np.concatenate([ei, ej]), np.concatenate([ej, ei])
         w2 = np.concatenate([w, w])
         deg = np.bincount(u, w2, minlength=n_nodes)
+        # Boykov-Kolmogorov's search visits a node's arcs last-added first, and its speed
+        # depends on that order: by decreasing index distance j - i (on grid_edges' grids,
+        # the vertical edges before the horizontal ones) measured 1.3-1.5x faster whole
+        # expansions than grid_edges' own order on 300x300 Algorithm 2 steps
+        order = np.argsort(ei - ej, kind="stable")
         return cls(
             n_nodes,
             ei,
@@ -472,8 +478,9 @@ class _Graph:
             0.5 * w2,
             deg,
             0.5 * deg,
-            ei.astype(np.uint32),
-            ej.astype(np.uint32),
+            order,
+            ei[order].astype(np.uint32),
+            ej[order].astype(np.uint32),
             np.arange(n_nodes),
             np.zeros(n_nodes),
         )
@@ -602,16 +609,15 @@ class _Expansion:
         if not (d < 0.0).any():
             return None
         g = self.g
-        graph = None
         if self.solver is solve_binary_pymaxflow:
-            graph, x = _pymaxflow_cut(d, self.zeros, g.ei32, g.ej32, pair_w, keep=True)
+            x = _pymaxflow_cut(d, self.zeros, g.ei32, g.ej32, pair_w[g.flow_order])
         else:
             x = self.solver(self.zeros, d, g.ei, g.ej, pair_w)
         x &= active
         if not np.count_nonzero(x):
             return None
         if self.tie_rtol > 0.0:
-            x = self.trim(x, alpha, d, pair_w, graph)
+            x = self.trim(x, alpha, d, pair_w)
             if not np.count_nonzero(x):
                 return None
         return x, self.excess(x, alpha)
@@ -625,9 +631,7 @@ class _Expansion:
         charge = np.abs(self.s_cur[nodes]) + np.abs(self.s_t[alpha][nodes]) + self.g.deg_w[nodes]
         return np.where(d[nodes] != 0.0, self.tie_rtol * charge, 0.0)
 
-    def trim(
-        self, x: np.ndarray, alpha: int, d: np.ndarray, pair_w: np.ndarray, graph: Any = None
-    ) -> np.ndarray:
+    def trim(self, x: np.ndarray, alpha: int, d: np.ndarray, pair_w: np.ndarray) -> np.ndarray:
         """The tie rule of the cut: of the nodes ``x`` that switch, those that still switch when
         switching costs the tie charge (:meth:`charges`) more.
 
@@ -637,21 +641,15 @@ class _Expansion:
         c`` lies inside the minimal minimiser ``X`` of ``B`` (for ``Y`` that of ``B + c``:
         ``B(X & Y) <= B(Y)`` by submodularity and the optimality of ``X``, and ``c(X & Y) <=
         c(Y)``, so ``X & Y`` is optimal for ``B + c`` too). So the charge needs to be put
-        only on ``X``, after the uncharged max-flow: with PyMaxflow, ``graph`` (the solved
-        max-flow of the move) gets the charges on its terminal edges and the flow is resumed
-        from its search trees (Kohli & Torr 2005, ``maxflow(reuse_trees=True)``); otherwise
-        the subgraph of ``X`` is solved with every other node kept.
+        only on ``X``, after the uncharged max-flow: the subgraph of ``X`` is solved with every
+        other node kept. (Resuming the move's own max-flow from its search trees with the
+        charges added, PyMaxflow's ``maxflow(reuse_trees=True)``, measured 3x slower: each
+        charged node without a sink edge becomes a source root deep inside the sink tree.)
         """
         nodes = np.flatnonzero(x)
         charge = self.charges(nodes, alpha, d)
         if not charge.any():
             return x
-        if graph is not None:
-            ids = nodes.astype(np.int64)  # PyMaxflow's node ids are the node indices
-            graph.add_grid_tedges(ids, charge, np.zeros(len(ids)))
-            graph.mark_grid_nodes(ids)
-            graph.maxflow(reuse_trees=True)
-            return np.asarray(graph.get_grid_segments(self.nodes), dtype=bool) & x
         g = self.g
         local = np.cumsum(x) - 1
         inner = np.flatnonzero(x[g.ei] & x[g.ej])
@@ -664,7 +662,17 @@ class _Expansion:
         if not (cost1 < 0.0).any():
             return np.zeros_like(x)
         li, lj = local[g.ei[inner]], local[g.ej[inner]]
-        sub = self.solver(np.zeros(len(nodes)), cost1, li, lj, pair_w[inner])
+        zeros = np.zeros(len(nodes))
+        if self.solver is solve_binary_pymaxflow:
+            sub = _pymaxflow_cut(
+                cost1,
+                zeros,
+                local[g.ei[inner]].astype(np.uint32),
+                local[g.ej[inner]].astype(np.uint32),
+                pair_w[inner],
+            )
+        else:
+            sub = self.solver(zeros, cost1, li, lj, pair_w[inner])
         out = np.zeros_like(x)
         out[nodes[sub]] = True
         return out
@@ -710,13 +718,10 @@ def _pymaxflow_cut(
     pair_i: np.ndarray,
     pair_j: np.ndarray,
     pair_w: np.ndarray,
-    *,
-    keep: bool = False,
-) -> Any:
+) -> np.ndarray:
     """:func:`solve_binary_pymaxflow` with ``cost0 = 0`` on validated contiguous input.
 
-    Returns the minimising ``x`` (n,) bool, or ``(graph, x)`` with ``keep=True`` (the solved
-    PyMaxflow graph, node ids ``0..n-1``, for a resumed flow). The terminal weights are passed signed (source
+    Returns the minimising ``x`` (n,) bool. The terminal weights are passed signed (source
     ``cost1``, sink 0; Kolmogorov's ``add_tweights`` accepts negative weights and counts their
     minimum in the flow); a node with ``cost1 = 0`` gets no terminal edge. ``pair_i``,
     ``pair_j`` are uint32 node indices in ``[0, n)``: PyMaxflow's unchecked ``_add_edges``
@@ -734,8 +739,7 @@ def _pymaxflow_cut(
             _ADD_EDGES(graph, pair_i, pair_j, pair_w, pair_w)
     graph.add_grid_tedges(nodes, cost1, zeros)
     graph.maxflow()
-    x = np.asarray(graph.get_grid_segments(nodes), dtype=bool)
-    return (graph, x) if keep else x
+    return np.asarray(graph.get_grid_segments(nodes), dtype=bool)
 
 
 _ADD_EDGES: Callable | None = None  # PyMaxflow's unchecked edge loop, once imported
