@@ -21,6 +21,11 @@ and as ratios to the baseline. Writes bench/results/bench_planning.{json,md}.
 
     PYTHONPATH=. OMP_NUM_THREADS=1 python bench/bench_planning.py            # full
     PYTHONPATH=. OMP_NUM_THREADS=1 python bench/bench_planning.py --quick    # 10x25 only, fewer
+
+* Scale (issue 18, ``--scale 300:2,1000:2,300:50``, written to bench_planning_scale.{json,md}):
+  Algorithm 2 on random n x n Fig. 2 gridworlds (``gridworld.random_layout``, the weights
+  ``python train.py`` learns, plateaus of exactly tied actions) against the numpy + PyMaxflow
+  ``aexpansion_grid`` loop, each size ``--scale-repeats`` times in turn, with the load average.
 """
 
 from __future__ import annotations
@@ -139,6 +144,100 @@ def bench_planning(height: int, width: int, horizon: int, repeats: int) -> dict[
             "fastmin_loop": exact_expected_return(mdp, theirs, reward),
         },
     }
+
+
+def fig2_gridworld(n: int, seed: int = 0):
+    """(mdp, reward (P,), edge_weights (E,)) of a random n x n Fig. 2 gridworld, learned weights."""
+    from salnet.envs import gridworld as gw
+
+    layout = gw.random_layout(n, n, np.random.default_rng(seed))
+    mdp = gw.make_gridworld_mdp(layout, discount=0.95)
+    reward = mdp.features @ torch.tensor([1.0, LEARNED_THETA2], dtype=torch.float64)
+    return mdp, reward, torch.full((mdp.num_edges,), LEARNED_LAMBDA, dtype=torch.float64)
+
+
+def fastmin_plan_lambda(
+    trans: sp.csr_matrix, reward: np.ndarray, n: int, horizon: int, lam: float
+) -> np.ndarray:
+    """:func:`fastmin_plan` on an n x n grid with edge weight ``lam``; (H, S) policy."""
+    S = n * n
+    pairwise = lam * (1.0 - np.eye(4))
+    v = np.zeros(S)
+    policy = np.empty((horizon, S), dtype=np.int64)
+    rows = np.arange(S)
+    for t in range(horizon - 1, -1, -1):
+        q = (reward + trans @ v).reshape(S, 4)
+        policy[t] = maxflow.fastmin.aexpansion_grid(-q.reshape(n, n, 4), pairwise).ravel()
+        v = q[rows, policy[t]]
+    return policy
+
+
+def bench_scale(n: int, horizon: int, repeats: int) -> dict[str, Any]:
+    """Algorithm 2 vs the numpy + aexpansion_grid loop on an n x n Fig. 2 gridworld, in turn."""
+    import os
+    import time
+
+    mdp, reward, w = fig2_gridworld(n)
+    trans, r = _trans(mdp), reward.numpy()
+    planner = make_planner("alpha_expansion", discount=1.0)
+    times: dict[str, list[float]] = {"fastmin_loop": [], "alpha_expansion": []}
+    loads = []
+    ours = theirs = None
+    for _ in range(repeats):
+        loads.append(os.getloadavg()[0])
+        t0 = time.process_time()
+        theirs = fastmin_plan_lambda(trans, r, n, horizon, LEARNED_LAMBDA)
+        times["fastmin_loop"].append(time.process_time() - t0)
+        t0 = time.process_time()
+        ours = planner.plan(mdp, reward, w, horizon)
+        times["alpha_expansion"].append(time.process_time() - t0)
+    med = {k: float(np.median(v)) for k, v in times.items()}
+    return {
+        "grid": f"{n}x{n}",
+        "states": mdp.num_states,
+        "horizon": horizon,
+        "repeats": repeats,
+        "seconds": med,
+        "all_seconds": times,
+        "ratio": med["alpha_expansion"] / med["fastmin_loop"],
+        "load_1min": loads,
+        "same_policy_fraction": float((ours.policy.numpy() == theirs).mean()),
+        "exact_return": {
+            "alpha_expansion": exact_expected_return(mdp, ours.policy, reward),
+            "fastmin_loop": exact_expected_return(mdp, torch.as_tensor(theirs), reward),
+        },
+    }
+
+
+def scale_markdown(rows: list[dict[str, Any]], machine: dict[str, Any], spec: str) -> str:
+    lines = [
+        "# Algorithm 2 at scale: salnet vs the numpy + PyMaxflow aexpansion_grid loop",
+        "",
+        f"Machine: {machine_line(machine)}",
+        "",
+        (
+            "Written by `PYTHONPATH=. OMP_NUM_THREADS=1 nice -n 19 python bench/bench_planning.py "
+            f"--scale {spec}`; random n x n Fig. 2 gridworlds (learned weights), CPU time of this "
+            "process, medians of the repeats run in turn; load = 1-minute load average before each "
+            "repeat (2 shared cores)."
+        ),
+        "",
+        (
+            "| grid | H | fastmin loop s | Algorithm 2 s | ratio | load | same actions | "
+            "exact return (ours / loop) |"
+        ),
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for row in rows:
+        sec, ret = row["seconds"], row["exact_return"]
+        lines.append(
+            f"| {row['grid']} | {row['horizon']} | {sec['fastmin_loop']:.2f} | "
+            f"{sec['alpha_expansion']:.2f} | {row['ratio']:.2f} | "
+            f"{', '.join(f'{x:.1f}' for x in row['load_1min'])} | "
+            f"{row['same_policy_fraction']:.4f} | "
+            f"{ret['alpha_expansion']:.4f} / {ret['fastmin_loop']:.4f} |"
+        )
+    return "\n".join(lines) + "\n"
 
 
 def numpy_rollout(
@@ -339,8 +438,22 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="10x25 only, fewer trials")
     parser.add_argument("--threads", type=int, default=1, help="torch intra-op threads")
+    parser.add_argument(
+        "--scale",
+        default=None,
+        help="only the scale rows: comma-separated n:H sizes, e.g. 300:2,1000:2,300:50",
+    )
+    parser.add_argument("--scale-repeats", type=int, default=3)
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
+    if args.scale:
+        sizes = [tuple(int(v) for v in item.split(":")) for item in args.scale.split(",")]
+        rows = [bench_scale(n, h, args.scale_repeats) for n, h in sizes]
+        machine = machine_info()
+        text = scale_markdown(rows, machine, args.scale)
+        write_results("bench_planning_scale", {"machine": machine, "rows": rows}, text)
+        print(text)
+        return
     print(markdown(run(quick=args.quick)))
 
 

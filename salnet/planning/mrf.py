@@ -622,18 +622,32 @@ class _Expansion:
                 return None
         return x, self.excess(x, alpha)
 
-    def charges(self, nodes: np.ndarray, alpha: int, d: np.ndarray) -> np.ndarray:
-        """Tie charges of switching ``nodes``: ``tie_rtol * (|s[s, y_s]| + |s[s, alpha]| + its
-        edge weights)``, 0 where ``d = 0``. A node with ``d = 0`` (equal scores, no edge terms
-        of its own) has no terminal edge: it switches only for its pair edges, and a charge
-        there would be a new tiny terminal capacity that the max-flow must route node by node
-        (the charge on every node made the cuts 10-100x slower on tie-heavy grids)."""
-        charge = np.abs(self.s_cur[nodes]) + np.abs(self.s_t[alpha][nodes]) + self.g.deg_w[nodes]
-        return np.where(d[nodes] != 0.0, self.tie_rtol * charge, 0.0)
+    def trim_problem(self, x: np.ndarray, alpha: int, d: np.ndarray, pair_w: np.ndarray):
+        """The binary problem (2) of :meth:`trim` on the switching nodes ``x``:
+        ``(nodes, own (n,), charge (n,), inner (k,))`` with ``own`` the uncharged cost of
+        switching each node with every node outside ``x`` kept (``d`` plus its pair edges to
+        kept nodes), ``inner`` the edges between two switching nodes.
+
+        The charge is ``tie_rtol * (|s[s, y_s]| + |s[s, alpha]| + its edge weights)``, 0 where
+        ``own = 0``: such a node (equal scores, edge terms that cancel) has no terminal edge and
+        switches only for its pair edges inside ``x``; a charge there would be a new tiny
+        terminal capacity that the max-flow must route node by node (the charge on every node
+        made the cuts 10-100x slower on tie-heavy grids)."""
+        g = self.g
+        nodes = np.flatnonzero(x)
+        inner = np.flatnonzero(x[g.ei] & x[g.ej])
+        # an edge from a switching node to a kept one is cut when the node switches
+        out_i = x[g.ei] & ~x[g.ej]
+        out_j = x[g.ej] & ~x[g.ei]
+        cut = np.bincount(g.ei, pair_w * out_i, minlength=g.n_nodes)
+        cut += np.bincount(g.ej, pair_w * out_j, minlength=g.n_nodes)
+        own = d[nodes] + cut[nodes]
+        charge = np.abs(self.s_cur[nodes]) + np.abs(self.s_t[alpha][nodes]) + g.deg_w[nodes]
+        return nodes, own, np.where(own != 0.0, self.tie_rtol * charge, 0.0), inner
 
     def trim(self, x: np.ndarray, alpha: int, d: np.ndarray, pair_w: np.ndarray) -> np.ndarray:
         """The tie rule of the cut: of the nodes ``x`` that switch, those that still switch when
-        switching costs the tie charge (:meth:`charges`) more.
+        switching costs the tie charge (:meth:`trim_problem`) more.
 
         Of several (near-)optimal cuts -- whose order round-off decides when a set of nodes
         ties in exact arithmetic -- this keeps the one switching only nodes with a clear gain.
@@ -646,19 +660,12 @@ class _Expansion:
         charges added, PyMaxflow's ``maxflow(reuse_trees=True)``, measured 3x slower: each
         charged node without a sink edge becomes a source root deep inside the sink tree.)
         """
-        nodes = np.flatnonzero(x)
-        charge = self.charges(nodes, alpha, d)
+        nodes, own, charge, inner = self.trim_problem(x, alpha, d, pair_w)
         if not charge.any():
             return x
         g = self.g
         local = np.cumsum(x) - 1
-        inner = np.flatnonzero(x[g.ei] & x[g.ej])
-        # an edge from a switching node to a kept one is cut when the node switches
-        out_i = x[g.ei] & ~x[g.ej]
-        out_j = x[g.ej] & ~x[g.ei]
-        cut = np.bincount(g.ei, pair_w * out_i, minlength=g.n_nodes)
-        cut += np.bincount(g.ej, pair_w * out_j, minlength=g.n_nodes)
-        cost1 = d[nodes] + cut[nodes] + charge
+        cost1 = own + charge
         if not (cost1 < 0.0).any():
             return np.zeros_like(x)
         li, lj = local[g.ei[inner]], local[g.ej[inner]]

@@ -907,16 +907,20 @@ def test_trimmed_cut_is_the_charged_optimum(backend, problem, data):
     active, d, pair_w = ex.problem(alpha)
     moved = ex.move(alpha)
     x = np.zeros(len(scores), dtype=bool) if moved is None else moved[0]
+    # the uncharged cut and the charges the trim puts on its switching nodes (0 elsewhere)
+    plain = mrf._Expansion(scores, g, labels, mrf.BACKENDS[backend], 0.0).move(alpha)
+    charge = np.zeros(len(scores))
+    if plain is not None:
+        nodes_x, _, charge_x, _ = ex.trim_problem(plain[0], alpha, d, pair_w)
+        charge[nodes_x] = charge_x
     nodes = np.flatnonzero(active)
     both = active[g.ei] & active[g.ej]
     local = np.cumsum(active) - 1
     pi, pj, pw = local[g.ei[both]], local[g.ej[both]], pair_w[both]
-    charge = ex.charges(nodes, alpha, d)
-    best = charged_minimum_bruteforce(d[nodes], pi, pj, pw, charge)
-    got = binary_energy(np.zeros(len(nodes)), d[nodes] + charge, pi, pj, pw, x[nodes])
+    best = charged_minimum_bruteforce(d[nodes], pi, pj, pw, charge[nodes])
+    got = binary_energy(np.zeros(len(nodes)), d[nodes] + charge[nodes], pi, pj, pw, x[nodes])
     slack = 1e-9 + 4e-9 * magnitude(scores, weights)
-    if moved is None or moved[1] > 0:  # a returned move: the charged optimum
-        assert got <= best + slack
+    assert got <= best + slack  # the returned move (or none) attains the charged optimum
     assert not (x & ~active).any()
 
 
