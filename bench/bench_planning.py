@@ -347,7 +347,7 @@ def bench_stability(maps: tuple[str, ...], levels: tuple[float, ...]) -> dict[st
     moved = {}
     for name, (theta2, lam) in variants.items():
         got = exact(theta2, lam)
-        moved[name] = max(abs(a - b) for a, b in zip(got, ref))
+        moved[name] = max(abs(a - b) for a, b in zip(got, ref, strict=False))
     return {
         "maps": list(maps),
         "levels": list(levels),

@@ -1005,7 +1005,7 @@ def alpha_expansion(
     """
     s = _check_scores(scores, need_finite_row=True)
     graph = PottsGraph(s.shape[0], edges, edge_weights)
-    return graph._alpha_expansion(s, init, backend, max_cycles, tie_rtol)
+    return graph._alpha_expansion(s, init, backend, max_cycles, tie_rtol)  # noqa: SLF001 (same module)
 
 
 class PottsGraph:

@@ -709,7 +709,7 @@ class AlphaExpansionPlanner(Planner):
             self._graphs[key] = entry
         # scores and init are built by _label (an allowed label per row, init allowed):
         # skip re-validating them at every step
-        return entry[2]._alpha_expansion_trusted(
+        return entry[2]._alpha_expansion_trusted(  # noqa: SLF001 (same package)
             scores, init, self._solver, self.max_cycles, DEFAULT_TIE_RTOL
         )
 

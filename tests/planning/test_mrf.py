@@ -675,7 +675,7 @@ def gain_fsum(scores, edges, weights, y_from, y_to):
     """F(y_to) - F(y_from) summed exactly (math.fsum) over the nodes and edges that differ."""
     nodes = np.flatnonzero(y_from != y_to)
     terms = [scores[s, y_to[s]] for s in nodes] + [-scores[s, y_from[s]] for s in nodes]
-    for (i, j), w in zip(edges.tolist(), weights.tolist()):
+    for (i, j), w in zip(edges.tolist(), weights.tolist(), strict=False):
         terms.append(w * (float(y_to[i] == y_to[j]) - float(y_from[i] == y_from[j])))
     return math.fsum(terms)
 
@@ -870,7 +870,7 @@ def test_merge_ties_makes_near_equal_scores_bitwise_equal(scores, ulps):
     tol = mrf.DEFAULT_TIE_RTOL * 2 * np.abs(np.where(finite, noisy, 0.0)).max(initial=0.0)
     moved = np.abs(merged[finite] - noisy[finite])
     assert np.all(moved <= tol)
-    for row, m in zip(scores, merged):
+    for row, m in zip(scores, merged, strict=False):
         for a, b in itertools.combinations(range(len(row)), 2):
             if np.isfinite(row[a]) and np.isfinite(row[b]):
                 # equal before the noise <=> bitwise equal after merging (the values are far
