@@ -1015,7 +1015,8 @@ def per_step_edge_weights(
     if not (isinstance(min_occupancy, (int, float)) and min_occupancy > 0):
         raise ValueError(f"min_occupancy: expected a number > 0, got {min_occupancy!r}")
     planner = AlphaExpansionPlanner(discount=discount)
-    prob, gamma = planner._setup(mdp, torch.zeros(mdp.num_pairs, dtype=torch.float64), edge_weights)  # noqa: SLF001 (same package)
+    zero = torch.zeros(mdp.num_pairs, dtype=torch.float64)
+    prob, gamma = planner._setup(mdp, zero, edge_weights)  # noqa: SLF001 (same package)
     H = mdp.horizon if horizon is None else horizon
     if H is None and not gamma < 1.0:
         raise ValueError(f"discount: a discounted occupancy needs gamma < 1, got {gamma}")
