@@ -23,7 +23,6 @@ from typing import Any, TypeGuard
 
 from torch import nn
 
-from salnet.checks import check_positive_int
 from salnet.learning.modules import build_module, import_target
 
 __all__ = ["MODULE_KEYS", "check_method_modules", "method_modules", "module_configured"]
@@ -40,11 +39,14 @@ def module_configured(spec: Mapping[str, Any] | None) -> TypeGuard[Mapping[str, 
 def check_method_modules(method: Any, env: Any) -> None:
     """Start-up checks of ``method.reward_model`` / ``method.edge_model`` / ``method.restarts``.
 
+    ``method.restarts`` itself (an integer >= 1) is checked by
+    :class:`~salnet.experiments.schema.MethodConfig` when the config is built.
+
     Raises:
-        ValueError: naming the key: an unimportable target, an env that does not take modules
-            (``env.module_options`` false), or restarts that are not an integer >= 1.
+        ValueError: naming the key: an unimportable target, or an env that does not take
+            modules (``env.module_options`` false).
     """
-    restarts = check_positive_int("method.restarts", getattr(method, "restarts", 1))
+    restarts = int(getattr(method, "restarts", 1))
     configured = [k for k in MODULE_KEYS if module_configured(getattr(method, k, None))]
     if (configured or restarts > 1) and not getattr(env, "module_options", False):
         keys = [f"method.{k}" for k in configured] + (["method.restarts"] if restarts > 1 else [])

@@ -18,9 +18,10 @@ Measured (issue 17; module / function counts): main at c9dd7d6 24 stops, 8 climb
 main at 8c225a6 (learn17 merged) 24, 7 / 35, 18; with the gridworld package, configs that check
 themselves and the task built once, 23, 6 / 39, 22 (by function it grows: the checks now run
 in the config dataclasses, one hop per class, and each helper counts). The issue's own 38 stops
-/ 15 climbs were counted by hand. After the grasp package and the declarative
-``ExperimentEnv.method_hints`` (grasp no longer overrides the method check): grasp 24 stops, 8
-climbs (9 before) / 40, 24; gym 24, 8 / 38, 22; gridworld 23, 6.
+/ 15 climbs were counted by hand. After the grasp package, the declarative
+``ExperimentEnv.method_hints`` (grasp no longer overrides the method check), one config ->
+learner mapping (``schema.learn_settings``) and ``method.restarts`` checked once (by its
+config class): grasp 24 stops, 8 climbs (9 before); gym 23, 7 (8); gridworld 22, 5 (6).
 """
 
 from __future__ import annotations
