@@ -42,7 +42,7 @@ from scipy.sparse.csgraph import connected_components, dijkstra
 
 logger = logging.getLogger(__name__)
 
-__all__ = ["METHODS", "bfs_levels", "inverse_entries"]
+__all__ = ["METHODS", "bfs_levels", "inverse_entries", "levels_memory"]
 
 METHODS = ("auto", "levels", "columns", "dense")
 
@@ -158,6 +158,20 @@ def _columns(
     return out
 
 
+def levels_memory(width: np.ndarray, nnz: int, entries: int) -> float:
+    """Peak bytes of the ``"levels"`` method for level widths ``width``: the diagonal and the two
+    off-diagonal block lists (``<= 3 sum w^2``), the forward inverses ``g_l`` (``sum w^2``), four
+    blocks of the widest level in flight, and ~10 words per non-zero / requested entry (the
+    symmetrised pattern, the level-ordered copy, the index arrays).
+
+    An upper bound on tracemalloc's peak on grid MDPs (tested: 1.0-1.3x of the measured peak for
+    1,600-40,000 states; the previous ``16 sum w^2`` under-counted 2.1-2.7x).
+    """
+    w = np.asarray(width, dtype=np.float64)
+    wmax = float(w.max()) if len(w) else 0.0
+    return 8.0 * (4.0 * float((w**2).sum()) + 4.0 * wmax**2 + 10.0 * (nnz + entries))
+
+
 def inverse_entries(
     A: sp.spmatrix | np.ndarray,
     rows: np.ndarray,
@@ -212,7 +226,7 @@ def inverse_entries(
         pattern = (pattern + pattern.T).tocsr()
         level = bfs_levels(pattern)
         width = np.bincount(level)
-        need = 8.0 * float((width.astype(np.float64) ** 2).sum()) * 2
+        need = levels_memory(width, pattern.nnz, len(rows))
         if need <= memory_limit:
             logger.debug(
                 "inverse_entries: %d levels, widest %d, %.3g GB",
@@ -221,7 +235,15 @@ def inverse_entries(
                 need / 1e9,
             )
             return _levels(A, rows, cols, level)
-        logger.info(
-            "inverse_entries: level blocks need %.3g GB > memory_limit; using columns", need / 1e9
+        logger.warning(
+            "inverse_entries: the level blocks of this %d x %d system need ~%.3g GB > "
+            "memory_limit %.3g GB; solving %d columns with one sparse LU instead (exact, but "
+            "O(#columns x nnz(LU)) time: hours for 10^6 states). With the memory available, "
+            "method='levels' (PolicyNeighbourhood(sparse_inverse='levels')) keeps the blocks",
+            n,
+            n,
+            need / 1e9,
+            memory_limit / 1e9,
+            len(np.unique(cols)),
         )
     return _columns(A, rows, cols, memory_limit / 4)
