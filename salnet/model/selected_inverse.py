@@ -160,16 +160,18 @@ def _columns(
 
 def levels_memory(width: np.ndarray, nnz: int, entries: int) -> float:
     """Peak bytes of the ``"levels"`` method for level widths ``width``: the diagonal and the two
-    off-diagonal block lists (``<= 3 sum w^2``), the forward inverses ``g_l`` (``sum w^2``), four
-    blocks of the widest level in flight, and ~10 words per non-zero / requested entry (the
-    symmetrised pattern, the level-ordered copy, the index arrays).
+    off-diagonal block lists (``<= 3 sum w^2``), the forward inverses ``g_l`` (``sum w^2``) and
+    the backward blocks (measured: ~4.3 words per ``w^2`` in all, so 5 are counted), four blocks
+    of the widest level in flight, and ~10 words per non-zero / requested entry (the symmetrised
+    pattern, the level-ordered copy, the index arrays).
 
-    An upper bound on tracemalloc's peak on grid MDPs (tested: 1.0-1.3x of the measured peak for
-    1,600-40,000 states; the previous ``16 sum w^2`` under-counted 2.1-2.7x).
+    An upper bound on tracemalloc's peak on grid MDPs (tested: 1.3-1.5x of the measured peak for
+    1,600-40,000 states, the margin shrinking towards 5 / 4.3 with size; the previous
+    ``16 sum w^2`` under-counted 2.1-2.7x).
     """
     w = np.asarray(width, dtype=np.float64)
     wmax = float(w.max()) if len(w) else 0.0
-    return 8.0 * (4.0 * float((w**2).sum()) + 4.0 * wmax**2 + 10.0 * (nnz + entries))
+    return 8.0 * (5.0 * float((w**2).sum()) + 4.0 * wmax**2 + 10.0 * (nnz + entries))
 
 
 def inverse_entries(
