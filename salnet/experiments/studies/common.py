@@ -17,6 +17,7 @@ from typing import Any
 
 import numpy as np
 
+from salnet.experiments.runs import write_text
 from salnet.model.mdp import StructuredMDP
 
 __all__ = [
@@ -114,12 +115,14 @@ def machine_line(info: dict[str, Any]) -> str:
 def write_results(
     out: str | Path, name: str, data: Any, markdown: str, *, indent: int = 2
 ) -> tuple[Path, Path]:
-    """Writes ``<out>/<name>.json`` and ``<name>.md``; returns both paths."""
+    """Writes ``<out>/<name>.json`` and ``<name>.md`` atomically
+    (:func:`salnet.experiments.runs.write_text`: an interrupted study leaves the previous
+    results, not half a file); returns both paths."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     js, md = out / f"{name}.json", out / f"{name}.md"
-    js.write_text(json.dumps(data, indent=indent) + "\n")
-    md.write_text(markdown)
+    write_text(js, json.dumps(data, indent=indent) + "\n")
+    write_text(md, markdown)
     return js, md
 
 

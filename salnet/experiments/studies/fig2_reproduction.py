@@ -72,7 +72,7 @@ from salnet.experiments.gridworld import (
     score_on_draw,
     train_gridworld,
 )
-from salnet.experiments.runs import pinned_threads, write_csv
+from salnet.experiments.runs import pinned_threads, write_csv, write_text
 from salnet.experiments.stats import standard_error
 from salnet.experiments.studies.common import (
     check_nonnegative_int,
@@ -599,7 +599,7 @@ def write_markdown(
                     f"{f('reference', 'reference')} |"
                 )
             L.append("")
-    Path(path).write_text("\n".join(L) + "\n")
+    write_text(path, "\n".join(L) + "\n")
 
 
 def write_figure(
@@ -752,7 +752,7 @@ def write(results: dict[str, Any], options: Fig2Options) -> Path:
         for s in results["specs"]
     ]
     recs, diffs, maps = results["records"], results["diffs"], results["maps"]
-    out.with_suffix(".json").write_text(json.dumps(results, indent=1, default=json_default))
+    write_text(out.with_suffix(".json"), json.dumps(results, indent=1, default=json_default))
     write_csv(out.with_suffix(".csv"), recs + diffs, CSV_FIELDS)
     write_markdown(
         out.with_suffix(".md"),

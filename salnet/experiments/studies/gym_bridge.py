@@ -30,6 +30,7 @@ from typing import Any
 import numpy as np
 
 import salnet
+from salnet.experiments.runs import write_text
 from salnet.experiments.studies.common import check_nonnegative_int, default_results_dir
 from salnet.planning import planner_inputs
 
@@ -135,8 +136,8 @@ def write(rows: list[dict[str, Any]], options: GymBridgeOptions) -> tuple[Path, 
     """``gym_bridge.{json,md}`` in ``options.out``."""
     out = options.out
     out.mkdir(parents=True, exist_ok=True)
-    (out / "gym_bridge.json").write_text(json.dumps(rows, indent=1))
-    (out / "gym_bridge.md").write_text(markdown(rows, options.episodes))
+    write_text(out / "gym_bridge.json", json.dumps(rows, indent=1))
+    write_text(out / "gym_bridge.md", markdown(rows, options.episodes))
     return out / "gym_bridge.json", out / "gym_bridge.md"
 
 

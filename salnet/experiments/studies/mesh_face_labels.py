@@ -28,6 +28,7 @@ from salnet.envs.grasp import make_scene
 from salnet.envs.grasp.hand import closing_direction, roll_angles
 from salnet.envs.grasp.objects import FAMILIES, HANDLE, load_object
 from salnet.envs.grasp.truth import grasp_success, handle_axes, nearest_handle
+from salnet.experiments.runs import write_text
 from salnet.experiments.studies.common import check_nonnegative_int, default_results_dir
 
 logger = logging.getLogger(__name__)
@@ -139,8 +140,8 @@ def write(rows: list[dict[str, Any]], options: MeshFaceLabelsOptions) -> tuple[P
     """``mesh_face_labels.{json,md}`` in ``options.out``."""
     out = options.out
     out.mkdir(parents=True, exist_ok=True)
-    (out / "mesh_face_labels.json").write_text(json.dumps(rows, indent=1))
-    (out / "mesh_face_labels.md").write_text(markdown(rows))
+    write_text(out / "mesh_face_labels.json", json.dumps(rows, indent=1))
+    write_text(out / "mesh_face_labels.md", markdown(rows))
     return out / "mesh_face_labels.json", out / "mesh_face_labels.md"
 
 
