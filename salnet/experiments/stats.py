@@ -20,7 +20,13 @@ from collections.abc import Sequence
 
 import numpy as np
 
-__all__ = ["mcnemar_exact", "paired_difference", "standard_error", "wilson_interval"]
+__all__ = [
+    "mcnemar_exact",
+    "paired_difference",
+    "significantly_below",
+    "standard_error",
+    "wilson_interval",
+]
 
 #: the two-sided 95 % normal quantile.
 Z95 = 1.959964
@@ -49,6 +55,27 @@ def paired_difference(
         )
     d = x - y
     return float(d.mean()), standard_error(d)
+
+
+def significantly_below(diff: float, se: float, *, sigmas: float = 2.0, atol: float = 1e-9) -> bool:
+    """Whether a paired difference ``diff`` lies below 0 by more than ``sigmas`` standard errors
+    (and by more than ``atol``).
+
+    A ``nan`` standard error (a single draw, e.g. the clean task at noise 0, which is
+    deterministic) counts as 0: the difference is then below exactly when ``diff < -atol``. The
+    comparison never passes silently on a ``nan`` (``x < -nan`` is always false).
+
+    Raises:
+        ValueError: for a ``nan`` difference, or a negative ``sigmas`` / ``atol``.
+    """
+    if math.isnan(diff):
+        raise ValueError("significantly_below: diff is nan, expected a number")
+    if sigmas < 0 or atol < 0:
+        raise ValueError(
+            f"significantly_below: expected sigmas >= 0 and atol >= 0, got {sigmas}, {atol}"
+        )
+    spread = 0.0 if math.isnan(se) else sigmas * se
+    return diff < -max(spread, atol)
 
 
 def wilson_interval(successes: int, n: int, z: float = Z95) -> tuple[float, float]:

@@ -9,6 +9,7 @@ import pytest
 from salnet.experiments.stats import (
     mcnemar_exact,
     paired_difference,
+    significantly_below,
     standard_error,
     wilson_interval,
 )
@@ -49,3 +50,30 @@ def test_paired_difference_and_standard_error_by_hand():
     assert paired_difference([1.0], [0.5]) == (0.5, pytest.approx(float("nan"), nan_ok=True))
     with pytest.raises(ValueError, match="equal, non-empty"):
         paired_difference([1.0, 2.0], [1.0])
+
+
+def test_significantly_below_by_hand_and_on_a_single_draw():
+    # d = -1, -3, -2: mean -2, s.e. sqrt(1/3) = 0.577; 2 s.e. = 1.155 < 2: below
+    assert significantly_below(*paired_difference([0.0, 0.0, 0.0], [1.0, 3.0, 2.0]))
+    # d = -1, 1, -3: mean -1, s.e. 1.155; 2 s.e. = 2.31 > 1: not below
+    assert not significantly_below(*paired_difference([0.0, 0.0, 0.0], [1.0, -1.0, 3.0]))
+    # one draw (the deterministic clean task): nan s.e. counts as 0, never a silent pass
+    assert significantly_below(*paired_difference([0.9], [1.0]))
+    assert not significantly_below(*paired_difference([1.0], [1.0]))
+    assert not significantly_below(-1e-12, float("nan"))  # within atol
+    assert not significantly_below(-1.0, 0.6) and significantly_below(-1.0, 0.6, sigmas=1.0)
+    with pytest.raises(ValueError, match="diff is nan"):
+        significantly_below(float("nan"), 0.1)
+    with pytest.raises(ValueError, match="sigmas >= 0"):
+        significantly_below(-1.0, 0.1, sigmas=-1.0)
+
+
+def test_user_defaults_counts_a_losing_single_draw_cell():
+    from salnet.experiments.studies.user_defaults import REFERENCE, ROWS, summarise
+
+    rows = {r: [1.0] for r in ROWS}
+    other = next(r for r in ROWS if r not in (REFERENCE, "MaxEnt"))
+    rows[other] = [0.5]  # p = 0: one clean draw, below the reference by 0.5
+    summ = summarise({"toy": {"returns": {"0.0": rows}}})
+    assert summ["failing"][other] == ["toy p=0.0"]
+    assert all(not summ["failing"][r] for r in ROWS if r != other)

@@ -52,7 +52,7 @@ import numpy as np
 
 import salnet
 from salnet.evaluation import exact_expected_return
-from salnet.experiments.stats import paired_difference
+from salnet.experiments.stats import paired_difference, significantly_below
 from salnet.experiments.studies.common import (
     check_nonnegative_int,
     command_line,
@@ -181,7 +181,7 @@ def summarise(results: dict[str, Any]) -> dict[str, Any]:
                         "vs_maxent_se": sm,
                     }
                 )
-                if dg < -max(2 * sg, 1e-9):
+                if significantly_below(dg, sg):
                     failing[row].append(f"{env} p={p}")
     worst = {}
     for row in ROWS:
@@ -189,6 +189,12 @@ def summarise(results: dict[str, Any]) -> dict[str, Any]:
         w = min(mine, key=lambda c: c["vs_greedy"])
         worst[row] = {k: w[k] for k in ("env", "noise", "vs_greedy", "vs_greedy_se")}
     return {"cells": cells, "failing": failing, "worst_vs_greedy": worst}
+
+
+def _se(se: float) -> str:
+    """A standard error for the tables: ``0 (1 draw)`` where there is a single, deterministic
+    draw (``nan``)."""
+    return "0 (1 draw)" if np.isnan(se) else f"{se:.3f}"
 
 
 def write_markdown(path: Path, payload: dict[str, Any]) -> None:
@@ -240,7 +246,7 @@ def write_markdown(path: Path, payload: dict[str, Any]) -> None:
     for row in ROWS:
         fails, w = summ["failing"][row], summ["worst_vs_greedy"][row]
         lines.append(
-            f"| {row} | {w['vs_greedy']:+.3f} ± {w['vs_greedy_se']:.3f} ({w['env']} "
+            f"| {row} | {w['vs_greedy']:+.3f} ± {_se(w['vs_greedy_se'])} ({w['env']} "
             f"p={w['noise']:g}) | "
             f"{len(fails)}{': ' + ', '.join(fails[:6]) if fails else ''}"
             f"{' ...' if len(fails) > 6 else ''} |"
@@ -257,7 +263,9 @@ def write_markdown(path: Path, payload: dict[str, Any]) -> None:
         ),
         "",
     ]
-    path.write_text("\n".join(lines))
+    from salnet.experiments.runs import write_text
+
+    write_text(path, "\n".join(lines))
 
 
 @dataclass
