@@ -39,13 +39,19 @@ import subprocess
 import sys
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import scipy
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
 import torch
 from scipy.optimize import minimize
 from scipy.special import logsumexp
 from threadpoolctl import threadpool_info, threadpool_limits
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _report import machine_info, machine_line, write_results
 
 from salnet.envs import gridworld as gw
 from salnet.learning import Demonstration, learn
@@ -418,6 +424,376 @@ def planning_rows(other: dict) -> list[dict]:
     return rows
 
 
+# ---------------------------------------------------------------------------- --scale (item 6)
+SCALE_SIDES = (32, 100, 316, 1000)  # 1,024 / 10^4 / 99,856 / 10^6 states
+SCALE_FAMILIES = ("learn", "alg2_stationary", "alg2_h2", "map", "planned", "build")
+SCALE_TITLES = {
+    "learn": "discounted SAL learning, one-state (`learn`)",
+    "alg2_stationary": "Algorithm 2, discounted (`plan_stationary`, MRF policy iteration)",
+    "alg2_h2": "Algorithm 2, finite horizon H = 2 (`plan`)",
+    "map": "`map` planner (`plan_stationary`, default `ascent=\"path\"`)",
+    "planned": "`one_state+planned` learning (`learn_planned`, default `map` planner)",
+    "build": "build the gridworld MDP + expert (`make_gridworld_mdp`, `expert_policy`)",
+}
+PRIOR_EXPONENT = 2.0  # growth assumed for the second size of a family (one point: no fit yet)
+LEARN_MEMORY_LIMIT = 2e9  # inverse_entries' default memory_limit, the one `learn` uses
+MEMORY_TARGET_GB = 16.0  # issue 18 item 3
+
+
+def _cpu() -> float:
+    return time.process_time()
+
+
+def _lu_floor(mdp, pairs) -> tuple[float, Any]:
+    """CPU seconds of one ``splu`` of ``A = I - gamma P_pi`` (the expert's policy: the
+    factorisation the discounted learner starts with, scipy's default ordering as there) and the
+    SuperLU object."""
+    A = (sp.identity(mdp.num_states, format="csr") - mdp.discount * mdp.policy_sparse(pairs)).tocsc()
+    t = _cpu()
+    lu = spla.splu(A)
+    return _cpu() - t, lu
+
+
+def learning_memory_estimate(mdp, pairs) -> dict:
+    """What the discounted one-state learner's ``inverse_entries(method="auto")`` decides on this
+    MDP, without running it: the level structure it builds for the one-state set's entries (every
+    non-expert pair deviates, so ``M[s'', s]`` for every successor ``s''`` of every pair of
+    ``s``), ``levels_memory`` of it and the choice against its ``memory_limit``."""
+    from salnet.model.selected_inverse import bfs_levels, levels_memory
+
+    n = mdp.num_states
+    A = (sp.identity(n, format="csr") - mdp.discount * mdp.policy_sparse(pairs)).tocsr()
+    tp = mdp.trans_pair.numpy()
+    rows = mdp.trans_next.numpy()
+    cols = mdp.pair_state.numpy()[tp]
+    t = _cpu()
+    pattern = (abs(A) + abs(A.T)).tocsr()
+    pattern = pattern + sp.csr_matrix((np.ones(len(rows)), (rows, cols)), shape=(n, n))
+    pattern = (pattern + pattern.T).tocsr()
+    width = np.bincount(bfs_levels(pattern))
+    need = levels_memory(width, pattern.nnz, len(rows))
+    return {
+        "levels": len(width),
+        "widest_level": int(width.max()),
+        "levels_memory_gb": need / 1e9,
+        "memory_limit_gb": LEARN_MEMORY_LIMIT / 1e9,
+        "choice": "levels" if need <= LEARN_MEMORY_LIMIT else "columns",
+        "column_solves": len(np.unique(cols)),
+        "estimate_seconds": _cpu() - t,
+    }
+
+
+def _column_seconds(lu, n: int, k: int = 16) -> float:
+    """CPU seconds of one sparse column solve with ``lu`` (mean of ``k``)."""
+    rhs = np.zeros(n)
+    t = _cpu()
+    for j in range(k):
+        rhs[:] = 0.0
+        rhs[(j * n) // k] = 1.0
+        lu.solve(rhs)
+    return (_cpu() - t) / k
+
+
+def _scale_child(kind: str, n: int, cap: float) -> dict:
+    """One scale row, run in a fresh subprocess: build the problem, time the call (CPU seconds;
+    the median of 3 when one call takes under 1 s), read this process's peak RSS, then time the
+    LU floor (after the peak reading, so that the factor's memory is not counted)."""
+    logging.disable(logging.WARNING)
+    sys.path.insert(0, str(HERE))
+    from bench_planning import LEARNED_LAMBDA, LEARNED_THETA2
+
+    from salnet.api import PlannerInTheLoop
+    from salnet.learning.planned import learn_planned
+    from salnet.planning import make_planner
+
+    layout = gw.random_layout(n, n, np.random.default_rng(0))
+    t = _cpu()
+    mdp = gw.make_gridworld_mdp(layout, discount=0.95)
+    t_mdp = _cpu() - t
+    t = _cpu()
+    expert = gw.expert_policy(layout)
+    t_expert = _cpu() - t
+    pairs = mdp.pair_index(torch.arange(mdp.num_states), torch.as_tensor(expert))
+    out: dict = {
+        "family": kind,
+        "side": n,
+        "states": mdp.num_states,
+        "build_mdp_seconds": t_mdp,
+        "expert_seconds": t_expert,
+        "rss_after_build_gb": peak_rss_gb(),
+    }
+    reward = mdp.features @ torch.tensor([1.0, LEARNED_THETA2], dtype=torch.float64)
+    w = torch.full((mdp.num_edges,), LEARNED_LAMBDA, dtype=torch.float64)
+    demo = Demonstration.full(mdp, expert)
+    extra: dict = {}
+    fn = None
+    if kind == "build":
+        out["seconds"] = t_mdp + t_expert
+    elif kind == "learn":
+        est = learning_memory_estimate(mdp, pairs)
+        out["estimate"] = est
+        if est["choice"] == "columns":
+            out["skipped"] = (
+                f"levels_memory {est['levels_memory_gb']:.3g} GB > memory_limit "
+                f"{est['memory_limit_gb']:.3g} GB: learn() would take the column fallback "
+                f"({est['column_solves']} sparse solves, logged warning, no refusal); "
+                f"method='levels' would exceed the {MEMORY_TARGET_GB:.0f} GB target"
+                if est["levels_memory_gb"] > MEMORY_TARGET_GB
+                else f"levels_memory {est['levels_memory_gb']:.3g} GB > memory_limit"
+            )
+        else:
+
+            def fn():
+                m = learn(mdp, demo, l2=1e-2, check_separable=False)
+                extra.update(iterations=m.result.iterations, stop_reason=m.result.stop_reason)
+
+    elif kind == "alg2_stationary":
+        planner = make_planner("alpha_expansion")
+
+        def fn():
+            extra.update(converged=bool(planner.plan_stationary(mdp, reward, w).converged))
+
+    elif kind == "alg2_h2":
+        planner = make_planner("alpha_expansion", discount=1.0)
+
+        def fn():
+            planner.plan(mdp, reward, w, 2)
+
+    elif kind == "map":
+        planner = make_planner("map")
+
+        def fn():
+            extra.update(converged=bool(planner.plan_stationary(mdp, reward, w).converged))
+
+    elif kind == "planned":
+
+        def fn():
+            m = learn_planned(mdp, demo, planner=PlannerInTheLoop())
+            extra.update(
+                rounds=m.planned["rounds"],
+                added=m.planned["added"],
+                stop_reason=m.planned["stop_reason"],
+            )
+
+    else:
+        raise ValueError(f"kind: expected one of {SCALE_FAMILIES}, got {kind!r}")
+    if fn is not None:
+        times: list[float] = []
+        while True:
+            t = _cpu()
+            fn()
+            times.append(_cpu() - t)
+            if times[0] >= 1.0 or len(times) == 3:
+                break
+        out.update(seconds=statistics.median(times), repeats=len(times), **extra)
+    out["peak_rss_gb"] = peak_rss_gb()
+    lu_s, lu = _lu_floor(mdp, pairs)
+    out["lu_floor_seconds"] = lu_s
+    out["lu_nnz"] = int(lu.L.nnz + lu.U.nnz)
+    if kind == "learn" and "skipped" in out:
+        per_col = _column_seconds(lu, mdp.num_states)
+        out["estimate"]["seconds_per_column_solve"] = per_col
+        out["estimate"]["columns_extrapolated_seconds"] = per_col * out["estimate"]["column_solves"]
+        out["estimated_seconds"] = out["estimate"]["columns_extrapolated_seconds"]
+    if "seconds" in out:
+        out["lu_multiple"] = out["seconds"] / lu_s
+    return out
+
+
+def growth_exponent(rows: list[dict]) -> float | None:
+    """Least-squares slope of log(seconds) on log(states) over the measured rows (>= 2)."""
+    pts = [(r["states"], r["seconds"]) for r in rows if r.get("seconds", 0) > 0]
+    if len(pts) < 2:
+        return None
+    x, y = np.log([p[0] for p in pts]), np.log([p[1] for p in pts])
+    return float(np.polyfit(x, y, 1)[0])
+
+
+def extrapolate(rows: list[dict], states: int) -> tuple[float, float] | None:
+    """(seconds, exponent) predicted at ``states`` from the measured rows: the fitted growth
+    exponent (``PRIOR_EXPONENT`` when only one row is measured) through the largest row."""
+    done = [r for r in rows if r.get("seconds", 0) > 0]
+    if not done:
+        return None
+    k = growth_exponent(done)
+    k = PRIOR_EXPONENT if k is None else max(k, 1.0)
+    last = max(done, key=lambda r: r["states"])
+    return last["seconds"] * (states / last["states"]) ** k, k
+
+
+def scale_subprocess(kind: str, n: int, cap: float, threads: int) -> dict:
+    """Runs :func:`_scale_child` in a fresh interpreter; a child past its wall-clock limit
+    (``cap`` for the call plus 10 minutes for building) is killed and reported as such."""
+    env = dict(os.environ, **{v: str(threads) for v in _THREAD_VARS})
+    limit = cap + 600.0
+    t = time.perf_counter()
+    try:
+        proc = subprocess.run(
+            [sys.executable, __file__, "--scale-child", kind, str(n), str(cap)],
+            capture_output=True,
+            text=True,
+            env=env,
+            cwd=str(HERE.parent),
+            timeout=limit,
+        )
+    except subprocess.TimeoutExpired:
+        return {
+            "family": kind,
+            "side": n,
+            "states": n * n,
+            "skipped": f"killed after {limit:.0f} s wall (cap {cap:.0f} s for the call + 600 s)",
+        }
+    if proc.returncode != 0:
+        return {
+            "family": kind,
+            "side": n,
+            "states": n * n,
+            "skipped": f"child failed (exit {proc.returncode}): {proc.stderr.strip()[-300:]}",
+        }
+    row = json.loads(proc.stdout.strip().splitlines()[-1])
+    row["wall_seconds_child"] = time.perf_counter() - t
+    return row
+
+
+_THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
+
+
+def scale_run(families, sides, max_states: int, cap: float, threads: int) -> dict:
+    """All scale rows, family by family, smallest size first; a size whose extrapolated time
+    exceeds ``cap`` (or above ``max_states``) is skipped with the reason, never dropped."""
+    out: dict = {"cap_seconds": cap, "max_states": max_states, "families": {}}
+    for fam in families:
+        rows: list[dict] = []
+        for n in sides:
+            states = n * n
+            if states > max_states:
+                rows.append(
+                    {"family": fam, "side": n, "states": states, "skipped": "above --max-states"}
+                )
+                continue
+            # the learner's child checks its memory estimate first and skips itself
+            pred = None if fam == "learn" else extrapolate(rows, states)
+            if pred is not None and pred[0] > cap:
+                rows.append(
+                    {
+                        "family": fam,
+                        "side": n,
+                        "states": states,
+                        "estimated_seconds": pred[0],
+                        "skipped": (
+                            f"extrapolated {pred[0]:.3g} s (exponent {pred[1]:.2f} from the "
+                            f"measured rows) > cap {cap:.0f} s"
+                        ),
+                    }
+                )
+                continue
+            t0 = time.perf_counter()
+            load = os.getloadavg()[0]
+            row = scale_subprocess(fam, n, cap, threads)
+            row["load_1min"] = load
+            rows.append(row)
+            print(
+                f"[scale] {fam} {n}x{n}: "
+                + (f"{row['seconds']:.3g} s" if "seconds" in row else row.get("skipped", "?"))
+                + f" ({time.perf_counter() - t0:.0f} s wall, load {load:.1f})",
+                file=sys.stderr,
+                flush=True,
+            )
+        out["families"][fam] = {"rows": rows, "exponent": growth_exponent(rows)}
+    return out
+
+
+def _gb(v) -> str:
+    return "" if v is None else f"{v:.2f}"
+
+
+def _sec(v) -> str:
+    if v is None:
+        return ""
+    if v >= 3600:
+        return f"{v / 3600:.1f} h"
+    return f"{v:.3g} s" if v >= 0.1 else f"{v * 1e3:.3g} ms"
+
+
+def scale_markdown(report: dict) -> str:
+    sc = report["scale"]
+    lines = [
+        "# salnet at scale (issue 18 item 6; item 3's measured part)",
+        "",
+        f"Machine: {machine_line(report['machine'])}; load average "
+        f"{', '.join(f'{x:.1f}' for x in report['load_average'])} at the start.",
+        "",
+        (
+            f"Written by `{report['command']}` ({report['wall_seconds'] / 60:.0f} min). Random n x "
+            "n Fig. 2 gridworlds (`gridworld.random_layout`, seed 0, gamma 0.95, the expert of "
+            "`expert_policy`; planners on the weights `python train.py` learns). Every row is a "
+            "fresh subprocess: CPU seconds of the call (median of 3 when under 1 s), its peak "
+            "RSS (`VmHWM`, building the problem included, read before the LU floor), and the "
+            "LU floor: one scipy `splu` of `I - gamma P_pi` (the expert's policy) in the same "
+            "subprocess. Rows whose extrapolated time (log-log fit of the family's measured "
+            f"rows) exceeds the per-row cap of {sc['cap_seconds']:.0f} s are skipped with the "
+            "estimate; exponent = least-squares slope of log time on log states over the "
+            "measured rows."
+        ),
+        "",
+        "| what | states | seconds | x LU floor | LU floor | peak RSS GB | load | notes |",
+        "|---|---:|---:|---:|---:|---:|---:|---|",
+    ]
+    for fam, res in sc["families"].items():
+        for r in res["rows"]:
+            if "seconds" in r:
+                notes = ", ".join(
+                    f"{k} {r[k]}"
+                    for k in ("iterations", "stop_reason", "converged", "rounds", "added")
+                    if k in r
+                )
+                if fam == "build":
+                    notes = (
+                        f"MDP {_sec(r['build_mdp_seconds'])}, expert {_sec(r['expert_seconds'])}"
+                    )
+                lines.append(
+                    f"| {SCALE_TITLES[fam]} | {r['states']:,} | {_sec(r['seconds'])} | "
+                    f"{r['lu_multiple']:.3g} | {_sec(r['lu_floor_seconds'])} | "
+                    f"{_gb(r['peak_rss_gb'])} | {r.get('load_1min', 0):.1f} | {notes} |"
+                )
+            else:
+                est = r.get("estimated_seconds")
+                lines.append(
+                    f"| {SCALE_TITLES[fam]} | {r['states']:,} | not run"
+                    + (f" (est. {_sec(est)})" if est else "")
+                    + f" | | {_sec(r.get('lu_floor_seconds'))} | {_gb(r.get('peak_rss_gb'))} | "
+                    + (f"{r['load_1min']:.1f}" if "load_1min" in r else "")
+                    + f" | skipped: {r['skipped']} |"
+                )
+        k = res["exponent"]
+        lines.append(
+            f"| {SCALE_TITLES[fam]}: growth exponent | | "
+            + ("n/a" if k is None else f"S^{k:.2f}")
+            + " | | | | | |"
+        )
+    lines += ["", "## The discounted learner's memory estimate (issue 18 item 3)", ""]
+    for r in sc["families"].get("learn", {}).get("rows", []):
+        est = r.get("estimate")
+        if not est:
+            continue
+        line = (
+            f"* {r['states']:,} states: {est['levels']} BFS levels, widest {est['widest_level']}; "
+            f"`levels_memory` {est['levels_memory_gb']:.3g} GB against `memory_limit` "
+            f"{est['memory_limit_gb']:.3g} GB: chooses **{est['choice']}**"
+        )
+        if est["choice"] == "columns":
+            line += (
+                f" (a logged warning naming the estimate, the limit and the "
+                f"{est['column_solves']:,} columns; it does not refuse); the column solves "
+                f"extrapolate to {_sec(est.get('columns_extrapolated_seconds'))} "
+                f"({_sec(est.get('seconds_per_column_solve'))} per solve with the LU floor's "
+                f"factor)"
+            )
+        line += f"; LU floor {_sec(r.get('lu_floor_seconds'))}."
+        lines.append(line)
+    return "\n".join(lines) + "\n"
+
+
 def machine(threads: int) -> dict:
     return {
         "platform": platform.platform(),
@@ -477,9 +853,57 @@ def main(argv=None) -> None:
     ap.add_argument("--threads", type=int, default=1, help="torch and BLAS threads (default 1)")
     ap.add_argument("--child", nargs=2, metavar=("KIND", "N"), help=argparse.SUPPRESS)
     ap.add_argument("--out", type=Path, default=RESULTS)
+    ap.add_argument(
+        "--scale",
+        action="store_true",
+        help="only the scale table (issue 18 item 6): speed_scale.{json,md}; ~35-60 min",
+    )
+    ap.add_argument(
+        "--max-states", type=int, default=10**6, help="--scale: largest grid (default 10^6)"
+    )
+    ap.add_argument(
+        "--cap",
+        type=float,
+        default=600.0,
+        help="--scale: per-row cap on the call's CPU seconds (default 600); a row whose "
+        "extrapolated time exceeds it is skipped with the estimate, a child running past "
+        "cap + 600 s wall is killed",
+    )
+    ap.add_argument(
+        "--families",
+        default=",".join(SCALE_FAMILIES),
+        help=f"--scale: comma-separated subset of {','.join(SCALE_FAMILIES)}",
+    )
+    ap.add_argument("--scale-child", nargs=3, help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     torch.set_num_threads(args.threads)
     with threadpool_limits(args.threads):
+        if args.scale_child:
+            kind, n, cap = args.scale_child
+            print(json.dumps(_scale_child(kind, int(n), float(cap))))
+            return
+        if args.scale:
+            families = [f for f in args.families.split(",") if f]
+            bad = [f for f in families if f not in SCALE_FAMILIES]
+            if bad:
+                ap.error(f"--families: unknown {bad}; expected a subset of {SCALE_FAMILIES}")
+            t0 = time.perf_counter()
+            report = {
+                "command": "OMP_NUM_THREADS=1 nice -n 10 .venv/bin/python bench/speed.py --scale"
+                + (f" --max-states {args.max_states}" if args.max_states != 10**6 else "")
+                + (f" --cap {args.cap:g}" if args.cap != 600.0 else "")
+                + (f" --families {args.families}" if families != list(SCALE_FAMILIES) else ""),
+                "machine": machine_info(),
+                "load_average": os.getloadavg(),
+            }
+            report["scale"] = scale_run(
+                families, SCALE_SIDES, args.max_states, args.cap, args.threads
+            )
+            report["wall_seconds"] = time.perf_counter() - t0
+            report["load_average_end"] = os.getloadavg()
+            write_results("speed_scale", report, scale_markdown(report))
+            print(scale_markdown(report))
+            return
         if args.child:
             print(json.dumps(_child(args.child[0], int(args.child[1]))))
             return
