@@ -51,7 +51,7 @@ from scipy.special import logsumexp
 from threadpoolctl import threadpool_info, threadpool_limits
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _report import machine_info, machine_line, write_results
+from _report import interleaved_times, machine_info, machine_line, paired_ratio, write_results
 
 from salnet.envs import gridworld as gw
 from salnet.learning import Demonstration, learn
@@ -103,6 +103,305 @@ def numpy_sal(T, phi, edges, mu0, gamma, pi, l2, *, structure=True):
     return res.x
 
 
+# ---------------------------------------------------------------------------- fair baselines
+# Issue 18 item 4: the baselines above (numpy_sal) and in bench_planning.py (fastmin_plan,
+# numpy_rollout) reviewed and rewritten the way a numpy expert would write them. The originals
+# stay, to measure what the review changed; the rows of the table use the rewritten ones.
+
+
+def numpy_sal_fair(T, phi, edges, mu0, gamma, pi, l2, *, structure=True):
+    """:func:`numpy_sal` (the same maths, the same L-BFGS-B settings) written for speed.
+
+    The design: ``T (S*A, S) @ Vd`` as one BLAS matmul instead of an unoptimised ``einsum``,
+    ``einsum(optimize=True)`` for the diagonal contraction ``T(s, a, :) . M[:, s]``,
+    ``bincount`` instead of ``np.add.at``, one preallocated design matrix. The objective: a
+    hand-written stable log-sum-exp over the one fixed axis (shift by ``max(0, max z)``,
+    preallocated buffers) instead of ``scipy.special.logsumexp``'s per-call array-API dispatch,
+    and ``G^T`` stored contiguous for the gradient.
+    """
+    S, A, K = phi.shape
+    ar = np.arange(S)
+    Apol = np.eye(S)
+    Apol -= gamma * T[ar, pi]
+    M = np.linalg.inv(Apol)
+    d = mu0 @ M
+    Vd = M @ phi[ar, pi]  # (S, K): V = Vd theta
+    Qd = phi + gamma * (T.reshape(S * A, S) @ Vd).reshape(S, A, K)
+    tm = np.einsum("sat,ts->sa", T, M, optimize=True)  # T(s, a, :) . M[:, s]
+    occ = d[:, None] / (1.0 - gamma * (tm - tm[ar, pi][:, None]))
+    dev = np.ones((S, A), bool)
+    dev[ar, pi] = False
+    G = np.empty((S * (A - 1), K + int(structure)))
+    G[:, :K] = (occ[..., None] * (Qd - Vd[:, None, :]))[dev]
+    if structure:  # agree[s, a]: neighbours o of s with pi(o) == a
+        src = np.concatenate([edges[:, 0], edges[:, 1]])
+        nbr = np.concatenate([edges[:, 1], edges[:, 0]])
+        agree = np.bincount(src * A + pi[nbr], minlength=S * A).reshape(S, A).astype(float)
+        G[:, K] = (agree - agree[ar, pi][:, None])[dev]
+    GT = np.ascontiguousarray(G.T)
+    z = np.empty(G.shape[0])
+
+    def fun(x):
+        np.dot(G, x, out=z)
+        m = max(float(z.max()), 0.0)  # the fixed 0 entry (the expert) is part of the sum
+        np.subtract(z, m, out=z)
+        np.exp(z, out=z)
+        total = float(z.sum()) + np.exp(-m)
+        g = GT @ z
+        g /= total
+        g += l2 * x
+        return m + np.log(total) + 0.5 * l2 * float(x @ x), g
+
+    res = minimize(
+        fun,
+        np.zeros(G.shape[1]),
+        jac=True,
+        method="L-BFGS-B",
+        options={"gtol": 1e-7, "ftol": 1e-12, "maxcor": 20, "maxiter": 200},
+    )
+    return res.x
+
+
+def fastmin_plan_fair(trans, reward, height: int, width: int, horizon: int, weight: float):
+    """Algorithm 2's finite-horizon recursion with PyMaxflow, written for speed: the same
+    backups and the same alpha-expansion as ``bench_planning.fastmin_plan`` (``aexpansion_grid``:
+    cycles over the labels from the argmin start until a cycle improves no energy), but calling
+    its C step ``aexpansion_grid_step`` directly (``aexpansion_grid`` formats two log strings per
+    move even with logging off), into preallocated unary / label / policy arrays; the same
+    labels move for move. Returns the (H, S) policy."""
+    from maxflow.fastmin import aexpansion_grid_step
+
+    S, L = height * width, 4
+    pairwise = weight * (1.0 - np.eye(L))
+    policy = np.empty((horizon, S), dtype=np.int64)
+    unary = np.empty((height, width, L))
+    flat_unary = unary.reshape(S * L)
+    base = np.arange(S) * L
+    v = np.zeros(S)
+    for t in range(horizon - 1, -1, -1):
+        q = trans @ v
+        q += reward
+        np.negative(q, out=flat_unary)
+        labels = unary.argmin(axis=-1).astype(np.int8)
+        best = np.inf
+        while True:
+            improved = False
+            for alpha in range(L):
+                energy, _ = aexpansion_grid_step(alpha, unary, pairwise, labels)
+                if energy < best:
+                    best, improved = energy, True
+            if not improved:
+                break
+        policy[t] = labels.ravel()
+        v = q[base + policy[t]]
+    return policy
+
+
+def rollout_fair(mdp, pairs: np.ndarray, reward: np.ndarray, num_trials: int, seed: int):
+    """``bench_planning.numpy_rollout`` (the same inverse-CDF sampling and the same uniforms,
+    so the same returns draw for draw) written for speed: each step's tables gathered per state
+    once, every per-trial operation into a preallocated buffer (``np.take(..., out=,
+    mode="clip")``: ``mode="raise"`` would copy), the (H + 1, N) uniforms read a row per step.
+    Returns (mean, standard error) of the returns."""
+    H = pairs.shape[0]
+    tp, nxt = mdp.trans_pair.numpy(), mdp.trans_next.numpy()
+    prob = mdp.trans_prob.numpy()
+    P = mdp.num_pairs
+    counts = np.bincount(tp, minlength=P)
+    K = int(counts.max())
+    ptr = np.concatenate([[0], np.cumsum(counts)])
+    rank = np.arange(len(tp)) - ptr[tp]
+    cum = np.cumsum(prob) - np.concatenate([[0.0], np.cumsum(prob)])[ptr[:-1]][tp]
+    cum[ptr[1:] - 1] = 1.0
+    cdf = np.full((K, P), 2.0)
+    cdf[rank, tp] = cum
+    table = np.repeat(nxt[ptr[1:] - 1][:, None], K, axis=1)
+    table[tp, rank] = nxt
+    steps = [
+        (reward[pt], np.ascontiguousarray(cdf[: K - 1, pt]), table[pt].ravel()) for pt in pairs
+    ]
+    mu0 = mdp.initial.numpy() / float(mdp.initial.sum())
+    start_cdf = np.cumsum(mu0)
+    start_cdf[-1] = 1.0
+    u = np.random.default_rng(seed).random((H + 1, num_trials))
+    s = np.searchsorted(start_cdf, u[0], side="right")
+    ret = np.zeros(num_trials)
+    tmp = np.empty(num_trials)
+    hit = np.empty(num_trials, dtype=bool)
+    k = np.empty(num_trials, dtype=np.int64)
+    for t, (r_t, c_t, tab_t) in enumerate(steps):
+        np.take(r_t, s, out=tmp, mode="clip")
+        ret += tmp
+        if t + 1 < H:
+            np.multiply(s, K, out=k)
+            for col in c_t:
+                np.take(col, s, out=tmp, mode="clip")
+                np.less_equal(tmp, u[t + 1], out=hit)
+                k += hit
+            np.take(tab_t, k, out=s, mode="clip")
+    return float(ret.mean()), float(ret.std(ddof=1) / np.sqrt(num_trials))
+
+
+def _paired_row(what, times, ours, fair, old, target, **extra) -> dict:
+    pr = paired_ratio(times[ours], times[fair])
+    return {
+        "what": what,
+        "seconds": statistics.median(times[ours]),
+        "baseline": "fair baseline (reviewed)",
+        "baseline_seconds": statistics.median(times[fair]),
+        "ratio": pr["median"],
+        "ratio_iqr": [pr["q25"], pr["q75"]],
+        "target": target,
+        "old_baseline_seconds": statistics.median(times[old]),
+        "old_ratio": paired_ratio(times[ours], times[old])["median"],
+        "fair_over_old": paired_ratio(times[fair], times[old])["median"],
+        "rounds": pr["rounds"],
+        **extra,
+    }
+
+
+def fair_baselines(repeats: int) -> list[dict]:
+    """salnet against the reviewed baselines: SAL / MaxEnt learning, Algorithm 2 (10x25 and
+    100x100, H = 50) and Monte Carlo (10^5 x 50) on 10x25, each with the old baseline in the
+    same rounds; the per-round (paired) ratios' median and IQR, and the equality checks."""
+    sys.path.insert(0, str(HERE))
+    import bench_planning as bp
+
+    from salnet.evaluation import exact_expected_return, simulate
+    from salnet.planning.planners import make_planner
+
+    rows = []
+    layout = gw.load_shipped_map("train")
+    mdp = gw.make_gridworld_mdp(layout)
+    expert = gw.expert_policy(layout)
+    demo = Demonstration.full(mdp, expert)
+    T = gw.transition_matrix(layout.height, layout.width)
+    phi = np.repeat(gw.state_features(layout)[:, None, :], 4, axis=1)
+    mu0, edges = mdp.initial.numpy(), mdp.edges.numpy()
+    for method, structure in (("sal", True), ("maxent", False)):
+        args = (T, phi, edges, mu0, 0.95, expert, 1e-2)
+        times, last = interleaved_times(
+            {
+                "old": lambda s=structure, a=args: numpy_sal(*a, structure=s),
+                "fair": lambda s=structure, a=args: numpy_sal_fair(*a, structure=s),
+                "salnet": lambda m=method: learn(
+                    mdp, demo, method=m, l2=1e-2, check_separable=False
+                ),
+            },
+            repeats,
+        )
+        model = last["salnet"]
+        ours = np.concatenate([model.theta.numpy(), model.lam.numpy()])
+        rows.append(
+            _paired_row(
+                f"{method} learning, 10x25 grid (l2 1e-2)",
+                times,
+                "salnet",
+                "fair",
+                "old",
+                "<= 1.2",
+                fair_vs_old_weights_rel_diff=rel_diff(last["fair"], last["old"]),
+                salnet_vs_fair_weights_rel_diff=rel_diff(ours, last["fair"]),
+            )
+        )
+    for (h, w_), reps in (((10, 25), repeats), ((100, 100), max(3, repeats // 4))):
+        smdp, reward, w = bp.slip_gridworld(h, w_, np.random.default_rng(0))
+        trans, r = bp._trans(smdp), reward.numpy()
+        planner = make_planner("alpha_expansion", discount=1.0)
+        times, last = interleaved_times(
+            {
+                "old": lambda t=trans, r=r, h=h, w_=w_: bp.fastmin_plan(t, r, h, w_, 50),
+                "fair": lambda t=trans, r=r, h=h, w_=w_: fastmin_plan_fair(
+                    t, r, h, w_, 50, bp.EDGE_WEIGHT
+                ),
+                "salnet": lambda m=smdp, r=reward, w=w, p=planner: p.plan(m, r, w, 50),
+            },
+            reps,
+        )
+        rows.append(
+            _paired_row(
+                f"Algorithm 2 (AlphaExpansionPlanner), {h}x{w_}, H = 50",
+                times,
+                "salnet",
+                "fair",
+                "old",
+                "<= 1.2" if h == 10 else "",
+                fair_plan_equals_old=bool((last["fair"] == last["old"]).all()),
+                exact_return_salnet=exact_expected_return(smdp, last["salnet"].policy, reward),
+                exact_return_fair=exact_expected_return(
+                    smdp, torch.as_tensor(last["fair"]), reward
+                ),
+            )
+        )
+    smdp, reward, w = bp.slip_gridworld(10, 25, np.random.default_rng(0))
+    policy = make_planner("alpha_expansion", discount=1.0).plan(smdp, reward, w, 50).policy
+    S = smdp.num_states
+    pairs = smdp.pair_index(torch.arange(S).repeat(50), policy.reshape(-1)).reshape(50, S).numpy()
+    r, N = reward.numpy(), 100_000
+    times, last = interleaved_times(
+        {
+            "old": lambda: bp.numpy_rollout(smdp, pairs, r, N, 0),
+            "fair": lambda: rollout_fair(smdp, pairs, r, N, 0),
+            "salnet": lambda: simulate(
+                smdp, policy, reward, num_trials=N, generator=torch.Generator().manual_seed(0)
+            ),
+        },
+        max(3, (2 * repeats) // 3),
+    )
+    exact = exact_expected_return(smdp, policy, reward)
+    rows.append(
+        _paired_row(
+            f"Monte Carlo, {N} trials x 50 steps, 10x25",
+            times,
+            "salnet",
+            "fair",
+            "old",
+            "<= 1.1",
+            fair_mean_equals_old=last["fair"][0] == last["old"],
+            mean_salnet=last["salnet"].mean,
+            stderr_salnet=last["salnet"].stderr,
+            mean_fair=last["fair"][0],
+            stderr_fair=last["fair"][1],
+            exact=exact,
+        )
+    )
+    return rows
+
+
+REVIEW = """\
+## Review of the baselines (issue 18 item 4)
+
+Reviewed by a helper who did not write them; each is kept next to its rewrite (`numpy_sal` /
+`numpy_sal_fair` here, `bench_planning.fastmin_plan` / `fastmin_plan_fair`,
+`bench_planning.numpy_rollout` / `rollout_fair`), and the table's ratios are against the rewrites.
+
+* **Learning (`numpy_sal`).** What it did: dense inverse of `I - gamma P_pi`, the deviation design
+  from `einsum("sat,tk->sak")` and `einsum("sat,ts->sa")` without `optimize` (numpy's generic
+  loop, ~1.2 ms per call), agreement counts by `np.add.at`, then scipy L-BFGS-B on an objective
+  calling `scipy.special.logsumexp` once per evaluation (~28 calls; its array-API dispatch and
+  checks cost ~0.1 ms a call, ~2.8 ms per fit) with fresh temporaries. What changed: the
+  `(S*A, S) @ (S, K)` product as one matmul, `einsum(optimize=True)` for the diagonal
+  contraction, `bincount`, one preallocated design matrix, and a hand-written stable
+  log-sum-exp over the one fixed axis (shift by `max(0, max z)`) into a preallocated buffer, the
+  gradient from a contiguous `G^T`. Same maths: the learned weights agree with the old
+  baseline's to the relative difference printed (round-off; same L-BFGS-B settings).
+* **Algorithm 2 (`fastmin_plan`).** What it did: numpy backups `R + T v` (one CSR mat-vec) and
+  PyMaxflow's `fastmin.aexpansion_grid` per step; ~92 % of its time is inside PyMaxflow's C
+  max-flow, so it was already close to what an expert writes. What changed: the cycle loop of
+  `aexpansion_grid` (labels in turn from the argmin start until a cycle improves no energy)
+  written out around its C step `aexpansion_grid_step`, which skips the two log strings that
+  `aexpansion_grid` formats per move even with logging off, and preallocated unary / policy
+  arrays. Same plans: checked equal action for action (`fair_plan_equals_old`).
+* **Monte Carlo (`numpy_rollout`).** What it did: a vectorised inverse-CDF rollout, per step
+  the policy's tables gathered per state, then K - 1 gathers and comparisons per trial; already
+  the expert's algorithm (a row gather of the (K - 1)-threshold block, a `searchsorted` over
+  flattened keys and cache-sized trial chunks were each measured slower here). What changed:
+  every per-trial operation into a preallocated buffer (`np.take(out=, mode="clip")`; with the
+  default `mode="raise"` numpy copies through a buffer). Same draws: the mean equals the old
+  baseline's bit for bit (`fair_mean_equals_old`).
+"""
+
+
 def interleaved(fns, repeats: int) -> list[tuple[float, object]]:
     """``(median seconds, last result)`` of each function, the calls interleaved round by round
     (after one warm-up round) so that a change in the machine's load hits all of them alike."""
@@ -132,29 +431,15 @@ def learning_10x25(repeats: int) -> list[dict]:
     mu0 = mdp.initial.numpy()
     edges = mdp.edges.numpy()
     rows = []
-    for method, structure in (("sal", True), ("maxent", False)):
-        (t_base, x), (t_ours, model), (t_auto, _) = interleaved(
+    for method in ("sal", "maxent"):
+        (t_ours, model), (t_auto, _) = interleaved(
             [
-                lambda s=structure: numpy_sal(T, phi, edges, mu0, 0.95, expert, 1e-2, structure=s),
                 lambda m=method: learn(mdp, demo, method=m, l2=1e-2, check_separable=False),
                 lambda m=method: learn(
                     mdp, demo, method=m, l2=1e-2, check_separable=False, fixed_design=False
                 ),
             ],
             repeats,
-        )
-        ours = np.concatenate([model.theta.numpy(), model.lam.numpy()])
-        rows.append(
-            {
-                "what": f"{method} learning, 10x25 grid (l2 1e-2)",
-                "seconds": t_ours,
-                "baseline": "numpy design + scipy L-BFGS-B",
-                "baseline_seconds": t_base,
-                "ratio": t_ours / t_base,
-                "target": "<= 1.5",
-                "weights_rel_diff": rel_diff(ours, x),
-                "grad_norm": model.result.grad_norm,
-            }
         )
         rows.append(
             {
@@ -163,12 +448,13 @@ def learning_10x25(repeats: int) -> list[dict]:
                 "baseline": f"salnet {method} fast path",
                 "baseline_seconds": t_ours,
                 "ratio": t_auto / t_ours,
+                "fast_path_grad_norm": model.result.grad_norm,
             }
         )
     (t_lp, _), (t_base, _) = interleaved(
         [
             lambda: learn(mdp, demo, method="sal", l2=1e-2),
-            lambda: numpy_sal(T, phi, edges, mu0, 0.95, expert, 1e-2),
+            lambda: numpy_sal_fair(T, phi, edges, mu0, 0.95, expert, 1e-2),
         ],
         repeats,
     )
@@ -176,7 +462,7 @@ def learning_10x25(repeats: int) -> list[dict]:
         {
             "what": "sal learning, 10x25, with the separability LP",
             "seconds": t_lp,
-            "baseline": "numpy design + scipy L-BFGS-B (no LP)",
+            "baseline": "fair numpy design + scipy L-BFGS-B (no LP)",
             "baseline_seconds": t_base,
             "ratio": t_lp / t_base,
         }
@@ -384,7 +670,7 @@ def planning_rows(other: dict) -> list[dict]:
             {
                 "what": f"Algorithm 2 (AlphaExpansionPlanner), {p['grid']}, H = {p['horizon']}",
                 "seconds": sec["alpha_expansion"],
-                "baseline": "numpy backups + PyMaxflow aexpansion_grid per step",
+                "baseline": "bench_planning's old baseline: numpy backups + aexpansion_grid",
                 "baseline_seconds": sec["fastmin_loop"],
                 "ratio": sec["alpha_expansion"] / sec["fastmin_loop"],
                 "target": "<= 1.2",
@@ -398,7 +684,7 @@ def planning_rows(other: dict) -> list[dict]:
             {
                 "what": f"Monte Carlo, {ro['trials']} trials x {ro['horizon']} steps, {ro['grid']}",
                 "seconds": sec["salnet_simulate"],
-                "baseline": "numpy inverse-CDF rollout",
+                "baseline": "bench_planning's old baseline: numpy inverse-CDF rollout",
                 "baseline_seconds": sec["numpy_inverse_cdf"],
                 "ratio": sec["salnet_simulate"] / sec["numpy_inverse_cdf"],
                 "target": "<= 1.2",
@@ -431,7 +717,7 @@ SCALE_TITLES = {
     "learn": "discounted SAL learning, one-state (`learn`)",
     "alg2_stationary": "Algorithm 2, discounted (`plan_stationary`, MRF policy iteration)",
     "alg2_h2": "Algorithm 2, finite horizon H = 2 (`plan`)",
-    "map": "`map` planner (`plan_stationary`, default `ascent=\"path\"`)",
+    "map": '`map` planner (`plan_stationary`, default `ascent="path"`)',
     "planned": "`one_state+planned` learning (`learn_planned`, default `map` planner)",
     "build": "build the gridworld MDP + expert (`make_gridworld_mdp`, `expert_policy`)",
 }
@@ -448,7 +734,8 @@ def _lu_floor(mdp, pairs) -> tuple[float, Any]:
     """CPU seconds of one ``splu`` of ``A = I - gamma P_pi`` (the expert's policy: the
     factorisation the discounted learner starts with, scipy's default ordering as there) and the
     SuperLU object."""
-    A = (sp.identity(mdp.num_states, format="csr") - mdp.discount * mdp.policy_sparse(pairs)).tocsc()
+    A = sp.identity(mdp.num_states, format="csr") - mdp.discount * mdp.policy_sparse(pairs)
+    A = A.tocsc()
     t = _cpu()
     lu = spla.splu(A)
     return _cpu() - t, lu
@@ -494,6 +781,45 @@ def _column_seconds(lu, n: int, k: int = 16) -> float:
     return (_cpu() - t) / k
 
 
+def _scale_call(kind: str, mdp, demo, reward, w, extra: dict):
+    """The measured call of a scale row (a closure; facts about the result go into ``extra``)."""
+    from salnet.api import PlannerInTheLoop
+    from salnet.learning.planned import learn_planned
+    from salnet.planning import make_planner
+
+    if kind == "learn":
+
+        def fn():
+            m = learn(mdp, demo, l2=1e-2, check_separable=False)
+            extra.update(iterations=m.result.iterations, stop_reason=m.result.stop_reason)
+
+    elif kind in ("alg2_stationary", "map"):
+        planner = make_planner("alpha_expansion" if kind == "alg2_stationary" else "map")
+
+        def fn():
+            extra.update(converged=bool(planner.plan_stationary(mdp, reward, w).converged))
+
+    elif kind == "alg2_h2":
+        planner = make_planner("alpha_expansion", discount=1.0)
+
+        def fn():
+            planner.plan(mdp, reward, w, 2)
+
+    elif kind == "planned":
+
+        def fn():
+            m = learn_planned(mdp, demo, planner=PlannerInTheLoop())
+            extra.update(
+                rounds=m.planned["rounds"],
+                added=m.planned["added"],
+                stop_reason=m.planned["stop_reason"],
+            )
+
+    else:
+        raise ValueError(f"kind: expected one of {SCALE_FAMILIES}, got {kind!r}")
+    return fn
+
+
 def _scale_child(kind: str, n: int, cap: float) -> dict:
     """One scale row, run in a fresh subprocess: build the problem, time the call (CPU seconds;
     the median of 3 when one call takes under 1 s), read this process's peak RSS, then time the
@@ -501,10 +827,6 @@ def _scale_child(kind: str, n: int, cap: float) -> dict:
     logging.disable(logging.WARNING)
     sys.path.insert(0, str(HERE))
     from bench_planning import LEARNED_LAMBDA, LEARNED_THETA2
-
-    from salnet.api import PlannerInTheLoop
-    from salnet.learning.planned import learn_planned
-    from salnet.planning import make_planner
 
     layout = gw.random_layout(n, n, np.random.default_rng(0))
     t = _cpu()
@@ -542,41 +864,9 @@ def _scale_child(kind: str, n: int, cap: float) -> dict:
                 else f"levels_memory {est['levels_memory_gb']:.3g} GB > memory_limit"
             )
         else:
-
-            def fn():
-                m = learn(mdp, demo, l2=1e-2, check_separable=False)
-                extra.update(iterations=m.result.iterations, stop_reason=m.result.stop_reason)
-
-    elif kind == "alg2_stationary":
-        planner = make_planner("alpha_expansion")
-
-        def fn():
-            extra.update(converged=bool(planner.plan_stationary(mdp, reward, w).converged))
-
-    elif kind == "alg2_h2":
-        planner = make_planner("alpha_expansion", discount=1.0)
-
-        def fn():
-            planner.plan(mdp, reward, w, 2)
-
-    elif kind == "map":
-        planner = make_planner("map")
-
-        def fn():
-            extra.update(converged=bool(planner.plan_stationary(mdp, reward, w).converged))
-
-    elif kind == "planned":
-
-        def fn():
-            m = learn_planned(mdp, demo, planner=PlannerInTheLoop())
-            extra.update(
-                rounds=m.planned["rounds"],
-                added=m.planned["added"],
-                stop_reason=m.planned["stop_reason"],
-            )
-
+            fn = _scale_call(kind, mdp, demo, reward, w, extra)
     else:
-        raise ValueError(f"kind: expected one of {SCALE_FAMILIES}, got {kind!r}")
+        fn = _scale_call(kind, mdp, demo, reward, w, extra)
     if fn is not None:
         times: list[float] = []
         while True:
@@ -635,6 +925,7 @@ def scale_subprocess(kind: str, n: int, cap: float, threads: int) -> dict:
             env=env,
             cwd=str(HERE.parent),
             timeout=limit,
+            check=False,
         )
     except subprocess.TimeoutExpired:
         return {
@@ -720,8 +1011,10 @@ def scale_markdown(report: dict) -> str:
     lines = [
         "# salnet at scale (issue 18 item 6; item 3's measured part)",
         "",
-        f"Machine: {machine_line(report['machine'])}; load average "
-        f"{', '.join(f'{x:.1f}' for x in report['load_average'])} at the start.",
+        (
+            f"Machine: {machine_line(report['machine'])}; load average "
+            f"{', '.join(f'{x:.1f}' for x in report['load_average'])} at the start."
+        ),
         "",
         (
             f"Written by `{report['command']}` ({report['wall_seconds'] / 60:.0f} min). Random n x "
@@ -816,6 +1109,36 @@ def _fmt(v) -> str:
     return str(v)
 
 
+def fair_table(rows: list[dict]) -> str:
+    """The reviewed baselines' table: salnet, the old and the rewritten baseline, and the paired
+    ratios (median and IQR of the per-round ratios)."""
+    out = [
+        (
+            "| what | salnet | old baseline | fair baseline | fair / old | salnet / fair: median "
+            "[IQR] | salnet / old | target | met | checks |"
+        ),
+        "|---|---:|---:|---:|---:|---:|---:|---|---|---|",
+    ]
+    for r in rows:
+        target = r.get("target", "")
+        met = ""
+        if target.startswith("<="):
+            met = "yes" if r["ratio"] <= float(target[2:]) else "no"
+        checks = ", ".join(
+            f"{k} {_fmt(v)}"
+            for k, v in r.items()
+            if k.startswith(("fair_", "salnet_vs", "exact", "mean_", "stderr_"))
+            and k != "fair_over_old"
+        )
+        out.append(
+            f"| {r['what']} | {_sec(r['seconds'])} | {_sec(r['old_baseline_seconds'])} | "
+            f"{_sec(r['baseline_seconds'])} | {r['fair_over_old']:.2f}x | {r['ratio']:.2f}x "
+            f"[{r['ratio_iqr'][0]:.2f}, {r['ratio_iqr'][1]:.2f}] | {r['old_ratio']:.2f}x | "
+            f"{target} | {met} | {checks} |"
+        )
+    return "\n".join(out) + "\n"
+
+
 def markdown(report: dict) -> str:
     m = report["machine"]
     lines = [
@@ -832,7 +1155,7 @@ def markdown(report: dict) -> str:
         "| what | seconds | baseline | baseline s | ratio | target | notes |",
         "|---|---:|---|---:|---:|---|---|",
     ]
-    skip = {"what", "seconds", "baseline", "baseline_seconds", "ratio", "target"}
+    skip = {"what", "seconds", "baseline", "baseline_seconds", "ratio", "target", "ratio_iqr"}
     for r in report["rows"]:
         notes = ", ".join(f"{k} {_fmt(v)}" for k, v in r.items() if k not in skip)
         lines.append(
@@ -841,6 +1164,7 @@ def markdown(report: dict) -> str:
             f"{_fmt(r['ratio']) + 'x' if 'ratio' in r else ''} | {r.get('target', '')} | "
             f"{notes} |"
         )
+    lines += ["", REVIEW, fair_table(report.get("fair", []))]
     for name, res in report["other"].items():
         lines += ["", f"## {name}", "", "```json", json.dumps(res, indent=1, default=str), "```"]
     return "\n".join(lines) + "\n"
@@ -915,6 +1239,8 @@ def main(argv=None) -> None:
             "dense_limit": DENSE_LIMIT,
             "rows": [],
         }
+        report["fair"] = fair_baselines(repeats)
+        report["rows"] += report["fair"]
         report["rows"] += learning_10x25(repeats)
         report["rows"] += likelihood_eval(repeats)
         report["rows"] += dense_vs_sparse(
