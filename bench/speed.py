@@ -1,14 +1,21 @@
-"""Issue 11's measurements in one table: learning speed and scale, builders, planning, Monte Carlo.
+"""Issue 11's measurements in one table, issue 18's fair baselines, and (``--scale``) scale.
 
-Every timing is a median over repeats in this process, next to a baseline run in the same process
-(or, for the scale rows, in a fresh subprocess that also reports its own peak RSS), with the same
-thread count. Rows:
+Every timing is CPU time in this process, next to a baseline run in the same process (or, for
+the scale rows, in a fresh subprocess that also reports its own peak RSS), with the same thread
+count. Rows:
 
-* **SAL / MaxEnt learning on the paper's 10x25 gridworld** against an independent plain-numpy
-  implementation of the same exact one-state likelihood (dense inverse, deviation design matrix)
-  optimised by scipy's L-BFGS-B (the target: salnet <= 1.5x it), with the relative difference
-  of the learned weights (the baseline stops at its L-BFGS tolerance, salnet polishes to the
-  optimum: differences of ~1e-8 are the baseline's tolerance);
+* **salnet against the reviewed ("fair") baselines** (issue 18 item 4): SAL / MaxEnt learning on
+  the paper's 10x25 gridworld against an independent numpy implementation of the same exact
+  one-state likelihood (dense inverse, deviation design matrix, scipy L-BFGS-B; targets <= 1.2x),
+  Algorithm 2 on 10x25 and 100x100 (H = 50) against numpy backups + PyMaxflow's alpha-expansion
+  (<= 1.2x on 10x25), Monte Carlo (10^5 trials x 50 steps) against a numpy inverse-CDF rollout
+  (<= 1.1x). Each baseline as written before the review (``numpy_sal``,
+  ``bench_planning.fastmin_plan`` / ``numpy_rollout``) and as rewritten by the reviewer
+  (``numpy_sal_fair``, ``fastmin_plan_fair``, ``rollout_fair``) run in the same interleaved
+  rounds; the ratios are medians of the per-round (paired) ratios with their IQR, and the
+  results are checked equal (weights to round-off, plans action for action, Monte Carlo means
+  bit for bit). The review itself is a section of the Markdown output;
+* the autograd path and the separability LP against the fast path;
 * **one exact one-state likelihood + gradient** against re-solving all 750 neighbours;
 * **dense vs sparse one-state neighbourhood** build times (the crossover behind
   ``salnet.model.likelihood.DENSE_LIMIT``) and the sparse path's exactness against the dense one;
@@ -16,12 +23,25 @@ thread count. Rows:
   ``--quick``) grids, learning time and peak RSS (targets: 10 s; 5 min and 8 GB);
 * **building the 300x300 gridworld MDP and its expert** (targets: 30 s, 2 GB);
 * the planning and Monte Carlo benchmarks of ``bench/bench_planning.py`` and
-  ``bench/bench_mrf.py`` when they expose ``run(quick=False) -> dict``.
+  ``bench/bench_mrf.py`` (with their own, pre-review baselines) when they expose
+  ``run(quick=False) -> dict``.
 
 Writes ``bench/results/speed.json`` and ``bench/results/speed.md``.
 
-    .venv/bin/python bench/speed.py            # everything (~2 min on a 2-core machine)
+``--scale`` (issue 18 item 6) writes only ``bench/results/speed_scale.{json,md}``: discounted
+SAL learning, Algorithm 2 (discounted and H = 2), the ``map`` planner, ``one_state+planned``
+learning and the MDP builder on random n x n gridworlds of 1,024, 10^4, 99,856 and 10^6 states,
+one fresh subprocess per row (CPU time of the call, peak RSS, the sparse LU floor measured in
+the same subprocess), the fitted growth exponent per family, and the discounted learner's
+memory estimate and choice (item 3). A row whose time, extrapolated from the family's measured
+rows, exceeds ``--cap`` (default 600 s) is skipped with the estimate and the reason; a child
+running past cap + 600 s wall is killed and reported. ``--max-states`` bounds the sizes. Expected
+time: ~35 min on an idle 2-core machine (most of it the 10^6-state builds and the 10^4-state
+``map`` / planned-learning rows), ~1 h with the cores shared; bounded by rows x (cap + 10 min).
+
+    .venv/bin/python bench/speed.py            # everything but --scale (~3 min on 2 cores)
     .venv/bin/python bench/speed.py --quick    # no 10^5-state row, fewer repeats
+    OMP_NUM_THREADS=1 nice -n 10 .venv/bin/python bench/speed.py --scale [--max-states 100000]
 """
 
 from __future__ import annotations
@@ -368,37 +388,76 @@ def fair_baselines(repeats: int) -> list[dict]:
     return rows
 
 
+def review_micro(repeats: int = 200) -> dict:
+    """CPU microseconds of the pieces the review replaced, on the 10x25 problem's shapes (the
+    review section quotes them): ``scipy.special.logsumexp`` against the hand-written one on the
+    751 scores, the two einsums against matmul / ``optimize=True``, and the dense inverse."""
+    layout = gw.load_shipped_map("train")
+    T = gw.transition_matrix(layout.height, layout.width)
+    S, A = T.shape[:2]
+    rng = np.random.default_rng(0)
+    M, Vd, z = rng.random((S, S)), rng.random((S, 2)), rng.random(S * (A - 1) + 1)
+
+    def hand_lse():
+        m = max(float(z.max()), 0.0)
+        return m + np.log(np.exp(z - m).sum())
+
+    fns = {
+        "scipy_logsumexp": lambda: logsumexp(z),
+        "hand_logsumexp": hand_lse,
+        "einsum_sat_tk": lambda: np.einsum("sat,tk->sak", T, Vd),
+        "matmul_sat_tk": lambda: (T.reshape(S * A, S) @ Vd).reshape(S, A, 2),
+        "einsum_sat_ts": lambda: np.einsum("sat,ts->sa", T, M),
+        "einsum_sat_ts_optimize": lambda: np.einsum("sat,ts->sa", T, M, optimize=True),
+        "dense_inverse": lambda: np.linalg.inv(np.eye(S) - 0.95 * T[np.arange(S), 0]),
+    }
+    out = {}
+    for name, fn in fns.items():
+        n = repeats if name != "dense_inverse" else max(1, repeats // 5)
+        fn()
+        t = time.process_time()
+        for _ in range(n):
+            fn()
+        out[name] = (time.process_time() - t) / n * 1e6
+    return out
+
+
 REVIEW = """\
 ## Review of the baselines (issue 18 item 4)
 
 Reviewed by a helper who did not write them; each is kept next to its rewrite (`numpy_sal` /
 `numpy_sal_fair` here, `bench_planning.fastmin_plan` / `fastmin_plan_fair`,
-`bench_planning.numpy_rollout` / `rollout_fair`), and the table's ratios are against the rewrites.
+`bench_planning.numpy_rollout` / `rollout_fair`), and the ratios of this section's table (and of
+the rows above marked "fair baseline") are against the rewrites. Pieces timed on the 10x25
+shapes (`review_micro`, CPU microseconds per call):
 
-* **Learning (`numpy_sal`).** What it did: dense inverse of `I - gamma P_pi`, the deviation design
-  from `einsum("sat,tk->sak")` and `einsum("sat,ts->sa")` without `optimize` (numpy's generic
-  loop, ~1.2 ms per call), agreement counts by `np.add.at`, then scipy L-BFGS-B on an objective
-  calling `scipy.special.logsumexp` once per evaluation (~28 calls; its array-API dispatch and
-  checks cost ~0.1 ms a call, ~2.8 ms per fit) with fresh temporaries. What changed: the
-  `(S*A, S) @ (S, K)` product as one matmul, `einsum(optimize=True)` for the diagonal
-  contraction, `bincount`, one preallocated design matrix, and a hand-written stable
-  log-sum-exp over the one fixed axis (shift by `max(0, max z)`) into a preallocated buffer, the
-  gradient from a contiguous `G^T`. Same maths: the learned weights agree with the old
-  baseline's to the relative difference printed (round-off; same L-BFGS-B settings).
+* **Learning (`numpy_sal`).** What it did: the dense inverse of `I - gamma P_pi`
+  ({dense_inverse:.0f} us, the floor both keep), the deviation design from
+  `einsum("sat,tk->sak")` ({einsum_sat_tk:.0f} us: numpy's generic loop; as one matmul
+  {matmul_sat_tk:.0f} us) and `einsum("sat,ts->sa")` ({einsum_sat_ts:.0f} us; with
+  `optimize=True` {einsum_sat_ts_optimize:.0f} us), agreement counts by `np.add.at`, then scipy
+  L-BFGS-B on an objective calling `scipy.special.logsumexp` once per evaluation
+  ({scipy_logsumexp:.0f} us a call on the 751 scores, ~28 calls per fit; a hand-written stable
+  log-sum-exp over the one fixed axis: {hand_logsumexp:.0f} us) with fresh temporaries. What
+  changed: the matmul, `einsum(optimize=True)`, `bincount`, one preallocated design matrix, the
+  hand-written log-sum-exp (shift by `max(0, max z)`, the expert's 0 entry included) into a
+  preallocated buffer and the gradient from a contiguous `G^T`; the same L-BFGS-B settings. Same
+  maths: the learned weights agree with the old baseline's to the relative difference printed
+  (`fair_vs_old_weights_rel_diff`, round-off).
 * **Algorithm 2 (`fastmin_plan`).** What it did: numpy backups `R + T v` (one CSR mat-vec) and
-  PyMaxflow's `fastmin.aexpansion_grid` per step; ~92 % of its time is inside PyMaxflow's C
-  max-flow, so it was already close to what an expert writes. What changed: the cycle loop of
-  `aexpansion_grid` (labels in turn from the argmin start until a cycle improves no energy)
-  written out around its C step `aexpansion_grid_step`, which skips the two log strings that
-  `aexpansion_grid` formats per move even with logging off, and preallocated unary / policy
-  arrays. Same plans: checked equal action for action (`fair_plan_equals_old`).
+  PyMaxflow's `fastmin.aexpansion_grid` per step; ~92 % of its time (cProfile) is inside
+  PyMaxflow's C max-flow, so it was already close to what an expert writes. What changed: the
+  cycle loop of `aexpansion_grid` (labels in turn from the argmin start until a cycle improves
+  no energy) written out around its C step `aexpansion_grid_step`, which skips the two log
+  strings `aexpansion_grid` formats per move even with logging off, and preallocated unary /
+  policy arrays. Same plans: equal action for action (`fair_plan_equals_old`).
 * **Monte Carlo (`numpy_rollout`).** What it did: a vectorised inverse-CDF rollout, per step
-  the policy's tables gathered per state, then K - 1 gathers and comparisons per trial; already
+  the policy's tables gathered per state, then K - 1 gathers and comparisons per trial: already
   the expert's algorithm (a row gather of the (K - 1)-threshold block, a `searchsorted` over
-  flattened keys and cache-sized trial chunks were each measured slower here). What changed:
-  every per-trial operation into a preallocated buffer (`np.take(out=, mode="clip")`; with the
-  default `mode="raise"` numpy copies through a buffer). Same draws: the mean equals the old
-  baseline's bit for bit (`fair_mean_equals_old`).
+  flattened keys and cache-sized trial chunks each measured slower during the review). What
+  changed: every per-trial operation into a preallocated buffer (`np.take(out=, mode="clip")`;
+  with the default `mode="raise"` numpy copies through a buffer). Same draws: the mean equals
+  the old baseline's bit for bit (`fair_mean_equals_old`).
 """
 
 
@@ -1164,7 +1223,8 @@ def markdown(report: dict) -> str:
             f"{_fmt(r['ratio']) + 'x' if 'ratio' in r else ''} | {r.get('target', '')} | "
             f"{notes} |"
         )
-    lines += ["", REVIEW, fair_table(report.get("fair", []))]
+    if "fair" in report:
+        lines += ["", REVIEW.format(**report["review_micro"]), fair_table(report["fair"])]
     for name, res in report["other"].items():
         lines += ["", f"## {name}", "", "```json", json.dumps(res, indent=1, default=str), "```"]
     return "\n".join(lines) + "\n"
@@ -1239,6 +1299,7 @@ def main(argv=None) -> None:
             "dense_limit": DENSE_LIMIT,
             "rows": [],
         }
+        report["review_micro"] = review_micro()
         report["fair"] = fair_baselines(repeats)
         report["rows"] += report["fair"]
         report["rows"] += learning_10x25(repeats)
