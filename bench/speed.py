@@ -462,15 +462,15 @@ shapes (`review_micro`, CPU microseconds per call):
 
 
 def interleaved(fns, repeats: int) -> list[tuple[float, object]]:
-    """``(median seconds, last result)`` of each function, the calls interleaved round by round
+    """``(median CPU seconds, last result)`` of each function, the calls interleaved round by round
     (after one warm-up round) so that a change in the machine's load hits all of them alike."""
     results = [fn() for fn in fns]
     times = [[] for _ in fns]
     for _ in range(max(1, repeats)):
         for i, fn in enumerate(fns):
-            t = time.perf_counter()
+            t = time.process_time()
             results[i] = fn()
-            times[i].append(time.perf_counter() - t)
+            times[i].append(time.process_time() - t)
     return [(statistics.median(t), r) for t, r in zip(times, results, strict=False)]
 
 
@@ -618,16 +618,16 @@ def _child(kind: str, n: int) -> dict:
     """Runs in a fresh subprocess: one scale measurement and its own peak RSS."""
     logging.disable(logging.WARNING)
     layout = gw.random_layout(n, n, np.random.default_rng(0))
-    t0 = time.perf_counter()
+    t0 = time.process_time()
     mdp = gw.make_gridworld_mdp(layout)
-    t1 = time.perf_counter()
+    t1 = time.process_time()
     pi = gw.expert_policy(layout)
-    t2 = time.perf_counter()
+    t2 = time.process_time()
     out = {"states": n * n, "build_mdp_seconds": t1 - t0, "expert_seconds": t2 - t1}
     if kind == "learn":
         model = learn(mdp, Demonstration.full(mdp, pi), l2=1e-2, check_separable=False)
         out.update(
-            learn_seconds=time.perf_counter() - t2,
+            learn_seconds=time.process_time() - t2,
             iterations=model.result.iterations,
             stop_reason=model.result.stop_reason,
             theta=model.theta.tolist(),
@@ -1208,7 +1208,10 @@ def markdown(report: dict) -> str:
             f"{m['processor']}, "
             f"{m['cpu_count']} cores, torch threads {m['torch_threads']}, BLAS threads "
             f"{m['blas_threads']}, load average {', '.join(f'{x:.1f}' for x in m['load_average'])} "
-            f"at the start; medians, baselines in the same process."
+            "at the start, "
+            f"{', '.join(f'{x:.1f}' for x in report.get('load_average_end', ()))} at the end; "
+            "CPU-time medians (the scale rows: CPU time of their subprocess), baselines in the "
+            "same process."
         ),
         "",
         "| what | seconds | baseline | baseline s | ratio | target | notes |",
@@ -1310,6 +1313,7 @@ def main(argv=None) -> None:
         report["rows"] += scale_rows(args.quick, args.threads)
         report["other"] = other_benchmarks(args.quick)
         report["rows"] += planning_rows(report["other"])
+    report["load_average_end"] = os.getloadavg()
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "speed.json").write_text(json.dumps(report, indent=1, default=str) + "\n")
     (args.out / "speed.md").write_text(markdown(report))
