@@ -1065,6 +1065,46 @@ def _sec(v) -> str:
     return f"{v:.3g} s" if v >= 0.1 else f"{v * 1e3:.3g} ms"
 
 
+def scale_pivot(sc: dict) -> list[str]:
+    """The compact table (the README's): one line per family, one column per size, each cell
+    ``seconds (x LU floor, peak RSS GB)`` or why the size was not run; the growth exponent."""
+    sizes = sorted({r["states"] for res in sc["families"].values() for r in res["rows"]})
+    lines = [
+        "| what | " + " | ".join(f"{n:,} states" for n in sizes) + " | growth |",
+        "|---|" + "---:|" * len(sizes) + "---:|",
+    ]
+    for fam, res in sc["families"].items():
+        cells = {}
+        for r in res["rows"]:
+            if "seconds" in r:
+                cells[r["states"]] = (
+                    f"{_sec(r['seconds'])} ({r['lu_multiple']:.3g}x LU, {r['peak_rss_gb']:.2f} GB)"
+                )
+            elif "estimated_seconds" in r:
+                cells[r["states"]] = f"not run: est. {_sec(r['estimated_seconds'])}"
+            elif "killed" in r.get("skipped", ""):
+                cells[r["states"]] = "killed at the cap"
+            else:
+                cells[r["states"]] = "not run"
+        k = res["exponent"]
+        lines.append(
+            f"| {SCALE_TITLES[fam]} | "
+            + " | ".join(cells.get(n, "") for n in sizes)
+            + f" | {'' if k is None else f'S^{k:.2f}'} |"
+        )
+    floors = {}
+    for res in sc["families"].values():
+        for r in res["rows"]:
+            if "lu_floor_seconds" in r:
+                floors.setdefault(r["states"], []).append(r["lu_floor_seconds"])
+    lines.append(
+        "| LU floor (one `splu` of `I - gamma P_pi`; median over the rows' subprocesses) | "
+        + " | ".join(_sec(statistics.median(floors[n])) if n in floors else "" for n in sizes)
+        + " | |"
+    )
+    return lines
+
+
 def scale_markdown(report: dict) -> str:
     sc = report["scale"]
     lines = [
@@ -1087,6 +1127,10 @@ def scale_markdown(report: dict) -> str:
             "estimate; exponent = least-squares slope of log time on log states over the "
             "measured rows."
         ),
+        "",
+        *scale_pivot(sc),
+        "",
+        "Every row:",
         "",
         "| what | states | seconds | x LU floor | LU floor | peak RSS GB | load | notes |",
         "|---|---:|---:|---:|---:|---:|---:|---|",
@@ -1262,12 +1306,21 @@ def main(argv=None) -> None:
         help=f"--scale: comma-separated subset of {','.join(SCALE_FAMILIES)}",
     )
     ap.add_argument("--scale-child", nargs=3, help=argparse.SUPPRESS)
+    ap.add_argument(
+        "--scale-rerender",
+        action="store_true",
+        help="rewrite speed_scale.md from speed_scale.json (no measurement)",
+    )
     args = ap.parse_args(argv)
     torch.set_num_threads(args.threads)
     with threadpool_limits(args.threads):
         if args.scale_child:
             kind, n, cap = args.scale_child
             print(json.dumps(_scale_child(kind, int(n), float(cap))))
+            return
+        if args.scale_rerender:
+            report = json.loads((RESULTS / "speed_scale.json").read_text())
+            write_results("speed_scale", report, scale_markdown(report))
             return
         if args.scale:
             families = [f for f in args.families.split(",") if f]
