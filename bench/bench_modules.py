@@ -8,7 +8,13 @@ The gridworld of the paper's section 4.1 (the 10 x 25 training map, and a random
 * ``autograd linear``: the same linear reward and edge weights through autograd (what
   ``fixed_design=False`` runs);
 * ``autograd MLP``: :class:`~salnet.model.nets.MLPReward` 2 -> 32 tanh -> 1 reward and a
-  1 -> 4 -> 1 edge MLP through autograd (the deep-SAL path).
+  1 -> 4 -> 1 edge MLP, autograd through the whole objective (``PolicyNeighbourhood.__call__``,
+  the path before the adjoint);
+* ``module path``: the same MLPs as ``learn`` trains them now: ``R`` and ``w`` from the modules,
+  the objective and its gradient in ``(R, w)`` by the closed-form adjoint of the deviation
+  scores (``PolicyNeighbourhood.log_prob``), pushed into the modules by their backward;
+* ``MLPs alone``: the two MLPs' forward and backward (a vector-Jacobian product with a fixed
+  vector) and nothing else: the floor under any likelihood-side speed-up.
 
 Median CPU time of interleaved repeats (``_report.interleaved_medians``). Writes
 bench/results/bench_modules.{json,md}.
@@ -61,6 +67,21 @@ def case(layout, repeats: int) -> dict:
         loss = -hood(r, w) + 0.005 * sum(p.pow(2).sum() for p in mlp_params)
         loss.backward()
 
+    def module_path() -> None:
+        for p in mlp_params:
+            p.grad = None
+        r, w = net(mdp.features), enet(mdp.edge_features)
+        loss = -hood.log_prob(r, w) + 0.005 * sum(p.pow(2).sum() for p in mlp_params)
+        loss.backward()
+
+    g_r = torch.ones(mdp.num_pairs, dtype=torch.float64)
+    g_w = torch.ones(mdp.num_edges, dtype=torch.float64)
+
+    def mlps_alone() -> None:
+        for p in mlp_params:
+            p.grad = None
+        torch.autograd.backward((net(mdp.features), enet(mdp.edge_features)), (g_r, g_w))
+
     theta, lam = lin.reward.weights, lin.edge.weights
 
     def autograd_linear() -> None:
@@ -73,6 +94,8 @@ def case(layout, repeats: int) -> dict:
             "fixed design": lambda: fun(x),
             "autograd linear": autograd_linear,
             "autograd MLP": autograd_mlp,
+            "module path": module_path,
+            "MLPs alone": mlps_alone,
         },
         repeats,
     )
@@ -82,7 +105,7 @@ def case(layout, repeats: int) -> dict:
 def main() -> None:
     torch.set_num_threads(1)
     rows = {
-        "10x25 (train map)": case(gw.load_shipped_map("train"), 30),
+        "10x25 (train map)": case(gw.load_shipped_map("train"), 100),
         "100x100 (random)": case(gw.random_layout(100, 100, np.random.default_rng(0)), 10),
     }
     info = machine_info()
@@ -93,17 +116,25 @@ def main() -> None:
         f"`bench/bench_modules.py`; median CPU ms; {machine_line(info)}.",
         "",
         (
-            "| gridworld | S | fixed design | autograd linear | autograd MLP | MLP / fixed "
-            "| MLP / autograd linear |"
+            "| gridworld | S | fixed design | autograd linear | autograd MLP | module path "
+            "| MLPs alone | module path / fixed | autograd MLP / fixed | MLPs alone / fixed |"
         ),
-        "|---|---|---|---|---|---|---|",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for name, r in rows.items():
         f, a, m = r["fixed design"], r["autograd linear"], r["autograd MLP"]
+        mp, alone = r["module path"], r["MLPs alone"]
         lines.append(
-            f"| {name} | {r['states']} | {f:.2f} | {a:.2f} | {m:.2f} | {m / f:.1f}x | "
-            f"{m / a:.2f}x |"
+            f"| {name} | {r['states']} | {f:.2f} | {a:.2f} | {m:.2f} | {mp:.2f} | {alone:.2f} "
+            f"| {mp / f:.1f}x | {m / f:.1f}x | {alone / f:.1f}x |"
         )
+    lines += [
+        "",
+        (
+            "The issue's target is `module path / fixed` <= 3x at 10x25. `MLPs alone` is what "
+            "the two MLPs' own forward and backward cost, with no likelihood at all."
+        ),
+    ]
     js, md = write_results(
         "bench_modules", {"machine": info, "rows": rows}, "\n".join(lines) + "\n"
     )

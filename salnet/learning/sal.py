@@ -258,7 +258,12 @@ class _Likelihood:
         for h, k in zip(hoods, owner, strict=False):
             if k not in parts:
                 parts[k] = self.parts(k + offset)
-            total = total + h(*parts[k])
+            # a module not declared affine: Eq. 5 with its gradient in (R, w) from the
+            # closed-form adjoint of the deviation scores, pushed into the module by its own
+            # backward (a vector-Jacobian product); fixed_design=False with an affine model
+            # keeps autograd through the whole objective
+            fast = not self.parts.affine and isinstance(h, PolicyNeighbourhood)
+            total = total + (h.log_prob(*parts[k]) if fast else h(*parts[k]))
         return total  # type: ignore[no-any-return]
 
     def objective(self, l2_value: float) -> torch.Tensor:

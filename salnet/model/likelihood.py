@@ -33,8 +33,9 @@ from __future__ import annotations
 
 import logging
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any, Literal
+from typing import Any, Literal, cast
 
 import numpy as np
 import scipy.sparse as sp
@@ -389,6 +390,8 @@ class PolicyNeighbourhood:
                 raise ValueError(f"states: indices must lie in [0, {mdp.num_states})")
         self.states = dev_states
         self.agree = _agreement(mdp, self.actions)
+        self._layered = False
+        self._maps: _CpuMaps | None = None
         self._explicit: _Explicit | None = None
         self._occupancy: torch.Tensor | None = None
         if policy_set == "all":
@@ -618,6 +621,84 @@ class PolicyNeighbourhood:
         dev = self.deviation_scores(reward, edge_weights)
         return -torch.logsumexp(torch.cat([dev.new_zeros(1), dev]), 0)
 
+    def log_prob(self, reward: torch.Tensor, edge_weights: torch.Tensor) -> torch.Tensor:
+        """``log P(pi)`` of Eq. 3, the same value as :meth:`__call__` (bit for bit), with its
+        gradient in ``(R, w)`` from the closed-form adjoint of the deviation scores.
+
+        The deviation scores ``z`` are linear in ``(R, w)`` and ``d log P / d z = -softmax(0,
+        z)``, so ``d log P / d(R, w) = -(dz / d(R, w))^T p`` is one transposed pass
+        (:meth:`_scores_adjoint`: scatters and one transposed solve with the factor already
+        held) instead of an autograd graph through the policy evaluation. The reward and edge
+        modules then receive it by their own backward (a vector-Jacobian product), which is
+        what the learner's autograd path (Eq. 5 through any ``nn.Module``) runs. Differentiable
+        once (no second derivatives); a layered finite-horizon set, or inputs that need no
+        gradient, go through :meth:`__call__`.
+        """
+        if self._layered or not (
+            isinstance(reward, torch.Tensor)
+            and isinstance(edge_weights, torch.Tensor)
+            and torch.is_grad_enabled()
+            and (reward.requires_grad or edge_weights.requires_grad)
+        ):
+            return self(reward, edge_weights)
+        reward, edge_weights = self._check(reward, edge_weights)
+        return cast(
+            torch.Tensor,
+            _AdjointLogProb.apply(
+                reward, edge_weights, self._log_prob_forward, self._scores_adjoint
+            ),
+        )
+
+    def _log_prob_forward(
+        self, reward: torch.Tensor, edge_weights: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """``(log P(pi), softmax(0, z)[1:])`` at detached ``(R, w)``: on the CPU the one-state
+        set runs on :meth:`_cpu_maps` (scipy, no torch op per term), otherwise
+        :meth:`_linear_scores`."""
+        if self._explicit is None and reward.device.type == "cpu":
+            dev = self._cpu_maps().scores(reward.numpy(), edge_weights.numpy())
+            m = max(0.0, float(dev.max(initial=0.0)))
+            lse = m + math.log(math.exp(-m) + float(np.exp(dev - m).sum()))
+            return reward.new_tensor(-lse), torch.from_numpy(np.exp(dev - lse))
+        dev_t = self._linear_scores(reward, edge_weights)
+        z = torch.cat([dev_t.new_zeros(1), dev_t])
+        lse_t = torch.logsumexp(z, 0)
+        return -lse_t, torch.exp(z - lse_t)[1:]
+
+    def _scores_adjoint(self, g: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """``((dz/dR)^T g (P,), (dz/dw)^T g (E,))`` for the deviation scores ``z`` (N,) of
+        :meth:`_linear_scores` and a vector ``g`` (N,): the transpose of that linear map, term
+        by term. Not for the layered finite-horizon set."""
+        mdp = self.mdp
+        P, E = mdp.num_pairs, mdp.num_edges
+        g = g.to(torch.float64)
+        if self._explicit is None and g.device.type == "cpu":
+            return self._scores_adjoint_cpu(g)
+        if self._explicit is not None:
+            ex = self._explicit
+            total = g.sum()
+            g_r = g.new_zeros(P).index_add(
+                0, ex.pairs.reshape(-1), (g[:, None] * ex.occ).reshape(-1)
+            )
+            g_r = g_r.index_add(0, self.pairs, -total * self.occupancy)
+            return g_r, ex.agree.T @ g - total * self.agree
+        # z = nb_occ * (Q - V[nb_state]) + struct,  Q = R[nb] + gamma (T V)[nb],  V = M R[pi]
+        a = self.nb_occ * g
+        g_r = g.new_zeros(P).index_add(0, self.nb_pair, a)  # through R[nb]
+        g_next = mdp.discount * g_r  # through gamma (T V)[nb]: the same scatter, scaled
+        g_v = g.new_zeros(mdp.num_states).index_add(
+            0, mdp.trans_next, mdp.trans_prob * g_next[mdp.trans_pair]
+        )
+        g_v = g_v.index_add(0, self.nb_state, -a)  # through -V[nb_state]
+        if self._lu is None:
+            g_pi = self._M.T @ g_v
+        else:
+            y = self._lu.solve(np.ascontiguousarray(g_v.cpu().numpy()), trans="T")
+            g_pi = torch.as_tensor(y, dtype=torch.float64, device=g.device)
+        g_r = g_r.index_add(0, self.pairs, g_pi)
+        g_w = g.new_zeros(E).index_add(0, self._edge, self._coef * g[self._rep])
+        return g_r, g_w
+
     def _check(
         self, reward: ArrayLike, edge_weights: ArrayLike
     ) -> tuple[torch.Tensor, torch.Tensor]:
@@ -626,6 +707,111 @@ class PolicyNeighbourhood:
             _per_item("reward", reward, mdp.num_pairs, "state-action pair", mdp.device),
             _per_item("edge_weights", edge_weights, mdp.num_edges, "edge", mdp.device),
         )
+
+    def _cpu_maps(self) -> _CpuMaps:
+        """The one-state deviation scores as precomputed scipy maps (built once, on the CPU):
+        ``z = nb_occ * R[nb] + K V + C w`` with ``V = M R[pi]`` (dense ``M`` or the sparse
+        LU), ``K = diag(nb_occ) (gamma T[nb] - 1[nb_state])`` (N, S) and ``C`` (N, E) the
+        structure coefficients: the same linear map as :meth:`_linear_scores`."""
+        if self._maps is None:
+            mdp = self.mdp
+            N, S = self.num_deviations, mdp.num_states
+            occ = self.nb_occ.cpu().numpy()
+            dev_of_pair = np.full(mdp.num_pairs, -1, dtype=np.int64)
+            dev_of_pair[self.nb_pair.cpu().numpy()] = np.arange(N)
+            tp = dev_of_pair[mdp.trans_pair.cpu().numpy()]
+            k = tp >= 0
+            K = sp.csr_matrix(
+                (
+                    np.concatenate(
+                        [mdp.discount * occ[tp[k]] * mdp.trans_prob.cpu().numpy()[k], -occ]
+                    ),
+                    (
+                        np.concatenate([tp[k], np.arange(N)]),
+                        np.concatenate(
+                            [mdp.trans_next.cpu().numpy()[k], self.nb_state.cpu().numpy()]
+                        ),
+                    ),
+                ),
+                shape=(N, S),
+            )
+            C = sp.csr_matrix(
+                (self._coef.cpu().numpy(), (self._rep.cpu().numpy(), self._edge.cpu().numpy())),
+                shape=(N, mdp.num_edges),
+            )
+            M = None if self._lu is not None else np.ascontiguousarray(self._M.cpu().numpy())
+            self._maps = _CpuMaps(
+                occ,
+                self.nb_pair.cpu().numpy(),
+                self.pairs.cpu().numpy(),
+                K,
+                C,
+                M,
+                self._lu,
+                mdp.num_pairs,
+            )
+        return self._maps
+
+    def _scores_adjoint_cpu(self, g: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """:meth:`_scores_adjoint` of the one-state set on the CPU, by :meth:`_cpu_maps`:
+        ``(dz/dR)^T g = nb_occ g`` at the deviation pairs plus ``M^T K^T g`` at the policy's
+        pairs, ``(dz/dw)^T g = C^T g``."""
+        return self._cpu_maps().adjoint(g.detach().numpy())
+
+
+@dataclass(frozen=True)
+class _CpuMaps:
+    """The one-state deviation scores as scipy maps (see :meth:`PolicyNeighbourhood._cpu_maps`)."""
+
+    occ: np.ndarray  # (N,) Sherman-Morrison corrected occupancy of each deviation
+    nb: np.ndarray  # (N,) deviation pairs (distinct)
+    pairs: np.ndarray  # (S,) the policy's pairs (one per state)
+    K: sp.csr_matrix  # (N, S)
+    C: sp.csr_matrix  # (N, E)
+    M: np.ndarray | None  # dense (I - gamma P_pi)^-1, or None with ``lu``
+    lu: spla.SuperLU | None
+    num_pairs: int
+
+    def scores(self, r: np.ndarray, w: np.ndarray) -> np.ndarray:
+        """Deviation scores (N,) for rewards (P,) and edge weights (E,)."""
+        r_pi = r[self.pairs]
+        V = self.M @ r_pi if self.M is not None else self.lu.solve(r_pi)  # type: ignore[union-attr]
+        return cast(np.ndarray, self.occ * r[self.nb] + self.K @ V + self.C @ w)
+
+    def adjoint(self, g: np.ndarray) -> tuple[torch.Tensor, torch.Tensor]:
+        """``((dz/dR)^T g, (dz/dw)^T g)`` as float64 CPU tensors."""
+        g_v = self.K.T @ g
+        g_pi = self.M.T @ g_v if self.M is not None else self.lu.solve(g_v, trans="T")  # type: ignore[union-attr]
+        g_r = np.zeros(self.num_pairs)
+        g_r[self.nb] = self.occ * g  # distinct deviation pairs
+        g_r[self.pairs] += g_pi  # distinct: one pair per state
+        return torch.from_numpy(g_r), torch.from_numpy(self.C.T @ g)
+
+
+class _AdjointLogProb(torch.autograd.Function):
+    """``log P(pi) = -logsumexp(0, z(R, w))`` whose backward is the closed-form adjoint of the
+    deviation scores (see :meth:`PolicyNeighbourhood.log_prob`). ``forward_fn(R, w)`` returns
+    ``(log P, softmax(0, z)[1:])``; ``adjoint(p)`` returns ``((dz/dR)^T p, (dz/dw)^T p)``."""
+
+    @staticmethod
+    def forward(
+        ctx: Any,
+        reward: torch.Tensor,
+        edge_weights: torch.Tensor,
+        forward_fn: Callable[[torch.Tensor, torch.Tensor], tuple[torch.Tensor, torch.Tensor]],
+        adjoint: Callable[[torch.Tensor], tuple[torch.Tensor, torch.Tensor]],
+    ) -> torch.Tensor:
+        value, p = forward_fn(reward.detach(), edge_weights.detach())
+        ctx.adjoint = adjoint
+        ctx.save_for_backward(p)
+        return value
+
+    @staticmethod
+    @torch.autograd.function.once_differentiable
+    def backward(ctx: Any, grad: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, None, None]:
+        (p,) = ctx.saved_tensors
+        g_r, g_w = ctx.adjoint(p)
+        return -grad * g_r, -grad * g_w, None, None
 
 
 def policy_log_prob(

@@ -4,7 +4,11 @@
 ``tests/learning/data/learn_golden.json`` was written by this script from main at c9dd7d6
 (before the learner was split into option objects and a registry of callables), with
 ``torch.set_num_threads(1)`` as the tests run. ``tests/learning/test_learn_api.py`` recomputes
-every case and compares with ``==`` (bit-identical). Regenerate (only on purpose, when an
+every case and compares with ``==`` (bit-identical). ``sal_mlp`` and ``sal_edge_net`` were
+re-recorded on branch deep16b, when the module path's gradient in ``(R, w)`` became the
+closed-form adjoint (``PolicyNeighbourhood.log_prob``): the same objective and gradient to
+rounding, so L-BFGS's path moved by rounding (at most 8e-8 relative, in gradient norms near
+1e-7); every other case is unchanged. Regenerate (only on purpose, when an
 algorithm changes) with::
 
     PYTHONPATH=$PWD .venv/bin/python tests/learning/learn_golden.py

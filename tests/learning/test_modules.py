@@ -213,6 +213,71 @@ def test_likelihood_gradient_through_nonlinear_modules_matches_finite_difference
     assert torch.autograd.gradcheck(objective, tuple(flat), eps=1e-6, atol=1e-7, rtol=1e-5)
 
 
+def _objective_and_grad(hood, reward, edge, mdp, fast):
+    params = [*reward.parameters(), *edge.parameters()]
+    for p in params:
+        p.grad = None
+    r, w = reward(mdp.features), edge(mdp.edge_features)
+    log_p = hood.log_prob(r, w) if fast else hood(r, w)
+    loss = -log_p + 0.005 * sum(p.pow(2).sum() for p in params)
+    loss.backward()
+    return float(loss.detach()), torch.cat([p.grad.reshape(-1) for p in params])
+
+
+@pytest.mark.parametrize(
+    "kind", ["dense", "sparse", "sampled", "all", "demonstrated states", "finite horizon"]
+)
+def test_the_adjoint_path_equals_the_autograd_path(kind):
+    """``PolicyNeighbourhood.log_prob`` (the learner's module path: Eq. 5's gradient in (R, w)
+    by the closed-form adjoint, pushed into the modules by their backward) gives the objective
+    and parameter gradient of autograd through ``__call__`` to rounding, on the gridworld with
+    an MLP reward and an MLP edge model."""
+    from salnet.envs import gridworld as gw
+
+    layout = gw.load_shipped_map("train") if kind in ("dense", "sparse") else None
+    if layout is None:
+        layout = gw.random_layout(4, 4, np.random.default_rng(3))
+    mdp = gw.make_gridworld_mdp(layout)
+    if kind == "finite horizon":
+        mdp = StructuredMDP(
+            mdp.dense_transitions().cpu().numpy(),
+            mdp.to_dense(mdp.features).cpu().numpy(),
+            mdp.edges.cpu().numpy(),
+            mdp.initial.cpu().numpy(),
+            0.95,
+            horizon=6,
+            initial_scale=float(mdp.initial.sum()),
+        )
+    policy = gw.expert_policy(layout)
+    opts = {
+        "dense": {},
+        "sparse": {"dense_limit": 0},
+        "sampled": {"policy_set": "sampled", "num_samples": 20, "deviations": 2},
+        "all": {"policy_set": "all", "states": [0, 5, 6]},
+        "demonstrated states": {"states": np.arange(0, mdp.num_states, 3)},
+        "finite horizon": {},
+    }[kind]
+    hood = PolicyNeighbourhood(mdp, policy, **opts)
+    reward, edge = MLPReward(2, hidden=8, seed=5), MLPReward(1, hidden=3, seed=6)
+    f_auto, g_auto = _objective_and_grad(hood, reward, edge, mdp, fast=False)
+    f_fast, g_fast = _objective_and_grad(hood, reward, edge, mdp, fast=True)
+    assert abs(f_fast - f_auto) <= 1e-12 * abs(f_auto)
+    assert float((g_fast - g_auto).abs().max()) <= 1e-12 * float(g_auto.abs().max())
+    with torch.no_grad():  # no gradient asked: the plain evaluation, the same value
+        r, w = reward(mdp.features), edge(mdp.edge_features)
+        assert float(hood.log_prob(r, w)) == float(hood(r, w))
+
+
+def test_the_adjoint_path_matches_finite_differences():
+    """gradcheck of ``log_prob`` itself in (R, w), dense and sparse one-state sets."""
+    mdp, demo = _tabular(S=5, A=2, K=2)
+    for limit in (300, 0):
+        hood = PolicyNeighbourhood(mdp, demo.policy, dense_limit=limit)
+        r = torch.randn(mdp.num_pairs, dtype=torch.float64, requires_grad=True)
+        w = torch.randn(mdp.num_edges, dtype=torch.float64, requires_grad=True)
+        assert torch.autograd.gradcheck(hood.log_prob, (r, w), eps=1e-6, atol=1e-8)
+
+
 def test_reward_of_is_exactly_the_reward_the_optimiser_saw():
     mdp, demo = _tabular(seed=1)
     rec = _Recording(PolicyNeighbourhood(mdp, demo.policy))
