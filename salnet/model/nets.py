@@ -27,7 +27,7 @@ from typing import Any, cast
 import torch
 from torch import nn
 
-__all__ = ["ACTIVATIONS", "FCNReward", "MLPReward"]
+__all__ = ["ACTIVATIONS", "BlockMLPReward", "FCNReward", "MLPReward"]
 
 ACTIVATIONS = {"tanh": nn.Tanh, "relu": nn.ReLU, "elu": nn.ELU, "softplus": nn.Softplus}
 
@@ -134,6 +134,100 @@ class MLPReward(nn.Module):
             )
         first = cast(nn.Linear, self.net[0])  # nn.Sequential indexes as a Module
         return self.net(x.to(first.weight.dtype))[..., 0]
+
+
+class BlockMLPReward(nn.Module):
+    """One :class:`MLPReward` per block of feature columns, each switched on by an indicator
+    column: ``R(x) = sum_j x[g_j] * f_j(x[cols_j])``.
+
+    The nonlinear counterpart of :class:`~salnet.model.kernels.FeatureBlockReward` (same
+    ``(cols, gate)`` layout): a layered MDP gives each stage its own network, e.g. the grasp
+    MDP's eigenvalue features at t = 1 and its collision bits at t = 2.
+
+    Args:
+        blocks: ``(cols, gate)`` pairs: the feature columns of block ``j`` and the index of its
+            0/1 gate column (``None``: always on).
+        hidden: hidden widths of every block's MLP (:class:`MLPReward`).
+        activation: one of :data:`ACTIVATIONS`.
+        seed: block ``j``'s MLP is seeded with ``seed + j``.
+
+    Raises:
+        ValueError: for no blocks, an empty or negative column list or gate, or bad ``hidden`` /
+            ``activation``.
+
+    Example:
+        >>> import torch
+        >>> net = BlockMLPReward([([1, 2], 0), ([4], 3)], hidden=4)
+        >>> x = torch.tensor([[1.0, 0.5, -0.5, 0.0, 2.0]], dtype=torch.float64)
+        >>> bool(net(x) == net.mlps[0](x[:, [1, 2]]))  # only the first block's gate is on
+        True
+    """
+
+    def __init__(
+        self,
+        blocks: Sequence[tuple[Sequence[int], int | None]],
+        hidden: int | Sequence[int] = (16,),
+        activation: str = "tanh",
+        seed: int = 0,
+    ) -> None:
+        super().__init__()
+        if not blocks:
+            raise ValueError("blocks: expected at least one (cols, gate) pair")
+        cols_list: list[list[int]] = []
+        gates: list[int | None] = []
+        for j, block in enumerate(blocks):
+            try:
+                cols, gate = block
+                cols = [int(c) for c in cols]
+            except (TypeError, ValueError):
+                raise ValueError(
+                    f"blocks[{j}]: expected a (cols, gate) pair, got {block!r}"
+                ) from None
+            if not cols or min(cols) < 0 or (gate is not None and int(gate) < 0):
+                raise ValueError(
+                    f"blocks[{j}]: expected non-empty non-negative columns and gate, got {block!r}"
+                )
+            cols_list.append(cols)
+            gates.append(None if gate is None else int(gate))
+        sizes = _check_hidden(hidden)
+        self.hparams: dict[str, Any] = {
+            "blocks": [[c, g] for c, g in zip(cols_list, gates, strict=True)],
+            "hidden": sizes,
+            "activation": _check_activation(activation),
+            "seed": int(seed),
+        }
+        self.cols, self.gates = cols_list, gates
+        self.mlps = nn.ModuleList(
+            MLPReward(len(c), sizes, activation, int(seed) + j) for j, c in enumerate(cols_list)
+        )
+        # the columns forward reads: every block's columns and gate
+        self.in_features = 1 + max(
+            [*(max(c) for c in cols_list), *(g for g in gates if g is not None)]
+        )
+
+    def reset_parameters(self, generator: torch.Generator | None = None) -> None:
+        """Re-draws every block's MLP from ``generator`` (default: each from its own seed)."""
+        for mlp in self.mlps:
+            cast(MLPReward, mlp).reset_parameters(generator)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        """``(N, K) -> (N,)``.
+
+        Raises:
+            ValueError: if ``x`` has fewer than the columns the blocks read.
+        """
+        if x.dim() != 2 or x.shape[1] < self.in_features:
+            raise ValueError(
+                f"features: expected shape (N, >= {self.in_features}), got {tuple(x.shape)}"
+            )
+        x = x.to(torch.float64)
+        out: torch.Tensor | None = None
+        for mlp, cols, gate in zip(self.mlps, self.cols, self.gates, strict=True):
+            r = mlp(x[:, cols])
+            r = r if gate is None else x[:, gate] * r
+            out = r if out is None else out + r
+        assert out is not None  # at least one block (checked in __init__)
+        return out
 
 
 class FCNReward(nn.Module):

@@ -49,3 +49,28 @@ def test_reduced_grasp_rows_recount_from_episodes():
         assert row["vs_maxent"] == pytest.approx((mine - ref).mean())
     assert res["models"]["maxent"]["lambda"] == []
     assert res["models"]["sal_planned"]["planned"]["rounds"] >= 1
+
+
+def test_mlp_options_are_checked_and_add_the_mlp_rows():
+    assert gs.GraspStructureOptions().rows == gs.GRASP_ROWS
+    assert gs.GraspStructureOptions(mlp=True).rows == gs.GRASP_ROWS + gs.MLP_ROWS
+    with pytest.raises(ValueError, match="mlp_hidden: expected an integer >= 1, got 0"):
+        gs.GraspStructureOptions(mlp=True, mlp_hidden=0)
+    with pytest.raises(ValueError, match="mlp: expected True or False, got 'yes'"):
+        gs.GraspStructureOptions(mlp="yes")
+
+
+@pytest.mark.slow
+def test_mlp_rows_plan_on_the_same_clouds_and_recount():
+    res = gs.run(gs.GraspStructureOptions(grasp_objects=1, grasp_views=1, mlp=True, mlp_max_iter=5))
+    eps = res["episodes"]
+    clouds = sorted({(e["family"], e["object"], e["view"]) for e in eps})
+    assert len(clouds) == len(gs.FAMILIES)
+    for label, _, _ in gs.MLP_ROWS:
+        mine = [e for e in eps if e["method"] == label]
+        assert sorted((e["family"], e["object"], e["view"]) for e in mine) == clouds
+        row = next(r for r in res["grasp_rows"] if r["row"] == label)
+        assert row["rate"] == pytest.approx(np.mean([float(e["success"]) for e in mine]))
+    assert res["models"]["sal_mlp"]["reward"] == "mlp"
+    assert res["models"]["sal_mlp"]["iterations"] <= 5
+    assert res["models"]["maxent_mlp"]["lambda"] == []

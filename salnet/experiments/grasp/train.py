@@ -36,10 +36,30 @@ from salnet.experiments.grasp.config import SEQUENTIAL_METHODS, check_grasp_opti
 from salnet.learning import Demonstration, LearnedModel
 from salnet.model.kernels import FeatureBlockReward, KernelReward, unique_rows
 from salnet.model.mdp import StructuredMDP
+from salnet.model.nets import BlockMLPReward
 
 logger = logging.getLogger(__name__)
 
-__all__ = ["GraspModel", "stage_reward_model", "train_grasp", "train_grasp_method"]
+__all__ = [
+    "GRASP_REWARDS",
+    "GraspModel",
+    "stage_mlp_reward",
+    "stage_reward_model",
+    "train_grasp",
+    "train_grasp_method",
+]
+
+#: reward models of the grasp learners: the paper's stage kernels, or an MLP per stage on the
+#: same feature columns and gates
+GRASP_REWARDS = ("kernel", "mlp")
+
+
+def stage_mlp_reward(*, r2: bool = True, hidden: int = 16, seed: int = 0) -> BlockMLPReward:
+    """The MLP counterpart of :func:`stage_reward_model`: an MLP on the eig columns gated at
+    t = 1 [+ an MLP on the collision bits gated at t = 2], the same features and stage
+    structure as the kernel rewards (:class:`~salnet.model.nets.BlockMLPReward`)."""
+    blocks: list[tuple[list[int], int | None]] = [(EIG, GATE1), (BITS, GATE2)]
+    return BlockMLPReward(blocks[: 2 if r2 else 1], hidden=hidden, seed=seed)
 
 
 def stage_reward_model(
@@ -98,6 +118,9 @@ def train_grasp_method(
     progress: bool = False,
     restarts: int = 1,
     writer: Any = None,
+    reward: str = "kernel",
+    mlp_hidden: int = 16,
+    mlp_seed: int = 0,
 ) -> GraspModel:
     """Trains one method on the training scene (see the module docstring).
 
@@ -120,11 +143,17 @@ def train_grasp_method(
         restarts: fits from seeded re-initialisations (the grasp kernels are affine: one fit).
         writer: optional SummaryWriter: the per-iteration ``train/*`` curves and weights of
             :func:`salnet.learn`, as every env logs them.
+        reward: ``"kernel"`` (the paper's R1 / R2 kernels, :func:`stage_reward_model`) or
+            ``"mlp"`` (:func:`stage_mlp_reward`: one MLP per stage on the same columns, trained
+            by autograd; non-concave, so ``restarts`` matter).
+        mlp_hidden, mlp_seed: hidden width and initialisation seed of the ``"mlp"`` reward.
 
     Raises:
         ValueError: unknown method or heuristic, missing ground truth, bad grasps.
     """
     check_grasp_options(method=method, k_orient=k_orient, roll_heuristic=roll_heuristic)
+    if reward not in GRASP_REWARDS:
+        raise ValueError(f"reward: expected one of {GRASP_REWARDS}, got {reward!r}")
     eig = np.asarray(scene.eigenvalues, dtype=np.float64)
     transform = (eig.mean(0), np.maximum(eig.std(0), 1e-9))
     fit: dict[str, Any] = {
@@ -140,12 +169,15 @@ def train_grasp_method(
     if method in SEQUENTIAL_METHODS:
         g = build_grasp_mdp(scene, k_points=k_points, k_orient=k_orient, eig_transform=transform)
         demos = grasp_demonstrations(g, grasps)
-        reward = stage_reward_model(g.mdp, demos, c=kernel_c)
         model = learn(
             g.mdp,
             demos,
             method=method,
-            reward_model=reward,
+            reward_model=(
+                stage_reward_model(g.mdp, demos, c=kernel_c)
+                if reward == "kernel"
+                else stage_mlp_reward(hidden=mlp_hidden, seed=mlp_seed)
+            ),
             l2=l2,
             policy_set=policy_set,
             **fit,
@@ -156,12 +188,15 @@ def train_grasp_method(
         lab = build_label_mdp(scene, k_points=k_points, eig_transform=transform)
         labels = np.asarray(scene.success).any(1).astype(np.int64)  # 1 = grasp
         demo = Demonstration.full(lab.mdp, np.asarray(labels))
-        reward = stage_reward_model(lab.mdp, [demo], r2=False, c=kernel_c)
         model = learn(
             lab.mdp,
             demo,
             method=method,
-            reward_model=reward,
+            reward_model=(
+                stage_reward_model(lab.mdp, [demo], r2=False, c=kernel_c)
+                if reward == "kernel"
+                else stage_mlp_reward(r2=False, hidden=mlp_hidden, seed=mlp_seed)
+            ),
             l2=l2,
             policy_set=policy_set,
             **fit,

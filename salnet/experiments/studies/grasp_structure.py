@@ -18,6 +18,15 @@ apply to the layered grasp MDP (:func:`~salnet.experiments.grasp.check_grasp_opt
 
     .venv/bin/python -m salnet.experiments.studies.grasp_structure --grasp-objects 1   # ~1 min
 
+With ``--mlp`` (issue 16) the rows are repeated with an MLP reward on the same features and
+stage structure (:func:`~salnet.experiments.grasp.stage_mlp_reward`: one MLP on the eigenvalue
+columns gated at t = 1, one on the collision bits gated at t = 2, trained by autograd, same
+``l2``, the same constant-feature edge weight): ``SAL-MLP a2``, ``SAL-MLP greedy`` and
+``MaxEnt-MLP``, planned on the same clouds beside the kernel rows, written to
+``grasp_mlp.{json,md}``. ``--quick`` plans one object per family (4 clouds)::
+
+    .venv/bin/python -m salnet.experiments.studies.grasp_structure --mlp
+
 Alone it writes ``grasp_structure.{json,md}`` into ``--out``; the README's numbers come from
 ``structure_benefit --envs grasp``, which merges the same records into ``structure_benefit``.
 Paper: Boularias, Kroemer & Peters (2012), section 4.2 (Fig. 4).
@@ -62,6 +71,7 @@ logger = logging.getLogger(__name__)
 __all__ = [
     "FAMILIES",
     "GRASP_ROWS",
+    "MLP_ROWS",
     "GraspStructureOptions",
     "grasp_markdown",
     "main",
@@ -73,6 +83,12 @@ __all__ = [
 # SAL and SAL + planned with every planner, MaxEnt; no noised copies (the grasp MDP has no
 # test-noise model), no MCE IRL (layered MDP)
 GRASP_ROWS = tuple(r for r in STRUCTURE_ROWS if r[1] in ("sal", "sal_planned", "maxent"))
+#: the MLP-reward rows of ``--mlp``: the same learners with :func:`stage_mlp_reward`
+MLP_ROWS: tuple[tuple[str, str, str], ...] = (
+    ("SAL-MLP a2", "sal_mlp", "alpha_expansion"),
+    ("SAL-MLP greedy", "sal_mlp", "greedy"),
+    ("MaxEnt-MLP", "maxent_mlp", "greedy"),
+)
 FAMILIES = ("mug", "pitcher", "pot", "bucket")
 
 
@@ -87,6 +103,10 @@ class GraspStructureOptions:
         grasp_views: views per test object (the Fig. 4 protocol: 3).
         out: results folder of :func:`write`.
         argv: the command-line words (recorded in the Markdown).
+        mlp: add the :data:`MLP_ROWS` (an MLP reward per stage on the same features).
+        mlp_hidden: hidden width of each stage's MLP.
+        mlp_max_iter: L-BFGS iterations of the MLP fits (the kernel fits keep 200).
+        mlp_seed: initialisation seed of the MLPs.
     """
 
     seed: int = 0
@@ -95,6 +115,10 @@ class GraspStructureOptions:
     grasp_views: int = 1
     out: Path = field(default_factory=default_results_dir)
     argv: list[str] = field(default_factory=list)
+    mlp: bool = False
+    mlp_hidden: int = 16
+    mlp_max_iter: int = 500
+    mlp_seed: int = 0
 
     def __post_init__(self) -> None:
         check_nonnegative_int("seed", self.seed)
@@ -104,24 +128,46 @@ class GraspStructureOptions:
         if self.grasp_objects > 9:  # the protocol's 9 objects per family, a prefix of them
             raise ValueError(f"grasp_objects: expected at most 9, got {self.grasp_objects}")
         check_nonnegative_int("grasp_views", self.grasp_views, minimum=1)
+        if not isinstance(self.mlp, bool):
+            raise ValueError(f"mlp: expected True or False, got {self.mlp!r}")  # noqa: TRY004
+        check_nonnegative_int("mlp_hidden", self.mlp_hidden, minimum=1)
+        check_nonnegative_int("mlp_max_iter", self.mlp_max_iter, minimum=1)
+        check_nonnegative_int("mlp_seed", self.mlp_seed)
         self.out = Path(self.out)
 
+    @property
+    def rows(self) -> tuple[tuple[str, str, str], ...]:
+        """The (label, model, planner) rows planned: :data:`GRASP_ROWS` [+ :data:`MLP_ROWS`]."""
+        return GRASP_ROWS + (MLP_ROWS if self.mlp else ())
 
-def train_models(l2: float) -> tuple[dict[str, GraspModel], dict[str, Any]]:
+
+def train_models(
+    l2: float, options: GraspStructureOptions | None = None
+) -> tuple[dict[str, GraspModel], dict[str, Any]]:
     """SAL (one-state set), SAL + planned neighbourhood and MaxEnt on the default training
-    object (mug, seed 0, 2000 points, 8 rolls, 6 demonstrated grasps)."""
+    object (mug, seed 0, 2000 points, 8 rolls, 6 demonstrated grasps); with ``options.mlp``
+    also SAL and MaxEnt with the MLP reward (:func:`stage_mlp_reward`)."""
     scene, grasps = training_scene(
         train_family="mug", train_seed=0, n_points=2000, n_orient=8, n_demos=6
     )
     models, info = {}, {}
-    for name, method, policy_set in (
-        ("sal", "sal", "one_state"),
-        ("sal_planned", "sal", "one_state+planned"),
-        ("maxent", "maxent", "one_state"),
-    ):
+    fits: list[tuple[str, str, str, dict[str, Any]]] = [
+        ("sal", "sal", "one_state", {}),
+        ("sal_planned", "sal", "one_state+planned", {}),
+        ("maxent", "maxent", "one_state", {}),
+    ]
+    if options is not None and options.mlp:
+        mlp = {
+            "reward": "mlp",
+            "mlp_hidden": options.mlp_hidden,
+            "mlp_seed": options.mlp_seed,
+            "max_iter": options.mlp_max_iter,
+        }
+        fits += [("sal_mlp", "sal", "one_state", mlp), ("maxent_mlp", "maxent", "one_state", mlp)]
+    for name, method, policy_set, extra in fits:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            gm, metrics = train_grasp(method, scene, grasps, l2=l2, policy_set=policy_set)
+            gm, metrics = train_grasp(method, scene, grasps, l2=l2, policy_set=policy_set, **extra)
         lam = gm.model.lam.cpu().numpy() if gm.model.edge is not None else np.zeros(0)
         planned = {k: v for k, v in getattr(gm.model, "planned", {}).items() if k != "policies"}
         # the kernel reward (R1, R2) has no primal theta: lambda itself is reported
@@ -130,6 +176,9 @@ def train_models(l2: float) -> tuple[dict[str, GraspModel], dict[str, Any]]:
             "lambda": lam.tolist(),
             "planned": planned,
             "converged": metrics["converged"],
+            "iterations": metrics["iterations"],
+            "objective": metrics["objective"],
+            "reward": extra.get("reward", "kernel"),
         }
         models[name] = gm
     return models, info
@@ -139,9 +188,9 @@ def _plan_rows(
     models: dict[str, GraspModel], options: GraspStructureOptions
 ) -> tuple[list[dict[str, Any]], dict[str, list[float]]]:
     """Every row planned on the same test clouds: per-cloud records and planning seconds."""
-    planners = {p: make_planner(p) for p in {r[2] for r in GRASP_ROWS}}
+    planners = {p: make_planner(p) for p in {r[2] for r in options.rows}}
     records: list[dict[str, Any]] = []
-    plan_secs: dict[str, list[float]] = {r[0]: [] for r in GRASP_ROWS}
+    plan_secs: dict[str, list[float]] = {r[0]: [] for r in options.rows}
     draws = iter_test_scenes(
         resolve_test_objects(FAMILIES),
         n_test_objects=options.grasp_objects,
@@ -151,7 +200,7 @@ def _plan_rows(
         seed=options.seed,
     )
     for draw in draws:
-        for label, mname, pname in GRASP_ROWS:
+        for label, mname, pname in options.rows:
             t = time.perf_counter()
             with torch.no_grad():
                 ev = evaluate_scene(models[mname], draw.scene, planners[pname])
@@ -179,14 +228,14 @@ def run(options: GraspStructureOptions) -> dict[str, Any]:
         "protocol"}`` (JSON-serialisable).
     """
     n_obj, n_view, seed = options.grasp_objects, options.grasp_views, options.seed
-    models, info = train_models(options.l2)
+    models, info = train_models(options.l2, options)
     records, plan_secs = _plan_rows(models, options)
     by = {
         label: [float(bool(r["success"])) for r in records if r["method"] == label]
-        for label, _, _ in GRASP_ROWS
+        for label, _, _ in options.rows
     }
     rows: list[dict[str, Any]] = []
-    for label, _, _ in GRASP_ROWS:
+    for label, _, _ in options.rows:
         me, gr = (
             paired_difference(by[label], by["MaxEnt"]),
             paired_difference(by[label], by["SAL greedy"]),
@@ -205,7 +254,7 @@ def run(options: GraspStructureOptions) -> dict[str, Any]:
                 "plan_seconds": float(np.mean(plan_secs[label])),
             }
         )
-    mcnemar = paired_comparisons(records, [r[0] for r in GRASP_ROWS], reference="MaxEnt")
+    mcnemar = paired_comparisons(records, [r[0] for r in options.rows], reference="MaxEnt")
     same_grasp = {
         label: float(
             np.mean(
@@ -219,7 +268,7 @@ def run(options: GraspStructureOptions) -> dict[str, Any]:
                 ]
             )
         )
-        for label, _, _ in GRASP_ROWS
+        for label, _, _ in options.rows
     }
     for row in rows:  # share of clouds where the row executes SAL greedy's (point, roll)
         row["same_grasp_as_greedy"] = same_grasp[row["row"]]
@@ -241,6 +290,16 @@ def run(options: GraspStructureOptions) -> dict[str, Any]:
             "full_protocol_clouds": 108,
             "seed": seed,
             "train": "mug, seed 0, 2000 points, 8 rolls, 6 demonstrated grasps",
+            "l2": options.l2,
+            "mlp": (
+                {
+                    "hidden": options.mlp_hidden,
+                    "max_iter": options.mlp_max_iter,
+                    "seed": options.mlp_seed,
+                }
+                if options.mlp
+                else None
+            ),
         },
     }
 
@@ -257,14 +316,19 @@ def grasp_markdown(res: dict[str, Any]) -> list[str]:
             f"McNemar exact p vs MaxEnt."
         ),
         "",
-        "| model | learn s | lambda | planned rounds/added/stop |",
-        "|---|---:|---:|---|",
+        (
+            "| model | reward | learn s | L-BFGS iterations (converged) | lambda "
+            "| planned rounds/added/stop |"
+        ),
+        "|---|---|---:|---|---:|---|",
     ]
     for m, inf in res["models"].items():
         pl = inf["planned"]
         pls = f"{pl['rounds']}/{pl['added']}/{pl['stop_reason']}" if pl else ""
         L.append(
-            f"| {m} | {inf['learn_seconds']:.2f} | {np.round(inf['lambda'], 3).tolist()} | {pls} |"
+            f"| {m} | {inf.get('reward', 'kernel')} | {inf['learn_seconds']:.2f} | "
+            f"{inf.get('iterations')} ({inf['converged']}) | "
+            f"{np.round(inf['lambda'], 3).tolist()} | {pls} |"
         )
     p_of = {r["method"]: r["p_value"] for r in res["mcnemar_vs_maxent"]}
     L += [
@@ -287,12 +351,17 @@ def grasp_markdown(res: dict[str, Any]) -> list[str]:
 
 
 def write(res: dict[str, Any], options: GraspStructureOptions) -> tuple[Path, Path]:
-    """``grasp_structure.{json,md}`` in ``options.out``."""
+    """``grasp_structure.{json,md}`` in ``options.out`` (``grasp_mlp.{json,md}`` with
+    ``options.mlp``)."""
     command = command_line("grasp_structure", options.argv)
-    text = "\n".join(
-        [f"# Grasp: does the learned structure help? (`{command}`)", "", *grasp_markdown(res)]
+    title = (
+        "Grasp: MLP reward beside the kernel rows"
+        if options.mlp
+        else "Grasp: does the learned structure help?"
     )
-    return write_results(options.out, "grasp_structure", res, text + "\n", indent=1)
+    text = "\n".join([f"# {title} (`{command}`)", "", *grasp_markdown(res)])
+    name = "grasp_mlp" if options.mlp else "grasp_structure"
+    return write_results(options.out, name, res, text + "\n", indent=1)
 
 
 def main(argv: Sequence[str] | None = None) -> None:
@@ -303,13 +372,22 @@ def main(argv: Sequence[str] | None = None) -> None:
     ap.add_argument("--grasp-objects", type=int, default=9)
     ap.add_argument("--grasp-views", type=int, default=1)
     ap.add_argument("--out", type=Path, default=None, help="results folder (bench/results/)")
+    ap.add_argument("--mlp", action="store_true", help="add the MLP-reward rows (issue 16)")
+    ap.add_argument("--mlp-hidden", type=int, default=16)
+    ap.add_argument("--mlp-max-iter", type=int, default=500)
+    ap.add_argument("--mlp-seed", type=int, default=0)
+    ap.add_argument("--quick", action="store_true", help="one object per family (4 clouds)")
     words = list(argv) if argv is not None else sys.argv[1:]
     a = ap.parse_args(words)
     options = GraspStructureOptions(
         seed=a.seed,
         l2=a.l2,
-        grasp_objects=a.grasp_objects,
+        grasp_objects=1 if a.quick else a.grasp_objects,
         grasp_views=a.grasp_views,
+        mlp=a.mlp,
+        mlp_hidden=a.mlp_hidden,
+        mlp_max_iter=a.mlp_max_iter,
+        mlp_seed=a.mlp_seed,
         out=a.out if a.out is not None else default_results_dir(),
         argv=words,
     )
