@@ -99,6 +99,9 @@ class ExperimentEnv(ABC):
         module_options: whether :meth:`train` takes ``method.reward_model`` /
             ``method.edge_model`` / ``method.restarts`` (:mod:`salnet.experiments.modules`);
             otherwise configuring them is refused at start-up.
+        devices: the device types :meth:`train` can learn on (the run's ``device`` key; default
+            ``("cpu",)``, another one is refused at start-up). The runner sets the instance's
+            :attr:`device` (a plain string such as ``"cuda"``) before :meth:`train`.
 
     The constructor takes an instance of ``Config``; library code never sees a ``DictConfig``.
     :meth:`train` and :meth:`evaluate` are abstract (a plug-in without them cannot be built);
@@ -114,6 +117,9 @@ class ExperimentEnv(ABC):
     planning_discount: ClassVar[float | None] = 1.0
     task_keys: ClassVar[tuple[str, ...]] = ()
     module_options: ClassVar[bool] = False
+    devices: ClassVar[tuple[str, ...]] = ("cpu",)
+    #: where :meth:`train` learns (the run's ``device``; set by the runner)
+    device: str = "cpu"
 
     def __init__(self, config: Any) -> None:
         if not isinstance(config, self.Config):

@@ -52,6 +52,7 @@ logger = logging.getLogger(__name__)
 __all__ = [
     "build_planner",
     "check_config",
+    "check_run_device",
     "check_subdir",
     "make_writer",
     "run_evaluate",
@@ -103,6 +104,7 @@ def check_config(cfg: RunConfig) -> ExperimentEnv:
     """
     check_finite_fields(cfg.env, "env.")  # (a plug-in config that does not check itself)
     env = get_env(cfg.env)
+    env.device = check_run_device(cfg, env)
     method = None
     if isinstance(cfg, TrainConfig):
         from salnet.experiments.modules import check_method_modules
@@ -113,6 +115,36 @@ def check_config(cfg: RunConfig) -> ExperimentEnv:
         env.check_method(method)
     env.validate()
     return env
+
+
+def check_run_device(cfg: RunConfig, env: ExperimentEnv) -> str:
+    """The run's ``device`` (``cfg.device``, its spelling checked by the schema), usable here.
+
+    Raises:
+        ValueError: naming ``device``: CUDA asked for but not available, ``evaluate.py`` (it
+            plans and evaluates on the CPU) or an env that does not learn on that device
+            (:attr:`~salnet.experiments.registry.ExperimentEnv.devices`).
+    """
+    device = cfg.device
+    if device == "cpu":
+        return device
+    import torch
+
+    if not torch.cuda.is_available():
+        raise ValueError(
+            f"device={device}: CUDA is not available here (torch.cuda.is_available() is "
+            "False); use device=cpu (the default)"
+        )
+    if not isinstance(cfg, TrainConfig):
+        raise ValueError(  # noqa: TRY004 (a config value, not a type error)
+            f"device={device}: evaluate.py plans and evaluates on the CPU (the planners are "
+            "CPU code); the device key applies to learning: train.py device=cuda"
+        )
+    if device.split(":")[0] not in env.devices:
+        raise ValueError(
+            f"device={device}: env={env.name} learns on {list(env.devices)} only; use device=cpu"
+        )
+    return device
 
 
 def input_files(env: ExperimentEnv, cfg: RunConfig) -> dict[str, Path]:
@@ -319,6 +351,7 @@ def run_train(
             raise
         _check_finite_model(model, cfg)
         metrics["run_seconds"] = time.perf_counter() - t0
+        metrics["device"] = cfg.device
         env.save(out / "checkpoint.pt", model, config=config)
         if cfg.evaluate_after:
             metrics.update(

@@ -36,6 +36,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import re
 from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, field
 from typing import Any
@@ -51,6 +52,7 @@ __all__ = [
     "TrainConfig",
     "TrainerConfig",
     "WeightsConfig",
+    "check_device_name",
     "check_finite_fields",
     "check_subdir",
     "learn_settings",
@@ -275,6 +277,13 @@ class RunConfig:
         resume: in a re-run sweep, skip a job whose directory holds a finished manifest with
             the same config hash (other jobs run again).
         tags: free labels, stored in the manifest.
+        device: where ``train.py`` learns: ``cpu`` (default) or ``cuda`` / ``cuda:N`` (the
+            MDP, its features, the reward / edge modules and the likelihood move there through
+            the library's device support, :meth:`salnet.model.StructuredMDP.to`; the learned
+            model comes back to the CPU for the checkpoint and the evaluation, whose planners
+            are CPU code). Checked at start-up: CUDA must be available and the env must learn
+            on it (:attr:`salnet.experiments.registry.ExperimentEnv.devices`). Recorded in the
+            run's config and ``metrics.json``.
     """
 
     env: Any = None
@@ -285,6 +294,7 @@ class RunConfig:
     overwrite: bool = False
     resume: bool = False
     tags: list[str] = field(default_factory=list)
+    device: str = "cpu"
 
     def __post_init__(self) -> None:
         # (the env's fields: its config's own __post_init__, or check_config for a plug-in
@@ -292,6 +302,18 @@ class RunConfig:
         check_finite_fields({k: v for k, v in vars(self).items() if k != "env"})
         check_positive_int("threads", self.threads)
         check_positive_int("seed", self.seed, minimum=0)
+        check_device_name("device", self.device)
+
+
+def check_device_name(name: str, value: Any) -> str:
+    """``value`` if it names a device the runs know: ``cpu``, ``cuda`` or ``cuda:N``.
+
+    Raises:
+        ValueError: naming ``name`` and the value, otherwise.
+    """
+    if not isinstance(value, str) or not re.fullmatch(r"cpu|cuda(:[0-9]+)?", value):
+        raise ValueError(f"{name}: expected 'cpu', 'cuda' or 'cuda:N', got {value!r}")
+    return value
 
 
 @dataclass

@@ -130,6 +130,7 @@ class GridworldEnv(ExperimentEnv):
     Config = GridworldConfig
     num_features = GridworldConfig.num_features
     module_options = True
+    devices = ("cpu", "cuda")
     config: GridworldConfig
 
     @cached_property
@@ -198,6 +199,7 @@ class GridworldEnv(ExperimentEnv):
             writer=writer,
             reward_model=dict(method.reward_model),
             edge_model=dict(method.edge_model),
+            device=self.device,
         )
         planner = self.fitted_planner(planner, model, seed=seed, writer=writer)
         if getattr(planner, "needs_noise_model", False):

@@ -19,7 +19,7 @@ from salnet.api import learn
 from salnet.checks import check_choice
 from salnet.envs import gridworld as gw
 from salnet.experiments.gridworld.task import GridworldTask
-from salnet.learning import LEARNERS, LearnedModel
+from salnet.learning import LEARNERS, Demonstration, LearnedModel
 from salnet.learning.modules import build_module
 from salnet.model.kernels import LinearEdgeWeights, LinearReward
 
@@ -153,11 +153,16 @@ def train_on_task(
     reward_model: Any = None,
     edge_model: Any = None,
     restarts: int = 1,
+    device: str | torch.device = "cpu",
 ) -> tuple[LearnedModel, dict[str, Any]]:
     """:func:`train_gridworld` on an already built :class:`GridworldTask` (the plug-in builds
     its task once per run); the other keywords are :func:`train_gridworld`'s (the learner
-    checks ``method``)."""
-    mdp = task.mdp
+    checks ``method``). ``device``: where to learn (the training MDP and the demonstration are
+    moved there, ``learn`` and the modules follow the MDP); the model is returned on the
+    CPU."""
+    device = torch.device(device)
+    mdp = task.mdp if device.type == "cpu" else task.mdp.to(device)
+    demo = task.demonstration() if device.type == "cpu" else Demonstration.full(mdp, task.expert)
     fixed = None if fixed_goal_weight is None else {0: float(fixed_goal_weight)}
     modules = learner_modules(
         reward_model,
@@ -178,7 +183,7 @@ def train_on_task(
     start_time = time.perf_counter()
     model = learn(
         mdp,
-        task.demonstration(),
+        demo,
         method=method,
         l2=l2,
         fixed_reward=fixed,
@@ -193,6 +198,10 @@ def train_on_task(
         progress=progress,
     )
     wall = time.perf_counter() - start_time
+    if device.type != "cpu":  # the checkpoint, the plans and the evaluation are on the CPU
+        model = model.to("cpu")
+        if isinstance(model.learning_start, torch.Tensor):
+            model.learning_start = model.learning_start.cpu()
     metrics = training_metrics(model, method=method, train_map=task.train_map, wall=wall)
     logger.info("trained %s on %s: %s", method, task.layout.name, metrics)
     return model, metrics
