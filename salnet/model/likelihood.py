@@ -392,6 +392,7 @@ class PolicyNeighbourhood:
         self.agree = _agreement(mdp, self.actions)
         self._layered = False
         self._maps: _CpuMaps | None = None
+        self._layered_maps: tuple[Any, ...] | None = None
         self._explicit: _Explicit | None = None
         self._occupancy: torch.Tensor | None = None
         if policy_set == "all":
@@ -634,11 +635,12 @@ class PolicyNeighbourhood:
         once (no second derivatives); a layered finite-horizon set, or inputs that need no
         gradient, go through :meth:`__call__`.
         """
-        if self._layered or not (
+        if not (
             isinstance(reward, torch.Tensor)
             and isinstance(edge_weights, torch.Tensor)
             and torch.is_grad_enabled()
             and (reward.requires_grad or edge_weights.requires_grad)
+            and not (self._layered and reward.device.type != "cpu")
         ):
             return self(reward, edge_weights)
         reward, edge_weights = self._check(reward, edge_weights)
@@ -655,7 +657,7 @@ class PolicyNeighbourhood:
         """``(log P(pi), softmax(0, z)[1:])`` at detached ``(R, w)``: on the CPU the one-state
         set runs on :meth:`_cpu_maps` (scipy, no torch op per term), otherwise
         :meth:`_linear_scores`."""
-        if self._explicit is None and reward.device.type == "cpu":
+        if self._explicit is None and not self._layered and reward.device.type == "cpu":
             dev = self._cpu_maps().scores(reward.numpy(), edge_weights.numpy())
             m = max(0.0, float(dev.max(initial=0.0)))
             lse = m + math.log(math.exp(-m) + float(np.exp(dev - m).sum()))
@@ -672,6 +674,8 @@ class PolicyNeighbourhood:
         mdp = self.mdp
         P, E = mdp.num_pairs, mdp.num_edges
         g = g.to(torch.float64)
+        if self._layered:
+            return self._layered_adjoint_cpu(g)
         if self._explicit is None and g.device.type == "cpu":
             return self._scores_adjoint_cpu(g)
         if self._explicit is not None:
@@ -751,6 +755,65 @@ class PolicyNeighbourhood:
                 mdp.num_pairs,
             )
         return self._maps
+
+    def _layered_adjoint_cpu(self, g: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """:meth:`_scores_adjoint` of the layered finite-horizon one-state set (CPU).
+
+        Forward (:meth:`_values`): ``B_0 = 0``, ``B_{k+1} = R[pi] + gamma P_pi B_k`` for
+        ``k < H``, ``V^t = B_{H-t}``; deviation ``n`` at state ``s_n`` of time ``t_n`` scores
+        ``d(s_n) (R[nb_n] + gamma T(nb_n) . V^{t_n+1} - V^{t_n}(s_n))`` plus its structure term.
+        The adjoint scatters ``a = d(s_n) g`` into ``R[nb]``, ``gamma T(nb_n)^T a_n`` into
+        ``V^{t_n+1}`` and ``-a_n`` into ``V^{t_n}(s_n)``, then runs the recursion backwards
+        (``gB_{k-1} += gamma P_pi^T gB_k``, ``R[pi]`` collecting every ``gB_k``).
+        """
+        mdp = self.mdp
+        assert mdp.horizon is not None  # _layered is set for finite-horizon MDPs only
+        H, S, gamma = mdp.horizon, mdp.num_states, mdp.discount
+        if self._layered_maps is None:
+            N = self.num_deviations
+            dev_of_pair = np.full(mdp.num_pairs, -1, dtype=np.int64)
+            dev_of_pair[self.nb_pair.cpu().numpy()] = np.arange(N)
+            tp = dev_of_pair[mdp.trans_pair.cpu().numpy()]
+            k = tp >= 0
+            T_nb = sp.csr_matrix(
+                (mdp.trans_prob.cpu().numpy()[k], (tp[k], mdp.trans_next.cpu().numpy()[k])),
+                shape=(N, S),
+            )
+            t_of = self._time[self.nb_state].clamp(min=0).cpu().numpy()
+            by_t = [np.flatnonzero(t_of == t) for t in range(H)]
+            self._layered_maps = (
+                [T_nb[i].T.tocsr() for i in by_t],
+                by_t,
+                self.nb_state.cpu().numpy(),
+                self.nb_occ.cpu().numpy(),
+                self.nb_pair.cpu().numpy(),
+                self.pairs.cpu().numpy(),
+                mdp.policy_sparse(self.pairs).T.tocsr(),
+                sp.csr_matrix(
+                    (
+                        self._coef.cpu().numpy(),
+                        (self._edge.cpu().numpy(), self._rep.cpu().numpy()),
+                    ),
+                    shape=(mdp.num_edges, N),
+                ),
+            )
+        T_nb_t, by_t, nb_state, occ, nb, pairs, P_T, C_T = self._layered_maps
+        g_np = g.detach().cpu().numpy()
+        a = occ * g_np
+        g_V = np.zeros((H + 1, S))  # g_V[t]: the gradient in V^t
+        for t, (Tt, idx) in enumerate(zip(T_nb_t, by_t, strict=True)):
+            if len(idx):
+                g_V[t + 1] += gamma * (Tt @ a[idx])
+                g_V[t] -= np.bincount(nb_state[idx], weights=a[idx], minlength=S)
+        g_pi, g_B = np.zeros(S), np.zeros(S)
+        for k in range(H, 0, -1):  # B_k = V^{H-k}
+            g_B = g_B + g_V[H - k]
+            g_pi += g_B
+            g_B = gamma * (P_T @ g_B)
+        g_r = np.zeros(mdp.num_pairs)
+        g_r[nb] = a  # distinct deviation pairs
+        g_r[pairs] += g_pi  # one pair per state
+        return torch.from_numpy(g_r), torch.from_numpy(C_T @ g_np)
 
     def _scores_adjoint_cpu(self, g: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """:meth:`_scores_adjoint` of the one-state set on the CPU, by :meth:`_cpu_maps`:

@@ -268,6 +268,27 @@ def test_the_adjoint_path_equals_the_autograd_path(kind):
         assert float(hood.log_prob(r, w)) == float(hood(r, w))
 
 
+@pytest.mark.parametrize("gamma", [1.0, 0.9])
+def test_the_adjoint_path_equals_autograd_on_a_layered_finite_horizon_set(gamma):
+    """The layered episodic one-state set (the grasp MDP's kind): the backward recursion of
+    the adjoint against autograd through ``__call__``, with an MLP reward and edge model."""
+    from tests.tabular import layered_tabular
+
+    rng = np.random.default_rng(4)
+    T, phi, edges, mu0, mask = layered_tabular(rng)
+    mdp = StructuredMDP(T, phi, edges, mu0, gamma, action_mask=mask, horizon=3)
+    for states in (None, [0, 2, 4, 5]):
+        hood = PolicyNeighbourhood(mdp, np.array([1, 0, 2, 1, 0, 1, 1, 0]), states=states)
+        reward, edge = MLPReward(2, hidden=5, seed=7), MLPReward(1, hidden=2, seed=8)
+        f_auto, g_auto = _objective_and_grad(hood, reward, edge, mdp, fast=False)
+        f_fast, g_fast = _objective_and_grad(hood, reward, edge, mdp, fast=True)
+        assert f_fast == f_auto  # the same forward: bit for bit
+        assert float((g_fast - g_auto).abs().max()) <= 1e-12 * float(g_auto.abs().max())
+        r = torch.randn(mdp.num_pairs, dtype=torch.float64, requires_grad=True)
+        w = torch.randn(mdp.num_edges, dtype=torch.float64, requires_grad=True)
+        assert torch.autograd.gradcheck(hood.log_prob, (r, w), eps=1e-6, atol=1e-8)
+
+
 def test_the_adjoint_path_matches_finite_differences():
     """gradcheck of ``log_prob`` itself in (R, w), dense and sparse one-state sets."""
     mdp, demo = _tabular(S=5, A=2, K=2)
