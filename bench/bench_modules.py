@@ -1,15 +1,16 @@
 """Cost of one likelihood evaluation (objective + gradient) with a torch module vs the fixed design.
 
 The gridworld of the paper's section 4.1 (the 10 x 25 training map, and a random 100 x 100 map:
-10^4 states, the sparse one-state path), the expert's one-state neighbourhood (Eq. 5), l2 prior:
+10^4 states, the sparse one-state path), the expert's one-state neighbourhood (Eq. 5), l2 prior;
+and the grasp MDP of section 4.2 (layered, horizon 3, six demonstrations; :func:`grasp_case`):
 
 * ``fixed design``: the closed-form objective and gradient of the affine path (``learn``'s
   default for the shipped linear / kernel models; numpy, no autograd);
-* ``autograd linear``: the same linear reward and edge weights through autograd (what
-  ``fixed_design=False`` runs);
+* ``autograd linear``: the same linear (grasp: kernel) reward and edge weights through autograd
+  (what ``fixed_design=False`` runs);
 * ``autograd MLP``: :class:`~salnet.model.nets.MLPReward` 2 -> 32 tanh -> 1 reward and a
-  1 -> 4 -> 1 edge MLP, autograd through the whole objective (``PolicyNeighbourhood.__call__``,
-  the path before the adjoint);
+  1 -> 4 -> 1 edge MLP (grasp: the stage MLPs and the linear edge weight), autograd through the
+  whole objective (``PolicyNeighbourhood.__call__``, the path before the adjoint);
 * ``module path``: the same MLPs as ``learn`` trains them now: ``R`` and ``w`` from the modules,
   the objective and its gradient in ``(R, w)`` by the closed-form adjoint of the deviation
   scores (``PolicyNeighbourhood.log_prob``), pushed into the modules by their backward;
@@ -42,37 +43,67 @@ from salnet.model.likelihood import PolicyNeighbourhood
 from salnet.model.nets import MLPReward
 
 
-def case(layout, repeats: int) -> dict:
+def gridworld_case(layout, repeats: int) -> dict:
+    """The gridworld: the expert's whole policy, the linear (goal, bad) reward and constant edge
+    feature; MLP 2 -> 32 -> 1 reward, MLP 1 -> 4 -> 1 edge model."""
     mdp = gw.make_gridworld_mdp(layout)
     demo = Demonstration.full(mdp, gw.expert_policy(layout))
-    hood = PolicyNeighbourhood(mdp, demo.policy)
     lin = learn(mdp, demo, max_iter=1, check_separable=False)
+    nets = (MLPReward(2, hidden=32, seed=0), MLPReward(1, hidden=4, seed=1))
+    return case(mdp, [PolicyNeighbourhood(mdp, demo.policy)], lin, nets, repeats)
+
+
+def grasp_case(repeats: int) -> dict:
+    """The grasp MDP of section 4.2 (layered, horizon 3; the default training mug, six
+    demonstrations, one neighbourhood each): the stage kernels R1 / R2 (affine: the fixed
+    design) against :func:`~salnet.experiments.grasp.stage_mlp_reward` (an MLP 3 -> 16 -> 1
+    on the eigenvalues at t = 1, 30 -> 16 -> 1 on the collision bits at t = 2), the same
+    linear edge weight in both."""
+    from salnet.envs.grasp.mdp import build_grasp_mdp, grasp_demonstrations
+    from salnet.experiments.grasp import training_scene
+    from salnet.experiments.grasp.train import stage_mlp_reward, stage_reward_model
+
+    scene, grasps = training_scene(
+        train_family="mug", train_seed=0, n_points=2000, n_orient=8, n_demos=6
+    )
+    eig = np.asarray(scene.eigenvalues)
+    g = build_grasp_mdp(scene, eig_transform=(eig.mean(0), np.maximum(eig.std(0), 1e-9)))
+    demos = grasp_demonstrations(g, grasps)
+    mdp = g.mdp
+    hoods = [PolicyNeighbourhood(mdp, d.policy, states=d.states) for d in demos]
+    lin = learn(
+        mdp,
+        demos,
+        reward_model=stage_reward_model(mdp, demos),
+        max_iter=1,
+        check_separable=False,
+    )
+    return case(mdp, hoods, lin, (stage_mlp_reward(hidden=16), None), repeats)
+
+
+def case(mdp, hoods, lin, nets, repeats: int) -> dict:
+    """Median CPU ms of each way to evaluate ``sum_h -log P_h + (l2 / 2) prior`` and its
+    gradient (``nets``: the MLP reward and edge model; ``None`` edge: ``lin``'s linear one)."""
     params = [p for p in lin.parameters() if p.requires_grad]
     designs = (lin.reward.design_matrix(mdp.features), lin.edge.design_matrix(mdp.edge_features))
     design = FixedDesign.build(
         params,
-        [hood],
+        hoods,
         lambda: (lin.reward.coefficients(), lin.edge.coefficients()),
         designs,
         lambda: model_prior(lin.reward, lin.edge),
     )
     fun, x = design.objective(1e-2), design.x0.copy()
-    net, enet = MLPReward(2, hidden=32, seed=0), MLPReward(1, hidden=4, seed=1)
-    mlp_params = [*net.parameters(), *enet.parameters()]
+    net, enet = nets
+    edge = enet if enet is not None else lin.edge
+    mlp_params = [*net.parameters(), *edge.parameters()]
 
-    def autograd_mlp() -> None:
+    def with_mlps(log_p) -> None:
         for p in mlp_params:
             p.grad = None
-        r, w = net(mdp.features), enet(mdp.edge_features)
-        loss = -hood(r, w) + 0.005 * sum(p.pow(2).sum() for p in mlp_params)
-        loss.backward()
-
-    def module_path() -> None:
-        for p in mlp_params:
-            p.grad = None
-        r, w = net(mdp.features), enet(mdp.edge_features)
-        loss = -hood.log_prob(r, w) + 0.005 * sum(p.pow(2).sum() for p in mlp_params)
-        loss.backward()
+        r, w = net(mdp.features), edge(mdp.edge_features)
+        loss = -sum(log_p(h, r, w) for h in hoods)
+        (loss + 0.005 * sum(p.pow(2).sum() for p in mlp_params)).backward()
 
     g_r = torch.ones(mdp.num_pairs, dtype=torch.float64)
     g_w = torch.ones(mdp.num_edges, dtype=torch.float64)
@@ -80,21 +111,21 @@ def case(layout, repeats: int) -> dict:
     def mlps_alone() -> None:
         for p in mlp_params:
             p.grad = None
-        torch.autograd.backward((net(mdp.features), enet(mdp.edge_features)), (g_r, g_w))
-
-    theta, lam = lin.reward.weights, lin.edge.weights
+        torch.autograd.backward((net(mdp.features), edge(mdp.edge_features)), (g_r, g_w))
 
     def autograd_linear() -> None:
-        theta.grad = lam.grad = None
-        loss = -hood(mdp.features @ theta, mdp.edge_features @ lam)
-        (loss + 0.005 * (theta @ theta + lam @ lam)).backward()
+        for p in params:
+            p.grad = None
+        r, w = lin.reward(mdp.features), lin.edge(mdp.edge_features)
+        loss = -sum(h(r, w) for h in hoods)
+        (loss + 0.005 * model_prior(lin.reward, lin.edge)).backward()
 
     t = interleaved_medians(
         {
             "fixed design": lambda: fun(x),
             "autograd linear": autograd_linear,
-            "autograd MLP": autograd_mlp,
-            "module path": module_path,
+            "autograd MLP": lambda: with_mlps(lambda h, r, w: h(r, w)),
+            "module path": lambda: with_mlps(lambda h, r, w: h.log_prob(r, w)),
             "MLPs alone": mlps_alone,
         },
         repeats,
@@ -105,8 +136,11 @@ def case(layout, repeats: int) -> dict:
 def main() -> None:
     torch.set_num_threads(1)
     rows = {
-        "10x25 (train map)": case(gw.load_shipped_map("train"), 100),
-        "100x100 (random)": case(gw.random_layout(100, 100, np.random.default_rng(0)), 10),
+        "10x25 (train map)": gridworld_case(gw.load_shipped_map("train"), 100),
+        "100x100 (random)": gridworld_case(
+            gw.random_layout(100, 100, np.random.default_rng(0)), 10
+        ),
+        "grasp (layered, 6 demos)": grasp_case(10),
     }
     info = machine_info()
     info["date"] = time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())
@@ -116,7 +150,7 @@ def main() -> None:
         f"`bench/bench_modules.py`; median CPU ms; {machine_line(info)}.",
         "",
         (
-            "| gridworld | S | fixed design | autograd linear | autograd MLP | module path "
+            "| MDP | S | fixed design | autograd linear | autograd MLP | module path "
             "| MLPs alone | module path / fixed | autograd MLP / fixed | MLPs alone / fixed |"
         ),
         "|---|---|---|---|---|---|---|---|---|---|",
