@@ -325,9 +325,10 @@ def grasp_markdown(res: dict[str, Any]) -> list[str]:
     for m, inf in res["models"].items():
         pl = inf["planned"]
         pls = f"{pl['rounds']}/{pl['added']}/{pl['stop_reason']}" if pl else ""
+        # (records merged from before the MLP rows carry no iterations / converged)
+        its = "" if inf.get("iterations") is None else f"{inf['iterations']} ({inf['converged']})"
         L.append(
-            f"| {m} | {inf.get('reward', 'kernel')} | {inf['learn_seconds']:.2f} | "
-            f"{inf.get('iterations')} ({inf['converged']}) | "
+            f"| {m} | {inf.get('reward', 'kernel')} | {inf['learn_seconds']:.2f} | {its} | "
             f"{np.round(inf['lambda'], 3).tolist()} | {pls} |"
         )
     p_of = {r["method"]: r["p_value"] for r in res["mcnemar_vs_maxent"]}
