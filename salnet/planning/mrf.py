@@ -452,7 +452,9 @@ class _Graph:
     ei32: np.ndarray  # (E,) ei[flow_order] as uint32, for PyMaxflow
     ej32: np.ndarray  # (E,) ej[flow_order] as uint32
     nodes: np.ndarray  # (S,) arange
+    nodes32: np.ndarray  # (S,) arange as uint32
     zeros: np.ndarray  # (S,) zeros (read-only use)
+    gain_eps: float  # round-off allowance of a move's gain bound, in units of its terms
 
     @classmethod
     def of(cls, n_nodes: int, edges: np.ndarray, w: np.ndarray) -> _Graph:
@@ -482,8 +484,22 @@ class _Graph:
             ei[order].astype(np.uint32),
             ej[order].astype(np.uint32),
             np.arange(n_nodes),
+            np.arange(n_nodes, dtype=np.uint32),
             np.zeros(n_nodes),
+            _gain_eps(int(np.bincount(u, minlength=n_nodes).max(initial=0))),
         )
+
+
+def _gain_eps(max_degree: int) -> float:
+    """Round-off allowance of :meth:`_Expansion.trim`'s gain bound, relative to the move's terms.
+
+    The bound sums ``own = d + cut`` over the switching nodes. ``d`` and ``cut`` are sums of at
+    most ``2 * max_degree + 3`` terms of at most ``|s[s, y_s]| + |s[s, alpha]| + deg_w(s)`` in
+    all (the node's ``raw``), so each ``own`` is within ``(4 max_degree + 8) eps raw`` of its
+    exact value and ``|own| <= 2 raw``; numpy's pairwise sum of ``own`` errs by at most ``64 eps``
+    of ``sum |own|`` (the bound :meth:`_Expansion.excess` also uses). Doubled for safety."""
+    eps = float(np.finfo(np.float64).eps)
+    return 2.0 * ((4 * max_degree + 8) + 2 * 64) * eps
 
 
 class _Expansion:
@@ -542,7 +558,7 @@ class _Expansion:
         # each node of its neighbours where the label is forbidden (halved)
         self.forbidden_v: dict[int, np.ndarray] = {}
         self.half_f: dict[int, np.ndarray] = {}
-        if not self.allowed_t.all():
+        if np.count_nonzero(self.allowed_t) < self.allowed_t.size:
             forbidden = ~self.allowed_t
             for a in np.flatnonzero(forbidden.any(axis=1)).tolist():
                 f_v = forbidden[a][g.v]
@@ -550,10 +566,20 @@ class _Expansion:
                 self.half_f[a] = np.bincount(g.u, g.half_w2 * f_v, minlength=g.n_nodes)
         self.solver = solver
         self.nodes, self.zeros = g.nodes, g.zeros
+        self.abs_t = np.abs(self.s_t)  # (L, S) |scores|, the magnitudes of the tie charge
+        self._local = np.empty(g.n_nodes, dtype=np.uint32)  # buffer of _trim
         self.set_labels(labels)
 
-    def set_labels(self, labels: np.ndarray) -> None:
-        """Caches everything that depends on the labelling but not on alpha."""
+    def set_labels(
+        self, labels: np.ndarray, switched: tuple[np.ndarray, int] | None = None
+    ) -> None:
+        """Caches everything that depends on the labelling but not on alpha.
+
+        ``switched = (x, alpha)``: ``labels`` is the previous labelling with the nodes ``x``
+        set to ``alpha`` (an accepted move), so the cached current scores are updated only
+        there; every other cache is recomputed in full, in the same operation order (the
+        values are bitwise those of a fresh :class:`_Expansion`).
+        """
         g = self.g
         n = g.n_nodes
         n_edges = len(g.ei)
@@ -564,16 +590,22 @@ class _Expansion:
         self.pair_w = np.where(self.same, g.w, g.half_w)
         # O[u] / 2: half the weight of u's neighbours with another label (summed directly,
         # not as deg - N[y], so that it is exactly 0 where all neighbours agree)
-        same2 = np.concatenate((self.same, self.same))
-        self.half_other = np.bincount(g.u, g.half_w2 * ~same2, minlength=n)
+        half_other = np.where(self.same, 0.0, g.half_w)
+        self.half_other = np.bincount(g.u, np.concatenate((half_other, half_other)), minlength=n)
         # N[l, u] / 2: half the weight of u's neighbours labelled l, one bincount over the
         # directed edges u -> v
         y_v += g.u
         self.half_n = np.bincount(y_v, g.half_w2, minlength=self.n_labels * n).reshape(
             self.n_labels, n
         )
-        labels_n += self.nodes  # (y_u, u) in the flattened (L, S) arrays
-        self.s_cur = self.s_t.ravel()[labels_n]
+        if switched is None:
+            labels_n += self.nodes  # (y_u, u) in the flattened (L, S) arrays
+            self.s_cur = self.s_t.ravel()[labels_n]
+            self.abs_cur = self.abs_t.ravel()[labels_n]
+        else:
+            x, alpha = switched
+            np.copyto(self.s_cur, self.s_t[alpha], where=x)
+            np.copyto(self.abs_cur, self.abs_t[alpha], where=x)
 
     def problem(self, alpha: int):
         """``(active (S,), d (S,), pair_w (E,))`` of the move ``alpha``.
@@ -601,12 +633,13 @@ class _Expansion:
 
         The cut is the max-flow's minimal one (Boykov-Kolmogorov leaves a node that no
         residual path joins to the sink on the source side: x = 0). ``excess`` is the
-        move's gain on (1) minus its tie tolerance, with an exact sign (:meth:`excess`); the
-        run accepts the move iff ``excess > 0``. When no node has ``d < 0``, ``B(x) >= 0 =
-        B(0)`` for every x and the max-flow is skipped: no move gains.
+        move's gain on (1) minus its tie tolerance, with an exact sign (:meth:`excess`), or,
+        when :meth:`trim`'s bound already shows the gain beyond the tolerance, that bound's
+        positive margin; the run accepts the move iff ``excess > 0``. When no node has ``d <
+        0``, ``B(x) >= 0 = B(0)`` for every x and the max-flow is skipped: no move gains.
         """
         active, d, pair_w = self.problem(alpha)
-        if not (d < 0.0).any():
+        if not np.count_nonzero(d < 0.0):
             return None
         g = self.g
         if self.solver is solve_binary_pymaxflow:
@@ -617,9 +650,11 @@ class _Expansion:
         if not np.count_nonzero(x):
             return None
         if self.tie_rtol > 0.0:
-            x = self.trim(x, alpha, d, pair_w)
-            if not np.count_nonzero(x):
+            x, margin = self._trim(x, alpha, d, pair_w)
+            if x is None:
                 return None
+            if margin > 0.0:
+                return x, margin
         return x, self.excess(x, alpha)
 
     def trim_problem(self, x: np.ndarray, alpha: int, d: np.ndarray, pair_w: np.ndarray):
@@ -634,16 +669,33 @@ class _Expansion:
         terminal capacity that the max-flow must route node by node (the charge on every node
         made the cuts 10-100x slower on tie-heavy grids)."""
         g = self.g
-        nodes = np.flatnonzero(x)
-        inner = np.flatnonzero(x[g.ei] & x[g.ej])
+        xi, xj = x[g.ei], x[g.ej]
+        nodes, own, raw = self._own(x, xi, xj, alpha, d, pair_w)
+        inner = (xi & xj).nonzero()[0]
+        return nodes, own, np.where(own != 0.0, self.tie_rtol * raw, 0.0), inner
+
+    def _own(
+        self,
+        x: np.ndarray,
+        xi: np.ndarray,
+        xj: np.ndarray,
+        alpha: int,
+        d: np.ndarray,
+        pair_w: np.ndarray,
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(nodes, own, raw)`` of :meth:`trim_problem`: the switching nodes, their uncharged
+        cost ``own`` and their magnitude ``raw = |s[s, y_s]| + |s[s, alpha]| + deg_w(s)`` (the
+        charge is ``tie_rtol * raw`` where ``own != 0``); ``xi, xj = x[ei], x[ej]``."""
+        g = self.g
+        nodes = x.nonzero()[0]
         # an edge from a switching node to a kept one is cut when the node switches
-        out_i = x[g.ei] & ~x[g.ej]
-        out_j = x[g.ej] & ~x[g.ei]
-        cut = np.bincount(g.ei, pair_w * out_i, minlength=g.n_nodes)
-        cut += np.bincount(g.ej, pair_w * out_j, minlength=g.n_nodes)
-        own = d[nodes] + cut[nodes]
-        charge = np.abs(self.s_cur[nodes]) + np.abs(self.s_t[alpha][nodes]) + g.deg_w[nodes]
-        return nodes, own, np.where(own != 0.0, self.tie_rtol * charge, 0.0), inner
+        cut_w = pair_w * (xi != xj)
+        cut = np.bincount(g.ei, cut_w * xi, minlength=g.n_nodes)
+        cut += np.bincount(g.ej, cut_w * xj, minlength=g.n_nodes)
+        own = d + cut  # (cut is int64 when there are no edges)
+        raw = self.abs_cur + self.abs_t[alpha]
+        raw += g.deg_w
+        return nodes, own[nodes], raw[nodes]
 
     def trim(self, x: np.ndarray, alpha: int, d: np.ndarray, pair_w: np.ndarray) -> np.ndarray:
         """The tie rule of the cut: of the nodes ``x`` that switch, those that still switch when
@@ -659,30 +711,69 @@ class _Expansion:
         other node kept. (Resuming the move's own max-flow from its search trees with the
         charges added, PyMaxflow's ``maxflow(reuse_trees=True)``, measured 3x slower: each
         charged node without a sink edge becomes a source root deep inside the sink tree.)
+
+        The subgraph's max-flow is skipped where its cut is known without one: when no node
+        is charged (``x`` itself), when no node has a negative charged cost (no node), and
+        when every node has one: with no source capacity there is no augmenting path, and
+        every node keeps its sink edge, so every node is on the sink side (all of ``x``; the
+        scipy backend's trivial cut too); with no edge inside ``x`` (PyMaxflow), each node is on
+        the sink side iff its charged cost is negative. These are the cuts the max-flow returns,
+        with no arithmetic involved.
         """
-        nodes, own, charge, inner = self.trim_problem(x, alpha, d, pair_w)
-        if not charge.any():
-            return x
+        out, _ = self._trim(x, alpha, d, pair_w)
+        return np.zeros_like(x) if out is None else out
+
+    def _trim(
+        self, x: np.ndarray, alpha: int, d: np.ndarray, pair_w: np.ndarray
+    ) -> tuple[np.ndarray | None, float]:
+        """:meth:`trim` with its acceptance bound: ``(switch or None if none, margin)``.
+
+        ``margin > 0`` proves the move's :meth:`excess` positive, so the run accepts it
+        without computing that: when the trim keeps all of ``x``, ``sum own`` over ``x`` is
+        the binary energy ``B(x)``, which is minus the move's gain on (1) in exact arithmetic
+        (each pair edge cut by ``x`` has one end in ``x``, counted once), and ``sum raw`` over
+        ``x`` bounds the excess' ``scale`` (the edges at switched nodes are counted at least
+        once). With ``gain_eps`` the round-off allowance of that sum (:func:`_gain_eps`),
+        ``-sum own > (tie_rtol (1 + 1e-9) + gain_eps) sum raw`` gives ``gain > tie_rtol *
+        scale`` exactly, the excess' own test. ``margin = 0`` where the bound does not decide
+        (the excess is then computed), and always when the trim removes nodes.
+        """
         g = self.g
-        local = np.cumsum(x) - 1
+        xi, xj = x[g.ei], x[g.ej]
+        nodes, own, raw = self._own(x, xi, xj, alpha, d, pair_w)
+        charge = np.where(own != 0.0, self.tie_rtol * raw, 0.0)
+        if not np.count_nonzero(charge):
+            return x, 0.0  # nothing charged: x is the trimmed cut (the excess decides)
         cost1 = own + charge
-        if not (cost1 < 0.0).any():
-            return np.zeros_like(x)
-        li, lj = local[g.ei[inner]], local[g.ej[inner]]
-        zeros = np.zeros(len(nodes))
-        if self.solver is solve_binary_pymaxflow:
-            sub = _pymaxflow_cut(
-                cost1,
-                zeros,
-                local[g.ei[inner]].astype(np.uint32),
-                local[g.ej[inner]].astype(np.uint32),
-                pair_w[inner],
-            )
-        else:
-            sub = self.solver(zeros, cost1, li, lj, pair_w[inner])
-        out = np.zeros_like(x)
-        out[nodes[sub]] = True
-        return out
+        negative = cost1 < 0.0
+        n_neg = np.count_nonzero(negative)
+        n = len(nodes)
+        if n_neg == 0:
+            return None, 0.0
+        if n_neg < n:
+            inner = (xi & xj).nonzero()[0]
+            if self.solver is solve_binary_pymaxflow and not len(inner):
+                sub = negative  # isolated nodes: a sink edge iff cost1 < 0
+            elif self.solver is solve_binary_pymaxflow:
+                local = self._local  # the local index of each node of x (stale elsewhere)
+                local[nodes] = g.nodes32[:n]
+                sub = _pymaxflow_cut(
+                    cost1, np.zeros(n), local[g.ei[inner]], local[g.ej[inner]], pair_w[inner]
+                )
+            else:
+                local64 = np.cumsum(x) - 1
+                li, lj = local64[g.ei[inner]], local64[g.ej[inner]]
+                sub = self.solver(np.zeros(n), cost1, li, lj, pair_w[inner])
+            n_sub = np.count_nonzero(sub)
+            if n_sub < n:
+                if not n_sub:
+                    return None, 0.0
+                out = np.zeros_like(x)
+                out[nodes[sub]] = True
+                return out, 0.0
+        total = float(np.add.reduce(raw))
+        margin = -float(np.add.reduce(own)) - (self.tie_rtol * (1.0 + 1e-9) + g.gain_eps) * total
+        return x, max(margin, 0.0)
 
     def excess(self, x: np.ndarray, alpha: int) -> float:
         """``gain - tie_rtol * scale`` of switching the nodes ``x`` to ``alpha``, exact sign.
@@ -803,6 +894,17 @@ def _merge_ties(scores: np.ndarray, tie_rtol: float) -> np.ndarray:
     ``scores`` itself. Returns a new array only when something was merged.
     """
     if tie_rtol == 0.0 or scores.shape[1] < 2:
+        return scores
+    # Quick exact test first: while nothing has merged, each group's lead is the score just
+    # above (the lead is replaced by every score that neither ties nor equals it), so the
+    # first merge of a row joins two neighbours in its sorted order; no such pair, no merge.
+    srt = np.sort(scores, axis=1)
+    hi, lo = srt[:, 1:], srt[:, :-1]
+    with np.errstate(invalid="ignore"):  # -inf - -inf: never a tie
+        near = hi - lo <= tie_rtol * (np.abs(hi) + np.abs(lo))
+    near &= lo != hi
+    near &= lo > -np.inf
+    if not np.count_nonzero(near):
         return scores
     order = np.argsort(-scores, axis=1, kind="stable")
     ranked = np.take_along_axis(scores, order, axis=1)
@@ -1114,7 +1216,7 @@ def _run_expansion(
                         gain,
                     )
                 y[switch] = alpha
-                ex.set_labels(y)
+                ex.set_labels(y, (switch, alpha))
                 stale = 1  # re-expanding alpha right away cannot help
             else:
                 stale += 1
