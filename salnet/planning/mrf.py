@@ -643,10 +643,12 @@ class _Expansion:
             return None
         g = self.g
         if self.solver is solve_binary_pymaxflow:
+            # an inactive node has no terminal edge and only zero-capacity pair edges, which
+            # Boykov-Kolmogorov never traverses: it stays free, on the source side (x = 0)
             x = _pymaxflow_cut(d, self.zeros, g.ei32, g.ej32, pair_w[g.flow_order])
         else:
             x = self.solver(self.zeros, d, g.ei, g.ej, pair_w)
-        x &= active
+            x &= active  # scipy puts nodes unreachable from the source on the sink side
         if not np.count_nonzero(x):
             return None
         if self.tie_rtol > 0.0:
@@ -900,10 +902,13 @@ def _merge_ties(scores: np.ndarray, tie_rtol: float) -> np.ndarray:
     # first merge of a row joins two neighbours in its sorted order; no such pair, no merge.
     srt = np.sort(scores, axis=1)
     hi, lo = srt[:, 1:], srt[:, :-1]
-    with np.errstate(invalid="ignore"):  # -inf - -inf: never a tie
+    if np.count_nonzero(srt[:, 0] == -np.inf):  # (sorted first)
+        with np.errstate(invalid="ignore"):  # -inf - -inf: never a tie
+            near = hi - lo <= tie_rtol * (np.abs(hi) + np.abs(lo))
+        near &= lo > -np.inf
+    else:
         near = hi - lo <= tie_rtol * (np.abs(hi) + np.abs(lo))
     near &= lo != hi
-    near &= lo > -np.inf
     if not np.count_nonzero(near):
         return scores
     order = np.argsort(-scores, axis=1, kind="stable")

@@ -924,6 +924,146 @@ def test_trimmed_cut_is_the_charged_optimum(backend, problem, data):
     assert not (x & ~active).any()
 
 
+# --------------------------------------------------------------------------- #
+# The lean moves (issue 18, small grids): same cuts and decisions, cheaper     #
+# --------------------------------------------------------------------------- #
+def merge_ties_reference(scores, tie_rtol):
+    """The tie merge written out per row in plain Python (groups led by their largest score)."""
+    out = scores.copy()
+    for row, merged in zip(scores, out, strict=False):
+        order = sorted(range(len(row)), key=lambda k: -row[k])
+        lead = None
+        for k in order:
+            v = row[k]
+            near = lead is not None and v > -np.inf and v != lead
+            if near and lead - v <= tie_rtol * (abs(lead) + abs(v)):
+                merged[k] = lead
+                continue
+            if lead is None or v != lead:
+                lead = v
+    return out
+
+
+@HYP
+@given(
+    scores=arrays(
+        np.float64,
+        st.tuples(st.integers(1, 6), st.integers(1, 5)),
+        elements=st.sampled_from([-np.inf, -3.0, -1.0, -0.0, 0.0, 0.5, 2.0, 1e13]),
+    ),
+    ulps=arrays(np.int64, 30, elements=st.integers(-6, 6)),
+    tie_rtol=st.sampled_from([mrf.DEFAULT_TIE_RTOL, 1e-15, 1e-4]),
+)
+def test_merge_ties_quick_test_agrees_with_the_reference(scores, ulps, tie_rtol):
+    """The quick no-merge test (sorted neighbours) returns the input itself exactly when the
+    reference merges nothing, and otherwise the merge equals the reference bitwise."""
+    noise = ulps[: scores.size].reshape(scores.shape) if scores.size <= 30 else 0
+    finite = np.isfinite(scores)
+    noisy = np.where(finite, scores + noise * np.spacing(np.abs(scores)), scores)
+    ref = merge_ties_reference(noisy, tie_rtol)
+    got = mrf._merge_ties(noisy, tie_rtol)
+    assert np.array_equal(got, ref)
+    assert (got is noisy) == bool(np.array_equal(ref, noisy))
+
+
+def charged_subproblem(ex, x, alpha, d, pair_w):
+    """The trim's binary problem (2) on the switching nodes, as the trim poses it."""
+    nodes, own, charge, inner = ex.trim_problem(x, alpha, d, pair_w)
+    local = np.cumsum(x) - 1
+    return nodes, own + charge, local[ex.g.ei[inner]], local[ex.g.ej[inner]], pair_w[inner]
+
+
+@st.composite
+def near_tie_problems(draw, max_nodes=8):
+    """Potts problems whose scores and weights differ by ~1e-4 relative: with tie_rtol ~1e-3
+    the trim's charge decides between near-optimal cuts (and removes nodes)."""
+    n = draw(st.integers(1, max_nodes))
+    n_labels = draw(st.integers(2, 3))
+    values = [-1.0, 0.0, 0.0, 0.5, 0.5 + 2e-4, 1.0, 1.0 + 1e-4, -np.inf]
+    scores = draw(arrays(np.float64, (n, n_labels), elements=st.sampled_from(values)))
+    scores[:, 0] = np.where(np.isfinite(scores[:, 0]), scores[:, 0], 0.0)
+    pairs = list(itertools.combinations(range(n), 2))
+    chosen = draw(st.lists(st.sampled_from(pairs), unique=True)) if pairs else []
+    edges = np.array(chosen, dtype=np.int64).reshape(-1, 2)
+    weights = draw(
+        arrays(np.float64, (len(edges),), elements=st.sampled_from([0.5, 1.0, 1.0 + 3e-4]))
+    )
+    return scores, edges, weights
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+@HYP
+@given(problem=st.one_of(potts_problems(max_nodes=8), near_tie_problems()), data=st.data())
+def test_trim_is_the_minimal_charged_minimiser_and_its_bound_is_the_excess_sign(
+    backend, problem, data
+):
+    """By enumeration of every subset of the uncharged cut: the trim (with its max-flow-free
+    shortcuts) returns the minimiser of the charged subproblem wherever every other subset is
+    worse by more than round-off; and whenever its gain bound
+    accepts a move, the move's exact gain (math.fsum of the changed terms) exceeds tie_rtol
+    times its terms, i.e. the full excess test accepts it too."""
+    scores, edges, weights = problem
+    labels = np.array(
+        [data.draw(st.sampled_from(np.flatnonzero(np.isfinite(r)).tolist())) for r in scores]
+    )
+    alpha = data.draw(st.integers(0, scores.shape[1] - 1))
+    rtol = data.draw(st.sampled_from([mrf.DEFAULT_TIE_RTOL, 1e-4, 9.5e-4, 9.5e-4]))
+    g = mrf._Graph.of(len(scores), edges, weights)
+    ex = mrf._Expansion(scores, g, labels, mrf.BACKENDS[backend], rtol)
+    _, d, pair_w = ex.problem(alpha)
+    plain = mrf._Expansion(scores, g, labels, mrf.BACKENDS[backend], 0.0).move(alpha)
+    if plain is None:
+        return
+    x = plain[0]
+    got, margin = ex._trim(x.copy(), alpha, d, pair_w)
+    got = np.zeros_like(x) if got is None else got
+    nodes, cost1, li, lj, pw = charged_subproblem(ex, x, alpha, d, pair_w)
+    zeros = np.zeros(len(nodes))
+    values = {
+        sub: binary_energy(zeros, cost1, li, lj, pw, np.array(sub, dtype=bool))
+        for sub in itertools.product([False, True], repeat=len(nodes))
+    }
+    best = min(values.values())
+    slack = 1e-9 * magnitude(scores, weights)
+    minimisers = [np.array(s, dtype=bool) for s, v in values.items() if v <= best + slack]
+    if len(minimisers) == 1:  # (several within round-off: any of them is a valid cut)
+        assert np.array_equal(got[nodes], minimisers[0])
+        assert not got[~x].any()
+    if margin > 0.0:
+        assert np.array_equal(got, x)
+        y_to = np.where(x, alpha, labels)
+        gain = gain_fsum(scores, edges, weights, labels, y_to)
+        touched = x[edges[:, 0]] | x[edges[:, 1]] if len(edges) else np.zeros(0, dtype=bool)
+        scale = math.fsum(
+            np.abs(scores[x, alpha]).tolist()
+            + np.abs(scores[x, labels[x]]).tolist()
+            + weights[touched].tolist()
+        )
+        assert gain > rtol * scale
+        assert ex.excess(x, alpha) > 0.0
+
+
+@HYP
+@given(problem=potts_problems(max_nodes=8), data=st.data())
+def test_set_labels_in_place_equals_a_fresh_expansion(problem, data):
+    """After an accepted move the caches updated in place are bitwise those of a new run."""
+    scores, edges, weights = problem
+    labels = np.array(
+        [data.draw(st.sampled_from(np.flatnonzero(np.isfinite(r)).tolist())) for r in scores]
+    )
+    alpha = data.draw(st.integers(0, scores.shape[1] - 1))
+    g = mrf._Graph.of(len(scores), edges, weights)
+    ex = mrf._Expansion(scores, g, labels.copy(), solve_binary_pymaxflow, 1e-11)
+    x = data.draw(arrays(np.bool_, len(scores))) & np.isfinite(scores[:, alpha])
+    y = ex.y
+    y[x] = alpha
+    ex.set_labels(y, (x, alpha))
+    fresh = mrf._Expansion(scores, g, y.copy(), solve_binary_pymaxflow, 1e-11)
+    for name in ("same", "pair_w", "half_other", "half_n", "s_cur", "abs_cur"):
+        a, b = getattr(ex, name), getattr(fresh, name)
+        assert a.dtype == b.dtype and a.tobytes() == b.tobytes(), name
+
+
 def ulp_tie_grid(rng, height, width, values, n_labels, weight):
     """A grid whose scores tie exactly in many places, each perturbed by a few ulps."""
     edges = grid_edges(height, width)
