@@ -65,7 +65,7 @@ import scipy.sparse.linalg as spla
 import torch
 
 from salnet.model.mdp import StructuredMDP
-from salnet.planning.mrf import alpha_expansion
+from salnet.planning.mrf import PottsGraph
 from salnet.planning.planners import (
     PLANNERS,
     AlphaExpansionPlanner,
@@ -552,8 +552,20 @@ class MAPPlanner(Planner):
     def _solve(
         self, scores: np.ndarray, edges: np.ndarray, weights: np.ndarray, init: np.ndarray
     ) -> np.ndarray:
-        return alpha_expansion(
-            scores, edges, weights, init=init, backend=self.backend, max_cycles=self.max_cycles
+        # :func:`alpha_expansion` on a PottsGraph kept per component (the problem's own edge
+        # and weight arrays, held here so that their ids stay theirs): the edges are validated
+        # and indexed once for all the steps of a plan, not at every step; same checks of the
+        # scores and init, same result
+        graphs: dict[int, tuple[np.ndarray, np.ndarray, PottsGraph]]
+        graphs = self.__dict__.setdefault("_potts_graphs", {})
+        entry = graphs.get(id(edges))
+        if entry is None or entry[0] is not edges or entry[1] is not weights:
+            if len(graphs) >= 64:  # components of earlier plans
+                graphs.clear()
+            entry = (edges, weights, PottsGraph(len(scores), edges, weights))
+            graphs[id(edges)] = entry
+        return entry[2].alpha_expansion(
+            scores, init=init, backend=self.backend, max_cycles=self.max_cycles
         )
 
     # ---------------------------------------------------------------- starts and ascent
