@@ -652,11 +652,12 @@ class _Expansion:
         if not np.count_nonzero(x):
             return None
         if self.tie_rtol > 0.0:
-            x, margin = self._trim(x, alpha, d, pair_w)
-            if x is None:
+            trimmed, margin = self._trim(x, alpha, d, pair_w)
+            if trimmed is None:
                 return None
             if margin > 0.0:
-                return x, margin
+                return trimmed, margin
+            x = trimmed
         return x, self.excess(x, alpha)
 
     def trim_problem(self, x: np.ndarray, alpha: int, d: np.ndarray, pair_w: np.ndarray):
@@ -1078,7 +1079,8 @@ def alpha_expansion(
     of several near-optimal cuts, round-off no longer decides which is returned. (d) A move is
     accepted only if its gain -- summed over the nodes it switches and the edges it changes,
     never a difference of two totals of (1) nor the flow value -- exceeds ``tie_rtol`` times
-    those terms, with an exact sign (:meth:`_Expansion.excess`). Every accepted move
+    those terms, with an exact sign (:meth:`_Expansion.excess`; skipped where a bound from the
+    trim's own sums already proves it, :meth:`_Expansion._trim`). Every accepted move
     therefore raises (1) of the merged scores by a positive amount: the run cannot cycle. The
     tolerances are scaled to each node's and move's own terms, so one huge score elsewhere
     does not hide an O(1) improvement, and the result does not jump when the inputs move by a
