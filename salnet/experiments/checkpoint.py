@@ -15,7 +15,13 @@ malicious pickle is refused):
 * ``learning_start``: the (S,) ``mu0`` the model was learned under (``None`` when unknown), the
   start distribution a model-consistent planner optimises (:mod:`salnet.model.start`);
 * ``extras``: what the env needs beyond the model (plain data, e.g. the grasp feature
-  transform); ``summary``: :meth:`LearnedModel.summary`; ``config``: the run's config as a dict.
+  transform); ``summary``: :meth:`LearnedModel.summary`; ``config``: the run's config as a dict;
+* ``robust``: ``planner=robust``'s choice for this model (``None`` otherwise): its
+  :meth:`~salnet.planning.robust.RobustPlanner.record` (choice, validation table, noise model,
+  seed, planner options) as plain data, the model's ``robust_record`` attribute. Loading sets
+  the attribute back; ``evaluate.py`` plans with the stored choice when its planner options,
+  noise model, horizon and discount are the configured ones, and otherwise re-fits with a
+  warning naming the differences (:meth:`~salnet.planning.robust.RobustPlanner.for_model`).
 
 Version 1 gridworld checkpoints (``salnet.checkpoint/1``) are read too.
 """
@@ -176,11 +182,26 @@ def save_checkpoint(
         "extras": dict(extras or {}),
         "summary": model.summary(),
         "config": dict(config or {}),
+        "robust": _plain_record(getattr(model, "robust_record", None)),
     }
     path.parent.mkdir(parents=True, exist_ok=True)
     with atomic_path(path) as tmp:
         torch.save(payload, tmp)
     return path
+
+
+def _plain_record(record: Any) -> Any:
+    """A ``planner=robust`` record as plain data (``torch.load(weights_only=True)`` reads it).
+
+    Raises:
+        ValueError: for a record that is not JSON-like data.
+    """
+    if record is None:
+        return None
+    try:
+        return json.loads(json.dumps(record))
+    except (TypeError, ValueError):
+        raise ValueError(f"save_checkpoint: robust_record is not plain data: {record!r}") from None
 
 
 def _upgrade_v1(payload: dict[str, Any]) -> dict[str, Any]:
@@ -283,4 +304,9 @@ def load_checkpoint(path: str | Path, *, env: str | None = None, with_payload: b
         if not isinstance(start, torch.Tensor) or start.dim() != 1:
             raise ValueError(f"checkpoint {str(path)!r}: learning_start is not an (S,) tensor")
         model.learning_start = start.to(torch.float64)
+    robust = payload.get("robust")
+    if robust is not None:
+        if not isinstance(robust, dict) or "choice" not in robust:
+            raise ValueError(f"checkpoint {str(path)!r}: robust is not a planner=robust record")
+        setattr(model, "robust_record", robust)  # noqa: B010 - nn.Module's typed __setattr__
     return (model, payload) if with_payload else model

@@ -408,7 +408,13 @@ class GymEnv(ExperimentEnv):
         learned = salnet.solve(task.mdp, model.reward_of(task.mdp).detach()).policy.numpy()
         states = demo.states
         agreement = float((learned[states] == demo.policy[states]).mean())
+        robust = {}
+        if getattr(planner, "needs_noise_model", False):  # the choice goes to checkpoint.pt
+            fitted = self._robust_for(planner, model, task, seed=seed)
+            robust["robust"] = fitted.record()
+            setattr(model, "robust_record", robust["robust"])  # noqa: B010 - nn.Module typing
         return model, {
+            **robust,
             "method": method.name,
             "env": self.config.id,
             "objective": None if model.result is None else model.result.objective,
@@ -417,6 +423,27 @@ class GymEnv(ExperimentEnv):
             "demonstrated_states": len(states),
             "train_expert_agreement": agreement,
         }
+
+    def _robust_for(
+        self, planner: Planner, model: Any, task: BridgedMDP, *, seed: int
+    ) -> RobustPlanner:
+        """``planner=robust`` for ``model``: its stored choice (``model.robust_record``, from
+        ``checkpoint.pt``) when fitted with these settings, else fitted on noised copies of the
+        task (:meth:`RobustPlanner.for_model`; cached per model)."""
+        key = (id(model), id(planner), int(seed))
+        cache: dict[tuple[int, int, int], tuple[Any, RobustPlanner]]
+        cache = self.__dict__.setdefault("_robust", {})
+        if key not in cache:  # the model is kept so that its id stays unique
+            fitted = cast("RobustPlanner", planner).for_model(
+                model,
+                task.mdp,
+                self.noise_model(task),
+                seed=seed,
+                horizon=self._horizon(task),
+                stored=getattr(model, "robust_record", None),
+            )
+            cache[key] = (model, fitted)
+        return cache[key][1]
 
     def evaluate(
         self,
@@ -448,10 +475,8 @@ class GymEnv(ExperimentEnv):
         for label, model in models.items():
             t0 = time.perf_counter()
             model_planner = planner
-            if getattr(planner, "needs_noise_model", False):  # planner=robust: fit per model
-                fitted = cast("RobustPlanner", planner).fitted_copy(
-                    model, task.mdp, self.noise_model(task), seed=seed, horizon=H
-                )
+            if getattr(planner, "needs_noise_model", False):  # planner=robust: per model
+                fitted = self._robust_for(planner, model, task, seed=seed)
                 model_planner = fitted
                 robust[label] = fitted.record()
             plan = plan_with_model(model, task.mdp, model_planner, horizon=H)

@@ -40,6 +40,7 @@ where no candidate beats (0, 1) on validation (then it is (0, 1)), and it costs
 from __future__ import annotations
 
 import copy
+import json
 import logging
 import math
 import time
@@ -406,13 +407,7 @@ class RobustPlanner(Planner):
         Raises:
             ValueError: without a noise model, or for a bad horizon / feature group.
         """
-        if noise_model is None or not callable(getattr(noise_model, "apply", None)):
-            raise ValueError(
-                "planner=robust needs a noise model (the test-time feature noise to expect, "
-                "salnet.envs.noise: GridworldNoise, FeatureNoise); got "
-                f"{type(noise_model).__name__}. Declare one, or use the base planner "
-                f"({self.base!r}) directly"
-            )
+        self._check_noise_model(noise_model)
         t0 = time.perf_counter()
         group = self._temperature_group(model, train_mdp.num_features, noise_model)
         H = train_mdp.horizon if horizon is None else int(horizon)
@@ -476,7 +471,9 @@ class RobustPlanner(Planner):
             "greedy_value": cache[(0.0, 1.0)]["value"],
             "paper_value": cache[(1.0, 1.0)]["value"],
             "temperature_features": list(group),
-            "noise_model": noise_model.settings() if hasattr(noise_model, "settings") else None,
+            "noise_model": _plain(noise_model.settings())
+            if hasattr(noise_model, "settings")
+            else None,
             "levels": levels,
             "draws": self.draws,
             "seed": int(seed),
@@ -485,6 +482,8 @@ class RobustPlanner(Planner):
             "horizon": H,
             "discount": gamma,
             "start": self.start,
+            "options": _plain(self.settings()["options"]),
+            "source": "fit",
             "evaluated": len(cache),
             "plans": len(cache) * len(copies),
             "seconds": time.perf_counter() - t0,
@@ -503,6 +502,15 @@ class RobustPlanner(Planner):
             self._record["seconds"],
         )
         return self
+
+    def _check_noise_model(self, noise_model: Any) -> None:
+        if noise_model is None or not callable(getattr(noise_model, "apply", None)):
+            raise ValueError(
+                "planner=robust needs a noise model (the test-time feature noise to expect, "
+                "salnet.envs.noise: GridworldNoise, FeatureNoise); got "
+                f"{type(noise_model).__name__}. Declare one, or use the base planner "
+                f"({self.base!r}) directly"
+            )
 
     @staticmethod
     def _best(
@@ -525,6 +533,101 @@ class RobustPlanner(Planner):
         new = copy.copy(self)
         vars(new).update(choice=None, _record=None, _fitted_for=None)
         return new.fit(model, train_mdp, noise_model, **kwargs)
+
+    def stored_mismatch(
+        self,
+        stored: Mapping[str, Any],
+        train_mdp: StructuredMDP,
+        noise_model: Any,
+        *,
+        horizon: int | None = None,
+    ) -> list[str]:
+        """What differs between a stored :meth:`record` and the fit this planner would run
+        (one line per field: planner options, noise model, horizon, discount, start); empty
+        when the stored choice is this planner's. The seed is not compared: the choice belongs
+        to the model, whatever seed later evaluates it."""
+        H = train_mdp.horizon if horizon is None else int(horizon)
+        gamma = train_mdp.discount if self.discount is None else self.discount
+        want = {
+            "options": _plain(self.settings()["options"]),
+            "noise_model": _plain(noise_model.settings())
+            if hasattr(noise_model, "settings")
+            else None,
+            "horizon": H,
+            "discount": float(gamma),
+            "start": self.start,
+        }
+        out = []
+        for key, value in want.items():
+            got = _plain(stored.get(key))
+            if key == "discount" and got is not None:
+                got = float(got)
+            if got != value:
+                out.append(f"{key}: stored {json.dumps(got)}, configured {json.dumps(value)}")
+        return out
+
+    def for_model(
+        self,
+        model: Any,
+        train_mdp: StructuredMDP,
+        noise_model: Any,
+        *,
+        seed: int = 0,
+        horizon: int | None = None,
+        stored: Mapping[str, Any] | None = None,
+    ) -> RobustPlanner:
+        """A copy of this planner for ``model``: the ``stored`` choice (a :meth:`record`, e.g.
+        ``checkpoint.pt``'s ``robust``) when it was fitted with this planner's options, noise
+        model, horizon and discount (:meth:`stored_mismatch`; ``record()["source"]`` is then
+        ``"checkpoint"``, no plan is made); otherwise :meth:`fitted_copy` (``"fit"``), and where
+        a stored choice differs, a re-fit logged as a warning naming the differences
+        (``"refit"``, the differences in ``record()["stored_mismatch"]``).
+
+        Raises:
+            ValueError: as :meth:`fit`, or for a malformed stored record.
+        """
+        if stored is None:
+            return self.fitted_copy(model, train_mdp, noise_model, seed=seed, horizon=horizon)
+        self._check_noise_model(noise_model)
+        diff = self.stored_mismatch(stored, train_mdp, noise_model, horizon=horizon)
+        if diff:
+            logger.warning(
+                "robust: the stored choice %s was fitted under other settings (%s); re-fitting "
+                "on noised copies of the training task with the configured ones",
+                stored.get("choice"),
+                "; ".join(diff),
+            )
+            new = self.fitted_copy(model, train_mdp, noise_model, seed=seed, horizon=horizon)
+            vars(new)["_record"].update(source="refit", stored_mismatch=diff)
+            return new
+        try:
+            choice = (
+                float(stored["choice"]["edge_scale"]),
+                float(stored["choice"]["temperature"]),
+            )
+            group = tuple(int(j) for j in stored["temperature_features"])
+        except (KeyError, TypeError, ValueError) as exc:
+            raise ValueError(
+                f"planner=robust: malformed stored choice ({type(exc).__name__}: {exc})"
+            ) from None
+        if any(not 0 <= j < train_mdp.num_features for j in group):
+            raise ValueError(
+                f"planner=robust: stored temperature_features {list(group)} outside the "
+                f"{train_mdp.num_features} features"
+            )
+        try:
+            ref: Any = weakref.ref(model)
+        except TypeError:
+            ref = model
+        new = copy.copy(self)
+        vars(new).update(
+            choice=choice,
+            _group=group,
+            _fitted_for=ref,
+            _record={**_plain(stored), "source": "checkpoint"},
+        )
+        logger.info("robust: using the stored choice %s (no re-fit)", stored["choice"])
+        return new
 
     def record(self) -> dict[str, Any]:
         """JSON-friendly account of the fit: choice, validation ``table`` (one row per
@@ -625,6 +728,17 @@ class RobustPlanner(Planner):
         self, scores: np.ndarray, edges: np.ndarray, weights: np.ndarray, init: np.ndarray
     ) -> np.ndarray:
         raise AssertionError("RobustPlanner delegates to its base planner")
+
+
+def _plain(value: Any) -> Any:
+    """``value`` as plain JSON data (tuples as lists, numpy scalars as numbers; NaN kept)."""
+    return json.loads(json.dumps(value, default=_json_default))
+
+
+def _json_default(value: Any) -> Any:
+    if isinstance(value, np.generic):
+        return value.item()
+    raise TypeError(f"not plain data: {value!r}")
 
 
 def validation_figure(record: Mapping[str, Any]) -> Any:

@@ -4,8 +4,10 @@ evaluate.py on its checkpoint record the choice; an env without a noise model re
 from __future__ import annotations
 
 import json
+import logging
 
 import pytest
+import torch
 from hydra_helpers import compose_config
 from omegaconf import OmegaConf
 
@@ -29,7 +31,7 @@ TINY = [
 ]
 
 
-def test_robust_train_and_evaluate_record_the_choice(entry, tmp_path):
+def test_robust_train_and_evaluate_record_the_choice(entry, tmp_path, monkeypatch, caplog):
     train, evaluate = entry
     cfg = compose_config("train", [*TINY, "evaluate_after=true"])
     metrics = train.train(OmegaConf.to_object(cfg), tmp_path / "train")
@@ -49,11 +51,46 @@ def test_robust_train_and_evaluate_record_the_choice(entry, tmp_path):
             *[o for o in TINY if not o.startswith("trainer.")],
         ],
     )
+    # the choice is inside checkpoint.pt, as plain data
+    payload = torch.load(tmp_path / "train" / "checkpoint.pt", weights_only=True)
+    assert payload["robust"]["choice"] == rec["choice"]
+    assert [r["value"] for r in payload["robust"]["table"]] == [r["value"] for r in rec["table"]]
+    assert payload["robust"]["seed"] == 0
+    assert payload["robust"]["noise_model"] == rec["noise_model"]
+
+    # evaluate.py plans with the stored choice: no validation plan is made (fit would raise)
+    from salnet.planning.robust import RobustPlanner
+
+    def no_fit(*args, **kwargs):
+        raise AssertionError("evaluate re-fitted the stored robust choice")
+
+    monkeypatch.setattr(RobustPlanner, "fit", no_fit)
     evaluate.evaluate(OmegaConf.to_object(ecfg), tmp_path / "eval")
     out = json.loads((tmp_path / "eval" / "evaluation.json").read_text())
-    assert out["robust_choice"]["sal"] == rec["choice"]  # same seed: same validation draws
+    assert out["robust_choice"]["sal"] == rec["choice"]
     again = json.loads((tmp_path / "eval" / "results.json").read_text())
+    assert again["robust"]["source"] == "checkpoint" and rec["source"] == "fit"
     assert [r["value"] for r in again["robust"]["table"]] == [r["value"] for r in rec["table"]]
+    # the same plans as the training run's evaluation (same choice, same evaluation draws)
+    assert [r["exact"] for r in again["records"]] == [r["exact"] for r in results["records"]]
+    monkeypatch.undo()
+
+    # another declared noise: a logged re-fit, recorded as such
+    ecfg2 = compose_config(
+        "evaluate",
+        [
+            f"checkpoint={tmp_path / 'train' / 'checkpoint.pt'}",
+            "progress=false",
+            *[o for o in TINY if not o.startswith("trainer.")],
+            "env.eval.robust_levels=[0.8]",
+        ],
+    )
+    with caplog.at_level(logging.WARNING, logger="salnet.planning.robust"):
+        evaluate.evaluate(OmegaConf.to_object(ecfg2), tmp_path / "eval2")
+    refit = json.loads((tmp_path / "eval2" / "results.json").read_text())["robust"]
+    assert refit["source"] == "refit" and refit["levels"] == [0.8]
+    assert any(line.startswith("noise_model: stored") for line in refit["stored_mismatch"])
+    assert "re-fitting" in caplog.text and "noise_model: stored" in caplog.text
 
 
 def test_robust_refused_without_a_noise_model(entry, tmp_path):
@@ -86,6 +123,8 @@ def test_robust_on_gym_with_a_declared_noise_model(entry, tmp_path):
     )
     metrics = train.train(OmegaConf.to_object(cfg), tmp_path / "gym")
     rec = json.loads((tmp_path / "gym" / "results.json").read_text())["robust"]["sal"]
+    payload = torch.load(tmp_path / "gym" / "checkpoint.pt", weights_only=True)
+    assert payload["robust"]["choice"] == rec["choice"] == metrics["robust"]["choice"]
     assert rec["noise_model"]["kind"] == "feature" and rec["temperature_features"] == [1]
     assert metrics["robust_choice"]["sal"] == rec["choice"]
     assert len(rec["table"]) == 6  # c in {0, 0.3, 1} x k in {0.3, 1}

@@ -267,3 +267,50 @@ def test_validation_figure(mdp):
     rp.fit(sal_model(), mdp, GridworldNoise(levels=(1.0,)), seed=0, horizon=2)
     fig = validation_figure(rp.record())
     assert fig.axes
+
+
+def test_for_model_restores_a_stored_choice_or_refits(mdp, monkeypatch, caplog):
+    """A stored record of the same settings is used as is (no validation plan); one of other
+    settings is re-fitted with a warning naming the difference; a malformed one is refused."""
+    import json
+    import logging
+
+    model = sal_model()
+    noise = GridworldNoise(levels=(0.6, 1.0))
+    rp = RobustPlanner(draws=2, discount=1.0, edge_scales=[0.3], temperatures=[0.3])
+    fitted = rp.fitted_copy(model, mdp, noise, seed=4, horizon=H)
+    stored = json.loads(json.dumps(fitted.record()))  # as a checkpoint / JSON holds it
+    assert stored["source"] == "fit" and stored["options"]["draws"] == 2
+    assert rp.stored_mismatch(stored, mdp, noise, horizon=H) == []
+
+    def no_fit(*args, **kwargs):
+        raise AssertionError("re-fitted")
+
+    with monkeypatch.context() as mp:
+        mp.setattr(RobustPlanner, "fit", no_fit)
+        again = rp.for_model(model, mdp, noise, seed=99, horizon=H, stored=stored)
+    assert again.choice == fitted.choice and again.record()["source"] == "checkpoint"
+    m = GridworldNoise().apply(mdp, 0.8, np.random.default_rng(5))
+    assert torch.equal(
+        plan_with_model(model, m, again, horizon=H).policy,
+        plan_with_model(model, m, fitted, horizon=H).policy,
+    )
+    # another noise model / other options / another horizon: a logged re-fit
+    other = GridworldNoise(levels=(1.0,))
+    with caplog.at_level(logging.WARNING, logger="salnet.planning.robust"):
+        refit = rp.for_model(model, mdp, other, seed=4, horizon=H, stored=stored)
+    rec = refit.record()
+    assert rec["source"] == "refit" and rec["levels"] == [1.0]
+    assert [d.split(":")[0] for d in rec["stored_mismatch"]] == ["noise_model"]
+    assert "re-fitting" in caplog.text
+    rp2 = RobustPlanner(draws=1, discount=1.0, edge_scales=[0.3], temperatures=[0.3])
+    assert [d.split(":")[0] for d in rp2.stored_mismatch(stored, mdp, noise, horizon=H)] == [
+        "options"
+    ]
+    assert [d.split(":")[0] for d in rp.stored_mismatch(stored, mdp, noise, horizon=H + 1)] == [
+        "horizon"
+    ]
+    with pytest.raises(ValueError, match="malformed stored choice"):
+        rp.for_model(model, mdp, noise, seed=4, horizon=H, stored={**stored, "choice": None})
+    with pytest.raises(ValueError, match="needs a noise model"):
+        rp.for_model(model, mdp, None, seed=4, horizon=H, stored=stored)

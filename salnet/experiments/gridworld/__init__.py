@@ -149,20 +149,24 @@ class GridworldEnv(ExperimentEnv):
     def fitted_planner(
         self, planner: Planner, model: LearnedModel, *, seed: int, writer: Any = None
     ) -> Planner:
-        """``planner`` itself, or for ``planner=robust`` a copy fitted to ``model`` on noised
-        copies of the training map (cached per model: train and evaluate fit once)."""
+        """``planner`` itself, or for ``planner=robust`` a copy for ``model``: the choice stored
+        with it (``model.robust_record``, from ``checkpoint.pt``) when it was fitted with these
+        settings, else fitted on noised copies of the training map (a differing stored choice
+        is re-fitted with a warning; :meth:`RobustPlanner.for_model`). Cached per model: train
+        and evaluate fit once."""
         if not getattr(planner, "needs_noise_model", False):
             return planner
         key = (id(model), id(planner), int(seed))
         fitted_planners: dict[tuple[int, int, int], tuple[LearnedModel, Planner]]
         fitted_planners = self.__dict__.setdefault("_fitted", {})
         if key not in fitted_planners:
-            fitted = planner.fitted_copy(  # type: ignore[attr-defined]
+            fitted = planner.for_model(  # type: ignore[attr-defined]
                 model,
                 self.train_mdp(),
                 self.noise_model(),
                 seed=seed,
                 horizon=self.config.eval.plan_horizon,
+                stored=getattr(model, "robust_record", None),
             )
             # the model is kept so that its id stays unique
             fitted_planners[key] = (model, fitted)
@@ -200,8 +204,8 @@ class GridworldEnv(ExperimentEnv):
             edge_model=dict(method.edge_model),
         )
         planner = self.fitted_planner(planner, model, seed=seed, writer=writer)
-        if getattr(planner, "needs_noise_model", False):
-            metrics["robust"] = planner.record()  # type: ignore[attr-defined]
+        if getattr(planner, "needs_noise_model", False):  # stored in checkpoint.pt
+            metrics["robust"] = model.robust_record = planner.record()  # type: ignore[attr-defined]
         policy, agreement = task_policy(model, self.task, planner, c.eval.plan_horizon)
         metrics["train_expert_agreement"] = agreement
         if writer is not None:
