@@ -23,10 +23,21 @@ noise to expect (a noise model, :mod:`salnet.envs.noise`):
 
    ``mu0`` the model's learning start (``model.learning_start``) or the MDP's; finite horizon:
    ``V^t = r_pi_t + gamma T_pi_t V^{t+1}``; without a horizon the discounted stationary value.
-4. Choose ``argmax J``; ties go to the candidate listed first (candidates are ordered by ``c``
-   then by decreasing ``k``, so (0, 1), SAL's own reward planned with lambda = 0, wins ties,
-   then smaller ``c``). ``(0, 1)`` and ``(1, 1)`` (the paper's planner) are always candidates,
-   so on validation the choice matches or beats both.
+4. Choose the candidate of the best score among the allowed ones,
+
+       rule="mean":  S(c, k) = J(c, k);
+       rule="lcb":   S(c, k) = mean_i g_i - z se(g),  g_i = J_i(c, k) - J_i(0, 1)           (R3)
+
+   (``J_i``: the return on copy ``i``; the paired gain over (0, 1) on the same copies and its
+   standard error over the copies, ``z = lcb_z``; ``S(0, 1) = 0``), where with
+   ``clean_tolerance = tau`` a candidate is allowed only if on the **clean** training MDP
+   (level 0) it loses at most ``tau`` per unit of start mass to (0, 1): ``J0(0, 1) - J0(c, k)
+   <= tau sum_s mu0(s)`` ((0, 1) is always allowed; ``tau`` is in reward units, the mean
+   return per start state). Ties go to the candidate listed first
+   (candidates are ordered by ``c`` then by decreasing ``k``, so (0, 1), SAL's own reward
+   planned with lambda = 0, wins ties, then smaller ``c``). ``(0, 1)`` and ``(1, 1)`` (the
+   paper's planner) are always candidates, so on validation the choice's score matches or beats
+   both (under ``rule="mean"``: its return).
 
 Then every test MDP is planned with the chosen ``(c, k)``. :meth:`RobustPlanner.record` is the
 JSON-friendly account (choice, validation table, noise model, seeds) that runs store.
@@ -85,6 +96,7 @@ DEFAULT_TEMPERATURES: tuple[float, ...] = (1.0, 0.5, 0.3, 0.15)
 #: with a non-zero last entry never equals one (numpy pads shorter entropy with zeros).
 VALIDATION_TAG = 0x5A1_0020
 SEARCHES = ("auto", "grid", "coordinate")
+RULES = ("mean", "lcb")
 
 
 def validation_key(seed: int, level: float, draw: int) -> list[int]:
@@ -240,13 +252,19 @@ class RobustPlanner(Planner):
             :func:`temperature_group` (all but pinned coordinates); ``"noise"``: the features
             the noise model changes (``noise_model.features``).
         search: ``grid`` (every candidate), ``coordinate`` (coordinate ascent from (0, 1):
-            best ``c`` at the current ``k``, then best ``k`` at that ``c``, until no change;
-            evaluates (0, 1) and (1, 1) first) or ``auto`` (grid up to ``max_grid``
-            candidates).
+            best ``k`` at the current ``c``, then best ``c`` at that ``k``, until no change;
+            evaluates (0, 1) and (1, 1) first; the first line, ``c = 0``, needs no MRF) or
+            ``auto`` (grid up to ``max_grid`` candidates).
         max_grid: the ``auto`` threshold.
         start: ``model`` (score (R2) and plan under ``model.learning_start`` where it fits the
             MDP) or ``mdp`` (the MDP's ``mu0``).
         base_options: keyword options of the base planner.
+        rule: ``mean`` (the best mean validation return) or ``lcb`` (the best lower confidence
+            bound ``gain - lcb_z * se`` of the paired gain over (0, 1)), (R3).
+        lcb_z: ``z`` of ``rule="lcb"``.
+        clean_tolerance: ``None`` (no constraint) or ``tau >= 0``: only candidates losing at
+            most ``tau`` per start state (``tau sum mu0``) to (0, 1) on the clean training MDP
+            are chosen (one more plan per candidate), (R3).
         discount: planning ``gamma`` of the base planner and of (R2); default the MDP's.
 
     Raises:
@@ -267,6 +285,9 @@ class RobustPlanner(Planner):
         max_grid: int = 64,
         start: str = "model",
         base_options: Mapping[str, Any] | None = None,
+        rule: str = "mean",
+        lcb_z: float = 2.0,
+        clean_tolerance: float | None = None,
         *,
         discount: float | None = None,
     ) -> None:
@@ -310,6 +331,21 @@ class RobustPlanner(Planner):
         if start not in ("model", "mdp"):
             raise ValueError(f"start: expected 'model' or 'mdp', got {start!r}")
         self.start = start
+        if rule not in RULES:
+            raise ValueError(f"rule: expected one of {RULES}, got {rule!r}")
+        self.rule = rule
+        if isinstance(lcb_z, bool) or not isinstance(lcb_z, (int, float)) or not lcb_z >= 0:
+            raise ValueError(f"lcb_z: expected a number >= 0, got {lcb_z!r}")
+        self.lcb_z = float(lcb_z)
+        if clean_tolerance is not None and (
+            isinstance(clean_tolerance, bool)
+            or not isinstance(clean_tolerance, (int, float))
+            or not (math.isfinite(clean_tolerance) and clean_tolerance >= 0)
+        ):
+            raise ValueError(
+                f"clean_tolerance: expected None or a finite number >= 0, got {clean_tolerance!r}"
+            )
+        self.clean_tolerance = None if clean_tolerance is None else float(clean_tolerance)
         self.choice: tuple[float, float] | None = None
         self._record: dict[str, Any] | None = None
         self._group: tuple[int, ...] = ()
@@ -332,6 +368,9 @@ class RobustPlanner(Planner):
                 "temperature_features": self.temperature_features,
                 "search": self.search,
                 "start": self.start,
+                "rule": self.rule,
+                "lcb_z": self.lcb_z,
+                "clean_tolerance": self.clean_tolerance,
             },
             "discount": self.discount,
         }
@@ -376,8 +415,8 @@ class RobustPlanner(Planner):
         evaluate(1.0, 1.0)
         c, k = 0.0, 1.0
         for _ in range(len(order)):
-            c_new = self._best([(x, k) for x in self.edge_scales], evaluate, rank)[0]
-            k_new = self._best([(c_new, y) for y in self.temperatures], evaluate, rank)[1]
+            k_new = self._best([(c, y) for y in self.temperatures], evaluate, rank)[1]
+            c_new = self._best([(x, k_new) for x in self.edge_scales], evaluate, rank)[0]
             if (c_new, k_new) == (c, k):
                 break
             c, k = c_new, k_new
@@ -424,38 +463,63 @@ class RobustPlanner(Planner):
                 rng = np.random.default_rng(validation_key(seed, p, d))
                 copies.append((p, d, noise_model.apply(train_mdp, p, rng).with_initial(mu0)))
         cache: dict[tuple[float, float], dict[str, Any]] = {}
+        clean_mdp = train_mdp.with_initial(mu0)
+        at = np.array([p for p, _, _ in copies])
+        mass = float(mu0.sum())
+
+        def plan_return(tm: TemperedModel, m: StructuredMDP) -> float:
+            with torch.no_grad():
+                r = tm.reward_of(m).detach()
+                w = tm.edge_weights_of(m).detach()
+            plan = (
+                self.base_planner.plan_stationary(m, r, w)
+                if H is None
+                else self.base_planner.plan(m, r, w, H)
+            )
+            return policy_return(m, plan.policy, clean, start=mu0, discount=gamma)
 
         def evaluate(c: float, k: float) -> float:
-            if (c, k) in cache:
-                return cache[(c, k)]["value"]
-            tm = TemperedModel(model, edge_scale=c, temperature=k, group=group)
-            per: dict[float, list[float]] = {p: [] for p in levels}
-            for p, _, m in copies:
-                with torch.no_grad():
-                    r = tm.reward_of(m).detach()
-                    w = tm.edge_weights_of(m).detach()
-                plan = (
-                    self.base_planner.plan_stationary(m, r, w)
-                    if H is None
-                    else self.base_planner.plan(m, r, w, H)
+            """The rule's score of (c, k), (R3); its row of the table is cached."""
+            if (c, k) not in cache:
+                tm = TemperedModel(model, edge_scale=c, temperature=k, group=group)
+                values = np.array([plan_return(tm, m) for _, _, m in copies])
+                row: dict[str, Any] = {
+                    "edge_scale": c,
+                    "temperature": k,
+                    "value": float(values.mean()),
+                    "stderr": _se(values),
+                    "per_level": {f"{p:g}": float(values[at == p].mean()) for p in levels},
+                    "values": values,
+                }
+                if self.clean_tolerance is not None:
+                    row["clean_value"] = plan_return(tm, clean_mdp)
+                cache[(c, k)] = row
+                if (c, k) != (0.0, 1.0):
+                    evaluate(0.0, 1.0)
+                ref = cache[(0.0, 1.0)]
+                gain = values - ref["values"]
+                row.update(gain=float(gain.mean()), gain_stderr=_se(gain))
+                se = row["gain_stderr"] if math.isfinite(row["gain_stderr"]) else 0.0
+                row["score"] = (
+                    row["value"] if self.rule == "mean" else row["gain"] - self.lcb_z * se
                 )
-                per[p].append(policy_return(m, plan.policy, clean, start=mu0, discount=gamma))
-            values = [v for p in levels for v in per[p]]
-            cache[(c, k)] = {
-                "edge_scale": c,
-                "temperature": k,
-                "value": float(np.mean(values)),
-                "stderr": float(np.std(values, ddof=1) / math.sqrt(len(values)))
-                if len(values) > 1
-                else float("nan"),
-                "per_level": {f"{p:g}": float(np.mean(per[p])) for p in levels},
-            }
-            return cache[(c, k)]["value"]
+                if self.clean_tolerance is not None:
+                    loss = ref["clean_value"] - row["clean_value"]
+                    row["clean_loss"] = loss
+                    row["allowed"] = bool(
+                        (c, k) == (0.0, 1.0)
+                        or loss <= self.clean_tolerance * mass
+                    )
+            row = cache[(c, k)]
+            return row["score"] if row.get("allowed", True) else -math.inf
 
+        evaluate(0.0, 1.0)
         order = self.candidates()
         rank = {ck: i for i, ck in enumerate(order)}
         search = self._search(order, evaluate, rank)
-        self.choice = self._best(list(cache), lambda c, k: cache[(c, k)]["value"], rank)
+        self.choice = self._best(list(cache), evaluate, rank)
+        for row in cache.values():
+            row["values"] = [float(v) for v in row["values"]]  # per copy, in copy order
         self._group = group
         try:
             self._fitted_for = weakref.ref(model)
@@ -463,11 +527,16 @@ class RobustPlanner(Planner):
             self._fitted_for = model
         table = [cache[ck] for ck in sorted(cache, key=rank.__getitem__)]
         chosen = cache[self.choice]
+        copies_of = [{"level": p, "draw": d} for p, d, _ in copies]
         self._record = {
             "planner": self.name,
             "base": self.base,
             "choice": {"edge_scale": self.choice[0], "temperature": self.choice[1]},
             "value": chosen["value"],
+            "score": chosen["score"],
+            "rule": self.rule,
+            "lcb_z": self.lcb_z,
+            "clean_tolerance": self.clean_tolerance,
             "greedy_value": cache[(0.0, 1.0)]["value"],
             "paper_value": cache[(1.0, 1.0)]["value"],
             "temperature_features": list(group),
@@ -484,8 +553,10 @@ class RobustPlanner(Planner):
             "start": self.start,
             "options": _plain(self.settings()["options"]),
             "source": "fit",
+            "copies": copies_of,
             "evaluated": len(cache),
-            "plans": len(cache) * len(copies),
+            "plans": len(cache) * (len(copies) + (self.clean_tolerance is not None)),
+            "edge_plans": sum(c > 0 for c, _ in cache) * len(copies),
             "seconds": time.perf_counter() - t0,
             "table": table,
         }
@@ -728,6 +799,11 @@ class RobustPlanner(Planner):
         self, scores: np.ndarray, edges: np.ndarray, weights: np.ndarray, init: np.ndarray
     ) -> np.ndarray:
         raise AssertionError("RobustPlanner delegates to its base planner")
+
+
+def _se(x: np.ndarray) -> float:
+    """Standard error of the mean of ``x`` (``nan`` for fewer than two values)."""
+    return float(np.std(x, ddof=1) / math.sqrt(len(x))) if len(x) > 1 else float("nan")
 
 
 def _plain(value: Any) -> Any:

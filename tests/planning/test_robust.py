@@ -55,26 +55,37 @@ def sal_model(lam: float = 0.6) -> LearnedModel:
 def brute_force(model, mdp, noise, planner: RobustPlanner, seed: int, horizon: int):
     """J(c, k) for every candidate, independently of RobustPlanner.fit: the temperature as
     scaled weights (k theta_bad), the edge scale on the weights, exact_expected_return for (R2)."""
+    per_copy, _ = brute_force_copies(model, mdp, noise, planner, seed, horizon)
+    return {ck: float(np.mean(v)) for ck, v in per_copy.items()}
+
+
+def brute_force_copies(model, mdp, noise, planner: RobustPlanner, seed: int, horizon: int):
+    """Per candidate: the return on every validation copy (level-major order) and on the clean
+    MDP (level 0), computed as in brute_force."""
     theta = model.theta.numpy()
     lam = model.lam.numpy()
     mu0 = mdp.initial
     clean = torch.as_tensor(mdp.features.numpy() @ theta)
-    out = {}
+    mass = float(mu0.sum())  # exact_expected_return takes a distribution
+
+    def ret(m, c, k):
+        th = theta.copy()
+        th[1] *= k
+        r = torch.as_tensor(m.features.numpy() @ th)
+        w = torch.full((m.num_edges,), c * max(lam[0], 0.0), dtype=torch.float64)
+        pol = planner.base_planner.plan(m, r, w, horizon).policy
+        return mass * exact_expected_return(mdp, pol, clean, start=mu0 / mass, discount=1.0)
+
+    out, at_clean = {}, {}
     for c, k in planner.candidates():
         vals = []
         for p in noise.levels:
             for d in range(planner.draws):
                 m = noise.apply(mdp, p, np.random.default_rng(validation_key(seed, p, d)))
-                th = theta.copy()
-                th[1] *= k
-                r = torch.as_tensor(m.features.numpy() @ th)
-                w = torch.full((m.num_edges,), c * max(lam[0], 0.0), dtype=torch.float64)
-                pol = planner.base_planner.plan(m, r, w, horizon).policy
-                mass = float(mu0.sum())  # exact_expected_return takes a distribution
-                ret = exact_expected_return(mdp, pol, clean, start=mu0 / mass, discount=1.0)
-                vals.append(mass * ret)
-        out[(c, k)] = float(np.mean(vals))
-    return out
+                vals.append(ret(m, c, k))
+        out[(c, k)] = vals
+        at_clean[(c, k)] = ret(mdp, c, k)
+    return out, at_clean
 
 
 @pytest.mark.parametrize("base", ["alpha_expansion", "greedy"])
@@ -314,3 +325,67 @@ def test_for_model_restores_a_stored_choice_or_refits(mdp, monkeypatch, caplog):
         rp.for_model(model, mdp, noise, seed=4, horizon=H, stored={**stored, "choice": None})
     with pytest.raises(ValueError, match="needs a noise model"):
         rp.for_model(model, mdp, None, seed=4, horizon=H, stored=stored)
+
+
+@pytest.mark.parametrize(
+    "options",
+    [
+        {"rule": "lcb"},
+        {"rule": "lcb", "lcb_z": 0.5},
+        {"clean_tolerance": 0.0},
+        {"clean_tolerance": 0.2},
+        {"clean_tolerance": 1.0},
+        {"rule": "lcb", "clean_tolerance": 0.2},
+    ],
+)
+def test_choice_rules_match_the_docstring(mdp, options):
+    """(R3) by brute force: rule="lcb" maximises mean(g) - z se(g) of the paired gain over
+    (0, 1); clean_tolerance keeps only candidates losing at most tau |J0(0, 1)| on the clean
+    MDP; ties to the first candidate; (0, 1) is always allowed."""
+    model = sal_model()
+    noise = GridworldNoise(levels=(0.5, 1.0))
+    rp = RobustPlanner(
+        edge_scales=[0.5, 2.0], temperatures=[0.3, 0.05], draws=3, discount=1.0, **options
+    )
+    rp.fit(model, mdp, noise, seed=2, horizon=H)
+    per_copy, at_clean = brute_force_copies(model, mdp, noise, rp, seed=2, horizon=H)
+    ref = np.array(per_copy[(0.0, 1.0)])
+    z = options.get("lcb_z", 2.0)
+    tau = options.get("clean_tolerance")
+
+    def score(ck):
+        v = np.array(per_copy[ck])
+        if options.get("rule", "mean") == "mean":
+            return v.mean()
+        g = v - ref
+        return g.mean() - z * g.std(ddof=1) / np.sqrt(len(g))
+
+    def allowed(ck):
+        if tau is None or ck == (0.0, 1.0):
+            return True
+        return at_clean[(0.0, 1.0)] - at_clean[ck] <= tau * float(mdp.initial.sum())
+
+    ok = [ck for ck in rp.candidates() if allowed(ck)]
+    best = max(score(ck) for ck in ok)
+    want = next(ck for ck in ok if score(ck) >= best - 1e-9 * max(1.0, abs(best)))
+    assert rp.choice == want
+    rec = rp.record()
+    table = {(r["edge_scale"], r["temperature"]): r for r in rec["table"]}
+    for ck, row in table.items():
+        assert row["values"] == pytest.approx(per_copy[ck], rel=1e-9, abs=1e-9)
+        assert row["score"] == pytest.approx(score(ck), rel=1e-9, abs=1e-9)
+        if tau is not None:
+            assert row["allowed"] == allowed(ck)
+            assert row["clean_value"] == pytest.approx(at_clean[ck], rel=1e-9, abs=1e-9)
+    assert rec["rule"] == options.get("rule", "mean") and rec["clean_tolerance"] == tau
+    if tau == 0.0:  # nothing that loses on the clean task: only exact ties with (0, 1)
+        assert at_clean[rp.choice] >= at_clean[(0.0, 1.0)]
+
+
+def test_rule_option_errors():
+    with pytest.raises(ValueError, match="rule"):
+        RobustPlanner(rule="median")
+    with pytest.raises(ValueError, match="lcb_z"):
+        RobustPlanner(lcb_z=-1.0)
+    with pytest.raises(ValueError, match="clean_tolerance"):
+        RobustPlanner(clean_tolerance=-0.1)
