@@ -1,18 +1,8 @@
 # @package _global_
-# Honest variant: 30 noise maps per level (between-draw SE), every cell may be noised, trials
-# start anywhere. Same training as fig2.
-#   python train.py -m experiment=fig2_robust hydra/launcher=joblib
+# Deprecated name of experiment=fig2_honest (the "honest variant" of Fig. 2: 30 noise draws,
+# every cell noisable, uniform start), renamed because it has nothing to do with planner=robust.
+# It still works; the run logs a deprecation warning (the tag below).
 defaults:
-  - fig2
+  - fig2_honest
 
-env:
-  eval:
-    noise_draws: 30
-    num_trials: 90000
-    noise_pool: all
-    start: uniform
-tags: [fig2, robust]
-
-hydra:
-  sweep:
-    dir: outputs/fig2_robust/${now:%Y-%m-%d_%H-%M-%S.%f}_${salnet_id:}
+tags: [fig2, honest, "deprecated:experiment=fig2_robust is experiment=fig2_honest"]

@@ -101,6 +101,9 @@ def check_config(cfg: RunConfig) -> ExperimentEnv:
     Raises:
         ValueError: naming the first bad setting.
     """
+    for tag in cfg.tags:  # a renamed config keeps its old name with a tag saying so
+        if str(tag).startswith("deprecated:"):
+            logger.warning("deprecated config name: %s", str(tag).removeprefix("deprecated:"))
     check_finite_fields(cfg.env, "env.")  # (a plug-in config that does not check itself)
     env = get_env(cfg.env)
     method = None

@@ -119,6 +119,7 @@ def test_robust_on_gym_with_a_declared_noise_model(entry, tmp_path):
             "planner.options.edge_scales=[0.3]",
             "planner.options.temperatures=[0.3]",
             "planner.options.temperature_features=noise",
+            "planner.options.search=grid",
         ],
     )
     metrics = train.train(OmegaConf.to_object(cfg), tmp_path / "gym")
@@ -128,3 +129,20 @@ def test_robust_on_gym_with_a_declared_noise_model(entry, tmp_path):
     assert rec["noise_model"]["kind"] == "feature" and rec["temperature_features"] == [1]
     assert metrics["robust_choice"]["sal"] == rec["choice"]
     assert len(rec["table"]) == 6  # c in {0, 0.3, 1} x k in {0.3, 1}
+
+
+def test_fig2_robust_is_the_deprecated_name_of_fig2_honest(entry, caplog):
+    """experiment=fig2_honest (the "honest variant" of Fig. 2, unrelated to planner=robust) is
+    what experiment=fig2_robust composes to, and the old name logs a deprecation warning."""
+    from salnet.experiments.runner import check_config
+
+    new = compose_config("train", ["experiment=fig2_honest"])
+    old = compose_config("train", ["experiment=fig2_robust"])
+    assert new.env == old.env and new.method == old.method and new.planner == old.planner
+    assert new.env.eval.noise_draws == 30 and new.env.eval.noise_pool == "all"
+    assert not any(str(t).startswith("deprecated:") for t in new.tags)
+    with caplog.at_level(logging.WARNING, logger="salnet.experiments.runner"):
+        check_config(OmegaConf.to_object(new))
+        assert "deprecated" not in caplog.text
+        check_config(OmegaConf.to_object(old))
+    assert "experiment=fig2_robust is experiment=fig2_honest" in caplog.text
