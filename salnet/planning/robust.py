@@ -254,7 +254,9 @@ class RobustPlanner(Planner):
         search: ``grid`` (every candidate), ``coordinate`` (coordinate ascent from (0, 1):
             best ``k`` at the current ``c``, then best ``c`` at that ``k``, until no change;
             evaluates (0, 1) and (1, 1) first; the first line, ``c = 0``, needs no MRF) or
-            ``auto`` (grid up to ``max_grid`` candidates).
+            ``auto`` (grid up to ``max_grid`` candidates). Default ``coordinate``: on every fit
+            of ``python -m salnet.experiments.studies.robust_planning`` it chose what the full
+            grid chooses, with 7 of the 12 ``c > 0`` candidates for SAL.
         max_grid: the ``auto`` threshold.
         start: ``model`` (score (R2) and plan under ``model.learning_start`` where it fits the
             MDP) or ``mdp`` (the MDP's ``mu0``).
@@ -281,7 +283,7 @@ class RobustPlanner(Planner):
         temperatures: Sequence[float] = DEFAULT_TEMPERATURES,
         draws: int = 5,
         temperature_features: Sequence[int] | str | None = None,
-        search: str = "auto",
+        search: str = "coordinate",
         max_grid: int = 64,
         start: str = "model",
         base_options: Mapping[str, Any] | None = None,
@@ -478,10 +480,21 @@ class RobustPlanner(Planner):
             )
             return policy_return(m, plan.policy, clean, start=mu0, discount=gamma)
 
+        with torch.no_grad():  # no positive edge weight anywhere: every c plans as c = 0
+            flat = all(
+                not bool((model.edge_weights_of(m).detach() > 0).any())
+                for m in [clean_mdp, *(m for _, _, m in copies)]
+            )
+
         def evaluate(c: float, k: float) -> float:
             """The rule's score of (c, k), (R3); its row of the table is cached."""
             if (c, k) not in cache:
                 tm = TemperedModel(model, edge_scale=c, temperature=k, group=group)
+                if flat and c > 0:  # exact: the same plans as (0, k)
+                    evaluate(0.0, k)
+                    same = cache[(0.0, k)]
+                    cache[(c, k)] = {**copy.deepcopy(same), "edge_scale": c, "same_as_c0": True}
+                    return evaluate(c, k)
                 values = np.array([plan_return(tm, m) for _, _, m in copies])
                 row: dict[str, Any] = {
                     "edge_scale": c,
@@ -507,8 +520,7 @@ class RobustPlanner(Planner):
                     loss = ref["clean_value"] - row["clean_value"]
                     row["clean_loss"] = loss
                     row["allowed"] = bool(
-                        (c, k) == (0.0, 1.0)
-                        or loss <= self.clean_tolerance * mass
+                        (c, k) == (0.0, 1.0) or loss <= self.clean_tolerance * mass
                     )
             row = cache[(c, k)]
             return row["score"] if row.get("allowed", True) else -math.inf
@@ -555,8 +567,10 @@ class RobustPlanner(Planner):
             "source": "fit",
             "copies": copies_of,
             "evaluated": len(cache),
-            "plans": len(cache) * (len(copies) + (self.clean_tolerance is not None)),
-            "edge_plans": sum(c > 0 for c, _ in cache) * len(copies),
+            "plans": sum(not r.get("same_as_c0") for r in cache.values())
+            * (len(copies) + (self.clean_tolerance is not None)),
+            "edge_plans": sum(c > 0 and not r.get("same_as_c0") for (c, _), r in cache.items())
+            * len(copies),
             "seconds": time.perf_counter() - t0,
             "table": table,
         }

@@ -99,6 +99,7 @@ def test_choice_maximises_validation_objective(mdp, base):
         temperatures=[0.3],
         draws=2,
         discount=1.0,
+        search="grid",
     )
     rp.fit(model, mdp, noise, seed=3, horizon=H)
     truth = brute_force(model, mdp, noise, rp, seed=3, horizon=H)
@@ -345,7 +346,12 @@ def test_choice_rules_match_the_docstring(mdp, options):
     model = sal_model()
     noise = GridworldNoise(levels=(0.5, 1.0))
     rp = RobustPlanner(
-        edge_scales=[0.5, 2.0], temperatures=[0.3, 0.05], draws=3, discount=1.0, **options
+        edge_scales=[0.5, 2.0],
+        temperatures=[0.3, 0.05],
+        draws=3,
+        discount=1.0,
+        search="grid",
+        **options,
     )
     rp.fit(model, mdp, noise, seed=2, horizon=H)
     per_copy, at_clean = brute_force_copies(model, mdp, noise, rp, seed=2, horizon=H)
@@ -389,3 +395,54 @@ def test_rule_option_errors():
         RobustPlanner(lcb_z=-1.0)
     with pytest.raises(ValueError, match="clean_tolerance"):
         RobustPlanner(clean_tolerance=-0.1)
+
+
+def coordinate_ascent(score, edge_scales, temperatures):
+    """The documented coordinate search on a table of scores: from (0, 1), the best k at the
+    current c, then the best c at that k, until no change; (0, 1) and (1, 1) evaluated first;
+    ties to the earliest candidate (c up, k down); returns (choice, evaluated)."""
+    order = [(c, k) for c in sorted(edge_scales) for k in sorted(temperatures, reverse=True)]
+    seen = {(0.0, 1.0), (1.0, 1.0)}
+
+    def best(cands):
+        seen.update(cands)
+        return max(sorted(cands, key=order.index), key=lambda ck: (score[ck], -order.index(ck)))
+
+    c, k = 0.0, 1.0
+    while True:
+        k2 = best([(c, y) for y in temperatures])[1]
+        c2 = best([(x, k2) for x in edge_scales])[0]
+        if (c2, k2) == (c, k):
+            break
+        c, k = c2, k2
+    return best(list(seen)), seen
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_coordinate_search_is_the_documented_ascent(mdp, seed):
+    model = sal_model()
+    noise = GridworldNoise(levels=(0.5, 1.0))
+    opts = {"edge_scales": [0.5, 2.0], "temperatures": [0.3, 0.05], "draws": 2, "discount": 1.0}
+    rp = RobustPlanner(**opts, search="coordinate").fit(model, mdp, noise, seed=seed, horizon=H)
+    truth = brute_force(model, mdp, noise, rp, seed=seed, horizon=H)
+    choice, seen = coordinate_ascent(truth, rp.edge_scales, rp.temperatures)
+    assert rp.choice == choice
+    assert {(r["edge_scale"], r["temperature"]) for r in rp.record()["table"]} == seen
+
+
+def test_no_positive_edge_weight_plans_every_c_as_c0(mdp):
+    """A model without positive edge weights: the c > 0 rows are the (0, k) rows (no plan is
+    made for them) and equal the brute force."""
+    model = sal_model(lam=-0.5)
+    noise = GridworldNoise(levels=(1.0,))
+    rp = RobustPlanner(
+        edge_scales=[0.5], temperatures=[0.3], draws=2, discount=1.0, search="grid"
+    ).fit(model, mdp, noise, seed=0, horizon=H)
+    truth = brute_force(model, mdp, noise, rp, seed=0, horizon=H)
+    rec = rp.record()
+    for r in rec["table"]:
+        ck = (r["edge_scale"], r["temperature"])
+        assert r["value"] == pytest.approx(truth[ck], rel=1e-9, abs=1e-9)
+        assert r.get("same_as_c0", False) == (ck[0] > 0)
+    assert rp.choice[0] == 0.0  # ties go to the smaller c
+    assert rec["plans"] == 2 * 2 and rec["edge_plans"] == 0

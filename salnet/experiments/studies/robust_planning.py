@@ -9,7 +9,12 @@ every row: paired differences over the same draws). Rows per learner ``L``:
 * ``L a2``: ``(1, 1)``, the learned edge weights at full strength (Algorithm 2; SAL only);
 * ``L robust-edge``: :class:`salnet.planning.RobustPlanner` choosing ``c`` only (``k = 1``);
 * ``L robust-temp``: choosing ``k`` only (``c = 0``);
-* ``L robust``: choosing ``(c, k)`` over the default grid {0, 0.1, 0.3, 1} x {1, 0.5, 0.3, 0.15}.
+* ``L robust``: choosing ``(c, k)`` over the default grid {0, 0.1, 0.3, 1} x {1, 0.5, 0.3, 0.15}
+  (the default coordinate search, ``rule="mean"``);
+* ``L robust-clean``: the same with ``clean_tolerance=CLEAN_TAU`` (no candidate losing more than
+  0.01 per start state to (0, 1) on the clean training task);
+* ``L robust-lcb``: the same with ``rule="lcb"`` (the best lower bound, gain - 2 s.e., of the
+  paired gain over (0, 1) on the validation copies).
 
 The robust rows are fitted on noised copies of the *training* task under the declared noise
 model at levels {0.4, 0.6, 0.8, 1.0} (``--val-draws`` copies each), seeds from
@@ -27,11 +32,12 @@ Environments:
   cells, Algorithm 2 over 50 steps with gamma = 1. Learners SAL, MaxEnt, MCE IRL, AMN and
   logistic regression (``--quick``: SAL, MaxEnt).
 * toy_text through the Gymnasium bridge (:func:`salnet.envs.gym.from_gymnasium`, the API's
-  defaults): FrozenLake 4x4 / 8x8 (slippery), CliffWalking; the generic
+  defaults): FrozenLake 4x4 / 8x8 (slippery), CliffWalking, Taxi; the generic
   :class:`salnet.envs.noise.FeatureNoise`: U[0, 0.2] added to the "bad" outcome feature (lowest
   true weight, terminal first on ties) on a fraction p of the states where it is 0 on every
-  action; plans over the episode length with the MDP's gamma; robust temperature on the noised
-  feature (``temperature_features="noise"``). Learners SAL, MaxEnt.
+  action (Taxi: of the (state, action) pairs where it is 0, :data:`GYM_NOISE`); plans over the
+  episode length with the MDP's gamma; robust temperature on the noised feature
+  (``temperature_features="noise"``). Learners SAL, MaxEnt.
 
     .venv/bin/python -m salnet.experiments.studies.robust_planning           # ~3 min on one core
     .venv/bin/python -m salnet.experiments.studies.robust_planning --quick   # ~20-40 s
@@ -64,6 +70,7 @@ from salnet.envs import gridworld as gw
 from salnet.envs.noise import FeatureNoise, GridworldNoise
 from salnet.evaluation import exact_expected_return
 from salnet.experiments.gridworld import noise_draw, train_gridworld
+from salnet.experiments.runs import write_text
 from salnet.experiments.stats import paired_difference
 from salnet.experiments.studies.common import (
     bad_kind,
@@ -75,8 +82,11 @@ from salnet.planning import RobustPlanner, TemperedModel, make_planner, plan_wit
 
 logger = logging.getLogger(__name__)
 VAL_LEVELS = (0.4, 0.6, 0.8, 1.0)
-VARIANTS = ("greedy", "a2", "robust-edge", "robust-temp", "robust")
+VARIANTS = ("greedy", "a2", "robust-edge", "robust-temp", "robust", "robust-clean", "robust-lcb")
 HIGH = 0.6
+#: ``clean_tolerance`` of the ``robust-clean`` rows: at most 0.01 per start state lost to (0, 1)
+#: on the clean training task.
+CLEAN_TAU = 0.01
 # (test, p, row) -> exact return per noise draw
 CellReturns = dict[tuple[str, float, str], list[float]]
 
@@ -90,6 +100,8 @@ def _fits(
         "robust-edge": RobustPlanner(**common, temperatures=[1.0], **tf),
         "robust-temp": RobustPlanner(**common, edge_scales=[0.0], **tf),
         "robust": RobustPlanner(**common, **tf),
+        "robust-clean": RobustPlanner(**common, **tf, clean_tolerance=CLEAN_TAU),
+        "robust-lcb": RobustPlanner(**common, **tf, rule="lcb"),
     }
 
 
@@ -122,10 +134,10 @@ def _rows(
         for label, rp in _fits(base, discount, val_draws, tf).items():
             if label == "robust-edge" and not has_edges:
                 continue
-            t = time.perf_counter()
+            t = time.process_time()
             rp.fit(model, train_mdp, noise, seed=seed, horizon=horizon)
             rec = rp.record()
-            rec["fit_seconds"] = time.perf_counter() - t
+            rec["fit_cpu_seconds"] = time.process_time() - t
             records[f"{name} {label}"] = rec
             rows[f"{name} {label}"] = (model, rp)
             logger.info("%s %s: choice %s (%.1f s)", name, label, rec["choice"], rec["seconds"])
@@ -172,6 +184,8 @@ def _contrasts(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
             (f"{L} robust", f"{L} robust-temp", "edge term at the chosen temperature"),
             (f"{L} robust-edge", f"{L} greedy", "edge term alone (k = 1)"),
             (f"{L} robust-temp", f"{L} greedy", "temperature alone (c = 0)"),
+            (f"{L} robust-clean", f"{L} robust", "cost of the clean-task constraint"),
+            (f"{L} robust-lcb", f"{L} robust", "cost of the lower-confidence-bound rule"),
         ]
     pairs += [
         ("SAL robust", f"{L} robust", "SAL vs another learner") for L in learners if L != "SAL"
@@ -286,9 +300,9 @@ def _eval_grid(
             for d in range(args.n_draws):
                 nd = noise_draw(layout, map_label=test, noise=p, draw=d, seed=args.seed)
                 for label, (model, pl) in rows.items():
-                    t = time.perf_counter()
+                    t = time.process_time()
                     pol = plan_with_model(model, nd.mdp, pl, horizon=H).policy
-                    plan_secs.setdefault(label, []).append(time.perf_counter() - t)
+                    plan_secs.setdefault(label, []).append(time.process_time() - t)
                     ret = exact_expected_return(nd.mdp, pol[:50], nd.true_reward)
                     returns.setdefault((test, p, label), []).append(ret)
             logger.info("grid %s p=%.1f done", test, p)
@@ -297,8 +311,8 @@ def _eval_grid(
     return {
         "maps": [t for t, _ in tests],
         "rows": _summarise(returns, learners),
-        "plan_seconds": {k: float(np.mean(v)) for k, v in plan_secs.items()},
-        "one_a2_plan_seconds": one_plan,
+        "plan_cpu_seconds": {k: float(np.mean(v)) for k, v in plan_secs.items()},
+        "one_a2_plan_cpu_seconds": one_plan,
     }
 
 
@@ -307,7 +321,12 @@ GYM: tuple[tuple[str, str, dict[str, Any]], ...] = (
     ("frozenlake4", "FrozenLake-v1", {"is_slippery": True}),
     ("frozenlake8", "FrozenLake-v1", {"is_slippery": True, "map_name": "8x8"}),
     ("cliffwalking", "CliffWalking-v0", {}),
+    ("taxi", "Taxi-v3", {}),
 )
+#: noise settings beyond the default per env: every Taxi state has an illegal pickup / drop-off
+#: (the -10 outcome), so no state is "safe" on every action; its noise is per (state, action)
+#: pair, on the pairs where the -10 outcome is impossible.
+GYM_NOISE: dict[str, dict[str, Any]] = {"taxi": {"per": "pair"}}
 
 
 def run_gym(
@@ -331,7 +350,14 @@ def run_gym(
                 task.mdp, demo, method=method, fixed_reward=fixed, check_separable=False
             )
     k = bad_kind(task)
-    noise = FeatureNoise(features=(k,), mode="add_uniform", low=0.0, high=0.2, levels=VAL_LEVELS)
+    noise = FeatureNoise(
+        features=(k,),
+        mode="add_uniform",
+        low=0.0,
+        high=0.2,
+        levels=VAL_LEVELS,
+        **GYM_NOISE.get(label, {}),
+    )
     rows, fits = _rows(
         models,
         "alpha_expansion",
@@ -383,8 +409,8 @@ def _env_markdown(name: str, res: dict[str, Any]) -> list[str]:
         ),
         "",
         (
-            "| row | choice (c, k) | validation s | mean return p >= 0.6 | vs own greedy p >= 0.6 "
-            "| vs SAL greedy p >= 0.6 | never below own greedy |"
+            "| row | choice (c, k) | validation CPU s | mean return p >= 0.6 "
+            "| vs own greedy p >= 0.6 | vs SAL greedy p >= 0.6 | never below own greedy |"
         ),
         "|---|---|---:|---:|---:|---:|---|",
     ]
@@ -393,7 +419,7 @@ def _env_markdown(name: str, res: dict[str, Any]) -> list[str]:
         choice = (
             f"({fit['choice']['edge_scale']:g}, {fit['choice']['temperature']:g})" if fit else ""
         )
-        secs = f"{fit['seconds']:.1f}" if fit else ""
+        secs = f"{fit['fit_cpu_seconds']:.1f}" if fit else ""
         L.append(
             f"| {row} | {choice} | {secs} | {g['high_mean']:.3f} | "
             f"{_fmt(g['high_vs_own_greedy'], g['high_vs_own_greedy_se'])} | "
@@ -454,18 +480,25 @@ def write_markdown(path: Path, results: dict[str, Any], command: str) -> None:
     for name, res in results["envs"].items():
         L += _env_markdown(name, res)
     grid = results["envs"].get("grid")
-    if grid and math.isfinite(grid.get("one_a2_plan_seconds", float("nan"))):
-        fit = grid["fits"].get("SAL robust")
-        if fit:
-            L += [
-                (
-                    f"Validation cost on 10x25 (SAL robust): {fit['plans']} plans in "
-                    f"{fit['seconds']:.1f} s = {fit['seconds'] / grid['one_a2_plan_seconds']:.0f} "
-                    f"x one Algorithm 2 plan ({grid['one_a2_plan_seconds'] * 1e3:.0f} ms)."
-                ),
-                "",
-            ]
-    path.write_text("\n".join(L))
+    if grid and math.isfinite(grid.get("one_a2_plan_cpu_seconds", float("nan"))):
+        one = grid["one_a2_plan_cpu_seconds"]
+        L += [
+            (
+                f"Validation cost on 10x25 (CPU seconds, one thread; one Algorithm 2 plan of "
+                f"SAL on a test map: {one * 1e3:.0f} ms, the median over the evaluation):"
+            ),
+            "",
+            "| fit | search | candidates | plans (with an MRF) | CPU s | x one plan |",
+            "|---|---|---:|---:|---:|---:|",
+        ]
+        for row, fit in grid["fits"].items():
+            L.append(
+                f"| {row} | {fit['search']} | {fit['evaluated']} | {fit['plans']} "
+                f"({fit['edge_plans']}) | {fit['fit_cpu_seconds']:.2f} | "
+                f"{fit['fit_cpu_seconds'] / one:.0f} |"
+            )
+        L.append("")
+    write_text(path, "\n".join(L))
 
 
 @dataclass
@@ -560,7 +593,7 @@ def run(options: RobustPlanningOptions) -> dict[str, Any]:
 def write(results: dict[str, Any], options: RobustPlanningOptions) -> Path:
     """``<stem>.{json,md}`` in ``options.out``; returns the Markdown's path."""
     options.out.mkdir(parents=True, exist_ok=True)
-    (options.out / f"{options.stem}.json").write_text(json.dumps(results, indent=1))
+    write_text(options.out / f"{options.stem}.json", json.dumps(results, indent=1))
     md = options.out / f"{options.stem}.md"
     write_markdown(md, results, command_line("robust_planning", options.argv))
     return md
