@@ -28,7 +28,12 @@ neighbourhood (``sal_planned``: ``policy_set="one_state+planned"``), on noised c
 (``sal_noised``: 4 seeded copies of the training MDP under the test noise model at p = 0.25,
 0.5, 0.75, 1.0, plus the clean MDP) and both; planned with Algorithm 2 (``a2``), Algorithm 2
 with the per-step lambda (``a2_rescaled``), the MAP planner (``map``) and lambda = 0
-(``greedy``); MaxEnt and MCE IRL planned greedily.
+(``greedy``); MaxEnt and MCE IRL planned greedily; and ``SAL robust``, ``MaxEnt robust``,
+``MCE IRL robust``: :class:`salnet.planning.RobustPlanner` (issue 20, its defaults: Algorithm 2
+as the base, coordinate search over {0, 0.1, 0.3, 1} x {1, 0.5, 0.3, 0.15}) fitted on noised
+copies of the training MDP drawn with the env's own test noise (:class:`StudyNoise`, levels
+{0.4, 0.6, 0.8, 1.0}, 5 copies each, 2 with ``--quick``), the temperature on the noised
+feature, each paired against the same learner's greedy row (``vs own greedy``).
 
 * ``grasp`` (``--envs grasp`` only, :mod:`~salnet.experiments.studies.grasp_structure`): a
   reduced Fig. 4 protocol (36 of the 108 test clouds by default), success rates with per-cloud
@@ -81,6 +86,7 @@ from salnet.evaluation import exact_expected_return
 from salnet.experiments.stats import paired_difference
 from salnet.experiments.studies.common import (
     STRUCTURE_ROWS,
+    bad_kind,
     check_nonnegative_int,
     command_line,
     default_results_dir,
@@ -89,7 +95,13 @@ from salnet.experiments.studies.common import (
     with_features,
 )
 from salnet.learning.planned import training_consistency
-from salnet.planning import make_planner, model_score, planner_inputs
+from salnet.planning import (
+    RobustPlanner,
+    make_planner,
+    model_score,
+    plan_with_model,
+    planner_inputs,
+)
 
 logger = logging.getLogger(__name__)
 
@@ -116,7 +128,17 @@ __all__ = [
 ]
 
 MODELS = ("sal", "sal_planned", "sal_noised", "sal_planned_noised", "maxent", "mce_irl")
-ROWS = STRUCTURE_ROWS  # (label, model, planner)
+#: planner=robust rows: (label, model, the same learner's greedy row)
+ROBUST_ROWS: tuple[tuple[str, str, str], ...] = (
+    ("SAL robust", "sal", "SAL greedy"),
+    ("MaxEnt robust", "maxent", "MaxEnt"),
+    ("MCE IRL robust", "mce_irl", "MCE IRL"),
+)
+ROWS = STRUCTURE_ROWS + tuple(
+    (lab, m, "robust") for lab, m, _ in ROBUST_ROWS
+)  # (label, model, planner)
+#: the noise levels planner=robust validates on
+ROBUST_LEVELS = (0.4, 0.6, 0.8, 1.0)
 COPY_LEVELS = (0.25, 0.5, 0.75, 1.0)
 # a test MDP and its true reward (P,) at noise level p
 TestMaker = Callable[[float, np.random.Generator], tuple[salnet.StructuredMDP, torch.Tensor]]
@@ -138,6 +160,7 @@ class Env:
     # each test: name, f(p, rng) -> (test MDP, true reward (P,))
     train_plan_mdp: salnet.StructuredMDP  # where training consistency is planned
     plan_discount: float | None = 1.0  # None: the MDP's own discount
+    noise_feature: int = 1  # the reward feature the test noise changes
     # written to the JSON (e.g. the safe-state rule)
     notes: dict[str, Any] = field(default_factory=dict)
 
@@ -197,6 +220,7 @@ def gym_env(env_id: str, label: str, **kwargs: Any) -> Env:
         tests=[(label, make)],
         train_plan_mdp=task.mdp,
         plan_discount=None,
+        noise_feature=bad_kind(task),
         notes={"safe_rule": rule, "safe_states": len(safe), "env_states": int(task.num_env_states)},
     )
 
@@ -207,6 +231,55 @@ GYM: tuple[tuple[str, str, dict[str, Any]], ...] = (
     ("CliffWalking-v0", "cliffwalking", {}),
     ("Taxi-v3", "taxi", {}),
 )
+
+
+@dataclass
+class StudyNoise:
+    """The env's own test noise (``env.copy``) as a noise model of :mod:`salnet.envs.noise`:
+    what ``planner=robust`` validates on (``apply`` draws a noised copy of the training MDP)."""
+
+    env: Env
+    levels: tuple[float, ...] = ROBUST_LEVELS
+    kind = "structure_benefit"
+
+    @property
+    def features(self) -> tuple[int, ...]:
+        return (self.env.noise_feature,)
+
+    def apply(
+        self, mdp: salnet.StructuredMDP, level: float, rng: np.random.Generator
+    ) -> salnet.StructuredMDP:
+        del mdp  # env.copy noises the training MDP
+        return self.env.copy(level, rng)
+
+    def settings(self) -> dict[str, Any]:
+        return {
+            "kind": self.kind,
+            "env": self.env.name,
+            "feature": self.env.noise_feature,
+            "levels": list(self.levels),
+        }
+
+
+def fit_robust(
+    env: Env, models: dict[str, salnet.LearnedModel], *, seed: int, draws: int
+) -> dict[str, RobustPlanner]:
+    """``planner=robust`` fitted per model of :data:`ROBUST_ROWS` on the env's noise."""
+    out = {}
+    for label, mname, _ in ROBUST_ROWS:
+        rp = RobustPlanner(draws=draws, temperature_features="noise", discount=env.plan_discount)
+        t = time.process_time()
+        out[mname] = rp.fit(
+            models[mname], env.train, StudyNoise(env), seed=seed, horizon=env.horizon
+        )
+        logger.info(
+            "%s %s: choice %s (%.1f CPU s)",
+            env.name,
+            label,
+            out[mname].record()["choice"],
+            time.process_time() - t,
+        )
+    return out
 
 
 # ---------------------------------------------------------------------------- learning
@@ -280,10 +353,19 @@ def learn_models(
 
 
 def plan(
-    model: Any, mdp: salnet.StructuredMDP, planner: str, horizon: int, discount: float | None
+    model: Any,
+    mdp: salnet.StructuredMDP,
+    planner: str,
+    horizon: int,
+    discount: float | None,
+    robust: RobustPlanner | None = None,
 ) -> Any:
     """``planner`` on ``mdp`` with the model's reward and edge weights (clipped at 0: the one
-    rule of :func:`salnet.planning.planner_inputs`)."""
+    rule of :func:`salnet.planning.planner_inputs`); ``robust``: the fitted planner of the
+    ``robust`` rows."""
+    if planner == "robust":
+        assert robust is not None
+        return plan_with_model(model, mdp, robust, horizon=horizon)
     r, w, _ = planner_inputs(model, mdp)
     pl = make_planner(planner, discount=discount)
     return pl.plan(mdp, r, w, horizon)
@@ -291,9 +373,15 @@ def plan(
 
 # ---------------------------------------------------------------------------- evaluation
 def evaluate(
-    env: Env, models: dict[str, salnet.LearnedModel], levels: Sequence[float], draws: int, seed: int
+    env: Env,
+    models: dict[str, salnet.LearnedModel],
+    levels: Sequence[float],
+    draws: int,
+    seed: int,
+    robust_draws: int = 5,
 ) -> tuple[CellReturns, dict[str, Any]]:
     """Every row on the same noise draws; training consistency and score gaps."""
+    fits = fit_robust(env, models, seed=seed, draws=robust_draws)
     returns: CellReturns = {}
     plan_secs: dict[str, list[float]] = {}
     for ti, (tname, make) in enumerate(env.tests):
@@ -303,7 +391,9 @@ def evaluate(
                 mdp, r_true = make(p, rng)
                 for label, mname, planner in ROWS:
                     t = time.perf_counter()
-                    res = plan(models[mname], mdp, planner, env.horizon, env.plan_discount)
+                    res = plan(
+                        models[mname], mdp, planner, env.horizon, env.plan_discount, fits.get(mname)
+                    )
                     plan_secs.setdefault(label, []).append(time.perf_counter() - t)
                     ret = exact_expected_return(mdp, res.policy, r_true)
                     returns.setdefault((tname, p, label), []).append(ret)
@@ -311,7 +401,7 @@ def evaluate(
     consistency, gap = {}, {}
     tm = env.train_plan_mdp
     for label, mname, planner in ROWS:
-        res = plan(models[mname], tm, planner, env.horizon, env.plan_discount)
+        res = plan(models[mname], tm, planner, env.horizon, env.plan_discount, fits.get(mname))
         consistency[label] = training_consistency(res.policy, env.demo)
         # the model's own score (M1) under the learning objective (the training MDP, its mu0 and
         # discount: the likelihood's score) of the plan's first decision minus the expert's
@@ -321,6 +411,7 @@ def evaluate(
             env.train, env.demo.policy, r, w
         )
     return returns, {
+        "robust": {m: rp.record() for m, rp in fits.items()},
         "plan_seconds": {k: float(np.mean(v)) for k, v in plan_secs.items()},
         "consistency": consistency,
         "score_gap": gap,
@@ -333,8 +424,12 @@ def summarise(returns: CellReturns, levels: Sequence[float]) -> list[dict[str, A
     for (test, p, label), vals in returns.items():
         me = paired_difference(vals, returns[(test, p, "MaxEnt")])
         gr = paired_difference(vals, returns[(test, p, "SAL greedy")])
+        own = next((g for lab, _, g in ROBUST_ROWS if lab == label), None)
+        ow = paired_difference(vals, returns[(test, p, own)]) if own else (math.nan, math.nan)
         rows.append(
             {
+                "vs_own_greedy": ow[0],
+                "vs_own_greedy_se": ow[1],
                 "test": test,
                 "noise": p,
                 "row": label,
@@ -376,6 +471,42 @@ def goal_check(rows: list[dict[str, Any]], high: float) -> dict[str, dict[str, A
 # ---------------------------------------------------------------------------- outputs
 def _fmt(m: float, se: float) -> str:
     return f"{m:+.3f} ± {se:.3f}" if math.isfinite(se) else f"{m:+.3f}"
+
+
+def _robust_markdown(res: dict[str, Any]) -> list[str]:
+    """The planner=robust rows against the same learner's greedy row (absent in results
+    written before they existed)."""
+    fits = res["extra"].get("robust")
+    if not fits:
+        return []
+    L = [
+        "",
+        (
+            "planner=robust (issue 20), paired against the same learner's greedy row: choice "
+            f"(c, k), mean difference at p >= {res['high']}, worst cell (difference + 2 s.e.)"
+        ),
+        "",
+        "| row | vs | choice (c, k) | validation plans | vs own greedy, high p | worst cell |",
+        "|---|---|---|---:|---:|---:|",
+    ]
+    for label, mname, own in ROBUST_ROWS:
+        mine = [r for r in res["rows"] if r["row"] == label]
+        if not mine or mname not in fits:
+            continue
+        hi = [r for r in mine if r["noise"] >= res["high"]]
+
+        def fin(x: float) -> float:
+            return x if math.isfinite(x) else 0.0
+
+        d = float(np.mean([r["vs_own_greedy"] for r in hi]))
+        se = math.sqrt(sum(fin(r["vs_own_greedy_se"]) ** 2 for r in hi)) / len(hi)
+        worst = min(r["vs_own_greedy"] + 2 * fin(r["vs_own_greedy_se"]) for r in mine)
+        ch = fits[mname]["choice"]
+        L.append(
+            f"| {label} | {own} | ({ch['edge_scale']:g}, {ch['temperature']:g}) | "
+            f"{fits[mname]['plans']} | {_fmt(d, se)} | {worst:+.3f} |"
+        )
+    return L
 
 
 def write_markdown(
@@ -446,7 +577,7 @@ def write_markdown(
             ),
             "|---|---:|---:|---:|---|---:|",
         ]
-        for label, _, _ in ROWS:
+        for label in [r for r, _, _ in ROWS if r in res["goal"]]:  # older results: fewer
             g = res["goal"][label]
             L.append(
                 f"| {label} | {res['extra']['plan_seconds'][label]:.3f} | "
@@ -454,6 +585,7 @@ def write_markdown(
                 f"{res['extra']['score_gap'][label]:+.4g} | {g['never_below_2se']} | "
                 f"{_fmt(g['high_noise_vs_greedy'], g['high_noise_vs_greedy_se'])} |"
             )
+        L += _robust_markdown(res)
         tests = sorted({r["test"] for r in res["rows"]})
         levels = sorted({r["noise"] for r in res["rows"]})
         for test in tests:
@@ -464,7 +596,7 @@ def write_markdown(
                 "| row | " + " | ".join(f"p = {p:g}" for p in levels) + " |",
                 "|---|" + "---:|" * len(levels),
             ]
-            for label, _, _ in ROWS:
+            for label in [r for r, _, _ in ROWS if r in res["goal"]]:  # older results: fewer
                 cells = []
                 for p in levels:
                     r = next(
@@ -669,7 +801,9 @@ def run_env(name: str, options: StructureBenefitOptions) -> dict[str, Any]:
     factory, levels, high = _factories(options.quick)[name]
     env = factory()
     models, info = learn_models(env, options.l2)
-    returns, extra = evaluate(env, models, levels, options.n_draws, options.seed)
+    returns, extra = evaluate(
+        env, models, levels, options.n_draws, options.seed, robust_draws=2 if options.quick else 5
+    )
     rows = summarise(returns, levels)
     return {
         "models": info,
