@@ -135,3 +135,27 @@ def test_structure_benefit_writes_a_grasp_only_result_without_a_figure(tmp_path)
     assert json.loads(path.read_text())["envs"]["grasp"]["grasp_rows"][0]["rate"] == 0.5
     assert "| SAL a2 | 2/4 = 0.500 |" in (tmp_path / "structure_benefit.md").read_text()
     assert not (tmp_path / "structure_benefit.png").exists()
+
+
+def test_structure_benefit_robust_rows_use_the_envs_own_noise():
+    """planner=robust rows of structure_benefit: one per learner, paired with its greedy row;
+    the validation noise is the env's test noise on the training MDP (same draw for a seed)."""
+    import numpy as np
+
+    from salnet.experiments.studies.structure_benefit import (
+        ROBUST_ROWS,
+        ROWS,
+        StudyNoise,
+        grid_env,
+    )
+
+    labels = [r[0] for r in ROWS]
+    for label, model, own in ROBUST_ROWS:
+        assert (label, model, "robust") in ROWS and own in labels
+    env = grid_env()
+    noise = StudyNoise(env)
+    a = noise.apply(env.train, 0.6, np.random.default_rng(3))
+    b = env.copy(0.6, np.random.default_rng(3))
+    assert np.array_equal(a.features.numpy(), b.features.numpy())
+    assert not np.array_equal(a.features.numpy(), env.train.features.numpy())
+    assert noise.features == (1,) and noise.settings()["levels"] == [0.4, 0.6, 0.8, 1.0]
