@@ -116,8 +116,10 @@ def _rows(
     val_draws: int,
     seed: int,
     tf: Any,
+    variants: Sequence[str] = VARIANTS,
 ) -> tuple[dict[str, tuple[Any, Any]], dict[str, Any]]:
-    """Row label -> (planner-ready model, planner), the robust rows fitted; and fit records."""
+    """Row label -> (planner-ready model, planner), the robust rows fitted; and fit records
+    (``variants``: the rows to build, of :data:`VARIANTS`)."""
     rows, records = {}, {}
     base_pl = make_planner(base, discount=discount)
     for name, model in models.items():
@@ -126,13 +128,13 @@ def _rows(
             TemperedModel(model, edge_scale=0, temperature=1, group=()),
             base_pl,
         )
-        if has_edges:
+        if has_edges and "a2" in variants:
             rows[f"{name} a2"] = (
                 TemperedModel(model, edge_scale=1, temperature=1, group=()),
                 base_pl,
             )
         for label, rp in _fits(base, discount, val_draws, tf).items():
-            if label == "robust-edge" and not has_edges:
+            if (label == "robust-edge" and not has_edges) or label not in variants:
                 continue
             t = time.process_time()
             rp.fit(model, train_mdp, noise, seed=seed, horizon=horizon)
@@ -327,6 +329,11 @@ GYM: tuple[tuple[str, str, dict[str, Any]], ...] = (
 #: (the -10 outcome), so no state is "safe" on every action; its noise is per (state, action)
 #: pair, on the pairs where the -10 outcome is impossible.
 GYM_NOISE: dict[str, dict[str, Any]] = {"taxi": {"per": "pair"}}
+#: rows per env where not all: on Taxi one Algorithm 2 plan of SAL (lambda = 6.9, 500 states,
+#: 200 steps) takes 3.2 CPU s, so the rows that search c > 0 (~450 validation plans) would take
+#: over an hour on one core; Taxi gets greedy and the temperature alone (c = 0, plus the
+#: always-evaluated (1, 1)).
+GYM_VARIANTS: dict[str, tuple[str, ...]] = {"taxi": ("greedy", "robust-temp")}
 
 
 def run_gym(
@@ -368,6 +375,7 @@ def run_gym(
         val_draws=args.n_val_draws,
         seed=args.seed,
         tf="noise",
+        variants=GYM_VARIANTS.get(label, VARIANTS),
     )
     returns: CellReturns = {}
     for p in args.levels:
