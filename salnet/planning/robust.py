@@ -23,10 +23,21 @@ noise to expect (a noise model, :mod:`salnet.envs.noise`):
 
    ``mu0`` the model's learning start (``model.learning_start``) or the MDP's; finite horizon:
    ``V^t = r_pi_t + gamma T_pi_t V^{t+1}``; without a horizon the discounted stationary value.
-4. Choose ``argmax J``; ties go to the candidate listed first (candidates are ordered by ``c``
-   then by decreasing ``k``, so (0, 1), SAL's own reward planned with lambda = 0, wins ties,
-   then smaller ``c``). ``(0, 1)`` and ``(1, 1)`` (the paper's planner) are always candidates,
-   so on validation the choice matches or beats both.
+4. Choose the candidate of the best score among the allowed ones,
+
+       rule="mean":  S(c, k) = J(c, k);
+       rule="lcb":   S(c, k) = mean_i g_i - z se(g),  g_i = J_i(c, k) - J_i(0, 1)           (R3)
+
+   (``J_i``: the return on copy ``i``; the paired gain over (0, 1) on the same copies and its
+   standard error over the copies, ``z = lcb_z``; ``S(0, 1) = 0``), where with
+   ``clean_tolerance = tau`` a candidate is allowed only if on the **clean** training MDP
+   (level 0) it loses at most ``tau`` per unit of start mass to (0, 1): ``J0(0, 1) - J0(c, k)
+   <= tau sum_s mu0(s)`` ((0, 1) is always allowed; ``tau`` is in reward units, the mean
+   return per start state). Ties go to the candidate listed first
+   (candidates are ordered by ``c`` then by decreasing ``k``, so (0, 1), SAL's own reward
+   planned with lambda = 0, wins ties, then smaller ``c``). ``(0, 1)`` and ``(1, 1)`` (the
+   paper's planner) are always candidates, so on validation the choice's score matches or beats
+   both (under ``rule="mean"``: its return).
 
 Then every test MDP is planned with the chosen ``(c, k)``. :meth:`RobustPlanner.record` is the
 JSON-friendly account (choice, validation table, noise model, seeds) that runs store.
@@ -40,6 +51,7 @@ where no candidate beats (0, 1) on validation (then it is (0, 1)), and it costs
 from __future__ import annotations
 
 import copy
+import json
 import logging
 import math
 import time
@@ -84,6 +96,7 @@ DEFAULT_TEMPERATURES: tuple[float, ...] = (1.0, 0.5, 0.3, 0.15)
 #: with a non-zero last entry never equals one (numpy pads shorter entropy with zeros).
 VALIDATION_TAG = 0x5A1_0020
 SEARCHES = ("auto", "grid", "coordinate")
+RULES = ("mean", "lcb")
 
 
 def validation_key(seed: int, level: float, draw: int) -> list[int]:
@@ -239,13 +252,21 @@ class RobustPlanner(Planner):
             :func:`temperature_group` (all but pinned coordinates); ``"noise"``: the features
             the noise model changes (``noise_model.features``).
         search: ``grid`` (every candidate), ``coordinate`` (coordinate ascent from (0, 1):
-            best ``c`` at the current ``k``, then best ``k`` at that ``c``, until no change;
-            evaluates (0, 1) and (1, 1) first) or ``auto`` (grid up to ``max_grid``
-            candidates).
+            best ``k`` at the current ``c``, then best ``c`` at that ``k``, until no change;
+            evaluates (0, 1) and (1, 1) first; the first line, ``c = 0``, needs no MRF) or
+            ``auto`` (grid up to ``max_grid`` candidates). Default ``coordinate``: on every fit
+            of ``python -m salnet.experiments.studies.robust_planning`` it chose what the full
+            grid chooses, with 7 of the 12 ``c > 0`` candidates for SAL.
         max_grid: the ``auto`` threshold.
         start: ``model`` (score (R2) and plan under ``model.learning_start`` where it fits the
             MDP) or ``mdp`` (the MDP's ``mu0``).
         base_options: keyword options of the base planner.
+        rule: ``mean`` (the best mean validation return) or ``lcb`` (the best lower confidence
+            bound ``gain - lcb_z * se`` of the paired gain over (0, 1)), (R3).
+        lcb_z: ``z`` of ``rule="lcb"``.
+        clean_tolerance: ``None`` (no constraint) or ``tau >= 0``: only candidates losing at
+            most ``tau`` per start state (``tau sum mu0``) to (0, 1) on the clean training MDP
+            are chosen (one more plan per candidate), (R3).
         discount: planning ``gamma`` of the base planner and of (R2); default the MDP's.
 
     Raises:
@@ -262,10 +283,13 @@ class RobustPlanner(Planner):
         temperatures: Sequence[float] = DEFAULT_TEMPERATURES,
         draws: int = 5,
         temperature_features: Sequence[int] | str | None = None,
-        search: str = "auto",
+        search: str = "coordinate",
         max_grid: int = 64,
         start: str = "model",
         base_options: Mapping[str, Any] | None = None,
+        rule: str = "mean",
+        lcb_z: float = 2.0,
+        clean_tolerance: float | None = None,
         *,
         discount: float | None = None,
     ) -> None:
@@ -309,6 +333,21 @@ class RobustPlanner(Planner):
         if start not in ("model", "mdp"):
             raise ValueError(f"start: expected 'model' or 'mdp', got {start!r}")
         self.start = start
+        if rule not in RULES:
+            raise ValueError(f"rule: expected one of {RULES}, got {rule!r}")
+        self.rule = rule
+        if isinstance(lcb_z, bool) or not isinstance(lcb_z, (int, float)) or not lcb_z >= 0:
+            raise ValueError(f"lcb_z: expected a number >= 0, got {lcb_z!r}")
+        self.lcb_z = float(lcb_z)
+        if clean_tolerance is not None and (
+            isinstance(clean_tolerance, bool)
+            or not isinstance(clean_tolerance, (int, float))
+            or not (math.isfinite(clean_tolerance) and clean_tolerance >= 0)
+        ):
+            raise ValueError(
+                f"clean_tolerance: expected None or a finite number >= 0, got {clean_tolerance!r}"
+            )
+        self.clean_tolerance = None if clean_tolerance is None else float(clean_tolerance)
         self.choice: tuple[float, float] | None = None
         self._record: dict[str, Any] | None = None
         self._group: tuple[int, ...] = ()
@@ -331,6 +370,9 @@ class RobustPlanner(Planner):
                 "temperature_features": self.temperature_features,
                 "search": self.search,
                 "start": self.start,
+                "rule": self.rule,
+                "lcb_z": self.lcb_z,
+                "clean_tolerance": self.clean_tolerance,
             },
             "discount": self.discount,
         }
@@ -375,8 +417,8 @@ class RobustPlanner(Planner):
         evaluate(1.0, 1.0)
         c, k = 0.0, 1.0
         for _ in range(len(order)):
-            c_new = self._best([(x, k) for x in self.edge_scales], evaluate, rank)[0]
-            k_new = self._best([(c_new, y) for y in self.temperatures], evaluate, rank)[1]
+            k_new = self._best([(c, y) for y in self.temperatures], evaluate, rank)[1]
+            c_new = self._best([(x, k_new) for x in self.edge_scales], evaluate, rank)[0]
             if (c_new, k_new) == (c, k):
                 break
             c, k = c_new, k_new
@@ -406,13 +448,7 @@ class RobustPlanner(Planner):
         Raises:
             ValueError: without a noise model, or for a bad horizon / feature group.
         """
-        if noise_model is None or not callable(getattr(noise_model, "apply", None)):
-            raise ValueError(
-                "planner=robust needs a noise model (the test-time feature noise to expect, "
-                "salnet.envs.noise: GridworldNoise, FeatureNoise); got "
-                f"{type(noise_model).__name__}. Declare one, or use the base planner "
-                f"({self.base!r}) directly"
-            )
+        self._check_noise_model(noise_model)
         t0 = time.perf_counter()
         group = self._temperature_group(model, train_mdp.num_features, noise_model)
         H = train_mdp.horizon if horizon is None else int(horizon)
@@ -429,38 +465,73 @@ class RobustPlanner(Planner):
                 rng = np.random.default_rng(validation_key(seed, p, d))
                 copies.append((p, d, noise_model.apply(train_mdp, p, rng).with_initial(mu0)))
         cache: dict[tuple[float, float], dict[str, Any]] = {}
+        clean_mdp = train_mdp.with_initial(mu0)
+        at = np.array([p for p, _, _ in copies])
+        mass = float(mu0.sum())
+
+        def plan_return(tm: TemperedModel, m: StructuredMDP) -> float:
+            with torch.no_grad():
+                r = tm.reward_of(m).detach()
+                w = tm.edge_weights_of(m).detach()
+            plan = (
+                self.base_planner.plan_stationary(m, r, w)
+                if H is None
+                else self.base_planner.plan(m, r, w, H)
+            )
+            return policy_return(m, plan.policy, clean, start=mu0, discount=gamma)
+
+        with torch.no_grad():  # no positive edge weight anywhere: every c plans as c = 0
+            flat = all(
+                not bool((model.edge_weights_of(m).detach() > 0).any())
+                for m in [clean_mdp, *(m for _, _, m in copies)]
+            )
 
         def evaluate(c: float, k: float) -> float:
-            if (c, k) in cache:
-                return cache[(c, k)]["value"]
-            tm = TemperedModel(model, edge_scale=c, temperature=k, group=group)
-            per: dict[float, list[float]] = {p: [] for p in levels}
-            for p, _, m in copies:
-                with torch.no_grad():
-                    r = tm.reward_of(m).detach()
-                    w = tm.edge_weights_of(m).detach()
-                plan = (
-                    self.base_planner.plan_stationary(m, r, w)
-                    if H is None
-                    else self.base_planner.plan(m, r, w, H)
+            """The rule's score of (c, k), (R3); its row of the table is cached."""
+            if (c, k) not in cache:
+                tm = TemperedModel(model, edge_scale=c, temperature=k, group=group)
+                if flat and c > 0:  # exact: the same plans as (0, k)
+                    evaluate(0.0, k)
+                    same = cache[(0.0, k)]
+                    cache[(c, k)] = {**copy.deepcopy(same), "edge_scale": c, "same_as_c0": True}
+                    return evaluate(c, k)
+                values = np.array([plan_return(tm, m) for _, _, m in copies])
+                row: dict[str, Any] = {
+                    "edge_scale": c,
+                    "temperature": k,
+                    "value": float(values.mean()),
+                    "stderr": _se(values),
+                    "per_level": {f"{p:g}": float(values[at == p].mean()) for p in levels},
+                    "values": values,
+                }
+                if self.clean_tolerance is not None:
+                    row["clean_value"] = plan_return(tm, clean_mdp)
+                cache[(c, k)] = row
+                if (c, k) != (0.0, 1.0):
+                    evaluate(0.0, 1.0)
+                ref = cache[(0.0, 1.0)]
+                gain = values - ref["values"]
+                row.update(gain=float(gain.mean()), gain_stderr=_se(gain))
+                se = row["gain_stderr"] if math.isfinite(row["gain_stderr"]) else 0.0
+                row["score"] = (
+                    row["value"] if self.rule == "mean" else row["gain"] - self.lcb_z * se
                 )
-                per[p].append(policy_return(m, plan.policy, clean, start=mu0, discount=gamma))
-            values = [v for p in levels for v in per[p]]
-            cache[(c, k)] = {
-                "edge_scale": c,
-                "temperature": k,
-                "value": float(np.mean(values)),
-                "stderr": float(np.std(values, ddof=1) / math.sqrt(len(values)))
-                if len(values) > 1
-                else float("nan"),
-                "per_level": {f"{p:g}": float(np.mean(per[p])) for p in levels},
-            }
-            return cache[(c, k)]["value"]
+                if self.clean_tolerance is not None:
+                    loss = ref["clean_value"] - row["clean_value"]
+                    row["clean_loss"] = loss
+                    row["allowed"] = bool(
+                        (c, k) == (0.0, 1.0) or loss <= self.clean_tolerance * mass
+                    )
+            row = cache[(c, k)]
+            return row["score"] if row.get("allowed", True) else -math.inf
 
+        evaluate(0.0, 1.0)
         order = self.candidates()
         rank = {ck: i for i, ck in enumerate(order)}
         search = self._search(order, evaluate, rank)
-        self.choice = self._best(list(cache), lambda c, k: cache[(c, k)]["value"], rank)
+        self.choice = self._best(list(cache), evaluate, rank)
+        for row in cache.values():
+            row["values"] = [float(v) for v in row["values"]]  # per copy, in copy order
         self._group = group
         try:
             self._fitted_for = weakref.ref(model)
@@ -468,15 +539,22 @@ class RobustPlanner(Planner):
             self._fitted_for = model
         table = [cache[ck] for ck in sorted(cache, key=rank.__getitem__)]
         chosen = cache[self.choice]
+        copies_of = [{"level": p, "draw": d} for p, d, _ in copies]
         self._record = {
             "planner": self.name,
             "base": self.base,
             "choice": {"edge_scale": self.choice[0], "temperature": self.choice[1]},
             "value": chosen["value"],
+            "score": chosen["score"],
+            "rule": self.rule,
+            "lcb_z": self.lcb_z,
+            "clean_tolerance": self.clean_tolerance,
             "greedy_value": cache[(0.0, 1.0)]["value"],
             "paper_value": cache[(1.0, 1.0)]["value"],
             "temperature_features": list(group),
-            "noise_model": noise_model.settings() if hasattr(noise_model, "settings") else None,
+            "noise_model": _plain(noise_model.settings())
+            if hasattr(noise_model, "settings")
+            else None,
             "levels": levels,
             "draws": self.draws,
             "seed": int(seed),
@@ -485,8 +563,14 @@ class RobustPlanner(Planner):
             "horizon": H,
             "discount": gamma,
             "start": self.start,
+            "options": _plain(self.settings()["options"]),
+            "source": "fit",
+            "copies": copies_of,
             "evaluated": len(cache),
-            "plans": len(cache) * len(copies),
+            "plans": sum(not r.get("same_as_c0") for r in cache.values())
+            * (len(copies) + (self.clean_tolerance is not None)),
+            "edge_plans": sum(c > 0 and not r.get("same_as_c0") for (c, _), r in cache.items())
+            * len(copies),
             "seconds": time.perf_counter() - t0,
             "table": table,
         }
@@ -503,6 +587,15 @@ class RobustPlanner(Planner):
             self._record["seconds"],
         )
         return self
+
+    def _check_noise_model(self, noise_model: Any) -> None:
+        if noise_model is None or not callable(getattr(noise_model, "apply", None)):
+            raise ValueError(
+                "planner=robust needs a noise model (the test-time feature noise to expect, "
+                "salnet.envs.noise: GridworldNoise, FeatureNoise); got "
+                f"{type(noise_model).__name__}. Declare one, or use the base planner "
+                f"({self.base!r}) directly"
+            )
 
     @staticmethod
     def _best(
@@ -525,6 +618,101 @@ class RobustPlanner(Planner):
         new = copy.copy(self)
         vars(new).update(choice=None, _record=None, _fitted_for=None)
         return new.fit(model, train_mdp, noise_model, **kwargs)
+
+    def stored_mismatch(
+        self,
+        stored: Mapping[str, Any],
+        train_mdp: StructuredMDP,
+        noise_model: Any,
+        *,
+        horizon: int | None = None,
+    ) -> list[str]:
+        """What differs between a stored :meth:`record` and the fit this planner would run
+        (one line per field: planner options, noise model, horizon, discount, start); empty
+        when the stored choice is this planner's. The seed is not compared: the choice belongs
+        to the model, whatever seed later evaluates it."""
+        H = train_mdp.horizon if horizon is None else int(horizon)
+        gamma = train_mdp.discount if self.discount is None else self.discount
+        want = {
+            "options": _plain(self.settings()["options"]),
+            "noise_model": _plain(noise_model.settings())
+            if hasattr(noise_model, "settings")
+            else None,
+            "horizon": H,
+            "discount": float(gamma),
+            "start": self.start,
+        }
+        out = []
+        for key, value in want.items():
+            got = _plain(stored.get(key))
+            if key == "discount" and got is not None:
+                got = float(got)
+            if got != value:
+                out.append(f"{key}: stored {json.dumps(got)}, configured {json.dumps(value)}")
+        return out
+
+    def for_model(
+        self,
+        model: Any,
+        train_mdp: StructuredMDP,
+        noise_model: Any,
+        *,
+        seed: int = 0,
+        horizon: int | None = None,
+        stored: Mapping[str, Any] | None = None,
+    ) -> RobustPlanner:
+        """A copy of this planner for ``model``: the ``stored`` choice (a :meth:`record`, e.g.
+        ``checkpoint.pt``'s ``robust``) when it was fitted with this planner's options, noise
+        model, horizon and discount (:meth:`stored_mismatch`; ``record()["source"]`` is then
+        ``"checkpoint"``, no plan is made); otherwise :meth:`fitted_copy` (``"fit"``), and where
+        a stored choice differs, a re-fit logged as a warning naming the differences
+        (``"refit"``, the differences in ``record()["stored_mismatch"]``).
+
+        Raises:
+            ValueError: as :meth:`fit`, or for a malformed stored record.
+        """
+        if stored is None:
+            return self.fitted_copy(model, train_mdp, noise_model, seed=seed, horizon=horizon)
+        self._check_noise_model(noise_model)
+        diff = self.stored_mismatch(stored, train_mdp, noise_model, horizon=horizon)
+        if diff:
+            logger.warning(
+                "robust: the stored choice %s was fitted under other settings (%s); re-fitting "
+                "on noised copies of the training task with the configured ones",
+                stored.get("choice"),
+                "; ".join(diff),
+            )
+            new = self.fitted_copy(model, train_mdp, noise_model, seed=seed, horizon=horizon)
+            vars(new)["_record"].update(source="refit", stored_mismatch=diff)
+            return new
+        try:
+            choice = (
+                float(stored["choice"]["edge_scale"]),
+                float(stored["choice"]["temperature"]),
+            )
+            group = tuple(int(j) for j in stored["temperature_features"])
+        except (KeyError, TypeError, ValueError) as exc:
+            raise ValueError(
+                f"planner=robust: malformed stored choice ({type(exc).__name__}: {exc})"
+            ) from None
+        if any(not 0 <= j < train_mdp.num_features for j in group):
+            raise ValueError(
+                f"planner=robust: stored temperature_features {list(group)} outside the "
+                f"{train_mdp.num_features} features"
+            )
+        try:
+            ref: Any = weakref.ref(model)
+        except TypeError:
+            ref = model
+        new = copy.copy(self)
+        vars(new).update(
+            choice=choice,
+            _group=group,
+            _fitted_for=ref,
+            _record={**_plain(stored), "source": "checkpoint"},
+        )
+        logger.info("robust: using the stored choice %s (no re-fit)", stored["choice"])
+        return new
 
     def record(self) -> dict[str, Any]:
         """JSON-friendly account of the fit: choice, validation ``table`` (one row per
@@ -625,6 +813,22 @@ class RobustPlanner(Planner):
         self, scores: np.ndarray, edges: np.ndarray, weights: np.ndarray, init: np.ndarray
     ) -> np.ndarray:
         raise AssertionError("RobustPlanner delegates to its base planner")
+
+
+def _se(x: np.ndarray) -> float:
+    """Standard error of the mean of ``x`` (``nan`` for fewer than two values)."""
+    return float(np.std(x, ddof=1) / math.sqrt(len(x))) if len(x) > 1 else float("nan")
+
+
+def _plain(value: Any) -> Any:
+    """``value`` as plain JSON data (tuples as lists, numpy scalars as numbers; NaN kept)."""
+    return json.loads(json.dumps(value, default=_json_default))
+
+
+def _json_default(value: Any) -> Any:
+    if isinstance(value, np.generic):
+        return value.item()
+    raise TypeError(f"not plain data: {value!r}")
 
 
 def validation_figure(record: Mapping[str, Any]) -> Any:
