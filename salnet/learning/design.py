@@ -23,16 +23,59 @@ from torch import nn
 from salnet.learning.lbfgs import FitResult, separating_direction
 from salnet.learning.model import LearnedModel
 from salnet.learning.modules import regularizer
+from salnet.model.kernels import AffineModel
 
 logger = logging.getLogger(__name__)
 
-__all__ = ["FixedDesign", "check_separability", "model_prior"]
+__all__ = ["FixedDesign", "check_separability", "model_prior", "prior_hessian"]
 
 
 def model_prior(reward: nn.Module, edge: nn.Module | None) -> torch.Tensor | float:
     """The prior term of the reward and edge models (scaled by ``l2 / 2`` in the objective):
     :func:`~salnet.learning.modules.regularizer` of each."""
     return regularizer(reward) + (regularizer(edge) if edge is not None else 0.0)
+
+
+def prior_hessian(
+    modules: Sequence[nn.Module | None], params: Sequence[torch.Tensor]
+) -> torch.Tensor | None:
+    """The closed-form ``H`` (D, D) of :func:`model_prior` ``q(x) = q(0) + x^T H x`` over the
+    flat ``params`` when every module is a shipped kernel model (a linear or kernel reward / edge
+    model, or a feature-block sum of them) and each parameter of ``params`` is the weight vector
+    of exactly one of them; else ``None`` (then :meth:`FixedDesign.build` probes the prior).
+
+    The learner's fixed design uses it instead of ``D + 1`` autograd probes; the result is the
+    probe's bit for bit, and :meth:`FixedDesign.build` still checks the quadratic at a random
+    point.
+    """
+    blocks: list[tuple[nn.Parameter, torch.Tensor]] = []
+    for m in modules:
+        if m is None:
+            continue
+        sub = m.prior_blocks() if isinstance(m, AffineModel) else None
+        if sub is None:
+            return None
+        blocks += sub
+    where = {id(p): i for i, p in enumerate(params)}
+    sizes = [p.numel() for p in params]
+    offsets = np.concatenate([[0], np.cumsum(sizes)]).astype(int)
+    D = int(offsets[-1])
+    H = torch.zeros(D, D, dtype=torch.float64)
+    seen: set[int] = set()
+    for p, h in blocks:
+        if id(p) in seen:  # one parameter in two priors: leave it to the probe
+            return None
+        seen.add(id(p))
+        i = where.get(id(p))
+        if i is None:  # frozen: a constant of the prior, no block of H
+            continue
+        lo, hi = offsets[i], offsets[i + 1]
+        if h.shape != (hi - lo, hi - lo):
+            return None
+        H[lo:hi, lo:hi] = h.detach().cpu()
+    if len(seen & set(where)) != len(params):  # a parameter outside every known prior
+        return None
+    return H
 
 
 class FixedDesign:
@@ -69,17 +112,19 @@ class FixedDesign:
         coefficients: Callable[[], tuple[torch.Tensor, torch.Tensor | None]],
         designs: Any,
         prior: Callable[[], torch.Tensor | float],
+        hessian: Callable[[], torch.Tensor | None] | None = None,
     ) -> FixedDesign | None:
         """The design of ``R = X_R a(x)``, ``w = X_w b(x)``.
 
         ``coefficients()`` returns the current ``(a, b)`` (``b`` is ``None`` without an edge
         model), ``designs`` is ``(X_R (P, D_R), X_w (E, D_w))`` (``D_w = 0`` without an edge
         model), or one such pair per neighbourhood (several MDPs), and ``prior()`` the
-        squared norm. ``a``, ``b`` and ``prior`` are probed at ``0`` and the unit vectors of the
-        flat parameters (exact for affine / quadratic maps; only the short coefficient vectors
-        are evaluated, so this costs ``O(D (D_R + D_w))`` plus one backward pass of the prior
-        per probe) and checked at a seeded random point; ``None`` if they are not affine /
-        quadratic.
+        squared norm; ``hessian()``, if given, the prior's closed-form ``H`` (no linear term;
+        see :func:`prior_hessian`) or ``None``. ``a``, ``b`` and ``prior`` are probed at ``0``
+        and the unit vectors of the flat parameters (exact for affine / quadratic maps; only the
+        short coefficient vectors are evaluated, so this costs ``O(D (D_R + D_w))`` plus one
+        backward pass of the prior per probe) and checked at a seeded random point; ``None``
+        if they are not affine / quadratic.
         """
         sizes = [p.numel() for p in params]
         D = sum(sizes)
@@ -109,6 +154,12 @@ class FixedDesign:
                 ]
             )
 
+        def prior_value(x: torch.Tensor) -> float:
+            put(x)
+            with torch.no_grad():
+                q = prior()
+            return float(q.detach()) if isinstance(q, torch.Tensor) else float(q)
+
         probes = torch.cat(
             [saved.new_zeros(1, D), torch.eye(D, dtype=saved.dtype, device=saved.device)]
         )
@@ -120,20 +171,24 @@ class FixedDesign:
                     cols.append(coef())
             C = torch.stack(cols, 1)  # (D_R + D_w, D + 1)
             c0, J = C[:, 0], C[:, 1:] - C[:, :1]
-            q0, b = prior_and_grad(probes[0])
-            H = (
-                torch.stack([prior_and_grad(x)[1] - b for x in probes[1:]], 1) / 2
-                if D
-                else torch.zeros(0, 0, dtype=torch.float64)
-            )
-            H = (H + H.T) / 2
+            closed = hessian() if hessian is not None else None
+            if closed is not None and closed.shape == (D, D):
+                q0, b, H = prior_value(probes[0]), torch.zeros(D, dtype=torch.float64), closed
+            else:
+                q0, b = prior_and_grad(probes[0])
+                H = (
+                    torch.stack([prior_and_grad(x)[1] - b for x in probes[1:]], 1) / 2
+                    if D
+                    else torch.zeros(0, 0, dtype=torch.float64)
+                )
+                H = (H + H.T) / 2
             # affine / quadratic? one check at a seeded random point
             x = torch.randn(D, generator=torch.Generator().manual_seed(0), dtype=torch.float64)
             xd = x.to(saved.device)
             with torch.no_grad():
                 put(xd)
                 c_x = coef()
-            q_x = prior_and_grad(xd)[0]
+            q_x = prior_value(xd)
         finally:
             put(saved)
         scale = 1e-9 * (1.0 + (float(c_x.abs().max()) if c_x.numel() else 0.0))

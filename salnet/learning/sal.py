@@ -41,7 +41,7 @@ import torch
 from torch import nn
 
 from salnet.checks import check_choice, check_fixed_reward
-from salnet.learning.design import FixedDesign, check_separability, model_prior
+from salnet.learning.design import FixedDesign, check_separability, model_prior, prior_hessian
 from salnet.learning.lbfgs import FitResult, fit, fit_arrays
 from salnet.learning.metrics import Metrics
 from salnet.learning.model import LearnedModel
@@ -292,6 +292,7 @@ class _Likelihood:
             self.parts.coefficients,
             designs,
             lambda: model_prior(self.reward, self.edge),
+            lambda: prior_hessian([self.reward, self.edge], free),
         )
         if design is None:
             raise ValueError(

@@ -155,6 +155,21 @@ class AffineModel(nn.Module):
         """The prior term the learner scales by ``l2 / 2``: the squared RKHS norm."""
         return self.squared_norm()
 
+    def prior_blocks(self) -> list[tuple[nn.Parameter, torch.Tensor]] | None:
+        """``(weights, H)`` pairs with ``regularizer() = sum w^T H w`` (no linear or constant
+        term in the trainable weights) in closed form, for the learner's fixed design; ``None``
+        (the default, and for any subclass that overrides the prior) when unknown, and the
+        learner probes the prior instead."""
+        return None
+
+    def _own_prior(self, owner: type) -> bool:
+        """Whether this model's prior is ``owner``'s shipped ``squared_norm`` (not overridden)."""
+        cls = type(self)
+        return bool(
+            cls.regularizer is AffineModel.regularizer
+            and cls.squared_norm is vars(owner)["squared_norm"]
+        )
+
 
 def is_affine(module: nn.Module) -> bool:
     """Whether ``module`` declares itself affine in its parameters (:class:`AffineModel`)."""
@@ -218,6 +233,12 @@ class LinearReward(AffineModel):
     def squared_norm(self) -> torch.Tensor:
         return (self.weights * ~self.fixed_mask).pow(2).sum()
 
+    def prior_blocks(self) -> list[tuple[nn.Parameter, torch.Tensor]] | None:
+        # ||w * ~fixed||^2: H = diag(~fixed)
+        if not self._own_prior(LinearReward):
+            return None
+        return [(self.weights, torch.diag((~self.fixed_mask).to(torch.float64)))]
+
 
 class KernelReward(AffineModel):
     """Representer reward ``R_alpha(s, a) = sum_j alpha_j k(phi(s, a), phi_j)`` (paper Eq. 5).
@@ -274,6 +295,16 @@ class KernelReward(AffineModel):
 
     def squared_norm(self) -> torch.Tensor:
         return self.weights @ self._k(self.support, self.support) @ self.weights
+
+    def prior_blocks(self) -> list[tuple[nn.Parameter, torch.Tensor]] | None:
+        # w^T K w: H = (K^T + K) / 2 symmetrised, the learner's probe (gradient differences
+        # at the unit vectors) bit for bit
+        if not self._own_prior(KernelReward):
+            return None
+        with torch.no_grad():
+            K = self._k(self.support, self.support).to(torch.float64)
+        half = (K.T + K) / 2
+        return [(self.weights, (half + half.T) / 2)]
 
 
 class LinearEdgeWeights(LinearReward):
@@ -338,6 +369,17 @@ class FeatureBlockReward(AffineModel):
             d = m.design_matrix(x[:, cols])
             blocks.append(d if gate is None else x[:, gate : gate + 1] * d)
         return torch.cat(blocks, 1)
+
+    def prior_blocks(self) -> list[tuple[nn.Parameter, torch.Tensor]] | None:
+        if not self._own_prior(FeatureBlockReward):
+            return None
+        blocks: list[tuple[nn.Parameter, torch.Tensor]] = []
+        for part in self._models():
+            sub = part.prior_blocks()
+            if sub is None:
+                return None
+            blocks += sub
+        return blocks
 
     def squared_norm(self) -> torch.Tensor:
         # at least one component (checked in __init__): a tensor, never sum's start value 0

@@ -24,7 +24,7 @@ from __future__ import annotations
 import logging
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, cast
 
 import networkx as nx
 import numpy as np
@@ -525,6 +525,22 @@ class StructuredMDP:
         carries no evidence about the reward and only a spurious one about the structure term
         (see :func:`salnet.model.start.learning_start`).
         """
+        # cached per MDP, keyed on the identity and in-place version of every tensor it reads
+        # (a copy with a replaced tensor, or an in-place edit, recomputes); a copy is returned
+        deps = (self.features, self.state_ptr, self.trans_prob, self.trans_pair, self.trans_next)
+        key = tuple(t._version for t in deps)  # noqa: SLF001 (torch's in-place counter)
+        cached = self.__dict__.get("_equivalent_cache")
+        if (
+            cached is not None
+            and cached[1] == key
+            and all(a is b for a, b in zip(cached[0], deps, strict=True))
+        ):
+            return cast(np.ndarray, cached[2].copy())
+        out = self._equivalent_action_states()
+        self.__dict__["_equivalent_cache"] = (deps, key, out.copy())
+        return out
+
+    def _equivalent_action_states(self) -> np.ndarray:
         S, P = self.num_states, self.num_pairs
         counts = self.num_valid_actions.cpu().numpy()
         ptr = self.state_ptr.cpu().numpy()
