@@ -225,7 +225,20 @@ class FixedDesign:
 
     def objective(self, l2: float) -> Callable[[np.ndarray], tuple[float, np.ndarray]]:
         """``x -> (f(x), df/dx)`` (see the class docstring)."""
-        G, b, H = self.G, self.b, self.H
+        G, b, H, c = self.G, self.b, self.H, self.c
+        if self.segments == [(0, len(c))]:  # one demonstration: the same operations, no slicing
+
+            def fun_one(x: np.ndarray) -> tuple[float, np.ndarray]:
+                z = G @ x + c
+                m = max(0.0, float(z.max(initial=0.0)))
+                e = np.exp(z - m)
+                total = math.exp(-m) + float(e.sum())
+                f = 0.0 + (m + math.log(total))
+                Hx = H @ x
+                f += 0.5 * l2 * (float(b @ x) + float(x @ Hx))
+                return f, G.T @ (e / total) + 0.5 * l2 * (b + 2.0 * Hx)
+
+            return fun_one
 
         def fun(x: np.ndarray) -> tuple[float, np.ndarray]:
             z = G @ x + self.c

@@ -218,10 +218,11 @@ def fit_arrays(
 
     def wrapped(x: np.ndarray) -> tuple[float, np.ndarray]:
         f, g = fun(x)
-        if not np.isfinite(f):
+        f = float(f)
+        if not math.isfinite(f):
             raise FloatingPointError(f"objective became {f}; check features and weights")
-        cache["x"], cache["f"], cache["g"] = x.copy(), float(f), g
-        return float(f), g
+        cache["x"], cache["f"], cache["g"] = x.copy(), f, g
+        return f, g
 
     start = time.perf_counter()
     f0, g0 = wrapped(np.asarray(x0, dtype=np.float64))
@@ -237,7 +238,7 @@ def fit_arrays(
 
     def callback(intermediate_result: Any) -> None:  # scipy passes an OptimizeResult by this name
         x = intermediate_result.x
-        if not np.array_equal(x, cache["x"]):
+        if not (x == cache["x"]).all():  # same shape always: np.array_equal without its checks
             wrapped(x)
         it = len(history)
         f, g = cache["f"], float(np.abs(cache["g"]).max(initial=0.0))
@@ -247,7 +248,8 @@ def fit_arrays(
             _record(metrics, tag, it, f, g, seconds)
         if on_iteration is not None:
             on_iteration(it, x)
-        bar.update(1)
+        if progress:
+            bar.update(1)
 
     if history[0]["grad_norm"] <= tol_grad:
         x, reason = np.array(x0, dtype=np.float64), "grad_tol"
