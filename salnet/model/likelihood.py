@@ -486,20 +486,31 @@ class PolicyNeighbourhood:
             assert bool((denom > 0).all()), "Sherman-Morrison denominator must be positive"
             self.nb_occ = d[self.nb_state] / denom
         # structure: delta_n = sum_{e at s_n} w_e ([a' == pi(o)] - [pi(s) == pi(o)])
-        node, other, edge = mdp.edges_at()
-        order = torch.argsort(node, stable=True)
+        # (integer bookkeeping in numpy: a few microseconds per operation instead of torch's
+        # dispatch; the results are exact, so identical to the torch formulation)
+        e = mdp.edges.cpu().numpy()
+        ne = len(e)
+        node = np.concatenate([e[:, 0], e[:, 1]])
+        other = np.concatenate([e[:, 1], e[:, 0]])
+        edge = np.concatenate([np.arange(ne), np.arange(ne)])
+        order = np.argsort(node, kind="stable")
         node, other, edge = node[order], other[order], edge[order]
-        deg = torch.bincount(node, minlength=S)
-        ptr = torch.cat([deg.new_zeros(1), deg.cumsum(0)])
-        reps = deg[self.nb_state]
-        rep = torch.repeat_interleave(torch.arange(len(nb), device=mdp.device), reps)
-        start = torch.repeat_interleave(ptr[self.nb_state] - torch.cumsum(reps, 0) + reps, reps)
-        pos = start + torch.arange(len(rep), device=mdp.device)
-        a_new = mdp.pair_action[nb][rep]
-        a_old = self.actions[self.nb_state][rep]
-        a_o = self.actions[other[pos]]
-        self._rep, self._edge = rep, edge[pos]
-        self._coef = (a_new == a_o).to(torch.float64) - (a_old == a_o).to(torch.float64)
+        deg = np.bincount(node, minlength=S)
+        ptr = np.concatenate([[0], np.cumsum(deg)])
+        nb_state, actions = self.nb_state.cpu().numpy(), self.actions.cpu().numpy()
+        reps = deg[nb_state]
+        rep = np.repeat(np.arange(len(nb_state)), reps)
+        start = np.repeat(ptr[nb_state] - np.cumsum(reps) + reps, reps)
+        pos = start + np.arange(len(rep), dtype=np.int64)
+        a_new = mdp.pair_action.cpu().numpy()[nb.cpu().numpy()][rep]
+        a_old = actions[nb_state][rep]
+        a_o = actions[other[pos]]
+        as_long = lambda x: torch.as_tensor(x, dtype=torch.long, device=mdp.device)
+        self._rep, self._edge = as_long(rep), as_long(edge[pos])
+        self._coef = torch.as_tensor(
+            (a_new == a_o).astype(np.float64) - (a_old == a_o).astype(np.float64),
+            device=mdp.device,
+        )
 
     def _sparse_one_state(self, nb: torch.Tensor, method: str) -> tuple[torch.Tensor, torch.Tensor]:
         """Occupancy ``d`` (S,) and ``tm[p] = T(p, :) . M[:, state(p)]`` for the pairs of the
