@@ -462,6 +462,14 @@ class StructuredMDP:
             f"gamma={self.discount}, {obj})"
         )
 
+    def __getstate__(self) -> dict[str, Any]:
+        """Pickles and deep copies leave out the derived-data cache of
+        :meth:`equivalent_action_states` (a copied tensor's in-place version counter restarts,
+        so its key could not tell a stale entry); the copy recomputes it."""
+        state = dict(self.__dict__)
+        state.pop("_equivalent_cache", None)
+        return state
+
     def to(self, device: str | torch.device) -> StructuredMDP:
         """Returns a shallow copy with every tensor on ``device``."""
         new = self.__class__.__new__(self.__class__)

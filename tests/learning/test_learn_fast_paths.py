@@ -4,6 +4,9 @@ kernel models (against the autograd probe it replaces, bit for bit) and the per-
 
 from __future__ import annotations
 
+import copy
+import pickle
+
 import numpy as np
 import pytest
 import torch
@@ -150,3 +153,18 @@ def test_equivalent_action_states_cache_follows_edits():
     with torch.no_grad():  # an in-place edit of the transitions: state 1's actions agree
         fresh.trans_next[fresh.trans_pair == fresh.state_ptr[1]] = 1
     np.testing.assert_array_equal(fresh.equivalent_action_states(), [True, True])
+
+
+def test_equivalent_action_states_cache_is_not_copied():
+    """A deep copy or pickle restarts the tensors' version counters: an entry cached after one
+    in-place edit must not answer for the copy of a later edit."""
+    mdp = _two_state_mdp()
+    with torch.no_grad():  # every tensor it reads at version 1 (a copy's), the same answer
+        for t in (mdp.features, mdp.state_ptr, mdp.trans_prob, mdp.trans_pair, mdp.trans_next):
+            t.mul_(1)
+    np.testing.assert_array_equal(mdp.equivalent_action_states(), [True, False])
+    with torch.no_grad():
+        mdp.features[mdp.state_ptr[0]] += 1.0  # version 2: state 0's actions differ
+    for twin in (copy.deepcopy(mdp), pickle.loads(pickle.dumps(mdp))):
+        np.testing.assert_array_equal(twin.equivalent_action_states(), [False, False])
+    np.testing.assert_array_equal(mdp.equivalent_action_states(), [False, False])
