@@ -13,6 +13,7 @@ import contextlib
 import dataclasses
 import logging
 import os
+import re
 import sys
 import time
 from collections.abc import Callable, Iterator, Mapping, Sequence
@@ -54,6 +55,7 @@ __all__ = [
     "check_config",
     "check_run_device",
     "check_subdir",
+    "checkpoint_env_overrides",
     "make_writer",
     "run_evaluate",
     "run_train",
@@ -465,6 +467,77 @@ def _stored_env(path: str | Path) -> tuple[str, Mapping[str, Any] | None]:
     return payload["env"], stored if isinstance(stored, Mapping) else None
 
 
+def _stored_task_overrides(trained_on: str, stored: Mapping[str, Any] | None) -> list[str]:
+    """``env=<trained_on>`` and the ``env.*`` overrides of the task keys that differ from that
+    env's defaults: the command-line settings that evaluate a checkpoint on its own task."""
+    fix = [f"env={trained_on}"]
+    plugin = ENVS.get(trained_on)
+    if stored is not None and plugin is not None:
+        defaults = dataclasses.asdict(plugin.Config(name=trained_on))
+        for k in plugin.task_keys:
+            if k in stored:
+                fix += overrides_to_match(f"env.{k}", stored[k], defaults.get(k))
+    return fix
+
+
+_CHOICE = re.compile(r"^(\+\+|\+|~)?(env|experiment)(=|$)")
+
+
+def _override_key(arg: str) -> str:
+    return arg.partition("=")[0].lstrip("+~")
+
+
+def checkpoint_env_overrides(args: Sequence[str]) -> list[str]:
+    """The overrides that make ``evaluate.py checkpoint=PATH`` evaluate a checkpoint on the env
+    and task it was trained on when the command line does not choose the env.
+
+    ``args`` are the command-line overrides. The result is ``env=<the checkpoint's env>`` and
+    the ``env.<task key>`` overrides of the task settings it was trained with, except the task
+    keys the command line sets itself (``env.make_kwargs.is_slippery=false``: the user's
+    setting stays, and :func:`check_checkpoint_tasks` compares it with the checkpoint's).
+    Other ``env.*`` settings (``env.eval.episodes=400``) apply on top. Nothing is inferred
+    (``[]``) when an argument chooses the env or an experiment (``env=...``,
+    ``experiment=...``, which may set it), when no single ``checkpoint=`` /
+    ``checkpoints=[...]`` value is given (e.g. a multirun sweep over checkpoints), when a file
+    cannot be read (the normal start-up error names it), or when the checkpoints come from
+    different tasks (refused later, with the overrides for each). A checkpoint saved outside
+    ``train.py`` (no stored run config) gives ``env=<its env>`` only.
+    """
+    if any(_CHOICE.match(a) for a in args):
+        return []
+    paths: list[str] = []
+    for a in args:
+        key, sep, value = a.partition("=")
+        key = key.lstrip("+")
+        if not sep or key not in ("checkpoint", "checkpoints"):
+            continue
+        if key == "checkpoint":
+            if "," in value:  # a sweep: each job may differ
+                return []
+            paths.append(value)
+        else:
+            paths += [v.strip().strip("'\"") for v in value.strip("[]").split(",") if v.strip()]
+    if not paths:
+        return []
+    found = set()
+    for path in paths:
+        try:
+            trained_on, stored = _stored_env(path)
+        except (OSError, ValueError):
+            return []
+        found.add(tuple(_stored_task_overrides(trained_on, stored)))
+    if len(found) != 1:
+        return []
+    given = [_override_key(a) for a in args if _override_key(a).startswith("env.")]
+
+    def chosen(override: str) -> bool:
+        key = _override_key(override)
+        return any(g == key or g.startswith(key + ".") or key.startswith(g + ".") for g in given)
+
+    choice, *task = found.pop()
+    return [choice, *(o for o in task if not chosen(o))]
+
+
 def check_checkpoint_tasks(
     paths: Sequence[str | Path], env_config: Any, *, allow_mismatch: bool = False
 ) -> dict[str, list[str]]:
@@ -490,13 +563,7 @@ def check_checkpoint_tasks(
     for path in paths:
         trained_on, stored = _stored_env(path)
         if trained_on != env_config.name:
-            fix = [f"env={trained_on}"]
-            plugin = ENVS.get(trained_on)
-            if stored is not None and plugin is not None:
-                defaults = dataclasses.asdict(plugin.Config(name=trained_on))
-                for k in plugin.task_keys:
-                    if k in stored:
-                        fix += overrides_to_match(f"env.{k}", stored[k], defaults.get(k))
+            fix = _stored_task_overrides(trained_on, stored)
             raise ValueError(
                 f"checkpoint {str(path)!r} was trained on env={trained_on}, not "
                 f"env={env_config.name}; evaluate it with {' '.join(fix)}"

@@ -11,6 +11,8 @@ import pytest
 from hydra_helpers import ROOT, compose_config
 from omegaconf import OmegaConf
 
+from salnet.experiments.runner import checkpoint_env_overrides
+
 pytest.importorskip("gymnasium")
 
 EVAL = ["logger=none", "env.eval.episodes=400"]
@@ -123,16 +125,16 @@ def test_gym_env_as_scripts(tmp_path):
             check=False,
         )
         assert res.returncode == 0, res.stderr[-3000:]
+        return res.stdout
 
     run("train.py", "env=gym", "env.id=FrozenLake-v1", *FAST, f"hydra.run.dir={tmp_path / 't'}")
-    run(
+    out = run(  # no env settings: evaluate.py takes them from the checkpoint
         "evaluate.py",
-        "env=gym",
-        "env.id=FrozenLake-v1",
         *EVAL,
         f"checkpoint={tmp_path / 't' / 'checkpoint.pt'}",
         f"hydra.run.dir={tmp_path / 'e'}",
     )
+    assert "evaluate.py: from the checkpoint: env=gym\n" in out
     r = json.loads((tmp_path / "e" / "results.json").read_text())["returns"]["sal"]
     assert abs(r["exact"] - r["rollout_mean"]) <= 4 * r["rollout_stderr"]
 
@@ -184,6 +186,32 @@ def test_a_checkpoint_is_evaluated_only_on_its_own_task(entry, tmp_path):
     assert list(record["env_mismatch"].values()) == [
         ["env.make_kwargs: trained with {'map_name': '8x8'}, given {}"]
     ]
+    # with no env setting on the command line, evaluate.py adds the checkpoint's env and task
+    path = str(tmp_path / "train" / "checkpoint.pt")
+    inferred = checkpoint_env_overrides([f"checkpoint={path}", "planner=greedy"])
+    assert inferred == ["env=gym", "++env.make_kwargs.map_name=8x8"]
+    assert checkpoint_env_overrides([f"checkpoints=[{path}]"]) == inferred
+    inferred_run = run(inferred, "inferred")
+    assert inferred_run["expert_return"] == own["expert_return"]
+    exact = {k: v["exact"] for k, v in results["returns"].items()}
+    again = json.loads((tmp_path / "inferred" / "results.json").read_text())["returns"]
+    assert {k: v["exact"] for k, v in again.items()} == exact
+    # other env settings apply on top; a task key the user sets stays theirs (and is checked)
+    assert checkpoint_env_overrides([f"checkpoint={path}", *EVAL]) == inferred
+    for mine in ("++env.make_kwargs.map_name=4x4", "~env.make_kwargs", "env.make_kwargs={}"):
+        assert checkpoint_env_overrides([f"checkpoint={path}", mine]) == ["env=gym"], mine
+    with pytest.raises(ValueError, match="evaluate it on its own task with"):
+        run(checkpoint_env_overrides([ckpt, "++env.make_kwargs.map_name=4x4"]), "mine")
+    # nothing is inferred when the user chose the env, an experiment, or gave no single file
+    for args in (
+        [f"checkpoint={path}", "env=gym"],
+        [f"checkpoint={path}", "+env=gym"],
+        [f"checkpoint={path}", "experiment=fig2_paper_weights"],
+        [f"checkpoint={path},{path}"],
+        [f"checkpoint={tmp_path / 'missing.pt'}"],
+        ["planner=greedy"],
+    ):
+        assert checkpoint_env_overrides(args) == [], args
 
 
 def _api_pipeline(env_id: str, horizon: int | None):
