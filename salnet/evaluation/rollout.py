@@ -212,8 +212,15 @@ def _simulate_torch(
     return returns, start_states
 
 
-# Trials simulated together by the numpy rollout: the working set of one step stays in cache.
-_CHUNK = 1 << 14
+# Trials simulated together by the numpy rollout (at most ``_CHUNK_ENTRIES // (H + 1)`` of them,
+# at least 1024, for long horizons): large enough that numpy's per-call cost is amortised.
+_CHUNK = 1 << 15
+_CHUNK_ENTRIES = 1 << 21
+# Buckets per unit interval of the bucketed inverse CDF (a power of two: ``u * _BUCKETS`` and
+# ``c * _BUCKETS`` are exact, so comparisons of the scaled values are those of the unscaled).
+_BUCKETS = 256
+# Cache-sized blocks of trials for the (n, H + 1) -> (H + 1, n) transpose of the bucket indices.
+_TRANSPOSE_BLOCK = 1024
 
 
 def _simulate_numpy(
@@ -229,9 +236,11 @@ def _simulate_numpy(
 
     Uniforms: a 62-bit seed drawn from the torch ``generator`` seeds a numpy PCG64 stream read
     row by row as an (N, H + 1) array -- trial i always uses row i, whatever N (common random
-    numbers) -- in chunks of ``_CHUNK`` trials. Per step, the policy's tables are gathered per
-    state once (``(K - 1, S)`` thresholds, ``(S, K)`` next states), so each trial costs K - 1
-    gathers and comparisons, one gather for the next state and one for the reward.
+    numbers) -- in chunks of at most ``_CHUNK`` trials. With at most ``_DENSE_DEGREE`` next
+    states per pair the next state comes from :meth:`_NumpySampler.bucketed` (one table gather
+    per trial, the exact comparisons only where a threshold falls inside the uniform's bucket);
+    otherwise from :meth:`_NumpySampler.sample`. Both give the first transition whose cumulative
+    probability exceeds the uniform, the same draws.
     """
     H, S = pairs.shape
     seed = int(torch.randint(0, 2**62, (1,), generator=generator))
@@ -240,20 +249,54 @@ def _simulate_numpy(
     r_np = r.numpy()
     cdf = start_cdf.numpy()
     table = _NumpySampler(mdp)
-    steps = [table.step(pairs_np[t]) for t in range(H)]
     rewards = [r_np[pairs_np[t]] * (gamma**t) for t in range(H)]
     returns = np.zeros(N)
     start_states = np.empty(N, dtype=np.int64)
-    for lo in range(0, N, _CHUNK):
-        hi = min(N, lo + _CHUNK)
-        u = np.ascontiguousarray(rng.random((hi - lo, H + 1)).T)  # (H + 1, n), row-major draws
-        s = np.minimum(np.searchsorted(cdf, u[0], side="right"), S - 1)
+    chunk = min(N, _CHUNK, max(1024, _CHUNK_ENTRIES // (H + 1)))
+    if not table.dense:
+        steps = [table.step(pairs_np[t]) for t in range(H)]
+        for lo in range(0, N, chunk):
+            hi = min(N, lo + chunk)
+            u = np.ascontiguousarray(rng.random((hi - lo, H + 1)).T)  # (H + 1, n)
+            s = np.minimum(np.searchsorted(cdf, u[0], side="right"), S - 1)
+            start_states[lo:hi] = s
+            ret = returns[lo:hi]
+            for t in range(H):
+                ret += np.take(rewards[t], s)
+                if t + 1 < H:
+                    s = table.sample(steps[t], s, u[t + 1])
+        return torch.from_numpy(returns), torch.from_numpy(start_states)
+    B = _BUCKETS
+    pair_base = [pairs_np[t] * B for t in range(H)]  # pair * B: row of the bucket table
+    raw_buf = np.empty((chunk, H + 1))
+    scaled_buf = np.empty((chunk, H + 1), dtype=np.int32)
+    buckets_buf = np.empty((H + 1, chunk), dtype=np.int32)
+    gathered_buf = np.empty(chunk)
+    key_buf = np.empty(chunk, dtype=np.int64)
+    state_buf = np.empty(chunk, dtype=np.int64)
+    flag_buf = np.empty(chunk, dtype=bool)
+    for lo in range(0, N, chunk):
+        hi = min(N, lo + chunk)
+        n = hi - lo
+        raw = rng.random((n, H + 1), out=raw_buf[:n])  # row i: trial lo + i
+        s = state_buf[:n]
+        np.minimum(np.searchsorted(cdf, raw[:, 0], side="right"), S - 1, out=s)
         start_states[lo:hi] = s
+        np.multiply(raw, B, out=raw)  # exact: B is a power of two
+        scaled = scaled_buf[:n]
+        np.copyto(scaled, raw, casting="unsafe")  # floor(u * B), the bucket
+        buckets = buckets_buf[:, :n]
+        for b in range(0, n, _TRANSPOSE_BLOCK):
+            buckets[:, b : b + _TRANSPOSE_BLOCK] = scaled[b : b + _TRANSPOSE_BLOCK].T
         ret = returns[lo:hi]
+        gathered, key, flag = gathered_buf[:n], key_buf[:n], flag_buf[:n]
         for t in range(H):
-            ret += np.take(rewards[t], s)
+            np.take(rewards[t], s, out=gathered, mode="clip")
+            ret += gathered
             if t + 1 < H:
-                s = table.sample(steps[t], s, u[t + 1])
+                np.take(pair_base[t], s, out=key, mode="clip")
+                key += buckets[t + 1]
+                table.bucketed(key, raw[:, t + 1], s, flag)
     return torch.from_numpy(returns), torch.from_numpy(start_states)
 
 
@@ -265,6 +308,13 @@ class _NumpySampler:
     uniform u is transition ``start[p] + #{k < K - 1: c[p, k] <= u}`` -- the first transition
     whose cumulative probability exceeds u. Pairs of more than ``_DENSE_DEGREE`` next states use
     one ``searchsorted`` over the flattened keys ``pair + cumprob`` instead.
+
+    Bucketed form (dense case, :meth:`bucketed`): with ``B = _BUCKETS`` and the bucket
+    ``b = floor(u B)``, i.e. ``b / B <= u < (b + 1) / B``, a threshold ``c <= b / B`` counts for
+    every u of the bucket and one ``c >= (b + 1) / B`` for none; only a threshold strictly inside
+    the bucket needs the comparison. ``bucket_next[p B + b]`` is the next state when no threshold
+    of p lies strictly inside bucket b, else -1 (then the comparisons run, for those trials
+    only). ``u B`` and ``c B`` are exact (B is a power of two), so the test is exact.
     """
 
     def __init__(self, mdp: StructuredMDP) -> None:
@@ -288,10 +338,44 @@ class _NumpySampler:
             table = np.repeat(nxt[ptr[1:] - 1][:, None], self.K, axis=1)  # pad: last next
             table[tp, rank] = nxt
             self.next = table
+            self._bucket_table()
         else:
             self.keys = tp + within
             self.next_flat = nxt
             self.last = ptr[1:] - 1
+
+    def _bucket_table(self) -> None:
+        """``bucket_next`` (P B,) and the scaled thresholds ``c B`` for :meth:`bucketed`."""
+        B = _BUCKETS
+        P = self.next.shape[0]
+        scaled = self.thresholds * B  # exact
+        # c <= b / B  <=>  b >= ceil(c B): count, per (p, b), the thresholds at or below b / B
+        first = np.minimum(np.ceil(scaled), B).astype(np.int64)
+        rows = np.broadcast_to(np.arange(P), scaled.shape)
+        marks = np.bincount((rows * (B + 1) + first).ravel(), minlength=P * (B + 1))
+        below = np.cumsum(marks.reshape(P, B + 1)[:, :B], axis=1)
+        bucket_next = self.next[np.arange(P)[:, None], below]
+        inside = (np.floor(scaled) != scaled) & (scaled < B)  # strictly inside bucket floor(cB)
+        bucket_next[rows[inside], np.floor(scaled[inside]).astype(np.int64)] = -1
+        self.bucket_next = bucket_next.ravel()
+        self.scaled_thresholds = scaled
+        self.next_flat_dense = self.next.ravel()
+
+    def bucketed(
+        self, key: np.ndarray, scaled_u: np.ndarray, out: np.ndarray, flag: np.ndarray
+    ) -> None:
+        """Next states into ``out`` (n,) from ``key = pair * B + floor(u B)`` (n,) and the scaled
+        uniforms ``u B`` (n,); ``flag`` (n,) bool is scratch. Same draws as :meth:`sample`."""
+        np.take(self.bucket_next, key, out=out, mode="clip")
+        np.less(out, 0, out=flag)
+        idx = np.flatnonzero(flag)
+        if idx.size:
+            p = key[idx] // _BUCKETS
+            uu = scaled_u[idx]
+            k = p * self.K
+            for row in self.scaled_thresholds:
+                k += row[p] <= uu
+            out[idx] = self.next_flat_dense[k]
 
     def step(self, pair_of_state: np.ndarray) -> tuple[np.ndarray, np.ndarray] | np.ndarray:
         """Per-state tables of one time step: the pairs (S,) the policy plays."""

@@ -247,3 +247,39 @@ def test_reward_tables_are_scored_like_per_pair_rewards(rng):
     a = simulate(mdp, policy, table, num_trials=500, generator=gen(3))
     b = simulate(mdp, policy, r, num_trials=500, generator=gen(3))
     assert a.mean == b.mean and a.stderr == b.stderr
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_bucketed_sampler_equals_the_comparisons(seed):
+    """The bucket table (`_NumpySampler.bucketed`) against the plain comparisons (`sample`),
+    with thresholds and uniforms on bucket edges, inside buckets and equal to each other."""
+    rng = np.random.default_rng(seed)
+    mdp, _, _ = random_mdp(rng, S=7, A=3, sparsity=0.3)
+    if seed % 2:  # probabilities on the bucket grid (multiples of 1/B and 1/(4B))
+        step = 1.0 / (rollout._BUCKETS * (4 if seed % 3 else 1))
+        tp = mdp.trans_pair.numpy()
+        counts = np.bincount(tp, minlength=mdp.num_pairs)
+        prob = np.zeros(len(tp))
+        for p in range(mdp.num_pairs):
+            m = round(1 / step)
+            cuts = np.sort(rng.choice(np.arange(1, m), size=counts[p] - 1, replace=False))
+            prob[tp == p] = np.diff(np.concatenate([[0], cuts, [m]])) * step
+        mdp.trans_prob.copy_(torch.as_tensor(prob))
+    sampler = rollout._NumpySampler(mdp)
+    assert sampler.dense
+    B = rollout._BUCKETS
+    n = 20000
+    pairs = rng.integers(mdp.num_pairs, size=n)
+    u = rng.random(n)
+    # uniforms exactly on bucket edges and exactly on thresholds
+    u[: n // 4] = rng.integers(0, B, size=n // 4) / B
+    th = sampler.thresholds[:, pairs[n // 4 : n // 2]]
+    pick = rng.integers(th.shape[0], size=th.shape[1])
+    cand = th[pick, np.arange(th.shape[1])]
+    u[n // 4 : n // 2] = np.where(cand < 1, cand, 0.5)
+    state_of = np.arange(mdp.num_pairs)
+    want = sampler.sample(sampler.step(state_of), pairs, u)
+    key = pairs * B + np.floor(u * B).astype(np.int64)
+    got = np.empty(n, dtype=np.int64)
+    sampler.bucketed(key, u * B, got, np.empty(n, dtype=bool))
+    np.testing.assert_array_equal(got, want)
