@@ -219,6 +219,8 @@ _CHUNK_ENTRIES = 1 << 21
 # Buckets per unit interval of the bucketed inverse CDF (a power of two: ``u * _BUCKETS`` and
 # ``c * _BUCKETS`` are exact, so comparisons of the scaled values are those of the unscaled).
 _BUCKETS = 256
+# Largest bucket table (entries) the numpy rollout builds; larger MDPs use the comparisons.
+_BUCKET_ENTRIES = 1 << 24
 # Cache-sized blocks of trials for the (n, H + 1) -> (H + 1, n) transpose of the bucket indices.
 _TRANSPOSE_BLOCK = 1024
 
@@ -239,8 +241,10 @@ def _simulate_numpy(
     numbers) -- in chunks of at most ``_CHUNK`` trials. With at most ``_DENSE_DEGREE`` next
     states per pair the next state comes from :meth:`_NumpySampler.bucketed` (one table gather
     per trial, the exact comparisons only where a threshold falls inside the uniform's bucket);
-    otherwise from :meth:`_NumpySampler.sample`. Both give the first transition whose cumulative
-    probability exceeds the uniform, the same draws.
+    otherwise, or where the bucket table (``P _BUCKETS`` entries) would exceed
+    ``_BUCKET_ENTRIES`` or the rollout's ``N (H - 1)`` draws, from :meth:`_NumpySampler.sample`.
+    Both give the first transition whose cumulative probability exceeds the uniform: the same
+    draws.
     """
     H, S = pairs.shape
     seed = int(torch.randint(0, 2**62, (1,), generator=generator))
@@ -253,7 +257,9 @@ def _simulate_numpy(
     returns = np.zeros(N)
     start_states = np.empty(N, dtype=np.int64)
     chunk = min(N, _CHUNK, max(1024, _CHUNK_ENTRIES // (H + 1)))
-    if not table.dense:
+    # the bucket table (P B entries) only where it is small next to the rollout's own work
+    bucketed = table.dense and mdp.num_pairs * _BUCKETS <= min(N * (H - 1), _BUCKET_ENTRIES)
+    if not bucketed:
         steps = [table.step(pairs_np[t]) for t in range(H)]
         for lo in range(0, N, chunk):
             hi = min(N, lo + chunk)
@@ -338,7 +344,6 @@ class _NumpySampler:
             table = np.repeat(nxt[ptr[1:] - 1][:, None], self.K, axis=1)  # pad: last next
             table[tp, rank] = nxt
             self.next = table
-            self._bucket_table()
         else:
             self.keys = tp + within
             self.next_flat = nxt
@@ -365,7 +370,10 @@ class _NumpySampler:
         self, key: np.ndarray, scaled_u: np.ndarray, out: np.ndarray, flag: np.ndarray
     ) -> None:
         """Next states into ``out`` (n,) from ``key = pair * B + floor(u B)`` (n,) and the scaled
-        uniforms ``u B`` (n,); ``flag`` (n,) bool is scratch. Same draws as :meth:`sample`."""
+        uniforms ``u B`` (n,); ``flag`` (n,) bool is scratch. Same draws as :meth:`sample`
+        (dense case only; the table is built on the first call)."""
+        if not hasattr(self, "bucket_next"):
+            self._bucket_table()
         np.take(self.bucket_next, key, out=out, mode="clip")
         np.less(out, 0, out=flag)
         idx = np.flatnonzero(flag)

@@ -283,3 +283,18 @@ def test_bucketed_sampler_equals_the_comparisons(seed):
     got = np.empty(n, dtype=np.int64)
     sampler.bucketed(key, u * B, got, np.empty(n, dtype=bool))
     np.testing.assert_array_equal(got, want)
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_bucketed_rollout_equals_the_comparison_rollout(seed, monkeypatch):
+    """`simulate` with the bucket table and without it (`_BUCKET_ENTRIES = 0`): same returns."""
+    rng = np.random.default_rng(100 + seed)
+    mdp, _, mask = random_mdp(rng, S=6, A=3, sparsity=0.4)
+    policy = random_policy(rng, mask, 9)
+    r = torch.as_tensor(rng.normal(size=mdp.num_pairs))
+    assert mdp.num_pairs * rollout._BUCKETS <= 3000 * 8  # the bucket table is used
+    fast = simulate(mdp, policy, r, num_trials=3000, generator=gen(seed))
+    monkeypatch.setattr(rollout, "_BUCKET_ENTRIES", 0)
+    plain = simulate(mdp, policy, r, num_trials=3000, generator=gen(seed))
+    assert torch.equal(fast.returns, plain.returns)
+    assert torch.equal(fast.start_states, plain.start_states)
