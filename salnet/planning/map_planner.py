@@ -174,18 +174,27 @@ class _Scorer:
             np.add.at(out, idx[hit], self._w[hit])
         return out - out[pi][prob.pair_state]
 
+    def value(self, pi: np.ndarray) -> tuple[float, Any, np.ndarray]:
+        """Discounted objective: the exact score (M1) of ``pi``, its factorisation and ``V^pi``
+        (the first half of :meth:`evaluate`; :meth:`complete` finishes it)."""
+        prob = self.prob
+        lu = spla.splu((self._eye - self.gamma * prob.trans[pi]).tocsc(), **self._lu_options)
+        v = lu.solve(prob.reward[pi])
+        return float(self.mu0 @ v) + self.structure(pi), lu, v
+
+    def complete(self, pi: np.ndarray, score: float, lu: Any, v: np.ndarray) -> _Eval:
+        """The :meth:`evaluate` of ``pi`` from :meth:`value`'s result (same arithmetic)."""
+        prob = self.prob
+        d = lu.solve(self.mu0, trans="T")
+        q = prob.reward + self.gamma * (prob.trans @ v)
+        gain = d[prob.pair_state] * (q - v[prob.pair_state])
+        return _Eval(score, gain, v, q, d, lu, float(self.mu0 @ v))
+
     def evaluate(self, pi: np.ndarray) -> _Eval:
         prob, g = self.prob, self.gamma
-        r_pi = prob.reward[pi]
-        p_pi = prob.trans[pi]
         if self.horizon is None:
-            lu = spla.splu((self._eye - g * p_pi).tocsc(), **self._lu_options)
-            v = lu.solve(r_pi)
-            d = lu.solve(self.mu0, trans="T")
-            q = prob.reward + g * (prob.trans @ v)
-            gain = d[prob.pair_state] * (q - v[prob.pair_state])
-            ret = float(self.mu0 @ v)
-            return _Eval(ret + self.structure(pi), gain, v, q, d, lu, ret)
+            return self.complete(pi, *self.value(pi))
+        p_pi = prob.trans[pi]
         H = self.horizon
         vs = np.zeros((H + 1, self.S))
         qs = np.empty((H, len(prob.reward)))
@@ -668,9 +677,14 @@ class MAPPlanner(Planner):
                 est = cur.ret + change + scorer.structure(cand)
                 if np.isfinite(est) and est < threshold - _UPDATE_RTOL * (scale + mag):
                     continue  # certainly not a rise: no refactorisation
-            ev = scorer.evaluate(cand)
-            if _rises(ev.score, cur.score):
-                return cand, ev
+            if cur.lu is None:
+                ev = scorer.evaluate(cand)
+                if _rises(ev.score, cur.score):
+                    return cand, ev
+                continue
+            score, lu, v = scorer.value(cand)
+            if _rises(score, cur.score):
+                return cand, scorer.complete(cand, score, lu, v)
 
     def _step_batched(
         self, scorer: _Scorer, cur: _Eval, pi: np.ndarray
