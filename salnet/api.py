@@ -75,14 +75,27 @@ class PlannerInTheLoop:
         return f"PlannerInTheLoop({self.planner!r})"
 
     def plan_policy(
-        self, mdp: StructuredMDP, reward: torch.Tensor, edge_weights: torch.Tensor
+        self,
+        mdp: StructuredMDP,
+        reward: torch.Tensor,
+        edge_weights: torch.Tensor,
+        init: np.ndarray | None = None,
     ) -> np.ndarray:
         """The plan (S,) of actions: stationary for a discounted MDP, row 0 of a finite-horizon
-        plan."""
+        plan. ``init`` (S,) actions (the loop's previous plan) is passed to a
+        :class:`~salnet.planning.MAPPlanner`, whose ``"init"`` start uses it (not a default
+        start); other planners ignore it."""
+        planner = self.planner
+        if init is not None and isinstance(planner, MAPPlanner):
+            if mdp.horizon is None:
+                warm = planner.plan_stationary(mdp, reward, edge_weights, init=init)
+                return np.asarray(warm.policy.cpu().numpy())
+            plan = planner.plan(mdp, reward, edge_weights, init=init)
+            return np.asarray(plan.policy[0].cpu().numpy())
         if mdp.horizon is None:
-            stationary = self.planner.plan_stationary(mdp, reward, edge_weights)
+            stationary = planner.plan_stationary(mdp, reward, edge_weights)
             return np.asarray(stationary.policy.cpu().numpy())
-        return np.asarray(self.planner.plan(mdp, reward, edge_weights).policy[0].cpu().numpy())
+        return np.asarray(planner.plan(mdp, reward, edge_weights).policy[0].cpu().numpy())
 
     def score(
         self,

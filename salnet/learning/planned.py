@@ -27,6 +27,7 @@ Learning does not import planning: :func:`learn_planned` receives its planner.
 
 from __future__ import annotations
 
+import inspect
 import logging
 import time
 from collections.abc import Sequence
@@ -212,6 +213,21 @@ def _model_parts(model: LearnedModel, mdp: StructuredMDP) -> tuple[torch.Tensor,
     return reward, w
 
 
+def _plan(
+    planner: LoopPlanner,
+    mdp: StructuredMDP,
+    reward: torch.Tensor,
+    edge_weights: torch.Tensor,
+    previous: np.ndarray | None,
+) -> np.ndarray:
+    """The planner's plan; the previous round's plan goes along as ``init`` to a planner whose
+    ``plan_policy`` takes one (:class:`salnet.api.PlannerInTheLoop`: the warm start of a
+    ``MAPPlanner(starts=("init", ...))``; the default planner does not use it)."""
+    if previous is not None and "init" in inspect.signature(planner.plan_policy).parameters:
+        return planner.plan_policy(mdp, reward, edge_weights, init=previous)  # type: ignore[call-arg]
+    return planner.plan_policy(mdp, reward, edge_weights)
+
+
 def planned_loop(
     data: LearningData,
     options: LearnOptions,
@@ -265,9 +281,10 @@ def planned_loop(
         for d in demos
     ]
     rounds, added, stop = 0, 0, "budget"
+    plan: np.ndarray | None = None
     while rounds < nb.max_rounds:
         rounds += 1
-        plan = loop_planner.plan_policy(train_mdp, *_model_parts(model, train_mdp))
+        plan = _plan(loop_planner, train_mdp, *_model_parts(model, train_mdp), plan)
         new, at_expert = 0, 0
         for d, h in zip(demos, hoods, strict=False):
             proj = _projected(plan, d)
@@ -285,7 +302,8 @@ def planned_loop(
     # the planner is deterministic: unless the model was refitted after the last plan (the budget
     # ran out), the last plan is the final model's plan
     if stop == "budget":
-        plan = loop_planner.plan_policy(train_mdp, reward, w)
+        plan = _plan(loop_planner, train_mdp, reward, w, plan)
+    assert plan is not None  # max_rounds >= 1
     gaps = [
         loop_planner.score(train_mdp, _projected(plan, d), reward, w)
         - loop_planner.score(train_mdp, d.policy, reward, w)

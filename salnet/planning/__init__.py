@@ -7,6 +7,7 @@ holds that inference layer.
 
 from salnet.planning.map_planner import (
     MAP_STARTS,
+    MAP_WARM_START,
     MAPPlanner,
     RescaledAlphaExpansionPlanner,
     model_score,
@@ -30,6 +31,7 @@ from salnet.planning.with_model import DEFAULT_PLANNER, PLAN_STARTS, plan_with_m
 __all__ = [
     "DEFAULT_PLANNER",
     "MAP_STARTS",
+    "MAP_WARM_START",
     "PLANNERS",
     "PLAN_STARTS",
     "AlphaExpansionPlanner",

@@ -34,6 +34,9 @@ moves the return part of (M1) by the occupancy-weighted advantage ``d^pi(s) A^pi
   the immediate reward). The best final score wins (ties: the first start in ``starts``), so the
   result is never below the score of any start, e.g. the greedy policy's. Everything is
   deterministic (ties go to the lowest action, as in :mod:`salnet.planning.planners`).
+  ``"init"`` (not a default start) is a warm start from a given policy (``init=`` of
+  :meth:`MAPPlanner.plan_stationary`; the greedy start when none is given): the planned
+  learning loop passes its previous round's plan (:class:`salnet.api.PlannerInTheLoop`).
 
 * **fast exact evaluation** (discounted objective): one sparse LU of ``I - gamma P_pi`` per
   accepted policy, without pivoting (the matrix is strictly row diagonally dominant for
@@ -82,6 +85,7 @@ logger = logging.getLogger(__name__)
 __all__ = [
     "MAP_ASCENTS",
     "MAP_STARTS",
+    "MAP_WARM_START",
     "MAPPlanner",
     "RescaledAlphaExpansionPlanner",
     "model_score",
@@ -89,6 +93,10 @@ __all__ = [
 ]
 
 MAP_STARTS = ("greedy", "algorithm2", "reward")
+#: The warm start: the policy given as ``init`` to :meth:`MAPPlanner.plan_stationary` /
+#: :meth:`MAPPlanner.plan` (e.g. the planned loop's previous plan); ``"greedy"`` without one.
+#: Not among the default starts.
+MAP_WARM_START = "init"
 MAP_ASCENTS = ("path", "batched")
 # An accepted step must raise the exact score by more than this, relative to its magnitude.
 _RISE_RTOL = 1e-12
@@ -498,7 +506,10 @@ class MAPPlanner(Planner):
         backend, max_cycles: alpha-expansion options (see
             :func:`~salnet.planning.mrf.alpha_expansion`).
         max_iters: maximum accepted improvement steps per start.
-        starts: names from :data:`MAP_STARTS`, tried in order.
+        starts: names from :data:`MAP_STARTS`, or :data:`MAP_WARM_START` (``"init"``: the
+            ``init`` policy of the call, the greedy start without one), tried in order.
+            ``starts=("init",), ascent="batched"`` is the fast setting of the planned
+            learning loop (``bench/bench_map.py``).
         single_moves: one-state moves tried (best first-order gain first) when the MRF step and
             its prefixes do not raise the score.
         discount: planning ``gamma``; default the MDP's own (the discount the model was learned
@@ -528,9 +539,10 @@ class MAPPlanner(Planner):
     ) -> None:
         super().__init__(discount=discount)
         starts = tuple(starts) if not isinstance(starts, str) else (starts,)
-        bad = [s for s in starts if s not in MAP_STARTS]
+        allowed = (*MAP_STARTS, MAP_WARM_START)
+        bad = [s for s in starts if s not in allowed]
         if not starts or bad:
-            raise ValueError(f"starts: expected a non-empty subset of {MAP_STARTS}, got {starts!r}")
+            raise ValueError(f"starts: expected a non-empty subset of {allowed}, got {starts!r}")
         for name, value in (
             ("max_iters", max_iters),
             ("max_cycles", max_cycles),
@@ -586,9 +598,19 @@ class MAPPlanner(Planner):
         prob: _Problem,
         gamma: float,
         horizon: int | None,
+        init: np.ndarray | None = None,
     ) -> list[tuple[str, np.ndarray]]:
         out = []
         for name in self.starts:
+            if name == MAP_WARM_START and init is not None:
+                out.append((name, init))
+                continue
+            if name == MAP_WARM_START:  # no policy given: the greedy start under this name
+                if "greedy" in self.starts:
+                    continue
+                name_of, name = name, "greedy"
+            else:
+                name_of = name
             if name == "reward":
                 pi = self._label(prob, prob.reward, None)
             else:
@@ -604,7 +626,7 @@ class MAPPlanner(Planner):
                 else:
                     actions = planner.plan(mdp, reward, edge_weights, horizon).policy[0]
                 pi = mdp.policy_pairs(actions.cpu()).cpu().numpy()
-            out.append((name, pi))
+            out.append((name_of, pi))
         return out
 
     def _candidates(
@@ -735,9 +757,9 @@ class MAPPlanner(Planner):
                 for k in deferred:
                     cand = pi.copy()
                     cand[order[:k]] = proposal[order[:k]]
-                    ev = scorer.evaluate(cand)
-                    if _rises(ev.score, cur.score):
-                        return cand, ev
+                    score, lu, v = scorer.value(cand)
+                    if _rises(score, cur.score):
+                        return cand, scorer.complete(cand, score, lu, v)
                 return None
         rest = [(int(x), int(proposal[x])) for x in order[max(start, 0) :]]
         batch.extend([rest, singles] if start >= 0 else [singles, rest], budget=2 * _WOODBURY_MAX)
@@ -768,10 +790,10 @@ class MAPPlanner(Planner):
             if verdict is None:  # too many states for the rank-k update, or a round-off tie
                 cand = pi.copy()
                 cand[states] = proposal[states]
-                ev = scorer.evaluate(cand)
-                if _rises(ev.score, cur.score):
+                score, lu, v = scorer.value(cand)
+                if _rises(score, cur.score):
                     if k > _WOODBURY_MAX or not batch.try_add(states, proposal[states], force=True):
-                        return -1, (cand, ev)
+                        return -1, (cand, scorer.complete(cand, score, lu, v))
                     return k, None
         return -1, None
 
@@ -793,10 +815,10 @@ class MAPPlanner(Planner):
             if verdict is None:  # a round-off tie: the fresh factorisation decides
                 cand = pi.copy()
                 cand[st] = p
-                ev = scorer.evaluate(cand)
-                if _rises(ev.score, cur.score):
+                score, lu, v = scorer.value(cand)
+                if _rises(score, cur.score):
                     if not batch.try_add(np.array([st]), np.array([p]), force=True):
-                        return False, (cand, ev)
+                        return False, (cand, scorer.complete(cand, score, lu, v))
                     return True, None
         return False, None
 
@@ -855,16 +877,21 @@ class MAPPlanner(Planner):
         reward: torch.Tensor | np.ndarray,
         edge_weights: torch.Tensor | np.ndarray,
         horizon: int | None,
+        init: Any = None,
     ) -> tuple[_Problem, float, tuple[np.ndarray, _Eval, int, float], dict[str, float]]:
         prob, gamma = self._setup(mdp, reward, edge_weights)
         if horizon is None and not gamma < 1.0:
             raise ValueError(f"discount: plan_stationary needs gamma < 1, got {gamma}")
         self._check_value_range(prob, gamma, horizon)
+        init_pairs = None
+        if init is not None and MAP_WARM_START in self.starts:
+            init_pairs = mdp.policy_pairs(torch.as_tensor(np.asarray(init))).cpu().numpy()
         scorer = _Scorer(mdp, prob, gamma, horizon)
         best = None
         start_scores: dict[str, float] = {}
         memo = _Memo()
-        for name, pi0 in self._start_policies(mdp, reward, edge_weights, prob, gamma, horizon):
+        starts = self._start_policies(mdp, reward, edge_weights, prob, gamma, horizon, init_pairs)
+        for name, pi0 in starts:
             start_scores[name] = scorer.evaluate(pi0).score
             pi, ev, steps = self._ascend(scorer, pi0, memo)
             logger.debug(
@@ -882,10 +909,12 @@ class MAPPlanner(Planner):
         reward: torch.Tensor | np.ndarray,
         edge_weights: torch.Tensor | np.ndarray,
         horizon: int | None = None,
+        *,
+        init: Any = None,
     ) -> PlanResult:
         """The stationary policy maximising the finite-horizon score (M1), repeated H times.
 
-        Args and Raises: as :meth:`Planner.plan`.
+        Args and Raises: as :meth:`Planner.plan`; ``init`` as in :meth:`plan_stationary`.
 
         Returns:
             :class:`~salnet.planning.planners.PlanResult` with ``policy`` (H, S) (every row the
@@ -894,7 +923,7 @@ class MAPPlanner(Planner):
         """
         begin = time.perf_counter()
         H = self._check_horizon(mdp, horizon)
-        prob, _, (pi, ev, _, replaced), start_scores = self._run(mdp, reward, edge_weights, H)
+        prob, _, (pi, ev, _, replaced), start_scores = self._run(mdp, reward, edge_weights, H, init)
         energies = np.array([_energy(prob, ev.q[t], pi) for t in range(H)])
         device = mdp.device
         return PlanResult(
@@ -914,12 +943,15 @@ class MAPPlanner(Planner):
         edge_weights: torch.Tensor | np.ndarray,
         *,
         max_iters: int | None = None,
+        init: Any = None,
     ) -> StationaryPlanResult:
         """The stationary policy maximising the discounted score (M1).
 
         Args:
             mdp, reward, edge_weights: as in :meth:`Planner.plan`.
             max_iters: overrides the constructor's ``max_iters`` for this call.
+            init: (S,) actions, the ``"init"`` start (:data:`MAP_WARM_START`); ignored unless
+                ``"init"`` is among ``starts``; without it that start is the greedy one.
 
         Returns:
             :class:`~salnet.planning.planners.StationaryPlanResult`; ``converged`` is whether
@@ -941,7 +973,7 @@ class MAPPlanner(Planner):
             self.max_iters = int(max_iters)
         try:
             prob, _, (pi, ev, steps, replaced), start_scores = self._run(
-                mdp, reward, edge_weights, None
+                mdp, reward, edge_weights, None, init
             )
         finally:
             self.max_iters = saved

@@ -5,6 +5,8 @@ Ground truth re-solves every policy's occupancy from scratch (tests/tabular.py::
 
 from __future__ import annotations
 
+import itertools
+
 import numpy as np
 import pytest
 import torch
@@ -205,3 +207,30 @@ def test_training_consistency_hand_checked(rng):
     assert training_consistency(expert, Demonstration.full(mdp, expert)) == 1.0
     with pytest.raises(ValueError, match="plan_policy"):
         training_consistency(np.zeros(4, dtype=int), demo)
+
+
+def test_the_loop_passes_its_previous_plan_as_init(rng):
+    """The planned loop gives a planner whose plan_policy takes ``init`` the previous round's
+    plan (the warm start of MAPPlanner(starts=("init",))); planners without it are called as
+    before; the warm-started loop's added policies are the plans it was given."""
+    from salnet.planning import MAPPlanner
+
+    mdp, expert = _misspecified(rng)
+    demo = Demonstration.full(mdp, expert)
+    calls = []
+
+    class Recording(PlannerInTheLoop):
+        def plan_policy(self, mdp, reward, edge_weights, init=None):
+            plan = super().plan_policy(mdp, reward, edge_weights, init=init)
+            calls.append((None if init is None else np.array(init), plan))
+            return plan
+
+    kw = {"policy_set": "one_state+planned", "l2": 0.1, "check_separable": False}
+    model = learn_planned(mdp, demo, planner=Recording(MAPPlanner(starts=("init",))), **kw)
+    assert len(calls) >= 2 and calls[0][0] is None
+    for (_, before), (init, _) in itertools.pairwise(calls):
+        np.testing.assert_array_equal(init, before)
+    assert model.planned["rounds"] + (model.planned["stop_reason"] == "budget") == len(calls)
+    assert [list(p) for p in model.planned["policies"][0]] == [
+        list(plan) for _, plan in calls[: model.planned["added"]]
+    ]

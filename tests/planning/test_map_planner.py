@@ -296,3 +296,47 @@ def test_plans_equal_the_earlier_implementation(horizon):
             policy = res.policy[0]
         assert "".join(str(int(a)) for a in policy) == case["policy"], case
         assert res.score == pytest.approx(case["score"], rel=1e-12, abs=1e-9)
+
+
+# --------------------------------------------------------------------------- the "init" start
+@pytest.mark.parametrize("ascent", ["path", "batched"])
+@pytest.mark.parametrize("horizon", [None, 4])
+def test_init_start_against_brute_force(rng, ascent, horizon):
+    """starts=("init",): the given policy is the start (its exact score is the start score and
+    the result is never below it); the brute-force optimum as init is returned unchanged in
+    score (no move raises it); without init the start is the greedy one."""
+    for _ in range(10):
+        mdp, reward, w, brute = _case(rng, S=5, horizon=horizon, lam_scale=3.0)
+        scores = {tuple(p): brute(p) for p in all_policies(mdp.num_states, mdp.num_actions)}
+        best = max(scores, key=scores.get)
+        planner = MAPPlanner(starts=("init",), ascent=ascent)
+        for init in (rng.integers(0, mdp.num_actions, mdp.num_states), np.array(best)):
+            res, pi = _plan_init(planner, mdp, reward, w, horizon, init)
+            assert res.start_scores["init"] == pytest.approx(brute(init), abs=1e-9)
+            assert res.score == pytest.approx(brute(pi), abs=1e-9)
+            assert res.score >= brute(init) - 1e-9
+        assert res.score == pytest.approx(scores[best], abs=1e-9)
+        plain, pi = _plan_init(planner, mdp, reward, w, horizon, None)
+        greedy_planner = MAPPlanner(starts=("greedy",), ascent=ascent)
+        greedy, gpi = _plan_init(greedy_planner, mdp, reward, w, horizon, None)
+        np.testing.assert_array_equal(pi, gpi)
+        assert plain.score == greedy.score and list(plain.start_scores) == ["init"]
+
+
+def _plan_init(planner, mdp, reward, w, horizon, init):
+    if horizon is None:
+        res = planner.plan_stationary(mdp, reward, w, init=init)
+        return res, res.policy.numpy()
+    res = planner.plan(mdp, reward, w, init=init)
+    return res, res.policy[0].numpy()
+
+
+def test_init_is_ignored_by_the_default_starts(rng):
+    mdp, reward, w, _ = _case(rng, S=6, lam_scale=3.0)
+    init = rng.integers(0, mdp.num_actions, mdp.num_states)
+    a = MAPPlanner().plan_stationary(mdp, reward, w)
+    b = MAPPlanner().plan_stationary(mdp, reward, w, init=init)
+    assert torch.equal(a.policy, b.policy) and a.score == b.score
+    assert a.start_scores == b.start_scores
+    with pytest.raises(ValueError, match="policy"):
+        MAPPlanner(starts=("init",)).plan_stationary(mdp, reward, w, init=init[:-1])
