@@ -5,13 +5,19 @@ with) on gridworlds of ``salnet.envs.gridworld`` (the shipped 10x25 training map
 ``random_layout`` grids), with the weights SAL learns from the expert on that grid. Per size:
 
 * Algorithm 2 (``alpha_expansion``, MRF policy iteration), the ``map`` planner's default
-  ``ascent="path"`` (the earlier ascent, same plans), ``ascent="batched"`` and (up to 50x50) the
-  path ascent with every candidate re-solved from a fresh factorisation (``_PATH_WOODBURY_MAX = 0``:
-  the earlier code's work), timed in turn in this process (CPU time, medians), with their exact
-  scores (M1) and the ratios to Algorithm 2;
-* ``one_state+planned`` learning time with each ascent (``--planned`` sizes).
+  ``ascent="path"`` (the earlier ascent, same plans), ``ascent="batched"``, the fast setting
+  ``ascent="batched", starts=("init",)`` (standalone: the greedy start only) and (up to 50x50)
+  the path ascent with every candidate re-solved from a fresh factorisation
+  (``_PATH_WOODBURY_MAX = 0``: the earlier code's work), timed in turn in this process (CPU
+  time, medians), with their exact scores (M1) and the ratios to Algorithm 2;
+* ``one_state+planned`` learning time with the default planner, the batched ascent and the warm
+  start (``starts=("init",)``: each round starts from the previous round's plan) with either
+  ascent, 30x30 and 100x100 (the default and the 3-start batched ascent only at 30x30: minutes
+  at 10^4 states, see bench/results/speed_scale.md).
 
-A regression table compares the two ascents' scores on the learned weights times 0.3, 1 and 3.
+A regression table compares the batched and the fast setting's scores with the default's on the
+learned weights times 0.3, 1 and 3 (10x25 ... 50x50). 300x300 is not run: Algorithm 2 alone takes
+~150 s there and the default ascent an estimated hour (bench/results/speed_scale.md).
 
     PYTHONPATH=. OMP_NUM_THREADS=1 python bench/bench_map.py             # ~10 min on 2 cores
     PYTHONPATH=. OMP_NUM_THREADS=1 python bench/bench_map.py --quick     # <= 50x50
@@ -41,6 +47,9 @@ from salnet.learning.planned import learn_planned
 from salnet.planning import make_planner
 from salnet.planning import map_planner as mp
 
+#: the fast setting: the batched ascent from the warm start (standalone: the greedy start)
+FAST = {"ascent": "batched", "starts": ("init",)}
+
 
 def grid_problem(height: int, width: int):
     """(mdp, demonstration, reward (P,), edge weights (E,)) with SAL's learned weights."""
@@ -63,9 +72,10 @@ def bench_planning(size: tuple[int, int], repeats: int, path: bool) -> dict[str,
     planners = {
         "algorithm2": make_planner("alpha_expansion"),
         "map_batched": make_planner("map", ascent="batched"),
+        "map_fast": make_planner("map", **FAST),
+        "map_path": make_planner("map"),
     }
     if path:
-        planners["map_path"] = make_planner("map")
         planners["map_resolving"] = make_planner("map")  # every candidate re-solved
     results: dict[str, Any] = {}
 
@@ -89,24 +99,29 @@ def bench_planning(size: tuple[int, int], repeats: int, path: bool) -> dict[str,
         row[f"{name}_steps"] = int(results[name].iterations)
         if name != "algorithm2":
             row[f"{name}_ratio"] = times[name] / times["algorithm2"]
-    if path:
-        row["same_plan"] = bool(
-            torch.equal(results["map_path"].policy, results["map_batched"].policy)
-        )
     return row
 
 
-def bench_planned(size: tuple[int, int], ascents: list[str]) -> list[dict[str, Any]]:
+#: planned-learning settings of the loop's MAPPlanner
+LOOP_SETTINGS: dict[str, dict[str, Any]] = {
+    "default (path, 3 starts)": {},
+    "batched, 3 starts": {"ascent": "batched"},
+    "warm start, path": {"starts": ("init",)},
+    "warm start, batched": FAST,
+}
+
+
+def bench_planned(size: tuple[int, int], settings: list[str]) -> list[dict[str, Any]]:
     mdp, demo, _, _ = grid_problem(*size)
     rows = []
-    for ascent in ascents:
+    for setting in settings:
         t0, c0 = time.perf_counter(), time.process_time()
-        model = learn_planned(mdp, demo, planner=PlannerInTheLoop(ascent=ascent))
+        model = learn_planned(mdp, demo, planner=PlannerInTheLoop(**LOOP_SETTINGS[setting]))
         rows.append(
             {
                 "size": f"{size[0]}x{size[1]}",
                 "states": mdp.num_states,
-                "ascent": ascent,
+                "setting": setting,
                 "seconds": time.process_time() - c0,
                 "wall_seconds": time.perf_counter() - t0,
                 "rounds": model.planned["rounds"],
@@ -125,6 +140,7 @@ def regression(sizes) -> list[dict[str, Any]]:
         for scale in (0.3, 1.0, 3.0):
             a = make_planner("map").plan_stationary(mdp, reward, w * scale)
             b = make_planner("map", ascent="batched").plan_stationary(mdp, reward, w * scale)
+            c = make_planner("map", **FAST).plan_stationary(mdp, reward, w * scale)
             rows.append(
                 {
                     "case": f"{size[0]}x{size[1]} w x{scale}",
@@ -132,9 +148,24 @@ def regression(sizes) -> list[dict[str, Any]]:
                     "batched_score": float(b.score),
                     "difference": float(b.score - a.score),
                     "same_plan": bool(torch.equal(a.policy, b.policy)),
+                    "fast_score": float(c.score),
+                    "fast_difference": float(c.score - a.score),
+                    "fast_same_plan": bool(torch.equal(a.policy, c.policy)),
                 }
             )
     return rows
+
+
+def _cell(r: dict[str, Any], name: str) -> str:
+    if f"{name}_s" not in r:
+        return "- | -"
+    return f"{r[f'{name}_s']:.3f} s | {r[f'{name}_ratio']:.2f}x"
+
+
+def _count(rows: list[dict[str, Any]], key: str) -> str:
+    worse = sum(r[key] < -1e-9 for r in rows)
+    better = sum(r[key] > 1e-9 for r in rows)
+    return f"{better} better, {worse} worse, {len(rows) - better - worse} equal of {len(rows)}"
 
 
 def markdown(data: dict[str, Any]) -> str:
@@ -143,64 +174,58 @@ def markdown(data: dict[str, Any]) -> str:
         "",
         (
             f"{machine_line(data['machine'])}; load average {data['load_before']} before, "
-            f"{data['load_after']} after. CPU-time medians, interleaved in one process."
+            f"{data['load_after']} after. CPU-time medians, interleaved in one process "
+            f"(`{data['command']}`, {data['minutes']:.1f} min). Ratios: to Algorithm 2 in the "
+            'same process. Fast = `ascent="batched", starts=("init",)` (standalone: the '
+            "greedy start only)."
         ),
         "",
         (
-            "| grid | states | Algorithm 2 | map path | ratio | map batched | ratio | "
-            "scores A2 / path / batched | steps path / batched |"
+            "| grid | states | Algorithm 2 | map re-solving | ratio | map path (default) | ratio | "
+            "map batched | ratio | map fast | ratio | scores A2 / path / batched / fast | "
+            "steps path / batched / fast |"
         ),
-        "|---|---:|---:|---:|---:|---:|---:|---|---|",
+        "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|---|",
     ]
     for r in data["planning"]:
-        path = "map_path_s" in r
         lines.append(
             f"| {r['size']} | {r['states']} | {r['algorithm2_s']:.3f} s | "
-            + (
-                f"{r['map_resolving_s']:.3f} s | {r['map_resolving_ratio']:.2f}x | "
-                f"{r['map_path_s']:.3f} s | {r['map_path_ratio']:.2f}x | "
-                if path
-                else "- | - | - | - | "
-            )
-            + f"{r['map_batched_s']:.3f} s | {r['map_batched_ratio']:.2f}x | "
-            f"{r['algorithm2_score']:.2f} / "
-            + (f"{r['map_path_score']:.2f}" if path else "-")
-            + f" / {r['map_batched_score']:.2f} | "
-            + (f"{r['map_path_steps']}" if path else "-")
-            + f" / {r['map_batched_steps']} |"
+            f"{_cell(r, 'map_resolving')} | {_cell(r, 'map_path')} | {_cell(r, 'map_batched')} | "
+            f"{_cell(r, 'map_fast')} | {r['algorithm2_score']:.2f} / {r['map_path_score']:.2f} / "
+            f"{r['map_batched_score']:.2f} / {r['map_fast_score']:.2f} | {r['map_path_steps']} / "
+            f"{r['map_batched_steps']} / {r['map_fast_steps']} |"
         )
     if data["planned"]:
         lines += [
             "",
-            "`one_state+planned` learning (`learn_planned`, CPU seconds):",
+            "`one_state+planned` learning (`learn_planned`, CPU seconds; the loop's MAPPlanner):",
             "",
-            "| grid | states | ascent | seconds | rounds | added | stop | plan - expert |",
+            "| grid | states | planner | seconds | rounds | added | stop | plan - expert |",
             "|---|---:|---|---:|---:|---:|---|---:|",
         ]
         for r in data["planned"]:
             lines.append(
-                f"| {r['size']} | {r['states']} | {r['ascent']} | {r['seconds']:.2f} | "
+                f"| {r['size']} | {r['states']} | {r['setting']} | {r['seconds']:.2f} | "
                 f"{r['rounds']} | {r['added']} | {r['stop_reason']} | "
                 f"{r['plan_minus_expert']:.3f} |"
             )
     if data["regression"]:
-        worse = sum(r["difference"] < -1e-9 for r in data["regression"])
-        better = sum(r["difference"] > 1e-9 for r in data["regression"])
+        reg = data["regression"]
         lines += [
             "",
             (
-                f"Regression, batched against path (exact score M1): {better} better, {worse} "
-                "worse, "
-                f"{len(data['regression']) - better - worse} equal of {len(data['regression'])}."
+                f"Regression against the default path ascent (exact score M1): batched "
+                f"{_count(reg, 'difference')}; fast {_count(reg, 'fast_difference')}."
             ),
             "",
-            "| case | path | batched | difference | same plan |",
-            "|---|---:|---:|---:|---|",
+            "| case | path | batched | difference | same plan | fast | difference | same plan |",
+            "|---|---:|---:|---:|---|---:|---:|---|",
         ]
-        for r in data["regression"]:
+        for r in reg:
             lines.append(
                 f"| {r['case']} | {r['path_score']:.4f} | {r['batched_score']:.4f} | "
-                f"{r['difference']:+.4f} | {r['same_plan']} |"
+                f"{r['difference']:+.4f} | {r['same_plan']} | {r['fast_score']:.4f} | "
+                f"{r['fast_difference']:+.4f} | {r['fast_same_plan']} |"
             )
     return "\n".join(lines) + "\n"
 
@@ -210,23 +235,26 @@ def main() -> None:
     parser.add_argument("--quick", action="store_true", help="sizes up to 50x50, fewer repeats")
     args = parser.parse_args()
     torch.set_num_threads(1)
+    begin = time.perf_counter()
     load_before = [round(x, 2) for x in os.getloadavg()]
     sizes = [(10, 25), (30, 30), (50, 50)] + ([] if args.quick else [(100, 100)])
     planning = []
     for size in sizes:
         states = size[0] * size[1]
         repeats = 5 if states <= 1000 else (2 if states <= 2500 else 1)
-        path = states <= 2500  # the path ascent takes minutes at 10^4 states
+        path = states <= 2500  # the re-solving reference (the earlier code's work) up to 50x50
         planning.append(bench_planning(size, repeats, path))
         print(planning[-1], flush=True)
-    planned = bench_planned((30, 30), ["path", "batched"])
+    planned = bench_planned((30, 30), list(LOOP_SETTINGS))
     if not args.quick:
-        planned += bench_planned((100, 100), ["batched"])
+        planned += bench_planned((100, 100), ["warm start, path", "warm start, batched"])
     for r in planned:
         print(r, flush=True)
     reg = regression([(10, 25), (30, 30)] + ([] if args.quick else [(50, 50)]))
     data = {
         "machine": machine_info(),
+        "command": "OMP_NUM_THREADS=1 python bench/bench_map.py" + (" --quick" * args.quick),
+        "minutes": (time.perf_counter() - begin) / 60,
         "load_before": load_before,
         "load_after": [round(x, 2) for x in os.getloadavg()],
         "planning": planning,
