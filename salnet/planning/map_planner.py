@@ -823,7 +823,11 @@ class MAPPlanner(Planner):
         return False, None
 
     def _ascend(
-        self, scorer: _Scorer, pi: np.ndarray, memo: _Memo | None = None
+        self,
+        scorer: _Scorer,
+        pi: np.ndarray,
+        memo: _Memo | None = None,
+        start: _Eval | None = None,
     ) -> tuple[np.ndarray, _Eval, int]:
         """Monotone ascent of (M1) from pairs ``pi``; returns (pairs, evaluation, steps).
 
@@ -833,7 +837,7 @@ class MAPPlanner(Planner):
         """
         memo = _Memo() if memo is None else memo
         path = _Path(pi)
-        cur = scorer.evaluate(pi)
+        cur = scorer.evaluate(pi) if start is None else start  # ``start``: pi's evaluation
         steps = 0
         jumped = False
         while steps < self.max_iters:
@@ -892,8 +896,9 @@ class MAPPlanner(Planner):
         memo = _Memo()
         starts = self._start_policies(mdp, reward, edge_weights, prob, gamma, horizon, init_pairs)
         for name, pi0 in starts:
-            start_scores[name] = scorer.evaluate(pi0).score
-            pi, ev, steps = self._ascend(scorer, pi0, memo)
+            first = scorer.evaluate(pi0)
+            start_scores[name] = first.score
+            pi, ev, steps = self._ascend(scorer, pi0, memo, first)
             logger.debug(
                 "map start %s: %.9g -> %.9g in %d steps", name, start_scores[name], ev.score, steps
             )
