@@ -340,3 +340,76 @@ def test_init_is_ignored_by_the_default_starts(rng):
     assert a.start_scores == b.start_scores
     with pytest.raises(ValueError, match="policy"):
         MAPPlanner(starts=("init",)).plan_stationary(mdp, reward, w, init=init[:-1])
+
+
+def test_value_then_complete_is_evaluate(rng):
+    """The split evaluation (score first, the rest only for an accepted candidate) gives the
+    same floats as the single evaluation, bit for bit."""
+    import salnet.planning.map_planner as mp
+
+    mdp, reward, w = _grid_case(rng, n=6)
+    prob, gamma = MAPPlanner()._setup(mdp, reward, w)
+    scorer = mp._Scorer(mdp, prob, gamma, None)
+    for _ in range(5):
+        pi = mdp.policy_pairs(torch.as_tensor(rng.integers(0, 4, mdp.num_states))).numpy()
+        ev = scorer.evaluate(pi)
+        score, lu, v = scorer.value(pi)
+        done = scorer.complete(pi, score, lu, v)
+        assert score == ev.score and done.score == ev.score and done.ret == ev.ret
+        for name in ("gain", "values", "q", "occupancy"):
+            np.testing.assert_array_equal(getattr(done, name), getattr(ev, name))
+
+
+def _old_evaluate(self, pi):
+    """The discounted evaluation as written before the split (one function, every quantity)."""
+    import scipy.sparse.linalg as spla
+
+    import salnet.planning.map_planner as mp
+
+    prob, g = self.prob, self.gamma
+    lu = spla.splu((self._eye - g * prob.trans[pi]).tocsc(), **self._lu_options)
+    v = lu.solve(prob.reward[pi])
+    d = lu.solve(self.mu0, trans="T")
+    q = prob.reward + g * (prob.trans @ v)
+    gain = d[prob.pair_state] * (q - v[prob.pair_state])
+    ret = float(self.mu0 @ v)
+    return mp._Eval(ret + self.structure(pi), gain, v, q, d, lu, ret)
+
+
+def _old_value(self, pi):
+    ev = _old_evaluate(self, pi)
+    return ev.score, ev.lu, ev.values
+
+
+def _old_complete(self, pi, score, lu, v):
+    return _old_evaluate(self, pi)  # a fresh full evaluation, as every candidate had
+
+
+@pytest.mark.parametrize("ascent", ["path", "batched"])
+def test_split_evaluation_and_single_start_evaluation_change_nothing(monkeypatch, ascent):
+    """Random small grids: the ascents with every candidate fully evaluated and every start
+    evaluated twice (the code before this change) return the same policies, scores, step
+    counts and start scores."""
+    import salnet.planning.map_planner as mp
+
+    ascend = MAPPlanner._ascend
+    rng = np.random.default_rng(7)
+    for scale in (0.3, 1.0, 2.0, 3.0, 3.0, 5.0):
+        mdp, reward, w = _grid_case(rng, n=5, scale=scale)
+        fast = MAPPlanner(ascent=ascent).plan_stationary(mdp, reward, w)
+        with monkeypatch.context() as m:
+            m.setattr(mp._Scorer, "evaluate", _old_evaluate)
+            m.setattr(mp._Scorer, "value", _old_value)
+            m.setattr(mp._Scorer, "complete", _old_complete)
+            m.setattr(
+                MAPPlanner,
+                "_ascend",
+                lambda self, sc, pi, memo=None, start=None: ascend(self, sc, pi, memo),
+            )
+            ref = MAPPlanner(ascent=ascent).plan_stationary(mdp, reward, w)
+        assert torch.equal(fast.policy, ref.policy)
+        assert (fast.score, fast.iterations, fast.start_scores) == (
+            ref.score,
+            ref.iterations,
+            ref.start_scores,
+        )
