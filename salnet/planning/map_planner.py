@@ -34,6 +34,9 @@ moves the return part of (M1) by the occupancy-weighted advantage ``d^pi(s) A^pi
   the immediate reward). The best final score wins (ties: the first start in ``starts``), so the
   result is never below the score of any start, e.g. the greedy policy's. Everything is
   deterministic (ties go to the lowest action, as in :mod:`salnet.planning.planners`).
+  ``"init"`` (not a default start) is a warm start from a given policy (``init=`` of
+  :meth:`MAPPlanner.plan_stationary`; the greedy start when none is given): the planned
+  learning loop passes its previous round's plan (:class:`salnet.api.PlannerInTheLoop`).
 
 * **fast exact evaluation** (discounted objective): one sparse LU of ``I - gamma P_pi`` per
   accepted policy, without pivoting (the matrix is strictly row diagonally dominant for
@@ -82,6 +85,7 @@ logger = logging.getLogger(__name__)
 __all__ = [
     "MAP_ASCENTS",
     "MAP_STARTS",
+    "MAP_WARM_START",
     "MAPPlanner",
     "RescaledAlphaExpansionPlanner",
     "model_score",
@@ -89,6 +93,10 @@ __all__ = [
 ]
 
 MAP_STARTS = ("greedy", "algorithm2", "reward")
+#: The warm start: the policy given as ``init`` to :meth:`MAPPlanner.plan_stationary` /
+#: :meth:`MAPPlanner.plan` (e.g. the planned loop's previous plan); ``"greedy"`` without one.
+#: Not among the default starts.
+MAP_WARM_START = "init"
 MAP_ASCENTS = ("path", "batched")
 # An accepted step must raise the exact score by more than this, relative to its magnitude.
 _RISE_RTOL = 1e-12
@@ -174,18 +182,27 @@ class _Scorer:
             np.add.at(out, idx[hit], self._w[hit])
         return out - out[pi][prob.pair_state]
 
+    def value(self, pi: np.ndarray) -> tuple[float, Any, np.ndarray]:
+        """Discounted objective: the exact score (M1) of ``pi``, its factorisation and ``V^pi``
+        (the first half of :meth:`evaluate`; :meth:`complete` finishes it)."""
+        prob = self.prob
+        lu = spla.splu((self._eye - self.gamma * prob.trans[pi]).tocsc(), **self._lu_options)
+        v = lu.solve(prob.reward[pi])
+        return float(self.mu0 @ v) + self.structure(pi), lu, v
+
+    def complete(self, pi: np.ndarray, score: float, lu: Any, v: np.ndarray) -> _Eval:
+        """The :meth:`evaluate` of ``pi`` from :meth:`value`'s result (same arithmetic)."""
+        prob = self.prob
+        d = lu.solve(self.mu0, trans="T")
+        q = prob.reward + self.gamma * (prob.trans @ v)
+        gain = d[prob.pair_state] * (q - v[prob.pair_state])
+        return _Eval(score, gain, v, q, d, lu, float(self.mu0 @ v))
+
     def evaluate(self, pi: np.ndarray) -> _Eval:
         prob, g = self.prob, self.gamma
-        r_pi = prob.reward[pi]
-        p_pi = prob.trans[pi]
         if self.horizon is None:
-            lu = spla.splu((self._eye - g * p_pi).tocsc(), **self._lu_options)
-            v = lu.solve(r_pi)
-            d = lu.solve(self.mu0, trans="T")
-            q = prob.reward + g * (prob.trans @ v)
-            gain = d[prob.pair_state] * (q - v[prob.pair_state])
-            ret = float(self.mu0 @ v)
-            return _Eval(ret + self.structure(pi), gain, v, q, d, lu, ret)
+            return self.complete(pi, *self.value(pi))
+        p_pi = prob.trans[pi]
         H = self.horizon
         vs = np.zeros((H + 1, self.S))
         qs = np.empty((H, len(prob.reward)))
@@ -489,7 +506,10 @@ class MAPPlanner(Planner):
         backend, max_cycles: alpha-expansion options (see
             :func:`~salnet.planning.mrf.alpha_expansion`).
         max_iters: maximum accepted improvement steps per start.
-        starts: names from :data:`MAP_STARTS`, tried in order.
+        starts: names from :data:`MAP_STARTS`, or :data:`MAP_WARM_START` (``"init"``: the
+            ``init`` policy of the call, the greedy start without one), tried in order.
+            ``starts=("init",), ascent="batched"`` is the fast setting of the planned
+            learning loop (``bench/bench_map.py``).
         single_moves: one-state moves tried (best first-order gain first) when the MRF step and
             its prefixes do not raise the score.
         discount: planning ``gamma``; default the MDP's own (the discount the model was learned
@@ -519,9 +539,10 @@ class MAPPlanner(Planner):
     ) -> None:
         super().__init__(discount=discount)
         starts = tuple(starts) if not isinstance(starts, str) else (starts,)
-        bad = [s for s in starts if s not in MAP_STARTS]
+        allowed = (*MAP_STARTS, MAP_WARM_START)
+        bad = [s for s in starts if s not in allowed]
         if not starts or bad:
-            raise ValueError(f"starts: expected a non-empty subset of {MAP_STARTS}, got {starts!r}")
+            raise ValueError(f"starts: expected a non-empty subset of {allowed}, got {starts!r}")
         for name, value in (
             ("max_iters", max_iters),
             ("max_cycles", max_cycles),
@@ -577,9 +598,19 @@ class MAPPlanner(Planner):
         prob: _Problem,
         gamma: float,
         horizon: int | None,
+        init: np.ndarray | None = None,
     ) -> list[tuple[str, np.ndarray]]:
         out = []
         for name in self.starts:
+            if name == MAP_WARM_START and init is not None:
+                out.append((name, init))
+                continue
+            if name == MAP_WARM_START:  # no policy given: the greedy start under this name
+                if "greedy" in self.starts:
+                    continue
+                name_of, name = name, "greedy"
+            else:
+                name_of = name
             if name == "reward":
                 pi = self._label(prob, prob.reward, None)
             else:
@@ -595,7 +626,7 @@ class MAPPlanner(Planner):
                 else:
                     actions = planner.plan(mdp, reward, edge_weights, horizon).policy[0]
                 pi = mdp.policy_pairs(actions.cpu()).cpu().numpy()
-            out.append((name, pi))
+            out.append((name_of, pi))
         return out
 
     def _candidates(
@@ -668,9 +699,14 @@ class MAPPlanner(Planner):
                 est = cur.ret + change + scorer.structure(cand)
                 if np.isfinite(est) and est < threshold - _UPDATE_RTOL * (scale + mag):
                     continue  # certainly not a rise: no refactorisation
-            ev = scorer.evaluate(cand)
-            if _rises(ev.score, cur.score):
-                return cand, ev
+            if cur.lu is None:
+                ev = scorer.evaluate(cand)
+                if _rises(ev.score, cur.score):
+                    return cand, ev
+                continue
+            score, lu, v = scorer.value(cand)
+            if _rises(score, cur.score):
+                return cand, scorer.complete(cand, score, lu, v)
 
     def _step_batched(
         self, scorer: _Scorer, cur: _Eval, pi: np.ndarray
@@ -721,9 +757,9 @@ class MAPPlanner(Planner):
                 for k in deferred:
                     cand = pi.copy()
                     cand[order[:k]] = proposal[order[:k]]
-                    ev = scorer.evaluate(cand)
-                    if _rises(ev.score, cur.score):
-                        return cand, ev
+                    score, lu, v = scorer.value(cand)
+                    if _rises(score, cur.score):
+                        return cand, scorer.complete(cand, score, lu, v)
                 return None
         rest = [(int(x), int(proposal[x])) for x in order[max(start, 0) :]]
         batch.extend([rest, singles] if start >= 0 else [singles, rest], budget=2 * _WOODBURY_MAX)
@@ -754,10 +790,10 @@ class MAPPlanner(Planner):
             if verdict is None:  # too many states for the rank-k update, or a round-off tie
                 cand = pi.copy()
                 cand[states] = proposal[states]
-                ev = scorer.evaluate(cand)
-                if _rises(ev.score, cur.score):
+                score, lu, v = scorer.value(cand)
+                if _rises(score, cur.score):
                     if k > _WOODBURY_MAX or not batch.try_add(states, proposal[states], force=True):
-                        return -1, (cand, ev)
+                        return -1, (cand, scorer.complete(cand, score, lu, v))
                     return k, None
         return -1, None
 
@@ -779,15 +815,19 @@ class MAPPlanner(Planner):
             if verdict is None:  # a round-off tie: the fresh factorisation decides
                 cand = pi.copy()
                 cand[st] = p
-                ev = scorer.evaluate(cand)
-                if _rises(ev.score, cur.score):
+                score, lu, v = scorer.value(cand)
+                if _rises(score, cur.score):
                     if not batch.try_add(np.array([st]), np.array([p]), force=True):
-                        return False, (cand, ev)
+                        return False, (cand, scorer.complete(cand, score, lu, v))
                     return True, None
         return False, None
 
     def _ascend(
-        self, scorer: _Scorer, pi: np.ndarray, memo: _Memo | None = None
+        self,
+        scorer: _Scorer,
+        pi: np.ndarray,
+        memo: _Memo | None = None,
+        start: _Eval | None = None,
     ) -> tuple[np.ndarray, _Eval, int]:
         """Monotone ascent of (M1) from pairs ``pi``; returns (pairs, evaluation, steps).
 
@@ -797,7 +837,7 @@ class MAPPlanner(Planner):
         """
         memo = _Memo() if memo is None else memo
         path = _Path(pi)
-        cur = scorer.evaluate(pi)
+        cur = scorer.evaluate(pi) if start is None else start  # ``start``: pi's evaluation
         steps = 0
         jumped = False
         while steps < self.max_iters:
@@ -841,18 +881,24 @@ class MAPPlanner(Planner):
         reward: torch.Tensor | np.ndarray,
         edge_weights: torch.Tensor | np.ndarray,
         horizon: int | None,
+        init: Any = None,
     ) -> tuple[_Problem, float, tuple[np.ndarray, _Eval, int, float], dict[str, float]]:
         prob, gamma = self._setup(mdp, reward, edge_weights)
         if horizon is None and not gamma < 1.0:
             raise ValueError(f"discount: plan_stationary needs gamma < 1, got {gamma}")
         self._check_value_range(prob, gamma, horizon)
+        init_pairs = None
+        if init is not None and MAP_WARM_START in self.starts:
+            init_pairs = mdp.policy_pairs(torch.as_tensor(np.asarray(init))).cpu().numpy()
         scorer = _Scorer(mdp, prob, gamma, horizon)
         best = None
         start_scores: dict[str, float] = {}
         memo = _Memo()
-        for name, pi0 in self._start_policies(mdp, reward, edge_weights, prob, gamma, horizon):
-            start_scores[name] = scorer.evaluate(pi0).score
-            pi, ev, steps = self._ascend(scorer, pi0, memo)
+        starts = self._start_policies(mdp, reward, edge_weights, prob, gamma, horizon, init_pairs)
+        for name, pi0 in starts:
+            first = scorer.evaluate(pi0)
+            start_scores[name] = first.score
+            pi, ev, steps = self._ascend(scorer, pi0, memo, first)
             logger.debug(
                 "map start %s: %.9g -> %.9g in %d steps", name, start_scores[name], ev.score, steps
             )
@@ -868,10 +914,12 @@ class MAPPlanner(Planner):
         reward: torch.Tensor | np.ndarray,
         edge_weights: torch.Tensor | np.ndarray,
         horizon: int | None = None,
+        *,
+        init: Any = None,
     ) -> PlanResult:
         """The stationary policy maximising the finite-horizon score (M1), repeated H times.
 
-        Args and Raises: as :meth:`Planner.plan`.
+        Args and Raises: as :meth:`Planner.plan`; ``init`` as in :meth:`plan_stationary`.
 
         Returns:
             :class:`~salnet.planning.planners.PlanResult` with ``policy`` (H, S) (every row the
@@ -880,7 +928,7 @@ class MAPPlanner(Planner):
         """
         begin = time.perf_counter()
         H = self._check_horizon(mdp, horizon)
-        prob, _, (pi, ev, _, replaced), start_scores = self._run(mdp, reward, edge_weights, H)
+        prob, _, (pi, ev, _, replaced), start_scores = self._run(mdp, reward, edge_weights, H, init)
         energies = np.array([_energy(prob, ev.q[t], pi) for t in range(H)])
         device = mdp.device
         return PlanResult(
@@ -900,12 +948,15 @@ class MAPPlanner(Planner):
         edge_weights: torch.Tensor | np.ndarray,
         *,
         max_iters: int | None = None,
+        init: Any = None,
     ) -> StationaryPlanResult:
         """The stationary policy maximising the discounted score (M1).
 
         Args:
             mdp, reward, edge_weights: as in :meth:`Planner.plan`.
             max_iters: overrides the constructor's ``max_iters`` for this call.
+            init: (S,) actions, the ``"init"`` start (:data:`MAP_WARM_START`); ignored unless
+                ``"init"`` is among ``starts``; without it that start is the greedy one.
 
         Returns:
             :class:`~salnet.planning.planners.StationaryPlanResult`; ``converged`` is whether
@@ -927,7 +978,7 @@ class MAPPlanner(Planner):
             self.max_iters = int(max_iters)
         try:
             prob, _, (pi, ev, steps, replaced), start_scores = self._run(
-                mdp, reward, edge_weights, None
+                mdp, reward, edge_weights, None, init
             )
         finally:
             self.max_iters = saved
