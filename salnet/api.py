@@ -21,7 +21,7 @@ Example:
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
 import numpy as np
@@ -108,9 +108,32 @@ class PlannerInTheLoop:
         return model_score(mdp, policy, reward, edge_weights)
 
 
-def default_loop_planner() -> LoopPlanner:
-    """The planner of the planned loop when none is given: ``PlannerInTheLoop(MAPPlanner())``."""
-    return PlannerInTheLoop()
+def default_loop_planner(**planner_options: Any) -> LoopPlanner:
+    """The planner of the planned loop when none is given: ``PlannerInTheLoop(MAPPlanner())``,
+    or ``PlannerInTheLoop(MAPPlanner(**planner_options))`` (e.g. ``ascent="batched",
+    starts=("init",)``: the warm-started fast loop of ``bench/bench_map.py``)."""
+    return PlannerInTheLoop(**planner_options)
+
+
+def _loop_planner(
+    planner: LoopPlanner | None, loop_planner: Mapping[str, Any] | None, planned: bool
+) -> LoopPlanner | None:
+    """The planner :func:`learn` passes on: the caller's, or the default (with
+    ``loop_planner``'s MAPPlanner options) for a planned policy set."""
+    if loop_planner:
+        if planner is not None:
+            raise ValueError(
+                f"loop_planner: {dict(loop_planner)} are options of the default loop planner; "
+                "give them to your planner instead"
+            )
+        if not planned:
+            raise ValueError(
+                f"loop_planner: {dict(loop_planner)} is used by the planned policy sets only "
+                f"({', '.join(PLANNED_POLICY_SETS)})"
+            )
+    if planner is None and planned:
+        return default_loop_planner(**dict(loop_planner or {}))
+    return planner
 
 
 def _plans(policy_set: Any, neighbourhood: NeighbourhoodOptions | None) -> bool:
@@ -124,6 +147,7 @@ def learn(
     demonstrations: Demonstration | Sequence[Demonstration] | None = None,
     *,
     planner: LoopPlanner | None = None,
+    loop_planner: Mapping[str, Any] | None = None,
     **kwargs: Any,
 ) -> LearnedModel:
     """:func:`salnet.learning.learn` with the default planner for the planned policy sets.
@@ -131,10 +155,11 @@ def learn(
     Every argument is :func:`salnet.learning.learn`'s (flat keywords, option objects,
     ``metrics`` / ``writer``, ``validation``, ...). With ``policy_set="planned"`` or
     ``"one_state+planned"`` (flat or in ``neighbourhood=``) and no ``planner``, the planner is
-    :func:`default_loop_planner`'s.
+    :func:`default_loop_planner`'s, built with the MAPPlanner options ``loop_planner``
+    (``train.py method.loop_planner``; refused with a ``planner`` or another policy set).
     """
-    if planner is None and _plans(kwargs.get("policy_set"), kwargs.get("neighbourhood")):
-        planner = default_loop_planner()
+    planned = _plans(kwargs.get("policy_set"), kwargs.get("neighbourhood"))
+    planner = _loop_planner(planner, loop_planner, planned)
     return learn_without_planner(mdp, demonstrations, planner=planner, **kwargs)
 
 
@@ -163,10 +188,11 @@ def learn_noised(
     make_copy: Callable[[np.random.Generator], StructuredMDP],
     *,
     planner: LoopPlanner | None = None,
+    loop_planner: Mapping[str, Any] | None = None,
     **kwargs: Any,
 ) -> LearnedModel:
     """:func:`salnet.learning.planned_copies.learn_noised` with the default planner for the
-    planned policy sets (as :func:`learn`)."""
-    if planner is None and _plans(kwargs.get("policy_set"), kwargs.get("neighbourhood")):
-        planner = default_loop_planner()
+    planned policy sets (as :func:`learn`, ``loop_planner`` included)."""
+    planned = _plans(kwargs.get("policy_set"), kwargs.get("neighbourhood"))
+    planner = _loop_planner(planner, loop_planner, planned)
     return learn_noised_without_planner(mdp, demonstration, make_copy, planner=planner, **kwargs)

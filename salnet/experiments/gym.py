@@ -394,6 +394,7 @@ class GymEnv(ExperimentEnv):
             method=method.name,
             l2=method.l2,
             policy_set=method.policy_set,
+            loop_planner=method.loop_planner or None,
             fixed_reward=fixed,
             learning_start=self._learning_start(),
             **modules,

@@ -145,6 +145,7 @@ class ObjectworldEnv(ExperimentEnv):
             else {
                 "policy_set": method.policy_set,
                 "check_separable": trainer.check_separable,
+                "loop_planner": method.loop_planner or None,
             }
         )
         model = learn(

@@ -63,9 +63,10 @@ __all__ = [
 
 
 #: fields of the ``method`` / ``trainer`` groups that are not learner keywords: the trainer's
-#: name, and the module specs a plug-in instantiates itself (:mod:`salnet.experiments.modules`).
+#: name, the module specs a plug-in instantiates itself (:mod:`salnet.experiments.modules`) and
+#: the loop planner's options (a :func:`salnet.learn` keyword, passed by each plug-in).
 NOT_LEARN_SETTINGS: dict[str, tuple[str, ...]] = {
-    "method": ("name", "reward_model", "edge_model"),
+    "method": ("name", "reward_model", "edge_model", "loop_planner"),
     "trainer": ("name",),
 }
 
@@ -150,6 +151,11 @@ class MethodConfig:
         edge_model: the same for the edge model (``sal`` / ``amn``).
         restarts: seeded restarts of a module not affine in its parameters (the best fit is
             kept; :func:`salnet.learning.learn`).
+        loop_planner: :class:`~salnet.planning.MAPPlanner` options of the planned policy sets'
+            loop planner (``policy_set=one_state+planned`` / ``planned`` only), e.g.
+            ``+method.loop_planner.ascent=batched '+method.loop_planner.starts=[init]'`` (the
+            warm-started fast loop; ``loop_planner`` of :func:`salnet.learn`). Empty: the
+            default ``MAPPlanner()``.
     """
 
     name: str = "sal"
@@ -158,16 +164,30 @@ class MethodConfig:
     reward_model: dict[str, Any] = field(default_factory=lambda: {"_target_": None})
     edge_model: dict[str, Any] = field(default_factory=lambda: {"_target_": None})
     restarts: int = 1
+    loop_planner: dict[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         from salnet.learning import LEARNERS
-        from salnet.learning.options import LEARN_POLICY_SETS
+        from salnet.learning.options import LEARN_POLICY_SETS, PLANNED_POLICY_SETS
 
         check_finite_fields(self, "method.")
         check_choice("method.name", self.name, LEARNERS)
         check_l2(self.l2, "method.l2")
         check_choice("method.policy_set", self.policy_set, LEARN_POLICY_SETS)
         check_positive_int("method.restarts", self.restarts)
+        if self.loop_planner:
+            if self.policy_set not in PLANNED_POLICY_SETS:
+                raise ValueError(
+                    f"method.loop_planner: {dict(self.loop_planner)} is used by "
+                    f"method.policy_set={' / '.join(PLANNED_POLICY_SETS)} only, got "
+                    f"method.policy_set={self.policy_set}"
+                )
+            from salnet.planning import MAPPlanner
+
+            try:
+                MAPPlanner(**self.loop_planner)
+            except (TypeError, ValueError) as exc:
+                raise ValueError(f"method.loop_planner: {exc}") from None
 
 
 @dataclass

@@ -234,3 +234,34 @@ def test_the_loop_passes_its_previous_plan_as_init(rng):
     assert [list(p) for p in model.planned["policies"][0]] == [
         list(plan) for _, plan in calls[: model.planned["added"]]
     ]
+
+
+def test_loop_planner_options_build_the_default_loop_planner(rng, monkeypatch):
+    """salnet.learn(loop_planner={...}) learns with PlannerInTheLoop(**options) (the same model
+    as that planner given explicitly); refused with a planner or a fixed policy set."""
+    mdp, expert = _misspecified(rng)
+    demo = Demonstration.full(mdp, expert)
+    options = {"ascent": "batched", "starts": ["init"], "max_iters": 50}
+    given = salnet.learn(
+        mdp, demo, policy_set="one_state+planned", l2=0.1, planner=PlannerInTheLoop(**options)
+    )
+    built = salnet.learn(mdp, demo, policy_set="one_state+planned", l2=0.1, loop_planner=options)
+    assert torch.equal(given.theta, built.theta) and torch.equal(given.lam, built.lam)
+    assert given.planned["rounds"] == built.planned["rounds"]
+    seen: list[dict] = []
+    real = salnet.api.default_loop_planner
+
+    def spy(**kwargs):
+        seen.append(kwargs)
+        return real(**kwargs)
+
+    monkeypatch.setattr(salnet.api, "default_loop_planner", spy)
+    salnet.learn(mdp, demo, policy_set="planned", l2=0.1, loop_planner=options, max_iter=5)
+    salnet.learn(mdp, demo, policy_set="planned", l2=0.1, max_iter=5)
+    assert seen == [options, {}]
+    with pytest.raises(ValueError, match="loop_planner: .* give them to your planner"):
+        salnet.learn(
+            mdp, demo, policy_set="planned", planner=PlannerInTheLoop(), loop_planner=options
+        )
+    with pytest.raises(ValueError, match="loop_planner: .* planned policy sets only"):
+        salnet.learn(mdp, demo, loop_planner=options)

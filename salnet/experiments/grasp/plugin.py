@@ -135,6 +135,11 @@ class GraspEnv(ExperimentEnv):
         writer: Any = None,
     ) -> tuple[GraspModel, dict[str, Any]]:
         c = self.config
+        if method.loop_planner:
+            raise ValueError(
+                f"method.loop_planner: {dict(method.loop_planner)} is not used by env=grasp "
+                "(its trainer takes no loop planner); leave method.loop_planner empty"
+            )
         scene, grasps = self.task.scene, self.task.grasps
         settings = learn_settings(method, trainer)
         gm, metrics = self._train(settings.pop("method"), scene, grasps, writer=writer, **settings)

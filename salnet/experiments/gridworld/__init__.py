@@ -203,6 +203,7 @@ class GridworldEnv(ExperimentEnv):
             writer=writer,
             reward_model=dict(method.reward_model),
             edge_model=dict(method.edge_model),
+            loop_planner=dict(method.loop_planner) or None,
             device=self.device,
         )
         planner = self.fitted_planner(planner, model, seed=seed, writer=writer)

@@ -154,12 +154,14 @@ def train_on_task(
     edge_model: Any = None,
     restarts: int = 1,
     device: str | torch.device = "cpu",
+    loop_planner: Mapping[str, Any] | None = None,
 ) -> tuple[LearnedModel, dict[str, Any]]:
     """:func:`train_gridworld` on an already built :class:`GridworldTask` (the plug-in builds
     its task once per run); the other keywords are :func:`train_gridworld`'s (the learner
-    checks ``method``). ``device``: where to learn (the training MDP and the demonstration are
-    moved there, ``learn`` and the modules follow the MDP); the model is returned on the
-    CPU."""
+    checks ``method``; ``loop_planner``: MAPPlanner options of a planned policy set's loop
+    planner, :func:`salnet.learn`). ``device``: where to learn (the training MDP and the
+    demonstration are moved there, ``learn`` and the modules follow the MDP); the model is
+    returned on the CPU."""
     device = torch.device(device)
     mdp = task.mdp if device.type == "cpu" else task.mdp.to(device)
     demo = task.demonstration() if device.type == "cpu" else Demonstration.full(mdp, task.expert)
@@ -189,6 +191,7 @@ def train_on_task(
         fixed_reward=fixed,
         **modules,
         policy_set=policy_set,
+        loop_planner=loop_planner,
         seed=seed,
         check_separable=check_separable,
         max_iter=max_iter,
