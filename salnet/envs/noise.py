@@ -54,6 +54,19 @@ def _check_levels(levels: Sequence[float]) -> tuple[float, ...]:
     return out
 
 
+def _off_reference(mdp: StructuredMDP, reference: StructuredMDP, ks: Sequence[int]) -> np.ndarray:
+    """(P, len(ks)) bool: ``mdp``'s value of each feature in ``ks`` is none of the values
+    ``reference`` takes in that feature (exact comparison)."""
+    if any(not 0 <= k < min(mdp.num_features, reference.num_features) for k in ks):
+        raise ValueError(
+            f"features: {list(ks)} outside the MDP's {mdp.num_features} or the reference's "
+            f"{reference.num_features} features"
+        )
+    phi = mdp.features.detach().cpu().numpy()
+    ref = reference.features.detach().cpu().numpy()
+    return np.stack([~np.isin(phi[:, k], np.unique(ref[:, k])) for k in ks], axis=1)
+
+
 def _state_values(mdp: StructuredMDP, k: int) -> tuple[np.ndarray, np.ndarray]:
     """``(values (S,), constant (S,) bool)``: feature ``k`` at each state's first pair, and
     whether it is the same on every pair of the state."""
@@ -89,6 +102,19 @@ class NoiseModel(ABC):
         Raises:
             ValueError: for a level outside [0, 1] or an MDP this model does not fit.
         """
+
+    def estimate_level(self, mdp: StructuredMDP, reference: StructuredMDP) -> float | None:
+        """The noise level of ``mdp`` as this model would have noised it: the fraction of the
+        pool's units whose noised features take a value the clean ``reference`` (the training
+        task) never takes; ``None`` where the model's noise cannot be told from clean values
+        (the default, and ``flip``). Reads features only, never a reward.
+
+        It assumes the test task's clean values of the noised features are among the
+        reference's (the gridworld's {0, 1}; the same toy_text env); a test task with other
+        clean values reads as noised.
+        """
+        del mdp, reference
+        return None
 
     def settings(self) -> dict[str, Any]:
         """JSON-friendly description (``kind`` and every field); :func:`noise_from_settings`
@@ -157,6 +183,24 @@ class GridworldNoise(NoiseModel):
         phi = mdp.features.detach().cpu().numpy().copy()
         phi[:, k] = noised[mdp.pair_state.cpu().numpy()]
         return mdp.with_features(phi)
+
+    def estimate_level(self, mdp: StructuredMDP, reference: StructuredMDP) -> float | None:
+        """Noised states (feature value not in ``reference``'s) over the pool (``free``: the
+        noised states and the clean ones below 1; ``all``: every state); 0 for an empty pool;
+        ``None`` for ``amplitude = 0`` (invisible noise)."""
+        if self.amplitude == 0:
+            return None
+        k = int(self.feature)
+        off_pair = _off_reference(mdp, reference, (k,))[:, 0]
+        ps = mdp.pair_state.cpu().numpy()
+        off = np.zeros(mdp.num_states, dtype=bool)
+        np.logical_or.at(off, ps, off_pair)
+        if self.pool == "all":
+            pool = mdp.num_states
+        else:
+            values, _ = _state_values(mdp, k)
+            pool = int(off.sum() + np.sum(~off & (values < 1)))
+        return float(off.sum() / pool) if pool else 0.0
 
 
 _FEATURE_MODES = ("add_uniform", "add_gaussian", "replace_uniform", "flip")
@@ -280,6 +324,29 @@ class FeatureNoise(NoiseModel):
             sub = sub + v
         phi[np.ix_(rows, ks)] = sub
         return mdp.with_features(phi)
+
+    def estimate_level(self, mdp: StructuredMDP, reference: StructuredMDP) -> float | None:
+        """Noised units (a listed feature's value not in ``reference``'s on some pair of the
+        unit) over the pool (``zero``: the noised units and the clean all-zero ones; ``all``:
+        every unit); 0 for an empty pool; ``None`` for ``flip`` (a flipped indicator takes a
+        clean value) and for noise of zero width."""
+        if self.mode == "flip" or (
+            self.scale == 0 if self.mode == "add_gaussian" else self.low == self.high
+        ):
+            return None
+        off_pair = _off_reference(mdp, reference, self.features_).any(axis=1)
+        phi = mdp.features.detach().cpu().numpy()
+        zero_pair = np.all(phi[:, list(self.features_)] == 0, axis=1)
+        if self.per == "state":
+            ps = mdp.pair_state.cpu().numpy()
+            off = np.zeros(mdp.num_states, dtype=bool)
+            np.logical_or.at(off, ps, off_pair)
+            zero = np.ones(mdp.num_states, dtype=bool)
+            np.logical_and.at(zero, ps, zero_pair)
+        else:
+            off, zero = np.asarray(off_pair), np.asarray(zero_pair)
+        pool = len(off) if self.pool == "all" else int(off.sum() + np.sum(~off & zero))
+        return float(off.sum() / pool) if pool else 0.0
 
 
 NOISE_MODELS: dict[str, type[NoiseModel]] = {

@@ -39,7 +39,10 @@ noise to expect (a noise model, :mod:`salnet.envs.noise`):
    paper's planner) are always candidates, so on validation the choice's score matches or beats
    both (under ``rule="mean"``: its return).
 
-Then every test MDP is planned with the chosen ``(c, k)``. :meth:`RobustPlanner.record` is the
+Then every test MDP is planned with the chosen ``(c, k)``; with ``adaptive=True`` a test MDP
+whose estimated noise level (read from its features under the declared noise model,
+:meth:`salnet.envs.noise.NoiseModel.estimate_level`) is nearest to 0 among ``{0} + levels`` is
+planned with (0, 1) instead, (R4). :meth:`RobustPlanner.record` is the
 JSON-friendly account (choice, validation table, noise model, seeds) that runs store.
 
 What it assumes: the declared noise model resembles the test-time noise, and the model's clean
@@ -96,6 +99,8 @@ DEFAULT_TEMPERATURES: tuple[float, ...] = (1.0, 0.5, 0.3, 0.15)
 #: with a non-zero last entry never equals one (numpy pads shorter entropy with zeros).
 VALIDATION_TAG = 0x5A1_0020
 SEARCHES = ("auto", "grid", "coordinate")
+#: the ``race_z`` the study and bench/bench_robust.py measure (R5).
+RACE_Z = 2.0
 RULES = ("mean", "lcb")
 
 
@@ -267,6 +272,26 @@ class RobustPlanner(Planner):
         clean_tolerance: ``None`` (no constraint) or ``tau >= 0``: only candidates losing at
             most ``tau`` per start state (``tau sum mu0``) to (0, 1) on the clean training MDP
             are chosen (one more plan per candidate), (R3).
+        race_z: ``None`` (default: every evaluated candidate on every copy) or ``z > 0``:
+            racing over the draws (R5). Each line of the search (and the whole grid with
+            ``search="grid"``) evaluates its candidates on draw 0 of every level, then adds
+            one draw at a time
+            to the candidates still in the race, dropping every candidate whose paired
+            shortfall to the line's leader (the best mean on the draws all of them have) is
+            more than ``z`` standard errors of the paired differences; the leader after the
+            last draw, or the last one standing, wins the line. The choice is then the
+            search's end point (``coordinate``) or the grid's winner. Only with
+            ``rule="mean"``; (1, 1) is not evaluated unless a line reaches it.
+        adaptive: ``False`` (default: plan every test MDP with the choice) or ``True``: before
+            planning a test MDP, estimate its noise level from its features
+            (``noise_model.estimate_level(mdp, train_mdp)``: the fraction of the pool whose
+            noised features take values the clean training task never takes) and, when the
+            nearest of ``{0} + levels`` is 0 (ties go to the lower level), plan with (0, 1):
+            at level 0 the copies are the clean training task, where (0, 1), backward
+            induction on the model's own reward, maximises (R2) over every policy, so no
+            structure or temperature is risked where no noise is seen, (R4). Otherwise, or
+            where the noise model cannot estimate a level (``None``), the choice. It reads the
+            test task's features only (no reward, no seed).
         discount: planning ``gamma`` of the base planner and of (R2); default the MDP's.
 
     Raises:
@@ -290,6 +315,8 @@ class RobustPlanner(Planner):
         rule: str = "mean",
         lcb_z: float = 2.0,
         clean_tolerance: float | None = None,
+        race_z: float | None = None,
+        adaptive: bool = False,
         *,
         discount: float | None = None,
     ) -> None:
@@ -348,6 +375,20 @@ class RobustPlanner(Planner):
                 f"clean_tolerance: expected None or a finite number >= 0, got {clean_tolerance!r}"
             )
         self.clean_tolerance = None if clean_tolerance is None else float(clean_tolerance)
+        if race_z is not None and (
+            isinstance(race_z, bool)
+            or not isinstance(race_z, (int, float))
+            or not (race_z > 0 and not math.isnan(race_z))
+        ):
+            raise ValueError(f"race_z: expected None or a number > 0, got {race_z!r}")
+        if race_z is not None and rule != "mean":
+            raise ValueError(f"race_z: racing needs rule='mean', got rule={rule!r}")
+        self.race_z = None if race_z is None else float(race_z)
+        if not isinstance(adaptive, (bool, np.bool_)):
+            raise TypeError(f"adaptive: expected True or False, got {adaptive!r}")
+        self.adaptive = bool(adaptive)
+        self._noise_model: Any = None
+        self._reference: StructuredMDP | None = None
         self.choice: tuple[float, float] | None = None
         self._record: dict[str, Any] | None = None
         self._group: tuple[int, ...] = ()
@@ -373,6 +414,8 @@ class RobustPlanner(Planner):
                 "rule": self.rule,
                 "lcb_z": self.lcb_z,
                 "clean_tolerance": self.clean_tolerance,
+                "race_z": self.race_z,
+                "adaptive": self.adaptive,
             },
             "discount": self.discount,
         }
@@ -424,7 +467,77 @@ class RobustPlanner(Planner):
             c, k = c_new, k_new
         return search
 
-    def fit(
+    def _race_search(
+        self,
+        order: list[tuple[float, float]],
+        race: Callable[[Sequence[tuple[float, float]]], tuple[float, float]],
+    ) -> tuple[str, tuple[float, float]]:
+        """``search`` with racing lines (R5): ``(search used, choice)``."""
+        search = self.search
+        if search == "auto":
+            search = "grid" if len(order) <= self.max_grid else "coordinate"
+        if search == "grid":
+            return search, race(order)
+        c, k = 0.0, 1.0
+        for _ in range(len(order)):
+            k_new = race([(c, y) for y in self.temperatures])[1]
+            c_new = race([(x, k_new) for x in self.edge_scales])[0]
+            if (c_new, k_new) == (c, k):
+                break
+            c, k = c_new, k_new
+        return search, (c, k)
+
+    def _race(
+        self,
+        cands: Sequence[tuple[float, float]],
+        extend: Callable[[float, float, int], dict[str, Any]],
+        finish: Callable[[float, float], dict[str, Any]],
+        draw_of: np.ndarray,
+        rank: Mapping[tuple[float, float], int],
+        log: list[dict[str, Any]],
+    ) -> tuple[float, float]:
+        """One racing line (R5): the winner of ``cands`` (``race_z``)."""
+        assert self.race_z is not None
+        z = self.race_z
+        active = sorted(set(cands), key=rank.__getitem__)
+        if self.clean_tolerance is not None:
+            for ck in active:
+                extend(*ck, 1)
+            allowed = [ck for ck in active if finish(*ck).get("allowed", True)]
+            active = allowed or active[:1]
+        n = 1
+        dropped: dict[str, int] = {}
+        while True:
+            for ck in active:
+                extend(*ck, n)
+            mask = draw_of < n
+            vals = {ck: extend(*ck, n)["values"][mask] for ck in active}
+            leader = max(active, key=lambda ck: (float(vals[ck].mean()), -rank[ck]))
+            keep = [leader]
+            for ck in active:
+                if ck == leader:
+                    continue
+                d = vals[leader] - vals[ck]
+                se = _se(d)
+                if math.isfinite(se) and float(d.mean()) > z * se:
+                    dropped[f"{ck[0]:g},{ck[1]:g}"] = n
+                else:
+                    keep.append(ck)
+            active = sorted(keep, key=rank.__getitem__)
+            if len(active) == 1 or n >= self.draws:
+                break
+            n += 1
+        log.append(
+            {
+                "candidates": [list(ck) for ck in sorted(set(cands), key=rank.__getitem__)],
+                "winner": list(leader),
+                "draws": n,
+                "dropped_after_draws": dropped,
+            }
+        )
+        return leader
+
+    def fit(  # noqa: C901 (one closure per step of (R2)-(R5))
         self,
         model: Any,
         train_mdp: StructuredMDP,
@@ -486,53 +599,89 @@ class RobustPlanner(Planner):
                 for m in [clean_mdp, *(m for _, _, m in copies)]
             )
 
-        def evaluate(c: float, k: float) -> float:
-            """The rule's score of (c, k), (R3); its row of the table is cached."""
-            if (c, k) not in cache:
-                tm = TemperedModel(model, edge_scale=c, temperature=k, group=group)
+        draw_of = np.array([d for _, d, _ in copies])
+
+        def extend(c: float, k: float, n: int) -> dict[str, Any]:
+            """The table row of (c, k), planned on (at least) the copies of draws ``< n``."""
+            row = cache.get((c, k))
+            if row is None:
                 if flat and c > 0:  # exact: the same plans as (0, k)
-                    evaluate(0.0, k)
-                    same = cache[(0.0, k)]
-                    cache[(c, k)] = {**copy.deepcopy(same), "edge_scale": c, "same_as_c0": True}
-                    return evaluate(c, k)
-                values = np.array([plan_return(tm, m) for _, _, m in copies])
-                row: dict[str, Any] = {
-                    "edge_scale": c,
-                    "temperature": k,
-                    "value": float(values.mean()),
-                    "stderr": _se(values),
-                    "per_level": {f"{p:g}": float(values[at == p].mean()) for p in levels},
-                    "values": values,
-                }
+                    same = extend(0.0, k, n)
+                    row = {**copy.deepcopy(same), "edge_scale": c, "same_as_c0": True}
+                    cache[(c, k)] = row
+                    return row
+                row = {"edge_scale": c, "temperature": k, "draws_done": 0}
+                row["values"] = np.full(len(copies), np.nan)
                 if self.clean_tolerance is not None:
+                    tm = TemperedModel(model, edge_scale=c, temperature=k, group=group)
                     row["clean_value"] = plan_return(tm, clean_mdp)
                 cache[(c, k)] = row
-                if (c, k) != (0.0, 1.0):
-                    evaluate(0.0, 1.0)
-                ref = cache[(0.0, 1.0)]
-                gain = values - ref["values"]
-                row.update(gain=float(gain.mean()), gain_stderr=_se(gain))
-                se = row["gain_stderr"] if math.isfinite(row["gain_stderr"]) else 0.0
-                row["score"] = (
-                    row["value"] if self.rule == "mean" else row["gain"] - self.lcb_z * se
+            if row.get("same_as_c0"):
+                same = extend(0.0, k, n)
+                if same["draws_done"] > row["draws_done"]:
+                    keep = {"edge_scale": c, "same_as_c0": True}
+                    row.clear()
+                    row.update({**copy.deepcopy(same), **keep})
+                return row
+            n = min(n, self.draws)
+            if row["draws_done"] < n:
+                tm = TemperedModel(model, edge_scale=c, temperature=k, group=group)
+                for i in np.flatnonzero((draw_of >= row["draws_done"]) & (draw_of < n)):
+                    row["values"][i] = plan_return(tm, copies[i][2])
+                row["draws_done"] = n
+                values = row["values"][draw_of < n]
+                row.update(
+                    value=float(values.mean()),
+                    stderr=_se(values),
+                    per_level={
+                        f"{p:g}": float(row["values"][(at == p) & (draw_of < n)].mean())
+                        for p in levels
+                    },
                 )
-                if self.clean_tolerance is not None:
-                    loss = ref["clean_value"] - row["clean_value"]
-                    row["clean_loss"] = loss
-                    row["allowed"] = bool(
-                        (c, k) == (0.0, 1.0) or loss <= self.clean_tolerance * mass
-                    )
+            return row
+
+        def finish(c: float, k: float) -> dict[str, Any]:
+            """Gain over (0, 1) on the copies both have, score and clean constraint, (R3)."""
             row = cache[(c, k)]
+            ref = extend(0.0, 1.0, 1)  # (0, 1) is in every search's first line
+            both = draw_of < min(row["draws_done"], ref["draws_done"])
+            gain = row["values"][both] - ref["values"][both]
+            row.update(gain=float(gain.mean()), gain_stderr=_se(gain))
+            se = row["gain_stderr"] if math.isfinite(row["gain_stderr"]) else 0.0
+            row["score"] = row["value"] if self.rule == "mean" else row["gain"] - self.lcb_z * se
+            if self.clean_tolerance is not None:
+                loss = ref["clean_value"] - row["clean_value"]
+                row["clean_loss"] = loss
+                row["allowed"] = bool((c, k) == (0.0, 1.0) or loss <= self.clean_tolerance * mass)
+            return row
+
+        def evaluate(c: float, k: float) -> float:
+            """The rule's score of (c, k) on every copy, (R3); its row of the table is cached."""
+            extend(0.0, 1.0, self.draws)
+            extend(c, k, self.draws)
+            row = finish(c, k)
             return row["score"] if row.get("allowed", True) else -math.inf
 
-        evaluate(0.0, 1.0)
         order = self.candidates()
         rank = {ck: i for i, ck in enumerate(order)}
-        search = self._search(order, evaluate, rank)
-        self.choice = self._best(list(cache), evaluate, rank)
+        races: list[dict[str, Any]] = []
+        if self.race_z is None:
+            evaluate(0.0, 1.0)
+            search = self._search(order, evaluate, rank)
+            self.choice = self._best(list(cache), evaluate, rank)
+        else:
+
+            def race(cands: Sequence[tuple[float, float]]) -> tuple[float, float]:
+                return self._race(cands, extend, finish, draw_of, rank, races)
+
+            search, self.choice = self._race_search(order, race)
+        for ck in cache:
+            finish(*ck)
         for row in cache.values():
-            row["values"] = [float(v) for v in row["values"]]  # per copy, in copy order
+            # per copy, in copy order (None: not planned, racing)
+            row["values"] = [None if math.isnan(v) else float(v) for v in row["values"]]
         self._group = group
+        self._noise_model, self._reference = noise_model, train_mdp
         try:
             self._fitted_for = weakref.ref(model)
         except TypeError:
@@ -550,7 +699,7 @@ class RobustPlanner(Planner):
             "lcb_z": self.lcb_z,
             "clean_tolerance": self.clean_tolerance,
             "greedy_value": cache[(0.0, 1.0)]["value"],
-            "paper_value": cache[(1.0, 1.0)]["value"],
+            "paper_value": cache[(1.0, 1.0)]["value"] if (1.0, 1.0) in cache else None,
             "temperature_features": list(group),
             "noise_model": _plain(noise_model.settings())
             if hasattr(noise_model, "settings")
@@ -560,17 +709,26 @@ class RobustPlanner(Planner):
             "seed": int(seed),
             "validation_keys": "salnet.planning.robust.validation_key(seed, level, draw)",
             "search": search,
+            "race_z": self.race_z,
+            "races": races if self.race_z is not None else None,
             "horizon": H,
             "discount": gamma,
             "start": self.start,
             "options": _plain(self.settings()["options"]),
             "source": "fit",
             "copies": copies_of,
+            "adaptive": self.adaptive,
             "evaluated": len(cache),
-            "plans": sum(not r.get("same_as_c0") for r in cache.values())
-            * (len(copies) + (self.clean_tolerance is not None)),
-            "edge_plans": sum(c > 0 and not r.get("same_as_c0") for (c, _), r in cache.items())
-            * len(copies),
+            "plans": sum(
+                (r["draws_done"] * len(levels) + (self.clean_tolerance is not None))
+                for r in cache.values()
+                if not r.get("same_as_c0")
+            ),
+            "edge_plans": sum(
+                r["draws_done"] * len(levels)
+                for (c, _), r in cache.items()
+                if c > 0 and not r.get("same_as_c0")
+            ),
             "seconds": time.perf_counter() - t0,
             "table": table,
         }
@@ -616,7 +774,9 @@ class RobustPlanner(Planner):
     ) -> RobustPlanner:
         """A copy of this (unfitted or fitted) planner fitted to ``model`` (:meth:`fit`)."""
         new = copy.copy(self)
-        vars(new).update(choice=None, _record=None, _fitted_for=None)
+        vars(new).update(
+            choice=None, _record=None, _fitted_for=None, _noise_model=None, _reference=None
+        )
         return new.fit(model, train_mdp, noise_model, **kwargs)
 
     def stored_mismatch(
@@ -710,6 +870,8 @@ class RobustPlanner(Planner):
             _group=group,
             _fitted_for=ref,
             _record={**_plain(stored), "source": "checkpoint"},
+            _noise_model=noise_model,
+            _reference=train_mdp,
         )
         logger.info("robust: using the stored choice %s (no re-fit)", stored["choice"])
         return new
@@ -740,8 +902,42 @@ class RobustPlanner(Planner):
             )
 
     # ---------------------------------------------------------------- planning
-    def prepare_model(self, model: Any) -> tuple[TemperedModel, Planner]:
-        """``(tempered model, base planner)`` for :func:`salnet.planning.plan_with_model`.
+    def estimated_level(self, mdp: StructuredMDP) -> tuple[float | None, float | None]:
+        """``(estimate, nearest level)`` of ``mdp``'s noise (``adaptive``, (R4)): the noise
+        model's :meth:`~salnet.envs.noise.NoiseModel.estimate_level` against the training task
+        and the nearest of ``{0} + levels`` (ties to the lower); ``(None, None)`` where the
+        noise model gives no estimate.
+
+        Raises:
+            ValueError: if not fitted.
+        """
+        self._require_fit()
+        noise, ref = self._noise_model, self._reference
+        est = None if noise is None or ref is None else noise.estimate_level(mdp, ref)
+        if est is None:
+            return None, None
+        grid = sorted({0.0, *(float(p) for p in noise.levels)})
+        nearest = min(grid, key=lambda p: (abs(p - est), p))
+        return float(est), nearest
+
+    def choice_for(self, mdp: StructuredMDP | None) -> tuple[float, float]:
+        """The ``(c, k)`` this planner plans ``mdp`` with: the choice, or with ``adaptive``
+        (0, 1) where :meth:`estimated_level` is 0 (R4).
+
+        Raises:
+            ValueError: if not fitted.
+        """
+        self._require_fit()
+        assert self.choice is not None
+        if self.adaptive and mdp is not None and self.estimated_level(mdp)[1] == 0.0:
+            return (0.0, 1.0)
+        return self.choice
+
+    def prepare_model(
+        self, model: Any, mdp: StructuredMDP | None = None
+    ) -> tuple[TemperedModel, Planner]:
+        """``(tempered model, base planner)`` for :func:`salnet.planning.plan_with_model`
+        (``mdp``: the task to plan, for ``adaptive``; :meth:`choice_for`).
 
         Raises:
             ValueError: if not fitted, or fitted for another model.
@@ -754,7 +950,7 @@ class RobustPlanner(Planner):
             raise ValueError(
                 "planner=robust was fitted for another model; fit it (or fitted_copy) for this one"
             )
-        c, k = self.choice
+        c, k = self.choice_for(mdp)
         return TemperedModel(model, edge_scale=c, temperature=k, group=self._group), (
             self.base_planner
         )
@@ -767,10 +963,8 @@ class RobustPlanner(Planner):
 
         return plan_with_model(model, mdp, self, horizon=horizon, start=self.start)
 
-    def _raw(self, edge_weights: Any) -> Any:
-        self._require_fit()
-        assert self.choice is not None
-        c, k = self.choice
+    def _raw(self, mdp: StructuredMDP, edge_weights: Any) -> Any:
+        c, k = self.choice_for(mdp)
         if k != 1.0 and self._group:
             raise ValueError(
                 f"planner=robust chose reward temperature {k:g}, which rescales the model's "
@@ -797,7 +991,7 @@ class RobustPlanner(Planner):
         Raises:
             ValueError: if not fitted or the chosen temperature is not 1.
         """
-        return self.base_planner.plan(mdp, reward, self._raw(edge_weights), horizon)
+        return self.base_planner.plan(mdp, reward, self._raw(mdp, edge_weights), horizon)
 
     def plan_stationary(
         self,
@@ -807,7 +1001,9 @@ class RobustPlanner(Planner):
         **kwargs: Any,
     ) -> StationaryPlanResult:
         """As :meth:`plan`, for the stationary discounted planner."""
-        return self.base_planner.plan_stationary(mdp, reward, self._raw(edge_weights), **kwargs)
+        return self.base_planner.plan_stationary(
+            mdp, reward, self._raw(mdp, edge_weights), **kwargs
+        )
 
     def _solve(  # pragma: no cover - never called
         self, scores: np.ndarray, edges: np.ndarray, weights: np.ndarray, init: np.ndarray

@@ -123,7 +123,7 @@ def plan_with_model(
         planner = make_planner(DEFAULT_PLANNER if planner is None else planner)
     prepare = getattr(planner, "prepare_model", None)
     if callable(prepare):  # planner=robust: its chosen (edge scale, temperature), its base
-        prepared: tuple[Any, Planner] = prepare(model)
+        prepared: tuple[Any, Planner] = prepare(model, mdp)
         model, planner = prepared
     reward, w, _ = planner_inputs(model, mdp)
     mu0 = getattr(model, "learning_start", None) if start == "model" else None

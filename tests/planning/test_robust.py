@@ -4,6 +4,7 @@ candidates, validation draws never use an evaluation seed, determinism, refusals
 
 from __future__ import annotations
 
+import math
 import zlib
 
 import numpy as np
@@ -446,3 +447,181 @@ def test_no_positive_edge_weight_plans_every_c_as_c0(mdp):
         assert r.get("same_as_c0", False) == (ck[0] > 0)
     assert rp.choice[0] == 0.0  # ties go to the smaller c
     assert rec["plans"] == 2 * 2 and rec["edge_plans"] == 0
+
+
+# ---------------------------------------------------------------- racing over draws (R5)
+def race_reference(per_copy, levels, draws, z, lines, order):
+    """An independent racing line search (R5) on brute-force per-copy returns (level-major):
+    ``lines(line_winner)`` drives the search; returns (choice, {candidate: draws planned})."""
+    rank = {ck: i for i, ck in enumerate(order)}
+    draw_of = np.array([d for _ in levels for d in range(draws)])
+    planned: dict = {}
+
+    def line(cands):
+        active = sorted(set(cands), key=rank.__getitem__)
+        n = 1
+        while True:
+            for ck in active:
+                planned[ck] = max(planned.get(ck, 0), n)
+            v = {ck: np.asarray(per_copy[ck])[draw_of < n] for ck in active}
+            best = max(v[ck].mean() for ck in active)
+            leader = next(ck for ck in active if v[ck].mean() == best)
+            keep = [leader]
+            for ck in active:
+                if ck == leader:
+                    continue
+                d = v[leader] - v[ck]
+                se = np.std(d, ddof=1) / np.sqrt(len(d)) if len(d) > 1 else np.nan
+                if not (np.isfinite(se) and d.mean() > z * se):
+                    keep.append(ck)
+            active = sorted(keep, key=rank.__getitem__)
+            if len(active) == 1 or n >= draws:
+                return leader
+            n += 1
+
+    return lines(line), planned
+
+
+@pytest.mark.parametrize("search", ["grid", "coordinate"])
+@pytest.mark.parametrize("z", [0.5, 2.0])
+def test_racing_matches_an_independent_race(mdp, search, z):
+    """race_z: the choice and the draws planned per candidate are those of an independent
+    racing search on the brute-force per-copy returns; the table's values are the brute
+    force's on the copies planned (None elsewhere)."""
+    model = sal_model()
+    noise = GridworldNoise(levels=(0.5, 1.0))
+    opts = {"edge_scales": [0.5, 2.0], "temperatures": [0.3, 0.05], "draws": 4, "discount": 1.0}
+    rp = RobustPlanner(**opts, search=search, race_z=z).fit(model, mdp, noise, seed=5, horizon=H)
+    per_copy, _ = brute_force_copies(model, mdp, noise, rp, seed=5, horizon=H)
+    order = rp.candidates()
+
+    def lines(line):
+        if search == "grid":
+            return line(order)
+        c, k = 0.0, 1.0
+        for _ in range(len(order)):
+            k_new = line([(c, y) for y in rp.temperatures])[1]
+            c_new = line([(x, k_new) for x in rp.edge_scales])[0]
+            if (c_new, k_new) == (c, k):
+                break
+            c, k = c_new, k_new
+        return (c, k)
+
+    choice, planned = race_reference(per_copy, noise.levels, 4, z, lines, order)
+    rec = rp.record()
+    assert rp.choice == choice
+    assert {(r["edge_scale"], r["temperature"]): r["draws_done"] for r in rec["table"]} == planned
+    for r in rec["table"]:
+        ck = (r["edge_scale"], r["temperature"])
+        for i, v in enumerate(r["values"]):
+            if i % 4 < r["draws_done"]:
+                assert v == pytest.approx(per_copy[ck][i], rel=1e-9, abs=1e-9)
+            else:
+                assert v is None
+    assert rec["plans"] == sum(2 * n for n in planned.values())
+    again = RobustPlanner(**opts, search=search, race_z=z).fit(model, mdp, noise, seed=5, horizon=H)
+    assert again.record()["table"] == rec["table"]  # deterministic for a seed
+
+
+def test_racing_without_drops_is_the_full_objective(mdp):
+    """race_z = inf drops nothing: every candidate is planned on every copy and the grid's
+    choice is the full (R2) maximiser, the choice without racing."""
+    model = sal_model()
+    noise = GridworldNoise(levels=(0.5, 1.0))
+    opts = {"edge_scales": [0.5, 2.0], "temperatures": [0.3], "draws": 2, "discount": 1.0}
+    full = RobustPlanner(**opts, search="grid").fit(model, mdp, noise, seed=3, horizon=H)
+    raced = RobustPlanner(**opts, search="grid", race_z=math.inf).fit(
+        model, mdp, noise, seed=3, horizon=H
+    )
+    truth = brute_force(model, mdp, noise, full, seed=3, horizon=H)
+    assert raced.choice == full.choice
+    assert truth[raced.choice] == pytest.approx(max(truth.values()))
+    vals = {(r["edge_scale"], r["temperature"]): r["value"] for r in raced.record()["table"]}
+    assert vals == pytest.approx(truth, rel=1e-9, abs=1e-9)
+
+
+def test_racing_option_errors():
+    for bad in (0, -1.0, "2", True, math.nan):
+        with pytest.raises(ValueError, match="race_z"):
+            RobustPlanner(race_z=bad)
+    with pytest.raises(ValueError, match="rule='mean'"):
+        RobustPlanner(race_z=2.0, rule="lcb")
+    with pytest.raises(TypeError, match="adaptive"):
+        RobustPlanner(adaptive="yes")  # type: ignore[arg-type]
+
+
+# ---------------------------------------------------------------- noise-level estimate (R4)
+def test_gridworld_noise_level_estimate_is_the_noised_fraction(layout, mdp):
+    """GridworldNoise.estimate_level: the noised states over the free pool, exactly
+    round(p |pool|) / |pool| on any map with {0, 1} bad features, 0 on a clean map."""
+    noise = GridworldNoise()
+    values = mdp.features[mdp.state_ptr[:-1], 1].numpy()
+    pool = int((values < 1).sum())
+    for p in (0.0, 0.2, 0.5, 1.0):
+        noised = noise.apply(mdp, p, np.random.default_rng(1))
+        assert noise.estimate_level(noised, mdp) == pytest.approx(round(p * pool) / pool)
+    test1 = gw.load_shipped_map("test1")
+    for p in (0.0, 0.6):
+        nd = noise_draw(test1, map_label="test1", noise=p, draw=0, seed=0)
+        free = int((gw.make_gridworld_mdp(test1).features[:, 1] < 1).sum())
+        del free
+        est = noise.estimate_level(nd.mdp, mdp)
+        assert (est == 0.0) if p == 0 else abs(est - p) < 0.01
+    assert GridworldNoise(amplitude=0.0).estimate_level(mdp, mdp) is None
+    assert GridworldNoise(pool="all").estimate_level(
+        GridworldNoise(pool="all").apply(mdp, 1.0, np.random.default_rng(0)), mdp
+    ) == pytest.approx(1.0)
+
+
+@pytest.mark.parametrize("per", ["state", "pair"])
+@pytest.mark.parametrize("pool", ["zero", "all"])
+def test_feature_noise_level_estimate(mdp, per, pool):
+    noise = FeatureNoise(features=(1,), pool=pool, per=per, low=0.05, high=0.2)
+    units = mdp.num_states if per == "state" else mdp.num_pairs
+    phi = mdp.features[:, 1].numpy()
+    if per == "state":
+        zero = np.ones(mdp.num_states, dtype=bool)
+        np.logical_and.at(zero, mdp.pair_state.numpy(), phi == 0)
+    else:
+        zero = phi == 0
+    size = units if pool == "all" else int(zero.sum())
+    for p in (0.0, 0.3, 1.0):
+        noised = noise.apply(mdp, p, np.random.default_rng(2))
+        assert noise.estimate_level(noised, mdp) == pytest.approx(round(p * size) / size)
+    assert FeatureNoise(features=(1,), mode="flip").estimate_level(mdp, mdp) is None
+
+
+def test_adaptive_plans_greedy_on_a_clean_task_and_the_choice_on_a_noised_one(mdp):
+    """adaptive=True: the fit (choice, table) is the non-adaptive fit's; a task estimated at
+    level 0 is planned exactly as (0, 1), a noised one as the choice."""
+    model = sal_model()
+    noise = GridworldNoise(levels=(0.5, 1.0))
+    opts = {"edge_scales": [0.5, 2.0], "temperatures": [0.3], "draws": 2, "discount": 1.0}
+    fixed = RobustPlanner(**opts).fit(model, mdp, noise, seed=3, horizon=H)
+    adapt = RobustPlanner(**opts, adaptive=True).fit(model, mdp, noise, seed=3, horizon=H)
+    assert adapt.choice == fixed.choice != (0.0, 1.0)
+    assert adapt.record()["table"] == fixed.record()["table"]
+    base = make_planner("alpha_expansion", discount=1.0)
+    greedy = TemperedModel(model, edge_scale=0.0, temperature=1.0, group=(1,))
+    clean_plan = plan_with_model(model, mdp, adapt, horizon=H).policy
+    assert torch.equal(clean_plan, plan_with_model(greedy, mdp, base, horizon=H).policy)
+    assert adapt.estimated_level(mdp) == (0.0, 0.0)
+    noised = noise.apply(mdp, 1.0, np.random.default_rng(99))
+    assert adapt.choice_for(noised) == fixed.choice
+    assert torch.equal(
+        plan_with_model(model, noised, adapt, horizon=H).policy,
+        plan_with_model(model, noised, fixed, horizon=H).policy,
+    )
+    # a stored choice keeps the estimate (the noise model and training task of for_model)
+    stored = RobustPlanner(**opts, adaptive=True).for_model(
+        model, mdp, noise, horizon=H, stored=adapt.record()
+    )
+    assert stored.record()["source"] == "checkpoint"
+    assert stored.choice_for(mdp) == (0.0, 1.0)
+    assert stored.choice_for(noised) == fixed.choice
+    # noise the model cannot see: the choice everywhere
+    blind = RobustPlanner(**opts, adaptive=True).fit(
+        model, mdp, FeatureNoise(features=(1,), mode="flip", levels=(1.0,)), seed=3, horizon=H
+    )
+    assert blind.estimated_level(mdp) == (None, None)
+    assert blind.choice_for(mdp) == blind.choice
