@@ -15,6 +15,13 @@ every row: paired differences over the same draws). Rows per learner ``L``:
   0.01 per start state to (0, 1) on the clean training task);
 * ``L robust-lcb``: the same with ``rule="lcb"`` (the best lower bound, gain - 2 s.e., of the
   paired gain over (0, 1) on the validation copies).
+* ``L robust-adaptive``: the ``robust`` fit planned with ``adaptive=True``: a test task whose
+  noise level, estimated from its features under the declared noise model
+  (``NoiseModel.estimate_level`` against the training task), is nearest to 0 among {0} + the
+  validation levels is planned with (0, 1) (``adaptive_planned_greedy``: the fraction of draws
+  per cell where that changed the plan);
+* ``L robust-race``: the same search with racing over the validation draws (``race_z`` =
+  :data:`salnet.planning.robust.RACE_Z`).
 
 The robust rows are fitted on noised copies of the *training* task under the declared noise
 model at levels {0.4, 0.6, 0.8, 1.0} (``--val-draws`` copies each), seeds from
@@ -49,6 +56,7 @@ Writes ``robust_planning{,_quick}.{json,md}`` into ``--out`` (default ``bench/re
 from __future__ import annotations
 
 import argparse
+import copy
 import json
 import logging
 import math
@@ -79,10 +87,22 @@ from salnet.experiments.studies.common import (
     default_results_dir,
 )
 from salnet.planning import RobustPlanner, TemperedModel, make_planner, plan_with_model
+from salnet.planning.planners import AlphaExpansionPlanner
+from salnet.planning.robust import RACE_Z
 
 logger = logging.getLogger(__name__)
 VAL_LEVELS = (0.4, 0.6, 0.8, 1.0)
-VARIANTS = ("greedy", "a2", "robust-edge", "robust-temp", "robust", "robust-clean", "robust-lcb")
+VARIANTS = (
+    "greedy",
+    "a2",
+    "robust-edge",
+    "robust-temp",
+    "robust",
+    "robust-adaptive",
+    "robust-race",
+    "robust-clean",
+    "robust-lcb",
+)
 HIGH = 0.6
 #: ``clean_tolerance`` of the ``robust-clean`` rows: at most 0.01 per start state lost to (0, 1)
 #: on the clean training task.
@@ -94,7 +114,12 @@ CellReturns = dict[tuple[str, float, str], list[float]]
 def _fits(
     base: str, discount: float | None, draws: int, temperature_features: Any
 ) -> dict[str, RobustPlanner]:
-    common: dict[str, Any] = {"base": base, "discount": discount, "draws": draws}
+    common: dict[str, Any] = {
+        "base": base,
+        "discount": discount,
+        "draws": draws,
+        "adaptive": False,  # robust-adaptive: the robust fit, planned adaptively
+    }
     tf = {"temperature_features": temperature_features}
     return {
         "robust-edge": RobustPlanner(**common, temperatures=[1.0], **tf),
@@ -102,6 +127,7 @@ def _fits(
         "robust": RobustPlanner(**common, **tf),
         "robust-clean": RobustPlanner(**common, **tf, clean_tolerance=CLEAN_TAU),
         "robust-lcb": RobustPlanner(**common, **tf, rule="lcb"),
+        "robust-race": RobustPlanner(**common, **tf, race_z=RACE_Z),
     }
 
 
@@ -143,6 +169,17 @@ def _rows(
             records[f"{name} {label}"] = rec
             rows[f"{name} {label}"] = (model, rp)
             logger.info("%s %s: choice %s (%.1f s)", name, label, rec["choice"], rec["seconds"])
+            if label == "robust" and "robust-adaptive" in variants:
+                # the same fit (adaptive changes no validation plan), planned adaptively (R4)
+                ad = copy.copy(rp)
+                ad.adaptive = True
+                records[f"{name} robust-adaptive"] = {
+                    **rec,
+                    "adaptive": True,
+                    "fit_cpu_seconds": 0.0,
+                    "same_fit_as": f"{name} robust",
+                }
+                rows[f"{name} robust-adaptive"] = (model, ad)
     return rows, records
 
 
@@ -188,6 +225,8 @@ def _contrasts(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
             (f"{L} robust-temp", f"{L} greedy", "temperature alone (c = 0)"),
             (f"{L} robust-clean", f"{L} robust", "cost of the clean-task constraint"),
             (f"{L} robust-lcb", f"{L} robust", "cost of the lower-confidence-bound rule"),
+            (f"{L} robust-adaptive", f"{L} robust", "adaptive: (0, 1) where no noise is seen"),
+            (f"{L} robust-race", f"{L} robust", "cost of racing over the draws"),
         ]
     pairs += [
         ("SAL robust", f"{L} robust", "SAL vs another learner") for L in learners if L != "SAL"
@@ -297,11 +336,15 @@ def _eval_grid(
 ) -> dict[str, Any]:
     returns: CellReturns = {}
     plan_secs: dict[str, list[float]] = {}
+    fallback: dict[str, list[bool]] = {}
     for test, layout in tests:
         for p in args.levels:
             for d in range(args.n_draws):
                 nd = noise_draw(layout, map_label=test, noise=p, draw=d, seed=args.seed)
                 for label, (model, pl) in rows.items():
+                    if isinstance(pl, RobustPlanner) and pl.adaptive:
+                        greedy = pl.choice_for(nd.mdp) == (0.0, 1.0) != pl.choice
+                        fallback.setdefault(f"{label} {test} {p:g}", []).append(greedy)
                     t = time.process_time()
                     pol = plan_with_model(model, nd.mdp, pl, horizon=H).policy
                     plan_secs.setdefault(label, []).append(time.process_time() - t)
@@ -315,6 +358,7 @@ def _eval_grid(
         "rows": _summarise(returns, learners),
         "plan_cpu_seconds": {k: float(np.mean(v)) for k, v in plan_secs.items()},
         "one_a2_plan_cpu_seconds": one_plan,
+        "adaptive_planned_greedy": {k: float(np.mean(v)) for k, v in fallback.items()},
     }
 
 
@@ -378,11 +422,15 @@ def run_gym(
         variants=GYM_VARIANTS.get(label, VARIANTS),
     )
     returns: CellReturns = {}
+    fallback: dict[str, list[bool]] = {}
     for p in args.levels:
         for d in range(args.n_draws if p > 0 else 1):
             rng = np.random.default_rng([args.seed, zlib.crc32(label.encode()), round(p * 1e6), d])
             mdp = noise.apply(task.mdp, p, rng)
             for row, (model, pl) in rows.items():
+                if isinstance(pl, RobustPlanner) and pl.adaptive:
+                    greedy = pl.choice_for(mdp) == (0.0, 1.0) != pl.choice
+                    fallback.setdefault(f"{row} {p:g}", []).append(greedy)
                 pol = plan_with_model(model, mdp, pl, horizon=H).policy
                 ret = exact_expected_return(mdp, pol, task.reward)
                 returns.setdefault((label, p, row), []).append(ret)
@@ -395,7 +443,139 @@ def run_gym(
         "fits": fits,
         "rows": _summarise(returns, models),
         "noise_model": noise.settings(),
+        "adaptive_planned_greedy": {k: float(np.mean(v)) for k, v in fallback.items()},
     }
+
+
+# ---------------------------------------------------------------------------- grasp
+#: cloud-noise levels of the grasp rows: multiples of the sensor's depth noise
+#: (:func:`salnet.envs.grasp.sensor.render_point_cloud`: ``noise_base`` 0.5 mm,
+#: ``noise_quadratic`` 0.004 / m; 1 is the protocol's own noise).
+GRASP_LEVELS = (1.0, 2.0, 3.0)
+GRASP_EDGE_SCALES = (0.0, 0.1, 0.3, 1.0)
+
+
+class _EdgeScaled(AlphaExpansionPlanner):
+    """Algorithm 2 with the edge weights scaled by ``edge_scale`` (``w_c = c w``, (R1))."""
+
+    def __init__(self, edge_scale: float) -> None:
+        super().__init__()
+        self.edge_scale = float(edge_scale)
+
+    def plan(self, mdp: Any, reward: Any, edge_weights: Any, horizon: int | None = None) -> Any:
+        w = self.edge_scale * np.asarray(edge_weights, dtype=np.float64)
+        return super().plan(mdp, reward, w, horizon)
+
+
+def _grasp_sensor(level: float) -> dict[str, float]:
+    return {"noise_base": 0.0005 * level, "noise_quadratic": 0.004 * level}
+
+
+def run_grasp(args: RobustPlanningOptions) -> dict[str, Any]:
+    """Grasp with cloud noise (issue 20): SAL's structure strength ``c`` (``k = 1``) chosen on
+    noised renderings of the training object, against ``c = 0`` and ``c = 1`` on test clouds
+    with the same noise.
+
+    Cloud noise rebuilds the grasp MDP (its states, graph and features come from the cloud),
+    so :meth:`RobustPlanner.fit`'s copies (same MDP, noised features, scored by the model's
+    clean return on that MDP) do not exist here. The grasp fit instead renders the training
+    object again (:func:`~salnet.experiments.grasp.training_scene`'s object; ``val_draws``
+    views per level of :data:`GRASP_LEVELS`, seeds ``[seed, VALIDATION_TAG, level, view]``,
+    never a test seed) and scores each ``c`` by the **success** of the executed grasp on the
+    training object's own ground truth (more than SAL's demonstrations: a validation set on
+    the training object, no test object). Rows ``SAL greedy`` (c = 0), ``SAL a2`` (c = 1),
+    ``SAL robust-edge`` (the chosen c), planned with Algorithm 2 on the same test clouds
+    (``n_test_objects`` per family, one view, ``iter_test_scenes`` with the level's sensor
+    noise): paired per-cloud success differences.
+    """
+    from salnet.envs.grasp.objects import make_object
+    from salnet.envs.grasp.scene import make_scene
+    from salnet.experiments.grasp import (
+        evaluate_scene,
+        resolve_test_objects,
+        train_grasp,
+        training_scene,
+    )
+    from salnet.planning.robust import VALIDATION_TAG
+
+    n_points, n_orient, family = 2000, 8, "mug"
+    scene, grasps = training_scene(
+        train_family=family, train_seed=0, n_points=n_points, n_orient=n_orient, n_demos=6
+    )
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        gm, met = train_grasp("sal", scene, grasps)
+    planners = {c: _EdgeScaled(c) for c in GRASP_EDGE_SCALES}
+    obj = make_object(family, np.random.default_rng(0))  # training_scene's object
+    val_draws = 1 if args.quick else 3
+    t = time.process_time()
+    val: dict[float, list[float]] = {c: [] for c in GRASP_EDGE_SCALES}
+    for level in GRASP_LEVELS:
+        for v in range(val_draws):
+            rng = np.random.default_rng([args.seed, VALIDATION_TAG, round(level * 1e6), v, 7])
+            sc = make_scene(
+                obj, rng, n_points=n_points, n_orient=n_orient, sensor_options=_grasp_sensor(level)
+            )
+            for c, pl in planners.items():
+                val[c].append(float(evaluate_scene(gm, sc, pl)["success"]))
+    fit_seconds = time.process_time() - t
+    means = {c: float(np.mean(x)) for c, x in val.items()}
+    choice = max(GRASP_EDGE_SCALES, key=lambda c: (means[c], -c))  # ties: smaller c
+    rows = {"SAL greedy": 0.0, "SAL a2": 1.0, "SAL robust-edge": choice}
+    objects = resolve_test_objects(["mug", "pitcher", "pot", "bucket"], {})
+    n_obj = 1 if args.quick else 3
+    out_rows = []
+    for level in GRASP_LEVELS:
+        succ: dict[str, list[float]] = {r: [] for r in rows}
+        for draw in _noised_test_scenes(objects, n_obj, args.seed, level):
+            for r, c in rows.items():
+                succ[r].append(float(evaluate_scene(gm, draw.scene, planners[c])["success"]))
+        for r, vals in succ.items():
+            diff = paired_difference(vals, succ["SAL greedy"])
+            out_rows.append(
+                {
+                    "level": level,
+                    "row": r,
+                    "edge_scale": rows[r],
+                    "success": float(np.mean(vals)),
+                    "vs_greedy": diff[0],
+                    "vs_greedy_se": diff[1],
+                    "clouds": len(vals),
+                }
+            )
+        logger.info("grasp level %g done", level)
+    return {
+        "train": {"family": family, "seed": 0, "n_points": n_points, "n_demos": 6, **met},
+        "levels": list(GRASP_LEVELS),
+        "validation": {
+            "draws_per_level": val_draws,
+            "success": {f"{c:g}": m for c, m in means.items()},
+            "choice": choice,
+            "cpu_seconds": fit_seconds,
+        },
+        "test_objects_per_family": n_obj,
+        "rows": out_rows,
+    }
+
+
+def _noised_test_scenes(objects: Any, n_obj: int, seed: int, level: float) -> Iterable[Any]:
+    """``iter_test_scenes``' clouds (one view per object) rendered with ``level`` x the
+    sensor's depth noise: at level 1 exactly ``iter_test_scenes``' draws."""
+    from salnet.envs.grasp.objects import make_object
+    from salnet.envs.grasp.scene import make_scene
+    from salnet.experiments.grasp.protocol import TEST_SEED_SALT, SceneDraw
+
+    root = np.random.SeedSequence([seed, TEST_SEED_SALT])
+    for fam, fseq in zip(objects, root.spawn(len(objects)), strict=False):
+        for o, oseq in enumerate(fseq.spawn(n_obj)):
+            rng = np.random.default_rng(oseq)
+            entry = objects[fam]
+            obj = make_object(entry, rng) if isinstance(entry, str) else entry
+            t = time.perf_counter()
+            sc = make_scene(
+                obj, rng, n_points=2000, n_orient=8, sensor_options=_grasp_sensor(level)
+            )
+            yield SceneDraw(fam, o, 0, sc, time.perf_counter() - t)
 
 
 # ---------------------------------------------------------------------------- outputs
@@ -470,6 +650,35 @@ def _env_markdown(name: str, res: dict[str, Any]) -> list[str]:
     return L
 
 
+def _grasp_markdown(g: dict[str, Any]) -> list[str]:
+    v = g["validation"]
+    L = [
+        "## grasp (cloud noise)",
+        "",
+        (
+            f"SAL trained on the {g['train']['family']} (seed 0, {g['train']['n_points']} "
+            f"points, {g['train']['n_demos']} demonstrations); cloud noise: the sensor's depth "
+            f"noise times the level {g['levels']} (1: the protocol's own). Structure strength "
+            f"only (k = 1): c in {list(GRASP_EDGE_SCALES)} chosen by the success on "
+            f"{v['draws_per_level']} noised renderings of the training object per level "
+            f"(its ground truth; no test object), {v['cpu_seconds']:.0f} CPU s: success "
+            + ", ".join(f"c = {c}: {m:.2f}" for c, m in v["success"].items())
+            + f"; chosen c = {v['choice']:g}. Test: {g['test_objects_per_family']} object(s) "
+            "per family (mug, pitcher, pot, bucket), one view, the same clouds for every row."
+        ),
+        "",
+        "| level | row | c | success | vs SAL greedy (paired) | clouds |",
+        "|---:|---|---:|---:|---:|---:|",
+    ]
+    for r in g["rows"]:
+        L.append(
+            f"| {r['level']:g} | {r['row']} | {r['edge_scale']:g} | {r['success']:.3f} | "
+            f"{_fmt(r['vs_greedy'], r['vs_greedy_se'])} | {r['clouds']} |"
+        )
+    L.append("")
+    return L
+
+
 def write_markdown(path: Path, results: dict[str, Any], command: str) -> None:
     L = [
         f"# Robust planning under feature noise (`{command}`)",
@@ -487,6 +696,8 @@ def write_markdown(path: Path, results: dict[str, Any], command: str) -> None:
     ]
     for name, res in results["envs"].items():
         L += _env_markdown(name, res)
+    if results.get("grasp"):
+        L += _grasp_markdown(results["grasp"])
     grid = results["envs"].get("grid")
     if grid and math.isfinite(grid.get("one_a2_plan_cpu_seconds", float("nan"))):
         one = grid["one_a2_plan_cpu_seconds"]
@@ -515,7 +726,8 @@ class RobustPlanningOptions:
 
     Attributes:
         quick: 3 levels, 4 draws, 2 validation draws, SAL and MaxEnt, FrozenLake 4x4 only.
-        no_gym: gridworld only.
+        no_gym: no toy_text environments.
+        no_grasp: no grasp rows (:func:`run_grasp`).
         draws: evaluation noise draws per (test, p) (``None``: 4 quick, 10 otherwise).
         val_draws: noised training copies per validation level (``None``: 2 quick, 5 otherwise).
         seed: seed of the evaluation draws and the robust fits.
@@ -527,6 +739,7 @@ class RobustPlanningOptions:
 
     quick: bool = False
     no_gym: bool = False
+    no_grasp: bool = False
     draws: int | None = None
     val_draws: int | None = None
     seed: int = 0
@@ -563,6 +776,7 @@ class RobustPlanningOptions:
         return {
             "quick": self.quick,
             "no_gym": self.no_gym,
+            "no_grasp": self.no_grasp,
             "draws": self.n_draws,
             "val_draws": self.n_val_draws,
             "seed": self.seed,
@@ -587,7 +801,9 @@ def run(options: RobustPlanningOptions) -> dict[str, Any]:
     if not options.no_gym:
         for label, env_id, kwargs in GYM[:1] if options.quick else GYM:
             envs[label] = run_gym(label, env_id, kwargs, options)
+    grasp = None if options.no_grasp else run_grasp(options)
     return {
+        "grasp": grasp,
         "machine": f"{platform.machine()}, Python {platform.python_version()}, "
         f"torch {torch.__version__}, 1 thread",
         "seconds": time.perf_counter() - t0,
@@ -611,7 +827,8 @@ def parse_args(argv: Sequence[str] | None = None) -> RobustPlanningOptions:
     """The command line as :class:`RobustPlanningOptions`."""
     ap = argparse.ArgumentParser(description=(__doc__ or "").split("\n")[0])
     ap.add_argument("--quick", action="store_true", help="3 levels, 4 draws, 2 validation draws")
-    ap.add_argument("--no-gym", action="store_true", help="gridworld only")
+    ap.add_argument("--no-gym", action="store_true", help="no toy_text envs")
+    ap.add_argument("--no-grasp", action="store_true", help="no grasp rows")
     ap.add_argument("--draws", type=int, default=None)
     ap.add_argument("--val-draws", type=int, default=None)
     ap.add_argument("--seed", type=int, default=0)
@@ -624,6 +841,7 @@ def parse_args(argv: Sequence[str] | None = None) -> RobustPlanningOptions:
     return RobustPlanningOptions(
         quick=a.quick,
         no_gym=a.no_gym,
+        no_grasp=a.no_grasp,
         draws=a.draws,
         val_draws=a.val_draws,
         seed=a.seed,
