@@ -39,11 +39,11 @@ noise to expect (a noise model, :mod:`salnet.envs.noise`):
    paper's planner) are always candidates, so on validation the choice's score matches or beats
    both (under ``rule="mean"``: its return).
 
-Then every test MDP is planned with the chosen ``(c, k)``; with ``adaptive=True`` a test MDP
-whose estimated noise level (read from its features under the declared noise model,
-:meth:`salnet.envs.noise.NoiseModel.estimate_level`) is nearest to 0 among ``{0} + levels`` is
-planned with (0, 1) instead, (R4). :meth:`RobustPlanner.record` is the
-JSON-friendly account (choice, validation table, noise model, seeds) that runs store.
+Then every test MDP is planned with the chosen ``(c, k)``; with ``adaptive=True`` (the
+default) a test MDP whose estimated noise level (read from its features under the declared noise
+model, :meth:`salnet.envs.noise.NoiseModel.estimate_level`) is nearest to 0 among ``{0} +
+levels`` is planned with (0, 1) instead, (R4). :meth:`RobustPlanner.record` is the JSON-friendly
+account (choice, validation table, noise model, seeds) that runs store.
 
 What it assumes: the declared noise model resembles the test-time noise, and the model's clean
 reward ranks plans as the true reward would (it is the model's own objective). It cannot help
@@ -282,8 +282,8 @@ class RobustPlanner(Planner):
             last draw, or the last one standing, wins the line. The choice is then the
             search's end point (``coordinate``) or the grid's winner. Only with
             ``rule="mean"``; (1, 1) is not evaluated unless a line reaches it.
-        adaptive: ``False`` (default: plan every test MDP with the choice) or ``True``: before
-            planning a test MDP, estimate its noise level from its features
+        adaptive: ``True`` (default) or ``False`` (plan every test MDP with the choice). With
+            ``True``, before planning a test MDP, estimate its noise level from its features
             (``noise_model.estimate_level(mdp, train_mdp)``: the fraction of the pool whose
             noised features take values the clean training task never takes) and, when the
             nearest of ``{0} + levels`` is 0 (ties go to the lower level), plan with (0, 1):
@@ -316,7 +316,7 @@ class RobustPlanner(Planner):
         lcb_z: float = 2.0,
         clean_tolerance: float | None = None,
         race_z: float | None = None,
-        adaptive: bool = False,
+        adaptive: bool = True,
         *,
         discount: float | None = None,
     ) -> None:

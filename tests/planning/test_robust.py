@@ -592,13 +592,14 @@ def test_feature_noise_level_estimate(mdp, per, pool):
 
 
 def test_adaptive_plans_greedy_on_a_clean_task_and_the_choice_on_a_noised_one(mdp):
-    """adaptive=True: the fit (choice, table) is the non-adaptive fit's; a task estimated at
-    level 0 is planned exactly as (0, 1), a noised one as the choice."""
+    """adaptive=True (the default): the fit (choice, table) is the non-adaptive fit's; a task
+    estimated at level 0 is planned exactly as (0, 1), a noised one as the choice."""
     model = sal_model()
     noise = GridworldNoise(levels=(0.5, 1.0))
     opts = {"edge_scales": [0.5, 2.0], "temperatures": [0.3], "draws": 2, "discount": 1.0}
-    fixed = RobustPlanner(**opts).fit(model, mdp, noise, seed=3, horizon=H)
-    adapt = RobustPlanner(**opts, adaptive=True).fit(model, mdp, noise, seed=3, horizon=H)
+    fixed = RobustPlanner(**opts, adaptive=False).fit(model, mdp, noise, seed=3, horizon=H)
+    adapt = RobustPlanner(**opts).fit(model, mdp, noise, seed=3, horizon=H)
+    assert adapt.adaptive and adapt.settings()["options"]["adaptive"]  # the default
     assert adapt.choice == fixed.choice != (0.0, 1.0)
     assert adapt.record()["table"] == fixed.record()["table"]
     base = make_planner("alpha_expansion", discount=1.0)
