@@ -10,16 +10,17 @@ every row: paired differences over the same draws). Rows per learner ``L``:
 * ``L robust-edge``: :class:`salnet.planning.RobustPlanner` choosing ``c`` only (``k = 1``);
 * ``L robust-temp``: choosing ``k`` only (``c = 0``);
 * ``L robust``: choosing ``(c, k)`` over the default grid {0, 0.1, 0.3, 1} x {1, 0.5, 0.3, 0.15}
-  (the default coordinate search, ``rule="mean"``);
+  (the default coordinate search, ``rule="mean"``), planned with ``adaptive=False`` (the choice
+  on every test task; every row but ``robust-adaptive`` plans so);
 * ``L robust-clean``: the same with ``clean_tolerance=CLEAN_TAU`` (no candidate losing more than
   0.01 per start state to (0, 1) on the clean training task);
 * ``L robust-lcb``: the same with ``rule="lcb"`` (the best lower bound, gain - 2 s.e., of the
-  paired gain over (0, 1) on the validation copies).
-* ``L robust-adaptive``: the ``robust`` fit planned with ``adaptive=True``: a test task whose
-  noise level, estimated from its features under the declared noise model
-  (``NoiseModel.estimate_level`` against the training task), is nearest to 0 among {0} + the
-  validation levels is planned with (0, 1) (``adaptive_planned_greedy``: the fraction of draws
-  per cell where that changed the plan);
+  paired gain over (0, 1) on the validation copies);
+* ``L robust-adaptive``: the ``robust`` fit planned with ``adaptive=True`` (the planner's
+  default): a test task whose noise level, estimated from its features under the declared noise
+  model (``NoiseModel.estimate_level`` against the training task), is nearest to 0 among {0} +
+  the validation levels is planned with (0, 1) (``adaptive_planned_greedy``: the fraction of
+  draws per cell where that changed the plan);
 * ``L robust-race``: the same search with racing over the validation draws (``race_z`` =
   :data:`salnet.planning.robust.RACE_Z`).
 
