@@ -46,10 +46,13 @@ Environments:
   action (Taxi: of the (state, action) pairs where it is 0, :data:`GYM_NOISE`); plans over the
   episode length with the MDP's gamma; robust temperature on the noised feature
   (``temperature_features="noise"``). Learners SAL, MaxEnt.
+* grasp with cloud noise (:func:`run_grasp`): SAL's structure strength (k = 1) chosen on noised
+  renderings of the training object, scored by grasp success on its ground truth, against
+  c = 0 and c = 1 on test clouds with the sensor's depth noise x :data:`GRASP_LEVELS`.
 
-    .venv/bin/python -m salnet.experiments.studies.robust_planning           # ~3 min on one core
-    .venv/bin/python -m salnet.experiments.studies.robust_planning --quick   # ~20-40 s
-    .venv/bin/python -m salnet.experiments.studies.robust_planning --no-gym  # gridworld only
+    .venv/bin/python -m salnet.experiments.studies.robust_planning           # ~19 min shared
+    .venv/bin/python -m salnet.experiments.studies.robust_planning --quick   # ~1 min
+    .venv/bin/python -m salnet.experiments.studies.robust_planning --no-gym --no-grasp  # grid
 
 Writes ``robust_planning{,_quick}.{json,md}`` into ``--out`` (default ``bench/results/``).
 """
