@@ -10,9 +10,10 @@ read them) and the number of restarts::
 ``_target_: null`` (the default) keeps the learner's own linear / kernel model. The target is
 imported at start-up (an unimportable path fails before any work, naming the key); the env
 builds the module once the training MDP exists (:func:`method_modules`), offering the
-constructor ``in_features`` (K of the reward, K_e of the edge model) and env-specific sizes
-(the gridworld: ``width``, ``num_actions``) for parameters the config leaves unset. The
-checkpoint stores the target, its arguments and the ``state_dict``
+constructor ``in_features`` (K of the reward, K_e of the edge model) and env-specific values
+(the gridworld: ``width``, ``num_actions``; the grasp task: ``blocks``, the ``(cols, gate)``
+stage blocks of :class:`~salnet.model.nets.BlockMLPReward`) for parameters the config leaves
+unset. The checkpoint stores the target, its arguments and the ``state_dict``
 (:mod:`salnet.experiments.checkpoint`).
 """
 
@@ -25,7 +26,13 @@ from torch import nn
 
 from salnet.learning.modules import build_module, import_target
 
-__all__ = ["MODULE_KEYS", "check_method_modules", "method_modules", "module_configured"]
+__all__ = [
+    "MODULE_KEYS",
+    "check_method_modules",
+    "learner_modules",
+    "method_modules",
+    "module_configured",
+]
 
 #: the module entries of the ``method`` group
 MODULE_KEYS = ("reward_model", "edge_model")
@@ -50,12 +57,46 @@ def check_method_modules(method: Any, env: Any) -> None:
     configured = [k for k in MODULE_KEYS if module_configured(getattr(method, k, None))]
     if (configured or restarts > 1) and not getattr(env, "module_options", False):
         keys = [f"method.{k}" for k in configured] + (["method.restarts"] if restarts > 1 else [])
+        from salnet.experiments.registry import ENVS
+
+        takes = ", ".join(f"env={n}" for n, c in sorted(ENVS.items()) if c.module_options)
         raise ValueError(
             f"{keys}: env={env.name} builds its own reward model and does not take modules or "
-            "restarts from the config (supported: env=gridworld, env=gym)"
+            f"restarts from the config (envs that do: {takes})"
         )
     for k in configured:
         import_target(f"method.{k}", getattr(method, k)["_target_"])
+
+
+def learner_modules(
+    reward_model: nn.Module | Mapping[str, Any] | None,
+    edge_model: nn.Module | Mapping[str, Any] | None,
+    restarts: int,
+    *,
+    reward_context: Mapping[str, Any],
+    edge_context: Mapping[str, Any],
+) -> dict[str, Any]:
+    """``learn`` keywords for modules given as ``nn.Module`` s or config entries
+    (``{"_target_": path, **args}``, built with the context offered to the constructor; an
+    entry with ``_target_: null`` or ``None`` is left out: the learner's own model).
+
+    Every env plug-in that takes config modules builds them here (the gridworld, the grasp
+    task), once its training MDP exists.
+
+    Returns:
+        ``{"restarts": k, "reward_model": module, "edge_model": module}`` with only the given
+        modules.
+    """
+    out: dict[str, Any] = {"restarts": int(restarts)}
+    for key, spec, context in (
+        ("reward_model", reward_model, reward_context),
+        ("edge_model", edge_model, edge_context),
+    ):
+        if isinstance(spec, nn.Module):
+            out[key] = spec
+        elif module_configured(spec):
+            out[key] = build_module(f"method.{key}", dict(spec), **dict(context))
+    return out
 
 
 def method_modules(
@@ -75,9 +116,10 @@ def method_modules(
         ``{"reward_model": module, "edge_model": module, "restarts": k}`` with only the
         configured modules (``nn.Module`` s and an ``int``: keywords of ``learn``).
     """
-    out: dict[str, nn.Module | int] = {"restarts": int(getattr(method, "restarts", 1))}
-    for key, context in (("reward_model", reward_context), ("edge_model", edge_context)):
-        spec = getattr(method, key, None)
-        if module_configured(spec):
-            out[key] = build_module(f"method.{key}", dict(spec), **dict(context))
-    return out
+    return learner_modules(
+        getattr(method, "reward_model", None),
+        getattr(method, "edge_model", None),
+        int(getattr(method, "restarts", 1)),
+        reward_context=reward_context,
+        edge_context=edge_context,
+    )

@@ -55,6 +55,7 @@ class GraspEnv(ExperimentEnv):
         "(horizon 3) and the paper compares SAL with MaxEnt, AMN and logreg"
     }
     trains_untrained_models = True
+    module_options = True
 
     def input_files(self) -> dict[str, Path]:
         """The face-label files beside the mesh files of ``env.eval.test_objects``."""
@@ -137,7 +138,15 @@ class GraspEnv(ExperimentEnv):
         c = self.config
         scene, grasps = self.task.scene, self.task.grasps
         settings = learn_settings(method, trainer)
-        gm, metrics = self._train(settings.pop("method"), scene, grasps, writer=writer, **settings)
+        gm, metrics = self._train(
+            settings.pop("method"),
+            scene,
+            grasps,
+            writer=writer,
+            reward_model=dict(method.reward_model),
+            edge_model=dict(method.edge_model),
+            **settings,
+        )
         metrics["demo_grasps"] = [list(x) for x in grasps]
         picture = (
             Path(out_dir) / f"q0_{safe_name(method.name)}_train_{safe_name(c.train_family)}.png"

@@ -14,12 +14,13 @@ from __future__ import annotations
 
 import logging
 import time
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 import torch
+from torch import nn
 
 from salnet.api import learn
 from salnet.envs.grasp.mdp import (
@@ -33,6 +34,7 @@ from salnet.envs.grasp.mdp import (
 )
 from salnet.envs.grasp.scene import GraspScene
 from salnet.experiments.grasp.config import SEQUENTIAL_METHODS, check_grasp_options
+from salnet.experiments.modules import learner_modules
 from salnet.learning import Demonstration, LearnedModel
 from salnet.model.kernels import FeatureBlockReward, KernelReward, unique_rows
 from salnet.model.mdp import StructuredMDP
@@ -43,6 +45,7 @@ logger = logging.getLogger(__name__)
 __all__ = [
     "GRASP_REWARDS",
     "GraspModel",
+    "stage_blocks",
     "stage_mlp_reward",
     "stage_reward_model",
     "train_grasp",
@@ -54,12 +57,21 @@ __all__ = [
 GRASP_REWARDS = ("kernel", "mlp")
 
 
+def stage_blocks(*, r2: bool = True) -> list[list[Any]]:
+    """The ``(cols, gate)`` stage blocks of the grasp features as plain lists: the eig columns
+    gated at t = 1 [+ the collision bits gated at t = 2] (``r2=False``: the label MDP of
+    ``amn`` / ``logreg``, whose reward is R1 only)."""
+    blocks: list[list[Any]] = [[list(EIG), GATE1], [list(BITS), GATE2]]
+    return blocks[: 2 if r2 else 1]
+
+
 def stage_mlp_reward(*, r2: bool = True, hidden: int = 16, seed: int = 0) -> BlockMLPReward:
     """The MLP counterpart of :func:`stage_reward_model`: an MLP on the eig columns gated at
     t = 1 [+ an MLP on the collision bits gated at t = 2], the same features and stage
     structure as the kernel rewards (:class:`~salnet.model.nets.BlockMLPReward`)."""
-    blocks: list[tuple[list[int], int | None]] = [(EIG, GATE1), (BITS, GATE2)]
-    return BlockMLPReward(blocks[: 2 if r2 else 1], hidden=hidden, seed=seed)
+    return BlockMLPReward(
+        [(cols, gate) for cols, gate in stage_blocks(r2=r2)], hidden=hidden, seed=seed
+    )
 
 
 def stage_reward_model(
@@ -121,6 +133,8 @@ def train_grasp_method(
     reward: str = "kernel",
     mlp_hidden: int = 16,
     mlp_seed: int = 0,
+    reward_model: nn.Module | Mapping[str, Any] | None = None,
+    edge_model: nn.Module | Mapping[str, Any] | None = None,
 ) -> GraspModel:
     """Trains one method on the training scene (see the module docstring).
 
@@ -147,6 +161,12 @@ def train_grasp_method(
             ``"mlp"`` (:func:`stage_mlp_reward`: one MLP per stage on the same columns, trained
             by autograd; non-concave, so ``restarts`` matter).
         mlp_hidden, mlp_seed: hidden width and initialisation seed of the ``"mlp"`` reward.
+        reward_model, edge_model: an ``nn.Module`` or a config entry ``{"_target_": path,
+            **args}`` (``method.reward_model`` / ``method.edge_model`` of ``train.py``), built
+            once the MDP exists with ``in_features`` (K; K_e for the edge model) and ``blocks``
+            (:func:`stage_blocks`) offered to the constructor
+            (:func:`salnet.experiments.modules.learner_modules`). A reward module replaces
+            ``reward``'s model.
 
     Raises:
         ValueError: unknown method or heuristic, missing ground truth, bad grasps.
@@ -162,24 +182,26 @@ def train_grasp_method(
         "tol_change": tol_change,
         "check_separable": check_separable,
         "progress": progress,
-        "restarts": restarts,
         "writer": writer,
     }
     start = time.perf_counter()
     if method in SEQUENTIAL_METHODS:
         g = build_grasp_mdp(scene, k_points=k_points, k_orient=k_orient, eig_transform=transform)
         demos = grasp_demonstrations(g, grasps)
+        modules = _modules(g.mdp, reward_model, edge_model, restarts, r2=True)
+        if "reward_model" not in modules:
+            modules["reward_model"] = (
+                stage_reward_model(g.mdp, demos, c=kernel_c)
+                if reward == "kernel"
+                else stage_mlp_reward(hidden=mlp_hidden, seed=mlp_seed)
+            )
         model = learn(
             g.mdp,
             demos,
             method=method,
-            reward_model=(
-                stage_reward_model(g.mdp, demos, c=kernel_c)
-                if reward == "kernel"
-                else stage_mlp_reward(hidden=mlp_hidden, seed=mlp_seed)
-            ),
             l2=l2,
             policy_set=policy_set,
+            **modules,
             **fit,
         )
     else:
@@ -188,22 +210,43 @@ def train_grasp_method(
         lab = build_label_mdp(scene, k_points=k_points, eig_transform=transform)
         labels = np.asarray(scene.success).any(1).astype(np.int64)  # 1 = grasp
         demo = Demonstration.full(lab.mdp, np.asarray(labels))
+        modules = _modules(lab.mdp, reward_model, edge_model, restarts, r2=False)
+        if "reward_model" not in modules:
+            modules["reward_model"] = (
+                stage_reward_model(lab.mdp, [demo], r2=False, c=kernel_c)
+                if reward == "kernel"
+                else stage_mlp_reward(r2=False, hidden=mlp_hidden, seed=mlp_seed)
+            )
         model = learn(
             lab.mdp,
             demo,
             method=method,
-            reward_model=(
-                stage_reward_model(lab.mdp, [demo], r2=False, c=kernel_c)
-                if reward == "kernel"
-                else stage_mlp_reward(r2=False, hidden=mlp_hidden, seed=mlp_seed)
-            ),
             l2=l2,
             policy_set=policy_set,
+            **modules,
             **fit,
         )
     seconds = time.perf_counter() - start
     logger.info("%s trained in %.2f s: %s", method, seconds, model.summary())
     return GraspModel(method, model, transform, seconds, k_points, roll_heuristic, k_orient)
+
+
+def _modules(
+    mdp: StructuredMDP,
+    reward_model: nn.Module | Mapping[str, Any] | None,
+    edge_model: nn.Module | Mapping[str, Any] | None,
+    restarts: int,
+    *,
+    r2: bool,
+) -> dict[str, Any]:
+    """``learn`` keywords (``restarts`` and the given modules) of :func:`train_grasp_method`."""
+    return learner_modules(
+        reward_model,
+        edge_model,
+        restarts,
+        reward_context={"in_features": mdp.num_features, "blocks": stage_blocks(r2=r2)},
+        edge_context={"in_features": mdp.num_edge_features},
+    )
 
 
 def train_grasp(
@@ -225,4 +268,6 @@ def train_grasp(
         "n_points": scene.n_points,
         "n_demos": len(grasps),
     }
+    if gm.model.selection is not None:
+        metrics["selection"] = {k: v for k, v in gm.model.selection.items() if k != "candidates"}
     return gm, metrics

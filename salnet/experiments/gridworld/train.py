@@ -7,20 +7,19 @@ from __future__ import annotations
 
 import logging
 import time
-from collections.abc import Mapping, Sequence
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import torch
-from torch import nn
 
 from salnet.api import learn
 from salnet.checks import check_choice
 from salnet.envs import gridworld as gw
 from salnet.experiments.gridworld.task import GridworldTask
+from salnet.experiments.modules import learner_modules
 from salnet.learning import LEARNERS, Demonstration, LearnedModel
-from salnet.learning.modules import build_module
 from salnet.model.kernels import LinearEdgeWeights, LinearReward
 
 logger = logging.getLogger(__name__)
@@ -234,25 +233,3 @@ def training_metrics(
     if model.selection is not None:
         metrics["selection"] = {k: v for k, v in model.selection.items() if k != "candidates"}
     return metrics
-
-
-def learner_modules(
-    reward_model: nn.Module | Mapping[str, Any] | None,
-    edge_model: nn.Module | Mapping[str, Any] | None,
-    restarts: int,
-    *,
-    reward_context: Mapping[str, Any],
-    edge_context: Mapping[str, Any],
-) -> dict[str, Any]:
-    """``learn`` keywords for modules given as ``nn.Module`` s or config entries
-    (``{"_target_": path, **args}``, built with the context offered to the constructor)."""
-    out: dict[str, Any] = {"restarts": restarts}
-    for key, spec, context in (
-        ("reward_model", reward_model, reward_context),
-        ("edge_model", edge_model, edge_context),
-    ):
-        if isinstance(spec, nn.Module):
-            out[key] = spec
-        elif spec is not None and spec.get("_target_") is not None:
-            out[key] = build_module(f"method.{key}", dict(spec), **context)
-    return out
