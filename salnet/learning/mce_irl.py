@@ -45,7 +45,13 @@ from salnet.checks import check_fixed_reward
 from salnet.learning.lbfgs import FitResult, fit
 from salnet.learning.metrics import Metrics, as_metrics
 from salnet.learning.model import LearnedModel
-from salnet.learning.modules import check_module, module_output, regularizer, trainable
+from salnet.learning.modules import (
+    check_module,
+    feature_rows,
+    module_output,
+    regularizer,
+    trainable,
+)
 from salnet.learning.options import LearnOptions, ModelOptions, NeighbourhoodOptions
 from salnet.learning.selection import fit_and_select, l2_candidates
 from salnet.learning.tasks import CheckedTask, LearningData, Task, prepare
@@ -162,10 +168,13 @@ def fit_mce_irl(
     if data.single:
         model.learning_start = data.first.initial
 
+    # the distinct feature rows of a row-wise reward module, once per learn (module_output)
+    rows = {id(m): feature_rows(reward, m.features) for m, _ in [*tasks, *held]}
+
     def log_lik(pairs: list[CheckedTask], weights: list[list[ExpertWeights]]) -> torch.Tensor:
         total: Any = 0.0
         for (m, _), ex in zip(pairs, weights, strict=False):
-            r = module_output("reward_model", reward, m.features, m.num_pairs)
+            r = module_output("reward_model", reward, m.features, m.num_pairs, rows=rows[id(m)])
             _, _, log_pi = soft_value_iteration(m, r, tol=svi_tol, max_iter=svi_max_iter)
             total = total + sum((w * log_pi[..., p]).sum() for p, w in ex)
         return total  # type: ignore[no-any-return]  # a tensor: at least one pair

@@ -10,7 +10,14 @@ is declared, never guessed from attribute names:
 * the prior: ``l2 / 2`` times ``module.regularizer()`` where the module defines it, otherwise
   times the squared norm of all its trainable parameters;
 * restarts: ``module.reset_parameters(generator=...)`` where the module accepts a generator,
-  otherwise the ``reset_parameters()`` of its submodules under a seeded, forked global RNG.
+  otherwise the ``reset_parameters()`` of its submodules under a seeded, forked global RNG;
+* row-wise: a module with the attribute ``rowwise = True`` (the shipped
+  :class:`~salnet.model.nets.MLPReward` and :class:`~salnet.model.nets.BlockMLPReward`)
+  declares that the value of a feature row depends on that row alone. It is then evaluated
+  once per *distinct* feature row and gathered (:func:`feature_rows`, :func:`module_output`):
+  the same function, exactly, at the cost of the distinct rows (the gridworld has 3). The
+  learners compute the distinct rows once per ``learn``; ``reward_of`` takes the same path, so
+  it stays bit-equal to the reward the optimiser saw.
 """
 
 from __future__ import annotations
@@ -33,7 +40,9 @@ logger = logging.getLogger(__name__)
 __all__ = [
     "build_module",
     "check_module",
+    "feature_rows",
     "import_target",
+    "is_rowwise",
     "module_args",
     "module_output",
     "module_target",
@@ -59,13 +68,55 @@ def check_module(name: str, module: object) -> nn.Module:
     return module
 
 
-def module_output(name: str, module: nn.Module, x: torch.Tensor, n: int) -> torch.Tensor:
+def is_rowwise(module: object) -> bool:
+    """Whether ``module`` declares itself row-wise (``module.rowwise is True``: the value of a
+    feature row depends on that row alone). Declared, never guessed."""
+    return getattr(module, "rowwise", False) is True
+
+
+#: the distinct rows of a feature matrix and, per row, the index of its distinct row
+FeatureRows = tuple[torch.Tensor, torch.Tensor]
+
+
+def feature_rows(module: object, x: torch.Tensor) -> FeatureRows | None:
+    """``(unique rows (U, K), inverse (N,))`` of the features ``x`` (N, K) when ``module`` is
+    row-wise (:func:`is_rowwise`), else ``None``: ``x == unique[inverse]``, the rows sorted
+    (``torch.unique(x, dim=0, return_inverse=True)``, deterministic)."""
+    if not is_rowwise(module) or x.dim() != 2:
+        return None
+    unique, inverse = torch.unique(x, dim=0, return_inverse=True)
+    return unique, inverse
+
+
+def module_output(
+    name: str,
+    module: nn.Module,
+    x: torch.Tensor,
+    n: int,
+    *,
+    rows: FeatureRows | None = None,
+) -> torch.Tensor:
     """``module(x)`` as a float64 ``(n,)`` vector (a trailing singleton ``(n, 1)`` is squeezed).
+
+    A row-wise module (:func:`is_rowwise`) is evaluated on the distinct rows of ``x`` only and
+    gathered, ``module(unique)[inverse]``: the same values (a row-wise module gives a row the
+    same value whatever else is in the batch), at the cost of the distinct rows. ``rows`` is
+    :func:`feature_rows` of ``x`` computed beforehand (the learners: once per ``learn``);
+    ``None`` computes it here.
 
     Raises:
         ValueError: naming ``name``, for an output of another shape.
         TypeError: if ``forward`` does not return a tensor.
     """
+    if rows is None:
+        rows = feature_rows(module, x)
+    if rows is not None:
+        unique, inverse = rows
+        return _output(name, module, unique, len(unique))[inverse]
+    return _output(name, module, x, n)
+
+
+def _output(name: str, module: nn.Module, x: torch.Tensor, n: int) -> torch.Tensor:
     out = module(x)
     if not isinstance(out, torch.Tensor):
         raise TypeError(f"{name}: forward returned {type(out).__name__}, expected a tensor")

@@ -45,7 +45,13 @@ from salnet.learning.design import FixedDesign, check_separability, model_prior,
 from salnet.learning.lbfgs import FitResult, fit, fit_arrays
 from salnet.learning.metrics import Metrics
 from salnet.learning.model import LearnedModel
-from salnet.learning.modules import check_module, module_output, regularizer, trainable
+from salnet.learning.modules import (
+    check_module,
+    feature_rows,
+    module_output,
+    regularizer,
+    trainable,
+)
 from salnet.learning.options import LearnOptions, ModelOptions, NeighbourhoodOptions
 from salnet.learning.selection import fit_and_select, l2_candidates
 from salnet.learning.tasks import CheckedTask, LearningData
@@ -392,6 +398,11 @@ class _Parts:
         self.designs: list[tuple[torch.Tensor, torch.Tensor]] = []
         if affine:
             self._design_matrices(cast(AffineModel, reward), cast("AffineModel | None", edge))
+        # the distinct feature rows of row-wise modules, once per learn (module_output)
+        self.rows = [
+            (feature_rows(reward, m.features), feature_rows(edge, m.edge_features))
+            for m, _ in (tasks if not affine else [])
+        ]
 
     def _design_matrices(self, reward: AffineModel, edge: AffineModel | None) -> None:
         """``(X_R (P, D_R), X_w (E, D_w))`` of every pair (``D_w = 0`` without an edge model)."""
@@ -422,10 +433,13 @@ class _Parts:
             a, b = self.coefficients()
             w = X_w @ b if b is not None else X_w.new_zeros(m.num_edges)
             return X_r @ a, w
-        r = module_output("reward_model", self.reward, m.features, m.num_pairs)
+        rows, edge_rows = self.rows[k]
+        r = module_output("reward_model", self.reward, m.features, m.num_pairs, rows=rows)
         if self.edge is None:
             return r, torch.zeros(m.num_edges, dtype=torch.float64, device=m.device)
-        return r, module_output("edge_model", self.edge, m.edge_features, m.num_edges)
+        return r, module_output(
+            "edge_model", self.edge, m.edge_features, m.num_edges, rows=edge_rows
+        )
 
 
 def _optimise(

@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from typing import Any, cast
+from typing import Any, ClassVar, cast
 
 import torch
 from torch import nn
@@ -79,12 +79,17 @@ class MLPReward(nn.Module):
     Raises:
         ValueError: for a bad ``in_features``, ``hidden`` or ``activation``.
 
+    Row-wise (``rowwise = True``): a row's value depends on that row alone, so the learners
+    evaluate it once per distinct feature row (:func:`salnet.learning.modules.module_output`).
+
     Example:
         >>> import torch
         >>> net = MLPReward(3, hidden=8, seed=0)
         >>> net(torch.zeros(5, 3, dtype=torch.float64)).shape
         torch.Size([5])
     """
+
+    rowwise: ClassVar[bool] = True
 
     def __init__(
         self,
@@ -142,7 +147,8 @@ class BlockMLPReward(nn.Module):
 
     The nonlinear counterpart of :class:`~salnet.model.kernels.FeatureBlockReward` (same
     ``(cols, gate)`` layout): a layered MDP gives each stage its own network, e.g. the grasp
-    MDP's eigenvalue features at t = 1 and its collision bits at t = 2.
+    MDP's eigenvalue features at t = 1 and its collision bits at t = 2. Row-wise, as
+    :class:`MLPReward`.
 
     Args:
         blocks: ``(cols, gate)`` pairs: the feature columns of block ``j`` and the index of its
@@ -162,6 +168,8 @@ class BlockMLPReward(nn.Module):
         >>> bool(net(x) == net.mlps[0](x[:, [1, 2]]))  # only the first block's gate is on
         True
     """
+
+    rowwise: ClassVar[bool] = True
 
     def __init__(
         self,

@@ -8,8 +8,12 @@ every case and compares with ``==`` (bit-identical). ``sal_mlp`` and ``sal_edge_
 re-recorded on branch deep16b, when the module path's gradient in ``(R, w)`` became the
 closed-form adjoint (``PolicyNeighbourhood.log_prob``): the same objective and gradient to
 rounding, so L-BFGS's path moved by rounding (at most 8e-8 relative, in gradient norms near
-1e-7); every other case is unchanged. Regenerate (only on purpose, when an
-algorithm changes) with::
+1e-7); every other case is unchanged. ``sal_mlp`` and ``mce_mlp`` were re-recorded again on
+branch deep16c, when row-wise modules (``MLPReward``) started to be evaluated once per distinct
+feature row: the same reward, the gradient summed over duplicate rows in another order, so the
+fits moved by rounding (state dicts at most 2e-8 / 1.4e-7 relative, the same iteration counts);
+``sal_edge_net`` (a module not declared row-wise) and every other case are unchanged.
+Regenerate (only on purpose, when an algorithm changes) with::
 
     PYTHONPATH=$PWD .venv/bin/python tests/learning/learn_golden.py
     tests/learning/data/learn_golden.json

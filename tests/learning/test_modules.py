@@ -523,3 +523,111 @@ def test_the_planned_neighbourhood_takes_a_module():
     assert model.reward is net and model.planned["rounds"] >= 1
     with pytest.raises(ValueError, match="the planned loop learns from one MDP"):
         salnet.learn([(mdp, demo), (mdp, demo)], policy_set="planned")
+
+
+# ---------------------------------------------------------------------------- row-wise modules
+def _plain_copy(net):
+    """A deep copy of ``net`` that does not declare itself row-wise (evaluated on every row)."""
+    import copy
+
+    twin = copy.deepcopy(net)
+    twin.rowwise = False
+    return twin
+
+
+def _grad_of(hood, reward, edge, mdp):
+    """Eq. 5's objective and parameter gradient through ``module_output`` (the learner's call:
+    distinct rows for a row-wise module, every row otherwise) and the adjoint ``log_prob``."""
+    from salnet.learning.modules import module_output
+
+    params = [*reward.parameters(), *edge.parameters()]
+    for p in params:
+        p.grad = None
+    r = module_output("reward_model", reward, mdp.features, mdp.num_pairs)
+    w = module_output("edge_model", edge, mdp.edge_features, mdp.num_edges)
+    loss = -hood.log_prob(r, w) + 0.005 * sum(p.pow(2).sum() for p in params)
+    loss.backward()
+    return r.detach(), float(loss.detach()), torch.cat([p.grad.reshape(-1) for p in params])
+
+
+def test_rowwise_modules_run_once_per_distinct_row_with_the_same_values_and_gradient():
+    """The shipped MLPs declare ``rowwise = True``: on the 10x25 gridworld (3 distinct feature
+    rows of 1000 pairs) the module sees 3 rows and the gathered reward, the objective and the
+    parameter gradient equal those of the same net evaluated on every row to 1e-12 relative
+    (the reward itself bit for bit here; the gradient sums the duplicate rows in another order).
+    A module that does not declare it (or declares anything but ``True``) sees every row."""
+    from salnet.envs import gridworld as gw
+    from salnet.learning.modules import feature_rows, is_rowwise
+
+    layout = gw.load_shipped_map("train")
+    mdp = gw.make_gridworld_mdp(layout)
+    hood = PolicyNeighbourhood(mdp, gw.expert_policy(layout))
+    reward, edge = MLPReward(2, hidden=8, seed=5), MLPReward(1, hidden=3, seed=6)
+    distinct = np.unique(mdp.features.numpy(), axis=0)
+    unique, inverse = feature_rows(reward, mdp.features)
+    assert len(distinct) == len(unique) == 3 and mdp.num_pairs == 1000
+    assert torch.equal(unique[inverse], mdp.features)
+    seen = []
+    reward.net[0].register_forward_pre_hook(lambda _m, args: seen.append(args[0].shape[0]))
+    r_fast, f_fast, g_fast = _grad_of(hood, reward, edge, mdp)
+    assert seen == [3]
+    plain_r, plain_e = _plain_copy(reward), _plain_copy(edge)
+    assert not is_rowwise(plain_r) and feature_rows(plain_r, mdp.features) is None
+    r_plain, f_plain, g_plain = _grad_of(hood, plain_r, plain_e, mdp)
+    assert seen == [3, 1000]  # the copy (hook copied with it) sees every row
+    assert float((r_fast - r_plain).abs().max()) <= 1e-12 * float(r_plain.abs().max())
+    assert torch.equal(r_fast, r_plain)  # observed here: the same rows give the same bits
+    assert abs(f_fast - f_plain) <= 1e-12 * abs(f_plain)
+    assert float((g_fast - g_plain).abs().max()) <= 1e-12 * float(g_plain.abs().max())
+    truthy = _plain_copy(reward)
+    truthy.rowwise = "yes"  # only True declares it
+    assert not is_rowwise(truthy) and not is_rowwise(FCNReward(2, width=25, num_actions=4))
+
+
+def test_block_mlp_is_rowwise_on_the_grasp_features():
+    """BlockMLPReward on a layered MDP whose pairs repeat feature rows: deduplicated reward and
+    gradient equal the plain ones to 1e-12 relative."""
+    from salnet.learning.modules import feature_rows, module_output
+    from salnet.model.nets import BlockMLPReward
+
+    rng = np.random.default_rng(2)
+    base = rng.normal(size=(7, 5))
+    base[:, 0] = rng.integers(0, 2, 7)
+    base[:, 3] = rng.integers(0, 2, 7)
+    x = torch.as_tensor(base[rng.integers(0, 7, 60)])
+    net = BlockMLPReward([([1, 2], 0), ([4], 3)], hidden=4, seed=1)
+    plain = _plain_copy(net)
+    assert len(feature_rows(net, x)[0]) <= 7
+    outs = []
+    for m in (net, plain):
+        m.zero_grad()
+        r = module_output("reward_model", m, x, 60)
+        (r * torch.linspace(-1, 1, 60, dtype=torch.float64)).sum().backward()
+        outs.append((r.detach(), torch.cat([p.grad.reshape(-1) for p in m.parameters()])))
+    (r1, g1), (r2, g2) = outs
+    assert float((r1 - r2).abs().max()) <= 1e-12 * float(r2.abs().max())
+    assert float((g1 - g2).abs().max()) <= 1e-12 * float(g2.abs().max())
+
+
+def test_reward_of_is_the_optimisers_reward_bit_for_bit_with_repeated_rows():
+    """``reward_of`` takes the learner's distinct-row path: bit-equal to the last reward the
+    optimiser evaluated, on the gridworld (3 distinct rows)."""
+    from salnet.envs import gridworld as gw
+
+    layout = gw.load_shipped_map("train")
+    mdp = gw.make_gridworld_mdp(layout)
+    demo = Demonstration.full(mdp, gw.expert_policy(layout))
+    rec = _Recording(PolicyNeighbourhood(mdp, demo.policy))
+    model = learn(
+        mdp,
+        demo,
+        reward_model=MLPReward(2, hidden=4, seed=3),
+        edge_model=MLPReward(1, hidden=2, seed=4),
+        neighbourhoods=[rec],
+        l2=0.1,
+        max_iter=15,
+        check_separable=False,
+    )
+    r_last, w_last = rec.seen[-1]
+    assert torch.equal(model.reward_of(mdp).detach(), r_last)
+    assert torch.equal(model.edge_weights_of(mdp).detach(), w_last)
