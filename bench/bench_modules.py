@@ -11,11 +11,16 @@ and the grasp MDP of section 4.2 (layered, horizon 3, six demonstrations; :func:
 * ``autograd MLP``: :class:`~salnet.model.nets.MLPReward` 2 -> 32 tanh -> 1 reward and a
   1 -> 4 -> 1 edge MLP (grasp: the stage MLPs and the linear edge weight), autograd through the
   whole objective (``PolicyNeighbourhood.__call__``, the path before the adjoint);
-* ``module path``: the same MLPs as ``learn`` trains them now: ``R`` and ``w`` from the modules,
+* ``module path (every row)``: ``R`` and ``w`` from the modules evaluated on every pair / edge,
   the objective and its gradient in ``(R, w)`` by the closed-form adjoint of the deviation
-  scores (``PolicyNeighbourhood.log_prob``), pushed into the modules by their backward;
-* ``MLPs alone``: the two MLPs' forward and backward (a vector-Jacobian product with a fixed
-  vector) and nothing else: the floor under any likelihood-side speed-up.
+  scores (``PolicyNeighbourhood.log_prob``), pushed into the modules by their backward (what
+  ``learn`` ran before row-wise modules were deduplicated);
+* ``module path``: the same as ``learn`` trains the MLPs now: the row-wise modules (``rowwise =
+  True``) evaluated once per distinct feature row and gathered (``module_output`` with the
+  distinct rows computed once, as ``learn`` does), then the same adjoint;
+* ``MLPs alone (every row)`` / ``MLPs alone``: the two MLPs' forward and backward (a
+  vector-Jacobian product with a fixed vector) and nothing else, on every row / through the
+  distinct rows: the floor under any likelihood-side speed-up.
 
 Median CPU time of interleaved repeats (``_report.interleaved_medians``). Writes
 bench/results/bench_modules.{json,md}.
@@ -39,6 +44,7 @@ from _report import interleaved_medians, machine_info, machine_line, write_resul
 from salnet.envs import gridworld as gw
 from salnet.learning import Demonstration, learn
 from salnet.learning.design import FixedDesign, model_prior
+from salnet.learning.modules import feature_rows, module_output
 from salnet.model.likelihood import PolicyNeighbourhood
 from salnet.model.nets import MLPReward
 
@@ -97,21 +103,30 @@ def case(mdp, hoods, lin, nets, repeats: int) -> dict:
     net, enet = nets
     edge = enet if enet is not None else lin.edge
     mlp_params = [*net.parameters(), *edge.parameters()]
+    # the distinct feature rows of the row-wise modules, once (as learn computes them)
+    rows_r, rows_e = feature_rows(net, mdp.features), feature_rows(edge, mdp.edge_features)
 
-    def with_mlps(log_p) -> None:
+    def outputs(distinct: bool) -> tuple[torch.Tensor, torch.Tensor]:
+        if not distinct:
+            return net(mdp.features), edge(mdp.edge_features)
+        r = module_output("reward_model", net, mdp.features, mdp.num_pairs, rows=rows_r)
+        w = module_output("edge_model", edge, mdp.edge_features, mdp.num_edges, rows=rows_e)
+        return r, w
+
+    def with_mlps(log_p, distinct: bool = False) -> None:
         for p in mlp_params:
             p.grad = None
-        r, w = net(mdp.features), edge(mdp.edge_features)
+        r, w = outputs(distinct)
         loss = -sum(log_p(h, r, w) for h in hoods)
         (loss + 0.005 * sum(p.pow(2).sum() for p in mlp_params)).backward()
 
     g_r = torch.ones(mdp.num_pairs, dtype=torch.float64)
     g_w = torch.ones(mdp.num_edges, dtype=torch.float64)
 
-    def mlps_alone() -> None:
+    def mlps_alone(distinct: bool) -> None:
         for p in mlp_params:
             p.grad = None
-        torch.autograd.backward((net(mdp.features), edge(mdp.edge_features)), (g_r, g_w))
+        torch.autograd.backward(outputs(distinct), (g_r, g_w))
 
     def autograd_linear() -> None:
         for p in params:
@@ -125,12 +140,19 @@ def case(mdp, hoods, lin, nets, repeats: int) -> dict:
             "fixed design": lambda: fun(x),
             "autograd linear": autograd_linear,
             "autograd MLP": lambda: with_mlps(lambda h, r, w: h(r, w)),
-            "module path": lambda: with_mlps(lambda h, r, w: h.log_prob(r, w)),
-            "MLPs alone": mlps_alone,
+            "module path (every row)": lambda: with_mlps(lambda h, r, w: h.log_prob(r, w)),
+            "module path": lambda: with_mlps(lambda h, r, w: h.log_prob(r, w), distinct=True),
+            "MLPs alone (every row)": lambda: mlps_alone(False),
+            "MLPs alone": lambda: mlps_alone(True),
         },
         repeats,
     )
-    return {"states": mdp.num_states, "pairs": mdp.num_pairs, **{k: v * 1e3 for k, v in t.items()}}
+    return {
+        "states": mdp.num_states,
+        "pairs": mdp.num_pairs,
+        "distinct reward rows": mdp.num_pairs if rows_r is None else len(rows_r[0]),
+        **{k: v * 1e3 for k, v in t.items()},
+    }
 
 
 def main() -> None:
@@ -150,23 +172,28 @@ def main() -> None:
         f"`bench/bench_modules.py`; median CPU ms; {machine_line(info)}.",
         "",
         (
-            "| MDP | S | fixed design | autograd linear | autograd MLP | module path "
-            "| MLPs alone | module path / fixed | autograd MLP / fixed | MLPs alone / fixed |"
+            "| MDP | S | pairs | distinct rows | fixed design | autograd linear | autograd MLP "
+            "| module path (every row) | module path | MLPs alone (every row) | MLPs alone "
+            "| module path / fixed | module path (every row) / fixed | MLPs alone / fixed |"
         ),
-        "|---|---|---|---|---|---|---|---|---|---|",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for name, r in rows.items():
         f, a, m = r["fixed design"], r["autograd linear"], r["autograd MLP"]
-        mp, alone = r["module path"], r["MLPs alone"]
+        mp, mp_all = r["module path"], r["module path (every row)"]
+        alone, alone_all = r["MLPs alone"], r["MLPs alone (every row)"]
         lines.append(
-            f"| {name} | {r['states']} | {f:.2f} | {a:.2f} | {m:.2f} | {mp:.2f} | {alone:.2f} "
-            f"| {mp / f:.1f}x | {m / f:.1f}x | {alone / f:.1f}x |"
+            f"| {name} | {r['states']} | {r['pairs']} | {r['distinct reward rows']} | {f:.2f} "
+            f"| {a:.2f} | {m:.2f} | {mp_all:.2f} | {mp:.2f} | {alone_all:.2f} | {alone:.2f} "
+            f"| {mp / f:.1f}x | {mp_all / f:.1f}x | {alone / f:.1f}x |"
         )
     lines += [
         "",
         (
-            "The issue's target is `module path / fixed` <= 3x at 10x25. `MLPs alone` is what "
-            "the two MLPs' own forward and backward cost, with no likelihood at all."
+            "The issue's target is `module path / fixed` <= 3x at 10x25. `module path` is what "
+            "`learn` runs now (row-wise MLPs evaluated once per distinct feature row); `(every "
+            "row)` the same without the deduplication. `MLPs alone` is what the two MLPs' own "
+            "forward and backward cost, with no likelihood at all."
         ),
     ]
     js, md = write_results(
