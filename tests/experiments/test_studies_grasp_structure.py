@@ -58,6 +58,58 @@ def test_mlp_options_are_checked_and_add_the_mlp_rows():
         gs.GraspStructureOptions(mlp=True, mlp_hidden=0)
     with pytest.raises(ValueError, match="mlp: expected True or False, got 'yes'"):
         gs.GraspStructureOptions(mlp="yes")
+    with pytest.raises(ValueError, match="mlp_select: selects among the MLP fits; give mlp"):
+        gs.GraspStructureOptions(mlp_select=True)
+    with pytest.raises(ValueError, match=r"mlp_l2: expected numbers > 0, got \[0.1, 0.0\]"):
+        gs.GraspStructureOptions(mlp=True, mlp_select=True, mlp_l2=(0.1, 0.0))
+    with pytest.raises(ValueError, match="mlp_restarts: expected an integer >= 1, got 0"):
+        gs.GraspStructureOptions(mlp=True, mlp_select=True, mlp_restarts=0)
+    with pytest.raises(ValueError, match="validation_seed: expected an integer >= 1, got 0"):
+        gs.GraspStructureOptions(mlp=True, mlp_select=True, validation_seed=0)
+
+
+def test_grasp_mlp_selection_on_a_held_out_object_is_its_log_likelihood():
+    """train_grasp with a held-out object (another mug, its own six demonstrated grasps): the
+    l2 candidates x restarts are fitted, and the chosen one has the highest held-out
+    log-likelihood, which recomputes from Eq. 3 on the held-out MDP (built with the training
+    feature transform) at the chosen model's reward and edge weights; the classifiers take a
+    held-out labelled object the same way."""
+    import torch
+
+    from salnet.envs.grasp import build_grasp_mdp, grasp_demonstrations
+    from salnet.experiments.grasp import train_grasp, training_scene
+    from salnet.model.likelihood import PolicyNeighbourhood
+
+    small = {"n_points": 150, "n_orient": 8, "n_demos": 6}
+    scene, grasps = training_scene(train_family="mug", train_seed=0, **small)
+    held = training_scene(train_family="mug", train_seed=1, **small)
+    gm, metrics = train_grasp(
+        "sal",
+        scene,
+        grasps,
+        reward="mlp",
+        mlp_hidden=3,
+        l2=[1e-2, 1.0],
+        restarts=2,
+        validation=[held],
+        max_iter=8,
+        check_separable=False,
+    )
+    sel = gm.model.selection
+    assert sel["criterion"] == "held-out log-likelihood" == metrics["selection"]["criterion"]
+    cands = sel["candidates"]
+    assert [(c["l2"], c["restart"]) for c in cands] == [(0.01, 0), (0.01, 1), (1.0, 0), (1.0, 1)]
+    best = max(cands, key=lambda c: c["heldout_loglik"])
+    assert sel["chosen"] == {"l2": best["l2"], "restart": best["restart"]}
+    g = build_grasp_mdp(held[0], eig_transform=gm.eig_transform)
+    demos = grasp_demonstrations(g, held[1])
+    with torch.no_grad():
+        r, w = gm.model.reward_of(g.mdp), gm.model.edge_weights_of(g.mdp)
+        ll = sum(float(PolicyNeighbourhood(g.mdp, d.policy, states=d.states)(r, w)) for d in demos)
+    assert ll == pytest.approx(best["heldout_loglik"], rel=1e-9)
+    lab, _ = train_grasp("logreg", scene, grasps, l2=[1e-2, 1.0], validation=[held], max_iter=5)
+    assert lab.model.selection["criterion"] == "held-out log-likelihood"
+    assert len(lab.model.selection["candidates"]) == 2
 
 
 @pytest.mark.slow

@@ -117,7 +117,7 @@ def train_grasp_method(
     scene: GraspScene,
     grasps: list[tuple[int, int]],
     *,
-    l2: float = 1e-2,
+    l2: float | Sequence[float] = 1e-2,
     k_points: int = 6,
     kernel_c: float = 1.0,
     roll_heuristic: str = "fewest_collisions",
@@ -135,6 +135,7 @@ def train_grasp_method(
     mlp_seed: int = 0,
     reward_model: nn.Module | Mapping[str, Any] | None = None,
     edge_model: nn.Module | Mapping[str, Any] | None = None,
+    validation: Sequence[tuple[GraspScene, list[tuple[int, int]]]] | None = None,
 ) -> GraspModel:
     """Trains one method on the training scene (see the module docstring).
 
@@ -142,7 +143,8 @@ def train_grasp_method(
         method: one of :data:`GRASP_METHODS`.
         scene: the training object's scene (needs ground truth for ``amn`` / ``logreg``).
         grasps: the demonstrated (point, roll) grasps (``sal`` / ``maxent``).
-        l2: prior strength of :func:`salnet.learn`.
+        l2: prior strength of :func:`salnet.learn`, or a list of candidates chosen by
+            held-out likelihood (needs ``validation``).
         k_points: kNN of the structure graph.
         k_orient: angular kNN over rolls (paper: 2).
         kernel_c: offset of the quadratic kernel.
@@ -167,6 +169,13 @@ def train_grasp_method(
             (:func:`stage_blocks`) offered to the constructor
             (:func:`salnet.experiments.modules.learner_modules`). A reward module replaces
             ``reward``'s model.
+        validation: held-out training objects, ``(scene, grasps)`` each (e.g. another mug of
+            :func:`~salnet.experiments.grasp.training_scene` with its own demonstrated grasps;
+            ``amn`` / ``logreg``: its full labelling, so the scene needs ground truth). Their
+            MDPs are built like the training one, with the *training* feature transform; the
+            ``l2`` candidates and ``restarts`` are chosen by their log-likelihood (Eq. 3 over
+            the same policy set, :func:`salnet.learn`'s ``validation``), reported in
+            ``model.selection``.
 
     Raises:
         ValueError: unknown method or heuristic, missing ground truth, bad grasps.
@@ -184,10 +193,18 @@ def train_grasp_method(
         "progress": progress,
         "writer": writer,
     }
+    held = list(validation or [])
     start = time.perf_counter()
     if method in SEQUENTIAL_METHODS:
         g = build_grasp_mdp(scene, k_points=k_points, k_orient=k_orient, eig_transform=transform)
         demos = grasp_demonstrations(g, grasps)
+        if held:
+            fit["validation"] = []
+            for v_scene, v_grasps in held:
+                v = build_grasp_mdp(
+                    v_scene, k_points=k_points, k_orient=k_orient, eig_transform=transform
+                )
+                fit["validation"].append((v.mdp, grasp_demonstrations(v, v_grasps)))
         modules = _modules(g.mdp, reward_model, edge_model, restarts, r2=True)
         if "reward_model" not in modules:
             modules["reward_model"] = (
@@ -210,6 +227,8 @@ def train_grasp_method(
         lab = build_label_mdp(scene, k_points=k_points, eig_transform=transform)
         labels = np.asarray(scene.success).any(1).astype(np.int64)  # 1 = grasp
         demo = Demonstration.full(lab.mdp, np.asarray(labels))
+        if held:
+            fit["validation"] = [_label_pair(v_scene, k_points, transform) for v_scene, _ in held]
         modules = _modules(lab.mdp, reward_model, edge_model, restarts, r2=False)
         if "reward_model" not in modules:
             modules["reward_model"] = (
@@ -229,6 +248,17 @@ def train_grasp_method(
     seconds = time.perf_counter() - start
     logger.info("%s trained in %.2f s: %s", method, seconds, model.summary())
     return GraspModel(method, model, transform, seconds, k_points, roll_heuristic, k_orient)
+
+
+def _label_pair(
+    scene: GraspScene, k_points: int, transform: tuple[np.ndarray, np.ndarray]
+) -> tuple[StructuredMDP, Demonstration]:
+    """A held-out object's label MDP and its full labelling (``amn`` / ``logreg``)."""
+    if scene.success is None:
+        raise ValueError("validation: a held-out scene of amn / logreg needs ground truth")
+    lab = build_label_mdp(scene, k_points=k_points, eig_transform=transform)
+    labels = np.asarray(np.asarray(scene.success).any(1), dtype=np.int64)  # 1 = grasp
+    return lab.mdp, Demonstration.full(lab.mdp, labels)
 
 
 def _modules(

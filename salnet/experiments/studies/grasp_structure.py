@@ -27,6 +27,16 @@ columns gated at t = 1, one on the collision bits gated at t = 2, trained by aut
 
     .venv/bin/python -m salnet.experiments.studies.grasp_structure --mlp
 
+``--mlp-select`` (with ``--mlp``) adds model selection to the MLP fits: a held-out training
+object, another mug (``train_seed`` 1, 2000 points, 8 rolls, its own six demonstrated grasps;
+never a test cloud, which come from ``SeedSequence([seed, 7919])``), and the ``--mlp-l2``
+candidates x ``--mlp-restarts`` seeded starts chosen by its log-likelihood
+(:func:`~salnet.experiments.grasp.train_grasp`'s ``validation``); written to
+``grasp_mlp_select.{json,md}`` with the chosen fit and every candidate's held-out
+log-likelihood::
+
+    .venv/bin/python -m salnet.experiments.studies.grasp_structure --mlp --mlp-select
+
 Alone it writes ``grasp_structure.{json,md}`` into ``--out``; the README's numbers come from
 ``structure_benefit --envs grasp``, which merges the same records into ``structure_benefit``.
 Paper: Boularias, Kroemer & Peters (2012), section 4.2 (Fig. 4).
@@ -107,6 +117,12 @@ class GraspStructureOptions:
         mlp_hidden: hidden width of each stage's MLP.
         mlp_max_iter: L-BFGS iterations of the MLP fits (the kernel fits keep 200).
         mlp_seed: initialisation seed of the MLPs.
+        mlp_select: choose the MLP fits' ``l2`` (:attr:`mlp_l2`) and restart
+            (:attr:`mlp_restarts`) by the log-likelihood of a held-out mug (``train_seed``
+            :attr:`validation_seed`, six demonstrated grasps).
+        mlp_l2: the ``l2`` candidates of ``mlp_select``.
+        mlp_restarts: seeded starts per candidate of ``mlp_select``.
+        validation_seed: ``train_seed`` of the held-out mug (not the training mug's 0).
     """
 
     seed: int = 0
@@ -119,6 +135,10 @@ class GraspStructureOptions:
     mlp_hidden: int = 16
     mlp_max_iter: int = 500
     mlp_seed: int = 0
+    mlp_select: bool = False
+    mlp_l2: tuple[float, ...] = (1e-2, 1e-1)
+    mlp_restarts: int = 2
+    validation_seed: int = 1
 
     def __post_init__(self) -> None:
         check_nonnegative_int("seed", self.seed)
@@ -133,6 +153,17 @@ class GraspStructureOptions:
         check_nonnegative_int("mlp_hidden", self.mlp_hidden, minimum=1)
         check_nonnegative_int("mlp_max_iter", self.mlp_max_iter, minimum=1)
         check_nonnegative_int("mlp_seed", self.mlp_seed)
+        if not isinstance(self.mlp_select, bool):
+            raise ValueError(f"mlp_select: expected True or False, got {self.mlp_select!r}")  # noqa: TRY004
+        if self.mlp_select and not self.mlp:
+            raise ValueError("mlp_select: selects among the MLP fits; give mlp=True (--mlp)")
+        self.mlp_l2 = tuple(self.mlp_l2)
+        if not self.mlp_l2 or any(
+            isinstance(v, bool) or not isinstance(v, (int, float)) or not v > 0 for v in self.mlp_l2
+        ):
+            raise ValueError(f"mlp_l2: expected numbers > 0, got {list(self.mlp_l2)!r}")
+        check_nonnegative_int("mlp_restarts", self.mlp_restarts, minimum=1)
+        check_nonnegative_int("validation_seed", self.validation_seed, minimum=1)
         self.out = Path(self.out)
 
     @property
@@ -157,17 +188,32 @@ def train_models(
         ("maxent", "maxent", "one_state", {}),
     ]
     if options is not None and options.mlp:
-        mlp = {
+        mlp: dict[str, Any] = {
             "reward": "mlp",
             "mlp_hidden": options.mlp_hidden,
             "mlp_seed": options.mlp_seed,
             "max_iter": options.mlp_max_iter,
         }
+        if options.mlp_select:
+            held = training_scene(
+                train_family="mug",
+                train_seed=options.validation_seed,
+                n_points=2000,
+                n_orient=8,
+                n_demos=6,
+            )
+            mlp |= {
+                "l2": list(options.mlp_l2),
+                "restarts": options.mlp_restarts,
+                "validation": [held],
+            }
         fits += [("sal_mlp", "sal", "one_state", mlp), ("maxent_mlp", "maxent", "one_state", mlp)]
     for name, method, policy_set, extra in fits:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            gm, metrics = train_grasp(method, scene, grasps, l2=l2, policy_set=policy_set, **extra)
+            gm, metrics = train_grasp(
+                method, scene, grasps, **{"l2": l2, "policy_set": policy_set, **extra}
+            )
         lam = gm.model.lam.cpu().numpy() if gm.model.edge is not None else np.zeros(0)
         planned = {k: v for k, v in getattr(gm.model, "planned", {}).items() if k != "policies"}
         # the kernel reward (R1, R2) has no primal theta: lambda itself is reported
@@ -180,6 +226,27 @@ def train_models(
             "objective": metrics["objective"],
             "reward": extra.get("reward", "kernel"),
         }
+        if gm.model.selection is not None:
+            sel = gm.model.selection
+            info[name]["selection"] = {
+                "criterion": sel["criterion"],
+                "chosen": sel["chosen"],
+                "why": sel["why"],
+                "candidates": [
+                    {
+                        k: c.get(k)
+                        for k in (
+                            "l2",
+                            "restart",
+                            "objective",
+                            "heldout_loglik",
+                            "iterations",
+                            "converged",
+                        )
+                    }
+                    for c in sel["candidates"]
+                ],
+            }
         models[name] = gm
     return models, info
 
@@ -296,6 +363,18 @@ def run(options: GraspStructureOptions) -> dict[str, Any]:
                     "hidden": options.mlp_hidden,
                     "max_iter": options.mlp_max_iter,
                     "seed": options.mlp_seed,
+                    "select": (
+                        {
+                            "l2": list(options.mlp_l2),
+                            "restarts": options.mlp_restarts,
+                            "validation": (
+                                f"mug, seed {options.validation_seed}, 2000 points, 8 rolls, "
+                                "6 demonstrated grasps"
+                            ),
+                        }
+                        if options.mlp_select
+                        else None
+                    ),
                 }
                 if options.mlp
                 else None
@@ -331,6 +410,31 @@ def grasp_markdown(res: dict[str, Any]) -> list[str]:
             f"| {m} | {inf.get('reward', 'kernel')} | {inf['learn_seconds']:.2f} | {its} | "
             f"{np.round(inf['lambda'], 3).tolist()} | {pls} |"
         )
+    selected = {m: inf["selection"] for m, inf in res["models"].items() if inf.get("selection")}
+    if selected:
+        sel_cfg = (pr.get("mlp") or {}).get("select") or {}
+        L += [
+            "",
+            (
+                f"Model selection of the MLP fits (held-out object: "
+                f"{sel_cfg.get('validation', '?')}); every candidate:"
+            ),
+            "",
+            (
+                "| model | l2 | restart | training objective | held-out log-lik "
+                "| iterations | chosen |"
+            ),
+            "|---|---:|---:|---:|---:|---:|---|",
+        ]
+        for m, sel in selected.items():
+            for c in sel["candidates"]:
+                chosen = (c["l2"], c["restart"]) == (sel["chosen"]["l2"], sel["chosen"]["restart"])
+                held = c.get("heldout_loglik")
+                L.append(
+                    f"| {m} | {c['l2']:g} | {c['restart']} | {c['objective']:.4g} | "
+                    f"{'' if held is None else f'{held:.4g}'} | {c['iterations']} "
+                    f"({c['converged']}) | {'yes' if chosen else ''} |"
+                )
     p_of = {r["method"]: r["p_value"] for r in res["mcnemar_vs_maxent"]}
     L += [
         "",
@@ -353,15 +457,20 @@ def grasp_markdown(res: dict[str, Any]) -> list[str]:
 
 def write(res: dict[str, Any], options: GraspStructureOptions) -> tuple[Path, Path]:
     """``grasp_structure.{json,md}`` in ``options.out`` (``grasp_mlp.{json,md}`` with
-    ``options.mlp``)."""
+    ``options.mlp``, ``grasp_mlp_select`` with ``options.mlp_select``)."""
     command = command_line("grasp_structure", options.argv)
     title = (
         "Grasp: MLP reward beside the kernel rows"
+        + (", l2 and restarts chosen on a held-out mug" if options.mlp_select else "")
         if options.mlp
         else "Grasp: does the learned structure help?"
     )
     text = "\n".join([f"# {title} (`{command}`)", "", *grasp_markdown(res)])
-    name = "grasp_mlp" if options.mlp else "grasp_structure"
+    name = (
+        ("grasp_mlp_select" if options.mlp_select else "grasp_mlp")
+        if options.mlp
+        else "grasp_structure"
+    )
     return write_results(options.out, name, res, text + "\n", indent=1)
 
 
@@ -377,6 +486,13 @@ def main(argv: Sequence[str] | None = None) -> None:
     ap.add_argument("--mlp-hidden", type=int, default=16)
     ap.add_argument("--mlp-max-iter", type=int, default=500)
     ap.add_argument("--mlp-seed", type=int, default=0)
+    ap.add_argument(
+        "--mlp-select",
+        action="store_true",
+        help="choose the MLP fits' l2 and restart on a held-out mug (grasp_mlp_select)",
+    )
+    ap.add_argument("--mlp-l2", type=float, nargs="+", default=[1e-2, 1e-1])
+    ap.add_argument("--mlp-restarts", type=int, default=2)
     ap.add_argument("--quick", action="store_true", help="one object per family (4 clouds)")
     words = list(argv) if argv is not None else sys.argv[1:]
     a = ap.parse_args(words)
@@ -389,6 +505,9 @@ def main(argv: Sequence[str] | None = None) -> None:
         mlp_hidden=a.mlp_hidden,
         mlp_max_iter=a.mlp_max_iter,
         mlp_seed=a.mlp_seed,
+        mlp_select=a.mlp_select,
+        mlp_l2=tuple(a.mlp_l2),
+        mlp_restarts=a.mlp_restarts,
         out=a.out if a.out is not None else default_results_dir(),
         argv=words,
     )
