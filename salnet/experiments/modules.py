@@ -13,8 +13,8 @@ builds the module once the training MDP exists (:func:`method_modules`), offerin
 constructor ``in_features`` (K of the reward, K_e of the edge model) and env-specific values
 (the gridworld: ``width``, ``num_actions``; the grasp task: ``blocks``, the ``(cols, gate)``
 stage blocks of :class:`~salnet.model.nets.BlockMLPReward`) for parameters the config leaves
-unset. The checkpoint stores the target, its arguments and the ``state_dict``
-(:mod:`salnet.experiments.checkpoint`).
+unset (:func:`salnet.learning.modules.learner_modules`, shared by every env). The checkpoint
+stores the target, its arguments and the ``state_dict`` (:mod:`salnet.experiments.checkpoint`).
 """
 
 from __future__ import annotations
@@ -22,14 +22,11 @@ from __future__ import annotations
 from collections.abc import Mapping
 from typing import Any, TypeGuard
 
-from torch import nn
-
-from salnet.learning.modules import build_module, import_target
+from salnet.learning.modules import import_target, learner_modules
 
 __all__ = [
     "MODULE_KEYS",
     "check_method_modules",
-    "learner_modules",
     "method_modules",
     "module_configured",
 ]
@@ -66,37 +63,6 @@ def check_method_modules(method: Any, env: Any) -> None:
         )
     for k in configured:
         import_target(f"method.{k}", getattr(method, k)["_target_"])
-
-
-def learner_modules(
-    reward_model: nn.Module | Mapping[str, Any] | None,
-    edge_model: nn.Module | Mapping[str, Any] | None,
-    restarts: int,
-    *,
-    reward_context: Mapping[str, Any],
-    edge_context: Mapping[str, Any],
-) -> dict[str, Any]:
-    """``learn`` keywords for modules given as ``nn.Module`` s or config entries
-    (``{"_target_": path, **args}``, built with the context offered to the constructor; an
-    entry with ``_target_: null`` or ``None`` is left out: the learner's own model).
-
-    Every env plug-in that takes config modules builds them here (the gridworld, the grasp
-    task), once its training MDP exists.
-
-    Returns:
-        ``{"restarts": k, "reward_model": module, "edge_model": module}`` with only the given
-        modules.
-    """
-    out: dict[str, Any] = {"restarts": int(restarts)}
-    for key, spec, context in (
-        ("reward_model", reward_model, reward_context),
-        ("edge_model", edge_model, edge_context),
-    ):
-        if isinstance(spec, nn.Module):
-            out[key] = spec
-        elif module_configured(spec):
-            out[key] = build_module(f"method.{key}", dict(spec), **dict(context))
-    return out
 
 
 def method_modules(

@@ -43,6 +43,7 @@ __all__ = [
     "feature_rows",
     "import_target",
     "is_rowwise",
+    "learner_modules",
     "module_args",
     "module_output",
     "module_target",
@@ -288,3 +289,35 @@ def module_args(module: nn.Module) -> dict[str, Any] | None:
         return dict(_BUILT_ARGS[module])
     own = getattr(module, "hparams", None)
     return dict(own) if isinstance(own, Mapping) else None
+
+
+def learner_modules(
+    reward_model: nn.Module | Mapping[str, Any] | None,
+    edge_model: nn.Module | Mapping[str, Any] | None,
+    restarts: int,
+    *,
+    reward_context: Mapping[str, Any],
+    edge_context: Mapping[str, Any],
+) -> dict[str, Any]:
+    """``learn`` keywords for modules given as ``nn.Module`` s or config entries
+    (``{"_target_": path, **args}``, built with the context offered to the constructor; an
+    entry with ``_target_: null`` or ``None`` is left out: the learner's own model).
+
+    Every env plug-in that takes config modules builds them here (the gridworld, the grasp
+    task, through :func:`salnet.experiments.modules.method_modules` the others), once its
+    training MDP exists; the entries are plain mappings, never a Hydra config.
+
+    Returns:
+        ``{"restarts": k, "reward_model": module, "edge_model": module}`` with only the given
+        modules.
+    """
+    out: dict[str, Any] = {"restarts": int(restarts)}
+    for key, spec, context in (
+        ("reward_model", reward_model, reward_context),
+        ("edge_model", edge_model, edge_context),
+    ):
+        if isinstance(spec, nn.Module):
+            out[key] = spec
+        elif spec is not None and spec.get("_target_") is not None:
+            out[key] = build_module(f"method.{key}", dict(spec), **dict(context))
+    return out

@@ -22,6 +22,8 @@ in the config dataclasses, one hop per class, and each helper counts). The issue
 ``ExperimentEnv.method_hints`` (grasp no longer overrides the method check), one config ->
 learner mapping (``schema.learn_settings``) and ``method.restarts`` checked once (by its
 config class): grasp 24 stops, 8 climbs (9 before); gym 23, 7 (8); gridworld 22, 5 (6).
+With config modules on grasp (issue 16, the one builder ``salnet.learning.modules.
+learner_modules``, called by the plug-ins next to ``learn``): grasp 25, 8; gridworld 23, 5.
 """
 
 from __future__ import annotations

@@ -34,8 +34,8 @@ from salnet.envs.grasp.mdp import (
 )
 from salnet.envs.grasp.scene import GraspScene
 from salnet.experiments.grasp.config import SEQUENTIAL_METHODS, check_grasp_options
-from salnet.experiments.modules import learner_modules
 from salnet.learning import Demonstration, LearnedModel
+from salnet.learning.modules import learner_modules
 from salnet.model.kernels import FeatureBlockReward, KernelReward, unique_rows
 from salnet.model.mdp import StructuredMDP
 from salnet.model.nets import BlockMLPReward

@@ -18,8 +18,8 @@ from salnet.api import learn
 from salnet.checks import check_choice
 from salnet.envs import gridworld as gw
 from salnet.experiments.gridworld.task import GridworldTask
-from salnet.experiments.modules import learner_modules
 from salnet.learning import LEARNERS, Demonstration, LearnedModel
+from salnet.learning.modules import learner_modules
 from salnet.model.kernels import LinearEdgeWeights, LinearReward
 
 logger = logging.getLogger(__name__)
