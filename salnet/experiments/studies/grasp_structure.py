@@ -136,7 +136,7 @@ class GraspStructureOptions:
     mlp_max_iter: int = 500
     mlp_seed: int = 0
     mlp_select: bool = False
-    mlp_l2: tuple[float, ...] = (1e-2, 1e-1, 1.0)
+    mlp_l2: tuple[float, ...] = (1e-2, 1e-1, 1.0, 3.0, 10.0)
     mlp_restarts: int = 2
     validation_seed: int = 1
 
@@ -491,7 +491,7 @@ def main(argv: Sequence[str] | None = None) -> None:
         action="store_true",
         help="choose the MLP fits' l2 and restart on a held-out mug (grasp_mlp_select)",
     )
-    ap.add_argument("--mlp-l2", type=float, nargs="+", default=[1e-2, 1e-1, 1.0])
+    ap.add_argument("--mlp-l2", type=float, nargs="+", default=[1e-2, 1e-1, 1.0, 3.0, 10.0])
     ap.add_argument("--mlp-restarts", type=int, default=2)
     ap.add_argument("--quick", action="store_true", help="one object per family (4 clouds)")
     words = list(argv) if argv is not None else sys.argv[1:]
