@@ -10,10 +10,11 @@ read them) and the number of restarts::
 ``_target_: null`` (the default) keeps the learner's own linear / kernel model. The target is
 imported at start-up (an unimportable path fails before any work, naming the key); the env
 builds the module once the training MDP exists (:func:`method_modules`), offering the
-constructor ``in_features`` (K of the reward, K_e of the edge model) and env-specific sizes
-(the gridworld: ``width``, ``num_actions``) for parameters the config leaves unset. The
-checkpoint stores the target, its arguments and the ``state_dict``
-(:mod:`salnet.experiments.checkpoint`).
+constructor ``in_features`` (K of the reward, K_e of the edge model) and env-specific values
+(the gridworld: ``width``, ``num_actions``; the grasp task: ``blocks``, the ``(cols, gate)``
+stage blocks of :class:`~salnet.model.nets.BlockMLPReward`) for parameters the config leaves
+unset (:func:`salnet.learning.modules.learner_modules`, shared by every env). The checkpoint
+stores the target, its arguments and the ``state_dict`` (:mod:`salnet.experiments.checkpoint`).
 """
 
 from __future__ import annotations
@@ -21,11 +22,14 @@ from __future__ import annotations
 from collections.abc import Mapping
 from typing import Any, TypeGuard
 
-from torch import nn
+from salnet.learning.modules import import_target, learner_modules
 
-from salnet.learning.modules import build_module, import_target
-
-__all__ = ["MODULE_KEYS", "check_method_modules", "method_modules", "module_configured"]
+__all__ = [
+    "MODULE_KEYS",
+    "check_method_modules",
+    "method_modules",
+    "module_configured",
+]
 
 #: the module entries of the ``method`` group
 MODULE_KEYS = ("reward_model", "edge_model")
@@ -50,9 +54,12 @@ def check_method_modules(method: Any, env: Any) -> None:
     configured = [k for k in MODULE_KEYS if module_configured(getattr(method, k, None))]
     if (configured or restarts > 1) and not getattr(env, "module_options", False):
         keys = [f"method.{k}" for k in configured] + (["method.restarts"] if restarts > 1 else [])
+        from salnet.experiments.registry import ENVS
+
+        takes = ", ".join(f"env={n}" for n, c in sorted(ENVS.items()) if c.module_options)
         raise ValueError(
             f"{keys}: env={env.name} builds its own reward model and does not take modules or "
-            "restarts from the config (supported: env=gridworld, env=gym)"
+            f"restarts from the config (envs that do: {takes})"
         )
     for k in configured:
         import_target(f"method.{k}", getattr(method, k)["_target_"])
@@ -75,9 +82,10 @@ def method_modules(
         ``{"reward_model": module, "edge_model": module, "restarts": k}`` with only the
         configured modules (``nn.Module`` s and an ``int``: keywords of ``learn``).
     """
-    out: dict[str, nn.Module | int] = {"restarts": int(getattr(method, "restarts", 1))}
-    for key, context in (("reward_model", reward_context), ("edge_model", edge_context)):
-        spec = getattr(method, key, None)
-        if module_configured(spec):
-            out[key] = build_module(f"method.{key}", dict(spec), **dict(context))
-    return out
+    return learner_modules(
+        getattr(method, "reward_model", None),
+        getattr(method, "edge_model", None),
+        int(getattr(method, "restarts", 1)),
+        reward_context=reward_context,
+        edge_context=edge_context,
+    )
