@@ -906,14 +906,18 @@ class RobustPlanner(Planner):
         """``(estimate, nearest level)`` of ``mdp``'s noise (``adaptive``, (R4)): the noise
         model's :meth:`~salnet.envs.noise.NoiseModel.estimate_level` against the training task
         and the nearest of ``{0} + levels`` (ties to the lower); ``(None, None)`` where the
-        noise model gives no estimate.
+        noise model gives no estimate (``None``) or has no ``estimate_level`` (a duck-typed
+        noise model: the choice plans every task).
 
         Raises:
             ValueError: if not fitted.
         """
         self._require_fit()
         noise, ref = self._noise_model, self._reference
-        est = None if noise is None or ref is None else noise.estimate_level(mdp, ref)
+        # a user's noise model (duck-typed: ``apply`` / ``levels`` / ``settings``) may have no
+        # estimate: it cannot tell a clean task, so the choice plans every task
+        estimate = getattr(noise, "estimate_level", None)
+        est = None if estimate is None or ref is None else estimate(mdp, ref)
         if est is None:
             return None, None
         grid = sorted({0.0, *(float(p) for p in noise.levels)})

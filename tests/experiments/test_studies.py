@@ -159,3 +159,32 @@ def test_structure_benefit_robust_rows_use_the_envs_own_noise():
     assert np.array_equal(a.features.numpy(), b.features.numpy())
     assert not np.array_equal(a.features.numpy(), env.train.features.numpy())
     assert noise.features == (1,) and noise.settings()["levels"] == [0.4, 0.6, 0.8, 1.0]
+
+
+def test_structure_benefit_noise_estimates_its_level():
+    """The study's noise model gives planner=robust's adaptive plan an estimate (it used to
+    have none and crashed the adaptive default): the noised fraction of the gridworld's free
+    cells, 0 on the clean training map; toy_text: the noised safe states (gymnasium only)."""
+    import numpy as np
+
+    from salnet.envs.noise import GridworldNoise
+    from salnet.experiments.studies.structure_benefit import StudyNoise, grid_env
+
+    env = grid_env()
+    noise = StudyNoise(env)
+    assert noise.estimate_level(env.train, env.train) == 0.0
+    for p in (0.4, 1.0):
+        noised = noise.apply(env.train, p, np.random.default_rng(7))
+        est = noise.estimate_level(noised, env.train)
+        assert est == GridworldNoise().estimate_level(noised, env.train)
+        assert abs(est - p) < 0.01
+    pytest.importorskip("gymnasium")
+    from salnet.experiments.studies.structure_benefit import gym_env
+
+    lake = gym_env("FrozenLake-v1", "frozenlake4", is_slippery=True)
+    lake_noise = StudyNoise(lake)
+    safe = lake.notes["safe_states"]
+    assert lake_noise.estimate_level(lake.train, lake.train) == 0.0
+    for p in (0.5, 1.0):
+        noised = lake_noise.apply(lake.train, p, np.random.default_rng(7))
+        assert lake_noise.estimate_level(noised, lake.train) == round(p * safe) / safe

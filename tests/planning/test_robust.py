@@ -626,3 +626,33 @@ def test_adaptive_plans_greedy_on_a_clean_task_and_the_choice_on_a_noised_one(md
     )
     assert blind.estimated_level(mdp) == (None, None)
     assert blind.choice_for(mdp) == blind.choice
+
+
+def test_adaptive_takes_a_duck_typed_noise_model_without_an_estimate(mdp):
+    """A user's own noise model (``apply``, ``levels``, ``settings``; no ``estimate_level``)
+    used to crash the adaptive default at plan time; it now plans the choice everywhere, the
+    same plans as ``adaptive=False``."""
+
+    class Mine:
+        levels = (0.5, 1.0)
+
+        def __init__(self) -> None:
+            self._inner = GridworldNoise(levels=self.levels)
+
+        def apply(self, m, level, rng):
+            return self._inner.apply(m, level, rng)
+
+        def settings(self):
+            return {"kind": "mine", "levels": list(self.levels)}
+
+    model = sal_model()
+    opts = {"edge_scales": [0.5, 2.0], "temperatures": [0.3], "draws": 2, "discount": 1.0}
+    adapt = RobustPlanner(**opts).fit(model, mdp, Mine(), seed=3, horizon=H)
+    fixed = RobustPlanner(**opts, adaptive=False).fit(model, mdp, Mine(), seed=3, horizon=H)
+    assert adapt.estimated_level(mdp) == (None, None)
+    assert adapt.choice_for(mdp) == adapt.choice == fixed.choice
+    for task in (mdp, Mine().apply(mdp, 1.0, np.random.default_rng(5))):
+        assert torch.equal(
+            plan_with_model(model, task, adapt, horizon=H).policy,
+            plan_with_model(model, task, fixed, horizon=H).policy,
+        )

@@ -82,6 +82,7 @@ import torch
 import salnet
 from salnet.api import learn_noised
 from salnet.envs import gridworld as gw
+from salnet.envs.noise import GridworldNoise
 from salnet.evaluation import exact_expected_return
 from salnet.experiments.stats import paired_difference
 from salnet.experiments.studies.common import (
@@ -251,6 +252,24 @@ class StudyNoise:
     ) -> salnet.StructuredMDP:
         del mdp  # env.copy noises the training MDP
         return self.env.copy(level, rng)
+
+    def estimate_level(
+        self, mdp: salnet.StructuredMDP, reference: salnet.StructuredMDP
+    ) -> float | None:
+        """The noised fraction of the env's noise pool (``planner=robust``'s ``adaptive``): the
+        gridworld's :class:`~salnet.envs.noise.GridworldNoise` estimate, or for toy_text the
+        states whose noised feature takes a value the training task never takes, over the safe
+        states the noise is drawn from
+        (:func:`~salnet.experiments.studies.common.noised_features`)."""
+        if self.env.name == "grid":
+            return GridworldNoise(levels=self.levels).estimate_level(mdp, reference)
+        k = self.env.noise_feature
+        ref = np.unique(reference.features[:, k].cpu().numpy())
+        off_pair = ~np.isin(mdp.features[:, k].cpu().numpy(), ref)
+        off = np.zeros(mdp.num_states, dtype=bool)
+        np.logical_or.at(off, mdp.pair_state.cpu().numpy(), off_pair)
+        pool = int(self.env.notes.get("safe_states", 0))
+        return float(off.sum() / pool) if pool else 0.0
 
     def settings(self) -> dict[str, Any]:
         return {
