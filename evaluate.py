@@ -13,23 +13,17 @@ Examples:
     python evaluate.py weights.reward=[1.2,-18.0] weights.edge=[0.28] weights.method=sal
     python evaluate.py -m experiment=fig2_paper_weights
     python evaluate.py env=grasp
-
-Given ``checkpoint=PATH`` and no ``env`` / ``experiment`` setting, the checkpoint's own env and
-task settings are added to the command line
-(:func:`salnet.experiments.runner.checkpoint_env_overrides`), e.g. ``env=gym
-++env.make_kwargs.map_name=8x8`` for a FrozenLake 8x8 run; the added overrides are printed.
+Without ``env=``, a checkpoint's env and task come from it (runner.add_checkpoint_env).
 """
 
 from __future__ import annotations
-
-import sys
 
 import hydra
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, OmegaConf
 
 from salnet.experiments.hydra_glue import hydra_metadata
-from salnet.experiments.runner import checkpoint_env_overrides, run_evaluate, user_errors
+from salnet.experiments.runner import add_checkpoint_env, run_evaluate, user_errors
 from salnet.experiments.schema import register_configs
 
 register_configs()
@@ -45,8 +39,5 @@ def main(cfg: DictConfig) -> None:
 
 
 if __name__ == "__main__":
-    inferred = checkpoint_env_overrides(sys.argv[1:])
-    if inferred:  # the checkpoint's env and task: Hydra composes them like typed overrides
-        print(f"evaluate.py: from the checkpoint: {' '.join(inferred)}")
-        sys.argv += inferred
+    add_checkpoint_env("evaluate.py")  # checkpoint=PATH without env=: the checkpoint's env
     main()

@@ -51,6 +51,7 @@ from salnet.planning.planners import Planner
 logger = logging.getLogger(__name__)
 
 __all__ = [
+    "add_checkpoint_env",
     "build_planner",
     "check_config",
     "check_run_device",
@@ -536,6 +537,18 @@ def checkpoint_env_overrides(args: Sequence[str]) -> list[str]:
 
     choice, *task = found.pop()
     return [choice, *(o for o in task if not chosen(o))]
+
+
+def add_checkpoint_env(script: str, argv: list[str] | None = None) -> list[str]:
+    """Appends :func:`checkpoint_env_overrides` of the command line to ``argv`` (default
+    ``sys.argv``, before Hydra parses it) and prints them (``<script>: from the checkpoint:
+    ...``); returns them."""
+    args = sys.argv if argv is None else argv
+    inferred = checkpoint_env_overrides(args[1:])
+    if inferred:
+        print(f"{script}: from the checkpoint: {' '.join(inferred)}")
+        args += inferred
+    return inferred
 
 
 def check_checkpoint_tasks(
