@@ -443,11 +443,25 @@ class PolicyNeighbourhood:
     def _build_one_state(self, dense_limit: int, sparse_inverse: str) -> None:
         mdp, S = self.mdp, self.mdp.num_states
         self._lu: spla.SuperLU | None = None
-        in_dev = torch.zeros(S, dtype=torch.bool, device=mdp.device)
-        in_dev[torch.as_tensor(self.states, dtype=torch.long, device=mdp.device)] = True
-        own = torch.zeros(mdp.num_pairs, dtype=torch.bool, device=mdp.device)
-        own[self.pairs] = True
-        nb = (in_dev[mdp.pair_state] & ~own).nonzero(as_tuple=True)[0]
+        on_cpu = mdp.device.type == "cpu"
+        if on_cpu:  # integer bookkeeping in numpy (exact: the same indices as in torch)
+            in_dev_np = np.zeros(S, dtype=bool)
+            in_dev_np[self.states] = True
+            own_np = np.zeros(mdp.num_pairs, dtype=bool)
+            own_np[self.pairs.numpy()] = True
+            nb = torch.from_numpy(
+                np.flatnonzero(in_dev_np[mdp.pair_state.numpy()] & ~own_np).astype(np.int64)
+            )
+            dense = S <= dense_limit or int(own_np[mdp.trans_pair.numpy()].sum()) > (
+                DENSE_DENSITY * S * S
+            )
+        else:
+            in_dev = torch.zeros(S, dtype=torch.bool, device=mdp.device)
+            in_dev[torch.as_tensor(self.states, dtype=torch.long, device=mdp.device)] = True
+            own = torch.zeros(mdp.num_pairs, dtype=torch.bool, device=mdp.device)
+            own[self.pairs] = True
+            nb = (in_dev[mdp.pair_state] & ~own).nonzero(as_tuple=True)[0]
+            dense = S <= dense_limit or int(own[mdp.trans_pair].sum()) > DENSE_DENSITY * S * S
         self.nb_pair, self.nb_state = nb, mdp.pair_state[nb]
         self._layered = False
         if mdp.horizon is not None:
@@ -465,7 +479,9 @@ class PolicyNeighbourhood:
             d = occupancy(mdp, self.pairs)
             self._occupancy = d
             self.nb_occ = d[self.nb_state]
-        elif S <= dense_limit or int(own[mdp.trans_pair].sum()) > DENSE_DENSITY * S * S:
+        elif dense and on_cpu:
+            d, tm = self._dense_one_state_cpu()
+        elif dense:
             A = torch.eye(S, dtype=torch.float64, device=mdp.device)
             A = A - mdp.discount * mdp.policy_matrix(self.pairs)
             M = _dense_solve(A, torch.eye(S, dtype=torch.float64, device=mdp.device))
@@ -511,6 +527,37 @@ class PolicyNeighbourhood:
             (a_new == a_o).astype(np.float64) - (a_old == a_o).astype(np.float64),
             device=mdp.device,
         )
+
+    def _dense_one_state_cpu(self) -> tuple[torch.Tensor, torch.Tensor]:
+        """Occupancy ``d`` (S,) and ``tm[p] = T(p, :) . M[:, state(p)]`` (P,) with the dense
+        ``M = (I - gamma P_pi)^-1`` (kept in ``self._M``) on the CPU, in numpy: the same
+        floating-point operations as the torch formulation (``P_pi`` accumulated in the
+        transition order, ``solve(A, I)`` (as ``inv``), ``M^T mu0`` by torch's matmul, ``tm`` summed in the
+        transition order), without torch's per-operation dispatch."""
+        mdp, S = self.mdp, self.mdp.num_states
+        tp, nxt = mdp.trans_pair.numpy(), mdp.trans_next.numpy()
+        prob, pair_state = mdp.trans_prob.numpy(), mdp.pair_state.numpy()
+        row_of_pair = np.full(mdp.num_pairs, -1, dtype=np.int64)
+        row_of_pair[self.pairs.numpy()] = np.arange(S)
+        rows = row_of_pair[tp]
+        keep = rows >= 0
+        # P_pi summed in the transition order (bincount adds its weights in order), then
+        # A = I - gamma P_pi in place: -(gamma p) off the diagonal, 1 - gamma p on it
+        keys = rows[keep] * S + nxt[keep]
+        if keys.size < 2 or bool((keys[1:] > keys[:-1]).all()):  # no repeated (s, s'): as is
+            A = np.zeros(S * S)
+            A[keys] = prob[keep]
+        else:
+            A = np.bincount(keys, weights=prob[keep], minlength=S * S)
+        A *= -mdp.discount
+        A = A.reshape(S, S)
+        A.flat[:: S + 1] += 1.0
+        M = torch.from_numpy(np.linalg.inv(A))  # LAPACK gesv with B = I: solve(A, I) bit for bit
+        self._M = M
+        d = M.T @ mdp.initial
+        Mn = M.numpy()
+        tm = np.bincount(tp, weights=prob * Mn[nxt, pair_state[tp]], minlength=mdp.num_pairs)
+        return d, torch.from_numpy(tm)
 
     def _sparse_one_state(self, nb: torch.Tensor, method: str) -> tuple[torch.Tensor, torch.Tensor]:
         """Occupancy ``d`` (S,) and ``tm[p] = T(p, :) . M[:, state(p)]`` for the pairs of the
