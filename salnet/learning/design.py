@@ -205,7 +205,10 @@ class FixedDesign:
             r0, J_r = X_r @ c0[:d_r], X_r @ J[:d_r]
             w0, J_w = X_w @ c0[d_r:], X_w @ J[d_r:]  # X_w (E, 0) without an edge model: zeros
             Gs.append(h.deviation_design(J_r, J_w).cpu().numpy())
-            cs.append(h.deviation_scores(r0, w0).detach().cpu().numpy())
+            if bool(r0.any()) or bool(w0.any()):
+                cs.append(h.deviation_scores(r0, w0).detach().cpu().numpy())
+            else:  # linear models: the scores of R = 0, w = 0 are exact zeros (no pass)
+                cs.append(np.zeros(h.num_deviations))
             segments.append((start, start + len(cs[-1])))
             start += len(cs[-1])
         G = np.concatenate(Gs) if Gs else np.zeros((0, D))
