@@ -532,8 +532,8 @@ class PolicyNeighbourhood:
         """Occupancy ``d`` (S,) and ``tm[p] = T(p, :) . M[:, state(p)]`` (P,) with the dense
         ``M = (I - gamma P_pi)^-1`` (kept in ``self._M``) on the CPU, in numpy: the same
         floating-point operations as the torch formulation (``P_pi`` accumulated in the
-        transition order, ``solve(A, I)`` (as ``inv``), ``M^T mu0`` by torch's matmul, ``tm`` summed in the
-        transition order), without torch's per-operation dispatch."""
+        transition order, ``solve(A, I)`` (as ``inv``), ``M^T mu0`` by torch's matmul, ``tm``
+        summed in the transition order), without torch's per-operation dispatch."""
         mdp, S = self.mdp, self.mdp.num_states
         tp, nxt = mdp.trans_pair.numpy(), mdp.trans_next.numpy()
         prob, pair_state = mdp.trans_prob.numpy(), mdp.pair_state.numpy()
@@ -544,13 +544,14 @@ class PolicyNeighbourhood:
         # P_pi summed in the transition order (bincount adds its weights in order), then
         # A = I - gamma P_pi in place: -(gamma p) off the diagonal, 1 - gamma p on it
         keys = rows[keep] * S + nxt[keep]
+        flat: np.ndarray
         if keys.size < 2 or bool((keys[1:] > keys[:-1]).all()):  # no repeated (s, s'): as is
-            A = np.zeros(S * S)
-            A[keys] = prob[keep]
+            flat = np.zeros(S * S)
+            flat[keys] = prob[keep]
         else:
-            A = np.bincount(keys, weights=prob[keep], minlength=S * S)
-        A *= -mdp.discount
-        A = A.reshape(S, S)
+            flat = np.bincount(keys, weights=prob[keep], minlength=S * S)
+        flat *= -mdp.discount
+        A = flat.reshape(S, S)
         A.flat[:: S + 1] += 1.0
         M = torch.from_numpy(np.linalg.inv(A))  # LAPACK gesv with B = I: solve(A, I) bit for bit
         self._M = M

@@ -408,3 +408,49 @@ def test_selected_inversion_on_a_gridworld_policy_matrix():
         rtol=1e-11,
         atol=1e-13,
     )
+
+
+def _torch_one_state(mdp: StructuredMDP, hood: PolicyNeighbourhood):
+    """The dense one-state set-up as torch formulated it (before the numpy CPU branch)."""
+    S = mdp.num_states
+    A = torch.eye(S, dtype=torch.float64) - mdp.discount * mdp.policy_matrix(hood.pairs)
+    M = torch.from_numpy(np.linalg.solve(A.numpy(), np.eye(S)))
+    d = M.T @ mdp.initial
+    tm = torch.zeros(mdp.num_pairs, dtype=torch.float64).index_add(
+        0, mdp.trans_pair, mdp.trans_prob * M[mdp.trans_next, mdp.pair_state[mdp.trans_pair]]
+    )
+    nb, nb_state = hood.nb_pair, hood.nb_state
+    denom = 1.0 - mdp.discount * (tm[nb] - tm[hood.pairs[nb_state]])
+    return M, d, d[nb_state] / denom
+
+
+@pytest.mark.parametrize("layout", ["sorted", "repeated", "permuted"])
+@pytest.mark.parametrize("seed", range(4))
+def test_dense_cpu_one_state_is_the_torch_formulation_bit_for_bit(seed, layout):
+    rng = np.random.default_rng(seed)
+    S, A = int(rng.integers(3, 12)), int(rng.integers(2, 4))
+    T, phi, edges, mu0 = random_tabular(rng, S, A, 2, sparse=bool(seed % 2))
+    mdp = StructuredMDP(T, phi, edges, mu0, 0.9)
+    if layout != "sorted":  # the same distributions, stored differently
+        tp, nxt, prob = mdp.trans_pair.clone(), mdp.trans_next.clone(), mdp.trans_prob.clone()
+        if layout == "repeated":  # transition 1 split into two halves: a repeated (p, s')
+            k = 1
+            tp = torch.cat([tp[: k + 1], tp[k:]])
+            nxt = torch.cat([nxt[: k + 1], nxt[k:]])
+            prob = torch.cat([prob[:k], prob[k : k + 1] / 2, prob[k : k + 1] / 2, prob[k + 1 :]])
+        else:
+            order = torch.from_numpy(rng.permutation(len(tp)))
+            tp, nxt, prob = tp[order], nxt[order], prob[order]
+        mdp.trans_pair, mdp.trans_next, mdp.trans_prob = tp, nxt, prob
+    pi = rng.integers(0, A, size=S)
+    states = None if seed < 2 else rng.choice(S, size=S // 2 + 1, replace=False)
+    hood = PolicyNeighbourhood(mdp, pi, states=states)
+    M, d, nb_occ = _torch_one_state(mdp, hood)
+    assert torch.equal(hood._M, M) and torch.equal(hood.occupancy, d)
+    assert torch.equal(hood.nb_occ, nb_occ)
+    # and against re-solving each deviation (independent ground truth)
+    for n in range(0, hood.num_deviations, 3):
+        pairs = hood.pairs.clone()
+        pairs[hood.nb_state[n]] = hood.nb_pair[n]
+        exact = occupancy(mdp, pairs)[hood.nb_state[n]]
+        assert float(exact) == pytest.approx(float(hood.nb_occ[n]), rel=1e-10)
