@@ -195,6 +195,17 @@ def _dense_solve(A: torch.Tensor, B: torch.Tensor) -> torch.Tensor:
     return torch.from_numpy(np.ascontiguousarray(out))
 
 
+def _bincount_columns(index: np.ndarray, weights: np.ndarray, n: int) -> np.ndarray:
+    """``zeros(n, ...).index_add(0, index, weights)`` per column by ``bincount`` (both add in
+    the order of ``index``: the same bits); ``weights`` (m,) or (m, D)."""
+    if weights.ndim == 1:
+        return np.bincount(index, weights=weights, minlength=n)
+    out = np.empty((n, weights.shape[1]))
+    for j in range(weights.shape[1]):
+        out[:, j] = np.bincount(index, weights=weights[:, j], minlength=n)
+    return out
+
+
 def _agreement(mdp: StructuredMDP, actions: torch.Tensor) -> torch.Tensor:
     """``[pi(i) == pi(j)]`` for every edge; actions (..., S) -> (..., E) float."""
     e = mdp.edges
@@ -668,6 +679,16 @@ class PolicyNeighbourhood:
         if self._explicit is not None:
             base = self.occupancy @ reward[self.pairs] + self.agree @ edge_weights
             return self._explicit.scores(reward, edge_weights) - base
+        if (
+            not self._layered
+            and reward.device.type == "cpu"
+            and not (
+                torch.is_grad_enabled() and (reward.requires_grad or edge_weights.requires_grad)
+            )
+            and reward.dim() <= 2
+            and reward.dtype == edge_weights.dtype == torch.float64
+        ):
+            return self._linear_scores_cpu(reward, edge_weights)
         col = (slice(None),) + (None,) * (reward.dim() - 1)  # broadcast (N,) over columns
         V, Q = self._values(reward)
         delta_return = self.nb_occ[col] * (Q - V)
@@ -675,6 +696,29 @@ class PolicyNeighbourhood:
             0, self._rep, self._coef[col] * edge_weights[self._edge]
         )
         return delta_return + delta_struct
+
+    def _linear_scores_cpu(self, reward: torch.Tensor, edge_weights: torch.Tensor) -> torch.Tensor:
+        """:meth:`_linear_scores` of the one-state set for constant CPU inputs, the sums in
+        numpy: the same floating-point operations in the same order (``V`` by the same torch
+        matmul or LU solve, then per column the in-order ``bincount`` of what ``index_add``
+        summed in order), so the same bits, without torch's per-operation dispatch."""
+        mdp = self.mdp
+        r, w = reward.detach().numpy(), edge_weights.detach().numpy()
+        pairs, nb_pair = self.pairs.numpy(), self.nb_pair.numpy()
+        if self._lu is None:
+            V = (self._M @ reward.detach()[self.pairs]).numpy()
+        else:
+            V = self._lu.solve(np.ascontiguousarray(r[pairs]))
+        tp, nxt, prob = mdp.trans_pair.numpy(), mdp.trans_next.numpy(), mdp.trans_prob.numpy()
+        contrib = V[nxt] * (prob if V.ndim == 1 else prob[:, None])
+        rep, coef, edge = self._rep.numpy(), self._coef.numpy(), self._edge.numpy()
+        struct = coef * w[edge] if w.ndim == 1 else coef[:, None] * w[edge]
+        nxt_v = _bincount_columns(tp, contrib, mdp.num_pairs)
+        summed = _bincount_columns(rep, struct, len(nb_pair))
+        Q = r[nb_pair] + mdp.discount * nxt_v[nb_pair]
+        occ = self.nb_occ.numpy()
+        delta_return = (occ if Q.ndim == 1 else occ[:, None]) * (Q - V[self.nb_state.numpy()])
+        return torch.from_numpy(delta_return + summed)
 
     def __call__(self, reward: torch.Tensor, edge_weights: torch.Tensor) -> torch.Tensor:
         """``log P(pi)`` (scalar tensor) of Eq. 3 with Z over the policy set."""

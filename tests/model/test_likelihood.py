@@ -454,3 +454,26 @@ def test_dense_cpu_one_state_is_the_torch_formulation_bit_for_bit(seed, layout):
         pairs[hood.nb_state[n]] = hood.nb_pair[n]
         exact = occupancy(mdp, pairs)[hood.nb_state[n]]
         assert float(exact) == pytest.approx(float(hood.nb_occ[n]), rel=1e-10)
+
+
+@pytest.mark.parametrize("columns", [None, 0, 1, 3])
+@pytest.mark.parametrize("dense_limit", [300, 0])
+def test_constant_cpu_scores_equal_the_torch_path_bit_for_bit(rng, columns, dense_limit):
+    T, phi, edges, mu0 = random_tabular(rng, 9, 3, 2, sparse=True)
+    mdp = StructuredMDP(T, phi, edges, mu0, 0.9)
+    hood = PolicyNeighbourhood(mdp, rng.integers(0, 3, size=9), dense_limit=dense_limit)
+    shape = () if columns is None else (columns,)
+    R = torch.from_numpy(rng.normal(size=(mdp.num_pairs, *shape)))
+    W = torch.from_numpy(rng.normal(size=(mdp.num_edges, *shape)))
+    fast = hood._linear_scores(R, W)  # constant inputs: the numpy sums
+    slow = hood._linear_scores(R.clone().requires_grad_(), W.clone().requires_grad_())  # torch
+    assert fast.shape == slow.shape == (hood.num_deviations, *shape)
+    assert torch.equal(fast, slow.detach())
+    if columns is None:  # and the scores are the re-solved ones (independent ground truth)
+        for n in range(hood.num_deviations):
+            pairs = hood.pairs.clone()
+            pairs[hood.nb_state[n]] = hood.nb_pair[n]
+            agree = lik._agreement(mdp, mdp.pair_action[pairs])
+            score = occupancy(mdp, pairs) @ R[pairs] + agree @ W
+            base = occupancy(mdp, hood.pairs) @ R[hood.pairs] + hood.agree @ W
+            assert float(fast[n]) == pytest.approx(float(score - base), abs=1e-10)
