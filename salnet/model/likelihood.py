@@ -195,6 +195,17 @@ def _dense_solve(A: torch.Tensor, B: torch.Tensor) -> torch.Tensor:
     return torch.from_numpy(np.ascontiguousarray(out))
 
 
+def _bincount_columns(index: np.ndarray, weights: np.ndarray, n: int) -> np.ndarray:
+    """``zeros(n, ...).index_add(0, index, weights)`` per column by ``bincount`` (both add in
+    the order of ``index``: the same bits); ``weights`` (m,) or (m, D)."""
+    if weights.ndim == 1:
+        return np.bincount(index, weights=weights, minlength=n)
+    out = np.empty((n, weights.shape[1]))
+    for j in range(weights.shape[1]):
+        out[:, j] = np.bincount(index, weights=weights[:, j], minlength=n)
+    return out
+
+
 def _agreement(mdp: StructuredMDP, actions: torch.Tensor) -> torch.Tensor:
     """``[pi(i) == pi(j)]`` for every edge; actions (..., S) -> (..., E) float."""
     e = mdp.edges
@@ -443,11 +454,25 @@ class PolicyNeighbourhood:
     def _build_one_state(self, dense_limit: int, sparse_inverse: str) -> None:
         mdp, S = self.mdp, self.mdp.num_states
         self._lu: spla.SuperLU | None = None
-        in_dev = torch.zeros(S, dtype=torch.bool, device=mdp.device)
-        in_dev[torch.as_tensor(self.states, dtype=torch.long, device=mdp.device)] = True
-        own = torch.zeros(mdp.num_pairs, dtype=torch.bool, device=mdp.device)
-        own[self.pairs] = True
-        nb = (in_dev[mdp.pair_state] & ~own).nonzero(as_tuple=True)[0]
+        on_cpu = mdp.device.type == "cpu"
+        if on_cpu:  # integer bookkeeping in numpy (exact: the same indices as in torch)
+            in_dev_np = np.zeros(S, dtype=bool)
+            in_dev_np[self.states] = True
+            own_np = np.zeros(mdp.num_pairs, dtype=bool)
+            own_np[self.pairs.numpy()] = True
+            nb = torch.from_numpy(
+                np.flatnonzero(in_dev_np[mdp.pair_state.numpy()] & ~own_np).astype(np.int64)
+            )
+            dense = S <= dense_limit or int(own_np[mdp.trans_pair.numpy()].sum()) > (
+                DENSE_DENSITY * S * S
+            )
+        else:
+            in_dev = torch.zeros(S, dtype=torch.bool, device=mdp.device)
+            in_dev[torch.as_tensor(self.states, dtype=torch.long, device=mdp.device)] = True
+            own = torch.zeros(mdp.num_pairs, dtype=torch.bool, device=mdp.device)
+            own[self.pairs] = True
+            nb = (in_dev[mdp.pair_state] & ~own).nonzero(as_tuple=True)[0]
+            dense = S <= dense_limit or int(own[mdp.trans_pair].sum()) > DENSE_DENSITY * S * S
         self.nb_pair, self.nb_state = nb, mdp.pair_state[nb]
         self._layered = False
         if mdp.horizon is not None:
@@ -465,7 +490,9 @@ class PolicyNeighbourhood:
             d = occupancy(mdp, self.pairs)
             self._occupancy = d
             self.nb_occ = d[self.nb_state]
-        elif S <= dense_limit or int(own[mdp.trans_pair].sum()) > DENSE_DENSITY * S * S:
+        elif dense and on_cpu:
+            d, tm = self._dense_one_state_cpu()
+        elif dense:
             A = torch.eye(S, dtype=torch.float64, device=mdp.device)
             A = A - mdp.discount * mdp.policy_matrix(self.pairs)
             M = _dense_solve(A, torch.eye(S, dtype=torch.float64, device=mdp.device))
@@ -511,6 +538,38 @@ class PolicyNeighbourhood:
             (a_new == a_o).astype(np.float64) - (a_old == a_o).astype(np.float64),
             device=mdp.device,
         )
+
+    def _dense_one_state_cpu(self) -> tuple[torch.Tensor, torch.Tensor]:
+        """Occupancy ``d`` (S,) and ``tm[p] = T(p, :) . M[:, state(p)]`` (P,) with the dense
+        ``M = (I - gamma P_pi)^-1`` (kept in ``self._M``) on the CPU, in numpy: the same
+        floating-point operations as the torch formulation (``P_pi`` accumulated in the
+        transition order, ``solve(A, I)`` (as ``inv``), ``M^T mu0`` by torch's matmul, ``tm``
+        summed in the transition order), without torch's per-operation dispatch."""
+        mdp, S = self.mdp, self.mdp.num_states
+        tp, nxt = mdp.trans_pair.numpy(), mdp.trans_next.numpy()
+        prob, pair_state = mdp.trans_prob.numpy(), mdp.pair_state.numpy()
+        row_of_pair = np.full(mdp.num_pairs, -1, dtype=np.int64)
+        row_of_pair[self.pairs.numpy()] = np.arange(S)
+        rows = row_of_pair[tp]
+        keep = rows >= 0
+        # P_pi summed in the transition order (bincount adds its weights in order), then
+        # A = I - gamma P_pi in place: -(gamma p) off the diagonal, 1 - gamma p on it
+        keys = rows[keep] * S + nxt[keep]
+        flat: np.ndarray
+        if keys.size < 2 or bool((keys[1:] > keys[:-1]).all()):  # no repeated (s, s'): as is
+            flat = np.zeros(S * S)
+            flat[keys] = prob[keep]
+        else:
+            flat = np.bincount(keys, weights=prob[keep], minlength=S * S)
+        flat *= -mdp.discount
+        A = flat.reshape(S, S)
+        A.flat[:: S + 1] += 1.0
+        M = torch.from_numpy(np.linalg.inv(A))  # LAPACK gesv with B = I: solve(A, I) bit for bit
+        self._M = M
+        d = M.T @ mdp.initial
+        Mn = M.numpy()
+        tm = np.bincount(tp, weights=prob * Mn[nxt, pair_state[tp]], minlength=mdp.num_pairs)
+        return d, torch.from_numpy(tm)
 
     def _sparse_one_state(self, nb: torch.Tensor, method: str) -> tuple[torch.Tensor, torch.Tensor]:
         """Occupancy ``d`` (S,) and ``tm[p] = T(p, :) . M[:, state(p)]`` for the pairs of the
@@ -620,6 +679,16 @@ class PolicyNeighbourhood:
         if self._explicit is not None:
             base = self.occupancy @ reward[self.pairs] + self.agree @ edge_weights
             return self._explicit.scores(reward, edge_weights) - base
+        if (
+            not self._layered
+            and reward.device.type == "cpu"
+            and not (
+                torch.is_grad_enabled() and (reward.requires_grad or edge_weights.requires_grad)
+            )
+            and reward.dim() <= 2
+            and reward.dtype == edge_weights.dtype == torch.float64
+        ):
+            return self._linear_scores_cpu(reward, edge_weights)
         col = (slice(None),) + (None,) * (reward.dim() - 1)  # broadcast (N,) over columns
         V, Q = self._values(reward)
         delta_return = self.nb_occ[col] * (Q - V)
@@ -627,6 +696,29 @@ class PolicyNeighbourhood:
             0, self._rep, self._coef[col] * edge_weights[self._edge]
         )
         return delta_return + delta_struct
+
+    def _linear_scores_cpu(self, reward: torch.Tensor, edge_weights: torch.Tensor) -> torch.Tensor:
+        """:meth:`_linear_scores` of the one-state set for constant CPU inputs, the sums in
+        numpy: the same floating-point operations in the same order (``V`` by the same torch
+        matmul or LU solve, then per column the in-order ``bincount`` of what ``index_add``
+        summed in order), so the same bits, without torch's per-operation dispatch."""
+        mdp = self.mdp
+        r, w = reward.detach().numpy(), edge_weights.detach().numpy()
+        pairs, nb_pair = self.pairs.numpy(), self.nb_pair.numpy()
+        if self._lu is None:
+            V = (self._M @ reward.detach()[self.pairs]).numpy()
+        else:
+            V = self._lu.solve(np.ascontiguousarray(r[pairs]))
+        tp, nxt, prob = mdp.trans_pair.numpy(), mdp.trans_next.numpy(), mdp.trans_prob.numpy()
+        contrib = V[nxt] * (prob if V.ndim == 1 else prob[:, None])
+        rep, coef, edge = self._rep.numpy(), self._coef.numpy(), self._edge.numpy()
+        struct = coef * w[edge] if w.ndim == 1 else coef[:, None] * w[edge]
+        nxt_v = _bincount_columns(tp, contrib, mdp.num_pairs)
+        summed = _bincount_columns(rep, struct, len(nb_pair))
+        Q = r[nb_pair] + mdp.discount * nxt_v[nb_pair]
+        occ = self.nb_occ.numpy()
+        delta_return = (occ if Q.ndim == 1 else occ[:, None]) * (Q - V[self.nb_state.numpy()])
+        return torch.from_numpy(delta_return + summed)
 
     def __call__(self, reward: torch.Tensor, edge_weights: torch.Tensor) -> torch.Tensor:
         """``log P(pi)`` (scalar tensor) of Eq. 3 with Z over the policy set."""
