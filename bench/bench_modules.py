@@ -15,9 +15,15 @@ and the grasp MDP of section 4.2 (layered, horizon 3, six demonstrations; :func:
   the objective and its gradient in ``(R, w)`` by the closed-form adjoint of the deviation
   scores (``PolicyNeighbourhood.log_prob``), pushed into the modules by their backward (what
   ``learn`` ran before row-wise modules were deduplicated);
-* ``module path``: the same as ``learn`` trains the MLPs now: the row-wise modules (``rowwise =
-  True``) evaluated once per distinct feature row and gathered (``module_output`` with the
-  distinct rows computed once, as ``learn`` does), then the same adjoint;
+* ``module path``: the same as ``learn`` trains the MLPs where the row design does not apply:
+  the row-wise modules (``rowwise = True``) evaluated once per distinct feature row and
+  gathered (``module_output`` with the distinct rows computed once, as ``learn`` does), then
+  the same adjoint;
+* ``row design``: what ``learn`` runs now for a row-wise reward module with few distinct rows
+  (:class:`~salnet.learning.rowdesign.RowDesign`): the module on the distinct rows, the
+  likelihood and its gradient in those values (and the edge model's distinct values or affine
+  parameters) from a fixed design built once, then the modules' backward; ``n/a`` where it does
+  not apply (grasp: 7846 distinct rows, over ``ROW_LIMIT``);
 * ``MLPs alone (every row)`` / ``MLPs alone``: the two MLPs' forward and backward (a
   vector-Jacobian product with a fixed vector) and nothing else, on every row / through the
   distinct rows: the floor under any likelihood-side speed-up.
@@ -45,6 +51,7 @@ from salnet.envs import gridworld as gw
 from salnet.learning import Demonstration, learn
 from salnet.learning.design import FixedDesign, model_prior
 from salnet.learning.modules import feature_rows, module_output
+from salnet.learning.rowdesign import RowDesign
 from salnet.model.likelihood import PolicyNeighbourhood
 from salnet.model.nets import MLPReward
 
@@ -128,6 +135,14 @@ def case(mdp, hoods, lin, nets, repeats: int) -> dict:
             p.grad = None
         torch.autograd.backward(outputs(distinct), (g_r, g_w))
 
+    rd = RowDesign.build(net, edge, [mdp], hoods, [0] * len(hoods), mlp_params)
+
+    def row_design() -> None:
+        assert rd is not None
+        for p in mlp_params:
+            p.grad = None
+        (rd.value() + 0.005 * sum(p.pow(2).sum() for p in mlp_params)).backward()
+
     def autograd_linear() -> None:
         for p in params:
             p.grad = None
@@ -135,22 +150,23 @@ def case(mdp, hoods, lin, nets, repeats: int) -> dict:
         loss = -sum(h(r, w) for h in hoods)
         (loss + 0.005 * model_prior(lin.reward, lin.edge)).backward()
 
-    t = interleaved_medians(
-        {
-            "fixed design": lambda: fun(x),
-            "autograd linear": autograd_linear,
-            "autograd MLP": lambda: with_mlps(lambda h, r, w: h(r, w)),
-            "module path (every row)": lambda: with_mlps(lambda h, r, w: h.log_prob(r, w)),
-            "module path": lambda: with_mlps(lambda h, r, w: h.log_prob(r, w), distinct=True),
-            "MLPs alone (every row)": lambda: mlps_alone(False),
-            "MLPs alone": lambda: mlps_alone(True),
-        },
-        repeats,
-    )
+    timed = {
+        "fixed design": lambda: fun(x),
+        "autograd linear": autograd_linear,
+        "autograd MLP": lambda: with_mlps(lambda h, r, w: h(r, w)),
+        "module path (every row)": lambda: with_mlps(lambda h, r, w: h.log_prob(r, w)),
+        "module path": lambda: with_mlps(lambda h, r, w: h.log_prob(r, w), distinct=True),
+        "MLPs alone (every row)": lambda: mlps_alone(False),
+        "MLPs alone": lambda: mlps_alone(True),
+    }
+    if rd is not None:
+        timed["row design"] = row_design
+    t = interleaved_medians(timed, repeats)
     return {
         "states": mdp.num_states,
         "pairs": mdp.num_pairs,
         "distinct reward rows": mdp.num_pairs if rows_r is None else len(rows_r[0]),
+        "row design": None,
         **{k: v * 1e3 for k, v in t.items()},
     }
 
@@ -173,27 +189,34 @@ def main() -> None:
         "",
         (
             "| MDP | S | pairs | distinct rows | fixed design | autograd linear | autograd MLP "
-            "| module path (every row) | module path | MLPs alone (every row) | MLPs alone "
-            "| module path / fixed | module path (every row) / fixed | MLPs alone / fixed |"
+            "| module path (every row) | module path | row design | MLPs alone (every row) "
+            "| MLPs alone | row design / fixed | module path / fixed "
+            "| module path (every row) / fixed | MLPs alone / fixed |"
         ),
-        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for name, r in rows.items():
         f, a, m = r["fixed design"], r["autograd linear"], r["autograd MLP"]
         mp, mp_all = r["module path"], r["module path (every row)"]
         alone, alone_all = r["MLPs alone"], r["MLPs alone (every row)"]
+        rd = r["row design"]
+        rd_ms, rd_x = ("n/a", "n/a") if rd is None else (f"{rd:.2f}", f"{rd / f:.1f}x")
         lines.append(
             f"| {name} | {r['states']} | {r['pairs']} | {r['distinct reward rows']} | {f:.2f} "
-            f"| {a:.2f} | {m:.2f} | {mp_all:.2f} | {mp:.2f} | {alone_all:.2f} | {alone:.2f} "
-            f"| {mp / f:.1f}x | {mp_all / f:.1f}x | {alone / f:.1f}x |"
+            f"| {a:.2f} | {m:.2f} | {mp_all:.2f} | {mp:.2f} | {rd_ms} | {alone_all:.2f} "
+            f"| {alone:.2f} | **{rd_x}** | {mp / f:.1f}x | {mp_all / f:.1f}x | {alone / f:.1f}x |"
         )
     lines += [
         "",
         (
-            "The issue's target is `module path / fixed` <= 3x at 10x25. `module path` is what "
-            "`learn` runs now (row-wise MLPs evaluated once per distinct feature row); `(every "
-            "row)` the same without the deduplication. `MLPs alone` is what the two MLPs' own "
-            "forward and backward cost, with no likelihood at all."
+            "The issue's target is the learner's module path within 3x the fixed design at "
+            "10x25. `row design` is what `learn` runs now for a row-wise reward module with at "
+            "most 256 distinct rows (salnet.learning.rowdesign: the MLPs on the distinct rows, "
+            "the likelihood from a fixed design in those values); `module path` what it runs "
+            "otherwise (row-wise MLPs evaluated once per distinct feature row, then the adjoint "
+            "of the deviation scores); `(every row)` the same without the deduplication. `MLPs "
+            "alone` is what the two MLPs' own forward and backward cost, with no likelihood at "
+            "all."
         ),
     ]
     js, md = write_results(

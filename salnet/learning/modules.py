@@ -49,6 +49,7 @@ __all__ = [
     "module_target",
     "regularizer",
     "reinitialize",
+    "row_values",
 ]
 
 
@@ -115,6 +116,13 @@ def module_output(
         unique, inverse = rows
         return _output(name, module, unique, len(unique))[inverse]
     return _output(name, module, x, n)
+
+
+def row_values(name: str, module: nn.Module, rows: FeatureRows) -> torch.Tensor:
+    """``module`` on the distinct rows of :func:`feature_rows` only, (U,) float64: what
+    :func:`module_output` gathers (the same bits)."""
+    unique, _ = rows
+    return _output(name, module, unique, len(unique))
 
 
 def _output(name: str, module: nn.Module, x: torch.Tensor, n: int) -> torch.Tensor:

@@ -53,6 +53,7 @@ from salnet.learning.modules import (
     trainable,
 )
 from salnet.learning.options import LearnOptions, ModelOptions, NeighbourhoodOptions
+from salnet.learning.rowdesign import RowDesign
 from salnet.learning.selection import fit_and_select, l2_candidates
 from salnet.learning.tasks import CheckedTask, LearningData
 from salnet.model.kernels import (
@@ -257,6 +258,9 @@ class _Likelihood:
         self.parts = _Parts(reward, edge, affine, data.tasks + data.validation)
         self.reward, self.edge = reward, edge
         self.n_train = len(data.tasks)
+        # a row-wise reward module with few distinct rows: Eq. 5 on a fixed design in its
+        # distinct values (rowdesign), set by fit_table1; None keeps log_lik
+        self.rows: RowDesign | None = None
 
     def log_lik(self, hoods: list[Any], owner: list[int], offset: int) -> torch.Tensor:
         parts: dict[int, tuple[torch.Tensor, torch.Tensor]] = {}
@@ -276,7 +280,10 @@ class _Likelihood:
         prior = regularizer(self.reward) + (
             regularizer(self.edge) if self.edge is not None else 0.0
         )
-        return -self.log_lik(self.hoods, self.owner, 0) + 0.5 * l2_value * prior
+        nll = (
+            self.rows.value() if self.rows is not None else -self.log_lik(self.hoods, self.owner, 0)
+        )
+        return nll + 0.5 * l2_value * prior
 
     def heldout(self) -> float:
         with torch.no_grad():
@@ -365,6 +372,10 @@ def fit_table1(
     _check_fixed_design(options.optimizer.fixed_design, affine, reward, edge)
     lik = _Likelihood(data, spec, options, reward, edge, affine)
     free = trainable([reward, edge])
+    if not affine and options.optimizer.fixed_design is not False:
+        lik.rows = RowDesign.build(
+            reward, edge, [m for m, _ in data.tasks], lik.hoods, lik.owner, free
+        )
     design = lik.design(free) if affine and options.optimizer.fixed_design is not False else None
     if options.optimizer.check_separable and affine:
         model.separable = check_separability(model, lik.hoods, lik.all_scores, min(l2s), design)
