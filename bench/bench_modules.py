@@ -22,7 +22,8 @@ and the grasp MDP of section 4.2 (layered, horizon 3, six demonstrations; :func:
 * ``row design``: what ``learn`` runs now for a row-wise reward module with few distinct rows
   (:class:`~salnet.learning.rowdesign.RowDesign`): the module on the distinct rows, the
   likelihood and its gradient in those values (and the edge model's distinct values or affine
-  parameters) from a fixed design built once, then the modules' backward; ``n/a`` where it does
+  parameters) from a fixed design built once, the l2 prior of the MLPs in closed form, then the
+  modules' backward; ``n/a`` where it does
   not apply (grasp: 7846 distinct rows, over ``ROW_LIMIT``);
 * ``MLPs alone (every row)`` / ``MLPs alone``: the two MLPs' forward and backward (a
   vector-Jacobian product with a fixed vector) and nothing else, on every row / through the
@@ -141,7 +142,7 @@ def case(mdp, hoods, lin, nets, repeats: int) -> dict:
         assert rd is not None
         for p in mlp_params:
             p.grad = None
-        (rd.value() + 0.005 * sum(p.pow(2).sum() for p in mlp_params)).backward()
+        rd.objective(1e-2).backward()  # what learn's objective is: Eq. 5 and the l2 prior
 
     def autograd_linear() -> None:
         for p in params:

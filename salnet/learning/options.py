@@ -174,7 +174,9 @@ class OptimizerOptions:
             re-initialisations of every module not affine in its parameters; the best is kept
             (affine models have a concave likelihood and fit once).
         fixed_design: the closed-form fast path for models declared affine: ``None`` (use it
-            when both models are declared affine), ``True`` (required), ``False`` (autograd).
+            when both models are declared affine; for a row-wise reward module with few
+            distinct rows, the row design of :mod:`salnet.learning.rowdesign`), ``True``
+            (required), ``False`` (autograd, and no row design).
         check_separable: run the exact separability LP (affine models only) and warn if the
             maximum-likelihood weights do not exist.
         progress: tqdm progress bar.

@@ -22,7 +22,13 @@ import torch
 from torch import nn
 
 from salnet.learning.design import FixedDesign
-from salnet.learning.modules import FeatureRows, feature_rows, is_rowwise, row_values
+from salnet.learning.modules import (
+    FeatureRows,
+    feature_rows,
+    is_rowwise,
+    regularizer,
+    row_values,
+)
 from salnet.model.kernels import AffineModel, is_affine
 from salnet.model.likelihood import PolicyNeighbourhood
 from salnet.model.mdp import StructuredMDP
@@ -77,20 +83,31 @@ def _edge_part(
 
 
 class _DesignObjective(torch.autograd.Function):
-    """``f(z)`` of a fixed design with its closed-form gradient as the backward."""
+    """``f(z) + (l2 / 2) sum ||p||^2`` of a fixed design and the plain prior of parameters
+    ``p``, with the closed-form gradients (``df/dz`` from the design, ``l2 p``) as the backward:
+    one node instead of an autograd graph per parameter for the prior."""
 
     @staticmethod
     def forward(
-        ctx: Any, z: torch.Tensor, fun: Callable[[np.ndarray], tuple[float, np.ndarray]]
+        ctx: Any,
+        z: torch.Tensor,
+        fun: Callable[[np.ndarray], tuple[float, np.ndarray]],
+        l2: float,
+        *params: torch.Tensor,
     ) -> torch.Tensor:
         f, g = fun(z.detach().cpu().numpy())
-        ctx.save_for_backward(torch.from_numpy(g).to(z.device, z.dtype))
-        return z.new_tensor(f)
+        ctx.save_for_backward(torch.from_numpy(g).to(z.device, z.dtype), *params)
+        ctx.l2 = l2
+        out = z.new_tensor(f)
+        if params:
+            flat = torch.cat([p.reshape(-1) for p in params])
+            out = out + 0.5 * l2 * flat.dot(flat)
+        return out
 
     @staticmethod
-    def backward(ctx: Any, grad: torch.Tensor) -> tuple[torch.Tensor, None]:
-        (g,) = ctx.saved_tensors
-        return grad * g, None
+    def backward(ctx: Any, grad: torch.Tensor) -> tuple[torch.Tensor | None, ...]:
+        g, *params = ctx.saved_tensors
+        return (grad * g, None, None, *((grad * ctx.l2) * p for p in params))
 
 
 class RowDesign:
@@ -112,7 +129,14 @@ class RowDesign:
     ) -> None:
         self.design, self.reward, self.edge = design, reward, edge
         self.rows, self.edge_rows, self.edge_params = rows, edge_rows, edge_params
-        self.fun = design.objective(0.0)  # the likelihood part alone: the prior stays outside
+        self.fun = design.objective(0.0)  # the likelihood part alone: the prior is added apart
+        modules = [m for m in (reward, edge) if m is not None]
+        # the prior: a module's own regularizer() through autograd; the default sum ||p||^2 of
+        # the others' trainable parameters (regularizer) in closed form, inside the one node
+        self.own_prior = [m for m in modules if callable(getattr(m, "regularizer", None))]
+        self.plain_params = [
+            p for m in modules if m not in self.own_prior for p in m.parameters() if p.requires_grad
+        ]
 
     @classmethod
     def build(
@@ -195,5 +219,16 @@ class RowDesign:
 
     def value(self) -> torch.Tensor:
         """``sum_h -log P_h`` (scalar tensor) with its gradient from the design."""
-        out: torch.Tensor = _DesignObjective.apply(self.variables(), self.fun)  # type: ignore[no-untyped-call]
+        out: torch.Tensor = _DesignObjective.apply(self.variables(), self.fun, 0.0)  # type: ignore[no-untyped-call]
+        return out
+
+    def objective(self, l2: float) -> torch.Tensor:
+        """The learner's objective ``sum_h -log P_h + (l2 / 2) (reg(R) + reg(w))`` (Eq. 5 and
+        the prior of :func:`~salnet.learning.modules.regularizer`), differentiable in the
+        modules' parameters."""
+        out: torch.Tensor = _DesignObjective.apply(  # type: ignore[no-untyped-call]
+            self.variables(), self.fun, l2, *self.plain_params
+        )
+        for m in self.own_prior:
+            out = out + 0.5 * l2 * regularizer(m)
         return out

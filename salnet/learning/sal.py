@@ -26,7 +26,9 @@ every learner, :func:`salnet.learning.learn`. The reward and edge models may be 
 declared affine in their parameters (:class:`~salnet.model.kernels.AffineModel`) are optimised on
 a fixed deviation design, every other module through autograd over all its parameters with the
 prior ``(l2 / 2) sum ||p||^2`` (or the module's own ``regularizer()``); see
-:mod:`salnet.learning.modules`.
+:mod:`salnet.learning.modules`. A row-wise reward module with few distinct feature rows (and an
+edge model absent, affine or row-wise) trains on a fixed design in its distinct values
+(:mod:`salnet.learning.rowdesign`): the same objective, without a policy evaluation per step.
 """
 
 from __future__ import annotations
@@ -277,13 +279,12 @@ class _Likelihood:
         return total  # type: ignore[no-any-return]
 
     def objective(self, l2_value: float) -> torch.Tensor:
+        if self.rows is not None:
+            return self.rows.objective(l2_value)
         prior = regularizer(self.reward) + (
             regularizer(self.edge) if self.edge is not None else 0.0
         )
-        nll = (
-            self.rows.value() if self.rows is not None else -self.log_lik(self.hoods, self.owner, 0)
-        )
-        return nll + 0.5 * l2_value * prior
+        return -self.log_lik(self.hoods, self.owner, 0) + 0.5 * l2_value * prior
 
     def heldout(self) -> float:
         with torch.no_grad():

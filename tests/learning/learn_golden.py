@@ -16,7 +16,7 @@ fits moved by rounding (state dicts at most 2e-8 / 1.4e-7 relative, the same ite
 ``sal_mlp`` was re-recorded once more on branch rows16e, when a row-wise reward module with few
 distinct rows started to train on the row design (salnet.learning.rowdesign: the likelihood
 from a fixed design in the distinct row values): the same objective and gradient to 1e-12
-relative, so the fit moved by rounding (state dict at most 1.3e-8 relative, 63 iterations as
+relative, so the fit moved by rounding (state dict at most 1.2e-8 relative, 63 iterations as
 before); every other case, ``mce_mlp`` included (MCE IRL has no row design), is unchanged.
 Regenerate (only on purpose, when an algorithm changes) with::
 

@@ -5,6 +5,8 @@ itself checked against autograd and finite differences in test_modules.py)."""
 
 from __future__ import annotations
 
+import itertools
+
 import numpy as np
 import pytest
 import torch
@@ -31,8 +33,9 @@ def _edge(kind, mdp):
     return None
 
 
-def _module_path(hoods, owner, mdps, reward, edge, params):
-    """``sum_h -log P_h`` and its parameter gradient by the module path (every row)."""
+def _module_path(hoods, owner, mdps, reward, edge, params, l2=0.0):
+    """``sum_h -log P_h + (l2 / 2) (reg(R) + reg(w))`` and its parameter gradient by the module
+    path (every row)."""
     for p in params:
         p.grad = None
     total = 0.0
@@ -42,14 +45,18 @@ def _module_path(hoods, owner, mdps, reward, edge, params):
         w = torch.zeros(m.num_edges, dtype=torch.float64) if edge is None else edge(m.edge_features)
         assert r.shape == (m.num_pairs,) and w.shape == (m.num_edges,)
         total = total - h.log_prob(r, w)
+    if l2:
+        total = total + 0.5 * l2 * (
+            regularizer(reward) + (regularizer(edge) if edge is not None else 0.0)
+        )
     total.backward()
     return float(total.detach()), torch.cat([p.grad.reshape(-1) for p in params])
 
 
-def _row_path(design, params):
+def _row_path(design, params, l2=0.0):
     for p in params:
         p.grad = None
-    f = design.value()
+    f = design.objective(l2) if l2 else design.value()
     f.backward()
     return float(f.detach()), torch.cat([p.grad.reshape(-1) for p in params])
 
@@ -60,7 +67,9 @@ def test_the_row_design_equals_the_module_path(edge_kind, sparse):
     """On the 10x25 gridworld (3 distinct feature rows of 1000 pairs; dense and sparse
     one-state sets), with a row-wise MLP edge model, the affine linear edge model or none, and
     with a second MDP (its own distinct rows: several MDPs share the modules): the objective
-    and the parameter gradient equal the module path's to 1e-12 relative."""
+    and the parameter gradient equal the module path's to 1e-12 relative, the likelihood alone
+    and with the l2 prior (the MLPs' default sum of squares in closed form, the linear edge
+    model's own ``regularizer()``)."""
     layout = gw.load_shipped_map("train")
     mdp = gw.make_gridworld_mdp(layout)
     small = gw.random_layout(5, 6, np.random.default_rng(1))
@@ -81,9 +90,9 @@ def test_the_row_design_equals_the_module_path(edge_kind, sparse):
         == sum(len(u) for u, _ in design.rows)
         + ({"mlp": 2, "linear": mdp.num_edge_features, None: 0}[edge_kind])
     )
-    for _step in range(2):  # at the initial weights and at other ones
-        f_ref, g_ref = _module_path(hoods, owner, [mdp, mdp2], reward, edge, params)
-        f, g = _row_path(design, params)
+    for _step, l2 in itertools.product(range(2), (0.0, 0.3)):  # at four sets of weights
+        f_ref, g_ref = _module_path(hoods, owner, [mdp, mdp2], reward, edge, params, l2)
+        f, g = _row_path(design, params, l2)
         assert abs(f - f_ref) <= 1e-12 * abs(f_ref)
         assert float((g - g_ref).abs().max()) <= 1e-12 * float(g_ref.abs().max())
         with torch.no_grad():
@@ -132,8 +141,10 @@ def test_learn_trains_on_the_row_design_and_reward_of_is_the_reward_it_saw(monke
     reward.register_forward_hook(lambda _m, _a, out: seen["reward"].append(out.detach().clone()))
     edge.register_forward_hook(lambda _m, _a, out: seen["edge"].append(out.detach().clone()))
     calls = []
-    value = RowDesign.value
-    monkeypatch.setattr(RowDesign, "value", lambda self: calls.append(1) or value(self))
+    objective = RowDesign.objective
+    monkeypatch.setattr(
+        RowDesign, "objective", lambda self, l2: calls.append(l2) or objective(self, l2)
+    )
 
     def refuse(*_a, **_k):
         raise AssertionError("the module path ran")
@@ -141,7 +152,7 @@ def test_learn_trains_on_the_row_design_and_reward_of_is_the_reward_it_saw(monke
     monkeypatch.setattr(PolicyNeighbourhood, "log_prob", refuse)
     kw = {"l2": 0.1, "max_iter": 30, "check_separable": False}
     model = learn(mdp, demo, reward_model=reward, edge_model=edge, **kw)
-    assert calls and all(len(r) == 3 for r in seen["reward"])
+    assert calls and set(calls) == {0.1} and all(len(r) == 3 for r in seen["reward"])
     r_last, w_last = seen["reward"][-1], seen["edge"][-1]
     _, inv = torch.unique(mdp.features, dim=0, return_inverse=True)
     _, inv_e = torch.unique(mdp.edge_features, dim=0, return_inverse=True)
