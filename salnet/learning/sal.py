@@ -26,7 +26,9 @@ every learner, :func:`salnet.learning.learn`. The reward and edge models may be 
 declared affine in their parameters (:class:`~salnet.model.kernels.AffineModel`) are optimised on
 a fixed deviation design, every other module through autograd over all its parameters with the
 prior ``(l2 / 2) sum ||p||^2`` (or the module's own ``regularizer()``); see
-:mod:`salnet.learning.modules`.
+:mod:`salnet.learning.modules`. A row-wise reward module with few distinct feature rows (and an
+edge model absent, affine or row-wise) trains on a fixed design in its distinct values
+(:mod:`salnet.learning.rowdesign`): the same objective, without a policy evaluation per step.
 """
 
 from __future__ import annotations
@@ -53,6 +55,7 @@ from salnet.learning.modules import (
     trainable,
 )
 from salnet.learning.options import LearnOptions, ModelOptions, NeighbourhoodOptions
+from salnet.learning.rowdesign import RowDesign
 from salnet.learning.selection import fit_and_select, l2_candidates
 from salnet.learning.tasks import CheckedTask, LearningData
 from salnet.model.kernels import (
@@ -257,6 +260,9 @@ class _Likelihood:
         self.parts = _Parts(reward, edge, affine, data.tasks + data.validation)
         self.reward, self.edge = reward, edge
         self.n_train = len(data.tasks)
+        # a row-wise reward module with few distinct rows: Eq. 5 on a fixed design in its
+        # distinct values (rowdesign), set by fit_table1; None keeps log_lik
+        self.rows: RowDesign | None = None
 
     def log_lik(self, hoods: list[Any], owner: list[int], offset: int) -> torch.Tensor:
         parts: dict[int, tuple[torch.Tensor, torch.Tensor]] = {}
@@ -273,6 +279,8 @@ class _Likelihood:
         return total  # type: ignore[no-any-return]
 
     def objective(self, l2_value: float) -> torch.Tensor:
+        if self.rows is not None:
+            return self.rows.objective(l2_value)
         prior = regularizer(self.reward) + (
             regularizer(self.edge) if self.edge is not None else 0.0
         )
@@ -365,6 +373,10 @@ def fit_table1(
     _check_fixed_design(options.optimizer.fixed_design, affine, reward, edge)
     lik = _Likelihood(data, spec, options, reward, edge, affine)
     free = trainable([reward, edge])
+    if not affine and options.optimizer.fixed_design is not False:
+        lik.rows = RowDesign.build(
+            reward, edge, [m for m, _ in data.tasks], lik.hoods, lik.owner, free
+        )
     design = lik.design(free) if affine and options.optimizer.fixed_design is not False else None
     if options.optimizer.check_separable and affine:
         model.separable = check_separability(model, lik.hoods, lik.all_scores, min(l2s), design)
