@@ -67,8 +67,8 @@ def test_the_row_design_equals_the_module_path(edge_kind, sparse):
     """On the 10x25 gridworld (3 distinct feature rows of 1000 pairs; dense and sparse
     one-state sets), with a row-wise MLP edge model, the affine linear edge model or none, and
     with a second MDP (its own distinct rows: several MDPs share the modules): the objective
-    and the parameter gradient equal the module path's to 1e-12 relative, the likelihood alone
-    and with the l2 prior (the MLPs' default sum of squares in closed form, the linear edge
+    and the parameter gradient equal the module path's (1e-12 / 1e-11 relative), the likelihood
+    alone and with the l2 prior (the MLPs' default sum of squares in closed form, the linear edge
     model's own ``regularizer()``)."""
     layout = gw.load_shipped_map("train")
     mdp = gw.make_gridworld_mdp(layout)
@@ -94,7 +94,9 @@ def test_the_row_design_equals_the_module_path(edge_kind, sparse):
         f_ref, g_ref = _module_path(hoods, owner, [mdp, mdp2], reward, edge, params, l2)
         f, g = _row_path(design, params, l2)
         assert abs(f - f_ref) <= 1e-12 * abs(f_ref)
-        assert float((g - g_ref).abs().max()) <= 1e-12 * float(g_ref.abs().max())
+        # the two paths sum in different orders: 6.6e-13 relative seen (MLP edge, dense);
+        # 1e-11 leaves room for another BLAS's order without hiding a real error
+        assert float((g - g_ref).abs().max()) <= 1e-11 * float(g_ref.abs().max())
         with torch.no_grad():
             for i, p in enumerate(params):
                 p.add_(0.2 * torch.sin(torch.arange(p.numel(), dtype=p.dtype) + i).reshape(p.shape))
